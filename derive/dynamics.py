@@ -1,0 +1,65 @@
+"""Tsai's point-mass model of the Maryland manipulator in the six coordinates q.
+
+Sketch (MODEL.md section 4). Each limb has two parallelogram rods of mass m_b,
+each split half at B_i and half at C_i; the input link is a uniform rod m_a
+with rotor inertia I_m. With m_P = m_p + 3 m_b and I_eq = I_m + m_a a^2/3 + m_b a^2:
+
+    T = 1/2 m_P |p_dot|^2 + 1/2 I_eq sum_i theta1_i_dot^2
+    V = -m_P g_vec . p - sum_i (m_a/2 + m_b) g_vec . (A_iB_i in the base frame)
+
+which for g_vec = (0, 0, -g) is the paper's V = m_P g p_z + sum (m_a/2 + m_b) g a
+sin theta1_i. Generalised forces Q = (f_ext on the platform, tau on the inputs).
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+from maryland.derive import kinematics
+from maryland.derive.lagrange import ConstrainedLagrangian, constrained_lagrangian
+from maryland.derive.symbols import (
+    P,
+    gravity,
+    limb_directions,
+    p,
+    p_dot,
+    q,
+    q_dot,
+    theta1,
+    theta1_dot,
+)
+
+
+def platform_mass() -> sp.Expr:
+    """m_P = m_p + 3 m_b, kg: the platform plus the C_i halves of the rods."""
+    return P.m_p + 3 * P.m_b
+
+
+def equivalent_inertia() -> sp.Expr:
+    """I_eq = I_m + m_a a^2/3 + m_b a^2, kg m^2, about each actuator axis."""
+    return P.I_m + P.m_a * P.a**2 / 3 + P.m_b * P.a**2
+
+
+def kinetic_energy() -> sp.Expr:
+    """T(q_dot), J."""
+    return (
+        platform_mass() * (p_dot.T * p_dot)[0] / 2
+        + equivalent_inertia() * (theta1_dot.T * theta1_dot)[0] / 2
+    )
+
+
+def potential_energy() -> sp.Expr:
+    """V(q), J, for the gravity vector (g_x, g_y, g_z) of the parameters."""
+    link_mass = P.m_a / 2 + P.m_b  # input link's centre (a/2) plus the B_i halves
+    V = -platform_mass() * (gravity.T * p)[0]
+    for i in range(3):
+        base_link = kinematics.rotation_z(*limb_directions[i]) * kinematics.input_link_vector(
+            theta1[i]
+        )
+        V -= link_mass * (gravity.T * base_link)[0]
+    return V
+
+
+def equations_of_motion() -> ConstrainedLagrangian:
+    """Lagrange's equations with multipliers for the torus constraints."""
+    lagrangian = kinetic_energy() - potential_energy()
+    return constrained_lagrangian(lagrangian, q, q_dot, kinematics.constraints())

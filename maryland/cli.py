@@ -1,0 +1,213 @@
+"""The ``maryland`` command line.
+
+Errors exit non-zero with one line on stderr, never a traceback. SymPy is
+imported only by ``maryland generate``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from maryland.runtime.errors import MarylandError
+from maryland.runtime.params import PRESET_NAMES, Params
+
+
+def _add_params_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--preset",
+        choices=PRESET_NAMES,
+        default=None,
+        help="shipped parameter set (default maryland)",
+    )
+    group.add_argument("--params", type=Path, metavar="FILE", help="parameter file (TOML)")
+
+
+def _params(args: argparse.Namespace) -> Params:
+    if args.params is not None:
+        return Params.from_toml(args.params)
+    return Params.preset(args.preset or "maryland")
+
+
+def _robot(args: argparse.Namespace):
+    from maryland.runtime.robot import Robot
+
+    return Robot(_params(args))
+
+
+def _angles_in(values: Sequence[float], unit: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    return np.radians(array) if unit == "deg" else array
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from maryland.derive import codegen
+
+    if args.check:
+        start = time.perf_counter()
+        problems = codegen.check(args.out)
+        if problems:
+            print("\n".join(problems), file=sys.stderr)
+            return 1
+        print(f"generated code is current ({time.perf_counter() - start:.1f} s)")
+        return 0
+    if args.bake is not None:
+        from maryland.runtime import baked
+
+        params = Params.from_toml(args.bake)
+        start = time.perf_counter()
+        library = baked.build(params)
+        print(f"baked {params.name!r} into {library} ({time.perf_counter() - start:.1f} s)")
+        return 0
+    start = time.perf_counter()
+    files = codegen.generate(args.out)
+    elapsed = time.perf_counter() - start
+    out_dir = args.out or codegen.default_output_dir()
+    for name, data in files.items():
+        print(f"wrote {out_dir / name} ({len(data)} bytes)")
+    print(f"derivation and code generation: {elapsed:.1f} s")
+    return 0
+
+
+def cmd_ik(args: argparse.Namespace) -> int:
+    theta = _robot(args).ik([args.x, args.y, args.z])
+    print(f"p = ({args.x:g}, {args.y:g}, {args.z:g}) m, knee out")
+    print("limb   theta1 [deg]   theta2 [deg]   theta3 [deg]")
+    for limb, row in enumerate(theta, start=1):
+        print(f"{limb:>4}   " + "   ".join(f"{math.degrees(v):12.6f}" for v in row))
+    return 0
+
+
+def cmd_fk(args: argparse.Namespace) -> int:
+    theta1 = _angles_in([args.t1, args.t2, args.t3], args.unit)
+    p = _robot(args).fk(theta1)
+    print(f"theta1 = ({', '.join(f'{v:g}' for v in (args.t1, args.t2, args.t3))}) {args.unit}")
+    print(f"p = ({p[0]:.9f}, {p[1]:.9f}, {p[2]:.9f}) m")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from maryland.runtime import compiled
+    from maryland.runtime.manifest import load_manifest
+
+    params = _params(args)
+    manifest = load_manifest()
+    print(f"parameters: {params.name}")
+    print("  " + params.to_toml().replace("\n", "\n  ").rstrip())
+    print(f"manifest: {manifest.directory / 'MANIFEST.json'}")
+    input_hash = manifest.data["input_hash"]
+    print(f"  input hash {input_hash[:16]}..., manifest hash {manifest.digest[:16]}...")
+    versions = manifest.data["versions"]
+    print(f"  generated with SymPy {versions['sympy']}, CasADi {versions['casadi']}")
+    for name, record in manifest.data["functions"].items():
+        if "instructions" in record:
+            print(f"  {name:<30} {record['instructions']:>6} instructions")
+    compiler = compiled.find_compiler()
+    print(f"compiler: {compiler or 'none found (the CasADi VM fallback is used)'}")
+    print(f"cache: {compiled.cache_root()}")
+    if compiler:
+        library = compiled.library_path(manifest, compiler)
+        state = "built" if library.exists() else "not built yet (built on first use)"
+        print(f"  library {library}: {state}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Kinematics and dynamics at the paper's home pose (main job until `simulate`)."""
+    robot = _robot(args)
+    home = np.array([0.0, 0.0, args.z])
+    print(f"{robot.params.name}: platform at p = (0, 0, {args.z:g}) m, backend {robot.backend}")
+    theta = robot.ik(home)
+    print("IK, knee out (deg):  theta1     theta2     theta3")
+    for limb, row in enumerate(theta, start=1):
+        print(f"  limb {limb}          " + "  ".join(f"{math.degrees(v):9.4f}" for v in row))
+    p_back = robot.fk(theta[:, 0])
+    print(f"FK(IK(p)) - p = {np.abs(p_back - home).max():.2e} m (max)")
+    print("J = dtheta1/dp (rad/m):")
+    for row in robot.jacobian(home):
+        print("  " + "  ".join(f"{v:9.4f}" for v in row))
+    if robot.params.has_dynamics:
+        zero = np.zeros(3)
+        tau, lam = robot.inverse_dynamics(home, zero, zero)
+        print(f"holding torque against gravity: tau = {np.array2string(tau, precision=5)} N m")
+        print(f"constraint multipliers:         lam = {np.array2string(lam, precision=4)} N/m")
+        p_ddot = robot.forward_dynamics(home, zero, zero)
+        print(
+            f"released from rest (tau = 0):   p_ddot = {np.array2string(p_ddot, precision=4)} m/s^2"
+        )
+        calls = 20000
+        start = time.perf_counter()
+        for _ in range(calls):
+            robot.forward_dynamics(home, zero, tau)
+        per_call = (time.perf_counter() - start) / calls
+        print(f"forward_dynamics from Python: {per_call * 1e6:.2f} us per call (mean of {calls})")
+    else:
+        print("dynamics: skipped, this parameter set has no masses")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="maryland", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    gen = sub.add_parser("generate", help="regenerate generated/ from the SymPy derivation")
+    gen.add_argument(
+        "--check", action="store_true", help="compare a fresh generation byte for byte"
+    )
+    gen.add_argument(
+        "--bake", type=Path, metavar="FILE", help="build a constant-folded variant for FILE"
+    )
+    gen.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder")
+    gen.set_defaults(func=cmd_generate)
+
+    ik = sub.add_parser("ik", help="inverse kinematics of a platform position (m)")
+    for axis in ("x", "y", "z"):
+        ik.add_argument(axis, type=float)
+    _add_params_options(ik)
+    ik.set_defaults(func=cmd_ik)
+
+    fk = sub.add_parser("fk", help="forward kinematics of three actuator angles")
+    for name in ("t1", "t2", "t3"):
+        fk.add_argument(name, type=float)
+    fk.add_argument(
+        "--unit", choices=("deg", "rad"), default="deg", help="angle unit (default deg)"
+    )
+    _add_params_options(fk)
+    fk.set_defaults(func=cmd_fk)
+
+    info = sub.add_parser("info", help="parameters, manifest, compiler and cache")
+    _add_params_options(info)
+    info.set_defaults(func=cmd_info)
+
+    demo = sub.add_parser("demo", help="kinematics and dynamics at one pose")
+    demo.add_argument("--z", type=float, default=0.35, help="platform height, m (default 0.35)")
+    _add_params_options(demo)
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``maryland`` command."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except MarylandError as exc:
+        print(f"maryland: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"maryland: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("maryland: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""Errors the runtime raises: each names the bad value and what would be valid."""
+
+
+class MarylandError(Exception):
+    """Base class of every error this package raises on purpose."""
+
+
+class ParameterError(MarylandError, ValueError):
+    """A parameter set or parameter file is invalid (names the key and unit)."""
+
+
+class InputError(MarylandError, ValueError):
+    """An array argument has the wrong shape or holds NaN/inf."""
+
+
+class UnreachableError(MarylandError, ValueError):
+    """A platform position is outside the workspace (names the limb and reason)."""
+
+
+class ForwardKinematicsError(MarylandError, ValueError):
+    """No knee-out platform position was found for the given actuator angles."""
+
+
+class MissingDynamicsError(MarylandError, ValueError):
+    """A dynamics call on a parameter set whose masses are unknown."""
+
+
+class ModelBuildError(MarylandError, RuntimeError):
+    """The generated model could not be compiled, loaded or verified."""
