@@ -45,6 +45,7 @@ _INPUT_SOURCES = (
     "derive/model.py",
     "derive/codegen.py",
     "runtime/params.py",
+    "runtime/batching.py",
 )
 
 

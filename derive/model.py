@@ -21,6 +21,7 @@ import casadi as ca
 import sympy as sp
 from maryland.derive import dynamics, kinematics, symbols
 from maryland.derive.to_casadi import SympyToCasadi
+from maryland.runtime.batching import batched
 from maryland.runtime.params import PARAM_NAMES
 
 #: Newton iterations of the forward kinematics (quadratic convergence from the
@@ -261,14 +262,8 @@ def _forward_kinematics(d: Derivation, theta1: ca.SX, params: ca.SX) -> ca.Funct
     )
 
 
-def batched(function: ca.Function, size: int = BATCH_SIZE) -> ca.Function:
-    """``<name>_map``: ``size`` points per call, ``params`` shared by all."""
-    params_index = function.index_in("params")
-    return function.map(f"{function.name()}_map", "serial", size, [params_index], [])
-
-
 @cache
 def all_functions() -> tuple[ca.Function, ...]:
     """Single-point functions followed by their batched versions."""
     singles = build_functions()
-    return (*singles, *(batched(f) for f in singles))
+    return (*singles, *(batched(f, BATCH_SIZE) for f in singles))

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:6924e8338241b932cb8fb1c611ba943f89a213f9b1df300c7cfbecde7d923ced
+ * Input hash: sha256:839f502306f3d14911a5270fa51cfc236f69bd14edea350ba149b8610b199dd2
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

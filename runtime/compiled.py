@@ -29,6 +29,7 @@ from functools import cache
 from pathlib import Path
 
 import casadi as ca
+from maryland.runtime.batching import batched
 from maryland.runtime.errors import ModelBuildError
 from maryland.runtime.fileio import atomic_write_bytes
 from maryland.runtime.manifest import C_SOURCE, SERIALISED, Manifest, load_manifest
@@ -87,7 +88,8 @@ def _stamp_path(library: Path) -> Path:
     return library.with_name(library.name + ".sha256")
 
 
-def _is_intact(library: Path) -> bool:
+def is_intact(library: Path) -> bool:
+    """True when ``library`` exists and matches the SHA-256 stamp written after it."""
     try:
         expected = _stamp_path(library).read_text().strip()
         return hashlib.sha256(library.read_bytes()).hexdigest() == expected
@@ -105,8 +107,10 @@ def _build_lock(folder: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def build_library(manifest: Manifest, force: bool = False) -> Path:
-    """Compile the generated C into the cache (if needed) and return its path.
+def compile_source(source: Path, library: Path, force: bool = False) -> Path:
+    """Compile C ``source`` into shared library ``library``, atomically, under a lock.
+
+    Returns ``library`` at once when it is already intact (and not ``force``).
 
     Raises
     ------
@@ -116,14 +120,12 @@ def build_library(manifest: Manifest, force: bool = False) -> Path:
     compiler = find_compiler()
     if compiler is None:
         raise CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
-    library = library_path(manifest, compiler)
-    if not force and _is_intact(library):
+    if not force and is_intact(library):
         return library
     library.parent.mkdir(parents=True, exist_ok=True)
     with _build_lock(library.parent):
-        if not force and _is_intact(library):
+        if not force and is_intact(library):
             return library  # another process built it while we waited
-        source = manifest.artefact(C_SOURCE)
         fd, tmp_name = tempfile.mkstemp(prefix=".build-", suffix=".so", dir=library.parent)
         os.close(fd)
         try:
@@ -143,6 +145,17 @@ def build_library(manifest: Manifest, force: bool = False) -> Path:
         finally:
             Path(tmp_name).unlink(missing_ok=True)
     return library
+
+
+def build_library(manifest: Manifest, force: bool = False) -> Path:
+    """Compile the generated C into the cache (if needed) and return its path."""
+    compiler = find_compiler()
+    if compiler is None:
+        raise CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
+    library = library_path(manifest, compiler)
+    if not force and is_intact(library):
+        return library
+    return compile_source(manifest.artefact(C_SOURCE), library, force)
 
 
 @dataclass(frozen=True)
@@ -166,22 +179,21 @@ class LoadedModel:
     manifest: Manifest
 
 
-def _load_external(manifest: Manifest, library: Path) -> dict[str, ca.Function]:
+def load_external_functions(manifest: Manifest, library: Path) -> dict[str, ca.Function]:
+    """Every function of ``manifest`` from a compiled library."""
     return {name: ca.external(name, str(library)) for name in manifest.function_names}
 
 
-def _load_vm(manifest: Manifest) -> dict[str, ca.Function]:
+def load_vm_functions(manifest: Manifest) -> dict[str, ca.Function]:
+    """Every function of ``manifest``, evaluated by CasADi's VM (no compiler)."""
     deserializer = ca.FileDeserializer(str(manifest.artefact(SERIALISED)))
     singles = {f.name(): f for f in deserializer.unpack()}
     functions: dict[str, ca.Function] = {}
     for name in manifest.function_names:
         if name in singles:
             functions[name] = singles[name]
-        else:  # "<single>_map": the batched form, as the generator builds it
-            single = singles[name.removesuffix("_map")]
-            functions[name] = single.map(
-                name, "serial", manifest.batch_size, [single.index_in("params")], []
-            )
+        else:  # "<single>_map", built exactly as the generator builds it
+            functions[name] = batched(singles[name.removesuffix("_map")], manifest.batch_size)
     return functions
 
 
@@ -196,17 +208,17 @@ def load_model(backend: str = "auto") -> LoadedModel:
         the CasADi VM with a warning; the other two force one path.
     """
     if backend not in ("auto", "compiled", "casadi-vm"):
-        raise ValueError(f"backend = {backend!r}; valid: 'auto', 'compiled', 'casadi-vm'")
+        raise ValueError(f"backend = {backend!r}; valid: 'auto', 'baked', 'compiled', 'casadi-vm'")
     manifest = load_manifest()
     if backend == "casadi-vm":
-        return LoadedModel(_load_vm(manifest), "casadi-vm", None, manifest)
+        return LoadedModel(load_vm_functions(manifest), "casadi-vm", None, manifest)
     try:
         library = build_library(manifest)
         try:
-            functions = _load_external(manifest, library)
+            functions = load_external_functions(manifest, library)
         except RuntimeError:  # a corrupt or foreign file that passed the stamp
             library = build_library(manifest, force=True)
-            functions = _load_external(manifest, library)
+            functions = load_external_functions(manifest, library)
         return LoadedModel(functions, "compiled", library, manifest)
     except CompilerUnavailableError as exc:
         if backend == "compiled":
@@ -217,4 +229,4 @@ def load_model(backend: str = "auto") -> LoadedModel:
             RuntimeWarning,
             stacklevel=2,
         )
-        return LoadedModel(_load_vm(manifest), "casadi-vm", None, manifest)
+        return LoadedModel(load_vm_functions(manifest), "casadi-vm", None, manifest)

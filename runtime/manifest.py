@@ -17,7 +17,7 @@ SERIALISED = "maryland_model.casadi"
 MANIFEST = "MANIFEST.json"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Manifest:
     """``generated/MANIFEST.json``, parsed and checked against this runtime.
 

@@ -17,11 +17,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from maryland.runtime import baked
 from maryland.runtime.compiled import LoadedModel, load_model
 from maryland.runtime.errors import (
     ForwardKinematicsError,
     InputError,
     MissingDynamicsError,
+    ModelBuildError,
     UnreachableError,
 )
 from maryland.runtime.fastcall import BufferedFunction
@@ -48,6 +50,21 @@ def _points(name: str, value: Any, width: int) -> tuple[np.ndarray, bool]:
 
 def _format_point(x: np.ndarray) -> str:
     return "(" + ", ".join(f"{v:.6g}" for v in x) + ")"
+
+
+def _select_model(params: Params, backend: str) -> LoadedModel:
+    if backend not in ("auto", "baked"):
+        return load_model(backend)
+    model = load_model("compiled" if backend == "baked" else "auto")
+    if model.backend != "compiled":
+        return model
+    baked_model = baked.load(params, model.manifest)
+    if baked_model is None and backend == "baked":
+        raise ModelBuildError(
+            f"no baked model for parameter set {params.name!r} in {baked.baked_dir(model.manifest, params)}: "
+            "run `maryland generate --bake FILE` with its parameter file"
+        )
+    return baked_model or model
 
 
 class _ForwardDynamicsHotPath:
@@ -97,9 +114,11 @@ class Robot:
     ----------
     params : Params
         Geometry, masses and gravity (SI).
-    backend : {"auto", "compiled", "casadi-vm"}
-        How the generated functions are evaluated (see
-        `maryland.runtime.compiled.load_model`).
+    backend : {"auto", "baked", "compiled", "casadi-vm"}
+        How the generated functions are evaluated. ``"auto"`` takes the
+        variant baked for exactly these parameters (``maryland generate
+        --bake``) when the cache has one, else the compiled library, else the
+        CasADi VM (with a warning); the others force one of these.
 
     Examples
     --------
@@ -110,7 +129,7 @@ class Robot:
 
     def __init__(self, params: Params, backend: str = "auto") -> None:
         self.params = params
-        self.model: LoadedModel = load_model(backend)
+        self.model: LoadedModel = _select_model(params, backend)
         self._params_vector = params.vector()
         self._single: dict[str, BufferedFunction] = {}
         self._batch: dict[str, BufferedFunction] = {}
@@ -130,7 +149,7 @@ class Robot:
 
     @property
     def backend(self) -> str:
-        """``"compiled"`` or ``"casadi-vm"``."""
+        """``"compiled"``, ``"baked"`` or ``"casadi-vm"``."""
         return self.model.backend
 
     def __repr__(self) -> str:

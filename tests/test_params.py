@@ -1,0 +1,108 @@
+"""Parameter sets: presets, the TOML format and its validation messages."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from maryland import PARAM_NAMES, ParameterError, Params
+
+VALID = """
+name = "test"
+[geometry]
+a = 0.2032
+b = 0.254
+d = 0.0159
+e = 0.0159
+r = 0.127
+h = 0.127
+phi_deg = [0, 120, 240]
+[mass]
+m_a = 0.184
+m_b = 0.085
+m_p = 0.413
+I_m = 0.00434
+"""
+
+
+def test_maryland_preset_has_the_papers_values():
+    params = Params.preset("maryland")
+    assert (params.a, params.b, params.d, params.e, params.r, params.h) == (
+        0.2032, 0.254, 0.0159, 0.0159, 0.127, 0.127,
+    )  # fmt: skip
+    assert (params.m_a, params.m_b, params.m_p, params.I_m) == (0.184, 0.085, 0.413, 0.00434)
+    assert params.gravity == (0.0, 0.0, -9.81)
+    assert np.degrees(params.phi) == pytest.approx([0.0, 120.0, 240.0], abs=1e-12)
+
+
+def test_zero_offset_and_falcon_presets():
+    zero = Params.preset("maryland-zero-offset")
+    assert zero.d == zero.e == 0.0
+    falcon = Params.preset("falcon")
+    assert not falcon.has_dynamics
+    assert (falcon.s, falcon.f) == (-0.027330909, -0.025)
+    expected = [math.pi / 2 + math.pi / 12, -math.pi / 6 + math.pi / 12, -5 * math.pi / 6 + math.pi / 12]
+    assert falcon.phi == pytest.approx(expected, abs=1e-12)
+    assert np.isnan(falcon.vector()[PARAM_NAMES.index("m_a")])
+
+
+def test_vector_order_follows_param_names(maryland_params):
+    vector = maryland_params.vector()
+    assert vector.shape == (len(PARAM_NAMES),)
+    assert vector[PARAM_NAMES.index("b")] == 0.254
+    assert vector[PARAM_NAMES.index("g_z")] == -9.81
+    assert vector[PARAM_NAMES.index("cos_phi_2")] == pytest.approx(-0.5, abs=1e-15)
+
+
+def test_toml_round_trip(tmp_path, maryland_params):
+    path = tmp_path / "robot.toml"
+    path.write_text(maryland_params.to_toml())
+    loaded = Params.from_toml(path)
+    assert loaded.vector() == pytest.approx(maryland_params.vector(), abs=1e-14)
+    assert loaded.name == "maryland"
+
+
+def test_unknown_preset_lists_the_valid_ones():
+    with pytest.raises(ParameterError, match="valid presets: maryland, maryland-zero-offset, falcon"):
+        Params.preset("delta")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("a = 0.2032", "a = -0.2032", r"geometry\.a = -0\.2032 m must be positive"),
+        ("b = 0.254", "b = 0.0", r"geometry\.b = 0\.0 m must be positive"),
+        ("d = 0.0159", "d = -0.001", r"geometry\.d = -0\.001 m must be zero or positive"),
+        ("m_p = 0.413", "m_p = 0", r"mass\.m_p = 0\.0 kg must be positive"),
+        ("b = 0.254", "b = 0.03", r"geometry\.b = 0\.03 m must exceed d \+ e = 0\.0318 m"),
+        ("r = 0.127\n", "", r"geometry\.r is missing \(a length in m\)"),
+        ("I_m = 0.00434\n", "", r"mass\.I_m is missing \(in kg m\^2\)"),
+        ("h = 0.127", "h = 0.127\nlength = 3", r"unknown key geometry\.length; valid keys here: a, b"),
+        ("a = 0.2032", 'a = "long"', r"geometry\.a = 'long' must be a number in m"),
+        ("phi_deg = [0, 120, 240]", "phi_deg = [0, 120]", r"geometry\.phi_deg .* three numbers in deg"),
+        ('name = "test"', 'name = "test"\nrobot = 1', r"unknown key robot"),
+    ],
+)
+def test_bad_values_name_the_key_value_and_unit(tmp_path, old, new, message):
+    assert old in VALID
+    path = tmp_path / "bad.toml"
+    path.write_text(VALID.replace(old, new))
+    with pytest.raises(ParameterError, match=message) as info:
+        Params.from_toml(path)
+    assert str(path) in str(info.value)
+
+
+def test_partial_mass_in_python_is_refused():
+    with pytest.raises(ParameterError, match=r"mass\.m_b is missing"):
+        Params(a=0.2, b=0.25, d=0, e=0, r=0.1, h=0.1, m_a=0.1)
+
+
+def test_unreadable_file_and_bad_toml(tmp_path):
+    with pytest.raises(ParameterError, match="cannot read parameter file"):
+        Params.from_toml(tmp_path / "absent.toml")
+    bad = tmp_path / "broken.toml"
+    bad.write_text("[geometry\na = 1")
+    with pytest.raises(ParameterError, match="not valid TOML"):
+        Params.from_toml(bad)
