@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:839f502306f3d14911a5270fa51cfc236f69bd14edea350ba149b8610b199dd2
+ * Input hash: sha256:cbd086078a397be163bd3ade9e78075d465aa11ca0f4a78f95c39dcd229303d7
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -80,13 +80,14 @@ class BufferedFunction:
                     f"input {name} needs {function.nnz_in(i)} values, got {array.size}"
                 )
             self.inputs[name] = array
-            self._buffer.set_arg(i, memoryview(array.reshape(-1)))
+            # The SWIG typemap takes the buffer and its size from one memoryview.
+            self._buffer.set_arg(i, memoryview(array.reshape(-1)))  # type: ignore[call-arg, arg-type]
         self.outputs: dict[str, np.ndarray] = {}
         for i, name in enumerate(function.name_out()):
             rows, cols = function.sparsity_out(i).shape
             array = np.zeros(_layout(rows, cols, points))
             self.outputs[name] = array
-            self._buffer.set_res(i, memoryview(array.reshape(-1)))
+            self._buffer.set_res(i, memoryview(array.reshape(-1)))  # type: ignore[call-arg, arg-type]
 
     def __call__(self) -> None:
         """Evaluate on the current contents of `inputs` into `outputs`."""

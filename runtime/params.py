@@ -210,7 +210,7 @@ class Params:
     def from_mapping(cls, data: dict[str, Any], default_name: str = "custom") -> Params:
         """Build from the nested mapping a TOML file parses to."""
         _reject_unknown("", data, _TOP_LEVEL_KEYS)
-        geometry = _table(data, "geometry", required=True)
+        geometry = _table(data, "geometry", required=True) or {}
         _reject_unknown("geometry.", geometry, (*_GEOMETRY_KEYS, "phi_deg"))
         kwargs: dict[str, Any] = {}
         for key, (unit, _) in _GEOMETRY_KEYS.items():

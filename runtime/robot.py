@@ -60,8 +60,9 @@ def _select_model(params: Params, backend: str) -> LoadedModel:
         return model
     baked_model = baked.load(params, model.manifest)
     if baked_model is None and backend == "baked":
+        folder = baked.baked_dir(model.manifest, params)
         raise ModelBuildError(
-            f"no baked model for parameter set {params.name!r} in {baked.baked_dir(model.manifest, params)}: "
+            f"no baked model for parameter set {params.name!r} in {folder}: "
             "run `maryland generate --bake FILE` with its parameter file"
         )
     return baked_model or model
@@ -330,7 +331,12 @@ class Robot:
                     f"no platform position for theta1 = {_format_point(rows_theta1[row])} rad: "
                     f"Newton ended at max |Gamma| = {res:.3g} m^2 (> {FK_RESIDUAL_TOL:g})"
                 )
-        theta_back = self.ik(out["p"]) if batched else self.ik(rows_p[0])
+        try:
+            theta_back = self.ik(out["p"]) if batched else self.ik(rows_p[0])
+        except UnreachableError as exc:
+            raise ForwardKinematicsError(
+                f"the constraints are met on the workspace boundary, a singular pose ({exc})"
+            ) from exc
         mismatch = np.abs(theta_back[..., 0] - theta1).reshape(-1, 3).max(axis=1)
         if mismatch.max() > FK_MODE_TOL:
             row = int(np.argmax(mismatch))

@@ -43,7 +43,11 @@ def test_zero_offset_and_falcon_presets():
     falcon = Params.preset("falcon")
     assert not falcon.has_dynamics
     assert (falcon.s, falcon.f) == (-0.027330909, -0.025)
-    expected = [math.pi / 2 + math.pi / 12, -math.pi / 6 + math.pi / 12, -5 * math.pi / 6 + math.pi / 12]
+    expected = [
+        math.pi / 2 + math.pi / 12,
+        -math.pi / 6 + math.pi / 12,
+        -5 * math.pi / 6 + math.pi / 12,
+    ]
     assert falcon.phi == pytest.approx(expected, abs=1e-12)
     assert np.isnan(falcon.vector()[PARAM_NAMES.index("m_a")])
 
@@ -65,7 +69,9 @@ def test_toml_round_trip(tmp_path, maryland_params):
 
 
 def test_unknown_preset_lists_the_valid_ones():
-    with pytest.raises(ParameterError, match="valid presets: maryland, maryland-zero-offset, falcon"):
+    with pytest.raises(
+        ParameterError, match="valid presets: maryland, maryland-zero-offset, falcon"
+    ):
         Params.preset("delta")
 
 
@@ -79,9 +85,17 @@ def test_unknown_preset_lists_the_valid_ones():
         ("b = 0.254", "b = 0.03", r"geometry\.b = 0\.03 m must exceed d \+ e = 0\.0318 m"),
         ("r = 0.127\n", "", r"geometry\.r is missing \(a length in m\)"),
         ("I_m = 0.00434\n", "", r"mass\.I_m is missing \(in kg m\^2\)"),
-        ("h = 0.127", "h = 0.127\nlength = 3", r"unknown key geometry\.length; valid keys here: a, b"),
+        (
+            "h = 0.127",
+            "h = 0.127\nlength = 3",
+            r"unknown key geometry\.length; valid keys here: a, b",
+        ),
         ("a = 0.2032", 'a = "long"', r"geometry\.a = 'long' must be a number in m"),
-        ("phi_deg = [0, 120, 240]", "phi_deg = [0, 120]", r"geometry\.phi_deg .* three numbers in deg"),
+        (
+            "phi_deg = [0, 120, 240]",
+            "phi_deg = [0, 120]",
+            r"geometry\.phi_deg .* three numbers in deg",
+        ),
         ('name = "test"', 'name = "test"\nrobot = 1', r"unknown key robot"),
     ],
 )

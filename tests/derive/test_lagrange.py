@@ -9,7 +9,6 @@ theta_ddot = -(g/L) theta: A = [[0, 1], [-g/L, 0]] in (theta, theta_dot)
 from __future__ import annotations
 
 import sympy as sp
-
 from maryland.derive.lagrange import constrained_lagrangian
 
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sp
-
 from conftest import random_states
-from maryland import Params, Robot
 from maryland.derive import model, symbols
+
+from maryland import Params, Robot
 
 TOL = 1e-12  # relative to each quantity's scale (values are O(1) in SI here)
 
@@ -25,7 +25,9 @@ def lambdified():
     args_q = (list(symbols.q), list(symbols.q_dot), list(symbols.params))
     return {
         "ik": sp.lambdify(args_p, [[limb.theta1, limb.theta2, limb.theta3] for limb in d.ik]),
-        "gamma": sp.lambdify((list(symbols.p), list(symbols.theta1), list(symbols.params)), d.gamma),
+        "gamma": sp.lambdify(
+            (list(symbols.p), list(symbols.theta1), list(symbols.params)), d.gamma
+        ),
         "M": sp.lambdify(args_q, d.eom.mass_matrix),
         "bias": sp.lambdify(args_q, d.eom.bias),
         "Gq": sp.lambdify(args_q, d.eom.constraint_jacobian),
@@ -45,7 +47,9 @@ def _sympy_model(f, p, p_dot, tau, f_ext, params):
     bias = np.array(f["bias"](q, q_dot, params), dtype=float).ravel()
     gamma_bias = np.array(f["gamma_bias"](q, q_dot, params), dtype=float).ravel()
     kkt = np.block([[M, Gq.T], [Gq, np.zeros((3, 3))]])
-    solution = np.linalg.solve(kkt, np.concatenate([np.concatenate([f_ext, tau]) - bias, -gamma_bias]))
+    solution = np.linalg.solve(
+        kkt, np.concatenate([np.concatenate([f_ext, tau]) - bias, -gamma_bias])
+    )
     energy = float(f["energy"](q, q_dot, params))
     return {"theta": theta, "J": J, "p_ddot": solution[:3], "lam": solution[6:], "E": energy}
 
@@ -73,7 +77,9 @@ def test_compiled_vm_and_sympy_agree(lambdified, preset):
             _close(robot.energy(p, p_dot), ref["E"])
             tau_back, _ = robot.inverse_dynamics(p, p_dot, ref["p_ddot"], f_ext)
             _close(tau_back, tau, scale=1.0)
-            gamma_ref = np.array(lambdified["gamma"](p, ref["theta"][:, 0], vector), dtype=float).ravel()
+            gamma_ref = np.array(
+                lambdified["gamma"](p, ref["theta"][:, 0], vector), dtype=float
+            ).ravel()
             _close(robot.constraint(p, ref["theta"][:, 0]), gamma_ref)
 
 
@@ -86,13 +92,21 @@ def test_batched_equals_single_point_calls(maryland):
     batch_E = maryland.energy(s["p"], s["p_dot"])
     batch_fd = maryland.forward_dynamics(s["p"], s["p_dot"], s["tau"])
     for i in (0, 1, 255, 256, 299):
-        tau, lam = maryland.inverse_dynamics(s["p"][i], s["p_dot"][i], s["p_ddot"][i], s["f_ext"][i])
+        tau, lam = maryland.inverse_dynamics(
+            s["p"][i], s["p_dot"][i], s["p_ddot"][i], s["f_ext"][i]
+        )
         assert np.array_equal(batch_tau[i], tau) and np.array_equal(batch_lam[i], lam)
         assert np.array_equal(batch_theta[i], maryland.ik(s["p"][i]))
         assert np.array_equal(batch_J[i], maryland.jacobian(s["p"][i]))
         assert batch_E[i] == maryland.energy(s["p"][i], s["p_dot"][i])
-        assert np.array_equal(batch_fd[i], maryland.forward_dynamics(s["p"][i], s["p_dot"][i], s["tau"][i]))
-    assert batch_theta.shape == (300, 3, 3) and batch_J.shape == (300, 3, 3) and batch_E.shape == (300,)
+        assert np.array_equal(
+            batch_fd[i], maryland.forward_dynamics(s["p"][i], s["p_dot"][i], s["tau"][i])
+        )
+    assert (
+        batch_theta.shape == (300, 3, 3)
+        and batch_J.shape == (300, 3, 3)
+        and batch_E.shape == (300,)
+    )
     one = maryland.ik(s["p"][:1])
     assert one.shape == (1, 3, 3)
 
@@ -101,7 +115,11 @@ def test_lists_and_arrays_give_the_same_answer(maryland):
     p, p_dot, tau = [0.01, 0.02, 0.3], [0.1, 0.0, -0.1], [0.5, 0.6, 0.7]
     as_arrays = maryland.forward_dynamics(np.array(p), np.array(p_dot), np.array(tau))
     assert np.array_equal(maryland.forward_dynamics(p, p_dot, tau), as_arrays)
-    with_force = maryland.forward_dynamics(np.array(p), np.array(p_dot), np.array(tau), np.array([0, 0, -1.0]))
+    with_force = maryland.forward_dynamics(
+        np.array(p), np.array(p_dot), np.array(tau), np.array([0, 0, -1.0])
+    )
     assert not np.array_equal(with_force, as_arrays)
     # The hot path resets the external force it cached.
-    assert np.array_equal(maryland.forward_dynamics(np.array(p), np.array(p_dot), np.array(tau)), as_arrays)
+    assert np.array_equal(
+        maryland.forward_dynamics(np.array(p), np.array(p_dot), np.array(tau)), as_arrays
+    )

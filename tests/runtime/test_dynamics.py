@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import random_states
 from scipy.integrate import solve_ivp
 
-from conftest import random_states
 from maryland import MissingDynamicsError, Params, Robot
 
 
@@ -25,7 +25,10 @@ def _virtual_work_torque(robot: Robot, p, p_dot, p_ddot, f_ext, step=1e-4):
     theta1_ddot = (theta[2] - 2 * theta[1] + theta[0]) / step**2
     g_theta = np.array(
         [
-            -(P.m_a / 2 + P.m_b) * P.a * gravity @ np.array([-np.sin(t) * np.cos(f), -np.sin(t) * np.sin(f), np.cos(t)])
+            -(P.m_a / 2 + P.m_b)
+            * P.a
+            * gravity
+            @ np.array([-np.sin(t) * np.cos(f), -np.sin(t) * np.sin(f), np.cos(t)])
             for t, f in zip(theta[1], P.phi, strict=True)
         ]
     )
@@ -46,7 +49,9 @@ def test_inverse_dynamics_equals_virtual_work(maryland):
 def test_holding_torque_at_home_matches_statics(maryland):
     """At rest: J^T tau = -(m_P g_vec + J^T G_theta) in virtual work; limbs equal by symmetry."""
     tau, lam = maryland.inverse_dynamics(np.array([0, 0, 0.35]), np.zeros(3), np.zeros(3))
-    expected = _virtual_work_torque(maryland, np.array([0, 0, 0.35]), np.zeros(3), np.zeros(3), np.zeros(3))
+    expected = _virtual_work_torque(
+        maryland, np.array([0, 0, 0.35]), np.zeros(3), np.zeros(3), np.zeros(3)
+    )
     assert tau == pytest.approx(expected, rel=1e-7)
     assert tau == pytest.approx(np.full(3, tau[0]), rel=1e-12)
     assert lam == pytest.approx(np.full(3, lam[0]), rel=1e-12)
@@ -67,13 +72,18 @@ def test_constrained_and_task_space_forward_dynamics_agree(maryland):
     q = np.hstack([s["p"], theta1])
     q_dot = np.hstack([s["p_dot"], theta1_dot])
     q_ddot, lam = maryland.forward_dynamics_constrained(q, q_dot, s["tau"], s["f_ext"])
-    p_ddot, lam_task = maryland.forward_dynamics_multipliers(s["p"], s["p_dot"], s["tau"], s["f_ext"])
+    p_ddot, lam_task = maryland.forward_dynamics_multipliers(
+        s["p"], s["p_dot"], s["tau"], s["f_ext"]
+    )
     assert q_ddot[:, :3] == pytest.approx(p_ddot, rel=1e-9, abs=1e-9)
     assert lam == pytest.approx(lam_task, rel=1e-9, abs=1e-9)
     # The six accelerations satisfy the acceleration-level constraint: d2/dt2 Gamma = 0.
     step = 1e-4
     gamma = [
-        maryland.constraint(s["p"] + s["p_dot"] * t + q_ddot[:, :3] * t**2 / 2, theta1 + theta1_dot * t + q_ddot[:, 3:] * t**2 / 2)
+        maryland.constraint(
+            s["p"] + s["p_dot"] * t + q_ddot[:, :3] * t**2 / 2,
+            theta1 + theta1_dot * t + q_ddot[:, 3:] * t**2 / 2,
+        )
         for t in (-step, 0.0, step)
     ]
     # Each term of d2Gamma/dt2 is O(1) m^2/s^2 here; the central difference is
@@ -88,7 +98,9 @@ def test_energy_is_conserved_without_input_and_gravity(maryland_params):
     def rhs(_t, x):
         return np.concatenate([x[3:], robot.forward_dynamics(x[:3], x[3:], np.zeros(3))])
 
-    solution = solve_ivp(rhs, (0.0, 1.0), x0, method="DOP853", rtol=1e-12, atol=1e-14, dense_output=False)
+    solution = solve_ivp(
+        rhs, (0.0, 1.0), x0, method="DOP853", rtol=1e-12, atol=1e-14, dense_output=False
+    )
     assert solution.success
     energies = robot.energy(solution.y[:3].T.copy(), solution.y[3:].T.copy())
     assert np.abs(energies / energies[0] - 1).max() < 1e-9

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import WORKSPACE_HIGH, WORKSPACE_LOW
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from conftest import WORKSPACE_HIGH, WORKSPACE_LOW
 from maryland import UnreachableError
 
 
@@ -34,7 +34,10 @@ def test_reach_along_the_axis_matches_model_md(maryland):
 
 
 points_in_workspace = st.tuples(
-    *(st.floats(lo, hi, allow_nan=False) for lo, hi in zip(WORKSPACE_LOW, WORKSPACE_HIGH, strict=True))
+    *(
+        st.floats(lo, hi, allow_nan=False)
+        for lo, hi in zip(WORKSPACE_LOW, WORKSPACE_HIGH, strict=True)
+    )
 )
 
 
@@ -85,8 +88,12 @@ def test_papers_constraint_is_violated_with_offsets(maryland, zero_offset):
         theta1 = robot.ik(p)[:, 0]
         values = []
         for phi, t in zip(params.phi, theta1, strict=True):
-            turn = np.array([[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0], [0, 0, 1]])
-            b_point = turn @ (np.array([params.r, params.s, 0]) + params.a * np.array([np.cos(t), 0, np.sin(t)]))
+            turn = np.array(
+                [[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0], [0, 0, 1]]
+            )
+            b_point = turn @ (
+                np.array([params.r, params.s, 0]) + params.a * np.array([np.cos(t), 0, np.sin(t)])
+            )
             c_point = p + turn @ np.array([params.h, params.f, 0])
             values.append(np.sum((c_point - b_point) ** 2) - params.b**2)
         return np.array(values)
