@@ -37,9 +37,10 @@ from maryland.runtime.manifest import C_SOURCE, SERIALISED, Manifest, load_manif
 CFLAGS = ("-O3", "-fPIC", "-shared")
 LIBRARY_NAME = "libmaryland_model.so"
 
-#: Measured by scripts/benchmark.py on the development machine (single-call
-#: forward_dynamics, CasADi VM vs compiled, both through Function.buffer()).
-VM_SLOWDOWN_NOTE = "about 10x slower per evaluation than the compiled library"
+#: From scripts/benchmark.py on the development machine (section 4: the VM's
+#: forward_dynamics map was 7.6x slower per point; a single call from Python
+#: 1.5x, as Python overhead dominates there).
+VM_SLOWDOWN_NOTE = "about 8x slower per point in batches than the compiled library"
 
 
 class CompilerUnavailableError(Exception):

@@ -45,11 +45,13 @@ class BufferedFunction:
 
     Attributes
     ----------
+    trigger : callable
+        Evaluates; the same as calling the instance.
     free_inputs : list of ndarray
         The arrays of the inputs not in ``bound``, in CasADi's input order.
     inputs, outputs : dict of str to ndarray
         The bound arrays, by CasADi input/output name. Write inputs in place
-        (``inputs["p"][:] = p``), call, then read (and copy) outputs.
+        (``inputs["p"][...] = p``), call, then read (and copy) outputs.
 
     Not thread-safe: one instance per thread.
     """
@@ -61,7 +63,7 @@ class BufferedFunction:
         bound: dict[str, np.ndarray] | None = None,
     ) -> None:
         self.function = function
-        self._buffer, self._trigger = function.buffer()
+        self._buffer, self.trigger = function.buffer()
         bound = bound or {}
         self.inputs: dict[str, np.ndarray] = {}
         #: The inputs not bound by the caller, in CasADi order (for fast filling).
@@ -90,5 +92,8 @@ class BufferedFunction:
             self._buffer.set_res(i, memoryview(array.reshape(-1)))  # type: ignore[call-arg, arg-type]
 
     def __call__(self) -> None:
-        """Evaluate on the current contents of `inputs` into `outputs`."""
-        self._trigger()
+        """Evaluate on the current contents of `inputs` into `outputs`.
+
+        ``trigger`` is the same call without this method's frame, for hot loops.
+        """
+        self.trigger()

@@ -81,7 +81,7 @@ class _ForwardDynamicsHotPath:
     def __init__(self, call: BufferedFunction) -> None:
         self._p, self._p_dot, self._tau, self._f_ext = call.free_inputs
         self._p_ddot = call.outputs["p_ddot"]
-        self._trigger = call
+        self._trigger = call.trigger
         self._f_ext_is_zero = True
 
     def __call__(self, p: Any, p_dot: Any, tau: Any, f_ext: Any) -> np.ndarray | None:
@@ -96,13 +96,14 @@ class _ForwardDynamicsHotPath:
                 self._f_ext.fill(0.0)
                 self._f_ext_is_zero = True
         elif type(f_ext) is ndarray and f_ext.shape == (3,):
-            self._f_ext[:] = f_ext
+            self._f_ext[...] = f_ext
             self._f_ext_is_zero = False
         else:
             return None
-        self._p[:] = p
-        self._p_dot[:] = p_dot
-        self._tau[:] = tau
+        # [...] = is the cheapest NumPy copy into an existing array (no slice object).
+        self._p[...] = p
+        self._p_dot[...] = p_dot
+        self._tau[...] = tau
         self._trigger()
         x, y, z = self._p_ddot.tolist()
         return self._p_ddot.copy() if math.isfinite(x + y + z) else None
@@ -186,7 +187,7 @@ class Robot:
         for buffer, value in zip(call.free_inputs, values, strict=True):
             if type(value) is not np.ndarray or value.shape != buffer.shape:
                 return None
-            buffer[:] = value
+            buffer[...] = value
         call()
         out = call.outputs
         if math.isfinite(math.fsum(out[checked].reshape(-1).tolist())):
