@@ -30,12 +30,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import sympy as sp
-
-from maryland import Params, Robot
 from maryland.derive import model, symbols
 from maryland.runtime import baked, compiled
 from maryland.runtime.fastcall import BufferedFunction
 from maryland.runtime.manifest import C_SOURCE
+
+from maryland import Params, Robot
 
 POINTS = 100_000
 REPEATS = 7
@@ -122,16 +122,18 @@ class LambdifiedModel:
     def __init__(self) -> None:
         d = model.derive()
         q_args = (list(symbols.q), list(symbols.q_dot), list(symbols.params))
-        self.theta1 = sp.lambdify((list(symbols.p), list(symbols.params)), [limb.theta1 for limb in d.ik])
+        self.theta1 = sp.lambdify(
+            (list(symbols.p), list(symbols.params)), [limb.theta1 for limb in d.ik]
+        )
         # Flattened entry lists: NumPy's printer cannot build one array from a
         # matrix whose entries mix scalars and arrays.
         self.shapes = {}
         self.pieces = {}
         for name, matrix in (
-                ("M", d.eom.mass_matrix),
-                ("bias", d.eom.bias),
-                ("Gq", d.eom.constraint_jacobian),
-                ("gamma", d.eom.constraint_bias),
+            ("M", d.eom.mass_matrix),
+            ("bias", d.eom.bias),
+            ("Gq", d.eom.constraint_jacobian),
+            ("gamma", d.eom.constraint_bias),
         ):
             self.shapes[name] = matrix.shape
             self.pieces[name] = sp.lambdify(q_args, list(matrix))
