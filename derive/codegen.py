@@ -28,6 +28,7 @@ from pathlib import Path
 
 import casadi as ca
 import sympy as sp
+
 from maryland.derive import model
 from maryland.runtime.fileio import atomic_write_bytes
 from maryland.runtime.manifest import C_SOURCE, MANIFEST, SERIALISED

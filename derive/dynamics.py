@@ -14,6 +14,7 @@ sin theta1_i. Generalised forces Q = (f_ext on the platform, tau on the inputs).
 from __future__ import annotations
 
 import sympy as sp
+
 from maryland.derive import kinematics
 from maryland.derive.lagrange import ConstrainedLagrangian, constrained_lagrangian
 from maryland.derive.symbols import (
@@ -60,6 +61,17 @@ def potential_energy() -> sp.Expr:
 
 
 def equations_of_motion() -> ConstrainedLagrangian:
-    """Lagrange's equations with multipliers for the torus constraints."""
+    """Lagrange's equations with multipliers for the torus constraints.
+
+    The constraints are differentiated through w_i = B_iC_i (chain rule in
+    `maryland.derive.lagrange`): Gamma_i is a small function of w_i, and w_i a
+    small function of (p, theta1_i).
+    """
     lagrangian = kinetic_energy() - potential_energy()
-    return constrained_lagrangian(lagrangian, q, q_dot, kinematics.constraints())
+    return constrained_lagrangian(
+        lagrangian,
+        q,
+        q_dot,
+        kinematics.constraints_of_w(),
+        kinematics.constraint_intermediates(),
+    )

@@ -25,7 +25,9 @@ from functools import cache
 
 import numpy as np
 import sympy as sp
+
 from maryland.derive.symbols import P, limb_directions, p, theta1
+from maryland.derive.symbols import w as w_symbols
 
 # Limb-frame unknowns of the single-limb problem.
 _t1, _t2, _t3 = sp.symbols("t1 t2 t3", real=True)
@@ -182,17 +184,37 @@ def input_link_vector(theta: sp.Expr) -> sp.Matrix:
     return sp.Matrix([P.a * sp.cos(theta), 0, P.a * sp.sin(theta)])
 
 
+def limb_vector(limb: int) -> sp.Matrix:
+    """w_i = B_iC_i in limb frame i as a function of p and theta1_i, shape (3, 1), m."""
+    return limb_point(limb) - input_link_vector(theta1[limb])
+
+
+def torus(w: sp.Matrix) -> sp.Expr:
+    """Gamma(w) = (rho - (d + e))^2 + w_y^2 - b^2, rho = sqrt(w_x^2 + w_z^2), m^2."""
+    rho = sp.sqrt(w[0] ** 2 + w[2] ** 2)
+    return (rho - (P.d + P.e)) ** 2 + w[1] ** 2 - P.b**2
+
+
+def constraint_intermediates() -> dict[sp.Symbol, sp.Expr]:
+    """The intermediate symbols w_i (`symbols.w`) and their values w_i(p, theta1_i)."""
+    return {
+        symbol: value
+        for limb in range(3)
+        for symbol, value in zip(w_symbols[limb], limb_vector(limb), strict=True)
+    }
+
+
+def constraints_of_w() -> sp.Matrix:
+    """The three torus constraints in terms of the w symbols, shape (3, 1), m^2."""
+    return sp.Matrix([torus(w_symbols[limb]) for limb in range(3)])
+
+
 def constraints() -> sp.Matrix:
     """The three torus constraints Gamma_i(p, theta1_i), shape (3, 1), m^2.
 
     The paper's |B_iC_i|^2 - b^2 holds only for d = e = 0 (erratum 4).
     """
-    rows = []
-    for i in range(3):
-        w = limb_point(i) - input_link_vector(theta1[i])
-        rho = sp.sqrt(w[0] ** 2 + w[2] ** 2)
-        rows.append((rho - (P.d + P.e)) ** 2 + w[1] ** 2 - P.b**2)
-    return sp.Matrix(rows)
+    return constraints_of_w().xreplace(constraint_intermediates())
 
 
 def three_sphere_points() -> list[sp.Matrix]:

@@ -19,6 +19,7 @@ from functools import cache
 
 import casadi as ca
 import sympy as sp
+
 from maryland.derive import dynamics, kinematics, symbols
 from maryland.derive.to_casadi import SympyToCasadi
 from maryland.runtime.batching import batched
@@ -37,7 +38,7 @@ class Derivation:
     """The SymPy expressions every generated function is built from."""
 
     ik: list[kinematics.LimbInverseKinematics]
-    gamma: sp.Matrix  # Gamma(p, theta1), (3, 1)
+    gamma: sp.Matrix  # Gamma(w), (3, 1); w = eom.intermediates(p, theta1)
     eom: dynamics.ConstrainedLagrangian
     energy: sp.Expr  # T + V in (q, q_dot)
     sphere_centres: list[sp.Matrix]  # zero-offset FK seed spheres
@@ -53,7 +54,7 @@ def derive() -> Derivation:
         raise AssertionError("dGamma/dtheta1 is not diagonal: limb i must depend on theta1_i only")
     return Derivation(
         ik=kinematics.inverse_kinematics(),
-        gamma=kinematics.constraints(),
+        gamma=kinematics.constraints_of_w(),
         eom=eom,
         energy=dynamics.kinetic_energy() + dynamics.potential_energy(),
         sphere_centres=kinematics.three_sphere_points(),
@@ -62,6 +63,14 @@ def derive() -> Derivation:
 
 def _bind(sympy_vector: sp.Matrix, sx_vector: ca.SX) -> dict[sp.Symbol, ca.SX]:
     return {sym: sx_vector[i] for i, sym in enumerate(sympy_vector)}
+
+
+def _translator(d: Derivation, bindings: dict[sp.Basic, ca.SX]) -> SympyToCasadi:
+    """A translator for expressions in q (or p, theta1), with w bound to w(q) once."""
+    translate = SympyToCasadi(bindings)
+    for symbol, value in d.eom.intermediates.items():
+        translate.bind(symbol, translate(value))
+    return translate
 
 
 class _Terms:
@@ -85,7 +94,7 @@ class _Terms:
         }  # fmt: skip
         for angle, (sine, cosine) in zip(symbols.theta1, trig_theta1 or [], strict=False):
             bindings[sp.sin(angle)], bindings[sp.cos(angle)] = sine, cosine
-        translate = SympyToCasadi(bindings)
+        translate = _translator(d, bindings)
         self.mass_matrix = translate(d.eom.mass_matrix)
         self.bias = translate(d.eom.bias)
         self.gamma_q = translate(d.eom.constraint_jacobian)
@@ -241,12 +250,13 @@ def _forward_kinematics(d: Derivation, theta1: ca.SX, params: ca.SX) -> ca.Funct
     p = circumcentre + side * height * n
 
     p_sym = ca.SX.sym("p", 3)
-    at_p = SympyToCasadi(
+    at_p = _translator(
+        d,
         {
             **_bind(symbols.p, p_sym),
             **_bind(symbols.theta1, theta1),
             **_bind(symbols.params, params),
-        }
+        },
     )
     residual_and_jacobian = ca.Function(
         "newton_terms",

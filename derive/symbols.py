@@ -15,6 +15,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import sympy as sp
+
 from maryland.runtime.params import PARAM_NAMES
 
 
@@ -30,6 +31,10 @@ theta1_dot = _vector("theta1_dot_1 theta1_dot_2 theta1_dot_3")
 
 q = sp.Matrix([*p, *theta1])
 q_dot = sp.Matrix([*p_dot, *theta1_dot])
+
+#: w_i = B_iC_i in limb frame i, one row per limb: the intermediate variables
+#: through which the constraints are differentiated (see `maryland.derive.lagrange`).
+w = [sp.Matrix(sp.symbols(f"w_x_{i} w_y_{i} w_z_{i}", real=True)) for i in (1, 2, 3)]
 
 #: Parameter symbols in `PARAM_NAMES` order (the ``params`` input).
 params = sp.Matrix([sp.Symbol(name, real=True) for name in PARAM_NAMES])

@@ -42,6 +42,10 @@ class SympyToCasadi:
     def __init__(self, bindings: Mapping[sp.Symbol, ca.SX]) -> None:
         self._memo: dict[sp.Basic, ca.SX] = dict(bindings)
 
+    def bind(self, symbol: sp.Symbol, value: ca.SX) -> None:
+        """Add a binding (e.g. an intermediate variable to its translated value)."""
+        self._memo[symbol] = value
+
     def __call__(self, expr: sp.Basic | sp.MatrixBase) -> ca.SX:
         if isinstance(expr, sp.MatrixBase):
             rows, cols = expr.shape

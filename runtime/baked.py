@@ -20,6 +20,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
 from maryland.runtime import compiled
 from maryland.runtime.batching import batched
 from maryland.runtime.fileio import atomic_write_bytes

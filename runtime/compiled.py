@@ -29,6 +29,7 @@ from functools import cache
 from pathlib import Path
 
 import casadi as ca
+
 from maryland.runtime.batching import batched
 from maryland.runtime.errors import ModelBuildError
 from maryland.runtime.fileio import atomic_write_bytes

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from maryland.runtime.errors import ParameterError
 
 #: Order of the flat parameter vector passed to every generated function.

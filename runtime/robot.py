@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from maryland.runtime import baked
 from maryland.runtime.compiled import LoadedModel, load_model
 from maryland.runtime.errors import (

@@ -30,12 +30,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import sympy as sp
+
+from maryland import Params, Robot
 from maryland.derive import model, symbols
 from maryland.runtime import baked, compiled
 from maryland.runtime.fastcall import BufferedFunction
 from maryland.runtime.manifest import C_SOURCE
-
-from maryland import Params, Robot
 
 POINTS = 100_000
 REPEATS = 7
@@ -136,7 +136,8 @@ class LambdifiedModel:
             ("gamma", d.eom.constraint_bias),
         ):
             self.shapes[name] = matrix.shape
-            self.pieces[name] = sp.lambdify(q_args, list(matrix))
+            plain = matrix.xreplace(d.eom.intermediates)  # in q only, as a user would write
+            self.pieces[name] = sp.lambdify(q_args, list(plain))
 
     def _evaluate(self, name: str, q, q_dot, params, count: int) -> np.ndarray:
         """Lambdified matrix ``name`` at ``count`` points, shape (count, rows, cols)."""

@@ -8,7 +8,11 @@ theta_ddot = -(g/L) theta: A = [[0, 1], [-g/L, 0]] in (theta, theta_dot)
 
 from __future__ import annotations
 
+import numpy as np
 import sympy as sp
+
+from maryland import Params
+from maryland.derive import dynamics, kinematics, symbols
 from maryland.derive.lagrange import constrained_lagrangian
 
 
@@ -41,3 +45,28 @@ def test_pendulum_with_a_multiplier_linearises_to_the_analytic_answer():
     # The multiplier is the rod tension per 2L: lam = m g / (2 L) hanging at rest.
     lam_at_rest = sp.simplify(solution[2].subs(on_circle).subs({theta: 0, omega: 0}))
     assert sp.simplify(lam_at_rest - m * g / (2 * L)) == 0
+
+
+def test_chain_rule_through_intermediates_equals_direct_differentiation():
+    """The Maryland constraints through w_i = B_iC_i vs Gamma(q) differentiated whole."""
+    eom = dynamics.equations_of_motion()
+    direct = constrained_lagrangian(
+        sp.Integer(0), symbols.q, symbols.q_dot, kinematics.constraints()
+    )
+    args = (list(symbols.q), list(symbols.q_dot), list(symbols.params))
+    in_q = eom.intermediates
+    via_w = sp.lambdify(
+        args, [eom.constraint_jacobian.xreplace(in_q), eom.constraint_bias.xreplace(in_q)]
+    )
+    whole = sp.lambdify(args, [direct.constraint_jacobian, direct.constraint_bias])
+    params = Params.preset("maryland").vector()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = np.concatenate(
+            [rng.uniform([-0.05, -0.05, 0.25], [0.05, 0.05, 0.35]), rng.uniform(0.3, 0.9, 3)]
+        )
+        q_dot = rng.normal(0.0, 0.5, 6)
+        for ours, reference in zip(via_w(q, q_dot, params), whole(q, q_dot, params), strict=True):
+            assert np.allclose(
+                np.asarray(ours, float), np.asarray(reference, float), rtol=1e-12, atol=1e-13
+            )

@@ -12,6 +12,7 @@ import sys
 import casadi as ca
 import pytest
 import sympy as sp
+
 from maryland.derive import codegen
 from maryland.derive.to_casadi import SympyToCasadi
 from maryland.runtime.manifest import C_SOURCE, MANIFEST, load_manifest

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sp
-from conftest import random_states
-from maryland.derive import model, symbols
 
+from conftest import random_states
 from maryland import Params, Robot
+from maryland.derive import model, symbols
 
 TOL = 1e-12  # relative to each quantity's scale (values are O(1) in SI here)
 
@@ -21,17 +21,22 @@ TOL = 1e-12  # relative to each quantity's scale (values are O(1) in SI here)
 @pytest.fixture(scope="module")
 def lambdified():
     d = model.derive()
+    in_q = d.eom.intermediates  # w symbols -> w(q): lambdify the plain q expressions
+
+    def plain(expr):
+        return expr.xreplace(in_q)
+
     args_p = (list(symbols.p), list(symbols.params))
     args_q = (list(symbols.q), list(symbols.q_dot), list(symbols.params))
     return {
         "ik": sp.lambdify(args_p, [[limb.theta1, limb.theta2, limb.theta3] for limb in d.ik]),
         "gamma": sp.lambdify(
-            (list(symbols.p), list(symbols.theta1), list(symbols.params)), d.gamma
+            (list(symbols.p), list(symbols.theta1), list(symbols.params)), plain(d.gamma)
         ),
         "M": sp.lambdify(args_q, d.eom.mass_matrix),
         "bias": sp.lambdify(args_q, d.eom.bias),
-        "Gq": sp.lambdify(args_q, d.eom.constraint_jacobian),
-        "gamma_bias": sp.lambdify(args_q, d.eom.constraint_bias),
+        "Gq": sp.lambdify(args_q, plain(d.eom.constraint_jacobian)),
+        "gamma_bias": sp.lambdify(args_q, plain(d.eom.constraint_bias)),
         "energy": sp.lambdify(args_q, d.energy),
     }
 

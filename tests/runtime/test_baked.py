@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from conftest import random_states
-from maryland.runtime import baked
 
+from conftest import random_states
 from maryland import Params, Robot
+from maryland.runtime import baked
 
 
 def test_baked_variant_is_used_and_agrees(maryland_params):

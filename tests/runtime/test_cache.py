@@ -8,10 +8,10 @@ import subprocess
 import sys
 
 import pytest
-from maryland.runtime import compiled
-from maryland.runtime.manifest import C_SOURCE, load_manifest
 
 from maryland import ModelBuildError
+from maryland.runtime import compiled
+from maryland.runtime.manifest import C_SOURCE, load_manifest
 
 BUILD_AND_USE = """
 import numpy as np

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import random_states
 from scipy.integrate import solve_ivp
 
+from conftest import random_states
 from maryland import MissingDynamicsError, Params, Robot
 
 

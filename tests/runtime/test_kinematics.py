@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import WORKSPACE_HIGH, WORKSPACE_LOW
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from conftest import WORKSPACE_HIGH, WORKSPACE_LOW
 from maryland import UnreachableError
 
 
