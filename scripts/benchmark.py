@@ -38,11 +38,15 @@ from maryland.runtime.fastcall import BufferedFunction
 from maryland.runtime.manifest import C_SOURCE
 
 POINTS = 100_000
-REPEATS = 7
+REPEATS = 11
 
 
 def median_time(function, number: int, repeats: int = REPEATS) -> float:
-    """Median seconds per call of ``function`` over ``repeats`` runs of ``number`` calls."""
+    """Median seconds per call of ``function`` over ``repeats`` runs of ``number`` calls.
+
+    One untimed run first: caches, branch predictors and CPU clocks settle.
+    """
+    timeit.timeit(function, number=number)
     return statistics.median(timeit.repeat(function, number=number, repeat=repeats)) / number
 
 
@@ -181,6 +185,8 @@ def main() -> None:
     params = Params.preset("maryland")
     robot = Robot(params, backend="compiled")
     s = states(POINTS)
+    for name in ARGS:  # a discarded pass: the first seconds of load run slower here
+        raw_map_ns_per_point(robot, name, s)
     print(f"\n1. compiled map over {POINTS:.0e} points, ns per point (median of {REPEATS})")
     print(f"   {'function':<18} {'raw map':>10} {'Robot (N,3)':>12}")
     raw = {}
