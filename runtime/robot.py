@@ -126,8 +126,8 @@ class Robot:
     Examples
     --------
     >>> robot = Robot.preset("maryland")
-    >>> robot.ik([0.0, 0.0, 0.35])[:, 0]  # theta1 of each limb, rad
-    array([0.61537..., 0.61537..., 0.61537...])
+    >>> robot.ik([0.0, 0.0, 0.35])[:, 0]  # theta1 of each limb, rad (35.2576 deg)
+    array([0.61536..., 0.61536..., 0.61536...])
     """
 
     def __init__(self, params: Params, backend: str = "auto") -> None:
@@ -202,14 +202,14 @@ class Robot:
         call = self._call(name, batched)
         if not batched:
             for key, value in args.items():
-                call.inputs[key][:] = value
+                call.inputs[key][...] = value
             call()
             return {key: out.copy() for key, out in call.outputs.items()}
         for key, value in args.items():
             bad = ~np.isfinite(value).all(axis=1)
             if bad.any():
                 row = int(np.argmax(bad))
-                raise InputError(f"{key}[{row}] = {_format_point(value[row])} is not finite")
+                raise InputError(f"{key} (row {row}) = {_format_point(value[row])} is not finite")
         total = next(iter(args.values())).shape[0]
         size = self.model.manifest.batch_size
         results = {key: np.empty((total, *out.shape[1:])) for key, out in call.outputs.items()}
@@ -246,7 +246,8 @@ class Robot:
                 raise InputError(f"{key}{where} = {_format_point(value)} is not finite")
         if "p" in point:
             self._raise_if_unreachable(point["p"], where)
-        raise InputError(f"{what}{where} is not finite at {point}: a singular configuration")
+        state = ", ".join(f"{key} = {_format_point(value)}" for key, value in point.items())
+        raise InputError(f"{what}{where} is not finite at {state}: a singular configuration")
 
     def _require_dynamics(self) -> None:
         if not self.params.has_dynamics:
@@ -321,18 +322,20 @@ class Robot:
             working mode.
         """
         theta1, batched = _points("theta1", theta1, 3)
-        out = self._evaluate("fk", {"theta1": theta1}, batched)
+        if not batched and not np.isfinite(theta1).all():
+            raise InputError(f"theta1 = {_format_point(theta1)} is not finite")
+        out = self._evaluate("fk", {"theta1": theta1}, batched)  # checks batches' inputs
         rows_p = out["p"].reshape(-1, 3)
         rows_theta1 = theta1.reshape(-1, 3)
         residual = np.atleast_1d(out["residual"])
-        for row, (p, res) in enumerate(zip(rows_p, residual, strict=True)):
-            if not np.isfinite(rows_theta1[row]).all():
-                raise InputError(f"theta1 = {_format_point(rows_theta1[row])} is not finite")
-            if not (np.isfinite(p).all() and res <= FK_RESIDUAL_TOL):
-                raise ForwardKinematicsError(
-                    f"no platform position for theta1 = {_format_point(rows_theta1[row])} rad: "
-                    f"Newton ended at max |Gamma| = {res:.3g} m^2 (> {FK_RESIDUAL_TOL:g})"
-                )
+        failed = ~(np.isfinite(rows_p).all(axis=1) & (residual <= FK_RESIDUAL_TOL))
+        if failed.any():
+            row = int(np.argmax(failed))
+            where = f" (row {row})" if batched else ""
+            raise ForwardKinematicsError(
+                f"no platform position for theta1{where} = {_format_point(rows_theta1[row])} rad: "
+                f"Newton ended at max |Gamma| = {residual[row]:.3g} m^2 (> {FK_RESIDUAL_TOL:g})"
+            )
         try:
             theta_back = self.ik(out["p"]) if batched else self.ik(rows_p[0])
         except UnreachableError as exc:

@@ -26,7 +26,7 @@ def test_wrong_shapes_are_refused(maryland, p, message):
 def test_nan_inputs_name_the_argument(maryland):
     with pytest.raises(InputError, match=r"p_dot = \(nan, 0, 0\) is not finite"):
         maryland.forward_dynamics(np.array([0, 0, 0.3]), np.array([np.nan, 0, 0]), np.zeros(3))
-    with pytest.raises(InputError, match=r"tau\[1\] = \(0, inf, 0\) is not finite"):
+    with pytest.raises(InputError, match=r"tau \(row 1\) = \(0, inf, 0\) is not finite"):
         maryland.forward_dynamics(
             np.tile([0, 0, 0.3], (2, 1)), np.zeros((2, 3)), np.array([[0, 0, 0], [0, np.inf, 0]])
         )

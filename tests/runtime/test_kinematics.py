@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import doctest
+
 import numpy as np
 import pytest
 from hypothesis import assume, given
@@ -9,6 +11,7 @@ from hypothesis import strategies as st
 
 from conftest import WORKSPACE_HIGH, WORKSPACE_LOW
 from maryland import UnreachableError
+from maryland.runtime import robot as robot_module
 
 
 def test_model_md_check_values(maryland):
@@ -113,3 +116,8 @@ def test_unreachable_names_limb_and_reason(maryland):
         maryland.ik([0.0, 0.3, 0.3])
     with pytest.raises(UnreachableError, match=r"p \(row 1\) = \(0, 0, 0\.6\) m is unreachable"):
         maryland.ik([[0.0, 0.0, 0.3], [0.0, 0.0, 0.6]])
+
+
+def test_robot_docstring_example():
+    failures, tried = doctest.testmod(robot_module, optionflags=doctest.ELLIPSIS)
+    assert tried > 0 and failures == 0
