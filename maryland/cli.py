@@ -154,6 +154,102 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_tuning_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--Q",
+        type=float,
+        nargs=3,
+        metavar=("Q1", "Q2", "Q3"),
+        default=None,
+        help="LQR state weights for (int e, e, e_dot) (default 1 1 1)",
+    )
+    parser.add_argument("--R", type=float, default=0.01, help="LQR input weight (default 0.01)")
+    parser.add_argument(
+        "--c-d", type=float, default=0.0, help="viscous damping, N m s/rad (default 0)"
+    )
+    parser.add_argument(
+        "--K-m", type=float, default=0.99, help="motor constant, N m/V (default 0.99)"
+    )
+
+
+def _tuning(args: argparse.Namespace):
+    from maryland.runtime.tuning import SingleLinkModel, lqr_pid
+
+    model = SingleLinkModel.from_params(_params(args), c_d=args.c_d, motor_constant=args.K_m)
+    return lqr_pid(model, Q=args.Q, R=args.R)
+
+
+def cmd_gains(args: argparse.Namespace) -> int:
+    tuning = _tuning(args)
+    m = tuning.model
+    print(f"single-link model of {_params(args).name!r} (MODEL.md section 5):")
+    print(f"  alpha   = {m.alpha:.6g} kg m^2")
+    print(f"  beta    = {m.beta:.6g} N m")
+    print(f"  omega_n = {m.omega_n:.6g} rad/s")
+    print(f"  zeta    = {m.zeta:.6g}")
+    print(f"  K       = {m.gain:.6g} rad/(V s^2)   (K_m = {m.motor_constant:g} N m/V)")
+    print(f"LQR, Q = diag({', '.join(f'{q:g}' for q in np.diag(tuning.Q))}), R = {tuning.R:g}:")
+    g = tuning.gains
+    print(f"  K_i = {g.K_i:.5g} V/(rad s), K_p = {g.K_p:.5g} V/rad, K_d = {g.K_d:.5g} V s/rad")
+    poles = ", ".join(
+        f"{p.real:.5g}{p.imag:+.5g}j" if abs(p.imag) > 0 else f"{p.real:.5g}" for p in tuning.poles
+    )
+    print(f"  closed-loop poles: {poles} (1/s)")
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from maryland.runtime.results import write_results
+    from maryland.runtime.simulate import Armature, Controller, Motor, simulate
+    from maryland.runtime.trajectory import trajectory_from_toml, trajectory_preset
+    from maryland.runtime.tuning import PIDGains, linear_response
+
+    robot = _robot(args)
+    trajectory = (
+        trajectory_preset(args.trajectory)
+        if args.trajectory in ("paper",)
+        else trajectory_from_toml(Path(args.trajectory))
+    )
+    tuning = _tuning(args)
+    gains = PIDGains(*args.gains) if args.gains else tuning.gains
+    controller = Controller(
+        gains, mode=args.mode, rate=args.rate, derivative_filter=args.derivative_filter,
+        voltage_limit=args.voltage_limit, feedforward=args.feedforward,
+    )  # fmt: skip
+    motor = Motor(K_m=args.K_m, armature=Armature(*args.armature) if args.armature else None)
+    start = time.perf_counter()
+    result = simulate(robot, trajectory, controller, motor, dt=args.dt, duration=args.duration)
+    linear = (
+        linear_response(tuning, result.t, result.theta_ref[:, 0]) if args.gains is None else None
+    )
+    files = write_results(result, args.out, linear, plots=not args.no_plots)
+    total = time.perf_counter() - start
+    metrics = result.metrics()
+    label = (
+        "paper (MODEL.md section 6 reconstruction)"
+        if trajectory.name == "paper"
+        else trajectory.name
+    )
+    print(f"maryland simulate: {robot.params.name}, trajectory {label}")
+    print(
+        f"  {metrics['steps']} RK4 steps of {args.dt * 1e3:g} ms ({result.t[-1]:.3f} s), "
+        f"{controller.mode} PID, backend {robot.backend}"
+    )
+    print(f"  gains K_i = {gains.K_i:.5g}, K_p = {gains.K_p:.5g}, K_d = {gains.K_d:.5g}")
+    print("  limb        RMS error [rad]   max error [rad]")
+    rms, worst = metrics["rms_error_rad"], metrics["max_error_rad"]
+    for limb in range(3):
+        print(f"  {limb + 1:>4}        {rms[limb]:14.6g}   {worst[limb]:14.6g}")
+    print(
+        f"  max |V| = {metrics['max_abs_voltage_V']:.4g} V, "
+        f"max |tau| = {metrics['max_abs_tau_Nm']:.4g} N m, "
+        f"max constraint residual = {metrics['max_constraint_residual_m2']:.3g} m^2"
+    )
+    print(f"  simulation call {result.wall_time * 1e3:.1f} ms; total with outputs {total:.2f} s")
+    print(f"  wrote {len(files)} files to {args.out}/: " + ", ".join(f.name for f in files))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maryland", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -186,6 +282,53 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="parameters, manifest, compiler and cache")
     _add_params_options(info)
     info.set_defaults(func=cmd_info)
+
+    gains = sub.add_parser("gains", help="the paper's single-link model and LQR-tuned PID gains")
+    _add_tuning_options(gains)
+    _add_params_options(gains)
+    gains.set_defaults(func=cmd_gains)
+
+    sim = sub.add_parser("simulate", help="closed-loop tracking run (the main job)")
+    _add_params_options(sim)
+    sim.add_argument(
+        "--trajectory",
+        default="paper",
+        metavar="paper|FILE",
+        help="trajectory preset or TOML file (default: paper)",
+    )
+    _add_tuning_options(sim)
+    sim.add_argument(
+        "--gains",
+        type=float,
+        nargs=3,
+        metavar=("KI", "KP", "KD"),
+        help="PID gains instead of the LQR tuning",
+    )
+    sim.add_argument("--mode", choices=("continuous", "discrete"), default="continuous")
+    sim.add_argument("--rate", type=float, default=None, help="discrete controller rate, Hz")
+    sim.add_argument(
+        "--derivative-filter",
+        type=float,
+        default=0.0,
+        metavar="T_F",
+        help="discrete derivative filter time constant, s (default 0)",
+    )
+    sim.add_argument("--voltage-limit", type=float, default=float("inf"), metavar="V")
+    sim.add_argument(
+        "--feedforward", choices=("none", "gravity", "computed-torque"), default="none"
+    )
+    sim.add_argument(
+        "--armature",
+        type=float,
+        nargs=4,
+        metavar=("R", "L", "KT", "KB"),
+        help="armature motor model: ohm, H, N m/A, V s/rad (default: tau = K_m V)",
+    )
+    sim.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s (default 0.001)")
+    sim.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
+    sim.add_argument("--out", type=Path, default=Path("out"), help="output folder (default ./out)")
+    sim.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    sim.set_defaults(func=cmd_simulate)
 
     demo = sub.add_parser("demo", help="kinematics and dynamics at one pose")
     demo.add_argument("--z", type=float, default=0.35, help="platform height, m (default 0.35)")

@@ -14,7 +14,28 @@ class InputError(MarylandError, ValueError):
 
 
 class UnreachableError(MarylandError, ValueError):
-    """A platform position is outside the workspace (names the limb and reason)."""
+    """A platform position is outside the workspace (names the limb and reason).
+
+    Attributes
+    ----------
+    point : tuple of 3 float or None, m
+    limb : int or None
+        1, 2 or 3.
+    row : int or None
+        Index in a batch.
+    reason : str
+    """
+
+    def __init__(
+        self,
+        message: str,
+        point: tuple[float, ...] | None = None,
+        limb: int | None = None,
+        row: int | None = None,
+        reason: str = "",
+    ) -> None:
+        super().__init__(message)
+        self.point, self.limb, self.row, self.reason = point, limb, row, reason
 
 
 class ForwardKinematicsError(MarylandError, ValueError):

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from maryland.runtime.errors import ParameterError
+from maryland.runtime.errors import MissingDynamicsError, ParameterError
 
 #: Order of the flat parameter vector passed to every generated function.
 #: Limb i's angle phi_i enters as the unit vector (cos phi_i, sin phi_i): the
@@ -142,6 +142,22 @@ class Params:
     def has_dynamics(self) -> bool:
         """True when the masses and the rotor inertia are known."""
         return self.m_a is not None
+
+    def masses(self) -> tuple[float, float, float, float]:
+        """(m_a, m_b, m_p, I_m) in kg, kg, kg, kg m^2.
+
+        Raises
+        ------
+        MissingDynamicsError
+            When this parameter set has no masses (e.g. the ``falcon`` preset).
+        """
+        if self.m_a is None or self.m_b is None or self.m_p is None or self.I_m is None:
+            raise MissingDynamicsError(
+                f"parameter set {self.name!r} has no masses (its [mass] table is missing): "
+                "dynamics needs m_a, m_b, m_p (kg) and I_m (kg m^2); copy its TOML file and "
+                "add a [mass] table"
+            )
+        return self.m_a, self.m_b, self.m_p, self.I_m
 
     def vector(self) -> np.ndarray:
         """The flat parameter vector in `PARAM_NAMES` order.

@@ -23,7 +23,6 @@ from maryland.runtime.compiled import LoadedModel, load_model
 from maryland.runtime.errors import (
     ForwardKinematicsError,
     InputError,
-    MissingDynamicsError,
     ModelBuildError,
     UnreachableError,
 )
@@ -234,45 +233,50 @@ class Robot:
             bad_rows = np.flatnonzero(~np.isfinite(flat).all(axis=1))
             if bad_rows.size == 0:
                 return
-            row = int(bad_rows[0])
+            row: int | None = int(bad_rows[0])
             point = {key: value[row] for key, value in args.items()}
             where = f" (row {row})"
         else:
             if math.isfinite(math.fsum(values.reshape(-1).tolist())):
                 return
-            point, where = args, ""
+            point, where, row = args, "", None
         for key, value in point.items():
             if not np.isfinite(value).all():
                 raise InputError(f"{key}{where} = {_format_point(value)} is not finite")
         if "p" in point:
-            self._raise_if_unreachable(point["p"], where)
+            self._raise_if_unreachable(point["p"], row)
         state = ", ".join(f"{key} = {_format_point(value)}" for key, value in point.items())
         raise InputError(f"{what}{where} is not finite at {state}: a singular configuration")
 
     def _require_dynamics(self) -> None:
         if not self.params.has_dynamics:
-            raise MissingDynamicsError(
-                f"parameter set {self.params.name!r} has no masses (its [mass] table is missing): "
-                "dynamics needs m_a, m_b, m_p (kg) and I_m (kg m^2); copy its TOML file and "
-                "add a [mass] table"
-            )
+            self.params.masses()  # raises MissingDynamicsError with the remedy
 
-    def _raise_if_unreachable(self, p: np.ndarray, where: str = "") -> None:
+    def _raise_if_unreachable(self, p: np.ndarray, row: int | None = None) -> None:
         reach = self._evaluate("ik", {"p": p}, batched=False)["reach"]
+        where = "" if row is None else f" (row {row})"
         for limb, (cos_theta3, cos_theta2) in enumerate(reach, start=1):
             if not abs(cos_theta3) <= 1.0:
                 c_y = cos_theta3 * self.params.b
-                raise UnreachableError(
-                    f"p{where} = {_format_point(p)} m is unreachable: limb {limb} needs "
-                    f"|c_y| = {abs(c_y):.6g} m <= b = {self.params.b:.6g} m "
+                reason = (
+                    f"limb {limb} needs |c_y| = {abs(c_y):.6g} m <= b = {self.params.b:.6g} m "
                     "(theta3 = acos(c_y / b) is undefined)"
                 )
-            if not abs(cos_theta2) <= 1.0:
+            elif not abs(cos_theta2) <= 1.0:
                 side = "too far from" if cos_theta2 > 1.0 else "too close to"
-                raise UnreachableError(
-                    f"p{where} = {_format_point(p)} m is unreachable: limb {limb} is {side} "
-                    f"its base joint (cos theta2 = {cos_theta2:.6g}, outside [-1, 1])"
+                reason = (
+                    f"limb {limb} is {side} its base joint "
+                    f"(cos theta2 = {cos_theta2:.6g}, outside [-1, 1])"
                 )
+            else:
+                continue
+            raise UnreachableError(
+                f"p{where} = {_format_point(p)} m is unreachable: {reason}",
+                point=tuple(float(x) for x in p),
+                limb=limb,
+                row=row,
+                reason=reason,
+            )
 
     # -- kinematics -----------------------------------------------------------
 

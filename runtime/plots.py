@@ -1,0 +1,76 @@
+"""PNG plots of a run (the paper's Figures 6-8 and the joint traces).
+
+Rendered with Matplotlib's Agg backend into bytes, so `maryland.runtime.results`
+can write each file atomically. The trajectory is MODEL.md's reconstruction of
+the paper's, and the titles say so.
+"""
+
+from __future__ import annotations
+
+import io
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from maryland.runtime.simulate import SimulationResult
+
+
+def _png(figure: plt.Figure) -> bytes:
+    buffer = io.BytesIO()
+    figure.tight_layout()
+    figure.savefig(buffer, format="png", dpi=110)
+    plt.close(figure)
+    return buffer.getvalue()
+
+
+def _trajectory_label(result: SimulationResult) -> str:
+    name = str(result.settings.get("trajectory", ""))
+    return "paper trajectory (reconstruction, MODEL.md section 6)" if name == "paper" else name
+
+
+def render_all(result: SimulationResult, linear: np.ndarray | None = None) -> dict[str, bytes]:
+    """File name -> PNG bytes for every plot of a run."""
+    t = result.t
+    label = _trajectory_label(result)
+    figures: dict[str, bytes] = {}
+
+    figure, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 6))
+    for axis, name, ref, act in zip(axes, "xyz", result.p_ref.T, result.p.T, strict=True):
+        axis.plot(t, ref, label="desired")
+        axis.plot(t, act, "--", label="actual")
+        axis.set_ylabel(f"p_{name} [m]")
+    axes[0].set_title(f"Platform position: {label}")
+    axes[0].legend(loc="best")
+    axes[-1].set_xlabel("t [s]")
+    figures["trajectory_xyz.png"] = _png(figure)
+
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    axis.plot(t, result.theta_ref[:, 0])
+    axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title=f"Desired theta11 from the IK: {label}")
+    figures["theta11_desired.png"] = _png(figure)
+
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    axis.plot(t, result.theta_ref[:, 0], label="desired")
+    axis.plot(t, result.theta1[:, 0], "--", label="nonlinear model (coupled, 3 limbs)")
+    if linear is not None:
+        axis.plot(t, linear, ":", label="linear single-link model (paper)")
+    axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title="Desired vs actual theta11")
+    axis.legend(loc="best")
+    figures["theta11_tracking.png"] = _png(figure)
+
+    for name, values, unit in (
+        ("joint_errors.png", result.error, "error [rad]"),
+        ("voltages.png", result.voltage, "V [V]"),
+        ("torques.png", result.tau, "tau [N m]"),
+    ):
+        figure, axis = plt.subplots(figsize=(7, 3.5))
+        for limb in range(3):
+            axis.plot(t, values[:, limb], label=f"limb {limb + 1}")
+        axis.set(xlabel="t [s]", ylabel=unit, title=name.removesuffix(".png").replace("_", " "))
+        axis.legend(loc="best")
+        figures[name] = _png(figure)
+    return figures

@@ -1,0 +1,434 @@
+"""Closed-loop simulation of a trajectory: one compiled call for the whole run.
+
+`simulate` checks the trajectory for reachability, computes the desired joint
+motion with the compiled IK and J, compiles (once per structure, into the
+per-user cache) the step of `maryland.runtime.closed_loop`, and runs all steps
+with ``mapaccum`` in one call. Fixed-step RK4, default h = 1 ms. The robot
+starts at rest on the trajectory's first point.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from maryland.runtime import compiled
+from maryland.runtime.closed_loop import LoopStructure, build_step
+from maryland.runtime.errors import InputError, ParameterError, UnreachableError
+from maryland.runtime.fastcall import BufferedFunction
+from maryland.runtime.robot import Robot
+from maryland.runtime.trajectory import Sequence
+from maryland.runtime.tuning import PAPER_MOTOR_CONSTANT, PIDGains
+
+FEEDFORWARD_MODES = ("none", "gravity", "computed-torque")
+
+#: Refuse runs whose traces would need more memory than this, bytes
+#: (override with $MARYLAND_MAX_RUN_BYTES).
+DEFAULT_MAX_RUN_BYTES = 4 * 2**30
+
+
+@dataclass(frozen=True)
+class Armature:
+    """DC motor armature: resistance (ohm), inductance (H), K_t (N m/A), K_b (V s/rad)."""
+
+    R: float
+    L: float
+    K_t: float
+    K_b: float
+
+    def __post_init__(self) -> None:
+        for name, unit in (("R", "ohm"), ("L", "H"), ("K_t", "N m/A"), ("K_b", "V s/rad")):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ParameterError(f"armature {name} = {value!r} {unit} must be positive")
+
+
+@dataclass(frozen=True)
+class Motor:
+    """tau = K_m V (the paper's ideal motor) or an armature model."""
+
+    K_m: float = PAPER_MOTOR_CONSTANT
+    armature: Armature | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.K_m) and self.K_m > 0):
+            raise ParameterError(f"K_m = {self.K_m!r} N m/V must be positive")
+
+    def static_voltage(self, tau: np.ndarray, theta1_dot: np.ndarray) -> np.ndarray:
+        """Voltage that gives torque ``tau`` at speed ``theta1_dot`` in steady state, V."""
+        if self.armature is None:
+            return tau / self.K_m
+        a = self.armature
+        return a.R * tau / a.K_t + a.K_b * theta1_dot
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Independent-joint PID on theta1_i.
+
+    Parameters
+    ----------
+    gains : PIDGains
+    mode : {"continuous", "discrete"}
+    rate : float, Hz
+        Discrete mode only: the sample rate; 1/rate must be a whole number of
+        simulation steps.
+    derivative_filter : float, s
+        Discrete mode: time constant T_f of the derivative filter (0: plain
+        backward difference).
+    voltage_limit : float, V
+        Saturation of the motor voltage (inf: none); the integrator stops
+        while saturated (anti-windup).
+    feedforward : {"none", "gravity", "computed-torque"}
+        Voltage added from the generated inverse dynamics of the reference.
+    """
+
+    gains: PIDGains
+    mode: str = "continuous"
+    rate: float | None = None
+    derivative_filter: float = 0.0
+    voltage_limit: float = math.inf
+    feedforward: str = "none"
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("continuous", "discrete"):
+            raise ParameterError(f"mode = {self.mode!r}; valid: continuous, discrete")
+        if self.mode == "discrete" and not (
+            self.rate is not None and math.isfinite(self.rate) and self.rate > 0
+        ):
+            raise ParameterError(
+                f"rate = {self.rate!r} Hz must be positive for a discrete controller"
+            )
+        if not (math.isfinite(self.derivative_filter) and self.derivative_filter >= 0):
+            raise ParameterError(f"derivative_filter = {self.derivative_filter!r} s must be >= 0")
+        if not (self.voltage_limit > 0) or math.isnan(self.voltage_limit):
+            raise ParameterError(f"voltage_limit = {self.voltage_limit!r} V must be positive")
+        if self.feedforward not in FEEDFORWARD_MODES:
+            raise ParameterError(
+                f"feedforward = {self.feedforward!r}; valid: {', '.join(FEEDFORWARD_MODES)}"
+            )
+
+
+@dataclass
+class SimulationResult:
+    """Per-step traces of a run (rows: t_0 = 0, ..., t_N = duration), SI units.
+
+    Arrays (N + 1, 3) unless noted: ``p``, ``p_dot``, ``p_ref``, ``theta_ref``,
+    ``theta1``, ``error`` (theta_ref - theta1, rad), ``voltage`` (V), ``tau``
+    (N m), ``lam`` (N/m); ``t`` and ``residual`` (max |Gamma_i|, m^2) are (N + 1,).
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    p_dot: np.ndarray
+    p_ref: np.ndarray
+    theta_ref: np.ndarray
+    theta1: np.ndarray
+    error: np.ndarray
+    voltage: np.ndarray
+    tau: np.ndarray
+    lam: np.ndarray
+    residual: np.ndarray
+    wall_time: float  # s, of the one compiled call
+    settings: dict[str, object] = field(default_factory=dict)
+
+    def metrics(self) -> dict[str, object]:
+        """RMS and max joint error per limb, max |V|, max |tau|, max residual, wall time."""
+        return {
+            "rms_error_rad": np.sqrt(np.mean(self.error**2, axis=0)).tolist(),
+            "max_error_rad": np.abs(self.error).max(axis=0).tolist(),
+            "max_abs_voltage_V": float(np.abs(self.voltage).max()),
+            "max_abs_tau_Nm": float(np.abs(self.tau).max()),
+            "max_constraint_residual_m2": float(self.residual.max()),
+            "simulation_call_wall_time_s": self.wall_time,
+            "steps": int(self.t.size - 1),
+        }
+
+
+def _c_source(function: ca.Function) -> bytes:
+    file_name = f"{function.name()}.c"
+    with tempfile.TemporaryDirectory(prefix="maryland-loop-") as scratch:
+        generator = ca.CodeGenerator(file_name, {"with_header": False})
+        generator.add(function)
+        generator.generate(scratch + os.sep)
+        return (Path(scratch) / file_name).read_bytes()
+
+
+def compile_function(function: ca.Function) -> ca.Function:
+    """``function`` compiled into the cache (content-addressed by its C), or itself.
+
+    Without a working compiler the SX function is returned and evaluated by
+    CasADi's VM (`maryland.runtime.compiled.load_model` has warned once).
+    """
+    source = _c_source(function)
+    folder = compiled.cache_root() / "loops" / hashlib.sha256(source).hexdigest()[:20]
+    source_path = folder / f"{function.name()}.c"
+    if not source_path.exists():
+        compiled.atomic_write_bytes(source_path, source)
+    try:
+        library = compiled.compile_source(source_path, folder / compiled.LIBRARY_NAME)
+    except compiled.CompilerUnavailableError:
+        return function
+    return ca.external(function.name(), str(library))
+
+
+@functools.cache
+def compiled_step(structure: LoopStructure, backend: str) -> ca.Function:
+    """The RK4 step of ``structure``, compiled unless ``backend`` is the CasADi VM."""
+    step = build_step(structure)
+    return step if backend == "casadi-vm" else compile_function(step)
+
+
+@functools.lru_cache(maxsize=8)
+def _run_call(structure: LoopStructure, backend: str, steps: int) -> BufferedFunction:
+    """The whole run as one function (``mapaccum`` of the step) with bound buffers.
+
+    Cached: building a mapaccum of ~1e4 steps takes CasADi about 0.5 s, the
+    call itself a few tens of ms, so repeated runs of one length reuse it.
+    """
+    return BufferedFunction(compiled_step(structure, backend).mapaccum("closed_loop_run", steps))
+
+
+def _max_run_bytes() -> int:
+    return int(os.environ.get("MARYLAND_MAX_RUN_BYTES", DEFAULT_MAX_RUN_BYTES))
+
+
+def _reference_times(mode: str, t: np.ndarray, h: float) -> np.ndarray:
+    """Times at which the reference is needed, shape (N + 1, stages)."""
+    if mode == "continuous":
+        return np.stack([t, t + h / 2, t + h], axis=1)
+    return t[:, None]
+
+
+def simulate(
+    robot: Robot,
+    trajectory: Sequence,
+    controller: Controller,
+    motor: Motor | None = None,
+    dt: float = 1e-3,
+    duration: float | None = None,
+) -> SimulationResult:
+    """Run the closed loop along ``trajectory``; the whole run is one compiled call.
+
+    Parameters
+    ----------
+    robot : Robot
+        Plant parameters (masses needed).
+    dt : float, s
+        RK4 step.
+    duration : float, s, optional
+        Default: the trajectory's duration.
+
+    Raises
+    ------
+    UnreachableError
+        The trajectory leaves the workspace (names the first bad time, the
+        point, the limb and the reason).
+    ParameterError
+        Bad step, duration, controller or motor settings, or a run too long
+        for memory (with the estimate).
+    """
+    robot.params.masses()
+    motor = motor or Motor()
+    if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt = {dt!r} s must be a positive finite number")
+    duration = trajectory.duration if duration is None else duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise ParameterError(f"duration = {duration!r} s must be positive")
+    steps = round(duration / dt)
+    if steps < 1:
+        raise ParameterError(f"duration = {duration} s is shorter than one step dt = {dt} s")
+    structure = LoopStructure(controller.mode, motor.armature is not None)
+    _check_memory(steps, structure)
+
+    t = np.arange(steps + 1) * dt
+    stage_times = _reference_times(controller.mode, t, dt)
+    p_ref, theta_ref, theta_dot_ref, v_ff = desired_motion(
+        robot, trajectory, stage_times.ravel(), controller.feedforward, motor
+    )
+
+    stages = stage_times.shape[1]
+    if controller.mode == "continuous":
+        per_stage = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1)  # (rows, 9)
+        u = per_stage.reshape(steps + 1, stages * 9)
+        period_steps = 1
+    else:
+        period_steps = _period_steps(controller.rate, dt)
+        tick = (np.arange(steps + 1) % period_steps == 0).astype(float)[:, None]
+        u = np.concatenate([theta_ref, v_ff, tick], axis=1)
+
+    x0 = initial_state(structure, p_ref[0])
+    constants = constants_vector(structure, controller, motor, dt, period_steps)
+    call = _run_call(
+        structure, "casadi-vm" if robot.backend == "casadi-vm" else "compiled", steps + 1
+    )
+    call.inputs["x"][...] = x0
+    call.inputs["u"][...] = u
+    call.inputs["params"][...] = robot.params.vector()
+    call.inputs["constants"][...] = constants
+    start = time.perf_counter()
+    call()
+    wall_time = time.perf_counter() - start
+
+    states = np.vstack([x0[None, :], call.outputs["x_next"][:-1]])
+    y = call.outputs["y"]
+    result = SimulationResult(
+        t=t,
+        p=states[:, 0:3].copy(),
+        p_dot=states[:, 3:6].copy(),
+        p_ref=p_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
+        theta_ref=theta_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
+        theta1=y[:, 0:3].copy(),
+        error=y[:, 3:6].copy(),
+        voltage=y[:, 6:9].copy(),
+        tau=y[:, 9:12].copy(),
+        lam=y[:, 12:15].copy(),
+        residual=y[:, 15].copy(),
+        wall_time=wall_time,
+        settings={
+            "params": robot.params.name,
+            "trajectory": trajectory.name,
+            "dt_s": dt,
+            "duration_s": steps * dt,
+            "mode": controller.mode,
+            "rate_Hz": controller.rate,
+            "gains": {
+                "K_i": controller.gains.K_i,
+                "K_p": controller.gains.K_p,
+                "K_d": controller.gains.K_d,
+            },
+            "voltage_limit_V": controller.voltage_limit,
+            "feedforward": controller.feedforward,
+            "K_m": motor.K_m,
+            "armature": None if motor.armature is None else vars(motor.armature),
+            "backend": robot.backend,
+        },
+    )
+    if not np.isfinite(result.p).all():
+        bad = int(np.argmax(~np.isfinite(result.p).all(axis=1)))
+        raise InputError(
+            f"the simulation diverged at t = {t[bad]:.4f} s (non-finite state): "
+            "the gains or the step may be unstable for this robot"
+        )
+    return result
+
+
+def desired_motion(
+    robot: Robot, trajectory: Sequence, times: np.ndarray, feedforward: str, motor: Motor
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """p_ref, theta_ref, theta_dot_ref and the feedforward voltage at ``times``, each (N, 3).
+
+    theta_ref from the compiled IK, theta_dot_ref = J p_dot_ref with the
+    compiled J, the feedforward from the compiled inverse dynamics.
+
+    Raises
+    ------
+    UnreachableError
+        At the first time the trajectory leaves the workspace.
+    """
+    p_ref, p_dot_ref, p_ddot_ref = trajectory.evaluate(times)
+    theta_ref = _reachable_ik(robot, p_ref, times)[:, :, 0]
+    theta_dot_ref = np.einsum("nij,nj->ni", robot.jacobian(p_ref), p_dot_ref)
+    v_ff = feedforward_voltage(
+        robot, motor, feedforward, p_ref, p_dot_ref, p_ddot_ref, theta_dot_ref
+    )
+    return p_ref, theta_ref, theta_dot_ref, v_ff
+
+
+def _check_memory(steps: int, structure: LoopStructure) -> None:
+    per_step = 8 * (3 * len(structure.state_names) + 27 + 16 + 6 * 3 * 3)
+    estimate = (steps + 1) * per_step * 3  # inputs, outputs and the result copies
+    limit = _max_run_bytes()
+    if estimate > limit:
+        raise ParameterError(
+            f"a run of {steps} steps needs about {estimate / 2**30:.1f} GiB for its traces, "
+            f"more than the limit {limit / 2**30:.1f} GiB ($MARYLAND_MAX_RUN_BYTES): "
+            "shorten the run or enlarge the step"
+        )
+
+
+def _reachable_ik(robot: Robot, p: np.ndarray, times: np.ndarray) -> np.ndarray:
+    try:
+        return robot.ik(p)
+    except UnreachableError as exc:
+        if exc.row is None:
+            raise
+        raise UnreachableError(
+            f"the trajectory leaves the workspace at t = {times[exc.row]:.4f} s: "
+            f"p = ({', '.join(f'{v:.6g}' for v in p[exc.row])}) m, {exc.reason}",
+            point=exc.point,
+            limb=exc.limb,
+            row=exc.row,
+            reason=exc.reason,
+        ) from exc
+
+
+def feedforward_voltage(
+    robot: Robot,
+    motor: Motor,
+    mode: str,
+    p: np.ndarray,
+    p_dot: np.ndarray,
+    p_ddot: np.ndarray,
+    theta_dot: np.ndarray,
+) -> np.ndarray:
+    """Feedforward voltage (V) of ``mode`` along a reference, shape like ``p``.
+
+    ``gravity``: the holding torque at p (inverse dynamics at rest);
+    ``computed-torque``: the full inverse dynamics; turned into volts by the
+    motor's static inverse (`Motor.static_voltage`).
+    """
+    if mode == "none":
+        return np.zeros_like(p)
+    if mode == "gravity":
+        tau, _ = robot.inverse_dynamics(p, np.zeros_like(p), np.zeros_like(p))
+    else:
+        tau, _ = robot.inverse_dynamics(p, p_dot, p_ddot)
+    return motor.static_voltage(tau, theta_dot)
+
+
+def _period_steps(rate: float | None, dt: float) -> int:
+    assert rate is not None
+    ratio = 1.0 / (rate * dt)
+    period_steps = round(ratio)
+    if period_steps < 1 or abs(ratio - period_steps) > 1e-9 * ratio:
+        raise ParameterError(
+            f"rate = {rate} Hz: its period 1/rate = {1 / rate:.6g} s must be a whole number of "
+            f"steps dt = {dt} s (e.g. rate = {1 / (dt * max(period_steps, 1)):.6g} Hz)"
+        )
+    return period_steps
+
+
+def initial_state(structure: LoopStructure, p0: np.ndarray) -> np.ndarray:
+    """At rest on ``p0`` (m), controller memory and currents zero; `state_names` order."""
+    parts = {name: np.zeros(3) for name in structure.state_names}
+    parts["p"] = p0
+    return np.concatenate([parts[name] for name in structure.state_names])
+
+
+def constants_vector(
+    structure: LoopStructure, controller: Controller, motor: Motor, dt: float, period_steps: int
+) -> np.ndarray:
+    """The ``constants`` input of the step, in `LoopStructure.constant_names` order."""
+    values: dict[str, float] = {
+        "K_i": controller.gains.K_i,
+        "K_p": controller.gains.K_p,
+        "K_d": controller.gains.K_d,
+        "V_max": controller.voltage_limit,
+        "K_m": motor.K_m,
+        "h": dt,
+        "T": period_steps * dt,
+        "T_f": controller.derivative_filter,
+    }
+    if motor.armature is not None:
+        values.update(vars(motor.armature))
+    return np.array([values[name] for name in structure.constant_names])
