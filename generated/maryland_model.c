@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:04ac353359619dad81e7580131dfb03301af3f544847623d57267f7923c6a575
+ * Input hash: sha256:b4b406013f58e2c97ea0a2c3fcbccfbcccf4adf70221ba4c41d565ff949c0fb7
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -11,6 +11,7 @@ Conventions, equations and errata: MODEL.md (see README).
 """
 
 from maryland.runtime.errors import (
+    DivergenceError,
     ForwardKinematicsError,
     InputError,
     MarylandError,
@@ -25,6 +26,7 @@ from maryland.runtime.robot import Robot
 __all__ = [
     "PARAM_NAMES",
     "PRESET_NAMES",
+    "DivergenceError",
     "ForwardKinematicsError",
     "InputError",
     "MarylandError",

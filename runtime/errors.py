@@ -46,5 +46,9 @@ class MissingDynamicsError(MarylandError, ValueError):
     """A dynamics call on a parameter set whose masses are unknown."""
 
 
+class DivergenceError(MarylandError, RuntimeError):
+    """A simulation's state became non-finite (names the time)."""
+
+
 class ModelBuildError(MarylandError, RuntimeError):
     """The generated model could not be compiled, loaded or verified."""

@@ -23,7 +23,7 @@ import numpy as np
 
 from maryland.runtime import compiled
 from maryland.runtime.closed_loop import LoopStructure, build_step
-from maryland.runtime.errors import InputError, ParameterError, UnreachableError
+from maryland.runtime.errors import DivergenceError, ParameterError, UnreachableError
 from maryland.runtime.fastcall import BufferedFunction
 from maryland.runtime.robot import Robot
 from maryland.runtime.trajectory import Sequence
@@ -315,9 +315,9 @@ def simulate(
     )
     if not np.isfinite(result.p).all():
         bad = int(np.argmax(~np.isfinite(result.p).all(axis=1)))
-        raise InputError(
+        raise DivergenceError(
             f"the simulation diverged at t = {t[bad]:.4f} s (non-finite state): "
-            "the gains or the step may be unstable for this robot"
+            "the gains, the controller rate or the step may be unstable for this robot"
         )
     return result
 
