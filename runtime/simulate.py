@@ -181,21 +181,28 @@ def compile_function(function: ca.Function) -> ca.Function:
     return ca.external(function.name(), str(library))
 
 
+#: Steps per compiled chunk: the chunk's loop runs in C (CasADi's VM loop over
+#: single steps cost about 30 % more on the paper run); runs are padded to whole
+#: chunks (at most STEPS_PER_CHUNK - 1 extra steps, dropped from the results).
+STEPS_PER_CHUNK = 256
+
+
 @functools.cache
-def compiled_step(structure: LoopStructure, backend: str) -> ca.Function:
-    """The RK4 step of ``structure``, compiled unless ``backend`` is the CasADi VM."""
-    step = build_step(structure)
-    return step if backend == "casadi-vm" else compile_function(step)
+def compiled_chunk(structure: LoopStructure, backend: str) -> ca.Function:
+    """`STEPS_PER_CHUNK` RK4 steps of ``structure`` (a mapaccum), compiled unless VM."""
+    chunk = build_step(structure).mapaccum("closed_loop_chunk", STEPS_PER_CHUNK)
+    return chunk if backend == "casadi-vm" else compile_function(chunk)
 
 
 @functools.lru_cache(maxsize=8)
-def _run_call(structure: LoopStructure, backend: str, steps: int) -> BufferedFunction:
-    """The whole run as one function (``mapaccum`` of the step) with bound buffers.
+def _run_call(structure: LoopStructure, backend: str, chunks: int) -> BufferedFunction:
+    """The whole run as one function (``mapaccum`` of the chunk) with bound buffers.
 
-    Cached: building a mapaccum of ~1e4 steps takes CasADi about 0.5 s, the
-    call itself a few tens of ms, so repeated runs of one length reuse it.
+    Cached: CasADi takes ~0.1-0.5 s to build a mapaccum over a long run, the
+    call itself tens of ms, so repeated runs of one length reuse it.
     """
-    return BufferedFunction(compiled_step(structure, backend).mapaccum("closed_loop_run", steps))
+    run = compiled_chunk(structure, backend).mapaccum("closed_loop_run", chunks)
+    return BufferedFunction(run)
 
 
 def _max_run_bytes() -> int:
@@ -268,19 +275,20 @@ def simulate(
 
     x0 = initial_state(structure, p_ref[0])
     constants = constants_vector(structure, controller, motor, dt, period_steps)
-    call = _run_call(
-        structure, "casadi-vm" if robot.backend == "casadi-vm" else "compiled", steps + 1
-    )
+    chunks = -(-(steps + 1) // STEPS_PER_CHUNK)
+    backend = "casadi-vm" if robot.backend == "casadi-vm" else "compiled"
+    call = _run_call(structure, backend, chunks)
     call.inputs["x"][...] = x0
-    call.inputs["u"][...] = u
+    call.inputs["u"][: steps + 1] = u
+    call.inputs["u"][steps + 1 :] = u[-1]  # padding to whole chunks: held reference
     call.inputs["params"][...] = robot.params.vector()
     call.inputs["constants"][...] = constants
     start = time.perf_counter()
     call()
     wall_time = time.perf_counter() - start
 
-    states = np.vstack([x0[None, :], call.outputs["x_next"][:-1]])
-    y = call.outputs["y"]
+    states = np.vstack([x0[None, :], call.outputs["x_next"][:steps]])
+    y = call.outputs["y"][: steps + 1]
     result = SimulationResult(
         t=t,
         p=states[:, 0:3].copy(),

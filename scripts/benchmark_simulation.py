@@ -1,0 +1,156 @@
+"""Benchmark the closed-loop paper run: prints the machine, medians and ratios.
+
+Run: ``python scripts/benchmark_simulation.py`` (a minute or two). Three ways
+to simulate the same loop (maryland preset, paper trajectory, the paper's
+LQR-PID gains, continuous controller, RK4 at 1 kHz):
+
+1. the one compiled call (`maryland.runtime.simulate`: mapaccum over all
+   steps of the compiled RK4 step), median of repeats;
+2. a Python loop calling the compiled single step once per step;
+3. SciPy ``solve_ivp`` (RK45) over a SymPy-``lambdify``-ed model, how most
+   users would write it: run on the first seconds only (it is slow) and
+   compared per simulated second.
+
+It also prints the one-off costs of a first run (building the whole-run
+function, compiling the step) that the call figure excludes.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from benchmark import LambdifiedModel, machine
+
+from maryland import Robot
+from maryland.runtime import simulate as simulation
+from maryland.runtime.closed_loop import LoopStructure, build_step
+from maryland.runtime.fastcall import BufferedFunction
+from maryland.runtime.trajectory import paper_trajectory
+from maryland.runtime.tuning import SingleLinkModel, lqr_pid
+
+SCIPY_WINDOW = 2.0  # s of simulated time for the lambdify + solve_ivp baseline
+
+
+def main() -> None:
+    print(machine())
+    robot = Robot.preset("maryland", backend="compiled")
+    gains = lqr_pid(SingleLinkModel.from_params(robot.params)).gains
+    controller = simulation.Controller(gains)
+    trajectory = paper_trajectory()
+
+    start = time.perf_counter()
+    first = simulation.simulate(robot, trajectory, controller)
+    first_total = time.perf_counter() - start
+    steps = first.t.size - 1
+    simulated = first.t[-1]
+    calls = []
+    for _ in range(9):
+        calls.append(simulation.simulate(robot, trajectory, controller).wall_time)
+    call = statistics.median(calls)
+    print(f"\npaper run: {steps} RK4 steps of 1 ms ({simulated:.2f} s simulated)")
+    per_step = call / steps * 1e9
+    print(
+        f"1. one compiled call:          {call * 1e3:8.2f} ms (median of 9; {per_step:.0f} ns/step)"
+    )
+    print(
+        f"   first run in this process:  {first_total:8.2f} s   (compile the step, build the run)"
+    )
+
+    # 2. Python loop over the compiled single step, same inputs as the run.
+    structure = LoopStructure("continuous", False)
+    step = BufferedFunction(simulation.compile_function(build_step(structure)))
+    times = np.arange(steps + 1) * 1e-3
+    stage_times = np.stack([times, times + 5e-4, times + 1e-3], axis=1).ravel()
+    _, theta_ref, theta_dot_ref, v_ff = simulation.desired_motion(
+        robot, trajectory, stage_times, "none", simulation.Motor()
+    )
+    u = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1).reshape(steps + 1, 27)
+    step.inputs["params"][...] = robot.params.vector()
+    step.inputs["constants"][...] = simulation.constants_vector(
+        structure, controller, simulation.Motor(), 1e-3, 1
+    )
+    x0 = simulation.initial_state(structure, trajectory.evaluate(np.array([0.0]))[0][0])
+
+    def python_loop() -> np.ndarray:
+        x = step.inputs["x"]
+        x[...] = x0
+        u_buffer, x_next = step.inputs["u"], step.outputs["x_next"]
+        for k in range(steps):  # x_0 -> x_N, the run's last row
+            u_buffer[...] = u[k]
+            step.trigger()
+            x[...] = x_next
+        return x.copy()
+
+    loop = statistics.median(timeit.repeat(python_loop, number=1, repeat=3))
+    final = python_loop()
+    print(
+        f"2. Python loop, compiled step: {loop * 1e3:8.2f} ms  (median of 3; {loop / call:5.1f}x "
+        f"the one call; same final state to {np.abs(final[:3] - first.p[-1]).max():.1e} m)"
+    )
+
+    # 3. SciPy over a SymPy-lambdified model, on the first SCIPY_WINDOW seconds.
+    lam = LambdifiedModel()
+    vector = robot.params.vector()
+    model_ik = lam.theta1
+
+    def reference(t: float) -> tuple[np.ndarray, np.ndarray]:
+        p, p_dot, _ = (m[0] for m in trajectory.evaluate(np.array([t])))
+        delta = 1e-6
+        theta = np.array(
+            [
+                np.asarray(model_ik(q, vector), dtype=float)
+                for q in (p, p - delta * p_dot, p + delta * p_dot)
+            ]
+        )
+        return theta[0], (theta[2] - theta[1]) / (2 * delta)
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        p, p_dot, integral = x[0:3], x[3:6], x[6:9]
+        theta_ref_t, theta_dot_ref_t = reference(t)
+        theta1 = np.asarray(model_ik(p, vector), dtype=float)
+        J = robot_free_jacobian(p)
+        error = theta_ref_t - theta1
+        voltage = (
+            gains.K_i * integral + gains.K_p * error + gains.K_d * (theta_dot_ref_t - J @ p_dot)
+        )
+        p_ddot = lam.forward_dynamics(p, p_dot, 0.99 * voltage, vector)[0]
+        return np.concatenate([p_dot, p_ddot, error])
+
+    def robot_free_jacobian(p: np.ndarray, delta: float = 1e-6) -> np.ndarray:
+        columns = [
+            (
+                np.asarray(model_ik(p + delta * e, vector), float)
+                - np.asarray(model_ik(p - delta * e, vector), float)
+            )
+            / (2 * delta)
+            for e in np.eye(3)
+        ]
+        return np.column_stack(columns)
+
+    start = time.perf_counter()
+    solution = solve_ivp(rhs, (0.0, SCIPY_WINDOW), x0, rtol=1e-6, atol=1e-9)
+    scipy_time = time.perf_counter() - start
+    per_second_scipy = scipy_time / SCIPY_WINDOW
+    per_second_call = call / simulated
+    window_index = int(SCIPY_WINDOW / 1e-3)
+    agreement = np.abs(solution.y[:3, -1] - first.p[window_index]).max()
+    print(
+        f"3. SciPy RK45 + SymPy lambdify: {scipy_time:8.2f} s for the first {SCIPY_WINDOW:g} s "
+        f"({solution.nfev} evaluations): {per_second_scipy / per_second_call:,.0f}x the one call "
+        f"per simulated second (state at {SCIPY_WINDOW:g} s agrees to {agreement:.1e} m)"
+    )
+    target = 5e-3
+    print(f"\ntarget: the paper run in at most {target * 1e3:g} ms; measured {call * 1e3:.1f} ms")
+
+
+if __name__ == "__main__":
+    main()
