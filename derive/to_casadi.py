@@ -82,14 +82,16 @@ class SympyToCasadi:
             return product
         if isinstance(expr, sp.Pow):
             exponent = expr.args[1]
-            if exponent == sp.Rational(1, 2):
-                return ca.sqrt(args[0])
-            if exponent == -sp.Rational(1, 2):
-                return 1 / ca.sqrt(args[0])
-            if exponent.is_Integer and exponent < 0:
-                return 1 / args[0] ** int(-exponent)
             if exponent.is_Integer:
-                return args[0] ** int(exponent)
+                # CasADi expands integer powers into products (sq, x*sq(x), 1/...).
+                n = int(exponent)
+                return args[0] ** n if n >= 0 else 1 / args[0] ** (-n)
+            if exponent.is_Rational and exponent.q == 2:
+                # x^(n/2) = sqrt(x)^n: one sqrt and products instead of a
+                # general pow() call (the torus Hessian has rho^-3).
+                n = int(exponent.p)
+                root = ca.sqrt(args[0])
+                return root**n if n >= 0 else 1 / root ** (-n)
             return args[0] ** args[1]
         function = _FUNCTIONS.get(type(expr))
         if function is None:
