@@ -39,9 +39,9 @@ CFLAGS = ("-O3", "-fPIC", "-shared")
 LIBRARY_NAME = "libmaryland_model.so"
 
 #: From scripts/benchmark.py on the development machine (section 4: the VM's
-#: forward_dynamics map was 6.9x slower per point; a single call from Python
+#: forward_dynamics map was 7-8x slower per point; a single call from Python
 #: 1.7x, as Python overhead dominates there).
-VM_SLOWDOWN_NOTE = "about 7x slower per point in batches than the compiled library"
+VM_SLOWDOWN_NOTE = "about 8x slower per point in batches than the compiled library"
 
 
 class CompilerUnavailableError(Exception):
