@@ -80,8 +80,9 @@ class LoopStructure:
     output_names = ("theta1", "error", "voltage", "tau", "lam", "residual")
 
 
-def _sizes(names: list[str]) -> int:
-    return sum(1 if name == "tick" else 3 for name in names)
+def reference_width(structure: LoopStructure) -> int:
+    """Number of per-step reference inputs of ``structure``."""
+    return sum(1 if name == "tick" else 3 for name in structure.reference_names)
 
 
 class _Parts:
@@ -89,7 +90,7 @@ class _Parts:
 
     def __init__(self, structure: LoopStructure, n_params: int) -> None:
         self.x = ca.SX.sym("x", 3 * len(structure.state_names))
-        self.u = ca.SX.sym("u", _sizes(structure.reference_names))
+        self.u = ca.SX.sym("u", reference_width(structure))
         self.params = ca.SX.sym("params", n_params)
         self.c = ca.SX.sym("constants", len(structure.constant_names))
         self.state = dict(zip(structure.state_names, ca.vertsplit(self.x, 3), strict=True))

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from maryland.runtime import compiled
-from maryland.runtime.closed_loop import LoopStructure, build_step
+from maryland.runtime.closed_loop import LoopStructure, build_step, reference_width
 from maryland.runtime.errors import DivergenceError, ParameterError, UnreachableError
 from maryland.runtime.fastcall import BufferedFunction
 from maryland.runtime.robot import Robot
@@ -194,12 +194,14 @@ def compiled_chunk(structure: LoopStructure, backend: str) -> ca.Function:
     return chunk if backend == "casadi-vm" else compile_function(chunk)
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=2)
 def _run_call(structure: LoopStructure, backend: str, chunks: int) -> BufferedFunction:
     """The whole run as one function (``mapaccum`` of the chunk) with bound buffers.
 
-    Cached: CasADi takes ~0.1-0.5 s to build a mapaccum over a long run, the
-    call itself tens of ms, so repeated runs of one length reuse it.
+    Cached (the last two run lengths; the buffers hold the whole run): CasADi
+    takes ~0.1-0.5 s to build a mapaccum over a long run, the call itself tens
+    of ms, so repeated runs of one length reuse it. Not thread-safe: the
+    buffers are shared; use one process per concurrent run.
     """
     run = compiled_chunk(structure, backend).mapaccum("closed_loop_run", chunks)
     return BufferedFunction(run)
@@ -353,8 +355,18 @@ def desired_motion(
 
 
 def _check_memory(steps: int, structure: LoopStructure) -> None:
-    per_step = 8 * (3 * len(structure.state_names) + 27 + 16 + 6 * 3 * 3)
-    estimate = (steps + 1) * per_step * 3  # inputs, outputs and the result copies
+    """Refuse a run whose arrays would not fit, before computing anything."""
+    stages = 3 if structure.mode == "continuous" else 1
+    floats_per_step = (
+        stages * (3 * 3 + 27 + 9 + 9)  # p, p_dot, p_ddot refs; J; theta_ref, theta_dot_ref, v_ff
+        + reference_width(structure)
+        + 21
+        + len(structure.constant_names)  # run inputs
+        + 3 * len(structure.state_names)
+        + 16  # run outputs
+        + 30  # the result's copies
+    )
+    estimate = (steps + 1) * 8 * floats_per_step
     limit = _max_run_bytes()
     if estimate > limit:
         raise ParameterError(

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from maryland import DivergenceError, ParameterError, UnreachableError
+from maryland import DivergenceError, ParameterError, Robot, UnreachableError
 from maryland.runtime.reference import simulate_adaptive
 from maryland.runtime.results import write_results
 from maryland.runtime.simulate import Armature, Controller, Motor, simulate
@@ -218,3 +218,17 @@ def test_cli_simulate_and_gains(tmp_path):
     assert math.isclose(
         json.loads((out / "metrics.json").read_text())["settings"]["duration_s"], 2.0
     )
+
+
+def test_the_casadi_vm_backend_runs_the_same_loop(maryland_params, paper_gains):
+    """No compiler: the whole-run function is evaluated by CasADi's VM, same numbers."""
+    runs = [
+        simulate(
+            Robot(maryland_params, backend=b),
+            paper_trajectory(),
+            Controller(paper_gains),
+            duration=1.0,
+        )
+        for b in ("casadi-vm", "compiled")
+    ]
+    assert np.abs(runs[0].theta1 - runs[1].theta1).max() < 1e-12
