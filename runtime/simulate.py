@@ -231,11 +231,22 @@ def simulate(
     Parameters
     ----------
     robot : Robot
-        Plant parameters (masses needed).
+        Plant parameters (masses needed) and backend.
+    trajectory : Sequence
+        Desired platform motion; the robot starts at rest on its first point.
+    controller : Controller
+        PID gains, mode, rate, voltage limit, feedforward.
+    motor : Motor, optional
+        Default: the paper's tau = K_m V, K_m = 0.99 N m/V.
     dt : float, s
         RK4 step.
     duration : float, s, optional
-        Default: the trajectory's duration.
+        Default: the trajectory's duration (afterwards its last point is held).
+
+    Returns
+    -------
+    SimulationResult
+        Per-step traces at t = 0, dt, ..., N dt, and the wall time of the call.
 
     Raises
     ------
@@ -245,6 +256,8 @@ def simulate(
     ParameterError
         Bad step, duration, controller or motor settings, or a run too long
         for memory (with the estimate).
+    DivergenceError
+        The state became non-finite (names the time).
     """
     robot.params.masses()
     motor = motor or Motor()
@@ -291,18 +304,22 @@ def simulate(
 
     states = np.vstack([x0[None, :], call.outputs["x_next"][:steps]])
     y = call.outputs["y"][: steps + 1]
+    # y stacks LoopStructure.output_names: 3 columns each, the residual last.
+    outputs = dict(
+        zip(LoopStructure.output_names, np.split(y, [3, 6, 9, 12, 15], axis=1), strict=True)
+    )
     result = SimulationResult(
         t=t,
         p=states[:, 0:3].copy(),
         p_dot=states[:, 3:6].copy(),
         p_ref=p_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
         theta_ref=theta_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
-        theta1=y[:, 0:3].copy(),
-        error=y[:, 3:6].copy(),
-        voltage=y[:, 6:9].copy(),
-        tau=y[:, 9:12].copy(),
-        lam=y[:, 12:15].copy(),
-        residual=y[:, 15].copy(),
+        theta1=outputs["theta1"].copy(),
+        error=outputs["error"].copy(),
+        voltage=outputs["voltage"].copy(),
+        tau=outputs["tau"].copy(),
+        lam=outputs["lam"].copy(),
+        residual=outputs["residual"][:, 0].copy(),
         wall_time=wall_time,
         settings={
             "params": robot.params.name,
