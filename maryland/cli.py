@@ -201,13 +201,17 @@ def cmd_gains(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from maryland.runtime.results import write_results
     from maryland.runtime.simulate import Armature, Controller, Motor, simulate
-    from maryland.runtime.trajectory import trajectory_from_toml, trajectory_preset
+    from maryland.runtime.trajectory import (
+        TRAJECTORY_PRESETS,
+        trajectory_from_toml,
+        trajectory_preset,
+    )
     from maryland.runtime.tuning import PIDGains, linear_response
 
     robot = _robot(args)
     trajectory = (
         trajectory_preset(args.trajectory)
-        if args.trajectory in ("paper",)
+        if args.trajectory in TRAJECTORY_PRESETS
         else trajectory_from_toml(Path(args.trajectory))
     )
     tuning = _tuning(args)
@@ -219,9 +223,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     motor = Motor(K_m=args.K_m, armature=Armature(*args.armature) if args.armature else None)
     start = time.perf_counter()
     result = simulate(robot, trajectory, controller, motor, dt=args.dt, duration=args.duration)
-    linear = (
-        linear_response(tuning, result.t, result.theta_ref[:, 0]) if args.gains is None else None
-    )
+    linear = linear_response(tuning.model, gains, result.t, result.theta_ref[:, 0])
     files = write_results(result, args.out, linear, plots=not args.no_plots)
     total = time.perf_counter() - start
     metrics = result.metrics()

@@ -103,8 +103,8 @@ class PIDGains:
     K_d: float
 
     def __post_init__(self) -> None:
-        for name in ("K_i", "K_p", "K_d"):
-            _check_nonnegative(name, getattr(self, name), "V per rad unit")
+        for name, unit in (("K_i", "V/(rad s)"), ("K_p", "V/rad"), ("K_d", "V s/rad")):
+            _check_nonnegative(name, getattr(self, name), unit)
 
     def as_array(self) -> np.ndarray:
         """(K_i, K_p, K_d), shape (3,)."""
@@ -158,18 +158,20 @@ def _check_nonnegative(name: str, value: float, unit: str) -> None:
         raise ParameterError(f"{name} = {value!r} {unit} must be a finite number >= 0")
 
 
-def linear_closed_loop(tuning: LQRTuning) -> control.TransferFunction:
+def linear_closed_loop(model: SingleLinkModel, gains: PIDGains) -> control.TransferFunction:
     """theta / theta_ref of the paper's linear loop: C G / (1 + C G), C = K_p + K_i/s + K_d s."""
-    g = tuning.gains
-    controller = control.tf([g.K_d, g.K_p, g.K_i], [1.0, 0.0])
-    return control.feedback(controller * tuning.model.transfer_function(), 1)
+    controller = control.tf([gains.K_d, gains.K_p, gains.K_i], [1.0, 0.0])
+    return control.feedback(controller * model.transfer_function(), 1)
 
 
-def linear_response(tuning: LQRTuning, t: np.ndarray, theta_ref: np.ndarray) -> np.ndarray:
+def linear_response(
+    model: SingleLinkModel, gains: PIDGains, t: np.ndarray, theta_ref: np.ndarray
+) -> np.ndarray:
     """theta(t) of the linear single-link loop following ``theta_ref`` (rad, shape (N,)).
 
     The model is linear in deviations about the start: it is driven by
     theta_ref - theta_ref[0] from rest and its answer is offset by theta_ref[0].
     """
-    response = control.forced_response(linear_closed_loop(tuning), T=t, U=theta_ref - theta_ref[0])
+    loop = linear_closed_loop(model, gains)
+    response = control.forced_response(loop, T=t, U=theta_ref - theta_ref[0])
     return theta_ref[0] + np.asarray(response.outputs).ravel()
