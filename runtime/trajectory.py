@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+from numpy.polynomial import polynomial
 
 from maryland.runtime.errors import ParameterError
 
@@ -99,17 +100,12 @@ class Polynomial:
         _positive_duration("polynomial duration", self.duration)
 
     def evaluate(self, tau: np.ndarray) -> Motion:
-        tau = np.asarray(tau, dtype=float)[:, None]
+        tau = np.asarray(tau, dtype=float)
         c = self.coefficients
-        powers = np.arange(c.shape[0])
-        p = (tau ** powers[None, :]) @ c
-        p_dot = (powers[1:] * tau ** (powers[1:] - 1)) @ c[1:] if len(c) > 1 else 0 * p
-        p_ddot = (
-            (powers[2:] * (powers[2:] - 1) * tau ** (powers[2:] - 2)) @ c[2:]
-            if len(c) > 2
-            else 0 * p
-        )
-        return p, np.broadcast_to(p_dot, p.shape).copy(), np.broadcast_to(p_ddot, p.shape).copy()
+        # polyval over axis 0 of c evaluates the three axes' polynomials at once.
+        values = [polynomial.polyval(tau, polynomial.polyder(c, k, axis=0)) for k in range(3)]
+        p, p_dot, p_ddot = (np.broadcast_to(v.T, (tau.size, 3)).copy() for v in values)
+        return p, p_dot, p_ddot
 
 
 def quintic_coefficients(
