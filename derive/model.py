@@ -76,9 +76,11 @@ def _translator(d: Derivation, bindings: dict[sp.Basic, ca.SX]) -> SympyToCasadi
 class _Terms:
     """SX values of the derivation at given q, q_dot and params.
 
-    ``trig_theta1`` optionally gives (sin theta1_i, cos theta1_i) as SX: the
-    task-space functions pass them straight from the IK's atan2 arguments, so
-    no atan2, sin or cos of theta1 is evaluated at all.
+    ``known`` binds SymPy subexpressions to SX values that the caller already
+    has: the task-space functions pass sin/cos theta1_i straight from the IK's
+    atan2 arguments (no atan2, sin or cos of theta1 is evaluated at all) and,
+    on the constraint manifold, w_x_i^2 + w_z_i^2 = L_i^2 from the IK (so
+    rho_i = sqrt(...) is L_i without a square root).
     """
 
     def __init__(
@@ -87,14 +89,12 @@ class _Terms:
         q: ca.SX,
         q_dot: ca.SX,
         params: ca.SX,
-        trig_theta1: list[tuple[ca.SX, ca.SX]] | None = None,
+        known: dict[sp.Basic, ca.SX] | None = None,
     ) -> None:
         bindings = {
             **_bind(symbols.q, q), **_bind(symbols.q_dot, q_dot), **_bind(symbols.params, params)
         }  # fmt: skip
-        for angle, (sine, cosine) in zip(symbols.theta1, trig_theta1 or [], strict=False):
-            bindings[sp.sin(angle)], bindings[sp.cos(angle)] = sine, cosine
-        translate = _translator(d, bindings)
+        translate = _translator(d, {**bindings, **(known or {})})
         self.mass_matrix = translate(d.eom.mass_matrix)
         self.bias = translate(d.eom.bias)
         self.gamma_q = translate(d.eom.constraint_jacobian)
@@ -129,19 +129,25 @@ class _TaskSpace:
 
     def __init__(self, d: Derivation, p: ca.SX, p_dot: ca.SX, params: ca.SX) -> None:
         translate = SympyToCasadi({**_bind(symbols.p, p), **_bind(symbols.params, params)})
-        trig = []
-        for limb in d.ik:
+        known: dict[sp.Basic, ca.SX] = {}
+        angles = []
+        for limb, (angle, w) in enumerate(zip(symbols.theta1, symbols.w, strict=True)):
+            ik = d.ik[limb]
             # theta1 = atan2(y, x): sin and cos follow from y, x and one sqrt.
-            y, x = (translate(arg) for arg in limb.theta1.args)
+            y, x = (translate(arg) for arg in ik.theta1.args)
             radius = ca.sqrt(x**2 + y**2)
-            trig.append((y / radius, x / radius))
-        self.theta1 = ca.vertcat(*[ca.atan2(y, x) for y, x in trig])
+            known[sp.sin(angle)], known[sp.cos(angle)] = y / radius, x / radius
+            angles.append(ca.atan2(y, x))
+            # On the manifold |(w_x, w_z)| = L = d + e + b sin(theta3).
+            L = translate(symbols.P.d + symbols.P.e + symbols.P.b * sp.sin(ik.theta3))
+            known[w[0] ** 2 + w[2] ** 2] = L**2
+        self.theta1 = ca.vertcat(*angles)
         q = ca.vertcat(p, self.theta1)
         # Gamma_q depends on q only: evaluate it once to get J, then theta1_dot.
-        gamma_q = _Terms(d, q, ca.SX.zeros(6), params, trig).gamma_q
+        gamma_q = _Terms(d, q, ca.SX.zeros(6), params, known).gamma_q
         self.jacobian = -_diagonal_solve(gamma_q[:, 3:], gamma_q[:, :3])
         self.theta1_dot = self.jacobian @ p_dot
-        self.terms = _Terms(d, q, ca.vertcat(p_dot, self.theta1_dot), params, trig)
+        self.terms = _Terms(d, q, ca.vertcat(p_dot, self.theta1_dot), params, known)
         self.c_theta = -_diagonal_solve(self.terms.gamma_q[:, 3:], self.terms.gamma_bias)
         self.selection = ca.vertcat(ca.SX.eye(3), self.jacobian)
 
