@@ -241,7 +241,7 @@ def simulate(
     dt : float, s
         RK4 step.
     duration : float, s, optional
-        Default: the trajectory's duration (afterwards its last point is held).
+        Default: the trajectory's duration (afterwards its last point is held at rest).
 
     Returns
     -------

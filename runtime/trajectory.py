@@ -242,10 +242,11 @@ class Sequence:
     def evaluate(self, t: np.ndarray) -> Motion:
         """(p, p_dot, p_ddot) at global times ``t`` (shape (N,), s), each (N, 3).
 
-        Times before 0 or after the end hold the first or last state's position
-        (with its velocity and acceleration), as evaluated at the boundary.
+        Outside [0, duration] the platform holds the first or last point at
+        rest (zero velocity and acceleration).
         """
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        requested = np.asarray(t, dtype=float)
+        t = np.clip(requested, 0.0, self.duration)
         index = np.clip(
             np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.segments) - 1
         )
@@ -255,6 +256,9 @@ class Sequence:
             if rows.size:
                 local = np.minimum(t[rows] - self.starts[k], segment.duration)
                 p[rows], p_dot[rows], p_ddot[rows] = segment.evaluate(local)
+        outside = (requested < 0.0) | (requested > self.duration)
+        p_dot[outside] = 0.0
+        p_ddot[outside] = 0.0
         return p, p_dot, p_ddot
 
 

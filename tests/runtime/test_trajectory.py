@@ -82,6 +82,12 @@ def test_paper_preset_is_model_md_section_6():
             assert np.abs(a - b).max() < scale
 
 
+def test_after_the_end_the_last_point_is_held_at_rest():
+    trajectory = paper_trajectory()
+    p, p_dot, p_ddot = trajectory.evaluate(np.array([trajectory.duration + 0.5]))
+    assert p[0] == pytest.approx([0, 0, 0.35]) and not p_dot.any() and not p_ddot.any()
+
+
 def test_sequence_inserts_transfers_only_where_needed():
     a = hold([0, 0, 0.3], 1.0)
     b = hold([0, 0, 0.3], 2.0)
