@@ -143,15 +143,22 @@ class SimulationResult:
 
     def metrics(self) -> dict[str, object]:
         """RMS and max joint error per limb, max |V|, max |tau|, max residual, wall time."""
-        return {
-            "rms_error_rad": np.sqrt(np.mean(self.error**2, axis=0)).tolist(),
-            "max_error_rad": np.abs(self.error).max(axis=0).tolist(),
-            "max_abs_voltage_V": float(np.abs(self.voltage).max()),
-            "max_abs_tau_Nm": float(np.abs(self.tau).max()),
-            "max_constraint_residual_m2": float(self.residual.max()),
-            "simulation_call_wall_time_s": self.wall_time,
-            "steps": int(self.t.size - 1),
-        }
+        return run_metrics(self.error, self.voltage, self.tau, self.residual, self.wall_time)
+
+
+def run_metrics(
+    error: np.ndarray, voltage: np.ndarray, tau: np.ndarray, residual: np.ndarray, wall_time: float
+) -> dict[str, object]:
+    """The metrics of a run from its traces (rows = steps), as in ``metrics.json``."""
+    return {
+        "rms_error_rad": np.sqrt(np.mean(error**2, axis=0)).tolist(),
+        "max_error_rad": np.abs(error).max(axis=0).tolist(),
+        "max_abs_voltage_V": float(np.abs(voltage).max()),
+        "max_abs_tau_Nm": float(np.abs(tau).max()),
+        "max_constraint_residual_m2": float(residual.max()),
+        "simulation_call_wall_time_s": wall_time,
+        "steps": int(error.shape[0] - 1),
+    }
 
 
 def _c_source(function: ca.Function) -> bytes:
@@ -218,6 +225,79 @@ def _reference_times(mode: str, t: np.ndarray, h: float) -> np.ndarray:
     return t[:, None]
 
 
+@dataclass(frozen=True)
+class RunInputs:
+    """A validated run's per-step inputs (rows t_0 .. t_N).
+
+    Attributes
+    ----------
+    structure : LoopStructure
+    steps : int
+        N.
+    t : ndarray, shape (N + 1,), s
+    u : ndarray, shape (N + 1, width)
+        Reference inputs of each step (`LoopStructure.reference_names`).
+    p_ref, theta_ref : ndarray, shape (N + 1, 3), m and rad
+        The reference at the step times.
+    period_steps : int
+        Steps per controller period (1 for the continuous controller).
+    """
+
+    structure: LoopStructure
+    steps: int
+    t: np.ndarray
+    u: np.ndarray
+    p_ref: np.ndarray
+    theta_ref: np.ndarray
+    period_steps: int
+
+
+def run_inputs(
+    robot: Robot,
+    trajectory: Sequence,
+    controller: Controller,
+    motor: Motor,
+    dt: float,
+    duration: float | None,
+) -> RunInputs:
+    """Validate a run and compute its per-step inputs (reachability checked here)."""
+    robot.params.masses()
+    if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt = {dt!r} s must be a positive finite number")
+    duration = trajectory.duration if duration is None else duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise ParameterError(f"duration = {duration!r} s must be positive")
+    steps = round(duration / dt)
+    if steps < 1:
+        raise ParameterError(f"duration = {duration} s is shorter than one step dt = {dt} s")
+    structure = LoopStructure(controller.mode, motor.armature is not None)
+    _check_memory(steps, structure)
+
+    t = np.arange(steps + 1) * dt
+    stage_times = _reference_times(controller.mode, t, dt)
+    p_ref, theta_ref, theta_dot_ref, v_ff = desired_motion(
+        robot, trajectory, stage_times.ravel(), controller.feedforward, motor
+    )
+    stages = stage_times.shape[1]
+    if controller.mode == "continuous":
+        per_stage = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1)  # (rows, 9)
+        u = per_stage.reshape(steps + 1, stages * 9)
+        period_steps = 1
+    else:
+        period_steps = _period_steps(controller.rate, dt)
+        tick = (np.arange(steps + 1) % period_steps == 0).astype(float)[:, None]
+        u = np.concatenate([theta_ref, v_ff, tick], axis=1)
+    return RunInputs(
+        structure=structure,
+        steps=steps,
+        t=t,
+        u=u,
+        p_ref=p_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
+        theta_ref=theta_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
+        period_steps=period_steps,
+    )
+
+
 def simulate(
     robot: Robot,
     trajectory: Sequence,
@@ -259,37 +339,11 @@ def simulate(
     DivergenceError
         The state became non-finite (names the time).
     """
-    robot.params.masses()
     motor = motor or Motor()
-    if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
-        raise ParameterError(f"dt = {dt!r} s must be a positive finite number")
-    duration = trajectory.duration if duration is None else duration
-    if not (math.isfinite(duration) and duration > 0):
-        raise ParameterError(f"duration = {duration!r} s must be positive")
-    steps = round(duration / dt)
-    if steps < 1:
-        raise ParameterError(f"duration = {duration} s is shorter than one step dt = {dt} s")
-    structure = LoopStructure(controller.mode, motor.armature is not None)
-    _check_memory(steps, structure)
-
-    t = np.arange(steps + 1) * dt
-    stage_times = _reference_times(controller.mode, t, dt)
-    p_ref, theta_ref, theta_dot_ref, v_ff = desired_motion(
-        robot, trajectory, stage_times.ravel(), controller.feedforward, motor
-    )
-
-    stages = stage_times.shape[1]
-    if controller.mode == "continuous":
-        per_stage = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1)  # (rows, 9)
-        u = per_stage.reshape(steps + 1, stages * 9)
-        period_steps = 1
-    else:
-        period_steps = _period_steps(controller.rate, dt)
-        tick = (np.arange(steps + 1) % period_steps == 0).astype(float)[:, None]
-        u = np.concatenate([theta_ref, v_ff, tick], axis=1)
-
-    x0 = initial_state(structure, p_ref[0])
-    constants = constants_vector(structure, controller, motor, dt, period_steps)
+    inputs = run_inputs(robot, trajectory, controller, motor, dt, duration)
+    structure, steps, u = inputs.structure, inputs.steps, inputs.u
+    x0 = initial_state(structure, inputs.p_ref[0])
+    constants = constants_vector(structure, controller, motor, dt, inputs.period_steps)
     chunks = -(-(steps + 1) // STEPS_PER_CHUNK)
     backend = "casadi-vm" if robot.backend == "casadi-vm" else "compiled"
     call = _run_call(structure, backend, chunks)
@@ -309,11 +363,11 @@ def simulate(
         zip(LoopStructure.output_names, np.split(y, [3, 6, 9, 12, 15], axis=1), strict=True)
     )
     result = SimulationResult(
-        t=t,
+        t=inputs.t,
         p=states[:, 0:3].copy(),
         p_dot=states[:, 3:6].copy(),
-        p_ref=p_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
-        theta_ref=theta_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
+        p_ref=inputs.p_ref,
+        theta_ref=inputs.theta_ref,
         theta1=outputs["theta1"].copy(),
         error=outputs["error"].copy(),
         voltage=outputs["voltage"].copy(),
@@ -343,7 +397,7 @@ def simulate(
     if not np.isfinite(result.p).all():
         bad = int(np.argmax(~np.isfinite(result.p).all(axis=1)))
         raise DivergenceError(
-            f"the simulation diverged at t = {t[bad]:.4f} s (non-finite state): "
+            f"the simulation diverged at t = {inputs.t[bad]:.4f} s (non-finite state): "
             "the gains, the controller rate or the step may be unstable for this robot"
         )
     return result
