@@ -252,6 +252,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from maryland.runtime.sweep import SweepSpec, print_progress, run_sweep
+
+    spec = SweepSpec.from_toml(args.file)
+    table = run_sweep(spec, args.out, group_size=args.group_size, progress=print_progress,
+                      plots=not args.no_plots)  # fmt: skip
+    with table.open() as handle:
+        lines = handle.read().splitlines()[1:]
+    failed = sum(1 for line in lines if ",failed," in line)
+    print(f"maryland sweep: {len(lines)} variants ({failed} failed) -> {table}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maryland", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -331,6 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, default=Path("out"), help="output folder (default ./out)")
     sim.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     sim.set_defaults(func=cmd_simulate)
+
+    sweep = sub.add_parser("sweep", help="parameter sweep / Monte Carlo from a TOML file")
+    sweep.add_argument("file", type=Path)
+    sweep.add_argument("--out", type=Path, default=Path("sweep-out"), help="default ./sweep-out")
+    sweep.add_argument("--group-size", type=int, default=16, help="variants per compiled call")
+    sweep.add_argument("--no-plots", action="store_true")
+    sweep.set_defaults(func=cmd_sweep)
 
     demo = sub.add_parser("demo", help="kinematics and dynamics at one pose")
     demo.add_argument("--z", type=float, default=0.35, help="platform height, m (default 0.35)")

@@ -1,0 +1,290 @@
+"""Parameter sweeps and Monte Carlo studies from a TOML file (``maryland sweep``).
+
+A sweep file names a base case, a design and its factors::
+
+    [base]
+    preset = "maryland"          # or params = "robot.toml"
+    trajectory = "paper"         # or a trajectory TOML file
+    duration = 18.283            # s, optional
+    dt = 0.001                   # s, optional
+    mode = "continuous"          # controller template, optional
+    voltage_limit = 24.0         # V, optional
+    feedforward = "none"         # optional
+
+    [design]
+    kind = "lhs"                 # grid | random | lhs
+    samples = 200
+    seed = 1
+
+    [[factor]]
+    name = "m_p"                 # a parameter (a, b, d, e, r, h, s, f, m_a, m_b, m_p, I_m),
+    distribution = "uniform"     # a gain (K_i, K_p, K_d), an LQR weight (Q1, Q2, Q3, R)
+    low = 0.37                   # or an initial error (offset_x, offset_y, offset_z, m)
+    high = 0.45
+
+Results go to ``sweep.csv`` (one row per variant: its inputs, ``status``
+("ok" or "failed"), ``failure`` and the metrics) and ``sweep_summary.png``
+(the worst-limb RMS error against each factor). The CSV is rewritten
+atomically after every group of runs, with ``sweep.json`` recording the design;
+running the same file again into the same folder skips the variants already
+finished (an interrupted sweep resumes), and refuses a folder holding a
+different design.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import sys
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from maryland.runtime.batch import Outcome, Variant, simulate_batch
+from maryland.runtime.designs import Design
+from maryland.runtime.errors import ParameterError
+from maryland.runtime.fileio import atomic_write_bytes
+from maryland.runtime.params import Params
+from maryland.runtime.simulate import Controller
+from maryland.runtime.trajectory import (
+    TRAJECTORY_PRESETS,
+    Sequence,
+    trajectory_from_toml,
+    trajectory_preset,
+)
+from maryland.runtime.tuning import PIDGains, SingleLinkModel, lqr_pid
+
+PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
+GAIN_FACTORS = ("K_i", "K_p", "K_d")
+WEIGHT_FACTORS = ("Q1", "Q2", "Q3", "R")
+OFFSET_FACTORS = ("offset_x", "offset_y", "offset_z")
+FACTOR_NAMES = PARAM_FACTORS + GAIN_FACTORS + WEIGHT_FACTORS + OFFSET_FACTORS
+METRIC_COLUMNS = (
+    "rms_error_1", "rms_error_2", "rms_error_3", "max_error_rad", "max_abs_voltage_V",
+    "max_abs_tau_Nm", "max_constraint_residual_m2",
+)  # fmt: skip
+_BASE_KEYS = (
+    "preset",
+    "params",
+    "trajectory",
+    "duration",
+    "dt",
+    "mode",
+    "rate",
+    "voltage_limit",
+    "feedforward",
+)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A parsed sweep file: the base case and the design."""
+
+    params: Params
+    trajectory: Sequence
+    controller: Controller
+    design: Design
+    dt: float
+    duration: float | None
+    text_hash: str
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> SweepSpec:
+        path = Path(path)
+        try:
+            raw = path.read_bytes()
+            data = tomllib.loads(raw.decode("utf-8"))
+        except OSError as exc:
+            raise ParameterError(f"cannot read sweep file {path}: {exc.strerror}") from exc
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+        try:
+            return cls._from_mapping(data, path.parent, hashlib.sha256(raw).hexdigest())
+        except ParameterError as exc:
+            raise ParameterError(f"{path}: {exc}") from exc
+
+    @classmethod
+    def _from_mapping(cls, data: dict[str, Any], folder: Path, text_hash: str) -> SweepSpec:
+        for key in data:
+            if key not in ("base", "design", "factor"):
+                raise ParameterError(f"unknown table {key}; valid: base, design, factor")
+        base = data.get("base", {})
+        for key in base:
+            if key not in _BASE_KEYS:
+                raise ParameterError(f"unknown key base.{key}; valid: {', '.join(_BASE_KEYS)}")
+        params = (
+            Params.from_toml(folder / base["params"])
+            if "params" in base
+            else Params.preset(base.get("preset", "maryland"))
+        )
+        name = base.get("trajectory", "paper")
+        trajectory = (
+            trajectory_preset(name)
+            if name in TRAJECTORY_PRESETS
+            else trajectory_from_toml(folder / name)
+        )
+        design = Design.from_mapping(data)
+        for factor in design.factors:
+            if factor.name not in FACTOR_NAMES:
+                raise ParameterError(
+                    f"factor {factor.name!r} is not sweepable; valid: {', '.join(FACTOR_NAMES)}"
+                )
+        gains = lqr_pid(SingleLinkModel.from_params(params)).gains
+        controller = Controller(
+            gains,
+            mode=base.get("mode", "continuous"),
+            rate=base.get("rate"),
+            voltage_limit=float(base.get("voltage_limit", math.inf)),
+            feedforward=base.get("feedforward", "none"),
+        )
+        return cls(
+            params,
+            trajectory,
+            controller,
+            design,
+            float(base.get("dt", 1e-3)),
+            base.get("duration"),
+            text_hash,
+        )
+
+    def variant(self, row: np.ndarray) -> Variant:
+        """The `Variant` of one design row (columns in `Design.names` order)."""
+        values = dict(zip(self.design.names, (float(v) for v in row), strict=True))
+        params = self.params.replace(**{k: v for k, v in values.items() if k in PARAM_FACTORS})
+        gains: PIDGains | None = None
+        if any(k in values for k in WEIGHT_FACTORS):
+            Q = [values.get(f"Q{i}", 1.0) for i in (1, 2, 3)]
+            gains = lqr_pid(SingleLinkModel.from_params(params), Q=Q, R=values.get("R", 0.01)).gains
+        if any(k in values for k in GAIN_FACTORS):
+            base = gains or self.controller.gains
+            gains = PIDGains(*(values.get(k, getattr(base, k)) for k in GAIN_FACTORS))
+        offset = tuple(values.get(k, 0.0) for k in OFFSET_FACTORS)
+        return Variant(params, gains, (offset[0], offset[1], offset[2]))
+
+
+def _row(index: int, names: list[str], inputs: np.ndarray, outcome: Outcome) -> dict[str, object]:
+    row: dict[str, object] = {"variant": index, **dict(zip(names, inputs.tolist(), strict=True))}
+    row["status"] = "ok" if outcome.ok else "failed"
+    row["failure"] = outcome.failure or ""
+    metrics = outcome.metrics or {}
+    rms = metrics.get("rms_error_rad", [math.nan] * 3)
+    assert isinstance(rms, list)
+    row.update({f"rms_error_{i + 1}": rms[i] for i in range(3)})
+    max_error = metrics.get("max_error_rad")
+    row["max_error_rad"] = max(max_error) if isinstance(max_error, list) else math.nan
+    for key in ("max_abs_voltage_V", "max_abs_tau_Nm", "max_constraint_residual_m2"):
+        row[key] = metrics.get(key, math.nan)
+    return row
+
+
+def _csv_bytes(rows: list[dict[str, object]], columns: list[str]) -> bytes:
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(sorted(rows, key=lambda r: int(r["variant"])))  # type: ignore[call-overload]
+    return text.getvalue().encode()
+
+
+def _finished_rows(out_dir: Path, design_hash: str) -> list[dict[str, object]]:
+    record = out_dir / "sweep.json"
+    table = out_dir / "sweep.csv"
+    if not record.exists():
+        return []
+    saved = json.loads(record.read_text())
+    if saved.get("design_hash") != design_hash:
+        held = str(saved.get("design_hash", "?"))[:12]
+        raise ParameterError(
+            f"{out_dir} holds results of a different sweep (design hash {held}...): "
+            "use another --out folder or delete it"
+        )
+    if not table.exists():
+        return []
+    with table.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: Path,
+    group_size: int = 16,
+    progress: Callable[[int, int, float], None] | None = None,
+    plots: bool = True,
+) -> Path:
+    """Run (or resume) a sweep; returns the path of ``sweep.csv``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = spec.design.table()
+    names = spec.design.names
+    columns = ["variant", *names, "status", "failure", *METRIC_COLUMNS]
+    design_hash = hashlib.sha256(
+        json.dumps({"file": spec.text_hash, "table": table.tolist()}).encode()
+    ).hexdigest()
+    rows = _finished_rows(out_dir, design_hash)
+    done = {int(str(r["variant"])) for r in rows}
+    atomic_write_bytes(
+        out_dir / "sweep.json",
+        (
+            json.dumps(
+                {"design_hash": design_hash, "variants": len(table), "factors": names}, indent=2
+            )
+            + "\n"
+        ).encode(),
+    )
+    todo = [i for i in range(len(table)) if i not in done]
+    start = time.perf_counter()
+    for begin in range(0, len(todo), group_size):
+        group = todo[begin : begin + group_size]
+        outcomes = simulate_batch(
+            [spec.variant(table[i]) for i in group], spec.trajectory, spec.controller,
+            dt=spec.dt, duration=spec.duration, group_size=group_size,
+        )  # fmt: skip
+        rows.extend(_row(i, names, table[i], o) for i, o in zip(group, outcomes, strict=True))
+        atomic_write_bytes(out_dir / "sweep.csv", _csv_bytes(rows, columns))
+        if progress is not None:
+            progress(len(rows), len(table), time.perf_counter() - start)
+    if not todo:
+        atomic_write_bytes(out_dir / "sweep.csv", _csv_bytes(rows, columns))
+    if plots:
+        _summary_plot(out_dir, rows, names)
+    return out_dir / "sweep.csv"
+
+
+def print_progress(done: int, total: int, elapsed: float) -> None:
+    """A one-line progress bar on stderr."""
+    width = 30
+    filled = int(width * done / max(total, 1))
+    sys.stderr.write(
+        f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} variants, {elapsed:.1f} s"
+    )
+    if done >= total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def _summary_plot(out_dir: Path, rows: list[dict[str, object]], names: list[str]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if r["status"] == "ok"]
+    figure, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.5), squeeze=False)
+    worst = [max(float(str(r[f"rms_error_{i}"])) for i in (1, 2, 3)) for r in ok]
+    for axis, name in zip(axes[0], names, strict=True):
+        axis.plot([float(str(r[name])) for r in ok], worst, ".")
+        axis.set(xlabel=name, ylabel="worst-limb RMS error [rad]")
+    failed = len(rows) - len(ok)
+    figure.suptitle(f"{len(ok)} runs" + (f", {failed} failed (see sweep.csv)" if failed else ""))
+    buffer = io.BytesIO()
+    figure.tight_layout()
+    figure.savefig(buffer, format="png", dpi=100)
+    plt.close(figure)
+    atomic_write_bytes(out_dir / "sweep_summary.png", buffer.getvalue())
