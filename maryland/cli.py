@@ -265,6 +265,55 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from maryland.runtime import plots
+    from maryland.runtime.fileio import atomic_write_bytes
+    from maryland.runtime.simulate import Controller, simulate
+    from maryland.runtime.trajectory import (
+        TRAJECTORY_PRESETS,
+        trajectory_from_toml,
+        trajectory_preset,
+    )
+    from maryland.runtime.tune import tune
+
+    robot = _robot(args)
+    trajectory = (
+        trajectory_preset(args.trajectory)
+        if args.trajectory in TRAJECTORY_PRESETS
+        else trajectory_from_toml(Path(args.trajectory))
+    )
+    result = tune(
+        robot.params, trajectory, voltage_limit=args.voltage_limit, candidates=args.candidates,
+        rounds=args.rounds, seed=args.seed, duration=args.duration,
+    )  # fmt: skip
+    best, paper = result.best, result.paper
+    q = ", ".join(f"{v:.4g}" for v in np.diag(best.Q))
+    g = best.gains
+    print(
+        f"maryland tune: {result.evaluated} runs ({result.failed} failed), "
+        f"voltage limit {args.voltage_limit:g} V"
+    )
+    print(f"  best Q = diag({q}), R = {best.R:.4g}")
+    print(f"  PID gains K_i = {g.K_i:.5g}, K_p = {g.K_p:.5g}, K_d = {g.K_d:.5g}")
+    print(
+        f"  worst-limb RMS error {result.best_rms:.4g} rad vs {result.paper_rms:.4g} rad with "
+        f"the paper's weights (Q = I, R = 0.01): {result.improvement:.2f}x better"
+    )
+    check = "holds" if result.step_converged else "does NOT hold (stiff gains: use a smaller step)"
+    print(
+        f"  at a quarter of the step the best gives {result.best_rms_quarter_step:.4g} rad: {check}"
+    )
+    runs = {
+        label: simulate(robot, trajectory, Controller(t.gains, voltage_limit=args.voltage_limit),
+                        duration=args.duration)
+        for label, t in (("paper weights", paper), ("tuned weights", best))
+    }  # fmt: skip
+    path = args.out / "tune_comparison.png"
+    atomic_write_bytes(path, plots.compare_errors(runs))
+    print(f"  wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maryland", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -351,6 +400,23 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--group-size", type=int, default=16, help="variants per compiled call")
     sweep.add_argument("--no-plots", action="store_true")
     sweep.set_defaults(func=cmd_sweep)
+
+    tune = sub.add_parser("tune", help="search LQR weights for the best nonlinear tracking")
+    _add_params_options(tune)
+    tune.add_argument("--trajectory", default="paper", metavar="paper|FILE")
+    tune.add_argument(
+        "--voltage-limit",
+        type=float,
+        default=24.0,
+        metavar="V",
+        help="motor voltage limit applied in every run (default 24 V)",
+    )
+    tune.add_argument("--candidates", type=int, default=32, help="runs per search round")
+    tune.add_argument("--rounds", type=int, default=2)
+    tune.add_argument("--seed", type=int, default=0)
+    tune.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
+    tune.add_argument("--out", type=Path, default=Path("out"), help="folder for the plot")
+    tune.set_defaults(func=cmd_tune)
 
     demo = sub.add_parser("demo", help="kinematics and dynamics at one pose")
     demo.add_argument("--z", type=float, default=0.35, help="platform height, m (default 0.35)")

@@ -74,3 +74,14 @@ def render_all(result: SimulationResult, linear: np.ndarray | None = None) -> di
         axis.legend(loc="best")
         figures[name] = _png(figure)
     return figures
+
+
+def compare_errors(runs: dict[str, SimulationResult]) -> bytes:
+    """PNG of each run's joint errors (limb 1 solid, others thin), one colour per run."""
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    for (label, run), colour in zip(runs.items(), ("C0", "C1", "C2", "C3"), strict=False):
+        axis.plot(run.t, run.error[:, 0], color=colour, label=f"{label}: limb 1")
+        axis.plot(run.t, run.error[:, 1:], color=colour, linewidth=0.6, alpha=0.6)
+    axis.set(xlabel="t [s]", ylabel="theta_ref - theta1 [rad]", title="Joint errors")
+    axis.legend(loc="best")
+    return _png(figure)
