@@ -257,7 +257,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     spec = SweepSpec.from_toml(args.file)
     table = run_sweep(spec, args.out, group_size=args.group_size, progress=print_progress,
-                      plots=not args.no_plots)  # fmt: skip
+                      plots=not args.no_plots, scheduler=args.scheduler)  # fmt: skip
     with table.open() as handle:
         lines = handle.read().splitlines()[1:]
     failed = sum(1 for line in lines if ",failed," in line)
@@ -399,6 +399,12 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", type=Path, default=Path("sweep-out"), help="default ./sweep-out")
     sweep.add_argument("--group-size", type=int, default=16, help="variants per compiled call")
     sweep.add_argument("--no-plots", action="store_true")
+    sweep.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask scheduler (tcp://host:port); default: run here",
+    )
     sweep.set_defaults(func=cmd_sweep)
 
     tune = sub.add_parser("tune", help="search LQR weights for the best nonlinear tracking")

@@ -86,10 +86,11 @@ class _Prepared:
 
 
 @functools.lru_cache(maxsize=4)
-def _group_call(structure: LoopStructure, backend: str, chunks: int, size: int) -> BufferedFunction:
+def _group_call(
+    structure: LoopStructure, backend: str, chunks: int, size: int, threads: int
+) -> BufferedFunction:
     run = compiled_chunk(structure, backend).mapaccum("closed_loop_run", chunks)
-    threads = max(1, min(size, os.cpu_count() or 1))
-    return BufferedFunction(run.map(size, "thread", threads))
+    return BufferedFunction(run.map(size, "thread", max(1, min(size, threads))))
 
 
 def _groups(items: list[int], size: int) -> Iterator[list[int]]:
@@ -106,6 +107,7 @@ def simulate_batch(
     duration: float | None = None,
     group_size: int = 8,
     keep: Iterable[int] = (),
+    threads: int | None = None,
 ) -> list[Outcome]:
     """Run every variant of ``variants``; return one `Outcome` per variant, in order.
 
@@ -119,6 +121,8 @@ def simulate_batch(
     keep : iterable of int
         Indices of variants whose full traces (``t``, ``p``, ``theta1``,
         ``error``, ``voltage``, ``tau``) are returned.
+    threads : int, optional
+        Threads per group call; default one per core.
     """
     variants = list(variants)
     motor = motor or Motor()
@@ -134,8 +138,9 @@ def simulate_batch(
         except (UnreachableError, ParameterError, ValueError) as exc:
             outcomes[i].failure = str(exc)
     ready = sorted(prepared)
+    threads = threads or os.cpu_count() or 1
     for group in _groups(ready, group_size):
-        _run_group(group, prepared, outcomes, keep)
+        _run_group(group, prepared, outcomes, keep, threads)
     return outcomes
 
 
@@ -170,13 +175,17 @@ def _prepare(
 
 
 def _run_group(
-    group: list[int], prepared: dict[int, _Prepared], outcomes: list[Outcome], keep: set[int]
+    group: list[int],
+    prepared: dict[int, _Prepared],
+    outcomes: list[Outcome],
+    keep: set[int],
+    threads: int,
 ) -> None:
     inputs = prepared[group[0]].inputs
     structure, steps = inputs.structure, inputs.steps
     chunks = -(-(steps + 1) // STEPS_PER_CHUNK)
     total = chunks * STEPS_PER_CHUNK
-    call = _group_call(structure, "compiled", chunks, len(group))
+    call = _group_call(structure, "compiled", chunks, len(group), threads)
     n_x = 3 * len(structure.state_names)
     # Mapped inputs are variant-major: variant k owns rows k*total .. (k+1)*total.
     x_in = call.inputs["x"].reshape(len(group), n_x)

@@ -41,7 +41,7 @@ import math
 import sys
 import time
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -217,8 +217,16 @@ def run_sweep(
     group_size: int = 16,
     progress: Callable[[int, int, float], None] | None = None,
     plots: bool = True,
+    scheduler: str | None = None,
 ) -> Path:
-    """Run (or resume) a sweep; returns the path of ``sweep.csv``."""
+    """Run (or resume) a sweep; returns the path of ``sweep.csv``.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a Dask scheduler (``tcp://host:port``): groups run on its
+        workers. Default: here, the groups' runs threaded over the cores.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     table = spec.design.table()
@@ -239,14 +247,15 @@ def run_sweep(
         ).encode(),
     )
     todo = [i for i in range(len(table)) if i not in done]
+    groups = [todo[begin : begin + group_size] for begin in range(0, len(todo), group_size)]
+    results: Iterator[list[dict[str, object]]]
+    if scheduler is None:
+        results = (evaluate_group(spec, names, table[group], group) for group in groups)
+    else:
+        results = _distributed_results(scheduler, spec, names, table, groups)
     start = time.perf_counter()
-    for begin in range(0, len(todo), group_size):
-        group = todo[begin : begin + group_size]
-        outcomes = simulate_batch(
-            [spec.variant(table[i]) for i in group], spec.trajectory, spec.controller,
-            dt=spec.dt, duration=spec.duration, group_size=group_size,
-        )  # fmt: skip
-        rows.extend(_row(i, names, table[i], o) for i, o in zip(group, outcomes, strict=True))
+    for group_rows in results:
+        rows.extend(group_rows)
         atomic_write_bytes(out_dir / "sweep.csv", _csv_bytes(rows, columns))
         if progress is not None:
             progress(len(rows), len(table), time.perf_counter() - start)
@@ -255,6 +264,45 @@ def run_sweep(
     if plots:
         _summary_plot(out_dir, rows, names)
     return out_dir / "sweep.csv"
+
+
+def evaluate_group(
+    spec: SweepSpec,
+    names: list[str],
+    inputs: np.ndarray,
+    indices: list[int],
+    threads: int | None = None,
+) -> list[dict[str, object]]:
+    """Run the design rows ``inputs`` (variant numbers ``indices``); their result rows.
+
+    The unit of work both locally and on a Dask worker, so results are the
+    same wherever it runs.
+    """
+    outcomes = simulate_batch(
+        [spec.variant(row) for row in inputs], spec.trajectory, spec.controller,
+        dt=spec.dt, duration=spec.duration, group_size=len(indices), threads=threads,
+    )  # fmt: skip
+    return [_row(i, names, row, o) for i, row, o in zip(indices, inputs, outcomes, strict=True)]
+
+
+def _distributed_results(
+    scheduler: str, spec: SweepSpec, names: list[str], table: np.ndarray, groups: list[list[int]]
+) -> Iterator[list[dict[str, object]]]:
+    """Groups evaluated on a Dask cluster, yielded as they finish.
+
+    Each task runs one group with one thread (the workers are the parallelism);
+    workers use the installed package and build the model into their own cache.
+    """
+    from distributed import Client, as_completed
+
+    with Client(scheduler) as client:
+        shared = client.scatter(spec, broadcast=True)
+        futures = [
+            client.submit(evaluate_group, shared, names, table[group], group, 1, pure=False)
+            for group in groups
+        ]
+        for future in as_completed(futures):
+            yield future.result()
 
 
 def print_progress(done: int, total: int, elapsed: float) -> None:

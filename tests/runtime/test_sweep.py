@@ -108,3 +108,23 @@ def test_unknown_factor_names_are_refused(tmp_path):
     path.write_text(SWEEP.replace('name = "K_p"', 'name = "colour"'))
     with pytest.raises(ParameterError, match="factor 'colour' is not sweepable; valid: a, b"):
         SweepSpec.from_toml(path)
+
+
+def test_a_dask_cluster_gives_the_same_results_as_a_local_run(tmp_path, sweep_file):
+    """A LocalCluster of 2 worker processes on loopback."""
+    distributed = pytest.importorskip("distributed")
+    spec = SweepSpec.from_toml(sweep_file)
+    local = _rows(run_sweep(spec, tmp_path / "local", group_size=2, plots=False))
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        remote = _rows(
+            run_sweep(
+                spec,
+                tmp_path / "dask",
+                group_size=2,
+                plots=False,
+                scheduler=cluster.scheduler_address,
+            )
+        )
+    assert remote == local
