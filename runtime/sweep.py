@@ -218,6 +218,7 @@ def run_sweep(
     progress: Callable[[int, int, float], None] | None = None,
     plots: bool = True,
     scheduler: str | None = None,
+    threads: int | None = None,
 ) -> Path:
     """Run (or resume) a sweep; returns the path of ``sweep.csv``.
 
@@ -226,6 +227,8 @@ def run_sweep(
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:port``): groups run on its
         workers. Default: here, the groups' runs threaded over the cores.
+    threads : int, optional
+        Local runs only: threads per group (default one per core).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -250,7 +253,7 @@ def run_sweep(
     groups = [todo[begin : begin + group_size] for begin in range(0, len(todo), group_size)]
     results: Iterator[list[dict[str, object]]]
     if scheduler is None:
-        results = (evaluate_group(spec, names, table[group], group) for group in groups)
+        results = (evaluate_group(spec, names, table[group], group, threads) for group in groups)
     else:
         results = _distributed_results(scheduler, spec, names, table, groups)
     start = time.perf_counter()
