@@ -38,7 +38,7 @@ from maryland.runtime.simulate import (
     run_inputs,
     run_metrics,
 )
-from maryland.runtime.trajectory import Sequence
+from maryland.runtime.trajectory import Scaled, Trajectory
 from maryland.runtime.tuning import PIDGains
 
 
@@ -54,11 +54,15 @@ class Variant:
         Default: the controller template's gains.
     initial_offset : tuple of 3 float, m
         Platform position error at t = 0 (the robot starts at rest there).
+    trajectory_scale : float
+        The trajectory's excursion from its start scaled by this factor
+        (`maryland.runtime.trajectory.Scaled`); 1 leaves it as it is.
     """
 
     params: Params
     gains: PIDGains | None = None
     initial_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    trajectory_scale: float = 1.0
 
 
 @dataclass
@@ -100,7 +104,7 @@ def _groups(items: list[int], size: int) -> Iterator[list[int]]:
 
 def simulate_batch(
     variants: Iterable[Variant],
-    trajectory: Sequence,
+    trajectory: Trajectory,
     controller: Controller,
     motor: Motor | None = None,
     dt: float = 1e-3,
@@ -146,7 +150,7 @@ def simulate_batch(
 
 def _prepare(
     variant: Variant,
-    trajectory: Sequence,
+    trajectory: Trajectory,
     template: Controller,
     motor: Motor,
     dt: float,
@@ -160,10 +164,17 @@ def _prepare(
     )  # fmt: skip
     robot = Robot(variant.params, backend="compiled")
     vector = variant.params.vector()
-    key = tuple(vector[:14]) if controller.feedforward == "none" else tuple(vector)
+    # The reference depends on the geometry (the first 14 entries), the
+    # scaling, and on everything when feedforward uses the dynamics.
+    key = (*(vector[:14] if controller.feedforward == "none" else vector), variant.trajectory_scale)
     inputs = references.get(key)
     if inputs is None:
-        inputs = run_inputs(robot, trajectory, controller, motor, dt, duration)
+        scaled = (
+            trajectory
+            if variant.trajectory_scale == 1.0
+            else Scaled(trajectory, variant.trajectory_scale)
+        )
+        inputs = run_inputs(robot, scaled, controller, motor, dt, duration)
         references[key] = inputs
     offset = np.asarray(variant.initial_offset, dtype=float)
     return _Prepared(

@@ -26,7 +26,7 @@ from maryland.runtime.simulate import (
     feedforward_voltage,
     initial_state,
 )
-from maryland.runtime.trajectory import Sequence
+from maryland.runtime.trajectory import Trajectory
 
 
 @functools.cache
@@ -36,7 +36,7 @@ def _rhs(structure: LoopStructure) -> BufferedFunction:
 
 def simulate_adaptive(
     robot: Robot,
-    trajectory: Sequence,
+    trajectory: Trajectory,
     controller: Controller,
     t_eval: np.ndarray,
     motor: Motor | None = None,

@@ -26,7 +26,7 @@ from maryland.runtime.closed_loop import LoopStructure, build_step, reference_wi
 from maryland.runtime.errors import DivergenceError, ParameterError, UnreachableError
 from maryland.runtime.fastcall import BufferedFunction
 from maryland.runtime.robot import Robot
-from maryland.runtime.trajectory import Sequence
+from maryland.runtime.trajectory import Trajectory
 from maryland.runtime.tuning import PAPER_MOTOR_CONSTANT, PIDGains
 
 FEEDFORWARD_MODES = ("none", "gravity", "computed-torque")
@@ -254,7 +254,7 @@ class RunInputs:
 
 def run_inputs(
     robot: Robot,
-    trajectory: Sequence,
+    trajectory: Trajectory,
     controller: Controller,
     motor: Motor,
     dt: float,
@@ -300,7 +300,7 @@ def run_inputs(
 
 def simulate(
     robot: Robot,
-    trajectory: Sequence,
+    trajectory: Trajectory,
     controller: Controller,
     motor: Motor | None = None,
     dt: float = 1e-3,
@@ -404,7 +404,7 @@ def simulate(
 
 
 def desired_motion(
-    robot: Robot, trajectory: Sequence, times: np.ndarray, feedforward: str, motor: Motor
+    robot: Robot, trajectory: Trajectory, times: np.ndarray, feedforward: str, motor: Motor
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """p_ref, theta_ref, theta_dot_ref and the feedforward voltage at ``times``, each (N, 3).
 

@@ -18,9 +18,9 @@ A sweep file names a base case, a design and its factors::
 
     [[factor]]
     name = "m_p"                 # a parameter (a, b, d, e, r, h, s, f, m_a, m_b, m_p, I_m),
-    distribution = "uniform"     # a gain (K_i, K_p, K_d), an LQR weight (Q1, Q2, Q3, R)
-    low = 0.37                   # or an initial error (offset_x, offset_y, offset_z, m)
-    high = 0.45
+    distribution = "uniform"     # a gain (K_i, K_p, K_d), an LQR weight (Q1, Q2, Q3, R),
+    low = 0.37                   # an initial error (offset_x, offset_y, offset_z, m)
+    high = 0.45                  # or trajectory_scale (excursion factor)
 
 Results go to ``sweep.csv`` (one row per variant: its inputs, ``status``
 ("ok" or "failed"), ``failure`` and the metrics) and ``sweep_summary.png``
@@ -66,7 +66,7 @@ PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I
 GAIN_FACTORS = ("K_i", "K_p", "K_d")
 WEIGHT_FACTORS = ("Q1", "Q2", "Q3", "R")
 OFFSET_FACTORS = ("offset_x", "offset_y", "offset_z")
-FACTOR_NAMES = PARAM_FACTORS + GAIN_FACTORS + WEIGHT_FACTORS + OFFSET_FACTORS
+FACTOR_NAMES = (*PARAM_FACTORS, *GAIN_FACTORS, *WEIGHT_FACTORS, *OFFSET_FACTORS, "trajectory_scale")
 METRIC_COLUMNS = (
     "rms_error_1", "rms_error_2", "rms_error_3", "max_error_rad", "max_abs_voltage_V",
     "max_abs_tau_Nm", "max_constraint_residual_m2",
@@ -167,7 +167,8 @@ class SweepSpec:
             base = gains or self.controller.gains
             gains = PIDGains(*(values.get(k, getattr(base, k)) for k in GAIN_FACTORS))
         offset = tuple(values.get(k, 0.0) for k in OFFSET_FACTORS)
-        return Variant(params, gains, (offset[0], offset[1], offset[2]))
+        scale = values.get("trajectory_scale", 1.0)
+        return Variant(params, gains, (offset[0], offset[1], offset[2]), scale)
 
 
 def _row(index: int, names: list[str], inputs: np.ndarray, outcome: Outcome) -> dict[str, object]:

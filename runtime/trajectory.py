@@ -69,6 +69,24 @@ class Segment(Protocol):
         ...
 
 
+class Trajectory(Protocol):
+    """What the simulators need of a trajectory: its duration, a name, evaluate."""
+
+    @property
+    def duration(self) -> float:
+        """Total duration, s."""
+        ...
+
+    @property
+    def name(self) -> str:
+        """For messages and plots."""
+        ...
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        """(p, p_dot, p_ddot) at global times ``t`` (shape (N,), s), each (N, 3)."""
+        ...
+
+
 def _vector(name: str, value: Any) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape != (3,) or not np.isfinite(array).all():
@@ -260,6 +278,34 @@ class Sequence:
         p_dot[outside] = 0.0
         p_ddot[outside] = 0.0
         return p, p_dot, p_ddot
+
+
+@dataclass(frozen=True)
+class Scaled:
+    """A trajectory with its excursion from the start scaled: p0 + scale (p(t) - p0).
+
+    Velocities and accelerations scale likewise; the timing is unchanged.
+    """
+
+    trajectory: Trajectory
+    scale: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise ParameterError(f"trajectory scale = {self.scale!r} must be positive")
+
+    @property
+    def duration(self) -> float:
+        return self.trajectory.duration
+
+    @property
+    def name(self) -> str:
+        return f"{self.trajectory.name} x{self.scale:g}"
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        p, p_dot, p_ddot = self.trajectory.evaluate(t)
+        start = self.trajectory.evaluate(np.array([0.0]))[0][0]
+        return start + self.scale * (p - start), self.scale * p_dot, self.scale * p_ddot
 
 
 def paper_trajectory() -> Sequence:

@@ -21,7 +21,7 @@ from maryland.runtime.batch import Variant, simulate_batch
 from maryland.runtime.errors import ParameterError
 from maryland.runtime.params import Params
 from maryland.runtime.simulate import Controller
-from maryland.runtime.trajectory import Sequence
+from maryland.runtime.trajectory import Trajectory
 from maryland.runtime.tuning import LQRTuning, SingleLinkModel, lqr_pid
 
 #: log10 bounds of (Q1, Q2, Q3, R) searched by default.
@@ -65,7 +65,7 @@ def _worst_rms(metrics: dict[str, object] | None) -> float:
 
 def tune(
     params: Params,
-    trajectory: Sequence,
+    trajectory: Trajectory,
     voltage_limit: float = math.inf,
     candidates: int = 32,
     rounds: int = 2,

@@ -61,3 +61,20 @@ def test_diverging_variants_are_reported(maryland_params, short_trajectory, gain
     slow = Controller(gains, mode="discrete", rate=100)
     outcomes = simulate_batch([Variant(maryland_params)], short_trajectory, slow)
     assert outcomes[0].failure is not None and outcomes[0].failure.startswith("diverged at t = ")
+
+
+def test_trajectory_scaling_scales_the_excursion(maryland_params, short_trajectory, gains):
+    from maryland.runtime.trajectory import Scaled
+
+    outcomes = simulate_batch(
+        [Variant(maryland_params, trajectory_scale=s) for s in (0.5, 1.0)],
+        short_trajectory,
+        Controller(gains),
+        keep=[0],
+    )
+    half = simulate(Robot(maryland_params), Scaled(short_trajectory, 0.5), Controller(gains))
+    assert outcomes[0].metrics["rms_error_rad"] == pytest.approx(
+        half.metrics()["rms_error_rad"], abs=1e-15
+    )
+    assert outcomes[0].traces["p"][-1] == pytest.approx([0.015, 0.01, 0.275], abs=2e-3)
+    assert max(outcomes[0].metrics["rms_error_rad"]) < max(outcomes[1].metrics["rms_error_rad"])
