@@ -201,19 +201,11 @@ def cmd_gains(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from maryland.runtime.results import write_results
     from maryland.runtime.simulate import Armature, Controller, Motor, simulate
-    from maryland.runtime.trajectory import (
-        TRAJECTORY_PRESETS,
-        trajectory_from_toml,
-        trajectory_preset,
-    )
+    from maryland.runtime.trajectory import load_trajectory
     from maryland.runtime.tuning import PIDGains, linear_response
 
     robot = _robot(args)
-    trajectory = (
-        trajectory_preset(args.trajectory)
-        if args.trajectory in TRAJECTORY_PRESETS
-        else trajectory_from_toml(Path(args.trajectory))
-    )
+    trajectory = load_trajectory(args.trajectory)
     tuning = _tuning(args)
     gains = PIDGains(*args.gains) if args.gains else tuning.gains
     controller = Controller(
@@ -269,19 +261,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from maryland.runtime import plots
     from maryland.runtime.fileio import atomic_write_bytes
     from maryland.runtime.simulate import Controller, simulate
-    from maryland.runtime.trajectory import (
-        TRAJECTORY_PRESETS,
-        trajectory_from_toml,
-        trajectory_preset,
-    )
+    from maryland.runtime.trajectory import load_trajectory
     from maryland.runtime.tune import tune
 
     robot = _robot(args)
-    trajectory = (
-        trajectory_preset(args.trajectory)
-        if args.trajectory in TRAJECTORY_PRESETS
-        else trajectory_from_toml(Path(args.trajectory))
-    )
+    trajectory = load_trajectory(args.trajectory)
     result = tune(
         robot.params, trajectory, voltage_limit=args.voltage_limit, candidates=args.candidates,
         rounds=args.rounds, seed=args.seed, duration=args.duration,

@@ -54,12 +54,7 @@ from maryland.runtime.errors import ParameterError
 from maryland.runtime.fileio import atomic_write_bytes
 from maryland.runtime.params import Params
 from maryland.runtime.simulate import Controller
-from maryland.runtime.trajectory import (
-    TRAJECTORY_PRESETS,
-    Sequence,
-    trajectory_from_toml,
-    trajectory_preset,
-)
+from maryland.runtime.trajectory import Sequence, load_trajectory
 from maryland.runtime.tuning import PIDGains, SingleLinkModel, lqr_pid
 
 PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
@@ -125,12 +120,7 @@ class SweepSpec:
             if "params" in base
             else Params.preset(base.get("preset", "maryland"))
         )
-        name = base.get("trajectory", "paper")
-        trajectory = (
-            trajectory_preset(name)
-            if name in TRAJECTORY_PRESETS
-            else trajectory_from_toml(folder / name)
-        )
+        trajectory = load_trajectory(base.get("trajectory", "paper"), folder)
         design = Design.from_mapping(data)
         for factor in design.factors:
             if factor.name not in FACTOR_NAMES:

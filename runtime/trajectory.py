@@ -399,3 +399,10 @@ def trajectory_preset(name: str) -> Sequence:
     if name == "paper":
         return paper_trajectory()
     raise ParameterError(f"unknown trajectory {name!r}; valid: {', '.join(TRAJECTORY_PRESETS)}")
+
+
+def load_trajectory(name: str, folder: Path | None = None) -> Sequence:
+    """A preset by name (`TRAJECTORY_PRESETS`), else a TOML file (relative to ``folder``)."""
+    if name in TRAJECTORY_PRESETS:
+        return trajectory_preset(name)
+    return trajectory_from_toml(Path(folder or ".") / name)
