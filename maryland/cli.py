@@ -7,6 +7,7 @@ imported only by ``maryland generate``.
 from __future__ import annotations
 
 import argparse
+import csv
 import math
 import os
 import sys
@@ -250,10 +251,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     spec = SweepSpec.from_toml(args.file)
     table = run_sweep(spec, args.out, group_size=args.group_size, progress=print_progress,
                       plots=not args.no_plots, scheduler=args.scheduler)  # fmt: skip
-    with table.open() as handle:
-        lines = handle.read().splitlines()[1:]
-    failed = sum(1 for line in lines if ",failed," in line)
-    print(f"maryland sweep: {len(lines)} variants ({failed} failed) -> {table}")
+    with table.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    failed = sum(1 for row in rows if row["status"] == "failed")
+    print(f"maryland sweep: {len(rows)} variants ({failed} failed) -> {table}")
     return 0
 
 

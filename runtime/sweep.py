@@ -189,7 +189,12 @@ def _finished_rows(out_dir: Path, design_hash: str) -> list[dict[str, object]]:
     table = out_dir / "sweep.csv"
     if not record.exists():
         return []
-    saved = json.loads(record.read_text())
+    try:
+        saved = json.loads(record.read_text())
+    except ValueError as exc:
+        raise ParameterError(
+            f"{record} is not a sweep record ({exc}): delete the folder or use another"
+        ) from exc
     if saved.get("design_hash") != design_hash:
         held = str(saved.get("design_hash", "?"))[:12]
         raise ParameterError(
