@@ -198,11 +198,12 @@ def _run_group(
     total = chunks * STEPS_PER_CHUNK
     call = _group_call(structure, "compiled", chunks, len(group), threads)
     n_x = 3 * len(structure.state_names)
-    # Mapped inputs are variant-major: variant k owns rows k*total .. (k+1)*total.
+    # Mapped inputs are variant-major: variant k owns rows k*total .. (k+1)*total
+    # of u (per step) and rows k*chunks .. (k+1)*chunks of params and constants.
     x_in = call.inputs["x"].reshape(len(group), n_x)
     u_in = call.inputs["u"].reshape(len(group), total, -1)
-    params_in = call.inputs["params"].reshape(len(group), total, -1)
-    constants_in = call.inputs["constants"].reshape(len(group), total, -1)
+    params_in = call.inputs["params"].reshape(len(group), chunks, -1)
+    constants_in = call.inputs["constants"].reshape(len(group), chunks, -1)
     for slot, index in enumerate(group):
         run = prepared[index]
         x_in[slot] = run.x0

@@ -196,8 +196,24 @@ STEPS_PER_CHUNK = 256
 
 @functools.cache
 def compiled_chunk(structure: LoopStructure, backend: str) -> ca.Function:
-    """`STEPS_PER_CHUNK` RK4 steps of ``structure`` (a mapaccum), compiled unless VM."""
-    chunk = build_step(structure).mapaccum("closed_loop_chunk", STEPS_PER_CHUNK)
+    """`STEPS_PER_CHUNK` RK4 steps of ``structure`` (a mapaccum), compiled unless VM.
+
+    ``params`` and ``constants`` are inputs of the chunk, repeated to every
+    step inside it, so a run passes them once per chunk rather than per step.
+    """
+    step = build_step(structure)
+    steps = step.mapaccum("closed_loop_steps", STEPS_PER_CHUNK)
+    x = ca.MX.sym("x", step.sparsity_in(0))
+    u = ca.MX.sym("u", steps.sparsity_in(1))
+    params = ca.MX.sym("params", step.sparsity_in(2))
+    constants = ca.MX.sym("constants", step.sparsity_in(3))
+    x_next, y = steps(
+        x, u, ca.repmat(params, 1, STEPS_PER_CHUNK), ca.repmat(constants, 1, STEPS_PER_CHUNK)
+    )
+    chunk = ca.Function(
+        "closed_loop_chunk", [x, u, params, constants], [x_next, y],
+        ["x", "u", "params", "constants"], ["x_next", "y"],
+    )  # fmt: skip
     return chunk if backend == "casadi-vm" else compile_function(chunk)
 
 
