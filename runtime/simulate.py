@@ -446,9 +446,7 @@ def _check_memory(steps: int, structure: LoopStructure) -> None:
     stages = 3 if structure.mode == "continuous" else 1
     floats_per_step = (
         stages * (3 * 3 + 27 + 9 + 9)  # p, p_dot, p_ddot refs; J; theta_ref, theta_dot_ref, v_ff
-        + reference_width(structure)
-        + 21
-        + len(structure.constant_names)  # run inputs
+        + reference_width(structure)  # run inputs (params and constants go per chunk)
         + 3 * len(structure.state_names)
         + 16  # run outputs
         + 30  # the result's copies
