@@ -162,7 +162,7 @@ def _prepare(
         gains, template.mode, template.rate, template.derivative_filter,
         template.voltage_limit, template.feedforward,
     )  # fmt: skip
-    robot = Robot(variant.params, backend="compiled")
+    variant.params.masses()  # every variant needs them, reference cached or not
     vector = variant.params.vector()
     # The reference depends on the geometry (the first 14 entries), the
     # scaling, and on everything when feedforward uses the dynamics.
@@ -174,6 +174,7 @@ def _prepare(
             if variant.trajectory_scale == 1.0
             else Scaled(trajectory, variant.trajectory_scale)
         )
+        robot = Robot(variant.params, backend="compiled")
         inputs = run_inputs(robot, scaled, controller, motor, dt, duration)
         references[key] = inputs
     offset = np.asarray(variant.initial_offset, dtype=float)

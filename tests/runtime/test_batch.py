@@ -78,3 +78,14 @@ def test_trajectory_scaling_scales_the_excursion(maryland_params, short_trajecto
     )
     assert outcomes[0].traces["p"][-1] == pytest.approx([0.015, 0.01, 0.275], abs=2e-3)
     assert max(outcomes[0].metrics["rms_error_rad"]) < max(outcomes[1].metrics["rms_error_rad"])
+
+
+def test_a_variant_without_masses_fails_alone(maryland_params, short_trajectory, gains):
+    from maryland import Params
+
+    no_masses = Params(**{k: getattr(maryland_params, k) for k in ("a", "b", "d", "e", "r", "h")})
+    outcomes = simulate_batch(
+        [Variant(maryland_params), Variant(no_masses)], short_trajectory, Controller(gains)
+    )
+    assert outcomes[0].ok
+    assert not outcomes[1].ok and "has no masses" in outcomes[1].failure
