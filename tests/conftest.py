@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -56,3 +58,10 @@ def random_states(seed: int, count: int) -> dict[str, np.ndarray]:
         "tau": rng.normal(0.0, 1.0, size=(count, 3)),
         "f_ext": rng.normal(0.0, 2.0, size=(count, 3)),
     }
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    """``maryland ARGS`` in a fresh interpreter, output captured (5 min limit)."""
+    return subprocess.run(
+        [sys.executable, "-m", "maryland.cli", *args], capture_output=True, text=True, timeout=300
+    )

@@ -2,16 +2,9 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 
-
-def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "maryland.cli", *args], capture_output=True, text=True, timeout=300
-    )
+from conftest import run_cli as run
 
 
 def test_ik_prints_the_check_values():

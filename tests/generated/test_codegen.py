@@ -13,6 +13,7 @@ import casadi as ca
 import pytest
 import sympy as sp
 
+from conftest import run_cli
 from maryland.derive import codegen
 from maryland.derive.to_casadi import SympyToCasadi
 from maryland.runtime.manifest import C_SOURCE, MANIFEST, load_manifest
@@ -59,10 +60,7 @@ def test_check_reports_edits_extra_and_missing_files(tmp_path):
 def test_cli_check_exits_non_zero_with_the_fix(tmp_path):
     codegen.generate(tmp_path)
     (tmp_path / C_SOURCE).write_text("/* stale */\n")
-    result = subprocess.run(
-        [sys.executable, "-m", "maryland.cli", "generate", "--check", "--out", str(tmp_path)],
-        capture_output=True, text=True,
-    )  # fmt: skip
+    result = run_cli("generate", "--check", "--out", str(tmp_path))
     assert result.returncode == 1
     assert "run `maryland generate`" in result.stderr
 

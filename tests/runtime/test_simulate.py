@@ -5,13 +5,12 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from conftest import run_cli
 from maryland import DivergenceError, ParameterError, Robot, UnreachableError
 from maryland.runtime.reference import simulate_adaptive
 from maryland.runtime.results import write_results
@@ -186,33 +185,19 @@ def test_cli_simulate_writes_nothing_when_the_trajectory_is_unreachable(tmp_path
         '[[segment]]\ntype = "line"\nstart = [0, 0, 0.3]\nend = [0, 0, 0.6]\nduration = 1.0\n'
     )
     out = tmp_path / "out"
-    command = ["simulate", "--trajectory", str(bad), "--out", str(out)]
-    result = subprocess.run(
-        [sys.executable, "-m", "maryland.cli", *command],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    result = run_cli("simulate", "--trajectory", str(bad), "--out", str(out))
     assert result.returncode == 2 and "leaves the workspace at t =" in result.stderr
     assert not out.exists()
 
 
 def test_cli_simulate_and_gains(tmp_path):
-    gains = subprocess.run(
-        [sys.executable, "-m", "maryland.cli", "gains"], capture_output=True, text=True
-    )
+    gains = run_cli("gains")
     assert (
         gains.returncode == 0
         and "K_i = 10 V/(rad s), K_p = 16.78 V/rad, K_d = 10.033" in gains.stdout
     )
     out = tmp_path / "out"
-    command = ["simulate", "--out", str(out), "--duration", "2", "--no-plots"]
-    run = subprocess.run(
-        [sys.executable, "-m", "maryland.cli", *command],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    run = run_cli("simulate", "--out", str(out), "--duration", "2", "--no-plots")
     assert run.returncode == 0, run.stderr
     assert "RMS error" in run.stdout and (out / "metrics.json").exists()
     assert math.isclose(

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 
+from conftest import run_cli
 from maryland.runtime.trajectory import Sequence, hold, line
 from maryland.runtime.tune import tune
 
@@ -36,22 +34,8 @@ def test_a_voltage_limit_bounds_what_stiffness_can_buy(maryland_params, trajecto
 
 
 def test_cli_tune_prints_weights_gains_and_improvement(tmp_path):
-    command = [
-        "tune",
-        "--duration",
-        "1.0",
-        "--candidates",
-        "6",
-        "--rounds",
-        "1",
-        "--out",
-        str(tmp_path),
-    ]
-    result = subprocess.run(
-        [sys.executable, "-m", "maryland.cli", *command],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    result = run_cli(
+        "tune", "--duration", "1.0", "--candidates", "6", "--rounds", "1", "--out", str(tmp_path)
     )
     assert result.returncode == 0, result.stderr
     assert "best Q = diag(" in result.stdout and "x better" in result.stdout
