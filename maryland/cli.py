@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from maryland.runtime.errors import MarylandError
+from maryland.runtime.mjcf import DEFAULT_TIMESTEP
 from maryland.runtime.params import PRESET_NAMES, Params
 
 
@@ -299,6 +300,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export_mjcf(args: argparse.Namespace) -> int:
+    from maryland.runtime.mjcf import write_mjcf
+
+    params = _params(args)
+    path = write_mjcf(params, args.out, timestep=args.timestep)
+    print(f"maryland export-mjcf: {params.name} -> {path} (MuJoCo timestep {args.timestep:g} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maryland", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -408,6 +418,15 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
     tune.add_argument("--out", type=Path, default=Path("out"), help="folder for the plot")
     tune.set_defaults(func=cmd_tune)
+
+    export = sub.add_parser("export-mjcf", help="write a MuJoCo (MJCF) model of the robot")
+    _add_params_options(export)
+    export.add_argument("--out", type=Path, default=Path("maryland.xml"), metavar="FILE",
+                        help="output file (default maryland.xml)")  # fmt: skip
+    export.add_argument("--timestep", type=float, default=DEFAULT_TIMESTEP, metavar="S",
+                        help=f"MuJoCo time step, s (default {DEFAULT_TIMESTEP:g}: "
+                        "sub-millimetre agreement with the rigid model)")  # fmt: skip
+    export.set_defaults(func=cmd_export_mjcf)
 
     demo = sub.add_parser("demo", help="kinematics and dynamics at one pose")
     demo.add_argument("--z", type=float, default=0.35, help="platform height, m (default 0.35)")
