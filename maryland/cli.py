@@ -309,6 +309,39 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_workspace(args: argparse.Namespace) -> int:
+    from maryland.runtime.fileio import atomic_write_bytes
+    from maryland.runtime.trajectory import load_trajectory
+    from maryland.runtime.workspace import check_trajectory, compute_workspace, render_workspace
+
+    robot = _robot(args)
+    trajectory = load_trajectory(args.trajectory) if args.trajectory else None
+    workspace = compute_workspace(robot, resolution=args.resolution)
+    path = check_trajectory(robot, trajectory) if trajectory is not None else None
+    files = {"workspace.npz": workspace.to_npz()}
+    files.update(render_workspace(workspace, robot.params.name, path))
+    for name, data in files.items():
+        atomic_write_bytes(args.out / name, data)
+    conditioning = workspace.conditioning[workspace.reachable]
+    print(f"maryland workspace: {robot.params.name}, {args.resolution}^3 grid above the base")
+    print(f"  reachable volume {workspace.volume * 1e3:.4g} L ({workspace.reachable.sum()} points)")
+    if conditioning.size:
+        print(f"  1/cond(J) from {conditioning.min():.3g} to {conditioning.max():.3g}")
+    if path is not None:
+        outside = int((~path.inside).sum())
+        if outside:
+            first = path.first_outside
+            point = ", ".join(f"{v:.4g}" for v in path.p[~path.inside][0])
+            print(
+                f"  trajectory {trajectory.name}: {outside} of {path.inside.size} samples OUTSIDE "
+                f"the workspace, first at t = {first:.4g} s, p = ({point}) m (red in the plots)"
+            )
+        else:
+            print(f"  trajectory {trajectory.name}: inside the workspace at every sample")
+    print(f"  wrote {len(files)} files to {args.out}/: " + ", ".join(files))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maryland", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -427,6 +460,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"MuJoCo time step, s (default {DEFAULT_TIMESTEP:g}: "
                         "sub-millimetre agreement with the rigid model)")  # fmt: skip
     export.set_defaults(func=cmd_export_mjcf)
+
+    space = sub.add_parser("workspace", help="reachable workspace map coloured by 1/cond(J)")
+    _add_params_options(space)
+    space.add_argument("--resolution", type=int, default=41, metavar="N",
+                       help="grid lines per axis (default 41)")  # fmt: skip
+    space.add_argument("--trajectory", metavar="NAME|FILE",
+                       help="also draw this trajectory (preset name or TOML file)")  # fmt: skip
+    space.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
+                       help="output folder (default ./out)")  # fmt: skip
+    space.set_defaults(func=cmd_workspace)
 
     demo = sub.add_parser("demo", help="kinematics and dynamics at one pose")
     demo.add_argument("--z", type=float, default=0.35, help="platform height, m (default 0.35)")

@@ -19,9 +19,10 @@ import numpy as np
 from maryland.runtime.simulate import SimulationResult
 
 
-def _png(figure: plt.Figure) -> bytes:
+def _png(figure: plt.Figure, tight: bool = True) -> bytes:
     buffer = io.BytesIO()
-    figure.tight_layout()
+    if tight:
+        figure.tight_layout()
     figure.savefig(buffer, format="png", dpi=110)
     plt.close(figure)
     return buffer.getvalue()

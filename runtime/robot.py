@@ -280,6 +280,24 @@ class Robot:
 
     # -- kinematics -----------------------------------------------------------
 
+    def reachable(self, p: Any) -> np.ndarray:
+        """Which platform positions the knee-out IK reaches (no error for the others).
+
+        Parameters
+        ----------
+        p : array_like, shape (N, 3), m
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+            True where every limb has |c_y| <= b and |cos theta2| <= 1.
+        """
+        p, _ = _points("p", p, 3)
+        p = np.atleast_2d(p)
+        reach = self._evaluate("ik", {"p": p}, batched=True)["reach"]  # (N, 3 limbs, 2)
+        with np.errstate(invalid="ignore"):
+            return np.all(np.abs(reach) <= 1.0, axis=(1, 2))
+
     def ik(self, p: Any) -> np.ndarray:
         """Inverse kinematics, knee out.
 
