@@ -166,14 +166,15 @@ def render_workspace(
         ("x-y plane at z = {:.3g} m", w.x, w.y, w.conditioning[:, :, iz], w.z[iz], (0, 1)),
     )
     figure, axes = plt.subplots(1, 3, figsize=(14, 4.6))
-    image = None
+    images = []
     for axis, (label, u, v, values, level, (a, b)) in zip(axes, slices, strict=True):
         image = axis.pcolormesh(u, v, values.T, vmin=0, vmax=1, cmap="viridis", shading="nearest")
         if path is not None:
             _draw_path(axis, path, a, b)
         axis.set(title=label.format(level), xlabel=f"{'xyz'[a]} [m]", ylabel=f"{'xyz'[b]} [m]")
         axis.set_aspect("equal")
-    figure.colorbar(image, ax=axes, label="1 / cond(J)", shrink=0.85)
+        images.append(image)
+    figure.colorbar(images[0], ax=axes, label="1 / cond(J)", shrink=0.85)
     figure.suptitle(f"Reachable workspace: {title}")
     figures = {"workspace_slices.png": _png(figure, tight=False)}
 
