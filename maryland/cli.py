@@ -218,7 +218,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     result = simulate(robot, trajectory, controller, motor, dt=args.dt, duration=args.duration)
     linear = linear_response(tuning.model, gains, result.t, result.theta_ref[:, 0])
-    files = write_results(result, args.out, linear, plots=not args.no_plots)
+    files = write_results(result, args.out, linear, plots=not args.no_plots, params=robot.params)
     total = time.perf_counter() - start
     metrics = result.metrics()
     label = (
@@ -342,6 +342,38 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_params(args: argparse.Namespace, results: Path) -> Params:
+    """--params/--preset if given, else the params.toml that simulate wrote beside the run."""
+    if args.params is not None or args.preset is not None:
+        return _params(args)
+    saved = results / "params.toml"
+    if saved.exists():
+        return Params.from_toml(saved)
+    raise MarylandError(
+        f"{saved} not found: give the robot of the run with --params FILE or --preset NAME"
+    )
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    from maryland.runtime.animation import render_animation
+
+    npz = args.results / "results.npz"
+    if not npz.exists():
+        raise MarylandError(f"{npz} not found: run `maryland simulate --out {args.results}` first")
+    params = _run_params(args, args.results)
+    with np.load(npz) as run:
+        t = run["t"]
+        p = np.column_stack([run[f"p_{axis}"] for axis in "xyz"])
+        p_ref = np.column_stack([run[f"p_ref_{axis}"] for axis in "xyz"])
+    out = args.out or args.results / "animation.gif"
+    start = time.perf_counter()
+    frames = render_animation(params, t, p, p_ref, out, fps=args.fps, speed=args.speed,
+                              title=f"{params.name}: {t[-1]:.2f} s run")  # fmt: skip
+    print(f"maryland animate: {frames} frames ({args.fps:g} fps, {args.speed:g}x) -> {out} "
+          f"in {time.perf_counter() - start:.1f} s")  # fmt: skip
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maryland", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -460,6 +492,17 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"MuJoCo time step, s (default {DEFAULT_TIMESTEP:g}: "
                         "sub-millimetre agreement with the rigid model)")  # fmt: skip
     export.set_defaults(func=cmd_export_mjcf)
+
+    animate = sub.add_parser("animate", help="render a simulate run as a 3D GIF or MP4")
+    animate.add_argument("results", type=Path, nargs="?", default=Path("out"), metavar="DIR",
+                         help="folder written by `maryland simulate` (default ./out)")  # fmt: skip
+    _add_params_options(animate)
+    animate.add_argument("--out", type=Path, default=None, metavar="FILE",
+                         help="animation, .gif or .mp4 (default DIR/animation.gif)")  # fmt: skip
+    animate.add_argument("--fps", type=int, default=20, help="frames per second (default 20)")
+    animate.add_argument("--speed", type=float, default=1.0,
+                         help="simulated seconds per second of video (default 1)")  # fmt: skip
+    animate.set_defaults(func=cmd_animate)
 
     space = sub.add_parser("workspace", help="reachable workspace map coloured by 1/cond(J)")
     _add_params_options(space)

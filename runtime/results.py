@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from maryland.runtime.fileio import atomic_write_bytes
+from maryland.runtime.params import Params
 from maryland.runtime.simulate import SimulationResult
 
 _VECTORS = ("p", "p_dot", "p_ref")
@@ -46,8 +47,13 @@ def write_results(
     out_dir: Path,
     linear: np.ndarray | None = None,
     plots: bool = True,
+    params: Params | None = None,
 ) -> list[Path]:
-    """Write ``results.csv``, ``results.npz``, ``metrics.json`` and the plots.
+    """Write ``results.csv``, ``results.npz``, ``metrics.json``, the plots and ``params.toml``.
+
+    ``params.toml`` (the robot of the run, when ``params`` is given) lets
+    ``maryland animate`` and the report redraw the run without being told
+    which robot it was.
 
     Returns
     -------
@@ -78,6 +84,8 @@ def write_results(
     written.append(
         _write(out_dir / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
     )
+    if params is not None:
+        written.append(_write(out_dir / "params.toml", params.to_toml().encode()))
 
     if plots:
         from maryland.runtime import plots as plotting  # matplotlib only when plotting
