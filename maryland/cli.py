@@ -219,6 +219,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     result = simulate(robot, trajectory, controller, motor, dt=args.dt, duration=args.duration)
     linear = linear_response(tuning.model, gains, result.t, result.theta_ref[:, 0])
     files = write_results(result, args.out, linear, plots=not args.no_plots, params=robot.params)
+    if args.report:
+        from maryland.runtime.fileio import atomic_write_bytes
+        from maryland.runtime.report import render_report
+
+        page = render_report(result, robot.params, [f for f in files if f.suffix == ".png"])
+        atomic_write_bytes(args.out / "report.html", page.encode())
+        files.append(args.out / "report.html")
     total = time.perf_counter() - start
     metrics = result.metrics()
     label = (
@@ -451,7 +458,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s (default 0.001)")
     sim.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
     sim.add_argument("--out", type=Path, default=Path("out"), help="output folder (default ./out)")
-    sim.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    plotting = sim.add_mutually_exclusive_group()
+    plotting.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    plotting.add_argument(
+        "--report",
+        action="store_true",
+        help="also write report.html (metrics, settings, parameters, plots)",
+    )
     sim.set_defaults(func=cmd_simulate)
 
     sweep = sub.add_parser("sweep", help="parameter sweep / Monte Carlo from a TOML file")
