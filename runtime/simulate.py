@@ -231,7 +231,19 @@ def _run_call(structure: LoopStructure, backend: str, chunks: int) -> BufferedFu
 
 
 def _max_run_bytes() -> int:
-    return int(os.environ.get("MARYLAND_MAX_RUN_BYTES", DEFAULT_MAX_RUN_BYTES))
+    text = os.environ.get("MARYLAND_MAX_RUN_BYTES")
+    if text is None:
+        return DEFAULT_MAX_RUN_BYTES
+    try:
+        limit = int(text)
+    except ValueError:
+        limit = 0
+    if limit <= 0:
+        raise ParameterError(
+            f"$MARYLAND_MAX_RUN_BYTES = {text!r} must be a positive whole number of bytes "
+            f"(default {DEFAULT_MAX_RUN_BYTES})"
+        )
+    return limit
 
 
 def _reference_times(mode: str, t: np.ndarray, h: float) -> np.ndarray:

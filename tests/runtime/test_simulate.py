@@ -177,6 +177,9 @@ def test_a_run_too_long_for_memory_is_refused_with_the_estimate(maryland, paper_
     monkeypatch.setenv("MARYLAND_MAX_RUN_BYTES", str(2**20))
     with pytest.raises(ParameterError, match=r"needs about 0\.\d GiB .* more than the limit"):
         simulate(maryland, paper_trajectory(), Controller(paper_gains))
+    monkeypatch.setenv("MARYLAND_MAX_RUN_BYTES", "4GiB")
+    with pytest.raises(ParameterError, match=r"MARYLAND_MAX_RUN_BYTES = '4GiB' must be a positive"):
+        simulate(maryland, paper_trajectory(), Controller(paper_gains))
 
 
 def test_cli_simulate_writes_nothing_when_the_trajectory_is_unreachable(tmp_path):
