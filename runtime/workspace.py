@@ -68,12 +68,31 @@ class WorkspaceMap:
         return buffer.getvalue()
 
 
-def default_bounds(robot: Robot) -> tuple[tuple[float, float], ...]:
-    """A box (m) that holds every reachable point above the base plane."""
+def enclosing_bounds(robot: Robot) -> tuple[tuple[float, float], ...]:
+    """A box (m) that holds every reachable point above the base plane (loose)."""
     g = robot.params
     reach = g.a + g.b + g.d + g.e
     radius = reach + abs(g.r - g.h) + abs(g.s) + abs(g.f)
     return ((-radius, radius), (-radius, radius), (0.0, reach))
+
+
+def default_bounds(robot: Robot, probe: int = 25) -> tuple[tuple[float, float], ...]:
+    """The reachable set's bounding box (m), found on a ``probe``^3 grid, one probe cell wider.
+
+    x and y are symmetric about 0 (so an odd resolution has grid lines on the
+    axes for the slices); z stays at or above the base plane.
+    """
+    loose = enclosing_bounds(robot)
+    axes = [np.linspace(lo, hi, probe) for lo, hi in loose]
+    grids = np.meshgrid(*axes, indexing="ij")
+    points = np.stack([g.ravel() for g in grids], axis=1)
+    inside = points[robot.reachable(points)]
+    if inside.size == 0:
+        return loose
+    cells = [axis[1] - axis[0] for axis in axes]
+    low, high = inside.min(axis=0) - cells, inside.max(axis=0) + cells
+    half_x, half_y = (max(abs(low[k]), abs(high[k])) for k in (0, 1))
+    return ((-half_x, half_x), (-half_y, half_y), (max(0.0, low[2]), high[2]))
 
 
 def compute_workspace(
@@ -165,12 +184,13 @@ def render_workspace(
         ("y-z plane at x = {:.3g} m", w.y, w.z, w.conditioning[ix, :, :], w.x[ix], (1, 2)),
         ("x-y plane at z = {:.3g} m", w.x, w.y, w.conditioning[:, :, iz], w.z[iz], (0, 1)),
     )
-    figure, axes = plt.subplots(1, 3, figsize=(14, 4.6))
+    figure, axes = plt.subplots(1, 3, figsize=(14, 4.6), layout="constrained")
     images = []
     for axis, (label, u, v, values, level, (a, b)) in zip(axes, slices, strict=True):
         image = axis.pcolormesh(u, v, values.T, vmin=0, vmax=1, cmap="viridis", shading="nearest")
         if path is not None:
             _draw_path(axis, path, a, b)
+        level = 0.0 if abs(level) < 1e-12 else level  # a grid line on the axis
         axis.set(title=label.format(level), xlabel=f"{'xyz'[a]} [m]", ylabel=f"{'xyz'[b]} [m]")
         axis.set_aspect("equal")
         images.append(image)
