@@ -3,12 +3,14 @@
 MuJoCo closes the three loops with soft equality constraints (time constant
 two steps, the stiffest it integrates stably) and needs a small mass on the
 massless passive bodies. Measured on the run below (0.5 s, 4 cm of travel
-under an open-loop torque history): the platform paths differ by 0.12 mm at
-MuJoCo's 1e-4 s step and by 1.5 mm at 2e-4 s, and the same 1.5 mm at 1e-4 s
-with the time constant doubled: the difference is set by the constraints'
-time constant (falling about 10x per halving), not by our model. Bounds:
-0.3 mm at 1e-4 s (2.5x the measurement, for other MuJoCo builds), and the
-difference must fall at least 4x when the time constant halves.
+under an open-loop torque history): with the paper's offsets the platform
+paths differ by 0.12 mm at MuJoCo's 1e-4 s step and by 1.5 mm at 2e-4 s, and
+the same 1.5 mm at 1e-4 s with the time constant doubled; without offsets by
+5.5 um, and 21 um with the time constant doubled (the soft parallelogram
+equality then moves no offset e). The difference is set by the constraints'
+time constant, not by our model. Bounds: 0.3 mm at 1e-4 s (2.5x the largest
+measurement, for other MuJoCo builds), and the difference must grow at least
+3x when the time constant doubles.
 """
 
 from __future__ import annotations
@@ -83,12 +85,14 @@ def _path_difference(maryland: Robot, time_constant_steps: int) -> tuple[float, 
     return float(np.linalg.norm(run.p - ours, axis=1).max()), run.loop_gap
 
 
-def test_mujoco_platform_path_matches_ours_within_constraint_softness(maryland):
+@pytest.mark.parametrize("robot_name", ["maryland", "zero_offset"])
+def test_mujoco_platform_path_matches_ours_within_constraint_softness(robot_name, request):
+    maryland = request.getfixturevalue(robot_name)
     difference, gap = _path_difference(maryland, mjcf.TIME_CONSTANT_STEPS)
     assert difference < PATH_BOUND
     assert gap < 1e-4
     softer, _ = _path_difference(maryland, 2 * mjcf.TIME_CONSTANT_STEPS)
-    assert softer > 4 * difference  # the difference is MuJoCo's softness
+    assert softer > 3 * difference  # the difference is MuJoCo's softness
 
 
 def test_export_mjcf_command_writes_a_loadable_file(tmp_path):
