@@ -25,7 +25,7 @@ class MujocoUnavailableError(MarylandError, ImportError):
     """MuJoCo is not installed."""
 
 
-def _mujoco() -> ModuleType:
+def import_mujoco() -> ModuleType:
     try:
         import mujoco
     except ImportError as exc:
@@ -85,7 +85,7 @@ class MujocoRobot:
         timestep: float = mjcf.DEFAULT_TIMESTEP,
         time_constant: float | None = None,
     ) -> None:
-        self.mujoco = _mujoco()
+        self.mujoco = import_mujoco()
         self.model = self.mujoco.MjModel.from_xml_string(mjcf.mjcf(params, timestep, time_constant))
         self.data = self.mujoco.MjData(self.model)
         self.data.qpos[:] = mjcf.home_qpos(params, p0)

@@ -32,13 +32,13 @@ from mujoco import rollout as mujoco_rollout
 from maryland import Robot
 from maryland.runtime import mjcf
 from maryland.runtime import simulate as simulation
-from maryland.runtime.mujoco_run import MujocoRobot, _mujoco
+from maryland.runtime.mujoco_run import MujocoRobot, import_mujoco
 from maryland.runtime.trajectory import paper_trajectory
 from maryland.runtime.tuning import SingleLinkModel, lqr_pid
 
 
 def main() -> None:
-    mujoco = _mujoco()
+    mujoco = import_mujoco()
     print(machine() + f", mujoco {mujoco.__version__}")
     robot = Robot.preset("maryland", backend="compiled")
     gains = lqr_pid(SingleLinkModel.from_params(robot.params)).gains

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
-from maryland import ForwardKinematicsError, InputError, UnreachableError
+from maryland import ForwardKinematicsError, InputError, Params, UnreachableError
 
 
 @pytest.mark.parametrize(
@@ -67,3 +69,13 @@ def test_fk_without_a_solution(maryland, falcon):
         maryland.fk(np.array([np.nan, 0.0, 0.0]))
     assert isinstance(ForwardKinematicsError("x"), ValueError)
     assert isinstance(UnreachableError("x"), ValueError)
+
+
+def test_missing_mujoco_says_how_to_install_it(monkeypatch):
+    from maryland.runtime import mujoco_run
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
+    with pytest.raises(
+        mujoco_run.MujocoUnavailableError, match=r"pip install 'maryland\[mujoco\]'"
+    ):
+        mujoco_run.MujocoRobot(Params.preset("maryland"))
