@@ -104,7 +104,7 @@ def home_qpos(params: Params, p: object = HOME) -> np.ndarray:
     ndarray, shape (15,)
         Platform (x, y, z) in m, then per limb (theta1, theta2, beta, -beta) in rad.
     """
-    from maryland.runtime.robot import Robot
+    from maryland.runtime.robot import Robot  # here: the CLI imports this module at start
 
     p = np.asarray(p, dtype=float)
     theta = Robot(params).ik(p)

@@ -55,8 +55,7 @@ class WorkspaceMap:
 
     def points(self) -> np.ndarray:
         """Every grid point, shape (nx * ny * nz, 3), m, in the arrays' C order."""
-        grids = np.meshgrid(self.x, self.y, self.z, indexing="ij")
-        return np.stack([g.ravel() for g in grids], axis=1)
+        return grid_points(self.x, self.y, self.z)
 
     def to_npz(self) -> bytes:
         """The map as NPZ bytes (keys x, y, z, reachable, conditioning)."""
@@ -66,6 +65,12 @@ class WorkspaceMap:
             reachable=self.reachable, conditioning=self.conditioning,
         )  # fmt: skip
         return buffer.getvalue()
+
+
+def grid_points(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The points of the grid x by y by z, shape (nx * ny * nz, 3), C order (z fastest)."""
+    grids = np.meshgrid(x, y, z, indexing="ij")
+    return np.stack([g.ravel() for g in grids], axis=1)
 
 
 def enclosing_bounds(robot: Robot) -> tuple[tuple[float, float], ...]:
@@ -84,8 +89,7 @@ def default_bounds(robot: Robot, probe: int = 25) -> tuple[tuple[float, float], 
     """
     loose = enclosing_bounds(robot)
     axes = [np.linspace(lo, hi, probe) for lo, hi in loose]
-    grids = np.meshgrid(*axes, indexing="ij")
-    points = np.stack([g.ravel() for g in grids], axis=1)
+    points = grid_points(*axes)
     inside = points[robot.reachable(points)]
     if inside.size == 0:
         return loose
@@ -117,8 +121,7 @@ def compute_workspace(
     if len(bounds) != 3 or any(not lo < hi for lo, hi in bounds):
         raise ParameterError(f"bounds = {bounds!r} must be three (low, high) pairs, low < high (m)")
     x, y, z = (np.linspace(lo, hi, resolution) for lo, hi in bounds)
-    empty = WorkspaceMap(x, y, z, np.zeros((resolution,) * 3, bool), np.zeros(0))
-    points = empty.points()
+    points = grid_points(x, y, z)
     reachable = robot.reachable(points)
     conditioning = np.full(points.shape[0], np.nan)
     if reachable.any():
