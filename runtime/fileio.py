@@ -15,34 +15,13 @@ def _current_umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path: Path, data: bytes, mode: int = 0o666) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder.
-
-    The temporary file is fsynced and then renamed over ``path`` (atomic on
-    POSIX), so an interrupted write leaves the previous content in place.
-    The file gets ``mode`` less the umask, like a plain ``open``.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.chmod(tmp, mode & ~_current_umask())
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 @contextlib.contextmanager
-def atomic_output(path: Path) -> Iterator[Path]:
+def atomic_output(path: Path, mode: int = 0o666) -> Iterator[Path]:
     """A temporary path beside ``path`` for a writer that needs a file name.
 
-    On a clean exit the temporary file is renamed over ``path``; on an error
-    it is removed and ``path`` is left as it was.
+    On a clean exit the temporary file is fsynced and renamed over ``path``
+    (atomic on POSIX) with ``mode`` less the umask, like a plain ``open``; on
+    an error it is removed and ``path`` is left as it was.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -50,8 +29,19 @@ def atomic_output(path: Path) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_current_umask())
+        with open(tmp, "rb") as handle:
+            os.fsync(handle.fileno())
+        os.chmod(tmp, mode & ~_current_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path: Path, data: bytes, mode: int = 0o666) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder (`atomic_output`).
+
+    An interrupted write leaves the previous content in place.
+    """
+    with atomic_output(path, mode) as tmp:
+        tmp.write_bytes(data)
