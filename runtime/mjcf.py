@@ -57,7 +57,7 @@ PASSIVE_INERTIA = 1e-12
 DEFAULT_TIMESTEP = 1e-4
 
 #: Loop-closure time constant in steps (2 is MuJoCo's stiffest stable value;
-#: MuJoCo went unstable at 5e-4 s steps), damping ratio 1; the impedance
+#: the paper's geometry went unstable at 5e-4 s steps), damping ratio 1; the impedance
 #: (`EQUALITY_SOLIMP`) is close to 1, i.e. nearly hard.
 TIME_CONSTANT_STEPS = 2
 EQUALITY_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)

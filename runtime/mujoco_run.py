@@ -1,8 +1,9 @@
-"""Run the exported MJCF model (`maryland.runtime.mjcf`) in MuJoCo.
+"""Run the exported MJCF model (`maryland.runtime.mjcf`) in MuJoCo, and compare.
 
 For cross-validation and the benchmark: the same robot, the same torque
 history or the same PID loop, integrated by MuJoCo instead of our generated
-model. MuJoCo is optional (``pip install 'maryland[mujoco]'``); everything here
+model (`compare_open_loop` is the comparison the test and the benchmark use).
+MuJoCo is optional (``pip install 'maryland[mujoco]'``); everything here
 imports it on first use and says how to install it when it is missing.
 """
 
@@ -19,6 +20,7 @@ import numpy as np
 from maryland.runtime import mjcf
 from maryland.runtime.errors import MarylandError
 from maryland.runtime.params import Params
+from maryland.runtime.robot import Robot
 
 
 class MujocoUnavailableError(MarylandError, ImportError):
@@ -144,3 +146,60 @@ class MujocoRobot:
         wall = time.perf_counter() - start
         t = np.arange(steps + 1) * self.timestep
         return MujocoRun(t=t, p=p, theta1=theta1, tau=tau, loop_gap=gap, wall_time=wall)
+
+
+@dataclass(frozen=True)
+class OpenLoopComparison:
+    """MuJoCo's platform path against ours under the same torque history (m each)."""
+
+    difference: float  # max over the run of |p_MuJoCo - p_ours|
+    loop_gap: float  # `MujocoRun.loop_gap`
+    travel: float  # max |p_ours - p_0|: how far the run moved the robot
+
+
+def open_loop_torques(robot: Robot, steps: int, dt: float) -> np.ndarray:
+    """Holding torque at `mjcf.HOME` plus three 0.05 N m sinusoids, per step, shape (steps, 3)."""
+    hold, _ = robot.inverse_dynamics(np.array(mjcf.HOME), np.zeros(3), np.zeros(3))
+    t = np.arange(steps)[:, None] * dt
+    return hold + 0.05 * np.sin(2 * np.pi * np.array([1.0, 1.3, 1.7]) * t + np.array([0, 1, 2]))
+
+
+def rigid_path(robot: Robot, torques: np.ndarray, dt: float) -> np.ndarray:
+    """Platform path (steps + 1, 3), m: RK4 on our forward dynamics from rest at `mjcf.HOME`.
+
+    The torque of each row is held over its step, as MuJoCo holds ``ctrl``.
+    """
+    x = np.concatenate([mjcf.HOME, np.zeros(3)])
+    path = [x[:3]]
+
+    def rate(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return np.concatenate([x[3:], robot.forward_dynamics(x[:3], x[3:], tau)])
+
+    for tau in torques:
+        k1 = rate(x, tau)
+        k2 = rate(x + dt / 2 * k1, tau)
+        k3 = rate(x + dt / 2 * k2, tau)
+        k4 = rate(x + dt * k3, tau)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        path.append(x[:3])
+    return np.array(path)
+
+
+def compare_open_loop(
+    robot: Robot,
+    duration: float = 0.5,
+    timestep: float = mjcf.DEFAULT_TIMESTEP,
+    time_constant: float | None = None,
+) -> OpenLoopComparison:
+    """Run `open_loop_torques` for ``duration`` s in MuJoCo and in our model; compare."""
+    steps = round(duration / timestep)
+    torques = open_loop_torques(robot, steps, timestep)
+    run = MujocoRobot(robot.params, timestep=timestep, time_constant=time_constant).run(
+        steps, lambda k, theta1, theta1_dot: torques[k]
+    )
+    ours = rigid_path(robot, torques, timestep)
+    return OpenLoopComparison(
+        difference=float(np.linalg.norm(run.p - ours, axis=1).max()),
+        loop_gap=run.loop_gap,
+        travel=float(np.linalg.norm(ours - ours[0], axis=1).max()),
+    )

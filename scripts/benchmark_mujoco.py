@@ -12,7 +12,10 @@ paper's LQR-PID gains, tau = K_m V) three ways:
 3. MuJoCo's own C loop (``mujoco.rollout``) replaying the torques of run 2
    open loop: MuJoCo's speed without Python in the loop.
 
-It also prints how far MuJoCo's platform path is from ours.
+It also prints how far MuJoCo's platform path is from ours, on the paper run
+and on the open-loop cross-validation run of tests/runtime/test_mujoco.py
+(`compare_open_loop`) at MuJoCo's default step, with the loop closures'
+time constant doubled, at twice the step, and at 5e-4 s.
 """
 
 from __future__ import annotations
@@ -29,10 +32,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import machine
 from mujoco import rollout as mujoco_rollout
 
-from maryland import Robot
+from maryland import MarylandError, Robot
 from maryland.runtime import mjcf
 from maryland.runtime import simulate as simulation
-from maryland.runtime.mujoco_run import MujocoRobot, import_mujoco
+from maryland.runtime.mujoco_run import MujocoRobot, compare_open_loop, import_mujoco
 from maryland.runtime.trajectory import paper_trajectory
 from maryland.runtime.tuning import SingleLinkModel, lqr_pid
 
@@ -102,6 +105,26 @@ def main() -> None:
         f"platform paths of 1 and 2 differ by at most {gap.max() * 1e3:.3f} mm "
         f"(RMS {np.sqrt(np.mean(gap**2)) * 1e3:.3f} mm)"
     )
+
+    print(
+        "\nopen-loop cross-validation (0.5 s from rest, same torque history), max path difference:"
+    )
+    dt = mjcf.DEFAULT_TIMESTEP
+    cases = (
+        (f"step {dt:g} s (default)", dt, None),
+        (f"step {dt:g} s, time constant doubled", dt, 2 * mjcf.TIME_CONSTANT_STEPS * dt),
+        (f"step {2 * dt:g} s", 2 * dt, None),
+        ("step 0.0005 s", 5e-4, None),
+    )
+    for preset in ("maryland", "maryland-zero-offset"):
+        preset_robot = Robot.preset(preset, backend="compiled")
+        for label, step, time_constant in cases:
+            try:
+                found = compare_open_loop(preset_robot, 0.5, step, time_constant)
+                figure = f"{found.difference * 1e3:8.4f} mm (loop gap {found.loop_gap:.1e} m)"
+            except MarylandError as exc:
+                figure = f"failed: {exc}"
+            print(f"  {preset:<22} {label:<38} {figure}")
 
 
 if __name__ == "__main__":

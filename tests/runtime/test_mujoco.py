@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 
 from conftest import run_cli
-from maryland import Params, Robot
+from maryland import Params
 from maryland.runtime import mjcf
 from maryland.runtime.errors import MissingDynamicsError, ParameterError
 
 mujoco = pytest.importorskip("mujoco")
-from maryland.runtime.mujoco_run import MujocoRobot  # noqa: E402
+from maryland.runtime.mujoco_run import MujocoRobot, compare_open_loop  # noqa: E402
 
 DURATION = 0.5  # s
 PATH_BOUND = 3e-4  # m at MuJoCo's default step
@@ -48,51 +48,16 @@ def test_export_names_what_is_missing():
         mjcf.mjcf(Params.preset("maryland"), timestep=-1)
 
 
-def _torque_history(robot: Robot, steps: int, dt: float) -> np.ndarray:
-    """Holding torque at the start pose plus three sinusoids (N m), per step."""
-    hold, _ = robot.inverse_dynamics(np.array(mjcf.HOME), np.zeros(3), np.zeros(3))
-    t = np.arange(steps)[:, None] * dt
-    return hold + 0.05 * np.sin(2 * np.pi * np.array([1.0, 1.3, 1.7]) * t + np.array([0, 1, 2]))
-
-
-def _our_path(robot: Robot, torques: np.ndarray, dt: float) -> np.ndarray:
-    """RK4 on our task-space forward dynamics, torque held over each step."""
-    x = np.concatenate([mjcf.HOME, np.zeros(3)])
-    path = [x[:3]]
-
-    def rate(x, tau):
-        return np.concatenate([x[3:], robot.forward_dynamics(x[:3], x[3:], tau)])
-
-    for tau in torques:
-        k1 = rate(x, tau)
-        k2 = rate(x + dt / 2 * k1, tau)
-        k3 = rate(x + dt / 2 * k2, tau)
-        k4 = rate(x + dt * k3, tau)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        path.append(x[:3])
-    return np.array(path)
-
-
-def _path_difference(maryland: Robot, time_constant_steps: int) -> tuple[float, float]:
-    dt = mjcf.DEFAULT_TIMESTEP
-    steps = round(DURATION / dt)
-    torques = _torque_history(maryland, steps, dt)
-    sim = MujocoRobot(maryland.params, time_constant=time_constant_steps * dt)
-    run = sim.run(steps, lambda k, theta1, theta1_dot: torques[k])
-    ours = _our_path(maryland, torques, dt)
-    travel = np.abs(ours - ours[0]).max()
-    assert travel > 0.02  # the test moves the robot, it does not hold it still
-    return float(np.linalg.norm(run.p - ours, axis=1).max()), run.loop_gap
-
-
 @pytest.mark.parametrize("robot_name", ["maryland", "zero_offset"])
 def test_mujoco_platform_path_matches_ours_within_constraint_softness(robot_name, request):
-    maryland = request.getfixturevalue(robot_name)
-    difference, gap = _path_difference(maryland, mjcf.TIME_CONSTANT_STEPS)
-    assert difference < PATH_BOUND
-    assert gap < 1e-4
-    softer, _ = _path_difference(maryland, 2 * mjcf.TIME_CONSTANT_STEPS)
-    assert softer > 3 * difference  # the difference is MuJoCo's softness
+    robot = request.getfixturevalue(robot_name)
+    dt = mjcf.DEFAULT_TIMESTEP
+    stiff = compare_open_loop(robot, DURATION, dt, mjcf.TIME_CONSTANT_STEPS * dt)
+    assert stiff.travel > 0.02  # the test moves the robot, it does not hold it still
+    assert stiff.difference < PATH_BOUND
+    assert stiff.loop_gap < 1e-4
+    softer = compare_open_loop(robot, DURATION, dt, 2 * mjcf.TIME_CONSTANT_STEPS * dt)
+    assert softer.difference > 3 * stiff.difference  # the difference is MuJoCo's softness
 
 
 def test_export_mjcf_command_writes_a_loadable_file(tmp_path):
