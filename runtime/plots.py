@@ -19,7 +19,8 @@ import numpy as np
 from maryland.runtime.simulate import SimulationResult
 
 
-def _png(figure: plt.Figure, tight: bool = True) -> bytes:
+def png_bytes(figure: plt.Figure, tight: bool = True) -> bytes:
+    """The figure as PNG bytes (110 dpi), closed afterwards; ``tight`` runs tight_layout."""
     buffer = io.BytesIO()
     if tight:
         figure.tight_layout()
@@ -47,12 +48,12 @@ def render_all(result: SimulationResult, linear: np.ndarray | None = None) -> di
     axes[0].set_title(f"Platform position: {label}")
     axes[0].legend(loc="best")
     axes[-1].set_xlabel("t [s]")
-    figures["trajectory_xyz.png"] = _png(figure)
+    figures["trajectory_xyz.png"] = png_bytes(figure)
 
     figure, axis = plt.subplots(figsize=(7, 3.5))
     axis.plot(t, result.theta_ref[:, 0])
     axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title=f"Desired theta11 from the IK: {label}")
-    figures["theta11_desired.png"] = _png(figure)
+    figures["theta11_desired.png"] = png_bytes(figure)
 
     figure, axis = plt.subplots(figsize=(7, 3.5))
     axis.plot(t, result.theta_ref[:, 0], label="desired")
@@ -61,7 +62,7 @@ def render_all(result: SimulationResult, linear: np.ndarray | None = None) -> di
         axis.plot(t, linear, ":", label="linear single-link model (paper)")
     axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title="Desired vs actual theta11")
     axis.legend(loc="best")
-    figures["theta11_tracking.png"] = _png(figure)
+    figures["theta11_tracking.png"] = png_bytes(figure)
 
     for name, values, unit in (
         ("joint_errors.png", result.error, "error [rad]"),
@@ -73,7 +74,7 @@ def render_all(result: SimulationResult, linear: np.ndarray | None = None) -> di
             axis.plot(t, values[:, limb], label=f"limb {limb + 1}")
         axis.set(xlabel="t [s]", ylabel=unit, title=name.removesuffix(".png").replace("_", " "))
         axis.legend(loc="best")
-        figures[name] = _png(figure)
+        figures[name] = png_bytes(figure)
     return figures
 
 
@@ -85,4 +86,4 @@ def compare_errors(runs: dict[str, SimulationResult]) -> bytes:
         axis.plot(run.t, run.error[:, 1:], color=colour, linewidth=0.6, alpha=0.6)
     axis.set(xlabel="t [s]", ylabel="theta_ref - theta1 [rad]", title="Joint errors")
     axis.legend(loc="best")
-    return _png(figure)
+    return png_bytes(figure)

@@ -171,12 +171,8 @@ def render_workspace(
     reachable set, coloured by 1/cond(J), unreachable cells blank. A
     trajectory is drawn in every view: solid inside, red crosses outside.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from maryland.runtime.plots import _png
+    # plots selects Matplotlib's Agg backend before importing pyplot.
+    from maryland.runtime.plots import plt, png_bytes
 
     w = workspace
     ix, iy = int(np.argmin(np.abs(w.x))), int(np.argmin(np.abs(w.y)))
@@ -199,7 +195,7 @@ def render_workspace(
         images.append(image)
     figure.colorbar(images[0], ax=axes, label="1 / cond(J)", shrink=0.85)
     figure.suptitle(f"Reachable workspace: {title}")
-    figures = {"workspace_slices.png": _png(figure, tight=False)}
+    figures = {"workspace_slices.png": png_bytes(figure, tight=False)}
 
     figure = plt.figure(figsize=(7, 6))
     axis = figure.add_subplot(projection="3d")
@@ -216,7 +212,7 @@ def render_workspace(
         axis.legend(loc="upper left")
     axis.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title=f"Workspace: {title}")
     figure.colorbar(cloud, ax=axis, label="1 / cond(J)", shrink=0.7)
-    figures["workspace_3d.png"] = _png(figure)
+    figures["workspace_3d.png"] = png_bytes(figure)
     return figures
 
 
