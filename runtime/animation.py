@@ -128,10 +128,9 @@ def render_animation(
     points = limb_points(params, frames_p, Robot(params).ik(frames_p))
 
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib import animation
+
+    from maryland.runtime.plots import plt  # plots selects the Agg backend
 
     if writer_name == "ffmpeg":
         matplotlib.rcParams["animation.ffmpeg_path"] = _ffmpeg()

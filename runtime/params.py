@@ -69,6 +69,14 @@ _MASS_KEYS = {
     "I_m": ("kg m^2", "nonneg"),
 }
 _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+
+#: SI unit of every numeric `Params` field (phi is stored in rad).
+FIELD_UNITS: dict[str, str] = {
+    **{key: unit for key, (unit, _) in _GEOMETRY_KEYS.items()},
+    "phi": "rad",
+    **{key: unit for key, (unit, _) in _MASS_KEYS.items()},
+    "gravity": "m/s^2",
+}
 _TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment")
 
 PRESET_NAMES: tuple[str, ...] = ("maryland", "maryland-zero-offset", "falcon")

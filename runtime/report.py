@@ -15,13 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from maryland.runtime.params import Params
+from maryland.runtime.params import FIELD_UNITS, Params
 from maryland.runtime.simulate import SimulationResult
-
-_PARAM_UNITS = {
-    "a": "m", "b": "m", "d": "m", "e": "m", "r": "m", "h": "m", "s": "m", "f": "m",
-    "phi": "rad", "m_a": "kg", "m_b": "kg", "m_p": "kg", "I_m": "kg m^2", "gravity": "m/s^2",
-}  # fmt: skip
 
 _STYLE = """
 body { font-family: sans-serif; max-width: 60em; margin: 2em auto; color: #222; }
@@ -72,7 +67,7 @@ def render_report(result: SimulationResult, params: Params, plots: list[Path]) -
     settings_rows = [(key, _value(value)) for key, value in result.settings.items()]
     param_rows = [
         (key, _value(getattr(params, key)), unit)
-        for key, unit in _PARAM_UNITS.items()
+        for key, unit in FIELD_UNITS.items()
         if getattr(params, key) is not None
     ]
     trajectory = str(result.settings.get("trajectory", ""))
