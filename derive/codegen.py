@@ -23,20 +23,22 @@ import json
 import os
 import tempfile
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 
 import casadi as ca
 import sympy as sp
 
-from maryland.derive import model
-from maryland.runtime.fileio import atomic_write_bytes
-from maryland.runtime.manifest import C_SOURCE, MANIFEST, SERIALISED
-from maryland.runtime.params import PARAM_NAMES
+from ..runtime.fileio import atomic_write_bytes
+from ..runtime.model.manifest import C_SOURCE, GENERATED_DIR, MANIFEST, SERIALISED
+from ..runtime.model.params import PARAM_NAMES
+from . import model
 
 REGENERATE_COMMAND = "maryland generate"
 
-# Sources whose content defines the generated code (relative to the package).
+#: The package's root folder: derive/, generated/ and runtime/ stand in it.
+_PACKAGE_ROOT = GENERATED_DIR.parent
+
+# Sources whose content defines the generated code (relative to the package root).
 _INPUT_SOURCES = (
     "derive/symbols.py",
     "derive/kinematics.py",
@@ -45,13 +47,13 @@ _INPUT_SOURCES = (
     "derive/to_casadi.py",
     "derive/model.py",
     "derive/codegen.py",
-    "runtime/batching.py",
+    "runtime/model/point_maps.py",
 )
 
 
 def default_output_dir() -> Path:
     """The ``generated/`` folder of this package (the repository's in a checkout)."""
-    return Path(str(resources.files("maryland.generated")))
+    return GENERATED_DIR
 
 
 def input_hash() -> str:
@@ -68,8 +70,7 @@ def input_hash() -> str:
 
 
 def _package_file(relative: str) -> Path:
-    subpackage, _, name = relative.partition("/")
-    return Path(str(resources.files(f"maryland.{subpackage}"))) / name
+    return _PACKAGE_ROOT / relative
 
 
 def _preamble(digest: str, functions: Sequence[ca.Function]) -> str:

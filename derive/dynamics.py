@@ -1,6 +1,6 @@
 """Tsai's point-mass model of the Maryland manipulator in the six coordinates q.
 
-Sketch (MODEL.md section 4). Each limb has two parallelogram rods of mass m_b,
+Sketch (CONVENTIONS.md section 4). Each limb has two parallelogram rods of mass m_b,
 each split half at B_i and half at C_i; the input link is a uniform rod m_a
 with rotor inertia I_m. With m_P = m_p + 3 m_b and I_eq = I_m + m_a a^2/3 + m_b a^2:
 
@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import sympy as sp
 
-from maryland.derive import kinematics
-from maryland.derive.lagrange import ConstrainedLagrangian, constrained_lagrangian
-from maryland.derive.symbols import (
+from . import kinematics
+from .lagrange import ConstrainedLagrangian, constrained_lagrangian
+from .symbols import (
     P,
     gravity,
     limb_directions,
@@ -64,7 +64,7 @@ def equations_of_motion() -> ConstrainedLagrangian:
     """Lagrange's equations with multipliers for the torus constraints.
 
     The constraints are differentiated through w_i = B_iC_i (chain rule in
-    `maryland.derive.lagrange`): Gamma_i is a small function of w_i, and w_i a
+    `.lagrange`): Gamma_i is a small function of w_i, and w_i a
     small function of (p, theta1_i).
     """
     lagrangian = kinetic_energy() - potential_energy()

@@ -1,6 +1,6 @@
 """Limb geometry, position equations, inverse kinematics and the torus constraint.
 
-Sketch (MODEL.md sections 1-3). In limb frame i (base frame turned by phi_i
+Sketch (CONVENTIONS.md sections 1-3). In limb frame i (base frame turned by phi_i
 about z; x_i along OA_i, y_i along the actuator axis at A_i) the point C_i
 relative to A_i is
 
@@ -26,8 +26,8 @@ from functools import cache
 import numpy as np
 import sympy as sp
 
-from maryland.derive.symbols import P, limb_directions, p, theta1
-from maryland.derive.symbols import w as w_symbols
+from .symbols import P, limb_directions, p, theta1
+from .symbols import w as w_symbols
 
 # Limb-frame unknowns of the single-limb problem.
 _t1, _t2, _t3 = sp.symbols("t1 t2 t3", real=True)

@@ -20,10 +20,10 @@ from functools import cache
 import casadi as ca
 import sympy as sp
 
-from maryland.derive import dynamics, kinematics, symbols
-from maryland.derive.to_casadi import SympyToCasadi
-from maryland.runtime.batching import batched
-from maryland.runtime.params import PARAM_NAMES
+from ..runtime.model.params import PARAM_NAMES
+from ..runtime.model.point_maps import batched
+from . import dynamics, kinematics, symbols
+from .to_casadi import SympyToCasadi
 
 #: Newton iterations of the forward kinematics (quadratic convergence from the
 #: three-sphere seed reaches machine precision in 4-6 on the presets).

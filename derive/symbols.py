@@ -1,6 +1,6 @@
 """The SymPy symbols of the model, each declared once and in order.
 
-Frames (MODEL.md section 1): base frame with origin O at the base centre and z
+Frames (CONVENTIONS.md section 1): base frame with origin O at the base centre and z
 normal to the base; limb frame i is the base frame turned by phi_i about z.
 q = (p_x, p_y, p_z, theta1_1, theta1_2, theta1_3): platform centre in the base
 frame (m) and the three actuator angles (rad, positive toward +z).
@@ -16,7 +16,7 @@ from types import SimpleNamespace
 
 import sympy as sp
 
-from maryland.runtime.params import PARAM_NAMES
+from ..runtime.model.params import PARAM_NAMES
 
 
 def _vector(names: str) -> sp.Matrix:

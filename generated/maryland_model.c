@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:a89a2af9e2df4dac2badeaa2b9b849e033ed38ffe03b916560d84230c9257d13
+ * Input hash: sha256:99442dd075b349fe4f793176da981849fb78e9586406c77c069a266468eda372
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -33,9 +33,9 @@ import sympy as sp
 
 from maryland import Params, Robot
 from maryland.derive import model, symbols
-from maryland.runtime import baked, compiled
-from maryland.runtime.fastcall import BufferedFunction
-from maryland.runtime.manifest import C_SOURCE
+from maryland.runtime.model import baked, compiled
+from maryland.runtime.model.fastcall import BufferedFunction
+from maryland.runtime.model.manifest import C_SOURCE
 
 POINTS = 100_000
 REPEATS = 11

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchmark import machine
 
-from maryland.runtime.sweep import SweepSpec, run_sweep
+from maryland.runtime.studies.sweep import SweepSpec, run_sweep
 
 VARIANTS = int(os.environ.get("MARYLAND_BENCH_VARIANTS", "1000"))
 
@@ -42,9 +42,9 @@ seed = 1
 
 def _timed(spec: SweepSpec, folder: Path, label: str, **kwargs: object) -> tuple[float, str]:
     """Seconds of the second of two identical sweeps (the first builds and warms)."""
-    run_sweep(spec, folder / f"{label}-warm", group_size=16, plots=False, **kwargs)  # type: ignore[arg-type]
+    run_sweep(spec, folder / f"{label}-warm", group_size=16, **kwargs)  # type: ignore[arg-type]
     start = time.perf_counter()
-    table = run_sweep(spec, folder / label, group_size=16, plots=False, **kwargs)  # type: ignore[arg-type]
+    table = run_sweep(spec, folder / label, group_size=16, **kwargs)  # type: ignore[arg-type]
     return time.perf_counter() - start, table.read_text()
 
 

@@ -4,16 +4,16 @@ Run: ``python scripts/benchmark_mujoco.py`` (needs ``pip install 'maryland[mujoc
 about a minute). The same closed loop (maryland preset, paper trajectory, the
 paper's LQR-PID gains, tau = K_m V) three ways:
 
-1. ours: the one compiled call of `maryland.runtime.simulate` (RK4, 1 ms);
+1. ours: the one compiled call of `maryland.simulate` (RK4, 1 ms);
 2. MuJoCo with the PID in a Python loop at MuJoCo's step
-   (`maryland.runtime.mjcf.DEFAULT_TIMESTEP`, the step MuJoCo needs for
-   sub-millimetre agreement: see tests/runtime/test_mujoco.py), how a MuJoCo
+   (`maryland.runtime.interop.mjcf.DEFAULT_TIMESTEP`, the step MuJoCo needs for
+   sub-millimetre agreement: see tests/runtime/interop/test_mujoco.py), how a MuJoCo
    user would write it; the integrator state is updated once per step;
 3. MuJoCo's own C loop (``mujoco.rollout``) replaying the torques of run 2
    open loop: MuJoCo's speed without Python in the loop.
 
 It also prints how far MuJoCo's platform path is from ours, on the paper run
-and on the open-loop cross-validation run of tests/runtime/test_mujoco.py
+and on the open-loop cross-validation run of tests/runtime/interop/test_mujoco.py
 (`compare_open_loop`) at MuJoCo's default step, with the loop closures'
 time constant doubled, at twice the step, and at 5e-4 s.
 """
@@ -32,34 +32,38 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import machine
 from mujoco import rollout as mujoco_rollout
 
-from maryland import MarylandError, Robot
-from maryland.runtime import mjcf
-from maryland.runtime import simulate as simulation
-from maryland.runtime.mujoco_run import MujocoRobot, compare_open_loop, import_mujoco
-from maryland.runtime.trajectory import paper_trajectory
-from maryland.runtime.tuning import SingleLinkModel, lqr_pid
+from maryland import (
+    Controller,
+    MarylandError,
+    Robot,
+    RunSettings,
+    paper_gains,
+    paper_trajectory,
+    simulate,
+)
+from maryland.runtime.interop import mjcf
+from maryland.runtime.interop.mujoco_run import MujocoRobot, compare_open_loop, import_mujoco
+from maryland.runtime.sim.run_inputs import desired_motion
 
 
 def main() -> None:
     mujoco = import_mujoco()
     print(machine() + f", mujoco {mujoco.__version__}")
     robot = Robot.preset("maryland", backend="compiled")
-    gains = lqr_pid(SingleLinkModel.from_params(robot.params)).gains
-    controller = simulation.Controller(gains)
-    motor = simulation.Motor()
+    gains = paper_gains(robot.params)
     trajectory = paper_trajectory()
+    settings = RunSettings(trajectory, Controller(gains))
+    motor = settings.motor
 
-    ours = simulation.simulate(robot, trajectory, controller)
+    ours = simulate(robot, settings)
     call = statistics.median(
-        simulation.simulate(robot, trajectory, controller).wall_time for _ in range(9)
+        simulate(robot, settings).metrics.simulation_call_wall_time_s for _ in range(9)
     )
 
     dt = mjcf.DEFAULT_TIMESTEP
     steps = round(trajectory.duration / dt)
     times = np.arange(steps + 1) * dt
-    p_ref, theta_ref, theta_dot_ref, _ = simulation.desired_motion(
-        robot, trajectory, times, "none", motor
-    )
+    p_ref, theta_ref, theta_dot_ref, _ = desired_motion(robot, trajectory, times, "none", motor)
     integral = np.zeros(3)
 
     def pid(k: int, theta1: np.ndarray, theta1_dot: np.ndarray) -> np.ndarray:

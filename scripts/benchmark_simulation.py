@@ -4,7 +4,7 @@ Run: ``python scripts/benchmark_simulation.py`` (a minute or two). Three ways
 to simulate the same loop (maryland preset, paper trajectory, the paper's
 LQR-PID gains, continuous controller, RK4 at 1 kHz):
 
-1. the one compiled call (`maryland.runtime.simulate`: mapaccum over all
+1. the one compiled call (`maryland.simulate`: mapaccum over all
    steps of the compiled RK4 step), median of repeats;
 2. a Python loop calling the compiled single step once per step;
 3. SciPy ``solve_ivp`` (RK45) over a SymPy-``lambdify``-ed model, how most
@@ -30,12 +30,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchmark import LambdifiedModel, machine
 
-from maryland import Robot
-from maryland.runtime import simulate as simulation
-from maryland.runtime.closed_loop import LoopStructure, build_step
-from maryland.runtime.fastcall import BufferedFunction
-from maryland.runtime.trajectory import paper_trajectory
-from maryland.runtime.tuning import SingleLinkModel, lqr_pid
+from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
+from maryland.runtime.model.compiled import compile_cached
+from maryland.runtime.model.fastcall import BufferedFunction
+from maryland.runtime.sim.loop_graph import LoopStructure, build_step
+from maryland.runtime.sim.run_inputs import constants_vector, desired_motion, initial_state
 
 SCIPY_WINDOW = 2.0  # s of simulated time for the lambdify + solve_ivp baseline
 
@@ -43,18 +42,18 @@ SCIPY_WINDOW = 2.0  # s of simulated time for the lambdify + solve_ivp baseline
 def main() -> None:
     print(machine())
     robot = Robot.preset("maryland", backend="compiled")
-    gains = lqr_pid(SingleLinkModel.from_params(robot.params)).gains
-    controller = simulation.Controller(gains)
+    gains = paper_gains(robot.params)
     trajectory = paper_trajectory()
+    settings = RunSettings(trajectory, Controller(gains))
 
     start = time.perf_counter()
-    first = simulation.simulate(robot, trajectory, controller)
+    first = simulate(robot, settings)
     first_total = time.perf_counter() - start
     steps = first.t.size - 1
     simulated = first.t[-1]
     calls = []
     for _ in range(9):
-        calls.append(simulation.simulate(robot, trajectory, controller).wall_time)
+        calls.append(simulate(robot, settings).metrics.simulation_call_wall_time_s)
     call = statistics.median(calls)
     print(f"\npaper run: {steps} RK4 steps of 1 ms ({simulated:.2f} s simulated)")
     per_step = call / steps * 1e9
@@ -67,18 +66,16 @@ def main() -> None:
 
     # 2. Python loop over the compiled single step, same inputs as the run.
     structure = LoopStructure("continuous", False)
-    step = BufferedFunction(simulation.compile_function(build_step(structure)))
+    step = BufferedFunction(compile_cached(build_step(structure)))
     times = np.arange(steps + 1) * 1e-3
     stage_times = np.stack([times, times + 5e-4, times + 1e-3], axis=1).ravel()
-    _, theta_ref, theta_dot_ref, v_ff = simulation.desired_motion(
-        robot, trajectory, stage_times, "none", simulation.Motor()
+    _, theta_ref, theta_dot_ref, v_ff = desired_motion(
+        robot, trajectory, stage_times, "none", settings.motor
     )
     u = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1).reshape(steps + 1, 27)
     step.inputs["params"][...] = robot.params.vector()
-    step.inputs["constants"][...] = simulation.constants_vector(
-        structure, controller, simulation.Motor(), 1e-3, 1
-    )
-    x0 = simulation.initial_state(structure, trajectory.evaluate(np.array([0.0]))[0][0])
+    step.inputs["constants"][...] = constants_vector(structure, settings)
+    x0 = initial_state(structure, trajectory.evaluate(np.array([0.0]))[0][0])
 
     def python_loop() -> np.ndarray:
         x = step.inputs["x"]

@@ -1,12 +1,13 @@
-"""Shared fixtures: robots for the presets and a seeded random workspace sampler."""
+"""Shared fixtures: a private model cache, robots for the presets, Hypothesis profiles.
+
+Helpers that tests import (workspace box, random states, the command line)
+are in ``helpers/``; this file is not imported by tests.
+"""
 
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 
-import numpy as np
 import pytest
 from hypothesis import settings
 
@@ -15,10 +16,6 @@ from maryland import Params, Robot
 settings.register_profile("ci", max_examples=200, deadline=None, derandomize=True)
 settings.register_profile("dev", max_examples=100, deadline=None)
 settings.load_profile("ci")
-
-#: A box inside the Maryland (with offsets) workspace, away from its boundary.
-WORKSPACE_LOW = np.array([-0.08, -0.08, 0.18])
-WORKSPACE_HIGH = np.array([0.08, 0.08, 0.42])
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -46,22 +43,3 @@ def falcon() -> Robot:
 @pytest.fixture(scope="session")
 def maryland_params() -> Params:
     return Params.preset("maryland")
-
-
-def random_states(seed: int, count: int) -> dict[str, np.ndarray]:
-    """Seeded platform states inside `WORKSPACE_LOW`..`WORKSPACE_HIGH` (SI)."""
-    rng = np.random.default_rng(seed)
-    return {
-        "p": rng.uniform(WORKSPACE_LOW, WORKSPACE_HIGH, size=(count, 3)),
-        "p_dot": rng.normal(0.0, 0.3, size=(count, 3)),
-        "p_ddot": rng.normal(0.0, 2.0, size=(count, 3)),
-        "tau": rng.normal(0.0, 1.0, size=(count, 3)),
-        "f_ext": rng.normal(0.0, 2.0, size=(count, 3)),
-    }
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    """``maryland ARGS`` in a fresh interpreter, output captured (5 min limit)."""
-    return subprocess.run(
-        [sys.executable, "-m", "maryland.cli", *args], capture_output=True, text=True, timeout=300
-    )

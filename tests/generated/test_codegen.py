@@ -13,10 +13,10 @@ import casadi as ca
 import pytest
 import sympy as sp
 
-from conftest import run_cli
+from helpers import run_cli
 from maryland.derive import codegen
 from maryland.derive.to_casadi import SympyToCasadi
-from maryland.runtime.manifest import C_SOURCE, MANIFEST, load_manifest
+from maryland.runtime.model.manifest import C_SOURCE, MANIFEST, load_manifest
 
 COMMITTED = codegen.default_output_dir()
 

@@ -11,7 +11,7 @@ import maryland
 robot = maryland.Robot.preset("maryland")
 robot.forward_dynamics(np.array([0, 0, 0.3]), np.zeros(3), np.zeros(3))
 robot.fk(robot.ik([0, 0, 0.3])[:, 0])
-import maryland.cli
+import maryland.runtime.cli.main
 assert "sympy" not in sys.modules, sorted(m for m in sys.modules if m.startswith("sympy"))[:5]
 print("ok")
 """

@@ -1,0 +1,64 @@
+"""maryland: SymPy -> CasADi -> C model of the Maryland (Tsai-Stamper) manipulator.
+
+The package is this folder: ``derive/`` (SymPy derivation and code
+generation), ``generated/`` (the committed artefacts) and ``runtime/`` (no
+SymPy: the model, one run, many runs, interop, outputs, the command line).
+The names below are the short public face; everything else lives at its
+path (``maryland.runtime.studies.sweep``, ...). Conventions, equations and the
+paper's errata: ``derive/CONVENTIONS.md``.
+
+    from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
+    robot = Robot.preset("maryland")
+    theta = robot.ik([0.0, 0.0, 0.35])          # (3, 3): limbs x (theta1, theta2, theta3)
+    result = simulate(robot, RunSettings(paper_trajectory(), Controller(paper_gains(robot.params))))
+"""
+
+from .runtime.errors import (
+    DivergenceError,
+    ForwardKinematicsError,
+    InputError,
+    MarylandError,
+    MissingDynamicsError,
+    ModelBuildError,
+    ParameterError,
+    UnreachableError,
+)
+from .runtime.model.params import PARAM_NAMES, PRESET_NAMES, Params
+from .runtime.model.robot import Robot
+from .runtime.sim.result import Metrics, SimulationResult
+from .runtime.sim.settings import Armature, Controller, Motor, PIDGains, RunSettings
+from .runtime.sim.simulate import simulate
+from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains
+from .runtime.sim.trajectory import load_trajectory, paper_trajectory
+from .runtime.studies.batch import Outcome, Variant, simulate_batch
+
+__all__ = [
+    "PARAM_NAMES",
+    "PRESET_NAMES",
+    "Armature",
+    "Controller",
+    "DivergenceError",
+    "ForwardKinematicsError",
+    "InputError",
+    "MarylandError",
+    "Metrics",
+    "MissingDynamicsError",
+    "ModelBuildError",
+    "Motor",
+    "Outcome",
+    "PIDGains",
+    "ParameterError",
+    "Params",
+    "Robot",
+    "RunSettings",
+    "SimulationResult",
+    "SingleLinkModel",
+    "UnreachableError",
+    "Variant",
+    "load_trajectory",
+    "lqr_pid",
+    "paper_gains",
+    "paper_trajectory",
+    "simulate",
+    "simulate_batch",
+]

@@ -1,0 +1,38 @@
+"""``maryland export-mjcf``: the robot in other tools' formats."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..interop.mjcf import DEFAULT_TIMESTEP
+from .options import add_robot_options, robot_params
+
+#: The MJCF file unless told otherwise.
+DEFAULT_MJCF_FILE = Path("maryland.xml")
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add this module's subcommands to ``commands``."""
+    export = commands.add_parser("export-mjcf", help="write a MuJoCo (MJCF) model of the robot")
+    add_robot_options(export)
+    export.add_argument(
+        "--out", type=Path, default=DEFAULT_MJCF_FILE, metavar="FILE",
+        help=f"output file (default {DEFAULT_MJCF_FILE})",
+    )  # fmt: skip
+    export.add_argument(
+        "--timestep", type=float, default=DEFAULT_TIMESTEP, metavar="S",
+        help=f"MuJoCo time step, s (default {DEFAULT_TIMESTEP:g}: sub-millimetre agreement "
+        "with the rigid model)",
+    )  # fmt: skip
+    export.set_defaults(func=cmd_export_mjcf)
+
+
+def cmd_export_mjcf(args: argparse.Namespace) -> int:
+    """Write the MJCF model of the robot."""
+    from ..interop.mjcf import write_mjcf
+
+    params = robot_params(args)
+    path = write_mjcf(params, args.out, timestep=args.timestep)
+    print(f"maryland export-mjcf: {params.name} -> {path} (MuJoCo timestep {args.timestep:g} s)")
+    return 0

@@ -1,0 +1,87 @@
+"""Options several subcommands share, and reading them (each file once).
+
+Defaults come from where they are declared (`..model.params`,
+`..sim.settings`); help texts quote them.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..model.params import DEFAULT_PRESET, PRESET_NAMES, Params
+from ..sim.settings import DEFAULT_DAMPING, PAPER_MOTOR_CONSTANT, PAPER_Q, PAPER_R
+from ..sim.trajectory import DEFAULT_TRAJECTORY
+
+
+def add_robot_options(parser: argparse.ArgumentParser) -> None:
+    """--preset NAME | --params FILE."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--preset",
+        choices=PRESET_NAMES,
+        default=None,
+        help=f"shipped parameter set (default {DEFAULT_PRESET})",
+    )
+    group.add_argument("--params", type=Path, metavar="FILE", help="parameter file (TOML)")
+
+
+def robot_params(args: argparse.Namespace) -> Params:
+    """The parameter set the options name (the file is read here: call once per command)."""
+    if args.params is not None:
+        return Params.from_toml(args.params)
+    return Params.preset(args.preset or DEFAULT_PRESET)
+
+
+def add_trajectory_option(parser: argparse.ArgumentParser) -> None:
+    """--trajectory NAME|FILE, default the paper's."""
+    parser.add_argument(
+        "--trajectory",
+        default=DEFAULT_TRAJECTORY,
+        metavar="NAME|FILE",
+        help=f"trajectory preset or TOML file (default: {DEFAULT_TRAJECTORY})",
+    )
+
+
+def add_single_link_options(parser: argparse.ArgumentParser) -> None:
+    """The paper's single-link model and LQR weights: --Q, --R, --c-d, --K-m."""
+    parser.add_argument(
+        "--Q",
+        type=float,
+        nargs=3,
+        metavar=("Q1", "Q2", "Q3"),
+        default=PAPER_Q,
+        help=f"LQR state weights for (int e, e, e_dot) (default {' '.join(map(str, PAPER_Q))})",
+    )
+    parser.add_argument(
+        "--R", type=float, default=PAPER_R, help=f"LQR input weight (default {PAPER_R:g})"
+    )
+    parser.add_argument(
+        "--c-d",
+        type=float,
+        default=DEFAULT_DAMPING,
+        help=f"viscous damping, N m s/rad (default {DEFAULT_DAMPING:g})",
+    )
+    parser.add_argument(
+        "--K-m",
+        type=float,
+        default=PAPER_MOTOR_CONSTANT,
+        help=f"motor constant, N m/V (default {PAPER_MOTOR_CONSTANT:g})",
+    )
+
+
+def single_link_tuning(args: argparse.Namespace, params: Params):
+    """The LQR tuning of ``params``' single-link model under the options (`LQRTuning`)."""
+    from ..sim.single_link import SingleLinkModel, lqr_pid  # python-control: on use
+
+    model = SingleLinkModel.from_params(params, c_d=args.c_d, motor_constant=args.K_m)
+    return lqr_pid(model, Q=args.Q, R=args.R)
+
+
+def angles_in_rad(values: Sequence[float], unit: str) -> np.ndarray:
+    """``values`` in ``unit`` ("deg" or "rad") as radians."""
+    array = np.asarray(values, dtype=float)
+    return np.radians(array) if unit == "deg" else array

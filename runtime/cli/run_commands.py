@@ -1,0 +1,214 @@
+"""``maryland gains``, ``simulate`` and ``animate``: one closed-loop run and its pictures."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MarylandError
+from ..model.params import Params
+from ..outputs.animation import DEFAULT_FPS, DEFAULT_SPEED
+from ..sim.settings import (
+    CONTROLLER_MODES,
+    DEFAULT_DT,
+    DEFAULT_FEEDFORWARD,
+    DEFAULT_MODE,
+    FEEDFORWARD_MODES,
+    NO_DERIVATIVE_FILTER,
+    NO_VOLTAGE_LIMIT,
+)
+from .options import (
+    add_robot_options,
+    add_single_link_options,
+    add_trajectory_option,
+    robot_params,
+    single_link_tuning,
+)
+
+#: Output folder of a run unless told otherwise.
+DEFAULT_RUN_FOLDER = Path("out")
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add this module's subcommands to ``commands``."""
+    gains_parser = commands.add_parser(
+        "gains", help="the paper's single-link model and LQR-tuned PID gains"
+    )
+    add_single_link_options(gains_parser)
+    add_robot_options(gains_parser)
+    gains_parser.set_defaults(func=cmd_gains)
+
+    sim = commands.add_parser("simulate", help="closed-loop tracking run (the main job)")
+    add_robot_options(sim)
+    add_trajectory_option(sim)
+    add_single_link_options(sim)
+    sim.add_argument(
+        "--gains", type=float, nargs=3, metavar=("KI", "KP", "KD"),
+        help="PID gains instead of the LQR tuning",
+    )  # fmt: skip
+    sim.add_argument("--mode", choices=CONTROLLER_MODES, default=DEFAULT_MODE)
+    sim.add_argument("--rate", type=float, default=None, help="discrete controller rate, Hz")
+    sim.add_argument(
+        "--derivative-filter", type=float, default=NO_DERIVATIVE_FILTER, metavar="T_F",
+        help=f"discrete derivative filter time constant, s (default {NO_DERIVATIVE_FILTER:g})",
+    )  # fmt: skip
+    sim.add_argument(
+        "--voltage-limit", type=float, default=NO_VOLTAGE_LIMIT, metavar="V",
+        help="motor voltage limit, V (default: none)",
+    )  # fmt: skip
+    sim.add_argument("--feedforward", choices=FEEDFORWARD_MODES, default=DEFAULT_FEEDFORWARD)
+    sim.add_argument(
+        "--armature", type=float, nargs=4, metavar=("R", "L", "KT", "KB"),
+        help="armature motor model: ohm, H, N m/A, V s/rad (default: tau = K_m V)",
+    )  # fmt: skip
+    sim.add_argument(
+        "--dt", type=float, default=DEFAULT_DT, help=f"RK4 step, s (default {DEFAULT_DT:g})"
+    )
+    sim.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
+    sim.add_argument(
+        "--out", type=Path, default=DEFAULT_RUN_FOLDER,
+        help=f"output folder (default ./{DEFAULT_RUN_FOLDER})",
+    )  # fmt: skip
+    plotting = sim.add_mutually_exclusive_group()
+    plotting.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    plotting.add_argument(
+        "--report",
+        action="store_true",
+        help="also write report.html (metrics, settings, parameters, plots)",
+    )
+    sim.set_defaults(func=cmd_simulate)
+
+    animate_parser = commands.add_parser("animate", help="render a simulate run as a 3D GIF or MP4")
+    animate_parser.add_argument(
+        "results", type=Path, nargs="?", default=DEFAULT_RUN_FOLDER, metavar="DIR",
+        help=f"folder written by `maryland simulate` (default ./{DEFAULT_RUN_FOLDER})",
+    )  # fmt: skip
+    add_robot_options(animate_parser)
+    animate_parser.add_argument(
+        "--out", type=Path, default=None, metavar="FILE",
+        help="animation, .gif or .mp4 (default DIR/animation.gif)",
+    )  # fmt: skip
+    animate_parser.add_argument(
+        "--fps", type=int, default=DEFAULT_FPS, help=f"frames per second (default {DEFAULT_FPS})"
+    )
+    animate_parser.add_argument(
+        "--speed", type=float, default=DEFAULT_SPEED,
+        help=f"simulated seconds per second of video (default {DEFAULT_SPEED:g})",
+    )  # fmt: skip
+    animate_parser.set_defaults(func=cmd_animate)
+
+
+def cmd_gains(args: argparse.Namespace) -> int:
+    """Print the single-link model and its LQR-tuned PID gains."""
+    params = robot_params(args)
+    tuning = single_link_tuning(args, params)
+    m = tuning.model
+    print(f"single-link model of {params.name!r} (derive/CONVENTIONS.md section 5):")
+    print(f"  alpha   = {m.alpha:.6g} kg m^2")
+    print(f"  beta    = {m.beta:.6g} N m")
+    print(f"  omega_n = {m.omega_n:.6g} rad/s")
+    print(f"  zeta    = {m.zeta:.6g}")
+    print(f"  K       = {m.gain:.6g} rad/(V s^2)   (K_m = {m.motor_constant:g} N m/V)")
+    print(f"LQR, Q = diag({', '.join(f'{q:g}' for q in np.diag(tuning.Q))}), R = {tuning.R:g}:")
+    g = tuning.gains
+    print(f"  K_i = {g.K_i:.5g} V/(rad s), K_p = {g.K_p:.5g} V/rad, K_d = {g.K_d:.5g} V s/rad")
+    poles = ", ".join(
+        f"{p.real:.5g}{p.imag:+.5g}j" if abs(p.imag) > 0 else f"{p.real:.5g}" for p in tuning.poles
+    )
+    print(f"  closed-loop poles: {poles} (1/s)")
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Run the closed loop, write the run's folder and print a summary."""
+    from ..fileio import atomic_write_bytes
+    from ..model.robot import Robot
+    from ..outputs.plots import trajectory_label
+    from ..outputs.report import render_report
+    from ..outputs.run_folder import write_results
+    from ..sim.settings import Armature, Controller, Motor, PIDGains, RunSettings
+    from ..sim.simulate import simulate
+    from ..sim.single_link import linear_response
+    from ..sim.trajectory import load_trajectory
+
+    params = robot_params(args)
+    robot = Robot(params)
+    tuning = single_link_tuning(args, params)
+    pid = PIDGains(*args.gains) if args.gains else tuning.gains
+    controller = Controller(
+        pid, mode=args.mode, rate=args.rate, derivative_filter=args.derivative_filter,
+        voltage_limit=args.voltage_limit, feedforward=args.feedforward,
+    )  # fmt: skip
+    motor = Motor(K_m=args.K_m, armature=Armature(*args.armature) if args.armature else None)
+    settings = RunSettings(
+        load_trajectory(args.trajectory), controller, motor, dt=args.dt, duration=args.duration
+    )
+    start = time.perf_counter()
+    result = simulate(robot, settings)
+    linear = linear_response(tuning.model, pid, result.t, result.theta_ref[:, 0])
+    files = write_results(result, args.out, linear, plots=not args.no_plots)
+    if args.report:
+        page = render_report(result, [f for f in files if f.suffix == ".png"])
+        atomic_write_bytes(args.out / "report.html", page.encode())
+        files.append(args.out / "report.html")
+    total = time.perf_counter() - start
+    metrics = result.metrics
+    print(f"maryland simulate: {params.name}, {trajectory_label(settings.trajectory.name)}")
+    print(
+        f"  {metrics.steps} RK4 steps of {settings.dt * 1e3:g} ms ({result.t[-1]:.3f} s), "
+        f"{controller.mode} PID, backend {robot.backend}"
+    )
+    print(f"  gains K_i = {pid.K_i:.5g}, K_p = {pid.K_p:.5g}, K_d = {pid.K_d:.5g}")
+    print("  limb        RMS error [rad]   max error [rad]")
+    for limb in range(3):
+        print(
+            f"  {limb + 1:>4}        {metrics.rms_error_rad[limb]:14.6g}   "
+            f"{metrics.max_error_rad[limb]:14.6g}"
+        )
+    print(
+        f"  max |V| = {metrics.max_abs_voltage_V:.4g} V, "
+        f"max |tau| = {metrics.max_abs_tau_Nm:.4g} N m, "
+        f"max constraint residual = {metrics.max_constraint_residual_m2:.3g} m^2"
+    )
+    print(
+        f"  simulation call {metrics.simulation_call_wall_time_s * 1e3:.1f} ms; "
+        f"total with outputs {total:.2f} s"
+    )
+    print(f"  wrote {len(files)} files to {args.out}/: " + ", ".join(f.name for f in files))
+    return 0
+
+
+def _run_params(args: argparse.Namespace, results: Path) -> Params:
+    """--params/--preset if given, else the params.toml that simulate wrote beside the run."""
+    if args.params is not None or args.preset is not None:
+        return robot_params(args)
+    saved = results / "params.toml"
+    if saved.exists():
+        return Params.from_toml(saved)
+    raise MarylandError(
+        f"{saved} not found: give the robot of the run with --params FILE or --preset NAME"
+    )
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    """Render the run in a folder written by ``simulate`` as a GIF or MP4."""
+    from ..outputs.animation import render_animation
+
+    npz = args.results / "results.npz"
+    if not npz.exists():
+        raise MarylandError(f"{npz} not found: run `maryland simulate --out {args.results}` first")
+    params = _run_params(args, args.results)
+    with np.load(npz) as run:
+        t = run["t"]
+        p = np.column_stack([run[f"p_{axis}"] for axis in "xyz"])
+        p_ref = np.column_stack([run[f"p_ref_{axis}"] for axis in "xyz"])
+    out = args.out or args.results / "animation.gif"
+    start = time.perf_counter()
+    frames = render_animation(params, t, p, p_ref, out, fps=args.fps, speed=args.speed,
+                              title=f"{params.name}: {t[-1]:.2f} s run")  # fmt: skip
+    print(f"maryland animate: {frames} frames ({args.fps:g} fps, {args.speed:g}x) -> {out} "
+          f"in {time.perf_counter() - start:.1f} s")  # fmt: skip
+    return 0

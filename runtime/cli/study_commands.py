@@ -1,0 +1,178 @@
+"""``maryland sweep``, ``tune`` and ``workspace``: many runs, and the workspace map."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from ..studies.sweep import DEFAULT_SWEEP_GROUP_SIZE
+from ..studies.weight_search import (
+    DEFAULT_CANDIDATES,
+    DEFAULT_ROUNDS,
+    DEFAULT_TUNE_VOLTAGE_LIMIT,
+)
+from ..studies.workspace import DEFAULT_RESOLUTION
+from .options import add_robot_options, add_trajectory_option, robot_params
+from .run_commands import DEFAULT_RUN_FOLDER
+
+#: Output folder of a sweep unless told otherwise.
+DEFAULT_SWEEP_FOLDER = Path("sweep-out")
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add this module's subcommands to ``commands``."""
+    sweep = commands.add_parser("sweep", help="parameter sweep / Monte Carlo from a TOML file")
+    sweep.add_argument("file", type=Path)
+    sweep.add_argument(
+        "--out", type=Path, default=DEFAULT_SWEEP_FOLDER, help=f"default ./{DEFAULT_SWEEP_FOLDER}"
+    )
+    sweep.add_argument(
+        "--group-size", type=int, default=DEFAULT_SWEEP_GROUP_SIZE,
+        help=f"variants per compiled call (default {DEFAULT_SWEEP_GROUP_SIZE})",
+    )  # fmt: skip
+    sweep.add_argument("--no-plots", action="store_true")
+    sweep.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="Dask scheduler (tcp://host:port); default: run here",
+    )  # fmt: skip
+    sweep.set_defaults(func=cmd_sweep)
+
+    tune = commands.add_parser("tune", help="search LQR weights for the best nonlinear tracking")
+    add_robot_options(tune)
+    add_trajectory_option(tune)
+    tune.add_argument(
+        "--voltage-limit", type=float, default=DEFAULT_TUNE_VOLTAGE_LIMIT, metavar="V",
+        help=f"motor voltage limit applied in every run (default {DEFAULT_TUNE_VOLTAGE_LIMIT:g} V)",
+    )  # fmt: skip
+    tune.add_argument(
+        "--candidates", type=int, default=DEFAULT_CANDIDATES,
+        help=f"runs per search round (default {DEFAULT_CANDIDATES})",
+    )  # fmt: skip
+    tune.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS)
+    tune.add_argument("--seed", type=int, default=0)
+    tune.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
+    tune.add_argument(
+        "--out", type=Path, default=DEFAULT_RUN_FOLDER, help="folder for the comparison plot"
+    )
+    tune.set_defaults(func=cmd_tune)
+
+    space = commands.add_parser("workspace", help="reachable workspace map coloured by 1/cond(J)")
+    add_robot_options(space)
+    space.add_argument(
+        "--resolution", type=int, default=DEFAULT_RESOLUTION, metavar="N",
+        help=f"grid lines per axis (default {DEFAULT_RESOLUTION})",
+    )  # fmt: skip
+    space.add_argument(
+        "--trajectory", metavar="NAME|FILE",
+        help="also draw this trajectory (preset name or TOML file)",
+    )  # fmt: skip
+    space.add_argument(
+        "--out", type=Path, default=DEFAULT_RUN_FOLDER, metavar="DIR",
+        help=f"output folder (default ./{DEFAULT_RUN_FOLDER})",
+    )  # fmt: skip
+    space.set_defaults(func=cmd_workspace)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run (or resume) a sweep file, then draw its summary."""
+    from ..fileio import atomic_write_bytes
+    from ..studies.sweep import SweepSpec, print_progress, run_sweep
+
+    spec = SweepSpec.from_toml(args.file)
+    table = run_sweep(spec, args.out, group_size=args.group_size, progress=print_progress,
+                      scheduler=args.scheduler)  # fmt: skip
+    if not args.no_plots:
+        from ..outputs.plots import sweep_summary
+
+        atomic_write_bytes(args.out / "sweep_summary.png", sweep_summary(table))
+    with table.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    failed = sum(1 for row in rows if row["status"] == "failed")
+    print(f"maryland sweep: {len(rows)} variants ({failed} failed) -> {table}")
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Search the LQR weights on the nonlinear loop and compare with the paper's."""
+    import dataclasses
+
+    from ..fileio import atomic_write_bytes
+    from ..model.robot import Robot
+    from ..outputs import plots
+    from ..sim.settings import Controller, RunSettings
+    from ..sim.simulate import simulate
+    from ..sim.single_link import paper_gains
+    from ..sim.trajectory import load_trajectory
+    from ..studies.weight_search import search_weights
+
+    params = robot_params(args)
+    controller = Controller(paper_gains(params), voltage_limit=args.voltage_limit)
+    settings = RunSettings(load_trajectory(args.trajectory), controller, duration=args.duration)
+    result = search_weights(
+        params, settings, candidates=args.candidates, rounds=args.rounds, seed=args.seed
+    )
+    best = result.best
+    q = ", ".join(f"{v:.4g}" for v in np.diag(best.Q))
+    g = best.gains
+    print(
+        f"maryland tune: {result.evaluated} runs ({result.failed} failed), "
+        f"voltage limit {args.voltage_limit:g} V"
+    )
+    print(f"  best Q = diag({q}), R = {best.R:.4g}")
+    print(f"  PID gains K_i = {g.K_i:.5g}, K_p = {g.K_p:.5g}, K_d = {g.K_d:.5g}")
+    print(
+        f"  worst-limb RMS error {result.best_rms:.4g} rad vs {result.paper_rms:.4g} rad with "
+        f"the paper's weights (Q = I, R = 0.01): {result.improvement:.2f}x better"
+    )
+    check = "holds" if result.step_converged else "does NOT hold (stiff gains: use a smaller step)"
+    print(
+        f"  at a quarter of the step the best gives {result.best_rms_quarter_step:.4g} rad: {check}"
+    )
+    robot = Robot(params)
+    runs = {}
+    for label, tuning in (("paper weights", result.paper), ("tuned weights", best)):
+        tuned = dataclasses.replace(controller, gains=tuning.gains)
+        runs[label] = simulate(robot, dataclasses.replace(settings, controller=tuned))
+    path = args.out / "tune_comparison.png"
+    atomic_write_bytes(path, plots.compare_errors(runs))
+    print(f"  wrote {path}")
+    return 0
+
+
+def cmd_workspace(args: argparse.Namespace) -> int:
+    """Map the reachable workspace and, optionally, check a trajectory against it."""
+    from ..fileio import atomic_write_bytes
+    from ..model.robot import Robot
+    from ..outputs.workspace_plots import render_workspace
+    from ..sim.trajectory import load_trajectory
+    from ..studies.workspace import check_trajectory, compute_workspace
+
+    robot = Robot(robot_params(args))
+    trajectory = load_trajectory(args.trajectory) if args.trajectory else None
+    workspace = compute_workspace(robot, resolution=args.resolution)
+    path = check_trajectory(robot, trajectory) if trajectory is not None else None
+    files = {"workspace.npz": workspace.to_npz()}
+    files.update(render_workspace(workspace, robot.params.name, path))
+    for name, data in files.items():
+        atomic_write_bytes(args.out / name, data)
+    conditioning = workspace.conditioning[workspace.reachable]
+    print(f"maryland workspace: {robot.params.name}, {args.resolution}^3 grid above the base")
+    print(f"  reachable volume {workspace.volume * 1e3:.4g} L ({workspace.reachable.sum()} points)")
+    if conditioning.size:
+        print(f"  1/cond(J) from {conditioning.min():.3g} to {conditioning.max():.3g}")
+    if trajectory is not None and path is not None:
+        outside = int((~path.inside).sum())
+        if outside:
+            first = path.first_outside
+            point = ", ".join(f"{v:.4g}" for v in path.p[~path.inside][0])
+            print(
+                f"  trajectory {trajectory.name}: {outside} of {path.inside.size} samples OUTSIDE "
+                f"the workspace, first at t = {first:.4g} s, p = ({point}) m (red in the plots)"
+            )
+        else:
+            print(f"  trajectory {trajectory.name}: inside the workspace at every sample")
+    print(f"  wrote {len(files)} files to {args.out}/: " + ", ".join(files))
+    return 0

@@ -1,0 +1,262 @@
+"""Compile the generated C once per user and load it as CasADi functions.
+
+The shared library lives in a per-user cache (``$MARYLAND_CACHE_DIR``, else
+``$XDG_CACHE_HOME/maryland``, else ``~/.cache/maryland``) under a key made of
+the manifest hash, the compiler and its flags. Building is safe when several
+processes do it at once: each compiles to a private temporary file and renames
+it into place (atomic), under a lock so that usually only one compiles. A
+cache entry whose SHA-256 does not match its stamp, or that does not load, is
+rebuilt.
+
+Without a working C compiler the same functions are evaluated by CasADi's
+virtual machine from ``maryland_model.casadi``, with one warning naming the
+cost. `compile_cached` puts any other CasADi function (the simulation's
+closed-loop chunks) through the same cache, addressed by its C source.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import casadi as ca
+
+from ..errors import ModelBuildError
+from ..fileio import atomic_write_bytes
+from .manifest import C_SOURCE, SERIALISED, Manifest, load_manifest
+from .point_maps import batched
+
+CFLAGS = ("-O3", "-fPIC", "-shared")
+LIBRARY_NAME = "libmaryland_model.so"
+
+#: From scripts/benchmark.py on the development machine (section 4: the VM's
+#: forward_dynamics map was 7-8x slower per point; a single call from Python
+#: 1.7x, as Python overhead dominates there).
+VM_SLOWDOWN_NOTE = "about 8x slower per point in batches than the compiled library"
+
+
+class CompilerUnavailableError(Exception):
+    """No C compiler, or it failed: the caller falls back to the CasADi VM."""
+
+
+def cache_root() -> Path:
+    """The per-user cache folder for compiled models."""
+    explicit = os.environ.get("MARYLAND_CACHE_DIR")
+    if explicit:
+        return Path(explicit)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "maryland"
+
+
+def find_compiler() -> str | None:
+    """Path of the C compiler: ``$CC`` if set, else ``cc`` or ``gcc`` on PATH."""
+    for candidate in (os.environ.get("CC"), "cc", "gcc"):
+        if candidate:
+            found = shutil.which(candidate)
+            if found:
+                return found
+    return None
+
+
+@cache
+def _compiler_identity(compiler: str) -> str:
+    try:
+        result = subprocess.run(
+            [compiler, "--version"], capture_output=True, text=True, timeout=30, check=True
+        )
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise CompilerUnavailableError(f"{compiler} --version failed: {exc}") from exc
+    return result.stdout.splitlines()[0] if result.stdout else compiler
+
+
+def library_path(manifest: Manifest, compiler: str) -> Path:
+    """Where the library compiled from ``manifest`` by ``compiler`` is cached."""
+    key = hashlib.sha256(
+        "\0".join((manifest.digest, compiler, _compiler_identity(compiler), *CFLAGS)).encode()
+    ).hexdigest()[:20]
+    return cache_root() / key / LIBRARY_NAME
+
+
+def _stamp_path(library: Path) -> Path:
+    return library.with_name(library.name + ".sha256")
+
+
+def is_intact(library: Path) -> bool:
+    """True when ``library`` exists and matches the SHA-256 stamp written after it."""
+    try:
+        expected = _stamp_path(library).read_text().strip()
+        return hashlib.sha256(library.read_bytes()).hexdigest() == expected
+    except OSError:
+        return False
+
+
+@contextmanager
+def _build_lock(folder: Path) -> Iterator[None]:
+    with open(folder / ".lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def compile_source(source: Path, library: Path, force: bool = False) -> Path:
+    """Compile C ``source`` into shared library ``library``, atomically, under a lock.
+
+    Returns ``library`` at once when it is already intact (and not ``force``).
+
+    Raises
+    ------
+    CompilerUnavailableError
+        No compiler found, or compilation failed (its stderr is included).
+    """
+    compiler = find_compiler()
+    if compiler is None:
+        raise CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
+    if not force and is_intact(library):
+        return library
+    library.parent.mkdir(parents=True, exist_ok=True)
+    with _build_lock(library.parent):
+        if not force and is_intact(library):
+            return library  # another process built it while we waited
+        fd, tmp_name = tempfile.mkstemp(prefix=".build-", suffix=".so", dir=library.parent)
+        os.close(fd)
+        try:
+            result = subprocess.run(
+                [compiler, *CFLAGS, "-o", tmp_name, str(source), "-lm"],
+                capture_output=True, text=True, timeout=600,
+            )  # fmt: skip
+            if result.returncode != 0:
+                raise CompilerUnavailableError(
+                    f"{compiler} failed on {source} (exit {result.returncode}): "
+                    f"{result.stderr.strip()[-2000:]}"
+                )
+            digest = hashlib.sha256(Path(tmp_name).read_bytes()).hexdigest()
+            os.chmod(tmp_name, 0o755)
+            os.replace(tmp_name, library)
+            atomic_write_bytes(_stamp_path(library), (digest + "\n").encode())
+        finally:
+            Path(tmp_name).unlink(missing_ok=True)
+    return library
+
+
+def build_library(manifest: Manifest, force: bool = False) -> Path:
+    """Compile the generated C into the cache (if needed) and return its path."""
+    compiler = find_compiler()
+    if compiler is None:
+        raise CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
+    library = library_path(manifest, compiler)
+    if not force and is_intact(library):
+        return library
+    return compile_source(manifest.artefact(C_SOURCE), library, force)
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    """The model's CasADi functions and how they are evaluated.
+
+    Attributes
+    ----------
+    functions : dict of str to casadi.Function
+        Every function of the manifest (single-point and ``<name>_map``).
+    backend : str
+        ``"compiled"`` (the shared library) or ``"casadi-vm"`` (fallback).
+    library : Path or None
+        The shared library, for ``"compiled"``.
+    manifest : Manifest
+    """
+
+    functions: dict[str, ca.Function]
+    backend: str
+    library: Path | None
+    manifest: Manifest
+
+
+def load_external_functions(manifest: Manifest, library: Path) -> dict[str, ca.Function]:
+    """Every function of ``manifest`` from a compiled library."""
+    return {name: ca.external(name, str(library)) for name in manifest.function_names}
+
+
+def load_vm_functions(manifest: Manifest) -> dict[str, ca.Function]:
+    """Every function of ``manifest``, evaluated by CasADi's VM (no compiler)."""
+    deserializer = ca.FileDeserializer(str(manifest.artefact(SERIALISED)))
+    singles = {f.name(): f for f in deserializer.unpack()}
+    functions: dict[str, ca.Function] = {}
+    for name in manifest.function_names:
+        if name in singles:
+            functions[name] = singles[name]
+        else:  # "<single>_map", built exactly as the generator builds it
+            functions[name] = batched(singles[name.removesuffix("_map")], manifest.batch_size)
+    return functions
+
+
+@cache
+def load_model(backend: str = "auto") -> LoadedModel:
+    """Load the generated model once per process.
+
+    Parameters
+    ----------
+    backend : {"auto", "compiled", "casadi-vm"}
+        ``"auto"`` compiles when a C compiler works and otherwise falls back to
+        the CasADi VM with a warning; the other two force one path.
+    """
+    if backend not in ("auto", "compiled", "casadi-vm"):
+        raise ValueError(f"backend = {backend!r}; valid: 'auto', 'compiled', 'casadi-vm'")
+    manifest = load_manifest()
+    if backend == "casadi-vm":
+        return LoadedModel(load_vm_functions(manifest), "casadi-vm", None, manifest)
+    try:
+        library = build_library(manifest)
+        try:
+            functions = load_external_functions(manifest, library)
+        except RuntimeError:  # a corrupt or foreign file that passed the stamp
+            library = build_library(manifest, force=True)
+            functions = load_external_functions(manifest, library)
+        return LoadedModel(functions, "compiled", library, manifest)
+    except CompilerUnavailableError as exc:
+        if backend == "compiled":
+            raise ModelBuildError(f"cannot compile the generated model: {exc}") from exc
+        warnings.warn(
+            f"maryland: {exc}; evaluating the model in CasADi's virtual machine instead, "
+            f"{VM_SLOWDOWN_NOTE}. Install a C compiler (gcc) for full speed.",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return LoadedModel(load_vm_functions(manifest), "casadi-vm", None, manifest)
+
+
+def _c_source(function: ca.Function) -> bytes:
+    file_name = f"{function.name()}.c"
+    with tempfile.TemporaryDirectory(prefix="maryland-function-") as scratch:
+        generator = ca.CodeGenerator(file_name, {"with_header": False})
+        generator.add(function)
+        generator.generate(scratch + os.sep)
+        return (Path(scratch) / file_name).read_bytes()
+
+
+def compile_cached(function: ca.Function) -> ca.Function:
+    """``function`` compiled into the cache (content-addressed by its C), or itself.
+
+    Without a working compiler the SX function is returned and evaluated by
+    CasADi's VM (`load_model` has warned once).
+    """
+    source = _c_source(function)
+    folder = cache_root() / "functions" / hashlib.sha256(source).hexdigest()[:20]
+    source_path = folder / f"{function.name()}.c"
+    if not source_path.exists():
+        atomic_write_bytes(source_path, source)
+    try:
+        library = compile_source(source_path, folder / LIBRARY_NAME)
+    except CompilerUnavailableError:
+        return function
+    return ca.external(function.name(), str(library))

@@ -1,0 +1,332 @@
+"""Robot parameters: the `Params` value, its TOML file format and the presets.
+
+Every quantity is SI (m, kg, kg m^2, rad, m/s^2); names follow derive/CONVENTIONS.md
+(section 1).
+`PARAM_NAMES` fixes the order of the flat parameter vector that every generated
+function takes as its ``params`` input. It is declared here, once; the
+derivation builds its SymPy symbols from it and the manifest records it.
+
+TOML format (see README, "Parameter files")::
+
+    name = "my-robot"            # optional label
+    [geometry]                   # lengths in m, angles in deg
+    a = 0.2032                   # input link A_iB_i
+    b = 0.2540                   # parallelogram long side B_iC_i
+    d = 0.0159                   # parallelogram offset at B_i
+    e = 0.0159                   # parallelogram offset at C_i
+    r = 0.127                    # base radius
+    h = 0.127                    # platform radius
+    s = 0.0                      # A_i offset along y_i (optional, default 0)
+    f = 0.0                      # C_i offset along y_i (optional, default 0)
+    phi_deg = [0.0, 120.0, 240.0]
+    [mass]                       # optional as a whole: kinematics only without it
+    m_a = 0.184                  # kg, input link (uniform rod)
+    m_b = 0.085                  # kg, one parallelogram rod
+    m_p = 0.413                  # kg, platform
+    I_m = 0.00434                # kg m^2, rotor inertia
+    [environment]                # optional
+    gravity = [0.0, 0.0, -9.81]  # m/s^2, base frame
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import MissingDynamicsError, ParameterError
+from . import presets
+
+#: Order of the flat parameter vector passed to every generated function.
+#: Limb i's angle phi_i enters as the unit vector (cos phi_i, sin phi_i): the
+#: generated code then needs no trigonometry of parameters at each call.
+PARAM_NAMES: tuple[str, ...] = (
+    "a", "b", "d", "e", "r", "h", "s", "f",
+    "cos_phi_1", "sin_phi_1", "cos_phi_2", "sin_phi_2", "cos_phi_3", "sin_phi_3",
+    "m_a", "m_b", "m_p", "I_m",
+    "g_x", "g_y", "g_z",
+)  # fmt: skip
+
+_GEOMETRY_KEYS = {
+    # key: (unit, lower bound kind) ; "pos" > 0, "nonneg" >= 0, None any real
+    "a": ("m", "pos"),
+    "b": ("m", "pos"),
+    "d": ("m", "nonneg"),
+    "e": ("m", "nonneg"),
+    "r": ("m", "nonneg"),
+    "h": ("m", "nonneg"),
+    "s": ("m", None),
+    "f": ("m", None),
+}
+_GEOMETRY_OPTIONAL = {"s": 0.0, "f": 0.0}
+_MASS_KEYS = {
+    "m_a": ("kg", "pos"),
+    "m_b": ("kg", "pos"),
+    "m_p": ("kg", "pos"),
+    "I_m": ("kg m^2", "nonneg"),
+}
+_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+
+#: SI unit of every numeric `Params` field (phi is stored in rad).
+FIELD_UNITS: dict[str, str] = {
+    **{key: unit for key, (unit, _) in _GEOMETRY_KEYS.items()},
+    "phi": "rad",
+    **{key: unit for key, (unit, _) in _MASS_KEYS.items()},
+    "gravity": "m/s^2",
+}
+_TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment")
+
+PRESET_NAMES: tuple[str, ...] = ("maryland", "maryland-zero-offset", "falcon")
+#: The robot of the paper: what every command uses unless told otherwise.
+DEFAULT_PRESET = "maryland"
+#: The platform position of the check values (derive/CONVENTIONS.md section 2), m.
+CHECK_POSE = (0.0, 0.0, 0.35)
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """Geometry, inertia and gravity of one robot, SI units.
+
+    Parameters
+    ----------
+    a, b : float, m
+        Input link length |A_iB_i| and parallelogram long side |B_iC_i|.
+    d, e : float, m
+        Parallelogram offsets at B_i and at C_i (0 for Tsai's geometry).
+    r, h : float, m
+        Base radius (A_i at r along x_i) and platform radius (C_i at h).
+    s, f : float, m
+        Offsets of A_i and of C_i along y_i (Stamper's parameterisation).
+    phi : tuple of 3 float, rad
+        Limb angles about the base z axis.
+    m_a, m_b, m_p : float or None, kg
+        Input link, one parallelogram rod, platform. ``None`` means unknown:
+        the robot is then usable for kinematics only.
+    I_m : float or None, kg m^2
+        Rotor inertia of each actuator.
+    gravity : tuple of 3 float, m/s^2
+        Gravity vector in the base frame.
+    name : str
+        A label for messages and plots.
+    """
+
+    a: float
+    b: float
+    d: float
+    e: float
+    r: float
+    h: float
+    s: float = 0.0
+    f: float = 0.0
+    phi: tuple[float, float, float] = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
+    m_a: float | None = None
+    m_b: float | None = None
+    m_p: float | None = None
+    I_m: float | None = None
+    gravity: tuple[float, float, float] = _DEFAULT_GRAVITY
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        for key, (unit, bound) in _GEOMETRY_KEYS.items():
+            _check_number(f"geometry.{key}", getattr(self, key), unit, bound)
+        if self.b <= self.d + self.e:
+            raise ParameterError(
+                f"geometry.b = {self.b!r} m must exceed d + e = {self.d + self.e!r} m "
+                "(the parallelogram side must be longer than its offsets)"
+            )
+        _check_vector("geometry.phi", self.phi, "rad")
+        _check_vector("environment.gravity", self.gravity, "m/s^2")
+        masses = [getattr(self, key) for key in _MASS_KEYS]
+        if any(m is not None for m in masses):
+            for key, (unit, bound) in _MASS_KEYS.items():
+                value = getattr(self, key)
+                if value is None:
+                    raise ParameterError(
+                        f"mass.{key} is missing: give all of {', '.join(_MASS_KEYS)} "
+                        "or none of them (kinematics only)"
+                    )
+                _check_number(f"mass.{key}", value, unit, bound)
+
+    @property
+    def has_dynamics(self) -> bool:
+        """True when the masses and the rotor inertia are known."""
+        return self.m_a is not None
+
+    def masses(self) -> tuple[float, float, float, float]:
+        """(m_a, m_b, m_p, I_m) in kg, kg, kg, kg m^2.
+
+        Raises
+        ------
+        MissingDynamicsError
+            When this parameter set has no masses (e.g. the ``falcon`` preset).
+        """
+        if self.m_a is None or self.m_b is None or self.m_p is None or self.I_m is None:
+            raise MissingDynamicsError(
+                f"parameter set {self.name!r} has no masses (its [mass] table is missing): "
+                "dynamics needs m_a, m_b, m_p (kg) and I_m (kg m^2); copy its TOML file and "
+                "add a [mass] table"
+            )
+        return self.m_a, self.m_b, self.m_p, self.I_m
+
+    def vector(self) -> np.ndarray:
+        """The flat parameter vector in `PARAM_NAMES` order.
+
+        Returns
+        -------
+        ndarray, shape (18,)
+            Unknown masses are NaN, so a dynamics result computed from them is
+            NaN rather than plausible-looking.
+        """
+        values = {"g_x": self.gravity[0], "g_y": self.gravity[1], "g_z": self.gravity[2]}
+        for i, angle in enumerate(self.phi, start=1):
+            values[f"cos_phi_{i}"], values[f"sin_phi_{i}"] = math.cos(angle), math.sin(angle)
+        for key in ("a", "b", "d", "e", "r", "h", "s", "f", *_MASS_KEYS):
+            value = getattr(self, key)
+            values[key] = math.nan if value is None else value
+        return np.array([values[name] for name in PARAM_NAMES], dtype=float)
+
+    def replace(self, **changes: Any) -> Params:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_toml(self) -> str:
+        """This parameter set in the documented TOML format."""
+        lines = [f'name = "{self.name}"', "", "[geometry]  # m, deg"]
+        for key in _GEOMETRY_KEYS:
+            lines.append(f"{key} = {getattr(self, key)!r}")
+        # 12 significant digits: degrees -> rad -> degrees is not exact in binary.
+        phi_deg = ", ".join(f"{math.degrees(x):.12g}" for x in self.phi)
+        lines.append(f"phi_deg = [{phi_deg}]")
+        if self.has_dynamics:
+            lines += ["", "[mass]  # kg, kg m^2"]
+            lines += [f"{key} = {getattr(self, key)!r}" for key in _MASS_KEYS]
+        gravity = ", ".join(repr(x) for x in self.gravity)
+        lines += ["", "[environment]  # m/s^2", f"gravity = [{gravity}]", ""]
+        return "\n".join(lines)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Params:
+        """Load and validate a parameter file.
+
+        Raises
+        ------
+        ParameterError
+            Naming the file, the key, the value and the expected unit or range.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ParameterError(f"cannot read parameter file {path}: {exc.strerror}") from exc
+        try:
+            return cls.from_toml_string(text, default_name=path.stem)
+        except ParameterError as exc:
+            raise ParameterError(f"{path}: {exc}") from exc
+
+    @classmethod
+    def from_toml_string(cls, text: str, default_name: str = "custom") -> Params:
+        """Parse the documented TOML format from a string."""
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ParameterError(f"not valid TOML: {exc}") from exc
+        return cls.from_mapping(data, default_name=default_name)
+
+    @classmethod
+    def from_mapping(cls, data: dict[str, Any], default_name: str = "custom") -> Params:
+        """Build from the nested mapping a TOML file parses to."""
+        _reject_unknown("", data, _TOP_LEVEL_KEYS)
+        geometry = _table(data, "geometry", required=True) or {}
+        _reject_unknown("geometry.", geometry, (*_GEOMETRY_KEYS, "phi_deg"))
+        kwargs: dict[str, Any] = {}
+        for key, (unit, _) in _GEOMETRY_KEYS.items():
+            if key in geometry:
+                kwargs[key] = _number(f"geometry.{key}", geometry[key], unit)
+            elif key in _GEOMETRY_OPTIONAL:
+                kwargs[key] = _GEOMETRY_OPTIONAL[key]
+            else:
+                raise ParameterError(f"geometry.{key} is missing (a length in {unit})")
+        if "phi_deg" not in geometry:
+            raise ParameterError("geometry.phi_deg is missing (three limb angles in deg)")
+        kwargs["phi"] = tuple(
+            math.radians(x) for x in _triple("geometry.phi_deg", geometry["phi_deg"], "deg")
+        )
+        mass = _table(data, "mass", required=False)
+        if mass is not None:
+            _reject_unknown("mass.", mass, tuple(_MASS_KEYS))
+            for key, (unit, _) in _MASS_KEYS.items():
+                if key not in mass:
+                    raise ParameterError(f"mass.{key} is missing (in {unit})")
+                kwargs[key] = _number(f"mass.{key}", mass[key], unit)
+        environment = _table(data, "environment", required=False)
+        if environment is not None:
+            _reject_unknown("environment.", environment, ("gravity",))
+            if "gravity" in environment:
+                kwargs["gravity"] = _triple("environment.gravity", environment["gravity"], "m/s^2")
+        name = data.get("name", default_name)
+        if not isinstance(name, str):
+            raise ParameterError(f"name = {name!r} must be a string")
+        return cls(name=name, **kwargs)
+
+    @classmethod
+    def preset(cls, name: str) -> Params:
+        """One of the shipped parameter sets, `PRESET_NAMES`."""
+        if name not in PRESET_NAMES:
+            raise ParameterError(
+                f"unknown preset {name!r}; valid presets: {', '.join(PRESET_NAMES)}"
+            )
+        text = resources.files(presets).joinpath(f"{name}.toml").read_text()
+        return cls.from_toml_string(text, default_name=name)
+
+
+def _table(data: dict[str, Any], key: str, required: bool) -> dict[str, Any] | None:
+    if key not in data:
+        if required:
+            raise ParameterError(f"[{key}] table is missing")
+        return None
+    value = data[key]
+    if not isinstance(value, dict):
+        raise ParameterError(f"{key} must be a table ([{key}]), got {value!r}")
+    return value
+
+
+def _reject_unknown(prefix: str, table: dict[str, Any], valid: tuple[str, ...]) -> None:
+    for key in table:
+        if key not in valid:
+            raise ParameterError(
+                f"unknown key {prefix}{key!s}; valid keys here: {', '.join(valid)}"
+            )
+
+
+def _number(key: str, value: Any, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(f"{key} = {value!r} must be a number in {unit}")
+    return float(value)
+
+
+def _triple(key: str, value: Any, unit: str) -> tuple[float, float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 3:
+        raise ParameterError(f"{key} = {value!r} must be a list of three numbers in {unit}")
+    x, y, z = (_number(f"{key}[{i}]", v, unit) for i, v in enumerate(value))
+    return (x, y, z)
+
+
+def _check_number(key: str, value: Any, unit: str, bound: str | None) -> None:
+    number = _number(key, value, unit)
+    if not math.isfinite(number):
+        raise ParameterError(f"{key} = {value!r} must be finite (in {unit})")
+    if bound == "pos" and number <= 0.0:
+        raise ParameterError(f"{key} = {value!r} {unit} must be positive")
+    if bound == "nonneg" and number < 0.0:
+        raise ParameterError(f"{key} = {value!r} {unit} must be zero or positive")
+
+
+def _check_vector(key: str, value: Any, unit: str) -> None:
+    for i, component in enumerate(_triple(key, value, unit)):
+        if not math.isfinite(component):
+            raise ParameterError(f"{key}[{i}] = {component!r} must be finite (in {unit})")

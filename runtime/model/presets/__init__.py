@@ -1,0 +1,1 @@
+"""Shipped parameter files (TOML), loaded by `..params.Params.preset`."""

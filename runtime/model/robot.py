@@ -1,0 +1,563 @@
+"""`Robot`: the compiled model of one parameter set, called from NumPy.
+
+Every method takes one point (arrays of shape (3,)) or N points (shape (N, 3))
+and evaluates N points in compiled code, ``BATCH_SIZE`` points per call of the
+generated ``<name>_map`` function, not in a Python loop. Units are SI: m, m/s,
+m/s^2, rad, rad/s, N, N m. Conventions are derive/CONVENTIONS.md's: theta1_i from x_i
+toward +z, knee-out working mode.
+
+A Robot keeps preallocated buffers, so one instance must not be shared by
+threads; create one per thread.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import (
+    ForwardKinematicsError,
+    InputError,
+    ModelBuildError,
+    UnreachableError,
+)
+from . import baked
+from .compiled import LoadedModel, load_model
+from .fastcall import BufferedFunction
+from .params import Params
+
+#: Largest |Gamma_i| (m^2) accepted as a converged forward kinematics.
+FK_RESIDUAL_TOL = 1e-12
+#: Largest |IK(FK(theta1)) - theta1| (rad) accepted as the knee-out mode.
+FK_MODE_TOL = 1e-7
+
+#: How a Robot may evaluate the generated functions (see `Robot`).
+BACKENDS = ("auto", "baked", "compiled", "casadi-vm")
+
+
+def _points(name: str, value: Any, width: int) -> tuple[np.ndarray, bool]:
+    """``value`` as a float array (width,) or (N, width); returns (array, batched)."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be numeric, got {value!r}") from exc
+    if array.shape == (width,):
+        return array, False
+    if array.ndim == 2 and array.shape[1] == width and array.shape[0] > 0:
+        return array, True
+    raise InputError(f"{name} must have shape ({width},) or (N, {width}), got shape {array.shape}")
+
+
+def _format_point(x: np.ndarray) -> str:
+    return "(" + ", ".join(f"{v:.6g}" for v in x) + ")"
+
+
+def _select_model(params: Params, backend: str) -> LoadedModel:
+    if backend not in BACKENDS:
+        raise InputError(f"backend = {backend!r}; valid: {', '.join(BACKENDS)}")
+    if backend not in ("auto", "baked"):
+        return load_model(backend)
+    model = load_model("compiled" if backend == "baked" else "auto")
+    if model.backend != "compiled":
+        return model
+    baked_model = baked.load(params, model.manifest)
+    if baked_model is None and backend == "baked":
+        folder = baked.baked_dir(model.manifest, params)
+        raise ModelBuildError(
+            f"no baked model for parameter set {params.name!r} in {folder}: "
+            "run `maryland generate --bake FILE` with its parameter file"
+        )
+    return baked_model or model
+
+
+class _ForwardDynamicsHotPath:
+    """`Robot.forward_dynamics` for one point, unrolled: the simulation hot path.
+
+    The generic `Robot._fast` loops over its arguments; for the call that
+    simulations make millions of times the loop costs as much as the
+    evaluation, so the checks and copies are written out here. Returns None
+    whenever the general path must decide (any other type or shape, or a
+    non-finite result), so behaviour is identical, only slower, off this path.
+    """
+
+    def __init__(self, call: BufferedFunction) -> None:
+        self._p, self._p_dot, self._tau, self._f_ext = call.free_inputs
+        self._p_ddot = call.outputs["p_ddot"]
+        self._trigger = call.trigger
+        self._f_ext_is_zero = True
+
+    def __call__(self, p: Any, p_dot: Any, tau: Any, f_ext: Any) -> np.ndarray | None:
+        ndarray = np.ndarray
+        if not (
+            type(p) is ndarray and type(p_dot) is ndarray and type(tau) is ndarray
+            and p.shape == (3,) and p_dot.shape == (3,) and tau.shape == (3,)
+        ):  # fmt: skip
+            return None
+        if f_ext is None:
+            if not self._f_ext_is_zero:
+                self._f_ext.fill(0.0)
+                self._f_ext_is_zero = True
+        elif type(f_ext) is ndarray and f_ext.shape == (3,):
+            self._f_ext[...] = f_ext
+            self._f_ext_is_zero = False
+        else:
+            return None
+        # [...] = is the cheapest NumPy copy into an existing array (no slice object).
+        self._p[...] = p
+        self._p_dot[...] = p_dot
+        self._tau[...] = tau
+        self._trigger()
+        x, y, z = self._p_ddot.tolist()
+        return self._p_ddot.copy() if math.isfinite(x + y + z) else None
+
+
+class Robot:
+    """The generated model bound to one parameter set.
+
+    Parameters
+    ----------
+    params : Params
+        Geometry, masses and gravity (SI).
+    backend : {"auto", "baked", "compiled", "casadi-vm"}
+        How the generated functions are evaluated. ``"auto"`` takes the
+        variant baked for exactly these parameters (``maryland generate
+        --bake``) when the cache has one, else the compiled library, else the
+        CasADi VM (with a warning); the others force one of these.
+
+    Examples
+    --------
+    >>> robot = Robot.preset("maryland")
+    >>> robot.ik([0.0, 0.0, 0.35])[:, 0]  # theta1 of each limb, rad (35.2576 deg)
+    array([0.61536..., 0.61536..., 0.61536...])
+    """
+
+    def __init__(self, params: Params, backend: str = "auto") -> None:
+        self.params = params
+        self.model: LoadedModel = _select_model(params, backend)
+        self._params_vector = params.vector()
+        self._single: dict[str, BufferedFunction] = {}
+        self._batch: dict[str, BufferedFunction] = {}
+        self._zeros = np.zeros(3)
+        self._zeros.flags.writeable = False
+        self._forward_hot_path: _ForwardDynamicsHotPath | None = None
+
+    @classmethod
+    def preset(cls, name: str, backend: str = "auto") -> Robot:
+        """A robot with a shipped parameter set (`.params.PRESET_NAMES`)."""
+        return cls(Params.preset(name), backend)
+
+    @classmethod
+    def from_toml(cls, path: str | Path, backend: str = "auto") -> Robot:
+        """A robot from a parameter file (format in `.params`)."""
+        return cls(Params.from_toml(path), backend)
+
+    @property
+    def backend(self) -> str:
+        """``"compiled"``, ``"baked"`` or ``"casadi-vm"``."""
+        return self.model.backend
+
+    def __repr__(self) -> str:
+        return f"Robot({self.params.name!r}, backend={self.backend!r})"
+
+    # -- evaluation machinery -------------------------------------------------
+
+    def _call(self, name: str, batched: bool) -> BufferedFunction:
+        cache = self._batch if batched else self._single
+        call = cache.get(name)
+        if call is None:
+            function_name = f"{name}_map" if batched else name
+            call = BufferedFunction(
+                self.model.functions[function_name],
+                points=self.model.manifest.batch_size if batched else None,
+                bound={"params": self._params_vector},
+            )
+            cache[name] = call
+        return call
+
+    def _fast(
+        self, name: str, values: tuple[Any, ...], checked: str
+    ) -> dict[str, np.ndarray] | None:
+        """Single-point evaluation on the hot path, or None to take the general path.
+
+        Taken when every value is an ndarray of exactly the single-point shape
+        (so nothing can broadcast by accident) and output ``checked`` comes out
+        finite; anything else (lists, batches, NaN, unreachable poses) goes
+        through the general path, which validates and names the problem.
+        Returns the live output buffers: the caller copies what it returns.
+        """
+        call = self._single.get(name) or self._call(name, batched=False)
+        for buffer, value in zip(call.free_inputs, values, strict=True):
+            if type(value) is not np.ndarray or value.shape != buffer.shape:
+                return None
+            buffer[...] = value
+        call()
+        out = call.outputs
+        if math.isfinite(math.fsum(out[checked].reshape(-1).tolist())):
+            return out
+        return None
+
+    def _evaluate(
+        self, name: str, args: dict[str, np.ndarray], batched: bool
+    ) -> dict[str, np.ndarray]:
+        """Outputs of ``name`` (in `BufferedFunction` layout), copied out of the buffers."""
+        call = self._call(name, batched)
+        if not batched:
+            for key, value in args.items():
+                call.inputs[key][...] = value
+            call()
+            return {key: out.copy() for key, out in call.outputs.items()}
+        for key, value in args.items():
+            bad = ~np.isfinite(value).all(axis=1)
+            if bad.any():
+                row = int(np.argmax(bad))
+                raise InputError(f"{key} (row {row}) = {_format_point(value[row])} is not finite")
+        total = next(iter(args.values())).shape[0]
+        size = self.model.manifest.batch_size
+        results = {key: np.empty((total, *out.shape[1:])) for key, out in call.outputs.items()}
+        for start in range(0, total, size):
+            stop = min(start + size, total)
+            count = stop - start
+            for key, value in args.items():
+                buffer = call.inputs[key]
+                buffer[:count] = value[start:stop]
+                buffer[count:] = value[stop - 1]  # pad the last chunk with a valid point
+            call()
+            for key, out in call.outputs.items():
+                results[key][start:stop] = out[:count]
+        return results
+
+    def _check_finite(
+        self, what: str, values: np.ndarray, args: dict[str, np.ndarray], batched: bool
+    ) -> None:
+        """Raise a clear error where an output is not finite, naming the cause."""
+        if batched:
+            flat = values.reshape(values.shape[0], -1)
+            bad_rows = np.flatnonzero(~np.isfinite(flat).all(axis=1))
+            if bad_rows.size == 0:
+                return
+            row: int | None = int(bad_rows[0])
+            point = {key: value[row] for key, value in args.items()}
+            where = f" (row {row})"
+        else:
+            if math.isfinite(math.fsum(values.reshape(-1).tolist())):
+                return
+            point, where, row = args, "", None
+        for key, value in point.items():
+            if not np.isfinite(value).all():
+                raise InputError(f"{key}{where} = {_format_point(value)} is not finite")
+        if "p" in point:
+            self._raise_if_unreachable(point["p"], row)
+        state = ", ".join(f"{key} = {_format_point(value)}" for key, value in point.items())
+        raise InputError(f"{what}{where} is not finite at {state}: a singular configuration")
+
+    def _require_dynamics(self) -> None:
+        if not self.params.has_dynamics:
+            self.params.masses()  # raises MissingDynamicsError with the remedy
+
+    def _raise_if_unreachable(self, p: np.ndarray, row: int | None = None) -> None:
+        reach = self._evaluate("ik", {"p": p}, batched=False)["reach"]
+        where = "" if row is None else f" (row {row})"
+        for limb, (cos_theta3, cos_theta2) in enumerate(reach, start=1):
+            if not abs(cos_theta3) <= 1.0:
+                c_y = cos_theta3 * self.params.b
+                reason = (
+                    f"limb {limb} needs |c_y| = {abs(c_y):.6g} m <= b = {self.params.b:.6g} m "
+                    "(theta3 = acos(c_y / b) is undefined)"
+                )
+            elif not abs(cos_theta2) <= 1.0:
+                side = "too far from" if cos_theta2 > 1.0 else "too close to"
+                reason = (
+                    f"limb {limb} is {side} its base joint "
+                    f"(cos theta2 = {cos_theta2:.6g}, outside [-1, 1])"
+                )
+            else:
+                continue
+            raise UnreachableError(
+                f"p{where} = {_format_point(p)} m is unreachable: {reason}",
+                point=tuple(float(x) for x in p),
+                limb=limb,
+                row=row,
+                reason=reason,
+            )
+
+    # -- kinematics -----------------------------------------------------------
+
+    def reachable(self, p: Any) -> np.ndarray:
+        """Which platform positions the knee-out IK reaches (no error for the others).
+
+        Parameters
+        ----------
+        p : array_like, shape (N, 3), m
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+            True where every limb has |c_y| <= b and |cos theta2| <= 1.
+        """
+        p, _ = _points("p", p, 3)
+        p = np.atleast_2d(p)
+        reach = self._evaluate("ik", {"p": p}, batched=True)["reach"]  # (N, 3 limbs, 2)
+        with np.errstate(invalid="ignore"):
+            return np.all(np.abs(reach) <= 1.0, axis=(1, 2))
+
+    def ik(self, p: Any) -> np.ndarray:
+        """Inverse kinematics, knee out.
+
+        Parameters
+        ----------
+        p : array_like, shape (3,) or (N, 3), m
+            Platform centre in the base frame.
+
+        Returns
+        -------
+        ndarray, shape (3, 3) or (N, 3, 3), rad
+            Rows are limbs, columns (theta1, theta2, theta3).
+
+        Raises
+        ------
+        UnreachableError
+            Naming the limb (and row) and the reason.
+        """
+        fast = self._fast("ik", (p,), "theta")
+        if fast is not None:
+            return fast["theta"].copy()
+        p, batched = _points("p", p, 3)
+        theta = self._evaluate("ik", {"p": p}, batched)["theta"]
+        self._check_finite("theta", theta, {"p": p}, batched)
+        return theta
+
+    def fk(self, theta1: Any) -> np.ndarray:
+        """Forward kinematics: Newton on the three torus constraints, knee out.
+
+        Parameters
+        ----------
+        theta1 : array_like, shape (3,) or (N, 3), rad
+            Actuator angles.
+
+        Returns
+        -------
+        ndarray, shape (3,) or (N, 3), m
+            Platform centre.
+
+        Raises
+        ------
+        ForwardKinematicsError
+            No solution, no convergence, or a solution outside the knee-out
+            working mode.
+        """
+        theta1, batched = _points("theta1", theta1, 3)
+        if not batched and not np.isfinite(theta1).all():
+            raise InputError(f"theta1 = {_format_point(theta1)} is not finite")
+        out = self._evaluate("fk", {"theta1": theta1}, batched)  # checks batches' inputs
+        rows_p = out["p"].reshape(-1, 3)
+        rows_theta1 = theta1.reshape(-1, 3)
+        residual = np.atleast_1d(out["residual"])
+        failed = ~(np.isfinite(rows_p).all(axis=1) & (residual <= FK_RESIDUAL_TOL))
+        if failed.any():
+            row = int(np.argmax(failed))
+            where = f" (row {row})" if batched else ""
+            raise ForwardKinematicsError(
+                f"no platform position for theta1{where} = {_format_point(rows_theta1[row])} rad: "
+                f"Newton ended at max |Gamma| = {residual[row]:.3g} m^2 (> {FK_RESIDUAL_TOL:g})"
+            )
+        try:
+            theta_back = self.ik(out["p"]) if batched else self.ik(rows_p[0])
+        except UnreachableError as exc:
+            raise ForwardKinematicsError(
+                f"the constraints are met on the workspace boundary, a singular pose ({exc})"
+            ) from exc
+        mismatch = np.abs(theta_back[..., 0] - theta1).reshape(-1, 3).max(axis=1)
+        if mismatch.max() > FK_MODE_TOL:
+            row = int(np.argmax(mismatch))
+            raise ForwardKinematicsError(
+                f"theta1 = {_format_point(rows_theta1[row])} rad: the constraints are met at "
+                f"p = {_format_point(rows_p[row])} m, which is not the knee-out working mode"
+            )
+        return out["p"]
+
+    def jacobian(self, p: Any) -> np.ndarray:
+        """J with theta1_dot = J p_dot.
+
+        Parameters
+        ----------
+        p : array_like, shape (3,) or (N, 3), m
+
+        Returns
+        -------
+        ndarray, shape (3, 3) or (N, 3, 3), rad/m
+            J = -(dGamma/dtheta1)^-1 dGamma/dp at theta1 = IK(p).
+        """
+        fast = self._fast("jacobian", (p,), "J")
+        if fast is not None:
+            return fast["J"].T.copy()
+        p, batched = _points("p", p, 3)
+        J_transposed = self._evaluate("jacobian", {"p": p}, batched)["J"]
+        self._check_finite("J", J_transposed, {"p": p}, batched)
+        return np.ascontiguousarray(np.swapaxes(J_transposed, -1, -2))
+
+    def constraint(self, p: Any, theta1: Any) -> np.ndarray:
+        """The torus constraints Gamma_i(p, theta1_i).
+
+        Parameters
+        ----------
+        p : array_like, shape (3,) or (N, 3), m
+        theta1 : array_like, same shape as ``p``, rad
+
+        Returns
+        -------
+        ndarray, shape (3,) or (N, 3), m^2
+            Zero on the mechanism's configuration manifold.
+        """
+        fast = self._fast("constraint", (p, theta1), "Gamma")
+        if fast is not None:
+            return fast["Gamma"].copy()
+        args, batched = self._same_shape(p=(p, 3), theta1=(theta1, 3))
+        gamma = self._evaluate("constraint", args, batched)["Gamma"]
+        self._check_finite("Gamma", gamma, args, batched)
+        return gamma
+
+    # -- dynamics -------------------------------------------------------------
+
+    def inverse_dynamics(
+        self, p: Any, p_dot: Any, p_ddot: Any, f_ext: Any = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Actuator torques and constraint multipliers for a platform motion.
+
+        Parameters
+        ----------
+        p, p_dot, p_ddot : array_like, shape (3,) or (N, 3), m, m/s, m/s^2
+        f_ext : array_like, optional, same shape, N
+            External force on the platform (default zero).
+
+        Returns
+        -------
+        tau : ndarray, shape (3,) or (N, 3), N m
+        lam : ndarray, shape (3,) or (N, 3), N/m
+            Multipliers of the torus constraints (Gamma in m^2).
+        """
+        self._require_dynamics()
+        fast = self._fast(
+            "inverse_dynamics", (p, p_dot, p_ddot, self._zeros if f_ext is None else f_ext), "tau"
+        )
+        if fast is not None:
+            return fast["tau"].copy(), fast["lam"].copy()
+        args, batched = self._same_shape(
+            p=(p, 3), p_dot=(p_dot, 3), p_ddot=(p_ddot, 3), f_ext=(f_ext, 3)
+        )
+        out = self._evaluate("inverse_dynamics", args, batched)
+        self._check_finite("tau", out["tau"], args, batched)
+        return out["tau"], out["lam"]
+
+    def forward_dynamics(self, p: Any, p_dot: Any, tau: Any, f_ext: Any = None) -> np.ndarray:
+        """Platform acceleration from the task-space ODE (closed-form IK inside).
+
+        Parameters
+        ----------
+        p, p_dot : array_like, shape (3,) or (N, 3), m, m/s
+        tau : array_like, same shape, N m
+            Actuator torques.
+        f_ext : array_like, optional, same shape, N
+            External force on the platform (default zero).
+
+        Returns
+        -------
+        ndarray, shape (3,) or (N, 3), m/s^2
+            p_ddot. The multipliers come with `forward_dynamics_multipliers`.
+        """
+        if self._forward_hot_path is None and self.params.has_dynamics:
+            self._forward_hot_path = _ForwardDynamicsHotPath(self._call("forward_dynamics", False))
+        if self._forward_hot_path is not None:
+            p_ddot = self._forward_hot_path(p, p_dot, tau, f_ext)
+            if p_ddot is not None:
+                return p_ddot
+        return self._forward(p, p_dot, tau, f_ext)["p_ddot"]
+
+    def forward_dynamics_multipliers(
+        self, p: Any, p_dot: Any, tau: Any, f_ext: Any = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """As `forward_dynamics`, returning ``(p_ddot, lam)`` (m/s^2, N/m)."""
+        out = self._forward(p, p_dot, tau, f_ext)
+        return out["p_ddot"], out["lam"]
+
+    def _forward(self, p: Any, p_dot: Any, tau: Any, f_ext: Any) -> dict[str, np.ndarray]:
+        self._require_dynamics()
+        args, batched = self._same_shape(p=(p, 3), p_dot=(p_dot, 3), tau=(tau, 3), f_ext=(f_ext, 3))
+        out = self._evaluate("forward_dynamics", args, batched)
+        self._check_finite("p_ddot", out["p_ddot"], args, batched)
+        return out
+
+    def forward_dynamics_constrained(
+        self, q: Any, q_dot: Any, tau: Any, f_ext: Any = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerations of all six coordinates from the constrained (KKT) form.
+
+        Parameters
+        ----------
+        q : array_like, shape (6,) or (N, 6)
+            (p_x, p_y, p_z in m, theta1_1, theta1_2, theta1_3 in rad).
+        q_dot : array_like, same shape, m/s and rad/s
+        tau : array_like, shape (3,) or (N, 3), N m
+        f_ext : array_like, optional, shape (3,) or (N, 3), N
+
+        Returns
+        -------
+        q_ddot : ndarray, shape (6,) or (N, 6), m/s^2 and rad/s^2
+        lam : ndarray, shape (3,) or (N, 3), N/m
+        """
+        self._require_dynamics()
+        fast = self._fast(
+            "forward_dynamics_constrained",
+            (q, q_dot, tau, self._zeros if f_ext is None else f_ext),
+            "q_ddot",
+        )
+        if fast is not None:
+            return fast["q_ddot"].copy(), fast["lam"].copy()
+        args, batched = self._same_shape(q=(q, 6), q_dot=(q_dot, 6), tau=(tau, 3), f_ext=(f_ext, 3))
+        out = self._evaluate("forward_dynamics_constrained", args, batched)
+        self._check_finite("q_ddot", out["q_ddot"], args, batched)
+        return out["q_ddot"], out["lam"]
+
+    def energy(self, p: Any, p_dot: Any) -> float | np.ndarray:
+        """Total energy T + V, J (V = 0 at p = 0, theta1 = 0).
+
+        Parameters
+        ----------
+        p, p_dot : array_like, shape (3,) or (N, 3), m, m/s
+
+        Returns
+        -------
+        float, or ndarray of shape (N,), J
+        """
+        self._require_dynamics()
+        fast = self._fast("energy", (p, p_dot), "E")
+        if fast is not None:
+            return float(fast["E"])
+        args, batched = self._same_shape(p=(p, 3), p_dot=(p_dot, 3))
+        energy = self._evaluate("energy", args, batched)["E"]
+        self._check_finite("E", np.atleast_1d(energy), args, batched)
+        return energy if batched else float(energy)
+
+    def _same_shape(self, **named: tuple[Any, int]) -> tuple[dict[str, np.ndarray], bool]:
+        """Validate several arguments; ``None`` (optional forces) means zeros."""
+        arrays: dict[str, np.ndarray] = {}
+        batched_flags = []
+        for name, (value, width) in named.items():
+            if value is None:
+                continue
+            arrays[name], batched = _points(name, value, width)
+            batched_flags.append(batched)
+        batched = batched_flags[0]
+        counts = {a.shape[0] for a in arrays.values()} if batched else set()
+        if any(flag != batched for flag in batched_flags) or len(counts) > 1:
+            shapes = ", ".join(f"{k}: {v.shape}" for k, v in arrays.items())
+            raise InputError(
+                f"arguments must all be single points or all have the same N ({shapes})"
+            )
+        for name, (value, width) in named.items():
+            if value is None:
+                zeros = np.zeros((next(iter(counts)), width)) if batched else self._zeros
+                arrays[name] = zeros
+        return arrays, batched

@@ -1,0 +1,116 @@
+"""PNG plots of a run (the paper's Figures 6-8, the joint traces) and of a sweep.
+
+Rendered with Matplotlib's Agg backend (selected here, once, for every
+picture the package draws) into bytes, so the callers can write each file
+atomically. The ``paper`` trajectory is a reconstruction of the paper's
+(derive/CONVENTIONS.md section 6), and the titles say so.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from ..sim.result import SimulationResult
+
+
+def png_bytes(figure: plt.Figure, tight: bool = True) -> bytes:
+    """The figure as PNG bytes (110 dpi), closed afterwards; ``tight`` runs tight_layout."""
+    buffer = io.BytesIO()
+    if tight:
+        figure.tight_layout()
+    figure.savefig(buffer, format="png", dpi=110)
+    plt.close(figure)
+    return buffer.getvalue()
+
+
+def trajectory_label(name: str) -> str:
+    """How a trajectory is named in titles and summaries (the preset says what it is)."""
+    if name == "paper":
+        return "paper trajectory (reconstruction, derive/CONVENTIONS.md section 6)"
+    return name
+
+
+def render_all(result: SimulationResult, linear: np.ndarray | None = None) -> dict[str, bytes]:
+    """File name -> PNG bytes for every plot of a run."""
+    t = result.t
+    label = trajectory_label(result.settings.trajectory.name)
+    figures: dict[str, bytes] = {}
+
+    figure, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 6))
+    for axis, name, ref, act in zip(axes, "xyz", result.p_ref.T, result.p.T, strict=True):
+        axis.plot(t, ref, label="desired")
+        axis.plot(t, act, "--", label="actual")
+        axis.set_ylabel(f"p_{name} [m]")
+    axes[0].set_title(f"Platform position: {label}")
+    axes[0].legend(loc="best")
+    axes[-1].set_xlabel("t [s]")
+    figures["trajectory_xyz.png"] = png_bytes(figure)
+
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    axis.plot(t, result.theta_ref[:, 0])
+    axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title=f"Desired theta11 from the IK: {label}")
+    figures["theta11_desired.png"] = png_bytes(figure)
+
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    axis.plot(t, result.theta_ref[:, 0], label="desired")
+    axis.plot(t, result.theta1[:, 0], "--", label="nonlinear model (coupled, 3 limbs)")
+    if linear is not None:
+        axis.plot(t, linear, ":", label="linear single-link model (paper)")
+    axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title="Desired vs actual theta11")
+    axis.legend(loc="best")
+    figures["theta11_tracking.png"] = png_bytes(figure)
+
+    for name, values, unit in (
+        ("joint_errors.png", result.error, "error [rad]"),
+        ("voltages.png", result.voltage, "V [V]"),
+        ("torques.png", result.tau, "tau [N m]"),
+    ):
+        figure, axis = plt.subplots(figsize=(7, 3.5))
+        for limb in range(3):
+            axis.plot(t, values[:, limb], label=f"limb {limb + 1}")
+        axis.set(xlabel="t [s]", ylabel=unit, title=name.removesuffix(".png").replace("_", " "))
+        axis.legend(loc="best")
+        figures[name] = png_bytes(figure)
+    return figures
+
+
+def compare_errors(runs: dict[str, SimulationResult]) -> bytes:
+    """PNG of each run's joint errors (limb 1 solid, others thin), one colour per run."""
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    for (label, run), colour in zip(runs.items(), ("C0", "C1", "C2", "C3"), strict=False):
+        axis.plot(run.t, run.error[:, 0], color=colour, label=f"{label}: limb 1")
+        axis.plot(run.t, run.error[:, 1:], color=colour, linewidth=0.6, alpha=0.6)
+    axis.set(xlabel="t [s]", ylabel="theta_ref - theta1 [rad]", title="Joint errors")
+    axis.legend(loc="best")
+    return png_bytes(figure)
+
+
+def sweep_summary(table: Path) -> bytes:
+    """PNG of the worst-limb RMS error against each factor of the sweep table ``table``.
+
+    ``table`` is a ``sweep.csv`` (`..studies.sweep`): its factor columns lie
+    between ``variant`` and ``status``.
+    """
+    with Path(table).open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        columns = list(reader.fieldnames or [])
+        rows = list(reader)
+    names = columns[columns.index("variant") + 1 : columns.index("status")]
+    ok = [r for r in rows if r["status"] == "ok"]
+    worst = [max(float(r[f"rms_error_{i}"]) for i in (1, 2, 3)) for r in ok]
+    figure, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.5), squeeze=False)
+    for axis, name in zip(axes[0], names, strict=True):
+        axis.plot([float(r[name]) for r in ok], worst, ".")
+        axis.set(xlabel=name, ylabel="worst-limb RMS error [rad]")
+    failed = len(rows) - len(ok)
+    figure.suptitle(f"{len(ok)} runs" + (f", {failed} failed (see sweep.csv)" if failed else ""))
+    return png_bytes(figure)

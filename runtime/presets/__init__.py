@@ -1,1 +1,0 @@
-"""Shipped parameter files (TOML), loaded by `maryland.runtime.params.Params.preset`."""

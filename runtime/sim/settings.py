@@ -1,0 +1,239 @@
+"""The settings of one run, and every default a run has, each declared once here.
+
+A run is a robot (`..model.robot.Robot`) and a `RunSettings`: the trajectory,
+the `Controller` (PID gains, continuous or discrete, voltage limit,
+feedforward), the `Motor` (ideal tau = K_m V or an armature), the RK4 step and
+the duration. The command line, sweeps, tuning and the Python API take their
+defaults from the constants below.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError
+from .trajectory import Trajectory
+
+#: RK4 step of a run, s (the paper's controller runs at 1 kHz).
+DEFAULT_DT = 1e-3
+#: The paper's motor constant K_m, N m / V (derive/CONVENTIONS.md section 5).
+PAPER_MOTOR_CONSTANT = 0.99
+#: Controller modes: the paper's continuous PID, or sampled with a zero-order hold.
+CONTROLLER_MODES = ("continuous", "discrete")
+DEFAULT_MODE = "continuous"
+#: Voltage added from the generated inverse dynamics of the reference.
+FEEDFORWARD_MODES = ("none", "gravity", "computed-torque")
+DEFAULT_FEEDFORWARD = "none"
+#: No saturation of the motor voltage.
+NO_VOLTAGE_LIMIT = math.inf
+#: A plain backward difference for the discrete derivative (filter time constant 0 s).
+NO_DERIVATIVE_FILTER = 0.0
+#: The paper's LQR weights (`.single_link.lqr_pid`): Q = diag(PAPER_Q) on
+#: (int e, e, e_dot), R = PAPER_R on the voltage.
+PAPER_Q = (1.0, 1.0, 1.0)
+PAPER_R = 0.01
+#: Viscous damping of the input link in the single-link model, N m s/rad: the paper gives none.
+DEFAULT_DAMPING = 0.0
+
+
+def require_positive(name: str, value: Any, unit: str) -> float:
+    """``value`` as a float, or a `ParameterError` naming it unless finite and > 0."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+        raise ParameterError(f"{name} = {value!r} {unit} must be a positive finite number")
+    if not (math.isfinite(value) and value > 0):
+        raise ParameterError(f"{name} = {value!r} {unit} must be a positive finite number")
+    return float(value)
+
+
+def require_nonnegative(name: str, value: Any, unit: str) -> float:
+    """``value`` as a float, or a `ParameterError` naming it unless finite and >= 0."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+        raise ParameterError(f"{name} = {value!r} {unit} must be a finite number >= 0")
+    if not (math.isfinite(value) and value >= 0):
+        raise ParameterError(f"{name} = {value!r} {unit} must be a finite number >= 0")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Independent-joint PID gains, V/(rad s), V/rad, V s/rad."""
+
+    K_i: float
+    K_p: float
+    K_d: float
+
+    def __post_init__(self) -> None:
+        for name, unit in (("K_i", "V/(rad s)"), ("K_p", "V/rad"), ("K_d", "V s/rad")):
+            require_nonnegative(name, getattr(self, name), unit)
+
+    def as_array(self) -> np.ndarray:
+        """(K_i, K_p, K_d), shape (3,)."""
+        return np.array([self.K_i, self.K_p, self.K_d])
+
+
+@dataclass(frozen=True)
+class Armature:
+    """DC motor armature: resistance (ohm), inductance (H), K_t (N m/A), K_b (V s/rad)."""
+
+    R: float
+    L: float
+    K_t: float
+    K_b: float
+
+    def __post_init__(self) -> None:
+        for name, unit in (("R", "ohm"), ("L", "H"), ("K_t", "N m/A"), ("K_b", "V s/rad")):
+            require_positive(f"armature {name}", getattr(self, name), unit)
+
+
+@dataclass(frozen=True)
+class Motor:
+    """tau = K_m V (the paper's ideal motor) or an armature model."""
+
+    K_m: float = PAPER_MOTOR_CONSTANT
+    armature: Armature | None = None
+
+    def __post_init__(self) -> None:
+        require_positive("K_m", self.K_m, "N m/V")
+
+    def static_voltage(self, tau: np.ndarray, theta1_dot: np.ndarray) -> np.ndarray:
+        """Voltage that gives torque ``tau`` at speed ``theta1_dot`` in steady state, V."""
+        if self.armature is None:
+            return tau / self.K_m
+        a = self.armature
+        return a.R * tau / a.K_t + a.K_b * theta1_dot
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Independent-joint PID on theta1_i.
+
+    Parameters
+    ----------
+    gains : PIDGains
+    mode : {"continuous", "discrete"}
+    rate : float, Hz
+        Discrete mode only: the sample rate; 1/rate must be a whole number of
+        simulation steps.
+    derivative_filter : float, s
+        Discrete mode: time constant T_f of the derivative filter (0: plain
+        backward difference).
+    voltage_limit : float, V
+        Saturation of the motor voltage (inf: none); the integrator stops
+        while saturated (anti-windup).
+    feedforward : {"none", "gravity", "computed-torque"}
+        Voltage added from the generated inverse dynamics of the reference.
+    """
+
+    gains: PIDGains
+    mode: str = DEFAULT_MODE
+    rate: float | None = None
+    derivative_filter: float = NO_DERIVATIVE_FILTER
+    voltage_limit: float = NO_VOLTAGE_LIMIT
+    feedforward: str = DEFAULT_FEEDFORWARD
+
+    def __post_init__(self) -> None:
+        if self.mode not in CONTROLLER_MODES:
+            raise ParameterError(f"mode = {self.mode!r}; valid: {', '.join(CONTROLLER_MODES)}")
+        if self.mode == "discrete" and not (
+            self.rate is not None and math.isfinite(self.rate) and self.rate > 0
+        ):
+            raise ParameterError(
+                f"rate = {self.rate!r} Hz must be positive for a discrete controller"
+            )
+        require_nonnegative("derivative_filter", self.derivative_filter, "s")
+        if not (self.voltage_limit > 0) or math.isnan(self.voltage_limit):
+            raise ParameterError(f"voltage_limit = {self.voltage_limit!r} V must be positive")
+        if self.feedforward not in FEEDFORWARD_MODES:
+            raise ParameterError(
+                f"feedforward = {self.feedforward!r}; valid: {', '.join(FEEDFORWARD_MODES)}"
+            )
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Everything of a run but the robot: trajectory, controller, motor, step, duration.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        Desired platform motion; the robot starts at rest on its first point.
+    controller : Controller
+    motor : Motor, optional
+        Default: the paper's tau = K_m V, K_m = `PAPER_MOTOR_CONSTANT`.
+    dt : float, s
+        RK4 step (default `DEFAULT_DT`).
+    duration : float, s, optional
+        Default: the trajectory's (afterwards its last point is held at rest).
+
+    Variants are `dataclasses.replace` of one (steps and period are recomputed).
+
+    Attributes
+    ----------
+    steps : int
+        RK4 steps of the run, round(duration / dt).
+    period_steps : int
+        Steps per controller period (1 for the continuous controller).
+    """
+
+    trajectory: Trajectory
+    controller: Controller
+    motor: Motor = field(default_factory=Motor)
+    dt: float = DEFAULT_DT
+    duration: float | None = None
+    steps: int = field(init=False)
+    period_steps: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.dt, bool) or not (
+            isinstance(self.dt, int | float) and math.isfinite(self.dt) and self.dt > 0
+        ):
+            raise ParameterError(f"dt = {self.dt!r} s must be a positive finite number")
+        duration = self.trajectory.duration if self.duration is None else self.duration
+        if not (math.isfinite(duration) and duration > 0):
+            raise ParameterError(f"duration = {duration!r} s must be positive")
+        steps = round(duration / self.dt)
+        if steps < 1:
+            raise ParameterError(
+                f"duration = {duration} s is shorter than one step dt = {self.dt} s"
+            )
+        object.__setattr__(self, "steps", steps)
+        object.__setattr__(self, "period_steps", self._period_steps())
+
+    def _period_steps(self) -> int:
+        if self.controller.mode == "continuous":
+            return 1
+        rate, dt = self.controller.rate, self.dt
+        assert rate is not None  # Controller checked it
+        ratio = 1.0 / (rate * dt)
+        period_steps = round(ratio)
+        if period_steps < 1 or abs(ratio - period_steps) > 1e-9 * ratio:
+            raise ParameterError(
+                f"rate = {rate} Hz: its period 1/rate = {1 / rate:.6g} s must be a whole number "
+                f"of steps dt = {dt} s (e.g. rate = {1 / (dt * max(period_steps, 1)):.6g} Hz)"
+            )
+        return period_steps
+
+    def record(self) -> dict[str, object]:
+        """The settings as plain JSON values (``metrics.json``'s ``settings``), SI units."""
+        controller, motor = self.controller, self.motor
+        return {
+            "trajectory": self.trajectory.name,
+            "dt_s": self.dt,
+            "duration_s": self.steps * self.dt,
+            "mode": controller.mode,
+            "rate_Hz": controller.rate,
+            "gains": {
+                "K_i": controller.gains.K_i,
+                "K_p": controller.gains.K_p,
+                "K_d": controller.gains.K_d,
+            },
+            "voltage_limit_V": controller.voltage_limit,
+            "derivative_filter_s": controller.derivative_filter,
+            "feedforward": controller.feedforward,
+            "K_m": motor.K_m,
+            "armature": None if motor.armature is None else vars(motor.armature),
+        }

@@ -1,0 +1,48 @@
+"""`simulate`: one closed-loop run of a robot along a trajectory, one compiled call.
+
+The run's reference is checked and computed (`.run_inputs`), then executed
+as a group of one by the executor that batches use too (`.executor`):
+fixed-step RK4, default h = 1 ms, the robot at rest on the trajectory's first
+point.
+"""
+
+from __future__ import annotations
+
+from ..errors import DivergenceError
+from ..model.robot import Robot
+from .executor import execute
+from .result import SimulationResult
+from .run_inputs import prepare_run, reference_inputs
+from .settings import RunSettings
+
+
+def simulate(robot: Robot, settings: RunSettings) -> SimulationResult:
+    """Run the closed loop of ``settings`` on ``robot``; the whole run is one compiled call.
+
+    Parameters
+    ----------
+    robot : Robot
+        Plant parameters (masses needed) and backend.
+    settings : RunSettings
+        Trajectory, controller, motor, step and duration.
+
+    Returns
+    -------
+    SimulationResult
+        Per-step traces at t = 0, dt, ..., N dt, the metrics and what ran.
+
+    Raises
+    ------
+    UnreachableError
+        The trajectory leaves the workspace (names the first bad time, the
+        point, the limb and the reason).
+    ParameterError
+        A run too long for memory (with the estimate).
+    DivergenceError
+        The state became non-finite (names the time).
+    """
+    run = prepare_run(reference_inputs(robot, settings), robot.params, settings)
+    (output,) = execute([run], backend="casadi-vm" if robot.backend == "casadi-vm" else "compiled")
+    if output.failure is not None:
+        raise DivergenceError(f"the simulation {output.failure}")
+    return SimulationResult.of(run, output, settings, robot.params, robot.backend)

@@ -1,0 +1,410 @@
+"""Platform trajectories: pieces, sequences with automatic transfers, TOML files.
+
+Every piece runs in its own local time tau in [0, duration] and gives the
+platform centre p, p_dot, p_ddot (m, m/s, m/s^2, base frame) for arrays of
+times. A `Sequence` plays pieces back to back and, wherever one piece does not
+start in the state (position, velocity, acceleration) the last one ended in,
+inserts a quintic transfer that matches all three at both ends.
+
+The ``paper`` preset is derive/CONVENTIONS.md section 6's reconstruction of the paper's
+(garbled) trajectories: descent 0.35 -> 0.10 m in 5 s, a circle of radius
+0.06 m in the y-z plane for 2 pi s, and the return 0.10 -> 0.35 m ending at
+rest, with 1 s transfers between them.
+
+TOML format (README, "Trajectory files")::
+
+    transfer_duration = 1.0          # s, optional
+    [[segment]]
+    type = "polynomial"              # p(tau) = sum_k coefficients[k] tau^k
+    duration = 5.0
+    coefficients = [[0, 0, 0.35], [0, 0, 0], [0, 0, -0.01]]
+    [[segment]]
+    type = "circle"                  # center + radius (cos(w tau + phase) u + sin(...) v)
+    center = [0, 0, 0.30]
+    radius = 0.06
+    u = [0, 1, 0]
+    v = [0, 0, 1]
+    angular_velocity = 1.0           # rad/s
+    phase = 0.0                      # rad
+    duration = 6.283185307179586
+    [[segment]]
+    type = "line"                    # rest to rest, quintic time scaling
+    start = [0, 0, 0.30]
+    end = [0.05, 0, 0.30]
+    duration = 2.0
+    [[segment]]
+    type = "hold"
+    point = [0.05, 0, 0.30]
+    duration = 1.0
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.polynomial import polynomial
+
+from ..errors import ParameterError
+
+Motion = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, p_dot, p_ddot, each (N, 3)
+
+TRAJECTORY_PRESETS = ("paper",)
+#: The paper's trajectory (reconstructed): what runs use unless told otherwise.
+DEFAULT_TRAJECTORY = "paper"
+
+
+class Segment(Protocol):
+    """A piece of trajectory in local time tau in [0, duration] (s)."""
+
+    @property
+    def duration(self) -> float:
+        """Length of the piece, s."""
+        ...
+
+    def evaluate(self, tau: np.ndarray) -> Motion:
+        """(p, p_dot, p_ddot) at local times ``tau`` (shape (N,)), each (N, 3)."""
+        ...
+
+
+class Trajectory(Protocol):
+    """What the simulators need of a trajectory: its duration, a name, evaluate."""
+
+    @property
+    def duration(self) -> float:
+        """Total duration, s."""
+        ...
+
+    @property
+    def name(self) -> str:
+        """For messages and plots."""
+        ...
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        """(p, p_dot, p_ddot) at global times ``t`` (shape (N,), s), each (N, 3)."""
+        ...
+
+
+def _vector(name: str, value: Any) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.shape != (3,) or not np.isfinite(array).all():
+        raise ParameterError(f"{name} = {value!r} must be three finite numbers (m)")
+    return array
+
+
+def _positive_duration(name: str, value: float) -> float:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ParameterError(f"{name} = {value!r} s must be a positive finite number")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Polynomial:
+    """p(tau) = sum_k coefficients[k] tau^k; ``coefficients`` shape (K, 3), SI."""
+
+    coefficients: np.ndarray
+    duration: float
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.coefficients, dtype=float)
+        if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] == 0 or not np.isfinite(c).all():
+            raise ParameterError(
+                "polynomial coefficients must be a list of [x, y, z] rows (m, m/s, ...), "
+                f"got {self.coefficients!r}"
+            )
+        object.__setattr__(self, "coefficients", c)
+        _positive_duration("polynomial duration", self.duration)
+
+    def evaluate(self, tau: np.ndarray) -> Motion:
+        tau = np.asarray(tau, dtype=float)
+        c = self.coefficients
+        # polyval over axis 0 of c evaluates the three axes' polynomials at once.
+        values = [polynomial.polyval(tau, polynomial.polyder(c, k, axis=0)) for k in range(3)]
+        p, p_dot, p_ddot = (np.broadcast_to(v.T, (tau.size, 3)).copy() for v in values)
+        return p, p_dot, p_ddot
+
+
+def quintic_coefficients(
+    start: tuple[np.ndarray, np.ndarray, np.ndarray],
+    end: tuple[np.ndarray, np.ndarray, np.ndarray],
+    duration: float,
+) -> np.ndarray:
+    """Coefficients (6, 3) of the quintic matching (p, p_dot, p_ddot) at 0 and ``duration``."""
+    T = duration
+    boundary = np.array(
+        [
+            [1, 0, 0, 0, 0, 0],
+            [0, 1, 0, 0, 0, 0],
+            [0, 0, 2, 0, 0, 0],
+            [1, T, T**2, T**3, T**4, T**5],
+            [0, 1, 2 * T, 3 * T**2, 4 * T**3, 5 * T**4],
+            [0, 0, 2, 6 * T, 12 * T**2, 20 * T**3],
+        ]
+    )
+    values = np.vstack([*start, *end])  # (6, 3)
+    return np.linalg.solve(boundary, values)
+
+
+def quintic_transfer(
+    start: tuple[np.ndarray, np.ndarray, np.ndarray],
+    end: tuple[np.ndarray, np.ndarray, np.ndarray],
+    duration: float,
+) -> Polynomial:
+    """The quintic from state ``start`` to state ``end`` (each (p, p_dot, p_ddot))."""
+    duration = _positive_duration("transfer duration", duration)
+    return Polynomial(quintic_coefficients(start, end, duration), duration)
+
+
+def line(start: Any, end: Any, duration: float) -> Polynomial:
+    """A straight line from rest to rest (quintic time scaling)."""
+    zero = np.zeros(3)
+    return quintic_transfer(
+        (_vector("line start", start), zero, zero), (_vector("line end", end), zero, zero), duration
+    )
+
+
+def hold(point: Any, duration: float) -> Polynomial:
+    """Stay at ``point`` for ``duration``."""
+    return Polynomial(
+        _vector("hold point", point)[None, :], _positive_duration("hold duration", duration)
+    )
+
+
+@dataclass(frozen=True)
+class Circle:
+    """center + radius (cos(w tau + phase) u + sin(w tau + phase) v), in any plane.
+
+    ``u`` and ``v`` must be orthonormal (they span the circle's plane).
+    """
+
+    center: np.ndarray
+    radius: float
+    u: np.ndarray
+    v: np.ndarray
+    angular_velocity: float
+    duration: float
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("center", "u", "v"):
+            object.__setattr__(self, name, _vector(f"circle {name}", getattr(self, name)))
+        u, v = self.u, self.v
+        if abs(u @ u - 1) > 1e-9 or abs(v @ v - 1) > 1e-9 or abs(u @ v) > 1e-9:
+            raise ParameterError(
+                f"circle u = {u.tolist()} and v = {v.tolist()} must be orthonormal"
+            )
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise ParameterError(f"circle radius = {self.radius!r} m must be positive")
+        if not math.isfinite(self.angular_velocity):
+            raise ParameterError(f"circle angular_velocity = {self.angular_velocity!r} rad/s")
+        _positive_duration("circle duration", self.duration)
+
+    def evaluate(self, tau: np.ndarray) -> Motion:
+        angle = self.angular_velocity * np.asarray(tau, dtype=float)[:, None] + self.phase
+        w, r = self.angular_velocity, self.radius
+        cos, sin = np.cos(angle), np.sin(angle)
+        p = self.center + r * (cos * self.u + sin * self.v)
+        p_dot = r * w * (-sin * self.u + cos * self.v)
+        p_ddot = -r * w**2 * (cos * self.u + sin * self.v)
+        return p, p_dot, p_ddot
+
+
+def _state(segment: Segment, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    p, p_dot, p_ddot = segment.evaluate(np.array([tau]))
+    return p[0], p_dot[0], p_ddot[0]
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """Segments back to back; mismatched joints get a quintic transfer.
+
+    Parameters
+    ----------
+    pieces : list of Segment
+        In order. Where a piece does not start in the end state of the one
+        before (position, velocity or acceleration differing by more than
+        ``tolerance``), a transfer of ``transfer_duration`` seconds is inserted.
+    name : str
+        For messages and plots.
+    """
+
+    pieces: list[Segment]
+    transfer_duration: float = 1.0
+    tolerance: float = 1e-9
+    name: str = "custom"
+    segments: list[Segment] = field(init=False)
+    starts: np.ndarray = field(init=False)  # start time of each segment, s
+
+    def __post_init__(self) -> None:
+        if not self.pieces:
+            raise ParameterError("a trajectory needs at least one segment")
+        _positive_duration("transfer_duration", self.transfer_duration)
+        segments: list[Segment] = [self.pieces[0]]
+        for piece in self.pieces[1:]:
+            end = _state(segments[-1], segments[-1].duration)
+            start = _state(piece, 0.0)
+            if any(np.abs(a - b).max() > self.tolerance for a, b in zip(end, start, strict=True)):
+                segments.append(quintic_transfer(end, start, self.transfer_duration))
+            segments.append(piece)
+        object.__setattr__(self, "segments", segments)
+        durations = [s.duration for s in segments]
+        object.__setattr__(self, "starts", np.concatenate([[0.0], np.cumsum(durations)[:-1]]))
+
+    @property
+    def duration(self) -> float:
+        """Total duration, s."""
+        return float(self.starts[-1] + self.segments[-1].duration)
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        """(p, p_dot, p_ddot) at global times ``t`` (shape (N,), s), each (N, 3).
+
+        Outside [0, duration] the platform holds the first or last point at
+        rest (zero velocity and acceleration).
+        """
+        requested = np.asarray(t, dtype=float)
+        t = np.clip(requested, 0.0, self.duration)
+        index = np.clip(
+            np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.segments) - 1
+        )
+        p, p_dot, p_ddot = (np.empty((t.size, 3)) for _ in range(3))
+        for k, segment in enumerate(self.segments):
+            rows = np.flatnonzero(index == k)
+            if rows.size:
+                local = np.minimum(t[rows] - self.starts[k], segment.duration)
+                p[rows], p_dot[rows], p_ddot[rows] = segment.evaluate(local)
+        outside = (requested < 0.0) | (requested > self.duration)
+        p_dot[outside] = 0.0
+        p_ddot[outside] = 0.0
+        return p, p_dot, p_ddot
+
+
+@dataclass(frozen=True)
+class Scaled:
+    """A trajectory with its excursion from the start scaled: p0 + scale (p(t) - p0).
+
+    Velocities and accelerations scale likewise; the timing is unchanged.
+    """
+
+    trajectory: Trajectory
+    scale: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise ParameterError(f"trajectory scale = {self.scale!r} must be positive")
+
+    @property
+    def duration(self) -> float:
+        return self.trajectory.duration
+
+    @property
+    def name(self) -> str:
+        return f"{self.trajectory.name} x{self.scale:g}"
+
+    def evaluate(self, t: np.ndarray) -> Motion:
+        p, p_dot, p_ddot = self.trajectory.evaluate(t)
+        start = self.trajectory.evaluate(np.array([0.0]))[0][0]
+        return start + self.scale * (p - start), self.scale * p_dot, self.scale * p_ddot
+
+
+def paper_trajectory() -> Sequence:
+    """The reconstruction of the paper's three trajectories (derive/CONVENTIONS.md section 6)."""
+    descent = Polynomial(np.array([[0, 0, 0.35], [0, 0, 0], [0, 0, -0.01]]), 5.0)
+    circle = Circle(
+        center=np.array([0.0, 0.0, 0.30]), radius=0.06,
+        u=np.array([0.0, 1.0, 0.0]), v=np.array([0.0, 0.0, 1.0]),
+        angular_velocity=1.0, duration=2 * math.pi,
+    )  # fmt: skip
+    # 0.35 - (5 - tau)^2/100 = 0.10 + tau/10 - tau^2/100
+    ascent = Polynomial(np.array([[0, 0, 0.10], [0, 0, 0.10], [0, 0, -0.01]]), 5.0)
+    return Sequence([descent, circle, ascent], transfer_duration=1.0, name="paper")
+
+
+def _polynomial(t: dict[str, Any]) -> Segment:
+    return Polynomial(np.asarray(t["coefficients"], dtype=float), t["duration"])
+
+
+def _circle(t: dict[str, Any]) -> Segment:
+    return Circle(
+        t["center"], t["radius"], t["u"], t["v"], t["angular_velocity"], t["duration"],
+        t.get("phase", 0.0),
+    )  # fmt: skip
+
+
+def _line(t: dict[str, Any]) -> Segment:
+    return line(t["start"], t["end"], t["duration"])
+
+
+def _hold(t: dict[str, Any]) -> Segment:
+    return hold(t["point"], t["duration"])
+
+
+# type: (required keys, optional keys, builder)
+_SEGMENT_TYPES = {
+    "polynomial": (("coefficients", "duration"), (), _polynomial),
+    "circle": (("center", "radius", "u", "v", "angular_velocity", "duration"), ("phase",), _circle),
+    "line": (("start", "end", "duration"), (), _line),
+    "hold": (("point", "duration"), (), _hold),
+}
+
+
+def _segment_from_table(index: int, table: dict[str, Any]) -> Segment:
+    where = f"segment[{index}]"
+    kind = table.get("type")
+    if kind not in _SEGMENT_TYPES:
+        raise ParameterError(f"{where}.type = {kind!r}; valid types: {', '.join(_SEGMENT_TYPES)}")
+    required, optional, build = _SEGMENT_TYPES[kind]
+    for key in table:
+        if key != "type" and key not in required + optional:
+            valid = ", ".join(required + optional)
+            raise ParameterError(f"unknown key {where}.{key} for a {kind}; valid: {valid}")
+    for key in required:
+        if key not in table:
+            raise ParameterError(f"{where}.{key} is missing (a {kind} needs {', '.join(required)})")
+    try:
+        return build(table)
+    except (ParameterError, TypeError, ValueError) as exc:
+        raise ParameterError(f"{where}: {exc}") from exc
+
+
+def trajectory_from_toml(path: str | Path) -> Sequence:
+    """Load a trajectory file (format in this module's docstring)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ParameterError(f"cannot read trajectory file {path}: {exc.strerror}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+    try:
+        for key in data:
+            if key not in ("segment", "transfer_duration", "name"):
+                raise ParameterError(f"unknown key {key}; valid: segment, transfer_duration, name")
+        tables = data.get("segment", [])
+        if not isinstance(tables, list) or not tables:
+            raise ParameterError("no [[segment]] tables")
+        pieces = [_segment_from_table(i, table) for i, table in enumerate(tables)]
+        return Sequence(
+            pieces,
+            transfer_duration=data.get("transfer_duration", 1.0),
+            name=str(data.get("name", path.stem)),
+        )
+    except ParameterError as exc:
+        raise ParameterError(f"{path}: {exc}") from exc
+
+
+def trajectory_preset(name: str) -> Sequence:
+    """A shipped trajectory: `TRAJECTORY_PRESETS`."""
+    if name == "paper":
+        return paper_trajectory()
+    raise ParameterError(f"unknown trajectory {name!r}; valid: {', '.join(TRAJECTORY_PRESETS)}")
+
+
+def load_trajectory(name: str, folder: Path | None = None) -> Sequence:
+    """A preset by name (`TRAJECTORY_PRESETS`), else a TOML file (relative to ``folder``)."""
+    if name in TRAJECTORY_PRESETS:
+        return trajectory_preset(name)
+    return trajectory_from_toml(Path(folder or ".") / name)

@@ -1,0 +1,68 @@
+"""The command line: outputs, and one-line errors with a non-zero exit."""
+
+from __future__ import annotations
+
+import pytest
+
+from helpers import run_cli as run
+
+
+def test_ik_prints_the_check_values():
+    result = run("ik", "0", "0", "0.35")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count("35.257630      90.232777      90.000000") == 3
+
+
+def test_fk_inverts_ik_in_degrees():
+    result = run("fk", "35.2576300", "35.2576300", "35.2576300")
+    assert result.returncode == 0, result.stderr
+    z = float(result.stdout.split("p = (")[1].split(",")[2].split(")")[0])
+    assert z == pytest.approx(0.35, abs=1e-7)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("ik", "0", "0", "0.6"), "p = (0, 0, 0.6) m is unreachable: limb 1 is too far"),
+        (("ik", "0", "0", "0.3", "--preset", "falcon"), "unreachable"),
+        (
+            ("fk", "0.8", "-1.4", "-2.75", "--unit", "rad", "--preset", "falcon"),
+            "no platform position",
+        ),
+        (
+            ("ik", "0", "0", "0.3", "--params", "/nonexistent.toml"),
+            "cannot read parameter file /nonexistent.toml",
+        ),
+    ],
+)
+def test_errors_are_one_line_without_traceback(args, message):
+    result = run(*args)
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_bad_parameter_file_names_key_and_unit(tmp_path):
+    from maryland import Params
+
+    text = Params.preset("maryland").to_toml().replace("a = 0.2032", "a = -1.0")
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    result = run("ik", "0", "0", "0.3", "--params", str(path))
+    assert result.returncode == 2
+    assert "geometry.a = -1.0 m must be positive" in result.stderr
+
+
+def test_info_and_demo():
+    info = run("info")
+    assert info.returncode == 0, info.stderr
+    assert (
+        "forward_dynamics" in info.stdout
+        and "input hash" in info.stdout
+        and "cache:" in info.stdout
+    )
+    demo = run("demo")
+    assert demo.returncode == 0, demo.stderr
+    assert "35.2576" in demo.stdout and "holding torque" in demo.stdout
+    falcon = run("demo", "--preset", "falcon", "--z", "0.12")
+    assert falcon.returncode == 0 and "no masses" in falcon.stdout

@@ -1,0 +1,72 @@
+"""The exported MJCF model against ours: kinematics exactly, dynamics within MuJoCo's softness.
+
+MuJoCo closes the three loops with soft equality constraints (time constant
+two steps, the stiffest it integrates stably) and needs a small mass on the
+massless passive bodies. Measured on the run below (0.5 s, 4 cm of travel
+under an open-loop torque history): with the paper's offsets the platform
+paths differ by 0.12 mm at MuJoCo's 1e-4 s step and by 1.5 mm at 2e-4 s, and
+the same 1.5 mm at 1e-4 s with the time constant doubled; without offsets by
+5.5 um, and 21 um with the time constant doubled (the soft parallelogram
+equality then moves no offset e). The difference is set by the constraints'
+time constant, not by our model. Bounds: 0.3 mm at 1e-4 s (2.5x the largest
+measurement, for other MuJoCo builds), and the difference must grow at least
+3x when the time constant doubles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helpers import run_cli
+from maryland import Params
+from maryland.runtime.errors import MissingDynamicsError, ParameterError
+from maryland.runtime.interop import mjcf
+
+mujoco = pytest.importorskip("mujoco")
+from maryland.runtime.interop.mujoco_run import MujocoRobot, compare_open_loop  # noqa: E402
+
+DURATION = 0.5  # s
+PATH_BOUND = 3e-4  # m at MuJoCo's default step
+
+
+@pytest.mark.parametrize("preset", ["maryland", "maryland-zero-offset"])
+def test_exported_model_loads_and_closes_the_loops_at_the_ik_pose(preset):
+    params = Params.preset(preset)
+    model = mujoco.MjModel.from_xml_string(mjcf.mjcf(params))
+    assert (model.nq, model.nu, model.neq) == (15, 3, 6)
+    robot = MujocoRobot(params, p0=(0.03, -0.02, 0.30))
+    # Our IK angles put every limb's C_i on the platform's C_i (kinematics agree).
+    assert robot.loop_gap() < 1e-12
+    assert np.allclose(robot.data.qpos[:3], (0.03, -0.02, 0.30), atol=1e-15)
+
+
+def test_export_names_what_is_missing():
+    with pytest.raises(MissingDynamicsError, match="no masses"):
+        mjcf.mjcf(Params.preset("falcon"))
+    with pytest.raises(ParameterError, match="timestep = -1"):
+        mjcf.mjcf(Params.preset("maryland"), timestep=-1)
+
+
+@pytest.mark.parametrize("robot_name", ["maryland", "zero_offset"])
+def test_mujoco_platform_path_matches_ours_within_constraint_softness(robot_name, request):
+    robot = request.getfixturevalue(robot_name)
+    dt = mjcf.DEFAULT_TIMESTEP
+    stiff = compare_open_loop(robot, DURATION, dt, mjcf.TIME_CONSTANT_STEPS * dt)
+    assert stiff.travel > 0.02  # the test moves the robot, it does not hold it still
+    assert stiff.difference < PATH_BOUND
+    assert stiff.loop_gap < 1e-4
+    softer = compare_open_loop(robot, DURATION, dt, 2 * mjcf.TIME_CONSTANT_STEPS * dt)
+    assert softer.difference > 3 * stiff.difference  # the difference is MuJoCo's softness
+
+
+def test_export_mjcf_command_writes_a_loadable_file(tmp_path):
+    out = tmp_path / "robot.xml"
+    result = run_cli("export-mjcf", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert str(out) in result.stdout
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert model.opt.timestep == mjcf.DEFAULT_TIMESTEP
+    bad = run_cli("export-mjcf", "--preset", "falcon", "--out", str(tmp_path / "f.xml"))
+    assert bad.returncode == 2 and "no masses" in bad.stderr
+    assert not (tmp_path / "f.xml").exists()

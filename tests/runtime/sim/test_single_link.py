@@ -1,0 +1,73 @@
+"""The paper's single-link model and LQR-PID tuning: MODEL.md check values, known answers."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+
+from maryland import ParameterError
+from maryland.runtime.sim.single_link import PIDGains, SingleLinkModel, lqr_pid
+
+
+def test_model_md_check_values(maryland_params):
+    model = SingleLinkModel.from_params(maryland_params)
+    assert model.alpha == pytest.approx(0.019576, abs=5e-7)
+    assert model.beta == pytest.approx(0.79669, abs=5e-6)
+    assert model.omega_n == pytest.approx(5.3644, abs=5e-5)
+    assert model.zeta == 0.0
+    tuning = lqr_pid(model)
+    gains = tuning.gains
+    assert (gains.K_i, gains.K_p, gains.K_d) == pytest.approx((10.000, 16.780, 10.033), abs=5e-4)
+    poles = sorted(tuning.poles, key=lambda z: z.real)
+    assert poles[0] == pytest.approx(-505.66, abs=5e-3)
+    assert sorted([poles[1], poles[2]], key=lambda z: z.imag) == pytest.approx(
+        [-0.8666 - 0.4992j, -0.8666 + 0.4992j], abs=5e-4
+    )
+    assert all(p.real < 0 for p in tuning.poles)
+
+
+def test_scalar_lqr_known_answer():
+    """x_dot = u, cost q x^2 + r u^2: K = sqrt(q / r) (python-control's check_LQR)."""
+    for q, r in ((1.0, 1.0), (4.0, 0.01), (0.3, 7.0)):
+        K, _, poles = control.lqr(np.array([[0.0]]), np.array([[1.0]]), q, r, method="scipy")
+        assert K[0, 0] == pytest.approx(math.sqrt(q / r), rel=1e-12)
+        assert poles[0].real == pytest.approx(-math.sqrt(q / r), rel=1e-12)
+
+
+@pytest.mark.parametrize(("Q", "R"), [((1, 1, 1), 0.01), ((4, 2, 0.5), 0.1), ((100, 1, 1), 1.0)])
+def test_integral_gain_is_sqrt_q1_over_r(maryland_params, Q, R):
+    """A's first column is zero, so the (1,1) Riccati entry gives K_i = sqrt(Q1 / R)."""
+    tuning = lqr_pid(SingleLinkModel.from_params(maryland_params), Q=Q, R=R)
+    assert tuning.gains.K_i == pytest.approx(math.sqrt(Q[0] / R), rel=1e-9)
+    assert all(p.real < 0 for p in tuning.poles)
+
+
+def test_damping_enters_zeta(maryland_params):
+    model = SingleLinkModel.from_params(maryland_params, c_d=0.01)
+    assert model.zeta == pytest.approx(0.01 / (2 * model.alpha * model.omega_n))
+    A, _ = model.error_state_space()
+    assert A[2, 2] == pytest.approx(-0.01 / model.alpha)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"Q": (1, -1, 1)}, "positive semi-definite"),
+        ({"Q": (1, 1)}, "must be 3 finite numbers"),
+        ({"Q": (1, math.nan, 1)}, "must be 3 finite numbers"),
+        ({"R": 0.0}, r"R = 0.0 \(weight\) must be a positive"),
+        ({"R": -1.0}, r"R = -1.0"),
+    ],
+)
+def test_bad_weights_are_refused(maryland_params, kwargs, message):
+    with pytest.raises(ParameterError, match=message):
+        lqr_pid(SingleLinkModel.from_params(maryland_params), **kwargs)
+
+
+@pytest.mark.parametrize("bad", [(-1.0, 1.0, 1.0), (1.0, math.nan, 1.0), (1.0, 1.0, math.inf)])
+def test_bad_gains_are_refused(bad):
+    with pytest.raises(ParameterError, match="must be a finite number >= 0"):
+        PIDGains(*bad)
