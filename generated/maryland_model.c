@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:99442dd075b349fe4f793176da981849fb78e9586406c77c069a266468eda372
+ * Input hash: sha256:375fd8fb065cf8e1de1b0c0e57a06641f90aa80d3b95610f35dcc610e1102fe5
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -19,3 +19,19 @@ def test_ci_runs_the_readme_test_command():
     ci = (README.parent / ".ci" / "run").read_text()
     assert "readme_command test-command" in ci
     assert "<!-- test-command -->\n```sh\n" in README.read_text()
+
+
+def _toml_block_after(heading: str) -> str:
+    section = README.read_text().split(f"## {heading}\n", 1)[1]
+    return re.search(r"```toml\n(.*?)```", section, flags=re.S).group(1)
+
+
+def test_readme_file_formats_load_as_written(tmp_path):
+    from maryland import Params, load_trajectory
+
+    params = Params.from_toml_string(_toml_block_after("Parameter files"))
+    assert params == Params.preset("maryland").replace(name=params.name)
+    path = tmp_path / "example.toml"
+    path.write_text(_toml_block_after("Trajectory files"))
+    trajectory = load_trajectory(str(path))
+    assert trajectory.name == "square-ish" and len(trajectory.pieces) == 4

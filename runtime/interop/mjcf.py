@@ -22,7 +22,7 @@ translates (that is what the three parallelograms do), so it is one body on
 three slide joints with mass m_P = m_p + 3 m_b (the C_i halves of the rods).
 Knee, rod and ankle are massless in Tsai's model; MuJoCo needs a positive mass
 on moving bodies, so they get `PASSIVE_MASS` (its effect on the platform path
-is below the cross-validation bound, see tests/runtime/test_mujoco.py).
+is below the cross-validation bound, see tests/runtime/interop/test_mujoco.py).
 
 The constraints are soft in MuJoCo: `TIME_CONSTANT_STEPS` (the time constant
 in steps) and `EQUALITY_SOLIMP` set how stiff. qpos order: platform (x, y, z),

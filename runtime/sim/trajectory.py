@@ -56,6 +56,8 @@ Motion = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, p_dot, p_ddot, each (N,
 TRAJECTORY_PRESETS = ("paper",)
 #: The paper's trajectory (reconstructed): what runs use unless told otherwise.
 DEFAULT_TRAJECTORY = "paper"
+#: Length of the quintic transfers inserted between segments that do not meet, s.
+DEFAULT_TRANSFER_DURATION = 1.0
 
 
 class Segment(Protocol):
@@ -233,7 +235,7 @@ class Sequence:
     """
 
     pieces: list[Segment]
-    transfer_duration: float = 1.0
+    transfer_duration: float = DEFAULT_TRANSFER_DURATION
     tolerance: float = 1e-9
     name: str = "custom"
     segments: list[Segment] = field(init=False)
@@ -320,7 +322,7 @@ def paper_trajectory() -> Sequence:
     )  # fmt: skip
     # 0.35 - (5 - tau)^2/100 = 0.10 + tau/10 - tau^2/100
     ascent = Polynomial(np.array([[0, 0, 0.10], [0, 0, 0.10], [0, 0, -0.01]]), 5.0)
-    return Sequence([descent, circle, ascent], transfer_duration=1.0, name="paper")
+    return Sequence([descent, circle, ascent], name="paper")
 
 
 def _polynomial(t: dict[str, Any]) -> Segment:
@@ -389,7 +391,7 @@ def trajectory_from_toml(path: str | Path) -> Sequence:
         pieces = [_segment_from_table(i, table) for i, table in enumerate(tables)]
         return Sequence(
             pieces,
-            transfer_duration=data.get("transfer_duration", 1.0),
+            transfer_duration=data.get("transfer_duration", DEFAULT_TRANSFER_DURATION),
             name=str(data.get("name", path.stem)),
         )
     except ParameterError as exc:

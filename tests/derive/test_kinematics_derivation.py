@@ -1,4 +1,4 @@
-"""The SymPy IK derivation against MODEL.md's equations, symbolically and numerically."""
+"""The SymPy IK derivation against CONVENTIONS.md's equations, symbolically and numerically."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """An independent NumPy model of the Maryland manipulator's closed loop, for tests.
 
-Shares nothing with the generated code: the IK is MODEL.md's closed form
+Shares nothing with the generated code: the IK is the closed form of derive/CONVENTIONS.md
 written out here, J and the J-dot terms come from finite differences of that
 IK, and the dynamics is d'Alembert's principle in task space,
 
@@ -29,7 +29,7 @@ class IndependentModel:
         self.cos_phi, self.sin_phi = np.cos(params.phi), np.sin(params.phi)
 
     def theta1(self, p: np.ndarray) -> np.ndarray:
-        """IK theta1 for points p (..., 3) -> (..., 3), MODEL.md section 2."""
+        """IK theta1 for points p (..., 3) -> (..., 3), CONVENTIONS.md section 2."""
         P = self.P
         x, y, z = p[..., 0:1], p[..., 1:2], p[..., 2:3]
         c_x = self.cos_phi * x + self.sin_phi * y + (P.h - P.r)

@@ -66,3 +66,18 @@ def test_info_and_demo():
     assert "35.2576" in demo.stdout and "holding torque" in demo.stdout
     falcon = run("demo", "--preset", "falcon", "--z", "0.12")
     assert falcon.returncode == 0 and "no masses" in falcon.stdout
+
+
+def test_sweep_writes_its_table_and_summary(tmp_path):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        '[base]\nduration = 0.3\n[design]\nkind = "grid"\n'
+        '[[factor]]\nname = "K_p"\nvalues = [10.0, 30.0]\n'
+    )
+    out = tmp_path / "out"
+    result = run("sweep", str(sweep), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "2 variants (0 failed)" in result.stdout
+    assert (out / "sweep_summary.png").read_bytes().startswith(b"\x89PNG")
+    bare = run("sweep", str(sweep), "--out", str(tmp_path / "bare"), "--no-plots")
+    assert bare.returncode == 0 and not (tmp_path / "bare" / "sweep_summary.png").exists()

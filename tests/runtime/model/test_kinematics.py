@@ -1,4 +1,4 @@
-"""Compiled kinematics: MODEL.md check values, round trips, Falcon, the erratum guard."""
+"""Compiled kinematics: CONVENTIONS.md check values, round trips, Falcon, the erratum guard."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def test_model_md_check_values(maryland):
 
 
 def test_reach_along_the_axis_matches_model_md(maryland):
-    """MODEL.md: on p = (0, 0, z), z is reachable from about 0.0826 m to 0.489 m."""
+    """CONVENTIONS.md section 2: on p = (0, 0, z), z is reachable from about 0.0826 m to 0.489 m."""
     z = np.linspace(0.05, 0.55, 50001)
     reachable = []
     for chunk in np.array_split(z, 50):

@@ -1,4 +1,4 @@
-"""The paper's single-link model and LQR-PID tuning: MODEL.md check values, known answers."""
+"""The paper's single-link model and LQR-PID tuning: CONVENTIONS.md check values, known answers."""
 
 from __future__ import annotations
 

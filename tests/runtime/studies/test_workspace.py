@@ -1,4 +1,4 @@
-"""Workspace maps: MODEL.md's reach on the axis, the 120-degree symmetry, files and trajectories."""
+"""Workspace maps: the reach on the axis, the 120-degree symmetry, files and trajectories."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def test_reach_on_the_axis_matches_model_md(maryland):
-    # MODEL.md section 2: on p = (0, 0, z), z is reachable from about 0.0826 m to 0.489 m.
+    # CONVENTIONS.md section 2: on p = (0, 0, z), z is reachable from about 0.0826 m to 0.489 m.
     z = np.linspace(0.0, 0.6, 60001)
     reachable = maryland.reachable(np.column_stack([0 * z, 0 * z, z]))
     assert z[reachable].min() == pytest.approx(0.0826, abs=1e-4)
