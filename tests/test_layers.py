@@ -19,6 +19,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "maryland"
 
+#: Of the sim layer, derive/ writes the closed loop's whole-run C from these only.
+DERIVE_READS_OF_SIM = ("maryland.runtime.sim.loop_graph.", "maryland.runtime.sim.metrics.")
+
 #: Layer of a module (by its path under the root) -> the layers it may import.
 ALLOWED = {
     "ground": {"ground"},
@@ -29,7 +32,7 @@ ALLOWED = {
     "outputs": {"ground", "model", "sim", "studies", "outputs"},
     "cli": {"ground", "model", "sim", "interop", "studies", "outputs", "cli", "derive"},
     "face": {"ground", "model", "sim", "studies"},
-    "derive": {"ground", "model", "derive"},
+    "derive": {"ground", "model", "derive", "sim"},
     "generated": set(),
 }
 
@@ -102,6 +105,8 @@ def test_imports_run_downwards_and_stay_relative(module):
         if top != PACKAGE:
             continue
         target_layer = layer_of(target)
+        if layer == "derive" and target_layer == "sim":
+            assert target.startswith(DERIVE_READS_OF_SIM), f"{where}: derive reads no more of sim"
         assert target_layer in ALLOWED[layer], (
             f"{path.relative_to(ROOT)}:{line}: {layer} imports {target} ({target_layer}), "
             f"but may import only {sorted(ALLOWED[layer])}"

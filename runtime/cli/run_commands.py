@@ -159,7 +159,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(f"maryland simulate: {params.name}, {trajectory_label(settings.trajectory.name)}")
     print(
         f"  {metrics.steps} RK4 steps of {settings.dt * 1e3:g} ms ({result.t[-1]:.3f} s), "
-        f"{controller.mode} PID, backend {robot.backend}"
+        f"{controller.mode} PID, model {robot.backend}, run {result.engine}"
     )
     print(f"  gains K_i = {pid.K_i:.5g}, K_p = {pid.K_p:.5g}, K_d = {pid.K_d:.5g}")
     print("  limb        RMS error [rad]   max error [rad]")

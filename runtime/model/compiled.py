@@ -79,12 +79,14 @@ def _compiler_identity(compiler: str) -> str:
     return result.stdout.splitlines()[0] if result.stdout else compiler
 
 
-def library_path(manifest: Manifest, compiler: str) -> Path:
-    """Where the library compiled from ``manifest`` by ``compiler`` is cached."""
+def library_path(
+    manifest: Manifest, compiler: str, flags: tuple[str, ...] = CFLAGS, name: str = LIBRARY_NAME
+) -> Path:
+    """Where the library ``name`` compiled from ``manifest`` by ``compiler`` with ``flags`` is."""
     key = hashlib.sha256(
-        "\0".join((manifest.digest, compiler, _compiler_identity(compiler), *CFLAGS)).encode()
+        "\0".join((manifest.digest, compiler, _compiler_identity(compiler), *flags)).encode()
     ).hexdigest()[:20]
-    return cache_root() / key / LIBRARY_NAME
+    return cache_root() / key / name
 
 
 def _stamp_path(library: Path) -> Path:
@@ -110,10 +112,17 @@ def _build_lock(folder: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def compile_source(source: Path, library: Path, force: bool = False) -> Path:
+def compile_source(
+    source: Path,
+    library: Path,
+    force: bool = False,
+    flags: tuple[str, ...] = CFLAGS,
+    libraries: tuple[str, ...] = ("-lm",),
+) -> Path:
     """Compile C ``source`` into shared library ``library``, atomically, under a lock.
 
     Returns ``library`` at once when it is already intact (and not ``force``).
+    ``flags`` go before the source, ``libraries`` after it.
 
     Raises
     ------
@@ -133,7 +142,7 @@ def compile_source(source: Path, library: Path, force: bool = False) -> Path:
         os.close(fd)
         try:
             result = subprocess.run(
-                [compiler, *CFLAGS, "-o", tmp_name, str(source), "-lm"],
+                [compiler, *flags, "-o", tmp_name, str(source), *libraries],
                 capture_output=True, text=True, timeout=600,
             )  # fmt: skip
             if result.returncode != 0:

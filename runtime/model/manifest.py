@@ -16,6 +16,7 @@ GENERATED_DIR = Path(__file__).resolve().parents[2] / "generated"
 
 C_SOURCE = "maryland_model.c"
 SERIALISED = "maryland_model.casadi"
+RUN_SOURCE = "maryland_run.c"
 MANIFEST = "MANIFEST.json"
 
 

@@ -25,7 +25,7 @@ theta1_dot with tau = K_t i.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
 
@@ -60,6 +60,11 @@ class LoopStructure:
             raise ValueError(f"controller mode {self.mode!r}; valid: {', '.join(CONTROLLER_MODES)}")
 
     @property
+    def name(self) -> str:
+        """``continuous``, ``discrete_armature``, ...: the C name of the structure's run."""
+        return self.mode + ("_armature" if self.armature else "")
+
+    @property
     def state_names(self) -> list[str]:
         """Accumulated state, in order: 3 entries per name."""
         names = ["p", "p_dot"]
@@ -87,6 +92,21 @@ class LoopStructure:
         motor = ["R", "L", "K_t", "K_b"] if self.armature else ["K_m"]
         timing = ["h"] if self.mode == "continuous" else ["h", "T", "T_f"]
         return ["K_i", "K_p", "K_d", "V_max", *motor, *timing]
+
+
+#: Every structure: what the code generator writes a whole-run C function for.
+LOOP_STRUCTURES = tuple(
+    LoopStructure(mode, armature) for mode in CONTROLLER_MODES for armature in (False, True)
+)
+
+
+def output_columns() -> dict[str, tuple[int, int]]:
+    """Offset and width of each `OUTPUT_LAYOUT` entry in the step's ``y``."""
+    columns, offset = {}, 0
+    for name, width in OUTPUT_LAYOUT:
+        columns[name] = (offset, width)
+        offset += width
+    return columns
 
 
 def reference_width(structure: LoopStructure) -> int:
@@ -160,9 +180,13 @@ class _Loop:
     """Controller, motor and plant expressions of one structure, on given symbols."""
 
     def __init__(
-        self, structure: LoopStructure, params: ca.SX, constants: dict[str, ca.SX]
+        self,
+        structure: LoopStructure,
+        params: ca.SX,
+        constants: dict[str, ca.SX],
+        functions: Mapping[str, ca.Function],
     ) -> None:
-        self.f = _model_functions()
+        self.f = functions
         self.structure, self.params, self.k = structure, params, constants
         self.gains = (constants["K_i"], constants["K_p"], constants["K_d"])
 
@@ -207,7 +231,9 @@ class _Loop:
         return ca.mmax(ca.fabs(self.f["constraint"](p, theta[0, :].T, self.params)))
 
 
-def build_rhs(structure: LoopStructure) -> ca.Function:
+def build_rhs(
+    structure: LoopStructure, functions: Mapping[str, ca.Function] | None = None
+) -> ca.Function:
     """Continuous closed loop as an ODE: (x, r, params, constants) -> x_dot.
 
     ``r`` = (theta_ref, theta_dot_ref, v_ff) at the time of evaluation, for
@@ -215,9 +241,10 @@ def build_rhs(structure: LoopStructure) -> ca.Function:
     """
     if structure.mode != "continuous":
         raise ValueError("an ODE right-hand side exists for the continuous controller only")
-    parts = _Parts(structure, _model_functions()["ik"].nnz_in(1))
+    functions = functions or _model_functions()
+    parts = _Parts(structure, functions["ik"].nnz_in(1))
     r = ca.SX.sym("r", 9)
-    loop = _Loop(structure, parts.params, parts.constant)
+    loop = _Loop(structure, parts.params, parts.constant, functions)
     reference = dict(zip(("theta_ref", "theta_dot_ref", "v_ff"), ca.vertsplit(r, 3), strict=True))
     rates, _ = loop.continuous(parts.state, reference)
     x_dot = ca.vertcat(*[rates[name] for name in structure.state_names])
@@ -230,13 +257,18 @@ def build_rhs(structure: LoopStructure) -> ca.Function:
     )
 
 
-def build_step(structure: LoopStructure) -> ca.Function:
+def build_step(
+    structure: LoopStructure, functions: Mapping[str, ca.Function] | None = None
+) -> ca.Function:
     """The SX function of one RK4 step: (x, u, params, constants) -> (x_next, y).
 
-    ``y`` stacks `OUTPUT_LAYOUT` at the start of the step.
+    ``y`` stacks `OUTPUT_LAYOUT` at the start of the step. ``functions`` are
+    the model's SX functions by name (default: the generated ones, from
+    ``generated/``; the code generator passes its fresh ones).
     """
-    parts = _Parts(structure, _model_functions()["ik"].nnz_in(1))
-    loop = _Loop(structure, parts.params, parts.constant)
+    functions = functions or _model_functions()
+    parts = _Parts(structure, functions["ik"].nnz_in(1))
+    loop = _Loop(structure, parts.params, parts.constant, functions)
     k, x0, h = parts.constant, parts.state, parts.constant["h"]
 
     if structure.mode == "continuous":

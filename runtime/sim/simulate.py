@@ -16,7 +16,7 @@ from .run_inputs import prepare_run, reference_inputs
 from .settings import RunSettings
 
 
-def simulate(robot: Robot, settings: RunSettings) -> SimulationResult:
+def simulate(robot: Robot, settings: RunSettings, engine: str | None = None) -> SimulationResult:
     """Run the closed loop of ``settings`` on ``robot``; the whole run is one compiled call.
 
     Parameters
@@ -25,6 +25,9 @@ def simulate(robot: Robot, settings: RunSettings) -> SimulationResult:
         Plant parameters (masses needed) and backend.
     settings : RunSettings
         Trajectory, controller, motor, step and duration.
+    engine : {"generated", "casadi", "casadi-vm"}, optional
+        What runs it (`.executor.ENGINES`); default the generated whole-run C,
+        or CasADi's VM for a robot on the ``casadi-vm`` backend.
 
     Returns
     -------
@@ -41,8 +44,9 @@ def simulate(robot: Robot, settings: RunSettings) -> SimulationResult:
     DivergenceError
         The state became non-finite (names the time).
     """
+    engine = engine or ("casadi-vm" if robot.backend == "casadi-vm" else "generated")
     run = prepare_run(reference_inputs(robot, settings), robot.params, settings)
-    (output,) = execute([run], backend="casadi-vm" if robot.backend == "casadi-vm" else "compiled")
+    (output,) = execute([run], engine)
     if output.failure is not None:
         raise DivergenceError(f"the simulation {output.failure}")
-    return SimulationResult.of(run, output, settings, robot.params, robot.backend)
+    return SimulationResult.of(run, output, settings, robot.params)

@@ -25,7 +25,8 @@ from ..errors import MarylandError, ParameterError
 from ..model.params import Params
 from ..model.robot import Robot
 from ..sim.executor import execute
-from ..sim.result import Metrics, SimulationResult
+from ..sim.metrics import Metrics
+from ..sim.result import SimulationResult
 from ..sim.run_inputs import PreparedRun, ReferenceInputs, prepare_run, reference_inputs
 from ..sim.settings import PIDGains, RunSettings
 from ..sim.trajectory import Scaled
@@ -118,19 +119,16 @@ def simulate_batch(
             outcomes[i].failure = str(exc)
     threads = threads or os.cpu_count() or 1
     for group in _groups(sorted(prepared), group_size):
-        outputs = execute([prepared[i].run for i in group], threads=threads)
+        runs = [prepared[i].run for i in group]
+        outputs = execute(runs, threads=threads, traces=[i in keep for i in group])
         for index, output in zip(group, outputs, strict=True):
             outcome = outcomes[index]
-            if output.failure is not None:
-                outcome.failure = output.failure
-            elif index in keep:
+            outcome.failure, outcome.metrics = output.failure, output.metrics
+            if output.traces is not None:
                 run = prepared[index]
                 outcome.result = SimulationResult.of(
-                    run.run, output, run.settings, variants[index].params, "compiled"
+                    run.run, output, run.settings, variants[index].params
                 )
-                outcome.metrics = outcome.result.metrics
-            else:
-                outcome.metrics = Metrics.of(output)
     return outcomes
 
 

@@ -1,0 +1,499 @@
+"""Whole-run C from a closed-loop step's SX graph: the RK4 loop in C, over W lanes.
+
+CasADi's C for the step (`runtime/sim/loop_graph.py`) is one function call
+per step inside CasADi's own loop machinery. This printer reads the same SX
+graph instruction by instruction (CasADi's instruction API) and writes, for
+each loop structure, a C function that runs a whole run:
+
+- the step body as straight-line SSA code (one ``const`` per instruction),
+  written once in macros (``T``, ``LOAD``, ``LT``, ``ATAN2``...) that the
+  preamble defines for ``MARYLAND_LANES`` = W: W = 1 is plain ``double``
+  code, W > 1 uses GCC vector types (W runs in lockstep, one per vector lane)
+  and glibc's vector maths library (libmvec) for sin, cos and atan2, or
+  scalar libm per lane where it is missing (``MARYLAND_LIBMVEC`` = 0);
+- one reciprocal per denominator that is used more than once, and
+  multiplication by the reciprocal of constant denominators (division
+  throughput dominates the step);
+- in the scalar build, independent calls of one function (the three limbs'
+  atan2 of an RK4 stage, their sin and cos) packed into one 4-lane libmvec
+  call where AVX2 and libmvec are there;
+- the RK4 loop over the steps, the run's metrics (RMS and max joint errors,
+  max |V|, max |tau|, max constraint residual, the first non-finite step)
+  accumulated per lane as it goes, and the traces written only when asked.
+
+A lane whose state becomes non-finite stops counting at that step (its
+metrics freeze, its divergence step is recorded); its neighbours are not
+touched, and the loop ends early once every lane has. The same text compiles
+for every W: the runtime chooses W for the CPU (`runtime/sim/run_library.py`).
+"""
+
+from __future__ import annotations
+
+import collections
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+
+#: Elementwise operations the printer knows, as the preamble's macro names.
+_MACROS = {
+    ca.OP_LT: "LT",
+    ca.OP_LE: "LE",
+    ca.OP_EQ: "EQ",
+    ca.OP_NE: "NE",
+    ca.OP_AND: "AND",
+    ca.OP_OR: "OR",
+    ca.OP_NOT: "NOT",
+    ca.OP_IF_ELSE_ZERO: "IF_ELSE_ZERO",
+    ca.OP_FMIN: "FMIN",
+    ca.OP_FMAX: "FMAX",
+    ca.OP_SQRT: "SQRT",
+    ca.OP_FABS: "FABS",
+    ca.OP_SIN: "SIN",
+    ca.OP_COS: "COS",
+    ca.OP_ATAN2: "ATAN2",
+}
+_ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
+#: Calls worth packing into one vector call in the scalar build.
+_PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS)
+_PACK_WIDTH = 4
+_OP_NAMES = {getattr(ca, name): name for name in dir(ca) if name.startswith("OP_")}
+
+
+@dataclass(frozen=True)
+class Instruction:
+    """One SX instruction in SSA form.
+
+    ``op`` is CasADi's opcode; ``args`` the SSA names it reads (for OP_INPUT
+    the input index and element, for OP_OUTPUT the value written); ``out`` its
+    SSA name (for OP_OUTPUT the output index and element); ``value`` the
+    constant of OP_CONST.
+    """
+
+    op: int
+    args: tuple
+    out: object
+    value: float = 0.0
+
+
+def read_graph(function: ca.Function) -> list[Instruction]:
+    """The instructions of SX ``function``, each result given its own name (SSA).
+
+    CasADi's work vector reuses slots; renaming every result makes each value
+    a C ``const`` and leaves register allocation to the C compiler.
+    """
+    if not function.is_a("SXFunction"):
+        raise TypeError(f"{function.name()} is not an SX function: the printer reads SX graphs")
+    names: dict[int, str] = {}
+    program = []
+    for k in range(function.n_instructions()):
+        op = function.instruction_id(k)
+        inputs, outputs = function.instruction_input(k), function.instruction_output(k)
+        if op == ca.OP_OUTPUT:
+            program.append(Instruction(op, (names[inputs[0]],), tuple(outputs)))
+            continue
+        if op in (ca.OP_INPUT, ca.OP_CONST):
+            args: tuple = tuple(inputs)
+        else:
+            args = tuple(names[i] for i in inputs)
+        name = f"v{k}"
+        program.append(Instruction(op, args, name, function.instruction_constant(k)))
+        names[outputs[0]] = name
+    unknown = {i.op for i in program} - {
+        *_MACROS, *_ARITHMETIC, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_SQ, ca.OP_TWICE,
+        ca.OP_NEG, ca.OP_ASSIGN,
+    }  # fmt: skip
+    if unknown:
+        raise ValueError(
+            f"{function.name()} uses operations the printer does not know: "
+            + ", ".join(sorted(_OP_NAMES.get(op, str(op)) for op in unknown))
+        )
+    return program
+
+
+def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]]], set[int]]:
+    """Independent calls of one function, packed in groups of up to four.
+
+    A call can run anywhere after its arguments are computed and before its
+    result is first used; calls whose windows overlap can share one vector
+    call. Intervals stabbed greedily at their earliest end (optimal for
+    interval stabbing), four at a time.
+
+    Returns
+    -------
+    dict of int to list of list of int
+        Position in ``program`` -> the groups (instruction indices) to emit
+        just before it.
+    set of int
+        The instructions that a group replaces.
+    """
+    defined = {i.out: n for n, i in enumerate(program) if isinstance(i.out, str)}
+    first_use: dict[str, int] = {}
+    for n, instruction in enumerate(program):
+        if instruction.op not in (ca.OP_INPUT, ca.OP_CONST):
+            for arg in instruction.args:
+                first_use.setdefault(arg, n)
+    groups: dict[int, list[list[int]]] = collections.defaultdict(list)
+    replaced: set[int] = set()
+    for op in _PACKED:
+        windows = sorted(
+            (
+                (max(defined[a] for a in program[n].args), first_use[str(program[n].out)], n)
+                for n, i in enumerate(program)
+                if i.op == op
+            ),
+            key=lambda window: (window[1], window[2]),
+        )
+        while windows:
+            end = windows[0][1]
+            members = [w for w in windows if w[0] < end][:_PACK_WIDTH]
+            if len(members) > 1:
+                groups[end].append(sorted(w[2] for w in members))
+                replaced.update(w[2] for w in members)
+            for w in members:
+                windows.remove(w)
+    return groups, replaced
+
+
+def step_body(program: list[Instruction], inputs: Sequence[str], outputs: Sequence[str]) -> str:
+    """C statements of the step: ``inputs``/``outputs`` name its argument arrays in order."""
+    denominators = collections.Counter(i.args[1] for i in program if i.op == ca.OP_DIV)
+    constants = {i.out: i.value for i in program if i.op == ca.OP_CONST}
+    # A constant that only ever divides becomes a factor (its reciprocal): not a variable.
+    read = {
+        arg
+        for i in program
+        if i.op not in (ca.OP_INPUT, ca.OP_CONST)
+        for k, arg in enumerate(i.args)
+        if not (i.op == ca.OP_DIV and k == 1 and arg in constants)
+    }
+    groups, replaced = _packed_groups(program)
+    lines: list[str] = []
+    reciprocals: set[str] = set()
+    for n, instruction in enumerate(program):
+        for group in groups.get(n, []):
+            calls = [program[k] for k in group]
+            results = [str(c.out) for c in calls]
+            lines.append(f"T {', '.join(results)};")
+            arguments = ", ".join(a for c in calls for a in c.args)
+            pointers = ", ".join(f"&{r}" for r in results)
+            lines.append(f"{_MACROS[calls[0].op]}_X{len(calls)}({pointers}, {arguments});")
+        if n in replaced or (instruction.op == ca.OP_CONST and instruction.out not in read):
+            continue
+        lines.append(_statement(instruction, inputs, outputs, denominators, constants, reciprocals))
+    return "\n".join(f"  {line}" for line in lines)
+
+
+def _statement(
+    i: Instruction,
+    inputs: Sequence[str],
+    outputs: Sequence[str],
+    denominators: collections.Counter,
+    constants: dict,
+    reciprocals: set[str],
+) -> str:
+    a, out = i.args, i.out
+    if i.op == ca.OP_INPUT:
+        return f"const T {out} = LOAD({inputs[a[0]]}, {a[1]});"
+    if i.op == ca.OP_OUTPUT:
+        return f"STORE({outputs[out[0]]}, {out[1]}, {a[0]});"  # type: ignore[index]
+    if i.op == ca.OP_CONST:
+        return f"const T {out} = SPLAT({i.value!r});"
+    if i.op == ca.OP_DIV and a[1] in constants:
+        return f"const T {out} = {a[0]} * {1.0 / constants[a[1]]!r};"
+    if i.op == ca.OP_DIV and denominators[a[1]] > 1:
+        first = a[1] not in reciprocals
+        reciprocals.add(a[1])
+        share = f"const T r_{a[1]} = 1.0 / {a[1]}; " if first else ""
+        return f"{share}const T {out} = {a[0]} * r_{a[1]};"
+    if i.op in _ARITHMETIC:
+        return f"const T {out} = {a[0]} {_ARITHMETIC[i.op]} {a[1]};"
+    if i.op == ca.OP_SQ:
+        return f"const T {out} = {a[0]} * {a[0]};"
+    if i.op == ca.OP_TWICE:
+        return f"const T {out} = {a[0]} + {a[0]};"
+    if i.op == ca.OP_NEG:
+        return f"const T {out} = -{a[0]};"
+    if i.op == ca.OP_ASSIGN:
+        return f"const T {out} = {a[0]};"
+    return f"const T {out} = {_MACROS[i.op]}({', '.join(a)});"
+
+
+#: The preamble: the macros of the step bodies for W = MARYLAND_LANES lanes.
+PREAMBLE = r"""#include <math.h>
+#include <string.h>
+
+#ifndef MARYLAND_LANES
+#define MARYLAND_LANES 1
+#endif
+#ifndef MARYLAND_LIBMVEC
+#define MARYLAND_LIBMVEC 0
+#endif
+#define W MARYLAND_LANES
+
+#if W == 1
+typedef double T;
+typedef int M;
+#define SELECT(m, a, b) ((m) ? (a) : (b))
+#define ANY_NEGATIVE(v) ((v) < 0.0)
+#define LOAD(a, j) ((a)[j])
+#define STORE(a, j, v) ((a)[j] = (v))
+#define SPLAT(c) (c)
+#define LT(a, b) ((a) < (b) ? 1.0 : 0.0)
+#define LE(a, b) ((a) <= (b) ? 1.0 : 0.0)
+#define EQ(a, b) ((a) == (b) ? 1.0 : 0.0)
+#define NE(a, b) ((a) != (b) ? 1.0 : 0.0)
+#define NOT(a) ((a) == 0.0 ? 1.0 : 0.0)
+#define AND(a, b) (((a) != 0.0 && (b) != 0.0) ? 1.0 : 0.0)
+#define OR(a, b) (((a) != 0.0 || (b) != 0.0) ? 1.0 : 0.0)
+#define IF_ELSE_ZERO(c, x) ((c) != 0.0 ? (x) : 0.0)
+#define FMIN(a, b) fmin(a, b)
+#define FMAX(a, b) fmax(a, b)
+#define SQRT(a) sqrt(a)
+#define FABS(a) fabs(a)
+#define SIN(a) sin(a)
+#define COS(a) cos(a)
+#define ATAN2(a, b) atan2(a, b)
+#if MARYLAND_LIBMVEC && defined(__AVX2__)
+/* Independent scalar calls packed into one 4-lane call of glibc's libmvec. */
+#include <immintrin.h>
+__m256d _ZGVdN4v_sin(__m256d);
+__m256d _ZGVdN4v_cos(__m256d);
+__m256d _ZGVdN4vv_atan2(__m256d, __m256d);
+static inline void unpack_(__m256d v, int n, T *o0, T *o1, T *o2, T *o3) {
+  double t[4];
+  _mm256_storeu_pd(t, v);
+  *o0 = t[0]; *o1 = t[1];
+  if (n > 2) *o2 = t[2];
+  if (n > 3) *o3 = t[3];
+}
+#define P4_(a, b, c, d) _mm256_set_pd(d, c, b, a)
+#define SIN_X2(o0, o1, a0, a1) unpack_(_ZGVdN4v_sin(P4_(a0, a1, a1, a1)), 2, o0, o1, 0, 0)
+#define SIN_X3(o0, o1, o2, a0, a1, a2) unpack_(_ZGVdN4v_sin(P4_(a0, a1, a2, a2)), 3, o0, o1, o2, 0)
+#define SIN_X4(o0, o1, o2, o3, a0, a1, a2, a3) \
+  unpack_(_ZGVdN4v_sin(P4_(a0, a1, a2, a3)), 4, o0, o1, o2, o3)
+#define COS_X2(o0, o1, a0, a1) unpack_(_ZGVdN4v_cos(P4_(a0, a1, a1, a1)), 2, o0, o1, 0, 0)
+#define COS_X3(o0, o1, o2, a0, a1, a2) unpack_(_ZGVdN4v_cos(P4_(a0, a1, a2, a2)), 3, o0, o1, o2, 0)
+#define COS_X4(o0, o1, o2, o3, a0, a1, a2, a3) \
+  unpack_(_ZGVdN4v_cos(P4_(a0, a1, a2, a3)), 4, o0, o1, o2, o3)
+#define ATAN2_X2(o0, o1, y0, x0, y1, x1) \
+  unpack_(_ZGVdN4vv_atan2(P4_(y0, y1, y1, y1), P4_(x0, x1, x1, x1)), 2, o0, o1, 0, 0)
+#define ATAN2_X3(o0, o1, o2, y0, x0, y1, x1, y2, x2) \
+  unpack_(_ZGVdN4vv_atan2(P4_(y0, y1, y2, y2), P4_(x0, x1, x2, x2)), 3, o0, o1, o2, 0)
+#define ATAN2_X4(o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3) \
+  unpack_(_ZGVdN4vv_atan2(P4_(y0, y1, y2, y3), P4_(x0, x1, x2, x3)), 4, o0, o1, o2, o3)
+#endif
+
+#else /* W lanes in GCC vector types */
+typedef double T __attribute__((vector_size(8 * W)));
+typedef long long M __attribute__((vector_size(8 * W)));
+#define LOAD(a, j) (*(const T *)&(a)[(j) * W])
+#define STORE(a, j, v) (*(T *)&(a)[(j) * W] = (v))
+#define SPLAT(c) ((T){} + (c))
+static inline T select_(M m, T a, T b) { return (T)((m & (M)a) | (~m & (M)b)); }
+static inline T truth_(M m) { return (T)(m & (M)SPLAT(1.0)); }
+static inline int any_negative_(T v) {
+  int any = 0;
+  for (int i = 0; i < W; ++i) any |= v[i] < 0.0;
+  return any;
+}
+#define SELECT(m, a, b) select_(m, a, b)
+#define ANY_NEGATIVE(v) any_negative_(v)
+#define LT(a, b) truth_((a) < (b))
+#define LE(a, b) truth_((a) <= (b))
+#define EQ(a, b) truth_((a) == (b))
+#define NE(a, b) truth_((a) != (b))
+#define NOT(a) truth_((a) == 0.0)
+#define AND(a, b) truth_(((a) != 0.0) & ((b) != 0.0))
+#define OR(a, b) truth_(((a) != 0.0) | ((b) != 0.0))
+#define IF_ELSE_ZERO(c, x) select_((c) != 0.0, x, SPLAT(0.0))
+/* fmin/fmax as C99 defines them: a NaN argument gives the other one. */
+#define FMIN(a, b) select_(((a) < (b)) | ((b) != (b)), a, b)
+#define FMAX(a, b) select_(((a) > (b)) | ((b) != (b)), a, b)
+#define FABS(a) ((T)((M)(a) & ((M){} + 0x7fffffffffffffffLL)))
+static inline T sqrt_(T a) {
+  T r;
+  for (int i = 0; i < W; ++i) r[i] = __builtin_sqrt(a[i]);
+  return r;
+}
+#define SQRT(a) sqrt_(a)
+#if MARYLAND_LIBMVEC
+#if W == 8
+#define VECTOR_(f) _ZGVeN8v_##f
+#define VECTOR2_(f) _ZGVeN8vv_##f
+#elif W == 4
+#define VECTOR_(f) _ZGVdN4v_##f
+#define VECTOR2_(f) _ZGVdN4vv_##f
+#elif W == 2
+#define VECTOR_(f) _ZGVbN2v_##f
+#define VECTOR2_(f) _ZGVbN2vv_##f
+#else
+#error "libmvec has no variant of this width: use MARYLAND_LANES 1, 2, 4 or 8"
+#endif
+T VECTOR_(sin)(T);
+T VECTOR_(cos)(T);
+T VECTOR2_(atan2)(T, T);
+#define SIN(a) VECTOR_(sin)(a)
+#define COS(a) VECTOR_(cos)(a)
+#define ATAN2(a, b) VECTOR2_(atan2)(a, b)
+#else /* no libmvec: libm lane by lane */
+static inline T sin_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = sin(a[i]); return r; }
+static inline T cos_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = cos(a[i]); return r; }
+static inline T atan2_(T a, T b) {
+  T r;
+  for (int i = 0; i < W; ++i) r[i] = atan2(a[i], b[i]);
+  return r;
+}
+#define SIN(a) sin_(a)
+#define COS(a) cos_(a)
+#define ATAN2(a, b) atan2_(a, b)
+#endif
+#endif
+
+#ifndef SIN_X2 /* no packed calls: one call each */
+#define SIN_X2(o0, o1, a0, a1) (*(o0) = SIN(a0), *(o1) = SIN(a1))
+#define SIN_X3(o0, o1, o2, a0, a1, a2) (SIN_X2(o0, o1, a0, a1), *(o2) = SIN(a2))
+#define SIN_X4(o0, o1, o2, o3, a0, a1, a2, a3) (SIN_X3(o0, o1, o2, a0, a1, a2), *(o3) = SIN(a3))
+#define COS_X2(o0, o1, a0, a1) (*(o0) = COS(a0), *(o1) = COS(a1))
+#define COS_X3(o0, o1, o2, a0, a1, a2) (COS_X2(o0, o1, a0, a1), *(o2) = COS(a2))
+#define COS_X4(o0, o1, o2, o3, a0, a1, a2, a3) (COS_X3(o0, o1, o2, a0, a1, a2), *(o3) = COS(a3))
+#define ATAN2_X2(o0, o1, y0, x0, y1, x1) (*(o0) = ATAN2(y0, x0), *(o1) = ATAN2(y1, x1))
+#define ATAN2_X3(o0, o1, o2, y0, x0, y1, x1, y2, x2) \
+  (ATAN2_X2(o0, o1, y0, x0, y1, x1), *(o2) = ATAN2(y2, x2))
+#define ATAN2_X4(o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3) \
+  (ATAN2_X3(o0, o1, o2, y0, x0, y1, x1, y2, x2), *(o3) = ATAN2(y3, x3))
+#endif
+
+#define ALIGNED_ __attribute__((aligned(64)))
+
+/* The run ABI, for every structure (arrays lane-minor: element j of lane l at [j * W + l]):
+ *   long maryland_run_<structure>(long steps, const double *x0, const double *u,
+ *       long u_lanes, const double *params, const double *constants,
+ *       double *metrics, double *traces)
+ * steps     N: the run's rows are t_0 .. t_N (N + 1 evaluations of the step)
+ * x0        [n_x][W] initial states
+ * u         [N + 1][n_u][u_lanes] reference inputs per row, u_lanes 1 (shared) or W
+ * params    [n_params][W], constants [n_constants][W]
+ * metrics   [n_metrics][W] out (the metric names are in MANIFEST.json)
+ * traces    NULL, or [N + 1][n_x + n_y][W] out: the state and the outputs of each row
+ * Returns the number of rows computed (fewer than N + 1 once every lane has diverged). */
+int maryland_run_lanes(void) { return W; }
+"""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One loop structure's step and where the run's metrics read its outputs.
+
+    Attributes
+    ----------
+    name : str
+        C name suffix (``maryland_run_<name>``).
+    step : casadi.Function
+        (x, u, params, constants) -> (x_next, y), SX.
+    columns : dict of str to (int, int)
+        Offset and width in ``y`` of ``error``, ``voltage``, ``tau`` and
+        ``residual``.
+    metrics : tuple of str
+        The metric order of the ``metrics`` output (the runtime's).
+    """
+
+    name: str
+    step: ca.Function
+    columns: dict[str, tuple[int, int]]
+    metrics: tuple[str, ...]
+
+
+def run_function(spec: RunSpec) -> str:
+    """C of the step of ``spec`` and of its whole-run function."""
+    step = spec.step
+    n_x, n_u, n_p, n_c, n_y = (
+        step.nnz_in(0), step.nnz_in(1), step.nnz_in(2), step.nnz_in(3), step.nnz_out(1),
+    )  # fmt: skip
+    body = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next", "y"))
+    error, voltage, tau, residual = (
+        spec.columns[name] for name in ("error", "voltage", "tau", "residual")
+    )
+    index = {name: k for k, name in enumerate(spec.metrics)}
+    rms, worst = index["rms_error_1"], index["max_error_1"]  # limbs 2 and 3 follow
+    return f"""
+/* {spec.name}: {step.n_instructions()} instructions per step; x {n_x}, u {n_u}, params {n_p},
+ * constants {n_c}, y {n_y}. */
+static inline void step_{spec.name}(const double *restrict x, const double *restrict u,
+    const double *restrict p, const double *restrict c, double *restrict x_next,
+    double *restrict y) {{
+{body}
+}}
+
+long maryland_run_{spec.name}(long steps, const double *x0, const double *u, long u_lanes,
+    const double *params, const double *constants, double *metrics, double *traces) {{
+  double x[{n_x} * W] ALIGNED_, x_next[{n_x} * W] ALIGNED_, uk[{n_u} * W] ALIGNED_;
+  double p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_, y[{n_y} * W] ALIGNED_;
+  double squares[3 * W] ALIGNED_, worst[3 * W] ALIGNED_, volts[W] ALIGNED_, torque[W] ALIGNED_;
+  double gap[W] ALIGNED_, diverged[W] ALIGNED_;
+  memcpy(x, x0, sizeof x);
+  memcpy(p, params, sizeof p);
+  memcpy(c, constants, sizeof c);
+  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = 0.0;
+  for (int l = 0; l < W; ++l) {{
+    volts[l] = torque[l] = gap[l] = 0.0;
+    diverged[l] = -1.0;
+  }}
+  long k = 0;
+  int alive = 1;
+  for (; k <= steps && alive; ++k) {{
+    const double *row = u + k * {n_u} * u_lanes;
+    if (u_lanes == 1)
+      for (int j = 0; j < {n_u}; ++j) STORE(uk, j, SPLAT(row[j]));
+    else
+      memcpy(uk, row, sizeof uk);
+    step_{spec.name}(x, uk, p, c, x_next, y);
+    /* A lane whose state is not finite dies at this row: its metrics freeze. */
+    T bad = SPLAT(0.0);
+    for (int j = 0; j < {n_x}; ++j) {{
+      const T v = LOAD(x, j);
+      bad += v - v; /* NaN once any entry is NaN or infinite */
+    }}
+    const T before = LOAD(diverged, 0);
+    const T now = SELECT((before < 0.0) & (bad != 0.0), SPLAT((double)k), before);
+    STORE(diverged, 0, now);
+    const M live = now < 0.0;
+    T volt = LOAD(volts, 0), tor = LOAD(torque, 0);
+    for (int i = 0; i < 3; ++i) {{
+      const T e = LOAD(y, {error[0]} + i), size = FABS(e), w = LOAD(worst, i);
+      const T v = FABS(LOAD(y, {voltage[0]} + i)), t = FABS(LOAD(y, {tau[0]} + i));
+      STORE(squares, i, LOAD(squares, i) + SELECT(live, e * e, SPLAT(0.0)));
+      STORE(worst, i, SELECT(live & (size > w), size, w));
+      volt = SELECT(live & (v > volt), v, volt);
+      tor = SELECT(live & (t > tor), t, tor);
+    }}
+    STORE(volts, 0, volt);
+    STORE(torque, 0, tor);
+    const T residual = LOAD(y, {residual[0]}), g = LOAD(gap, 0);
+    STORE(gap, 0, SELECT(live & (residual > g), residual, g));
+    alive = ANY_NEGATIVE(now);
+    if (traces) {{
+      double *out = traces + k * {n_x + n_y} * W;
+      memcpy(out, x, sizeof x);
+      memcpy(out + {n_x} * W, y, sizeof y);
+    }}
+    memcpy(x, x_next, sizeof x);
+  }}
+  for (int l = 0; l < W; ++l) {{
+    for (int i = 0; i < 3; ++i) {{
+      metrics[({rms} + i) * W + l] = sqrt(squares[i * W + l] / (double)(steps + 1));
+      metrics[({worst} + i) * W + l] = worst[i * W + l];
+    }}
+    metrics[{index["max_abs_voltage_V"]} * W + l] = volts[l];
+    metrics[{index["max_abs_tau_Nm"]} * W + l] = torque[l];
+    metrics[{index["max_constraint_residual_m2"]} * W + l] = gap[l];
+    metrics[{index["diverged_step"]} * W + l] = diverged[l];
+  }}
+  return k;
+}}
+"""
+
+
+def render(specs: Sequence[RunSpec], preamble: str) -> str:
+    """The whole C file: ``preamble`` (the generator's comment), the macros, every run."""
+    return preamble + PREAMBLE + "".join(run_function(spec) for spec in specs)

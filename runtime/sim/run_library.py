@@ -1,0 +1,287 @@
+"""The generated whole-run C (``generated/maryland_run.c``), compiled for this CPU and called.
+
+The file holds, per loop structure, a function that runs W lanes (W runs in
+lockstep) through a whole run with the metrics accumulated in C
+(`derive/run_c.py` writes it). Here it is compiled into the per-user cache
+like the model, once per lane count:
+
+======  ==================================  ==============================
+W       needs                               flags
+======  ==================================  ==============================
+8       AVX-512 (x86-64-v4) and libmvec     ``-march=x86-64-v4``, 512-bit
+4       AVX2 and FMA (x86-64-v3), libmvec   ``-march=x86-64-v3``
+1       nothing (AVX2 + libmvec: packed     ``-march=x86-64-v3`` where the
+        sin/cos/atan2 calls)                CPU has it
+======  ==================================  ==============================
+
+`batch_lanes` is the widest this CPU runs (``$MARYLAND_LANES`` = 1, 2, 4 or 8
+overrides it); single runs use W = 1, since a lane-wide call costs the time
+of W runs. Where libmvec (glibc >= 2.35) or the vector build is missing, the
+scalar build is used with one warning; where no build works, the caller falls
+back to CasADi's path. The functions are called through ctypes, which
+releases the GIL, so threads run lane groups on all cores.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import os
+import platform
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..model import compiled
+from ..model.manifest import RUN_SOURCE, Manifest, load_manifest
+from .loop_graph import LOOP_STRUCTURES, OUTPUT_WIDTH, LoopStructure
+from .metrics import RUN_METRICS
+
+#: Flags of every build: errno-free maths (sqrt inlines and vectorises) and
+#: contraction of a * b + c into FMA where the CPU has it.
+BASE_FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=fast")
+#: Instruction-set flags per x86-64 level.
+LEVEL_FLAGS = {
+    "x86-64-v4": ("-march=x86-64-v4", "-mprefer-vector-width=512"),
+    "x86-64-v3": ("-march=x86-64-v3",),
+}
+#: /proc/cpuinfo flags each level needs (the compiler's definition of the level).
+LEVEL_CPU_FLAGS = {
+    "x86-64-v3": {"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "movbe", "xsave"},
+    "x86-64-v4": {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"},
+}
+LANE_COUNTS = (1, 2, 4, 8)
+LIBRARY_NAME = "libmaryland_run.so"
+
+
+class RunBuildWarning(RuntimeWarning):
+    """The vector build of the whole-run C is not available here: slower, same results."""
+
+
+def cpu_levels() -> set[str]:
+    """The x86-64 levels this CPU has (empty off x86-64 Linux)."""
+    if platform.machine() not in ("x86_64", "AMD64"):
+        return set()
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return set()
+    flags = next(
+        (
+            set(line.split(":", 1)[1].split())
+            for line in text.splitlines()
+            if line.startswith("flags")
+        ),
+        set(),
+    )
+    levels = set()
+    if LEVEL_CPU_FLAGS["x86-64-v3"] <= flags:
+        levels.add("x86-64-v3")
+        if LEVEL_CPU_FLAGS["x86-64-v4"] <= flags:
+            levels.add("x86-64-v4")
+    return levels
+
+
+def batch_lanes() -> int:
+    """Lanes of the batch build: $MARYLAND_LANES, else 8 / 4 / 1 by the CPU."""
+    text = os.environ.get("MARYLAND_LANES")
+    if text is not None:
+        if text not in {str(w) for w in LANE_COUNTS}:
+            raise ValueError(
+                f"$MARYLAND_LANES = {text!r}; valid: {', '.join(map(str, LANE_COUNTS))}"
+            )
+        return int(text)
+    levels = cpu_levels()
+    return 8 if "x86-64-v4" in levels else 4 if "x86-64-v3" in levels else 1
+
+
+def libmvec_usable(lanes: int) -> bool:
+    """Whether libmvec has a variant this CPU runs for ``lanes`` lanes (AVX2 for W = 1, 4)."""
+    levels = cpu_levels()
+    return {1: "x86-64-v3" in levels, 2: "x86-64-v3" in levels,
+            4: "x86-64-v3" in levels, 8: "x86-64-v4" in levels}[lanes]  # fmt: skip
+
+
+def build_flags(lanes: int, libmvec: bool) -> tuple[str, ...]:
+    """Compiler flags of the build with ``lanes`` lanes for this CPU."""
+    levels = cpu_levels()
+    if lanes == 8 and "x86-64-v4" in levels:
+        level: tuple[str, ...] = LEVEL_FLAGS["x86-64-v4"]
+    elif "x86-64-v3" in levels:
+        level = LEVEL_FLAGS["x86-64-v3"]
+    else:
+        level = ()
+    defines = (f"-DMARYLAND_LANES={lanes}", f"-DMARYLAND_LIBMVEC={int(libmvec)}")
+    return (*BASE_FLAGS, *level, *defines)
+
+
+@dataclass(frozen=True)
+class RunLibrary:
+    """One compiled build of the whole-run C.
+
+    Attributes
+    ----------
+    lanes : int
+        W: runs per call.
+    libmvec : bool
+        Whether sin, cos and atan2 come from the vector maths library.
+    path : Path
+        The shared library in the cache.
+    """
+
+    lanes: int
+    libmvec: bool
+    path: Path
+
+    @functools.cached_property
+    def _functions(self) -> dict[str, Any]:
+        library = ctypes.CDLL(str(self.path))
+        double_p = ctypes.POINTER(ctypes.c_double)
+        functions = {}
+        for structure in LOOP_STRUCTURES:
+            function = getattr(library, f"maryland_run_closed_loop_{structure.name}")
+            function.restype = ctypes.c_long
+            function.argtypes = [
+                ctypes.c_long, double_p, double_p, ctypes.c_long, double_p, double_p, double_p,
+                double_p,
+            ]  # fmt: skip
+            functions[structure.name] = function
+        lanes = library.maryland_run_lanes()
+        if lanes != self.lanes:
+            raise RuntimeError(f"{self.path} runs {lanes} lanes, not {self.lanes}")
+        return functions
+
+    def run(
+        self,
+        structure: LoopStructure,
+        steps: int,
+        x0: np.ndarray,
+        u: np.ndarray,
+        params: np.ndarray,
+        constants: np.ndarray,
+        traces: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Run up to W runs in one call.
+
+        Parameters
+        ----------
+        x0, params, constants : ndarray, shape (L, n), L <= W
+            One row per run; missing lanes repeat the last run.
+        u : ndarray, shape (steps + 1, n_u) shared by all, or (L, steps + 1, n_u)
+        traces : bool
+            Also return each row's state and outputs.
+
+        Returns
+        -------
+        metrics : ndarray, shape (L, len(RUN_METRICS))
+        traces : ndarray, shape (L, steps + 1, n_x + n_y), or None
+            State (`LoopStructure.state_names` order), then `OUTPUT_LAYOUT`;
+            rows after a lane's divergence are not meaningful.
+        """
+        count, lanes = x0.shape[0], self.lanes
+        if not 1 <= count <= lanes:
+            raise ValueError(f"{count} runs for a call of {lanes} lanes")
+
+        def lane_minor(rows: np.ndarray) -> np.ndarray:  # (L, n) -> (n, W)
+            padded = np.concatenate([rows, np.repeat(rows[-1:], lanes - count, axis=0)])
+            return np.ascontiguousarray(padded.T)
+
+        if u.ndim == 2:
+            u_lanes, u_buffer = 1, np.ascontiguousarray(u)
+        else:
+            padded = np.concatenate([u, np.repeat(u[-1:], lanes - count, axis=0)])
+            u_lanes, u_buffer = lanes, np.ascontiguousarray(np.moveaxis(padded, 0, -1))
+        n_x = x0.shape[1]
+        metrics = np.empty((len(RUN_METRICS), lanes))
+        trace = np.empty((steps + 1, n_x + OUTPUT_WIDTH, lanes)) if traces else None
+        arrays = [lane_minor(x0), u_buffer, lane_minor(params), lane_minor(constants)]
+        pointer = [a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in arrays]
+        out = metrics.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        trace_pointer = (
+            None if trace is None else trace.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        )
+        self._functions[structure.name](
+            steps, pointer[0], pointer[1], u_lanes, pointer[2], pointer[3], out, trace_pointer
+        )
+        return (
+            np.ascontiguousarray(metrics[:, :count].T),
+            None if trace is None else np.moveaxis(trace[:, :, :count], -1, 0),
+        )
+
+
+def _manifest_matches(manifest: Manifest) -> bool:
+    """True when the generated runs were written for this runtime's loop structures."""
+    runs = manifest.data.get("runs", {})
+    if manifest.data.get("run_metrics") != list(RUN_METRICS):
+        return False
+    for structure in LOOP_STRUCTURES:
+        record = runs.get(structure.name)
+        if record is None or record["state"] != 3 * len(structure.state_names):
+            return False
+        if record["constants"] != len(structure.constant_names):
+            return False
+        if record["outputs"] != OUTPUT_WIDTH:
+            return False
+    return True
+
+
+def _compile(manifest: Manifest, lanes: int, libmvec: bool) -> RunLibrary:
+    compiler = compiled.find_compiler()
+    if compiler is None:
+        raise compiled.CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
+    flags = build_flags(lanes, libmvec)
+    path = compiled.library_path(manifest, compiler, flags, LIBRARY_NAME)
+    libraries = ("-lmvec", "-lm") if libmvec else ("-lm",)
+    compiled.compile_source(manifest.artefact(RUN_SOURCE), path, flags=flags, libraries=libraries)
+    library = RunLibrary(lanes, libmvec, path)
+    library._functions  # noqa: B018 - load now: a foreign or stale file fails here
+    return library
+
+
+@functools.cache
+def load_run_library(lanes: int) -> RunLibrary | None:
+    """The build with ``lanes`` lanes, or the best that works here, or None.
+
+    Tries the requested build with libmvec; for W > 1 without libmvec the
+    lanes call libm one by one (about half the gain); then the scalar build.
+    Warns once when it settles for less than asked; None when nothing
+    compiles (the caller then runs CasADi's path).
+    """
+    manifest = load_manifest()
+    if not _manifest_matches(manifest):
+        warnings.warn(
+            f"maryland: generated/{RUN_SOURCE} was written for other loop structures than "
+            "runtime/sim/loop_graph.py's (run `maryland generate`); using CasADi's path",
+            RunBuildWarning,
+            stacklevel=2,
+        )
+        return None
+    attempts = [(lanes, True), (lanes, False)] if lanes > 1 else [(1, True)]
+    attempts.append((1, False))
+    attempts = [(w, mvec) for w, mvec in attempts if libmvec_usable(w) or not mvec]
+    failures = []
+    for width, libmvec in attempts:
+        try:
+            library = _compile(manifest, width, libmvec)
+        except (compiled.CompilerUnavailableError, OSError, RuntimeError) as exc:
+            failures.append(f"W = {width}{' with libmvec' if libmvec else ''}: {exc}")
+            continue
+        if failures:
+            warnings.warn(
+                f"maryland: the whole-run C runs with W = {width} lanes"
+                f"{' and libmvec' if libmvec else ', libm'} instead of W = {lanes}"
+                f" with libmvec ({failures[0][:300]})",
+                RunBuildWarning,
+                stacklevel=2,
+            )
+        return library
+    warnings.warn(
+        f"maryland: no build of generated/{RUN_SOURCE} works here; using CasADi's path "
+        f"({failures[-1][:300]})",
+        RunBuildWarning,
+        stacklevel=2,
+    )
+    return None
