@@ -34,7 +34,12 @@ import sympy as sp
 from ..runtime.fileio import atomic_write_bytes
 from ..runtime.model.manifest import C_SOURCE, GENERATED_DIR, MANIFEST, RUN_SOURCE, SERIALISED
 from ..runtime.model.params import PARAM_NAMES
-from ..runtime.sim.loop_graph import LOOP_STRUCTURES, build_step, output_columns
+from ..runtime.sim.loop_graph import (
+    LOOP_STRUCTURES,
+    build_reference,
+    build_step,
+    output_columns,
+)
 from ..runtime.sim.metrics import RUN_METRICS
 from . import model, run_c
 
@@ -137,17 +142,20 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
         del serializer  # flushes and closes the file
         files[SERIALISED] = serialised.read_bytes()
 
-    steps = {s.name: build_step(s, {f.name(): f for f in functions}) for s in LOOP_STRUCTURES}
+    by_name = {f.name(): f for f in functions}
+    steps = {s.name: build_step(s, by_name) for s in LOOP_STRUCTURES}
+    references = [build_reference(feedforward, by_name) for feedforward in (False, True)]
     specs = [
         run_c.RunSpec(f"closed_loop_{name}", step, output_columns(), RUN_METRICS)
         for name, step in steps.items()
     ]
     run_preamble = _preamble(
         digest,
-        [(spec.name, spec.step.n_instructions()) for spec in specs],
-        "the closed-loop steps of runtime/sim/loop_graph.py",
+        [(spec.name, spec.step.n_instructions()) for spec in specs]
+        + [(f.name(), f.n_instructions()) for f in references],
+        "the closed loop of runtime/sim/loop_graph.py",
     )
-    files[RUN_SOURCE] = run_c.render(specs, run_preamble).encode()
+    files[RUN_SOURCE] = run_c.render(specs, references, run_preamble).encode()
 
     manifest = {
         "generator": "maryland.derive.codegen",
@@ -169,6 +177,10 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
             for structure in LOOP_STRUCTURES
         },
         "run_metrics": list(RUN_METRICS),
+        "point_maps": {
+            f.name(): {"point": f.nnz_in(0), "params": f.nnz_in(1), "out": f.nnz_out(0)}
+            for f in references
+        },
         "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(files.items())},
     }
     files[MANIFEST] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()

@@ -25,6 +25,9 @@ A lane whose state becomes non-finite stops counting at that step (its
 metrics freeze, its divergence step is recorded); its neighbours are not
 touched, and the loop ends early once every lane has. The same text compiles
 for every W: the runtime chooses W for the CPU (`runtime/sim/run_library.py`).
+
+`points_function` prints pointwise maps the same way, W parameter sets in the
+lanes: the runs' joint reference for many geometries in one call.
 """
 
 from __future__ import annotations
@@ -494,6 +497,38 @@ long maryland_run_{spec.name}(long steps, const double *x0, const double *u, lon
 """
 
 
-def render(specs: Sequence[RunSpec], preamble: str) -> str:
-    """The whole C file: ``preamble`` (the generator's comment), the macros, every run."""
-    return preamble + PREAMBLE + "".join(run_function(spec) for spec in specs)
+def points_function(function: ca.Function) -> str:
+    """C of SX ``function`` (point, params) -> out over many points, W parameter sets at once.
+
+    ``maryland_points_<name>(long n, const double *points, const double *params,
+    double *out)``: ``points`` [n][n_point] shared by the lanes, ``params``
+    [n_params][W] one set per lane, ``out`` [n][n_out][W].
+    """
+    name = function.name()
+    n_point, n_p, n_out = function.nnz_in(0), function.nnz_in(1), function.nnz_out(0)
+    body = step_body(read_graph(function), ("point", "p"), ("out",))
+    return f"""
+/* {name}: {function.n_instructions()} instructions per point; point {n_point}, params {n_p},
+ * out {n_out}. */
+static inline void point_{name}(const double *restrict point, const double *restrict p,
+    double *restrict out) {{
+{body}
+}}
+
+void maryland_points_{name}(long n, const double *points, const double *params, double *out) {{
+  double point[{n_point} * W] ALIGNED_, p[{n_p} * W] ALIGNED_, o[{n_out} * W] ALIGNED_;
+  memcpy(p, params, sizeof p);
+  for (long k = 0; k < n; ++k) {{
+    for (int j = 0; j < {n_point}; ++j) STORE(point, j, SPLAT(points[k * {n_point} + j]));
+    point_{name}(point, p, o);
+    memcpy(out + k * {n_out} * W, o, sizeof o);
+  }}
+}}
+"""
+
+
+def render(specs: Sequence[RunSpec], point_maps: Sequence[ca.Function], preamble: str) -> str:
+    """The whole C file: ``preamble`` (the generator's comment), the macros, every run and
+    every point map."""
+    runs = "".join(run_function(spec) for spec in specs)
+    return preamble + PREAMBLE + runs + "".join(points_function(f) for f in point_maps)

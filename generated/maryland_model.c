@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:e783681fed13d0a3d82464716d8bd1a28a055f3b45f2e9b9cd20fcc19f996515
+ * Input hash: sha256:cc609e158110aed6db6625fec5b1cbf94b736dccf678b9ce9768aab610931f99
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

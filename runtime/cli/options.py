@@ -13,7 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from ..model.params import DEFAULT_PRESET, PRESET_NAMES, Params
-from ..sim.settings import DEFAULT_DAMPING, PAPER_MOTOR_CONSTANT, PAPER_Q, PAPER_R
+from ..sim.settings import (
+    AUTO_STEP,
+    DEFAULT_DAMPING,
+    DEFAULT_DT,
+    PAPER_MOTOR_CONSTANT,
+    PAPER_Q,
+    PAPER_R,
+)
 from ..sim.trajectory import DEFAULT_TRAJECTORY
 
 
@@ -85,3 +92,29 @@ def angles_in_rad(values: Sequence[float], unit: str) -> np.ndarray:
     """``values`` in ``unit`` ("deg" or "rad") as radians."""
     array = np.asarray(values, dtype=float)
     return np.radians(array) if unit == "deg" else array
+
+
+def step(text: str) -> float | str:
+    """An argparse type: a step in s, or ``auto``."""
+    if text == AUTO_STEP:
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a step in s (e.g. {DEFAULT_DT:g}) or {AUTO_STEP!r}"
+        ) from None
+
+
+def add_step_option(parser: argparse.ArgumentParser, default: float | None = DEFAULT_DT) -> None:
+    """--dt S | auto."""
+    parser.add_argument(
+        "--dt",
+        type=step,
+        default=default,
+        metavar="S|auto",
+        help=(
+            "RK4 step, s, or auto: the largest stable step that meets the accuracy tolerance"
+            + (f" (default {default:g})" if default is not None else " (default: the file's)")
+        ),
+    )

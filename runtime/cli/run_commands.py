@@ -12,6 +12,7 @@ from ..errors import MarylandError
 from ..model.params import Params
 from ..outputs.animation import DEFAULT_FPS, DEFAULT_SPEED
 from ..sim.settings import (
+    AUTO_STEP,
     CONTROLLER_MODES,
     DEFAULT_DT,
     DEFAULT_FEEDFORWARD,
@@ -23,6 +24,7 @@ from ..sim.settings import (
 from .options import (
     add_robot_options,
     add_single_link_options,
+    add_step_option,
     add_trajectory_option,
     robot_params,
     single_link_tuning,
@@ -64,9 +66,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--armature", type=float, nargs=4, metavar=("R", "L", "KT", "KB"),
         help="armature motor model: ohm, H, N m/A, V s/rad (default: tau = K_m V)",
     )  # fmt: skip
-    sim.add_argument(
-        "--dt", type=float, default=DEFAULT_DT, help=f"RK4 step, s (default {DEFAULT_DT:g})"
-    )
+    add_step_option(sim)
     sim.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
     sim.add_argument(
         "--out", type=Path, default=DEFAULT_RUN_FOLDER,
@@ -143,10 +143,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         voltage_limit=args.voltage_limit, feedforward=args.feedforward,
     )  # fmt: skip
     motor = Motor(K_m=args.K_m, armature=Armature(*args.armature) if args.armature else None)
+    automatic = args.dt == AUTO_STEP
     settings = RunSettings(
-        load_trajectory(args.trajectory), controller, motor, dt=args.dt, duration=args.duration
-    )
+        load_trajectory(args.trajectory), controller, motor,
+        dt=DEFAULT_DT if automatic else args.dt, duration=args.duration,
+    )  # fmt: skip
     start = time.perf_counter()
+    step_note = None
+    if automatic:
+        from ..sim.step_choice import choose_step
+
+        choice = choose_step(robot, settings)
+        settings, step_note = choice.settings, choice.summary()
     result = simulate(robot, settings)
     linear = linear_response(tuning.model, pid, result.t, result.theta_ref[:, 0])
     files = write_results(result, args.out, linear, plots=not args.no_plots)
@@ -161,6 +169,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"  {metrics.steps} RK4 steps of {settings.dt * 1e3:g} ms ({result.t[-1]:.3f} s), "
         f"{controller.mode} PID, model {robot.backend}, run {result.engine}"
     )
+    if step_note is not None:
+        print(f"  {step_note}")
     print(f"  gains K_i = {pid.K_i:.5g}, K_p = {pid.K_p:.5g}, K_d = {pid.K_d:.5g}")
     print("  limb        RMS error [rad]   max error [rad]")
     for limb in range(3):

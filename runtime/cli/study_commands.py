@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from ..studies.sweep import DEFAULT_SWEEP_GROUP_SIZE
+from ..studies.batch import DEFAULT_GROUP_SIZE
 from ..studies.weight_search import (
     DEFAULT_CANDIDATES,
     DEFAULT_ROUNDS,
     DEFAULT_TUNE_VOLTAGE_LIMIT,
 )
 from ..studies.workspace import DEFAULT_RESOLUTION
-from .options import add_robot_options, add_trajectory_option, robot_params
+from .options import add_robot_options, add_step_option, add_trajectory_option, robot_params
 from .run_commands import DEFAULT_RUN_FOLDER
 
 #: Output folder of a sweep unless told otherwise.
@@ -30,9 +31,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=DEFAULT_SWEEP_FOLDER, help=f"default ./{DEFAULT_SWEEP_FOLDER}"
     )
     sweep.add_argument(
-        "--group-size", type=int, default=DEFAULT_SWEEP_GROUP_SIZE,
-        help=f"variants per compiled call (default {DEFAULT_SWEEP_GROUP_SIZE})",
+        "--group-size", type=int, default=DEFAULT_GROUP_SIZE,
+        help=f"variants per group: one executor call, one write (default {DEFAULT_GROUP_SIZE})",
     )  # fmt: skip
+    add_step_option(sweep, default=None)
     sweep.add_argument("--no-plots", action="store_true")
     sweep.add_argument(
         "--scheduler", default=None, metavar="ADDRESS",
@@ -81,7 +83,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from ..fileio import atomic_write_bytes
     from ..studies.sweep import SweepSpec, print_progress, run_sweep
 
-    spec = SweepSpec.from_toml(args.file)
+    spec = SweepSpec.from_toml(args.file, dt=args.dt)
+    if spec.step_choice is not None:
+        print(f"maryland sweep: {spec.step_choice.summary()}", file=sys.stderr)
     table = run_sweep(spec, args.out, group_size=args.group_size, progress=print_progress,
                       scheduler=args.scheduler)  # fmt: skip
     if not args.no_plots:

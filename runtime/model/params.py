@@ -190,6 +190,25 @@ class Params:
             values[key] = math.nan if value is None else value
         return np.array([values[name] for name in PARAM_NAMES], dtype=float)
 
+    @classmethod
+    def from_vector(cls, vector: np.ndarray, name: str = "custom") -> Params:
+        """The parameter set of a flat vector in `PARAM_NAMES` order (validated).
+
+        NaN masses mean unknown (kinematics only), as `vector` writes them.
+        """
+        values = dict(zip(PARAM_NAMES, (float(v) for v in vector), strict=True))
+        phi = tuple(math.atan2(values[f"sin_phi_{i}"], values[f"cos_phi_{i}"]) for i in (1, 2, 3))
+        masses: dict[str, float | None] = {key: values[key] for key in _MASS_KEYS}
+        if all(math.isnan(values[key]) for key in _MASS_KEYS):
+            masses = dict.fromkeys(_MASS_KEYS)
+        return cls(
+            **{key: values[key] for key in _GEOMETRY_KEYS},
+            phi=(phi[0], phi[1], phi[2]),
+            **masses,  # type: ignore[arg-type]
+            gravity=(values["g_x"], values["g_y"], values["g_z"]),
+            name=name,
+        )
+
     def replace(self, **changes: Any) -> Params:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)

@@ -55,6 +55,25 @@ def _format_point(x: np.ndarray) -> str:
     return "(" + ", ".join(f"{v:.6g}" for v in x) + ")"
 
 
+def unreachable_reason(limb: int, cos_theta3: float, cos_theta2: float, b: float) -> str | None:
+    """Why limb ``limb`` (1-3) cannot reach, from its IK's reach values, or None when it can.
+
+    ``cos_theta3`` = c_y / b and ``cos_theta2`` (derive/CONVENTIONS.md section 2):
+    the point is reachable when both are in [-1, 1]; ``b`` in m.
+    """
+    if not abs(cos_theta3) <= 1.0:
+        return (
+            f"limb {limb} needs |c_y| = {abs(cos_theta3 * b):.6g} m <= b = {b:.6g} m "
+            "(theta3 = acos(c_y / b) is undefined)"
+        )
+    if not abs(cos_theta2) <= 1.0:
+        side = "too far from" if cos_theta2 > 1.0 else "too close to"
+        return (
+            f"limb {limb} is {side} its base joint (cos theta2 = {cos_theta2:.6g}, outside [-1, 1])"
+        )
+    return None
+
+
 def _select_model(params: Params, backend: str) -> LoadedModel:
     if backend not in BACKENDS:
         raise InputError(f"backend = {backend!r}; valid: {', '.join(BACKENDS)}")
@@ -261,19 +280,8 @@ class Robot:
         reach = self._evaluate("ik", {"p": p}, batched=False)["reach"]
         where = "" if row is None else f" (row {row})"
         for limb, (cos_theta3, cos_theta2) in enumerate(reach, start=1):
-            if not abs(cos_theta3) <= 1.0:
-                c_y = cos_theta3 * self.params.b
-                reason = (
-                    f"limb {limb} needs |c_y| = {abs(c_y):.6g} m <= b = {self.params.b:.6g} m "
-                    "(theta3 = acos(c_y / b) is undefined)"
-                )
-            elif not abs(cos_theta2) <= 1.0:
-                side = "too far from" if cos_theta2 > 1.0 else "too close to"
-                reason = (
-                    f"limb {limb} is {side} its base joint "
-                    f"(cos theta2 = {cos_theta2:.6g}, outside [-1, 1])"
-                )
-            else:
+            reason = unreachable_reason(limb, cos_theta3, cos_theta2, self.params.b)
+            if reason is None:
                 continue
             raise UnreachableError(
                 f"p{where} = {_format_point(p)} m is unreachable: {reason}",

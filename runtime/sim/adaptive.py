@@ -19,7 +19,7 @@ from ..model.compiled import compile_cached
 from ..model.fastcall import BufferedFunction
 from ..model.robot import Robot
 from .loop_graph import LoopStructure, build_rhs
-from .run_inputs import constants_vector, feedforward_voltage, initial_state
+from .run_inputs import constants_vector, feedforward_voltage, initial_states
 from .settings import RunSettings
 
 
@@ -76,7 +76,7 @@ def simulate_adaptive(
         return call.outputs["x_dot"].copy()
 
     p0 = trajectory.evaluate(np.array([0.0]))[0][0]
-    x0 = initial_state(structure, p0)
+    x0 = initial_states(structure, p0)[0]
     solution = solve_ivp(
         rhs,
         (float(t_eval[0]), float(t_eval[-1])),

@@ -6,8 +6,11 @@ one). Three engines run them, the first the default:
 - ``generated``: the whole-run C of ``generated/maryland_run.c``
   (`.run_library`), W runs per call in vector lanes, the metrics accumulated
   in C, the traces written only for the runs that ask; lane groups spread
-  over ``threads`` threads. A single run (or no more runs than threads) uses
-  the scalar build, since a lane-wide call costs the time of W runs.
+  over ``threads`` threads. Batches use the CPU's widest build, single runs
+  the scalar one (a lane-wide call costs the time of W runs). The lanes do
+  not interact, so a run's numbers do not depend on its neighbours; they may
+  differ from the scalar build's in the last bits (the vector maths library's
+  sin, cos and atan2 are not bitwise libm's).
 - ``casadi``: CasADi's C for the same step (`.loop_graph`), a ``mapaccum``
   of `STEPS_PER_CHUNK` steps compiled into the cache and a ``mapaccum`` of
   whole chunks over that (padded with the last reference row, the extra steps
@@ -23,8 +26,7 @@ from __future__ import annotations
 
 import functools
 import time
-from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -33,9 +35,9 @@ import numpy as np
 from ..model.compiled import compile_cached
 from ..model.fastcall import BufferedFunction
 from .loop_graph import OUTPUT_LAYOUT, LoopStructure, build_step
-from .metrics import RUN_METRICS, Metrics
-from .run_inputs import PreparedRun
-from .run_library import RunLibrary, batch_lanes, load_run_library
+from .metrics import RUN_METRICS, Metrics, run_row
+from .run_inputs import RunBatch
+from .run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
 
 #: Steps per compiled chunk of CasADi's path: the chunk's loop runs in C;
 #: runs are padded to whole chunks (at most STEPS_PER_CHUNK - 1 extra steps,
@@ -62,26 +64,37 @@ class RunTraces:
 
 
 @dataclass(frozen=True)
-class RunOutput:
-    """What one run of a call produced.
+class BatchOutput:
+    """What the runs of a batch produced.
 
     Attributes
     ----------
-    failure : str or None
-        `divergence_message` when the state became non-finite.
-    metrics : Metrics or None
-        None when the run failed.
-    traces : RunTraces or None
-        When asked for (and the run did not fail).
+    metrics : ndarray, shape (n, len(RUN_METRICS))
+        Per run, in `RUN_METRICS` order (not meaningful where the run failed).
+    failures : list of str or None
+        `divergence_message` where the state became non-finite.
+    traces : dict of int to RunTraces
+        The runs whose traces were asked for (and that did not fail).
     engine : str
-        What ran it (`ENGINES`; ``generated`` falls back to ``casadi`` where it
-        does not build).
+        What ran them (`ENGINES`; ``generated`` falls back to ``casadi`` where
+        it does not build).
+    wall_time : float, s
+        Each run's share of the compiled calls.
+    steps : int
     """
 
-    failure: str | None
-    metrics: Metrics | None
-    traces: RunTraces | None
+    metrics: np.ndarray
+    failures: list[str | None]
+    traces: dict[int, RunTraces]
     engine: str
+    wall_time: float
+    steps: int
+
+    def metrics_of(self, run: int) -> Metrics | None:
+        """The metrics of run ``run``, or None where it failed."""
+        if self.failures[run] is not None:
+            return None
+        return Metrics.of_run_row(self.metrics[run], self.steps, self.wall_time)
 
 
 def divergence_message(t: float) -> str:
@@ -93,86 +106,79 @@ def divergence_message(t: float) -> str:
 
 
 def execute(
-    runs: Sequence[PreparedRun],
+    batch: RunBatch,
     engine: str = "generated",
     threads: int = 1,
-    traces: bool | Sequence[bool] = True,
-) -> list[RunOutput]:
-    """Run ``runs`` (one loop structure, one number of steps); their outputs in order.
+    traces: bool | Iterable[int] = True,
+    lanes: int | None = None,
+) -> BatchOutput:
+    """Run the runs of ``batch``.
 
     Parameters
     ----------
-    runs : sequence of PreparedRun
     engine : {"generated", "casadi", "casadi-vm"}
     threads : int
         Threads over the runs (lane groups, or CasADi's map).
-    traces : bool or sequence of bool
-        Which runs' traces to return (all, none, or per run).
+    traces : bool or iterable of int
+        Which runs' traces to return: all, none, or these indices.
+    lanes : int, optional
+        The build of the generated engine: default the CPU's widest
+        (`.run_library.batch_lanes`); single runs pass 1.
     """
     if engine not in ENGINES:
         raise ValueError(f"engine = {engine!r}; valid: {', '.join(ENGINES)}")
-    if not runs:
-        return []
-    first = runs[0].reference
-    if any(
-        r.reference.structure != first.structure or r.reference.steps != first.steps for r in runs
-    ):
-        raise ValueError("one call runs one loop structure and one number of steps")
-    wanted = [traces] * len(runs) if isinstance(traces, bool) else list(traces)
+    count = len(batch)
+    wanted = set(range(count)) if traces is True else set() if traces is False else set(traces)
     if engine == "generated":
-        library = load_run_library(1 if len(runs) <= threads else batch_lanes())
+        library = load_run_library(batch_lanes() if lanes is None else lanes)
         if library is not None:
-            return _execute_generated(library, runs, threads, wanted)
+            return _execute_generated(library, batch, threads, wanted)
         engine = "casadi"  # load_run_library has warned
-    return _execute_casadi(runs, engine, threads, wanted)
+    return _execute_casadi(batch, engine, threads, wanted)
 
 
 def _execute_generated(
-    library: RunLibrary, runs: Sequence[PreparedRun], threads: int, wanted: list[bool]
-) -> list[RunOutput]:
-    lanes, count = library.lanes, len(runs)
-    groups = [list(range(start, min(start + lanes, count))) for start in range(0, count, lanes)]
+    library: RunLibrary, batch: RunBatch, threads: int, wanted: set[int]
+) -> BatchOutput:
+    # Runs that share a reference go side by side, so that their lanes share it too.
+    order = np.argsort(batch.reference_index, kind="stable")
+    lanes, count = library.lanes, len(batch)
+    groups = [order[start : start + lanes] for start in range(0, count, lanes)]
+    n_x = batch.x0.shape[1]
 
-    def run_group(group: list[int]) -> tuple[np.ndarray, np.ndarray | None, float]:
-        members = [runs[i] for i in group]
-        reference = members[0].reference
-        shared = all(m.reference is reference for m in members)
-        u = reference.u if shared else np.stack([m.reference.u for m in members])
+    def run_group(group: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, float]:
+        which = batch.reference_index[group]
+        shared = bool((which == which[0]).all())
+        u = (
+            batch.references[which[0]].u
+            if shared
+            else np.stack([batch.references[k].u for k in which])
+        )
         start = time.perf_counter()
         metrics, trace = library.run(
-            reference.structure, reference.steps, np.stack([m.x0 for m in members]), u,
-            np.stack([m.params for m in members]), np.stack([m.constants for m in members]),
-            traces=any(wanted[i] for i in group),
+            batch.structure, batch.steps, batch.x0[group], u, batch.params[group],
+            batch.constants[group], traces=any(int(i) in wanted for i in group),
         )  # fmt: skip
-        return metrics, trace, (time.perf_counter() - start) / len(group)
+        return metrics, trace, time.perf_counter() - start
 
     if threads > 1 and len(groups) > 1:
-        results = list(_thread_pool(threads).map(run_group, groups))
+        results = list(thread_pool(threads).map(run_group, groups))
     else:
         results = [run_group(group) for group in groups]
-    n_x = 3 * len(runs[0].reference.structure.state_names)
-    outputs: list[RunOutput] = []
-    for group, (metrics, trace, wall_time) in zip(groups, results, strict=True):
-        for slot, index in enumerate(group):
-            run = runs[index]
-            row = dict(zip(RUN_METRICS, metrics[slot], strict=True))
-            diverged = int(row["diverged_step"])
+    metrics = np.empty((count, len(RUN_METRICS)))
+    failures: list[str | None] = [None] * count
+    kept: dict[int, RunTraces] = {}
+    diverged_column = RUN_METRICS.index("diverged_step")
+    for group, (group_metrics, trace, _) in zip(groups, results, strict=True):
+        metrics[group] = group_metrics
+        for slot, index in enumerate(group.tolist()):
+            diverged = int(group_metrics[slot, diverged_column])
             if diverged >= 0:
-                failure = divergence_message(run.reference.t[diverged])
-                outputs.append(RunOutput(failure, None, None, "generated"))
-                continue
-            steps = run.reference.steps
-            traces = None
-            if wanted[index] and trace is not None:
-                traces = _split(trace[slot, :, :n_x].copy(), trace[slot, :, n_x:])
-            metric = Metrics.of_run_row(metrics[slot], steps, wall_time)
-            outputs.append(RunOutput(None, metric, traces, "generated"))
-    return outputs
-
-
-@functools.cache
-def _thread_pool(threads: int) -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="maryland-run")
+                failures[index] = divergence_message(batch.reference(index).t[diverged])
+            elif index in wanted and trace is not None:
+                kept[index] = _split(trace[slot, :, :n_x].copy(), trace[slot, :, n_x:])
+    wall_time = sum(r[2] for r in results) / count
+    return BatchOutput(metrics, failures, kept, "generated", wall_time, batch.steps)
 
 
 @functools.cache
@@ -215,48 +221,42 @@ def _group_call(
     return BufferedFunction(run)
 
 
-def _execute_casadi(
-    runs: Sequence[PreparedRun], backend: str, threads: int, wanted: list[bool]
-) -> list[RunOutput]:
-    first = runs[0].reference
-    structure, steps = first.structure, first.steps
+def _execute_casadi(batch: RunBatch, engine: str, threads: int, wanted: set[int]) -> BatchOutput:
+    structure, steps, size = batch.structure, batch.steps, len(batch)
     chunks = -(-(steps + 1) // STEPS_PER_CHUNK)
     total = chunks * STEPS_PER_CHUNK
-    size = len(runs)
-    call = _group_call(structure, backend, chunks, size, threads)
-    n_x = 3 * len(structure.state_names)
+    call = _group_call(structure, engine, chunks, size, threads)
+    n_x = batch.x0.shape[1]
     # Mapped inputs are run-major: run k owns rows k*total .. (k+1)*total of u
     # (per step) and rows k*chunks .. (k+1)*chunks of params and constants.
-    x_in = call.inputs["x"].reshape(size, n_x)
+    call.inputs["x"].reshape(size, n_x)[...] = batch.x0
     u_in = call.inputs["u"].reshape(size, total, -1)
-    params_in = call.inputs["params"].reshape(size, chunks, -1)
-    constants_in = call.inputs["constants"].reshape(size, chunks, -1)
-    for slot, run in enumerate(runs):
-        x_in[slot] = run.x0
-        u_in[slot, : steps + 1] = run.reference.u
-        u_in[slot, steps + 1 :] = run.reference.u[-1]  # padding: the reference held
-        params_in[slot] = run.params
-        constants_in[slot] = run.constants
+    for run in range(size):
+        u = batch.reference(run).u
+        u_in[run, : steps + 1] = u
+        u_in[run, steps + 1 :] = u[-1]  # padding: the reference held
+    call.inputs["params"].reshape(size, chunks, -1)[...] = batch.params[:, None, :]
+    call.inputs["constants"].reshape(size, chunks, -1)[...] = batch.constants[:, None, :]
     start = time.perf_counter()
     call()
     wall_time = (time.perf_counter() - start) / size
     x_out = call.outputs["x_next"].reshape(size, total, n_x)
     y_out = call.outputs["y"].reshape(size, total, -1)
-    outputs = []
-    for slot, run in enumerate(runs):
-        states = np.vstack([run.x0[None, :], x_out[slot, :steps]])
+    metrics = np.full((size, len(RUN_METRICS)), np.nan)
+    failures: list[str | None] = [None] * size
+    kept: dict[int, RunTraces] = {}
+    for run in range(size):
+        states = np.vstack([batch.x0[run][None, :], x_out[run, :steps]])
         finite = np.isfinite(states).all(axis=1)
         if not finite.all():
-            failure = divergence_message(run.reference.t[np.argmin(finite)])
-            outputs.append(RunOutput(failure, None, None, backend))
+            failures[run] = divergence_message(batch.reference(run).t[np.argmin(finite)])
             continue
-        traces = _split(states, y_out[slot, : steps + 1])
-        metrics = Metrics.of_traces(
-            traces.outputs["error"], traces.outputs["voltage"], traces.outputs["tau"],
-            traces.outputs["residual"], wall_time,
-        )  # fmt: skip
-        outputs.append(RunOutput(None, metrics, traces if wanted[slot] else None, backend))
-    return outputs
+        traces = _split(states, y_out[run, : steps + 1])
+        out = traces.outputs
+        metrics[run] = run_row(out["error"], out["voltage"], out["tau"], out["residual"])
+        if run in wanted:
+            kept[run] = traces
+    return BatchOutput(metrics, failures, kept, engine, wall_time, steps)
 
 
 def _split(states: np.ndarray, y: np.ndarray) -> RunTraces:

@@ -47,6 +47,17 @@ OUTPUT_LAYOUT: tuple[tuple[str, int], ...] = (
 )
 OUTPUT_WIDTH = sum(width for _, width in OUTPUT_LAYOUT)
 
+#: What `build_reference` gives for one point of a task-space reference, in order:
+#: theta1 (rad) and theta1_dot = J p_dot (rad/s) from the IK, and the IK's
+#: reach (cos theta3, cos theta2 per limb: reachable where both are in [-1, 1]);
+#: with feedforward also the holding torque at p and the computed torque (N m).
+REFERENCE_LAYOUT: tuple[tuple[str, int], ...] = (
+    ("theta1", 3),
+    ("theta1_dot", 3),
+    ("reach", 6),
+)
+FEEDFORWARD_LAYOUT = (*REFERENCE_LAYOUT, ("tau_hold", 3), ("tau_computed", 3))
+
 
 @dataclass(frozen=True)
 class LoopStructure:
@@ -255,6 +266,29 @@ def build_rhs(
         ["x", "r", "params", "constants"],
         ["x_dot"],
     )
+
+
+def build_reference(
+    feedforward: bool, functions: Mapping[str, ca.Function] | None = None
+) -> ca.Function:
+    """The joint reference of a task-space point: (r, params) -> ref.
+
+    ``r`` = (p, p_dot, p_ddot) (9, SI); ``ref`` stacks `REFERENCE_LAYOUT`
+    (`FEEDFORWARD_LAYOUT` with ``feedforward``: the inverse dynamics twice
+    more, so only when a run needs it).
+    """
+    functions = functions or _model_functions()
+    r = ca.SX.sym("r", 9)
+    params = ca.SX.sym("params", functions["ik"].nnz_in(1))
+    p, p_dot, p_ddot = ca.vertsplit(r, 3)
+    theta, reach = functions["ik"](p, params)
+    parts = [theta[0, :].T, functions["jacobian"](p, params) @ p_dot, ca.vec(reach)]
+    if feedforward:
+        zero = ca.SX.zeros(3)
+        parts.append(functions["inverse_dynamics"](p, zero, zero, zero, params)[0])
+        parts.append(functions["inverse_dynamics"](p, p_dot, p_ddot, zero, params)[0])
+    name = "joint_reference" + ("_feedforward" if feedforward else "")
+    return ca.Function(name, [r, params], [ca.cse(ca.vertcat(*parts))], ["r", "params"], ["ref"])
 
 
 def build_step(

@@ -1,9 +1,9 @@
 """`Metrics`: how well a run tracked and what it cost, from traces or from the C loop.
 
-The generated whole-run C accumulates the same quantities as it runs
-(`RUN_METRICS` is the order of its ``metrics`` output, recorded in
-``generated/MANIFEST.json``), so batches need no traces; runs through
-CasADi's path compute them here from the traces. Both give one `Metrics`.
+The generated whole-run C accumulates them as it runs (`RUN_METRICS` is the
+order of its ``metrics`` output, recorded in ``generated/MANIFEST.json``), so
+batches need no traces; runs through CasADi's path compute the same row here
+from their traces (`run_row`). `Metrics.of_run_row` reads either.
 """
 
 from __future__ import annotations
@@ -19,6 +19,20 @@ RUN_METRICS = (
     "rms_error_1", "rms_error_2", "rms_error_3", "max_error_1", "max_error_2", "max_error_3",
     "max_abs_voltage_V", "max_abs_tau_Nm", "max_constraint_residual_m2", "diverged_step",
 )  # fmt: skip
+
+
+def run_row(
+    error: np.ndarray, voltage: np.ndarray, tau: np.ndarray, residual: np.ndarray
+) -> np.ndarray:
+    """A run's metrics from its traces (each (N + 1, 3), the residual (N + 1,)), as the
+    whole-run C gives them: `RUN_METRICS` order, not diverged."""
+    return np.concatenate(
+        [
+            np.sqrt(np.mean(error**2, axis=0)),
+            np.abs(error).max(axis=0),
+            [np.abs(voltage).max(), np.abs(tau).max(), residual.max(), -1.0],
+        ]
+    )
 
 
 @dataclass(frozen=True)
@@ -45,28 +59,6 @@ class Metrics:
     max_constraint_residual_m2: float
     simulation_call_wall_time_s: float
     steps: int
-
-    @classmethod
-    def of_traces(
-        cls,
-        error: np.ndarray,
-        voltage: np.ndarray,
-        tau: np.ndarray,
-        residual: np.ndarray,
-        wall_time: float,
-    ) -> Metrics:
-        """From a run's traces: each (N + 1, 3), the residual (N + 1,)."""
-        rms = np.sqrt(np.mean(error**2, axis=0))
-        worst = np.abs(error).max(axis=0)
-        return cls(
-            rms_error_rad=(float(rms[0]), float(rms[1]), float(rms[2])),
-            max_error_rad=(float(worst[0]), float(worst[1]), float(worst[2])),
-            max_abs_voltage_V=float(np.abs(voltage).max()),
-            max_abs_tau_Nm=float(np.abs(tau).max()),
-            max_constraint_residual_m2=float(residual.max()),
-            simulation_call_wall_time_s=wall_time,
-            steps=int(error.shape[0] - 1),
-        )
 
     @classmethod
     def of_run_row(cls, row: np.ndarray, steps: int, wall_time: float) -> Metrics:

@@ -1,6 +1,6 @@
 """What a run gives back: its traces and metrics (`SimulationResult`).
 
-Built from the executor's `.executor.RunOutput` in one place, so a single
+Built from the executor's `.executor.BatchOutput` in one place, so a single
 run and a batch variant kept whole carry the same numbers.
 """
 
@@ -11,9 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.params import Params
-from .executor import RunOutput
+from .executor import BatchOutput
 from .metrics import Metrics
-from .run_inputs import PreparedRun
+from .run_inputs import RunBatch
 from .settings import RunSettings
 
 
@@ -47,28 +47,30 @@ class SimulationResult:
     @classmethod
     def of(
         cls,
-        run: PreparedRun,
-        output: RunOutput,
+        batch: RunBatch,
+        output: BatchOutput,
+        run: int,
         settings: RunSettings,
         params: Params,
     ) -> SimulationResult:
-        """The result of one executed run that succeeded with its traces."""
-        if output.traces is None or output.metrics is None:
-            raise ValueError("a SimulationResult needs a successful run with its traces")
-        out, states = output.traces.outputs, output.traces.states
+        """Run ``run`` of an executed batch, which succeeded with its traces."""
+        metrics, traces = output.metrics_of(run), output.traces.get(run)
+        if metrics is None or traces is None:
+            raise ValueError(f"run {run} has no traces: it failed or they were not asked for")
+        out, states, reference = traces.outputs, traces.states, batch.reference(run)
         return cls(
-            t=run.reference.t,
+            t=reference.t,
             p=states[:, 0:3].copy(),
             p_dot=states[:, 3:6].copy(),
-            p_ref=run.reference.p_ref,
-            theta_ref=run.reference.theta_ref,
+            p_ref=reference.p_ref,
+            theta_ref=reference.theta_ref,
             theta1=out["theta1"],
             error=out["error"],
             voltage=out["voltage"],
             tau=out["tau"],
             lam=out["lam"],
             residual=out["residual"],
-            metrics=output.metrics,
+            metrics=metrics,
             settings=settings,
             params=params,
             engine=output.engine,

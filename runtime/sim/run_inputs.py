@@ -12,14 +12,22 @@ parameter vector and the constants (gains, motor, step).
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError, UnreachableError
+from ..errors import InputError, MarylandError, ParameterError, UnreachableError
 from ..model.params import Params
-from ..model.robot import Robot
-from .loop_graph import OUTPUT_WIDTH, LoopStructure, reference_width
+from ..model.robot import Robot, unreachable_reason
+from .loop_graph import (
+    FEEDFORWARD_LAYOUT,
+    OUTPUT_WIDTH,
+    REFERENCE_LAYOUT,
+    LoopStructure,
+    reference_width,
+)
+from .run_library import batch_lanes, load_run_library, thread_pool
 from .settings import Motor, RunSettings
 from .trajectory import Trajectory
 
@@ -53,28 +61,57 @@ class ReferenceInputs:
 
 
 @dataclass(frozen=True)
-class PreparedRun:
-    """One run ready for `.executor.execute`.
+class RunBatch:
+    """Runs ready for `.executor.execute`: one loop structure, one number of steps.
+
+    Runs share their reference inputs where they can (a Monte Carlo over
+    masses has one): ``references`` holds each distinct one once.
 
     Attributes
     ----------
-    reference : ReferenceInputs
-    x0 : ndarray, shape (n_x,)
-        Initial state in `LoopStructure.state_names` order.
-    params : ndarray, shape (n_params,)
-        The parameter vector (`..model.params.PARAM_NAMES` order).
-    constants : ndarray, shape (n_constants,)
+    references : list of ReferenceInputs
+    reference_index : ndarray of int, shape (n,)
+        Which reference each run follows.
+    x0 : ndarray, shape (n, n_x)
+        Initial states in `LoopStructure.state_names` order.
+    params : ndarray, shape (n, n_params)
+        Parameter vectors (`..model.params.PARAM_NAMES` order).
+    constants : ndarray, shape (n, n_constants)
         In `LoopStructure.constant_names` order.
     """
 
-    reference: ReferenceInputs
+    references: list[ReferenceInputs]
+    reference_index: np.ndarray
     x0: np.ndarray
     params: np.ndarray
     constants: np.ndarray
 
+    def __post_init__(self) -> None:
+        first = self.references[0]
+        if any(r.structure != first.structure or r.steps != first.steps for r in self.references):
+            raise ValueError("a batch runs one loop structure and one number of steps")
+
+    def __len__(self) -> int:
+        return int(self.reference_index.shape[0])
+
+    @property
+    def structure(self) -> LoopStructure:
+        return self.references[0].structure
+
+    @property
+    def steps(self) -> int:
+        return self.references[0].steps
+
+    def reference(self, run: int) -> ReferenceInputs:
+        """The reference inputs of run ``run``."""
+        return self.references[int(self.reference_index[run])]
+
 
 def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
-    """Check the run and compute its per-step reference inputs.
+    """Check the run of ``robot`` and compute its per-step reference inputs.
+
+    With the generated C (`reference_inputs_many`), else (the CasADi VM
+    backend, no compiler) with the robot's own IK, J and inverse dynamics.
 
     Raises
     ------
@@ -86,18 +123,149 @@ def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
     ParameterError
         A run too long for memory (with the estimate).
     """
+    if robot.backend != "casadi-vm" and load_run_library(1) is not None:
+        (reference,) = reference_inputs_many([robot.params], settings, lanes=1)
+        if isinstance(reference, Exception):
+            raise reference
+        return reference
+    return _robot_reference(robot, settings)
+
+
+def _robot_reference(robot: Robot, settings: RunSettings) -> ReferenceInputs:
+    """`reference_inputs` with the robot's own IK, J and inverse dynamics."""
     robot.params.masses()
+    structure, t, stage_times = _grid(settings)
+    p_ref, theta_ref, theta_dot_ref, v_ff = desired_motion(
+        robot, settings.trajectory, stage_times.ravel(), settings.controller.feedforward,
+        settings.motor,
+    )  # fmt: skip
+    return _assemble(structure, settings, t, p_ref, theta_ref, theta_dot_ref, v_ff)
+
+
+def reference_inputs_many(
+    params: Sequence[Params], settings: RunSettings, threads: int = 1, lanes: int | None = None
+) -> list[ReferenceInputs | MarylandError]:
+    """The reference inputs of ``settings`` for each geometry of ``params``, in one map call.
+
+    The task-space reference is evaluated once; the joint reference (IK, J
+    p_dot and, with feedforward, the inverse dynamics) of every parameter set
+    comes from the generated point map, W sets per call
+    (`.run_library.RunLibrary.points`, ``lanes`` as in `.executor.execute`),
+    lane groups over ``threads``.
+
+    Returns
+    -------
+    list
+        Per parameter set its `ReferenceInputs`, or the error that set would
+        raise alone (no masses, the trajectory leaves its workspace).
+    """
+    structure, t, stage_times = _grid(settings)
+    times = stage_times.ravel()
+    p_ref, p_dot_ref, p_ddot_ref = settings.trajectory.evaluate(times)
+    points = np.concatenate([p_ref, p_dot_ref, p_ddot_ref], axis=1)
+    feedforward = settings.controller.feedforward
+    results: list[ReferenceInputs | MarylandError | None] = [None] * len(params)
+    usable = []
+    for k, entry in enumerate(params):
+        try:
+            entry.masses()
+        except MarylandError as exc:
+            results[k] = exc
+            continue
+        usable.append(k)
+    library = load_run_library(batch_lanes() if lanes is None else lanes)
+    if library is None:  # it warned: the robots' own functions then
+        for k in usable:
+            try:
+                results[k] = _robot_reference(Robot(params[k]), settings)
+            except MarylandError as exc:
+                results[k] = exc
+        return [r for r in results if r is not None]
+    name = "joint_reference" if feedforward == "none" else "joint_reference_feedforward"
+    layout = REFERENCE_LAYOUT if feedforward == "none" else FEEDFORWARD_LAYOUT
+    groups = [usable[i : i + library.lanes] for i in range(0, len(usable), library.lanes)]
+
+    def joint_reference(group: list[int]) -> np.ndarray:
+        return library.points(name, points, np.stack([params[k].vector() for k in group]))
+
+    pool = thread_pool(threads) if threads > 1 and len(groups) > 1 else None
+    outputs = list(pool.map(joint_reference, groups) if pool else map(joint_reference, groups))
+    for group, out in zip(groups, outputs, strict=True):
+        for slot, k in enumerate(group):
+            parts = _split_columns(out[slot], layout)
+            failure = _reach_failure(parts, params[k], p_ref, times)
+            if failure is not None:
+                results[k] = failure
+                continue
+            v_ff = np.zeros_like(p_ref)
+            if feedforward != "none":
+                tau = parts["tau_hold" if feedforward == "gravity" else "tau_computed"]
+                v_ff = settings.motor.static_voltage(tau, parts["theta1_dot"])
+            results[k] = _assemble(
+                structure, settings, t, p_ref, parts["theta1"], parts["theta1_dot"], v_ff
+            )
+    return [r for r in results if r is not None]
+
+
+def _grid(settings: RunSettings) -> tuple[LoopStructure, np.ndarray, np.ndarray]:
+    """The run's structure, step times (N + 1,) and reference times (N + 1, stages)."""
     controller, steps, dt = settings.controller, settings.steps, settings.dt
     structure = LoopStructure(controller.mode, settings.motor.armature is not None)
     _check_memory(steps, structure)
-
     t = np.arange(steps + 1) * dt
-    stage_times = _reference_times(controller.mode, t, dt)
-    p_ref, theta_ref, theta_dot_ref, v_ff = desired_motion(
-        robot, settings.trajectory, stage_times.ravel(), controller.feedforward, settings.motor
+    return structure, t, _reference_times(controller.mode, t, dt)
+
+
+def _split_columns(out: np.ndarray, layout: tuple[tuple[str, int], ...]) -> dict[str, np.ndarray]:
+    parts, column = {}, 0
+    for name, width in layout:
+        parts[name] = out[:, column : column + width]
+        column += width
+    return parts
+
+
+def _reach_failure(
+    parts: dict[str, np.ndarray], params: Params, p: np.ndarray, times: np.ndarray
+) -> MarylandError | None:
+    """The error of the first reference point this robot cannot follow, or None."""
+    reach = parts["reach"]  # per limb (cos theta3, cos theta2)
+    finite = np.isfinite(np.concatenate([parts[name] for name in parts], axis=1)).all(axis=1)
+    good = (np.abs(reach) <= 1.0).all(axis=1) & finite
+    if good.all():
+        return None
+    row = int(np.argmin(good))
+    point = ", ".join(f"{v:.6g}" for v in p[row])
+    for limb in (1, 2, 3):
+        cos_theta3, cos_theta2 = reach[row, 2 * limb - 2 : 2 * limb]
+        reason = unreachable_reason(limb, cos_theta3, cos_theta2, params.b)
+        if reason is not None:
+            return UnreachableError(
+                f"the trajectory leaves the workspace at t = {times[row]:.4f} s: "
+                f"p = ({point}) m, {reason}",
+                point=tuple(float(x) for x in p[row]),
+                limb=limb,
+                row=row,
+                reason=reason,
+            )
+    return InputError(
+        f"the joint reference is not finite at t = {times[row]:.4f} s, p = ({point}) m: "
+        "a singular configuration"
     )
-    stages = stage_times.shape[1]
-    if controller.mode == "continuous":
+
+
+def _assemble(
+    structure: LoopStructure,
+    settings: RunSettings,
+    t: np.ndarray,
+    p_ref: np.ndarray,
+    theta_ref: np.ndarray,
+    theta_dot_ref: np.ndarray,
+    v_ff: np.ndarray,
+) -> ReferenceInputs:
+    """The per-step inputs from the reference at every stage time (rows (N + 1) * stages)."""
+    steps = settings.steps
+    stages = p_ref.shape[0] // (steps + 1)
+    if structure.mode == "continuous":
         per_stage = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1)  # (rows, 9)
         u = per_stage.reshape(steps + 1, stages * 9)
     else:
@@ -107,9 +275,48 @@ def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
         structure=structure,
         steps=steps,
         t=t,
-        u=u,
+        u=np.ascontiguousarray(u),
         p_ref=p_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
         theta_ref=theta_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
+    )
+
+
+def prepare_batch(
+    references: list[ReferenceInputs],
+    reference_index: np.ndarray,
+    params: np.ndarray,
+    settings: RunSettings,
+    initial_offset: np.ndarray | None = None,
+    gains: np.ndarray | None = None,
+    initial_velocity: np.ndarray | None = None,
+) -> RunBatch:
+    """Runs of the parameter vectors ``params`` (n, n_params) under ``settings``.
+
+    Parameters
+    ----------
+    references, reference_index
+        The distinct reference inputs and which one each run follows, (n,).
+    initial_offset : ndarray, shape (n, 3), m, optional
+        Moves each start off its trajectory's first point.
+    gains : ndarray, shape (n, 3), optional
+        (K_i, K_p, K_d) per run instead of the controller's.
+    initial_velocity : ndarray, shape (n, 3), m/s, optional
+        The runs start at rest unless given.
+    """
+    reference_index = np.asarray(reference_index, dtype=int)
+    structure = references[0].structure
+    starts = np.stack([r.p_ref[0] for r in references])[reference_index]
+    p0 = starts if initial_offset is None else starts + initial_offset
+    constants = np.tile(constants_vector(structure, settings), (p0.shape[0], 1))
+    if gains is not None:
+        columns = [structure.constant_names.index(name) for name in ("K_i", "K_p", "K_d")]
+        constants[:, columns] = gains
+    return RunBatch(
+        references=references,
+        reference_index=reference_index,
+        x0=initial_states(structure, p0, initial_velocity),
+        params=np.ascontiguousarray(params, dtype=float),
+        constants=constants,
     )
 
 
@@ -117,20 +324,14 @@ def prepare_run(
     reference: ReferenceInputs,
     params: Params,
     settings: RunSettings,
-    initial_offset: np.ndarray | None = None,
-) -> PreparedRun:
-    """The run of ``params`` under ``settings`` on ``reference``.
-
-    ``initial_offset`` (m, shape (3,)) moves the starting point off the
-    trajectory's first point; the robot starts at rest there.
-    """
-    p0 = reference.p_ref[0] if initial_offset is None else reference.p_ref[0] + initial_offset
-    return PreparedRun(
-        reference=reference,
-        x0=initial_state(reference.structure, p0),
-        params=params.vector(),
-        constants=constants_vector(reference.structure, settings),
-    )
+    initial_velocity: np.ndarray | None = None,
+) -> RunBatch:
+    """The run of ``params`` under ``settings`` on ``reference``: a batch of one, at rest
+    on the first point unless ``initial_velocity`` (m/s, shape (3,)) is given."""
+    return prepare_batch(
+        [reference], np.zeros(1, dtype=int), params.vector()[None, :], settings,
+        initial_velocity=None if initial_velocity is None else np.asarray(initial_velocity)[None],
+    )  # fmt: skip
 
 
 def desired_motion(
@@ -179,11 +380,17 @@ def feedforward_voltage(
     return motor.static_voltage(tau, theta_dot)
 
 
-def initial_state(structure: LoopStructure, p0: np.ndarray) -> np.ndarray:
-    """At rest on ``p0`` (m), controller memory and currents zero; `state_names` order."""
-    parts = {name: np.zeros(3) for name in structure.state_names}
-    parts["p"] = p0
-    return np.concatenate([parts[name] for name in structure.state_names])
+def initial_states(
+    structure: LoopStructure, p0: np.ndarray, p_dot0: np.ndarray | None = None
+) -> np.ndarray:
+    """States (n, n_x) on ``p0`` (n, 3) m, at rest unless ``p_dot0`` (n, 3) m/s is given,
+    controller memory and currents zero; in `LoopStructure.state_names` order."""
+    p0 = np.atleast_2d(p0)
+    blocks = {name: np.zeros_like(p0, dtype=float) for name in structure.state_names}
+    blocks["p"] = p0
+    if p_dot0 is not None:
+        blocks["p_dot"] = np.broadcast_to(p_dot0, p0.shape)
+    return np.concatenate([blocks[name] for name in structure.state_names], axis=1)
 
 
 def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndarray:

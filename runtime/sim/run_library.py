@@ -29,6 +29,7 @@ import functools
 import os
 import platform
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,13 @@ import numpy as np
 
 from ..model import compiled
 from ..model.manifest import RUN_SOURCE, Manifest, load_manifest
-from .loop_graph import LOOP_STRUCTURES, OUTPUT_WIDTH, LoopStructure
+from .loop_graph import (
+    FEEDFORWARD_LAYOUT,
+    LOOP_STRUCTURES,
+    OUTPUT_WIDTH,
+    REFERENCE_LAYOUT,
+    LoopStructure,
+)
 from .metrics import RUN_METRICS
 
 #: Flags of every build: errno-free maths (sqrt inlines and vectorises) and
@@ -54,6 +61,11 @@ LEVEL_CPU_FLAGS = {
     "x86-64-v4": {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"},
 }
 LANE_COUNTS = (1, 2, 4, 8)
+#: The point maps of the file and their output widths (`.loop_graph.build_reference`).
+POINT_MAPS = {
+    "joint_reference": sum(width for _, width in REFERENCE_LAYOUT),
+    "joint_reference_feedforward": sum(width for _, width in FEEDFORWARD_LAYOUT),
+}
 LIBRARY_NAME = "libmaryland_run.so"
 
 
@@ -149,10 +161,42 @@ class RunLibrary:
                 double_p,
             ]  # fmt: skip
             functions[structure.name] = function
+        for name in POINT_MAPS:
+            function = getattr(library, f"maryland_points_{name}")
+            function.restype = None
+            function.argtypes = [ctypes.c_long, double_p, double_p, double_p]
+            functions[name] = function
         lanes = library.maryland_run_lanes()
         if lanes != self.lanes:
             raise RuntimeError(f"{self.path} runs {lanes} lanes, not {self.lanes}")
         return functions
+
+    def points(self, name: str, points: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """Point map ``name`` (`POINT_MAPS`) at ``points`` for up to W parameter sets.
+
+        Parameters
+        ----------
+        points : ndarray, shape (n, n_point)
+            Shared by every parameter set.
+        params : ndarray, shape (L, n_params), L <= W
+
+        Returns
+        -------
+        ndarray, shape (L, n, n_out)
+        """
+        count, lanes = params.shape[0], self.lanes
+        if not 1 <= count <= lanes:
+            raise ValueError(f"{count} parameter sets for a call of {lanes} lanes")
+        padded = np.concatenate([params, np.repeat(params[-1:], lanes - count, axis=0)])
+        lane_params = np.ascontiguousarray(padded.T)
+        points = np.ascontiguousarray(points, dtype=float)
+        out = np.empty((points.shape[0], POINT_MAPS[name], lanes))
+        pointer = ctypes.POINTER(ctypes.c_double)
+        self._functions[name](
+            points.shape[0], points.ctypes.data_as(pointer), lane_params.ctypes.data_as(pointer),
+            out.ctypes.data_as(pointer),
+        )  # fmt: skip
+        return np.moveaxis(out[:, :, :count], -1, 0)
 
     def run(
         self,
@@ -212,6 +256,12 @@ class RunLibrary:
         )
 
 
+@functools.cache
+def thread_pool(threads: int) -> ThreadPoolExecutor:
+    """The threads that calls into the library spread over (ctypes releases the GIL)."""
+    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="maryland-run")
+
+
 def _manifest_matches(manifest: Manifest) -> bool:
     """True when the generated runs were written for this runtime's loop structures."""
     runs = manifest.data.get("runs", {})
@@ -225,7 +275,8 @@ def _manifest_matches(manifest: Manifest) -> bool:
             return False
         if record["outputs"] != OUTPUT_WIDTH:
             return False
-    return True
+    maps = manifest.data.get("point_maps", {})
+    return all(maps.get(name, {}).get("out") == width for name, width in POINT_MAPS.items())
 
 
 def _compile(manifest: Manifest, lanes: int, libmvec: bool) -> RunLibrary:

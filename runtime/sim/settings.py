@@ -18,8 +18,11 @@ import numpy as np
 from ..errors import ParameterError
 from .trajectory import Trajectory
 
-#: RK4 step of a run, s (the paper's controller runs at 1 kHz).
+#: RK4 step of a run, s (the paper's controller runs at 1 kHz), and the output
+#: grid a chosen step keeps near.
 DEFAULT_DT = 1e-3
+#: Asks for the step to be chosen (`.step_choice.choose_step`): ``--dt auto``.
+AUTO_STEP = "auto"
 #: The paper's motor constant K_m, N m / V (derive/CONVENTIONS.md section 5).
 PAPER_MOTOR_CONSTANT = 0.99
 #: Controller modes: the paper's continuous PID, or sampled with a zero-order hold.

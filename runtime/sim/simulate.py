@@ -45,8 +45,8 @@ def simulate(robot: Robot, settings: RunSettings, engine: str | None = None) -> 
         The state became non-finite (names the time).
     """
     engine = engine or ("casadi-vm" if robot.backend == "casadi-vm" else "generated")
-    run = prepare_run(reference_inputs(robot, settings), robot.params, settings)
-    (output,) = execute([run], engine)
-    if output.failure is not None:
-        raise DivergenceError(f"the simulation {output.failure}")
-    return SimulationResult.of(run, output, settings, robot.params)
+    batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
+    output = execute(batch, engine, lanes=1)
+    if output.failures[0] is not None:
+        raise DivergenceError(f"the simulation {output.failures[0]}")
+    return SimulationResult.of(batch, output, 0, settings, robot.params)

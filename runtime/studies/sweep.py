@@ -6,7 +6,8 @@ A sweep file names a base case, a design and its factors::
     preset = "maryland"          # or params = "robot.toml"
     trajectory = "paper"         # or a trajectory TOML file
     duration = 18.283            # s, optional
-    dt = 0.001                   # s, optional
+    dt = 0.001                   # s, optional; "auto": the largest stable, accurate step
+                                 # for the base case and the design's extreme variants
     mode = "continuous"          # controller template, optional
     voltage_limit = 24.0         # V, optional
     feedforward = "none"         # optional
@@ -34,6 +35,7 @@ different design.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -42,16 +44,19 @@ import sys
 import time
 import tomllib
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import MarylandError, ParameterError
 from ..fileio import atomic_write_bytes
-from ..model.params import DEFAULT_PRESET, Params
+from ..model.params import DEFAULT_PRESET, PARAM_NAMES, Params
+from ..model.robot import Robot
+from ..sim.run_inputs import ReferenceInputs
 from ..sim.settings import (
+    AUTO_STEP,
     DEFAULT_DT,
     DEFAULT_FEEDFORWARD,
     DEFAULT_MODE,
@@ -63,12 +68,18 @@ from ..sim.settings import (
     RunSettings,
 )
 from ..sim.single_link import SingleLinkModel, lqr_pid, paper_gains
+from ..sim.step_choice import StepChoice, choose_step
 from ..sim.trajectory import DEFAULT_TRAJECTORY, load_trajectory
-from .batch import Outcome, Variant, simulate_batch
+from .batch import (
+    DEFAULT_GROUP_SIZE,
+    BatchResult,
+    ReferenceKey,
+    Variant,
+    VariantTable,
+    simulate_table,
+    variant_settings,
+)
 from .designs import Design
-
-#: Variants per group (one compiled call, one rewrite of sweep.csv) unless told otherwise.
-DEFAULT_SWEEP_GROUP_SIZE = 16
 
 PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
 GAIN_FACTORS = ("K_i", "K_p", "K_d")
@@ -94,15 +105,25 @@ _BASE_KEYS = (
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A parsed sweep file: the base robot and run, and the design."""
+    """A parsed sweep file: the base robot and run, and the design.
+
+    ``references`` keeps the reference inputs computed so far, so that the
+    groups of a sweep share them (one per distinct geometry); it travels
+    empty to Dask workers, which fill their own.
+    """
 
     params: Params
     settings: RunSettings
     design: Design
     text_hash: str
+    step_choice: StepChoice | None = None
+    references: dict[ReferenceKey, ReferenceInputs | MarylandError] = field(
+        default_factory=dict, compare=False, repr=False
+    )
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> SweepSpec:
+    def from_toml(cls, path: str | Path, dt: float | str | None = None) -> SweepSpec:
+        """Parse and check a sweep file; ``dt`` (s, or ``"auto"``) overrides its ``base.dt``."""
         path = Path(path)
         try:
             raw = path.read_bytes()
@@ -111,6 +132,8 @@ class SweepSpec:
             raise ParameterError(f"cannot read sweep file {path}: {exc.strerror}") from exc
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+        if dt is not None:
+            data.setdefault("base", {})["dt"] = dt
         try:
             return cls._from_mapping(data, path.parent, hashlib.sha256(raw).hexdigest())
         except ParameterError as exc:
@@ -145,43 +168,104 @@ class SweepSpec:
             voltage_limit=float(base.get("voltage_limit", NO_VOLTAGE_LIMIT)),
             feedforward=base.get("feedforward", DEFAULT_FEEDFORWARD),
         )
+        step = base.get("dt", DEFAULT_DT)
+        if step != AUTO_STEP and (isinstance(step, bool) or not isinstance(step, int | float)):
+            raise ParameterError(f"base.dt = {step!r} must be a step in s or {AUTO_STEP!r}")
         settings = RunSettings(
-            trajectory, controller, dt=float(base.get("dt", DEFAULT_DT)),
+            trajectory, controller, dt=DEFAULT_DT if step == AUTO_STEP else float(step),
             duration=base.get("duration"),
         )  # fmt: skip
-        return cls(params, settings, design, text_hash)
+        spec = cls(params, settings, design, text_hash)
+        return spec.with_automatic_step() if step == AUTO_STEP else spec
+
+    def with_automatic_step(self) -> SweepSpec:
+        """This sweep with the step `choose_step` gives for its base case and for the
+        design's extreme variants (the rows where a factor takes its least and its
+        greatest value): the smallest of them, so that no variant gets an unstable one."""
+        table = self.design.table()
+        rows = {int(k) for column in table.T for k in (np.argmin(column), np.argmax(column))}
+        cases = [(self.params, self.settings)]
+        for k in sorted(rows):
+            variant = self.variant(table[k])
+            cases.append((variant.params, variant_settings(variant, self.settings)))
+        choices = [choose_step(Robot(params), settings) for params, settings in cases]
+        smallest = min(choices, key=lambda choice: choice.dt)
+        return dataclasses.replace(
+            self, settings=dataclasses.replace(self.settings, dt=smallest.dt), step_choice=smallest
+        )
 
     def variant(self, row: np.ndarray) -> Variant:
         """The `Variant` of one design row (columns in `Design.names` order)."""
-        values = dict(zip(self.design.names, (float(v) for v in row), strict=True))
-        params = self.params.replace(**{k: v for k, v in values.items() if k in PARAM_FACTORS})
-        gains: PIDGains | None = None
-        if any(k in values for k in WEIGHT_FACTORS):
-            Q = [values.get(f"Q{i}", PAPER_Q[i - 1]) for i in (1, 2, 3)]
-            model = SingleLinkModel.from_params(params)
-            gains = lqr_pid(model, Q=Q, R=values.get("R", PAPER_R)).gains
-        if any(k in values for k in GAIN_FACTORS):
-            base = gains or self.settings.controller.gains
-            gains = PIDGains(*(values.get(k, getattr(base, k)) for k in GAIN_FACTORS))
-        offset = tuple(values.get(k, 0.0) for k in OFFSET_FACTORS)
-        scale = values.get("trajectory_scale", 1.0)
-        return Variant(params, gains, (offset[0], offset[1], offset[2]), scale)
+        table = self.variant_table(row[None, :])
+        params = Params.from_vector(table.params[0], self.params.name)
+        gains = None
+        if table.gains is not None and not np.isnan(table.gains[0]).all():
+            gains = PIDGains(*table.gains[0])
+        offset = table.initial_offset[0] if table.initial_offset is not None else np.zeros(3)
+        return Variant(params, gains, (offset[0], offset[1], offset[2]), table.scales()[0])
+
+    def variant_table(self, rows: np.ndarray) -> VariantTable:
+        """The variants of design rows ``rows`` (n, factors) as arrays, column by column.
+
+        LQR weights become gains one row at a time (python-control's Riccati
+        solver); everything else is array arithmetic.
+        """
+        columns = dict(zip(self.design.names, np.asarray(rows, dtype=float).T, strict=True))
+        n = rows.shape[0]
+        params = np.tile(self.params.vector(), (n, 1))
+        for name in PARAM_FACTORS:
+            if name in columns:
+                params[:, PARAM_NAMES.index(name)] = columns[name]
+        gains = None
+        if any(k in columns for k in WEIGHT_FACTORS):
+            Q = np.column_stack(
+                [columns.get(f"Q{i}", np.full(n, PAPER_Q[i - 1])) for i in (1, 2, 3)]
+            )
+            R = columns.get("R", np.full(n, PAPER_R))
+            gains = np.array([self._weights_gains(params[k], Q[k], R[k]) for k in range(n)])
+        if any(k in columns for k in GAIN_FACTORS):
+            if gains is None:
+                gains = np.tile(self.settings.controller.gains.as_array(), (n, 1))
+            for k, name in enumerate(GAIN_FACTORS):
+                if name in columns:
+                    gains[:, k] = columns[name]
+        offsets = None
+        if any(k in columns for k in OFFSET_FACTORS):
+            offsets = np.column_stack([columns.get(k, np.zeros(n)) for k in OFFSET_FACTORS])
+        return VariantTable(
+            params, gains, offsets, columns.get("trajectory_scale"), self.params.name
+        )
+
+    def _weights_gains(self, vector: np.ndarray, Q: np.ndarray, R: float) -> np.ndarray:
+        """PID gains of LQR weights on a row's single-link model (NaN: its parameters fail)."""
+        try:
+            model = SingleLinkModel.from_params(Params.from_vector(vector, self.params.name))
+            return lqr_pid(model, Q=Q, R=float(R)).gains.as_array()
+        except MarylandError:
+            return np.full(3, np.inf)  # the batch reports the row's parameter error
 
 
-def _row(index: int, names: list[str], inputs: np.ndarray, outcome: Outcome) -> dict[str, object]:
-    row: dict[str, object] = {"variant": index, **dict(zip(names, inputs.tolist(), strict=True))}
-    row["status"] = "ok" if outcome.ok else "failed"
-    row["failure"] = outcome.failure or ""
-    metrics = outcome.metrics
-    if metrics is None:
-        row.update(dict.fromkeys(METRIC_COLUMNS, math.nan))
-        return row
-    row.update({f"rms_error_{i + 1}": metrics.rms_error_rad[i] for i in range(3)})
-    row["max_error_rad"] = max(metrics.max_error_rad)
-    row["max_abs_voltage_V"] = metrics.max_abs_voltage_V
-    row["max_abs_tau_Nm"] = metrics.max_abs_tau_Nm
-    row["max_constraint_residual_m2"] = metrics.max_constraint_residual_m2
-    return row
+def _rows(
+    indices: list[int], names: list[str], inputs: np.ndarray, batch: BatchResult
+) -> list[dict[str, object]]:
+    """The table rows of one evaluated group."""
+    rows = []
+    for index, values, metrics, failure in zip(
+        indices, inputs.tolist(), batch.metrics, batch.failures, strict=True
+    ):
+        row: dict[str, object] = {"variant": index, **dict(zip(names, values, strict=True))}
+        row["status"] = "ok" if failure is None else "failed"
+        row["failure"] = failure or ""
+        if metrics is None:
+            row.update(dict.fromkeys(METRIC_COLUMNS, math.nan))
+        else:
+            row.update({f"rms_error_{i + 1}": metrics.rms_error_rad[i] for i in range(3)})
+            row["max_error_rad"] = max(metrics.max_error_rad)
+            row["max_abs_voltage_V"] = metrics.max_abs_voltage_V
+            row["max_abs_tau_Nm"] = metrics.max_abs_tau_Nm
+            row["max_constraint_residual_m2"] = metrics.max_constraint_residual_m2
+        rows.append(row)
+    return rows
 
 
 def _csv_bytes(rows: list[dict[str, object]], columns: list[str]) -> bytes:
@@ -218,7 +302,7 @@ def _finished_rows(out_dir: Path, design_hash: str) -> list[dict[str, object]]:
 def run_sweep(
     spec: SweepSpec,
     out_dir: Path,
-    group_size: int = DEFAULT_SWEEP_GROUP_SIZE,
+    group_size: int = DEFAULT_GROUP_SIZE,
     progress: Callable[[int, int, float], None] | None = None,
     scheduler: str | None = None,
     threads: int | None = None,
@@ -239,7 +323,9 @@ def run_sweep(
     names = spec.design.names
     columns = ["variant", *names, "status", "failure", *METRIC_COLUMNS]
     design_hash = hashlib.sha256(
-        json.dumps({"file": spec.text_hash, "table": table.tolist()}).encode()
+        json.dumps(
+            {"file": spec.text_hash, "table": table.tolist(), "dt": spec.settings.dt}
+        ).encode()
     ).hexdigest()
     rows = _finished_rows(out_dir, design_hash)
     done = {int(str(r["variant"])) for r in rows}
@@ -282,11 +368,11 @@ def evaluate_group(
     The unit of work both locally and on a Dask worker, so results are the
     same wherever it runs.
     """
-    outcomes = simulate_batch(
-        [spec.variant(row) for row in inputs], spec.settings, group_size=len(indices),
-        threads=threads,
+    batch = simulate_table(
+        spec.variant_table(inputs), spec.settings, group_size=len(indices), threads=threads,
+        references=spec.references,
     )  # fmt: skip
-    return [_row(i, names, row, o) for i, row, o in zip(indices, inputs, outcomes, strict=True)]
+    return _rows(indices, names, inputs, batch)
 
 
 def _distributed_results(

@@ -60,26 +60,26 @@ def test_grid_sweep_reports_failed_variants_with_their_reason(tmp_path, sweep_fi
 def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path, sweep_file, monkeypatch):
     spec = SweepSpec.from_toml(sweep_file)
     calls = []
-    real = sweep_module.simulate_batch
+    real = sweep_module.simulate_table
 
-    def interrupted_after_one_group(variants, *args, **kwargs):
+    def interrupted_after_one_group(table, *args, **kwargs):
         if calls:
             raise KeyboardInterrupt
-        calls.append(len(variants))
-        return real(variants, *args, **kwargs)
+        calls.append(len(table))
+        return real(table, *args, **kwargs)
 
-    monkeypatch.setattr(sweep_module, "simulate_batch", interrupted_after_one_group)
+    monkeypatch.setattr(sweep_module, "simulate_table", interrupted_after_one_group)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(spec, tmp_path / "out", group_size=2)
     assert len(_rows(tmp_path / "out" / "sweep.csv")) == 2
 
     seen = []
 
-    def counting(variants, *args, **kwargs):
-        seen.append(len(variants))
-        return real(variants, *args, **kwargs)
+    def counting(table, *args, **kwargs):
+        seen.append(len(table))
+        return real(table, *args, **kwargs)
 
-    monkeypatch.setattr(sweep_module, "simulate_batch", counting)
+    monkeypatch.setattr(sweep_module, "simulate_table", counting)
     rows = _rows(run_sweep(spec, tmp_path / "out", group_size=2))
     assert sum(seen) == 4 and len(rows) == 6
 
