@@ -1,86 +1,143 @@
-"""Benchmark many runs: a 1000-variant Monte Carlo of the paper run.
+"""Benchmark many runs: the paper run's Monte Carlo by engine and through ``maryland sweep``.
 
-Run: ``python scripts/benchmark_batch.py`` (a few minutes). Masses and rotor
-inertia (m_a, m_b, m_p, I_m) uniform within +-10 % of the paper's, LHS design,
-the paper trajectory and LQR-PID gains, RK4 at 1 kHz; the same sweep run
-locally on 1 thread, locally on 2 threads, and on a Dask LocalCluster of 2
-single-threaded worker processes (loopback). Prints runs per second and the
-ratios from this run, and checks the three give identical result tables.
+Run: ``python scripts/benchmark_batch.py`` (a few minutes; ``MARYLAND_BENCH_VARIANTS``
+sets the Monte Carlo's size, default 1000). The paper run (18,283 RK4 steps of
+1 ms) with m_a, m_b, m_p and I_m within +-10 % (Latin hypercube), three ways,
+on one thread and on two (each after a warm-up):
+
+1. CasADi's C for the step (the chunked ``mapaccum`` path, the engine before
+   the generated whole-run C): a quarter of the variants, it is slow;
+2. the generated whole-run C, scalar build (W = 1);
+3. the generated whole-run C, the CPU's vector build (W lanes).
+
+Then the whole command, as a user runs it: ``maryland sweep`` on the same
+design at dt = 1 ms and with ``--dt auto``, in fresh processes, with the
+marginal rate over the start-up (the same sweep with 16 variants), medians of
+interleaved repeats. Results must agree across the engines.
 """
 
 from __future__ import annotations
 
 import os
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchmark import machine
 
-from maryland.runtime.studies.sweep import SweepSpec, run_sweep
+from maryland import Controller, Params, RunSettings, paper_gains, paper_trajectory
+from maryland.runtime.model.params import PARAM_NAMES
+from maryland.runtime.sim.executor import execute
+from maryland.runtime.sim.run_inputs import prepare_batch, reference_inputs_many
+from maryland.runtime.sim.run_library import batch_lanes
+from maryland.runtime.studies.designs import Design
 
 VARIANTS = int(os.environ.get("MARYLAND_BENCH_VARIANTS", "1000"))
-
-SWEEP = f"""
-[base]
-preset = "maryland"
-trajectory = "paper"
-
-[design]
-kind = "lhs"
-samples = {VARIANTS}
-seed = 1
-""" + "".join(
-    f'\n[[factor]]\nname = "{name}"\ndistribution = "uniform"\n'
-    f"low = {0.9 * value!r}\nhigh = {1.1 * value!r}\n"
-    for name, value in (("m_a", 0.184), ("m_b", 0.085), ("m_p", 0.413), ("I_m", 0.00434))
-)
+REPEATS = 3
+MASSES = (("m_a", 0.184), ("m_b", 0.085), ("m_p", 0.413), ("I_m", 0.00434))
 
 
-def _timed(spec: SweepSpec, folder: Path, label: str, **kwargs: object) -> tuple[float, str]:
-    """Seconds of the second of two identical sweeps (the first builds and warms)."""
-    run_sweep(spec, folder / f"{label}-warm", group_size=16, **kwargs)  # type: ignore[arg-type]
+def sweep_file(samples: int) -> str:
+    factors = "".join(
+        f'\n[[factor]]\nname = "{name}"\ndistribution = "uniform"\n'
+        f"low = {0.9 * value!r}\nhigh = {1.1 * value!r}\n"
+        for name, value in MASSES
+    )
+    return (
+        f'[base]\npreset = "maryland"\ntrajectory = "paper"\n\n'
+        f'[design]\nkind = "lhs"\nsamples = {samples}\nseed = 1\n{factors}'
+    )
+
+
+def batch_of(count: int, of: int):
+    """The first ``count`` variants of the ``of``-variant Monte Carlo, as one batch."""
+    params = Params.preset("maryland")
+    design = Design.from_mapping(tomllib.loads(sweep_file(of)))
+    vectors = np.tile(params.vector(), (count, 1))
+    for column, (name, _) in zip(design.table()[:count].T, MASSES, strict=True):
+        vectors[:, PARAM_NAMES.index(name)] = column
+    settings = RunSettings(paper_trajectory(), Controller(paper_gains(params)))
+    (reference,) = reference_inputs_many([params], settings)
+    return prepare_batch([reference], np.zeros(count, dtype=int), vectors, settings)
+
+
+def rate(batch, **options) -> tuple[float, np.ndarray]:
+    """Runs per second of ``execute(batch, **options)`` (after a warm-up) and the metrics."""
+    execute(batch, traces=False, **options)
     start = time.perf_counter()
-    table = run_sweep(spec, folder / label, group_size=16, **kwargs)  # type: ignore[arg-type]
-    return time.perf_counter() - start, table.read_text()
+    output = execute(batch, traces=False, **options)
+    return len(batch) / (time.perf_counter() - start), output.metrics
+
+
+def command_seconds(folder: Path, samples: int, dt: str | None, label: str) -> float:
+    source = folder / f"{label}.toml"
+    source.write_text(sweep_file(samples))
+    out = folder / f"{label}-out"
+    command = [sys.executable, "-m", "maryland.runtime.cli", "sweep", str(source), "--out",
+               str(out), "--no-plots", *(["--dt", dt] if dt else [])]  # fmt: skip
+    subprocess.run(["rm", "-rf", str(out)], check=True)
+    start = time.perf_counter()
+    subprocess.run(command, check=True, capture_output=True)
+    return time.perf_counter() - start
 
 
 def main() -> None:
-    from distributed import LocalCluster
-
     print(machine())
-    timings, tables = {}, {}
+    lanes = batch_lanes()
+    full, quarter = batch_of(VARIANTS, VARIANTS), batch_of(max(VARIANTS // 4, 16), VARIANTS)
+    print(
+        f"\n{VARIANTS}-variant Monte Carlo of the paper run (18,283 RK4 steps of 1 ms each), warm:"
+    )
+    print(f"  {'engine':<40} {'1 thread':>12} {'2 threads':>12}   runs/s")
+    rows = [
+        ("CasADi C, chunked mapaccum (before)", quarter, {"engine": "casadi"}),
+        ("generated C, scalar (W = 1)", full, {"lanes": 1}),
+        (f"generated C, {lanes} lanes", full, {"lanes": lanes}),
+    ]
+    metrics, rates = {}, {}
+    for label, batch, options in rows:
+        one, metrics[label] = rate(batch, threads=1, **options)
+        two, _ = rate(batch, threads=2, **options)
+        rates[label] = (one, two)
+        print(f"  {label:<40} {one:12.1f} {two:12.1f}   ({two / one:.2f}x on two threads)")
+    base = rates[rows[0][0]][1]
+    for label, _, _ in rows[1:]:
+        print(f"  {label} over CasADi's C, two threads: {rates[label][1] / base:.1f}x")
+    count = len(quarter)
+    reference = metrics[rows[0][0]][:count, :9]
+    agreement = max(
+        float(np.abs(metrics[label][:count, :9] - reference).max() / np.abs(reference).max())
+        for label, _, _ in rows[1:]
+    )
+    print(f"  metrics agree with CasADi's C to {agreement:.1e} relative")
+
+    print(
+        f"\nmaryland sweep, whole command (median of {REPEATS}, interleaved; "
+        "start-up: 16 variants):"
+    )
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
-        (folder / "sweep.toml").write_text(SWEEP)
-        spec = SweepSpec.from_toml(folder / "sweep.toml")
-        for label, threads in (("local, 1 thread", 1), ("local, 2 threads", 2)):
-            timings[label], tables[label] = _timed(
-                spec, folder, label.replace(" ", ""), threads=threads
+        for dt in (None, "auto"):
+            small, large = [], []
+            for _ in range(REPEATS):
+                small.append(command_seconds(folder, 16, dt, "small"))
+                large.append(command_seconds(folder, VARIANTS, dt, "large"))
+            t_small, t_large = statistics.median(small), statistics.median(large)
+            marginal = (VARIANTS - 16) / (t_large - t_small)
+            step = "--dt auto" if dt else "dt = 1 ms"
+            print(
+                f"  {step:<10} {VARIANTS} variants {t_large:6.2f} s, 16 variants {t_small:6.2f} s:"
+                f" marginal {marginal:7.0f} runs/s"
             )
-        with LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-        ) as cluster:
-            label = "Dask LocalCluster, 2 workers"
-            timings[label], tables[label] = _timed(
-                spec, folder, "dask", scheduler=cluster.scheduler_address
-            )
-    identical = len(set(tables.values())) == 1
-    base = timings["local, 1 thread"]
-    print(f"\n{VARIANTS}-variant Monte Carlo of the paper run (18,283 RK4 steps each), warm:")
-    for label, seconds in timings.items():
-        rate = VARIANTS / seconds
-        print(f"  {label:<30} {seconds:7.2f} s  {rate:7.1f} runs/s  {base / seconds:5.2f}x")
-    print(f"  result tables identical across the three: {identical}")
-    best = max(VARIANTS / s for s in timings.values())
-    print(f"target: at least 300 runs/s on 2 cores; measured {best:.0f}")
+    print("targets: >= 600 runs/s at dt = 1 ms, >= 1500 runs/s with --dt auto (marginal)")
 
 
 if __name__ == "__main__":

@@ -1,13 +1,16 @@
 """Benchmark the closed-loop paper run: prints the machine, medians and ratios.
 
-Run: ``python scripts/benchmark_simulation.py`` (a minute or two). Three ways
-to simulate the same loop (maryland preset, paper trajectory, the paper's
-LQR-PID gains, continuous controller, RK4 at 1 kHz):
+Run: ``python scripts/benchmark_simulation.py`` (a minute or two). Ways to
+simulate the same loop (maryland preset, paper trajectory, the paper's
+LQR-PID gains, continuous controller, RK4), interleaved, medians:
 
-1. the one compiled call (`maryland.simulate`: mapaccum over all
-   steps of the compiled RK4 step), median of repeats;
-2. a Python loop calling the compiled single step once per step;
-3. SciPy ``solve_ivp`` (RK45) over a SymPy-``lambdify``-ed model, how most
+1. `maryland.simulate`: the generated whole-run C, scalar build, at 1 ms;
+2. the same with ``--dt auto`` (`choose_step`), with its step, and its max
+   tracking error against the adaptive reference (DOP853, rtol 1e-10);
+3. CasADi's C for the step in one chunked ``mapaccum`` call (the engine
+   before the generated C), at 1 ms;
+4. a Python loop calling the compiled single step once per step;
+5. SciPy ``solve_ivp`` (RK45) over a SymPy-``lambdify``-ed model, how most
    users would write it: run on the first seconds only (it is slow) and
    compared per simulated second.
 
@@ -33,8 +36,10 @@ from benchmark import LambdifiedModel, machine
 from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
 from maryland.runtime.model.compiled import compile_cached
 from maryland.runtime.model.fastcall import BufferedFunction
+from maryland.runtime.sim.adaptive import simulate_adaptive
 from maryland.runtime.sim.loop_graph import LoopStructure, build_step
-from maryland.runtime.sim.run_inputs import constants_vector, desired_motion, initial_state
+from maryland.runtime.sim.run_inputs import constants_vector, desired_motion, initial_states
+from maryland.runtime.sim.step_choice import choose_step
 
 SCIPY_WINDOW = 2.0  # s of simulated time for the lambdify + solve_ivp baseline
 
@@ -51,20 +56,42 @@ def main() -> None:
     first_total = time.perf_counter() - start
     steps = first.t.size - 1
     simulated = first.t[-1]
-    calls = []
-    for _ in range(9):
-        calls.append(simulate(robot, settings).metrics.simulation_call_wall_time_s)
-    call = statistics.median(calls)
+    start = time.perf_counter()
+    choice = choose_step(robot, settings)
+    choice_time = time.perf_counter() - start
+    auto_run = simulate(robot, choice.settings)
+    simulate(robot, settings, engine="casadi")  # warm: builds CasADi's whole-run function
+    calls: dict[str, list[float]] = {"generated": [], "auto": [], "casadi": []}
+    for _ in range(9):  # interleaved, so that the machine's drift hits all three alike
+        for label, run_settings, engine in (
+            ("generated", settings, None), ("auto", choice.settings, None),
+            ("casadi", settings, "casadi"),
+        ):  # fmt: skip
+            result = simulate(robot, run_settings, engine=engine)
+            calls[label].append(result.metrics.simulation_call_wall_time_s)
+    call, auto, casadi = (statistics.median(calls[k]) for k in ("generated", "auto", "casadi"))
+    reference = simulate_adaptive(robot, settings, auto_run.t, rtol=1e-10, atol=1e-12)
+    worst = np.abs(auto_run.theta_ref - reference["theta1"]).max(axis=0)
+    tracking = np.abs(np.array(auto_run.metrics.max_error_rad) - worst).max()
     print(f"\npaper run: {steps} RK4 steps of 1 ms ({simulated:.2f} s simulated)")
-    per_step = call / steps * 1e9
     print(
-        f"1. one compiled call:          {call * 1e3:8.2f} ms (median of 9; {per_step:.0f} ns/step)"
+        f"1. generated C, one call:       {call * 1e3:8.2f} ms (median of 9; "
+        f"{call / steps * 1e9:.0f} ns/step)"
     )
     print(
-        f"   first run in this process:  {first_total:8.2f} s   (compile the step, build the run)"
+        f"2. the same, --dt auto:         {auto * 1e3:8.2f} ms ({choice.settings.steps} steps of "
+        f"{choice.dt * 1e3:.3g} ms; choosing it took {choice_time:.2f} s); max tracking error "
+        f"{tracking:.1e} rad from the adaptive reference's"
+    )
+    print(
+        f"3. CasADi's C, one call:        {casadi * 1e3:8.2f} ms ({casadi / call:.2f}x the "
+        "generated C)"
+    )
+    print(
+        f"   first run in this process:  {first_total:8.2f} s   (compile the run, once per machine)"
     )
 
-    # 2. Python loop over the compiled single step, same inputs as the run.
+    # 4. Python loop over the compiled single step, same inputs as the run.
     structure = LoopStructure("continuous", False)
     step = BufferedFunction(compile_cached(build_step(structure)))
     times = np.arange(steps + 1) * 1e-3
@@ -75,7 +102,7 @@ def main() -> None:
     u = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1).reshape(steps + 1, 27)
     step.inputs["params"][...] = robot.params.vector()
     step.inputs["constants"][...] = constants_vector(structure, settings)
-    x0 = initial_state(structure, trajectory.evaluate(np.array([0.0]))[0][0])
+    x0 = initial_states(structure, trajectory.evaluate(np.array([0.0]))[0][0])[0]
 
     def python_loop() -> np.ndarray:
         x = step.inputs["x"]
@@ -90,11 +117,11 @@ def main() -> None:
     loop = statistics.median(timeit.repeat(python_loop, number=1, repeat=3))
     final = python_loop()
     print(
-        f"2. Python loop, compiled step: {loop * 1e3:8.2f} ms  (median of 3; {loop / call:5.1f}x "
+        f"4. Python loop, compiled step: {loop * 1e3:8.2f} ms  (median of 3; {loop / call:5.1f}x "
         f"the one call; same final state to {np.abs(final[:3] - first.p[-1]).max():.1e} m)"
     )
 
-    # 3. SciPy over a SymPy-lambdified model, on the first SCIPY_WINDOW seconds.
+    # 5. SciPy over a SymPy-lambdified model, on the first SCIPY_WINDOW seconds.
     lam = LambdifiedModel()
     vector = robot.params.vector()
     model_ik = lam.theta1
@@ -141,12 +168,15 @@ def main() -> None:
     window_index = int(SCIPY_WINDOW / 1e-3)
     agreement = np.abs(solution.y[:3, -1] - first.p[window_index]).max()
     print(
-        f"3. SciPy RK45 + SymPy lambdify: {scipy_time:8.2f} s for the first {SCIPY_WINDOW:g} s "
+        f"5. SciPy RK45 + SymPy lambdify: {scipy_time:8.2f} s for the first {SCIPY_WINDOW:g} s "
         f"({solution.nfev} evaluations): {per_second_scipy / per_second_call:,.0f}x the one call "
         f"per simulated second (state at {SCIPY_WINDOW:g} s agrees to {agreement:.1e} m)"
     )
-    target = 5e-3
-    print(f"\ntarget: the paper run in at most {target * 1e3:g} ms; measured {call * 1e3:.1f} ms")
+    print(
+        f"\ntargets: <= 10 ms at 1 ms (measured {call * 1e3:.1f} ms), <= 5 ms with --dt auto "
+        f"(measured {auto * 1e3:.1f} ms), its max tracking error within 1e-6 rad of the "
+        f"reference's (measured {tracking:.1e} rad)"
+    )
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -86,8 +87,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     spec = SweepSpec.from_toml(args.file, dt=args.dt)
     if spec.step_choice is not None:
         print(f"maryland sweep: {spec.step_choice.summary()}", file=sys.stderr)
+    start = time.perf_counter()
     table = run_sweep(spec, args.out, group_size=args.group_size, progress=print_progress,
                       scheduler=args.scheduler)  # fmt: skip
+    elapsed = time.perf_counter() - start
     if not args.no_plots:
         from ..outputs.plots import sweep_summary
 
@@ -95,7 +98,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     with table.open(newline="") as handle:
         rows = list(csv.DictReader(handle))
     failed = sum(1 for row in rows if row["status"] == "failed")
-    print(f"maryland sweep: {len(rows)} variants ({failed} failed) -> {table}")
+    print(
+        f"maryland sweep: {len(rows)} variants ({failed} failed) -> {table}; this run "
+        f"{elapsed:.2f} s with its writes"
+    )
     return 0
 
 

@@ -18,7 +18,7 @@ there, moving with it): the joint angles of a run at h and at h/2 differ by abou
 the tolerance (`DEFAULT_STEP_TOLERANCE`, rad).
 
 Output grid. The step is the largest multiple (or divisor) of the requested
-grid (`DEFAULT_DT` unless given) below the limit when one is within 10 % of
+grid (`DEFAULT_DT` unless given) below the limit when one is within 5 % of
 it, else a multiple of a tenth of the grid: `StepChoice.grid_note` says which.
 """
 
@@ -172,7 +172,7 @@ def _quantise(limit: float, grid: float) -> float:
         on_grid = grid / math.ceil(grid / limit - 1e-9)  # k steps per grid point
     tenths = math.floor(limit / (grid / 10) + 1e-9)
     off_grid = round(tenths * grid / 10, 15)
-    return on_grid if on_grid >= 0.9 * limit or on_grid >= off_grid else off_grid
+    return on_grid if on_grid >= 0.95 * limit or on_grid >= off_grid else off_grid
 
 
 @dataclass(frozen=True)

@@ -181,14 +181,21 @@ class SweepSpec:
     def with_automatic_step(self) -> SweepSpec:
         """This sweep with the step `choose_step` gives for its base case and for the
         design's extreme variants (the rows where a factor takes its least and its
-        greatest value): the smallest of them, so that no variant gets an unstable one."""
+        greatest value): the smallest of them, so that no variant gets an unstable one.
+        Extreme variants that cannot run at all (their trajectory leaves the
+        workspace) are left to fail in the sweep."""
         table = self.design.table()
         rows = {int(k) for column in table.T for k in (np.argmin(column), np.argmax(column))}
         cases = [(self.params, self.settings)]
         for k in sorted(rows):
             variant = self.variant(table[k])
             cases.append((variant.params, variant_settings(variant, self.settings)))
-        choices = [choose_step(Robot(params), settings) for params, settings in cases]
+        choices = [choose_step(Robot(cases[0][0]), cases[0][1])]  # the base case must run
+        for params, settings in cases[1:]:
+            try:
+                choices.append(choose_step(Robot(params), settings))
+            except MarylandError:
+                continue  # a variant that cannot run fails in the sweep, with its reason
         smallest = min(choices, key=lambda choice: choice.dt)
         return dataclasses.replace(
             self, settings=dataclasses.replace(self.settings, dt=smallest.dt), step_choice=smallest

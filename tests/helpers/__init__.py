@@ -37,3 +37,20 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
         text=True,
         timeout=300,
     )
+
+
+def compile_shared(source: str, folder, flags: list[str], name: str = "lib"):
+    """``source`` (C text) compiled with gcc and ``flags`` into ``folder``, loaded by ctypes."""
+    import ctypes
+    from pathlib import Path
+
+    folder = Path(folder)
+    c_file, library = folder / f"{name}.c", folder / f"{name}.so"
+    c_file.write_text(source)
+    subprocess.run(
+        ["gcc", "-O2", "-fPIC", "-shared", *flags, "-o", str(library), str(c_file), "-lm"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    return ctypes.CDLL(str(library))

@@ -79,5 +79,6 @@ def test_sweep_writes_its_table_and_summary(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "2 variants (0 failed)" in result.stdout
     assert (out / "sweep_summary.png").read_bytes().startswith(b"\x89PNG")
-    bare = run("sweep", str(sweep), "--out", str(tmp_path / "bare"), "--no-plots")
+    bare = run("sweep", str(sweep), "--out", str(tmp_path / "bare"), "--no-plots", "--dt", "auto")
     assert bare.returncode == 0 and not (tmp_path / "bare" / "sweep_summary.png").exists()
+    assert "maryland sweep: dt auto:" in bare.stderr

@@ -128,3 +128,15 @@ def test_a_dask_cluster_gives_the_same_results_as_a_local_run(tmp_path, sweep_fi
             )
         )
     assert remote == local
+
+
+def test_an_automatic_step_suits_the_design_s_stiffest_variant(tmp_path, sweep_file):
+    """dt = "auto": the base case's step, or smaller where a variant needs it (K_p = 30)."""
+    auto = tmp_path / "auto.toml"
+    auto.write_text(SWEEP.replace("duration = 0.5", 'duration = 0.5\ndt = "auto"'))
+    spec = SweepSpec.from_toml(auto)
+    assert spec.step_choice is not None and spec.settings.dt == spec.step_choice.dt
+    fixed = SweepSpec.from_toml(sweep_file, dt=spec.settings.dt)
+    assert _rows(run_sweep(spec, tmp_path / "a")) == _rows(run_sweep(fixed, tmp_path / "b"))
+    with pytest.raises(ParameterError, match=r"base\.dt = 'fast' must be a step in s or 'auto'"):
+        SweepSpec.from_toml(sweep_file, dt="fast")

@@ -1,0 +1,99 @@
+"""The whole-run C printer (derive/run_c.py) against CasADi on small graphs and on the step.
+
+The printed point maps are compiled for W = 1 (libm, and libmvec's packed
+calls where the CPU has AVX2), 2, 4 and 8 lanes (libm lane by lane, and
+libmvec where the CPU runs it) and evaluated against CasADi's VM on seeded
+points, every operation the printer knows among them. Tolerance 1e-14
+relative: libmvec's sin, cos and atan2 are within 4 ulp of libm's.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from helpers import compile_shared
+from maryland.derive import run_c
+from maryland.runtime.sim.loop_graph import LoopStructure, build_step
+from maryland.runtime.sim.run_library import cpu_levels
+
+LEVELS = cpu_levels()
+BUILDS = [
+    (lanes, libmvec)
+    for lanes in (1, 2, 4, 8)
+    for libmvec in (False, True)
+    if not libmvec or ("x86-64-v4" if lanes == 8 else "x86-64-v3") in LEVELS
+]
+
+
+def _every_operation() -> ca.Function:
+    """(point (4), params (2)) -> out: every operation the printer knows, some twice."""
+    x = ca.SX.sym("x", 4)
+    p = ca.SX.sym("p", 2)
+    a, b, c, d = ca.vertsplit(x)
+    k, m = ca.vertsplit(p)
+    outputs = [
+        a + b, a - b, a * b, a / b, c / b, d / b,  # b divides three times: one reciprocal
+        a / 3.0, ca.sqrt(ca.fabs(a) + 1.0), ca.fabs(c), -d, a**2, 2 * b,
+        ca.sin(a), ca.cos(b), ca.sin(c), ca.atan2(a, b), ca.atan2(c, d), ca.atan2(-a, k),
+        ca.fmin(a, b), ca.fmax(c, m), ca.if_else(a < b, c, 0.0), ca.if_else(a <= k, d, 0.0),
+        ca.logic_and(a > 0, b > 0), ca.logic_or(a > 0, b < 0), ca.logic_not(c > 0),
+        a == b, a != b,
+    ]  # fmt: skip
+    return ca.Function("every_operation", [x, p], [ca.vertcat(*outputs)], ["x", "p"], ["out"])
+
+
+def _flags(lanes: int, libmvec: bool) -> list[str]:
+    level = "x86-64-v4" if lanes == 8 and "x86-64-v4" in LEVELS else "x86-64-v3"
+    isa = [f"-march={level}"] if level in LEVELS else []
+    return [
+        *isa,
+        "-fno-math-errno",
+        f"-DMARYLAND_LANES={lanes}",
+        f"-DMARYLAND_LIBMVEC={int(libmvec)}",
+    ]
+
+
+@pytest.mark.parametrize(("lanes", "libmvec"), BUILDS)
+def test_printed_point_map_matches_casadi(tmp_path, lanes, libmvec):
+    function = _every_operation()
+    source = run_c.render([], [function], "/* test */\n")
+    library = compile_shared(
+        source, tmp_path, _flags(lanes, libmvec) + (["-lmvec"] if libmvec else []), "ops"
+    )
+    rng = np.random.default_rng(lanes)
+    points = rng.uniform(-2, 2, size=(50, 4))
+    points[:5, 1] = points[:5, 0]  # equal pairs for ==, <=, fmin
+    params = rng.uniform(-1, 1, size=(lanes, 2))
+    out = np.empty((50, function.nnz_out(0), lanes))
+    double_p = ctypes.POINTER(ctypes.c_double)
+    call = library.maryland_points_every_operation
+    call.argtypes = [ctypes.c_long, double_p, double_p, double_p]
+    lane_params = np.ascontiguousarray(params.T)
+    call(50, points.ctypes.data_as(double_p), lane_params.ctypes.data_as(double_p),
+         out.ctypes.data_as(double_p))  # fmt: skip
+    for lane in range(lanes):
+        expected = np.array(function.map(50)(points.T, params[lane])).T
+        assert out[:, :, lane] == pytest.approx(expected, rel=1e-14, abs=1e-15)
+
+
+def test_unknown_operations_are_named():
+    x = ca.SX.sym("x")
+    with pytest.raises(ValueError, match="OP_EXP"):
+        run_c.read_graph(ca.Function("f", [x], [ca.exp(x)]))
+    with pytest.raises(TypeError, match="not an SX function"):
+        y = ca.MX.sym("y")
+        run_c.read_graph(ca.Function("g", [y], [y * 2]))
+
+
+def test_the_step_shares_reciprocals_and_packs_its_calls():
+    """The paper's step: 317 divisions become about 70, the limbs' atan2 go in threes."""
+    step = build_step(LoopStructure("continuous", False))
+    program = run_c.read_graph(step)
+    divisions = sum(1 for i in program if i.op == ca.OP_DIV)
+    body = run_c.step_body(program, ("x", "u", "p", "c"), ("x_next", "y"))
+    assert divisions > 300 and body.count(" / ") < 80
+    assert body.count("ATAN2_X3(") == 4 and "ATAN2(" not in body.replace("ATAN2_X3(", "")
