@@ -77,7 +77,8 @@ def rate(batch, **options) -> tuple[float, np.ndarray]:
     return len(batch) / (time.perf_counter() - start), output.metrics
 
 
-def command_seconds(folder: Path, samples: int, dt: str | None, label: str) -> float:
+def command_seconds(folder: Path, samples: int, dt: str | None, label: str) -> tuple[float, float]:
+    """The whole command's wall time and the run phase it reports (after its start-up), s."""
     source = folder / f"{label}.toml"
     source.write_text(sweep_file(samples))
     out = folder / f"{label}-out"
@@ -85,8 +86,9 @@ def command_seconds(folder: Path, samples: int, dt: str | None, label: str) -> f
                str(out), "--no-plots", *(["--dt", dt] if dt else [])]  # fmt: skip
     subprocess.run(["rm", "-rf", str(out)], check=True)
     start = time.perf_counter()
-    subprocess.run(command, check=True, capture_output=True)
-    return time.perf_counter() - start
+    result = subprocess.run(command, check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    return wall, float(result.stdout.split("this run ")[1].split(" s")[0])
 
 
 def main() -> None:
@@ -130,12 +132,15 @@ def main() -> None:
             for _ in range(REPEATS):
                 small.append(command_seconds(folder, 16, dt, "small"))
                 large.append(command_seconds(folder, VARIANTS, dt, "large"))
-            t_small, t_large = statistics.median(small), statistics.median(large)
+            t_small = statistics.median(wall for wall, _ in small)
+            t_large = statistics.median(wall for wall, _ in large)
+            run_phase = statistics.median(run for _, run in large)
             marginal = (VARIANTS - 16) / (t_large - t_small)
             step = "--dt auto" if dt else "dt = 1 ms"
             print(
                 f"  {step:<10} {VARIANTS} variants {t_large:6.2f} s, 16 variants {t_small:6.2f} s:"
-                f" marginal {marginal:7.0f} runs/s"
+                f" marginal {marginal:6.0f} runs/s; the runs as the command reports them "
+                f"{run_phase:5.2f} s, {VARIANTS / run_phase:6.0f} runs/s"
             )
     print("targets: >= 600 runs/s at dt = 1 ms, >= 1500 runs/s with --dt auto (marginal)")
 
