@@ -31,6 +31,7 @@ from .runtime.sim.simulate import simulate
 from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains
 from .runtime.sim.trajectory import load_trajectory, paper_trajectory
 from .runtime.studies.batch import Outcome, Variant, simulate_batch
+from .runtime.studies.sweep_store import load_sweep
 
 __all__ = [
     "PARAM_NAMES",
@@ -55,6 +56,7 @@ __all__ = [
     "SingleLinkModel",
     "UnreachableError",
     "Variant",
+    "load_sweep",
     "load_trajectory",
     "lqr_pid",
     "paper_gains",

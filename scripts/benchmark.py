@@ -177,7 +177,7 @@ def generation_seconds() -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as scratch:
         start = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "maryland.cli", "generate", "--out", scratch],
+            [sys.executable, "-m", "maryland.runtime.cli", "generate", "--out", scratch],
             check=True, capture_output=True,
         )  # fmt: skip
         generate = time.perf_counter() - start

@@ -11,9 +11,13 @@ on one thread and on two (each after a warm-up):
 3. the generated whole-run C, the CPU's vector build (W lanes).
 
 Then the whole command, as a user runs it: ``maryland sweep`` on the same
-design at dt = 1 ms and with ``--dt auto``, in fresh processes, with the
-marginal rate over the start-up (the same sweep with 16 variants), medians of
-interleaved repeats. Results must agree across the engines.
+design at dt = 1 ms and with ``--dt auto``, in fresh processes, and its
+marginal rate: the extra variants of the same Monte Carlo four times the size
+over the extra wall time (the start-up, the one-time loads and the step choice
+cancel; with ``--dt auto`` each size gets the step of its own extreme
+variants, which it prints: a smaller step for the larger design makes the
+marginal rate an underestimate). Medians of interleaved repeats. Results must
+agree across the engines.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from maryland.runtime.sim.run_library import batch_lanes
 from maryland.runtime.studies.designs import Design
 
 VARIANTS = int(os.environ.get("MARYLAND_BENCH_VARIANTS", "1000"))
-REPEATS = 3
+REPEATS = 5  # of each whole command: a marginal rate is a difference of two wall times
 MASSES = (("m_a", 0.184), ("m_b", 0.085), ("m_p", 0.413), ("I_m", 0.00434))
 
 
@@ -77,18 +81,15 @@ def rate(batch, **options) -> tuple[float, np.ndarray]:
     return len(batch) / (time.perf_counter() - start), output.metrics
 
 
-def command_seconds(folder: Path, samples: int, dt: str | None, label: str) -> tuple[float, float]:
-    """The whole command's wall time and the run phase it reports (after its start-up), s."""
-    source = folder / f"{label}.toml"
-    source.write_text(sweep_file(samples))
-    out = folder / f"{label}-out"
+def command_seconds(source: Path, out: Path, dt: str | None) -> tuple[float, float, str]:
+    """The whole command's wall time, the run phase it reports (s) and its step."""
     command = [sys.executable, "-m", "maryland.runtime.cli", "sweep", str(source), "--out",
                str(out), "--no-plots", *(["--dt", dt] if dt else [])]  # fmt: skip
-    subprocess.run(["rm", "-rf", str(out)], check=True)
     start = time.perf_counter()
     result = subprocess.run(command, check=True, capture_output=True, text=True)
     wall = time.perf_counter() - start
-    return wall, float(result.stdout.split("this run ")[1].split(" s")[0])
+    step = result.stderr.split("dt auto: ")[1].split(" (")[0] if dt else "1 ms"
+    return wall, float(result.stdout.split("this run ")[1].split(" s")[0]), step
 
 
 def main() -> None:
@@ -121,26 +122,33 @@ def main() -> None:
     )
     print(f"  metrics agree with CasADi's C to {agreement:.1e} relative")
 
+    sizes = (VARIANTS, 4 * VARIANTS)
     print(
-        f"\nmaryland sweep, whole command (median of {REPEATS}, interleaved; "
-        "start-up: 16 variants):"
+        f"\nmaryland sweep, whole command (median of {REPEATS}, interleaved): marginal rate "
+        f"= {sizes[1] - sizes[0]} / (t({sizes[1]} variants) - t({sizes[0]} variants))"
     )
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
+        sources = {n: folder / f"monte-carlo-{n}.toml" for n in sizes}
+        for n, source in sources.items():
+            source.write_text(sweep_file(n))
         for dt in (None, "auto"):
-            small, large = [], []
-            for _ in range(REPEATS):
-                small.append(command_seconds(folder, 16, dt, "small"))
-                large.append(command_seconds(folder, VARIANTS, dt, "large"))
-            t_small = statistics.median(wall for wall, _ in small)
-            t_large = statistics.median(wall for wall, _ in large)
-            run_phase = statistics.median(run for _, run in large)
-            marginal = (VARIANTS - 16) / (t_large - t_small)
-            step = "--dt auto" if dt else "dt = 1 ms"
+            times: dict[int, list] = {n: [] for n in sizes}
+            for repeat in range(REPEATS):
+                for n in sizes:
+                    times[n].append(command_seconds(sources[n], folder / f"{dt}-{n}-{repeat}", dt))
+            wall = {n: statistics.median(t for t, _, _ in times[n]) for n in sizes}
+            run_phase = statistics.median(r for _, r, _ in times[sizes[0]])
+            step = {n: "/".join(sorted({s for _, _, s in times[n]})) for n in sizes}
+            marginal = (sizes[1] - sizes[0]) / (wall[sizes[1]] - wall[sizes[0]])
             print(
-                f"  {step:<10} {VARIANTS} variants {t_large:6.2f} s, 16 variants {t_small:6.2f} s:"
-                f" marginal {marginal:6.0f} runs/s; the runs as the command reports them "
-                f"{run_phase:5.2f} s, {VARIANTS / run_phase:6.0f} runs/s"
+                f"  {'--dt auto' if dt else 'dt = 1 ms':<10}"
+                + ",".join(f" {n} variants (step {step[n]}) {wall[n]:5.2f} s" for n in sizes)
+                + f": marginal {marginal:5.0f} runs/s"
+            )
+            print(
+                f"{'':12}the {sizes[0]}-variant command's run phase, with its one-time "
+                f"loads: {run_phase:4.2f} s"
             )
     print("targets: >= 600 runs/s at dt = 1 ms, >= 1500 runs/s with --dt auto (marginal)")
 

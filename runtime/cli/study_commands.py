@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
@@ -11,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..studies.batch import DEFAULT_GROUP_SIZE
+from ..studies.sweep_store import CSV_ROWS
 from ..studies.weight_search import (
     DEFAULT_CANDIDATES,
     DEFAULT_ROUNDS,
@@ -37,6 +37,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     add_step_option(sweep, default=None)
     sweep.add_argument("--no-plots", action="store_true")
+    written = sweep.add_mutually_exclusive_group()
+    written.add_argument(
+        "--csv", dest="csv", action="store_true", default=None,
+        help=f"also write sweep.csv (default: for sweeps up to {CSV_ROWS:,} variants)",
+    )  # fmt: skip
+    written.add_argument("--no-csv", dest="csv", action="store_false", help="no sweep.csv")
     sweep.add_argument(
         "--scheduler", default=None, metavar="ADDRESS",
         help="Dask scheduler (tcp://host:port); default: run here",
@@ -81,26 +87,39 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run (or resume) a sweep file, then draw its summary."""
+    import pyarrow.compute as pc
+
     from ..fileio import atomic_write_bytes
-    from ..studies.sweep import SweepSpec, print_progress, run_sweep
+    from ..studies.sweep import SweepSpec, run_sweep
+    from ..studies.sweep_store import load_sweep
 
     spec = SweepSpec.from_toml(args.file, dt=args.dt)
     if spec.step_choice is not None:
         print(f"maryland sweep: {spec.step_choice.summary()}", file=sys.stderr)
     start = time.perf_counter()
-    table = run_sweep(spec, args.out, group_size=args.group_size, progress=print_progress,
-                      scheduler=args.scheduler)  # fmt: skip
+    try:
+        folder = run_sweep(
+            spec, args.out, group_size=args.group_size, progress=True, scheduler=args.scheduler,
+            csv=args.csv,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        print(
+            f"maryland sweep: the finished variants are in {args.out}/parts; "
+            "the same command resumes",
+            file=sys.stderr,
+        )
+        raise
     elapsed = time.perf_counter() - start
+    table = load_sweep(folder)
     if not args.no_plots:
         from ..outputs.plots import sweep_summary
 
-        atomic_write_bytes(args.out / "sweep_summary.png", sweep_summary(table))
-    with table.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    failed = sum(1 for row in rows if row["status"] == "failed")
+        atomic_write_bytes(folder / "sweep_summary.png", sweep_summary(table))
+    failed = table.num_rows - (pc.sum(pc.equal(table["status"], "ok")).as_py() or 0)
+    csv_note = " and sweep.csv" if (folder / "sweep.csv").exists() else ""
     print(
-        f"maryland sweep: {len(rows)} variants ({failed} failed) -> {table}; this run "
-        f"{elapsed:.2f} s with its writes"
+        f"maryland sweep: {table.num_rows} variants ({failed} failed) -> {folder}/parts"
+        f"{csv_note}; this run {elapsed:.2f} s with its writes"
     )
     return 0
 

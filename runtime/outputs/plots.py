@@ -8,9 +8,7 @@ atomically. The ``paper`` trajectory is a reconstruction of the paper's
 
 from __future__ import annotations
 
-import csv
 import io
-from pathlib import Path
 
 import matplotlib
 
@@ -20,6 +18,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ..sim.result import SimulationResult
+
+#: Most points a sweep's summary draws per factor.
+SUMMARY_POINTS = 100_000
 
 
 def png_bytes(figure: plt.Figure, tight: bool = True) -> bytes:
@@ -94,23 +95,28 @@ def compare_errors(runs: dict[str, SimulationResult]) -> bytes:
     return png_bytes(figure)
 
 
-def sweep_summary(table: Path) -> bytes:
-    """PNG of the worst-limb RMS error against each factor of the sweep table ``table``.
+def sweep_summary(table) -> bytes:
+    """PNG of the worst-limb RMS error against each factor of a sweep's rows.
 
-    ``table`` is a ``sweep.csv`` (`..studies.sweep`): its factor columns lie
-    between ``variant`` and ``status``.
+    ``table`` is a pyarrow Table of `..studies.sweep_store.load_sweep`: its
+    factor columns lie between ``variant`` and ``status``. Large sweeps are
+    drawn from an even subsample of `SUMMARY_POINTS` of their rows.
     """
-    with Path(table).open(newline="") as handle:
-        reader = csv.DictReader(handle)
-        columns = list(reader.fieldnames or [])
-        rows = list(reader)
+    columns = table.column_names
     names = columns[columns.index("variant") + 1 : columns.index("status")]
-    ok = [r for r in rows if r["status"] == "ok"]
-    worst = [max(float(r[f"rms_error_{i}"]) for i in (1, 2, 3)) for r in ok]
+    ok = np.array([status == "ok" for status in table["status"].to_pylist()], dtype=bool)
+    keep = np.flatnonzero(ok)
+    if keep.size > SUMMARY_POINTS:
+        keep = keep[np.linspace(0, keep.size - 1, SUMMARY_POINTS).astype(int)]
+    worst = np.max([table[f"rms_error_{i}"].to_numpy()[keep] for i in (1, 2, 3)], axis=0)
     figure, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.5), squeeze=False)
     for axis, name in zip(axes[0], names, strict=True):
-        axis.plot([float(r[name]) for r in ok], worst, ".")
+        axis.plot(table[name].to_numpy()[keep], worst, ".", markersize=2 if keep.size > 5000 else 4)
         axis.set(xlabel=name, ylabel="worst-limb RMS error [rad]")
-    failed = len(rows) - len(ok)
-    figure.suptitle(f"{len(ok)} runs" + (f", {failed} failed (see sweep.csv)" if failed else ""))
+    failed = table.num_rows - int(ok.sum())
+    shown = f" ({keep.size:,} drawn)" if keep.size < ok.sum() else ""
+    figure.suptitle(
+        f"{int(ok.sum()):,} runs{shown}"
+        + (f", {failed:,} failed (see the table)" if failed else "")
+    )
     return png_bytes(figure)

@@ -11,19 +11,26 @@ Each factor names an input (e.g. ``m_p``, ``K_p``) and how it varies:
 - ``distribution = "normal"`` with ``mean`` and ``std``, optionally truncated
   to ``[low, high]`` (bounds are respected exactly, by inverse-CDF sampling).
 
-Designs:
+Designs, each generated lazily (`Design.rows`): any stretch of rows from its
+index alone, so a million-row design is never held whole (a Latin hypercube
+keeps one permutation of its strata per factor, 8 bytes a row), and the same
+rows come out whatever the stretches asked for:
 
 - ``grid``: the Cartesian product of every factor's ``values``, the last
-  factor varying fastest;
-- ``random``: ``samples`` independent draws (NumPy ``default_rng(seed)``);
-- ``lhs``: ``samples`` Latin-hypercube points (SciPy ``qmc.LatinHypercube``),
-  mapped through each factor's inverse CDF, so every factor has exactly one
-  sample in each of ``samples`` equal-probability strata.
+  factor varying fastest (row k in mixed radix);
+- ``random``: ``samples`` independent draws, uniform probabilities from
+  NumPy's Philox generator keyed by (seed, block of `BLOCK` rows);
+- ``lhs``: ``samples`` Latin-hypercube points: for each factor a random
+  permutation of the strata (seeded) and a uniform position within the
+  stratum (Philox, as above), mapped through each factor's inverse CDF, so
+  every factor has exactly one sample in each of ``samples``
+  equal-probability strata. (SciPy's ``qmc.LatinHypercube`` draws the same
+  kind of design but only all at once.)
 """
 
 from __future__ import annotations
 
-import itertools
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -33,6 +40,8 @@ import numpy as np
 from ..errors import ParameterError
 
 DESIGN_KINDS = ("grid", "random", "lhs")
+#: Rows per block of the random streams: row k's numbers depend on (seed, k) only.
+BLOCK = 4096
 DISTRIBUTIONS = ("uniform", "normal")
 
 
@@ -170,19 +179,69 @@ class Design:
     def names(self) -> list[str]:
         return [f.name for f in self.factors]
 
-    def table(self) -> np.ndarray:
-        """The variants, shape (n_variants, n_factors), columns in `names` order."""
+    @property
+    def size(self) -> int:
+        """Number of variants."""
         if self.kind == "grid":
-            rows = itertools.product(*(f.values for f in self.factors if f.values is not None))
-            return np.array(list(rows), dtype=float)
+            return math.prod(len(f.values or ()) for f in self.factors)
         assert self.samples is not None
-        if self.kind == "random":
-            u = np.random.default_rng(self.seed).random((self.samples, len(self.factors)))
-        else:
-            from scipy.stats import qmc  # on use, as above
+        return self.samples
 
-            u = qmc.LatinHypercube(d=len(self.factors), seed=self.seed).random(self.samples)
+    def rows(self, start: int, stop: int) -> np.ndarray:
+        """Variants ``start`` to ``stop`` - 1, shape (stop - start, n_factors), `names` order."""
+        start, stop = max(0, start), min(stop, self.size)
+        index = np.arange(start, max(start, stop))
+        if self.kind == "grid":
+            columns, rest = [], index
+            for factor in reversed(self.factors):  # the last factor varies fastest
+                values = np.asarray(factor.values, dtype=float)
+                columns.append(values[rest % len(values)])
+                rest = rest // len(values)
+            return np.column_stack(columns[::-1]) if index.size else np.empty((0, len(columns)))
+        u = self._uniform(start, stop)
+        if self.kind == "lhs":
+            strata = np.column_stack([perm[index] for perm in self._permutations])
+            u = (strata + u) / self.size
         return np.column_stack([f.quantile(u[:, i]) for i, f in enumerate(self.factors)])
+
+    def table(self) -> np.ndarray:
+        """Every variant, shape (size, n_factors): for small designs (`rows` streams)."""
+        return self.rows(0, self.size)
+
+    def extremes(self, chunk: int = 65536) -> np.ndarray:
+        """The rows where some factor takes its least or its greatest value, read a
+        chunk at a time; shape (k, n_factors), k <= 2 n_factors, in row order."""
+        width = len(self.factors)
+        best = {side: (np.full(width, np.nan), np.zeros((width, width))) for side in ("lo", "hi")}
+        for start in range(0, self.size, chunk):
+            rows = self.rows(start, start + chunk)
+            for side, pick in (("lo", np.argmin), ("hi", np.argmax)):
+                value, row = best[side]
+                k = pick(rows, axis=0)
+                candidate = rows[k, np.arange(width)]
+                better = np.isnan(value) | (
+                    candidate < value if side == "lo" else candidate > value
+                )
+                value[better], row[better] = candidate[better], rows[k[better]]
+        unique = {tuple(r) for side in best.values() for r in side[1]}
+        return np.array(sorted(unique)) if unique else np.empty((0, width))
+
+    def _uniform(self, start: int, stop: int) -> np.ndarray:
+        """Uniform numbers in [0, 1) for rows ``start`` .. ``stop`` - 1, (n, n_factors)."""
+        width = len(self.factors)
+        blocks = []
+        for block in range(start // BLOCK, -(-stop // BLOCK)):
+            stream = np.random.Generator(np.random.Philox(key=[self.seed, block]))
+            values = stream.random((BLOCK, width))
+            low, high = max(start - block * BLOCK, 0), min(stop - block * BLOCK, BLOCK)
+            blocks.append(values[low:high])
+        return np.concatenate(blocks) if blocks else np.empty((0, width))
+
+    @functools.cached_property
+    def _permutations(self) -> list[np.ndarray]:
+        """Per factor the stratum of every row (a seeded permutation of 0 .. size - 1)."""
+        generator = np.random.Generator(np.random.Philox(key=[self.seed, 2**62]))
+        return [generator.permutation(self.size) for _ in self.factors]
 
     @classmethod
     def from_mapping(cls, data: dict[str, Any]) -> Design:

@@ -23,25 +23,23 @@ A sweep file names a base case, a design and its factors::
     low = 0.37                   # an initial error (offset_x, offset_y, offset_z, m)
     high = 0.45                  # or trajectory_scale (excursion factor)
 
-Results go to ``sweep.csv`` (one row per variant: its inputs, ``status``
-("ok" or "failed"), ``failure`` and the metrics); ``maryland sweep`` also
-draws ``sweep_summary.png`` from it (`..outputs.plots.sweep_summary`). The CSV is rewritten
-atomically after every group of runs, with ``sweep.json`` recording the design;
-running the same file again into the same folder skips the variants already
-finished (an interrupted sweep resumes), and refuses a folder holding a
-different design.
+Results go to the folder's Parquet parts as groups finish (`.sweep_store`:
+one row per variant, its inputs, ``status`` ("ok" or "failed"), ``failure``
+and the metrics), and, for sweeps up to 100,000 variants, to ``sweep.csv``
+at the end; ``maryland sweep`` also draws ``sweep_summary.png``
+(`..outputs.plots.sweep_summary`). `load_sweep` reads them back. Running the
+same file again into the same folder skips the variants already finished (an
+interrupted sweep resumes) and refuses a folder holding a different design.
+The design is generated a stretch at a time (`.designs.Design.rows`), so the
+sweep's memory does not grow with its size.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
-import io
 import json
-import math
 import sys
-import time
 import tomllib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -49,9 +47,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from ..errors import MarylandError, ParameterError
-from ..fileio import atomic_write_bytes
 from ..model.params import DEFAULT_PRESET, PARAM_NAMES, Params
 from ..model.robot import Robot
 from ..sim.run_inputs import ReferenceInputs
@@ -80,16 +79,13 @@ from .batch import (
     variant_settings,
 )
 from .designs import Design
+from .sweep_store import CSV_ROWS, METRIC_COLUMNS, SweepStore, schema
 
 PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
 GAIN_FACTORS = ("K_i", "K_p", "K_d")
 WEIGHT_FACTORS = ("Q1", "Q2", "Q3", "R")
 OFFSET_FACTORS = ("offset_x", "offset_y", "offset_z")
 FACTOR_NAMES = (*PARAM_FACTORS, *GAIN_FACTORS, *WEIGHT_FACTORS, *OFFSET_FACTORS, "trajectory_scale")
-METRIC_COLUMNS = (
-    "rms_error_1", "rms_error_2", "rms_error_3", "max_error_rad", "max_abs_voltage_V",
-    "max_abs_tau_Nm", "max_constraint_residual_m2",
-)  # fmt: skip
 _BASE_KEYS = (
     "preset",
     "params",
@@ -120,6 +116,13 @@ class SweepSpec:
     references: dict[ReferenceKey, ReferenceInputs | MarylandError] = field(
         default_factory=dict, compare=False, repr=False
     )
+
+    @property
+    def design_hash(self) -> str:
+        """The sweep's identity: the file's text (its design and seed) and the step."""
+        return hashlib.sha256(
+            json.dumps({"file": self.text_hash, "dt": self.settings.dt}).encode()
+        ).hexdigest()
 
     @classmethod
     def from_toml(cls, path: str | Path, dt: float | str | None = None) -> SweepSpec:
@@ -184,11 +187,9 @@ class SweepSpec:
         greatest value): the smallest of them, so that no variant gets an unstable one.
         Extreme variants that cannot run at all (their trajectory leaves the
         workspace) are left to fail in the sweep."""
-        table = self.design.table()
-        rows = {int(k) for column in table.T for k in (np.argmin(column), np.argmax(column))}
         cases = [(self.params, self.settings)]
-        for k in sorted(rows):
-            variant = self.variant(table[k])
+        for row in self.design.extremes():
+            variant = self.variant(row)
             cases.append((variant.params, variant_settings(variant, self.settings)))
         choices = [choose_step(Robot(cases[0][0]), cases[0][1])]  # the base case must run
         for params, settings in cases[1:]:
@@ -252,163 +253,185 @@ class SweepSpec:
             return np.full(3, np.inf)  # the batch reports the row's parameter error
 
 
-def _rows(
-    indices: list[int], names: list[str], inputs: np.ndarray, batch: BatchResult
-) -> list[dict[str, object]]:
-    """The table rows of one evaluated group."""
-    rows = []
-    for index, values, metrics, failure in zip(
-        indices, inputs.tolist(), batch.metrics, batch.failures, strict=True
-    ):
-        row: dict[str, object] = {"variant": index, **dict(zip(names, values, strict=True))}
-        row["status"] = "ok" if failure is None else "failed"
-        row["failure"] = failure or ""
-        if metrics is None:
-            row.update(dict.fromkeys(METRIC_COLUMNS, math.nan))
-        else:
-            row.update({f"rms_error_{i + 1}": metrics.rms_error_rad[i] for i in range(3)})
-            row["max_error_rad"] = max(metrics.max_error_rad)
-            row["max_abs_voltage_V"] = metrics.max_abs_voltage_V
-            row["max_abs_tau_Nm"] = metrics.max_abs_tau_Nm
-            row["max_constraint_residual_m2"] = metrics.max_constraint_residual_m2
-        rows.append(row)
-    return rows
+def _group_table(
+    spec: SweepSpec,
+    indices: np.ndarray,
+    inputs: np.ndarray,
+    batch: BatchResult | None,
+    failure: str = "",
+) -> pa.Table:
+    """The rows of one group: the variants' inputs, status, failure and metrics.
+
+    ``batch`` None marks every variant failed with ``failure``.
+    """
+    count = len(indices)
+    metrics = np.full((count, len(METRIC_COLUMNS)), np.nan)
+    failures = [failure] * count
+    if batch is not None:
+        failures = [f or "" for f in batch.failures]
+        for k, m in enumerate(batch.metrics):
+            if m is not None:
+                metrics[k] = (*m.rms_error_rad, max(m.max_error_rad), m.max_abs_voltage_V,
+                              m.max_abs_tau_Nm, m.max_constraint_residual_m2)  # fmt: skip
+    columns: dict[str, object] = {"variant": np.asarray(indices, dtype=np.int64)}
+    columns.update(zip(spec.design.names, np.asarray(inputs, dtype=float).T, strict=True))
+    columns["status"] = ["failed" if f else "ok" for f in failures]
+    columns["failure"] = failures
+    columns.update(zip(METRIC_COLUMNS, metrics.T, strict=True))
+    return pa.table(columns, schema=schema(spec.design.names, spec.design_hash))
 
 
-def _csv_bytes(rows: list[dict[str, object]], columns: list[str]) -> bytes:
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(sorted(rows, key=lambda r: int(r["variant"])))  # type: ignore[call-overload]
-    return text.getvalue().encode()
+def evaluate_group(spec: SweepSpec, indices: np.ndarray, threads: int | None = None) -> pa.Table:
+    """Run the design's variants ``indices`` (increasing); their rows.
+
+    The unit of work both locally and on a Dask worker, so results are the
+    same wherever it runs; it writes nothing.
+    """
+    indices = np.asarray(indices, dtype=np.int64)
+    start = int(indices[0])
+    inputs = spec.design.rows(start, int(indices[-1]) + 1)[indices - start]
+    batch = simulate_table(
+        spec.variant_table(inputs), spec.settings, group_size=len(indices), threads=threads,
+        references=spec.references,
+    )  # fmt: skip
+    return _group_table(spec, indices, inputs, batch)
 
 
-def _finished_rows(out_dir: Path, design_hash: str) -> list[dict[str, object]]:
-    record = out_dir / "sweep.json"
-    table = out_dir / "sweep.csv"
-    if not record.exists():
-        return []
-    try:
-        saved = json.loads(record.read_text())
-    except ValueError as exc:
-        raise ParameterError(
-            f"{record} is not a sweep record ({exc}): delete the folder or use another"
-        ) from exc
-    if saved.get("design_hash") != design_hash:
-        held = str(saved.get("design_hash", "?"))[:12]
-        raise ParameterError(
-            f"{out_dir} holds results of a different sweep (design hash {held}...): "
-            "use another --out folder or delete it"
-        )
-    if not table.exists():
-        return []
-    with table.open(newline="") as handle:
-        return list(csv.DictReader(handle))
+def _failed_group(spec: SweepSpec, indices: np.ndarray, reason: str) -> pa.Table:
+    """The rows of a group whose task failed as a whole, each with the reason."""
+    start = int(indices[0])
+    inputs = spec.design.rows(start, int(indices[-1]) + 1)[indices - start]
+    return _group_table(spec, indices, inputs, None, reason)
 
 
 def run_sweep(
     spec: SweepSpec,
     out_dir: Path,
     group_size: int = DEFAULT_GROUP_SIZE,
-    progress: Callable[[int, int, float], None] | None = None,
+    progress: bool | Callable[[int, int], None] = False,
     scheduler: str | None = None,
     threads: int | None = None,
+    csv: bool | None = None,
 ) -> Path:
-    """Run (or resume) a sweep; returns the path of ``sweep.csv``.
+    """Run (or resume) a sweep into ``out_dir``; returns the folder.
+
+    Rows go to the Parquet parts of `.sweep_store.SweepStore` as groups
+    finish; a variant already there is not run again.
 
     Parameters
     ----------
+    group_size : int
+        Variants per group: one executor call, one task on a cluster.
+    progress : bool or callable
+        True: a progress bar on stderr (finished/total, rate, time left,
+        failures); a callable is called after each group with the numbers of
+        variants finished and failed so far (this run's and earlier ones').
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:port``): groups run on its
-        workers. Default: here, the groups' runs threaded over the cores.
+        workers, a few per worker thread in flight. Default: here, the
+        groups' runs threaded over the cores.
     threads : int, optional
         Local runs only: threads per group (default one per core).
+    csv : bool, optional
+        Write ``sweep.csv`` at the end: default for sweeps up to `CSV_ROWS`
+        variants.
+
+    Raises
+    ------
+    ParameterError
+        A bad group size, a folder holding another sweep, a scheduler that
+        does not answer.
     """
+    if isinstance(group_size, bool) or not isinstance(group_size, int) or group_size < 1:
+        raise ParameterError(f"group_size = {group_size!r} must be a positive whole number")
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    table = spec.design.table()
-    names = spec.design.names
-    columns = ["variant", *names, "status", "failure", *METRIC_COLUMNS]
-    design_hash = hashlib.sha256(
-        json.dumps(
-            {"file": spec.text_hash, "table": table.tolist(), "dt": spec.settings.dt}
-        ).encode()
-    ).hexdigest()
-    rows = _finished_rows(out_dir, design_hash)
-    done = {int(str(r["variant"])) for r in rows}
-    atomic_write_bytes(
-        out_dir / "sweep.json",
-        (
-            json.dumps(
-                {"design_hash": design_hash, "variants": len(table), "factors": names}, indent=2
-            )
-            + "\n"
-        ).encode(),
-    )
-    todo = [i for i in range(len(table)) if i not in done]
-    groups = [todo[begin : begin + group_size] for begin in range(0, len(todo), group_size)]
-    results: Iterator[list[dict[str, object]]]
-    if scheduler is None:
-        results = (evaluate_group(spec, names, table[group], group, threads) for group in groups)
-    else:
-        results = _distributed_results(scheduler, spec, names, table, groups)
-    start = time.perf_counter()
-    for group_rows in results:
-        rows.extend(group_rows)
-        atomic_write_bytes(out_dir / "sweep.csv", _csv_bytes(rows, columns))
-        if progress is not None:
-            progress(len(rows), len(table), time.perf_counter() - start)
-    if not todo:
-        atomic_write_bytes(out_dir / "sweep.csv", _csv_bytes(rows, columns))
-    return out_dir / "sweep.csv"
+    size = spec.design.size
+    store = SweepStore(out_dir, spec.design_hash, size, spec.design.names)
+    done = store.finished()
+    todo = np.flatnonzero(~done)
+    groups = [todo[k : k + group_size] for k in range(0, todo.size, group_size)]
+    bar = _progress_bar(size, int(done.sum())) if progress is True else None
+    finished, failed = int(done.sum()), 0
+    try:
+        results = (
+            ((g, evaluate_group(spec, g, threads)) for g in groups)
+            if scheduler is None
+            else _distributed_results(scheduler, spec, groups)
+        )
+        for group, rows in results:
+            store.append(rows)
+            finished += len(group)
+            failed += rows.num_rows - pc.sum(pc.equal(rows["status"], "ok")).as_py()
+            if bar is not None:
+                bar.update(len(group))
+                bar.set_postfix(failed=failed, refresh=False)
+            elif callable(progress):
+                progress(finished, failed)
+    finally:
+        store.flush()  # what finished is kept, even when interrupted
+        if bar is not None:
+            bar.close()
+    if csv or (csv is None and size <= CSV_ROWS):
+        store.write_csv()
+    return out_dir
 
 
-def evaluate_group(
-    spec: SweepSpec,
-    names: list[str],
-    inputs: np.ndarray,
-    indices: list[int],
-    threads: int | None = None,
-) -> list[dict[str, object]]:
-    """Run the design rows ``inputs`` (variant numbers ``indices``); their result rows.
+def _progress_bar(total: int, initial: int):
+    from tqdm import tqdm
 
-    The unit of work both locally and on a Dask worker, so results are the
-    same wherever it runs.
-    """
-    batch = simulate_table(
-        spec.variant_table(inputs), spec.settings, group_size=len(indices), threads=threads,
-        references=spec.references,
-    )  # fmt: skip
-    return _rows(indices, names, inputs, batch)
+    return tqdm(total=total, initial=initial, unit="run", file=sys.stderr, smoothing=0.1,
+                dynamic_ncols=True)  # fmt: skip
+
+
+#: How long to wait for a Dask scheduler to answer, s.
+SCHEDULER_TIMEOUT = 15.0
 
 
 def _distributed_results(
-    scheduler: str, spec: SweepSpec, names: list[str], table: np.ndarray, groups: list[list[int]]
-) -> Iterator[list[dict[str, object]]]:
+    scheduler: str, spec: SweepSpec, groups: list[np.ndarray]
+) -> Iterator[tuple[np.ndarray, pa.Table]]:
     """Groups evaluated on a Dask cluster, yielded as they finish.
 
-    Each task runs one group with one thread (the workers are the parallelism);
-    workers use the installed package and build the model into their own cache.
+    A few groups per worker thread are in flight; a new one goes out as one
+    comes back, so the client holds at most those. Each task runs one group
+    on one thread (the workers are the parallelism) and returns its rows,
+    which only the client writes: a task retried after its worker died cannot
+    add a row twice. A task that raises fails its group's variants with the
+    reason; a worker that keeps dying on one group (Dask's KilledWorker)
+    likewise.
     """
     from distributed import Client, as_completed
 
-    with Client(scheduler) as client:
+    try:
+        client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT}s")
+    except (OSError, TimeoutError) as exc:
+        raise ParameterError(
+            f"cannot reach the Dask scheduler at {scheduler} within {SCHEDULER_TIMEOUT:g} s "
+            f"({exc}): start it, or leave out --scheduler to run here"
+        ) from exc
+    with client:
         shared = client.scatter(spec, broadcast=True)
-        futures = [
-            client.submit(evaluate_group, shared, names, table[group], group, 1, pure=False)
-            for group in groups
-        ]
-        for future in as_completed(futures):
-            yield future.result()
+        in_flight = max(2, 3 * sum(client.nthreads().values()))
+        waiting = iter(groups)
+        owner: dict = {}
+        finished = as_completed()
 
+        def submit() -> None:
+            group = next(waiting, None)
+            if group is not None:
+                future = client.submit(evaluate_group, shared, group, 1, pure=False)
+                owner[future] = group
+                finished.add(future)
 
-def print_progress(done: int, total: int, elapsed: float) -> None:
-    """A one-line progress bar on stderr."""
-    width = 30
-    filled = int(width * done / max(total, 1))
-    sys.stderr.write(
-        f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} variants, {elapsed:.1f} s"
-    )
-    if done >= total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
+        for _ in range(in_flight):
+            submit()
+        for future in finished:
+            group = owner.pop(future)
+            try:
+                rows = future.result()
+            except Exception as exc:  # the group's task failed as a whole: say why, go on
+                rows = _failed_group(
+                    spec, group, f"the group's task failed: {type(exc).__name__}: {exc}"
+                )
+            submit()
+            yield group, rows

@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
 import pytest
 
 from helpers import run_cli as run
+from maryland import load_sweep
+from maryland.runtime.cli.main import INTERRUPTED
 
 
 def test_ik_prints_the_check_values():
@@ -82,3 +92,42 @@ def test_sweep_writes_its_table_and_summary(tmp_path):
     bare = run("sweep", str(sweep), "--out", str(tmp_path / "bare"), "--no-plots", "--dt", "auto")
     assert bare.returncode == 0 and not (tmp_path / "bare" / "sweep_summary.png").exists()
     assert "maryland sweep: dt auto:" in bare.stderr
+
+
+def test_a_sweep_stopped_by_sigint_keeps_its_rows_and_resumes(tmp_path):
+    total = 3000
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        f'[base]\n[design]\nkind = "random"\nsamples = {total}\nseed = 2\n'
+        '[[factor]]\nname = "K_p"\ndistribution = "uniform"\nlow = 10.0\nhigh = 30.0\n'
+    )
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "maryland.runtime.cli", "sweep", str(sweep)]
+    command += ["--out", str(out), "--no-plots", "--group-size", "16"]
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    seen = bytearray()  # the progress bar: "N/3000" once a group is in
+
+    def read_stderr() -> None:
+        while chunk := child.stderr.read1(256):
+            seen.extend(chunk)
+
+    reader = threading.Thread(target=read_stderr)
+    reader.start()
+    deadline = time.monotonic() + 120
+    while not re.search(rb"[1-9]\d*/%d" % total, seen) and time.monotonic() < deadline:
+        assert child.poll() is None, seen.decode()
+        time.sleep(0.02)
+    child.send_signal(signal.SIGINT)
+    assert child.wait(timeout=60) == INTERRUPTED
+    reader.join()
+    child.stdout.close()
+    child.stderr.close()
+    assert b"the same command resumes" in seen, seen.decode()
+    kept = load_sweep(out).num_rows
+    assert 0 < kept < total  # stopped part way, what finished was written
+
+    resumed = run(*command[3:])
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"{total} variants (0 failed)" in resumed.stdout
+    variants = load_sweep(out)["variant"].to_numpy()
+    assert np.array_equal(np.sort(variants), np.arange(total))

@@ -128,3 +128,34 @@ def test_from_toml_mapping():
 def test_bad_designs_name_the_problem(data, message):
     with pytest.raises(ParameterError, match=message):
         Design.from_mapping(data)
+
+
+@pytest.mark.parametrize("kind", ["grid", "random", "lhs"])
+def test_rows_are_the_same_whatever_the_stretches_asked_for(kind):
+    if kind == "grid":
+        factors = (Factor("a", values=tuple(range(90))), Factor("b", values=tuple(range(100))))
+        design = Design(kind, factors)
+    else:
+        factors = (
+            Factor("a", distribution="uniform", low=0.0, high=1.0),
+            Factor("b", distribution="normal", mean=0.0, std=1.0),
+        )
+        design = Design(kind, factors, samples=9000, seed=11)
+    whole = design.table()
+    assert whole.shape == (9000, 2)
+    pieces = [design.rows(start, start + 1000) for start in range(0, 9000, 1000)]
+    assert np.array_equal(np.concatenate(pieces), whole)  # across the blocks of BLOCK rows
+    assert np.array_equal(design.rows(4090, 4100), whole[4090:4100])
+    assert design.rows(8990, 20000).shape == (10, 2) and design.rows(9000, 9100).shape == (0, 2)
+
+
+def test_a_million_row_design_is_streamed_not_held():
+    design = Design.from_mapping(
+        {
+            "design": {"kind": "lhs", "samples": 1_000_000, "seed": 5},
+            "factor": [{"name": "m_p", "distribution": "uniform", "low": 0.3, "high": 0.5}],
+        }
+    )
+    tail = design.rows(999_990, 1_000_000)
+    assert tail.shape == (10, 1) and ((0.3 <= tail) & (tail < 0.5)).all()
+    assert np.array_equal(design.rows(500_000, 500_100), design.rows(499_000, 501_000)[1000:1100])
