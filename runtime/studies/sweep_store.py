@@ -205,9 +205,10 @@ def load_sweep(folder: str | Path, as_pandas: bool = False):
         table = pa.concat_tables(_read_part(part) for part in parts).sort_by("variant")
     if as_pandas:
         try:
-            return table.to_pandas()
+            import pandas  # noqa: F401  (pyarrow's own message when it is missing is obscure)
         except ImportError as exc:
             raise ParameterError("as_pandas needs pandas: pip install pandas") from exc
+        return table.to_pandas()
     return table
 
 
