@@ -150,3 +150,16 @@ def test_every_module_imports_once_under_one_name():
     count, stray, twice = result.stdout.strip().split(" ", 2)
     assert int(count) >= len(MODULES) - 1  # walk_packages lists all but the root itself
     assert (stray, twice) == ("[]", "{}")
+
+
+def test_pytest_does_not_import_the_package_a_second_time():
+    """The root folder is the package; pytest must not import its __init__.py under
+    the folder's name (``conftest.pytest_collection_modifyitems``)."""
+    loaded = [(name, getattr(m, "__file__", None)) for name, m in list(sys.modules.items())]
+    files = {Path(path).resolve() for name, path in loaded if path and name.startswith("maryland")}
+    copies = [
+        name
+        for name, path in loaded
+        if path and not name.startswith("maryland") and Path(path).resolve() in files
+    ]
+    assert not copies, f"modules of the package imported under other names: {copies}"
