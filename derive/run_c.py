@@ -18,7 +18,8 @@ each loop structure, a C function that runs a whole run:
   atan2 of an RK4 stage, their sin and cos) packed into one 4-lane libmvec
   call where AVX2 and libmvec are there;
 - the RK4 loop over the steps, the run's metrics (RMS and max joint errors,
-  max |V|, max |tau|, max constraint residual, the first non-finite step)
+  RMS and max platform position errors per axis and as a distance, max |V|,
+  max |tau|, max constraint residual, the first non-finite step)
   accumulated per lane as it goes, and the traces written only when asked.
 
 A lane whose state becomes non-finite stops counting at that step (its
@@ -414,11 +415,12 @@ def run_function(spec: RunSpec) -> str:
         step.nnz_in(0), step.nnz_in(1), step.nnz_in(2), step.nnz_in(3), step.nnz_out(1),
     )  # fmt: skip
     body = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next", "y"))
-    error, voltage, tau, residual = (
-        spec.columns[name] for name in ("error", "voltage", "tau", "residual")
+    error, voltage, tau, residual, position = (
+        spec.columns[name] for name in ("error", "voltage", "tau", "residual", "position_error")
     )
     index = {name: k for k, name in enumerate(spec.metrics)}
     rms, worst = index["rms_error_1"], index["max_error_1"]  # limbs 2 and 3 follow
+    rms_p, worst_p = index["rms_position_error_x"], index["max_position_error_x"]  # y, z follow
     return f"""
 /* {spec.name}: {step.n_instructions()} instructions per step; x {n_x}, u {n_u}, params {n_p},
  * constants {n_c}, y {n_y}. */
@@ -434,12 +436,14 @@ long maryland_run_{spec.name}(long steps, const double *x0, const double *u, lon
   double p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_, y[{n_y} * W] ALIGNED_;
   double squares[3 * W] ALIGNED_, worst[3 * W] ALIGNED_, volts[W] ALIGNED_, torque[W] ALIGNED_;
   double gap[W] ALIGNED_, diverged[W] ALIGNED_;
+  double squares_p[3 * W] ALIGNED_, worst_p[3 * W] ALIGNED_, squares_d[W] ALIGNED_;
+  double worst_d[W] ALIGNED_;
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
-  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = 0.0;
+  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = squares_p[j] = worst_p[j] = 0.0;
   for (int l = 0; l < W; ++l) {{
-    volts[l] = torque[l] = gap[l] = 0.0;
+    volts[l] = torque[l] = gap[l] = squares_d[l] = worst_d[l] = 0.0;
     diverged[l] = -1.0;
   }}
   long k = 0;
@@ -474,6 +478,16 @@ long maryland_run_{spec.name}(long steps, const double *x0, const double *u, lon
     STORE(torque, 0, tor);
     const T residual = LOAD(y, {residual[0]}), g = LOAD(gap, 0);
     STORE(gap, 0, SELECT(live & (residual > g), residual, g));
+    T distance2 = SPLAT(0.0);
+    for (int i = 0; i < 3; ++i) {{
+      const T e = LOAD(y, {position[0]} + i), size = FABS(e), w = LOAD(worst_p, i);
+      STORE(squares_p, i, LOAD(squares_p, i) + SELECT(live, e * e, SPLAT(0.0)));
+      STORE(worst_p, i, SELECT(live & (size > w), size, w));
+      distance2 += e * e;
+    }}
+    STORE(squares_d, 0, LOAD(squares_d, 0) + SELECT(live, distance2, SPLAT(0.0)));
+    const T wd = LOAD(worst_d, 0);
+    STORE(worst_d, 0, SELECT(live & (distance2 > wd), distance2, wd));
     alive = ANY_NEGATIVE(now);
     if (traces) {{
       double *out = traces + k * {n_x + n_y} * W;
@@ -486,7 +500,12 @@ long maryland_run_{spec.name}(long steps, const double *x0, const double *u, lon
     for (int i = 0; i < 3; ++i) {{
       metrics[({rms} + i) * W + l] = sqrt(squares[i * W + l] / (double)(steps + 1));
       metrics[({worst} + i) * W + l] = worst[i * W + l];
+      metrics[({rms_p} + i) * W + l] = sqrt(squares_p[i * W + l] / (double)(steps + 1));
+      metrics[({worst_p} + i) * W + l] = worst_p[i * W + l];
     }}
+    metrics[{index["rms_position_distance_m"]} * W + l] =
+        sqrt(squares_d[l] / (double)(steps + 1));
+    metrics[{index["max_position_distance_m"]} * W + l] = sqrt(worst_d[l]);
     metrics[{index["max_abs_voltage_V"]} * W + l] = volts[l];
     metrics[{index["max_abs_tau_Nm"]} * W + l] = torque[l];
     metrics[{index["max_constraint_residual_m2"]} * W + l] = gap[l];

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:cc609e158110aed6db6625fec5b1cbf94b736dccf678b9ce9768aab610931f99
+ * Input hash: sha256:90325386b5eef67d3c05244a294d6783e54d79548c90f8f6297779db3ffa0474
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

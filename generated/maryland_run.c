@@ -2,13 +2,13 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:cc609e158110aed6db6625fec5b1cbf94b736dccf678b9ce9768aab610931f99
+ * Input hash: sha256:90325386b5eef67d3c05244a294d6783e54d79548c90f8f6297779db3ffa0474
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
- *   closed_loop_continuous               2990 instructions
- *   closed_loop_continuous_armature      3098 instructions
- *   closed_loop_discrete                 2833 instructions
- *   closed_loop_discrete_armature        2950 instructions
+ *   closed_loop_continuous               2999 instructions
+ *   closed_loop_continuous_armature      3107 instructions
+ *   closed_loop_discrete                 2842 instructions
+ *   closed_loop_discrete_armature        2959 instructions
  *   joint_reference                       310 instructions
  *   joint_reference_feedforward           682 instructions
  */
@@ -171,8 +171,8 @@ static inline T atan2_(T a, T b) {
  * Returns the number of rows computed (fewer than N + 1 once every lane has diverged). */
 int maryland_run_lanes(void) { return W; }
 
-/* closed_loop_continuous: 2990 instructions per step; x 9, u 27, params 21,
- * constants 6, y 16. */
+/* closed_loop_continuous: 2999 instructions per step; x 9, u 30, params 21,
+ * constants 6, y 19. */
 static inline void step_closed_loop_continuous(const double *restrict x, const double *restrict u,
     const double *restrict p, const double *restrict c, double *restrict x_next,
     double *restrict y) {
@@ -3159,28 +3159,39 @@ static inline void step_closed_loop_continuous(const double *restrict x, const d
   const T v2987 = FABS(v2986);
   const T v2988 = FMAX(v2971, v2987);
   STORE(y, 15, v2988);
+  const T v2990 = LOAD(u, 27);
+  const T v2991 = v2990 - v0;
+  STORE(y, 16, v2991);
+  const T v2993 = LOAD(u, 28);
+  const T v2994 = v2993 - v14;
+  STORE(y, 17, v2994);
+  const T v2996 = LOAD(u, 29);
+  const T v2997 = v2996 - v30;
+  STORE(y, 18, v2997);
 }
 
 long maryland_run_closed_loop_continuous(long steps, const double *x0, const double *u, long u_lanes,
     const double *params, const double *constants, double *metrics, double *traces) {
-  double x[9 * W] ALIGNED_, x_next[9 * W] ALIGNED_, uk[27 * W] ALIGNED_;
-  double p[21 * W] ALIGNED_, c[6 * W] ALIGNED_, y[16 * W] ALIGNED_;
+  double x[9 * W] ALIGNED_, x_next[9 * W] ALIGNED_, uk[30 * W] ALIGNED_;
+  double p[21 * W] ALIGNED_, c[6 * W] ALIGNED_, y[19 * W] ALIGNED_;
   double squares[3 * W] ALIGNED_, worst[3 * W] ALIGNED_, volts[W] ALIGNED_, torque[W] ALIGNED_;
   double gap[W] ALIGNED_, diverged[W] ALIGNED_;
+  double squares_p[3 * W] ALIGNED_, worst_p[3 * W] ALIGNED_, squares_d[W] ALIGNED_;
+  double worst_d[W] ALIGNED_;
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
-  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = 0.0;
+  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = squares_p[j] = worst_p[j] = 0.0;
   for (int l = 0; l < W; ++l) {
-    volts[l] = torque[l] = gap[l] = 0.0;
+    volts[l] = torque[l] = gap[l] = squares_d[l] = worst_d[l] = 0.0;
     diverged[l] = -1.0;
   }
   long k = 0;
   int alive = 1;
   for (; k <= steps && alive; ++k) {
-    const double *row = u + k * 27 * u_lanes;
+    const double *row = u + k * 30 * u_lanes;
     if (u_lanes == 1)
-      for (int j = 0; j < 27; ++j) STORE(uk, j, SPLAT(row[j]));
+      for (int j = 0; j < 30; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
     step_closed_loop_continuous(x, uk, p, c, x_next, y);
@@ -3207,9 +3218,19 @@ long maryland_run_closed_loop_continuous(long steps, const double *x0, const dou
     STORE(torque, 0, tor);
     const T residual = LOAD(y, 15), g = LOAD(gap, 0);
     STORE(gap, 0, SELECT(live & (residual > g), residual, g));
+    T distance2 = SPLAT(0.0);
+    for (int i = 0; i < 3; ++i) {
+      const T e = LOAD(y, 16 + i), size = FABS(e), w = LOAD(worst_p, i);
+      STORE(squares_p, i, LOAD(squares_p, i) + SELECT(live, e * e, SPLAT(0.0)));
+      STORE(worst_p, i, SELECT(live & (size > w), size, w));
+      distance2 += e * e;
+    }
+    STORE(squares_d, 0, LOAD(squares_d, 0) + SELECT(live, distance2, SPLAT(0.0)));
+    const T wd = LOAD(worst_d, 0);
+    STORE(worst_d, 0, SELECT(live & (distance2 > wd), distance2, wd));
     alive = ANY_NEGATIVE(now);
     if (traces) {
-      double *out = traces + k * 25 * W;
+      double *out = traces + k * 28 * W;
       memcpy(out, x, sizeof x);
       memcpy(out + 9 * W, y, sizeof y);
     }
@@ -3219,7 +3240,12 @@ long maryland_run_closed_loop_continuous(long steps, const double *x0, const dou
     for (int i = 0; i < 3; ++i) {
       metrics[(0 + i) * W + l] = sqrt(squares[i * W + l] / (double)(steps + 1));
       metrics[(3 + i) * W + l] = worst[i * W + l];
+      metrics[(10 + i) * W + l] = sqrt(squares_p[i * W + l] / (double)(steps + 1));
+      metrics[(13 + i) * W + l] = worst_p[i * W + l];
     }
+    metrics[16 * W + l] =
+        sqrt(squares_d[l] / (double)(steps + 1));
+    metrics[17 * W + l] = sqrt(worst_d[l]);
     metrics[6 * W + l] = volts[l];
     metrics[7 * W + l] = torque[l];
     metrics[8 * W + l] = gap[l];
@@ -3228,8 +3254,8 @@ long maryland_run_closed_loop_continuous(long steps, const double *x0, const dou
   return k;
 }
 
-/* closed_loop_continuous_armature: 3098 instructions per step; x 12, u 27, params 21,
- * constants 9, y 16. */
+/* closed_loop_continuous_armature: 3107 instructions per step; x 12, u 30, params 21,
+ * constants 9, y 19. */
 static inline void step_closed_loop_continuous_armature(const double *restrict x, const double *restrict u,
     const double *restrict p, const double *restrict c, double *restrict x_next,
     double *restrict y) {
@@ -6322,28 +6348,39 @@ static inline void step_closed_loop_continuous_armature(const double *restrict x
   const T v3095 = FABS(v3094);
   const T v3096 = FMAX(v3079, v3095);
   STORE(y, 15, v3096);
+  const T v3098 = LOAD(u, 27);
+  const T v3099 = v3098 - v0;
+  STORE(y, 16, v3099);
+  const T v3101 = LOAD(u, 28);
+  const T v3102 = v3101 - v14;
+  STORE(y, 17, v3102);
+  const T v3104 = LOAD(u, 29);
+  const T v3105 = v3104 - v30;
+  STORE(y, 18, v3105);
 }
 
 long maryland_run_closed_loop_continuous_armature(long steps, const double *x0, const double *u, long u_lanes,
     const double *params, const double *constants, double *metrics, double *traces) {
-  double x[12 * W] ALIGNED_, x_next[12 * W] ALIGNED_, uk[27 * W] ALIGNED_;
-  double p[21 * W] ALIGNED_, c[9 * W] ALIGNED_, y[16 * W] ALIGNED_;
+  double x[12 * W] ALIGNED_, x_next[12 * W] ALIGNED_, uk[30 * W] ALIGNED_;
+  double p[21 * W] ALIGNED_, c[9 * W] ALIGNED_, y[19 * W] ALIGNED_;
   double squares[3 * W] ALIGNED_, worst[3 * W] ALIGNED_, volts[W] ALIGNED_, torque[W] ALIGNED_;
   double gap[W] ALIGNED_, diverged[W] ALIGNED_;
+  double squares_p[3 * W] ALIGNED_, worst_p[3 * W] ALIGNED_, squares_d[W] ALIGNED_;
+  double worst_d[W] ALIGNED_;
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
-  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = 0.0;
+  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = squares_p[j] = worst_p[j] = 0.0;
   for (int l = 0; l < W; ++l) {
-    volts[l] = torque[l] = gap[l] = 0.0;
+    volts[l] = torque[l] = gap[l] = squares_d[l] = worst_d[l] = 0.0;
     diverged[l] = -1.0;
   }
   long k = 0;
   int alive = 1;
   for (; k <= steps && alive; ++k) {
-    const double *row = u + k * 27 * u_lanes;
+    const double *row = u + k * 30 * u_lanes;
     if (u_lanes == 1)
-      for (int j = 0; j < 27; ++j) STORE(uk, j, SPLAT(row[j]));
+      for (int j = 0; j < 30; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
     step_closed_loop_continuous_armature(x, uk, p, c, x_next, y);
@@ -6370,9 +6407,19 @@ long maryland_run_closed_loop_continuous_armature(long steps, const double *x0, 
     STORE(torque, 0, tor);
     const T residual = LOAD(y, 15), g = LOAD(gap, 0);
     STORE(gap, 0, SELECT(live & (residual > g), residual, g));
+    T distance2 = SPLAT(0.0);
+    for (int i = 0; i < 3; ++i) {
+      const T e = LOAD(y, 16 + i), size = FABS(e), w = LOAD(worst_p, i);
+      STORE(squares_p, i, LOAD(squares_p, i) + SELECT(live, e * e, SPLAT(0.0)));
+      STORE(worst_p, i, SELECT(live & (size > w), size, w));
+      distance2 += e * e;
+    }
+    STORE(squares_d, 0, LOAD(squares_d, 0) + SELECT(live, distance2, SPLAT(0.0)));
+    const T wd = LOAD(worst_d, 0);
+    STORE(worst_d, 0, SELECT(live & (distance2 > wd), distance2, wd));
     alive = ANY_NEGATIVE(now);
     if (traces) {
-      double *out = traces + k * 28 * W;
+      double *out = traces + k * 31 * W;
       memcpy(out, x, sizeof x);
       memcpy(out + 12 * W, y, sizeof y);
     }
@@ -6382,7 +6429,12 @@ long maryland_run_closed_loop_continuous_armature(long steps, const double *x0, 
     for (int i = 0; i < 3; ++i) {
       metrics[(0 + i) * W + l] = sqrt(squares[i * W + l] / (double)(steps + 1));
       metrics[(3 + i) * W + l] = worst[i * W + l];
+      metrics[(10 + i) * W + l] = sqrt(squares_p[i * W + l] / (double)(steps + 1));
+      metrics[(13 + i) * W + l] = worst_p[i * W + l];
     }
+    metrics[16 * W + l] =
+        sqrt(squares_d[l] / (double)(steps + 1));
+    metrics[17 * W + l] = sqrt(worst_d[l]);
     metrics[6 * W + l] = volts[l];
     metrics[7 * W + l] = torque[l];
     metrics[8 * W + l] = gap[l];
@@ -6391,8 +6443,8 @@ long maryland_run_closed_loop_continuous_armature(long steps, const double *x0, 
   return k;
 }
 
-/* closed_loop_discrete: 2833 instructions per step; x 18, u 7, params 21,
- * constants 8, y 16. */
+/* closed_loop_discrete: 2842 instructions per step; x 18, u 10, params 21,
+ * constants 8, y 19. */
 static inline void step_closed_loop_discrete(const double *restrict x, const double *restrict u,
     const double *restrict p, const double *restrict c, double *restrict x_next,
     double *restrict y) {
@@ -9225,28 +9277,39 @@ static inline void step_closed_loop_discrete(const double *restrict x, const dou
   const T v2830 = FABS(v2829);
   const T v2831 = FMAX(v2814, v2830);
   STORE(y, 15, v2831);
+  const T v2833 = LOAD(u, 7);
+  const T v2834 = v2833 - v0;
+  STORE(y, 16, v2834);
+  const T v2836 = LOAD(u, 8);
+  const T v2837 = v2836 - v14;
+  STORE(y, 17, v2837);
+  const T v2839 = LOAD(u, 9);
+  const T v2840 = v2839 - v30;
+  STORE(y, 18, v2840);
 }
 
 long maryland_run_closed_loop_discrete(long steps, const double *x0, const double *u, long u_lanes,
     const double *params, const double *constants, double *metrics, double *traces) {
-  double x[18 * W] ALIGNED_, x_next[18 * W] ALIGNED_, uk[7 * W] ALIGNED_;
-  double p[21 * W] ALIGNED_, c[8 * W] ALIGNED_, y[16 * W] ALIGNED_;
+  double x[18 * W] ALIGNED_, x_next[18 * W] ALIGNED_, uk[10 * W] ALIGNED_;
+  double p[21 * W] ALIGNED_, c[8 * W] ALIGNED_, y[19 * W] ALIGNED_;
   double squares[3 * W] ALIGNED_, worst[3 * W] ALIGNED_, volts[W] ALIGNED_, torque[W] ALIGNED_;
   double gap[W] ALIGNED_, diverged[W] ALIGNED_;
+  double squares_p[3 * W] ALIGNED_, worst_p[3 * W] ALIGNED_, squares_d[W] ALIGNED_;
+  double worst_d[W] ALIGNED_;
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
-  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = 0.0;
+  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = squares_p[j] = worst_p[j] = 0.0;
   for (int l = 0; l < W; ++l) {
-    volts[l] = torque[l] = gap[l] = 0.0;
+    volts[l] = torque[l] = gap[l] = squares_d[l] = worst_d[l] = 0.0;
     diverged[l] = -1.0;
   }
   long k = 0;
   int alive = 1;
   for (; k <= steps && alive; ++k) {
-    const double *row = u + k * 7 * u_lanes;
+    const double *row = u + k * 10 * u_lanes;
     if (u_lanes == 1)
-      for (int j = 0; j < 7; ++j) STORE(uk, j, SPLAT(row[j]));
+      for (int j = 0; j < 10; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
     step_closed_loop_discrete(x, uk, p, c, x_next, y);
@@ -9273,9 +9336,19 @@ long maryland_run_closed_loop_discrete(long steps, const double *x0, const doubl
     STORE(torque, 0, tor);
     const T residual = LOAD(y, 15), g = LOAD(gap, 0);
     STORE(gap, 0, SELECT(live & (residual > g), residual, g));
+    T distance2 = SPLAT(0.0);
+    for (int i = 0; i < 3; ++i) {
+      const T e = LOAD(y, 16 + i), size = FABS(e), w = LOAD(worst_p, i);
+      STORE(squares_p, i, LOAD(squares_p, i) + SELECT(live, e * e, SPLAT(0.0)));
+      STORE(worst_p, i, SELECT(live & (size > w), size, w));
+      distance2 += e * e;
+    }
+    STORE(squares_d, 0, LOAD(squares_d, 0) + SELECT(live, distance2, SPLAT(0.0)));
+    const T wd = LOAD(worst_d, 0);
+    STORE(worst_d, 0, SELECT(live & (distance2 > wd), distance2, wd));
     alive = ANY_NEGATIVE(now);
     if (traces) {
-      double *out = traces + k * 34 * W;
+      double *out = traces + k * 37 * W;
       memcpy(out, x, sizeof x);
       memcpy(out + 18 * W, y, sizeof y);
     }
@@ -9285,7 +9358,12 @@ long maryland_run_closed_loop_discrete(long steps, const double *x0, const doubl
     for (int i = 0; i < 3; ++i) {
       metrics[(0 + i) * W + l] = sqrt(squares[i * W + l] / (double)(steps + 1));
       metrics[(3 + i) * W + l] = worst[i * W + l];
+      metrics[(10 + i) * W + l] = sqrt(squares_p[i * W + l] / (double)(steps + 1));
+      metrics[(13 + i) * W + l] = worst_p[i * W + l];
     }
+    metrics[16 * W + l] =
+        sqrt(squares_d[l] / (double)(steps + 1));
+    metrics[17 * W + l] = sqrt(worst_d[l]);
     metrics[6 * W + l] = volts[l];
     metrics[7 * W + l] = torque[l];
     metrics[8 * W + l] = gap[l];
@@ -9294,8 +9372,8 @@ long maryland_run_closed_loop_discrete(long steps, const double *x0, const doubl
   return k;
 }
 
-/* closed_loop_discrete_armature: 2950 instructions per step; x 21, u 7, params 21,
- * constants 11, y 16. */
+/* closed_loop_discrete_armature: 2959 instructions per step; x 21, u 10, params 21,
+ * constants 11, y 19. */
 static inline void step_closed_loop_discrete_armature(const double *restrict x, const double *restrict u,
     const double *restrict p, const double *restrict c, double *restrict x_next,
     double *restrict y) {
@@ -12245,28 +12323,39 @@ static inline void step_closed_loop_discrete_armature(const double *restrict x, 
   const T v2947 = FABS(v2946);
   const T v2948 = FMAX(v2931, v2947);
   STORE(y, 15, v2948);
+  const T v2950 = LOAD(u, 7);
+  const T v2951 = v2950 - v0;
+  STORE(y, 16, v2951);
+  const T v2953 = LOAD(u, 8);
+  const T v2954 = v2953 - v14;
+  STORE(y, 17, v2954);
+  const T v2956 = LOAD(u, 9);
+  const T v2957 = v2956 - v30;
+  STORE(y, 18, v2957);
 }
 
 long maryland_run_closed_loop_discrete_armature(long steps, const double *x0, const double *u, long u_lanes,
     const double *params, const double *constants, double *metrics, double *traces) {
-  double x[21 * W] ALIGNED_, x_next[21 * W] ALIGNED_, uk[7 * W] ALIGNED_;
-  double p[21 * W] ALIGNED_, c[11 * W] ALIGNED_, y[16 * W] ALIGNED_;
+  double x[21 * W] ALIGNED_, x_next[21 * W] ALIGNED_, uk[10 * W] ALIGNED_;
+  double p[21 * W] ALIGNED_, c[11 * W] ALIGNED_, y[19 * W] ALIGNED_;
   double squares[3 * W] ALIGNED_, worst[3 * W] ALIGNED_, volts[W] ALIGNED_, torque[W] ALIGNED_;
   double gap[W] ALIGNED_, diverged[W] ALIGNED_;
+  double squares_p[3 * W] ALIGNED_, worst_p[3 * W] ALIGNED_, squares_d[W] ALIGNED_;
+  double worst_d[W] ALIGNED_;
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
-  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = 0.0;
+  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = squares_p[j] = worst_p[j] = 0.0;
   for (int l = 0; l < W; ++l) {
-    volts[l] = torque[l] = gap[l] = 0.0;
+    volts[l] = torque[l] = gap[l] = squares_d[l] = worst_d[l] = 0.0;
     diverged[l] = -1.0;
   }
   long k = 0;
   int alive = 1;
   for (; k <= steps && alive; ++k) {
-    const double *row = u + k * 7 * u_lanes;
+    const double *row = u + k * 10 * u_lanes;
     if (u_lanes == 1)
-      for (int j = 0; j < 7; ++j) STORE(uk, j, SPLAT(row[j]));
+      for (int j = 0; j < 10; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
     step_closed_loop_discrete_armature(x, uk, p, c, x_next, y);
@@ -12293,9 +12382,19 @@ long maryland_run_closed_loop_discrete_armature(long steps, const double *x0, co
     STORE(torque, 0, tor);
     const T residual = LOAD(y, 15), g = LOAD(gap, 0);
     STORE(gap, 0, SELECT(live & (residual > g), residual, g));
+    T distance2 = SPLAT(0.0);
+    for (int i = 0; i < 3; ++i) {
+      const T e = LOAD(y, 16 + i), size = FABS(e), w = LOAD(worst_p, i);
+      STORE(squares_p, i, LOAD(squares_p, i) + SELECT(live, e * e, SPLAT(0.0)));
+      STORE(worst_p, i, SELECT(live & (size > w), size, w));
+      distance2 += e * e;
+    }
+    STORE(squares_d, 0, LOAD(squares_d, 0) + SELECT(live, distance2, SPLAT(0.0)));
+    const T wd = LOAD(worst_d, 0);
+    STORE(worst_d, 0, SELECT(live & (distance2 > wd), distance2, wd));
     alive = ANY_NEGATIVE(now);
     if (traces) {
-      double *out = traces + k * 37 * W;
+      double *out = traces + k * 40 * W;
       memcpy(out, x, sizeof x);
       memcpy(out + 21 * W, y, sizeof y);
     }
@@ -12305,7 +12404,12 @@ long maryland_run_closed_loop_discrete_armature(long steps, const double *x0, co
     for (int i = 0; i < 3; ++i) {
       metrics[(0 + i) * W + l] = sqrt(squares[i * W + l] / (double)(steps + 1));
       metrics[(3 + i) * W + l] = worst[i * W + l];
+      metrics[(10 + i) * W + l] = sqrt(squares_p[i * W + l] / (double)(steps + 1));
+      metrics[(13 + i) * W + l] = worst_p[i * W + l];
     }
+    metrics[16 * W + l] =
+        sqrt(squares_d[l] / (double)(steps + 1));
+    metrics[17 * W + l] = sqrt(worst_d[l]);
     metrics[6 * W + l] = volts[l];
     metrics[7 * W + l] = torque[l];
     metrics[8 * W + l] = gap[l];

@@ -12,6 +12,6 @@ import; imports run downwards only:
     model/      one robot's compiled model: parameters, manifest, compile cache, fast calls,
                 point maps, baked variants, `Robot`
 
-`errors` (every error class) and `fileio` (atomic writes) are the ground all
-floors stand on.
+`errors` (every error class), `fileio` (atomic writes) and `version` (the
+installed version) are the ground all floors stand on.
 """

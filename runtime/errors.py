@@ -39,7 +39,18 @@ class UnreachableError(MarylandError, ValueError):
 
 
 class ForwardKinematicsError(MarylandError, ValueError):
-    """No knee-out platform position was found for the given actuator angles."""
+    """No knee-out platform position was found for the given actuator angles.
+
+    Attributes
+    ----------
+    detail : str
+        What went wrong, without the angles (for callers that quote them in
+        their own units).
+    """
+
+    def __init__(self, message: str, detail: str = "") -> None:
+        super().__init__(message)
+        self.detail = detail or message
 
 
 class MissingDynamicsError(MarylandError, ValueError):
@@ -48,6 +59,10 @@ class MissingDynamicsError(MarylandError, ValueError):
 
 class DivergenceError(MarylandError, RuntimeError):
     """A simulation's state became non-finite (names the time)."""
+
+
+class OutputError(MarylandError, OSError):
+    """An output folder or file cannot be written or holds something else (names it and why)."""
 
 
 class ModelBuildError(MarylandError, RuntimeError):

@@ -1,4 +1,5 @@
-"""Atomic file writes: a reader sees the old file or the new one, never half of one."""
+"""Atomic file writes (a reader sees the old file or the new one, never half of one), and
+the check that an output folder can be written before any work is done."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from .errors import OutputError
 
 
 def _current_umask() -> int:
@@ -21,21 +24,31 @@ def atomic_output(path: Path, mode: int = 0o666) -> Iterator[Path]:
 
     On a clean exit the temporary file is fsynced and renamed over ``path``
     (atomic on POSIX) with ``mode`` less the umask, like a plain ``open``; on
-    an error it is removed and ``path`` is left as it was.
+    an error it is removed and ``path`` is left as it was. An OS error (disk
+    full, read-only folder) becomes an `OutputError` naming ``path``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise _output_error(path, exc) from exc
     try:
         yield Path(tmp)
         with open(tmp, "rb") as handle:
             os.fsync(handle.fileno())
         os.chmod(tmp, mode & ~_current_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+            raise _output_error(path, exc) from exc  # the final name, not the temporary one
         raise
+
+
+def _output_error(path: Path, exc: OSError) -> OutputError:
+    return OutputError(f"cannot write {path}: {exc.strerror or exc}")
 
 
 def atomic_write_bytes(path: Path, data: bytes, mode: int = 0o666) -> None:
@@ -45,3 +58,31 @@ def atomic_write_bytes(path: Path, data: bytes, mode: int = 0o666) -> None:
     """
     with atomic_output(path, mode) as tmp:
         tmp.write_bytes(data)
+
+
+def writable_folder(path: str | Path, option: str = "--out") -> Path:
+    """Check that ``path`` is, or can become, a folder that takes files; creates nothing.
+
+    A missing folder is judged by the nearest folder above it that exists
+    (where it would be created), so a run that fails leaves nothing behind.
+
+    Raises
+    ------
+    OutputError
+        ``path`` (or a folder above it) is a file, or the folder cannot be
+        written to (with the OS's reason); ``option`` names where the path
+        came from.
+    """
+    path = Path(path)
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        where = f"{option} {path}" + ("" if existing == path else f": {existing}")
+        raise OutputError(f"{where} is a file, not a folder: choose a folder")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as exc:
+        raise OutputError(f"cannot write to {option} {path}: {exc.strerror or exc}") from exc
+    return path

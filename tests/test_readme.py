@@ -35,3 +35,11 @@ def test_readme_file_formats_load_as_written(tmp_path):
     path.write_text(_toml_block_after("Trajectory files"))
     trajectory = load_trajectory(str(path))
     assert trajectory.name == "square-ish" and len(trajectory.pieces) == 4
+
+
+def test_the_licence_file_is_the_one_pyproject_declares():
+    import tomllib
+
+    project = tomllib.loads((README.parent / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
+    assert (README.parent / "LICENSE").read_text().startswith("MIT License\n")

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from ..interop.mjcf import DEFAULT_TIMESTEP
+from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
 from .options import add_robot_options, robot_params
 
 #: The MJCF file unless told otherwise.
@@ -34,5 +35,12 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
 
     params = robot_params(args)
     path = write_mjcf(params, args.out, timestep=args.timestep)
+    if args.timestep > STABLE_TIMESTEP:
+        print(
+            f"warning: --timestep {args.timestep:g} s is above {STABLE_TIMESTEP:g} s, the "
+            "largest MuJoCo step measured stable for these stiff loop closures (the paper's "
+            "geometry went unstable at 0.0005 s): the model may blow up in MuJoCo",
+            file=sys.stderr,
+        )
     print(f"maryland export-mjcf: {params.name} -> {path} (MuJoCo timestep {args.timestep:g} s)")
     return 0

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 
 from ..errors import MarylandError
+from ..version import PACKAGE_VERSION
 from . import export_commands, model_commands, run_commands, study_commands
 
-#: Exit statuses: a user error (one line on stderr), a bug, an interrupt.
-USER_ERROR, INTERNAL_ERROR, INTERRUPTED = 2, 3, 130
+#: Exit statuses: a user error (one line on stderr), a bug, an interrupt, a closed pipe.
+USER_ERROR, INTERNAL_ERROR, INTERRUPTED, BROKEN_PIPE = 2, 3, 130, 141
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,6 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="SymPy -> CasADi -> C model and closed-loop simulator of the Maryland "
         "(Tsai-Stamper) manipulator",
     )
+    parser.add_argument("--version", action="version", version=f"maryland {PACKAGE_VERSION}")
     commands = parser.add_subparsers(dest="command", required=True)
     for group in (model_commands, run_commands, study_commands, export_commands):
         group.register(commands)
@@ -29,11 +32,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``maryland`` command."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.command_line = shlex.join(["maryland", *argv])  # what reproduces the run
     try:
-        return int(args.func(args))
-    except (MarylandError, OSError) as exc:
+        status = int(args.func(args))
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return status
+    except BrokenPipeError:  # the reader went away (`maryland ... | head`): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return BROKEN_PIPE
+    except MarylandError as exc:
         print(f"maryland: error: {exc}", file=sys.stderr)
+        return USER_ERROR
+    except OSError as exc:  # one line: what the OS said and about which file, no errno
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"maryland: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return USER_ERROR
     except KeyboardInterrupt:
         print("maryland: interrupted", file=sys.stderr)

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ForwardKinematicsError
 from ..model.params import CHECK_POSE, Params
+from ..model.robot import SINGULAR_CONDITION
 from .options import add_robot_options, angles_in_rad, robot_params
 
 
@@ -101,11 +103,22 @@ def ik(args: argparse.Namespace) -> int:
 
 
 def fk(args: argparse.Namespace) -> int:
-    """Print the platform position of three actuator angles."""
+    """Print the platform position of three actuator angles (a singular pose is said so)."""
     theta1 = angles_in_rad([args.t1, args.t2, args.t3], args.unit)
-    p = _robot(args).fk(theta1)
-    print(f"theta1 = ({', '.join(f'{v:g}' for v in (args.t1, args.t2, args.t3))}) {args.unit}")
+    given = f"theta1 = ({', '.join(f'{v:g}' for v in (args.t1, args.t2, args.t3))}) {args.unit}"
+    robot = _robot(args)
+    try:
+        p = robot.fk(theta1)
+    except ForwardKinematicsError as exc:  # quote the angles as they were given
+        raise ForwardKinematicsError(f"{given}: {exc.detail}", exc.detail) from exc
+    print(given)
     print(f"p = ({p[0]:.9f}, {p[1]:.9f}, {p[2]:.9f}) m")
+    condition = float(np.linalg.cond(robot.jacobian(p)))
+    if condition > SINGULAR_CONDITION:
+        print(
+            f"note: a singular pose, cond(J) = {condition:.3g}: here the actuators do not "
+            "determine the platform's motion (or cannot move it in some direction)"
+        )
     return 0
 
 

@@ -60,11 +60,11 @@ def add_single_link_options(parser: argparse.ArgumentParser) -> None:
         type=float,
         nargs=3,
         metavar=("Q1", "Q2", "Q3"),
-        default=PAPER_Q,
+        default=None,  # None: not given (simulate refuses it beside --gains)
         help=f"LQR state weights for (int e, e, e_dot) (default {' '.join(map(str, PAPER_Q))})",
     )
     parser.add_argument(
-        "--R", type=float, default=PAPER_R, help=f"LQR input weight (default {PAPER_R:g})"
+        "--R", type=float, default=None, help=f"LQR input weight (default {PAPER_R:g})"
     )
     parser.add_argument(
         "--c-d",
@@ -85,7 +85,8 @@ def single_link_tuning(args: argparse.Namespace, params: Params):
     from ..sim.single_link import SingleLinkModel, lqr_pid  # python-control: on use
 
     model = SingleLinkModel.from_params(params, c_d=args.c_d, motor_constant=args.K_m)
-    return lqr_pid(model, Q=args.Q, R=args.R)
+    Q = PAPER_Q if args.Q is None else args.Q
+    return lqr_pid(model, Q=Q, R=PAPER_R if args.R is None else args.R)
 
 
 def angles_in_rad(values: Sequence[float], unit: str) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -54,8 +55,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     sim.add_argument("--mode", choices=CONTROLLER_MODES, default=DEFAULT_MODE)
     sim.add_argument("--rate", type=float, default=None, help="discrete controller rate, Hz")
     sim.add_argument(
-        "--derivative-filter", type=float, default=NO_DERIVATIVE_FILTER, metavar="T_F",
-        help=f"discrete derivative filter time constant, s (default {NO_DERIVATIVE_FILTER:g})",
+        "--derivative-filter", type=float, default=None, metavar="T_F",
+        help="discrete derivative filter time constant, s "
+        f"(default {NO_DERIVATIVE_FILTER:g}: a plain difference)",
     )  # fmt: skip
     sim.add_argument(
         "--voltage-limit", type=float, default=NO_VOLTAGE_LIMIT, metavar="V",
@@ -114,32 +116,47 @@ def cmd_gains(args: argparse.Namespace) -> int:
     print(f"  K       = {m.gain:.6g} rad/(V s^2)   (K_m = {m.motor_constant:g} N m/V)")
     print(f"LQR, Q = diag({', '.join(f'{q:g}' for q in np.diag(tuning.Q))}), R = {tuning.R:g}:")
     g = tuning.gains
-    print(f"  K_i = {g.K_i:.5g} V/(rad s), K_p = {g.K_p:.5g} V/rad, K_d = {g.K_d:.5g} V s/rad")
-    poles = ", ".join(
-        f"{p.real:.5g}{p.imag:+.5g}j" if abs(p.imag) > 0 else f"{p.real:.5g}" for p in tuning.poles
+    print(
+        f"  K_i = {g.K_i + 0.0:.5g} V/(rad s), K_p = {g.K_p + 0.0:.5g} V/rad, "
+        f"K_d = {g.K_d + 0.0:.5g} V s/rad"
     )
+    poles = ", ".join(
+        f"{p.real + 0.0:.5g}{p.imag + 0.0:+.5g}j" if abs(p.imag) > 0 else f"{p.real + 0.0:.5g}"
+        for p in tuning.poles
+    )  # + 0.0: no "-0"
     print(f"  closed-loop poles: {poles} (1/s)")
+    slowest = max(p.real for p in tuning.poles)
+    if slowest > -1e-9 * max(abs(p) for p in tuning.poles):
+        print(
+            f"warning: a closed-loop pole at Re = {slowest + 0.0:.3g} 1/s is not in the left "
+            "half-plane: these weights leave the joint unstabilised (Q must weigh the error: "
+            "give Q1, Q2, Q3 > 0)",
+            file=sys.stderr,
+        )
     return 0
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run the closed loop, write the run's folder and print a summary."""
-    from ..fileio import atomic_write_bytes
     from ..model.robot import Robot
     from ..outputs.plots import trajectory_label
-    from ..outputs.report import render_report
-    from ..outputs.run_folder import write_results
+    from ..outputs.run_folder import RunFolder, write_results
     from ..sim.settings import Armature, Controller, Motor, PIDGains, RunSettings
     from ..sim.simulate import simulate
     from ..sim.single_link import linear_response
     from ..sim.trajectory import load_trajectory
 
+    _check_controller_options(args)
+    RunFolder(args.out).prepare()  # an unwritable --out is found before the work
     params = robot_params(args)
     robot = Robot(params)
     tuning = single_link_tuning(args, params)
     pid = PIDGains(*args.gains) if args.gains else tuning.gains
+    derivative_filter = (
+        NO_DERIVATIVE_FILTER if args.derivative_filter is None else args.derivative_filter
+    )
     controller = Controller(
-        pid, mode=args.mode, rate=args.rate, derivative_filter=args.derivative_filter,
+        pid, mode=args.mode, rate=args.rate, derivative_filter=derivative_filter,
         voltage_limit=args.voltage_limit, feedforward=args.feedforward,
     )  # fmt: skip
     motor = Motor(K_m=args.K_m, armature=Armature(*args.armature) if args.armature else None)
@@ -157,17 +174,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         settings, step_note = choice.settings, choice.summary()
     result = simulate(robot, settings)
     linear = linear_response(tuning.model, pid, result.t, result.theta_ref[:, 0])
-    files = write_results(result, args.out, linear, plots=not args.no_plots)
-    if args.report:
-        page = render_report(result, [f for f in files if f.suffix == ".png"])
-        atomic_write_bytes(args.out / "report.html", page.encode())
-        files.append(args.out / "report.html")
+    files = write_results(
+        result, args.out, linear, plots=not args.no_plots, report=args.report,
+        command=args.command_line,
+    )  # fmt: skip
     total = time.perf_counter() - start
     metrics = result.metrics
     print(f"maryland simulate: {params.name}, {trajectory_label(settings.trajectory.name)}")
+    rate = settings.controller_rate
+    pid_text = "continuous PID" if rate is None else f"discrete PID at {rate:.12g} Hz"
+    if rate is not None:
+        pid_text += f" (every {settings.period_steps} steps)"
     print(
         f"  {metrics.steps} RK4 steps of {settings.dt * 1e3:g} ms ({result.t[-1]:.3f} s), "
-        f"{controller.mode} PID, model {robot.backend}, run {result.engine}"
+        f"{pid_text}, model {robot.backend}, run {result.engine}"
     )
     if step_note is not None:
         print(f"  {step_note}")
@@ -178,6 +198,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"  {limb + 1:>4}        {metrics.rms_error_rad[limb]:14.6g}   "
             f"{metrics.max_error_rad[limb]:14.6g}"
         )
+    print("  platform    RMS error [mm]    max error [mm]   (p_ref - p)")
+    for axis, rms, worst in zip(
+        "xyz", metrics.rms_position_error_m, metrics.max_position_error_m, strict=True
+    ):
+        print(f"  {axis:>4}        {rms * 1e3:14.4g}   {worst * 1e3:14.4g}")
+    print(
+        f"  distance    {metrics.rms_position_distance_m * 1e3:14.4g}   "
+        f"{metrics.max_position_distance_m * 1e3:14.4g}   (|p_ref - p|)"
+    )
     print(
         f"  max |V| = {metrics.max_abs_voltage_V:.4g} V, "
         f"max |tau| = {metrics.max_abs_tau_Nm:.4g} N m, "
@@ -189,6 +218,28 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     print(f"  wrote {len(files)} files to {args.out}/: " + ", ".join(f.name for f in files))
     return 0
+
+
+def _check_controller_options(args: argparse.Namespace) -> None:
+    """Refuse options that would do nothing with the others given."""
+    discrete = args.mode == "discrete"
+    if args.rate is not None and not discrete:
+        raise MarylandError(
+            f"--rate {args.rate:g} applies to the discrete controller: add --mode discrete, "
+            "or leave out --rate for the paper's continuous PID"
+        )
+    if args.derivative_filter is not None and not discrete:
+        raise MarylandError(
+            "--derivative-filter applies to the discrete controller (the continuous PID "
+            "differentiates exactly): add --mode discrete --rate HZ, or leave it out"
+        )
+    if discrete and args.rate is None:
+        raise MarylandError("--mode discrete needs --rate HZ (e.g. --rate 1000)")
+    if args.gains and (args.Q is not None or args.R is not None):
+        raise MarylandError(
+            "--gains sets the PID gains directly, so --Q/--R (the LQR weights that would "
+            "tune them) would do nothing: give one or the other"
+        )
 
 
 def _run_params(args: argparse.Namespace, results: Path) -> Params:
@@ -206,6 +257,7 @@ def _run_params(args: argparse.Namespace, results: Path) -> Params:
 def cmd_animate(args: argparse.Namespace) -> int:
     """Render the run in a folder written by ``simulate`` as a GIF or MP4."""
     from ..outputs.animation import render_animation
+    from ..outputs.run_folder import RunFolder
 
     npz = args.results / "results.npz"
     if not npz.exists():
@@ -219,6 +271,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     frames = render_animation(params, t, p, p_ref, out, fps=args.fps, speed=args.speed,
                               title=f"{params.name}: {t[-1]:.2f} s run")  # fmt: skip
+    RunFolder(args.results).add(out.name, out)  # the run's next rewrite replaces it too
     print(f"maryland animate: {frames} frames ({args.fps:g} fps, {args.speed:g}x) -> {out} "
           f"in {time.perf_counter() - start:.1f} s")  # fmt: skip
     return 0

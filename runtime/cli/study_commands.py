@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fileio import atomic_write_bytes, writable_folder
 from ..studies.batch import DEFAULT_GROUP_SIZE
 from ..studies.sweep_store import CSV_ROWS
 from ..studies.weight_search import (
@@ -89,10 +90,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Run (or resume) a sweep file, then draw its summary."""
     import pyarrow.compute as pc
 
-    from ..fileio import atomic_write_bytes
     from ..studies.sweep import SweepSpec, run_sweep
     from ..studies.sweep_store import load_sweep
 
+    writable_folder(args.out)
     spec = SweepSpec.from_toml(args.file, dt=args.dt)
     if spec.step_choice is not None:
         print(f"maryland sweep: {spec.step_choice.summary()}", file=sys.stderr)
@@ -128,7 +129,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """Search the LQR weights on the nonlinear loop and compare with the paper's."""
     import dataclasses
 
-    from ..fileio import atomic_write_bytes
     from ..model.robot import Robot
     from ..outputs import plots
     from ..sim.settings import Controller, RunSettings
@@ -137,6 +137,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from ..sim.trajectory import load_trajectory
     from ..studies.weight_search import search_weights
 
+    writable_folder(args.out)  # before the search, not after it
     params = robot_params(args)
     controller = Controller(paper_gains(params), voltage_limit=args.voltage_limit)
     settings = RunSettings(load_trajectory(args.trajectory), controller, duration=args.duration)
@@ -173,12 +174,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_workspace(args: argparse.Namespace) -> int:
     """Map the reachable workspace and, optionally, check a trajectory against it."""
-    from ..fileio import atomic_write_bytes
     from ..model.robot import Robot
     from ..outputs.workspace_plots import render_workspace
     from ..sim.trajectory import load_trajectory
     from ..studies.workspace import check_trajectory, compute_workspace
 
+    writable_folder(args.out)
     robot = Robot(robot_params(args))
     trajectory = load_trajectory(args.trajectory) if args.trajectory else None
     workspace = compute_workspace(robot, resolution=args.resolution)

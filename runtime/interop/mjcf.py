@@ -55,6 +55,9 @@ PASSIVE_INERTIA = 1e-12
 #: the cross-validation test: 0.12 mm at 1e-4 s, 1.5 mm at 2e-4 s over 0.5 s):
 #: 1e-4 s is the step for sub-millimetre agreement.
 DEFAULT_TIMESTEP = 1e-4
+#: The largest step measured stable for these loop closures (the paper's geometry
+#: went unstable at 5e-4 s, README "Against MuJoCo"): above it export-mjcf warns.
+STABLE_TIMESTEP = 2e-4
 
 #: Loop-closure time constant in steps (2 is MuJoCo's stiffest stable value;
 #: the paper's geometry went unstable at 5e-4 s steps), damping ratio 1; the impedance

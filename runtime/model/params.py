@@ -64,6 +64,9 @@ _GEOMETRY_KEYS = {
     "f": ("m", None),
 }
 _GEOMETRY_OPTIONAL = {"s": 0.0, "f": 0.0}
+#: Longest length a parameter file may give, m: anything longer is taken for a unit
+#: mistake (lengths in mm) rather than a robot.
+MAX_LENGTH = 5.0
 _MASS_KEYS = {
     "m_a": ("kg", "pos"),
     "m_b": ("kg", "pos"),
@@ -134,6 +137,13 @@ class Params:
     def __post_init__(self) -> None:
         for key, (unit, bound) in _GEOMETRY_KEYS.items():
             _check_number(f"geometry.{key}", getattr(self, key), unit, bound)
+            length = getattr(self, key)
+            if abs(length) > MAX_LENGTH:
+                raise ParameterError(
+                    f"geometry.{key} = {length!r} m is implausible for this architecture (over "
+                    f"{MAX_LENGTH:g} m): lengths are in metres ({length!r} mm would be "
+                    f"{length / 1000:g} m)"
+                )
         if self.b <= self.d + self.e:
             raise ParameterError(
                 f"geometry.b = {self.b!r} m must exceed d + e = {self.d + self.e!r} m "

@@ -33,6 +33,9 @@ from .params import Params
 FK_RESIDUAL_TOL = 1e-12
 #: Largest |IK(FK(theta1)) - theta1| (rad) accepted as the knee-out mode.
 FK_MODE_TOL = 1e-7
+#: cond(J) above which a pose is called singular (the arms near a line, or folded):
+#: there the actuators no longer fix the platform's motion in some direction.
+SINGULAR_CONDITION = 1e6
 
 #: How a Robot may evaluate the generated functions (see `Robot`).
 BACKENDS = ("auto", "baked", "compiled", "casadi-vm")
@@ -52,7 +55,9 @@ def _points(name: str, value: Any, width: int) -> tuple[np.ndarray, bool]:
 
 
 def _format_point(x: np.ndarray) -> str:
-    return "(" + ", ".join(f"{v:.6g}" for v in x) + ")"
+    # Round-off (1e-33 beside 0.489) prints as 0: it is noise, not a coordinate.
+    floor = 1e-12 * float(np.max(np.abs(x), initial=0.0))
+    return "(" + ", ".join(f"{0.0 if abs(v) < floor else v:.6g}" for v in x) + ")"
 
 
 def unreachable_reason(limb: int, cos_theta3: float, cos_theta2: float, b: float) -> str | None:
@@ -68,10 +73,16 @@ def unreachable_reason(limb: int, cos_theta3: float, cos_theta2: float, b: float
         )
     if not abs(cos_theta2) <= 1.0:
         side = "too far from" if cos_theta2 > 1.0 else "too close to"
-        return (
-            f"limb {limb} is {side} its base joint (cos theta2 = {cos_theta2:.6g}, outside [-1, 1])"
-        )
+        return f"limb {limb} is {side} its base joint (cos theta2 = {_beyond_one(cos_theta2)})"
     return None
+
+
+def _beyond_one(value: float) -> str:
+    """A cosine outside [-1, 1], with the digits that show it is (1 + 2e-16 is not "1")."""
+    text = f"{value:.6g}"
+    if abs(float(text)) <= 1.0:
+        return f"1 {'+' if value > 0 else '-'} {abs(value) - 1:.2g}, just outside [-1, 1]"
+    return f"{text}, outside [-1, 1]"
 
 
 def _select_model(params: Params, backend: str) -> LoadedModel:
@@ -367,22 +378,34 @@ class Robot:
         if failed.any():
             row = int(np.argmax(failed))
             where = f" (row {row})" if batched else ""
+            detail = (
+                f"no platform position: Newton ended at max |Gamma| = {residual[row]:.3g} m^2 "
+                f"(> {FK_RESIDUAL_TOL:g})"
+            )
             raise ForwardKinematicsError(
-                f"no platform position for theta1{where} = {_format_point(rows_theta1[row])} rad: "
-                f"Newton ended at max |Gamma| = {residual[row]:.3g} m^2 (> {FK_RESIDUAL_TOL:g})"
+                f"theta1{where} = {_format_point(rows_theta1[row])} rad: {detail}", detail=detail
             )
         try:
             theta_back = self.ik(out["p"]) if batched else self.ik(rows_p[0])
         except UnreachableError as exc:
+            row = exc.row or 0
+            point = _format_point(rows_p[row])
+            detail = (
+                f"the platform is on the workspace boundary there, p = {point} m, a singular "
+                f"pose: {exc.reason}"
+            )
             raise ForwardKinematicsError(
-                f"the constraints are met on the workspace boundary, a singular pose ({exc})"
+                f"theta1 = {_format_point(rows_theta1[row])} rad: {detail}", detail=detail
             ) from exc
         mismatch = np.abs(theta_back[..., 0] - theta1).reshape(-1, 3).max(axis=1)
         if mismatch.max() > FK_MODE_TOL:
             row = int(np.argmax(mismatch))
+            detail = (
+                f"the constraints are met at p = {_format_point(rows_p[row])} m, which is not "
+                "the knee-out working mode"
+            )
             raise ForwardKinematicsError(
-                f"theta1 = {_format_point(rows_theta1[row])} rad: the constraints are met at "
-                f"p = {_format_point(rows_p[row])} m, which is not the knee-out working mode"
+                f"theta1 = {_format_point(rows_theta1[row])} rad: {detail}", detail=detail
             )
         return out["p"]
 

@@ -57,6 +57,16 @@ def render_all(result: SimulationResult, linear: np.ndarray | None = None) -> di
     figures["trajectory_xyz.png"] = png_bytes(figure)
 
     figure, axis = plt.subplots(figsize=(7, 3.5))
+    millimetres = result.position_error * 1e3
+    distance = np.linalg.norm(millimetres, axis=1)  # drawn first and wide: axes show on top
+    axis.plot(t, distance, color="0.75", linewidth=4, label="distance |p_ref - p|")
+    for name, values in zip("xyz", millimetres.T, strict=True):
+        axis.plot(t, values, linewidth=1.2, label=f"{name}")
+    axis.set(xlabel="t [s]", ylabel="p_ref - p [mm]", title="Platform position error")
+    axis.legend(loc="best", ncols=4)
+    figures["position_error.png"] = png_bytes(figure)
+
+    figure, axis = plt.subplots(figsize=(7, 3.5))
     axis.plot(t, result.theta_ref[:, 0])
     axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title=f"Desired theta11 from the IK: {label}")
     figures["theta11_desired.png"] = png_bytes(figure)

@@ -2,20 +2,23 @@
 
 The PNG plots are embedded (base64), so the page is one file that can be
 mailed or attached to an issue. Everything shown comes from the run itself:
-its `..sim.result.Metrics`, its settings, the robot's parameters and the PNG
-files it wrote.
+its `..sim.result.Metrics`, its settings (with units; "none" and "unlimited"
+where a setting is off), the robot's parameters in its file's units, the
+PNG plots, the package version and the command line that reproduces it.
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import json
-from collections.abc import Sequence
+import math
+import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from ..model.params import FIELD_UNITS
 from ..sim.result import SimulationResult
+from ..version import PACKAGE_VERSION
 from .plots import trajectory_label
 
 _STYLE = """
@@ -40,57 +43,131 @@ def _table(rows: Sequence[tuple[str, ...]], header: tuple[str, ...]) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def _value(value: object) -> str:
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    if isinstance(value, list | tuple):
-        return ", ".join(_value(v) for v in value)
-    if isinstance(value, dict):
-        return json.dumps(value)
-    return str(value)
+def _number(value: float, unit: str = "") -> str:
+    """A value for people: 4 significant digits, "unlimited" for inf, with its unit."""
+    if value is None:
+        return "none"
+    if isinstance(value, float) and math.isinf(value):
+        return "unlimited"
+    text = f"{value:.4g}" if isinstance(value, float) else str(value)
+    return f"{text} {unit}".rstrip()
 
 
-def render_report(result: SimulationResult, plots: list[Path]) -> str:
-    """The HTML page (str) of ``result`` with the PNG files ``plots``."""
+def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
+    """The run's settings, each with its unit ("none" where a setting is off)."""
+    settings, controller = result.settings, result.settings.controller
+    gains, motor = controller.gains, settings.motor
+    rows = [
+        ("trajectory", trajectory_label(settings.trajectory.name)),
+        ("step dt", _number(settings.dt * 1e3, "ms")),
+        ("duration", _number(settings.steps * settings.dt, "s")),
+        ("controller", f"{controller.mode} PID"),
+        ("K_i", _number(gains.K_i, "V/(rad s)")),
+        ("K_p", _number(gains.K_p, "V/rad")),
+        ("K_d", _number(gains.K_d, "V s/rad")),
+    ]
+    if controller.mode == "discrete":
+        assert controller.rate is not None
+        rows += [
+            ("rate", _number(controller.rate, "Hz")),
+            ("derivative filter T_f", _number(controller.derivative_filter, "s")),
+        ]
+    rows += [
+        ("voltage limit", _number(controller.voltage_limit, "V")),
+        ("feedforward", controller.feedforward),
+        ("motor", f"ideal, tau = K_m V, K_m = {_number(motor.K_m, 'N m/V')}"
+         if motor.armature is None else "armature"),
+    ]  # fmt: skip
+    if motor.armature is not None:
+        a = motor.armature
+        rows += [
+            ("armature R", _number(a.R, "ohm")),
+            ("armature L", _number(a.L, "H")),
+            ("armature K_t", _number(a.K_t, "N m/A")),
+            ("armature K_b", _number(a.K_b, "V s/rad")),
+        ]
+    rows.append(("engine", result.engine))
+    return rows
+
+
+def parameter_rows(result: SimulationResult) -> list[tuple[str, str, str]]:
+    """The robot's parameters in the units of its parameter file (angles in deg)."""
+    params, rows = result.params, []
+    for key, unit in FIELD_UNITS.items():
+        value = getattr(params, key)
+        if value is None:
+            continue
+        if key == "phi":  # the file gives phi_deg
+            rows.append(("phi_deg", ", ".join(f"{math.degrees(v):.6g}" for v in value), "deg"))
+        elif isinstance(value, tuple | list):
+            rows.append((key, ", ".join(f"{v:.6g}" for v in value), unit))
+        else:
+            rows.append((key, f"{value:.6g}", unit))
+    return rows
+
+
+def render_report(
+    result: SimulationResult, pictures: Mapping[str, bytes], command: str | None = None
+) -> str:
+    """The HTML page (str) of ``result`` with the PNG ``pictures`` (file name -> bytes).
+
+    ``command`` is the command line that reproduces the run, shown as given.
+    """
     metrics, params = result.metrics, result.params
     limb_rows = [
-        (f"limb {limb + 1}", f"{rms:.6g}", f"{worst:.6g}")
+        (f"limb {limb + 1}", f"{rms:.4g}", f"{worst:.4g}")
         for limb, (rms, worst) in enumerate(
             zip(metrics.rms_error_rad, metrics.max_error_rad, strict=True)
         )
     ]
-    scalar_rows = [
-        ("max |V| [V]", _value(metrics.max_abs_voltage_V)),
-        ("max |tau| [N m]", _value(metrics.max_abs_tau_Nm)),
-        ("max constraint residual [m^2]", _value(metrics.max_constraint_residual_m2)),
-        ("steps", _value(metrics.steps)),
-        ("simulation call [ms]", f"{metrics.simulation_call_wall_time_s * 1e3:.2f}"),
+    axis_rows = [
+        (f"{axis}", f"{rms * 1e3:.4g}", f"{worst * 1e3:.4g}")
+        for axis, rms, worst in zip(
+            "xyz", metrics.rms_position_error_m, metrics.max_position_error_m, strict=True
+        )
     ]
-    settings_rows = [(key, _value(value)) for key, value in result.settings_record().items()]
-    param_rows = [
-        (key, _value(getattr(params, key)), unit)
-        for key, unit in FIELD_UNITS.items()
-        if getattr(params, key) is not None
+    axis_rows.append(
+        (
+            "distance |p_ref - p|",
+            f"{metrics.rms_position_distance_m * 1e3:.4g}",
+            f"{metrics.max_position_distance_m * 1e3:.4g}",
+        )
+    )
+    scalar_rows = [
+        ("max |V|", _number(metrics.max_abs_voltage_V, "V")),
+        ("max |tau|", _number(metrics.max_abs_tau_Nm, "N m")),
+        ("max constraint residual", f"{metrics.max_constraint_residual_m2:.2g} m^2"),
+        ("RK4 steps", str(metrics.steps)),
+        ("simulation call", _number(metrics.simulation_call_wall_time_s * 1e3, "ms")),
     ]
     trajectory = result.settings.trajectory.name
     images = "".join(
-        f"<h3>{html.escape(path.stem.replace('_', ' '))}</h3>"
-        f"<img alt='{html.escape(path.name)}' "
-        f"src='data:image/png;base64,{base64.b64encode(path.read_bytes()).decode()}'>"
-        for path in plots
+        f"<h3>{html.escape(Path(name).stem.replace('_', ' '))}</h3>"
+        f"<img alt='{html.escape(name)}' "
+        f"src='data:image/png;base64,{base64.b64encode(data).decode()}'>"
+        for name, data in pictures.items()
     )
     title = f"maryland run: {params.name}, {trajectory_label(trajectory)}"
+    reproduce = (
+        f"<p>Reproduce with <code>{html.escape(command)}</code> (from "
+        f"<code>{html.escape(os.getcwd())}</code>).</p>"
+        if command
+        else ""
+    )
     return (
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
         f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>"
         f"<h1>{html.escape(title)}</h1>"
-        f"<p>{result.t[-1]:.3f} s simulated in {metrics.steps} RK4 steps.</p>"
-        "<h2>Metrics</h2>"
-        + _table(limb_rows, ("joint error", "RMS [rad]", "max [rad]"))
+        f"<p>{result.t[-1]:.3f} s simulated in {metrics.steps} RK4 steps by maryland "
+        f"{html.escape(PACKAGE_VERSION)}.</p>"
+        + reproduce
+        + "<h2>Metrics</h2>"
+        + _table(limb_rows, ("joint error theta_ref - theta1", "RMS [rad]", "max [rad]"))
+        + _table(axis_rows, ("platform error p_ref - p", "RMS [mm]", "max [mm]"))
         + _table(scalar_rows, ("quantity", "value"))
         + "<h2>Settings</h2>"
-        + _table(settings_rows, ("setting", "value"))
+        + _table(settings_rows(result), ("setting", "value"))
         + "<h2>Robot parameters</h2>"
-        + _table(param_rows, ("parameter", "value", "unit"))
+        + _table(parameter_rows(result), ("parameter", "value", "unit"))
         + f"<h2>Plots</h2>{images}</body></html>\n"
     )

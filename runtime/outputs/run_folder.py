@@ -1,28 +1,55 @@
-"""Write a run's folder: CSV, NPZ, metrics.json, params.toml and PNG plots, atomically.
+"""A run's folder: its files written atomically, and a manifest of what belongs to the run.
 
-Every file is written to a temporary name in the output folder and renamed
-into place, so an interrupted run never leaves a half-written result (a file
-is either the previous version or the new one).
+Files: ``results.csv``, ``results.npz``, ``metrics.json``, ``params.toml``,
+the PNG plots, ``report.html`` when asked for, and the animation ``maryland
+animate`` adds later. ``run.json`` (`MANIFEST`) lists them with their SHA-256,
+the settings' hash, the package version and the command line.
+
+So that a folder never mixes two runs unnoticed, a run is committed in order:
+
+1. the previous manifest is read (a file it does not list, the user's, is
+   never touched);
+2. the manifest is rewritten with status ``writing``, listing the previous
+   run's files and this run's;
+3. every file is written to a temporary name and renamed into place;
+4. the previous run's files that this run did not write are removed;
+5. the manifest is rewritten with status ``complete`` and this run's files.
+
+An interrupted run leaves status ``writing`` behind (a reader can tell) and
+the next run into the folder cleans up after it.
 
 CSV/NPZ columns (SI units): ``t`` (s); ``p_x, p_y, p_z`` (m); ``p_dot_x, ...``
-(m/s); ``p_ref_x, ...`` (m); ``theta_ref_1..3``, ``theta1_1..3``, ``error_1..3``
-(rad, error = theta_ref - theta1); ``voltage_1..3`` (V); ``tau_1..3`` (N m);
-``lam_1..3`` (N/m); ``residual`` (max |Gamma_i|, m^2); and, when the linear
-single-link comparison was run, ``theta1_linear_1`` (rad).
+(m/s); ``p_ref_x, ...`` (m); ``position_error_x, ...`` (p_ref - p, m);
+``theta_ref_1..3``, ``theta1_1..3``, ``error_1..3`` (rad, error = theta_ref -
+theta1); ``voltage_1..3`` (V); ``tau_1..3`` (N m); ``lam_1..3`` (N/m);
+``residual`` (max |Gamma_i|, m^2); and, when the linear single-link comparison
+was run, ``theta1_linear_1`` (rad).
 """
 
 from __future__ import annotations
 
+import datetime
+import hashlib
 import io
 import json
+import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from ..fileio import atomic_write_bytes
+from ..errors import OutputError
+from ..fileio import atomic_write_bytes, writable_folder
 from ..sim.result import SimulationResult
+from ..studies.sweep_store import RECORD as SWEEP_RECORD
+from ..version import PACKAGE_VERSION
 
-_VECTORS = ("p", "p_dot", "p_ref")
+#: The manifest of a run folder.
+MANIFEST = "run.json"
+#: Written by a run that is committing its files; ``complete`` once it has.
+WRITING, COMPLETE = "writing", "complete"
+
+_VECTORS = ("p", "p_dot", "p_ref", "position_error")
 _JOINTS = ("theta_ref", "theta1", "error", "voltage", "tau", "lam")
 
 
@@ -41,27 +68,16 @@ def columns(result: SimulationResult, linear: np.ndarray | None = None) -> dict[
     return table
 
 
-def write_results(
-    result: SimulationResult,
-    out_dir: Path,
-    linear: np.ndarray | None = None,
-    plots: bool = True,
-) -> list[Path]:
-    """Write ``results.csv``, ``results.npz``, ``metrics.json``, ``params.toml`` and the plots.
+def settings_hash(result: SimulationResult) -> str:
+    """A short hash of what ran: the settings' record and the robot's parameters."""
+    what = {"settings": result.settings_record(), "params": result.params.vector().tolist()}
+    text = json.dumps(what, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
-    ``params.toml`` (the robot of the run) lets ``maryland animate`` and the
-    report redraw the run without being told which robot it was.
 
-    Returns
-    -------
-    list of Path
-        The files written.
-    """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+def result_files(result: SimulationResult, linear: np.ndarray | None = None) -> dict[str, bytes]:
+    """The data files of a run: file name -> bytes (CSV, NPZ, metrics.json, params.toml)."""
     table = columns(result, linear)
-    written = []
-
     text = io.StringIO()
     np.savetxt(
         text,
@@ -71,26 +87,159 @@ def write_results(
         comments="",
         fmt="%.10g",
     )
-    written.append(_write(out_dir / "results.csv", text.getvalue().encode()))
-
     binary = io.BytesIO()
     np.savez_compressed(binary, allow_pickle=False, **table)
-    written.append(_write(out_dir / "results.npz", binary.getvalue()))
-
     metrics = {**result.metrics.record(), "settings": result.settings_record()}
-    written.append(
-        _write(out_dir / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
-    )
-    written.append(_write(out_dir / "params.toml", result.params.to_toml().encode()))
+    return {
+        "results.csv": text.getvalue().encode(),
+        "results.npz": binary.getvalue(),
+        "metrics.json": (json.dumps(metrics, indent=2) + "\n").encode(),
+        # the robot of the run: `maryland animate` and the report redraw it from here
+        "params.toml": result.params.to_toml().encode(),
+    }
 
+
+class RunFolder:
+    """The output folder of one run (``--out``).
+
+    Parameters
+    ----------
+    path : Path
+        The folder; created by `prepare`.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def prepare(self) -> None:
+        """Check, before any work, that the folder can take a run.
+
+        Raises
+        ------
+        OutputError
+            The path is a file, the folder holds a sweep, its manifest is not
+            one, or it cannot be created or written to (the OS's reason).
+        """
+        if (self.path / SWEEP_RECORD).exists():
+            raise OutputError(
+                f"--out {self.path} holds a sweep ({SWEEP_RECORD}): choose another folder"
+            )
+        self._previous()  # a manifest that cannot be read is refused now, not at the end
+        writable_folder(self.path)
+
+    def commit(
+        self, files: Mapping[str, bytes], settings: str, command: str | None = None
+    ) -> list[Path]:
+        """Write ``files`` (name -> bytes) as this folder's run, replacing the previous one.
+
+        Parameters
+        ----------
+        files : mapping of str to bytes
+        settings : str
+            The run's `settings_hash`.
+        command : str, optional
+            The command line that reproduces the run.
+
+        Returns
+        -------
+        list of Path
+            The files written, in the order given (the manifest last).
+        """
+        self.prepare()
+        previous = self._previous()
+        record = {
+            "maryland_version": PACKAGE_VERSION,
+            "settings_hash": settings,
+            "command": command,
+            "working_directory": os.getcwd(),
+            "written_at": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        }
+        pending = {name: None for name in {*previous, *files}}
+        self._write_manifest({**record, "status": WRITING, "files": dict(sorted(pending.items()))})
+        written = [self._write(name, data) for name, data in files.items()]
+        for name in previous:
+            if name not in files:
+                (self.path / name).unlink(missing_ok=True)
+        digests = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+        self._write_manifest({**record, "status": COMPLETE, "files": digests})
+        return [*written, self.path / MANIFEST]
+
+    def add(self, name: str, path: Path) -> None:
+        """List ``path`` (a file just written in this folder, e.g. the animation) as part
+        of the folder's run, so the next run into the folder replaces it too."""
+        manifest = self._read_manifest()
+        if manifest is None or Path(path).resolve().parent != self.path.resolve():
+            return  # no run to add it to, or written elsewhere
+        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        manifest["files"] = dict(sorted({**manifest["files"], name: digest}.items()))
+        self._write_manifest(manifest)
+
+    def _previous(self) -> list[str]:
+        """The files the folder's previous run wrote (none without a manifest)."""
+        manifest = self._read_manifest()
+        return [] if manifest is None else list(manifest["files"])
+
+    def _read_manifest(self) -> dict | None:
+        path = self.path / MANIFEST
+        if not path.exists():
+            return None
+        try:
+            manifest = json.loads(path.read_text())
+            files = manifest["files"]
+            if not isinstance(files, dict) or any(
+                not isinstance(name, str) or Path(name).name != name for name in files
+            ):
+                raise ValueError("its files are not names in the folder")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise OutputError(
+                f"{path} is not a run manifest ({exc}): move it away or choose another --out"
+            ) from exc
+        return manifest
+
+    def _write_manifest(self, manifest: dict) -> None:
+        self._write(MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
+
+    def _write(self, name: str, data: bytes) -> Path:
+        path = self.path / name
+        atomic_write_bytes(path, data)
+        return path
+
+
+def write_results(
+    result: SimulationResult,
+    out_dir: str | Path,
+    linear: np.ndarray | None = None,
+    plots: bool = True,
+    report: bool = False,
+    command: str | None = None,
+) -> list[Path]:
+    """Write a run's folder (`RunFolder.commit`): data files, plots, optionally the report.
+
+    Parameters
+    ----------
+    linear : ndarray, shape (N + 1,), rad, optional
+        The linear single-link model's theta11, drawn beside the nonlinear one.
+    plots : bool
+        The PNG plots (`.plots.render_all`).
+    report : bool
+        ``report.html`` (`.report.render_report`), with the plots if drawn.
+    command : str, optional
+        The command line that reproduces the run (manifest and report).
+
+    Returns
+    -------
+    list of Path
+        The files written, the manifest last.
+    """
+    files = result_files(result, linear)
+    pictures: dict[str, bytes] = {}
     if plots:
-        from . import plots as plotting  # Matplotlib only when plotting
+        from .plots import render_all  # Matplotlib only when plotting
 
-        for name, figure_bytes in plotting.render_all(result, linear).items():
-            written.append(_write(out_dir / name, figure_bytes))
-    return written
+        pictures = render_all(result, linear)
+        files.update(pictures)
+    if report:
+        from .report import render_report
 
-
-def _write(path: Path, data: bytes) -> Path:
-    atomic_write_bytes(path, data)
-    return path
+        files["report.html"] = render_report(result, pictures, command).encode()
+    return RunFolder(out_dir).commit(files, settings_hash(result), command)

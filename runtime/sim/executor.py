@@ -74,7 +74,8 @@ class BatchOutput:
     failures : list of str or None
         `divergence_message` where the state became non-finite.
     traces : dict of int to RunTraces
-        The runs whose traces were asked for (and that did not fail).
+        The runs whose traces were asked for (of a run that failed, its rows
+        before the divergence).
     engine : str
         What ran them (`ENGINES`; ``generated`` falls back to ``casadi`` where
         it does not build).
@@ -98,10 +99,11 @@ class BatchOutput:
 
 
 def divergence_message(t: float) -> str:
-    """How a run whose state became non-finite at ``t`` (s) is reported."""
+    """How a run whose state became non-finite at ``t`` (s) is reported in a batch (a
+    single run names the likely cause: `.diagnosis`)."""
     return (
-        f"diverged at t = {t:.4f} s (non-finite state): the gains, the controller rate or the "
-        "step may be unstable for this robot"
+        f"diverged at t = {t:.4f} s (non-finite state): the gains, the voltage limit, the "
+        "controller rate or the step (simulate the variant alone for the likely cause)"
     )
 
 
@@ -175,8 +177,9 @@ def _execute_generated(
             diverged = int(group_metrics[slot, diverged_column])
             if diverged >= 0:
                 failures[index] = divergence_message(batch.reference(index).t[diverged])
-            elif index in wanted and trace is not None:
-                kept[index] = _split(trace[slot, :, :n_x].copy(), trace[slot, :, n_x:])
+            if index in wanted and trace is not None:
+                rows = batch.steps + 1 if diverged < 0 else diverged  # a failed run's: before
+                kept[index] = _split(trace[slot, :rows, :n_x].copy(), trace[slot, :rows, n_x:])
     wall_time = sum(r[2] for r in results) / count
     return BatchOutput(metrics, failures, kept, "generated", wall_time, batch.steps)
 
@@ -249,11 +252,17 @@ def _execute_casadi(batch: RunBatch, engine: str, threads: int, wanted: set[int]
         states = np.vstack([batch.x0[run][None, :], x_out[run, :steps]])
         finite = np.isfinite(states).all(axis=1)
         if not finite.all():
-            failures[run] = divergence_message(batch.reference(run).t[np.argmin(finite)])
+            diverged = int(np.argmin(finite))
+            metrics[run, RUN_METRICS.index("diverged_step")] = diverged  # as the C records it
+            failures[run] = divergence_message(batch.reference(run).t[diverged])
+            if run in wanted:  # its rows before the divergence
+                kept[run] = _split(states[:diverged], y_out[run, :diverged])
             continue
         traces = _split(states, y_out[run, : steps + 1])
         out = traces.outputs
-        metrics[run] = run_row(out["error"], out["voltage"], out["tau"], out["residual"])
+        metrics[run] = run_row(
+            out["error"], out["voltage"], out["tau"], out["residual"], out["position_error"]
+        )
         if run in wanted:
             kept[run] = traces
     return BatchOutput(metrics, failures, kept, engine, wall_time, steps)

@@ -44,6 +44,7 @@ OUTPUT_LAYOUT: tuple[tuple[str, int], ...] = (
     ("tau", 3),  # N m
     ("lam", 3),  # N/m
     ("residual", 1),  # max_i |Gamma_i|, m^2
+    ("position_error", 3),  # p_ref - p, m (the platform's tracking error)
 )
 OUTPUT_WIDTH = sum(width for _, width in OUTPUT_LAYOUT)
 
@@ -88,14 +89,15 @@ class LoopStructure:
 
     @property
     def reference_names(self) -> list[str]:
-        """Per-step inputs, 3 entries per name (``tick`` is 1 entry)."""
+        """Per-step inputs, 3 entries per name (``tick`` is 1 entry); ``p_ref`` (at the
+        step's start) only for the task-space error the step reports."""
         if self.mode == "continuous":
             return [
                 f"{q}_{s}"
                 for s in ("t0", "t_half", "t1")
                 for q in ("theta_ref", "theta_dot_ref", "v_ff")
-            ]
-        return ["theta_ref", "v_ff", "tick"]
+            ] + ["p_ref"]
+        return ["theta_ref", "v_ff", "tick", "p_ref"]
 
     @property
     def constant_names(self) -> list[str]:
@@ -143,7 +145,8 @@ class _Parts:
 
 
 @cache
-def _model_functions() -> dict[str, ca.Function]:
+def model_functions() -> dict[str, ca.Function]:
+    """The model's SX functions by name, from the generated serialised ones (loaded once)."""
     return load_vm_functions(load_manifest())
 
 
@@ -252,7 +255,7 @@ def build_rhs(
     """
     if structure.mode != "continuous":
         raise ValueError("an ODE right-hand side exists for the continuous controller only")
-    functions = functions or _model_functions()
+    functions = functions or model_functions()
     parts = _Parts(structure, functions["ik"].nnz_in(1))
     r = ca.SX.sym("r", 9)
     loop = _Loop(structure, parts.params, parts.constant, functions)
@@ -277,7 +280,7 @@ def build_reference(
     (`FEEDFORWARD_LAYOUT` with ``feedforward``: the inverse dynamics twice
     more, so only when a run needs it).
     """
-    functions = functions or _model_functions()
+    functions = functions or model_functions()
     r = ca.SX.sym("r", 9)
     params = ca.SX.sym("params", functions["ik"].nnz_in(1))
     p, p_dot, p_ddot = ca.vertsplit(r, 3)
@@ -300,7 +303,7 @@ def build_step(
     the model's SX functions by name (default: the generated ones, from
     ``generated/``; the code generator passes its fresh ones).
     """
-    functions = functions or _model_functions()
+    functions = functions or model_functions()
     parts = _Parts(structure, functions["ik"].nnz_in(1))
     loop = _Loop(structure, parts.params, parts.constant, functions)
     k, x0, h = parts.constant, parts.state, parts.constant["h"]
@@ -344,6 +347,7 @@ def build_step(
         y = _outputs(theta1, error, voltage, tau, lam)
 
     y["residual"] = loop.residual(x0["p"])
+    y["position_error"] = parts.reference["p_ref"] - x0["p"]
     x_out = ca.vertcat(*[x_next[name] for name in structure.state_names])
     return ca.Function(
         "closed_loop_step",

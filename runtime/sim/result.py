@@ -21,9 +21,10 @@ from .settings import RunSettings
 class SimulationResult:
     """Per-step traces of a run (rows: t_0 = 0, ..., t_N = duration), SI units.
 
-    Arrays (N + 1, 3) unless noted: ``p``, ``p_dot``, ``p_ref``, ``theta_ref``,
-    ``theta1``, ``error`` (theta_ref - theta1, rad), ``voltage`` (V), ``tau``
-    (N m), ``lam`` (N/m); ``t`` and ``residual`` (max |Gamma_i|, m^2) are
+    Arrays (N + 1, 3) unless noted: ``p``, ``p_dot``, ``p_ref``,
+    ``position_error`` (p_ref - p, m), ``theta_ref``, ``theta1``, ``error``
+    (theta_ref - theta1, rad), ``voltage`` (V), ``tau`` (N m), ``lam`` (N/m);
+    ``t`` and ``residual`` (max |Gamma_i|, m^2) are
     (N + 1,). ``metrics``, the ``settings`` it ran with, the robot's
     ``params`` and the ``engine`` that ran it (`.executor.ENGINES`) come along.
     """
@@ -32,6 +33,7 @@ class SimulationResult:
     p: np.ndarray
     p_dot: np.ndarray
     p_ref: np.ndarray
+    position_error: np.ndarray
     theta_ref: np.ndarray
     theta1: np.ndarray
     error: np.ndarray
@@ -63,6 +65,7 @@ class SimulationResult:
             p=states[:, 0:3].copy(),
             p_dot=states[:, 3:6].copy(),
             p_ref=reference.p_ref,
+            position_error=out["position_error"],
             theta_ref=reference.theta_ref,
             theta1=out["theta1"],
             error=out["error"],

@@ -265,18 +265,19 @@ def _assemble(
     """The per-step inputs from the reference at every stage time (rows (N + 1) * stages)."""
     steps = settings.steps
     stages = p_ref.shape[0] // (steps + 1)
+    p_start = p_ref.reshape(steps + 1, stages, 3)[:, 0, :]
     if structure.mode == "continuous":
         per_stage = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1)  # (rows, 9)
-        u = per_stage.reshape(steps + 1, stages * 9)
+        u = np.concatenate([per_stage.reshape(steps + 1, stages * 9), p_start], axis=1)
     else:
         tick = (np.arange(steps + 1) % settings.period_steps == 0).astype(float)[:, None]
-        u = np.concatenate([theta_ref, v_ff, tick], axis=1)
+        u = np.concatenate([theta_ref, v_ff, tick, p_start], axis=1)
     return ReferenceInputs(
         structure=structure,
         steps=steps,
         t=t,
         u=np.ascontiguousarray(u),
-        p_ref=p_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
+        p_ref=p_start.copy(),
         theta_ref=theta_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
     )
 

@@ -31,6 +31,8 @@ DEFAULT_MODE = "continuous"
 #: Voltage added from the generated inverse dynamics of the reference.
 FEEDFORWARD_MODES = ("none", "gravity", "computed-torque")
 DEFAULT_FEEDFORWARD = "none"
+#: A discrete controller's period may differ from a whole number of steps by this, relative.
+RATE_TOLERANCE = 1e-9
 #: No saturation of the motor voltage.
 NO_VOLTAGE_LIMIT = math.inf
 #: A plain backward difference for the discrete derivative (filter time constant 0 s).
@@ -141,13 +143,27 @@ class Controller:
     def __post_init__(self) -> None:
         if self.mode not in CONTROLLER_MODES:
             raise ParameterError(f"mode = {self.mode!r}; valid: {', '.join(CONTROLLER_MODES)}")
-        if self.mode == "discrete" and not (
-            self.rate is not None and math.isfinite(self.rate) and self.rate > 0
-        ):
+        if not isinstance(self.gains, PIDGains):
+            hint = " (an LQRTuning: pass its .gains)" if hasattr(self.gains, "gains") else ""
             raise ParameterError(
-                f"rate = {self.rate!r} Hz must be positive for a discrete controller"
+                f"gains = {type(self.gains).__name__}{hint}: a Controller takes PIDGains(K_i, "
+                "K_p, K_d)"
+            )
+        if self.mode == "discrete":
+            if self.rate is None:
+                raise ParameterError("a discrete controller needs its rate in Hz (rate=...)")
+            require_positive("rate", self.rate, "Hz")
+        elif self.rate is not None:
+            raise ParameterError(
+                f"rate = {self.rate!r} Hz is for mode = 'discrete'; the continuous PID has no "
+                "rate: set mode='discrete' or leave the rate out"
             )
         require_nonnegative("derivative_filter", self.derivative_filter, "s")
+        if self.mode == "continuous" and self.derivative_filter != NO_DERIVATIVE_FILTER:
+            raise ParameterError(
+                f"derivative_filter = {self.derivative_filter!r} s is for mode = 'discrete' "
+                "(the continuous PID differentiates exactly): set mode='discrete' or leave it out"
+            )
         if not (self.voltage_limit > 0) or math.isnan(self.voltage_limit):
             raise ParameterError(f"voltage_limit = {self.voltage_limit!r} V must be positive")
         if self.feedforward not in FEEDFORWARD_MODES:
@@ -213,12 +229,20 @@ class RunSettings:
         assert rate is not None  # Controller checked it
         ratio = 1.0 / (rate * dt)
         period_steps = round(ratio)
-        if period_steps < 1 or abs(ratio - period_steps) > 1e-9 * ratio:
+        if period_steps < 1 or abs(ratio - period_steps) > RATE_TOLERANCE * ratio:
+            suggested = 1 / (dt * max(period_steps, 1))  # printed so that it passes this check
             raise ParameterError(
                 f"rate = {rate} Hz: its period 1/rate = {1 / rate:.6g} s must be a whole number "
-                f"of steps dt = {dt} s (e.g. rate = {1 / (dt * max(period_steps, 1)):.6g} Hz)"
+                f"of steps dt = {dt} s (e.g. rate = {suggested:.12g} Hz)"
             )
         return period_steps
+
+    @property
+    def controller_rate(self) -> float | None:
+        """The discrete controller's exact rate, 1 / (period_steps dt), Hz (None: continuous)."""
+        if self.controller.mode == "continuous":
+            return None
+        return 1.0 / (self.period_steps * self.dt)
 
     def record(self) -> dict[str, object]:
         """The settings as plain JSON values (``metrics.json``'s ``settings``), SI units."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 from ..errors import DivergenceError
 from ..model.robot import Robot
 from .executor import execute
+from .metrics import RUN_METRICS
 from .result import SimulationResult
 from .run_inputs import prepare_run, reference_inputs
 from .settings import RunSettings
@@ -48,5 +49,14 @@ def simulate(robot: Robot, settings: RunSettings, engine: str | None = None) -> 
     batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
     output = execute(batch, engine, lanes=1)
     if output.failures[0] is not None:
-        raise DivergenceError(f"the simulation {output.failures[0]}")
+        from .diagnosis import diagnose_divergence
+
+        diverged = float(output.metrics[0, RUN_METRICS.index("diverged_step")]) * settings.dt
+        rows = output.traces.get(0)
+        cause = diagnose_divergence(
+            robot, settings, diverged, None if rows is None else rows.states[:, :3]
+        )
+        raise DivergenceError(
+            f"the simulation diverged at t = {diverged:.4f} s (non-finite state): {cause}"
+        )
     return SimulationResult.of(batch, output, 0, settings, robot.params)

@@ -3,13 +3,11 @@
 Stability. RK4 is stable for an eigenvalue lambda of the linearised closed
 loop when |R(h lambda)| <= 1, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 (on the
 negative real axis up to h |lambda| = 2.785). The loop is linearised along
-the trajectory (`SAMPLES` points, the platform on its reference with the
-controller's integrator empty: exact Jacobians of the same right-hand side
-the runs integrate, `.loop_graph.build_rhs`), every eigenvalue's largest
-stable step is found on its ray, and `STABILITY_MARGIN` of the smallest is
-kept. A discrete controller holds its voltage over a step, so there the
-plant's own eigenvalues count (the gains set to zero) and the step divides
-the controller's period.
+the trajectory (`.linearisation.loop_eigenvalues`), every eigenvalue's
+largest stable step is found on its ray (`.linearisation.rk4_limit`), and
+`STABILITY_MARGIN` of the smallest is kept. A discrete controller holds its
+voltage over a step, so there the plant's own eigenvalues count (the gains
+set to zero) and the step divides the controller's period.
 
 Accuracy. Step doubling over a window of the trajectory (`WINDOW` s around
 its largest reference acceleration, the robot starting on the reference
@@ -28,15 +26,14 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from ..errors import MarylandError, ParameterError
 from ..model.robot import Robot
 from .executor import execute
-from .loop_graph import LoopStructure, build_rhs
-from .run_inputs import constants_vector, feedforward_voltage, prepare_run, reference_inputs
-from .settings import DEFAULT_DT, PIDGains, RunSettings
+from .linearisation import loop_eigenvalues, rk4_limit
+from .run_inputs import prepare_run, reference_inputs
+from .settings import DEFAULT_DT, RunSettings
 from .trajectory import Trajectory
 
 #: Fraction of the RK4 stability limit used.
@@ -45,8 +42,6 @@ STABILITY_MARGIN = 0.75
 #: (0.2 arcsec: far below an encoder count; on the paper run the estimate was
 #: within 5 % of the whole run's error against the adaptive reference).
 DEFAULT_STEP_TOLERANCE = 1e-6
-#: Points along the trajectory where the loop is linearised.
-SAMPLES = 200
 #: Length of the accuracy window, s.
 WINDOW = 2.0
 #: Largest step considered, s (slow loops would otherwise get steps near the duration).
@@ -109,59 +104,6 @@ class StepChoice:
             f"error {self.error_estimate:.2g} rad over t = {self.window[0]:.3g}.."
             f"{self.window[1]:.3g} s); results {self.grid_note}"
         )
-
-
-def rk4_limit(eigenvalues: np.ndarray) -> tuple[float, complex]:
-    """The largest h with |R(h lambda)| <= 1 for every stable eigenvalue, and the one that sets it.
-
-    Eigenvalues with a non-negative real part (the loop itself not decaying
-    there) or |lambda| below 1e-9 1/s do not limit the step.
-    """
-    candidates = [
-        lam for lam in np.ravel(eigenvalues) if abs(lam) > 1e-9 and lam.real < -1e-9 * abs(lam)
-    ]
-    best, which = math.inf, complex(0.0)
-    for lam in candidates:
-        h = np.linspace(0.0, 3.0 / abs(lam), 3001)[1:]
-        z = h * lam
-        growth = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
-        unstable = growth > 1.0 + 1e-12
-        if unstable.any():
-            limit = float(h[np.argmax(unstable)] - h[0])
-            if limit < best:
-                best, which = limit, complex(lam)
-    return best, which
-
-
-def _eigenvalues(robot: Robot, settings: RunSettings) -> np.ndarray:
-    """Eigenvalues of the linearised loop at `SAMPLES` points along the trajectory."""
-    discrete = settings.controller.mode == "discrete"
-    structure = LoopStructure("continuous", settings.motor.armature is not None)
-    rhs = build_rhs(structure)
-    symbols = [ca.SX.sym(name, rhs.sparsity_in(i)) for i, name in enumerate(rhs.name_in())]
-    jacobian = ca.Function("A", symbols, [ca.jacobian(rhs(*symbols), symbols[0])])
-    trajectory = settings.trajectory
-    t = np.linspace(0.0, trajectory.duration, SAMPLES)
-    p, p_dot, p_ddot = trajectory.evaluate(t)
-    theta = robot.ik(p)[:, :, 0]
-    theta_dot = np.einsum("nij,nj->ni", robot.jacobian(p), p_dot)
-    motor, feedforward = settings.motor, settings.controller.feedforward
-    v_ff = feedforward_voltage(robot, motor, feedforward, p, p_dot, p_ddot, theta_dot)
-    state = {"p": p, "p_dot": p_dot, "integral": np.zeros_like(p)}
-    if motor.armature is not None:  # the current that gives the holding torque
-        tau_hold, _ = robot.inverse_dynamics(p, np.zeros_like(p), np.zeros_like(p))
-        state["current"] = tau_hold / motor.armature.K_t
-    x = np.concatenate([state[name] for name in structure.state_names], axis=1)
-    r = np.concatenate([theta, theta_dot, v_ff], axis=1)
-    controller = settings.controller
-    if discrete:  # the voltage is held over a step: the plant alone
-        controller = dataclasses.replace(controller, gains=PIDGains(0.0, 0.0, 0.0))
-    constants = constants_vector(structure, dataclasses.replace(settings, controller=controller))
-    matrices = np.array(
-        jacobian.map(SAMPLES)(x.T, r.T, robot.params.vector(), constants)
-    )  # (n, n * SAMPLES), column-major per point
-    n = x.shape[1]
-    return np.linalg.eigvals(matrices.reshape(n, SAMPLES, n).transpose(1, 0, 2))
 
 
 def _quantise(limit: float, grid: float) -> float:
@@ -249,7 +191,7 @@ def choose_step(
     for name, value, unit in (("tolerance", tolerance, "rad"), ("grid", grid, "s")):
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
             raise ParameterError(f"dt auto: {name} = {value!r} {unit} must be positive")
-    limit, fastest = rk4_limit(_eigenvalues(robot, settings))
+    limit, fastest = rk4_limit(loop_eigenvalues(robot, settings))
     dt = _quantise(min(STABILITY_MARGIN * limit, MAX_STEP), grid)
     if settings.controller.mode == "discrete":
         assert settings.controller.rate is not None

@@ -268,7 +268,7 @@ def simulate_table(
             metrics[i] = output.metrics_of(slot)
         for slot in kept:
             i = int(rows[slot])
-            if slot in output.traces:
+            if slot in output.traces and output.failures[slot] is None:
                 alone = _row_settings(table, i, settings)
                 result.results[i] = SimulationResult.of(
                     batch, output, slot, alone, table.params_of(i)

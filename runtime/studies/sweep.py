@@ -271,8 +271,10 @@ def _group_table(
         failures = [f or "" for f in batch.failures]
         for k, m in enumerate(batch.metrics):
             if m is not None:
-                metrics[k] = (*m.rms_error_rad, max(m.max_error_rad), m.max_abs_voltage_V,
-                              m.max_abs_tau_Nm, m.max_constraint_residual_m2)  # fmt: skip
+                metrics[k] = (*m.rms_error_rad, max(m.max_error_rad),
+                              m.rms_position_distance_m, m.max_position_distance_m,
+                              m.max_abs_voltage_V, m.max_abs_tau_Nm,
+                              m.max_constraint_residual_m2)  # fmt: skip
     columns: dict[str, object] = {"variant": np.asarray(indices, dtype=np.int64)}
     columns.update(zip(spec.design.names, np.asarray(inputs, dtype=float).T, strict=True))
     columns["status"] = ["failed" if f else "ok" for f in failures]

@@ -39,8 +39,11 @@ from ..errors import ParameterError
 from ..fileio import atomic_output, atomic_write_bytes
 
 #: The metrics of a row, after the inputs, status and failure (units in the names).
+#: rms_error_1..3 are per limb and max_error_rad the worst limb's, rad; the
+#: position distance is |p_ref - p|, the platform's tracking error.
 METRIC_COLUMNS = (
-    "rms_error_1", "rms_error_2", "rms_error_3", "max_error_rad", "max_abs_voltage_V",
+    "rms_error_1", "rms_error_2", "rms_error_3", "max_error_rad",
+    "rms_position_distance_m", "max_position_distance_m", "max_abs_voltage_V",
     "max_abs_tau_Nm", "max_constraint_residual_m2",
 )  # fmt: skip
 RECORD = "sweep.json"

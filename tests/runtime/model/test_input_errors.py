@@ -53,7 +53,7 @@ def test_dynamics_at_an_unreachable_pose_says_so(maryland):
 def test_fk_without_a_solution(maryland, falcon):
     with pytest.raises(
         ForwardKinematicsError,
-        match=r"no platform position for theta1 = \(0\.8, -1\.4, -2\.75\) rad",
+        match=r"theta1 = \(0\.8, -1\.4, -2\.75\) rad: no platform position",
     ):
         falcon.fk(np.array([0.8, -1.4, -2.75]))
     with pytest.raises(
@@ -61,7 +61,8 @@ def test_fk_without_a_solution(maryland, falcon):
         match=r"\(3, 3, 3\) rad: the constraints are met at .* not the knee-out",
     ):
         maryland.fk(np.array([3.0, 3.0, 3.0]))
-    with pytest.raises(ForwardKinematicsError, match=r"workspace boundary, a singular pose"):
+    with pytest.raises(ForwardKinematicsError, match=r"on the workspace boundary there, p = \(0, 0, 0\.489\) m, a singular pose: "
+        r"limb 1 is too far from its base joint \(cos theta2 = 1 \+ 4\.4e-16, just outside",):
         maryland.fk(np.full(3, np.pi / 2))
     with pytest.raises(InputError, match=r"theta1 = .* is not finite"):
         maryland.fk(np.array([np.nan, 0.0, 0.0]))

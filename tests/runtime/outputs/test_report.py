@@ -41,12 +41,20 @@ def test_report_holds_metrics_parameters_and_every_plot(tmp_path):
     page = _Page()
     page.feed((out / "report.html").read_text())
     pngs = sorted(out.glob("*.png"))
-    assert len(page.images) == len(pngs) == 6
+    assert len(page.images) == len(pngs) == 7
     assert sorted(page.images) == sorted(p.read_bytes() for p in pngs)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert f"{metrics['rms_error_rad'][0]:.6g}" in page.cells
-    assert f"{metrics['max_abs_voltage_V']:.6g}" in page.cells
+    assert f"{metrics['rms_error_rad'][0]:.4g}" in page.cells
+    assert f"{metrics['max_abs_voltage_V']:.4g} V" in page.cells
+    assert f"{metrics['max_position_distance_m'] * 1e3:.4g}" in page.cells  # in mm
+    assert "distance |p_ref - p|" in page.cells
     assert "0.2032" in page.cells and "kg m^2" in page.cells  # a and I_m's unit
+    assert "0, 120, 240" in page.cells and "deg" in page.cells  # phi as the file gives it
+    assert "unlimited" in page.cells and "none" in page.cells  # voltage limit, feedforward
+    assert "None" not in page.cells and "inf" not in page.cells
+    text = (out / "report.html").read_text()
+    assert f"maryland simulate --trajectory {trajectory} --out {out} --report" in text
+    assert f"by maryland {run_cli('--version').stdout.split()[1]}" in text
 
 
 def test_report_needs_the_plots(tmp_path):

@@ -21,7 +21,9 @@ from maryland import (
     PIDGains,
     Robot,
     RunSettings,
+    SingleLinkModel,
     UnreachableError,
+    lqr_pid,
     paper_gains,
     paper_trajectory,
     simulate,
@@ -119,17 +121,42 @@ def test_metrics_and_outputs(tmp_path, paper_run):
     names = sorted(f.name for f in files)
     assert names == sorted(
         ["results.csv", "results.npz", "metrics.json", "params.toml", "trajectory_xyz.png",
-         "theta11_desired.png", "theta11_tracking.png", "joint_errors.png", "voltages.png",
-         "torques.png"]
+         "position_error.png", "theta11_desired.png", "theta11_tracking.png",
+         "joint_errors.png", "voltages.png", "torques.png", "run.json"]
     )  # fmt: skip
     header = (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
     assert header[:4] == ["t", "p_x", "p_y", "p_z"] and "theta1_linear_1" in header
     data = np.load(tmp_path / "results.npz")
     assert data["error_1"] == pytest.approx(paper_run.error[:, 0])
+    assert data["position_error_z"] == pytest.approx(paper_run.p_ref[:, 2] - paper_run.p[:, 2])
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["rms_error_rad"] == pytest.approx(metrics.rms_error_rad)
+    assert saved["max_position_distance_m"] == metrics.max_position_distance_m
     assert saved["settings"]["gains"]["K_p"] == paper_run.settings.controller.gains.K_p
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary leftovers
+
+
+@pytest.mark.parametrize("engine", ["generated", "casadi"])
+def test_task_space_errors_match_the_platform_traces(maryland, gains, engine):
+    """Metrics of p_ref - p (in C, or from CasADi's traces) against the traces' own p_ref, p."""
+    result = simulate(
+        maryland, RunSettings(paper_trajectory(), Controller(gains), duration=4.0), engine=engine
+    )
+    error = result.p_ref - result.p  # the reference and the state, not the step's output
+    assert result.position_error == pytest.approx(error, abs=1e-15)
+    distance = np.linalg.norm(error, axis=1)
+    metrics = result.metrics
+    assert metrics.max_position_error_m == pytest.approx(np.abs(error).max(axis=0), rel=1e-12)
+    assert metrics.rms_position_error_m == pytest.approx(
+        np.sqrt(np.mean(error**2, axis=0)), rel=1e-12
+    )
+    assert metrics.max_position_distance_m == pytest.approx(distance.max(), rel=1e-12)
+    assert metrics.rms_position_distance_m == pytest.approx(
+        np.sqrt(np.mean(distance**2)), rel=1e-12
+    )
+    # the paper run's sag while it first holds: about 9 mm at t ~ 1.1 s (joint errors hide it)
+    assert 0.008 < metrics.max_position_distance_m < 0.010
+    assert 0.9 < result.t[np.argmax(distance)] < 1.3
 
 
 def test_feedforward_reduces_the_error(maryland, gains, paper_run):
@@ -170,18 +197,31 @@ def test_bad_steps_are_refused(gains, kwargs, message):
         RunSettings(paper_trajectory(), Controller(gains), **kwargs)
 
 
-def test_bad_controller_settings_are_refused(gains):
-    with pytest.raises(ParameterError, match=r"rate = None Hz must be positive"):
+def test_bad_controller_settings_are_refused(gains, maryland_params):
+    with pytest.raises(ParameterError, match=r"a discrete controller needs its rate in Hz"):
         Controller(gains, mode="discrete")
+    with pytest.raises(ParameterError, match=r"rate = -5 Hz must be a positive"):
+        Controller(gains, mode="discrete", rate=-5)
+    with pytest.raises(ParameterError, match=r"rate = 500 Hz is for mode = 'discrete'"):
+        Controller(gains, rate=500)  # a continuous PID would ignore it
+    with pytest.raises(ParameterError, match=r"derivative_filter = 0.01 s is for mode = 'disc"):
+        Controller(gains, derivative_filter=0.01)
+    with pytest.raises(ParameterError, match=r"gains = LQRTuning \(an LQRTuning: pass its \.gains"):
+        Controller(lqr_pid(SingleLinkModel.from_params(maryland_params)))
     with pytest.raises(ParameterError, match=r"voltage_limit = -1"):
         Controller(gains, voltage_limit=-1.0)
     with pytest.raises(ParameterError, match=r"feedforward = 'magic'"):
         Controller(gains, feedforward="magic")
 
 
-def test_rate_must_divide_into_steps(gains):
+def test_rate_must_divide_into_steps_and_the_suggested_rate_passes(gains):
     with pytest.raises(ParameterError, match=r"rate = 300 Hz: its period .* whole number of steps"):
         RunSettings(paper_trajectory(), Controller(gains, mode="discrete", rate=300))
+    with pytest.raises(ParameterError) as refused:
+        RunSettings(paper_trajectory(), Controller(gains, mode="discrete", rate=333.333))
+    suggested = float(str(refused.value).split("e.g. rate = ")[1].split(" Hz")[0])
+    settings = RunSettings(paper_trajectory(), Controller(gains, mode="discrete", rate=suggested))
+    assert settings.period_steps == 3 and settings.controller_rate == pytest.approx(1000 / 3)
 
 
 def test_a_run_too_long_for_memory_is_refused_with_the_estimate(maryland, gains, monkeypatch):

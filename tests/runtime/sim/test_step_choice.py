@@ -16,12 +16,8 @@ import pytest
 from helpers import run_cli
 from maryland import Controller, PIDGains, RunSettings, paper_gains, paper_trajectory, simulate
 from maryland.runtime.sim.adaptive import simulate_adaptive
-from maryland.runtime.sim.step_choice import (
-    DEFAULT_STEP_TOLERANCE,
-    STABILITY_MARGIN,
-    choose_step,
-    rk4_limit,
-)
+from maryland.runtime.sim.linearisation import rk4_limit
+from maryland.runtime.sim.step_choice import DEFAULT_STEP_TOLERANCE, STABILITY_MARGIN, choose_step
 
 
 def test_rk4_limits_are_the_known_ones():

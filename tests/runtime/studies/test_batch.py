@@ -81,7 +81,8 @@ def test_diverging_variants_fail_alone_with_the_single_runs_message(maryland, se
     assert outcomes[1].ok, outcomes[1].failure
     with pytest.raises(DivergenceError) as single:
         simulate(maryland, slow)
-    assert str(single.value) == f"the simulation {outcomes[0].failure}"
+    when = outcomes[0].failure.split(" (")[0]  # "diverged at t = ... s": the same time alone
+    assert str(single.value).startswith(f"the simulation {when} (non-finite state): likely cause")
 
 
 def test_trajectory_scaling_scales_the_excursion(maryland_params, short_trajectory, settings):

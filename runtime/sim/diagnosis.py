@@ -1,0 +1,147 @@
+"""Why a run diverged: the likely cause, named in the run's error.
+
+A run whose state became non-finite has usually done one of a few things,
+checked here in order of how plainly they explain it:
+
+1. nothing held the platform up: no proportional and no integral gain;
+2. the motors could not: the voltage that holds the platform still on its
+   reference (the generated inverse dynamics at rest, through the motor's
+   static inverse) exceeds the voltage limit somewhere, or the voltage that
+   follows it (the full inverse dynamics) does;
+3. the linearised closed loop is unstable where the run starts (an
+   eigenvalue with a positive real part: `.linearisation.loop_eigenvalues`;
+   along a moving reference frozen-time eigenvalues prove little, and the
+   paper's own loop has a few positive ones there);
+4. the step is beyond RK4's stability limit for the loop's fastest
+   eigenvalue (`.linearisation.rk4_limit`), or a discrete controller's
+   sampled loop is unstable at the start (`.linearisation.sampled_loop_radius`,
+   which also finds the slowest rate that is stable);
+5. the platform had left the workspace (where its last finite position, if
+   known, has no inverse kinematics) or fallen far from its reference.
+
+Each check that applies adds a clause; none applying leaves the generic
+advice. The checks cost a few milliseconds and run only for a failed run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import MarylandError, UnreachableError
+from ..model.robot import Robot
+from .linearisation import loop_eigenvalues, rk4_limit, sample_times, sampled_loop_radius
+from .settings import RunSettings
+
+#: A platform this far from its reference (m) has fallen, not drifted.
+FALLEN = 0.05
+
+
+def diagnose_divergence(
+    robot: Robot, settings: RunSettings, t_diverged: float, p_rows: np.ndarray | None = None
+) -> str:
+    """The likely causes of a divergence at ``t_diverged`` (s), as one clause list.
+
+    Parameters
+    ----------
+    p_rows : ndarray, shape (k, 3), m, optional
+        The platform positions of the run's rows before it diverged (t_0 ..),
+        for the workspace check.
+    """
+    causes = [*_control_causes(robot, settings), *_stability_causes(robot, settings)]
+    causes += _workspace_causes(robot, settings, p_rows)
+    if not causes:
+        return "the gains, the controller rate or the step may be unstable for this robot"
+    return "likely cause: " + "; ".join(causes)
+
+
+def _control_causes(robot: Robot, settings: RunSettings) -> list[str]:
+    controller, motor = settings.controller, settings.motor
+    gains = controller.gains
+    if gains.K_p == 0.0 and gains.K_i == 0.0:
+        return ["K_p = K_i = 0: nothing holds the platform up against gravity, so it falls"]
+    limit = controller.voltage_limit
+    if not np.isfinite(limit):
+        return []
+    t = sample_times(settings)
+    p, p_dot, p_ddot = settings.trajectory.evaluate(t)
+    zero = np.zeros_like(p)
+    tau_hold, _ = robot.inverse_dynamics(p, zero, zero)
+    theta_dot = np.einsum("nij,nj->ni", robot.jacobian(p), p_dot)
+    for what, tau, speed in (
+        ("hold the platform still on its reference", tau_hold, zero),
+        ("follow the trajectory", robot.inverse_dynamics(p, p_dot, p_ddot)[0], theta_dot),
+    ):
+        volts = np.abs(motor.static_voltage(tau, speed))
+        over = volts.max(axis=1) > limit
+        if over.any():
+            row = int(np.argmax(over))  # the first time it is not enough
+            limb = int(np.argmax(volts[row]))
+            return [
+                f"the voltage limit {limit:g} V is below what it takes to {what}: "
+                f"{volts[row, limb]:.3g} V on motor {limb + 1} at t = {t[row]:.3g} s "
+                f"(up to {volts.max():.3g} V along the run)"
+            ]
+    return []
+
+
+def _stability_causes(robot: Robot, settings: RunSettings) -> list[str]:
+    try:
+        eigenvalues = loop_eigenvalues(robot, settings, plant_only=False)
+    except MarylandError:  # the trajectory itself was checked before the run
+        return []
+    start = eigenvalues[0]  # frozen along a moving reference the test says little; at rest
+    lam = start[np.argmax(start.real)]
+    if lam.real > 1e-6 * max(float(np.abs(start).max()), 1.0):
+        return [
+            f"the linearised closed loop is unstable where the run starts (eigenvalue "
+            f"{lam.real:.3g}{lam.imag:+.3g}j 1/s): change the gains"
+        ]
+    limit, fastest = rk4_limit(eigenvalues)
+    causes = []
+    if settings.dt > limit:
+        causes.append(
+            f"the step dt = {settings.dt * 1e3:.4g} ms is beyond RK4's stability limit "
+            f"{limit * 1e3:.4g} ms for the loop's fastest eigenvalue "
+            f"{fastest.real:.4g}{fastest.imag:+.4g}j 1/s: use a smaller --dt, or --dt auto"
+        )
+    radius = sampled_loop_radius(robot, settings)
+    if radius is not None and radius > 1.0:
+        rate = settings.controller_rate
+        stable = next(
+            (k for k in range(settings.period_steps - 1, 0, -1)
+             if (sampled_loop_radius(robot, settings, k) or 0.0) <= 1.0),
+            None,
+        )  # fmt: skip
+        advice = (
+            f"raise --rate to {1 / (stable * settings.dt):.6g} Hz or more (every {stable} steps)"
+            if stable
+            else "no rate on this step stabilises it: change the gains"
+        )
+        causes.append(
+            f"the sampled loop at {rate:.6g} Hz is unstable where the run starts (spectral "
+            f"radius {radius:.4g} > 1 over one period): {advice}"
+        )
+    return causes
+
+
+def _workspace_causes(robot: Robot, settings: RunSettings, p_rows: np.ndarray | None) -> list[str]:
+    if p_rows is None or len(p_rows) == 0:
+        return []
+    finite = np.isfinite(p_rows).all(axis=1)
+    if not finite.any():
+        return []
+    last = int(np.flatnonzero(finite)[-1])
+    p = p_rows[last]
+    t = last * settings.dt
+    point = ", ".join(f"{v:.4g}" for v in p)
+    try:
+        robot.ik(p)
+    except UnreachableError as exc:
+        return [
+            f"the platform had left the workspace by t = {t:.4g} s (p = ({point}) m: {exc.reason})"
+        ]
+    reference = settings.trajectory.evaluate(np.array([t]))[0][0]
+    away = float(np.linalg.norm(p - reference))
+    if away > FALLEN:
+        return [f"the platform was {away * 1e2:.3g} cm from its reference at t = {t:.4g} s"]
+    return []

@@ -1,0 +1,167 @@
+"""The closed loop linearised along its trajectory: eigenvalues and RK4's stable step.
+
+The continuous loop (`.loop_graph.build_rhs`, the right-hand side the runs
+integrate) is linearised at `SAMPLES` points of the trajectory, the platform
+on its reference with the controller's integrator empty: exact Jacobians
+(CasADi) of the state derivative with respect to the state. `rk4_limit` is the
+largest step RK4 is stable at for a set of eigenvalues; `sampled_loop_radius`
+tells whether a discrete controller's sampled loop is stable. Used by the step
+choice (`.step_choice`) and by the diagnosis of a run that diverged
+(`.diagnosis`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import expm
+
+from ..model.robot import Robot
+from .loop_graph import LoopStructure, build_rhs, model_functions
+from .run_inputs import constants_vector, feedforward_voltage
+from .settings import PIDGains, RunSettings
+
+#: Points along the trajectory where the loop is linearised.
+SAMPLES = 200
+
+
+def sample_times(settings: RunSettings) -> np.ndarray:
+    """The `SAMPLES` times (s) the loop is linearised at, over the trajectory."""
+    return np.linspace(0.0, settings.trajectory.duration, SAMPLES)
+
+
+def rk4_limit(eigenvalues: np.ndarray) -> tuple[float, complex]:
+    """The largest h with |R(h lambda)| <= 1 for every stable eigenvalue, and the one that sets it.
+
+    Eigenvalues with a non-negative real part (the loop itself not decaying
+    there) or |lambda| below 1e-9 1/s do not limit the step.
+    """
+    candidates = [
+        lam for lam in np.ravel(eigenvalues) if abs(lam) > 1e-9 and lam.real < -1e-9 * abs(lam)
+    ]
+    best, which = math.inf, complex(0.0)
+    for lam in candidates:
+        h = np.linspace(0.0, 3.0 / abs(lam), 3001)[1:]
+        z = h * lam
+        growth = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+        unstable = growth > 1.0 + 1e-12
+        if unstable.any():
+            limit = float(h[np.argmax(unstable)] - h[0])
+            if limit < best:
+                best, which = limit, complex(lam)
+    return best, which
+
+
+def loop_eigenvalues(
+    robot: Robot, settings: RunSettings, plant_only: bool | None = None
+) -> np.ndarray:
+    """Eigenvalues of the linearised loop at `SAMPLES` points along the trajectory.
+
+    Parameters
+    ----------
+    plant_only : bool, optional
+        The plant's own eigenvalues (gains zero): default for a discrete
+        controller, which holds its voltage over a step.
+
+    Returns
+    -------
+    ndarray, shape (SAMPLES, n_x), complex, 1/s
+        Per point (at `sample_times`) the eigenvalues of the continuous loop's
+        Jacobian with respect to its state.
+    """
+    discrete = settings.controller.mode == "discrete" if plant_only is None else plant_only
+    structure = LoopStructure("continuous", settings.motor.armature is not None)
+    rhs = build_rhs(structure)
+    symbols = [ca.SX.sym(name, rhs.sparsity_in(i)) for i, name in enumerate(rhs.name_in())]
+    jacobian = ca.Function("A", symbols, [ca.jacobian(rhs(*symbols), symbols[0])])
+    trajectory = settings.trajectory
+    t = sample_times(settings)
+    p, p_dot, p_ddot = trajectory.evaluate(t)
+    theta = robot.ik(p)[:, :, 0]
+    theta_dot = np.einsum("nij,nj->ni", robot.jacobian(p), p_dot)
+    motor, feedforward = settings.motor, settings.controller.feedforward
+    v_ff = feedforward_voltage(robot, motor, feedforward, p, p_dot, p_ddot, theta_dot)
+    state = {"p": p, "p_dot": p_dot, "integral": np.zeros_like(p)}
+    if motor.armature is not None:  # the current that gives the holding torque
+        tau_hold, _ = robot.inverse_dynamics(p, np.zeros_like(p), np.zeros_like(p))
+        state["current"] = tau_hold / motor.armature.K_t
+    x = np.concatenate([state[name] for name in structure.state_names], axis=1)
+    r = np.concatenate([theta, theta_dot, v_ff], axis=1)
+    controller = settings.controller
+    if discrete:  # the voltage is held over a step: the plant alone
+        controller = dataclasses.replace(controller, gains=PIDGains(0.0, 0.0, 0.0))
+    constants = constants_vector(structure, dataclasses.replace(settings, controller=controller))
+    matrices = np.array(
+        jacobian.map(SAMPLES)(x.T, r.T, robot.params.vector(), constants)
+    )  # (n, n * SAMPLES), column-major per point
+    n = x.shape[1]
+    return np.linalg.eigvals(matrices.reshape(n, SAMPLES, n).transpose(1, 0, 2))
+
+
+@functools.cache
+def _plant_jacobians() -> ca.Function:
+    """(x = (p, p_dot), tau, params) -> (d x_dot / d x, d x_dot / d tau, d theta1 / d x)."""
+    functions = model_functions()
+    p, p_dot, tau = ca.SX.sym("p", 3), ca.SX.sym("p_dot", 3), ca.SX.sym("tau", 3)
+    params = ca.SX.sym("params", functions["ik"].nnz_in(1))
+    p_ddot, _ = functions["forward_dynamics"](p, p_dot, tau, ca.SX.zeros(3), params)
+    x, x_dot = ca.vertcat(p, p_dot), ca.vertcat(p_dot, p_ddot)
+    theta1 = functions["ik"](p, params)[0][0, :].T
+    outputs = [ca.jacobian(x_dot, x), ca.jacobian(x_dot, tau), ca.jacobian(theta1, x)]
+    return ca.Function("plant_jacobians", [x, tau, params], outputs)
+
+
+def sampled_loop_radius(
+    robot: Robot, settings: RunSettings, period_steps: int | None = None
+) -> float | None:
+    """Spectral radius of the discrete controller's sampled loop at the start, at rest.
+
+    The plant (p, p_dot) is linearised exactly (CasADi Jacobians of the
+    generated forward dynamics) at the trajectory's first point with the
+    holding torque, discretised over the controller period T with the voltage
+    held (zero-order hold: the matrix exponential of the augmented system),
+    and closed with the sampled PID of `.loop_graph` (integral z += T e,
+    filtered difference D = (T_f D + K_d (e - e_prev)) / (T_f + T),
+    V = K_i z + K_p e + D), anti-windup and limits aside. A radius above 1:
+    the sampled loop is unstable at the start, whatever the step.
+
+    Parameters
+    ----------
+    period_steps : int, optional
+        T in steps of ``settings.dt`` (default the settings' own).
+
+    Returns
+    -------
+    float or None
+        None for a continuous controller or an armature motor (not modelled here).
+    """
+    controller = settings.controller
+    if controller.mode != "discrete" or settings.motor.armature is not None:
+        return None
+    start = settings.trajectory.evaluate(np.zeros(1))[0][0]
+    tau_hold, _ = robot.inverse_dynamics(start, np.zeros(3), np.zeros(3))
+    A, B, C = (
+        np.array(m)
+        for m in _plant_jacobians()(np.r_[start, np.zeros(3)], tau_hold, robot.params.vector())
+    )
+    B = B * settings.motor.K_m  # input: the motor voltage
+    period = (period_steps or settings.period_steps) * settings.dt
+    augmented = np.zeros((9, 9))
+    augmented[:6, :6], augmented[:6, 6:] = A * period, B * period
+    exponential = expm(augmented)
+    Ad, Bd = exponential[:6, :6], exponential[:6, 6:]
+    K_i, K_p, K_d = controller.gains.as_array()
+    T_f = controller.derivative_filter
+    # state (x_k, z_{k-1}, e_{k-1}, D_{k-1}) -> (x_{k+1}, z_k, e_k, D_k), e_k = -C x_k
+    eye, zero = np.eye(3), np.zeros((3, 3))
+    e_row = np.hstack([-C, zero, zero, zero])
+    z_row = np.hstack([-period * C, eye, zero, zero])
+    d_row = np.hstack([-K_d * C, zero, -K_d * eye, T_f * eye]) / (T_f + period)
+    v_row = K_i * z_row + K_p * e_row + d_row
+    x_row = np.hstack([Ad, np.zeros((6, 9))]) + Bd @ v_row
+    closed = np.vstack([x_row, z_row, e_row, d_row])
+    return float(np.abs(np.linalg.eigvals(closed)).max())
