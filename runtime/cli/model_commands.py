@@ -112,7 +112,8 @@ def fk(args: argparse.Namespace) -> int:
     except ForwardKinematicsError as exc:  # quote the angles as they were given
         raise ForwardKinematicsError(f"{given}: {exc.detail}", exc.detail) from exc
     print(given)
-    print(f"p = ({p[0]:.9f}, {p[1]:.9f}, {p[2]:.9f}) m")
+    shown = np.round(p, 9) + 0.0  # + 0.0: no "-0.000000000" for a coordinate that is 0
+    print(f"p = ({shown[0]:.9f}, {shown[1]:.9f}, {shown[2]:.9f}) m")
     condition = float(np.linalg.cond(robot.jacobian(p)))
     if condition > SINGULAR_CONDITION:
         print(

@@ -10,9 +10,12 @@ So that a folder never mixes two runs unnoticed, a run is committed in order:
 1. the previous manifest is read (a file it does not list, the user's, is
    never touched);
 2. the manifest is rewritten with status ``writing``, listing the previous
-   run's files and this run's;
+   run's files (with their digests) and this run's (digest null: being
+   written);
 3. every file is written to a temporary name and renamed into place;
-4. the previous run's files that this run did not write are removed;
+4. the previous run's files that this run did not write are removed, unless
+   one was changed since that run wrote it (its digest differs): then it is
+   the user's now, kept, and a warning says so;
 5. the manifest is rewritten with status ``complete`` and this run's files.
 
 An interrupted run leaves status ``writing`` behind (a reader can tell) and
@@ -33,6 +36,7 @@ import hashlib
 import io
 import json
 import os
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -146,7 +150,7 @@ class RunFolder:
             The files written, in the order given (the manifest last).
         """
         self.prepare()
-        previous = self._previous()
+        previous = self._previous()  # name -> SHA-256 (None: an interrupted run's)
         record = {
             "maryland_version": PACKAGE_VERSION,
             "settings_hash": settings,
@@ -154,12 +158,12 @@ class RunFolder:
             "working_directory": os.getcwd(),
             "written_at": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         }
-        pending = {name: None for name in {*previous, *files}}
+        pending = {**previous, **dict.fromkeys(files)}
         self._write_manifest({**record, "status": WRITING, "files": dict(sorted(pending.items()))})
         written = [self._write(name, data) for name, data in files.items()]
-        for name in previous:
+        for name, digest in previous.items():
             if name not in files:
-                (self.path / name).unlink(missing_ok=True)
+                self._remove_stale(name, digest)
         digests = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
         self._write_manifest({**record, "status": COMPLETE, "files": digests})
         return [*written, self.path / MANIFEST]
@@ -174,10 +178,24 @@ class RunFolder:
         manifest["files"] = dict(sorted({**manifest["files"], name: digest}.items()))
         self._write_manifest(manifest)
 
-    def _previous(self) -> list[str]:
-        """The files the folder's previous run wrote (none without a manifest)."""
+    def _previous(self) -> dict[str, str | None]:
+        """The files the folder's previous run wrote, name -> SHA-256 (none without a manifest)."""
         manifest = self._read_manifest()
-        return [] if manifest is None else list(manifest["files"])
+        return {} if manifest is None else dict(manifest["files"])
+
+    def _remove_stale(self, name: str, digest: str | None) -> None:
+        """Remove a previous run's file, unless it was changed after that run wrote it."""
+        path = self.path / name
+        if not path.exists():
+            return
+        if digest is not None and hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            warnings.warn(
+                f"{path} was changed after the run that wrote it: kept (this run does not "
+                "write it, so it is not this run's)",
+                stacklevel=3,
+            )
+            return
+        path.unlink()
 
     def _read_manifest(self) -> dict | None:
         path = self.path / MANIFEST
@@ -187,8 +205,10 @@ class RunFolder:
             manifest = json.loads(path.read_text())
             files = manifest["files"]
             if not isinstance(files, dict) or any(
-                not isinstance(name, str) or Path(name).name != name for name in files
-            ):
+                not isinstance(name, str) or Path(name).name != name or name == MANIFEST
+                or not (digest is None or isinstance(digest, str))
+                for name, digest in files.items()
+            ):  # fmt: skip
                 raise ValueError("its files are not names in the folder")
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise OutputError(

@@ -14,8 +14,9 @@ checked here in order of how plainly they explain it:
    paper's own loop has a few positive ones there);
 4. the step is beyond RK4's stability limit for the loop's fastest
    eigenvalue (`.linearisation.rk4_limit`), or a discrete controller's
-   sampled loop is unstable at the start (`.linearisation.sampled_loop_radius`,
-   which also finds the slowest rate that is stable);
+   sampled loop is unstable somewhere on the trajectory
+   (`.linearisation.sampled_loop_radius`, which also finds the slowest rate
+   that is stable);
 5. the platform had left the workspace (where its last finite position, if
    known, has no inverse kinematics) or fallen far from its reference.
 
@@ -102,24 +103,27 @@ def _stability_causes(robot: Robot, settings: RunSettings) -> list[str]:
         causes.append(
             f"the step dt = {settings.dt * 1e3:.4g} ms is beyond RK4's stability limit "
             f"{limit * 1e3:.4g} ms for the loop's fastest eigenvalue "
-            f"{fastest.real:.4g}{fastest.imag:+.4g}j 1/s: use a smaller --dt, or --dt auto"
+            f"{fastest.real:.4g}{fastest.imag:+.4g}j 1/s: use a smaller step, "
+            "or dt = 'auto' (--dt auto)"
         )
-    radius = sampled_loop_radius(robot, settings)
-    if radius is not None and radius > 1.0:
-        rate = settings.controller_rate
+    sampled = sampled_loop_radius(robot, settings)
+    if sampled is not None and sampled[0] > 1.0:
+        radius, where = sampled
         stable = next(
             (k for k in range(settings.period_steps - 1, 0, -1)
-             if (sampled_loop_radius(robot, settings, k) or 0.0) <= 1.0),
+             if (sampled_loop_radius(robot, settings, k) or (0.0,))[0] <= 1.0),
             None,
         )  # fmt: skip
         advice = (
-            f"raise --rate to {1 / (stable * settings.dt):.6g} Hz or more (every {stable} steps)"
+            f"raise the controller rate to {1 / (stable * settings.dt):.6g} Hz or more "
+            f"(every {stable} steps)"
             if stable
             else "no rate on this step stabilises it: change the gains"
         )
         causes.append(
-            f"the sampled loop at {rate:.6g} Hz is unstable where the run starts (spectral "
-            f"radius {radius:.4g} > 1 over one period): {advice}"
+            f"the sampled loop at {settings.controller_rate:.6g} Hz is unstable on the "
+            f"trajectory (spectral radius {radius:.4g} > 1 over one period, held at the "
+            f"reference of t = {where:.3g} s): {advice}"
         )
     return causes
 

@@ -117,17 +117,20 @@ def _plant_jacobians() -> ca.Function:
 
 def sampled_loop_radius(
     robot: Robot, settings: RunSettings, period_steps: int | None = None
-) -> float | None:
-    """Spectral radius of the discrete controller's sampled loop at the start, at rest.
+) -> tuple[float, float] | None:
+    """The largest spectral radius of the discrete controller's sampled loop along the run.
 
-    The plant (p, p_dot) is linearised exactly (CasADi Jacobians of the
-    generated forward dynamics) at the trajectory's first point with the
-    holding torque, discretised over the controller period T with the voltage
-    held (zero-order hold: the matrix exponential of the augmented system),
-    and closed with the sampled PID of `.loop_graph` (integral z += T e,
-    filtered difference D = (T_f D + K_d (e - e_prev)) / (T_f + T),
-    V = K_i z + K_p e + D), anti-windup and limits aside. A radius above 1:
-    the sampled loop is unstable at the start, whatever the step.
+    At each of the `SAMPLES` points (`sample_times`) the plant (p, p_dot) is
+    linearised exactly (CasADi Jacobians of the generated forward dynamics)
+    with the platform held still on its reference by the holding torque,
+    discretised over the controller period T with the voltage held
+    (zero-order hold: the matrix exponential of the augmented system), and
+    closed with the sampled PID of `.loop_graph` (integral z += T e, filtered
+    difference D = (T_f D + K_d (e - e_prev)) / (T_f + T),
+    V = K_i z + K_p e + D), anti-windup and limits aside. A radius above 1
+    somewhere: the sampled loop is unstable there, whatever the step. (On the
+    paper's run this frozen-pose test calls every rate right: 200, 250 and
+    333 Hz are above 1 and their nonlinear runs diverge, 500 Hz is below.)
 
     Parameters
     ----------
@@ -136,32 +139,38 @@ def sampled_loop_radius(
 
     Returns
     -------
-    float or None
+    (float, float) or None
+        The largest radius and the time (s) of the point where it is largest;
         None for a continuous controller or an armature motor (not modelled here).
     """
     controller = settings.controller
     if controller.mode != "discrete" or settings.motor.armature is not None:
         return None
-    start = settings.trajectory.evaluate(np.zeros(1))[0][0]
-    tau_hold, _ = robot.inverse_dynamics(start, np.zeros(3), np.zeros(3))
+    t = sample_times(settings)
+    p = settings.trajectory.evaluate(t)[0]
+    zero = np.zeros_like(p)
+    tau_hold, _ = robot.inverse_dynamics(p, zero, zero)
+    jacobians = _plant_jacobians().map(SAMPLES)
     A, B, C = (
-        np.array(m)
-        for m in _plant_jacobians()(np.r_[start, np.zeros(3)], tau_hold, robot.params.vector())
-    )
+        np.array(m).reshape(-1, SAMPLES, m.size2() // SAMPLES).transpose(1, 0, 2)
+        for m in jacobians(np.hstack([p, zero]).T, tau_hold.T, robot.params.vector())
+    )  # each (SAMPLES, rows, columns)
     B = B * settings.motor.K_m  # input: the motor voltage
     period = (period_steps or settings.period_steps) * settings.dt
-    augmented = np.zeros((9, 9))
-    augmented[:6, :6], augmented[:6, 6:] = A * period, B * period
+    augmented = np.zeros((SAMPLES, 9, 9))
+    augmented[:, :6, :6], augmented[:, :6, 6:] = A * period, B * period
     exponential = expm(augmented)
-    Ad, Bd = exponential[:6, :6], exponential[:6, 6:]
+    Ad, Bd = exponential[:, :6, :6], exponential[:, :6, 6:]
     K_i, K_p, K_d = controller.gains.as_array()
     T_f = controller.derivative_filter
     # state (x_k, z_{k-1}, e_{k-1}, D_{k-1}) -> (x_{k+1}, z_k, e_k, D_k), e_k = -C x_k
-    eye, zero = np.eye(3), np.zeros((3, 3))
-    e_row = np.hstack([-C, zero, zero, zero])
-    z_row = np.hstack([-period * C, eye, zero, zero])
-    d_row = np.hstack([-K_d * C, zero, -K_d * eye, T_f * eye]) / (T_f + period)
+    eye, zeros = np.broadcast_to(np.eye(3), (SAMPLES, 3, 3)), np.zeros((SAMPLES, 3, 3))
+    e_row = np.concatenate([-C, zeros, zeros, zeros], axis=2)
+    z_row = np.concatenate([-period * C, eye, zeros, zeros], axis=2)
+    d_row = np.concatenate([-K_d * C, zeros, -K_d * eye, T_f * eye], axis=2) / (T_f + period)
     v_row = K_i * z_row + K_p * e_row + d_row
-    x_row = np.hstack([Ad, np.zeros((6, 9))]) + Bd @ v_row
-    closed = np.vstack([x_row, z_row, e_row, d_row])
-    return float(np.abs(np.linalg.eigvals(closed)).max())
+    x_row = np.concatenate([Ad, np.zeros((SAMPLES, 6, 9))], axis=2) + Bd @ v_row
+    closed = np.concatenate([x_row, z_row, e_row, d_row], axis=1)
+    radius = np.abs(np.linalg.eigvals(closed)).max(axis=1)
+    worst = int(np.argmax(radius))
+    return float(radius[worst]), float(t[worst])

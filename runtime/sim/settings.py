@@ -63,6 +63,21 @@ def require_nonnegative(name: str, value: Any, unit: str) -> float:
     return float(value)
 
 
+def require_type(name: str, value: Any, expected: type | tuple[type, ...], valid: str) -> None:
+    """A `ParameterError` naming ``value``'s type and what is ``valid`` unless it is ``expected``.
+
+    Checked where an object is handed in, so that a wrong one fails there with its
+    name rather than later, deep inside, with an AttributeError.
+    """
+    if not isinstance(value, expected):
+        raise ParameterError(f"{name} = {type(value).__name__} {_short(value)}: {valid}")
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return f"({text})" if len(text) <= 40 else f"({text[:37]}...)"
+
+
 @dataclass(frozen=True)
 class PIDGains:
     """Independent-joint PID gains, V/(rad s), V/rad, V s/rad."""
@@ -103,6 +118,7 @@ class Motor:
 
     def __post_init__(self) -> None:
         require_positive("K_m", self.K_m, "N m/V")
+        require_type("armature", self.armature, (Armature, type(None)), "an Armature or None")
 
     def static_voltage(self, tau: np.ndarray, theta1_dot: np.ndarray) -> np.ndarray:
         """Voltage that gives torque ``tau`` at speed ``theta1_dot`` in steady state, V."""
@@ -207,6 +223,17 @@ class RunSettings:
     period_steps: int = field(init=False)
 
     def __post_init__(self) -> None:
+        require_type(
+            "trajectory",
+            self.trajectory,
+            Trajectory,
+            "a Trajectory (paper_trajectory(), load_trajectory(path), line(...), ...)",
+        )
+        hint = (
+            " (wrap the gains: Controller(gains))" if isinstance(self.controller, PIDGains) else ""
+        )
+        require_type("controller", self.controller, Controller, f"a Controller{hint}")
+        require_type("motor", self.motor, Motor, "a Motor (Motor() is the paper's)")
         if isinstance(self.dt, bool) or not (
             isinstance(self.dt, int | float) and math.isfinite(self.dt) and self.dt > 0
         ):

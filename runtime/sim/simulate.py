@@ -14,7 +14,7 @@ from .executor import execute
 from .metrics import RUN_METRICS
 from .result import SimulationResult
 from .run_inputs import prepare_run, reference_inputs
-from .settings import RunSettings
+from .settings import RunSettings, require_type
 
 
 def simulate(robot: Robot, settings: RunSettings, engine: str | None = None) -> SimulationResult:
@@ -45,6 +45,8 @@ def simulate(robot: Robot, settings: RunSettings, engine: str | None = None) -> 
     DivergenceError
         The state became non-finite (names the time).
     """
+    require_type("robot", robot, Robot, "a Robot (Robot.preset('maryland'), Robot(params), ...)")
+    require_type("settings", settings, RunSettings, "a RunSettings(trajectory, controller, ...)")
     engine = engine or ("casadi-vm" if robot.backend == "casadi-vm" else "generated")
     batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
     output = execute(batch, engine, lanes=1)

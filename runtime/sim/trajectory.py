@@ -44,7 +44,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.polynomial import polynomial
@@ -73,6 +73,7 @@ class Segment(Protocol):
         ...
 
 
+@runtime_checkable  # RunSettings checks what it is given
 class Trajectory(Protocol):
     """What the simulators need of a trajectory: its duration, a name, evaluate."""
 

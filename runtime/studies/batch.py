@@ -31,7 +31,7 @@ from ..sim.executor import execute
 from ..sim.metrics import Metrics
 from ..sim.result import SimulationResult
 from ..sim.run_inputs import ReferenceInputs, prepare_batch, reference_inputs_many
-from ..sim.settings import PIDGains, RunSettings
+from ..sim.settings import PIDGains, RunSettings, require_type
 from ..sim.trajectory import Scaled
 
 #: Variants per executor call unless told otherwise: 16 lane groups of 8, enough
@@ -198,6 +198,9 @@ def simulate_batch(
     Parameters are those of `simulate_table`.
     """
     variants = list(variants)
+    for i, variant in enumerate(variants):
+        hint = " (wrap it: Variant(params))" if isinstance(variant, Params) else ""
+        require_type(f"variants[{i}]", variant, Variant, f"a Variant{hint}")
     batch = simulate_table(
         VariantTable.of(variants), settings, group_size, keep, threads, references
     )
@@ -233,6 +236,7 @@ def simulate_table(
         Reference inputs by key (`reference_keys`), kept by the caller to share
         them between batches (a sweep's groups); filled as they are computed.
     """
+    require_type("settings", settings, RunSettings, "a RunSettings(trajectory, controller, ...)")
     if not (isinstance(group_size, int) and group_size > 0):
         raise ParameterError(f"group_size = {group_size!r} must be a positive integer")
     count, keep = len(table), set(keep)

@@ -29,13 +29,14 @@ def random_states(seed: int, count: int) -> dict[str, np.ndarray]:
     }
 
 
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    """``maryland ARGS`` in a fresh interpreter, output captured (5 min limit)."""
+def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    """``maryland ARGS`` in a fresh interpreter (run in ``cwd``), output captured (5 min cap)."""
     return subprocess.run(
         [sys.executable, "-m", "maryland.runtime.cli", *args],
         capture_output=True,
         text=True,
         timeout=300,
+        cwd=cwd,
     )
 
 

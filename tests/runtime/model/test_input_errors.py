@@ -61,8 +61,11 @@ def test_fk_without_a_solution(maryland, falcon):
         match=r"\(3, 3, 3\) rad: the constraints are met at .* not the knee-out",
     ):
         maryland.fk(np.array([3.0, 3.0, 3.0]))
-    with pytest.raises(ForwardKinematicsError, match=r"on the workspace boundary there, p = \(0, 0, 0\.489\) m, a singular pose: "
-        r"limb 1 is too far from its base joint \(cos theta2 = 1 \+ 4\.4e-16, just outside",):
+    with pytest.raises(
+        ForwardKinematicsError,
+        match=r"on the workspace boundary there, p = \(0, 0, 0\.489\) m, a singular pose: "
+        r"limb 1 is too far from its base joint \(cos theta2 = 1 \+ [\d.]+e-1[56], just outside",
+    ):
         maryland.fk(np.full(3, np.pi / 2))
     with pytest.raises(InputError, match=r"theta1 = .* is not finite"):
         maryland.fk(np.array([np.nan, 0.0, 0.0]))

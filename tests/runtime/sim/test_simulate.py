@@ -266,3 +266,24 @@ def test_the_casadi_vm_backend_runs_the_same_loop(maryland_params, gains):
         for b in ("casadi-vm", "compiled")
     ]
     assert np.abs(runs[0].theta1 - runs[1].theta1).max() < 1e-12
+
+
+def test_the_constructors_name_a_wrong_argument_type(maryland, gains):
+    from maryland import Params, Variant, simulate_batch
+
+    settings = RunSettings(paper_trajectory(), Controller(gains))
+    with pytest.raises(ParameterError, match=r"controller = PIDGains .* \(wrap the gains: Con"):
+        RunSettings(paper_trajectory(), gains)
+    with pytest.raises(ParameterError, match=r"trajectory = str \('paper'\): a Trajectory"):
+        RunSettings("paper", Controller(gains))
+    with pytest.raises(ParameterError, match=r"motor = float \(0\.99\): a Motor"):
+        RunSettings(paper_trajectory(), Controller(gains), motor=0.99)
+    with pytest.raises(ParameterError, match=r"armature = tuple .*: an Armature or None"):
+        Motor(armature=(1.0, 1e-3, 0.1, 0.1))
+    with pytest.raises(ParameterError, match=r"robot = Params .*: a Robot"):
+        simulate(maryland.params, settings)
+    with pytest.raises(ParameterError, match=r"settings = Controller .*: a RunSettings"):
+        simulate(maryland, Controller(gains))
+    with pytest.raises(ParameterError, match=r"variants\[0\] = Params .*\(wrap it: Variant"):
+        simulate_batch([Params.preset("maryland")], settings)
+    assert simulate_batch([Variant(maryland.params)], settings)[0].ok

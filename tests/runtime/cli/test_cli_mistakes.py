@@ -1,0 +1,153 @@
+"""Mistakes a new user makes on the command line: each is one line that says what to do.
+
+Every case checks the exit status, that stderr is one line without a traceback,
+and that nothing was written where the run would have written.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from helpers import run_cli as run
+from maryland.runtime.cli.main import BROKEN_PIPE, USER_ERROR
+from maryland.runtime.version import PACKAGE_VERSION
+
+SWEEP = (
+    '[base]\n[design]\nkind = "random"\nsamples = 4\nseed = 2\n'
+    '[[factor]]\nname = "K_p"\ndistribution = "uniform"\nlow = 10.0\nhigh = 30.0\n'
+)
+
+
+def _one_line_error(result: subprocess.CompletedProcess, message: str) -> None:
+    assert result.returncode == USER_ERROR, result.stderr
+    assert message in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--rate", "250"), "--rate 250 applies to the discrete controller: add --mode discrete"),
+        (
+            ("--derivative-filter", "0.01"),
+            "--derivative-filter applies to the discrete controller (the continuous PID "
+            "differentiates exactly)",
+        ),
+        (("--gains", "1", "2", "3", "--Q", "1", "1", "1"), "give one or the other"),
+        (("--gains", "1", "2", "3", "--R", "0.1"), "give one or the other"),
+        (("--mode", "discrete"), "--mode discrete needs --rate HZ"),
+        (("--dt", "0.001", "--mode", "discrete", "--rate", "300"), "e.g. rate = "),
+    ],
+)
+def test_an_option_that_would_do_nothing_is_an_error(tmp_path, args, message):
+    result = run("simulate", "--out", str(tmp_path / "out"), *args)
+    _one_line_error(result, message)
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_suggested_rate_is_accepted_and_the_rate_used_printed(tmp_path):
+    refused = run("simulate", "--mode", "discrete", "--rate", "300", "--out", str(tmp_path))
+    suggested = refused.stderr.split("e.g. rate = ")[1].split(" Hz")[0]
+    assert suggested == "333.333333333"
+    for rate in (suggested, "333.333"):  # within 1e-9 of 3 steps, and its 6-digit rounding
+        result = run(
+            "simulate", "--mode", "discrete", "--rate", rate, "--duration", "0.2",
+            "--no-plots", "--out", str(tmp_path / rate),
+        )  # fmt: skip
+        if rate == "333.333":  # 1e-6 off a whole number of steps: still refused
+            _one_line_error(result, "must be a whole number of steps")
+        else:
+            assert result.returncode == 0, result.stderr
+            assert "discrete PID at 333.333333333 Hz (every 3 steps)" in result.stdout
+
+
+@pytest.mark.parametrize("command", ["simulate", "tune", "workspace", "sweep"])
+def test_an_unwritable_out_is_refused_before_the_work(tmp_path, command):
+    (tmp_path / "a_file").write_text("mine\n")
+    args = [command, "--out", str(tmp_path / "a_file" / "out")]
+    if command == "sweep":
+        (tmp_path / "s.toml").write_text(SWEEP)
+        args.insert(1, str(tmp_path / "s.toml"))
+    result = run(*args)
+    _one_line_error(result, f"--out {tmp_path / 'a_file' / 'out'}: {tmp_path / 'a_file'} is a file")
+    assert result.stdout == ""  # tune: refused before its search, not after
+    assert (tmp_path / "a_file").read_text() == "mine\n"
+
+
+def test_an_out_that_is_a_file_is_refused(tmp_path):
+    (tmp_path / "a_file").write_text("mine\n")
+    result = run("simulate", "--out", str(tmp_path / "a_file"))
+    _one_line_error(result, "is a file, not a folder: choose a folder")
+    assert (tmp_path / "a_file").read_text() == "mine\n"
+
+
+@pytest.mark.parametrize("size", ["0", "-3"])
+def test_a_bad_group_size_is_refused_without_stray_files(tmp_path, size):
+    (tmp_path / "s.toml").write_text(SWEEP)
+    result = run(
+        "sweep", str(tmp_path / "s.toml"), "--group-size", size, "--out", "sw", cwd=tmp_path
+    )
+    _one_line_error(result, f"group_size = {size} must be a positive whole number")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
+def test_a_parameter_file_in_millimetres_is_refused(tmp_path):
+    from maryland import Params
+
+    text = Params.preset("maryland").to_toml().replace("a = 0.2032", "a = 203.2")
+    (tmp_path / "mm.toml").write_text(text)
+    result = run("ik", "0", "0", "0.35", "--params", str(tmp_path / "mm.toml"))
+    _one_line_error(result, "geometry.a = 203.2 m is implausible")
+    assert "lengths are in metres (203.2 mm would be 0.2032 m)" in result.stderr
+
+
+def test_output_into_a_closed_pipe_stops_quietly():
+    child = subprocess.Popen(
+        [sys.executable, "-m", "maryland.runtime.cli", "info"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    child.stdout.close()  # `maryland info | head -0`: the reader is gone before the first line
+    assert child.wait(timeout=120) == BROKEN_PIPE
+    assert child.stderr.read() == b""
+    child.stderr.close()
+
+
+def test_version():
+    result = run("--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"maryland {PACKAGE_VERSION}"
+
+
+def test_an_mjcf_timestep_above_the_stable_one_warns(tmp_path):
+    result = run("export-mjcf", "--timestep", "1", "--out", str(tmp_path / "m.xml"))
+    assert result.returncode == 0, result.stderr
+    assert "warning: --timestep 1 s is above 0.0002 s" in result.stderr
+    assert (tmp_path / "m.xml").exists()
+    quiet = run("export-mjcf", "--timestep", "1e-4", "--out", str(tmp_path / "n.xml"))
+    assert quiet.returncode == 0 and quiet.stderr == ""
+
+
+def test_lqr_weights_that_leave_a_pole_unstabilised_warn():
+    result = run("gains", "--Q", "0", "0", "0")
+    assert result.returncode == 0, result.stderr
+    assert "K_i = 0 V/(rad s), K_p = 0 V/rad, K_d = 0 V s/rad" in result.stdout  # no "-0"
+    assert "warning: a closed-loop pole at Re = 0 1/s is not in the left half-plane" in (
+        result.stderr
+    )
+    assert run("gains").stderr == ""
+
+
+def test_fk_quotes_the_angles_as_given_and_names_a_singular_pose():
+    boundary = run("fk", "90", "90", "90")
+    _one_line_error(
+        boundary, "theta1 = (90, 90, 90) deg: the platform is on the workspace boundary"
+    )
+    assert "just outside [-1, 1]" in boundary.stderr and "cos theta2 = 1," not in boundary.stderr
+    folded = run("fk", "-90", "-90", "-90")
+    assert folded.returncode == 0, folded.stderr
+    assert "p = (0.000000000, 0.000000000, 0.082600000) m" in folded.stdout
+    assert "note: a singular pose, cond(J) = " in folded.stdout
+    assert "singular" not in run("fk", "35.25763", "35.25763", "35.25763").stdout

@@ -1,0 +1,117 @@
+"""A run folder never mixes two runs, and never deletes what the user put there."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+
+from maryland import Controller, RunSettings, paper_gains, paper_trajectory, simulate
+from maryland.runtime.errors import OutputError
+from maryland.runtime.outputs import run_folder
+from maryland.runtime.outputs.run_folder import MANIFEST, RunFolder, settings_hash, write_results
+from maryland.runtime.version import PACKAGE_VERSION
+
+
+@pytest.fixture(scope="module")
+def result(maryland):
+    settings = RunSettings(paper_trajectory(), Controller(paper_gains(maryland.params)))
+    return simulate(maryland, settings)
+
+
+def _manifest(folder) -> dict:
+    return json.loads((folder / MANIFEST).read_text())
+
+
+def test_the_manifest_lists_the_run_with_digests_hash_version_and_command(tmp_path, result):
+    written = write_results(result, tmp_path, plots=False, command="maryland simulate --out x")
+    manifest = _manifest(tmp_path)
+    assert written[-1] == tmp_path / MANIFEST and manifest["status"] == "complete"
+    assert sorted(manifest["files"]) == sorted(p.name for p in written[:-1])
+    for name, digest in manifest["files"].items():
+        assert hashlib.sha256((tmp_path / name).read_bytes()).hexdigest() == digest
+    assert manifest["settings_hash"] == settings_hash(result)
+    assert manifest["maryland_version"] == PACKAGE_VERSION
+    assert manifest["command"] == "maryland simulate --out x"
+
+
+def test_a_rerun_without_plots_removes_the_old_pictures_but_not_the_users_files(tmp_path, result):
+    write_results(result, tmp_path, plots=True, report=True)
+    assert (tmp_path / "report.html").exists() and (tmp_path / "voltages.png").exists()
+    (tmp_path / "notes.txt").write_text("mine\n")
+    (tmp_path / "my_plot.png").write_bytes(b"mine")
+    write_results(result, tmp_path, plots=False)
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == sorted([*_manifest(tmp_path)["files"], MANIFEST, "notes.txt", "my_plot.png"])
+    assert not list(tmp_path.glob("*.html")) and (tmp_path / "my_plot.png").read_bytes() == b"mine"
+
+
+def test_a_file_changed_since_its_run_is_kept_with_a_warning(tmp_path, result):
+    write_results(result, tmp_path, plots=True)
+    (tmp_path / "voltages.png").write_bytes(b"edited by hand")
+    with pytest.warns(UserWarning, match=r"voltages\.png was changed after the run .* kept"):
+        write_results(result, tmp_path, plots=False)
+    assert (tmp_path / "voltages.png").read_bytes() == b"edited by hand"
+    assert "voltages.png" not in _manifest(tmp_path)["files"]
+
+
+def test_an_interrupted_run_says_so_and_the_next_run_cleans_up(tmp_path, result, monkeypatch):
+    write_results(result, tmp_path, plots=True)
+    old_pictures = sorted(p.name for p in tmp_path.glob("*.png"))
+    real_write = run_folder.atomic_write_bytes
+    calls = []
+
+    def write_then_die(path, data):
+        calls.append(path.name)
+        if len(calls) == 3:  # the manifest (writing), results.csv, then: killed
+            raise KeyboardInterrupt
+        real_write(path, data)
+
+    monkeypatch.setattr(run_folder, "atomic_write_bytes", write_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        write_results(result, tmp_path, plots=False)
+    monkeypatch.setattr(run_folder, "atomic_write_bytes", real_write)
+    interrupted = _manifest(tmp_path)
+    assert interrupted["status"] == "writing"
+    assert interrupted["files"]["results.csv"] is None  # being written by the dead run
+    assert set(old_pictures) <= set(interrupted["files"])  # the old run's, still listed
+
+    write_results(result, tmp_path, plots=False)
+    assert _manifest(tmp_path)["status"] == "complete"
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_an_added_animation_belongs_to_the_run_and_is_replaced_with_it(tmp_path, result):
+    write_results(result, tmp_path, plots=False)
+    animation = tmp_path / "animation.gif"
+    animation.write_bytes(b"GIF89a")
+    RunFolder(tmp_path).add(animation.name, animation)
+    assert _manifest(tmp_path)["files"]["animation.gif"] == hashlib.sha256(b"GIF89a").hexdigest()
+    write_results(result, tmp_path, plots=False)
+    assert not animation.exists()
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ("{not json", r"run\.json is not a run manifest"),
+        ('{"files": {"../../etc/passwd": null}}', r"its files are not names in the folder"),
+        ('{"status": "complete"}', r"run\.json is not a run manifest \('files'\)"),
+    ],
+)
+def test_a_manifest_that_is_not_ours_is_refused_and_nothing_removed(
+    tmp_path, result, content, message
+):
+    (tmp_path / MANIFEST).write_text(content)
+    (tmp_path / "results.csv").write_text("mine\n")
+    with pytest.raises(OutputError, match=message):
+        write_results(result, tmp_path, plots=False)
+    assert (tmp_path / "results.csv").read_text() == "mine\n"
+    assert (tmp_path / MANIFEST).read_text() == content
+
+
+def test_a_sweep_folder_is_refused(tmp_path, result):
+    (tmp_path / "sweep.json").write_text("{}")
+    with pytest.raises(OutputError, match=r"holds a sweep \(sweep\.json\): choose another folder"):
+        write_results(result, tmp_path, plots=False)
