@@ -202,10 +202,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     for axis, rms, worst in zip(
         "xyz", metrics.rms_position_error_m, metrics.max_position_error_m, strict=True
     ):
-        print(f"  {axis:>4}        {rms * 1e3:14.4g}   {worst * 1e3:14.4g}")
+        print(f"  {axis:>4}        {rms * 1e3:14.4f}   {worst * 1e3:14.4f}")
     print(
-        f"  distance    {metrics.rms_position_distance_m * 1e3:14.4g}   "
-        f"{metrics.max_position_distance_m * 1e3:14.4g}   (|p_ref - p|)"
+        f"  distance    {metrics.rms_position_distance_m * 1e3:14.4f}   "
+        f"{metrics.max_position_distance_m * 1e3:14.4f}   (|p_ref - p|)"
     )
     print(
         f"  max |V| = {metrics.max_abs_voltage_V:.4g} V, "
@@ -268,9 +268,18 @@ def cmd_animate(args: argparse.Namespace) -> int:
         p = np.column_stack([run[f"p_{axis}"] for axis in "xyz"])
         p_ref = np.column_stack([run[f"p_ref_{axis}"] for axis in "xyz"])
     out = args.out or args.results / "animation.gif"
+    from tqdm import tqdm
+
     start = time.perf_counter()
-    frames = render_animation(params, t, p, p_ref, out, fps=args.fps, speed=args.speed,
-                              title=f"{params.name}: {t[-1]:.2f} s run")  # fmt: skip
+    with tqdm(unit="frame", file=sys.stderr, desc="rendering", leave=False) as bar:
+
+        def progress(frame: int, frames: int) -> None:
+            bar.total = frames
+            bar.update(frame + 1 - bar.n)
+
+        title = f"{params.name}: {t[-1]:.2f} s run"
+        frames = render_animation(params, t, p, p_ref, out, fps=args.fps, speed=args.speed,
+                                  title=title, progress=progress)  # fmt: skip
     RunFolder(args.results).add(out.name, out)  # the run's next rewrite replaces it too
     print(f"maryland animate: {frames} frames ({args.fps:g} fps, {args.speed:g}x) -> {out} "
           f"in {time.perf_counter() - start:.1f} s")  # fmt: skip

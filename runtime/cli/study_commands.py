@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -21,6 +22,8 @@ from ..studies.workspace import DEFAULT_RESOLUTION
 from .options import add_robot_options, add_step_option, add_trajectory_option, robot_params
 from .run_commands import DEFAULT_RUN_FOLDER
 
+#: Failed tuning candidates listed by name (the rest are counted).
+SHOWN_FAILURES = 5
 #: Output folder of a sweep unless told otherwise.
 DEFAULT_SWEEP_FOLDER = Path("sweep-out")
 
@@ -151,8 +154,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
         f"maryland tune: {result.evaluated} runs ({result.failed} failed), "
         f"voltage limit {args.voltage_limit:g} V"
     )
+    for failure in result.failures[:SHOWN_FAILURES]:
+        weights = ", ".join(f"{v:.3g}" for v in failure.Q)
+        print(f"  failed: Q = diag({weights}), R = {failure.R:.3g}: {failure.reason}")
+    if result.failed > SHOWN_FAILURES:
+        print(f"  ... and {result.failed - SHOWN_FAILURES} more failed")
     print(f"  best Q = diag({q}), R = {best.R:.4g}")
     print(f"  PID gains K_i = {g.K_i:.5g}, K_p = {g.K_p:.5g}, K_d = {g.K_d:.5g}")
+    print(f"  max |V| of the best run {result.best_max_voltage:.3g} V")
     print(
         f"  worst-limb RMS error {result.best_rms:.4g} rad vs {result.paper_rms:.4g} rad with "
         f"the paper's weights (Q = I, R = 0.01): {result.improvement:.2f}x better"
@@ -161,6 +170,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     print(
         f"  at a quarter of the step the best gives {result.best_rms_quarter_step:.4g} rad: {check}"
     )
+    print(f"  run it: {_simulate_command(args, g)}")
     robot = Robot(params)
     runs = {}
     for label, tuning in (("paper weights", result.paper), ("tuned weights", best)):
@@ -170,6 +180,20 @@ def cmd_tune(args: argparse.Namespace) -> int:
     atomic_write_bytes(path, plots.compare_errors(runs))
     print(f"  wrote {path}")
     return 0
+
+
+def _simulate_command(args: argparse.Namespace, gains) -> str:
+    """The ``maryland simulate`` line that reruns the tuned controller on the same case."""
+    words = ["maryland", "simulate"]
+    if args.params is not None:
+        words += ["--params", str(args.params)]
+    elif args.preset is not None:
+        words += ["--preset", args.preset]
+    words += ["--trajectory", args.trajectory, "--voltage-limit", f"{args.voltage_limit:g}"]
+    if args.duration is not None:
+        words += ["--duration", f"{args.duration:g}"]
+    words += ["--gains", *(f"{k:.10g}" for k in gains.as_array())]
+    return shlex.join(words)
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:

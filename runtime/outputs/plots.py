@@ -9,6 +9,7 @@ atomically. The ``paper`` trajectory is a reconstruction of the paper's
 from __future__ import annotations
 
 import io
+import textwrap
 
 import matplotlib
 
@@ -18,7 +19,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ..sim.result import SimulationResult
+from ..studies.sweep import FACTOR_UNITS
 
+#: Characters per line of a plot's title (wrapped beyond).
+TITLE_WIDTH = 60
 #: Most points a sweep's summary draws per factor.
 SUMMARY_POINTS = 100_000
 
@@ -40,68 +44,87 @@ def trajectory_label(name: str) -> str:
     return name
 
 
+def _title(axis: plt.Axes, text: str) -> None:
+    """A title wrapped to the axes' width, so that a long trajectory name is not cut off."""
+    axis.set_title(textwrap.fill(text, TITLE_WIDTH), fontsize="medium")
+
+
+def _legend_outside(axis: plt.Axes) -> None:
+    """The legend right of the axes, where it cannot cover a curve."""
+    axis.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
 def render_all(result: SimulationResult, linear: np.ndarray | None = None) -> dict[str, bytes]:
-    """File name -> PNG bytes for every plot of a run."""
+    """File name -> PNG bytes for every plot of a run.
+
+    Task-space positions and errors are drawn in mm (the errors are a few mm
+    on a path of tens), joint quantities in their SI units.
+    """
     t = result.t
     label = trajectory_label(result.settings.trajectory.name)
     figures: dict[str, bytes] = {}
 
-    figure, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 6))
+    figure, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6))
     for axis, name, ref, act in zip(axes, "xyz", result.p_ref.T, result.p.T, strict=True):
-        axis.plot(t, ref, label="desired")
-        axis.plot(t, act, "--", label="actual")
-        axis.set_ylabel(f"p_{name} [m]")
-    axes[0].set_title(f"Platform position: {label}")
-    axes[0].legend(loc="best")
+        axis.plot(t, ref * 1e3, label="desired")
+        axis.plot(t, act * 1e3, "--", label="actual")
+        axis.set_ylabel(f"p_{name} [mm]")
+    _title(axes[0], f"Platform position: {label}")
+    _legend_outside(axes[0])
     axes[-1].set_xlabel("t [s]")
     figures["trajectory_xyz.png"] = png_bytes(figure)
 
-    figure, axis = plt.subplots(figsize=(7, 3.5))
+    figure, axis = plt.subplots(figsize=(8, 3.5))
     millimetres = result.position_error * 1e3
     distance = np.linalg.norm(millimetres, axis=1)  # drawn first and wide: axes show on top
-    axis.plot(t, distance, color="0.75", linewidth=4, label="distance |p_ref - p|")
+    axis.plot(t, distance, color="0.75", linewidth=4, label="|p_ref - p|")
     for name, values in zip("xyz", millimetres.T, strict=True):
         axis.plot(t, values, linewidth=1.2, label=f"{name}")
-    axis.set(xlabel="t [s]", ylabel="p_ref - p [mm]", title="Platform position error")
-    axis.legend(loc="best", ncols=4)
+    axis.set(xlabel="t [s]", ylabel="p_ref - p [mm]")
+    _title(axis, "Platform position error")
+    _legend_outside(axis)
     figures["position_error.png"] = png_bytes(figure)
 
-    figure, axis = plt.subplots(figsize=(7, 3.5))
+    figure, axis = plt.subplots(figsize=(8, 3.5))
     axis.plot(t, result.theta_ref[:, 0])
-    axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title=f"Desired theta11 from the IK: {label}")
+    axis.set(xlabel="t [s]", ylabel="theta11 [rad]")
+    _title(axis, f"Desired theta11 from the IK: {label}")
     figures["theta11_desired.png"] = png_bytes(figure)
 
-    figure, axis = plt.subplots(figsize=(7, 3.5))
+    figure, axis = plt.subplots(figsize=(8, 3.5))
     axis.plot(t, result.theta_ref[:, 0], label="desired")
-    axis.plot(t, result.theta1[:, 0], "--", label="nonlinear model (coupled, 3 limbs)")
+    axis.plot(t, result.theta1[:, 0], "--", label="nonlinear model\n(coupled, 3 limbs)")
     if linear is not None:
-        axis.plot(t, linear, ":", label="linear single-link model (paper)")
-    axis.set(xlabel="t [s]", ylabel="theta11 [rad]", title="Desired vs actual theta11")
-    axis.legend(loc="best")
+        axis.plot(t, linear, ":", label="linear single-link\nmodel (paper)")
+    axis.set(xlabel="t [s]", ylabel="theta11 [rad]")
+    _title(axis, "Desired vs actual theta11")
+    _legend_outside(axis)
     figures["theta11_tracking.png"] = png_bytes(figure)
 
-    for name, values, unit in (
-        ("joint_errors.png", result.error, "error [rad]"),
-        ("voltages.png", result.voltage, "V [V]"),
-        ("torques.png", result.tau, "tau [N m]"),
+    for name, values, unit, title in (
+        ("joint_errors.png", result.error, "theta_ref - theta1 [rad]", "Joint errors"),
+        ("voltages.png", result.voltage, "V [V]", "Motor voltages"),
+        ("torques.png", result.tau, "tau [N m]", "Joint torques"),
     ):
-        figure, axis = plt.subplots(figsize=(7, 3.5))
+        figure, axis = plt.subplots(figsize=(8, 3.5))
         for limb in range(3):
             axis.plot(t, values[:, limb], label=f"limb {limb + 1}")
-        axis.set(xlabel="t [s]", ylabel=unit, title=name.removesuffix(".png").replace("_", " "))
-        axis.legend(loc="best")
+        axis.set(xlabel="t [s]", ylabel=unit)
+        _title(axis, title)
+        _legend_outside(axis)
         figures[name] = png_bytes(figure)
     return figures
 
 
 def compare_errors(runs: dict[str, SimulationResult]) -> bytes:
     """PNG of each run's joint errors (limb 1 solid, others thin), one colour per run."""
-    figure, axis = plt.subplots(figsize=(7, 3.5))
+    figure, axis = plt.subplots(figsize=(8, 3.5))
     for (label, run), colour in zip(runs.items(), ("C0", "C1", "C2", "C3"), strict=False):
-        axis.plot(run.t, run.error[:, 0], color=colour, label=f"{label}: limb 1")
+        axis.plot(run.t, run.error[:, 0], color=colour, label=f"{label}:\nlimb 1 (2, 3 thin)")
         axis.plot(run.t, run.error[:, 1:], color=colour, linewidth=0.6, alpha=0.6)
-    axis.set(xlabel="t [s]", ylabel="theta_ref - theta1 [rad]", title="Joint errors")
-    axis.legend(loc="best")
+    axis.set(xlabel="t [s]", ylabel="theta_ref - theta1 [rad]")
+    _title(axis, "Joint errors")
+    _legend_outside(axis)
     return png_bytes(figure)
 
 
@@ -122,7 +145,7 @@ def sweep_summary(table) -> bytes:
     figure, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.5), squeeze=False)
     for axis, name in zip(axes[0], names, strict=True):
         axis.plot(table[name].to_numpy()[keep], worst, ".", markersize=2 if keep.size > 5000 else 4)
-        axis.set(xlabel=name, ylabel="worst-limb RMS error [rad]")
+        axis.set(xlabel=f"{name} [{FACTOR_UNITS[name]}]", ylabel="worst-limb RMS error [rad]")
     failed = table.num_rows - int(ok.sum())
     shown = f" ({keep.size:,} drawn)" if keep.size < ok.sum() else ""
     figure.suptitle(

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from ..model.params import FIELD_UNITS
 from ..sim.result import SimulationResult
+from ..sim.settings import GAIN_UNITS
 from ..version import PACKAGE_VERSION
 from .plots import trajectory_label
 
@@ -62,9 +63,7 @@ def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
         ("step dt", _number(settings.dt * 1e3, "ms")),
         ("duration", _number(settings.steps * settings.dt, "s")),
         ("controller", f"{controller.mode} PID"),
-        ("K_i", _number(gains.K_i, "V/(rad s)")),
-        ("K_p", _number(gains.K_p, "V/rad")),
-        ("K_d", _number(gains.K_d, "V s/rad")),
+        *((name, _number(getattr(gains, name), unit)) for name, unit in GAIN_UNITS.items()),
     ]
     if controller.mode == "discrete":
         assert controller.rate is not None

@@ -78,6 +78,10 @@ def _short(value: Any) -> str:
     return f"({text})" if len(text) <= 40 else f"({text[:37]}...)"
 
 
+#: The unit of each PID gain (the controller's output is a voltage).
+GAIN_UNITS = {"K_i": "V/(rad s)", "K_p": "V/rad", "K_d": "V s/rad"}
+
+
 @dataclass(frozen=True)
 class PIDGains:
     """Independent-joint PID gains, V/(rad s), V/rad, V s/rad."""
@@ -87,7 +91,7 @@ class PIDGains:
     K_d: float
 
     def __post_init__(self) -> None:
-        for name, unit in (("K_i", "V/(rad s)"), ("K_p", "V/rad"), ("K_d", "V s/rad")):
+        for name, unit in GAIN_UNITS.items():
             require_nonnegative(name, getattr(self, name), unit)
 
     def as_array(self) -> np.ndarray:

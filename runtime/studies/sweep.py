@@ -51,7 +51,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from ..errors import MarylandError, ParameterError
-from ..model.params import DEFAULT_PRESET, PARAM_NAMES, Params
+from ..model.params import DEFAULT_PRESET, FIELD_UNITS, PARAM_NAMES, Params
 from ..model.robot import Robot
 from ..sim.run_inputs import ReferenceInputs
 from ..sim.settings import (
@@ -59,6 +59,7 @@ from ..sim.settings import (
     DEFAULT_DT,
     DEFAULT_FEEDFORWARD,
     DEFAULT_MODE,
+    GAIN_UNITS,
     NO_VOLTAGE_LIMIT,
     PAPER_Q,
     PAPER_R,
@@ -86,6 +87,14 @@ GAIN_FACTORS = ("K_i", "K_p", "K_d")
 WEIGHT_FACTORS = ("Q1", "Q2", "Q3", "R")
 OFFSET_FACTORS = ("offset_x", "offset_y", "offset_z")
 FACTOR_NAMES = (*PARAM_FACTORS, *GAIN_FACTORS, *WEIGHT_FACTORS, *OFFSET_FACTORS, "trajectory_scale")
+#: The unit of each factor, as axes label it ("-": a ratio or a weight).
+FACTOR_UNITS: dict[str, str] = {
+    **{name: FIELD_UNITS[name] for name in PARAM_FACTORS},
+    **GAIN_UNITS,
+    **dict.fromkeys(WEIGHT_FACTORS, "-"),
+    **dict.fromkeys(OFFSET_FACTORS, "m"),
+    "trajectory_scale": "-",
+}
 _BASE_KEYS = (
     "preset",
     "params",

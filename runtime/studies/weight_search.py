@@ -18,11 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import DivergenceError, MarylandError, ParameterError
 from ..model.params import Params
+from ..model.robot import Robot
 from ..sim.settings import PAPER_Q, PAPER_R, RunSettings
+from ..sim.simulate import simulate
 from ..sim.single_link import LQRTuning, SingleLinkModel, lqr_pid
-from .batch import Variant, simulate_batch
+from .batch import Outcome, Variant, simulate_batch
 
 #: log10 bounds of (Q1, Q2, Q3, R) searched by default.
 DEFAULT_BOUNDS = ((-2.0, 4.0), (-2.0, 4.0), (-2.0, 4.0), (-3.0, 0.0))
@@ -36,16 +38,31 @@ _PAPER_WEIGHTS = np.log10([*PAPER_Q, PAPER_R])
 
 
 @dataclass(frozen=True)
+class FailedCandidate:
+    """A candidate whose run failed: its weights (diag(Q), R) and the run's reason."""
+
+    Q: tuple[float, float, float]
+    R: float
+    reason: str
+
+
+@dataclass(frozen=True)
 class WeightSearchResult:
     """Best weights found and how they compare with the paper's (Q = I, R = 0.01)."""
 
     best: LQRTuning
     best_rms: float  # rad, worst limb
+    best_max_voltage: float  # V, the largest |V| of the best run
     best_rms_quarter_step: float  # rad, the best gains rerun with dt / 4
     paper: LQRTuning
     paper_rms: float  # rad, worst limb
     evaluated: int
-    failed: int
+    failures: tuple[FailedCandidate, ...]
+
+    @property
+    def failed(self) -> int:
+        """How many candidates' runs failed."""
+        return len(self.failures)
 
     @property
     def step_converged(self) -> bool:
@@ -82,6 +99,11 @@ def search_weights(
         wide (in log10) around the best so far.
     bounds : 4 pairs of float
         log10 bounds of Q1, Q2, Q3 and R.
+
+    Raises
+    ------
+    DivergenceError
+        No run reached the end, the paper's weights' included (with its reason).
     """
     from scipy.stats import qmc  # on use: SciPy's stats takes most of a second to import
 
@@ -90,28 +112,69 @@ def search_weights(
     model = SingleLinkModel.from_params(params)
     paper = lqr_pid(model)
 
-    def evaluate(weights: list[np.ndarray], run: RunSettings = settings) -> list[float]:
+    def evaluate(weights: list[np.ndarray], run: RunSettings = settings) -> list[Outcome]:
         tunings = [lqr_pid(model, Q=10.0 ** w[:3], R=10.0 ** w[3]) for w in weights]
-        variants = [Variant(params, gains=t.gains) for t in tunings]
-        outcomes = simulate_batch(variants, run)
-        return [math.inf if o.metrics is None else o.metrics.worst_rms_error_rad for o in outcomes]
+        return simulate_batch([Variant(params, gains=t.gains) for t in tunings], run)
 
-    paper_rms = evaluate([_PAPER_WEIGHTS])[0]
+    def _reason(robot: Robot, outcome: Outcome, weights: np.ndarray) -> str:
+        """A failed candidate's reason; a divergence rerun alone, which names its likely cause."""
+        gains = lqr_pid(model, Q=10.0 ** weights[:3], R=10.0 ** weights[3]).gains
+        alone = dataclasses.replace(
+            settings, controller=dataclasses.replace(settings.controller, gains=gains)
+        )
+        try:
+            simulate(robot, alone)
+        except MarylandError as exc:
+            return str(exc)
+        failure = str(outcome.failure)
+        if failure.startswith("diverged at t = "):  # lanes round differently: a marginal loop
+            when = failure.split(" (")[0]
+            return f"{when} in its batch but not when run alone: on the edge of stability"
+        return failure
+
+    robot = Robot(params)
+
+    paper_outcome = evaluate([_PAPER_WEIGHTS])[0]
+    paper_rms = _score(paper_outcome)
     low, high = np.array(bounds, dtype=float).T
-    best_weights, best_rms = _PAPER_WEIGHTS, paper_rms
-    evaluated, failed = 1, 0
+    best_weights, best_outcome = _PAPER_WEIGHTS, paper_outcome
+    evaluated, failures = 1, []
     for round_index in range(rounds):
         sample = qmc.LatinHypercube(d=4, seed=seed + round_index).random(candidates)
         weights = [low + (high - low) * row for row in sample]
-        scores = evaluate(weights)
-        evaluated += len(scores)
-        failed += sum(1 for s in scores if not math.isfinite(s))
+        outcomes = evaluate(weights)
+        evaluated += len(outcomes)
+        failures += [
+            FailedCandidate(tuple(10.0 ** w[:3]), float(10.0 ** w[3]), _reason(robot, o, w))
+            for w, o in zip(weights, outcomes, strict=True)
+            if o.failure is not None
+        ]
+        scores = [_score(o) for o in outcomes]
         k = int(np.argmin(scores))
-        if scores[k] < best_rms:
-            best_weights, best_rms = weights[k], scores[k]
+        if scores[k] < _score(best_outcome):
+            best_weights, best_outcome = weights[k], outcomes[k]
         half_width = (high - low) / 8
         low = np.maximum(np.array(bounds)[:, 0], best_weights - half_width)
         high = np.minimum(np.array(bounds)[:, 1], best_weights + half_width)
     best = lqr_pid(model, Q=10.0 ** best_weights[:3], R=10.0 ** best_weights[3])
-    quarter = evaluate([best_weights], dataclasses.replace(settings, dt=settings.dt / 4))[0]
-    return WeightSearchResult(best, best_rms, quarter, paper, paper_rms, evaluated, failed)
+    quarter = _score(evaluate([best_weights], dataclasses.replace(settings, dt=settings.dt / 4))[0])
+    if best_outcome.metrics is None:  # the paper's weights failed, and so did every candidate
+        raise DivergenceError(
+            f"none of the {evaluated} runs (the paper's weights and every candidate) reached "
+            f"the end: the paper's {paper_outcome.failure}"
+        )
+    return WeightSearchResult(
+        best,
+        _score(best_outcome),
+        best_outcome.metrics.max_abs_voltage_V,
+        quarter,
+        paper,
+        paper_rms,
+        evaluated,
+        tuple(failures),
+    )
+
+
+def _score(outcome: Outcome) -> float:
+    """The objective: the worst limb's RMS joint error, rad (inf for a failed run)."""
+    return math.inf if outcome.metrics is None else outcome.metrics.worst_rms_error_rad

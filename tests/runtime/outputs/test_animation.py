@@ -10,7 +10,13 @@ from PIL import Image, ImageSequence
 
 from helpers import random_states, run_cli
 from maryland.runtime.errors import ParameterError
-from maryland.runtime.outputs.animation import frame_times, limb_points
+from maryland.runtime.outputs.animation import (
+    CAMERA_ELEVATION,
+    camera_azimuth,
+    frame_times,
+    limb_points,
+    render_animation,
+)
 
 SHORT_RUN = """
 [[segment]]
@@ -41,6 +47,28 @@ def test_drawn_limbs_end_on_the_platform_joints(robot_name, request):
     assert np.allclose(np.linalg.norm(sides, axis=-1), g.b, atol=1e-12)  # a parallelogram
 
 
+@pytest.mark.parametrize(
+    ("robot_name", "z"), [("maryland", 0.35), ("zero_offset", 0.3), ("falcon", 0.12)]
+)
+def test_the_camera_sees_every_parallelogram_face_on(robot_name, z, request):
+    """Not one edge-on: each one's normal is well off the image plane (|cos| > 0.45)."""
+    robot = request.getfixturevalue(robot_name)
+    p = np.array([[0.0, 0.0, z]])
+    points = limb_points(robot.params, p, robot.ik(p))
+    corners = points.corners[0]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 3] - corners[:, 0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+
+    def facing(azimuth: float, elevation: float) -> float:
+        a, e = math.radians(azimuth), math.radians(elevation)
+        view = np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+        return float(np.abs(normals @ view).min())
+
+    chosen = facing(camera_azimuth(points), CAMERA_ELEVATION)
+    assert chosen > 0.45
+    assert chosen > facing(-60.0, 30.0)  # Matplotlib's default view
+
+
 def test_frame_times():
     assert frame_times(1.0, 10, 1.0).size == 11
     assert frame_times(18.283, 20, 2.0).size == 183
@@ -63,7 +91,7 @@ def test_animate_writes_a_gif_with_one_frame_per_time(short_run):
     result = run_cli("animate", str(short_run), "--fps", "10")
     assert result.returncode == 0, result.stderr
     with Image.open(short_run / "animation.gif") as gif:
-        assert gif.format == "GIF" and gif.size == (512, 448)
+        assert gif.format == "GIF" and gif.size == (512, 512)
         assert sum(1 for _ in ImageSequence.Iterator(gif)) == 11  # 1 s at 10 fps, both ends
 
 
@@ -82,3 +110,17 @@ def test_animate_refuses_a_folder_without_a_run(tmp_path):
     assert "results.npz not found" in result.stderr
     bad = run_cli("animate", str(tmp_path), "--out", str(tmp_path / "x.avi"))
     assert bad.returncode == 2
+
+
+def test_rendering_reports_progress_and_draws_the_error_inset(tmp_path, maryland):
+    t = np.linspace(0.0, 1.0, 101)
+    p_ref = np.column_stack([0.03 * t, 0 * t, 0.35 - 0.03 * t])
+    p = p_ref + np.array([0.0, 0.0, -0.004])  # 4 mm below its reference
+    seen = []
+    frames = render_animation(
+        maryland.params, t, p, p_ref, tmp_path / "a.gif", fps=5,
+        progress=lambda frame, total: seen.append((frame, total)),
+    )  # fmt: skip
+    assert frames == 6 and seen == [(i, 6) for i in range(6)]
+    with Image.open(tmp_path / "a.gif") as gif:
+        assert gif.n_frames == 6

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import shlex
+
 import pytest
 
 from helpers import run_cli
-from maryland import Controller, RunSettings, paper_gains
+from maryland import Controller, DivergenceError, RunSettings, paper_gains, simulate
 from maryland.runtime.sim.trajectory import Sequence, hold, line
 from maryland.runtime.studies.weight_search import search_weights
 
@@ -34,10 +37,31 @@ def test_tuner_beats_the_paper_weights_when_stiffer_gains_are_known_better(
     assert again.best_rms == result.best_rms  # reproducible from the seed
 
 
-def test_a_voltage_limit_bounds_what_stiffness_can_buy(maryland_params, trajectory):
-    free = tune(maryland_params, trajectory, candidates=8, rounds=1, seed=2)
-    limited = tune(maryland_params, trajectory, voltage_limit=0.9, candidates=8, rounds=1, seed=2)
+def test_a_voltage_limit_bounds_what_stiffness_can_buy(maryland, trajectory):
+    free = tune(maryland.params, trajectory, candidates=8, rounds=1, seed=2)
+    limited = tune(maryland.params, trajectory, voltage_limit=0.9, candidates=8, rounds=1, seed=2)
     assert limited.best_rms >= free.best_rms
+    assert limited.best_max_voltage <= 0.9 + 1e-12
+    rerun = simulate(  # the winner's max |V| is its run's, rerun alone
+        maryland,
+        RunSettings(trajectory, Controller(limited.best.gains, voltage_limit=0.9)),
+    )
+    assert limited.best_max_voltage == pytest.approx(rerun.metrics.max_abs_voltage_V, rel=1e-9)
+
+
+def test_failed_candidates_are_listed_with_their_likely_cause(maryland_params, trajectory):
+    """Q3 = 1e4, R = 1e-3: K_d so large that RK4 at 1 ms is unstable; every candidate fails."""
+    stiff = ((0.0, 0.0), (0.0, 0.0), (4.0, 4.0), (-3.0, -3.0))
+    result = tune(maryland_params, trajectory, candidates=3, rounds=1, bounds=stiff)
+    assert result.failed == 3 and result.best.R == pytest.approx(0.01)  # the paper's kept
+    for failure in result.failures:
+        assert failure.Q == pytest.approx((1.0, 1.0, 1e4)) and failure.R == pytest.approx(1e-3)
+        assert "likely cause: the step dt = 1 ms is beyond RK4's stability limit" in failure.reason
+
+
+def test_a_search_where_nothing_runs_says_so(maryland_params, trajectory):
+    with pytest.raises(DivergenceError, match=r"none of the 3 runs .* the paper's diverged"):
+        tune(maryland_params, trajectory, voltage_limit=0.3, candidates=2, rounds=1)
 
 
 def test_cli_tune_prints_weights_gains_and_improvement(tmp_path):
@@ -46,4 +70,13 @@ def test_cli_tune_prints_weights_gains_and_improvement(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert "best Q = diag(" in result.stdout and "x better" in result.stdout
+    assert "max |V| of the best run " in result.stdout
     assert (tmp_path / "tune_comparison.png").stat().st_size > 1000
+    command = result.stdout.split("run it: ")[1].splitlines()[0]
+    assert command.startswith("maryland simulate --trajectory paper --voltage-limit 24 ")
+    words = shlex.split(command)[1:]
+    rerun = run_cli(*words, "--no-plots", "--out", str(tmp_path / "rerun"))
+    assert rerun.returncode == 0, rerun.stderr
+    best_rms = float(result.stdout.split("worst-limb RMS error ")[1].split(" rad")[0])
+    metrics = json.loads((tmp_path / "rerun" / "metrics.json").read_text())
+    assert max(metrics["rms_error_rad"]) == pytest.approx(best_rms, rel=1e-3)
