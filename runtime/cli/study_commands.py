@@ -214,7 +214,10 @@ def cmd_workspace(args: argparse.Namespace) -> int:
         atomic_write_bytes(args.out / name, data)
     conditioning = workspace.conditioning[workspace.reachable]
     print(f"maryland workspace: {robot.params.name}, {args.resolution}^3 grid above the base")
-    print(f"  reachable volume {workspace.volume * 1e3:.4g} L ({workspace.reachable.sum()} points)")
+    print(
+        f"  reachable volume {workspace.volume:.4g} m^3 = {workspace.volume * 1e3:.4g} L "
+        f"({workspace.reachable.sum()} grid points)"
+    )
     if conditioning.size:
         print(f"  1/cond(J) from {conditioning.min():.3g} to {conditioning.max():.3g}")
     if trajectory is not None and path is not None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -74,9 +76,33 @@ def test_workspace_command_writes_maps_and_flags_the_trajectory(tmp_path):
                      "--out", str(out))  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "OUTSIDE the workspace, first at t = " in result.stdout
+    assert re.search(
+        r"reachable volume 0\.0\d+ m\^3 = \d+\.?\d* L \(\d+ grid points\)", result.stdout
+    )
     for name in ("workspace_slices.png", "workspace_3d.png"):
         data = (out / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 10_000
     with np.load(out / "workspace.npz") as saved:
         assert saved["reachable"].shape == (21, 21, 21)
         assert saved["reachable"].any() and not saved["reachable"].all()
+
+
+def test_the_pictures_label_the_projection_and_give_the_volume(maryland, monkeypatch):
+    from maryland.runtime.outputs import workspace_plots
+    from maryland.runtime.sim.trajectory import paper_trajectory
+    from maryland.runtime.studies.workspace import check_trajectory
+
+    drawn = []
+    monkeypatch.setattr(
+        workspace_plots, "png_bytes", lambda figure, tight=True: drawn.append(figure) or b""
+    )
+    workspace = compute_workspace(maryland, resolution=15)
+    path = check_trajectory(maryland, paper_trajectory())
+    workspace_plots.render_workspace(workspace, "maryland", path)
+    slices, cloud = drawn
+    labels = [t.get_text() for t in slices.axes[0].get_legend().get_texts()]
+    assert labels == ["trajectory, projected onto each plane"]
+    litres = f"{workspace.volume * 1e3:.3g} L"
+    assert litres in slices.get_suptitle() and litres in cloud.axes[0].get_title()
+    bar = cloud.axes[1].collections[0]
+    assert bar.get_alpha() in (None, 1.0)  # the colour bar is opaque, unlike the cloud
