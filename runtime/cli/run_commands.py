@@ -271,7 +271,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     start = time.perf_counter()
-    with tqdm(unit="frame", file=sys.stderr, desc="rendering", leave=False) as bar:
+    with tqdm(unit="frame", file=sys.stderr, desc="rendering", leave=False, disable=None) as bar:
 
         def progress(frame: int, frames: int) -> None:
             bar.total = frames
