@@ -38,7 +38,7 @@ from maryland.runtime.model.compiled import compile_cached
 from maryland.runtime.model.fastcall import BufferedFunction
 from maryland.runtime.sim.adaptive import simulate_adaptive
 from maryland.runtime.sim.loop_graph import LoopStructure, build_step
-from maryland.runtime.sim.run_inputs import constants_vector, desired_motion, initial_states
+from maryland.runtime.sim.run_inputs import constants_vector, initial_states, reference_inputs
 from maryland.runtime.sim.step_choice import choose_step
 
 SCIPY_WINDOW = 2.0  # s of simulated time for the lambdify + solve_ivp baseline
@@ -94,12 +94,7 @@ def main() -> None:
     # 4. Python loop over the compiled single step, same inputs as the run.
     structure = LoopStructure("continuous", False)
     step = BufferedFunction(compile_cached(build_step(structure)))
-    times = np.arange(steps + 1) * 1e-3
-    stage_times = np.stack([times, times + 5e-4, times + 1e-3], axis=1).ravel()
-    _, theta_ref, theta_dot_ref, v_ff = desired_motion(
-        robot, trajectory, stage_times, "none", settings.motor
-    )
-    u = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1).reshape(steps + 1, 27)
+    u = reference_inputs(robot, settings).u  # the run's own per-step inputs, (N + 1, n_u)
     step.inputs["params"][...] = robot.params.vector()
     step.inputs["constants"][...] = constants_vector(structure, settings)
     x0 = initial_states(structure, trajectory.evaluate(np.array([0.0]))[0][0])[0]

@@ -23,6 +23,7 @@ import math
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 from pathlib import Path
 
 import numpy as np
@@ -162,13 +163,14 @@ def render_animation(
 
     import matplotlib
     from matplotlib import animation
+    from mpl_toolkits.mplot3d import Axes3D
 
     from .plots import plt  # plots selects the Agg backend
 
     if writer_name == "ffmpeg":
         matplotlib.rcParams["animation.ffmpeg_path"] = _ffmpeg()
     figure = plt.figure(figsize=(6.4, 6.4), dpi=80)
-    axis = figure.add_axes((0.0, 0.22, 1.0, 0.74), projection="3d")
+    axis = cast(Axes3D, figure.add_axes((0.0, 0.22, 1.0, 0.74), projection="3d"))
     everything = np.concatenate(
         [points.A.reshape(-1, 3), points.corners.reshape(-1, 3), points.C.reshape(-1, 3), p_ref]
     )
