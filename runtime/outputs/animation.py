@@ -23,8 +23,8 @@ import math
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import cast
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
