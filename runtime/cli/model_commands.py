@@ -1,4 +1,4 @@
-"""``maryland generate``, ``ik``, ``fk``, ``info`` and ``demo``: the model itself."""
+"""``maryland generate``, ``ik``, ``fk``, ``linearize``, ``info`` and ``demo``: the model itself."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ForwardKinematicsError
+from ..model.linear_plant import COORDINATES
 from ..model.params import CHECK_POSE, Params
 from ..model.robot import SINGULAR_CONDITION
 from .options import add_robot_options, angles_in_rad, robot_params
@@ -46,6 +47,18 @@ def register(commands: argparse._SubParsersAction) -> None:
     info_parser = commands.add_parser("info", help="parameters, manifest, compiler and cache")
     add_robot_options(info_parser)
     info_parser.set_defaults(func=info)
+
+    linear = commands.add_parser(
+        "linearize", help="the plant linearised at a platform position (m): A, B, poles"
+    )
+    for axis in ("x", "y", "z"):
+        linear.add_argument(axis, type=float)
+    linear.add_argument(
+        "--coordinates", choices=COORDINATES, default="task",
+        help="states (p, p_dot) or (theta1, theta1_dot) (default task)",
+    )  # fmt: skip
+    add_robot_options(linear)
+    linear.set_defaults(func=linearize)
 
     demo_parser = commands.add_parser("demo", help="kinematics and dynamics at one pose")
     demo_parser.add_argument(
@@ -121,6 +134,35 @@ def fk(args: argparse.Namespace) -> int:
             "determine the platform's motion (or cannot move it in some direction)"
         )
     return 0
+
+
+def linearize(args: argparse.Namespace) -> int:
+    """Print the plant linearised at rest at (x, y, z), gravity held: A, B, poles, rank."""
+    import control
+
+    robot = _robot(args)
+    plant = robot.linearize([args.x, args.y, args.z], coordinates=args.coordinates)
+    units = "m, m/s" if args.coordinates == "task" else "rad, rad/s"
+    print(
+        f"{robot.params.name} at p = ({args.x:g}, {args.y:g}, {args.z:g}) m, at rest with the "
+        f"holding torque; states ({', '.join(plant.state_labels)}) in {units}, inputs "
+        f"({', '.join(plant.input_labels)}) in N m"
+    )
+    with np.printoptions(precision=5, suppress=True, linewidth=100):
+        print(f"A =\n{_round_off(plant.A)}\nB =\n{_round_off(plant.B)}")
+    poles = np.sort_complex(np.linalg.eigvals(plant.A))
+    print("poles (1/s): " + ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" for z in poles))
+    rank = int(np.linalg.matrix_rank(control.ctrb(plant.A, plant.B)))
+    verdict = "controllable" if rank == plant.nstates else "NOT controllable"
+    print(f"controllability rank {rank} of {plant.nstates}: {verdict}")
+    print(f"cond of the input matrix (B's acceleration rows): {np.linalg.cond(plant.B[3:]):.4g}")
+    return 0
+
+
+def _round_off(matrix: np.ndarray) -> np.ndarray:
+    """Entries below 1e-12 of the largest as 0 (round-off, printed as "-0." otherwise)."""
+    floor = 1e-12 * float(np.abs(matrix).max(initial=0.0))
+    return np.where(np.abs(matrix) < floor, 0.0, matrix) + 0.0
 
 
 def info(args: argparse.Namespace) -> int:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,9 @@ from . import baked
 from .compiled import LoadedModel, load_model
 from .fastcall import BufferedFunction
 from .params import Params
+
+if TYPE_CHECKING:
+    import control
 
 #: Largest |Gamma_i| (m^2) accepted as a converged forward kinematics.
 FK_RESIDUAL_TOL = 1e-12
@@ -570,6 +573,63 @@ class Robot:
         energy = self._evaluate("energy", args, batched)["E"]
         self._check_finite("E", np.atleast_1d(energy), args, batched)
         return energy if batched else float(energy)
+
+    def linearize(
+        self, p: Any, p_dot: Any = None, tau: Any = None, coordinates: str = "task"
+    ) -> control.StateSpace:
+        """The plant linearised at one state: a python-control `StateSpace`.
+
+        Exact Jacobians of the generated forward dynamics (`.linear_plant`), no
+        finite differences. Task space: states (p, p_dot) in m and m/s, inputs
+        the motor torques tau in N m, outputs p; joint space: states
+        (theta1, theta1_dot) in rad and rad/s, outputs theta1.
+
+        Parameters
+        ----------
+        p : array_like, shape (3,), m
+        p_dot : array_like, shape (3,), m/s, optional
+            Default at rest.
+        tau : array_like, shape (3,), N m, optional
+            Default the torque that holds the state without acceleration
+            (`inverse_dynamics` with p_ddot = 0: at rest, gravity balanced).
+        coordinates : {"task", "joint"}
+
+        Raises
+        ------
+        UnreachableError
+            ``p`` is outside the workspace.
+        InputError
+            A bad shape or value, unknown coordinates, or a singular pose
+            (cond(J) above `SINGULAR_CONDITION`), where no linearisation in
+            these coordinates exists.
+        """
+        import control
+
+        from .linear_plant import COORDINATES, INPUT_NAMES, STATE_NAMES, linear_matrices
+
+        if coordinates not in COORDINATES:
+            raise InputError(f"coordinates = {coordinates!r}; valid: {', '.join(COORDINATES)}")
+        self._require_dynamics()
+        point, batched = _points("p", p, 3)
+        velocity, _ = _points("p_dot", np.zeros(3) if p_dot is None else p_dot, 3)
+        if batched or velocity.ndim != 1:
+            raise InputError("linearize takes one state: p and p_dot of shape (3,)")
+        condition = float(np.linalg.cond(self.jacobian(point)))  # unreachable: raises here
+        if not condition <= SINGULAR_CONDITION:
+            raise InputError(
+                f"p = {_format_point(point)} m is a singular pose (cond(J) = {condition:.3g} > "
+                f"{SINGULAR_CONDITION:g}): the actuators do not fix the platform's motion there"
+            )
+        if tau is None:
+            torque, _ = self.inverse_dynamics(point, velocity, np.zeros(3))
+        else:
+            torque, _ = _points("tau", tau, 3)
+        A, B, C = linear_matrices(point, velocity, torque, self.params.vector(), coordinates)
+        outputs = STATE_NAMES[coordinates][:3]
+        return control.ss(
+            A, B, C, np.zeros((3, 3)), states=STATE_NAMES[coordinates], inputs=INPUT_NAMES,
+            outputs=outputs, name=f"{self.params.name}_{coordinates}_space",
+        )  # fmt: skip
 
     def _same_shape(self, **named: tuple[Any, int]) -> tuple[dict[str, np.ndarray], bool]:
         """Validate several arguments; ``None`` (optional forces) means zeros."""

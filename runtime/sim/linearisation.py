@@ -13,15 +13,15 @@ choice (`.step_choice`) and by the diagnosis of a run that diverged
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
+from ..model.linear_plant import plant_jacobians
 from ..model.robot import Robot
-from .loop_graph import LoopStructure, build_rhs, model_functions
+from .loop_graph import LoopStructure, build_rhs
 from .run_inputs import constants_vector, feedforward_voltage
 from .settings import PIDGains, RunSettings
 
@@ -102,19 +102,6 @@ def loop_eigenvalues(
     return np.linalg.eigvals(matrices.reshape(n, SAMPLES, n).transpose(1, 0, 2))
 
 
-@functools.cache
-def _plant_jacobians() -> ca.Function:
-    """(x = (p, p_dot), tau, params) -> (d x_dot / d x, d x_dot / d tau, d theta1 / d x)."""
-    functions = model_functions()
-    p, p_dot, tau = ca.SX.sym("p", 3), ca.SX.sym("p_dot", 3), ca.SX.sym("tau", 3)
-    params = ca.SX.sym("params", functions["ik"].nnz_in(1))
-    p_ddot, _ = functions["forward_dynamics"](p, p_dot, tau, ca.SX.zeros(3), params)
-    x, x_dot = ca.vertcat(p, p_dot), ca.vertcat(p_dot, p_ddot)
-    theta1 = functions["ik"](p, params)[0][0, :].T
-    outputs = [ca.jacobian(x_dot, x), ca.jacobian(x_dot, tau), ca.jacobian(theta1, x)]
-    return ca.Function("plant_jacobians", [x, tau, params], outputs)
-
-
 def sampled_loop_radius(
     robot: Robot, settings: RunSettings, period_steps: int | None = None
 ) -> tuple[float, float] | None:
@@ -150,11 +137,12 @@ def sampled_loop_radius(
     p = settings.trajectory.evaluate(t)[0]
     zero = np.zeros_like(p)
     tau_hold, _ = robot.inverse_dynamics(p, zero, zero)
-    jacobians = _plant_jacobians().map(SAMPLES)
-    A, B, C = (
+    jacobians = plant_jacobians().map(SAMPLES)
+    A, B, T = (
         np.array(m).reshape(-1, SAMPLES, m.size2() // SAMPLES).transpose(1, 0, 2)
         for m in jacobians(np.hstack([p, zero]).T, tau_hold.T, robot.params.vector())
     )  # each (SAMPLES, rows, columns)
+    C = T[:, :3, :]  # d theta1 / d x
     B = B * settings.motor.K_m  # input: the motor voltage
     period = (period_steps or settings.period_steps) * settings.dt
     augmented = np.zeros((SAMPLES, 9, 9))

@@ -104,24 +104,29 @@ def test_a_sweep_stopped_by_sigint_keeps_its_rows_and_resumes(tmp_path):
     out = tmp_path / "out"
     command = [sys.executable, "-m", "maryland.runtime.cli", "sweep", str(sweep)]
     command += ["--out", str(out), "--no-plots", "--group-size", "16"]
-    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     seen = bytearray()  # the progress bar: "N/3000" once a group is in
+    # A shell's background job inherits SIGINT ignored, and so would the sweep: restore
+    # the default, so that the interpreter installs its Ctrl-C handler as in a terminal.
+    with subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    ) as child:
 
-    def read_stderr() -> None:
-        while chunk := child.stderr.read1(256):
-            seen.extend(chunk)
+        def read_stderr() -> None:
+            while chunk := child.stderr.read1(256):
+                seen.extend(chunk)
 
-    reader = threading.Thread(target=read_stderr)
-    reader.start()
-    deadline = time.monotonic() + 120
-    while not re.search(rb"[1-9]\d*/%d" % total, seen) and time.monotonic() < deadline:
-        assert child.poll() is None, seen.decode()
-        time.sleep(0.02)
-    child.send_signal(signal.SIGINT)
-    assert child.wait(timeout=60) == INTERRUPTED
-    reader.join()
-    child.stdout.close()
-    child.stderr.close()
+        reader = threading.Thread(target=read_stderr)
+        reader.start()
+        deadline = time.monotonic() + 120
+        while not re.search(rb"[1-9]\d*/%d" % total, seen) and time.monotonic() < deadline:
+            assert child.poll() is None, seen.decode()
+            time.sleep(0.02)
+        child.send_signal(signal.SIGINT)
+        assert child.wait(timeout=60) == INTERRUPTED
+        reader.join()
     assert b"the same command resumes" in seen, seen.decode()
     kept = load_sweep(out).num_rows
     assert 0 < kept < total  # stopped part way, what finished was written
