@@ -1,4 +1,5 @@
-"""``maryland sweep``, ``tune`` and ``workspace``: many runs, and the workspace map."""
+"""``maryland sweep``, ``tune``, ``sensitivity`` and ``workspace``: many runs, one run's
+sensitivities, and the workspace map."""
 
 from __future__ import annotations
 
@@ -11,12 +12,15 @@ from pathlib import Path
 import numpy as np
 
 from ..fileio import atomic_write_bytes, writable_folder
+from ..sim.run_gradient import COSTS
 from ..studies.batch import DEFAULT_GROUP_SIZE
+from ..studies.gain_descent import DEFAULT_MAX_RUNS
 from ..studies.sweep_store import CSV_ROWS
 from ..studies.weight_search import (
     DEFAULT_CANDIDATES,
     DEFAULT_ROUNDS,
     DEFAULT_TUNE_VOLTAGE_LIMIT,
+    holds_at_quarter_step,
 )
 from ..studies.workspace import DEFAULT_RESOLUTION
 from .options import add_robot_options, add_step_option, add_trajectory_option, robot_params
@@ -64,6 +68,15 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--candidates", type=int, default=DEFAULT_CANDIDATES,
         help=f"runs per search round (default {DEFAULT_CANDIDATES})",
     )  # fmt: skip
+    tune.add_argument(
+        "--method", choices=("lhs", "gradient"), default="lhs",
+        help="lhs: Latin-hypercube search of the LQR weights (default); gradient: L-BFGS-B "
+        "on the gains with exact gradients through the run",
+    )  # fmt: skip
+    tune.add_argument(
+        "--max-runs", type=int, default=DEFAULT_MAX_RUNS,
+        help=f"gradient: runs (each with its gradient) at most (default {DEFAULT_MAX_RUNS})",
+    )  # fmt: skip
     tune.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS)
     tune.add_argument("--seed", type=int, default=0)
     tune.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
@@ -71,6 +84,23 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=DEFAULT_RUN_FOLDER, help="folder for the comparison plot"
     )
     tune.set_defaults(func=cmd_tune)
+
+    sensitivity = commands.add_parser(
+        "sensitivity", help="exact d(cost)/d(each parameter and gain) of a run, scaled to 1 %"
+    )
+    add_robot_options(sensitivity)
+    add_trajectory_option(sensitivity)
+    sensitivity.add_argument(
+        "--cost", choices=COSTS, default="rms",
+        help="rms: RMS joint error; max: max |joint error| (default rms)",
+    )  # fmt: skip
+    sensitivity.add_argument(
+        "--duration", type=float, default=None, help="s (default: the trajectory's)"
+    )
+    sensitivity.add_argument(
+        "--out", type=Path, default=DEFAULT_RUN_FOLDER, help="folder for sensitivity.png"
+    )
+    sensitivity.set_defaults(func=cmd_sensitivity)
 
     space = commands.add_parser("workspace", help="reachable workspace map coloured by 1/cond(J)")
     add_robot_options(space)
@@ -129,7 +159,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    """Search the LQR weights on the nonlinear loop and compare with the paper's."""
+    """Tune the PID on the nonlinear loop (LQR weights or the gains), compare with the paper's."""
     import dataclasses
 
     from ..model.robot import Robot
@@ -138,48 +168,88 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from ..sim.simulate import simulate
     from ..sim.single_link import paper_gains
     from ..sim.trajectory import load_trajectory
-    from ..studies.weight_search import search_weights
 
     writable_folder(args.out)  # before the search, not after it
     params = robot_params(args)
     controller = Controller(paper_gains(params), voltage_limit=args.voltage_limit)
     settings = RunSettings(load_trajectory(args.trajectory), controller, duration=args.duration)
-    result = search_weights(
-        params, settings, candidates=args.candidates, rounds=args.rounds, seed=args.seed
+    robot = Robot(params)
+    search = _tune_by_weights if args.method == "lhs" else _tune_by_gradient
+    gains = search(args, robot, settings)
+    runs = {}
+    for label, tuned in (("paper gains", controller.gains), ("tuned gains", gains)):
+        run = dataclasses.replace(settings, controller=dataclasses.replace(controller, gains=tuned))
+        runs[label] = simulate(robot, run)
+    best, paper = runs["tuned gains"].metrics, runs["paper gains"].metrics
+    print(f"  PID gains K_i = {gains.K_i:.5g}, K_p = {gains.K_p:.5g}, K_d = {gains.K_d:.5g}")
+    print(f"  max |V| of the best run {best.max_abs_voltage_V:.3g} V")
+    print(
+        f"  worst-limb RMS error {best.worst_rms_error_rad:.4g} rad vs "
+        f"{paper.worst_rms_error_rad:.4g} rad with the paper's gains: "
+        f"{paper.worst_rms_error_rad / best.worst_rms_error_rad:.2f}x better"
     )
-    best = result.best
-    q = ", ".join(f"{v:.4g}" for v in np.diag(best.Q))
-    g = best.gains
+    quarter = dataclasses.replace(
+        settings, controller=dataclasses.replace(controller, gains=gains), dt=settings.dt / 4
+    )
+    finer = simulate(robot, quarter).metrics.worst_rms_error_rad
+    holds = holds_at_quarter_step(best.worst_rms_error_rad, finer)
+    check = "holds" if holds else "does NOT hold (stiff gains: use a smaller step)"
+    print(f"  at a quarter of the step the best gives {finer:.4g} rad: {check}")
+    print(f"  run it: {_simulate_command(args, gains)}")
+    path = args.out / "tune_comparison.png"
+    atomic_write_bytes(path, plots.compare_errors(runs))
+    print(f"  wrote {path}")
+    return 0
+
+
+def _tune_by_weights(args: argparse.Namespace, robot, settings):
+    """The Latin-hypercube search of the LQR weights; prints its part, returns the gains."""
+    from ..studies.weight_search import search_weights
+
+    result = search_weights(
+        robot.params, settings, candidates=args.candidates, rounds=args.rounds, seed=args.seed
+    )
+    q = ", ".join(f"{v:.4g}" for v in np.diag(result.best.Q))
     print(
         f"maryland tune: {result.evaluated} runs ({result.failed} failed), "
-        f"voltage limit {args.voltage_limit:g} V"
+        f"voltage limit {args.voltage_limit:g} V, LQR weights by Latin hypercube"
     )
     for failure in result.failures[:SHOWN_FAILURES]:
         weights = ", ".join(f"{v:.3g}" for v in failure.Q)
         print(f"  failed: Q = diag({weights}), R = {failure.R:.3g}: {failure.reason}")
     if result.failed > SHOWN_FAILURES:
         print(f"  ... and {result.failed - SHOWN_FAILURES} more failed")
-    print(f"  best Q = diag({q}), R = {best.R:.4g}")
-    print(f"  PID gains K_i = {g.K_i:.5g}, K_p = {g.K_p:.5g}, K_d = {g.K_d:.5g}")
-    print(f"  max |V| of the best run {result.best_max_voltage:.3g} V")
+    print(f"  best Q = diag({q}), R = {result.best.R:.4g}")
+    return result.best.gains
+
+
+def _tune_by_gradient(args: argparse.Namespace, robot, settings):
+    """L-BFGS-B on the gains with exact gradients; prints its part, returns the gains."""
+    from ..studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains
+
+    result = descend_gains(robot, settings, max_runs=args.max_runs)
+    verdict = "converged" if result.converged else "did NOT converge (the best point is kept)"
     print(
-        f"  worst-limb RMS error {result.best_rms:.4g} rad vs {result.paper_rms:.4g} rad with "
-        f"the paper's weights (Q = I, R = 0.01): {result.improvement:.2f}x better"
+        f"maryland tune: {result.runs} runs ({result.diverged} diverged), voltage limit "
+        f"{args.voltage_limit:g} V, the gains by L-BFGS-B with exact gradients, "
+        f"{result.wall_time:.1f} s"
     )
-    check = "holds" if result.step_converged else "does NOT hold (stiff gains: use a smaller step)"
+    print(f"  optimiser {verdict}: {result.message}")
     print(
-        f"  at a quarter of the step the best gives {result.best_rms_quarter_step:.4g} rad: {check}"
+        f"  RMS joint error (all limbs) {result.best_cost:.4g} rad from {result.start_cost:.4g} "
+        "rad with the paper's gains"
     )
-    print(f"  run it: {_simulate_command(args, g)}")
-    robot = Robot(params)
-    runs = {}
-    for label, tuning in (("paper weights", result.paper), ("tuned weights", best)):
-        tuned = dataclasses.replace(controller, gains=tuning.gains)
-        runs[label] = simulate(robot, dataclasses.replace(settings, controller=tuned))
-    path = args.out / "tune_comparison.png"
-    atomic_write_bytes(path, plots.compare_errors(runs))
-    print(f"  wrote {path}")
-    return 0
+    at_bound = [
+        name for name, value in zip(("K_i", "K_p", "K_d"), result.best.as_array(), strict=True)
+        if not GAIN_LOG10_BOUNDS[0] + 1e-9 < np.log10(value) < GAIN_LOG10_BOUNDS[1] - 1e-9
+    ]  # fmt: skip
+    if at_bound:
+        low, high = (10.0**b for b in GAIN_LOG10_BOUNDS)
+        print(
+            f"  {', '.join(at_bound)} at the search's bound ({low:g} .. {high:g}): stiffer still "
+            "would track better here; the voltage limit and the step decide how far to go"
+        )
+    return result.best
 
 
 def _simulate_command(args: argparse.Namespace, gains) -> str:
@@ -194,6 +264,45 @@ def _simulate_command(args: argparse.Namespace, gains) -> str:
         words += ["--duration", f"{args.duration:g}"]
     words += ["--gains", *(f"{k:.10g}" for k in gains.as_array())]
     return shlex.join(words)
+
+
+def cmd_sensitivity(args: argparse.Namespace) -> int:
+    """Print and plot how much a 1 % change of each parameter and gain moves the cost."""
+    from ..model.robot import Robot
+    from ..outputs.plots import sensitivity_chart
+    from ..sim.settings import Controller, RunSettings
+    from ..sim.single_link import paper_gains
+    from ..sim.trajectory import load_trajectory
+    from ..studies.sensitivity import RELATIVE_CHANGE, parameter_sensitivity
+
+    writable_folder(args.out)
+    robot = Robot(robot_params(args))
+    controller = Controller(paper_gains(robot.params))
+    settings = RunSettings(load_trajectory(args.trajectory), controller, duration=args.duration)
+    start = time.perf_counter()
+    value, rows = parameter_sensitivity(robot, settings, args.cost)
+    elapsed = time.perf_counter() - start
+    print(
+        f"maryland sensitivity: {robot.params.name}, {args.trajectory} trajectory, the paper's "
+        f"gains; {args.cost} joint error {value:.5g} rad (exact reverse-mode gradient, "
+        f"{elapsed:.1f} s)"
+    )
+    moves = f"+{RELATIVE_CHANGE:.0%} moves the cost by"
+    print(f"  {'':6}{'value':>12}  {'unit':<10}{'d cost / d value':>18}  {moves:>26}")
+    for row in rows:
+        effect = (
+            f"{row.effect:+.3e} rad ({row.effect / value:+.2%})"
+            if row.effect is not None
+            else "- (value 0)"
+        )
+        print(
+            f"  {row.name:<6}{row.value:>12.5g}  {row.unit:<10}{row.derivative:>18.4e}  "
+            f"{effect:>26}"
+        )
+    path = args.out / "sensitivity.png"
+    atomic_write_bytes(path, sensitivity_chart(rows, value, f"{args.cost} joint error"))
+    print(f"  wrote {path}")
+    return 0
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:

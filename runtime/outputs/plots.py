@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import textwrap
+from collections.abc import Sequence
 
 import matplotlib
 
@@ -19,6 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ..sim.result import SimulationResult
+from ..studies.sensitivity import Sensitivity
 from ..studies.sweep import FACTOR_UNITS
 
 #: Characters per line of a plot's title (wrapped beyond).
@@ -152,4 +154,17 @@ def sweep_summary(table) -> bytes:
         f"{int(ok.sum()):,} runs{shown}"
         + (f", {failed:,} failed (see the table)" if failed else "")
     )
+    return png_bytes(figure)
+
+
+def sensitivity_chart(rows: Sequence[Sensitivity], value: float, cost_label: str) -> bytes:
+    """PNG of each parameter's and gain's 1 % effect on the cost, in % of the cost."""
+    shown = [row for row in rows if row.effect is not None][::-1]  # largest at the top
+    figure, axis = plt.subplots(figsize=(8, 0.32 * len(shown) + 1.6))
+    effects = [100 * (row.effect or 0.0) / value for row in shown]
+    colours = ["tab:red" if effect > 0 else "tab:blue" for effect in effects]
+    axis.barh([f"{row.name} [{row.unit}]" for row in shown], effects, color=colours)
+    axis.axvline(0.0, color="0.3", linewidth=0.8)
+    axis.set_xlabel(f"change of the {cost_label} for +1 % of the value [% of {value:.4g} rad]")
+    _title(axis, "Sensitivity of the tracking (red: +1 % makes it worse)")
     return png_bytes(figure)

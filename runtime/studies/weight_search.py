@@ -37,6 +37,16 @@ DEFAULT_TUNE_VOLTAGE_LIMIT = 24.0
 _PAPER_WEIGHTS = np.log10([*PAPER_Q, PAPER_R])
 
 
+#: How far (relative) a tuned run's error may move when rerun at a quarter of the step.
+STEP_TOLERANCE = 0.1
+
+
+def holds_at_quarter_step(rms: float, rms_quarter_step: float) -> bool:
+    """True when a result (rad) holds at dt / 4 within `STEP_TOLERANCE`: stiff gains can
+    look good through integration error alone."""
+    return abs(rms_quarter_step - rms) <= STEP_TOLERANCE * rms
+
+
 @dataclass(frozen=True)
 class FailedCandidate:
     """A candidate whose run failed: its weights (diag(Q), R) and the run's reason."""
@@ -71,7 +81,7 @@ class WeightSearchResult:
         Stiff gains can look good only through integration error; this reruns
         the winner with dt / 4 to tell.
         """
-        return abs(self.best_rms_quarter_step - self.best_rms) <= 0.1 * self.best_rms
+        return holds_at_quarter_step(self.best_rms, self.best_rms_quarter_step)
 
     @property
     def improvement(self) -> float:

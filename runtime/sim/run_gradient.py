@@ -1,0 +1,169 @@
+"""Exact gradients of a whole run's cost, by CasADi's algorithmic differentiation.
+
+The run is the closed-loop step of `.loop_graph` (the one every engine
+integrates) with a running sum appended to its state, rolled out as a
+``mapaccum`` of `CHUNK_STEPS`-step chunks over the run's N + 1 rows (the same
+rows the metrics cover; padding rows weigh 0). Differentiating that graph
+gives the gradient of the cost with respect to the PID gains and to every
+entry of the parameter vector at once.
+
+Reverse mode: one adjoint sweep gives all 24 derivatives (3 gains, 21
+parameters) at about 3.3 times the cost of the run itself (0.19 s against
+0.057 s for the paper run here); forward mode needs a sweep per direction,
+and even for the 3 gains alone took 0.28-0.34 s (measured with
+``casadi.jtimes``). The function is compiled into the cache once per loop
+structure and run length (a few seconds), then reused.
+
+Costs (e = theta_ref - theta1 over the three limbs and every row, V the motor
+voltages; ``voltage_weight`` in rad/V):
+
+- ``rms``: sqrt(mean e^2) + voltage_weight * sqrt(mean V^2)
+- ``max``: max |e| + voltage_weight * max |V| (its gradient is that of the
+  row and limb where the maximum is attained)
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import DivergenceError, ParameterError
+from ..model.compiled import compile_cached
+from ..model.params import PARAM_NAMES
+from ..model.robot import Robot
+from .loop_graph import LoopStructure, build_step, output_columns
+from .run_inputs import prepare_run, reference_inputs
+from .settings import GAIN_UNITS, RunSettings
+
+#: Steps per inner chunk of the rolled-out run (the graph compiled once per chunk).
+CHUNK_STEPS = 256
+#: The costs `run_cost` differentiates.
+COSTS = ("rms", "max")
+
+
+@dataclass(frozen=True)
+class RunCost:
+    """A run's cost and its exact gradient.
+
+    Attributes
+    ----------
+    cost : str
+        Which cost (`COSTS`).
+    value : float
+        rad (plus ``voltage_weight`` times V).
+    d_gains : dict of str to float
+        d cost / d K for K_i, K_p, K_d (cost unit per gain unit, `GAIN_UNITS`).
+    d_params : dict of str to float
+        d cost / d entry of the parameter vector, by `PARAM_NAMES` (per SI unit).
+    """
+
+    cost: str
+    value: float
+    d_gains: dict[str, float]
+    d_params: dict[str, float]
+
+
+def run_cost(
+    robot: Robot, settings: RunSettings, cost: str = "rms", voltage_weight: float = 0.0
+) -> RunCost:
+    """The cost of the run of ``settings`` on ``robot`` and its gradient (reverse mode).
+
+    Raises
+    ------
+    ParameterError
+        An unknown cost or a negative or non-finite weight.
+    DivergenceError
+        The run's state became non-finite (no gradient exists).
+    """
+    if cost not in COSTS:
+        raise ParameterError(f"cost = {cost!r}; valid: {', '.join(COSTS)}")
+    if not (np.isfinite(voltage_weight) and voltage_weight >= 0):
+        raise ParameterError(f"voltage_weight = {voltage_weight!r} rad/V must be >= 0")
+    batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
+    rows = batch.steps + 1
+    chunks = -(-rows // CHUNK_STEPS)
+    reference = batch.reference(0).u
+    u = np.zeros((chunks * CHUNK_STEPS, reference.shape[1] + 1))
+    u[:rows, :-1], u[rows:, :-1] = reference, reference[-1]  # the reference held beyond
+    u[:rows, -1] = 1.0  # the weight of each row: padding rows do not count
+    function = _cost_gradient(batch.structure, chunks, cost)
+    x0 = np.r_[batch.x0[0], 0.0, 0.0]
+    value, gradient = function(x0, u.T, batch.params[0], batch.constants[0], rows, voltage_weight)
+    value, gradient = float(value), np.array(gradient).ravel()
+    if not np.isfinite(value):
+        raise DivergenceError(
+            "the run diverged (non-finite state): no gradient; simulate it for the likely cause"
+        )
+    n_params = len(PARAM_NAMES)
+    d_params = dict(zip(PARAM_NAMES, gradient[:n_params].tolist(), strict=True))
+    gains = batch.structure.constant_names[:3]
+    assert tuple(gains) == tuple(GAIN_UNITS)  # the constants start with the gains
+    d_gains = dict(zip(gains, gradient[n_params : n_params + 3].tolist(), strict=True))
+    return RunCost(cost, value, d_gains, d_params)
+
+
+@functools.lru_cache(maxsize=4)
+def _cost_gradient(structure: LoopStructure, chunks: int, cost: str) -> ca.Function:
+    """(x0, u, params, constants, rows, voltage_weight) -> (cost, d cost / d (params, constants)).
+
+    ``u`` has one column per row, the last entry each row's weight (1, or 0
+    for padding); the state carries (x, sum or max of e, sum or max of V).
+    """
+    step = build_step(structure)
+    columns = output_columns()
+    (e_at, _), (v_at, _) = columns["error"], columns["voltage"]
+    x = ca.SX.sym("x", step.sparsity_in(0))
+    u = ca.SX.sym("u", step.size1_in(1) + 1)
+    params, constants = (
+        ca.SX.sym("params", step.sparsity_in(2)),
+        ca.SX.sym("c", step.sparsity_in(3)),
+    )
+    accumulated = ca.SX.sym("accumulated", 2)
+    x_next, y = step(x, u[:-1], params, constants)
+    error, voltage, weight = y[e_at : e_at + 3], y[v_at : v_at + 3], u[-1]
+    if cost == "rms":
+        added = accumulated + weight * ca.vertcat(ca.sumsqr(error), ca.sumsqr(voltage))
+    else:
+        row = ca.vertcat(ca.mmax(ca.fabs(error)), ca.mmax(ca.fabs(voltage)))
+        added = ca.fmax(accumulated, weight * row)
+    augmented = ca.Function(
+        "cost_step", [ca.vertcat(x, accumulated), u, params, constants],
+        [ca.vertcat(x_next, added)],
+    )  # fmt: skip
+    inner = augmented.mapaccum("cost_steps", CHUNK_STEPS)
+    state = ca.MX.sym("state", augmented.sparsity_in(0))
+    chunk_u = ca.MX.sym("u", u.numel(), CHUNK_STEPS)
+    chunk_params, chunk_constants = (
+        ca.MX.sym("p", params.numel()),
+        ca.MX.sym("c", constants.numel()),
+    )
+    last = inner(
+        state, chunk_u, ca.repmat(chunk_params, 1, CHUNK_STEPS),
+        ca.repmat(chunk_constants, 1, CHUNK_STEPS),
+    )[:, -1]  # fmt: skip
+    chunk = ca.Function("cost_chunk", [state, chunk_u, chunk_params, chunk_constants], [last])
+    run = chunk.mapaccum("cost_run", chunks)
+    x0 = ca.MX.sym("x0", augmented.sparsity_in(0))
+    run_u = ca.MX.sym("u", u.numel(), chunks * CHUNK_STEPS)
+    run_params, run_constants = (
+        ca.MX.sym("params", params.numel()),
+        ca.MX.sym("c", constants.numel()),
+    )
+    rows, voltage_weight = ca.MX.sym("rows"), ca.MX.sym("voltage_weight")
+    final = run(x0, run_u, ca.repmat(run_params, 1, chunks), ca.repmat(run_constants, 1, chunks))
+    error_part, voltage_part = final[-2, -1], final[-1, -1]
+    if cost == "rms":
+        value = ca.sqrt(error_part / (3 * rows)) + voltage_weight * ca.sqrt(
+            voltage_part / (3 * rows)
+        )
+    else:
+        value = error_part + voltage_weight * voltage_part
+    gradient = ca.gradient(value, ca.vertcat(run_params, run_constants))  # reverse mode
+    function = ca.Function(
+        f"run_cost_{cost}_{structure.name}_{chunks}",
+        [x0, run_u, run_params, run_constants, rows, voltage_weight], [value, gradient],
+    )  # fmt: skip
+    return compile_cached(function)

@@ -1,0 +1,71 @@
+"""Which parameters matter for tracking: exact derivatives of a run's cost, scaled to 1 %.
+
+`parameter_sensitivity` differentiates one run (`..sim.run_gradient.run_cost`,
+reverse mode) and reports, for each physical parameter and each gain, the
+change of the cost a +1 % change of it makes to first order:
+d cost / d q * 0.01 q. Parameters that are 0 (the offsets s and f of the
+paper's robot) have no 1 % change: their derivative is reported per unit.
+
+Geometry derivatives hold the controller's reference (the IK of the
+trajectory) at the nominal parameters: they measure a robot whose geometry
+differs from its model's, which is what an error in a length does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..model.params import FIELD_UNITS
+from ..model.robot import Robot
+from ..sim.run_gradient import run_cost
+from ..sim.settings import GAIN_UNITS, RunSettings
+
+#: The parameters reported: geometry and masses (phi and gravity are left out).
+SENSITIVITY_PARAMETERS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
+#: The relative change each effect is scaled to.
+RELATIVE_CHANGE = 0.01
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    """One parameter's (or gain's) derivative of the cost and its 1 % effect.
+
+    Attributes
+    ----------
+    name, unit : str
+    value : float
+        The nominal value, in ``unit``.
+    derivative : float
+        d cost / d value, cost unit (rad) per ``unit``.
+    effect : float or None
+        derivative * `RELATIVE_CHANGE` * value, rad; None where value is 0.
+    """
+
+    name: str
+    unit: str
+    value: float
+    derivative: float
+    effect: float | None
+
+
+def parameter_sensitivity(
+    robot: Robot, settings: RunSettings, cost: str = "rms"
+) -> tuple[float, list[Sensitivity]]:
+    """The cost of the run and every parameter's and gain's sensitivity, largest effect first."""
+    result = run_cost(robot, settings, cost)
+    gains = settings.controller.gains
+    rows = [
+        _row(name, FIELD_UNITS[name], getattr(robot.params, name), result.d_params[name])
+        for name in SENSITIVITY_PARAMETERS
+    ]
+    rows += [
+        _row(name, unit, getattr(gains, name), result.d_gains[name])
+        for name, unit in GAIN_UNITS.items()
+    ]
+    rows.sort(key=lambda row: -abs(row.effect) if row.effect is not None else 0.0)
+    return result.value, rows
+
+
+def _row(name: str, unit: str, value: float, derivative: float) -> Sensitivity:
+    effect = None if value == 0 else derivative * RELATIVE_CHANGE * value
+    return Sensitivity(name, unit, float(value), float(derivative), effect)

@@ -1,0 +1,81 @@
+"""Exact gradients through a whole run, against central differences of the production runs.
+
+The finite differences run the generated whole-run C (the engine every run
+uses), not the differentiated CasADi graph, so they check the graph and the
+differentiation together. Parameter derivatives hold the run's reference (the
+IK of the trajectory) at the nominal parameters: a robot whose parameter
+differs from its model's, which the differences reproduce by running the
+perturbed robot on the nominal reference.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from maryland import Controller, ParameterError, PIDGains, RunSettings, paper_gains
+from maryland.runtime.sim.executor import execute
+from maryland.runtime.sim.metrics import RUN_METRICS
+from maryland.runtime.sim.run_gradient import run_cost
+from maryland.runtime.sim.run_inputs import prepare_run, reference_inputs
+from maryland.runtime.sim.trajectory import Sequence, hold, line
+
+
+@pytest.fixture(scope="module")
+def settings(maryland_params) -> RunSettings:
+    trajectory = Sequence([hold([0, 0, 0.3], 0.2), line([0, 0, 0.3], [0.03, 0.02, 0.26], 0.8)])
+    return RunSettings(trajectory, Controller(paper_gains(maryland_params)))
+
+
+def _cost(robot, settings, params=None, cost="rms") -> float:
+    """The cost from the generated C's metrics, the reference computed for ``robot``."""
+    reference = reference_inputs(robot, settings)
+    output = execute(prepare_run(reference, params or robot.params, settings), lanes=1)
+    row = dict(zip(RUN_METRICS, output.metrics[0], strict=True))
+    if cost == "max":
+        return max(row[f"max_error_{i}"] for i in (1, 2, 3))
+    return float(np.sqrt(np.mean([row[f"rms_error_{i}"] ** 2 for i in (1, 2, 3)])))
+
+
+@pytest.mark.parametrize("cost", ["rms", "max"])
+def test_the_cost_is_the_runs_own_metric(maryland, settings, cost):
+    assert run_cost(maryland, settings, cost).value == pytest.approx(
+        _cost(maryland, settings, cost=cost), rel=1e-12
+    )
+
+
+@pytest.mark.parametrize("mode", ["continuous", "discrete"])
+def test_gain_derivatives_match_central_differences(maryland, settings, mode):
+    gains = settings.controller.gains
+    controller = Controller(gains, mode=mode, rate=1000.0 if mode == "discrete" else None)
+    settings = dataclasses.replace(settings, controller=controller)
+    exact = run_cost(maryland, settings).d_gains
+    for name, value in dataclasses.asdict(gains).items():
+        h = 1e-4 * value
+        moved = [
+            dataclasses.replace(settings, controller=dataclasses.replace(
+                controller, gains=PIDGains(**{**dataclasses.asdict(gains), name: value + s * h})
+            ))
+            for s in (1, -1)
+        ]  # fmt: skip
+        numeric = (_cost(maryland, moved[0]) - _cost(maryland, moved[1])) / (2 * h)
+        assert exact[name] == pytest.approx(numeric, rel=1e-5), name
+
+
+@pytest.mark.parametrize("name", ["m_p", "I_m", "a", "d"])
+def test_parameter_derivatives_match_central_differences(maryland, settings, name):
+    exact = run_cost(maryland, settings).d_params[name]
+    value = getattr(maryland.params, name)
+    h = 1e-5 * value
+    plus, minus = (maryland.params.replace(**{name: value + s * h}) for s in (1, -1))
+    numeric = (_cost(maryland, settings, plus) - _cost(maryland, settings, minus)) / (2 * h)
+    assert exact == pytest.approx(numeric, rel=1e-5)
+
+
+def test_bad_costs_are_refused(maryland, settings):
+    with pytest.raises(ParameterError, match=r"cost = 'mean'; valid: rms, max"):
+        run_cost(maryland, settings, "mean")
+    with pytest.raises(ParameterError, match=r"voltage_weight = -1"):
+        run_cost(maryland, settings, voltage_weight=-1.0)

@@ -1,0 +1,60 @@
+"""Gradient descent on the gains: it improves on its start, keeps its best, says how it ended."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from helpers import run_cli
+from maryland import Controller, DivergenceError, ParameterError, PIDGains, RunSettings, paper_gains
+from maryland.runtime.sim.run_gradient import run_cost
+from maryland.runtime.sim.trajectory import Sequence, hold, line
+from maryland.runtime.studies.gain_descent import descend_gains
+
+
+@pytest.fixture(scope="module")
+def settings(maryland_params) -> RunSettings:
+    trajectory = Sequence([hold([0, 0, 0.3], 0.2), line([0, 0, 0.3], [0.03, 0.02, 0.26], 0.8)])
+    return RunSettings(trajectory, Controller(paper_gains(maryland_params), voltage_limit=24.0))
+
+
+def test_the_descent_improves_and_its_best_is_what_it_reports(maryland, settings):
+    result = descend_gains(maryland, settings, max_runs=12)
+    assert result.runs <= 12 + 2  # L-BFGS-B may overrun maxfun within its last line search
+    assert result.best_cost < 0.2 * result.start_cost  # stiffer gains track far better
+    rerun = dataclasses.replace(
+        settings, controller=dataclasses.replace(settings.controller, gains=result.best)
+    )
+    assert run_cost(maryland, rerun).value == pytest.approx(result.best_cost, rel=1e-12)
+    assert result.start == settings.controller.gains and result.message
+
+
+def test_a_descent_cut_short_keeps_its_best_and_says_so(maryland, settings):
+    result = descend_gains(maryland, settings, max_runs=2)
+    assert not result.converged and result.best_cost <= result.start_cost
+    assert result.message  # the optimiser's own status
+
+
+def test_bad_starts_are_refused(maryland, settings):
+    with pytest.raises(ParameterError, match=r"max_runs = 1 must be a whole number >= 2"):
+        descend_gains(maryland, settings, max_runs=1)
+    zero = dataclasses.replace(settings, controller=Controller(PIDGains(0.0, 10.0, 1.0)))
+    with pytest.raises(ParameterError, match=r"must all be > 0 \(the search is in log K\)"):
+        descend_gains(maryland, zero)
+    weak = dataclasses.replace(
+        settings, controller=dataclasses.replace(settings.controller, voltage_limit=0.3)
+    )
+    with pytest.raises(DivergenceError, match=r"no gradient"):
+        descend_gains(maryland, weak)
+
+
+def test_cli_tune_by_gradient(tmp_path):
+    result = run_cli(
+        "tune", "--method", "gradient", "--duration", "1.0", "--max-runs", "8",
+        "--out", str(tmp_path),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "the gains by L-BFGS-B with exact gradients" in result.stdout
+    assert "optimiser " in result.stdout and "run it: maryland simulate" in result.stdout
+    assert (tmp_path / "tune_comparison.png").exists()
