@@ -31,6 +31,8 @@ from .options import (
     single_link_tuning,
 )
 
+#: The controllers ``simulate`` runs, the default first.
+CONTROLLERS = ("pid", "lqr-coupled")
 #: Output folder of a run unless told otherwise.
 DEFAULT_RUN_FOLDER = Path("out")
 
@@ -51,6 +53,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     sim.add_argument(
         "--gains", type=float, nargs=3, metavar=("KI", "KP", "KD"),
         help="PID gains instead of the LQR tuning",
+    )  # fmt: skip
+    sim.add_argument(
+        "--controller", choices=CONTROLLERS, default=CONTROLLERS[0],
+        help="pid: the paper's independent-joint PID, LQR-tuned on the single-link model "
+        "(default); lqr-coupled: one coupled PID, LQR with integral action on the full "
+        "model linearised at the trajectory's start (--Q, --R as for pid)",
     )  # fmt: skip
     sim.add_argument("--mode", choices=CONTROLLER_MODES, default=DEFAULT_MODE)
     sim.add_argument("--rate", type=float, default=None, help="discrete controller rate, Hz")
@@ -141,7 +149,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ..model.robot import Robot
     from ..outputs.plots import trajectory_label
     from ..outputs.run_folder import RunFolder, write_results
-    from ..sim.settings import Armature, Controller, Motor, PIDGains, RunSettings
+    from ..sim.settings import (
+        PAPER_Q,
+        PAPER_R,
+        Armature,
+        Controller,
+        CoupledGains,
+        Motor,
+        PIDGains,
+        RunSettings,
+    )
     from ..sim.simulate import simulate
     from ..sim.single_link import linear_response
     from ..sim.trajectory import load_trajectory
@@ -151,18 +168,28 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     params = robot_params(args)
     robot = Robot(params)
     tuning = single_link_tuning(args, params)
-    pid = PIDGains(*args.gains) if args.gains else tuning.gains
+    trajectory = load_trajectory(args.trajectory)
+    design = None
+    if args.controller == "lqr-coupled":
+        from ..sim.coupled_lqr import coupled_lqr
+
+        start_pose = trajectory.evaluate(np.zeros(1))[0][0]
+        Q = PAPER_Q if args.Q is None else args.Q
+        design = coupled_lqr(robot, start_pose, Q, PAPER_R if args.R is None else args.R)
+        gains: PIDGains | CoupledGains = design.gains
+    else:
+        gains = PIDGains(*args.gains) if args.gains else tuning.gains
     derivative_filter = (
         NO_DERIVATIVE_FILTER if args.derivative_filter is None else args.derivative_filter
     )
     controller = Controller(
-        pid, mode=args.mode, rate=args.rate, derivative_filter=derivative_filter,
+        gains, mode=args.mode, rate=args.rate, derivative_filter=derivative_filter,
         voltage_limit=args.voltage_limit, feedforward=args.feedforward,
     )  # fmt: skip
     motor = Motor(K_m=args.K_m, armature=Armature(*args.armature) if args.armature else None)
     automatic = args.dt == AUTO_STEP
     settings = RunSettings(
-        load_trajectory(args.trajectory), controller, motor,
+        trajectory, controller, motor,
         dt=DEFAULT_DT if automatic else args.dt, duration=args.duration,
     )  # fmt: skip
     start = time.perf_counter()
@@ -173,7 +200,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         choice = choose_step(robot, settings)
         settings, step_note = choice.settings, choice.summary()
     result = simulate(robot, settings)
-    linear = linear_response(tuning.model, pid, result.t, result.theta_ref[:, 0])
+    linear = (
+        None  # the single-link comparison is the independent-joint PID's
+        if isinstance(gains, CoupledGains)
+        else linear_response(tuning.model, gains, result.t, result.theta_ref[:, 0])
+    )
     files = write_results(
         result, args.out, linear, plots=not args.no_plots, report=args.report,
         command=args.command_line,
@@ -182,7 +213,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     metrics = result.metrics
     print(f"maryland simulate: {params.name}, {trajectory_label(settings.trajectory.name)}")
     rate = settings.controller_rate
-    pid_text = "continuous PID" if rate is None else f"discrete PID at {rate:.12g} Hz"
+    law = "coupled PID" if isinstance(gains, CoupledGains) else "PID"
+    pid_text = f"continuous {law}" if rate is None else f"discrete {law} at {rate:.12g} Hz"
     if rate is not None:
         pid_text += f" (every {settings.period_steps} steps)"
     print(
@@ -191,7 +223,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     if step_note is not None:
         print(f"  {step_note}")
-    print(f"  gains K_i = {pid.K_i:.5g}, K_p = {pid.K_p:.5g}, K_d = {pid.K_d:.5g}")
+    if design is not None:
+        pose = ", ".join(f"{v:.4g}" for v in design.pose)
+        weights = ", ".join(f"{v:g}" for v in design.Q)
+        print(
+            f"  coupled LQR with integral action on the full model at p = ({pose}) m, "
+            f"Q = diag({weights}) per joint, R = {design.R:g}; rows: motors, columns: limbs"
+        )
+        for name, matrix in zip(("G_i", "G_p", "G_d"), design.gains.matrices(), strict=True):
+            shown = np.where(np.abs(matrix) < 1e-9 * np.abs(matrix).max(), 0.0, matrix)
+            rows = "; ".join(" ".join(f"{v:9.4g}" for v in row) for row in shown)
+            print(f"  {name} = [{rows}]")
+    elif isinstance(gains, PIDGains):
+        print(f"  gains K_i = {gains.K_i:.5g}, K_p = {gains.K_p:.5g}, K_d = {gains.K_d:.5g}")
     print("  limb        RMS error [rad]   max error [rad]")
     for limb in range(3):
         print(
@@ -235,6 +279,11 @@ def _check_controller_options(args: argparse.Namespace) -> None:
         )
     if discrete and args.rate is None:
         raise MarylandError("--mode discrete needs --rate HZ (e.g. --rate 1000)")
+    if args.gains and args.controller == "lqr-coupled":
+        raise MarylandError(
+            "--gains are the independent-joint PID's; --controller lqr-coupled designs its own "
+            "gain matrices (tune them with --Q/--R): give one or the other"
+        )
     if args.gains and (args.Q is not None or args.R is not None):
         raise MarylandError(
             "--gains sets the PID gains directly, so --Q/--R (the LQR weights that would "

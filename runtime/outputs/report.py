@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ..model.params import FIELD_UNITS
 from ..sim.result import SimulationResult
-from ..sim.settings import GAIN_UNITS
+from ..sim.settings import GAIN_UNITS, CoupledGains, PIDGains
 from ..version import PACKAGE_VERSION
 from .plots import trajectory_label
 
@@ -54,6 +54,17 @@ def _number(value: float, unit: str = "") -> str:
     return f"{text} {unit}".rstrip()
 
 
+def _gain_rows(gains: PIDGains | CoupledGains) -> list[tuple[str, str]]:
+    """The PID gains with units, or the coupled law's matrices (rows: motors) row by row."""
+    if isinstance(gains, PIDGains):
+        return [(name, _number(getattr(gains, name), unit)) for name, unit in GAIN_UNITS.items()]
+    rows = []
+    for (name, matrix), unit in zip(gains.record().items(), GAIN_UNITS.values(), strict=True):
+        text = "; ".join(", ".join(_number(v, "") for v in row) for row in matrix)  # type: ignore[attr-defined]
+        rows.append((f"{name} (rows: motors)", f"[{text}] {unit}"))
+    return rows
+
+
 def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
     """The run's settings, each with its unit ("none" where a setting is off)."""
     settings, controller = result.settings, result.settings.controller
@@ -62,8 +73,8 @@ def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
         ("trajectory", trajectory_label(settings.trajectory.name)),
         ("step dt", _number(settings.dt * 1e3, "ms")),
         ("duration", _number(settings.steps * settings.dt, "s")),
-        ("controller", f"{controller.mode} PID"),
-        *((name, _number(getattr(gains, name), unit)) for name, unit in GAIN_UNITS.items()),
+        ("controller", f"{controller.mode} {'coupled ' if controller.coupled else ''}PID"),
+        *_gain_rows(gains),
     ]
     if controller.mode == "discrete":
         assert controller.rate is not None

@@ -55,7 +55,7 @@ def simulate_adaptive(
     if controller.mode != "continuous":
         raise ParameterError("the adaptive reference integrates the continuous controller only")
     robot.params.masses()
-    structure = LoopStructure("continuous", motor.armature is not None)
+    structure = LoopStructure("continuous", motor.armature is not None, controller.coupled)
     call = _rhs(structure)
     call.inputs["params"][...] = robot.params.vector()
     call.inputs["constants"][...] = constants_vector(structure, settings)  # h, T unused

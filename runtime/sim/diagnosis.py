@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import MarylandError, UnreachableError
 from ..model.robot import Robot
 from .linearisation import loop_eigenvalues, rk4_limit, sample_times, sampled_loop_radius
-from .settings import RunSettings
+from .settings import CoupledGains, RunSettings
 
 #: A platform this far from its reference (m) has fallen, not drifted.
 FALLEN = 0.05
@@ -57,8 +57,8 @@ def diagnose_divergence(
 
 def _control_causes(robot: Robot, settings: RunSettings) -> list[str]:
     controller, motor = settings.controller, settings.motor
-    gains = controller.gains
-    if gains.K_p == 0.0 and gains.K_i == 0.0:
+    G_i, G_p, _ = CoupledGains.of(controller.gains).matrices()
+    if not G_p.any() and not G_i.any():
         return ["K_p = K_i = 0: nothing holds the platform up against gravity, so it falls"]
     limit = controller.voltage_limit
     if not np.isfinite(limit):

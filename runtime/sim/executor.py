@@ -18,6 +18,9 @@ one). Three engines run them, the first the default:
   runs are tested against, and the fallback where they do not build.
 - ``casadi-vm``: the same in CasADi's virtual machine, without a compiler.
 
+A coupled controller (`.settings.CoupledGains`) has no whole-run C: its runs
+take the ``casadi`` engine whatever was asked.
+
 A run whose state became non-finite is marked with `divergence_message`, and
 only that run.
 """
@@ -131,6 +134,8 @@ def execute(
         raise ValueError(f"engine = {engine!r}; valid: {', '.join(ENGINES)}")
     count = len(batch)
     wanted = set(range(count)) if traces is True else set() if traces is False else set(traces)
+    if engine == "generated" and batch.structure.coupled:
+        engine = "casadi"  # the generated runs are the independent-joint PID's
     if engine == "generated":
         library = load_run_library(batch_lanes() if lanes is None else lanes)
         if library is not None:

@@ -23,7 +23,7 @@ from ..model.linear_plant import plant_jacobians
 from ..model.robot import Robot
 from .loop_graph import LoopStructure, build_rhs
 from .run_inputs import constants_vector, feedforward_voltage
-from .settings import PIDGains, RunSettings
+from .settings import CoupledGains, PIDGains, RunSettings
 
 #: Points along the trajectory where the loop is linearised.
 SAMPLES = 200
@@ -74,7 +74,9 @@ def loop_eigenvalues(
         Jacobian with respect to its state.
     """
     discrete = settings.controller.mode == "discrete" if plant_only is None else plant_only
-    structure = LoopStructure("continuous", settings.motor.armature is not None)
+    structure = LoopStructure(
+        "continuous", settings.motor.armature is not None, settings.controller.coupled
+    )
     rhs = build_rhs(structure)
     symbols = [ca.SX.sym(name, rhs.sparsity_in(i)) for i, name in enumerate(rhs.name_in())]
     jacobian = ca.Function("A", symbols, [ca.jacobian(rhs(*symbols), symbols[0])])
@@ -93,7 +95,8 @@ def loop_eigenvalues(
     r = np.concatenate([theta, theta_dot, v_ff], axis=1)
     controller = settings.controller
     if discrete:  # the voltage is held over a step: the plant alone
-        controller = dataclasses.replace(controller, gains=PIDGains(0.0, 0.0, 0.0))
+        zero = CoupledGains.of(PIDGains(0.0, 0.0, 0.0)) if controller.coupled else PIDGains(0, 0, 0)
+        controller = dataclasses.replace(controller, gains=zero)
     constants = constants_vector(structure, dataclasses.replace(settings, controller=controller))
     matrices = np.array(
         jacobian.map(SAMPLES)(x.T, r.T, robot.params.vector(), constants)
@@ -149,14 +152,14 @@ def sampled_loop_radius(
     augmented[:, :6, :6], augmented[:, :6, 6:] = A * period, B * period
     exponential = expm(augmented)
     Ad, Bd = exponential[:, :6, :6], exponential[:, :6, 6:]
-    K_i, K_p, K_d = controller.gains.as_array()
+    G_i, G_p, G_d = CoupledGains.of(controller.gains).matrices()
     T_f = controller.derivative_filter
     # state (x_k, z_{k-1}, e_{k-1}, D_{k-1}) -> (x_{k+1}, z_k, e_k, D_k), e_k = -C x_k
     eye, zeros = np.broadcast_to(np.eye(3), (SAMPLES, 3, 3)), np.zeros((SAMPLES, 3, 3))
     e_row = np.concatenate([-C, zeros, zeros, zeros], axis=2)
     z_row = np.concatenate([-period * C, eye, zeros, zeros], axis=2)
-    d_row = np.concatenate([-K_d * C, zeros, -K_d * eye, T_f * eye], axis=2) / (T_f + period)
-    v_row = K_i * z_row + K_p * e_row + d_row
+    d_row = np.concatenate([-G_d @ C, zeros, -G_d @ eye, T_f * eye], axis=2) / (T_f + period)
+    v_row = G_i @ z_row + G_p @ e_row + d_row
     x_row = np.concatenate([Ad, np.zeros((SAMPLES, 6, 9))], axis=2) + Bd @ v_row
     closed = np.concatenate([x_row, z_row, e_row, d_row], axis=1)
     radius = np.abs(np.linalg.eigvals(closed)).max(axis=1)

@@ -66,6 +66,7 @@ class LoopStructure:
 
     mode: str = DEFAULT_MODE
     armature: bool = False
+    coupled: bool = False  # gain matrices (`.settings.CoupledGains`) instead of K_i, K_p, K_d
 
     def __post_init__(self) -> None:
         if self.mode not in CONTROLLER_MODES:
@@ -74,7 +75,11 @@ class LoopStructure:
     @property
     def name(self) -> str:
         """``continuous``, ``discrete_armature``, ...: the C name of the structure's run."""
-        return self.mode + ("_armature" if self.armature else "")
+        return (
+            self.mode
+            + ("_armature" if self.armature else "")
+            + ("_coupled" if self.coupled else "")
+        )
 
     @property
     def state_names(self) -> list[str]:
@@ -104,10 +109,19 @@ class LoopStructure:
         """Constant inputs, one entry each, after ``params``."""
         motor = ["R", "L", "K_t", "K_b"] if self.armature else ["K_m"]
         timing = ["h"] if self.mode == "continuous" else ["h", "T", "T_f"]
-        return ["K_i", "K_p", "K_d", "V_max", *motor, *timing]
+        return [*self.gain_names, "V_max", *motor, *timing]
+
+    @property
+    def gain_names(self) -> list[str]:
+        """The gains among the constants: K_i, K_p, K_d, or the 27 matrix entries
+        ``G_i_jk`` (row j: motor, column k: limb error), G_i, then G_p, then G_d."""
+        if not self.coupled:
+            return ["K_i", "K_p", "K_d"]
+        return [f"G_{term}_{j}{k}" for term in "ipd" for j in range(3) for k in range(3)]
 
 
-#: Every structure: what the code generator writes a whole-run C function for.
+#: Every structure the code generator writes a whole-run C function for: the
+#: independent-joint PID's. Coupled structures run on CasADi's C (`.executor`).
 LOOP_STRUCTURES = tuple(
     LoopStructure(mode, armature) for mode in CONTROLLER_MODES for armature in (False, True)
 )
@@ -202,7 +216,14 @@ class _Loop:
     ) -> None:
         self.f = functions
         self.structure, self.params, self.k = structure, params, constants
-        self.gains = (constants["K_i"], constants["K_p"], constants["K_d"])
+
+    def gain(self, term: str, vector: ca.SX) -> ca.SX:
+        """Gain ``term`` ("i", "p" or "d") times ``vector``: K * vector per joint, or the
+        coupled G @ vector."""
+        if not self.structure.coupled:
+            return self.k[f"K_{term}"] * vector
+        entries = [[self.k[f"G_{term}_{j}{k}"] for k in range(3)] for j in range(3)]
+        return ca.vertcat(*[sum(g * vector[k] for k, g in enumerate(row)) for row in entries])
 
     def joints(self, p: ca.SX, p_dot: ca.SX) -> tuple[ca.SX, ca.SX]:
         """theta1 (IK) and theta1_dot = J p_dot."""
@@ -232,8 +253,10 @@ class _Loop:
         theta1, theta1_dot = self.joints(state["p"], state["p_dot"])
         error = reference["theta_ref"] - theta1
         error_dot = reference["theta_dot_ref"] - theta1_dot
-        K_i, K_p, K_d = self.gains
-        raw = K_i * state["integral"] + K_p * error + K_d * error_dot + reference["v_ff"]
+        raw = (
+            self.gain("i", state["integral"]) + self.gain("p", error) + self.gain("d", error_dot)
+            + reference["v_ff"]
+        )  # fmt: skip
         voltage = _saturate(raw, self.k["V_max"])
         rates, tau, lam = self.plant(state, voltage)
         rates["integral"] = _integrate_unless_winding_up(error, raw, self.k["V_max"])
@@ -321,14 +344,13 @@ def build_step(
         tick = parts.reference["tick"]
         error = parts.reference["theta_ref"] - theta1
         period, filter_time = k["T"], k["T_f"]
-        K_i, K_p, K_d = loop.gains
-        derivative = (filter_time * x0["derivative"] + K_d * (error - x0["error_previous"])) / (
-            filter_time + period
-        )
-        raw_without_integral = K_p * error + derivative + parts.reference["v_ff"]
-        raw = K_i * (x0["integral"] + period * error) + raw_without_integral
+        derivative = (
+            filter_time * x0["derivative"] + loop.gain("d", error - x0["error_previous"])
+        ) / (filter_time + period)
+        raw_without_integral = loop.gain("p", error) + derivative + parts.reference["v_ff"]
+        raw = loop.gain("i", x0["integral"] + period * error) + raw_without_integral
         integral = x0["integral"] + period * _integrate_unless_winding_up(error, raw, k["V_max"])
-        voltage_new = _saturate(K_i * integral + raw_without_integral, k["V_max"])
+        voltage_new = _saturate(loop.gain("i", integral) + raw_without_integral, k["V_max"])
         voltage = ca.if_else(tick, voltage_new, x0["voltage_held"])
         controller_next = {
             "integral": ca.if_else(tick, integral, x0["integral"]),

@@ -36,7 +36,7 @@ from ..model.params import PARAM_NAMES
 from ..model.robot import Robot
 from .loop_graph import LoopStructure, build_step, output_columns
 from .run_inputs import prepare_run, reference_inputs
-from .settings import GAIN_UNITS, RunSettings
+from .settings import RunSettings
 
 #: Steps per inner chunk of the rolled-out run (the graph compiled once per chunk).
 CHUNK_STEPS = 256
@@ -55,7 +55,8 @@ class RunCost:
     value : float
         rad (plus ``voltage_weight`` times V).
     d_gains : dict of str to float
-        d cost / d K for K_i, K_p, K_d (cost unit per gain unit, `GAIN_UNITS`).
+        d cost / d K for K_i, K_p, K_d (cost unit per gain unit, `GAIN_UNITS`), or
+        for each entry ``G_i_jk`` ... of a coupled law's matrices.
     d_params : dict of str to float
         d cost / d entry of the parameter vector, by `PARAM_NAMES` (per SI unit).
     """
@@ -99,9 +100,9 @@ def run_cost(
         )
     n_params = len(PARAM_NAMES)
     d_params = dict(zip(PARAM_NAMES, gradient[:n_params].tolist(), strict=True))
-    gains = batch.structure.constant_names[:3]
-    assert tuple(gains) == tuple(GAIN_UNITS)  # the constants start with the gains
-    d_gains = dict(zip(gains, gradient[n_params : n_params + 3].tolist(), strict=True))
+    gains = batch.structure.gain_names  # the constants start with the gains
+    derivatives = gradient[n_params : n_params + len(gains)].tolist()
+    d_gains = dict(zip(gains, derivatives, strict=True))
     return RunCost(cost, value, d_gains, d_params)
 
 

@@ -28,7 +28,7 @@ from .loop_graph import (
     reference_width,
 )
 from .run_library import batch_lanes, load_run_library, thread_pool
-from .settings import Motor, RunSettings
+from .settings import CoupledGains, Motor, RunSettings
 from .trajectory import Trajectory
 
 #: Refuse runs whose traces would need more memory than this, bytes
@@ -210,7 +210,9 @@ def reference_inputs_many(
 def _grid(settings: RunSettings) -> tuple[LoopStructure, np.ndarray, np.ndarray]:
     """The run's structure, step times (N + 1,) and reference times (N + 1, stages)."""
     controller, steps, dt = settings.controller, settings.steps, settings.dt
-    structure = LoopStructure(controller.mode, settings.motor.armature is not None)
+    structure = LoopStructure(
+        controller.mode, settings.motor.armature is not None, controller.coupled
+    )
     _check_memory(steps, structure)
     t = np.arange(steps + 1) * dt
     return structure, t, _reference_times(controller.mode, t, dt)
@@ -398,9 +400,6 @@ def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndar
     """The ``constants`` input of the step, in `LoopStructure.constant_names` order."""
     controller, motor, dt = settings.controller, settings.motor, settings.dt
     values: dict[str, float] = {
-        "K_i": controller.gains.K_i,
-        "K_p": controller.gains.K_p,
-        "K_d": controller.gains.K_d,
         "V_max": controller.voltage_limit,
         "K_m": motor.K_m,
         "h": dt,
@@ -409,6 +408,12 @@ def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndar
     }
     if motor.armature is not None:
         values.update(vars(motor.armature))
+    gains = controller.gains
+    if isinstance(gains, CoupledGains):
+        entries = np.concatenate([matrix.ravel() for matrix in gains.matrices()])
+    else:
+        entries = gains.as_array()
+    values.update(zip(structure.gain_names, entries.tolist(), strict=True))
     return np.array([values[name] for name in structure.constant_names])
 
 

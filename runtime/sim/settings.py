@@ -98,6 +98,56 @@ class PIDGains:
         """(K_i, K_p, K_d), shape (3,)."""
         return np.array([self.K_i, self.K_p, self.K_d])
 
+    def record(self) -> dict[str, float]:
+        """The gains as plain JSON values."""
+        return {"K_i": self.K_i, "K_p": self.K_p, "K_d": self.K_d}
+
+
+Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+
+
+@dataclass(frozen=True)
+class CoupledGains:
+    """A multivariable PID: V = G_i int(e) + G_p e + G_d e_dot, each G a 3 x 3 matrix.
+
+    Row j gives motor j's voltage from every limb's error, so a limb's motor
+    answers the others' errors too (`.coupled_lqr.coupled_lqr` designs them
+    on the linearised full model). Units as `GAIN_UNITS`, per entry. Stored
+    as tuples so that settings stay hashable; `matrices` gives arrays.
+    """
+
+    G_i: Matrix3
+    G_p: Matrix3
+    G_d: Matrix3
+
+    def __post_init__(self) -> None:
+        for name in ("G_i", "G_p", "G_d"):
+            value = getattr(self, name)
+            try:
+                matrix = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                matrix = np.full(1, np.nan)
+            if matrix.shape != (3, 3) or not np.isfinite(matrix).all():
+                shown = matrix.tolist() if matrix.size > 1 else value  # one line, not an array repr
+                raise ParameterError(f"{name} = {shown!r} must be a 3 x 3 matrix of finite numbers")
+            object.__setattr__(self, name, tuple(tuple(float(v) for v in row) for row in matrix))
+
+    @classmethod
+    def of(cls, gains: PIDGains | CoupledGains) -> CoupledGains:
+        """``gains`` as a coupled law: an independent-joint PID has no cross terms."""
+        if isinstance(gains, CoupledGains):
+            return gains
+        eye = np.eye(3)
+        return cls(gains.K_i * eye, gains.K_p * eye, gains.K_d * eye)  # type: ignore[arg-type]
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(G_i, G_p, G_d), each shape (3, 3)."""
+        return tuple(np.array(getattr(self, name)) for name in ("G_i", "G_p", "G_d"))  # type: ignore[return-value]
+
+    def record(self) -> dict[str, object]:
+        """The gain matrices as plain JSON values (nested lists, rows = motors)."""
+        return {name: [list(row) for row in getattr(self, name)] for name in ("G_i", "G_p", "G_d")}
+
 
 @dataclass(frozen=True)
 class Armature:
@@ -132,13 +182,24 @@ class Motor:
         return a.R * tau / a.K_t + a.K_b * theta1_dot
 
 
+def require_pid(gains: PIDGains | CoupledGains, what: str) -> PIDGains:
+    """``gains`` if they are an independent-joint PID's, else a `ParameterError` saying
+    that ``what`` (which varies or searches K_i, K_p, K_d) has no coupled form."""
+    if isinstance(gains, PIDGains):
+        return gains
+    raise ParameterError(
+        f"{what} works on the independent-joint PID's gains K_i, K_p, K_d; these are "
+        "CoupledGains: run them with simulate (or a batch without per-variant gains)"
+    )
+
+
 @dataclass(frozen=True)
 class Controller:
-    """Independent-joint PID on theta1_i.
+    """PID on theta1: independent per joint (the paper's), or coupled across the joints.
 
     Parameters
     ----------
-    gains : PIDGains
+    gains : PIDGains or CoupledGains
     mode : {"continuous", "discrete"}
     rate : float, Hz
         Discrete mode only: the sample rate; 1/rate must be a whole number of
@@ -153,7 +214,7 @@ class Controller:
         Voltage added from the generated inverse dynamics of the reference.
     """
 
-    gains: PIDGains
+    gains: PIDGains | CoupledGains
     mode: str = DEFAULT_MODE
     rate: float | None = None
     derivative_filter: float = NO_DERIVATIVE_FILTER
@@ -163,11 +224,11 @@ class Controller:
     def __post_init__(self) -> None:
         if self.mode not in CONTROLLER_MODES:
             raise ParameterError(f"mode = {self.mode!r}; valid: {', '.join(CONTROLLER_MODES)}")
-        if not isinstance(self.gains, PIDGains):
+        if not isinstance(self.gains, PIDGains | CoupledGains):
             hint = " (an LQRTuning: pass its .gains)" if hasattr(self.gains, "gains") else ""
             raise ParameterError(
                 f"gains = {type(self.gains).__name__}{hint}: a Controller takes PIDGains(K_i, "
-                "K_p, K_d)"
+                "K_p, K_d) or CoupledGains(G_i, G_p, G_d)"
             )
         if self.mode == "discrete":
             if self.rate is None:
@@ -190,6 +251,11 @@ class Controller:
             raise ParameterError(
                 f"feedforward = {self.feedforward!r}; valid: {', '.join(FEEDFORWARD_MODES)}"
             )
+
+    @property
+    def coupled(self) -> bool:
+        """True for `CoupledGains` (a loop structure of its own)."""
+        return isinstance(self.gains, CoupledGains)
 
 
 @dataclass(frozen=True)
@@ -284,11 +350,7 @@ class RunSettings:
             "duration_s": self.steps * self.dt,
             "mode": controller.mode,
             "rate_Hz": controller.rate,
-            "gains": {
-                "K_i": controller.gains.K_i,
-                "K_p": controller.gains.K_p,
-                "K_d": controller.gains.K_d,
-            },
+            "gains": controller.gains.record(),
             "voltage_limit_V": controller.voltage_limit,
             "derivative_filter_s": controller.derivative_filter,
             "feedforward": controller.feedforward,

@@ -31,7 +31,7 @@ from ..sim.executor import execute
 from ..sim.metrics import Metrics
 from ..sim.result import SimulationResult
 from ..sim.run_inputs import ReferenceInputs, prepare_batch, reference_inputs_many
-from ..sim.settings import PIDGains, RunSettings, require_type
+from ..sim.settings import CoupledGains, PIDGains, RunSettings, require_pid, require_type
 from ..sim.trajectory import Scaled
 
 #: Variants per executor call unless told otherwise: 16 lane groups of 8, enough
@@ -130,14 +130,14 @@ class VariantTable:
         n = len(self)
         return np.ones(n) if self.trajectory_scale is None else self.trajectory_scale
 
-    def gains_for(self, rows: np.ndarray, template: PIDGains) -> np.ndarray | None:
+    def gains_for(self, rows: np.ndarray, template: PIDGains | CoupledGains) -> np.ndarray | None:
         """(K_i, K_p, K_d) of ``rows``, (len(rows), 3), NaN rows filled from ``template``;
         None when the table has no gains."""
         if self.gains is None:
             return None
         gains = self.gains[rows].copy()
         unset = np.isnan(gains).all(axis=1)
-        gains[unset] = template.as_array()
+        gains[unset] = require_pid(template, "a batch with per-variant gains").as_array()
         return gains
 
 

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import DivergenceError, ParameterError
 from ..model.robot import Robot
 from ..sim.run_gradient import run_cost
-from ..sim.settings import PIDGains, RunSettings
+from ..sim.settings import PIDGains, RunSettings, require_pid
 
 #: Runs (cost and gradient evaluations) a descent may make unless told otherwise.
 DEFAULT_MAX_RUNS = 40
@@ -82,7 +82,7 @@ def descend_gains(
     if not (isinstance(max_runs, int) and max_runs >= 2):
         raise ParameterError(f"max_runs = {max_runs!r} must be a whole number >= 2")
     start_time = time.perf_counter()
-    start = settings.controller.gains
+    start = require_pid(settings.controller.gains, "the gradient descent")
     if min(start.as_array()) <= 0:
         raise ParameterError(f"the starting gains {start} must all be > 0 (the search is in log K)")
     start_cost = run_cost(robot, settings, voltage_weight=voltage_weight).value

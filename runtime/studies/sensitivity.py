@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from ..model.params import FIELD_UNITS
 from ..model.robot import Robot
 from ..sim.run_gradient import run_cost
-from ..sim.settings import GAIN_UNITS, RunSettings
+from ..sim.settings import GAIN_UNITS, RunSettings, require_pid
 
 #: The parameters reported: geometry and masses (phi and gravity are left out).
 SENSITIVITY_PARAMETERS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
@@ -53,7 +53,7 @@ def parameter_sensitivity(
 ) -> tuple[float, list[Sensitivity]]:
     """The cost of the run and every parameter's and gain's sensitivity, largest effect first."""
     result = run_cost(robot, settings, cost)
-    gains = settings.controller.gains
+    gains = require_pid(settings.controller.gains, "the sensitivity study")
     rows = [
         _row(name, FIELD_UNITS[name], getattr(robot.params, name), result.d_params[name])
         for name in SENSITIVITY_PARAMETERS

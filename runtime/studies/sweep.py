@@ -66,6 +66,7 @@ from ..sim.settings import (
     Controller,
     PIDGains,
     RunSettings,
+    require_pid,
 )
 from ..sim.single_link import SingleLinkModel, lqr_pid, paper_gains
 from ..sim.step_choice import StepChoice, choose_step
@@ -242,7 +243,8 @@ class SweepSpec:
             gains = np.array([self._weights_gains(params[k], Q[k], R[k]) for k in range(n)])
         if any(k in columns for k in GAIN_FACTORS):
             if gains is None:
-                gains = np.tile(self.settings.controller.gains.as_array(), (n, 1))
+                pid = require_pid(self.settings.controller.gains, "a sweep of the gains")
+                gains = np.tile(pid.as_array(), (n, 1))
             for k, name in enumerate(GAIN_FACTORS):
                 if name in columns:
                     gains[:, k] = columns[name]
