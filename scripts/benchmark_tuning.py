@@ -6,7 +6,9 @@ repeats (median of 3) of:
 1. the Latin-hypercube search of the LQR weights (2 rounds of 32 candidates,
    each round one batch through the generated whole-run C);
 2. L-BFGS-B on the gains with exact reverse-mode gradients through the run
-   (`maryland.runtime.studies.gain_descent`), from the paper's gains.
+   (`maryland.runtime.studies.gain_descent`), from the paper's gains;
+3. L-BFGS-B on the LQR weights (the Latin hypercube's space), the gradient
+   chained through the Riccati equation, from the paper's weights.
 
 Both winners are then rerun alone and compared on the same figures: the
 worst-limb RMS joint error (the Latin hypercube's objective), the RMS over
@@ -31,7 +33,7 @@ from benchmark import machine
 
 from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
 from maryland.runtime.sim.run_gradient import run_cost
-from maryland.runtime.studies.gain_descent import descend_gains
+from maryland.runtime.studies.gain_descent import descend_gains, descend_weights
 from maryland.runtime.studies.weight_search import search_weights
 
 REPEATS = 3
@@ -44,17 +46,21 @@ def main() -> None:
     controller = Controller(paper_gains(robot.params), voltage_limit=VOLTAGE_LIMIT)
     settings = RunSettings(paper_trajectory(), controller)
     run_cost(robot, settings)  # build (or load) the compiled gradient once
-    timings: dict[str, list[float]] = {"lhs": [], "gradient": []}
+    timings: dict[str, list[float]] = {"lhs": [], "gains": [], "weights": []}
     for _ in range(REPEATS):
         start = time.perf_counter()
         weights = search_weights(robot.params, settings)
         timings["lhs"].append(time.perf_counter() - start)
         start = time.perf_counter()
         descent = descend_gains(robot, settings)
-        timings["gradient"].append(time.perf_counter() - start)
+        timings["gains"].append(time.perf_counter() - start)
+        start = time.perf_counter()
+        by_weights = descend_weights(robot, settings)
+        timings["weights"].append(time.perf_counter() - start)
     found = {
         "lhs": (weights.best.gains, weights.evaluated, f"{weights.failed} failed"),
-        "gradient": (descent.best, descent.runs, descent.message),
+        "gains": (descent.best, descent.runs, descent.message),
+        "weights": (by_weights.best, by_weights.runs, by_weights.message),
     }
     print(f"paper run, voltage limit {VOLTAGE_LIMIT:g} V; wall times median of {REPEATS}")
     paper = simulate(robot, settings).metrics

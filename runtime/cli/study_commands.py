@@ -74,6 +74,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         "on the gains with exact gradients through the run",
     )  # fmt: skip
     tune.add_argument(
+        "--search", choices=("gains", "weights"), default="gains",
+        help="gradient: descend on the gains (default) or on the LQR weights Q, R",
+    )  # fmt: skip
+    tune.add_argument(
         "--max-runs", type=int, default=DEFAULT_MAX_RUNS,
         help=f"gradient: runs (each with its gradient) at most (default {DEFAULT_MAX_RUNS})",
     )  # fmt: skip
@@ -225,13 +229,15 @@ def _tune_by_weights(args: argparse.Namespace, robot, settings):
 
 def _tune_by_gradient(args: argparse.Namespace, robot, settings):
     """L-BFGS-B on the gains with exact gradients; prints its part, returns the gains."""
-    from ..studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains
+    from ..studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains, descend_weights
 
-    result = descend_gains(robot, settings, max_runs=args.max_runs)
+    descend = descend_gains if args.search == "gains" else descend_weights
+    result = descend(robot, settings, max_runs=args.max_runs)
     verdict = "converged" if result.converged else "did NOT converge (the best point is kept)"
+    what = "the gains" if args.search == "gains" else "the LQR weights"
     print(
         f"maryland tune: {result.runs} runs ({result.diverged} diverged), voltage limit "
-        f"{args.voltage_limit:g} V, the gains by L-BFGS-B with exact gradients, "
+        f"{args.voltage_limit:g} V, {what} by L-BFGS-B with exact gradients, "
         f"{result.wall_time:.1f} s"
     )
     print(f"  optimiser {verdict}: {result.message}")
@@ -239,6 +245,10 @@ def _tune_by_gradient(args: argparse.Namespace, robot, settings):
         f"  RMS joint error (all limbs) {result.best_cost:.4g} rad from {result.start_cost:.4g} "
         "rad with the paper's gains"
     )
+    if result.best_weights is not None:
+        Q1, Q2, Q3, R = result.best_weights
+        print(f"  best Q = diag({Q1:.4g}, {Q2:.4g}, {Q3:.4g}), R = {R:.4g}")
+        return result.best
     at_bound = [
         name for name, value in zip(("K_i", "K_p", "K_d"), result.best.as_array(), strict=True)
         if not GAIN_LOG10_BOUNDS[0] + 1e-9 < np.log10(value) < GAIN_LOG10_BOUNDS[1] - 1e-9

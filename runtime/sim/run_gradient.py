@@ -20,12 +20,17 @@ voltages; ``voltage_weight`` in rad/V):
 - ``rms``: sqrt(mean e^2) + voltage_weight * sqrt(mean V^2)
 - ``max``: max |e| + voltage_weight * max |V| (its gradient is that of the
   row and limb where the maximum is attained)
+
+`run_cost_over_weights` carries the gradient on to the LQR weights that
+design the paper's PID.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -36,7 +41,8 @@ from ..model.params import PARAM_NAMES
 from ..model.robot import Robot
 from .loop_graph import LoopStructure, build_step, output_columns
 from .run_inputs import prepare_run, reference_inputs
-from .settings import RunSettings
+from .settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings
+from .single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
 
 #: Steps per inner chunk of the rolled-out run (the graph compiled once per chunk).
 CHUNK_STEPS = 256
@@ -104,6 +110,52 @@ def run_cost(
     derivatives = gradient[n_params : n_params + len(gains)].tolist()
     d_gains = dict(zip(gains, derivatives, strict=True))
     return RunCost(cost, value, d_gains, d_params)
+
+
+@dataclass(frozen=True)
+class WeightCost:
+    """A run's cost with LQR-tuned gains, and its exact gradient in the LQR weights.
+
+    Attributes
+    ----------
+    value : float
+    gains : PIDGains
+        ``lqr_pid`` of the weights on the robot's single-link model.
+    d_weights : dict of str to float
+        d cost / d Q1, Q2, Q3 and R.
+    """
+
+    value: float
+    gains: PIDGains
+    d_weights: dict[str, float]
+
+
+def run_cost_over_weights(
+    robot: Robot,
+    settings: RunSettings,
+    Q: Any = PAPER_Q,
+    R: float = PAPER_R,
+    cost: str = "rms",
+    voltage_weight: float = 0.0,
+) -> WeightCost:
+    """The cost of the run with the paper's LQR-PID design at weights (Q, R), and its gradient.
+
+    The gains are `..sim.single_link.lqr_pid` of diag(Q) and R on the robot's
+    single-link model (motor constant the settings' K_m); the gradient chains
+    the run's (`run_cost`) with the design's exact Jacobian
+    (`..sim.single_link.lqr_pid_jacobian`, implicit differentiation of the
+    Riccati equation).
+    """
+    model = SingleLinkModel.from_params(robot.params, motor_constant=settings.motor.K_m)
+    gains = lqr_pid(model, Q, R).gains
+    controller = dataclasses.replace(settings.controller, gains=gains)
+    result = run_cost(
+        robot, dataclasses.replace(settings, controller=controller), cost, voltage_weight
+    )
+    d_gains = np.array([result.d_gains[name] for name in GAIN_UNITS])
+    d_weights = d_gains @ lqr_pid_jacobian(model, Q, R)
+    names = ("Q1", "Q2", "Q3", "R")
+    return WeightCost(result.value, gains, dict(zip(names, d_weights.tolist(), strict=True)))
 
 
 @functools.lru_cache(maxsize=4)

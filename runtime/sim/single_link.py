@@ -150,6 +150,42 @@ def lqr_pid(model: SingleLinkModel, Q: Any = PAPER_Q, R: float = PAPER_R) -> LQR
     return LQRTuning(PIDGains(K_i, K_p, K_d), np.asarray(P), np.asarray(poles), model, Q_matrix, R)
 
 
+def lqr_pid_jacobian(model: SingleLinkModel, Q: Any = PAPER_Q, R: float = PAPER_R) -> np.ndarray:
+    """d (K_i, K_p, K_d) / d (Q1, Q2, Q3, R) of `lqr_pid` with Q = diag(Q1, Q2, Q3), exact.
+
+    Implicit differentiation of the Riccati equation A'P + PA - P B B'P / R + Q = 0:
+    a change dQ, dR moves P by the solution dP of the Lyapunov equation
+    A_cl' dP + dP A_cl = -(dQ + dR (P B)(P B)' / R^2), A_cl = A - B K, and the
+    gains -K = -B'P / R by -(B' dP / R - dR B'P / R^2).
+
+    Returns
+    -------
+    ndarray, shape (3, 4)
+        Rows K_i, K_p, K_d (their units, `GAIN_UNITS`); columns Q1, Q2, Q3, R.
+    """
+    from scipy.linalg import solve_continuous_lyapunov
+
+    weights = np.asarray(Q, dtype=float)
+    if weights.shape != (3,):
+        raise ParameterError(f"Q = {Q!r}: the Jacobian is for a diagonal Q, 3 numbers")
+    tuning = lqr_pid(model, weights, R)
+    A, B = model.error_state_space()
+    P = tuning.riccati
+    K = B.T @ P / R
+    closed = A - B @ K
+    PB = P @ B
+    columns = []
+    for k in range(4):
+        dQ = np.zeros((3, 3))
+        dR = 1.0 if k == 3 else 0.0
+        if k < 3:
+            dQ[k, k] = 1.0
+        dP = solve_continuous_lyapunov(closed.T, -(dQ + dR * PB @ PB.T / R**2))
+        dK = B.T @ dP / R - dR * B.T @ P / R**2
+        columns.append(-dK.ravel())
+    return np.column_stack(columns)
+
+
 def linear_closed_loop(model: SingleLinkModel, gains: PIDGains) -> control.TransferFunction:
     """theta / theta_ref of the paper's linear loop: C G / (1 + C G), C = K_p + K_i/s + K_d s."""
     import control

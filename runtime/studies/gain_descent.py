@@ -1,10 +1,13 @@
-"""Gradient descent on the PID gains through the nonlinear loop (``tune --method gradient``).
+"""Gradient descent through the nonlinear loop (``tune --method gradient``).
 
 SciPy's L-BFGS-B minimises a run's cost (`..sim.run_gradient.run_cost`: RMS
 joint error over the three limbs, optionally plus a voltage term) over the
-logarithms of (K_i, K_p, K_d), from the given gains, with the exact
-reverse-mode gradient of the whole run (d cost / d log K = K d cost / d K).
-Logarithms keep the gains positive and the steps scale-free. Each evaluation
+logarithms of (K_i, K_p, K_d) from the given gains (`descend_gains`), or of
+the LQR weights (Q1, Q2, Q3, R) of the paper's PID design from the paper's
+weights (`descend_weights`, the Latin hypercube's search space), with the
+exact reverse-mode gradient of the whole run (chained through the design's
+Riccati equation for the weights; d cost / d log x = x ln 10 d cost / d x).
+Logarithms keep the values positive and the steps scale-free. Each evaluation
 is one run and its gradient. A run that diverges counts as `DIVERGED_COST`
 with no gradient, so the line search steps back from it; the best point seen
 is kept whatever the optimiser's status.
@@ -15,14 +18,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import DivergenceError, ParameterError
 from ..model.robot import Robot
-from ..sim.run_gradient import run_cost
-from ..sim.settings import PIDGains, RunSettings, require_pid
+from ..sim.run_gradient import run_cost, run_cost_over_weights
+from ..sim.settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings, require_pid
+from .weight_search import DEFAULT_BOUNDS
 
 #: Runs (cost and gradient evaluations) a descent may make unless told otherwise.
 DEFAULT_MAX_RUNS = 40
@@ -39,6 +44,8 @@ class DescentResult:
     Attributes
     ----------
     start, best : PIDGains
+    best_weights : tuple of 4 float or None
+        (Q1, Q2, Q3, R) of the best gains when the descent searched the weights.
     start_cost, best_cost : float
         rad (plus the voltage term, if weighted).
     runs : int
@@ -53,6 +60,7 @@ class DescentResult:
 
     start: PIDGains
     best: PIDGains
+    best_weights: tuple[float, float, float, float] | None
     start_cost: float
     best_cost: float
     runs: int
@@ -60,6 +68,10 @@ class DescentResult:
     converged: bool
     message: str
     wall_time: float
+
+
+#: One evaluation of a descent: (cost, d cost / d x, the gains of x) at x (not log x).
+Evaluation = Callable[[np.ndarray], tuple[float, np.ndarray, PIDGains]]
 
 
 def descend_gains(
@@ -73,47 +85,83 @@ def descend_gains(
     Raises
     ------
     ParameterError
-        ``max_runs`` < 2.
+        ``max_runs`` < 2, or starting gains that are not all > 0.
     DivergenceError
         The run with the starting gains diverges (there is nothing to descend from).
     """
+    start = require_pid(settings.controller.gains, "the gradient descent")
+    if min(start.as_array()) <= 0:
+        raise ParameterError(f"the starting gains {start} must all be > 0 (the search is in log K)")
+
+    def evaluate(x: np.ndarray) -> tuple[float, np.ndarray, PIDGains]:
+        gains = PIDGains(*x.tolist())
+        controller = dataclasses.replace(settings.controller, gains=gains)
+        result = run_cost(
+            robot, dataclasses.replace(settings, controller=controller),
+            voltage_weight=voltage_weight,
+        )  # fmt: skip
+        return result.value, np.array([result.d_gains[name] for name in GAIN_UNITS]), gains
+
+    bounds = [GAIN_LOG10_BOUNDS] * 3
+    return _descend(evaluate, start.as_array(), bounds, max_runs, with_weights=False)
+
+
+def descend_weights(
+    robot: Robot,
+    settings: RunSettings,
+    max_runs: int = DEFAULT_MAX_RUNS,
+    voltage_weight: float = 0.0,
+) -> DescentResult:
+    """Minimise the RMS joint error over the LQR weights (Q1, Q2, Q3, R) of the paper's PID
+    design, from the paper's weights, within the weight search's bounds (`DEFAULT_BOUNDS`)."""
+
+    def evaluate(x: np.ndarray) -> tuple[float, np.ndarray, PIDGains]:
+        result = run_cost_over_weights(robot, settings, x[:3], float(x[3]), "rms", voltage_weight)
+        return result.value, np.array(list(result.d_weights.values())), result.gains
+
+    start = np.array([*PAPER_Q, PAPER_R])
+    return _descend(evaluate, start, list(DEFAULT_BOUNDS), max_runs, with_weights=True)
+
+
+def _descend(
+    evaluate: Evaluation,
+    start: np.ndarray,
+    bounds: list[tuple[float, float]],
+    max_runs: int,
+    with_weights: bool,
+) -> DescentResult:
+    """L-BFGS-B in log10 x from ``start`` within ``bounds`` (log10), keeping the best point."""
     from scipy.optimize import minimize  # on use: SciPy's optimiser imports slowly
 
     if not (isinstance(max_runs, int) and max_runs >= 2):
         raise ParameterError(f"max_runs = {max_runs!r} must be a whole number >= 2")
     start_time = time.perf_counter()
-    start = require_pid(settings.controller.gains, "the gradient descent")
-    if min(start.as_array()) <= 0:
-        raise ParameterError(f"the starting gains {start} must all be > 0 (the search is in log K)")
-    start_cost = run_cost(robot, settings, voltage_weight=voltage_weight).value
-    best_cost, best_gains = start_cost, start
+    start_cost, _, start_gains = evaluate(start)
+    best = (start_cost, start_gains, start)
     counts = {"runs": 1, "diverged": 0}
 
-    def evaluate(log_gains: np.ndarray) -> tuple[float, np.ndarray]:
-        nonlocal best_cost, best_gains
-        gains = PIDGains(*(10.0**log_gains).tolist())
-        controller = dataclasses.replace(settings.controller, gains=gains)
+    def in_logs(log_x: np.ndarray) -> tuple[float, np.ndarray]:
+        nonlocal best
+        x = 10.0**log_x
         counts["runs"] += 1
         try:
-            result = run_cost(
-                robot, dataclasses.replace(settings, controller=controller),
-                voltage_weight=voltage_weight,
-            )  # fmt: skip
+            value, gradient, gains = evaluate(x)
         except DivergenceError:
             counts["diverged"] += 1
-            return DIVERGED_COST, np.zeros(3)
-        if result.value < best_cost:
-            best_cost, best_gains = result.value, gains
-        derivative = np.array([result.d_gains[name] for name in ("K_i", "K_p", "K_d")])
-        return result.value, derivative * gains.as_array() * math.log(10.0)
+            return DIVERGED_COST, np.zeros_like(log_x)
+        if value < best[0]:
+            best = (value, gains, x)
+        return value, gradient * x * math.log(10.0)  # d cost / d log10 x
 
     outcome = minimize(
-        evaluate, np.log10(start.as_array()), jac=True, method="L-BFGS-B",
-        bounds=[GAIN_LOG10_BOUNDS] * 3, options={"maxfun": max_runs - 1},
+        in_logs, np.log10(start), jac=True, method="L-BFGS-B", bounds=bounds,
+        options={"maxfun": max_runs - 1},
     )  # fmt: skip
+    best_cost, best_gains, best_x = best
     return DescentResult(
-        start=start,
+        start=start_gains,
         best=best_gains,
+        best_weights=tuple(best_x.tolist()) if with_weights else None,  # type: ignore[arg-type]
         start_cost=start_cost,
         best_cost=best_cost,
         runs=counts["runs"],

@@ -15,11 +15,20 @@ import dataclasses
 import numpy as np
 import pytest
 
-from maryland import Controller, ParameterError, PIDGains, RunSettings, paper_gains
+from maryland import (
+    Controller,
+    ParameterError,
+    PIDGains,
+    RunSettings,
+    SingleLinkModel,
+    lqr_pid,
+    paper_gains,
+)
 from maryland.runtime.sim.executor import execute
 from maryland.runtime.sim.metrics import RUN_METRICS
-from maryland.runtime.sim.run_gradient import run_cost
+from maryland.runtime.sim.run_gradient import run_cost, run_cost_over_weights
 from maryland.runtime.sim.run_inputs import prepare_run, reference_inputs
+from maryland.runtime.sim.single_link import lqr_pid_jacobian
 from maryland.runtime.sim.trajectory import Sequence, hold, line
 
 
@@ -79,3 +88,36 @@ def test_bad_costs_are_refused(maryland, settings):
         run_cost(maryland, settings, "mean")
     with pytest.raises(ParameterError, match=r"voltage_weight = -1"):
         run_cost(maryland, settings, voltage_weight=-1.0)
+
+
+def test_the_lqr_design_jacobian_matches_central_differences(maryland_params):
+    model = SingleLinkModel.from_params(maryland_params)
+    weights = np.array([1.0, 2.0, 3.0, 0.02])
+    exact = lqr_pid_jacobian(model, weights[:3], weights[3])
+    for k in range(4):
+        h = 1e-6 * weights[k]
+        up, down = weights.copy(), weights.copy()
+        up[k] += h
+        down[k] -= h
+        numeric = (
+            lqr_pid(model, up[:3], up[3]).gains.as_array()
+            - lqr_pid(model, down[:3], down[3]).gains.as_array()
+        ) / (2 * h)
+        assert np.allclose(exact[:, k], numeric, rtol=1e-5, atol=1e-7 * np.abs(exact).max())
+
+
+@pytest.mark.parametrize("weight", ["Q2", "R"])
+def test_weight_derivatives_of_the_run_match_central_differences(maryland, settings, weight):
+    Q, R = np.array([1.0, 1.0, 1.0]), 0.01
+    exact = run_cost_over_weights(maryland, settings, Q, R).d_weights[weight]
+
+    def cost(step: float) -> float:
+        q, r = Q.copy(), R + (step if weight == "R" else 0.0)
+        if weight != "R":
+            q[int(weight[1]) - 1] += step
+        gains = lqr_pid(SingleLinkModel.from_params(maryland.params), q, r).gains
+        controller = dataclasses.replace(settings.controller, gains=gains)
+        return _cost(maryland, dataclasses.replace(settings, controller=controller))
+
+    h = 1e-5 * (R if weight == "R" else 1.0)
+    assert exact == pytest.approx((cost(h) - cost(-h)) / (2 * h), rel=1e-5)

@@ -4,13 +4,24 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from helpers import run_cli
-from maryland import Controller, DivergenceError, ParameterError, PIDGains, RunSettings, paper_gains
+from maryland import (
+    Controller,
+    DivergenceError,
+    ParameterError,
+    PIDGains,
+    RunSettings,
+    SingleLinkModel,
+    lqr_pid,
+    paper_gains,
+)
 from maryland.runtime.sim.run_gradient import run_cost
 from maryland.runtime.sim.trajectory import Sequence, hold, line
-from maryland.runtime.studies.gain_descent import descend_gains
+from maryland.runtime.studies.gain_descent import descend_gains, descend_weights
+from maryland.runtime.studies.weight_search import DEFAULT_BOUNDS
 
 
 @pytest.fixture(scope="module")
@@ -58,3 +69,14 @@ def test_cli_tune_by_gradient(tmp_path):
     assert "the gains by L-BFGS-B with exact gradients" in result.stdout
     assert "optimiser " in result.stdout and "run it: maryland simulate" in result.stdout
     assert (tmp_path / "tune_comparison.png").exists()
+
+
+def test_the_descent_over_the_weights_improves_on_the_papers(maryland, settings):
+    result = descend_weights(maryland, settings, max_runs=8)
+    assert result.best_weights is not None and result.best_cost < result.start_cost
+    low, high = (10.0 ** np.array(bound) for bound in zip(*DEFAULT_BOUNDS, strict=True))
+    assert (low <= np.array(result.best_weights)).all()
+    assert (np.array(result.best_weights) <= high * (1 + 1e-12)).all()
+    Q1, Q2, Q3, R = result.best_weights
+    model = SingleLinkModel.from_params(maryland.params)
+    assert result.best == lqr_pid(model, [Q1, Q2, Q3], R).gains  # the weights' own design
