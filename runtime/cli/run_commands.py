@@ -60,6 +60,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         "(default); lqr-coupled: one coupled PID, LQR with integral action on the full "
         "model linearised at the trajectory's start (--Q, --R as for pid)",
     )  # fmt: skip
+    sim.add_argument(
+        "--design-pose", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+        help="lqr-coupled: the pose (m) the design linearises at (default: the "
+        "trajectory's start)",
+    )  # fmt: skip
     sim.add_argument("--mode", choices=CONTROLLER_MODES, default=DEFAULT_MODE)
     sim.add_argument("--rate", type=float, default=None, help="discrete controller rate, Hz")
     sim.add_argument(
@@ -173,9 +178,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.controller == "lqr-coupled":
         from ..sim.coupled_lqr import coupled_lqr
 
-        start_pose = trajectory.evaluate(np.zeros(1))[0][0]
+        pose = args.design_pose or trajectory.evaluate(np.zeros(1))[0][0]
         Q = PAPER_Q if args.Q is None else args.Q
-        design = coupled_lqr(robot, start_pose, Q, PAPER_R if args.R is None else args.R)
+        design = coupled_lqr(robot, pose, Q, PAPER_R if args.R is None else args.R)
         gains: PIDGains | CoupledGains = design.gains
     else:
         gains = PIDGains(*args.gains) if args.gains else tuning.gains
@@ -279,6 +284,11 @@ def _check_controller_options(args: argparse.Namespace) -> None:
         )
     if discrete and args.rate is None:
         raise MarylandError("--mode discrete needs --rate HZ (e.g. --rate 1000)")
+    if args.design_pose is not None and args.controller != "lqr-coupled":
+        raise MarylandError(
+            "--design-pose is where --controller lqr-coupled linearises the model; the PID "
+            "is designed on the single-link model: add --controller lqr-coupled, or leave it out"
+        )
     if args.gains and args.controller == "lqr-coupled":
         raise MarylandError(
             "--gains are the independent-joint PID's; --controller lqr-coupled designs its own "

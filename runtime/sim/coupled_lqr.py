@@ -62,7 +62,8 @@ def coupled_lqr(
     Raises
     ------
     ParameterError
-        Weights that are not 3 numbers >= 0 with one > 0 on e, or R <= 0.
+        Weights that are not 3 numbers >= 0, R <= 0, or a linearisation that is not
+        controllable (said so with its rank, rather than the Riccati solver's error).
     UnreachableError, InputError
         A pose outside the workspace or singular (from `Robot.linearize`).
     """
@@ -79,6 +80,12 @@ def coupled_lqr(
     zero, eye = np.zeros((3, 3)), np.eye(3)
     A = np.block([[zero, eye, zero], [zero, zero, eye], [zero, A21, A22]])
     B = np.vstack([zero, zero, -B2 * gain])
+    rank = int(np.linalg.matrix_rank(control.ctrb(A, B)))
+    if rank < A.shape[0]:
+        raise ParameterError(
+            f"the plant linearised at p = {tuple(float(v) for v in pose)} m is not controllable "
+            f"(controllability rank {rank} of {A.shape[0]}): no LQR design exists there"
+        )
     K, _, poles = control.lqr(A, B, np.kron(np.diag(weights), eye), R * eye, method="scipy")
     G = -np.asarray(K)
     gains = CoupledGains(G[:, 0:3], G[:, 3:6], G[:, 6:9])  # type: ignore[arg-type]

@@ -141,3 +141,26 @@ def test_cli_simulate_with_the_coupled_controller(tmp_path):
     assert "G_p (rows: motors)" in (tmp_path / "report.html").read_text()
     refused = run_cli("simulate", "--controller", "lqr-coupled", "--gains", "1", "2", "3")
     assert refused.returncode == 2 and "give one or the other" in refused.stderr
+
+
+def test_an_uncontrollable_linearisation_is_said_so(maryland, monkeypatch):
+    plant = maryland.linearize([0.0, 0.0, 0.3], coordinates="joint")
+    dead = control.ss(
+        plant.A, plant.B * np.array([1.0, 1.0, 0.0]), plant.C, plant.D
+    )  # motor 3 dead
+    monkeypatch.setattr(Robot, "linearize", lambda self, p, coordinates="task": dead)
+    with pytest.raises(
+        ParameterError, match=r"not controllable \(controllability rank [0-8] of 9\)"
+    ):
+        coupled_lqr(maryland, [0.0, 0.0, 0.3])
+
+
+def test_cli_design_pose(tmp_path):
+    chosen = run_cli(
+        "simulate", "--controller", "lqr-coupled", "--design-pose", "0", "0", "0.3",
+        "--duration", "0.5", "--no-plots", "--out", str(tmp_path),
+    )  # fmt: skip
+    assert chosen.returncode == 0, chosen.stderr
+    assert "on the full model at p = (0, 0, 0.3) m" in chosen.stdout
+    misplaced = run_cli("simulate", "--design-pose", "0", "0", "0.3", "--out", str(tmp_path))
+    assert misplaced.returncode == 2 and "add --controller lqr-coupled" in misplaced.stderr
