@@ -25,8 +25,9 @@ from .runtime.errors import (
 )
 from .runtime.model.params import PARAM_NAMES, PRESET_NAMES, Params
 from .runtime.model.robot import Robot
+from .runtime.sim.coupled_lqr import coupled_lqr
 from .runtime.sim.result import Metrics, SimulationResult
-from .runtime.sim.settings import Armature, Controller, Motor, PIDGains, RunSettings
+from .runtime.sim.settings import Armature, Controller, CoupledGains, Motor, PIDGains, RunSettings
 from .runtime.sim.simulate import simulate
 from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains
 from .runtime.sim.trajectory import load_trajectory, paper_trajectory
@@ -38,6 +39,7 @@ __all__ = [
     "PRESET_NAMES",
     "Armature",
     "Controller",
+    "CoupledGains",
     "DivergenceError",
     "ForwardKinematicsError",
     "InputError",
@@ -56,6 +58,7 @@ __all__ = [
     "SingleLinkModel",
     "UnreachableError",
     "Variant",
+    "coupled_lqr",
     "load_sweep",
     "load_trajectory",
     "lqr_pid",
