@@ -57,7 +57,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     sweep.set_defaults(func=cmd_sweep)
 
-    tune = commands.add_parser("tune", help="search LQR weights for the best nonlinear tracking")
+    tune = commands.add_parser(
+        "tune", help="tune the PID on the nonlinear loop: LQR weights, or gradient descent"
+    )
     add_robot_options(tune)
     add_trajectory_option(tune)
     tune.add_argument(
@@ -90,7 +92,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     tune.set_defaults(func=cmd_tune)
 
     sensitivity = commands.add_parser(
-        "sensitivity", help="exact d(cost)/d(each parameter and gain) of a run, scaled to 1 %"
+        "sensitivity", help="exact d(cost)/d(each parameter and gain) of a run, scaled to 1 %%"
     )
     add_robot_options(sensitivity)
     add_trajectory_option(sensitivity)

@@ -151,3 +151,25 @@ def test_fk_quotes_the_angles_as_given_and_names_a_singular_pose():
     assert "p = (0.000000000, 0.000000000, 0.082600000) m" in folded.stdout
     assert "note: a singular pose, cond(J) = " in folded.stdout
     assert "singular" not in run("fk", "35.25763", "35.25763", "35.25763").stdout
+
+
+def _subcommands() -> list[str]:
+    from maryland.runtime.cli.main import build_parser
+
+    parser = build_parser()
+    (commands,) = [a for a in parser._actions if a.dest == "command"]
+    return sorted(commands.choices)
+
+
+@pytest.mark.parametrize("command", [None, *_subcommands()])
+def test_every_help_text_renders(command):
+    """argparse formats help with %: a stray "1 %" would crash --help."""
+    from maryland.runtime.cli.main import build_parser
+
+    parser = build_parser()
+    target = (
+        parser
+        if command is None
+        else next(a for a in parser._actions if a.dest == "command").choices[command]
+    )
+    assert target.format_help()
