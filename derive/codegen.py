@@ -58,6 +58,7 @@ _INPUT_SOURCES = (
     "derive/model.py",
     "derive/codegen.py",
     "derive/run_c.py",
+    "runtime/model/c_printer.py",
     "runtime/model/point_maps.py",
     "runtime/sim/loop_graph.py",
 )

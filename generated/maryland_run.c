@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:14e1de6067f35f67ce83c1d6b96025833c4dd625b1e33aee6bc386c0eb28e2d4
+ * Input hash: sha256:0ee698f77509ac53b161c1b34823b2f1a7d765af8b2001738af52b7cfb8261df
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               2999 instructions

@@ -1,0 +1,208 @@
+"""SX graphs as C statements: CasADi's instruction API read into straight-line SSA code.
+
+`read_graph` turns an SX function into `Instruction`s, every result named
+once (``v<k>``), so that each value is a C ``const`` and register allocation
+is the compiler's; `step_body` prints them as C statements in macros (``T``,
+``LOAD``, ``STORE``, ``LT``, ``ATAN2``, ...) that the including file defines:
+one reciprocal per denominator used more than once, multiplication by the
+reciprocal of a constant denominator, and optionally independent calls of
+atan2, sin and cos packed into one 4-lane call (``ATAN2_X3(...)``).
+
+The whole-run generator (``derive/run_c.py``) defines the macros for W lanes
+of GCC vector types; the standalone C export (`..interop.c_export`) for plain
+C99 doubles. Runtime code, no SymPy.
+"""
+
+from __future__ import annotations
+
+import collections
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+
+#: Elementwise operations the printer knows, as the preamble's macro names.
+_MACROS = {
+    ca.OP_LT: "LT",
+    ca.OP_LE: "LE",
+    ca.OP_EQ: "EQ",
+    ca.OP_NE: "NE",
+    ca.OP_AND: "AND",
+    ca.OP_OR: "OR",
+    ca.OP_NOT: "NOT",
+    ca.OP_IF_ELSE_ZERO: "IF_ELSE_ZERO",
+    ca.OP_FMIN: "FMIN",
+    ca.OP_FMAX: "FMAX",
+    ca.OP_SQRT: "SQRT",
+    ca.OP_FABS: "FABS",
+    ca.OP_SIN: "SIN",
+    ca.OP_COS: "COS",
+    ca.OP_ATAN2: "ATAN2",
+}
+_ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
+#: Calls worth packing into one vector call in the scalar build.
+_PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS)
+_PACK_WIDTH = 4
+_OP_NAMES = {getattr(ca, name): name for name in dir(ca) if name.startswith("OP_")}
+
+
+@dataclass(frozen=True)
+class Instruction:
+    """One SX instruction in SSA form.
+
+    ``op`` is CasADi's opcode; ``args`` the SSA names it reads (for OP_INPUT
+    the input index and element, for OP_OUTPUT the value written); ``out`` its
+    SSA name (for OP_OUTPUT the output index and element); ``value`` the
+    constant of OP_CONST.
+    """
+
+    op: int
+    args: tuple
+    out: object
+    value: float = 0.0
+
+
+def read_graph(function: ca.Function) -> list[Instruction]:
+    """The instructions of SX ``function``, each result given its own name (SSA).
+
+    CasADi's work vector reuses slots; renaming every result makes each value
+    a C ``const`` and leaves register allocation to the C compiler.
+    """
+    if not function.is_a("SXFunction"):
+        raise TypeError(f"{function.name()} is not an SX function: the printer reads SX graphs")
+    names: dict[int, str] = {}
+    program = []
+    for k in range(function.n_instructions()):
+        op = function.instruction_id(k)
+        inputs, outputs = function.instruction_input(k), function.instruction_output(k)
+        if op == ca.OP_OUTPUT:
+            program.append(Instruction(op, (names[inputs[0]],), tuple(outputs)))
+            continue
+        if op in (ca.OP_INPUT, ca.OP_CONST):
+            args: tuple = tuple(inputs)
+        else:
+            args = tuple(names[i] for i in inputs)
+        name = f"v{k}"
+        program.append(Instruction(op, args, name, function.instruction_constant(k)))
+        names[outputs[0]] = name
+    unknown = {i.op for i in program} - {
+        *_MACROS, *_ARITHMETIC, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_SQ, ca.OP_TWICE,
+        ca.OP_NEG, ca.OP_ASSIGN,
+    }  # fmt: skip
+    if unknown:
+        raise ValueError(
+            f"{function.name()} uses operations the printer does not know: "
+            + ", ".join(sorted(_OP_NAMES.get(op, str(op)) for op in unknown))
+        )
+    return program
+
+
+def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]]], set[int]]:
+    """Independent calls of one function, packed in groups of up to four.
+
+    A call can run anywhere after its arguments are computed and before its
+    result is first used; calls whose windows overlap can share one vector
+    call. Intervals stabbed greedily at their earliest end (optimal for
+    interval stabbing), four at a time.
+
+    Returns
+    -------
+    dict of int to list of list of int
+        Position in ``program`` -> the groups (instruction indices) to emit
+        just before it.
+    set of int
+        The instructions that a group replaces.
+    """
+    defined = {i.out: n for n, i in enumerate(program) if isinstance(i.out, str)}
+    first_use: dict[str, int] = {}
+    for n, instruction in enumerate(program):
+        if instruction.op not in (ca.OP_INPUT, ca.OP_CONST):
+            for arg in instruction.args:
+                first_use.setdefault(arg, n)
+    groups: dict[int, list[list[int]]] = collections.defaultdict(list)
+    replaced: set[int] = set()
+    for op in _PACKED:
+        windows = sorted(
+            (
+                (max(defined[a] for a in program[n].args), first_use[str(program[n].out)], n)
+                for n, i in enumerate(program)
+                if i.op == op
+            ),
+            key=lambda window: (window[1], window[2]),
+        )
+        while windows:
+            end = windows[0][1]
+            members = [w for w in windows if w[0] < end][:_PACK_WIDTH]
+            if len(members) > 1:
+                groups[end].append(sorted(w[2] for w in members))
+                replaced.update(w[2] for w in members)
+            for w in members:
+                windows.remove(w)
+    return groups, replaced
+
+
+def step_body(
+    program: list[Instruction], inputs: Sequence[str], outputs: Sequence[str], pack: bool = True
+) -> str:
+    """C statements of the step: ``inputs``/``outputs`` name its argument arrays in order;
+    ``pack`` packs independent atan2, sin and cos calls (`_packed_groups`)."""
+    denominators = collections.Counter(i.args[1] for i in program if i.op == ca.OP_DIV)
+    constants = {i.out: i.value for i in program if i.op == ca.OP_CONST}
+    # A constant that only ever divides becomes a factor (its reciprocal): not a variable.
+    read = {
+        arg
+        for i in program
+        if i.op not in (ca.OP_INPUT, ca.OP_CONST)
+        for k, arg in enumerate(i.args)
+        if not (i.op == ca.OP_DIV and k == 1 and arg in constants)
+    }
+    groups, replaced = _packed_groups(program) if pack else ({}, set())
+    lines: list[str] = []
+    reciprocals: set[str] = set()
+    for n, instruction in enumerate(program):
+        for group in groups.get(n, []):
+            calls = [program[k] for k in group]
+            results = [str(c.out) for c in calls]
+            lines.append(f"T {', '.join(results)};")
+            arguments = ", ".join(a for c in calls for a in c.args)
+            pointers = ", ".join(f"&{r}" for r in results)
+            lines.append(f"{_MACROS[calls[0].op]}_X{len(calls)}({pointers}, {arguments});")
+        if n in replaced or (instruction.op == ca.OP_CONST and instruction.out not in read):
+            continue
+        lines.append(_statement(instruction, inputs, outputs, denominators, constants, reciprocals))
+    return "\n".join(f"  {line}" for line in lines)
+
+
+def _statement(
+    i: Instruction,
+    inputs: Sequence[str],
+    outputs: Sequence[str],
+    denominators: collections.Counter,
+    constants: dict,
+    reciprocals: set[str],
+) -> str:
+    a, out = i.args, i.out
+    if i.op == ca.OP_INPUT:
+        return f"const T {out} = LOAD({inputs[a[0]]}, {a[1]});"
+    if i.op == ca.OP_OUTPUT:
+        return f"STORE({outputs[out[0]]}, {out[1]}, {a[0]});"  # type: ignore[index]
+    if i.op == ca.OP_CONST:
+        return f"const T {out} = SPLAT({i.value!r});"
+    if i.op == ca.OP_DIV and a[1] in constants:
+        return f"const T {out} = {a[0]} * {1.0 / constants[a[1]]!r};"
+    if i.op == ca.OP_DIV and denominators[a[1]] > 1:
+        first = a[1] not in reciprocals
+        reciprocals.add(a[1])
+        share = f"const T r_{a[1]} = 1.0 / {a[1]}; " if first else ""
+        return f"{share}const T {out} = {a[0]} * r_{a[1]};"
+    if i.op in _ARITHMETIC:
+        return f"const T {out} = {a[0]} {_ARITHMETIC[i.op]} {a[1]};"
+    if i.op == ca.OP_SQ:
+        return f"const T {out} = {a[0]} * {a[0]};"
+    if i.op == ca.OP_TWICE:
+        return f"const T {out} = {a[0]} + {a[0]};"
+    if i.op == ca.OP_NEG:
+        return f"const T {out} = -{a[0]};"
+    if i.op == ca.OP_ASSIGN:
+        return f"const T {out} = {a[0]};"
+    return f"const T {out} = {_MACROS[i.op]}({', '.join(a)});"
