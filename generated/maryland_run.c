@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:0ee698f77509ac53b161c1b34823b2f1a7d765af8b2001738af52b7cfb8261df
+ * Input hash: sha256:38398ecfa991d3f705670136bef5c2cb155c8cae7bcf1552e6c9769c144e0f44
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               2999 instructions

@@ -1,4 +1,4 @@
-"""``maryland export-mjcf``: the robot in other tools' formats."""
+"""``maryland export-mjcf`` and ``export-c``: the robot in other tools' formats."""
 
 from __future__ import annotations
 
@@ -6,11 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..fileio import atomic_write_bytes, writable_folder
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
 from .options import add_robot_options, robot_params
 
 #: The MJCF file unless told otherwise.
 DEFAULT_MJCF_FILE = Path("maryland.xml")
+#: The C export's folder unless told otherwise.
+DEFAULT_C_FOLDER = Path("maryland-c")
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -28,6 +31,16 @@ def register(commands: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     export.set_defaults(func=cmd_export_mjcf)
 
+    c_export = commands.add_parser(
+        "export-c", help="standalone C99 of the kinematics and dynamics, for a robot's own loop"
+    )
+    add_robot_options(c_export)
+    c_export.add_argument(
+        "--out", type=Path, default=DEFAULT_C_FOLDER, metavar="DIR",
+        help=f"output folder (default ./{DEFAULT_C_FOLDER})",
+    )  # fmt: skip
+    c_export.set_defaults(func=cmd_export_c)
+
 
 def cmd_export_mjcf(args: argparse.Namespace) -> int:
     """Write the MJCF model of the robot."""
@@ -43,4 +56,23 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     print(f"maryland export-mjcf: {params.name} -> {path} (MuJoCo timestep {args.timestep:g} s)")
+    return 0
+
+
+def cmd_export_c(args: argparse.Namespace) -> int:
+    """Write the standalone C99 library of the robot's kinematics and dynamics."""
+    from ..interop.c_export import export_c
+
+    writable_folder(args.out)
+    params = robot_params(args)
+    files = export_c(params)
+    for name, data in files.items():
+        atomic_write_bytes(args.out / name, data)
+    print(f"maryland export-c: {params.name} -> {args.out}/ ({', '.join(files)})")
+    print(f"  build: cc -std=c99 -O2 -Wall -Wextra -Werror -c {args.out}/maryland_export.c")
+    if not params.has_dynamics:
+        print(
+            f"  note: {params.name} has no masses: maryland_default_params holds NAN for them, "
+            "so the dynamics return MARYLAND_NOT_FINITE until the caller's struct sets them"
+        )
     return 0

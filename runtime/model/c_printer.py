@@ -38,6 +38,7 @@ _MACROS = {
     ca.OP_SIN: "SIN",
     ca.OP_COS: "COS",
     ca.OP_ATAN2: "ATAN2",
+    ca.OP_ACOS: "ACOS",  # the IK's theta3 (the standalone export; no run uses it)
 }
 _ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 #: Calls worth packing into one vector call in the scalar build.

@@ -1,0 +1,108 @@
+"""The standalone C export: warning-free C99, the Python API's numbers, named failures."""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from helpers import random_states, run_cli
+from maryland.runtime.interop.c_export import STATUS_CODES, export_c
+from maryland.runtime.model.params import PARAM_NAMES
+
+STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory, maryland_params):
+    folder = tmp_path_factory.mktemp("c-export")
+    for name, data in export_c(maryland_params).items():
+        (folder / name).write_bytes(data)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def library(exported):
+    shared = exported / "libmaryland_export.so"
+    subprocess.run(
+        ["gcc", *STRICT, "-fPIC", "-shared", "-o", str(shared), str(exported / "maryland_export.c"),
+         "-lm"],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    return ctypes.CDLL(str(shared))
+
+
+class Params(ctypes.Structure):
+    _fields_ = [("v", ctypes.c_double * len(PARAM_NAMES))]
+
+
+def _array(values, n):
+    return (ctypes.c_double * n)(*np.asarray(values, dtype=float).ravel())
+
+
+@pytest.mark.parametrize("compiler", COMPILERS)
+def test_the_export_compiles_warning_free_as_c99(exported, compiler):
+    result = subprocess.run(
+        [compiler, *STRICT, "-c", str(exported / "maryland_export.c"), "-o",
+         str(exported / f"{compiler}.o")],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert result.returncode == 0 and result.stderr == "", result.stderr
+
+
+def test_the_functions_agree_with_the_python_api(library, maryland):
+    params = Params.in_dll(library, "maryland_default_params")
+    assert np.array_equal(np.array(params.v), maryland.params.vector())
+    states = random_states(7, 20)
+    for k in range(20):
+        p, p_dot, p_ddot, tau, f_ext = (
+            states[n][k] for n in ("p", "p_dot", "p_ddot", "tau", "f_ext")
+        )
+        theta, J = _array(np.zeros(9), 9), _array(np.zeros(9), 9)
+        assert library.maryland_ik(ctypes.byref(params), _array(p, 3), theta) == 0
+        assert np.allclose(np.array(theta).reshape(3, 3), maryland.ik(p), rtol=0, atol=1e-12)
+        assert library.maryland_jacobian(ctypes.byref(params), _array(p, 3), J) == 0
+        assert np.allclose(np.array(J).reshape(3, 3), maryland.jacobian(p), rtol=1e-12, atol=1e-12)
+        out_tau, lam = _array(np.zeros(3), 3), _array(np.zeros(3), 3)
+        status = library.maryland_inverse_dynamics(
+            ctypes.byref(params), _array(p, 3), _array(p_dot, 3), _array(p_ddot, 3),
+            _array(f_ext, 3), out_tau, lam,
+        )  # fmt: skip
+        expected_tau, expected_lam = maryland.inverse_dynamics(p, p_dot, p_ddot, f_ext)
+        assert status == 0 and np.allclose(np.array(out_tau), expected_tau, rtol=1e-12, atol=1e-12)
+        assert np.allclose(np.array(lam), expected_lam, rtol=1e-12, atol=1e-12)
+        p_ddot_out = _array(np.zeros(3), 3)
+        status = library.maryland_forward_dynamics(
+            ctypes.byref(params), _array(p, 3), _array(p_dot, 3), _array(tau, 3), None,
+            p_ddot_out, lam,
+        )  # fmt: skip
+        expected = maryland.forward_dynamics(p, p_dot, tau)
+        assert status == 0 and np.allclose(np.array(p_ddot_out), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_failures_are_status_codes_naming_the_limb(library):
+    params = Params.in_dll(library, "maryland_default_params")
+    theta = _array(np.zeros(9), 9)
+    assert (
+        library.maryland_ik(ctypes.byref(params), _array([0, 0, 0.6], 3), theta)
+        == (STATUS_CODES["MARYLAND_UNREACHABLE_LIMB_1"])
+    )
+    assert library.maryland_ik(ctypes.byref(params), _array([0.3, 0, 0.2], 3), theta) != 0
+    assert (
+        library.maryland_ik(ctypes.byref(params), _array([np.nan, 0, 0.3], 3), theta)
+        == (STATUS_CODES["MARYLAND_NOT_FINITE"])
+    )
+
+
+def test_the_export_is_reproducible_and_the_command_writes_it(tmp_path, maryland_params):
+    assert export_c(maryland_params) == export_c(maryland_params)
+    result = run_cli("export-c", "--out", str(tmp_path / "c"))
+    assert result.returncode == 0, result.stderr
+    for name, data in export_c(maryland_params).items():
+        assert (tmp_path / "c" / name).read_bytes() == data
+    falcon = run_cli("export-c", "--preset", "falcon", "--out", str(tmp_path / "f"))
+    assert falcon.returncode == 0 and "has no masses" in falcon.stdout
