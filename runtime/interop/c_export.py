@@ -14,13 +14,16 @@ Exported (all return a status, never a silent NaN):
 
 - ``maryland_ik``: theta (3 limbs x theta1, theta2, theta3, rad) of p (m);
   ``MARYLAND_UNREACHABLE_LIMB_1 + i`` names the first limb that cannot reach;
+- ``maryland_fk``: p of the actuator angles theta1: the generated Newton
+  iteration (a fixed number of steps from the three-sphere seed) with the
+  checks `..model.robot.Robot.fk` makes: the residual (no solution), the
+  knee-out working mode, the workspace boundary;
 - ``maryland_jacobian``: J (row-major, rad/m) with theta1_dot = J p_dot;
 - ``maryland_inverse_dynamics``: tau (N m) and lam (N/m) of a platform motion
   and an external force (gravity and computed-torque feedforward);
 - ``maryland_forward_dynamics``: p_ddot (m/s^2) and lam of p, p_dot, tau.
 
-Not exported yet: the forward kinematics (Newton in C), the controller step
-and an example loop.
+Not exported yet: the controller step and an example loop.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from ..model.c_printer import read_graph, step_body
 from ..model.compiled import load_vm_functions
 from ..model.manifest import load_manifest
 from ..model.params import PARAM_NAMES, Params
+from ..model.robot import FK_MODE_TOL, FK_RESIDUAL_TOL
 from ..version import PACKAGE_VERSION
 
 #: The export's file names.
@@ -45,6 +49,9 @@ STATUS_CODES = {
     "MARYLAND_UNREACHABLE_LIMB_2": 2,
     "MARYLAND_UNREACHABLE_LIMB_3": 3,
     "MARYLAND_NOT_FINITE": 4,
+    "MARYLAND_FK_NO_SOLUTION": 5,
+    "MARYLAND_FK_NOT_KNEE_OUT": 6,
+    "MARYLAND_FK_BOUNDARY": 7,
 }
 
 #: The macros of the printed statements, for plain C99 doubles.
@@ -73,6 +80,7 @@ _MACROS = r"""typedef double T;
 #: The exported model functions: SX name, and the C names of its inputs and outputs.
 _FUNCTIONS = (
     ("ik", ("p", "params"), ("theta", "reach")),
+    ("fk", ("theta1", "params"), ("p", "residual")),
     ("jacobian", ("p", "params"), ("J",)),
     ("inverse_dynamics", ("p", "p_dot", "p_ddot", "f_ext", "params"), ("tau", "lam")),
     ("forward_dynamics", ("p", "p_dot", "tau", "f_ext", "params"), ("p_ddot", "lam")),
@@ -147,6 +155,13 @@ extern const maryland_params maryland_default_params;
  * Returns MARYLAND_UNREACHABLE_LIMB_1 + i for the first limb i that cannot reach p. */
 int maryland_ik(const maryland_params *params, const double p[3], double theta[9]);
 
+/* Forward kinematics ({counts["fk"]} instructions, Newton's steps unrolled): the platform
+ * position p (m) of the actuator angles theta1 (rad). Returns MARYLAND_FK_NO_SOLUTION when
+ * the constraints' residual stays above {FK_RESIDUAL_TOL:g} m^2, MARYLAND_FK_NOT_KNEE_OUT
+ * when the solution is not the knee-out working mode (its IK differs by more than
+ * {FK_MODE_TOL:g} rad), MARYLAND_FK_BOUNDARY on the workspace boundary (a singular pose). */
+int maryland_fk(const maryland_params *params, const double theta1[3], double p[3]);
+
 /* The Jacobian ({counts["jacobian"]} instructions): J[3 * i + j] = d theta1_i / d p_j (rad/m),
  * row-major, with theta1_dot = J p_dot. */
 int maryland_jacobian(const maryland_params *params, const double p[3], double J[9]);
@@ -205,6 +220,18 @@ int maryland_ik(const maryland_params *params, const double p[3], double theta[9
     }}
   }}
   return {_finite("theta", 9)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
+}}
+
+int maryland_fk(const maryland_params *params, const double theta1[3], double p[3]) {{
+  double residual, theta[9];
+  if (!{_finite("theta1", 3)}) return MARYLAND_NOT_FINITE;
+  raw_fk(theta1, params->v, p, &residual);
+  if (!({_finite("p", 3)} && residual <= {FK_RESIDUAL_TOL!r})) return MARYLAND_FK_NO_SOLUTION;
+  if (maryland_ik(params, p, theta) != MARYLAND_OK) return MARYLAND_FK_BOUNDARY;
+  for (int limb = 0; limb < 3; ++limb) {{
+    if (!(fabs(theta[3 * limb] - theta1[limb]) <= {FK_MODE_TOL!r})) return MARYLAND_FK_NOT_KNEE_OUT;
+  }}
+  return MARYLAND_OK;
 }}
 
 int maryland_jacobian(const maryland_params *params, const double p[3], double J[9]) {{

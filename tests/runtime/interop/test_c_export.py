@@ -84,6 +84,25 @@ def test_the_functions_agree_with_the_python_api(library, maryland):
         assert status == 0 and np.allclose(np.array(p_ddot_out), expected, rtol=1e-12, atol=1e-12)
 
 
+def test_fk_agrees_and_fails_as_the_python_api_does(library, maryland):
+    params = Params.in_dll(library, "maryland_default_params")
+    p_out = _array(np.zeros(3), 3)
+    for p in random_states(11, 20)["p"]:
+        theta1 = maryland.ik(p)[:, 0]
+        assert library.maryland_fk(ctypes.byref(params), _array(theta1, 3), p_out) == 0
+        assert np.allclose(np.array(p_out), maryland.fk(theta1), rtol=0, atol=1e-12)
+        assert np.allclose(np.array(p_out), p, rtol=0, atol=1e-9)
+    for theta1, status in (
+        ([3.0, 3.0, 3.0], "MARYLAND_FK_NOT_KNEE_OUT"),
+        ([np.pi / 2] * 3, "MARYLAND_FK_BOUNDARY"),
+        ([np.nan, 0.0, 0.0], "MARYLAND_NOT_FINITE"),
+    ):
+        assert (
+            library.maryland_fk(ctypes.byref(params), _array(theta1, 3), p_out)
+            == (STATUS_CODES[status])
+        ), status
+
+
 def test_failures_are_status_codes_naming_the_limb(library):
     params = Params.in_dll(library, "maryland_default_params")
     theta = _array(np.zeros(9), 9)
@@ -106,3 +125,21 @@ def test_the_export_is_reproducible_and_the_command_writes_it(tmp_path, maryland
         assert (tmp_path / "c" / name).read_bytes() == data
     falcon = run_cli("export-c", "--preset", "falcon", "--out", str(tmp_path / "f"))
     assert falcon.returncode == 0 and "has no masses" in falcon.stdout
+
+
+def test_fk_without_a_solution_says_so(tmp_path):
+    from maryland import Params as RobotParams
+
+    for name, data in export_c(RobotParams.preset("falcon")).items():
+        (tmp_path / name).write_bytes(data)
+    shared = tmp_path / "libfalcon.so"
+    subprocess.run(
+        ["gcc", *STRICT, "-fPIC", "-shared", "-o", str(shared), str(tmp_path / "maryland_export.c"),
+         "-lm"],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    falcon = ctypes.CDLL(str(shared))
+    params = Params.in_dll(falcon, "maryland_default_params")
+    p_out = _array(np.zeros(3), 3)
+    status = falcon.maryland_fk(ctypes.byref(params), _array([0.8, -1.4, -2.75], 3), p_out)
+    assert status == STATUS_CODES["MARYLAND_FK_NO_SOLUTION"]
