@@ -8,12 +8,14 @@ from pathlib import Path
 
 from ..fileio import atomic_write_bytes, writable_folder
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
-from .options import add_robot_options, robot_params
+from .options import add_robot_options, add_trajectory_option, robot_params
 
 #: The MJCF file unless told otherwise.
 DEFAULT_MJCF_FILE = Path("maryland.xml")
 #: The C export's folder unless told otherwise.
 DEFAULT_C_FOLDER = Path("maryland-c")
+#: The C example's controller rate unless told otherwise, Hz (a sample every 1 ms step).
+EXAMPLE_RATE = 1000.0
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -39,6 +41,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=DEFAULT_C_FOLDER, metavar="DIR",
         help=f"output folder (default ./{DEFAULT_C_FOLDER})",
     )  # fmt: skip
+    add_trajectory_option(c_export)
+    c_export.add_argument(
+        "--rate", type=float, default=EXAMPLE_RATE,
+        help=f"the example loop's controller rate, Hz (default {EXAMPLE_RATE:g}: every step)",
+    )  # fmt: skip
     c_export.set_defaults(func=cmd_export_c)
 
 
@@ -60,19 +67,50 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
 
 
 def cmd_export_c(args: argparse.Namespace) -> int:
-    """Write the standalone C99 library of the robot's kinematics and dynamics."""
-    from ..interop.c_export import export_c
+    """Write the standalone C99 library, and an example closed loop when the robot has masses."""
+    from ..interop.c_export import ExampleLoop, example_files, export_c
 
     writable_folder(args.out)
     params = robot_params(args)
     files = export_c(params)
+    if params.has_dynamics:
+        from ..model.robot import Robot
+        from ..sim.run_inputs import reference_inputs
+        from ..sim.settings import Controller, RunSettings
+        from ..sim.single_link import paper_gains
+        from ..sim.trajectory import load_trajectory
+
+        robot = Robot(params)
+        gains = paper_gains(params)
+        controller = Controller(gains, mode="discrete", rate=args.rate)
+        settings = RunSettings(load_trajectory(args.trajectory), controller)
+        reference = reference_inputs(robot, settings)
+        loop = ExampleLoop(
+            case=f"{params.name}, {settings.trajectory.name} trajectory, the paper's PID gains "
+            f"at {settings.controller_rate:.12g} Hz, RK4 steps of {settings.dt:g} s",
+            step=settings.dt, period_steps=settings.period_steps, K_m=settings.motor.K_m,
+            K_i=gains.K_i, K_p=gains.K_p, K_d=gains.K_d,
+            derivative_filter=controller.derivative_filter,
+            voltage_limit=controller.voltage_limit,
+        )  # fmt: skip
+        files.update(
+            example_files(
+                loop, reference.t, reference.u[:, 0:3], reference.u[:, 3:6], reference.p_ref
+            )
+        )
     for name, data in files.items():
         atomic_write_bytes(args.out / name, data)
     print(f"maryland export-c: {params.name} -> {args.out}/ ({', '.join(files)})")
     print(f"  build: cc -std=c99 -O2 -Wall -Wextra -Werror -c {args.out}/maryland_export.c")
-    if not params.has_dynamics:
+    if params.has_dynamics:
+        print(
+            f"  example: cd {args.out} && cc -std=c99 -O2 -Wall -Wextra -Werror example_loop.c "
+            "maryland_export.c -lm -o example_loop && ./example_loop reference.csv > run.csv"
+        )
+    else:
         print(
             f"  note: {params.name} has no masses: maryland_default_params holds NAN for them, "
-            "so the dynamics return MARYLAND_NOT_FINITE until the caller's struct sets them"
+            "so the dynamics return MARYLAND_NOT_FINITE until the caller's struct sets them; "
+            "no example loop"
         )
     return 0

@@ -29,8 +29,10 @@ Not exported yet: the controller step and an example loop.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
 from ..model.c_printer import read_graph, step_body
 from ..model.compiled import load_vm_functions
@@ -41,6 +43,7 @@ from ..version import PACKAGE_VERSION
 
 #: The export's file names.
 HEADER, SOURCE, README = "maryland_export.h", "maryland_export.c", "README.md"
+EXAMPLE, REFERENCE = "example_loop.c", "reference.csv"
 
 #: Status codes the exported functions return (the header defines them).
 STATUS_CODES = {
@@ -52,6 +55,7 @@ STATUS_CODES = {
     "MARYLAND_FK_NO_SOLUTION": 5,
     "MARYLAND_FK_NOT_KNEE_OUT": 6,
     "MARYLAND_FK_BOUNDARY": 7,
+    "MARYLAND_BAD_CONFIG": 8,
 }
 
 #: The macros of the printed statements, for plain C99 doubles.
@@ -180,6 +184,28 @@ int maryland_forward_dynamics(const maryland_params *params, const double p[3],
                               const double p_dot[3], const double tau[3],
                               const double f_ext[3], double p_ddot[3], double lam[3]);
 
+/* The discrete PID of `maryland simulate --mode discrete`, one call per sample: at sample
+ * time T, e = theta_ref - theta1, the integral z += T e (held per channel while its voltage
+ * saturates in the direction e pushes: anti-windup), the filtered difference
+ * D = (T_f D + K_d (e - e_prev)) / (T_f + T), V = sat(K_i z + K_p e + D + v_ff). */
+typedef struct {{
+  double K_i, K_p, K_d;     /* V/(rad s), V/rad, V s/rad, each >= 0 */
+  double period;            /* T, s (> 0) */
+  double derivative_filter; /* T_f, s (>= 0; 0: a plain difference) */
+  double voltage_limit;     /* V (> 0; INFINITY for none) */
+}} maryland_pid_config;
+
+/* The controller's memory: zero it before the first sample (as the simulator starts). */
+typedef struct {{
+  double integral[3], error_previous[3], derivative[3];
+}} maryland_pid_state;
+
+/* One sample: voltage[3] (V) from theta_ref and the measured theta1 (rad), v_ff (V, may be
+ * NULL). Returns MARYLAND_BAD_CONFIG (state untouched) for a config out of range. */
+int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *state,
+                      const double theta_ref[3], const double theta1[3], const double v_ff[3],
+                      double voltage[3]);
+
 #endif
 """
 
@@ -264,13 +290,192 @@ int maryland_forward_dynamics(const maryland_params *params, const double p[3],
   raw_forward_dynamics(p, p_dot, tau, f_ext ? f_ext : no_force, params->v, p_ddot, lam);
   return {_finite("p_ddot", 3)} && {_finite("lam", 3)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
 }}
+
+static double saturate(double raw, double limit) {{
+  return fmin(fmax(raw, -limit), limit);
+}}
+
+int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *state,
+                      const double theta_ref[3], const double theta1[3], const double v_ff[3],
+                      double voltage[3]) {{
+  const maryland_pid_config *c = config;
+  const double T = c->period, T_f = c->derivative_filter, limit = c->voltage_limit;
+  if (!(c->K_i >= 0.0 && c->K_p >= 0.0 && c->K_d >= 0.0 && T > 0.0 && T_f >= 0.0 &&
+        limit > 0.0)) {{
+    return MARYLAND_BAD_CONFIG;
+  }}
+  if (!{_finite("theta_ref", 3)} || !{_finite("theta1", 3)}) return MARYLAND_NOT_FINITE;
+  for (int j = 0; j < 3; ++j) {{
+    const double e = theta_ref[j] - theta1[j];
+    const double feedforward = v_ff ? v_ff[j] : 0.0;
+    const double derivative =
+        (T_f * state->derivative[j] + c->K_d * (e - state->error_previous[j])) / (T_f + T);
+    const double without_integral = c->K_p * e + derivative + feedforward;
+    const double raw = c->K_i * (state->integral[j] + T * e) + without_integral;
+    const int winding = fabs(raw) > limit && e * raw > 0.0;
+    state->integral[j] += T * (winding ? 0.0 : e);
+    state->error_previous[j] = e;
+    state->derivative[j] = derivative;
+    voltage[j] = saturate(c->K_i * state->integral[j] + without_integral, limit);
+  }}
+  return MARYLAND_OK;
+}}
 """
 
 
 def _c_number(value: float) -> str:
-    """A double as C99 source: its shortest round-trip digits, or NAN (unknown masses)."""
+    """A double as C99 source: its shortest round-trip digits, NAN (unknown masses) or
+    INFINITY (no voltage limit)."""
     value = float(value)
-    return "NAN" if math.isnan(value) else repr(value)
+    if math.isnan(value):
+        return "NAN"
+    if math.isinf(value):
+        return "INFINITY" if value > 0 else "-INFINITY"
+    return repr(value)
+
+
+@dataclass(frozen=True)
+class ExampleLoop:
+    """What the example's closed loop runs: the discrete PID and the ideal motor.
+
+    Attributes
+    ----------
+    case : str
+        A line naming the robot, trajectory and controller (the example's comment).
+    step : float, s
+        RK4 step.
+    period_steps : int
+        Steps per controller sample.
+    K_m : float, N m/V
+    K_i, K_p, K_d : float
+        V/(rad s), V/rad, V s/rad.
+    derivative_filter, voltage_limit : float
+        s, V.
+    """
+
+    case: str
+    step: float
+    period_steps: int
+    K_m: float
+    K_i: float
+    K_p: float
+    K_d: float
+    derivative_filter: float
+    voltage_limit: float
+
+
+def example_files(
+    loop: ExampleLoop, t: np.ndarray, theta_ref: np.ndarray, v_ff: np.ndarray, p_ref: np.ndarray
+) -> dict[str, bytes]:
+    """``example_loop.c`` and its ``reference.csv``: the closed loop of ``loop`` in C.
+
+    The example runs what ``maryland simulate --mode discrete`` runs, step for
+    step: the exported IK and discrete PID each controller sample (the
+    voltage held between), tau = K_m V, RK4 on the exported forward dynamics,
+    at rest on the reference's first point. The reference (t in s, theta_ref
+    in rad, v_ff in V, p_ref in m, each (N + 1,) or (N + 1, 3), one row per
+    step) comes from a CSV, as a real loop's comes from its planner; the
+    example prints t, p, theta1, the voltages and torques as CSV.
+    """
+    table = np.column_stack([t, theta_ref, v_ff, p_ref])
+    header = ",".join(
+        ["t", *(f"theta_ref_{i}" for i in (1, 2, 3)), *(f"v_ff_{i}" for i in (1, 2, 3)),
+         *(f"p_ref_{a}" for a in "xyz")]
+    )  # fmt: skip
+    rows = "\n".join(",".join(repr(float(v)) for v in row) for row in table)
+    constants = {
+        "STEP": _c_number(loop.step),
+        "PERIOD_STEPS": str(int(loop.period_steps)),
+        "K_M": _c_number(loop.K_m),
+        "K_I": _c_number(loop.K_i),
+        "K_P": _c_number(loop.K_p),
+        "K_D": _c_number(loop.K_d),
+        "DERIVATIVE_FILTER": _c_number(loop.derivative_filter),
+        "VOLTAGE_LIMIT": _c_number(loop.voltage_limit),
+    }
+    defines = "\n".join(f"#define {name} {value}" for name, value in constants.items())
+    source = _EXAMPLE.replace("@DEFINES@", defines).replace("@CASE@", loop.case)
+    return {EXAMPLE: source.encode(), REFERENCE: (header + "\n" + rows + "\n").encode()}
+
+
+_EXAMPLE = r"""/* example_loop.c: the closed loop of `maryland simulate` in C, the exported robot's
+ * (@CASE@). Reads the reference CSV (default reference.csv), prints the run as CSV.
+ * Build: cc -std=c99 -O2 -Wall -Wextra -Werror example_loop.c maryland_export.c -lm
+ */
+#include <stdio.h>
+#include <string.h>
+#include <math.h>
+
+#include "maryland_export.h"
+
+@DEFINES@
+
+/* x = (p, p_dot): x_dot = (p_dot, p_ddot) under the torques tau held over the step. */
+static int rates(const double x[6], const double tau[3], double x_dot[6]) {
+  double lam[3];
+  memcpy(x_dot, x + 3, 3 * sizeof(double));
+  return maryland_forward_dynamics(&maryland_default_params, x, x + 3, tau, NULL, x_dot + 3,
+                                   lam);
+}
+
+static int rk4(double x[6], const double tau[3], double h) {
+  double k1[6], k2[6], k3[6], k4[6], stage[6];
+  int status = rates(x, tau, k1);
+  for (int j = 0; j < 6 && status == MARYLAND_OK; ++j) stage[j] = x[j] + h / 2 * k1[j];
+  if (status == MARYLAND_OK) status = rates(stage, tau, k2);
+  for (int j = 0; j < 6 && status == MARYLAND_OK; ++j) stage[j] = x[j] + h / 2 * k2[j];
+  if (status == MARYLAND_OK) status = rates(stage, tau, k3);
+  for (int j = 0; j < 6 && status == MARYLAND_OK; ++j) stage[j] = x[j] + h * k3[j];
+  if (status == MARYLAND_OK) status = rates(stage, tau, k4);
+  for (int j = 0; j < 6 && status == MARYLAND_OK; ++j) {
+    x[j] += h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
+  }
+  return status;
+}
+
+int main(int argc, char **argv) {
+  const char *path = argc > 1 ? argv[1] : "reference.csv";
+  FILE *reference = fopen(path, "r");
+  char line[1024];
+  if (!reference || !fgets(line, sizeof line, reference)) {
+    fprintf(stderr, "example_loop: cannot read %s\n", path);
+    return 1;
+  }
+  const maryland_pid_config config = {K_I, K_P, K_D, PERIOD_STEPS * STEP, DERIVATIVE_FILTER,
+                                      VOLTAGE_LIMIT};
+  maryland_pid_state state;
+  memset(&state, 0, sizeof state);
+  double x[6] = {0}, voltage[3] = {0}, tau[3], theta[9], theta1[3];
+  double t, theta_ref[3], v_ff[3], p_ref[3];
+  printf("t,p_x,p_y,p_z,theta1_1,theta1_2,theta1_3,voltage_1,voltage_2,voltage_3,"
+         "tau_1,tau_2,tau_3\n");
+  for (long k = 0; fscanf(reference, "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &t,
+                          &theta_ref[0], &theta_ref[1], &theta_ref[2], &v_ff[0], &v_ff[1],
+                          &v_ff[2], &p_ref[0], &p_ref[1], &p_ref[2]) == 10; ++k) {
+    if (k == 0) memcpy(x, p_ref, sizeof p_ref); /* at rest on the first point */
+    int status = maryland_ik(&maryland_default_params, x, theta);
+    for (int j = 0; j < 3; ++j) theta1[j] = theta[3 * j];
+    if (status == MARYLAND_OK && k % PERIOD_STEPS == 0) {
+      status = maryland_pid_step(&config, &state, theta_ref, theta1, v_ff, voltage);
+    }
+    for (int j = 0; j < 3; ++j) tau[j] = K_M * voltage[j];
+    if (status != MARYLAND_OK) {
+      fprintf(stderr, "example_loop: status %d at t = %.6f s\n", status, t);
+      return 2;
+    }
+    printf("%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", t,
+           x[0], x[1], x[2], theta1[0], theta1[1], theta1[2], voltage[0], voltage[1],
+           voltage[2], tau[0], tau[1], tau[2]);
+    status = rk4(x, tau, STEP);
+    if (status != MARYLAND_OK) {
+      fprintf(stderr, "example_loop: status %d in the step from t = %.6f s\n", status, t);
+      return 2;
+    }
+  }
+  fclose(reference);
+  return 0;
+}
+"""
 
 
 def _readme(params: Params, counts: dict[str, int]) -> str:

@@ -143,3 +143,53 @@ def test_fk_without_a_solution_says_so(tmp_path):
     p_out = _array(np.zeros(3), 3)
     status = falcon.maryland_fk(ctypes.byref(params), _array([0.8, -1.4, -2.75], 3), p_out)
     assert status == STATUS_CODES["MARYLAND_FK_NO_SOLUTION"]
+
+
+def test_the_example_loop_is_maryland_simulate_in_c(tmp_path):
+    """The paper run, discrete PID at 1 kHz: every shared column to 1e-9."""
+    from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
+
+    result = run_cli("export-c", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    subprocess.run(
+        ["gcc", *STRICT, "example_loop.c", "maryland_export.c", "-lm", "-o", "example_loop"],
+        cwd=tmp_path, check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    run = subprocess.run(
+        ["./example_loop", "reference.csv"], cwd=tmp_path, check=True, capture_output=True,
+        text=True,
+    )  # fmt: skip
+    (tmp_path / "run.csv").write_text(run.stdout)
+    c = np.genfromtxt(tmp_path / "run.csv", delimiter=",", names=True)
+    robot = Robot.preset("maryland")
+    controller = Controller(paper_gains(robot.params), mode="discrete", rate=1000.0)
+    expected = simulate(robot, RunSettings(paper_trajectory(), controller))
+    assert len(c) == len(expected.t)
+    assert np.abs(c["t"] - expected.t).max() <= 1e-9
+    for name, values in (("p", expected.p), ("theta1", expected.theta1),
+                         ("voltage", expected.voltage), ("tau", expected.tau)):  # fmt: skip
+        columns = (
+            [f"{name}_{a}" for a in "xyz"] if name == "p" else [f"{name}_{i}" for i in (1, 2, 3)]
+        )
+        got = np.column_stack([c[column] for column in columns])
+        assert np.abs(got - values).max() <= 1e-9, name
+
+
+def test_the_pid_refuses_a_bad_config(library):
+    class Config(ctypes.Structure):
+        names = ("K_i", "K_p", "K_d", "period", "derivative_filter", "voltage_limit")
+        _fields_ = [(n, ctypes.c_double) for n in names]
+
+    class State(ctypes.Structure):
+        _fields_ = [(n, ctypes.c_double * 3) for n in ("integral", "error_previous", "derivative")]
+
+    voltage, state = _array(np.zeros(3), 3), State()
+    zero, one = _array(np.zeros(3), 3), _array(np.ones(3), 3)
+    bad = Config(10.0, 16.0, 10.0, 0.0, 0.0, 24.0)  # period 0
+    assert library.maryland_pid_step(ctypes.byref(bad), ctypes.byref(state), one, zero, None,
+                                     voltage) == STATUS_CODES["MARYLAND_BAD_CONFIG"]  # fmt: skip
+    limited = Config(10.0, 16.0, 10.0, 1e-3, 0.0, 5.0)
+    for _ in range(3):  # saturated and pushing further: the integral is held
+        assert library.maryland_pid_step(ctypes.byref(limited), ctypes.byref(state), one, zero,
+                                         None, voltage) == 0  # fmt: skip
+    assert np.allclose(np.array(voltage), 5.0) and np.allclose(np.array(state.integral), 0.0)
