@@ -41,6 +41,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=DEFAULT_C_FOLDER, metavar="DIR",
         help=f"output folder (default ./{DEFAULT_C_FOLDER})",
     )  # fmt: skip
+    c_export.add_argument(
+        "--bake", action="store_true",
+        help="fold the robot's parameters into the code as constants (fewer operations; "
+        "the functions then ignore their params argument)",
+    )  # fmt: skip
     add_trajectory_option(c_export)
     c_export.add_argument(
         "--rate", type=float, default=EXAMPLE_RATE,
@@ -72,7 +77,7 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 
     writable_folder(args.out)
     params = robot_params(args)
-    files = export_c(params)
+    files = export_c(params, bake=args.bake)
     if params.has_dynamics:
         from ..model.robot import Robot
         from ..sim.run_inputs import reference_inputs

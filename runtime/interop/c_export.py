@@ -8,7 +8,8 @@ local ``const``). Each exported function takes the robot's parameters as a
 `maryland_params` struct (its ``v`` array in the order of
 `..model.params.PARAM_NAMES`, an index macro per entry), so one build serves
 any robot of the architecture; ``maryland_default_params`` holds the exported
-robot's values ("baked" into the library as a constant).
+robot's values. With ``bake`` the values are folded into the code instead
+(constants, fewer operations) and the ``params`` arguments are ignored.
 
 Exported (all return a status, never a silent NaN):
 
@@ -23,7 +24,12 @@ Exported (all return a status, never a silent NaN):
   and an external force (gravity and computed-torque feedforward);
 - ``maryland_forward_dynamics``: p_ddot (m/s^2) and lam of p, p_dot, tau.
 
-Not exported yet: the controller step and an example loop.
+- ``maryland_pid_step``: the discrete PID of `..sim.loop_graph` with its state
+  struct (filtered derivative, conditional-integration anti-windup, voltage
+  limit).
+
+`example_files` writes ``example_loop.c`` and its ``reference.csv``: the
+closed loop of ``maryland simulate --mode discrete`` in C.
 """
 
 from __future__ import annotations
@@ -91,20 +97,41 @@ _FUNCTIONS = (
 )
 
 
-def export_c(params: Params) -> dict[str, bytes]:
+def export_c(params: Params, bake: bool = False) -> dict[str, bytes]:
     """The export's files (name -> bytes): header, source and README, for ``params``.
 
-    The bytes depend only on the generated functions, the parameters and the
-    package version: an export is reproducible byte for byte.
+    With ``bake`` the parameters are folded into the code as constants (fewer
+    operations); the functions keep their signature and ignore their
+    ``params`` argument (it may be NULL). The bytes depend only on the
+    generated functions, the parameters, ``bake`` and the package version: an
+    export is reproducible byte for byte.
     """
     functions = load_vm_functions(load_manifest())
+    if bake:
+        functions = {name: _baked(functions[name], params) for name, _, _ in _FUNCTIONS}
     raw = "\n".join(_raw_function(functions[name], ins, outs) for name, ins, outs in _FUNCTIONS)
     counts = {name: functions[name].n_instructions() for name, _, _ in _FUNCTIONS}
+    source = _source(params, raw)
+    if bake:  # the raw functions read no parameter: the wrappers pass none
+        source = source.replace("params->v", "NULL")
     return {
-        HEADER: _header(params, counts).encode(),
-        SOURCE: _source(params, raw).encode(),
-        README: _readme(params, counts).encode(),
+        HEADER: _header(params, counts, bake).encode(),
+        SOURCE: source.encode(),
+        README: _readme(params, counts, bake).encode(),
     }
+
+
+def _baked(function: ca.Function, params: Params) -> ca.Function:
+    """``function`` with its ``params`` input replaced by the values (SX folds the constants);
+    the input stays in the signature, unread."""
+    inputs = [
+        ca.SX.sym(function.name_in(k), function.sparsity_in(k)) for k in range(function.n_in())
+    ]
+    at = list(inputs)
+    at[function.index_in("params")] = ca.DM(params.vector())
+    return ca.Function(
+        function.name(), inputs, function.call(at), function.name_in(), function.name_out()
+    )
 
 
 def _raw_function(function: ca.Function, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> str:
@@ -124,7 +151,7 @@ def _finite(name: str, size: int) -> str:
     return f"all_finite({name}, {size})"
 
 
-def _header(params: Params, counts: dict[str, int]) -> str:
+def _header(params: Params, counts: dict[str, int], bake: bool) -> str:
     indices = "\n".join(
         f"#define MARYLAND_P_{name.upper()} {k}" for k, name in enumerate(PARAM_NAMES)
     )
@@ -139,6 +166,9 @@ def _header(params: Params, counts: dict[str, int]) -> str:
 
 #define MARYLAND_N_PARAMS {len(PARAM_NAMES)}
 #define MARYLAND_WORK_BYTES 0
+/* 1: the robot's parameters are compiled in and every params argument is ignored (NULL is
+ * fine); 0: the functions compute with the params they are given. */
+#define MARYLAND_BAKED {int(bake)}
 
 /* The robot: v[MARYLAND_P_...] in m, kg, kg m^2 and m/s^2; limb i's angle phi_i as
  * (cos, sin). */
@@ -237,6 +267,7 @@ static const double no_force[3] = {{0.0, 0.0, 0.0}};
 {raw}
 int maryland_ik(const maryland_params *params, const double p[3], double theta[9]) {{
   double reach[6];
+  (void)params; /* unread when MARYLAND_BAKED */
   if (!{_finite("p", 3)}) return MARYLAND_NOT_FINITE;
   raw_ik(p, params->v, theta, reach);
   for (int limb = 0; limb < 3; ++limb) {{
@@ -478,7 +509,14 @@ int main(int argc, char **argv) {
 """
 
 
-def _readme(params: Params, counts: dict[str, int]) -> str:
+_STRUCT_NOTE = """Parameters come as a `maryland_params` struct (`v[MARYLAND_P_A]` ...);
+`maryland_default_params` holds this robot's values."""
+_BAKED_NOTE = """The parameters are baked in (`MARYLAND_BAKED` is 1): the code computes with
+this robot's values as constants, and every `params` argument is ignored (pass
+NULL or `&maryland_default_params`)."""
+
+
+def _readme(params: Params, counts: dict[str, int], bake: bool) -> str:
     table = "\n".join(f"| `maryland_{name}` | {count} |" for name, count in counts.items())
     return f"""# maryland C export: {params.name}
 
@@ -493,8 +531,7 @@ Build:
     cc -std=c99 -O2 -Wall -Wextra -Werror -c maryland_export.c
     cc -std=c99 -O2 your_loop.c maryland_export.o -lm
 
-Parameters come as a `maryland_params` struct (`v[MARYLAND_P_A]` ...);
-`maryland_default_params` holds this robot's values. Every function returns
+{_BAKED_NOTE if bake else _STRUCT_NOTE} Every function returns
 `MARYLAND_OK` (0), `MARYLAND_UNREACHABLE_LIMB_1..3` for a pose the named limb
 cannot reach, or `MARYLAND_NOT_FINITE`.
 

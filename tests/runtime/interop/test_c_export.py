@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from helpers import random_states, run_cli
-from maryland.runtime.interop.c_export import STATUS_CODES, export_c
+from maryland.runtime.interop.c_export import README, STATUS_CODES, export_c
 from maryland.runtime.model.params import PARAM_NAMES
 
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -193,3 +193,30 @@ def test_the_pid_refuses_a_bad_config(library):
         assert library.maryland_pid_step(ctypes.byref(limited), ctypes.byref(state), one, zero,
                                          None, voltage) == 0  # fmt: skip
     assert np.allclose(np.array(voltage), 5.0) and np.allclose(np.array(state.integral), 0.0)
+
+
+def test_a_baked_export_computes_the_same_with_fewer_operations(tmp_path, maryland):
+    files = export_c(maryland.params, bake=True)
+    assert files == export_c(maryland.params, bake=True)  # reproducible
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    assert b"#define MARYLAND_BAKED 1" in files["maryland_export.h"]
+    shared = tmp_path / "libbaked.so"
+    subprocess.run(
+        ["gcc", *STRICT, "-fPIC", "-shared", "-o", str(shared), str(tmp_path / "maryland_export.c"),
+         "-lm"],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    baked = ctypes.CDLL(str(shared))
+    for p in random_states(3, 10)["p"]:
+        theta, J = _array(np.zeros(9), 9), _array(np.zeros(9), 9)
+        assert baked.maryland_ik(None, _array(p, 3), theta) == 0  # params ignored: NULL
+        assert np.allclose(np.array(theta).reshape(3, 3), maryland.ik(p), rtol=0, atol=1e-12)
+        assert baked.maryland_jacobian(None, _array(p, 3), J) == 0
+        assert np.allclose(np.array(J).reshape(3, 3), maryland.jacobian(p), rtol=1e-12, atol=1e-12)
+    generic = export_c(maryland.params)[README].decode()
+    operations = {
+        text: int(line.split("|")[2]) for text in (generic, files[README].decode())
+        for line in text.splitlines() if line.startswith("| `maryland_ik`")
+    }  # fmt: skip
+    assert operations[files[README].decode()] < operations[generic]
