@@ -26,7 +26,8 @@ Exported (all return a status, never a silent NaN):
 
 - ``maryland_pid_step``: the discrete PID of `..sim.loop_graph` with its state
   struct (filtered derivative, conditional-integration anti-windup, voltage
-  limit).
+  limit); ``maryland_pid_continuous_step``: the paper's continuous PID sampled
+  (the derivative from a measured joint velocity, the integral by rectangles).
 
 `example_files` writes ``example_loop.c`` and its ``reference.csv``: the
 closed loop of ``maryland simulate --mode discrete`` in C.
@@ -236,6 +237,15 @@ int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *sta
                       const double theta_ref[3], const double theta1[3], const double v_ff[3],
                       double voltage[3]);
 
+/* The continuous PID of `maryland simulate` (the paper's), sampled: with a measured or
+ * estimated joint velocity theta1_dot, V = sat(K_i z + K_p e + K_d (theta_dot_ref -
+ * theta1_dot) + v_ff), then z += T e (held per channel while saturated in the direction e
+ * pushes). The derivative filter and error_previous/derivative of the state are unused. */
+int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid_state *state,
+                                 const double theta_ref[3], const double theta_dot_ref[3],
+                                 const double theta1[3], const double theta1_dot[3],
+                                 const double v_ff[3], double voltage[3]);
+
 #endif
 """
 
@@ -348,6 +358,30 @@ int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *sta
     state->error_previous[j] = e;
     state->derivative[j] = derivative;
     voltage[j] = saturate(c->K_i * state->integral[j] + without_integral, limit);
+  }}
+  return MARYLAND_OK;
+}}
+
+int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid_state *state,
+                                 const double theta_ref[3], const double theta_dot_ref[3],
+                                 const double theta1[3], const double theta1_dot[3],
+                                 const double v_ff[3], double voltage[3]) {{
+  const maryland_pid_config *c = config;
+  const double T = c->period, limit = c->voltage_limit;
+  if (!(c->K_i >= 0.0 && c->K_p >= 0.0 && c->K_d >= 0.0 && T > 0.0 && limit > 0.0)) {{
+    return MARYLAND_BAD_CONFIG;
+  }}
+  if (!{_finite("theta_ref", 3)} || !{_finite("theta_dot_ref", 3)} ||
+      !{_finite("theta1", 3)} || !{_finite("theta1_dot", 3)}) {{
+    return MARYLAND_NOT_FINITE;
+  }}
+  for (int j = 0; j < 3; ++j) {{
+    const double e = theta_ref[j] - theta1[j], e_dot = theta_dot_ref[j] - theta1_dot[j];
+    const double raw = c->K_i * state->integral[j] + c->K_p * e + c->K_d * e_dot +
+                       (v_ff ? v_ff[j] : 0.0);
+    const int winding = fabs(raw) > limit && e * raw > 0.0;
+    voltage[j] = saturate(raw, limit);
+    state->integral[j] += T * (winding ? 0.0 : e);
   }}
   return MARYLAND_OK;
 }}

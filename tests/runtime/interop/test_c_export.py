@@ -40,6 +40,21 @@ class Params(ctypes.Structure):
     _fields_ = [("v", ctypes.c_double * len(PARAM_NAMES))]
 
 
+class PidConfig(ctypes.Structure):
+    """maryland_pid_config."""
+
+    _fields_ = [
+        (n, ctypes.c_double)
+        for n in ("K_i", "K_p", "K_d", "period", "derivative_filter", "voltage_limit")
+    ]
+
+
+class PidState(ctypes.Structure):
+    """maryland_pid_state."""
+
+    _fields_ = [(n, ctypes.c_double * 3) for n in ("integral", "error_previous", "derivative")]
+
+
 def _array(values, n):
     return (ctypes.c_double * n)(*np.asarray(values, dtype=float).ravel())
 
@@ -176,19 +191,12 @@ def test_the_example_loop_is_maryland_simulate_in_c(tmp_path):
 
 
 def test_the_pid_refuses_a_bad_config(library):
-    class Config(ctypes.Structure):
-        names = ("K_i", "K_p", "K_d", "period", "derivative_filter", "voltage_limit")
-        _fields_ = [(n, ctypes.c_double) for n in names]
-
-    class State(ctypes.Structure):
-        _fields_ = [(n, ctypes.c_double * 3) for n in ("integral", "error_previous", "derivative")]
-
-    voltage, state = _array(np.zeros(3), 3), State()
+    voltage, state = _array(np.zeros(3), 3), PidState()
     zero, one = _array(np.zeros(3), 3), _array(np.ones(3), 3)
-    bad = Config(10.0, 16.0, 10.0, 0.0, 0.0, 24.0)  # period 0
+    bad = PidConfig(10.0, 16.0, 10.0, 0.0, 0.0, 24.0)  # period 0
     assert library.maryland_pid_step(ctypes.byref(bad), ctypes.byref(state), one, zero, None,
                                      voltage) == STATUS_CODES["MARYLAND_BAD_CONFIG"]  # fmt: skip
-    limited = Config(10.0, 16.0, 10.0, 1e-3, 0.0, 5.0)
+    limited = PidConfig(10.0, 16.0, 10.0, 1e-3, 0.0, 5.0)
     for _ in range(3):  # saturated and pushing further: the integral is held
         assert library.maryland_pid_step(ctypes.byref(limited), ctypes.byref(state), one, zero,
                                          None, voltage) == 0  # fmt: skip
@@ -220,3 +228,37 @@ def test_a_baked_export_computes_the_same_with_fewer_operations(tmp_path, maryla
         for line in text.splitlines() if line.startswith("| `maryland_ik`")
     }  # fmt: skip
     assert operations[files[README].decode()] < operations[generic]
+
+
+def test_the_sampled_continuous_pid_is_the_simulators_law(library, maryland):
+    """K_i = 0: the voltage of every row of a continuous run, from its theta1 and theta1_dot."""
+    from maryland import Controller, PIDGains, RunSettings, simulate
+    from maryland.runtime.sim.run_inputs import reference_inputs
+    from maryland.runtime.sim.trajectory import Sequence, hold, line
+
+    trajectory = Sequence([hold([0, 0, 0.3], 0.1), line([0, 0, 0.3], [0.03, 0.0, 0.27], 0.4)])
+    settings = RunSettings(trajectory, Controller(PIDGains(0.0, 16.78, 10.03), voltage_limit=1.0))
+    run = simulate(maryland, settings)
+    u = reference_inputs(maryland, settings).u  # theta_ref, theta_dot_ref, v_ff at t_k first
+    theta1_dot = np.einsum("nij,nj->ni", maryland.jacobian(run.p), run.p_dot)
+
+    config, state, voltage = (
+        PidConfig(0.0, 16.78, 10.03, 1e-3, 0.0, 1.0),
+        PidState(),
+        _array(np.zeros(3), 3),
+    )
+    for k in range(0, len(run.t), 25):
+        status = library.maryland_pid_continuous_step(
+            ctypes.byref(config), ctypes.byref(state), _array(u[k, 0:3], 3), _array(u[k, 3:6], 3),
+            _array(run.theta1[k], 3), _array(theta1_dot[k], 3), _array(u[k, 6:9], 3), voltage,
+        )  # fmt: skip
+        assert status == 0 and np.allclose(np.array(voltage), run.voltage[k], rtol=0, atol=1e-12)
+    integrating = PidConfig(10.0, 0.0, 0.0, 1e-3, 0.0, 24.0)
+    state, error = PidState(), np.array([0.01, -0.02, 0.0])
+    for _ in range(2):
+        library.maryland_pid_continuous_step(
+            ctypes.byref(integrating), ctypes.byref(state), _array(error, 3),
+            *(_array(np.zeros(3), 3) for _ in range(3)), None, voltage,
+        )  # fmt: skip
+    assert np.allclose(np.array(state.integral), 2e-3 * error, rtol=1e-15)
+    assert np.allclose(np.array(voltage), 10.0 * 1e-3 * error, rtol=1e-12)  # before the 2nd add
