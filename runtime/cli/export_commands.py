@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..fileio import atomic_write_bytes, writable_folder
+from ..interop.c_export import EXPORTABLE
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
 from .options import add_robot_options, add_trajectory_option, robot_params
 
@@ -40,6 +41,10 @@ def register(commands: argparse._SubParsersAction) -> None:
     c_export.add_argument(
         "--out", type=Path, default=DEFAULT_C_FOLDER, metavar="DIR",
         help=f"output folder (default ./{DEFAULT_C_FOLDER})",
+    )  # fmt: skip
+    c_export.add_argument(
+        "--functions", nargs="+", choices=EXPORTABLE, default=list(EXPORTABLE), metavar="NAME",
+        help=f"what to compile in, of {', '.join(EXPORTABLE)} (default all; ik always)",
     )  # fmt: skip
     c_export.add_argument(
         "--bake", action="store_true",
@@ -77,8 +82,9 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 
     writable_folder(args.out)
     params = robot_params(args)
-    files = export_c(params, bake=args.bake)
-    if params.has_dynamics:
+    files = export_c(params, bake=args.bake, functions=args.functions)
+    example = params.has_dynamics and {"forward_dynamics", "pid"} <= set(args.functions)
+    if example:
         from ..model.robot import Robot
         from ..sim.run_inputs import reference_inputs
         from ..sim.settings import Controller, RunSettings
@@ -107,15 +113,17 @@ def cmd_export_c(args: argparse.Namespace) -> int:
         atomic_write_bytes(args.out / name, data)
     print(f"maryland export-c: {params.name} -> {args.out}/ ({', '.join(files)})")
     print(f"  build: cc -std=c99 -O2 -Wall -Wextra -Werror -c {args.out}/maryland_export.c")
-    if params.has_dynamics:
+    if example:
         print(
             f"  example: cd {args.out} && cc -std=c99 -O2 -Wall -Wextra -Werror example_loop.c "
             "maryland_export.c -lm -o example_loop && ./example_loop reference.csv > run.csv"
         )
-    else:
+    elif not params.has_dynamics:
         print(
             f"  note: {params.name} has no masses: maryland_default_params holds NAN for them, "
             "so the dynamics return MARYLAND_NOT_FINITE until the caller's struct sets them; "
             "no example loop"
         )
+    else:
+        print("  no example loop: it needs forward_dynamics and pid among --functions")
     return 0

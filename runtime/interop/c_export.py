@@ -36,11 +36,13 @@ closed loop of ``maryland simulate --mode discrete`` in C.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from ..errors import ParameterError
 from ..model.c_printer import read_graph, step_body
 from ..model.compiled import load_vm_functions
 from ..model.manifest import load_manifest
@@ -88,6 +90,8 @@ _MACROS = r"""typedef double T;
 #define ACOS(a) acos(a)
 """
 
+#: What ``export-c --functions`` chooses from (``pid``: both controller steps).
+EXPORTABLE = ("ik", "fk", "jacobian", "inverse_dynamics", "forward_dynamics", "pid")
 #: The exported model functions: SX name, and the C names of its inputs and outputs.
 _FUNCTIONS = (
     ("ik", ("p", "params"), ("theta", "reach")),
@@ -98,27 +102,49 @@ _FUNCTIONS = (
 )
 
 
-def export_c(params: Params, bake: bool = False) -> dict[str, bytes]:
+def export_c(
+    params: Params, bake: bool = False, functions: Sequence[str] = EXPORTABLE
+) -> dict[str, bytes]:
     """The export's files (name -> bytes): header, source and README, for ``params``.
 
-    With ``bake`` the parameters are folded into the code as constants (fewer
-    operations); the functions keep their signature and ignore their
-    ``params`` argument (it may be NULL). The bytes depend only on the
-    generated functions, the parameters, ``bake`` and the package version: an
-    export is reproducible byte for byte.
+    Parameters
+    ----------
+    bake : bool
+        Fold the parameters into the code as constants (fewer operations); the
+        functions keep their signature and ignore their ``params`` argument
+        (it may be NULL).
+    functions : sequence of str
+        Which of `EXPORTABLE` to compile in (``MARYLAND_WITH_<NAME>`` in the
+        header; the others' code stays in the file, switched off). ``ik`` is
+        always in: every other function checks its pose with it.
+
+    The bytes depend only on the generated functions, the parameters and the
+    arguments, and the package version: an export is reproducible byte for byte.
+
+    Raises
+    ------
+    ParameterError
+        An unknown function name.
     """
-    functions = load_vm_functions(load_manifest())
+    unknown = sorted(set(functions) - set(EXPORTABLE))
+    if unknown:
+        raise ParameterError(f"functions {unknown}: valid: {', '.join(EXPORTABLE)}")
+    selected = {"ik", *functions}
+    graphs = load_vm_functions(load_manifest())
     if bake:
-        functions = {name: _baked(functions[name], params) for name, _, _ in _FUNCTIONS}
-    raw = "\n".join(_raw_function(functions[name], ins, outs) for name, ins, outs in _FUNCTIONS)
-    counts = {name: functions[name].n_instructions() for name, _, _ in _FUNCTIONS}
+        graphs = {name: _baked(graphs[name], params) for name, _, _ in _FUNCTIONS}
+    raw = "\n".join(_raw_function(graphs[name], ins, outs) for name, ins, outs in _FUNCTIONS)
+    counts = {name: graphs[name].n_instructions() for name, _, _ in _FUNCTIONS}
     source = _source(params, raw)
     if bake:  # the raw functions read no parameter: the wrappers pass none
         source = source.replace("params->v", "NULL")
+    switches = "\n".join(
+        f"#define MARYLAND_WITH_{name.upper()} {int(name in selected)}" for name in EXPORTABLE
+    )
     return {
-        HEADER: _header(params, counts, bake).encode(),
+        HEADER: _header(params, counts, bake, switches).encode(),
         SOURCE: source.encode(),
-        README: _readme(params, counts, bake).encode(),
+        README: _readme(params, {n: c for n, c in counts.items() if n in selected}, bake).encode(),
     }
 
 
@@ -128,7 +154,7 @@ def _baked(function: ca.Function, params: Params) -> ca.Function:
     inputs = [
         ca.SX.sym(function.name_in(k), function.sparsity_in(k)) for k in range(function.n_in())
     ]
-    at = list(inputs)
+    at: list[ca.SX | ca.DM] = list(inputs)
     at[function.index_in("params")] = ca.DM(params.vector())
     return ca.Function(
         function.name(), inputs, function.call(at), function.name_in(), function.name_out()
@@ -142,17 +168,19 @@ def _raw_function(function: ca.Function, inputs: tuple[str, ...], outputs: tuple
         f"double *{name}" for name in outputs
     ]
     unused = "".join(f"  (void){name};\n" for name in (*inputs, *outputs))  # some read no entry
-    return (
-        f"/* {function.name()}: {function.n_instructions()} instructions */\n"
-        f"static void raw_{function.name()}({', '.join(arguments)}) {{\n{unused}{body}\n}}\n"
+    name = function.name()
+    code = (
+        f"/* {name}: {function.n_instructions()} instructions */\n"
+        f"static void raw_{name}({', '.join(arguments)}) {{\n{unused}{body}\n}}\n"
     )
+    return code if name == "ik" else f"#if MARYLAND_WITH_{name.upper()}\n{code}#endif\n"
 
 
 def _finite(name: str, size: int) -> str:
     return f"all_finite({name}, {size})"
 
 
-def _header(params: Params, counts: dict[str, int], bake: bool) -> str:
+def _header(params: Params, counts: dict[str, int], bake: bool, switches: str) -> str:
     indices = "\n".join(
         f"#define MARYLAND_P_{name.upper()} {k}" for k, name in enumerate(PARAM_NAMES)
     )
@@ -170,6 +198,8 @@ def _header(params: Params, counts: dict[str, int], bake: bool) -> str:
 /* 1: the robot's parameters are compiled in and every params argument is ignored (NULL is
  * fine); 0: the functions compute with the params they are given. */
 #define MARYLAND_BAKED {int(bake)}
+/* The functions compiled in (1) or left out (0); the IK is always in. */
+{switches}
 
 /* The robot: v[MARYLAND_P_...] in m, kg, kg m^2 and m/s^2; limb i's angle phi_i as
  * (cos, sin). */
@@ -190,17 +220,22 @@ extern const maryland_params maryland_default_params;
  * Returns MARYLAND_UNREACHABLE_LIMB_1 + i for the first limb i that cannot reach p. */
 int maryland_ik(const maryland_params *params, const double p[3], double theta[9]);
 
+#if MARYLAND_WITH_FK
 /* Forward kinematics ({counts["fk"]} instructions, Newton's steps unrolled): the platform
  * position p (m) of the actuator angles theta1 (rad). Returns MARYLAND_FK_NO_SOLUTION when
  * the constraints' residual stays above {FK_RESIDUAL_TOL:g} m^2, MARYLAND_FK_NOT_KNEE_OUT
  * when the solution is not the knee-out working mode (its IK differs by more than
  * {FK_MODE_TOL:g} rad), MARYLAND_FK_BOUNDARY on the workspace boundary (a singular pose). */
 int maryland_fk(const maryland_params *params, const double theta1[3], double p[3]);
+#endif
 
+#if MARYLAND_WITH_JACOBIAN
 /* The Jacobian ({counts["jacobian"]} instructions): J[3 * i + j] = d theta1_i / d p_j (rad/m),
  * row-major, with theta1_dot = J p_dot. */
 int maryland_jacobian(const maryland_params *params, const double p[3], double J[9]);
+#endif
 
+#if MARYLAND_WITH_INVERSE_DYNAMICS
 /* Inverse dynamics ({counts["inverse_dynamics"]} instructions): the motor torques tau (N m)
  * and constraint multipliers lam (N/m) of the platform motion p, p_dot, p_ddot (m, m/s,
  * m/s^2) under the external force f_ext (N, may be NULL for none). With p_dot = p_ddot = 0
@@ -208,13 +243,17 @@ int maryland_jacobian(const maryland_params *params, const double p[3], double J
 int maryland_inverse_dynamics(const maryland_params *params, const double p[3],
                               const double p_dot[3], const double p_ddot[3],
                               const double f_ext[3], double tau[3], double lam[3]);
+#endif
 
+#if MARYLAND_WITH_FORWARD_DYNAMICS
 /* Forward dynamics ({counts["forward_dynamics"]} instructions): the platform acceleration
  * p_ddot (m/s^2) and lam (N/m) of p, p_dot and the torques tau (f_ext may be NULL). */
 int maryland_forward_dynamics(const maryland_params *params, const double p[3],
                               const double p_dot[3], const double tau[3],
                               const double f_ext[3], double p_ddot[3], double lam[3]);
+#endif
 
+#if MARYLAND_WITH_PID
 /* The discrete PID of `maryland simulate --mode discrete`, one call per sample: at sample
  * time T, e = theta_ref - theta1, the integral z += T e (held per channel while its voltage
  * saturates in the direction e pushes: anti-windup), the filtered difference
@@ -245,6 +284,7 @@ int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid
                                  const double theta_ref[3], const double theta_dot_ref[3],
                                  const double theta1[3], const double theta1_dot[3],
                                  const double v_ff[3], double voltage[3]);
+#endif
 
 #endif
 """
@@ -272,7 +312,9 @@ static int all_finite(const double *values, int n) {{
   return 1;
 }}
 
+#if MARYLAND_WITH_INVERSE_DYNAMICS || MARYLAND_WITH_FORWARD_DYNAMICS
 static const double no_force[3] = {{0.0, 0.0, 0.0}};
+#endif
 
 {raw}
 int maryland_ik(const maryland_params *params, const double p[3], double theta[9]) {{
@@ -289,6 +331,7 @@ int maryland_ik(const maryland_params *params, const double p[3], double theta[9
   return {_finite("theta", 9)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
 }}
 
+#if MARYLAND_WITH_FK
 int maryland_fk(const maryland_params *params, const double theta1[3], double p[3]) {{
   double residual, theta[9];
   if (!{_finite("theta1", 3)}) return MARYLAND_NOT_FINITE;
@@ -300,7 +343,9 @@ int maryland_fk(const maryland_params *params, const double theta1[3], double p[
   }}
   return MARYLAND_OK;
 }}
+#endif
 
+#if MARYLAND_WITH_JACOBIAN
 int maryland_jacobian(const maryland_params *params, const double p[3], double J[9]) {{
   double theta[9], column_major[9];
   int status = maryland_ik(params, p, theta);
@@ -311,7 +356,9 @@ int maryland_jacobian(const maryland_params *params, const double p[3], double J
   }}
   return {_finite("J", 9)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
 }}
+#endif
 
+#if MARYLAND_WITH_INVERSE_DYNAMICS
 int maryland_inverse_dynamics(const maryland_params *params, const double p[3],
                               const double p_dot[3], const double p_ddot[3],
                               const double f_ext[3], double tau[3], double lam[3]) {{
@@ -321,7 +368,9 @@ int maryland_inverse_dynamics(const maryland_params *params, const double p[3],
   raw_inverse_dynamics(p, p_dot, p_ddot, f_ext ? f_ext : no_force, params->v, tau, lam);
   return {_finite("tau", 3)} && {_finite("lam", 3)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
 }}
+#endif
 
+#if MARYLAND_WITH_FORWARD_DYNAMICS
 int maryland_forward_dynamics(const maryland_params *params, const double p[3],
                               const double p_dot[3], const double tau[3],
                               const double f_ext[3], double p_ddot[3], double lam[3]) {{
@@ -331,7 +380,9 @@ int maryland_forward_dynamics(const maryland_params *params, const double p[3],
   raw_forward_dynamics(p, p_dot, tau, f_ext ? f_ext : no_force, params->v, p_ddot, lam);
   return {_finite("p_ddot", 3)} && {_finite("lam", 3)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
 }}
+#endif
 
+#if MARYLAND_WITH_PID
 static double saturate(double raw, double limit) {{
   return fmin(fmax(raw, -limit), limit);
 }}
@@ -385,6 +436,7 @@ int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid
   }}
   return MARYLAND_OK;
 }}
+#endif
 """
 
 
@@ -564,6 +616,14 @@ Build:
 
     cc -std=c99 -O2 -Wall -Wextra -Werror -c maryland_export.c
     cc -std=c99 -O2 your_loop.c maryland_export.o -lm
+
+and, where the export wrote `example_loop.c` (the closed loop of `maryland simulate
+--mode discrete` in C, reading `reference.csv`):
+
+    cc -std=c99 -O2 -Wall -Wextra -Werror example_loop.c maryland_export.c -lm -o example_loop
+    ./example_loop reference.csv > run.csv
+
+`MARYLAND_WITH_<NAME>` in the header says which functions are compiled in.
 
 {_BAKED_NOTE if bake else _STRUCT_NOTE} Every function returns
 `MARYLAND_OK` (0), `MARYLAND_UNREACHABLE_LIMB_1..3` for a pose the named limb

@@ -262,3 +262,26 @@ def test_the_sampled_continuous_pid_is_the_simulators_law(library, maryland):
         )  # fmt: skip
     assert np.allclose(np.array(state.integral), 2e-3 * error, rtol=1e-15)
     assert np.allclose(np.array(voltage), 10.0 * 1e-3 * error, rtol=1e-12)  # before the 2nd add
+
+
+@pytest.mark.parametrize("chosen", [["ik"], ["fk", "jacobian"], ["inverse_dynamics"], ["pid"]])
+def test_a_chosen_set_of_functions_compiles_alone(tmp_path, maryland_params, chosen):
+    for name, data in export_c(maryland_params, functions=chosen).items():
+        (tmp_path / name).write_bytes(data)
+    subprocess.run(
+        ["gcc", *STRICT, "-c", "maryland_export.c", "-o", "e.o"], cwd=tmp_path, check=True,
+        capture_output=True, text=True,
+    )  # fmt: skip
+    symbols = subprocess.run(
+        ["nm", "e.o"], cwd=tmp_path, check=True, capture_output=True, text=True
+    ).stdout
+    for name in ("ik", "fk", "jacobian", "inverse_dynamics", "forward_dynamics", "pid_step"):
+        wanted = name == "ik" or name.removesuffix("_step") in chosen
+        assert (f" T maryland_{name}\n" in symbols) == wanted, name
+
+
+def test_an_unknown_function_is_refused(maryland_params):
+    from maryland import ParameterError
+
+    with pytest.raises(ParameterError, match=r"functions \['fly'\]: valid: ik, fk, jacobian"):
+        export_c(maryland_params, functions=["fly"])
