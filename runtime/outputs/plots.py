@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import textwrap
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -20,8 +21,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ..sim.result import SimulationResult
-from ..studies.sensitivity import Sensitivity
-from ..studies.sweep import FACTOR_UNITS
+
+if TYPE_CHECKING:
+    from ..studies.sensitivity import Sensitivity
 
 #: Characters per line of a plot's title (wrapped beyond).
 TITLE_WIDTH = 60
@@ -137,6 +139,8 @@ def sweep_summary(table) -> bytes:
     factor columns lie between ``variant`` and ``status``. Large sweeps are
     drawn from an even subsample of `SUMMARY_POINTS` of their rows.
     """
+    from ..studies.sweep import FACTOR_UNITS  # here: a run's plots need none of the sweeps
+
     columns = table.column_names
     names = columns[columns.index("variant") + 1 : columns.index("status")]
     ok = np.array([status == "ok" for status in table["status"].to_pylist()], dtype=bool)
