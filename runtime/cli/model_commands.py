@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import ForwardKinematicsError
 from ..model.linear_plant import COORDINATES
 from ..model.params import CHECK_POSE, Params
-from ..model.robot import SINGULAR_CONDITION
+from ..model.robot import SINGULAR_CONDITION, without_round_off
 from .options import add_robot_options, angles_in_rad, robot_params
 
 
@@ -149,7 +149,7 @@ def linearize(args: argparse.Namespace) -> int:
         f"({', '.join(plant.input_labels)}) in N m"
     )
     with np.printoptions(precision=5, suppress=True, linewidth=100):
-        print(f"A =\n{_round_off(plant.A)}\nB =\n{_round_off(plant.B)}")
+        print(f"A =\n{without_round_off(plant.A)}\nB =\n{without_round_off(plant.B)}")
     poles = np.sort_complex(np.linalg.eigvals(plant.A))
     print("poles (1/s): " + ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" for z in poles))
     rank = int(np.linalg.matrix_rank(control.ctrb(plant.A, plant.B)))
@@ -157,12 +157,6 @@ def linearize(args: argparse.Namespace) -> int:
     print(f"controllability rank {rank} of {plant.nstates}: {verdict}")
     print(f"cond of the input matrix (B's acceleration rows): {np.linalg.cond(plant.B[3:]):.4g}")
     return 0
-
-
-def _round_off(matrix: np.ndarray) -> np.ndarray:
-    """Entries below 1e-12 of the largest as 0 (round-off, printed as "-0." otherwise)."""
-    floor = 1e-12 * float(np.abs(matrix).max(initial=0.0))
-    return np.where(np.abs(matrix) < floor, 0.0, matrix) + 0.0
 
 
 def info(args: argparse.Namespace) -> int:

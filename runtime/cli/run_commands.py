@@ -151,7 +151,7 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run the closed loop, write the run's folder and print a summary."""
-    from ..model.robot import Robot
+    from ..model.robot import Robot, without_round_off
     from ..outputs.plots import trajectory_label
     from ..outputs.run_folder import RunFolder, write_results
     from ..sim.settings import (
@@ -236,7 +236,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"Q = diag({weights}) per joint, R = {design.R:g}; rows: motors, columns: limbs"
         )
         for name, matrix in zip(("G_i", "G_p", "G_d"), design.gains.matrices(), strict=True):
-            shown = np.where(np.abs(matrix) < 1e-9 * np.abs(matrix).max(), 0.0, matrix)
+            shown = without_round_off(matrix)
             rows = "; ".join(" ".join(f"{v:9.4g}" for v in row) for row in shown)
             print(f"  {name} = [{rows}]")
     elif isinstance(gains, PIDGains):

@@ -57,10 +57,16 @@ def _points(name: str, value: Any, width: int) -> tuple[np.ndarray, bool]:
     raise InputError(f"{name} must have shape ({width},) or (N, {width}), got shape {array.shape}")
 
 
+def without_round_off(values: np.ndarray) -> np.ndarray:
+    """``values`` with entries below 1e-12 of the largest set to +0: round-off (1e-33 beside
+    0.489, -5e-15 beside 36) is noise, and would print as a number or as "-0"."""
+    values = np.asarray(values, dtype=float)
+    floor = 1e-12 * float(np.max(np.abs(values), initial=0.0))
+    return np.where(np.abs(values) < floor, 0.0, values) + 0.0
+
+
 def _format_point(x: np.ndarray) -> str:
-    # Round-off (1e-33 beside 0.489) prints as 0: it is noise, not a coordinate.
-    floor = 1e-12 * float(np.max(np.abs(x), initial=0.0))
-    return "(" + ", ".join(f"{0.0 if abs(v) < floor else v:.6g}" for v in x) + ")"
+    return "(" + ", ".join(f"{v:.6g}" for v in without_round_off(x)) + ")"
 
 
 def unreachable_reason(limb: int, cos_theta3: float, cos_theta2: float, b: float) -> str | None:
