@@ -135,9 +135,7 @@ def export_c(
         graphs = {name: _baked(graphs[name], params) for name, _, _ in _FUNCTIONS}
     raw = "\n".join(_raw_function(graphs[name], ins, outs) for name, ins, outs in _FUNCTIONS)
     counts = {name: graphs[name].n_instructions() for name, _, _ in _FUNCTIONS}
-    source = _source(params, raw)
-    if bake:  # the raw functions read no parameter: the wrappers pass none
-        source = source.replace("params->v", "NULL")
+    source = _source(params, raw, bake)
     switches = "\n".join(
         f"#define MARYLAND_WITH_{name.upper()} {int(name in selected)}" for name in EXPORTABLE
     )
@@ -290,7 +288,8 @@ int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid
 """
 
 
-def _source(params: Params, raw: str) -> str:
+def _source(params: Params, raw: str, bake: bool) -> str:
+    vector = "NULL" if bake else "params->v"  # baked, the raw functions read no parameter
     pairs = zip(PARAM_NAMES, params.vector(), strict=True)
     values = ",\n    ".join(f"{_c_number(value)} /* {name} */" for name, value in pairs)
     return f"""/* maryland_export.c (maryland {PACKAGE_VERSION}): export again, do not edit.
@@ -321,7 +320,7 @@ int maryland_ik(const maryland_params *params, const double p[3], double theta[9
   double reach[6];
   (void)params; /* unread when MARYLAND_BAKED */
   if (!{_finite("p", 3)}) return MARYLAND_NOT_FINITE;
-  raw_ik(p, params->v, theta, reach);
+  raw_ik(p, {vector}, theta, reach);
   for (int limb = 0; limb < 3; ++limb) {{
     /* reach: (cos theta3, cos theta2) per limb; reachable where both are in [-1, 1] */
     if (!(fabs(reach[2 * limb]) <= 1.0 && fabs(reach[2 * limb + 1]) <= 1.0)) {{
@@ -335,7 +334,7 @@ int maryland_ik(const maryland_params *params, const double p[3], double theta[9
 int maryland_fk(const maryland_params *params, const double theta1[3], double p[3]) {{
   double residual, theta[9];
   if (!{_finite("theta1", 3)}) return MARYLAND_NOT_FINITE;
-  raw_fk(theta1, params->v, p, &residual);
+  raw_fk(theta1, {vector}, p, &residual);
   if (!({_finite("p", 3)} && residual <= {FK_RESIDUAL_TOL!r})) return MARYLAND_FK_NO_SOLUTION;
   if (maryland_ik(params, p, theta) != MARYLAND_OK) return MARYLAND_FK_BOUNDARY;
   for (int limb = 0; limb < 3; ++limb) {{
@@ -350,7 +349,7 @@ int maryland_jacobian(const maryland_params *params, const double p[3], double J
   double theta[9], column_major[9];
   int status = maryland_ik(params, p, theta);
   if (status != MARYLAND_OK) return status;
-  raw_jacobian(p, params->v, column_major);
+  raw_jacobian(p, {vector}, column_major);
   for (int i = 0; i < 3; ++i) {{
     for (int j = 0; j < 3; ++j) J[3 * i + j] = column_major[3 * j + i];
   }}
@@ -365,7 +364,7 @@ int maryland_inverse_dynamics(const maryland_params *params, const double p[3],
   double theta[9];
   int status = maryland_ik(params, p, theta);
   if (status != MARYLAND_OK) return status;
-  raw_inverse_dynamics(p, p_dot, p_ddot, f_ext ? f_ext : no_force, params->v, tau, lam);
+  raw_inverse_dynamics(p, p_dot, p_ddot, f_ext ? f_ext : no_force, {vector}, tau, lam);
   return {_finite("tau", 3)} && {_finite("lam", 3)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
 }}
 #endif
@@ -377,7 +376,7 @@ int maryland_forward_dynamics(const maryland_params *params, const double p[3],
   double theta[9];
   int status = maryland_ik(params, p, theta);
   if (status != MARYLAND_OK) return status;
-  raw_forward_dynamics(p, p_dot, tau, f_ext ? f_ext : no_force, params->v, p_ddot, lam);
+  raw_forward_dynamics(p, p_dot, tau, f_ext ? f_ext : no_force, {vector}, p_ddot, lam);
   return {_finite("p_ddot", 3)} && {_finite("lam", 3)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
 }}
 #endif
@@ -387,15 +386,23 @@ static double saturate(double raw, double limit) {{
   return fmin(fmax(raw, -limit), limit);
 }}
 
+/* What the integral adds: e, or 0 per channel while saturated and e would push further
+ * into saturation (conditional-integration anti-windup, as the simulator's). */
+static double integrand(double e, double raw, double limit) {{
+  return fabs(raw) > limit && e * raw > 0.0 ? 0.0 : e;
+}}
+
+static int config_ok(const maryland_pid_config *c) {{
+  return c->K_i >= 0.0 && c->K_p >= 0.0 && c->K_d >= 0.0 && c->period > 0.0 &&
+         c->derivative_filter >= 0.0 && c->voltage_limit > 0.0;
+}}
+
 int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *state,
                       const double theta_ref[3], const double theta1[3], const double v_ff[3],
                       double voltage[3]) {{
   const maryland_pid_config *c = config;
   const double T = c->period, T_f = c->derivative_filter, limit = c->voltage_limit;
-  if (!(c->K_i >= 0.0 && c->K_p >= 0.0 && c->K_d >= 0.0 && T > 0.0 && T_f >= 0.0 &&
-        limit > 0.0)) {{
-    return MARYLAND_BAD_CONFIG;
-  }}
+  if (!config_ok(c)) return MARYLAND_BAD_CONFIG;
   if (!{_finite("theta_ref", 3)} || !{_finite("theta1", 3)}) return MARYLAND_NOT_FINITE;
   for (int j = 0; j < 3; ++j) {{
     const double e = theta_ref[j] - theta1[j];
@@ -404,8 +411,7 @@ int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *sta
         (T_f * state->derivative[j] + c->K_d * (e - state->error_previous[j])) / (T_f + T);
     const double without_integral = c->K_p * e + derivative + feedforward;
     const double raw = c->K_i * (state->integral[j] + T * e) + without_integral;
-    const int winding = fabs(raw) > limit && e * raw > 0.0;
-    state->integral[j] += T * (winding ? 0.0 : e);
+    state->integral[j] += T * integrand(e, raw, limit);
     state->error_previous[j] = e;
     state->derivative[j] = derivative;
     voltage[j] = saturate(c->K_i * state->integral[j] + without_integral, limit);
@@ -419,9 +425,7 @@ int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid
                                  const double v_ff[3], double voltage[3]) {{
   const maryland_pid_config *c = config;
   const double T = c->period, limit = c->voltage_limit;
-  if (!(c->K_i >= 0.0 && c->K_p >= 0.0 && c->K_d >= 0.0 && T > 0.0 && limit > 0.0)) {{
-    return MARYLAND_BAD_CONFIG;
-  }}
+  if (!config_ok(c)) return MARYLAND_BAD_CONFIG;
   if (!{_finite("theta_ref", 3)} || !{_finite("theta_dot_ref", 3)} ||
       !{_finite("theta1", 3)} || !{_finite("theta1_dot", 3)}) {{
     return MARYLAND_NOT_FINITE;
@@ -430,9 +434,8 @@ int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid
     const double e = theta_ref[j] - theta1[j], e_dot = theta_dot_ref[j] - theta1_dot[j];
     const double raw = c->K_i * state->integral[j] + c->K_p * e + c->K_d * e_dot +
                        (v_ff ? v_ff[j] : 0.0);
-    const int winding = fabs(raw) > limit && e * raw > 0.0;
     voltage[j] = saturate(raw, limit);
-    state->integral[j] += T * (winding ? 0.0 : e);
+    state->integral[j] += T * integrand(e, raw, limit);
   }}
   return MARYLAND_OK;
 }}
