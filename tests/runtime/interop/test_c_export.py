@@ -9,8 +9,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from helpers import random_states, run_cli
-from maryland.runtime.interop.c_export import README, STATUS_CODES, export_c
+from helpers import compile_shared, random_states, run_cli
+from maryland.runtime.interop.c_export import README, SOURCE, STATUS_CODES, export_c
 from maryland.runtime.model.params import PARAM_NAMES
 
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -25,15 +25,16 @@ def exported(tmp_path_factory, maryland_params):
     return folder
 
 
+def _load(files: dict[str, bytes], folder) -> ctypes.CDLL:
+    """``files`` (an export) written to ``folder``, built strictly as a shared library, loaded."""
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    return compile_shared(files[SOURCE].decode(), folder, STRICT, "maryland_export")
+
+
 @pytest.fixture(scope="module")
-def library(exported):
-    shared = exported / "libmaryland_export.so"
-    subprocess.run(
-        ["gcc", *STRICT, "-fPIC", "-shared", "-o", str(shared), str(exported / "maryland_export.c"),
-         "-lm"],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
-    return ctypes.CDLL(str(shared))
+def library(exported, maryland_params):
+    return _load(export_c(maryland_params), exported)
 
 
 class Params(ctypes.Structure):
@@ -145,15 +146,7 @@ def test_the_export_is_reproducible_and_the_command_writes_it(tmp_path, maryland
 def test_fk_without_a_solution_says_so(tmp_path):
     from maryland import Params as RobotParams
 
-    for name, data in export_c(RobotParams.preset("falcon")).items():
-        (tmp_path / name).write_bytes(data)
-    shared = tmp_path / "libfalcon.so"
-    subprocess.run(
-        ["gcc", *STRICT, "-fPIC", "-shared", "-o", str(shared), str(tmp_path / "maryland_export.c"),
-         "-lm"],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
-    falcon = ctypes.CDLL(str(shared))
+    falcon = _load(export_c(RobotParams.preset("falcon")), tmp_path)
     params = Params.in_dll(falcon, "maryland_default_params")
     p_out = _array(np.zeros(3), 3)
     status = falcon.maryland_fk(ctypes.byref(params), _array([0.8, -1.4, -2.75], 3), p_out)
@@ -206,16 +199,8 @@ def test_the_pid_refuses_a_bad_config(library):
 def test_a_baked_export_computes_the_same_with_fewer_operations(tmp_path, maryland):
     files = export_c(maryland.params, bake=True)
     assert files == export_c(maryland.params, bake=True)  # reproducible
-    for name, data in files.items():
-        (tmp_path / name).write_bytes(data)
     assert b"#define MARYLAND_BAKED 1" in files["maryland_export.h"]
-    shared = tmp_path / "libbaked.so"
-    subprocess.run(
-        ["gcc", *STRICT, "-fPIC", "-shared", "-o", str(shared), str(tmp_path / "maryland_export.c"),
-         "-lm"],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
-    baked = ctypes.CDLL(str(shared))
+    baked = _load(files, tmp_path)
     for p in random_states(3, 10)["p"]:
         theta, J = _array(np.zeros(9), 9), _array(np.zeros(9), 9)
         assert baked.maryland_ik(None, _array(p, 3), theta) == 0  # params ignored: NULL

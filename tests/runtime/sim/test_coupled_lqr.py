@@ -13,7 +13,7 @@ import control
 import numpy as np
 import pytest
 
-from helpers import run_cli
+from helpers import run_cli, short_trajectory
 from maryland import (
     Armature,
     Controller,
@@ -30,10 +30,9 @@ from maryland import (
 from maryland.runtime.sim.coupled_lqr import coupled_lqr
 from maryland.runtime.sim.run_gradient import run_cost
 from maryland.runtime.sim.settings import CoupledGains
-from maryland.runtime.sim.trajectory import Sequence, hold, line
 from maryland.runtime.studies.gain_descent import descend_gains
 
-SHORT = Sequence([hold([0, 0, 0.3], 0.2), line([0, 0, 0.3], [0.03, 0.02, 0.26], 0.8)])
+SHORT = short_trajectory()
 
 
 @pytest.mark.parametrize(

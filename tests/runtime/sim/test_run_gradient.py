@@ -15,6 +15,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from helpers import cost_from_metrics, short_trajectory
 from maryland import (
     Controller,
     ParameterError,
@@ -24,34 +25,19 @@ from maryland import (
     lqr_pid,
     paper_gains,
 )
-from maryland.runtime.sim.executor import execute
-from maryland.runtime.sim.metrics import RUN_METRICS
 from maryland.runtime.sim.run_gradient import run_cost, run_cost_over_weights
-from maryland.runtime.sim.run_inputs import prepare_run, reference_inputs
 from maryland.runtime.sim.single_link import lqr_pid_jacobian
-from maryland.runtime.sim.trajectory import Sequence, hold, line
 
 
 @pytest.fixture(scope="module")
 def settings(maryland_params) -> RunSettings:
-    trajectory = Sequence([hold([0, 0, 0.3], 0.2), line([0, 0, 0.3], [0.03, 0.02, 0.26], 0.8)])
-    return RunSettings(trajectory, Controller(paper_gains(maryland_params)))
-
-
-def _cost(robot, settings, params=None, cost="rms") -> float:
-    """The cost from the generated C's metrics, the reference computed for ``robot``."""
-    reference = reference_inputs(robot, settings)
-    output = execute(prepare_run(reference, params or robot.params, settings), lanes=1)
-    row = dict(zip(RUN_METRICS, output.metrics[0], strict=True))
-    if cost == "max":
-        return max(row[f"max_error_{i}"] for i in (1, 2, 3))
-    return float(np.sqrt(np.mean([row[f"rms_error_{i}"] ** 2 for i in (1, 2, 3)])))
+    return RunSettings(short_trajectory(), Controller(paper_gains(maryland_params)))
 
 
 @pytest.mark.parametrize("cost", ["rms", "max"])
 def test_the_cost_is_the_runs_own_metric(maryland, settings, cost):
     assert run_cost(maryland, settings, cost).value == pytest.approx(
-        _cost(maryland, settings, cost=cost), rel=1e-12
+        cost_from_metrics(maryland, settings, cost=cost), rel=1e-12
     )
 
 
@@ -69,7 +55,9 @@ def test_gain_derivatives_match_central_differences(maryland, settings, mode):
             ))
             for s in (1, -1)
         ]  # fmt: skip
-        numeric = (_cost(maryland, moved[0]) - _cost(maryland, moved[1])) / (2 * h)
+        numeric = (
+            cost_from_metrics(maryland, moved[0]) - cost_from_metrics(maryland, moved[1])
+        ) / (2 * h)
         assert exact[name] == pytest.approx(numeric, rel=1e-5), name
 
 
@@ -79,7 +67,9 @@ def test_parameter_derivatives_match_central_differences(maryland, settings, nam
     value = getattr(maryland.params, name)
     h = 1e-5 * value
     plus, minus = (maryland.params.replace(**{name: value + s * h}) for s in (1, -1))
-    numeric = (_cost(maryland, settings, plus) - _cost(maryland, settings, minus)) / (2 * h)
+    numeric = (
+        cost_from_metrics(maryland, settings, plus) - cost_from_metrics(maryland, settings, minus)
+    ) / (2 * h)
     assert exact == pytest.approx(numeric, rel=1e-5)
 
 
@@ -117,7 +107,7 @@ def test_weight_derivatives_of_the_run_match_central_differences(maryland, setti
             q[int(weight[1]) - 1] += step
         gains = lqr_pid(SingleLinkModel.from_params(maryland.params), q, r).gains
         controller = dataclasses.replace(settings.controller, gains=gains)
-        return _cost(maryland, dataclasses.replace(settings, controller=controller))
+        return cost_from_metrics(maryland, dataclasses.replace(settings, controller=controller))
 
     h = 1e-5 * (R if weight == "R" else 1.0)
     assert exact == pytest.approx((cost(h) - cost(-h)) / (2 * h), rel=1e-5)

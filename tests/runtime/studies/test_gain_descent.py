@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from helpers import run_cli
+from helpers import run_cli, short_trajectory
 from maryland import (
     Controller,
     DivergenceError,
@@ -19,15 +19,15 @@ from maryland import (
     paper_gains,
 )
 from maryland.runtime.sim.run_gradient import run_cost
-from maryland.runtime.sim.trajectory import Sequence, hold, line
 from maryland.runtime.studies.gain_descent import descend_gains, descend_weights
 from maryland.runtime.studies.weight_search import DEFAULT_BOUNDS
 
 
 @pytest.fixture(scope="module")
 def settings(maryland_params) -> RunSettings:
-    trajectory = Sequence([hold([0, 0, 0.3], 0.2), line([0, 0, 0.3], [0.03, 0.02, 0.26], 0.8)])
-    return RunSettings(trajectory, Controller(paper_gains(maryland_params), voltage_limit=24.0))
+    return RunSettings(
+        short_trajectory(), Controller(paper_gains(maryland_params), voltage_limit=24.0)
+    )
 
 
 def test_the_descent_improves_and_its_best_is_what_it_reports(maryland, settings):

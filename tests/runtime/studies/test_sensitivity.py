@@ -2,28 +2,16 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
-from helpers import run_cli
+from helpers import cost_from_metrics, run_cli, short_trajectory
 from maryland import Controller, RunSettings, paper_gains
-from maryland.runtime.sim.executor import execute
-from maryland.runtime.sim.metrics import RUN_METRICS
-from maryland.runtime.sim.run_inputs import prepare_run, reference_inputs
-from maryland.runtime.sim.trajectory import Sequence, hold, line
 from maryland.runtime.studies.sensitivity import SENSITIVITY_PARAMETERS, parameter_sensitivity
 
 
 @pytest.fixture(scope="module")
 def settings(maryland_params) -> RunSettings:
-    trajectory = Sequence([hold([0, 0, 0.3], 0.2), line([0, 0, 0.3], [0.03, 0.02, 0.26], 0.8)])
-    return RunSettings(trajectory, Controller(paper_gains(maryland_params)))
-
-
-def _rms(robot, settings, params) -> float:
-    output = execute(prepare_run(reference_inputs(robot, settings), params, settings), lanes=1)
-    row = dict(zip(RUN_METRICS, output.metrics[0], strict=True))
-    return float(np.sqrt(np.mean([row[f"rms_error_{i}"] ** 2 for i in (1, 2, 3)])))
+    return RunSettings(short_trajectory(), Controller(paper_gains(maryland_params)))
 
 
 def test_the_effects_are_scaled_derivatives_largest_first(maryland, settings):
@@ -37,7 +25,7 @@ def test_the_effects_are_scaled_derivatives_largest_first(maryland, settings):
             assert row.effect is None  # s and f: no 1 % change of 0
         else:
             assert row.effect == pytest.approx(row.derivative * 0.01 * row.value, rel=1e-12)
-    assert value == pytest.approx(_rms(maryland, settings, maryland.params), rel=1e-12)
+    assert value == pytest.approx(cost_from_metrics(maryland, settings, maryland.params), rel=1e-12)
 
 
 @pytest.mark.parametrize(("name", "tolerance"), [("m_p", 0.05), ("a", 0.1)])
@@ -46,7 +34,7 @@ def test_a_one_percent_change_moves_the_cost_as_predicted(maryland, settings, na
     value, rows = parameter_sensitivity(maryland, settings)
     (row,) = [r for r in rows if r.name == name]
     changed = maryland.params.replace(**{name: 1.01 * getattr(maryland.params, name)})
-    actual = _rms(maryland, settings, changed) - value
+    actual = cost_from_metrics(maryland, settings, changed) - value
     assert actual == pytest.approx(row.effect, rel=tolerance)
 
 
