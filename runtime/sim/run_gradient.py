@@ -8,11 +8,11 @@ gives the gradient of the cost with respect to the PID gains and to every
 entry of the parameter vector at once.
 
 Reverse mode: one adjoint sweep gives all 24 derivatives (3 gains, 21
-parameters) at about 3.3 times the cost of the run itself (0.19 s against
-0.057 s for the paper run here); forward mode needs a sweep per direction,
-and even for the 3 gains alone took 0.28-0.34 s (measured with
-``casadi.jtimes``). The function is compiled into the cache once per loop
-structure and run length (a few seconds), then reused.
+parameters) at 2.7 times the cost of the run itself (0.174 s against 0.065 s
+for the paper run here); forward mode needs a sweep per direction, and even
+for the 3 gains alone took 0.269 s (``scripts/benchmark_gradient.py`` prints
+these). The function is compiled into the cache once per loop structure and
+run length (a few seconds), then reused.
 
 Costs (e = theta_ref - theta1 over the three limbs and every row, V the motor
 voltages; ``voltage_weight`` in rad/V):
@@ -89,16 +89,8 @@ def run_cost(
         raise ParameterError(f"cost = {cost!r}; valid: {', '.join(COSTS)}")
     if not (np.isfinite(voltage_weight) and voltage_weight >= 0):
         raise ParameterError(f"voltage_weight = {voltage_weight!r} rad/V must be >= 0")
-    batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
-    rows = batch.steps + 1
-    chunks = -(-rows // CHUNK_STEPS)
-    reference = batch.reference(0).u
-    u = np.zeros((chunks * CHUNK_STEPS, reference.shape[1] + 1))
-    u[:rows, :-1], u[rows:, :-1] = reference, reference[-1]  # the reference held beyond
-    u[:rows, -1] = 1.0  # the weight of each row: padding rows do not count
-    function = _cost_gradient(batch.structure, chunks, cost)
-    x0 = np.r_[batch.x0[0], 0.0, 0.0]
-    value, gradient = function(x0, u.T, batch.params[0], batch.constants[0], rows, voltage_weight)
+    structure, chunks, arguments = cost_inputs(robot, settings, voltage_weight)
+    value, gradient = cost_gradient(structure, chunks, cost)(*arguments)
     value, gradient = float(value), np.array(gradient).ravel()
     if not np.isfinite(value):
         raise DivergenceError(
@@ -106,10 +98,28 @@ def run_cost(
         )
     n_params = len(PARAM_NAMES)
     d_params = dict(zip(PARAM_NAMES, gradient[:n_params].tolist(), strict=True))
-    gains = batch.structure.gain_names  # the constants start with the gains
+    gains = structure.gain_names  # the constants start with the gains
     derivatives = gradient[n_params : n_params + len(gains)].tolist()
     d_gains = dict(zip(gains, derivatives, strict=True))
     return RunCost(cost, value, d_gains, d_params)
+
+
+def cost_inputs(
+    robot: Robot, settings: RunSettings, voltage_weight: float = 0.0
+) -> tuple[LoopStructure, int, tuple]:
+    """The run's loop structure, its length in chunks and the arguments of `cost_graph`'s
+    inputs: (x0, u, params, constants, rows, voltage_weight), u with one column per row and
+    each row's weight last (1, or 0 for the padding to whole chunks)."""
+    batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
+    rows = batch.steps + 1
+    chunks = -(-rows // CHUNK_STEPS)
+    reference = batch.reference(0).u
+    u = np.zeros((chunks * CHUNK_STEPS, reference.shape[1] + 1))
+    u[:rows, :-1], u[rows:, :-1] = reference, reference[-1]  # the reference held beyond
+    u[:rows, -1] = 1.0  # the weight of each row: padding rows do not count
+    x0 = np.r_[batch.x0[0], 0.0, 0.0]
+    arguments = (x0, u.T, batch.params[0], batch.constants[0], rows, voltage_weight)
+    return batch.structure, chunks, arguments
 
 
 @dataclass(frozen=True)
@@ -159,11 +169,21 @@ def run_cost_over_weights(
 
 
 @functools.lru_cache(maxsize=4)
-def _cost_gradient(structure: LoopStructure, chunks: int, cost: str) -> ca.Function:
-    """(x0, u, params, constants, rows, voltage_weight) -> (cost, d cost / d (params, constants)).
+def cost_gradient(structure: LoopStructure, chunks: int, cost: str) -> ca.Function:
+    """(x0, u, params, constants, rows, voltage_weight) -> (cost, d cost / d (params, constants)),
+    compiled into the cache."""
+    inputs, value = cost_graph(structure, chunks, cost)
+    gradient = ca.gradient(value, ca.vertcat(inputs[2], inputs[3]))  # reverse mode
+    function = ca.Function(f"run_cost_{cost}_{structure.name}_{chunks}", inputs, [value, gradient])
+    return compile_cached(function)
 
-    ``u`` has one column per row, the last entry each row's weight (1, or 0
-    for padding); the state carries (x, sum or max of e, sum or max of V).
+
+def cost_graph(structure: LoopStructure, chunks: int, cost: str) -> tuple[list[ca.MX], ca.MX]:
+    """The rolled-out run's cost as an MX expression of its inputs
+    [x0, u, params, constants, rows, voltage_weight] (`cost_inputs` gives their values).
+
+    ``u`` has one column per row, the last entry each row's weight; the state
+    carries (x, sum or max of e, sum or max of V).
     """
     step = build_step(structure)
     columns = output_columns()
@@ -214,9 +234,4 @@ def _cost_gradient(structure: LoopStructure, chunks: int, cost: str) -> ca.Funct
         )
     else:
         value = error_part + voltage_weight * voltage_part
-    gradient = ca.gradient(value, ca.vertcat(run_params, run_constants))  # reverse mode
-    function = ca.Function(
-        f"run_cost_{cost}_{structure.name}_{chunks}",
-        [x0, run_u, run_params, run_constants, rows, voltage_weight], [value, gradient],
-    )  # fmt: skip
-    return compile_cached(function)
+    return [x0, run_u, run_params, run_constants, rows, voltage_weight], value

@@ -30,7 +30,7 @@ def test_the_effects_are_scaled_derivatives_largest_first(maryland, settings):
 
 @pytest.mark.parametrize(("name", "tolerance"), [("m_p", 0.05), ("a", 0.1)])
 def test_a_one_percent_change_moves_the_cost_as_predicted(maryland, settings, name, tolerance):
-    """To first order: the second-order term is 6 % of the effect for a here, 1 % for m_p."""
+    """To first order: the second-order term is 6 % of the effect for a here, 0.003 % for m_p."""
     value, rows = parameter_sensitivity(maryland, settings)
     (row,) = [r for r in rows if r.name == name]
     changed = maryland.params.replace(**{name: 1.01 * getattr(maryland.params, name)})
