@@ -23,10 +23,11 @@ from .runtime.errors import (
     ParameterError,
     UnreachableError,
 )
+from .runtime.loop.metrics import Metrics
 from .runtime.model.params import PARAM_NAMES, PRESET_NAMES, Params
 from .runtime.model.robot import Robot
 from .runtime.sim.coupled_lqr import coupled_lqr
-from .runtime.sim.result import Metrics, SimulationResult
+from .runtime.sim.result import SimulationResult
 from .runtime.sim.settings import Armature, Controller, CoupledGains, Motor, PIDGains, RunSettings
 from .runtime.sim.simulate import simulate
 from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains

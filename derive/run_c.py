@@ -1,6 +1,6 @@
 """Whole-run C from a closed-loop step's SX graph: the RK4 loop in C, over W lanes.
 
-CasADi's C for the step (`runtime/sim/loop_graph.py`) is one function call
+CasADi's C for the step (`runtime/loop/graph.py`) is one function call
 per step inside CasADi's own loop machinery. This printer reads the same SX
 graph instruction by instruction (CasADi's instruction API) and writes, for
 each loop structure, a C function that runs a whole run:
@@ -38,9 +38,11 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from ..runtime.model.c_printer import Instruction, read_graph, step_body
+from ..runtime.loop.layout import Layout
+from ..runtime.loop.metrics import DIVERGED_STEP, RUN_COLUMNS, MetricSpec, Reduction
+from ..runtime.model.c_printer import SCALAR_MACROS, Instruction, read_graph, step_body
 
-__all__ = ["Instruction", "RunSpec", "points_function", "read_graph", "render", "step_body"]
+__all__ = ["Instruction", "RunFunction", "points_function", "read_graph", "render", "step_body"]
 
 #: The preamble: the macros of the step bodies for W = MARYLAND_LANES lanes.
 PREAMBLE = r"""#include <math.h>
@@ -55,28 +57,9 @@ PREAMBLE = r"""#include <math.h>
 #define W MARYLAND_LANES
 
 #if W == 1
-typedef double T;
-typedef int M;
+@SCALAR_MACROS@typedef int M;
 #define SELECT(m, a, b) ((m) ? (a) : (b))
 #define ANY_NEGATIVE(v) ((v) < 0.0)
-#define LOAD(a, j) ((a)[j])
-#define STORE(a, j, v) ((a)[j] = (v))
-#define SPLAT(c) (c)
-#define LT(a, b) ((a) < (b) ? 1.0 : 0.0)
-#define LE(a, b) ((a) <= (b) ? 1.0 : 0.0)
-#define EQ(a, b) ((a) == (b) ? 1.0 : 0.0)
-#define NE(a, b) ((a) != (b) ? 1.0 : 0.0)
-#define NOT(a) ((a) == 0.0 ? 1.0 : 0.0)
-#define AND(a, b) (((a) != 0.0 && (b) != 0.0) ? 1.0 : 0.0)
-#define OR(a, b) (((a) != 0.0 || (b) != 0.0) ? 1.0 : 0.0)
-#define IF_ELSE_ZERO(c, x) ((c) != 0.0 ? (x) : 0.0)
-#define FMIN(a, b) fmin(a, b)
-#define FMAX(a, b) fmax(a, b)
-#define SQRT(a) sqrt(a)
-#define FABS(a) fabs(a)
-#define SIN(a) sin(a)
-#define COS(a) cos(a)
-#define ATAN2(a, b) atan2(a, b)
 #if MARYLAND_LIBMVEC && defined(__AVX2__)
 /* Independent scalar calls packed into one 4-lane call of glibc's libmvec. */
 #include <immintrin.h>
@@ -190,7 +173,7 @@ static inline T atan2_(T a, T b) {
 #define ALIGNED_ __attribute__((aligned(64)))
 
 /* The run ABI, for every structure (arrays lane-minor: element j of lane l at [j * W + l]):
- *   long maryland_run_<structure>(long steps, const double *x0, const double *u,
+ *   long maryland_run_closed_loop_<structure>(long steps, const double *x0, const double *u,
  *       long u_lanes, const double *params, const double *constants,
  *       double *metrics, double *traces)
  * steps     N: the run's rows are t_0 .. t_N (N + 1 evaluations of the step)
@@ -199,72 +182,141 @@ static inline T atan2_(T a, T b) {
  * params    [n_params][W], constants [n_constants][W]
  * metrics   [n_metrics][W] out (the metric names are in MANIFEST.json)
  * traces    NULL, or [N + 1][n_x + n_y][W] out: the state and the outputs of each row
- * Returns the number of rows computed (fewer than N + 1 once every lane has diverged). */
+ * Returns the number of rows computed (fewer than N + 1 once every lane has diverged).
+ * The point maps:
+ *   void maryland_points_<name>(long n, const double *points, const double *params,
+ *       double *out, long *first_bad)
+ * points    [n][n_point] shared by the lanes, params [n_params][W] one set per lane
+ * out       [n][n_out][W] out
+ * first_bad [W] out: per lane the first point whose output is not finite or whose bounded
+ *           entries (the IK's reach) leave [-1, 1], or -1 */
 int maryland_run_lanes(void) { return W; }
 """
 
 
 @dataclass(frozen=True)
-class RunSpec:
-    """One loop structure's step and where the run's metrics read its outputs.
+class RunFunction:
+    """One loop structure's step, its C name and where the run's metrics read its outputs.
 
     Attributes
     ----------
-    name : str
-        C name suffix (``maryland_run_<name>``).
+    symbol : str
+        The C name of the whole-run function.
     step : casadi.Function
         (x, u, params, constants) -> (x_next, y), SX.
-    columns : dict of str to (int, int)
-        Offset and width in ``y`` of ``error``, ``voltage``, ``tau`` and
-        ``residual``.
-    metrics : tuple of str
-        The metric order of the ``metrics`` output (the runtime's).
+    outputs : Layout
+        The blocks of ``y``.
+    metrics : tuple of MetricSpec
+        What the run accumulates, in order (`..loop.metrics.METRICS`); the
+        ``metrics`` output is `..loop.metrics.RUN_COLUMNS`.
     """
 
-    name: str
+    symbol: str
     step: ca.Function
-    columns: dict[str, tuple[int, int]]
-    metrics: tuple[str, ...]
+    outputs: Layout
+    metrics: tuple[MetricSpec, ...]
 
 
-def run_function(spec: RunSpec) -> str:
+def _accumulators(spec: RunFunction) -> tuple[str, str, str, str]:
+    """The C of the metrics: declarations, their zeroing, the update of each row (for the
+    live lanes) and the final values, from the declarations. The metrics that read one
+    output share one loop over its channels (each channel's value loaded once)."""
+    declare, zero, update, final = [], [], [], []
+    column = {name: k for k, name in enumerate(RUN_COLUMNS)}
+    rows = "(double)(steps + 1)"
+    accumulator = {metric.name: f"acc{k}" for k, metric in enumerate(spec.metrics)}
+    for metric in spec.metrics:
+        name, size = accumulator[metric.name], len(metric.columns)
+        declare.append(f"double {name}[{size} * W] ALIGNED_; /* {metric.name} */")
+        zero.append(f"for (int j = 0; j < {size} * W; ++j) {name}[j] = 0.0;")
+        first = column[metric.columns[0]]
+        if metric.reduction is Reduction.RMS:
+            final.append(
+                f"for (int i = 0; i < {size}; ++i)\n"
+                f"  metrics[({first} + i) * W + l] = sqrt({name}[i * W + l] / {rows});"
+            )
+        elif metric.reduction is Reduction.MAX_ABS:
+            final.append(
+                f"for (int i = 0; i < {size}; ++i)\n"
+                f"  metrics[({first} + i) * W + l] = {name}[i * W + l];"
+            )
+        elif metric.reduction is Reduction.MAX_ABS_ANY:
+            final.append(f"metrics[{first} * W + l] = {name}[l];")
+        elif metric.reduction is Reduction.RMS_NORM:
+            final.append(f"metrics[{first} * W + l] = sqrt({name}[l] / {rows});")
+        else:
+            final.append(f"metrics[{first} * W + l] = sqrt({name}[l]);")
+    for output in dict.fromkeys(metric.output for metric in spec.metrics):
+        readers = [metric for metric in spec.metrics if metric.output == output]
+        block = spec.outputs[output]
+        width, at = block.stop - block.start, block.start
+        before, inside, after = [], [], []
+        norms = [m for m in readers if m.reduction in (Reduction.RMS_NORM, Reduction.MAX_NORM)]
+        if norms:
+            before.append("T squared = SPLAT(0.0);")
+        for metric in readers:
+            name = accumulator[metric.name]
+            if metric.reduction is Reduction.RMS:
+                added = "SELECT(live, e * e, SPLAT(0.0))"
+                inside.append(f"STORE({name}, i, LOAD({name}, i) + {added});")
+            elif metric.reduction is Reduction.MAX_ABS:
+                inside.append(f"const T w{name} = LOAD({name}, i);")
+                inside.append(f"STORE({name}, i, SELECT(live & (size > w{name}), size, w{name}));")
+            elif metric.reduction is Reduction.MAX_ABS_ANY:
+                before.append(f"T m{name} = LOAD({name}, 0);")
+                inside.append(f"m{name} = SELECT(live & (size > m{name}), size, m{name});")
+                after.append(f"STORE({name}, 0, m{name});")
+            elif metric.reduction is Reduction.RMS_NORM:
+                after.append(
+                    f"STORE({name}, 0, LOAD({name}, 0) + SELECT(live, squared, SPLAT(0.0)));"
+                )
+            else:
+                after.append(f"const T w{name} = LOAD({name}, 0);")
+                larger = f"SELECT(live & (squared > w{name}), squared, w{name})"
+                after.append(f"STORE({name}, 0, {larger});")
+        if norms:
+            inside.append("squared += e * e;")
+        loop = [f"for (int i = 0; i < {width}; ++i) {{",
+                f"  const T e = LOAD(y, {at} + i), size = FABS(e);",
+                *(f"  {line}" for line in inside), "}"]  # fmt: skip
+        update.append("\n".join(["{", *(f"  {line}" for line in [*before, *loop, *after]), "}"]))
+
+    def indent(blocks: list[str], spaces: int) -> str:
+        return "\n".join(" " * spaces + line for text in blocks for line in text.split("\n"))
+
+    return indent(declare, 2), indent(zero, 2), indent(update, 4), indent(final, 4)
+
+
+def run_function(spec: RunFunction) -> str:
     """C of the step of ``spec`` and of its whole-run function."""
     step = spec.step
     n_x, n_u, n_p, n_c, n_y = (
         step.nnz_in(0), step.nnz_in(1), step.nnz_in(2), step.nnz_in(3), step.nnz_out(1),
     )  # fmt: skip
     body = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next", "y"))
-    error, voltage, tau, residual, position = (
-        spec.columns[name] for name in ("error", "voltage", "tau", "residual", "position_error")
-    )
-    index = {name: k for k, name in enumerate(spec.metrics)}
-    rms, worst = index["rms_error_1"], index["max_error_1"]  # limbs 2 and 3 follow
-    rms_p, worst_p = index["rms_position_error_x"], index["max_position_error_x"]  # y, z follow
+    declare, zero, update, final = _accumulators(spec)
+    diverged = RUN_COLUMNS.index(DIVERGED_STEP)
+    name = spec.symbol.removeprefix("maryland_run_")
     return f"""
-/* {spec.name}: {step.n_instructions()} instructions per step; x {n_x}, u {n_u}, params {n_p},
+/* {name}: {step.n_instructions()} instructions per step; x {n_x}, u {n_u}, params {n_p},
  * constants {n_c}, y {n_y}. */
-static inline void step_{spec.name}(const double *restrict x, const double *restrict u,
+static inline void step_{name}(const double *restrict x, const double *restrict u,
     const double *restrict p, const double *restrict c, double *restrict x_next,
     double *restrict y) {{
 {body}
 }}
 
-long maryland_run_{spec.name}(long steps, const double *x0, const double *u, long u_lanes,
+long {spec.symbol}(long steps, const double *x0, const double *u, long u_lanes,
     const double *params, const double *constants, double *metrics, double *traces) {{
   double x[{n_x} * W] ALIGNED_, x_next[{n_x} * W] ALIGNED_, uk[{n_u} * W] ALIGNED_;
   double p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_, y[{n_y} * W] ALIGNED_;
-  double squares[3 * W] ALIGNED_, worst[3 * W] ALIGNED_, volts[W] ALIGNED_, torque[W] ALIGNED_;
-  double gap[W] ALIGNED_, diverged[W] ALIGNED_;
-  double squares_p[3 * W] ALIGNED_, worst_p[3 * W] ALIGNED_, squares_d[W] ALIGNED_;
-  double worst_d[W] ALIGNED_;
+  double diverged[W] ALIGNED_;
+{declare}
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
-  for (int j = 0; j < 3 * W; ++j) squares[j] = worst[j] = squares_p[j] = worst_p[j] = 0.0;
-  for (int l = 0; l < W; ++l) {{
-    volts[l] = torque[l] = gap[l] = squares_d[l] = worst_d[l] = 0.0;
-    diverged[l] = -1.0;
-  }}
+{zero}
+  for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
   for (; k <= steps && alive; ++k) {{
@@ -273,7 +325,7 @@ long maryland_run_{spec.name}(long steps, const double *x0, const double *u, lon
       for (int j = 0; j < {n_u}; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    step_{spec.name}(x, uk, p, c, x_next, y);
+    step_{name}(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
     for (int j = 0; j < {n_x}; ++j) {{
@@ -284,29 +336,7 @@ long maryland_run_{spec.name}(long steps, const double *x0, const double *u, lon
     const T now = SELECT((before < 0.0) & (bad != 0.0), SPLAT((double)k), before);
     STORE(diverged, 0, now);
     const M live = now < 0.0;
-    T volt = LOAD(volts, 0), tor = LOAD(torque, 0);
-    for (int i = 0; i < 3; ++i) {{
-      const T e = LOAD(y, {error[0]} + i), size = FABS(e), w = LOAD(worst, i);
-      const T v = FABS(LOAD(y, {voltage[0]} + i)), t = FABS(LOAD(y, {tau[0]} + i));
-      STORE(squares, i, LOAD(squares, i) + SELECT(live, e * e, SPLAT(0.0)));
-      STORE(worst, i, SELECT(live & (size > w), size, w));
-      volt = SELECT(live & (v > volt), v, volt);
-      tor = SELECT(live & (t > tor), t, tor);
-    }}
-    STORE(volts, 0, volt);
-    STORE(torque, 0, tor);
-    const T residual = LOAD(y, {residual[0]}), g = LOAD(gap, 0);
-    STORE(gap, 0, SELECT(live & (residual > g), residual, g));
-    T distance2 = SPLAT(0.0);
-    for (int i = 0; i < 3; ++i) {{
-      const T e = LOAD(y, {position[0]} + i), size = FABS(e), w = LOAD(worst_p, i);
-      STORE(squares_p, i, LOAD(squares_p, i) + SELECT(live, e * e, SPLAT(0.0)));
-      STORE(worst_p, i, SELECT(live & (size > w), size, w));
-      distance2 += e * e;
-    }}
-    STORE(squares_d, 0, LOAD(squares_d, 0) + SELECT(live, distance2, SPLAT(0.0)));
-    const T wd = LOAD(worst_d, 0);
-    STORE(worst_d, 0, SELECT(live & (distance2 > wd), distance2, wd));
+{update}
     alive = ANY_NEGATIVE(now);
     if (traces) {{
       double *out = traces + k * {n_x + n_y} * W;
@@ -316,35 +346,27 @@ long maryland_run_{spec.name}(long steps, const double *x0, const double *u, lon
     memcpy(x, x_next, sizeof x);
   }}
   for (int l = 0; l < W; ++l) {{
-    for (int i = 0; i < 3; ++i) {{
-      metrics[({rms} + i) * W + l] = sqrt(squares[i * W + l] / (double)(steps + 1));
-      metrics[({worst} + i) * W + l] = worst[i * W + l];
-      metrics[({rms_p} + i) * W + l] = sqrt(squares_p[i * W + l] / (double)(steps + 1));
-      metrics[({worst_p} + i) * W + l] = worst_p[i * W + l];
-    }}
-    metrics[{index["rms_position_distance_m"]} * W + l] =
-        sqrt(squares_d[l] / (double)(steps + 1));
-    metrics[{index["max_position_distance_m"]} * W + l] = sqrt(worst_d[l]);
-    metrics[{index["max_abs_voltage_V"]} * W + l] = volts[l];
-    metrics[{index["max_abs_tau_Nm"]} * W + l] = torque[l];
-    metrics[{index["max_constraint_residual_m2"]} * W + l] = gap[l];
-    metrics[{index["diverged_step"]} * W + l] = diverged[l];
+{final}
+    metrics[{diverged} * W + l] = diverged[l];
   }}
   return k;
 }}
 """
 
 
-def points_function(function: ca.Function) -> str:
+def points_function(function: ca.Function, bounded: slice | None = None) -> str:
     """C of SX ``function`` (point, params) -> out over many points, W parameter sets at once.
 
     ``maryland_points_<name>(long n, const double *points, const double *params,
-    double *out)``: ``points`` [n][n_point] shared by the lanes, ``params``
-    [n_params][W] one set per lane, ``out`` [n][n_out][W].
+    double *out, long *first_bad)``: ``points`` [n][n_point] shared by the lanes,
+    ``params`` [n_params][W] one set per lane, ``out`` [n][n_out][W];
+    ``first_bad`` [W] the first point per lane whose outputs are not finite, or
+    whose ``bounded`` entries (the IK's reach) leave [-1, 1], else -1.
     """
     name = function.name()
     n_point, n_p, n_out = function.nnz_in(0), function.nnz_in(1), function.nnz_out(0)
     body = step_body(read_graph(function), ("point", "p"), ("out",))
+    low, high = (bounded.start, bounded.stop) if bounded is not None else (0, 0)
     return f"""
 /* {name}: {function.n_instructions()} instructions per point; point {n_point}, params {n_p},
  * out {n_out}. */
@@ -353,20 +375,35 @@ static inline void point_{name}(const double *restrict point, const double *rest
 {body}
 }}
 
-void maryland_points_{name}(long n, const double *points, const double *params, double *out) {{
+void maryland_points_{name}(long n, const double *points, const double *params, double *out,
+    long *first_bad) {{
   double point[{n_point} * W] ALIGNED_, p[{n_p} * W] ALIGNED_, o[{n_out} * W] ALIGNED_;
   memcpy(p, params, sizeof p);
+  for (int l = 0; l < W; ++l) first_bad[l] = -1;
   for (long k = 0; k < n; ++k) {{
     for (int j = 0; j < {n_point}; ++j) STORE(point, j, SPLAT(points[k * {n_point} + j]));
     point_{name}(point, p, o);
     memcpy(out + k * {n_out} * W, o, sizeof o);
+    for (int l = 0; l < W; ++l) {{
+      if (first_bad[l] >= 0) continue;
+      int good = 1;
+      for (int j = 0; j < {n_out}; ++j) good &= isfinite(o[j * W + l]) != 0;
+      for (int j = {low}; j < {high}; ++j) good &= fabs(o[j * W + l]) <= 1.0;
+      if (!good) first_bad[l] = k;
+    }}
   }}
 }}
 """
 
 
-def render(specs: Sequence[RunSpec], point_maps: Sequence[ca.Function], preamble: str) -> str:
+def render(
+    runs: Sequence[RunFunction],
+    point_maps: Sequence[tuple[ca.Function, slice | None]],
+    preamble: str,
+) -> str:
     """The whole C file: ``preamble`` (the generator's comment), the macros, every run and
-    every point map."""
-    runs = "".join(run_function(spec) for spec in specs)
-    return preamble + PREAMBLE + runs + "".join(points_function(f) for f in point_maps)
+    every point map (each with its bounded entries, `points_function`)."""
+    macros = PREAMBLE.replace("@SCALAR_MACROS@", SCALAR_MACROS)
+    functions = "".join(run_function(spec) for spec in runs)
+    maps = "".join(points_function(function, bounded) for function, bounded in point_maps)
+    return preamble + macros + functions + maps

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:38398ecfa991d3f705670136bef5c2cb155c8cae7bcf1552e6c9769c144e0f44
+ * Input hash: sha256:906d8b614a06005800c66638f6debe73ae04dd5a7f34cdda0a8c8c02826b4757
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

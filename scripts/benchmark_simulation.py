@@ -34,10 +34,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import LambdifiedModel, machine
 
 from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
+from maryland.runtime.loop.graph import build_step
+from maryland.runtime.loop.structure import LoopStructure
 from maryland.runtime.model.compiled import compile_cached
 from maryland.runtime.model.fastcall import BufferedFunction
 from maryland.runtime.sim.adaptive import simulate_adaptive
-from maryland.runtime.sim.loop_graph import LoopStructure, build_step
 from maryland.runtime.sim.run_inputs import constants_vector, initial_states, reference_inputs
 from maryland.runtime.sim.step_choice import choose_step
 

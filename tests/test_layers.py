@@ -19,20 +19,18 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "maryland"
 
-#: Of the sim layer, derive/ writes the closed loop's whole-run C from these only.
-DERIVE_READS_OF_SIM = ("maryland.runtime.sim.loop_graph.", "maryland.runtime.sim.metrics.")
-
 #: Layer of a module (by its path under the root) -> the layers it may import.
 ALLOWED = {
     "ground": {"ground"},
     "model": {"ground", "model"},
-    "sim": {"ground", "model", "sim"},
-    "interop": {"ground", "model", "interop"},
-    "studies": {"ground", "model", "sim", "studies"},
-    "outputs": {"ground", "model", "sim", "studies", "outputs"},
-    "cli": {"ground", "model", "sim", "interop", "studies", "outputs", "cli", "derive"},
-    "face": {"ground", "model", "sim", "studies"},
-    "derive": {"ground", "model", "derive", "sim"},
+    "loop": {"ground", "model", "loop"},
+    "sim": {"ground", "model", "loop", "sim"},
+    "interop": {"ground", "model", "loop", "interop"},
+    "studies": {"ground", "model", "loop", "sim", "studies"},
+    "outputs": {"ground", "model", "loop", "sim", "studies", "outputs"},
+    "cli": {"ground", "model", "loop", "sim", "interop", "studies", "outputs", "cli", "derive"},
+    "face": {"ground", "model", "loop", "sim", "studies"},
+    "derive": {"ground", "model", "loop", "derive"},  # beside sim/, never above it
     "generated": set(),
 }
 
@@ -45,7 +43,7 @@ def layer_of(module: str) -> str:
     if parts[0] in ("derive", "generated"):
         return parts[0]
     if parts[0] == "runtime" and len(parts) > 1:
-        return "ground" if parts[1] in ("errors", "fileio", "version") else parts[1]
+        return "ground" if parts[1] in ("errors", "fileio", "version", "choices") else parts[1]
     return "face" if parts[0] != "runtime" else "ground"
 
 
@@ -105,8 +103,6 @@ def test_imports_run_downwards_and_stay_relative(module):
         if top != PACKAGE:
             continue
         target_layer = layer_of(target)
-        if layer == "derive" and target_layer == "sim":
-            assert target.startswith(DERIVE_READS_OF_SIM), f"{where}: derive reads no more of sim"
         assert target_layer in ALLOWED[layer], (
             f"{path.relative_to(ROOT)}:{line}: {layer} imports {target} ({target_layer}), "
             f"but may import only {sorted(ALLOWED[layer])}"
@@ -150,6 +146,17 @@ def test_every_module_imports_once_under_one_name():
     count, stray, twice = result.stdout.strip().split(" ", 2)
     assert int(count) >= len(MODULES) - 1  # walk_packages lists all but the root itself
     assert (stray, twice) == ("[]", "{}")
+
+
+def test_pyproject_lists_every_package_of_the_tree():
+    """setuptools needs the packages spelled out (the root folder is the package): a new
+    folder missing from the list would be left out of the wheel."""
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    listed = set(project["tool"]["setuptools"]["packages"])
+    packages = {name for name, path in MODULES.items() if path.name == "__init__.py"}
+    assert listed == packages
 
 
 def test_pytest_does_not_import_the_package_a_second_time():

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..choices import ControllerMode
 from ..fileio import atomic_write_bytes, writable_folder
 from ..interop.c_export import EXPORTABLE
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
@@ -93,7 +94,7 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 
         robot = Robot(params)
         gains = paper_gains(params)
-        controller = Controller(gains, mode="discrete", rate=args.rate)
+        controller = Controller(gains, mode=ControllerMode.DISCRETE, rate=args.rate)
         settings = RunSettings(load_trajectory(args.trajectory), controller)
         reference = reference_inputs(robot, settings)
         loop = ExampleLoop(

@@ -9,16 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..choices import ControllerMode, Feedforward
 from ..errors import MarylandError
 from ..model.params import Params
 from ..outputs.animation import DEFAULT_FPS, DEFAULT_SPEED
 from ..sim.settings import (
     AUTO_STEP,
-    CONTROLLER_MODES,
     DEFAULT_DT,
     DEFAULT_FEEDFORWARD,
     DEFAULT_MODE,
-    FEEDFORWARD_MODES,
     NO_DERIVATIVE_FILTER,
     NO_VOLTAGE_LIMIT,
 )
@@ -65,7 +64,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="lqr-coupled: the pose (m) the design linearises at (default: the "
         "trajectory's start)",
     )  # fmt: skip
-    sim.add_argument("--mode", choices=CONTROLLER_MODES, default=DEFAULT_MODE)
+    sim.add_argument("--mode", choices=list(ControllerMode), default=DEFAULT_MODE)
     sim.add_argument("--rate", type=float, default=None, help="discrete controller rate, Hz")
     sim.add_argument(
         "--derivative-filter", type=float, default=None, metavar="T_F",
@@ -76,7 +75,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--voltage-limit", type=float, default=NO_VOLTAGE_LIMIT, metavar="V",
         help="motor voltage limit, V (default: none)",
     )  # fmt: skip
-    sim.add_argument("--feedforward", choices=FEEDFORWARD_MODES, default=DEFAULT_FEEDFORWARD)
+    sim.add_argument("--feedforward", choices=list(Feedforward), default=DEFAULT_FEEDFORWARD)
     sim.add_argument(
         "--armature", type=float, nargs=4, metavar=("R", "L", "KT", "KB"),
         help="armature motor model: ohm, H, N m/A, V s/rad (default: tau = K_m V)",

@@ -24,10 +24,13 @@ Exported (all return a status, never a silent NaN):
   and an external force (gravity and computed-torque feedforward);
 - ``maryland_forward_dynamics``: p_ddot (m/s^2) and lam of p, p_dot, tau.
 
-- ``maryland_pid_step``: the discrete PID of `..sim.loop_graph` with its state
+- ``maryland_pid_step``: the discrete PID of the simulator with its state
   struct (filtered derivative, conditional-integration anti-windup, voltage
   limit); ``maryland_pid_continuous_step``: the paper's continuous PID sampled
   (the derivative from a measured joint velocity, the integral by rectangles).
+  Both laws are printed from the loop's own expressions
+  (`..loop.graph.build_pid_sample`, `..loop.graph.build_pid_continuous_sample`),
+  like the model functions; only the checks around them are written here.
 
 `example_files` writes ``example_loop.c`` and its ``reference.csv``: the
 closed loop of ``maryland simulate --mode discrete`` in C.
@@ -43,7 +46,14 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError
-from ..model.c_printer import read_graph, step_body
+from ..loop.graph import (
+    PID_CONFIG,
+    PID_MEMORY,
+    build_pid_continuous_sample,
+    build_pid_sample,
+)
+from ..loop.layout import Layout
+from ..model.c_printer import SCALAR_MACROS, read_graph, step_body
 from ..model.compiled import load_vm_functions
 from ..model.manifest import load_manifest
 from ..model.params import PARAM_NAMES, Params
@@ -66,29 +76,6 @@ STATUS_CODES = {
     "MARYLAND_FK_BOUNDARY": 7,
     "MARYLAND_BAD_CONFIG": 8,
 }
-
-#: The macros of the printed statements, for plain C99 doubles.
-_MACROS = r"""typedef double T;
-#define LOAD(a, j) ((a)[j])
-#define STORE(a, j, v) ((a)[j] = (v))
-#define SPLAT(c) (c)
-#define LT(a, b) ((a) < (b) ? 1.0 : 0.0)
-#define LE(a, b) ((a) <= (b) ? 1.0 : 0.0)
-#define EQ(a, b) ((a) == (b) ? 1.0 : 0.0)
-#define NE(a, b) ((a) != (b) ? 1.0 : 0.0)
-#define NOT(a) ((a) == 0.0 ? 1.0 : 0.0)
-#define AND(a, b) (((a) != 0.0 && (b) != 0.0) ? 1.0 : 0.0)
-#define OR(a, b) (((a) != 0.0 || (b) != 0.0) ? 1.0 : 0.0)
-#define IF_ELSE_ZERO(c, x) ((c) != 0.0 ? (x) : 0.0)
-#define FMIN(a, b) fmin(a, b)
-#define FMAX(a, b) fmax(a, b)
-#define SQRT(a) sqrt(a)
-#define FABS(a) fabs(a)
-#define SIN(a) sin(a)
-#define COS(a) cos(a)
-#define ATAN2(a, b) atan2(a, b)
-#define ACOS(a) acos(a)
-"""
 
 #: What ``export-c --functions`` chooses from (``pid``: both controller steps).
 EXPORTABLE = ("ik", "fk", "jacobian", "inverse_dynamics", "forward_dynamics", "pid")
@@ -134,6 +121,8 @@ def export_c(
     if bake:
         graphs = {name: _baked(graphs[name], params) for name, _, _ in _FUNCTIONS}
     raw = "\n".join(_raw_function(graphs[name], ins, outs) for name, ins, outs in _FUNCTIONS)
+    laws = [build_pid_sample(), build_pid_continuous_sample()]
+    raw += "\n" + "\n".join(_raw_function(f, f.name_in(), f.name_out(), "pid") for f in laws)
     counts = {name: graphs[name].n_instructions() for name, _, _ in _FUNCTIONS}
     source = _source(params, raw, bake)
     switches = "\n".join(
@@ -159,8 +148,11 @@ def _baked(function: ca.Function, params: Params) -> ca.Function:
     )
 
 
-def _raw_function(function: ca.Function, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> str:
-    """The SX function as a static C function of plain arrays (column-major, as CasADi's)."""
+def _raw_function(
+    function: ca.Function, inputs: Sequence[str], outputs: Sequence[str], switch: str = ""
+) -> str:
+    """The SX function as a static C function of plain arrays (column-major, as CasADi's),
+    compiled in under ``MARYLAND_WITH_<switch>`` (default its own name; the IK always)."""
     body = step_body(read_graph(function), inputs, outputs, pack=False)
     arguments = [f"const double *{name}" for name in inputs] + [
         f"double *{name}" for name in outputs
@@ -171,7 +163,8 @@ def _raw_function(function: ca.Function, inputs: tuple[str, ...], outputs: tuple
         f"/* {name}: {function.n_instructions()} instructions */\n"
         f"static void raw_{name}({', '.join(arguments)}) {{\n{unused}{body}\n}}\n"
     )
-    return code if name == "ik" else f"#if MARYLAND_WITH_{name.upper()}\n{code}#endif\n"
+    switch = switch or name
+    return code if name == "ik" else f"#if MARYLAND_WITH_{switch.upper()}\n{code}#endif\n"
 
 
 def _finite(name: str, size: int) -> str:
@@ -298,8 +291,9 @@ def _source(params: Params, raw: str, bake: bool) -> str:
 
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
-{_MACROS}
+{SCALAR_MACROS}
 const maryland_params maryland_default_params = {{{{
     {values}
 }}}};
@@ -313,6 +307,9 @@ static int all_finite(const double *values, int n) {{
 
 #if MARYLAND_WITH_INVERSE_DYNAMICS || MARYLAND_WITH_FORWARD_DYNAMICS
 static const double no_force[3] = {{0.0, 0.0, 0.0}};
+#endif
+#if MARYLAND_WITH_PID
+static const double no_voltage[3] = {{0.0, 0.0, 0.0}};
 #endif
 
 {raw}
@@ -382,40 +379,27 @@ int maryland_forward_dynamics(const maryland_params *params, const double p[3],
 #endif
 
 #if MARYLAND_WITH_PID
-static double saturate(double raw, double limit) {{
-  return fmin(fmax(raw, -limit), limit);
-}}
-
-/* What the integral adds: e, or 0 per channel while saturated and e would push further
- * into saturation (conditional-integration anti-windup, as the simulator's). */
-static double integrand(double e, double raw, double limit) {{
-  return fabs(raw) > limit && e * raw > 0.0 ? 0.0 : e;
-}}
-
 static int config_ok(const maryland_pid_config *c) {{
   return c->K_i >= 0.0 && c->K_p >= 0.0 && c->K_d >= 0.0 && c->period > 0.0 &&
          c->derivative_filter >= 0.0 && c->voltage_limit > 0.0;
 }}
 
+/* The config as the printed laws read it. */
+static void config_vector(const maryland_pid_config *c, double config[{PID_CONFIG.width}]) {{
+{_pack("config", PID_CONFIG, "c->")}
+}}
+
 int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *state,
                       const double theta_ref[3], const double theta1[3], const double v_ff[3],
                       double voltage[3]) {{
-  const maryland_pid_config *c = config;
-  const double T = c->period, T_f = c->derivative_filter, limit = c->voltage_limit;
-  if (!config_ok(c)) return MARYLAND_BAD_CONFIG;
+  double settings[{PID_CONFIG.width}], memory[{PID_MEMORY.width}], memory_next[{PID_MEMORY.width}];
+  if (!config_ok(config)) return MARYLAND_BAD_CONFIG;
   if (!{_finite("theta_ref", 3)} || !{_finite("theta1", 3)}) return MARYLAND_NOT_FINITE;
-  for (int j = 0; j < 3; ++j) {{
-    const double e = theta_ref[j] - theta1[j];
-    const double feedforward = v_ff ? v_ff[j] : 0.0;
-    const double derivative =
-        (T_f * state->derivative[j] + c->K_d * (e - state->error_previous[j])) / (T_f + T);
-    const double without_integral = c->K_p * e + derivative + feedforward;
-    const double raw = c->K_i * (state->integral[j] + T * e) + without_integral;
-    state->integral[j] += T * integrand(e, raw, limit);
-    state->error_previous[j] = e;
-    state->derivative[j] = derivative;
-    voltage[j] = saturate(c->K_i * state->integral[j] + without_integral, limit);
-  }}
+  config_vector(config, settings);
+{_pack("memory", PID_MEMORY, "state->")}
+  raw_pid_sample(memory, theta_ref, theta1, v_ff ? v_ff : no_voltage, settings, memory_next,
+                 voltage);
+{_unpack("memory_next", PID_MEMORY, "state->")}
   return MARYLAND_OK;
 }}
 
@@ -423,24 +407,43 @@ int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid
                                  const double theta_ref[3], const double theta_dot_ref[3],
                                  const double theta1[3], const double theta1_dot[3],
                                  const double v_ff[3], double voltage[3]) {{
-  const maryland_pid_config *c = config;
-  const double T = c->period, limit = c->voltage_limit;
-  if (!config_ok(c)) return MARYLAND_BAD_CONFIG;
+  double settings[{PID_CONFIG.width}], integral[3];
+  if (!config_ok(config)) return MARYLAND_BAD_CONFIG;
   if (!{_finite("theta_ref", 3)} || !{_finite("theta_dot_ref", 3)} ||
       !{_finite("theta1", 3)} || !{_finite("theta1_dot", 3)}) {{
     return MARYLAND_NOT_FINITE;
   }}
-  for (int j = 0; j < 3; ++j) {{
-    const double e = theta_ref[j] - theta1[j], e_dot = theta_dot_ref[j] - theta1_dot[j];
-    const double raw = c->K_i * state->integral[j] + c->K_p * e + c->K_d * e_dot +
-                       (v_ff ? v_ff[j] : 0.0);
-    voltage[j] = saturate(raw, limit);
-    state->integral[j] += T * integrand(e, raw, limit);
-  }}
+  config_vector(config, settings);
+  raw_pid_continuous_sample(state->integral, theta_ref, theta_dot_ref, theta1, theta1_dot,
+                            v_ff ? v_ff : no_voltage, settings, integral, voltage);
+  memcpy(state->integral, integral, sizeof integral);
   return MARYLAND_OK;
 }}
 #endif
 """
+
+
+def _pack(vector: str, layout: Layout, owner: str) -> str:
+    """C that fills ``vector`` from the struct fields named as ``layout``'s blocks."""
+    lines = []
+    for name, block in layout.slices.items():
+        width = block.stop - block.start
+        if width == 1:
+            lines.append(f"  {vector}[{block.start}] = {owner}{name};")
+        else:
+            lines.append(
+                f"  memcpy({vector} + {block.start}, {owner}{name}, {width} * sizeof(double));"
+            )
+    return "\n".join(lines)
+
+
+def _unpack(vector: str, layout: Layout, owner: str) -> str:
+    """C that copies ``vector``'s blocks back into the struct fields named as they are."""
+    return "\n".join(
+        f"  memcpy({owner}{name}, {vector} + {block.start}, "
+        f"{block.stop - block.start} * sizeof(double));"
+        for name, block in layout.slices.items()
+    )
 
 
 def _c_number(value: float) -> str:

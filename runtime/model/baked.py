@@ -21,6 +21,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ..choices import Backend
 from ..fileio import atomic_write_bytes
 from . import compiled
 from .manifest import Manifest, load_manifest
@@ -91,7 +92,7 @@ def find(params: Params, manifest: Manifest) -> Path | None:
 @cache
 def _load_library(library: Path, manifest: Manifest) -> compiled.LoadedModel:
     functions = compiled.load_external_functions(manifest, library)
-    return compiled.LoadedModel(functions, "baked", library, manifest)
+    return compiled.LoadedModel(functions, Backend.BAKED, library, manifest)
 
 
 def load(params: Params, manifest: Manifest) -> compiled.LoadedModel | None:

@@ -8,9 +8,10 @@ one reciprocal per denominator used more than once, multiplication by the
 reciprocal of a constant denominator, and optionally independent calls of
 atan2, sin and cos packed into one 4-lane call (``ATAN2_X3(...)``).
 
-The whole-run generator (``derive/run_c.py``) defines the macros for W lanes
-of GCC vector types; the standalone C export (`..interop.c_export`) for plain
-C99 doubles. Runtime code, no SymPy.
+`SCALAR_MACROS` defines them for plain C99 doubles: the standalone C export
+(`..interop.c_export`) includes them as they are, and the whole-run generator
+(``derive/run_c.py``) for its one-lane build, beside its own for W lanes of GCC
+vector types. Runtime code, no SymPy.
 """
 
 from __future__ import annotations
@@ -41,6 +42,29 @@ _MACROS = {
     ca.OP_ACOS: "ACOS",  # the IK's theta3 (the standalone export; no run uses it)
 }
 _ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
+
+#: The printed statements' macros for plain C99 doubles (one value per ``T``).
+SCALAR_MACROS = r"""typedef double T;
+#define LOAD(a, j) ((a)[j])
+#define STORE(a, j, v) ((a)[j] = (v))
+#define SPLAT(c) (c)
+#define LT(a, b) ((a) < (b) ? 1.0 : 0.0)
+#define LE(a, b) ((a) <= (b) ? 1.0 : 0.0)
+#define EQ(a, b) ((a) == (b) ? 1.0 : 0.0)
+#define NE(a, b) ((a) != (b) ? 1.0 : 0.0)
+#define NOT(a) ((a) == 0.0 ? 1.0 : 0.0)
+#define AND(a, b) (((a) != 0.0 && (b) != 0.0) ? 1.0 : 0.0)
+#define OR(a, b) (((a) != 0.0 || (b) != 0.0) ? 1.0 : 0.0)
+#define IF_ELSE_ZERO(c, x) ((c) != 0.0 ? (x) : 0.0)
+#define FMIN(a, b) fmin(a, b)
+#define FMAX(a, b) fmax(a, b)
+#define SQRT(a) sqrt(a)
+#define FABS(a) fabs(a)
+#define SIN(a) sin(a)
+#define COS(a) cos(a)
+#define ATAN2(a, b) atan2(a, b)
+#define ACOS(a) acos(a)
+"""
 #: Calls worth packing into one vector call in the scalar build.
 _PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS)
 _PACK_WIDTH = 4

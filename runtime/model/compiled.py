@@ -31,6 +31,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from ..choices import Backend
 from ..errors import ModelBuildError
 from ..fileio import atomic_write_bytes
 from .manifest import C_SOURCE, SERIALISED, Manifest, load_manifest
@@ -178,15 +179,15 @@ class LoadedModel:
     ----------
     functions : dict of str to casadi.Function
         Every function of the manifest (single-point and ``<name>_map``).
-    backend : str
-        ``"compiled"`` (the shared library) or ``"casadi-vm"`` (fallback).
+    backend : Backend
+        ``compiled`` (the shared library), ``baked`` or ``casadi-vm`` (fallback).
     library : Path or None
-        The shared library, for ``"compiled"``.
+        The shared library, for ``compiled`` and ``baked``.
     manifest : Manifest
     """
 
     functions: dict[str, ca.Function]
-    backend: str
+    backend: Backend
     library: Path | None
     manifest: Manifest
 
@@ -210,20 +211,22 @@ def load_vm_functions(manifest: Manifest) -> dict[str, ca.Function]:
 
 
 @cache
-def load_model(backend: str = "auto") -> LoadedModel:
+def load_model(backend: Backend = Backend.AUTO) -> LoadedModel:
     """Load the generated model once per process.
 
     Parameters
     ----------
-    backend : {"auto", "compiled", "casadi-vm"}
-        ``"auto"`` compiles when a C compiler works and otherwise falls back to
-        the CasADi VM with a warning; the other two force one path.
+    backend : {Backend.AUTO, Backend.COMPILED, Backend.CASADI_VM}
+        ``auto`` compiles when a C compiler works and otherwise falls back to
+        the CasADi VM with a warning; the other two force one path (a baked
+        model is `.baked`'s).
     """
-    if backend not in ("auto", "compiled", "casadi-vm"):
-        raise ValueError(f"backend = {backend!r}; valid: 'auto', 'compiled', 'casadi-vm'")
+    if backend not in (Backend.AUTO, Backend.COMPILED, Backend.CASADI_VM):
+        raise ValueError(f"backend = {backend!r}; valid: auto, compiled, casadi-vm")
+    backend = Backend(backend)
     manifest = load_manifest()
-    if backend == "casadi-vm":
-        return LoadedModel(load_vm_functions(manifest), "casadi-vm", None, manifest)
+    if backend is Backend.CASADI_VM:
+        return LoadedModel(load_vm_functions(manifest), Backend.CASADI_VM, None, manifest)
     try:
         library = build_library(manifest)
         try:
@@ -231,9 +234,9 @@ def load_model(backend: str = "auto") -> LoadedModel:
         except RuntimeError:  # a corrupt or foreign file that passed the stamp
             library = build_library(manifest, force=True)
             functions = load_external_functions(manifest, library)
-        return LoadedModel(functions, "compiled", library, manifest)
+        return LoadedModel(functions, Backend.COMPILED, library, manifest)
     except CompilerUnavailableError as exc:
-        if backend == "compiled":
+        if backend is Backend.COMPILED:
             raise ModelBuildError(f"cannot compile the generated model: {exc}") from exc
         warnings.warn(
             f"maryland: {exc}; evaluating the model in CasADi's virtual machine instead, "
@@ -241,7 +244,7 @@ def load_model(backend: str = "auto") -> LoadedModel:
             RuntimeWarning,
             stacklevel=2,
         )
-        return LoadedModel(load_vm_functions(manifest), "casadi-vm", None, manifest)
+        return LoadedModel(load_vm_functions(manifest), Backend.CASADI_VM, None, manifest)
 
 
 def _c_source(function: ca.Function) -> bytes:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..choices import Backend
 from ..errors import (
     ForwardKinematicsError,
     InputError,
@@ -39,9 +40,6 @@ FK_MODE_TOL = 1e-7
 #: cond(J) above which a pose is called singular (the arms near a line, or folded):
 #: there the actuators no longer fix the platform's motion in some direction.
 SINGULAR_CONDITION = 1e6
-
-#: How a Robot may evaluate the generated functions (see `Robot`).
-BACKENDS = ("auto", "baked", "compiled", "casadi-vm")
 
 
 def _points(name: str, value: Any, width: int) -> tuple[np.ndarray, bool]:
@@ -94,16 +92,14 @@ def _beyond_one(value: float) -> str:
     return f"{text}, outside [-1, 1]"
 
 
-def _select_model(params: Params, backend: str) -> LoadedModel:
-    if backend not in BACKENDS:
-        raise InputError(f"backend = {backend!r}; valid: {', '.join(BACKENDS)}")
-    if backend not in ("auto", "baked"):
+def _select_model(params: Params, backend: Backend) -> LoadedModel:
+    if backend not in (Backend.AUTO, Backend.BAKED):
         return load_model(backend)
-    model = load_model("compiled" if backend == "baked" else "auto")
-    if model.backend != "compiled":
+    model = load_model(Backend.COMPILED if backend is Backend.BAKED else Backend.AUTO)
+    if model.backend is not Backend.COMPILED:
         return model
     baked_model = baked.load(params, model.manifest)
-    if baked_model is None and backend == "baked":
+    if baked_model is None and backend is Backend.BAKED:
         folder = baked.baked_dir(model.manifest, params)
         raise ModelBuildError(
             f"no baked model for parameter set {params.name!r} in {folder}: "
@@ -160,7 +156,7 @@ class Robot:
     ----------
     params : Params
         Geometry, masses and gravity (SI).
-    backend : {"auto", "baked", "compiled", "casadi-vm"}
+    backend : Backend or {"auto", "baked", "compiled", "casadi-vm"}
         How the generated functions are evaluated. ``"auto"`` takes the
         variant baked for exactly these parameters (``maryland generate
         --bake``) when the cache has one, else the compiled library, else the
@@ -173,9 +169,14 @@ class Robot:
     array([0.61536..., 0.61536..., 0.61536...])
     """
 
-    def __init__(self, params: Params, backend: str = "auto") -> None:
+    def __init__(self, params: Params, backend: Backend | str = Backend.AUTO) -> None:
         self.params = params
-        self.model: LoadedModel = _select_model(params, backend)
+        try:
+            chosen = Backend(backend)
+        except ValueError:
+            valid = ", ".join(b.value for b in Backend)
+            raise InputError(f"backend = {backend!r}; valid: {valid}") from None
+        self.model: LoadedModel = _select_model(params, chosen)
         self._params_vector = params.vector()
         self._single: dict[str, BufferedFunction] = {}
         self._batch: dict[str, BufferedFunction] = {}
@@ -184,18 +185,18 @@ class Robot:
         self._forward_hot_path: _ForwardDynamicsHotPath | None = None
 
     @classmethod
-    def preset(cls, name: str, backend: str = "auto") -> Robot:
+    def preset(cls, name: str, backend: Backend | str = Backend.AUTO) -> Robot:
         """A robot with a shipped parameter set (`.params.PRESET_NAMES`)."""
         return cls(Params.preset(name), backend)
 
     @classmethod
-    def from_toml(cls, path: str | Path, backend: str = "auto") -> Robot:
+    def from_toml(cls, path: str | Path, backend: Backend | str = Backend.AUTO) -> Robot:
         """A robot from a parameter file (format in `.params`)."""
         return cls(Params.from_toml(path), backend)
 
     @property
-    def backend(self) -> str:
-        """``"compiled"``, ``"baked"`` or ``"casadi-vm"``."""
+    def backend(self) -> Backend:
+        """``compiled``, ``baked`` or ``casadi-vm``: how this robot evaluates."""
         return self.model.backend
 
     def __repr__(self) -> str:

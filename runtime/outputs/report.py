@@ -16,6 +16,7 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from ..choices import ControllerMode
 from ..model.params import FIELD_UNITS
 from ..sim.result import SimulationResult
 from ..sim.settings import GAIN_UNITS, CoupledGains, PIDGains
@@ -76,7 +77,7 @@ def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
         ("controller", f"{controller.mode} {'coupled ' if controller.coupled else ''}PID"),
         *_gain_rows(gains),
     ]
-    if controller.mode == "discrete":
+    if controller.mode is ControllerMode.DISCRETE:
         assert controller.rate is not None
         rows += [
             ("rate", _number(controller.rate, "Hz")),

@@ -1,7 +1,7 @@
 """Adaptive high-accuracy simulation of the continuous closed loop, to check RK4 against.
 
 The same closed-loop right-hand side as the fixed-step runs (controller, motor
-and plant of `.loop_graph`, compiled), integrated by SciPy's
+and plant of `..loop.graph`, compiled), integrated by SciPy's
 ``solve_ivp`` (DOP853 by default) to tight tolerances, with the reference
 evaluated exactly at every time the integrator asks for. Slow (a Python call
 per evaluation) and meant for checking the RK4 runs, not for production.
@@ -14,11 +14,13 @@ import functools
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ..choices import ControllerMode
 from ..errors import ParameterError
+from ..loop.graph import build_rhs
+from ..loop.structure import LoopStructure
 from ..model.compiled import compile_cached
 from ..model.fastcall import BufferedFunction
 from ..model.robot import Robot
-from .loop_graph import LoopStructure, build_rhs
 from .run_inputs import constants_vector, feedforward_voltage, initial_states
 from .settings import RunSettings
 
@@ -48,14 +50,14 @@ def simulate_adaptive(
     Returns
     -------
     dict
-        ``t`` (N,), ``x`` (N, n_x) states in `LoopStructure.state_names` order,
+        ``t`` (N,), ``x`` (N, n_x) states (`LoopStructure.state`),
         ``p`` (N, 3) m, ``theta1`` (N, 3) rad, ``nfev`` (int).
     """
     controller, motor, trajectory = settings.controller, settings.motor, settings.trajectory
-    if controller.mode != "continuous":
+    if controller.mode is not ControllerMode.CONTINUOUS:
         raise ParameterError("the adaptive reference integrates the continuous controller only")
     robot.params.masses()
-    structure = LoopStructure("continuous", motor.armature is not None, controller.coupled)
+    structure = settings.structure
     call = _rhs(structure)
     call.inputs["params"][...] = robot.params.vector()
     call.inputs["constants"][...] = constants_vector(structure, settings)  # h, T unused

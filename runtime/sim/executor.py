@@ -11,12 +11,14 @@ one). Three engines run them, the first the default:
   not interact, so a run's numbers do not depend on its neighbours; they may
   differ from the scalar build's in the last bits (the vector maths library's
   sin, cos and atan2 are not bitwise libm's).
-- ``casadi``: CasADi's C for the same step (`.loop_graph`), a ``mapaccum``
+- ``casadi``: CasADi's C for the same step (`..loop.graph`), a ``mapaccum``
   of `STEPS_PER_CHUNK` steps compiled into the cache and a ``mapaccum`` of
   whole chunks over that (padded with the last reference row, the extra steps
   dropped), mapped over the group with threads. The reference the generated
   runs are tested against, and the fallback where they do not build.
 - ``casadi-vm``: the same in CasADi's virtual machine, without a compiler.
+
+(`..choices.Engine` names them.)
 
 A coupled controller (`.settings.CoupledGains`) has no whole-run C: its runs
 take the ``casadi`` engine whatever was asked.
@@ -35,10 +37,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..choices import Engine, parse_choice
+from ..loop.graph import build_step
+from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS, Metrics, metric_row
+from ..loop.structure import OUTPUTS, LoopStructure
 from ..model.compiled import compile_cached
 from ..model.fastcall import BufferedFunction
-from .loop_graph import OUTPUT_LAYOUT, LoopStructure, build_step
-from .metrics import RUN_METRICS, Metrics, run_row
 from .run_inputs import RunBatch
 from .run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
 
@@ -46,8 +50,8 @@ from .run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
 #: runs are padded to whole chunks (at most STEPS_PER_CHUNK - 1 extra steps,
 #: dropped from the results).
 STEPS_PER_CHUNK = 256
-
-ENGINES = ("generated", "casadi", "casadi-vm")
+#: The metrics row's column that says where a run diverged (-1: it did not).
+_DIVERGED = RUN_COLUMNS.index(DIVERGED_STEP)
 
 
 @dataclass(frozen=True)
@@ -56,13 +60,15 @@ class RunTraces:
 
     Attributes
     ----------
-    states : ndarray, shape (N + 1, n_x)
-        In `LoopStructure.state_names` order, the initial state first.
+    states : dict of str to ndarray
+        `LoopStructure.state` by name, each (N + 1, 3), the initial state first.
     outputs : dict of str to ndarray
-        `OUTPUT_LAYOUT` by name, each (N + 1, width); ``residual`` is (N + 1,).
+        `OUTPUTS` by name, each (N + 1, width); ``residual`` is (N + 1,).
+
+    Views of the buffer the run wrote (no copies).
     """
 
-    states: np.ndarray
+    states: dict[str, np.ndarray]
     outputs: dict[str, np.ndarray]
 
 
@@ -72,16 +78,16 @@ class BatchOutput:
 
     Attributes
     ----------
-    metrics : ndarray, shape (n, len(RUN_METRICS))
-        Per run, in `RUN_METRICS` order (not meaningful where the run failed).
+    metrics : ndarray, shape (n, len(RUN_COLUMNS))
+        Per run, in `RUN_COLUMNS` order (not meaningful where the run failed).
     failures : list of str or None
         `divergence_message` where the state became non-finite.
     traces : dict of int to RunTraces
         The runs whose traces were asked for (of a run that failed, its rows
         before the divergence).
-    engine : str
-        What ran them (`ENGINES`; ``generated`` falls back to ``casadi`` where
-        it does not build).
+    engine : Engine
+        What ran them (``generated`` falls back to ``casadi`` where it does not
+        build).
     wall_time : float, s
         Each run's share of the compiled calls.
     steps : int
@@ -90,7 +96,7 @@ class BatchOutput:
     metrics: np.ndarray
     failures: list[str | None]
     traces: dict[int, RunTraces]
-    engine: str
+    engine: Engine
     wall_time: float
     steps: int
 
@@ -98,7 +104,7 @@ class BatchOutput:
         """The metrics of run ``run``, or None where it failed."""
         if self.failures[run] is not None:
             return None
-        return Metrics.of_run_row(self.metrics[run], self.steps, self.wall_time)
+        return Metrics.of_row(self.metrics[run], self.steps, self.wall_time)
 
 
 def divergence_message(t: float) -> str:
@@ -112,7 +118,7 @@ def divergence_message(t: float) -> str:
 
 def execute(
     batch: RunBatch,
-    engine: str = "generated",
+    engine: Engine | str = Engine.GENERATED,
     threads: int = 1,
     traces: bool | Iterable[int] = True,
     lanes: int | None = None,
@@ -121,7 +127,7 @@ def execute(
 
     Parameters
     ----------
-    engine : {"generated", "casadi", "casadi-vm"}
+    engine : Engine or {"generated", "casadi", "casadi-vm"}
     threads : int
         Threads over the runs (lane groups, or CasADi's map).
     traces : bool or iterable of int
@@ -130,17 +136,16 @@ def execute(
         The build of the generated engine: default the CPU's widest
         (`.run_library.batch_lanes`); single runs pass 1.
     """
-    if engine not in ENGINES:
-        raise ValueError(f"engine = {engine!r}; valid: {', '.join(ENGINES)}")
+    engine = parse_choice(Engine, "engine", engine)
     count = len(batch)
     wanted = set(range(count)) if traces is True else set() if traces is False else set(traces)
-    if engine == "generated" and batch.structure.coupled:
-        engine = "casadi"  # the generated runs are the independent-joint PID's
-    if engine == "generated":
+    if engine is Engine.GENERATED and batch.structure.coupled:
+        engine = Engine.CASADI  # the generated runs are the independent-joint PID's
+    if engine is Engine.GENERATED:
         library = load_run_library(batch_lanes() if lanes is None else lanes)
         if library is not None:
             return _execute_generated(library, batch, threads, wanted)
-        engine = "casadi"  # load_run_library has warned
+        engine = Engine.CASADI  # load_run_library has warned
     return _execute_casadi(batch, engine, threads, wanted)
 
 
@@ -151,7 +156,6 @@ def _execute_generated(
     order = np.argsort(batch.reference_index, kind="stable")
     lanes, count = library.lanes, len(batch)
     groups = [order[start : start + lanes] for start in range(0, count, lanes)]
-    n_x = batch.x0.shape[1]
 
     def run_group(group: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, float]:
         which = batch.reference_index[group]
@@ -172,25 +176,24 @@ def _execute_generated(
         results = list(thread_pool(threads).map(run_group, groups))
     else:
         results = [run_group(group) for group in groups]
-    metrics = np.empty((count, len(RUN_METRICS)))
+    metrics = np.empty((count, len(RUN_COLUMNS)))
     failures: list[str | None] = [None] * count
     kept: dict[int, RunTraces] = {}
-    diverged_column = RUN_METRICS.index("diverged_step")
     for group, (group_metrics, trace, _) in zip(groups, results, strict=True):
         metrics[group] = group_metrics
         for slot, index in enumerate(group.tolist()):
-            diverged = int(group_metrics[slot, diverged_column])
+            diverged = int(group_metrics[slot, _DIVERGED])
             if diverged >= 0:
                 failures[index] = divergence_message(batch.reference(index).t[diverged])
             if index in wanted and trace is not None:
                 rows = batch.steps + 1 if diverged < 0 else diverged  # a failed run's: before
-                kept[index] = _split(trace[slot, :rows, :n_x].copy(), trace[slot, :rows, n_x:])
+                kept[index] = _split(batch.structure, trace[slot, :rows])
     wall_time = sum(r[2] for r in results) / count
-    return BatchOutput(metrics, failures, kept, "generated", wall_time, batch.steps)
+    return BatchOutput(metrics, failures, kept, Engine.GENERATED, wall_time, batch.steps)
 
 
 @functools.cache
-def compiled_chunk(structure: LoopStructure, backend: str) -> ca.Function:
+def compiled_chunk(structure: LoopStructure, engine: Engine) -> ca.Function:
     """`STEPS_PER_CHUNK` RK4 steps of ``structure`` (a mapaccum), compiled unless VM.
 
     ``params`` and ``constants`` are inputs of the chunk, repeated to every
@@ -209,12 +212,12 @@ def compiled_chunk(structure: LoopStructure, backend: str) -> ca.Function:
         "closed_loop_chunk", [x, u, params, constants], [x_next, y],
         ["x", "u", "params", "constants"], ["x_next", "y"],
     )  # fmt: skip
-    return chunk if backend == "casadi-vm" else compile_cached(chunk)
+    return chunk if engine is Engine.CASADI_VM else compile_cached(chunk)
 
 
 @functools.lru_cache(maxsize=4)
 def _group_call(
-    structure: LoopStructure, backend: str, chunks: int, size: int, threads: int
+    structure: LoopStructure, engine: Engine, chunks: int, size: int, threads: int
 ) -> BufferedFunction:
     """``size`` runs of ``chunks`` chunks as one function, with bound buffers.
 
@@ -223,13 +226,13 @@ def _group_call(
     one length reuse it. Not thread-safe: the buffers are shared; use one
     process per concurrent caller.
     """
-    run = compiled_chunk(structure, backend).mapaccum("closed_loop_run", chunks)
+    run = compiled_chunk(structure, engine).mapaccum("closed_loop_run", chunks)
     if size > 1:
         run = run.map(size, "thread", max(1, min(size, threads)))
     return BufferedFunction(run)
 
 
-def _execute_casadi(batch: RunBatch, engine: str, threads: int, wanted: set[int]) -> BatchOutput:
+def _execute_casadi(batch: RunBatch, engine: Engine, threads: int, wanted: set[int]) -> BatchOutput:
     structure, steps, size = batch.structure, batch.steps, len(batch)
     chunks = -(-(steps + 1) // STEPS_PER_CHUNK)
     total = chunks * STEPS_PER_CHUNK
@@ -250,34 +253,31 @@ def _execute_casadi(batch: RunBatch, engine: str, threads: int, wanted: set[int]
     wall_time = (time.perf_counter() - start) / size
     x_out = call.outputs["x_next"].reshape(size, total, n_x)
     y_out = call.outputs["y"].reshape(size, total, -1)
-    metrics = np.full((size, len(RUN_METRICS)), np.nan)
+    metrics = np.full((size, len(RUN_COLUMNS)), np.nan)
     failures: list[str | None] = [None] * size
     kept: dict[int, RunTraces] = {}
     for run in range(size):
-        states = np.vstack([batch.x0[run][None, :], x_out[run, :steps]])
-        finite = np.isfinite(states).all(axis=1)
+        rows = np.hstack([np.vstack([batch.x0[run][None, :], x_out[run, :steps]]),
+                          y_out[run, : steps + 1]])  # fmt: skip
+        finite = np.isfinite(rows[:, :n_x]).all(axis=1)
         if not finite.all():
             diverged = int(np.argmin(finite))
-            metrics[run, RUN_METRICS.index("diverged_step")] = diverged  # as the C records it
+            metrics[run, _DIVERGED] = diverged  # as the C records it
             failures[run] = divergence_message(batch.reference(run).t[diverged])
             if run in wanted:  # its rows before the divergence
-                kept[run] = _split(states[:diverged], y_out[run, :diverged])
+                kept[run] = _split(structure, rows[:diverged])
             continue
-        traces = _split(states, y_out[run, : steps + 1])
-        out = traces.outputs
-        metrics[run] = run_row(
-            out["error"], out["voltage"], out["tau"], out["residual"], out["position_error"]
-        )
+        traces = _split(structure, rows)
+        metrics[run] = metric_row(traces.outputs)
         if run in wanted:
             kept[run] = traces
     return BatchOutput(metrics, failures, kept, engine, wall_time, steps)
 
 
-def _split(states: np.ndarray, y: np.ndarray) -> RunTraces:
-    """The traces of one run: ``y`` (N + 1, n_y) split by `OUTPUT_LAYOUT`."""
-    outputs, column = {}, 0
-    for name, width in OUTPUT_LAYOUT:
-        block = y[:, column : column + width]
-        outputs[name] = block[:, 0].copy() if width == 1 else block.copy()
-        column += width
-    return RunTraces(states, outputs)
+def _split(structure: LoopStructure, rows: np.ndarray) -> RunTraces:
+    """The traces of one run from its rows (N + 1, n_x + n_y): the state, then `OUTPUTS`;
+    views, a width-1 output as a vector."""
+    n_x = structure.state.width
+    outputs = OUTPUTS.split(rows[:, n_x:])
+    outputs = {name: v[:, 0] if v.shape[1] == 1 else v for name, v in outputs.items()}
+    return RunTraces(structure.state.split(rows[:, :n_x]), outputs)

@@ -1,6 +1,6 @@
 """The closed loop linearised along its trajectory: eigenvalues and RK4's stable step.
 
-The continuous loop (`.loop_graph.build_rhs`, the right-hand side the runs
+The continuous loop (`..loop.graph.build_rhs`, the right-hand side the runs
 integrate) is linearised at `SAMPLES` points of the trajectory, the platform
 on its reference with the controller's integrator empty: exact Jacobians
 (CasADi) of the state derivative with respect to the state. `rk4_limit` is the
@@ -19,9 +19,11 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
+from ..choices import ControllerMode
+from ..loop.graph import build_rhs
+from ..loop.structure import STAGE_REFERENCE, LoopStructure
 from ..model.linear_plant import plant_jacobians
 from ..model.robot import Robot
-from .loop_graph import LoopStructure, build_rhs
 from .run_inputs import constants_vector, feedforward_voltage
 from .settings import CoupledGains, PIDGains, RunSettings
 
@@ -73,9 +75,11 @@ def loop_eigenvalues(
         Per point (at `sample_times`) the eigenvalues of the continuous loop's
         Jacobian with respect to its state.
     """
-    discrete = settings.controller.mode == "discrete" if plant_only is None else plant_only
+    discrete = (
+        settings.controller.mode is ControllerMode.DISCRETE if plant_only is None else plant_only
+    )
     structure = LoopStructure(
-        "continuous", settings.motor.armature is not None, settings.controller.coupled
+        ControllerMode.CONTINUOUS, settings.motor.armature is not None, settings.controller.coupled
     )
     rhs = build_rhs(structure)
     symbols = [ca.SX.sym(name, rhs.sparsity_in(i)) for i, name in enumerate(rhs.name_in())]
@@ -91,8 +95,8 @@ def loop_eigenvalues(
     if motor.armature is not None:  # the current that gives the holding torque
         tau_hold, _ = robot.inverse_dynamics(p, np.zeros_like(p), np.zeros_like(p))
         state["current"] = tau_hold / motor.armature.K_t
-    x = np.concatenate([state[name] for name in structure.state_names], axis=1)
-    r = np.concatenate([theta, theta_dot, v_ff], axis=1)
+    x = structure.state.join(state)
+    r = STAGE_REFERENCE.join({"theta_ref": theta, "theta_dot_ref": theta_dot, "v_ff": v_ff})
     controller = settings.controller
     if discrete:  # the voltage is held over a step: the plant alone
         zero = CoupledGains.of(PIDGains(0.0, 0.0, 0.0)) if controller.coupled else PIDGains(0, 0, 0)
@@ -115,7 +119,7 @@ def sampled_loop_radius(
     with the platform held still on its reference by the holding torque,
     discretised over the controller period T with the voltage held
     (zero-order hold: the matrix exponential of the augmented system), and
-    closed with the sampled PID of `.loop_graph` (integral z += T e, filtered
+    closed with the sampled PID of `..loop.graph` (integral z += T e, filtered
     difference D = (T_f D + K_d (e - e_prev)) / (T_f + T),
     V = K_i z + K_p e + D), anti-windup and limits aside. A radius above 1
     somewhere: the sampled loop is unstable there, whatever the step. (On the
@@ -134,7 +138,7 @@ def sampled_loop_radius(
         None for a continuous controller or an armature motor (not modelled here).
     """
     controller = settings.controller
-    if controller.mode != "discrete" or settings.motor.armature is not None:
+    if controller.mode is not ControllerMode.DISCRETE or settings.motor.armature is not None:
         return None
     t = sample_times(settings)
     p = settings.trajectory.evaluate(t)[0]

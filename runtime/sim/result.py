@@ -10,9 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..choices import Engine
+from ..loop.metrics import Metrics
 from ..model.params import Params
 from .executor import BatchOutput
-from .metrics import Metrics
 from .run_inputs import RunBatch
 from .settings import RunSettings
 
@@ -26,7 +27,8 @@ class SimulationResult:
     (theta_ref - theta1, rad), ``voltage`` (V), ``tau`` (N m), ``lam`` (N/m);
     ``t`` and ``residual`` (max |Gamma_i|, m^2) are
     (N + 1,). ``metrics``, the ``settings`` it ran with, the robot's
-    ``params`` and the ``engine`` that ran it (`.executor.ENGINES`) come along.
+    ``params`` and the ``engine`` that ran it (`..choices.Engine`) come along.
+    The traces are views of the buffer the run wrote.
     """
 
     t: np.ndarray
@@ -44,7 +46,7 @@ class SimulationResult:
     metrics: Metrics
     settings: RunSettings
     params: Params
-    engine: str
+    engine: Engine
 
     @classmethod
     def of(
@@ -62,8 +64,8 @@ class SimulationResult:
         out, states, reference = traces.outputs, traces.states, batch.reference(run)
         return cls(
             t=reference.t,
-            p=states[:, 0:3].copy(),
-            p_dot=states[:, 3:6].copy(),
+            p=states["p"],
+            p_dot=states["p_dot"],
             p_ref=reference.p_ref,
             position_error=out["position_error"],
             theta_ref=reference.theta_ref,

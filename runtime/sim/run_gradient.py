@@ -1,6 +1,6 @@
 """Exact gradients of a whole run's cost, by CasADi's algorithmic differentiation.
 
-The run is the closed-loop step of `.loop_graph` (the one every engine
+The run is the closed-loop step of `..loop.graph` (the one every engine
 integrates) with a running sum appended to its state, rolled out as a
 ``mapaccum`` of `CHUNK_STEPS`-step chunks over the run's N + 1 rows (the same
 rows the metrics cover; padding rows weigh 0). Differentiating that graph
@@ -36,10 +36,11 @@ import casadi as ca
 import numpy as np
 
 from ..errors import DivergenceError, ParameterError
+from ..loop.graph import build_step
+from ..loop.structure import OUTPUTS, LoopStructure
 from ..model.compiled import compile_cached
 from ..model.params import PARAM_NAMES
 from ..model.robot import Robot
-from .loop_graph import LoopStructure, build_step, output_columns
 from .run_inputs import prepare_run, reference_inputs
 from .settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings
 from .single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
@@ -98,9 +99,8 @@ def run_cost(
         )
     n_params = len(PARAM_NAMES)
     d_params = dict(zip(PARAM_NAMES, gradient[:n_params].tolist(), strict=True))
-    gains = structure.gain_names  # the constants start with the gains
-    derivatives = gradient[n_params : n_params + len(gains)].tolist()
-    d_gains = dict(zip(gains, derivatives, strict=True))
+    d_constants = dict(zip(structure.constants.names, gradient[n_params:].tolist(), strict=True))
+    d_gains = {name: d_constants[name] for name in structure.gains.names}
     return RunCost(cost, value, d_gains, d_params)
 
 
@@ -186,8 +186,7 @@ def cost_graph(structure: LoopStructure, chunks: int, cost: str) -> tuple[list[c
     carries (x, sum or max of e, sum or max of V).
     """
     step = build_step(structure)
-    columns = output_columns()
-    (e_at, _), (v_at, _) = columns["error"], columns["voltage"]
+
     x = ca.SX.sym("x", step.sparsity_in(0))
     u = ca.SX.sym("u", step.size1_in(1) + 1)
     params, constants = (
@@ -196,7 +195,8 @@ def cost_graph(structure: LoopStructure, chunks: int, cost: str) -> tuple[list[c
     )
     accumulated = ca.SX.sym("accumulated", 2)
     x_next, y = step(x, u[:-1], params, constants)
-    error, voltage, weight = y[e_at : e_at + 3], y[v_at : v_at + 3], u[-1]
+    outputs = OUTPUTS.split(y)
+    error, voltage, weight = outputs["error"], outputs["voltage"], u[-1]
     if cost == "rms":
         added = accumulated + weight * ca.vertcat(ca.sumsqr(error), ca.sumsqr(voltage))
     else:

@@ -2,7 +2,7 @@
 
 `reference_inputs` checks the trajectory for reachability on the run's grid and
 computes, with the compiled IK, J and inverse dynamics, what the closed-loop
-step reads at each step (`.loop_graph.LoopStructure.reference_names`). It
+step reads at each step (`..loop.structure.LoopStructure.inputs`). It
 depends on the geometry (and on the masses when feedforward is on) but not on
 the gains or the initial error, so batches share it between variants.
 `prepare_run` adds what each run has of its own: the initial state, the
@@ -17,17 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..choices import Backend, ControllerMode, Feedforward
 from ..errors import InputError, MarylandError, ParameterError, UnreachableError
+from ..loop.graph import reference_map_name
+from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
 from ..model.params import Params
 from ..model.robot import Robot, unreachable_reason
-from .loop_graph import (
-    FEEDFORWARD_LAYOUT,
-    OUTPUT_WIDTH,
-    REFERENCE_LAYOUT,
-    LoopStructure,
-    reference_width,
-)
-from .run_library import batch_lanes, load_run_library, thread_pool
+from .run_library import POINT_MAPS, batch_lanes, load_run_library, thread_pool
 from .settings import CoupledGains, Motor, RunSettings
 from .trajectory import Trajectory
 
@@ -47,7 +43,7 @@ class ReferenceInputs:
         N.
     t : ndarray, shape (N + 1,), s
     u : ndarray, shape (N + 1, width)
-        Reference inputs of each step (`LoopStructure.reference_names`).
+        Reference inputs of each step (`LoopStructure.inputs`).
     p_ref, theta_ref : ndarray, shape (N + 1, 3), m and rad
         The reference at the step times.
     """
@@ -73,11 +69,11 @@ class RunBatch:
     reference_index : ndarray of int, shape (n,)
         Which reference each run follows.
     x0 : ndarray, shape (n, n_x)
-        Initial states in `LoopStructure.state_names` order.
+        Initial states (`LoopStructure.state`).
     params : ndarray, shape (n, n_params)
         Parameter vectors (`..model.params.PARAM_NAMES` order).
     constants : ndarray, shape (n, n_constants)
-        In `LoopStructure.constant_names` order.
+        The step's constants (`LoopStructure.constants`).
     """
 
     references: list[ReferenceInputs]
@@ -123,7 +119,7 @@ def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
     ParameterError
         A run too long for memory (with the estimate).
     """
-    if robot.backend != "casadi-vm" and load_run_library(1) is not None:
+    if robot.backend != Backend.CASADI_VM and load_run_library(1) is not None:
         (reference,) = reference_inputs_many([robot.params], settings, lanes=1)
         if isinstance(reference, Exception):
             raise reference
@@ -162,7 +158,7 @@ def reference_inputs_many(
     structure, t, stage_times = _grid(settings)
     times = stage_times.ravel()
     p_ref, p_dot_ref, p_ddot_ref = settings.trajectory.evaluate(times)
-    points = np.concatenate([p_ref, p_dot_ref, p_ddot_ref], axis=1)
+    points = REFERENCE_POINT.join({"p": p_ref, "p_dot": p_dot_ref, "p_ddot": p_ddot_ref})
     feedforward = settings.controller.feedforward
     results: list[ReferenceInputs | MarylandError | None] = [None] * len(params)
     usable = []
@@ -181,25 +177,26 @@ def reference_inputs_many(
             except MarylandError as exc:
                 results[k] = exc
         return [r for r in results if r is not None]
-    name = "joint_reference" if feedforward == "none" else "joint_reference_feedforward"
-    layout = REFERENCE_LAYOUT if feedforward == "none" else FEEDFORWARD_LAYOUT
+    name = reference_map_name(feedforward is not Feedforward.NONE)
     groups = [usable[i : i + library.lanes] for i in range(0, len(usable), library.lanes)]
 
-    def joint_reference(group: list[int]) -> np.ndarray:
+    def joint_reference(group: list[int]) -> tuple[np.ndarray, np.ndarray]:
         return library.points(name, points, np.stack([params[k].vector() for k in group]))
 
     pool = thread_pool(threads) if threads > 1 and len(groups) > 1 else None
     outputs = list(pool.map(joint_reference, groups) if pool else map(joint_reference, groups))
-    for group, out in zip(groups, outputs, strict=True):
+    for group, (out, first_bad) in zip(groups, outputs, strict=True):
         for slot, k in enumerate(group):
-            parts = _split_columns(out[slot], layout)
-            failure = _reach_failure(parts, params[k], p_ref, times)
-            if failure is not None:
-                results[k] = failure
+            parts = POINT_MAPS[name].split(out[slot])
+            if first_bad[slot] >= 0:
+                results[k] = _reference_failure(
+                    parts, int(first_bad[slot]), params[k], p_ref, times
+                )
                 continue
             v_ff = np.zeros_like(p_ref)
-            if feedforward != "none":
-                tau = parts["tau_hold" if feedforward == "gravity" else "tau_computed"]
+            if feedforward is not Feedforward.NONE:
+                held = feedforward is Feedforward.GRAVITY
+                tau = parts["tau_hold" if held else "tau_computed"]
                 v_ff = settings.motor.static_voltage(tau, parts["theta1_dot"])
             results[k] = _assemble(
                 structure, settings, t, p_ref, parts["theta1"], parts["theta1_dot"], v_ff
@@ -209,36 +206,21 @@ def reference_inputs_many(
 
 def _grid(settings: RunSettings) -> tuple[LoopStructure, np.ndarray, np.ndarray]:
     """The run's structure, step times (N + 1,) and reference times (N + 1, stages)."""
-    controller, steps, dt = settings.controller, settings.steps, settings.dt
-    structure = LoopStructure(
-        controller.mode, settings.motor.armature is not None, controller.coupled
-    )
+    structure, steps, dt = settings.structure, settings.steps, settings.dt
     _check_memory(steps, structure)
     t = np.arange(steps + 1) * dt
-    return structure, t, _reference_times(controller.mode, t, dt)
+    return structure, t, _reference_times(structure, t, dt)
 
 
-def _split_columns(out: np.ndarray, layout: tuple[tuple[str, int], ...]) -> dict[str, np.ndarray]:
-    parts, column = {}, 0
-    for name, width in layout:
-        parts[name] = out[:, column : column + width]
-        column += width
-    return parts
-
-
-def _reach_failure(
-    parts: dict[str, np.ndarray], params: Params, p: np.ndarray, times: np.ndarray
-) -> MarylandError | None:
-    """The error of the first reference point this robot cannot follow, or None."""
-    reach = parts["reach"]  # per limb (cos theta3, cos theta2)
-    finite = np.isfinite(np.concatenate([parts[name] for name in parts], axis=1)).all(axis=1)
-    good = (np.abs(reach) <= 1.0).all(axis=1) & finite
-    if good.all():
-        return None
-    row = int(np.argmin(good))
+def _reference_failure(
+    parts: dict[str, np.ndarray], row: int, params: Params, p: np.ndarray, times: np.ndarray
+) -> MarylandError:
+    """The error of reference point ``row``, which the point map found unreachable or not
+    finite."""
     point = ", ".join(f"{v:.6g}" for v in p[row])
+    reach = parts["reach"][row]  # per limb (cos theta3, cos theta2)
     for limb in (1, 2, 3):
-        cos_theta3, cos_theta2 = reach[row, 2 * limb - 2 : 2 * limb]
+        cos_theta3, cos_theta2 = reach[2 * limb - 2 : 2 * limb]
         reason = unreachable_reason(limb, cos_theta3, cos_theta2, params.b)
         if reason is not None:
             return UnreachableError(
@@ -265,22 +247,31 @@ def _assemble(
     v_ff: np.ndarray,
 ) -> ReferenceInputs:
     """The per-step inputs from the reference at every stage time (rows (N + 1) * stages)."""
-    steps = settings.steps
-    stages = p_ref.shape[0] // (steps + 1)
-    p_start = p_ref.reshape(steps + 1, stages, 3)[:, 0, :]
-    if structure.mode == "continuous":
-        per_stage = np.concatenate([theta_ref, theta_dot_ref, v_ff], axis=1)  # (rows, 9)
-        u = np.concatenate([per_stage.reshape(steps + 1, stages * 9), p_start], axis=1)
+    steps, stages = settings.steps, structure.stages
+    at_stage = {
+        "theta_ref": theta_ref.reshape(steps + 1, len(stages), 3),
+        "theta_dot_ref": theta_dot_ref.reshape(steps + 1, len(stages), 3),
+        "v_ff": v_ff.reshape(steps + 1, len(stages), 3),
+    }
+    p_start = p_ref.reshape(steps + 1, len(stages), 3)[:, 0, :]
+    if structure.mode is ControllerMode.CONTINUOUS:
+        parts = {
+            f"{name}_{stage}": at_stage[name][:, s, :]
+            for s, stage in enumerate(stages)
+            for name in STAGE_REFERENCE.names
+        }
     else:
         tick = (np.arange(steps + 1) % settings.period_steps == 0).astype(float)[:, None]
-        u = np.concatenate([theta_ref, v_ff, tick, p_start], axis=1)
+        parts = {"theta_ref": at_stage["theta_ref"][:, 0], "v_ff": at_stage["v_ff"][:, 0],
+                 "tick": tick}  # fmt: skip
+    u = structure.inputs.join({**parts, "p_ref": p_start})
     return ReferenceInputs(
         structure=structure,
         steps=steps,
         t=t,
-        u=np.ascontiguousarray(u),
+        u=u,
         p_ref=p_start.copy(),
-        theta_ref=theta_ref.reshape(steps + 1, stages, 3)[:, 0, :].copy(),
+        theta_ref=at_stage["theta_ref"][:, 0, :].copy(),
     )
 
 
@@ -312,7 +303,7 @@ def prepare_batch(
     p0 = starts if initial_offset is None else starts + initial_offset
     constants = np.tile(constants_vector(structure, settings), (p0.shape[0], 1))
     if gains is not None:
-        columns = [structure.constant_names.index(name) for name in ("K_i", "K_p", "K_d")]
+        columns = [structure.constants[name].start for name in ("K_i", "K_p", "K_d")]
         constants[:, columns] = gains
     return RunBatch(
         references=references,
@@ -338,7 +329,11 @@ def prepare_run(
 
 
 def desired_motion(
-    robot: Robot, trajectory: Trajectory, times: np.ndarray, feedforward: str, motor: Motor
+    robot: Robot,
+    trajectory: Trajectory,
+    times: np.ndarray,
+    feedforward: Feedforward,
+    motor: Motor,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """p_ref, theta_ref, theta_dot_ref and the feedforward voltage at ``times``, each (N, 3).
 
@@ -362,7 +357,7 @@ def desired_motion(
 def feedforward_voltage(
     robot: Robot,
     motor: Motor,
-    mode: str,
+    mode: Feedforward,
     p: np.ndarray,
     p_dot: np.ndarray,
     p_ddot: np.ndarray,
@@ -374,9 +369,9 @@ def feedforward_voltage(
     ``computed-torque``: the full inverse dynamics; turned into volts by the
     motor's static inverse (`.settings.Motor.static_voltage`).
     """
-    if mode == "none":
+    if mode is Feedforward.NONE:
         return np.zeros_like(p)
-    if mode == "gravity":
+    if mode is Feedforward.GRAVITY:
         tau, _ = robot.inverse_dynamics(p, np.zeros_like(p), np.zeros_like(p))
     else:
         tau, _ = robot.inverse_dynamics(p, p_dot, p_ddot)
@@ -387,39 +382,39 @@ def initial_states(
     structure: LoopStructure, p0: np.ndarray, p_dot0: np.ndarray | None = None
 ) -> np.ndarray:
     """States (n, n_x) on ``p0`` (n, 3) m, at rest unless ``p_dot0`` (n, 3) m/s is given,
-    controller memory and currents zero; in `LoopStructure.state_names` order."""
+    controller memory and currents zero (`LoopStructure.state`)."""
     p0 = np.atleast_2d(p0)
-    blocks = {name: np.zeros_like(p0, dtype=float) for name in structure.state_names}
+    blocks = {name: np.zeros_like(p0, dtype=float) for name in structure.state.names}
     blocks["p"] = p0
     if p_dot0 is not None:
         blocks["p_dot"] = np.broadcast_to(p_dot0, p0.shape)
-    return np.concatenate([blocks[name] for name in structure.state_names], axis=1)
+    return structure.state.join(blocks)
 
 
 def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndarray:
-    """The ``constants`` input of the step, in `LoopStructure.constant_names` order."""
+    """The step's constants (`LoopStructure.constants`) of ``settings``, by name."""
     controller, motor, dt = settings.controller, settings.motor, settings.dt
     values: dict[str, float] = {
-        "V_max": controller.voltage_limit,
+        "voltage_limit": controller.voltage_limit,
         "K_m": motor.K_m,
-        "h": dt,
-        "T": settings.period_steps * dt,
-        "T_f": controller.derivative_filter,
+        "dt": dt,
+        "period": settings.period_steps * dt,
+        "derivative_filter": controller.derivative_filter,
     }
     if motor.armature is not None:
-        values.update(vars(motor.armature))
+        values.update({f"armature_{k}": v for k, v in vars(motor.armature).items()})
     gains = controller.gains
     if isinstance(gains, CoupledGains):
         entries = np.concatenate([matrix.ravel() for matrix in gains.matrices()])
     else:
         entries = gains.as_array()
-    values.update(zip(structure.gain_names, entries.tolist(), strict=True))
-    return np.array([values[name] for name in structure.constant_names])
+    values.update(zip(structure.gains.names, entries.tolist(), strict=True))
+    return np.array([values[name] for name in structure.constants.names])
 
 
-def _reference_times(mode: str, t: np.ndarray, h: float) -> np.ndarray:
+def _reference_times(structure: LoopStructure, t: np.ndarray, h: float) -> np.ndarray:
     """Times at which the reference is needed, shape (N + 1, stages)."""
-    if mode == "continuous":
+    if structure.mode is ControllerMode.CONTINUOUS:
         return np.stack([t, t + h / 2, t + h], axis=1)
     return t[:, None]
 
@@ -458,12 +453,12 @@ def _max_run_bytes() -> int:
 
 def _check_memory(steps: int, structure: LoopStructure) -> None:
     """Refuse a run whose arrays would not fit, before computing anything."""
-    stages = 3 if structure.mode == "continuous" else 1
+    stages = len(structure.stages)
     floats_per_step = (
         stages * (3 * 3 + 27 + 9 + 9)  # p, p_dot, p_ddot refs; J; theta_ref, theta_dot_ref, v_ff
-        + reference_width(structure)  # run inputs (params and constants go per chunk)
-        + 3 * len(structure.state_names)
-        + OUTPUT_WIDTH  # run outputs
+        + structure.inputs.width  # run inputs (params and constants go per chunk)
+        + structure.state.width
+        + OUTPUTS.width  # run outputs
         + 30  # the result's copies
     )
     estimate = (steps + 1) * 8 * floats_per_step

@@ -36,16 +36,17 @@ from typing import Any
 
 import numpy as np
 
-from ..model import compiled
-from ..model.manifest import RUN_SOURCE, Manifest, load_manifest
-from .loop_graph import (
-    FEEDFORWARD_LAYOUT,
+from ..loop.graph import reference_map_name
+from ..loop.metrics import RUN_COLUMNS
+from ..loop.structure import (
+    FEEDFORWARD_REFERENCE,
     LOOP_STRUCTURES,
-    OUTPUT_WIDTH,
-    REFERENCE_LAYOUT,
+    OUTPUTS,
+    REFERENCE,
     LoopStructure,
 )
-from .metrics import RUN_METRICS
+from ..model import compiled
+from ..model.manifest import RUN_SOURCE, Manifest, load_manifest
 
 #: Flags of every build: errno-free maths (sqrt inlines and vectorises),
 #: contraction of a * b + c into FMA where the CPU has it, and scheduling that
@@ -67,12 +68,13 @@ LEVEL_CPU_FLAGS = {
     "x86-64-v4": {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"},
 }
 LANE_COUNTS = (1, 2, 4, 8)
-#: The point maps of the file and their output widths (`.loop_graph.build_reference`).
+#: The point maps of the file and their outputs (`..loop.graph.build_reference`).
 POINT_MAPS = {
-    "joint_reference": sum(width for _, width in REFERENCE_LAYOUT),
-    "joint_reference_feedforward": sum(width for _, width in FEEDFORWARD_LAYOUT),
+    reference_map_name(False): REFERENCE,
+    reference_map_name(True): FEEDFORWARD_REFERENCE,
 }
 LIBRARY_NAME = "libmaryland_run.so"
+_DOUBLE_P, _LONG_P = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
 
 
 class RunBuildWarning(RuntimeWarning):
@@ -154,14 +156,17 @@ class RunLibrary:
     lanes: int
     libmvec: bool
     path: Path
+    manifest: Manifest
 
     @functools.cached_property
     def _functions(self) -> dict[str, Any]:
+        """The library's functions by structure or map name, by the C names the manifest
+        records."""
         library = ctypes.CDLL(str(self.path))
-        double_p = ctypes.POINTER(ctypes.c_double)
+        double_p, long_p = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
         functions = {}
         for structure in LOOP_STRUCTURES:
-            function = getattr(library, f"maryland_run_closed_loop_{structure.name}")
+            function = getattr(library, self.manifest.data["runs"][structure.name]["function"])
             function.restype = ctypes.c_long
             function.argtypes = [
                 ctypes.c_long, double_p, double_p, ctypes.c_long, double_p, double_p, double_p,
@@ -169,41 +174,52 @@ class RunLibrary:
             ]  # fmt: skip
             functions[structure.name] = function
         for name in POINT_MAPS:
-            function = getattr(library, f"maryland_points_{name}")
+            function = getattr(library, self.manifest.data["point_maps"][name]["function"])
             function.restype = None
-            function.argtypes = [ctypes.c_long, double_p, double_p, double_p]
+            function.argtypes = [ctypes.c_long, double_p, double_p, double_p, long_p]
             functions[name] = function
         lanes = library.maryland_run_lanes()
         if lanes != self.lanes:
             raise RuntimeError(f"{self.path} runs {lanes} lanes, not {self.lanes}")
         return functions
 
-    def points(self, name: str, points: np.ndarray, params: np.ndarray) -> np.ndarray:
+    def points(
+        self, name: str, points: np.ndarray, params: np.ndarray, out: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Point map ``name`` (`POINT_MAPS`) at ``points`` for up to W parameter sets.
 
         Parameters
         ----------
-        points : ndarray, shape (n, n_point)
+        points : ndarray, shape (n, n_point), C-contiguous
             Shared by every parameter set.
         params : ndarray, shape (L, n_params), L <= W
+        out : ndarray, shape (n, n_out, W), optional
+            Where to write (a caller's buffer, e.g. one slice of a longer map).
 
         Returns
         -------
-        ndarray, shape (L, n, n_out)
+        out : ndarray, shape (L, n, n_out)
+            A view of the lane-minor buffer.
+        first_bad : ndarray of int, shape (L,)
+            Per set the first point whose output is not finite or whose reach leaves
+            [-1, 1], or -1.
         """
         count, lanes = params.shape[0], self.lanes
         if not 1 <= count <= lanes:
             raise ValueError(f"{count} parameter sets for a call of {lanes} lanes")
         padded = np.concatenate([params, np.repeat(params[-1:], lanes - count, axis=0)])
         lane_params = np.ascontiguousarray(padded.T)
-        points = np.ascontiguousarray(points, dtype=float)
-        out = np.empty((points.shape[0], POINT_MAPS[name], lanes))
-        pointer = ctypes.POINTER(ctypes.c_double)
+        if not points.flags.c_contiguous or points.dtype != np.float64:
+            raise ValueError("the points must be a C-contiguous float64 array")
+        if out is None:
+            out = np.empty((points.shape[0], POINT_MAPS[name].width, lanes))
+        first_bad = np.empty(lanes, dtype=np.int64)
         self._functions[name](
-            points.shape[0], points.ctypes.data_as(pointer), lane_params.ctypes.data_as(pointer),
-            out.ctypes.data_as(pointer),
+            points.shape[0], points.ctypes.data_as(_DOUBLE_P),
+            lane_params.ctypes.data_as(_DOUBLE_P), out.ctypes.data_as(_DOUBLE_P),
+            first_bad.ctypes.data_as(_LONG_P),
         )  # fmt: skip
-        return np.moveaxis(out[:, :, :count], -1, 0)
+        return np.moveaxis(out[:, :, :count], -1, 0), first_bad[:count]
 
     def run(
         self,
@@ -227,10 +243,10 @@ class RunLibrary:
 
         Returns
         -------
-        metrics : ndarray, shape (L, len(RUN_METRICS))
+        metrics : ndarray, shape (L, len(RUN_COLUMNS))
         traces : ndarray, shape (L, steps + 1, n_x + n_y), or None
-            State (`LoopStructure.state_names` order), then `OUTPUT_LAYOUT`;
-            rows after a lane's divergence are not meaningful.
+            A view of the lane-minor buffer: the state (`LoopStructure.state`), then
+            `OUTPUTS`; rows after a lane's divergence are not meaningful.
         """
         count, lanes = x0.shape[0], self.lanes
         if not 1 <= count <= lanes:
@@ -246,14 +262,12 @@ class RunLibrary:
             padded = np.concatenate([u, np.repeat(u[-1:], lanes - count, axis=0)])
             u_lanes, u_buffer = lanes, np.ascontiguousarray(np.moveaxis(padded, 0, -1))
         n_x = x0.shape[1]
-        metrics = np.empty((len(RUN_METRICS), lanes))
-        trace = np.empty((steps + 1, n_x + OUTPUT_WIDTH, lanes)) if traces else None
+        metrics = np.empty((len(RUN_COLUMNS), lanes))
+        trace = np.empty((steps + 1, n_x + OUTPUTS.width, lanes)) if traces else None
         arrays = [lane_minor(x0), u_buffer, lane_minor(params), lane_minor(constants)]
-        pointer = [a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in arrays]
-        out = metrics.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        trace_pointer = (
-            None if trace is None else trace.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        )
+        pointer = [a.ctypes.data_as(_DOUBLE_P) for a in arrays]
+        out = metrics.ctypes.data_as(_DOUBLE_P)
+        trace_pointer = None if trace is None else trace.ctypes.data_as(_DOUBLE_P)
         self._functions[structure.name](
             steps, pointer[0], pointer[1], u_lanes, pointer[2], pointer[3], out, trace_pointer
         )
@@ -272,18 +286,23 @@ def thread_pool(threads: int) -> ThreadPoolExecutor:
 def _manifest_matches(manifest: Manifest) -> bool:
     """True when the generated runs were written for this runtime's loop structures."""
     runs = manifest.data.get("runs", {})
-    if manifest.data.get("run_metrics") != list(RUN_METRICS):
+    if manifest.data.get("run_metrics") != list(RUN_COLUMNS):
         return False
     for structure in LOOP_STRUCTURES:
         record = runs.get(structure.name)
-        if record is None or record["state"] != 3 * len(structure.state_names):
+        if record is None or record.get("function") != structure.symbol:
             return False
-        if record["constants"] != len(structure.constant_names):
+        if record["state"] != structure.state.width:
             return False
-        if record["outputs"] != OUTPUT_WIDTH:
+        if record["constants"] != structure.constants.width:
+            return False
+        if record["reference"] != structure.inputs.width or record["outputs"] != OUTPUTS.width:
             return False
     maps = manifest.data.get("point_maps", {})
-    return all(maps.get(name, {}).get("out") == width for name, width in POINT_MAPS.items())
+    return all(
+        maps.get(name, {}).get("layout") == [list(block) for block in layout.blocks]
+        for name, layout in POINT_MAPS.items()
+    )
 
 
 def _compile(manifest: Manifest, lanes: int, libmvec: bool, portable: bool = False) -> RunLibrary:
@@ -294,7 +313,7 @@ def _compile(manifest: Manifest, lanes: int, libmvec: bool, portable: bool = Fal
     path = compiled.library_path(manifest, compiler, flags, LIBRARY_NAME)
     libraries = ("-lmvec", "-lm") if libmvec else ("-lm",)
     compiled.compile_source(manifest.artefact(RUN_SOURCE), path, flags=flags, libraries=libraries)
-    library = RunLibrary(lanes, libmvec, path)
+    library = RunLibrary(lanes, libmvec, path, manifest)
     library._functions  # noqa: B018 - load now: a foreign or stale file fails here
     return library
 
@@ -313,7 +332,7 @@ def load_run_library(lanes: int) -> RunLibrary | None:
     if not _manifest_matches(manifest):
         warnings.warn(
             f"maryland: generated/{RUN_SOURCE} was written for other loop structures than "
-            "runtime/sim/loop_graph.py's (run `maryland generate`); using CasADi's path",
+            "runtime/loop/'s (run `maryland generate`); using CasADi's path",
             RunBuildWarning,
             stacklevel=2,
         )

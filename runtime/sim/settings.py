@@ -15,7 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from ..choices import ControllerMode, Feedforward, parse_choice
 from ..errors import ParameterError
+from ..loop.structure import LoopStructure
 from .trajectory import Trajectory
 
 #: RK4 step of a run, s (the paper's controller runs at 1 kHz), and the output
@@ -25,12 +27,9 @@ DEFAULT_DT = 1e-3
 AUTO_STEP = "auto"
 #: The paper's motor constant K_m, N m / V (derive/CONVENTIONS.md section 5).
 PAPER_MOTOR_CONSTANT = 0.99
-#: Controller modes: the paper's continuous PID, or sampled with a zero-order hold.
-CONTROLLER_MODES = ("continuous", "discrete")
-DEFAULT_MODE = "continuous"
-#: Voltage added from the generated inverse dynamics of the reference.
-FEEDFORWARD_MODES = ("none", "gravity", "computed-torque")
-DEFAULT_FEEDFORWARD = "none"
+#: The paper's continuous PID, without feedforward.
+DEFAULT_MODE = ControllerMode.CONTINUOUS
+DEFAULT_FEEDFORWARD = Feedforward.NONE
 #: A discrete controller's period may differ from a whole number of steps by this, relative.
 RATE_TOLERANCE = 1e-9
 #: No saturation of the motor voltage.
@@ -200,7 +199,7 @@ class Controller:
     Parameters
     ----------
     gains : PIDGains or CoupledGains
-    mode : {"continuous", "discrete"}
+    mode : ControllerMode or {"continuous", "discrete"}
     rate : float, Hz
         Discrete mode only: the sample rate; 1/rate must be a whole number of
         simulation steps.
@@ -210,27 +209,29 @@ class Controller:
     voltage_limit : float, V
         Saturation of the motor voltage (inf: none); the integrator stops
         while saturated (anti-windup).
-    feedforward : {"none", "gravity", "computed-torque"}
+    feedforward : Feedforward or {"none", "gravity", "computed-torque"}
         Voltage added from the generated inverse dynamics of the reference.
     """
 
     gains: PIDGains | CoupledGains
-    mode: str = DEFAULT_MODE
+    mode: ControllerMode = DEFAULT_MODE
     rate: float | None = None
     derivative_filter: float = NO_DERIVATIVE_FILTER
     voltage_limit: float = NO_VOLTAGE_LIMIT
-    feedforward: str = DEFAULT_FEEDFORWARD
+    feedforward: Feedforward = DEFAULT_FEEDFORWARD
 
     def __post_init__(self) -> None:
-        if self.mode not in CONTROLLER_MODES:
-            raise ParameterError(f"mode = {self.mode!r}; valid: {', '.join(CONTROLLER_MODES)}")
+        object.__setattr__(self, "mode", parse_choice(ControllerMode, "mode", self.mode))
+        object.__setattr__(
+            self, "feedforward", parse_choice(Feedforward, "feedforward", self.feedforward)
+        )
         if not isinstance(self.gains, PIDGains | CoupledGains):
             hint = " (an LQRTuning: pass its .gains)" if hasattr(self.gains, "gains") else ""
             raise ParameterError(
                 f"gains = {type(self.gains).__name__}{hint}: a Controller takes PIDGains(K_i, "
                 "K_p, K_d) or CoupledGains(G_i, G_p, G_d)"
             )
-        if self.mode == "discrete":
+        if self.mode is ControllerMode.DISCRETE:
             if self.rate is None:
                 raise ParameterError("a discrete controller needs its rate in Hz (rate=...)")
             require_positive("rate", self.rate, "Hz")
@@ -240,17 +241,16 @@ class Controller:
                 "rate: set mode='discrete' or leave the rate out"
             )
         require_nonnegative("derivative_filter", self.derivative_filter, "s")
-        if self.mode == "continuous" and self.derivative_filter != NO_DERIVATIVE_FILTER:
+        if (
+            self.mode is ControllerMode.CONTINUOUS
+            and self.derivative_filter != NO_DERIVATIVE_FILTER
+        ):
             raise ParameterError(
                 f"derivative_filter = {self.derivative_filter!r} s is for mode = 'discrete' "
                 "(the continuous PID differentiates exactly): set mode='discrete' or leave it out"
             )
         if not (self.voltage_limit > 0) or math.isnan(self.voltage_limit):
             raise ParameterError(f"voltage_limit = {self.voltage_limit!r} V must be positive")
-        if self.feedforward not in FEEDFORWARD_MODES:
-            raise ParameterError(
-                f"feedforward = {self.feedforward!r}; valid: {', '.join(FEEDFORWARD_MODES)}"
-            )
 
     @property
     def coupled(self) -> bool:
@@ -320,7 +320,7 @@ class RunSettings:
         object.__setattr__(self, "period_steps", self._period_steps())
 
     def _period_steps(self) -> int:
-        if self.controller.mode == "continuous":
+        if self.controller.mode is ControllerMode.CONTINUOUS:
             return 1
         rate, dt = self.controller.rate, self.dt
         assert rate is not None  # Controller checked it
@@ -335,9 +335,15 @@ class RunSettings:
         return period_steps
 
     @property
+    def structure(self) -> LoopStructure:
+        """The loop structure this run needs (which generated run runs it)."""
+        controller = self.controller
+        return LoopStructure(controller.mode, self.motor.armature is not None, controller.coupled)
+
+    @property
     def controller_rate(self) -> float | None:
         """The discrete controller's exact rate, 1 / (period_steps dt), Hz (None: continuous)."""
-        if self.controller.mode == "continuous":
+        if self.controller.mode is ControllerMode.CONTINUOUS:
             return None
         return 1.0 / (self.period_steps * self.dt)
 

@@ -8,16 +8,19 @@ point.
 
 from __future__ import annotations
 
+from ..choices import Backend, Engine
 from ..errors import DivergenceError
+from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS
 from ..model.robot import Robot
 from .executor import execute
-from .metrics import RUN_METRICS
 from .result import SimulationResult
 from .run_inputs import prepare_run, reference_inputs
 from .settings import RunSettings, require_type
 
 
-def simulate(robot: Robot, settings: RunSettings, engine: str | None = None) -> SimulationResult:
+def simulate(
+    robot: Robot, settings: RunSettings, engine: Engine | str | None = None
+) -> SimulationResult:
     """Run the closed loop of ``settings`` on ``robot``; the whole run is one compiled call.
 
     Parameters
@@ -26,9 +29,9 @@ def simulate(robot: Robot, settings: RunSettings, engine: str | None = None) -> 
         Plant parameters (masses needed) and backend.
     settings : RunSettings
         Trajectory, controller, motor, step and duration.
-    engine : {"generated", "casadi", "casadi-vm"}, optional
-        What runs it (`.executor.ENGINES`); default the generated whole-run C,
-        or CasADi's VM for a robot on the ``casadi-vm`` backend.
+    engine : Engine or {"generated", "casadi", "casadi-vm"}, optional
+        What runs it; default the generated whole-run C, or CasADi's VM for a
+        robot on the ``casadi-vm`` backend.
 
     Returns
     -------
@@ -47,16 +50,17 @@ def simulate(robot: Robot, settings: RunSettings, engine: str | None = None) -> 
     """
     require_type("robot", robot, Robot, "a Robot (Robot.preset('maryland'), Robot(params), ...)")
     require_type("settings", settings, RunSettings, "a RunSettings(trajectory, controller, ...)")
-    engine = engine or ("casadi-vm" if robot.backend == "casadi-vm" else "generated")
+    if engine is None:
+        engine = Engine.CASADI_VM if robot.backend == Backend.CASADI_VM else Engine.GENERATED
     batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
     output = execute(batch, engine, lanes=1)
     if output.failures[0] is not None:
         from .diagnosis import diagnose_divergence
 
-        diverged = float(output.metrics[0, RUN_METRICS.index("diverged_step")]) * settings.dt
+        diverged = float(output.metrics[0, RUN_COLUMNS.index(DIVERGED_STEP)]) * settings.dt
         rows = output.traces.get(0)
         cause = diagnose_divergence(
-            robot, settings, diverged, None if rows is None else rows.states[:, :3]
+            robot, settings, diverged, None if rows is None else rows.states["p"]
         )
         raise DivergenceError(
             f"the simulation diverged at t = {diverged:.4f} s (non-finite state): {cause}"

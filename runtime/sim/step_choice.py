@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..choices import ControllerMode
 from ..errors import MarylandError, ParameterError
 from ..model.robot import Robot
 from .executor import execute
@@ -193,7 +194,7 @@ def choose_step(
             raise ParameterError(f"dt auto: {name} = {value!r} {unit} must be positive")
     limit, fastest = rk4_limit(loop_eigenvalues(robot, settings))
     dt = _quantise(min(STABILITY_MARGIN * limit, MAX_STEP), grid)
-    if settings.controller.mode == "discrete":
+    if settings.controller.mode is ControllerMode.DISCRETE:
         assert settings.controller.rate is not None
         period = 1.0 / settings.controller.rate
         dt = period / math.ceil(period / dt - 1e-9)
@@ -203,7 +204,7 @@ def choose_step(
         # RK4's error goes as h^4: aim just below the tolerance, and always shrink.
         shrink = 0.97 * (tolerance / error) ** 0.25 if math.isfinite(error) else 0.5
         candidate = _quantise(dt * min(shrink, 0.97), grid)
-        if settings.controller.mode == "discrete":
+        if settings.controller.mode is ControllerMode.DISCRETE:
             period = 1.0 / settings.controller.rate  # type: ignore[operator]
             candidate = period / math.ceil(period / candidate - 1e-9)
         if candidate < 1e-6:

@@ -25,10 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..choices import Feedforward
 from ..errors import MarylandError, ParameterError
+from ..loop.metrics import Metrics
 from ..model.params import PARAM_NAMES, Params
 from ..sim.executor import execute
-from ..sim.metrics import Metrics
 from ..sim.result import SimulationResult
 from ..sim.run_inputs import ReferenceInputs, prepare_batch, reference_inputs_many
 from ..sim.settings import CoupledGains, PIDGains, RunSettings, require_pid, require_type
@@ -244,7 +245,8 @@ def simulate_table(
     references = {} if references is None else references
     metrics: list[Metrics | None] = [None] * count
     failures: list[str | None] = _invalid_rows(table)
-    keys = [tuple(row) for row in reference_keys(table, settings.controller.feedforward != "none")]
+    feedforward = settings.controller.feedforward is not Feedforward.NONE
+    keys = [tuple(row) for row in reference_keys(table, feedforward)]
     runnable = [i for i in range(count) if failures[i] is None]
     _compute_references(table, runnable, keys, settings, references, threads)
     ready = []

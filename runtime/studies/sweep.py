@@ -51,6 +51,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from ..errors import MarylandError, ParameterError
+from ..loop.metrics import METRIC_COLUMNS
 from ..model.params import DEFAULT_PRESET, FIELD_UNITS, PARAM_NAMES, Params
 from ..model.robot import Robot
 from ..sim.run_inputs import ReferenceInputs
@@ -81,7 +82,7 @@ from .batch import (
     variant_settings,
 )
 from .designs import Design
-from .sweep_store import CSV_ROWS, METRIC_COLUMNS, SweepStore, schema
+from .sweep_store import CSV_ROWS, SweepStore, schema
 
 PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
 GAIN_FACTORS = ("K_i", "K_p", "K_d")
@@ -129,10 +130,10 @@ class SweepSpec:
 
     @property
     def design_hash(self) -> str:
-        """The sweep's identity: the file's text (its design and seed) and the step."""
-        return hashlib.sha256(
-            json.dumps({"file": self.text_hash, "dt": self.settings.dt}).encode()
-        ).hexdigest()
+        """The sweep's identity: the file's text (its design and seed), the step and the
+        metric columns its rows hold."""
+        identity = {"file": self.text_hash, "dt": self.settings.dt, "metrics": METRIC_COLUMNS}
+        return hashlib.sha256(json.dumps(identity).encode()).hexdigest()
 
     @classmethod
     def from_toml(cls, path: str | Path, dt: float | str | None = None) -> SweepSpec:
@@ -282,10 +283,7 @@ def _group_table(
         failures = [f or "" for f in batch.failures]
         for k, m in enumerate(batch.metrics):
             if m is not None:
-                metrics[k] = (*m.rms_error_rad, max(m.max_error_rad),
-                              m.rms_position_distance_m, m.max_position_distance_m,
-                              m.max_abs_voltage_V, m.max_abs_tau_Nm,
-                              m.max_constraint_residual_m2)  # fmt: skip
+                metrics[k] = list(m.columns().values())
     columns: dict[str, object] = {"variant": np.asarray(indices, dtype=np.int64)}
     columns.update(zip(spec.design.names, np.asarray(inputs, dtype=float).T, strict=True))
     columns["status"] = ["failed" if f else "ok" for f in failures]

@@ -19,7 +19,8 @@ cannot add a row twice.
 
 Columns (one row per variant): ``variant`` (int64), the design's factors
 (float64), ``status`` ("ok" or "failed"), ``failure`` (the reason, or empty)
-and `METRIC_COLUMNS` (float64; NaN where the run failed).
+and every metric's columns (`..loop.metrics.METRIC_COLUMNS`, units in
+the names or `..loop.metrics.COLUMN_UNITS`; float64, NaN where the run failed).
 """
 
 from __future__ import annotations
@@ -37,15 +38,8 @@ import pyarrow.parquet as pq
 
 from ..errors import ParameterError
 from ..fileio import atomic_output, atomic_write_bytes
+from ..loop.metrics import METRIC_COLUMNS
 
-#: The metrics of a row, after the inputs, status and failure (units in the names).
-#: rms_error_1..3 are per limb and max_error_rad the worst limb's, rad; the
-#: position distance is |p_ref - p|, the platform's tracking error.
-METRIC_COLUMNS = (
-    "rms_error_1", "rms_error_2", "rms_error_3", "max_error_rad",
-    "rms_position_distance_m", "max_position_distance_m", "max_abs_voltage_V",
-    "max_abs_tau_Nm", "max_constraint_residual_m2",
-)  # fmt: skip
 RECORD = "sweep.json"
 PARTS = "parts"
 CSV = "sweep.csv"

@@ -17,7 +17,8 @@ import pytest
 
 from helpers import compile_shared
 from maryland.derive import run_c
-from maryland.runtime.sim.loop_graph import LoopStructure, build_step
+from maryland.runtime.loop.graph import build_step
+from maryland.runtime.loop.structure import LoopStructure
 from maryland.runtime.sim.run_library import cpu_levels
 
 LEVELS = cpu_levels()
@@ -60,7 +61,7 @@ def _flags(lanes: int, libmvec: bool) -> list[str]:
 @pytest.mark.parametrize(("lanes", "libmvec"), BUILDS)
 def test_printed_point_map_matches_casadi(tmp_path, lanes, libmvec):
     function = _every_operation()
-    source = run_c.render([], [function], "/* test */\n")
+    source = run_c.render([], [(function, None)], "/* test */\n")
     library = compile_shared(
         source, tmp_path, _flags(lanes, libmvec) + (["-lmvec"] if libmvec else []), "ops"
     )
@@ -69,12 +70,14 @@ def test_printed_point_map_matches_casadi(tmp_path, lanes, libmvec):
     points[:5, 1] = points[:5, 0]  # equal pairs for ==, <=, fmin
     params = rng.uniform(-1, 1, size=(lanes, 2))
     out = np.empty((50, function.nnz_out(0), lanes))
-    double_p = ctypes.POINTER(ctypes.c_double)
+    first_bad = np.empty(lanes, dtype=np.int64)
+    double_p, long_p = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
     call = library.maryland_points_every_operation
-    call.argtypes = [ctypes.c_long, double_p, double_p, double_p]
+    call.argtypes = [ctypes.c_long, double_p, double_p, double_p, long_p]
     lane_params = np.ascontiguousarray(params.T)
     call(50, points.ctypes.data_as(double_p), lane_params.ctypes.data_as(double_p),
-         out.ctypes.data_as(double_p))  # fmt: skip
+         out.ctypes.data_as(double_p), first_bad.ctypes.data_as(long_p))  # fmt: skip
+    assert (first_bad == -1).all()  # every output finite, nothing bounded
     for lane in range(lanes):
         expected = np.array(function.map(50)(points.T, params[lane])).T
         assert out[:, :, lane] == pytest.approx(expected, rel=1e-14, abs=1e-15)

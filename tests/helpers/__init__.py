@@ -68,13 +68,13 @@ def cost_from_metrics(robot, settings, params=None, cost: str = "rms") -> float:
     """A run's cost (`run_gradient`'s) from the generated C's metrics, the reference computed
     for ``robot`` and the plant run with ``params`` (default the robot's): the RMS over the
     three limbs of their RMS joint errors, or the largest max error, rad."""
+    from maryland.runtime.loop.metrics import RUN_COLUMNS
     from maryland.runtime.sim.executor import execute
-    from maryland.runtime.sim.metrics import RUN_METRICS
     from maryland.runtime.sim.run_inputs import prepare_run, reference_inputs
 
     reference = reference_inputs(robot, settings)
     output = execute(prepare_run(reference, params or robot.params, settings), lanes=1)
-    row = dict(zip(RUN_METRICS, output.metrics[0], strict=True))
+    row = dict(zip(RUN_COLUMNS, output.metrics[0], strict=True))
     if cost == "max":
         return max(row[f"max_error_{i}"] for i in (1, 2, 3))
     return float(np.sqrt(np.mean([row[f"rms_error_{i}"] ** 2 for i in (1, 2, 3)])))

@@ -95,7 +95,7 @@ def test_every_build_matches_casadi(case, lanes, libmvec):
     batch, expected = case
     library = run_library._compile(load_manifest(), lanes, libmvec)
     got = executor._execute_generated(library, batch, 2, set(range(len(batch))))
-    limited = batch.constants[0, batch.structure.constant_names.index("V_max")] < np.inf
+    limited = batch.constants[0, batch.structure.constants["voltage_limit"]][0] < np.inf
     compared = [k for k in range(len(batch)) if not (limited and k == len(batch) - 2)]
     assert [got.failures[k] is None for k in compared] == [
         expected.failures[k] is None for k in compared
@@ -112,16 +112,13 @@ def test_every_build_matches_casadi(case, lanes, libmvec):
     for run in succeeded:
         mine, theirs = got.traces[run], expected.traces[run]
         angle = np.abs(theirs.outputs["theta1"]).max()  # joint errors: relative to the angles
-        for k, name in enumerate(batch.structure.state_names):
+        for name in batch.structure.state.names:
             if discrete and name not in tracked_states:
                 continue
-            block = slice(3 * k, 3 * k + 3)
             tracked = name in tracked_states
             tolerance = 1e-12 if smooth else 1e-11 if tracked else 1e-8
             scale = angle if name == "error_previous" else None
-            assert _relative(mine.states[:, block], theirs.states[:, block], scale) < tolerance, (
-                name
-            )
+            assert _relative(mine.states[name], theirs.states[name], scale) < tolerance, name
         for name in (
             ("theta1", "error") if discrete else ("theta1", "error", "voltage", "tau", "lam")
         ):

@@ -1,0 +1,348 @@
+"""The closed loop as CasADi expressions: PID on theta1, DC motors, the plant, RK4.
+
+Built from the model's SX functions (``generated/``, or the code generator's
+fresh ones), so the controller, motor and plant of one step are one
+expression graph: ``casadi.cse`` then shares the IK that the controller
+(theta1, J) and the plant (forward dynamics) both need. The generated
+whole-run C (``derive/run_c.py``) prints these graphs; CasADi's own C of
+the same graphs is the engine they are tested against. No SymPy.
+
+One step of length h from t_k (derive/CONVENTIONS.md section 5; e = theta_ref - theta1):
+
+continuous controller (the paper's: integrator state z inside the ODE)
+    V = sat(K_i z + K_p e + K_d e_dot + V_ff),  z_dot = e (held while saturated
+    in the direction e pushes: conditional-integration anti-windup), RK4 over
+    x = (p, p_dot, z[, i]) with the reference at t_k, t_k + h/2, t_k + h;
+
+discrete controller (rate 1/T, T a whole number of steps; zero-order hold)
+    at each tick: z += T e, D = (T_f D + K_d (e - e_prev)) / (T_f + T) (a
+    filtered derivative, T_f the filter time constant), V = sat(K_i z + K_p e
+    + D + V_ff) with the same anti-windup; between ticks V is held and RK4
+    integrates the plant alone.
+
+motor: ideal tau = K_m V (the paper), or armature L i_dot = V - R i - K_b
+theta1_dot with tau = K_t i.
+
+The controller laws alone (`build_pid_sample`, `build_pid_continuous_sample`)
+are what the C export prints as its PID steps: the same expressions as the
+loop's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from functools import cache
+
+import casadi as ca
+
+from ..choices import ControllerMode
+from ..model.compiled import load_vm_functions
+from ..model.manifest import load_manifest
+from .layout import Layout
+from .structure import (
+    FEEDFORWARD_REFERENCE,
+    OUTPUTS,
+    REFERENCE,
+    REFERENCE_POINT,
+    STAGE_REFERENCE,
+    LoopStructure,
+)
+
+#: The discrete controller's memory between samples, 3 entries each.
+PID_MEMORY = Layout((("integral", 3), ("error_previous", 3), ("derivative", 3)))
+#: What a sampled PID reads of its settings, one entry each.
+PID_CONFIG = Layout(
+    (("K_i", 1), ("K_p", 1), ("K_d", 1), ("period", 1), ("derivative_filter", 1),
+     ("voltage_limit", 1))
+)  # fmt: skip
+
+
+@cache
+def model_functions() -> dict[str, ca.Function]:
+    """The model's SX functions by name, from the generated serialised ones (loaded once)."""
+    return load_vm_functions(load_manifest())
+
+
+def _symbols(name: str, layout: Layout) -> tuple[ca.SX, dict[str, ca.SX]]:
+    """A symbolic vector for ``layout`` and its blocks by name."""
+    vector = ca.SX.sym(name, layout.width)
+    return vector, layout.split(vector)
+
+
+def _saturate(raw: ca.SX, limit: ca.SX) -> ca.SX:
+    return ca.fmin(ca.fmax(raw, -limit), limit)
+
+
+def _integrate_unless_winding_up(error: ca.SX, raw: ca.SX, limit: ca.SX) -> ca.SX:
+    """e, or 0 per channel while saturated and e would push further into saturation."""
+    winding = ca.logic_and(ca.fabs(raw) > limit, error * raw > 0)
+    return ca.if_else(winding, 0, error)
+
+
+def _outputs(theta1: ca.SX, error: ca.SX, voltage: ca.SX, tau: ca.SX, lam: ca.SX) -> dict:
+    return {"theta1": theta1, "error": error, "voltage": voltage, "tau": tau, "lam": lam}
+
+
+def _shifted(state: dict[str, ca.SX], rates: dict[str, ca.SX], scale: ca.SX) -> dict[str, ca.SX]:
+    """An RK4 stage point: state + scale * rates, entry by entry."""
+    return {name: value + scale * rates[name] for name, value in state.items()}
+
+
+Rates = Callable[[dict[str, ca.SX], str], dict[str, ca.SX]]
+
+
+def _rk4(rates: Rates, state: dict[str, ca.SX], h: ca.SX) -> dict[str, ca.SX]:
+    """One classical RK4 step of ``state``; ``rates(state, stage)`` with stage
+    ``"t0"``, ``"t_half"`` or ``"t1"`` names the time its reference is taken at."""
+    k1 = rates(state, "t0")
+    k2 = rates(_shifted(state, k1, h / 2), "t_half")
+    k3 = rates(_shifted(state, k2, h / 2), "t_half")
+    k4 = rates(_shifted(state, k3, h), "t1")
+    return {
+        name: value + h / 6 * (k1[name] + 2 * k2[name] + 2 * k3[name] + k4[name])
+        for name, value in state.items()
+    }
+
+
+class _Loop:
+    """Controller, motor and plant expressions of one structure, on given symbols."""
+
+    def __init__(
+        self,
+        structure: LoopStructure,
+        params: ca.SX,
+        constants: dict[str, ca.SX],
+        functions: Mapping[str, ca.Function],
+    ) -> None:
+        self.f = functions
+        self.structure, self.params, self.k = structure, params, constants
+
+    def gain(self, term: str, vector: ca.SX) -> ca.SX:
+        """Gain ``term`` ("i", "p" or "d") times ``vector``: K * vector per joint, or the
+        coupled G @ vector."""
+        if not self.structure.coupled:
+            return self.k[f"K_{term}"] * vector
+        entries = [[self.k[f"G_{term}_{j}{k}"] for k in range(3)] for j in range(3)]
+        return ca.vertcat(*[sum(g * vector[k] for k, g in enumerate(row)) for row in entries])
+
+    def joints(self, p: ca.SX, p_dot: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """theta1 (IK) and theta1_dot = J p_dot."""
+        theta, _ = self.f["ik"](p, self.params)
+        return theta[0, :].T, self.f["jacobian"](p, self.params) @ p_dot
+
+    def plant(
+        self, state: dict[str, ca.SX], voltage: ca.SX
+    ) -> tuple[dict[str, ca.SX], ca.SX, ca.SX]:
+        """State derivatives of p, p_dot (and current) under ``voltage``; tau, lam."""
+        k = self.k
+        p, p_dot = state["p"], state["p_dot"]
+        if self.structure.armature:
+            tau = k["armature_K_t"] * state["current"]
+        else:
+            tau = k["K_m"] * voltage
+        p_ddot, lam = self.f["forward_dynamics"](p, p_dot, tau, ca.SX.zeros(3), self.params)
+        rates = {"p": p_dot, "p_dot": p_ddot}
+        if self.structure.armature:
+            _, theta1_dot = self.joints(p, p_dot)
+            back_emf = k["armature_K_b"] * theta1_dot
+            resistance, inductance = k["armature_R"], k["armature_L"]
+            rates["current"] = (voltage - resistance * state["current"] - back_emf) / inductance
+        return rates, tau, lam
+
+    def continuous_law(
+        self, integral: ca.SX, error: ca.SX, error_dot: ca.SX, v_ff: ca.SX
+    ) -> tuple[ca.SX, ca.SX]:
+        """The continuous PID: the raw voltage and the saturated one."""
+        raw = self.gain("i", integral) + self.gain("p", error) + self.gain("d", error_dot) + v_ff
+        return raw, _saturate(raw, self.k["voltage_limit"])
+
+    def continuous(
+        self, state: dict[str, ca.SX], reference: dict[str, ca.SX]
+    ) -> tuple[dict[str, ca.SX], dict[str, ca.SX]]:
+        """Rates of the whole state with the continuous PID; the outputs of `OUTPUTS`
+        but the residual and the platform error."""
+        theta1, theta1_dot = self.joints(state["p"], state["p_dot"])
+        error = reference["theta_ref"] - theta1
+        error_dot = reference["theta_dot_ref"] - theta1_dot
+        raw, voltage = self.continuous_law(state["integral"], error, error_dot, reference["v_ff"])
+        rates, tau, lam = self.plant(state, voltage)
+        rates["integral"] = _integrate_unless_winding_up(error, raw, self.k["voltage_limit"])
+        return rates, _outputs(theta1, error, voltage, tau, lam)
+
+    def sample(
+        self, memory: dict[str, ca.SX], error: ca.SX, v_ff: ca.SX
+    ) -> tuple[dict[str, ca.SX], ca.SX]:
+        """One sample of the discrete PID: its memory (`PID_MEMORY`) after the sample and
+        the voltage it holds until the next."""
+        k = self.k
+        period, filter_time, limit = k["period"], k["derivative_filter"], k["voltage_limit"]
+        derivative = (
+            filter_time * memory["derivative"] + self.gain("d", error - memory["error_previous"])
+        ) / (filter_time + period)
+        raw_without_integral = self.gain("p", error) + derivative + v_ff
+        raw = self.gain("i", memory["integral"] + period * error) + raw_without_integral
+        integral = memory["integral"] + period * _integrate_unless_winding_up(error, raw, limit)
+        voltage = _saturate(self.gain("i", integral) + raw_without_integral, limit)
+        after = {"integral": integral, "error_previous": error, "derivative": derivative}
+        return after, voltage
+
+    def residual(self, p: ca.SX) -> ca.SX:
+        """max_i |Gamma_i(p, IK(p))|, m^2."""
+        theta, _ = self.f["ik"](p, self.params)
+        return ca.mmax(ca.fabs(self.f["constraint"](p, theta[0, :].T, self.params)))
+
+
+def _n_params(functions: Mapping[str, ca.Function]) -> int:
+    return functions["ik"].nnz_in(1)
+
+
+def build_rhs(
+    structure: LoopStructure, functions: Mapping[str, ca.Function] | None = None
+) -> ca.Function:
+    """Continuous closed loop as an ODE: (x, r, params, constants) -> x_dot.
+
+    ``r`` stacks `STAGE_REFERENCE` (theta_ref, theta_dot_ref, v_ff) at the time
+    of evaluation, for adaptive integrators (`..sim.adaptive`).
+    """
+    if structure.mode is not ControllerMode.CONTINUOUS:
+        raise ValueError("an ODE right-hand side exists for the continuous controller only")
+    functions = functions or model_functions()
+    x, state = _symbols("x", structure.state)
+    r, reference = _symbols("r", STAGE_REFERENCE)
+    params = ca.SX.sym("params", _n_params(functions))
+    c, constants = _symbols("constants", structure.constants)
+    rates, _ = _Loop(structure, params, constants, functions).continuous(state, reference)
+    x_dot = structure.state.join(rates)
+    return ca.Function(
+        "closed_loop_rhs", [x, r, params, c], [ca.cse(x_dot)],
+        ["x", "r", "params", "constants"], ["x_dot"],
+    )  # fmt: skip
+
+
+def build_reference(
+    feedforward: bool, functions: Mapping[str, ca.Function] | None = None
+) -> ca.Function:
+    """The joint reference of a task-space point: (r, params) -> ref.
+
+    ``r`` is a `REFERENCE_POINT` (p, p_dot, p_ddot, SI); ``ref`` stacks
+    `REFERENCE` (`FEEDFORWARD_REFERENCE` with ``feedforward``: the inverse
+    dynamics twice more, so only when a run needs it).
+    """
+    functions = functions or model_functions()
+    r, point = _symbols("r", REFERENCE_POINT)
+    params = ca.SX.sym("params", _n_params(functions))
+    p, p_dot, p_ddot = point["p"], point["p_dot"], point["p_ddot"]
+    theta, reach = functions["ik"](p, params)
+    parts = {
+        "theta1": theta[0, :].T,
+        "theta1_dot": functions["jacobian"](p, params) @ p_dot,
+        "reach": ca.vec(reach),
+    }
+    layout = REFERENCE
+    if feedforward:
+        zero = ca.SX.zeros(3)
+        parts["tau_hold"] = functions["inverse_dynamics"](p, zero, zero, zero, params)[0]
+        parts["tau_computed"] = functions["inverse_dynamics"](p, p_dot, p_ddot, zero, params)[0]
+        layout = FEEDFORWARD_REFERENCE
+    name = reference_map_name(feedforward)
+    return ca.Function(name, [r, params], [ca.cse(layout.join(parts))], ["r", "params"], ["ref"])
+
+
+def reference_map_name(feedforward: bool) -> str:
+    """The name of the joint-reference point map (its C symbol is ``maryland_points_<name>``)."""
+    return "joint_reference" + ("_feedforward" if feedforward else "")
+
+
+def build_step(
+    structure: LoopStructure, functions: Mapping[str, ca.Function] | None = None
+) -> ca.Function:
+    """The SX function of one RK4 step: (x, u, params, constants) -> (x_next, y).
+
+    ``y`` stacks `OUTPUTS` at the start of the step. ``functions`` are the
+    model's SX functions by name (default: the generated ones, from
+    ``generated/``; the code generator passes its fresh ones).
+    """
+    functions = functions or model_functions()
+    x, x0 = _symbols("x", structure.state)
+    u, reference = _symbols("u", structure.inputs)
+    params = ca.SX.sym("params", _n_params(functions))
+    c, k = _symbols("constants", structure.constants)
+    loop = _Loop(structure, params, k, functions)
+    h = k["dt"]
+
+    if structure.mode is ControllerMode.CONTINUOUS:
+
+        def at(stage: str) -> dict[str, ca.SX]:
+            return {name: reference[f"{name}_{stage}"] for name in STAGE_REFERENCE.names}
+
+        y = loop.continuous(x0, at("t0"))[1]  # cse merges it with the first stage
+        x_next = _rk4(lambda state, stage: loop.continuous(state, at(stage))[0], x0, h)
+    else:
+        theta1, _ = loop.joints(x0["p"], x0["p_dot"])
+        tick = reference["tick"]
+        error = reference["theta_ref"] - theta1
+        memory, voltage_new = loop.sample(
+            {name: x0[name] for name in PID_MEMORY.names}, error, reference["v_ff"]
+        )
+        voltage = ca.if_else(tick, voltage_new, x0["voltage_held"])
+        controller_next = {
+            name: ca.if_else(tick, memory[name], x0[name]) for name in PID_MEMORY.names
+        }
+        controller_next["voltage_held"] = voltage
+        plant_state: dict[str, ca.SX] = {
+            name: x0[name] for name in ("p", "p_dot", "current") if name in x0
+        }
+
+        # The voltage is held over the step: every stage sees the same one.
+        x_next = _rk4(lambda state, _: loop.plant(state, voltage)[0], plant_state, h)
+        x_next.update(controller_next)
+        _, tau, lam = loop.plant(plant_state, voltage)
+        y = _outputs(theta1, error, voltage, tau, lam)
+
+    y["residual"] = loop.residual(x0["p"])
+    y["position_error"] = reference["p_ref"] - x0["p"]
+    return ca.Function(
+        "closed_loop_step", [x, u, params, c],
+        ca.cse([structure.state.join(x_next), OUTPUTS.join(y)]),
+        ["x", "u", "params", "constants"], ["x_next", "y"],
+    )  # fmt: skip
+
+
+def _controller_loop(config: dict[str, ca.SX]) -> _Loop:
+    """The independent-joint PID's expressions alone (no plant, no model functions)."""
+    return _Loop(LoopStructure(ControllerMode.DISCRETE), ca.SX.zeros(0), config, {})
+
+
+def build_pid_sample() -> ca.Function:
+    """The discrete PID's sample alone: (memory, theta_ref, theta1, v_ff, config) ->
+    (memory_next, voltage), the loop's law (`_Loop.sample`) on `PID_MEMORY` and
+    `PID_CONFIG` vectors, for the C export."""
+    memory, memory_parts = _symbols("memory", PID_MEMORY)
+    theta_ref, theta1, v_ff = (ca.SX.sym(name, 3) for name in ("theta_ref", "theta1", "v_ff"))
+    config, settings = _symbols("config", PID_CONFIG)
+    after, voltage = _controller_loop(settings).sample(memory_parts, theta_ref - theta1, v_ff)
+    return ca.Function(
+        "pid_sample", [memory, theta_ref, theta1, v_ff, config],
+        ca.cse([PID_MEMORY.join(after), voltage]),
+        ["memory", "theta_ref", "theta1", "v_ff", "config"], ["memory_next", "voltage"],
+    )  # fmt: skip
+
+
+def build_pid_continuous_sample() -> ca.Function:
+    """The paper's continuous PID sampled at period T, for a loop that measures the joint
+    velocity: (integral, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff, config) ->
+    (integral_next, voltage), the loop's law (`_Loop.continuous_law`) with the integral
+    advanced by rectangles, z += T e, and the loop's anti-windup."""
+    names = ("integral", "theta_ref", "theta_dot_ref", "theta1", "theta1_dot", "v_ff")
+    z, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff = (ca.SX.sym(n, 3) for n in names)
+    config, settings = _symbols("config", PID_CONFIG)
+    error = theta_ref - theta1
+    raw, voltage = _controller_loop(settings).continuous_law(
+        z, error, theta_dot_ref - theta1_dot, v_ff
+    )
+    limit = settings["voltage_limit"]
+    z_next = z + settings["period"] * _integrate_unless_winding_up(error, raw, limit)
+    return ca.Function(
+        "pid_continuous_sample", [z, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff, config],
+        ca.cse([z_next, voltage]), [*names, "config"], ["integral_next", "voltage"],
+    )  # fmt: skip

@@ -1,0 +1,147 @@
+"""What changes the generated step, and the named layouts of its vectors.
+
+A closed-loop step is one function (x, u, params, constants) -> (x_next, y)
+(`.graph.build_step`); its `LoopStructure` (controller mode, armature, coupled
+gains) fixes the blocks of each vector, which everyone reads by name:
+
+- ``state``: what the step carries from one row to the next;
+- ``inputs`` (u): what it reads at each row, the joint reference at each
+  stage time (continuous) or the held sample (discrete), and ``p_ref``;
+- ``constants``: the run's settings the step reads, named as the settings are
+  (`..sim.settings`): gains, ``voltage_limit``, the motor, ``dt`` and the
+  controller's ``period`` and ``derivative_filter``;
+- `OUTPUTS` (y), the same for every structure.
+
+The joint reference of a task-space point comes from a point map
+(`.graph.build_reference`) whose outputs are `REFERENCE` (and
+`FEEDFORWARD_REFERENCE` with the inverse dynamics).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..choices import ControllerMode
+from .layout import Layout
+
+#: The step's outputs at the start of each step (its ``y``).
+OUTPUTS = Layout(
+    (
+        ("theta1", 3),  # rad
+        ("error", 3),  # theta_ref - theta1, rad
+        ("voltage", 3),  # V
+        ("tau", 3),  # N m
+        ("lam", 3),  # N/m
+        ("residual", 1),  # max_i |Gamma_i|, m^2
+        ("position_error", 3),  # p_ref - p, m (the platform's tracking error)
+    )
+)
+
+#: The point map's outputs for one point (p, p_dot, p_ddot) of a task-space reference:
+#: theta1 (rad) and theta1_dot = J p_dot (rad/s) from the IK, and the IK's reach
+#: (cos theta3, cos theta2 per limb: reachable where both are in [-1, 1]).
+REFERENCE = Layout((("theta1", 3), ("theta1_dot", 3), ("reach", 6)))
+#: With feedforward also the holding torque at p and the computed torque (N m).
+FEEDFORWARD_REFERENCE = REFERENCE.extended(("tau_hold", 3), ("tau_computed", 3))
+#: The point map's input: a reference point (p, p_dot, p_ddot), m, m/s, m/s^2.
+REFERENCE_POINT = Layout((("p", 3), ("p_dot", 3), ("p_ddot", 3)))
+
+#: RK4's stage times within a step, for the continuous controller's reference.
+STAGES = ("t0", "t_half", "t1")
+#: The joint reference the continuous controller reads at each stage.
+STAGE_REFERENCE = Layout((("theta_ref", 3), ("theta_dot_ref", 3), ("v_ff", 3)))
+
+#: The motor's constants: the ideal tau = K_m V, or the armature's R, L, K_t, K_b.
+IDEAL_MOTOR = (("K_m", 1),)
+ARMATURE = (("armature_R", 1), ("armature_L", 1), ("armature_K_t", 1), ("armature_K_b", 1))
+
+
+@dataclass(frozen=True)
+class LoopStructure:
+    """What changes the generated step (values such as gains are inputs instead).
+
+    Parameters
+    ----------
+    mode : ControllerMode
+    armature : bool
+        The armature motor model (a current state per motor).
+    coupled : bool
+        Gain matrices (`..sim.settings.CoupledGains`) instead of K_i, K_p, K_d.
+    """
+
+    mode: ControllerMode = ControllerMode.CONTINUOUS
+    armature: bool = False
+    coupled: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mode", ControllerMode(self.mode))
+
+    @property
+    def name(self) -> str:
+        """``continuous``, ``discrete_armature``, ...: names its generated run."""
+        return (
+            self.mode
+            + ("_armature" if self.armature else "")
+            + ("_coupled" if self.coupled else "")
+        )
+
+    @property
+    def symbol(self) -> str:
+        """The C name of its whole-run function (``generated/maryland_run.c``)."""
+        return f"maryland_run_closed_loop_{self.name}"
+
+    @property
+    def stages(self) -> tuple[str, ...]:
+        """The times within a step the reference is read at."""
+        return STAGES if self.mode is ControllerMode.CONTINUOUS else STAGES[:1]
+
+    @property
+    def state(self) -> Layout:
+        """What the step carries over, 3 entries per block."""
+        names = ["p", "p_dot"]
+        if self.armature:
+            names.append("current")
+        names.append("integral")
+        if self.mode is ControllerMode.DISCRETE:
+            names += ["error_previous", "derivative", "voltage_held"]
+        return Layout(tuple((name, 3) for name in names))
+
+    @property
+    def inputs(self) -> Layout:
+        """Per-step inputs: the continuous controller's `STAGE_REFERENCE` at each stage, or
+        the discrete one's sample (``tick`` 1 at a controller sample, else 0); ``p_ref`` at
+        the step's start, for the platform error the step reports."""
+        if self.mode is ControllerMode.CONTINUOUS:
+            blocks = [
+                (f"{name}_{stage}", width)
+                for stage in STAGES
+                for name, width in STAGE_REFERENCE.blocks
+            ]
+            return Layout((*blocks, ("p_ref", 3)))
+        return Layout((("theta_ref", 3), ("v_ff", 3), ("tick", 1), ("p_ref", 3)))
+
+    @property
+    def gains(self) -> Layout:
+        """The gains among the constants: K_i, K_p, K_d, or the 27 matrix entries
+        ``G_i_jk`` (row j: motor, column k: limb error), G_i, then G_p, then G_d."""
+        if not self.coupled:
+            return Layout((("K_i", 1), ("K_p", 1), ("K_d", 1)))
+        return Layout(
+            tuple((f"G_{term}_{j}{k}", 1) for term in "ipd" for j in range(3) for k in range(3))
+        )
+
+    @property
+    def constants(self) -> Layout:
+        """What the step reads of the run's settings, one entry each."""
+        motor = ARMATURE if self.armature else IDEAL_MOTOR
+        timing = [("dt", 1)]
+        if self.mode is ControllerMode.DISCRETE:
+            timing += [("period", 1), ("derivative_filter", 1)]
+        return Layout((*self.gains.blocks, ("voltage_limit", 1), *motor, *timing))
+
+
+#: Every structure the code generator writes a whole-run C function for: the
+#: independent-joint PID's. Coupled structures run on CasADi's C (`..sim.executor`).
+LOOP_STRUCTURES = tuple(
+    LoopStructure(mode, armature) for mode in ControllerMode for armature in (False, True)
+)
