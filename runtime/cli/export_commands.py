@@ -7,17 +7,18 @@ import sys
 from pathlib import Path
 
 from ..choices import ControllerMode
+from ..errors import MarylandError
 from ..fileio import atomic_write_bytes, writable_folder
 from ..interop.c_export import EXPORTABLE
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
-from .options import add_robot_options, add_trajectory_option, robot_params
+from .options import add_robot_options, add_run_options, robot_params, run_spec
 
 #: The MJCF file unless told otherwise.
 DEFAULT_MJCF_FILE = Path("maryland.xml")
 #: The C export's folder unless told otherwise.
 DEFAULT_C_FOLDER = Path("maryland-c")
-#: The C example's controller rate unless told otherwise, Hz (a sample every 1 ms step).
-EXAMPLE_RATE = 1000.0
+#: The C example's run unless told otherwise: the discrete PID sampled at every 1 ms step.
+EXAMPLE_DEFAULTS = {"mode": ControllerMode.DISCRETE, "rate": 1000.0}
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -38,7 +39,6 @@ def register(commands: argparse._SubParsersAction) -> None:
     c_export = commands.add_parser(
         "export-c", help="standalone C99 of the kinematics and dynamics, for a robot's own loop"
     )
-    add_robot_options(c_export)
     c_export.add_argument(
         "--out", type=Path, default=DEFAULT_C_FOLDER, metavar="DIR",
         help=f"output folder (default ./{DEFAULT_C_FOLDER})",
@@ -52,11 +52,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="fold the robot's parameters into the code as constants (fewer operations; "
         "the functions then ignore their params argument)",
     )  # fmt: skip
-    add_trajectory_option(c_export)
-    c_export.add_argument(
-        "--rate", type=float, default=EXAMPLE_RATE,
-        help=f"the example loop's controller rate, Hz (default {EXAMPLE_RATE:g}: every step)",
-    )  # fmt: skip
+    add_run_options(c_export, defaults=EXAMPLE_DEFAULTS)  # the example loop's run
     c_export.set_defaults(func=cmd_export_c)
 
 
@@ -79,37 +75,15 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
 
 def cmd_export_c(args: argparse.Namespace) -> int:
     """Write the standalone C99 library, and an example closed loop when the robot has masses."""
-    from ..interop.c_export import ExampleLoop, example_files, export_c
+    from ..interop.c_export import example_files, export_c
 
+    spec = run_spec(args)
     writable_folder(args.out)
-    params = robot_params(args)
+    params = spec.load_params()
     files = export_c(params, bake=args.bake, functions=args.functions)
     example = params.has_dynamics and {"forward_dynamics", "pid"} <= set(args.functions)
     if example:
-        from ..model.robot import Robot
-        from ..sim.run_inputs import reference_inputs
-        from ..sim.settings import Controller, RunSettings
-        from ..sim.single_link import paper_gains
-        from ..sim.trajectory import load_trajectory
-
-        robot = Robot(params)
-        gains = paper_gains(params)
-        controller = Controller(gains, mode=ControllerMode.DISCRETE, rate=args.rate)
-        settings = RunSettings(load_trajectory(args.trajectory), controller)
-        reference = reference_inputs(robot, settings)
-        loop = ExampleLoop(
-            case=f"{params.name}, {settings.trajectory.name} trajectory, the paper's PID gains "
-            f"at {settings.controller_rate:.12g} Hz, RK4 steps of {settings.dt:g} s",
-            step=settings.dt, period_steps=settings.period_steps, K_m=settings.motor.K_m,
-            K_i=gains.K_i, K_p=gains.K_p, K_d=gains.K_d,
-            derivative_filter=controller.derivative_filter,
-            voltage_limit=controller.voltage_limit,
-        )  # fmt: skip
-        files.update(
-            example_files(
-                loop, reference.t, reference.u[:, 0:3], reference.u[:, 3:6], reference.p_ref
-            )
-        )
+        files.update(example_files(*_example_loop(spec, params)))
     for name, data in files.items():
         atomic_write_bytes(args.out / name, data)
     print(f"maryland export-c: {params.name} -> {args.out}/ ({', '.join(files)})")
@@ -128,3 +102,39 @@ def cmd_export_c(args: argparse.Namespace) -> int:
     else:
         print("  no example loop: it needs forward_dynamics and pid among --functions")
     return 0
+
+
+def _example_loop(spec, params):
+    """The example's loop and its reference of the run options: the discrete PID with the
+    ideal motor, starting on the reference (what example_loop.c implements)."""
+    from ..interop.c_export import ExampleLoop
+    from ..sim.run_inputs import reference_inputs
+    from ..sim.settings import NO_OFFSET, require_pid
+
+    if spec.mode is not ControllerMode.DISCRETE:
+        raise MarylandError(
+            "the example loop runs the exported discrete PID (maryland_pid_step): leave "
+            "--mode at discrete, with a --rate"
+        )
+    run = spec.resolve(params)
+    settings = run.settings
+    controller = settings.controller
+    gains = require_pid(controller.gains, "the C export's example loop")
+    if settings.motor.armature is not None:
+        raise MarylandError("the example loop's motor is tau = K_m V: leave out --armature")
+    if settings.initial_offset != NO_OFFSET:
+        raise MarylandError(
+            "the example loop starts on its reference's first point: leave out --initial-offset"
+        )
+    assert controller.derivative_filter is not None  # discrete
+    reference = reference_inputs(run.robot, settings)
+    loop = ExampleLoop(
+        case=f"{params.name}, {settings.trajectory.name} trajectory, PID gains "
+        f"({gains.K_i:.6g}, {gains.K_p:.6g}, {gains.K_d:.6g}) at "
+        f"{settings.controller_rate:.12g} Hz, RK4 steps of {settings.dt:g} s",
+        step=settings.dt, period_steps=settings.period_steps, K_m=settings.motor.K_m,
+        K_i=gains.K_i, K_p=gains.K_p, K_d=gains.K_d,
+        derivative_filter=controller.derivative_filter, voltage_limit=controller.voltage_limit,
+    )  # fmt: skip
+    inputs = reference.structure.inputs.split(reference.u)
+    return loop, reference.t, inputs["theta_ref"], inputs["v_ff"], reference.p_ref

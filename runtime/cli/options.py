@@ -1,98 +1,60 @@
 """Options several subcommands share, and reading them (each file once).
 
-Defaults come from where they are declared (`..model.params`,
-`..sim.settings`); help texts quote them.
+A run's options are `..sim.run_spec.RunSpec`'s settings, one option each
+(``--voltage-limit`` is ``voltage_limit``), built here from its fields: their
+help, metavar and (for a vector) their entries; every command that runs the
+closed loop takes the same group (`add_run_options`) and turns what was given
+into a `RunSpec` (`run_spec`), which alone checks and resolves them.
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from enum import StrEnum
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ..choices import ControllerDesign, ControllerMode, Feedforward
 from ..model.params import DEFAULT_PRESET, PRESET_NAMES, Params
-from ..sim.settings import (
-    AUTO_STEP,
-    DEFAULT_DAMPING,
-    DEFAULT_DT,
-    PAPER_MOTOR_CONSTANT,
-    PAPER_Q,
-    PAPER_R,
-)
-from ..sim.trajectory import DEFAULT_TRAJECTORY
+from ..sim.run_spec import RunSpec
+from ..sim.settings import AUTO_STEP, DEFAULT_DT
+
+#: The run settings every command that runs the closed loop takes, in help order.
+RUN_OPTIONS = tuple(f.name for f in dataclasses.fields(RunSpec))
+#: The robot's options (also for the commands that only need the robot).
+ROBOT_OPTIONS = ("preset", "params")
+#: The single-link model and its LQR design (``maryland gains``).
+DESIGN_OPTIONS = (*ROBOT_OPTIONS, "Q", "R", "c_d", "K_m")
+#: How each default reads in a help text where its value does not say it.
+_DEFAULT_WORDS = {
+    "preset": DEFAULT_PRESET,
+    "params": None,
+    "gains": "the LQR design's",
+    "Q": "1 1 1 (the paper's)",
+    "R": "0.01 (the paper's)",
+    "c_d": "0",
+    "design_pose": "the trajectory's start",
+    "rate": None,
+    "derivative_filter": "0 in discrete mode",
+    "voltage_limit": "none",
+    "armature": "tau = K_m V",
+    "duration": "the trajectory's",
+}
+_CHOICES: dict[str, type[StrEnum]] = {
+    "controller": ControllerDesign,
+    "mode": ControllerMode,
+    "feedforward": Feedforward,
+}
 
 
-def add_robot_options(parser: argparse.ArgumentParser) -> None:
-    """--preset NAME | --params FILE."""
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument(
-        "--preset",
-        choices=PRESET_NAMES,
-        default=None,
-        help=f"shipped parameter set (default {DEFAULT_PRESET})",
-    )
-    group.add_argument("--params", type=Path, metavar="FILE", help="parameter file (TOML)")
-
-
-def robot_params(args: argparse.Namespace) -> Params:
-    """The parameter set the options name (the file is read here: call once per command)."""
-    if args.params is not None:
-        return Params.from_toml(args.params)
-    return Params.preset(args.preset or DEFAULT_PRESET)
-
-
-def add_trajectory_option(parser: argparse.ArgumentParser) -> None:
-    """--trajectory NAME|FILE, default the paper's."""
-    parser.add_argument(
-        "--trajectory",
-        default=DEFAULT_TRAJECTORY,
-        metavar="NAME|FILE",
-        help=f"trajectory preset or TOML file (default: {DEFAULT_TRAJECTORY})",
-    )
-
-
-def add_single_link_options(parser: argparse.ArgumentParser) -> None:
-    """The paper's single-link model and LQR weights: --Q, --R, --c-d, --K-m."""
-    parser.add_argument(
-        "--Q",
-        type=float,
-        nargs=3,
-        metavar=("Q1", "Q2", "Q3"),
-        default=None,  # None: not given (simulate refuses it beside --gains)
-        help=f"LQR state weights for (int e, e, e_dot) (default {' '.join(map(str, PAPER_Q))})",
-    )
-    parser.add_argument(
-        "--R", type=float, default=None, help=f"LQR input weight (default {PAPER_R:g})"
-    )
-    parser.add_argument(
-        "--c-d",
-        type=float,
-        default=DEFAULT_DAMPING,
-        help=f"viscous damping, N m s/rad (default {DEFAULT_DAMPING:g})",
-    )
-    parser.add_argument(
-        "--K-m",
-        type=float,
-        default=PAPER_MOTOR_CONSTANT,
-        help=f"motor constant, N m/V (default {PAPER_MOTOR_CONSTANT:g})",
-    )
-
-
-def single_link_tuning(args: argparse.Namespace, params: Params):
-    """The LQR tuning of ``params``' single-link model under the options (`LQRTuning`)."""
-    from ..sim.single_link import SingleLinkModel, lqr_pid  # python-control: on use
-
-    model = SingleLinkModel.from_params(params, c_d=args.c_d, motor_constant=args.K_m)
-    Q = PAPER_Q if args.Q is None else args.Q
-    return lqr_pid(model, Q=Q, R=PAPER_R if args.R is None else args.R)
-
-
-def angles_in_rad(values: Sequence[float], unit: str) -> np.ndarray:
-    """``values`` in ``unit`` ("deg" or "rad") as radians."""
-    array = np.asarray(values, dtype=float)
-    return np.radians(array) if unit == "deg" else array
+def option_flag(name: str) -> str:
+    """The command-line flag of setting ``name``: ``--voltage-limit``, ``--K-m``."""
+    return "--" + name.replace("_", "-")
 
 
 def step(text: str) -> float | str:
@@ -107,15 +69,102 @@ def step(text: str) -> float | str:
         ) from None
 
 
-def add_step_option(parser: argparse.ArgumentParser, default: float | None = DEFAULT_DT) -> None:
-    """--dt S | auto."""
-    parser.add_argument(
-        "--dt",
-        type=step,
-        default=default,
-        metavar="S|auto",
-        help=(
-            "RK4 step, s, or auto: the largest stable step that meets the accuracy tolerance"
-            + (f" (default {default:g})" if default is not None else " (default: the file's)")
-        ),
-    )
+def _default_text(name: str, value: Any) -> str:
+    if name in _DEFAULT_WORDS and _DEFAULT_WORDS[name] is None:
+        return ""
+    if name in _DEFAULT_WORDS and value == RunSpec.__dataclass_fields__[name].default:
+        return f" (default {_DEFAULT_WORDS[name]})"
+    if isinstance(value, tuple):
+        return f" (default {' '.join(f'{v:g}' for v in value)})"
+    if isinstance(value, float):
+        return f" (default {'none' if math.isinf(value) else f'{value:g}'})"
+    return f" (default {value})"
+
+
+def add_run_options(
+    parser: argparse.ArgumentParser,
+    names: Iterable[str] = RUN_OPTIONS,
+    defaults: Mapping[str, Any] | None = None,
+) -> None:
+    """Add the options of `RunSpec`'s settings ``names`` to ``parser``.
+
+    ``defaults`` are this command's own defaults where they differ from the
+    run's (``tune``'s 24 V limit), quoted in the help. Every option is None
+    unless given, so that `run_spec` passes on only what was written.
+    """
+    names, defaults = list(names), dict(defaults or {})
+    fields = {f.name: f for f in dataclasses.fields(RunSpec)}
+    if "preset" in names and "params" in names:
+        robot = parser.add_mutually_exclusive_group()
+    for name in names:
+        about = fields[name].metadata
+        default = defaults.get(name, fields[name].default)
+        target = robot if name in ROBOT_OPTIONS and "params" in names else parser
+        help_text = about["help"] + _default_text(name, default)
+        options: dict[str, Any] = {"default": None, "help": help_text.replace("%", "%%")}
+        metavar = about["metavar"]
+        if name == "preset":
+            options["choices"] = PRESET_NAMES
+        elif name == "params":
+            options["type"] = Path
+        elif name in _CHOICES:
+            options["choices"] = [member.value for member in _CHOICES[name]]
+        elif name == "trajectory":
+            pass
+        elif name == "dt":
+            options["type"] = step
+        else:
+            options["type"] = float
+        if isinstance(metavar, tuple):
+            options["nargs"] = len(metavar)
+        if metavar is not None:
+            options["metavar"] = metavar
+        target.add_argument(option_flag(name), dest=name, **options)
+    parser.set_defaults(run_defaults=defaults)
+
+
+def run_spec(args: argparse.Namespace, names: Iterable[str] = RUN_OPTIONS) -> RunSpec:
+    """The `RunSpec` of the options ``names`` that were given (and the command's own
+    defaults for the others)."""
+    given = {name: getattr(args, name) for name in names if getattr(args, name, None) is not None}
+    defaults = getattr(args, "run_defaults", None) or {}
+    values = {**{k: v for k, v in defaults.items() if k in names}, **given}
+    for name, value in values.items():
+        if isinstance(value, list):
+            values[name] = tuple(value)
+    return RunSpec.from_mapping(values)
+
+
+def option_words(values: Mapping[str, Any]) -> list[str]:
+    """The command-line words that give the settings ``values`` (by name), in option order:
+    what reruns a run (numbers in their shortest exact form)."""
+
+    def word(value: Any) -> str:
+        if isinstance(value, float):
+            return repr(value)
+        return str(value.value if isinstance(value, StrEnum) else value)
+
+    words = []
+    for name in RUN_OPTIONS:
+        if name not in values:
+            continue
+        value = values[name]
+        entries = value if isinstance(value, tuple) else (value,)
+        words += [option_flag(name), *(word(v) for v in entries)]
+    return words
+
+
+def add_robot_options(parser: argparse.ArgumentParser) -> None:
+    """--preset NAME | --params FILE."""
+    add_run_options(parser, ROBOT_OPTIONS)
+
+
+def robot_params(args: argparse.Namespace) -> Params:
+    """The parameter set the options name (the file is read here: call once per command)."""
+    return run_spec(args, ROBOT_OPTIONS).load_params()
+
+
+def angles_in_rad(values: Sequence[float], unit: str) -> np.ndarray:
+    """``values`` in ``unit`` ("deg" or "rad") as radians."""
+    array = np.asarray(values, dtype=float)
+    return np.radians(array) if unit == "deg" else array

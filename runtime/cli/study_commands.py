@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import MarylandError
 from ..fileio import atomic_write_bytes, writable_folder
 from ..sim.run_gradient import COSTS
 from ..studies.batch import DEFAULT_GROUP_SIZE
@@ -23,9 +24,18 @@ from ..studies.weight_search import (
     holds_at_quarter_step,
 )
 from ..studies.workspace import DEFAULT_RESOLUTION
-from .options import add_robot_options, add_step_option, add_trajectory_option, robot_params
+from .options import (
+    add_robot_options,
+    add_run_options,
+    option_words,
+    robot_params,
+    run_spec,
+    step,
+)
 from .run_commands import DEFAULT_RUN_FOLDER
 
+#: What ``tune --method gradient`` descends on, the default first.
+SEARCHES = ("gains", "weights")
 #: Failed tuning candidates listed by name (the rest are counted).
 SHOWN_FAILURES = 5
 #: Output folder of a sweep unless told otherwise.
@@ -43,7 +53,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--group-size", type=int, default=DEFAULT_GROUP_SIZE,
         help=f"variants per group: one executor call, one write (default {DEFAULT_GROUP_SIZE})",
     )  # fmt: skip
-    add_step_option(sweep, default=None)
+    sweep.add_argument(
+        "--dt", type=step, default=None, metavar="S|auto",
+        help="RK4 step, s, or auto, instead of the file's base.dt",
+    )  # fmt: skip
     sweep.add_argument("--no-plots", action="store_true")
     written = sweep.add_mutually_exclusive_group()
     written.add_argument(
@@ -60,12 +73,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     tune = commands.add_parser(
         "tune", help="tune the PID on the nonlinear loop: LQR weights, or gradient descent"
     )
-    add_robot_options(tune)
-    add_trajectory_option(tune)
-    tune.add_argument(
-        "--voltage-limit", type=float, default=DEFAULT_TUNE_VOLTAGE_LIMIT, metavar="V",
-        help=f"motor voltage limit applied in every run (default {DEFAULT_TUNE_VOLTAGE_LIMIT:g} V)",
-    )  # fmt: skip
+    add_run_options(tune, defaults={"voltage_limit": DEFAULT_TUNE_VOLTAGE_LIMIT})
     tune.add_argument(
         "--candidates", type=int, default=DEFAULT_CANDIDATES,
         help=f"runs per search round (default {DEFAULT_CANDIDATES})",
@@ -76,16 +84,18 @@ def register(commands: argparse._SubParsersAction) -> None:
         "on the gains with exact gradients through the run",
     )  # fmt: skip
     tune.add_argument(
-        "--search", choices=("gains", "weights"), default="gains",
-        help="gradient: descend on the gains (default) or on the LQR weights Q, R",
+        "--search", choices=SEARCHES, default=None,
+        help=f"gradient: descend on the gains or on the LQR weights Q, R (default {SEARCHES[0]})",
     )  # fmt: skip
     tune.add_argument(
         "--max-runs", type=int, default=DEFAULT_MAX_RUNS,
         help=f"gradient: runs (each with its gradient) at most (default {DEFAULT_MAX_RUNS})",
     )  # fmt: skip
-    tune.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS)
-    tune.add_argument("--seed", type=int, default=0)
-    tune.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
+    tune.add_argument(
+        "--rounds", type=int, default=DEFAULT_ROUNDS,
+        help=f"lhs: search rounds (default {DEFAULT_ROUNDS})",
+    )  # fmt: skip
+    tune.add_argument("--seed", type=int, default=0, help="lhs: the samples' seed (default 0)")
     tune.add_argument(
         "--out", type=Path, default=DEFAULT_RUN_FOLDER, help="folder for the comparison plot"
     )
@@ -94,15 +104,11 @@ def register(commands: argparse._SubParsersAction) -> None:
     sensitivity = commands.add_parser(
         "sensitivity", help="exact d(cost)/d(each parameter and gain) of a run, scaled to 1 %%"
     )
-    add_robot_options(sensitivity)
-    add_trajectory_option(sensitivity)
+    add_run_options(sensitivity)
     sensitivity.add_argument(
         "--cost", choices=COSTS, default="rms",
         help="rms: RMS joint error; max: max |joint error| (default rms)",
     )  # fmt: skip
-    sensitivity.add_argument(
-        "--duration", type=float, default=None, help="s (default: the trajectory's)"
-    )
     sensitivity.add_argument(
         "--out", type=Path, default=DEFAULT_RUN_FOLDER, help="folder for sensitivity.png"
     )
@@ -165,34 +171,37 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    """Tune the PID on the nonlinear loop (LQR weights or the gains), compare with the paper's."""
+    """Tune the PID on the nonlinear loop (LQR weights or the gains), compare with the start."""
     import dataclasses
 
-    from ..model.robot import Robot
     from ..outputs import plots
-    from ..sim.settings import Controller, RunSettings
+    from ..sim.settings import require_pid
     from ..sim.simulate import simulate
-    from ..sim.single_link import paper_gains
-    from ..sim.trajectory import load_trajectory
 
+    if args.search is not None and args.method != "gradient":
+        raise MarylandError(
+            f"--search {args.search} chooses what --method gradient descends on; the Latin "
+            "hypercube (--method lhs) searches the LQR weights: add --method gradient, or "
+            "leave out --search"
+        )
+    spec = run_spec(args)
     writable_folder(args.out)  # before the search, not after it
-    params = robot_params(args)
-    controller = Controller(paper_gains(params), voltage_limit=args.voltage_limit)
-    settings = RunSettings(load_trajectory(args.trajectory), controller, duration=args.duration)
-    robot = Robot(params)
+    run = spec.resolve()
+    require_pid(run.settings.controller.gains, "tune")
+    robot, settings, controller = run.robot, run.settings, run.settings.controller
     search = _tune_by_weights if args.method == "lhs" else _tune_by_gradient
-    gains = search(args, robot, settings)
+    gains = search(args, run)
     runs = {}
-    for label, tuned in (("paper gains", controller.gains), ("tuned gains", gains)):
-        run = dataclasses.replace(settings, controller=dataclasses.replace(controller, gains=tuned))
-        runs[label] = simulate(robot, run)
-    best, paper = runs["tuned gains"].metrics, runs["paper gains"].metrics
+    for label, tuned in (("start gains", controller.gains), ("tuned gains", gains)):
+        law = dataclasses.replace(controller, gains=tuned)
+        runs[label] = simulate(robot, dataclasses.replace(settings, controller=law))
+    best, start = runs["tuned gains"].metrics, runs["start gains"].metrics
     print(f"  PID gains K_i = {gains.K_i:.5g}, K_p = {gains.K_p:.5g}, K_d = {gains.K_d:.5g}")
     print(f"  max |V| of the best run {best.max_abs_voltage_V:.3g} V")
     print(
         f"  worst-limb RMS error {best.worst_rms_error_rad:.4g} rad vs "
-        f"{paper.worst_rms_error_rad:.4g} rad with the paper's gains: "
-        f"{paper.worst_rms_error_rad / best.worst_rms_error_rad:.2f}x better"
+        f"{start.worst_rms_error_rad:.4g} rad with the starting gains: "
+        f"{start.worst_rms_error_rad / best.worst_rms_error_rad:.2f}x better"
     )
     quarter = dataclasses.replace(
         settings, controller=dataclasses.replace(controller, gains=gains), dt=settings.dt / 4
@@ -201,24 +210,26 @@ def cmd_tune(args: argparse.Namespace) -> int:
     holds = holds_at_quarter_step(best.worst_rms_error_rad, finer)
     check = "holds" if holds else "does NOT hold (stiff gains: use a smaller step)"
     print(f"  at a quarter of the step the best gives {finer:.4g} rad: {check}")
-    print(f"  run it: {_simulate_command(args, gains)}")
+    print(f"  run it: {_simulate_command(args, spec, gains)}")
     path = args.out / "tune_comparison.png"
     atomic_write_bytes(path, plots.compare_errors(runs))
     print(f"  wrote {path}")
     return 0
 
 
-def _tune_by_weights(args: argparse.Namespace, robot, settings):
+def _tune_by_weights(args: argparse.Namespace, run):
     """The Latin-hypercube search of the LQR weights; prints its part, returns the gains."""
     from ..studies.weight_search import search_weights
 
     result = search_weights(
-        robot.params, settings, candidates=args.candidates, rounds=args.rounds, seed=args.seed
-    )
+        run.robot.params, run.settings, candidates=args.candidates, rounds=args.rounds,
+        seed=args.seed,
+    )  # fmt: skip
     q = ", ".join(f"{v:.4g}" for v in np.diag(result.best.Q))
     print(
         f"maryland tune: {result.evaluated} runs ({result.failed} failed), "
-        f"voltage limit {args.voltage_limit:g} V, LQR weights by Latin hypercube"
+        f"voltage limit {run.settings.controller.voltage_limit:g} V, LQR weights by Latin "
+        "hypercube"
     )
     for failure in result.failures[:SHOWN_FAILURES]:
         weights = ", ".join(f"{v:.3g}" for v in failure.Q)
@@ -229,23 +240,24 @@ def _tune_by_weights(args: argparse.Namespace, robot, settings):
     return result.best.gains
 
 
-def _tune_by_gradient(args: argparse.Namespace, robot, settings):
+def _tune_by_gradient(args: argparse.Namespace, run):
     """L-BFGS-B on the gains with exact gradients; prints its part, returns the gains."""
     from ..studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains, descend_weights
 
-    descend = descend_gains if args.search == "gains" else descend_weights
-    result = descend(robot, settings, max_runs=args.max_runs)
+    on_gains = (args.search or SEARCHES[0]) == "gains"
+    descend = descend_gains if on_gains else descend_weights
+    result = descend(run.robot, run.settings, max_runs=args.max_runs)
     verdict = "converged" if result.converged else "did NOT converge (the best point is kept)"
-    what = "the gains" if args.search == "gains" else "the LQR weights"
+    what = "the gains" if on_gains else "the LQR weights"
     print(
         f"maryland tune: {result.runs} runs ({result.diverged} diverged), voltage limit "
-        f"{args.voltage_limit:g} V, {what} by L-BFGS-B with exact gradients, "
-        f"{result.wall_time:.1f} s"
+        f"{run.settings.controller.voltage_limit:g} V, {what} by L-BFGS-B with exact "
+        f"gradients, {result.wall_time:.1f} s"
     )
     print(f"  optimiser {verdict}: {result.message}")
     print(
         f"  RMS joint error (all limbs) {result.best_cost:.4g} rad from {result.start_cost:.4g} "
-        "rad with the paper's gains"
+        "rad with the starting gains"
     )
     if result.best_weights is not None:
         Q1, Q2, Q3, R = result.best_weights
@@ -264,39 +276,31 @@ def _tune_by_gradient(args: argparse.Namespace, robot, settings):
     return result.best
 
 
-def _simulate_command(args: argparse.Namespace, gains) -> str:
-    """The ``maryland simulate`` line that reruns the tuned controller on the same case."""
-    words = ["maryland", "simulate"]
-    if args.params is not None:
-        words += ["--params", str(args.params)]
-    elif args.preset is not None:
-        words += ["--preset", args.preset]
-    words += ["--trajectory", args.trajectory, "--voltage-limit", f"{args.voltage_limit:g}"]
-    if args.duration is not None:
-        words += ["--duration", f"{args.duration:g}"]
-    words += ["--gains", *(f"{k:.10g}" for k in gains.as_array())]
-    return shlex.join(words)
+def _simulate_command(args: argparse.Namespace, spec, gains) -> str:
+    """The ``maryland simulate`` line that reruns the tuned controller on the same case: the
+    run's options as given (and tune's own defaults), the tuned gains instead of a design."""
+    values = {**args.run_defaults, **spec.given()}
+    for design in ("gains", "Q", "R", "c_d"):
+        values.pop(design, None)
+    values["gains"] = tuple(float(f"{k:.10g}") for k in gains.as_array())
+    return shlex.join(["maryland", "simulate", *option_words(values)])
 
 
 def cmd_sensitivity(args: argparse.Namespace) -> int:
     """Print and plot how much a 1 % change of each parameter and gain moves the cost."""
-    from ..model.robot import Robot
     from ..outputs.plots import sensitivity_chart
-    from ..sim.settings import Controller, RunSettings
-    from ..sim.single_link import paper_gains
-    from ..sim.trajectory import load_trajectory
     from ..studies.sensitivity import RELATIVE_CHANGE, parameter_sensitivity
 
+    spec = run_spec(args)
     writable_folder(args.out)
-    robot = Robot(robot_params(args))
-    controller = Controller(paper_gains(robot.params))
-    settings = RunSettings(load_trajectory(args.trajectory), controller, duration=args.duration)
+    run = spec.resolve()
+    robot, settings = run.robot, run.settings
     start = time.perf_counter()
     value, rows = parameter_sensitivity(robot, settings, args.cost)
     elapsed = time.perf_counter() - start
     print(
-        f"maryland sensitivity: {robot.params.name}, {args.trajectory} trajectory, the paper's "
-        f"gains; {args.cost} joint error {value:.5g} rad (exact reverse-mode gradient, "
+        f"maryland sensitivity: {robot.params.name}, {settings.trajectory.name} trajectory; "
+        f"{args.cost} joint error {value:.5g} rad (exact reverse-mode gradient, "
         f"{elapsed:.1f} s)"
     )
     moves = f"+{RELATIVE_CHANGE:.0%} moves the cost by"

@@ -74,6 +74,8 @@ _MASS_KEYS = {
     "I_m": ("kg m^2", "nonneg"),
 }
 _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+#: The masses of the parameter vector, in order.
+MASS_NAMES: tuple[str, ...] = tuple(_MASS_KEYS)
 
 #: SI unit of every numeric `Params` field (phi is stored in rad).
 FIELD_UNITS: dict[str, str] = {
@@ -83,6 +85,12 @@ FIELD_UNITS: dict[str, str] = {
     "gravity": "m/s^2",
 }
 _TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment")
+
+#: The entries of the parameter vector the kinematics reads (lengths and limb angles): what
+#: a reference without feedforward depends on.
+KINEMATIC_ENTRIES: tuple[int, ...] = tuple(
+    k for k, name in enumerate(PARAM_NAMES) if name not in MASS_NAMES and not name.startswith("g_")
+)
 
 PRESET_NAMES: tuple[str, ...] = ("maryland", "maryland-zero-offset", "falcon")
 #: The robot of the paper: what every command uses unless told otherwise.
@@ -345,14 +353,46 @@ def _triple(key: str, value: Any, unit: str) -> tuple[float, float, float]:
     return (x, y, z)
 
 
+def _within(values: Any, bound: str | None) -> np.ndarray:
+    """Which of ``values`` (float or array) meet ``bound`` ("pos" > 0, "nonneg" >= 0,
+    None any), finite: the rule of `_check_number`, for one value or a column."""
+    values = np.asarray(values, dtype=float)
+    with np.errstate(invalid="ignore"):
+        if bound == "pos":
+            return np.isfinite(values) & (values > 0.0)
+        if bound == "nonneg":
+            return np.isfinite(values) & (values >= 0.0)
+        return np.isfinite(values)
+
+
 def _check_number(key: str, value: Any, unit: str, bound: str | None) -> None:
     number = _number(key, value, unit)
     if not math.isfinite(number):
         raise ParameterError(f"{key} = {value!r} must be finite (in {unit})")
-    if bound == "pos" and number <= 0.0:
-        raise ParameterError(f"{key} = {value!r} {unit} must be positive")
-    if bound == "nonneg" and number < 0.0:
-        raise ParameterError(f"{key} = {value!r} {unit} must be zero or positive")
+    if not _within(number, bound):
+        wanted = "positive" if bound == "pos" else "zero or positive"
+        raise ParameterError(f"{key} = {value!r} {unit} must be {wanted}")
+
+
+def invalid_rows(vectors: np.ndarray) -> np.ndarray:
+    """Which parameter vectors (n, len(`PARAM_NAMES`)) `Params` refuses, by its own bounds in
+    bulk (bool, shape (n,)); all-NaN masses are unknown, not invalid. For the rows it
+    flags, `Params.from_vector` gives the message."""
+    vectors = np.asarray(vectors, dtype=float)
+    column = {name: vectors[:, k] for k, name in enumerate(PARAM_NAMES)}
+    bad = np.zeros(vectors.shape[0], dtype=bool)
+    for key, (_, bound) in _GEOMETRY_KEYS.items():
+        with np.errstate(invalid="ignore"):
+            bad |= ~_within(column[key], bound) | (np.abs(column[key]) > MAX_LENGTH)
+    with np.errstate(invalid="ignore"):
+        bad |= ~(column["b"] > column["d"] + column["e"])
+    vector_entries = [name for name in PARAM_NAMES if name.startswith(("cos_phi", "sin_phi", "g_"))]
+    bad |= ~np.isfinite(vectors[:, [PARAM_NAMES.index(n) for n in vector_entries]]).all(axis=1)
+    masses = np.column_stack([column[key] for key in _MASS_KEYS])
+    unknown = np.isnan(masses).all(axis=1)
+    for k, (_, bound) in enumerate(_MASS_KEYS.values()):
+        bad |= ~unknown & ~_within(masses[:, k], bound)
+    return bad
 
 
 def _check_vector(key: str, value: Any, unit: str) -> None:

@@ -78,7 +78,7 @@ def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
         *_gain_rows(gains),
     ]
     if controller.mode is ControllerMode.DISCRETE:
-        assert controller.rate is not None
+        assert controller.rate is not None and controller.derivative_filter is not None
         rows += [
             ("rate", _number(controller.rate, "Hz")),
             ("derivative filter T_f", _number(controller.derivative_filter, "s")),

@@ -25,7 +25,7 @@ from ..loop.structure import STAGE_REFERENCE, LoopStructure
 from ..model.linear_plant import plant_jacobians
 from ..model.robot import Robot
 from .run_inputs import constants_vector, feedforward_voltage
-from .settings import CoupledGains, PIDGains, RunSettings
+from .settings import NO_DERIVATIVE_FILTER, CoupledGains, PIDGains, RunSettings
 
 #: Points along the trajectory where the loop is linearised.
 SAMPLES = 200
@@ -157,7 +157,7 @@ def sampled_loop_radius(
     exponential = expm(augmented)
     Ad, Bd = exponential[:, :6, :6], exponential[:, :6, 6:]
     G_i, G_p, G_d = CoupledGains.of(controller.gains).matrices()
-    T_f = controller.derivative_filter
+    T_f = controller.derivative_filter or NO_DERIVATIVE_FILTER
     # state (x_k, z_{k-1}, e_{k-1}, D_{k-1}) -> (x_{k+1}, z_k, e_k, D_k), e_k = -C x_k
     eye, zeros = np.broadcast_to(np.eye(3), (SAMPLES, 3, 3)), np.zeros((SAMPLES, 3, 3))
     e_row = np.concatenate([-C, zeros, zeros, zeros], axis=2)

@@ -12,7 +12,7 @@ parameter vector and the constants (gains, motor, step).
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +24,14 @@ from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStru
 from ..model.params import Params
 from ..model.robot import Robot, unreachable_reason
 from .run_library import POINT_MAPS, batch_lanes, load_run_library, thread_pool
-from .settings import CoupledGains, Motor, RunSettings
+from .settings import (
+    OFFSET_NAMES,
+    CoupledGains,
+    Motor,
+    RunSettings,
+    period_steps,
+    setting_values,
+)
 from .trajectory import Trajectory
 
 #: Refuse runs whose traces would need more memory than this, bytes
@@ -280,8 +287,7 @@ def prepare_batch(
     reference_index: np.ndarray,
     params: np.ndarray,
     settings: RunSettings,
-    initial_offset: np.ndarray | None = None,
-    gains: np.ndarray | None = None,
+    overrides: Mapping[str, np.ndarray] | None = None,
     initial_velocity: np.ndarray | None = None,
 ) -> RunBatch:
     """Runs of the parameter vectors ``params`` (n, n_params) under ``settings``.
@@ -290,25 +296,35 @@ def prepare_batch(
     ----------
     references, reference_index
         The distinct reference inputs and which one each run follows, (n,).
-    initial_offset : ndarray, shape (n, 3), m, optional
-        Moves each start off its trajectory's first point.
-    gains : ndarray, shape (n, 3), optional
-        (K_i, K_p, K_d) per run instead of the controller's.
+    overrides : dict of str to ndarray, shape (n,), optional
+        Per run, settings by name (`.settings.ROW_SETTINGS`) instead of
+        ``settings``' own: the step's constants of the same names, the
+        controller's period from ``rate``, the start from the offsets
+        (``trajectory_scale`` is the references' business).
     initial_velocity : ndarray, shape (n, 3), m/s, optional
         The runs start at rest unless given.
     """
+    overrides = overrides or {}
     reference_index = np.asarray(reference_index, dtype=int)
+    count = reference_index.shape[0]
     structure = references[0].structure
     starts = np.stack([r.p_ref[0] for r in references])[reference_index]
-    p0 = starts if initial_offset is None else starts + initial_offset
-    constants = np.tile(constants_vector(structure, settings), (p0.shape[0], 1))
-    if gains is not None:
-        columns = [structure.constants[name].start for name in ("K_i", "K_p", "K_d")]
-        constants[:, columns] = gains
+    offsets = np.column_stack([
+        overrides.get(name, np.full(count, value))
+        for name, value in zip(OFFSET_NAMES, settings.initial_offset, strict=True)
+    ])  # fmt: skip
+    constants = np.tile(constants_vector(structure, settings), (count, 1))
+    layout = structure.constants
+    for name, column in overrides.items():
+        if name in layout:
+            constants[:, layout[name]] = np.asarray(column, dtype=float)[:, None]
+    if "rate" in overrides:
+        steps = [period_steps(float(rate), settings.dt)[0] for rate in overrides["rate"]]
+        constants[:, layout["period"]] = (np.array(steps) * settings.dt)[:, None]
     return RunBatch(
         references=references,
         reference_index=reference_index,
-        x0=initial_states(structure, p0, initial_velocity),
+        x0=initial_states(structure, starts + offsets, initial_velocity),
         params=np.ascontiguousarray(params, dtype=float),
         constants=constants,
     )
@@ -321,7 +337,8 @@ def prepare_run(
     initial_velocity: np.ndarray | None = None,
 ) -> RunBatch:
     """The run of ``params`` under ``settings`` on ``reference``: a batch of one, at rest
-    on the first point unless ``initial_velocity`` (m/s, shape (3,)) is given."""
+    on the first point (moved by the settings' offset) unless ``initial_velocity`` (m/s,
+    shape (3,)) is given."""
     return prepare_batch(
         [reference], np.zeros(1, dtype=int), params.vector()[None, :], settings,
         initial_velocity=None if initial_velocity is None else np.asarray(initial_velocity)[None],
@@ -393,22 +410,15 @@ def initial_states(
 
 def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndarray:
     """The step's constants (`LoopStructure.constants`) of ``settings``, by name."""
-    controller, motor, dt = settings.controller, settings.motor, settings.dt
     values: dict[str, float] = {
-        "voltage_limit": controller.voltage_limit,
-        "K_m": motor.K_m,
-        "dt": dt,
-        "period": settings.period_steps * dt,
-        "derivative_filter": controller.derivative_filter,
+        **setting_values(settings),
+        "dt": settings.dt,
+        "period": settings.period_steps * settings.dt,
     }
-    if motor.armature is not None:
-        values.update({f"armature_{k}": v for k, v in vars(motor.armature).items()})
-    gains = controller.gains
+    gains = settings.controller.gains
     if isinstance(gains, CoupledGains):
         entries = np.concatenate([matrix.ravel() for matrix in gains.matrices()])
-    else:
-        entries = gains.as_array()
-    values.update(zip(structure.gains.names, entries.tolist(), strict=True))
+        values.update(zip(structure.gains.names, entries.tolist(), strict=True))
     return np.array([values[name] for name in structure.constants.names])
 
 

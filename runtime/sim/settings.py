@@ -1,16 +1,26 @@
-"""The settings of one run, and every default a run has, each declared once here.
+"""The settings of one run, every default a run has, and the rule of every numeric setting.
 
 A run is a robot (`..model.robot.Robot`) and a `RunSettings`: the trajectory,
 the `Controller` (PID gains, continuous or discrete, voltage limit,
-feedforward), the `Motor` (ideal tau = K_m V or an armature), the RK4 step and
-the duration. The command line, sweeps, tuning and the Python API take their
-defaults from the constants below.
+feedforward), the `Motor` (ideal tau = K_m V or an armature), the RK4 step,
+the duration and the initial error. The command line, sweeps, tuning and the
+Python API take their defaults from the constants below, and describe runs
+with `.run_spec.RunSpec`, which resolves to these.
+
+Every numeric setting is a `Setting` of `SETTINGS`, by its name: its unit and
+its rule, checked the same way for one value (`Setting.check`, which the
+classes below call) and for a column of a batch (`Setting.valid`). The ones a
+batch may vary row by row are `ROW_SETTINGS`; `setting_values` reads them
+from a run and `with_settings` makes the run of one row.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -18,7 +28,7 @@ import numpy as np
 from ..choices import ControllerMode, Feedforward, parse_choice
 from ..errors import ParameterError
 from ..loop.structure import LoopStructure
-from .trajectory import Trajectory
+from .trajectory import Scaled, Trajectory
 
 #: RK4 step of a run, s (the paper's controller runs at 1 kHz), and the output
 #: grid a chosen step keeps near.
@@ -42,24 +52,125 @@ PAPER_Q = (1.0, 1.0, 1.0)
 PAPER_R = 0.01
 #: Viscous damping of the input link in the single-link model, N m s/rad: the paper gives none.
 DEFAULT_DAMPING = 0.0
+#: The platform starts on its trajectory's first point.
+NO_OFFSET = (0.0, 0.0, 0.0)
+
+
+class Rule(StrEnum):
+    """What a numeric setting must be (the value is the message's words)."""
+
+    POSITIVE = "a positive finite number"
+    NONNEGATIVE = "a finite number >= 0"
+    FINITE = "a finite number"
+    LIMIT = "positive (inf: no limit)"
+
+    def valid(self, values: Any) -> np.ndarray:
+        """Which of ``values`` (array_like of float) meet the rule."""
+        v = np.asarray(values, dtype=float)
+        with np.errstate(invalid="ignore"):
+            if self is Rule.POSITIVE:
+                return np.isfinite(v) & (v > 0)
+            if self is Rule.NONNEGATIVE:
+                return np.isfinite(v) & (v >= 0)
+            if self is Rule.FINITE:
+                return np.isfinite(v)
+            return v > 0  # LIMIT: inf allowed, NaN not
+
+
+def shown(value: Any) -> str:
+    """A value as a message quotes it: ``inf``, not ``np.float64(inf)``; ``300``, not
+    ``300.0`` (every digit of the others)."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    text = repr(value)
+    return text[:-2] if isinstance(value, float) and text.endswith(".0") else text
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One numeric setting: its name, unit and rule.
+
+    Attributes
+    ----------
+    name : str
+        As every entry point spells it (snake case).
+    unit : str
+    rule : Rule
+    """
+
+    name: str
+    unit: str
+    rule: Rule
+
+    def message(self, value: Any) -> str:
+        """What is wrong with ``value``."""
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{self.name} = {shown(value)}{unit} must be {self.rule.value}"
+
+    def check(self, value: Any) -> float:
+        """``value`` as a float, or a `ParameterError` naming it and the rule."""
+        number = isinstance(value, int | float | np.integer | np.floating)
+        if isinstance(value, bool | np.bool_) or not number or not self.rule.valid(value):
+            raise ParameterError(self.message(value))
+        return float(value)
+
+    def valid(self, column: np.ndarray) -> np.ndarray:
+        """Which rows of ``column`` meet the rule (the same rule as `check`)."""
+        return self.rule.valid(column)
+
+
+def _settings(*entries: tuple[str, str, Rule]) -> dict[str, Setting]:
+    return {name: Setting(name, unit, rule) for name, unit, rule in entries}
+
+
+#: Every numeric setting of a run, by name.
+SETTINGS: dict[str, Setting] = _settings(
+    ("K_i", "V/(rad s)", Rule.NONNEGATIVE),
+    ("K_p", "V/rad", Rule.NONNEGATIVE),
+    ("K_d", "V s/rad", Rule.NONNEGATIVE),
+    ("voltage_limit", "V", Rule.LIMIT),
+    ("K_m", "N m/V", Rule.POSITIVE),
+    ("rate", "Hz", Rule.POSITIVE),
+    ("derivative_filter", "s", Rule.NONNEGATIVE),
+    ("armature_R", "ohm", Rule.POSITIVE),
+    ("armature_L", "H", Rule.POSITIVE),
+    ("armature_K_t", "N m/A", Rule.POSITIVE),
+    ("armature_K_b", "V s/rad", Rule.POSITIVE),
+    ("offset_x", "m", Rule.FINITE),
+    ("offset_y", "m", Rule.FINITE),
+    ("offset_z", "m", Rule.FINITE),
+    ("trajectory_scale", "-", Rule.POSITIVE),
+    ("dt", "s", Rule.POSITIVE),
+    ("duration", "s", Rule.POSITIVE),
+    # the LQR design of the gains (`.single_link.lqr_pid`)
+    ("Q1", "-", Rule.NONNEGATIVE),
+    ("Q2", "-", Rule.NONNEGATIVE),
+    ("Q3", "-", Rule.NONNEGATIVE),
+    ("R", "(weight)", Rule.POSITIVE),
+    ("c_d", "N m s/rad", Rule.NONNEGATIVE),
+)
+#: The settings a batch may vary row by row (the step and the duration fix a run's rows).
+ROW_SETTINGS = (
+    "K_i", "K_p", "K_d", "voltage_limit", "K_m", "rate", "derivative_filter", "armature_R",
+    "armature_L", "armature_K_t", "armature_K_b", "offset_x", "offset_y", "offset_z",
+    "trajectory_scale",
+)  # fmt: skip
+#: The independent-joint PID's gains and the armature's constants, in their orders.
+GAIN_NAMES = ("K_i", "K_p", "K_d")
+ARMATURE_NAMES = ("armature_R", "armature_L", "armature_K_t", "armature_K_b")
+OFFSET_NAMES = ("offset_x", "offset_y", "offset_z")
+#: The unit of each PID gain (the controller's output is a voltage).
+GAIN_UNITS = {name: SETTINGS[name].unit for name in GAIN_NAMES}
 
 
 def require_positive(name: str, value: Any, unit: str) -> float:
     """``value`` as a float, or a `ParameterError` naming it unless finite and > 0."""
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
-        raise ParameterError(f"{name} = {value!r} {unit} must be a positive finite number")
-    if not (math.isfinite(value) and value > 0):
-        raise ParameterError(f"{name} = {value!r} {unit} must be a positive finite number")
-    return float(value)
+    return Setting(name, unit, Rule.POSITIVE).check(value)
 
 
 def require_nonnegative(name: str, value: Any, unit: str) -> float:
     """``value`` as a float, or a `ParameterError` naming it unless finite and >= 0."""
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
-        raise ParameterError(f"{name} = {value!r} {unit} must be a finite number >= 0")
-    if not (math.isfinite(value) and value >= 0):
-        raise ParameterError(f"{name} = {value!r} {unit} must be a finite number >= 0")
-    return float(value)
+    return Setting(name, unit, Rule.NONNEGATIVE).check(value)
 
 
 def require_type(name: str, value: Any, expected: type | tuple[type, ...], valid: str) -> None:
@@ -77,10 +188,6 @@ def _short(value: Any) -> str:
     return f"({text})" if len(text) <= 40 else f"({text[:37]}...)"
 
 
-#: The unit of each PID gain (the controller's output is a voltage).
-GAIN_UNITS = {"K_i": "V/(rad s)", "K_p": "V/rad", "K_d": "V s/rad"}
-
-
 @dataclass(frozen=True)
 class PIDGains:
     """Independent-joint PID gains, V/(rad s), V/rad, V s/rad."""
@@ -90,8 +197,8 @@ class PIDGains:
     K_d: float
 
     def __post_init__(self) -> None:
-        for name, unit in GAIN_UNITS.items():
-            require_nonnegative(name, getattr(self, name), unit)
+        for name in GAIN_NAMES:
+            object.__setattr__(self, name, SETTINGS[name].check(getattr(self, name)))
 
     def as_array(self) -> np.ndarray:
         """(K_i, K_p, K_d), shape (3,)."""
@@ -127,8 +234,8 @@ class CoupledGains:
             except (TypeError, ValueError):
                 matrix = np.full(1, np.nan)
             if matrix.shape != (3, 3) or not np.isfinite(matrix).all():
-                shown = matrix.tolist() if matrix.size > 1 else value  # one line, not an array repr
-                raise ParameterError(f"{name} = {shown!r} must be a 3 x 3 matrix of finite numbers")
+                text = matrix.tolist() if matrix.size > 1 else value  # one line, not an array repr
+                raise ParameterError(f"{name} = {text!r} must be a 3 x 3 matrix of finite numbers")
             object.__setattr__(self, name, tuple(tuple(float(v) for v in row) for row in matrix))
 
     @classmethod
@@ -158,8 +265,12 @@ class Armature:
     K_b: float
 
     def __post_init__(self) -> None:
-        for name, unit in (("R", "ohm"), ("L", "H"), ("K_t", "N m/A"), ("K_b", "V s/rad")):
-            require_positive(f"armature {name}", getattr(self, name), unit)
+        for name, setting in zip(("R", "L", "K_t", "K_b"), ARMATURE_NAMES, strict=True):
+            object.__setattr__(self, name, SETTINGS[setting].check(getattr(self, name)))
+
+    def values(self) -> dict[str, float]:
+        """The constants by their setting names (``armature_R``, ...)."""
+        return dict(zip(ARMATURE_NAMES, (self.R, self.L, self.K_t, self.K_b), strict=True))
 
 
 @dataclass(frozen=True)
@@ -170,7 +281,7 @@ class Motor:
     armature: Armature | None = None
 
     def __post_init__(self) -> None:
-        require_positive("K_m", self.K_m, "N m/V")
+        object.__setattr__(self, "K_m", SETTINGS["K_m"].check(self.K_m))
         require_type("armature", self.armature, (Armature, type(None)), "an Armature or None")
 
     def static_voltage(self, tau: np.ndarray, theta1_dot: np.ndarray) -> np.ndarray:
@@ -203,9 +314,10 @@ class Controller:
     rate : float, Hz
         Discrete mode only: the sample rate; 1/rate must be a whole number of
         simulation steps.
-    derivative_filter : float, s
-        Discrete mode: time constant T_f of the derivative filter (0: plain
-        backward difference).
+    derivative_filter : float, s, optional
+        Discrete mode only: time constant T_f of the derivative filter
+        (default `NO_DERIVATIVE_FILTER`: a plain backward difference); the
+        continuous PID differentiates exactly and leaves it None.
     voltage_limit : float, V
         Saturation of the motor voltage (inf: none); the integrator stops
         while saturated (anti-windup).
@@ -216,15 +328,14 @@ class Controller:
     gains: PIDGains | CoupledGains
     mode: ControllerMode = DEFAULT_MODE
     rate: float | None = None
-    derivative_filter: float = NO_DERIVATIVE_FILTER
+    derivative_filter: float | None = None
     voltage_limit: float = NO_VOLTAGE_LIMIT
     feedforward: Feedforward = DEFAULT_FEEDFORWARD
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mode", parse_choice(ControllerMode, "mode", self.mode))
-        object.__setattr__(
-            self, "feedforward", parse_choice(Feedforward, "feedforward", self.feedforward)
-        )
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        set_("mode", parse_choice(ControllerMode, "mode", self.mode))
+        set_("feedforward", parse_choice(Feedforward, "feedforward", self.feedforward))
         if not isinstance(self.gains, PIDGains | CoupledGains):
             hint = " (an LQRTuning: pass its .gains)" if hasattr(self.gains, "gains") else ""
             raise ParameterError(
@@ -233,24 +344,27 @@ class Controller:
             )
         if self.mode is ControllerMode.DISCRETE:
             if self.rate is None:
-                raise ParameterError("a discrete controller needs its rate in Hz (rate=...)")
-            require_positive("rate", self.rate, "Hz")
-        elif self.rate is not None:
-            raise ParameterError(
-                f"rate = {self.rate!r} Hz is for mode = 'discrete'; the continuous PID has no "
-                "rate: set mode='discrete' or leave the rate out"
-            )
-        require_nonnegative("derivative_filter", self.derivative_filter, "s")
-        if (
-            self.mode is ControllerMode.CONTINUOUS
-            and self.derivative_filter != NO_DERIVATIVE_FILTER
-        ):
-            raise ParameterError(
-                f"derivative_filter = {self.derivative_filter!r} s is for mode = 'discrete' "
-                "(the continuous PID differentiates exactly): set mode='discrete' or leave it out"
-            )
-        if not (self.voltage_limit > 0) or math.isnan(self.voltage_limit):
-            raise ParameterError(f"voltage_limit = {self.voltage_limit!r} V must be positive")
+                raise ParameterError(
+                    "a discrete controller needs its rate in Hz (rate = ..., e.g. 1000)"
+                )
+            set_("rate", SETTINGS["rate"].check(self.rate))
+            filter_time = NO_DERIVATIVE_FILTER if self.derivative_filter is None else None
+            set_("derivative_filter", SETTINGS["derivative_filter"].check(
+                self.derivative_filter if filter_time is None else filter_time
+            ))  # fmt: skip
+        else:
+            if self.rate is not None:
+                raise ParameterError(
+                    f"rate = {shown(self.rate)} Hz is for mode = discrete; the continuous PID "
+                    "has no rate: set mode = discrete, or leave the rate out"
+                )
+            if self.derivative_filter is not None:
+                raise ParameterError(
+                    f"derivative_filter = {shown(self.derivative_filter)} s is for mode = "
+                    "discrete (the continuous PID differentiates exactly): set mode = discrete "
+                    "and a rate, or leave it out"
+                )
+        set_("voltage_limit", SETTINGS["voltage_limit"].check(self.voltage_limit))
 
     @property
     def coupled(self) -> bool:
@@ -265,7 +379,8 @@ class RunSettings:
     Parameters
     ----------
     trajectory : Trajectory
-        Desired platform motion; the robot starts at rest on its first point.
+        Desired platform motion; the robot starts at rest on its first point
+        (moved by ``initial_offset``).
     controller : Controller
     motor : Motor, optional
         Default: the paper's tau = K_m V, K_m = `PAPER_MOTOR_CONSTANT`.
@@ -273,8 +388,11 @@ class RunSettings:
         RK4 step (default `DEFAULT_DT`).
     duration : float, s, optional
         Default: the trajectory's (afterwards its last point is held at rest).
+    initial_offset : tuple of 3 float, m
+        The platform's position error at t = 0 (default none).
 
-    Variants are `dataclasses.replace` of one (steps and period are recomputed).
+    Variants are `dataclasses.replace` of one (steps and period are
+    recomputed), or `with_settings` by setting name.
 
     Attributes
     ----------
@@ -289,6 +407,7 @@ class RunSettings:
     motor: Motor = field(default_factory=Motor)
     dt: float = DEFAULT_DT
     duration: float | None = None
+    initial_offset: tuple[float, float, float] = NO_OFFSET
     steps: int = field(init=False)
     period_steps: int = field(init=False)
 
@@ -304,35 +423,31 @@ class RunSettings:
         )
         require_type("controller", self.controller, Controller, f"a Controller{hint}")
         require_type("motor", self.motor, Motor, "a Motor (Motor() is the paper's)")
-        if isinstance(self.dt, bool) or not (
-            isinstance(self.dt, int | float) and math.isfinite(self.dt) and self.dt > 0
-        ):
-            raise ParameterError(f"dt = {self.dt!r} s must be a positive finite number")
+        object.__setattr__(self, "dt", SETTINGS["dt"].check(self.dt))
         duration = self.trajectory.duration if self.duration is None else self.duration
-        if not (math.isfinite(duration) and duration > 0):
-            raise ParameterError(f"duration = {duration!r} s must be positive")
+        SETTINGS["duration"].check(duration)
         steps = round(duration / self.dt)
         if steps < 1:
             raise ParameterError(
                 f"duration = {duration} s is shorter than one step dt = {self.dt} s"
             )
+        offset = self.initial_offset
+        if isinstance(offset, str) or not hasattr(offset, "__len__") or len(offset) != 3:
+            raise ParameterError(f"initial_offset = {offset!r} must be 3 numbers, m")
+        entries = [SETTINGS[name].check(v) for name, v in zip(OFFSET_NAMES, offset, strict=True)]
+        object.__setattr__(self, "initial_offset", tuple(entries))
         object.__setattr__(self, "steps", steps)
         object.__setattr__(self, "period_steps", self._period_steps())
 
     def _period_steps(self) -> int:
         if self.controller.mode is ControllerMode.CONTINUOUS:
             return 1
-        rate, dt = self.controller.rate, self.dt
+        rate = self.controller.rate
         assert rate is not None  # Controller checked it
-        ratio = 1.0 / (rate * dt)
-        period_steps = round(ratio)
-        if period_steps < 1 or abs(ratio - period_steps) > RATE_TOLERANCE * ratio:
-            suggested = 1 / (dt * max(period_steps, 1))  # printed so that it passes this check
-            raise ParameterError(
-                f"rate = {rate} Hz: its period 1/rate = {1 / rate:.6g} s must be a whole number "
-                f"of steps dt = {dt} s (e.g. rate = {suggested:.12g} Hz)"
-            )
-        return period_steps
+        steps, message = period_steps(rate, self.dt)
+        if message:
+            raise ParameterError(message)
+        return steps
 
     @property
     def structure(self) -> LoopStructure:
@@ -354,12 +469,84 @@ class RunSettings:
             "trajectory": self.trajectory.name,
             "dt_s": self.dt,
             "duration_s": self.steps * self.dt,
-            "mode": controller.mode,
+            "mode": str(controller.mode),
             "rate_Hz": controller.rate,
             "gains": controller.gains.record(),
             "voltage_limit_V": controller.voltage_limit,
             "derivative_filter_s": controller.derivative_filter,
-            "feedforward": controller.feedforward,
+            "feedforward": str(controller.feedforward),
             "K_m": motor.K_m,
             "armature": None if motor.armature is None else vars(motor.armature),
+            "initial_offset_m": list(self.initial_offset),
         }
+
+
+def period_steps(rate: float, dt: float) -> tuple[int, str]:
+    """Steps per period of a discrete controller at ``rate`` (Hz) on step ``dt`` (s), and
+    what is wrong (empty when the period is a whole number of steps, within `RATE_TOLERANCE`)."""
+    ratio = 1.0 / (rate * dt)
+    steps = round(ratio)
+    if steps >= 1 and abs(ratio - steps) <= RATE_TOLERANCE * ratio:
+        return steps, ""
+    suggested = 1 / (dt * max(steps, 1))  # printed so that it passes this check
+    return max(steps, 1), (
+        f"rate = {shown(rate)} Hz: its period 1/rate = {1 / rate:.6g} s must be a whole number "
+        f"of steps dt = {shown(dt)} s (e.g. rate = {suggested:.12g} Hz)"
+    )
+
+
+def setting_values(settings: RunSettings) -> dict[str, float]:
+    """The run's `ROW_SETTINGS` by name (those it has: no gains for a coupled law, no rate or
+    filter for the continuous PID, no armature constants for the ideal motor);
+    ``trajectory_scale`` is 1, the scale of the run's own trajectory."""
+    controller, motor = settings.controller, settings.motor
+    values: dict[str, float] = {"voltage_limit": controller.voltage_limit, "K_m": motor.K_m}
+    if isinstance(controller.gains, PIDGains):
+        values.update(zip(GAIN_NAMES, controller.gains.as_array().tolist(), strict=True))
+    if controller.mode is ControllerMode.DISCRETE:
+        assert controller.rate is not None and controller.derivative_filter is not None
+        values["rate"], values["derivative_filter"] = controller.rate, controller.derivative_filter
+    if motor.armature is not None:
+        values.update(motor.armature.values())
+    values.update(zip(OFFSET_NAMES, settings.initial_offset, strict=True))
+    values["trajectory_scale"] = 1.0
+    return values
+
+
+def with_settings(settings: RunSettings, values: Mapping[str, float]) -> RunSettings:
+    """``settings`` with some `ROW_SETTINGS` changed by name (each checked as a single run
+    checks it; ``trajectory_scale`` scales the settings' trajectory)."""
+    unknown = sorted(set(values) - set(ROW_SETTINGS))
+    if unknown:
+        valid = ", ".join(ROW_SETTINGS)
+        raise ParameterError(f"{unknown} are not settings a run varies; valid: {valid}")
+    now = {**setting_values(settings), **values}
+    controller, motor = settings.controller, settings.motor
+    gains = controller.gains
+    if any(name in values for name in GAIN_NAMES):
+        require_pid(gains, "varying the gains")
+        gains = PIDGains(*(now[name] for name in GAIN_NAMES))
+    if controller.mode is not ControllerMode.DISCRETE:
+        for name in ("rate", "derivative_filter"):
+            if name in values:
+                raise ParameterError(
+                    f"{name} varies the discrete controller's, but the run's is continuous: "
+                    "set mode = discrete"
+                )
+    if motor.armature is None and any(name in values for name in ARMATURE_NAMES):
+        raise ParameterError(
+            "the armature's constants vary an armature motor, but the run's motor is the ideal "
+            "tau = K_m V: give the run an armature"
+        )
+    controller = dataclasses.replace(
+        controller, gains=gains, voltage_limit=now["voltage_limit"], rate=now.get("rate"),
+        derivative_filter=now.get("derivative_filter"),
+    )  # fmt: skip
+    armature = None if motor.armature is None else Armature(*(now[n] for n in ARMATURE_NAMES))
+    scale = SETTINGS["trajectory_scale"].check(now["trajectory_scale"])
+    trajectory = settings.trajectory if scale == 1.0 else Scaled(settings.trajectory, scale)
+    x, y, z = (now[name] for name in OFFSET_NAMES)
+    return dataclasses.replace(
+        settings, trajectory=trajectory, controller=controller,
+        motor=Motor(now["K_m"], armature), initial_offset=(x, y, z),
+    )  # fmt: skip

@@ -36,13 +36,96 @@ from .settings import (
     PAPER_MOTOR_CONSTANT,
     PAPER_Q,
     PAPER_R,
+    SETTINGS,
     PIDGains,
-    require_nonnegative,
-    require_positive,
 )
 
 if TYPE_CHECKING:
     import control
+
+
+#: sin(pi/4): the paper linearises the input link about 45 deg.
+SIN_45 = math.sin(math.pi / 4)
+
+
+def inertia_and_gravity(a, m_a, m_b, m_p, I_m, g):
+    """The single-link model's alpha (kg m^2) and beta (N m) of its parameters (floats or
+    arrays alike): m_eq = 2 m_b + m_c/3 with m_c taken as m_p (erratum 5)."""
+    m_eq = 2 * m_b + m_p / 3
+    alpha = I_m + m_a * a**2 / 3 + m_eq * a**2
+    beta = a * g * (m_a / 2 + m_eq)
+    return alpha, beta
+
+
+def error_state_space_many(
+    alpha: Any, beta: Any, c_d: Any, motor_constant: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the paper's eq. 14 for many models at once (floats or arrays of one shape,
+    SI), shapes (n, 3, 3) and (n, 3, 1)."""
+    alpha, beta, c_d, motor_constant = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (alpha, beta, c_d, motor_constant))
+    )
+    omega = np.sqrt(beta * SIN_45 / alpha)
+    zeta = c_d / (2 * alpha * omega)
+    A = np.zeros((alpha.size, 3, 3))
+    A[:, 0, 1] = A[:, 1, 2] = 1.0
+    A[:, 2, 1], A[:, 2, 2] = -(omega.ravel() ** 2), (-2 * zeta * omega).ravel()
+    B = np.zeros((alpha.size, 3, 1))
+    B[:, 2, 0] = -(motor_constant / alpha).ravel()
+    return A, B
+
+
+#: Newton-Kleinman steps that polish the Hamiltonian's solution (quadratic convergence).
+REFINEMENTS = 3
+
+
+def lqr_pid_many(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """`lqr_pid`'s gains for many models and weights at once, in NumPy (no Python loop).
+
+    The stabilising solution of each CARE A'P + PA - P B B'P / R + Q = 0 from the
+    stable eigenvectors of its Hamiltonian, polished by `REFINEMENTS` Newton-Kleinman
+    steps (each a Lyapunov equation, solved as a 9 x 9 system); agrees with
+    python-control's ``lqr`` to its own accuracy (1e-12 relative for extreme weights,
+    round-off for the paper's), at a small fraction of its cost per model.
+
+    Parameters
+    ----------
+    A, B : ndarray, shapes (n, 3, 3), (n, 3, 1)
+        `error_state_space_many`.
+    Q : ndarray, shape (n, 3)
+        diag(Q) per row, each >= 0.
+    R : ndarray, shape (n,)
+        > 0.
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        (K_i, K_p, K_d) per row.
+    """
+    n = A.shape[0]
+    R3 = np.asarray(R, dtype=float).reshape(n, 1, 1)
+    Qm = np.zeros((n, 3, 3))
+    Qm[:, [0, 1, 2], [0, 1, 2]] = Q
+    At = A.transpose(0, 2, 1)
+    hamiltonian = np.block([[A, -B @ B.transpose(0, 2, 1) / R3], [-Qm, -At]])
+    values, vectors = np.linalg.eig(hamiltonian)
+    stable = np.take_along_axis(vectors, np.argsort(values.real, axis=1)[:, None, :3], axis=2)
+    P = np.real(stable[:, 3:] @ np.linalg.inv(stable[:, :3]))
+    eye = np.eye(3)
+    for _ in range(REFINEMENTS):
+        P = (P + P.transpose(0, 2, 1)) / 2
+        K = B.transpose(0, 2, 1) @ P / R3  # (n, 1, 3)
+        closed = (A - B @ K).transpose(0, 2, 1)
+        # closed P + P closed' = -(Q + K' R K), vectorised row-major: (I x C + C x I) vec P
+        operator = np.einsum("ij,nkl->nikjl", eye, closed) + np.einsum("nij,kl->nikjl", closed, eye)
+        right = -(Qm + K.transpose(0, 2, 1) @ K * R3)
+        P = np.linalg.solve(operator.reshape(n, 9, 9), right.reshape(n, 9, 1)).reshape(n, 3, 3)
+    return -(B.transpose(0, 2, 1) @ P / R3)[:, 0, :]
+
+
+def gravity_of(params: Params) -> float:
+    """|g| of ``params``, m/s^2 (the single-link model needs only its magnitude)."""
+    return math.hypot(*params.gravity)
 
 
 @dataclass(frozen=True)
@@ -72,12 +155,9 @@ class SingleLinkModel:
     ) -> SingleLinkModel:
         """The model of ``params`` (masses needed; gravity magnitude from the vector)."""
         m_a, m_b, m_p, I_m = params.masses()
-        require_nonnegative("c_d", c_d, "N m s/rad")
-        require_positive("K_m", motor_constant, "N m/V")
-        m_eq = 2 * m_b + m_p / 3  # m_c of the paper taken as m_p (erratum 5)
-        alpha = I_m + m_a * params.a**2 / 3 + m_eq * params.a**2
-        g = math.hypot(*params.gravity)
-        beta = params.a * g * (m_a / 2 + m_eq)
+        c_d = SETTINGS["c_d"].check(c_d)
+        motor_constant = SETTINGS["K_m"].check(motor_constant)
+        alpha, beta = inertia_and_gravity(params.a, m_a, m_b, m_p, I_m, gravity_of(params))
         return cls(alpha, beta, c_d, motor_constant)
 
     @property
@@ -88,7 +168,7 @@ class SingleLinkModel:
     @property
     def omega_n(self) -> float:
         """Natural frequency sqrt(beta sin(pi/4) / alpha), rad/s."""
-        return math.sqrt(self.beta * math.sin(math.pi / 4) / self.alpha)
+        return math.sqrt(self.beta * SIN_45 / self.alpha)
 
     @property
     def zeta(self) -> float:
@@ -97,18 +177,14 @@ class SingleLinkModel:
 
     def error_state_space(self) -> tuple[np.ndarray, np.ndarray]:
         """(A, B) of the paper's eq. 14 for x = (int e, e, e_dot), shapes (3, 3), (3, 1)."""
-        w, z = self.omega_n, self.zeta
-        A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -(w**2), -2 * z * w]])
-        B = np.array([[0.0], [0.0], [-self.gain]])
-        return A, B
+        A, B = error_state_space_many(self.alpha, self.beta, self.c_d, self.motor_constant)
+        return A[0], B[0]
 
     def transfer_function(self) -> control.TransferFunction:
         """theta / V = K_m / (alpha s^2 + c_d s + beta sin(pi/4)), rad/V."""
         import control
 
-        return control.tf(
-            [self.motor_constant], [self.alpha, self.c_d, self.beta * math.sin(math.pi / 4)]
-        )
+        return control.tf([self.motor_constant], [self.alpha, self.c_d, self.beta * SIN_45])
 
 
 @dataclass(frozen=True)
@@ -141,7 +217,7 @@ def lqr_pid(model: SingleLinkModel, Q: Any = PAPER_Q, R: float = PAPER_R) -> LQR
         raise ParameterError(f"Q = {Q!r} must be 3 finite numbers (diagonal) or a 3x3 matrix")
     if not np.allclose(Q_matrix, Q_matrix.T) or np.linalg.eigvalsh(Q_matrix).min() < -1e-12:
         raise ParameterError(f"Q = {Q_matrix.tolist()} must be symmetric positive semi-definite")
-    require_positive("R", R, "(weight)")
+    R = SETTINGS["R"].check(R)
     import control
 
     A, B = model.error_state_space()

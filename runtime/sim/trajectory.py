@@ -297,7 +297,9 @@ class Scaled:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.scale) and self.scale > 0):
-            raise ParameterError(f"trajectory scale = {self.scale!r} must be positive")
+            raise ParameterError(
+                f"trajectory_scale = {self.scale!r} must be a positive finite number"
+            )
 
     @property
     def duration(self) -> float:

@@ -1,51 +1,67 @@
-"""Many closed-loop runs at once: variants of parameters, gains and initial errors.
+"""Many closed-loop runs at once: one run's variants, row by row, by setting name.
 
-`simulate_table` runs a `VariantTable` (the variants as arrays, one row each)
-in groups through the executor that single runs use (`..sim.executor`: the
-generated whole-run C, W variants per call in vector lanes, the lane groups
-threaded over the cores), with the metrics computed in C and the traces kept
-only for the variants asked for, so memory stays bounded by one group.
-`simulate_batch` is the same for a list of `Variant` objects. A variant whose
-parameters are invalid, whose trajectory leaves its workspace, or whose run
-diverges is reported as failed with the reason it gets alone; it never stops
-the batch.
+A batch is a template run (`..sim.settings.RunSettings`) and a `VariantTable`:
+per row a parameter vector and, by name, any of the run's numeric settings
+(`..sim.settings.ROW_SETTINGS`: the gains, ``voltage_limit``, ``K_m``,
+``rate``, ``derivative_filter``, the armature's constants, the initial
+offset, the trajectory's scale). `simulate_table` checks every row by the
+rules a single run is checked by (a row that breaks one fails with the
+message the single run gets, and the batch goes on), then runs the rows in
+groups through the executor single runs use (`..sim.executor`: the
+generated whole-run C, W rows per call in vector lanes, the lane groups
+threaded over the cores), with the metrics computed in C and the traces
+kept only for the rows asked for, so memory stays bounded by one group. A
+row that diverges, or whose trajectory leaves its workspace, fails with the
+reason it gets alone.
 
-The desired joint motion depends on the geometry only (and on the masses when
-feedforward is on): variants with one geometry share it, and the distinct
-geometries get theirs from one generated map call over all of them
+`simulate_batch` takes a list of `Variant` objects (parameters, gains,
+initial offset, trajectory scale) and turns it into a table.
+
+The desired joint motion depends on the geometry only (and on the masses and
+the motor when feedforward is on, and on the rate of a discrete controller):
+rows that share those share it, and the distinct geometries get theirs from
+one generated map call over all of them
 (`..sim.run_inputs.reference_inputs_many`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..choices import Feedforward
+from ..choices import ControllerMode, Feedforward
 from ..errors import MarylandError, ParameterError
 from ..loop.metrics import Metrics
-from ..model.params import PARAM_NAMES, Params
+from ..model.params import KINEMATIC_ENTRIES, MASS_NAMES, PARAM_NAMES, Params, invalid_rows
 from ..sim.executor import execute
 from ..sim.result import SimulationResult
 from ..sim.run_inputs import ReferenceInputs, prepare_batch, reference_inputs_many
-from ..sim.settings import CoupledGains, PIDGains, RunSettings, require_pid, require_type
-from ..sim.trajectory import Scaled
+from ..sim.settings import (
+    ARMATURE_NAMES,
+    GAIN_NAMES,
+    OFFSET_NAMES,
+    ROW_SETTINGS,
+    SETTINGS,
+    PIDGains,
+    RunSettings,
+    period_steps,
+    require_pid,
+    require_type,
+    setting_values,
+    with_settings,
+)
 
 #: Variants per executor call unless told otherwise: 16 lane groups of 8, enough
 #: to keep both cores busy (memory grows with it only for the runs kept whole).
 DEFAULT_GROUP_SIZE = 128
 
-#: The parameter vector's geometry: what a reference depends on without feedforward.
-_GEOMETRY = slice(0, PARAM_NAMES.index("m_a"))
-
 
 @dataclass(frozen=True)
 class Variant:
-    """One run of a batch.
+    """One run of a batch (`simulate_batch`).
 
     Parameters
     ----------
@@ -68,17 +84,18 @@ class Variant:
 
 @dataclass(frozen=True)
 class VariantTable:
-    """Variants as arrays, one row each.
+    """A batch's rows: a parameter vector each, and per-row settings by name.
 
     Attributes
     ----------
     params : ndarray, shape (n, len(PARAM_NAMES))
         Parameter vectors (`..model.params.Params.vector`; NaN masses: unknown).
-    gains : ndarray, shape (n, 3), optional
-        (K_i, K_p, K_d) per variant; rows of NaN (or no array): the settings'
-        controller gains.
-    initial_offset : ndarray, shape (n, 3), m, optional
-    trajectory_scale : ndarray, shape (n,), optional
+    settings : dict of str to ndarray, shape (n,)
+        Per-row values of `..sim.settings.ROW_SETTINGS`, by name; the others
+        are the template run's.
+    failures : tuple of (str or None), optional
+        Rows already known to fail before they run, with the reason (a sweep's
+        row whose gains' design failed).
     name : str
         The parameter sets' name, for messages and kept results.
     sources : tuple of Params, optional
@@ -87,11 +104,58 @@ class VariantTable:
     """
 
     params: np.ndarray
-    gains: np.ndarray | None = None
-    initial_offset: np.ndarray | None = None
-    trajectory_scale: np.ndarray | None = None
+    settings: Mapping[str, np.ndarray] = field(default_factory=dict)
+    failures: tuple[str | None, ...] | None = None
     name: str = "custom"
     sources: tuple[Params, ...] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        params = np.asarray(self.params, dtype=float)
+        if params.ndim != 2 or params.shape[1] != len(PARAM_NAMES):
+            raise ParameterError(
+                f"params of shape {params.shape}: a table needs one parameter vector of "
+                f"{len(PARAM_NAMES)} entries per row (Params.vector)"
+            )
+        object.__setattr__(self, "params", params)
+        columns = {}
+        for name, column in self.settings.items():
+            if name not in ROW_SETTINGS:
+                raise ParameterError(
+                    f"{name!r} is not a setting a batch varies; valid: {', '.join(ROW_SETTINGS)}"
+                )
+            column = np.asarray(column, dtype=float)
+            if column.shape != (len(params),):
+                raise ParameterError(
+                    f"{name} has shape {column.shape}; the table has {len(params)} rows"
+                )
+            columns[name] = column
+        object.__setattr__(self, "settings", columns)
+
+    def __len__(self) -> int:
+        return int(self.params.shape[0])
+
+    @classmethod
+    def of(cls, variants: Sequence[Variant], template: RunSettings) -> VariantTable:
+        """The table of a list of variants (unset gains: the template's)."""
+        if not variants:
+            return cls(np.empty((0, len(PARAM_NAMES))))
+        columns: dict[str, np.ndarray] = {}
+        if any(v.gains is not None for v in variants):
+            own = require_pid(template.controller.gains, "a batch with per-variant gains")
+            gains = np.array([(v.gains or own).as_array() for v in variants])
+            columns.update(zip(GAIN_NAMES, gains.T, strict=True))
+        offsets = np.array([v.initial_offset for v in variants], dtype=float)
+        if offsets.any():
+            columns.update(zip(OFFSET_NAMES, offsets.T, strict=True))
+        scales = np.array([v.trajectory_scale for v in variants], dtype=float)
+        if (scales != 1.0).any():
+            columns["trajectory_scale"] = scales
+        return cls(
+            params=np.stack([v.params.vector() for v in variants]),
+            settings=columns,
+            name=variants[0].params.name,
+            sources=tuple(v.params for v in variants),
+        )
 
     def params_of(self, row: int) -> Params:
         """The `Params` of row ``row``."""
@@ -99,61 +163,27 @@ class VariantTable:
             return self.sources[row]
         return Params.from_vector(self.params[row], self.name)
 
-    def __len__(self) -> int:
-        return int(self.params.shape[0])
+    def values_of(self, row: int) -> dict[str, float]:
+        """Row ``row``'s settings, by name."""
+        return {name: float(column[row]) for name, column in self.settings.items()}
 
-    @classmethod
-    def of(cls, variants: Sequence[Variant]) -> VariantTable:
-        """The table of a list of variants."""
-        if not variants:
-            return cls(np.empty((0, len(PARAM_NAMES))))
-        base = variants[0].params.name
-        return cls(
-            params=np.stack([v.params.vector() for v in variants]),
-            gains=(
-                None
-                if all(v.gains is None for v in variants)
-                else np.array(
-                    [
-                        np.full(3, np.nan) if v.gains is None else v.gains.as_array()
-                        for v in variants
-                    ]
-                )
-            ),
-            initial_offset=np.array([v.initial_offset for v in variants], dtype=float),
-            trajectory_scale=np.array([v.trajectory_scale for v in variants], dtype=float),
-            name=base,
-            sources=tuple(v.params for v in variants),
-        )
-
-    def scales(self) -> np.ndarray:
-        """The trajectory scale of every row, (n,)."""
-        n = len(self)
-        return np.ones(n) if self.trajectory_scale is None else self.trajectory_scale
-
-    def gains_for(self, rows: np.ndarray, template: PIDGains | CoupledGains) -> np.ndarray | None:
-        """(K_i, K_p, K_d) of ``rows``, (len(rows), 3), NaN rows filled from ``template``;
-        None when the table has no gains."""
-        if self.gains is None:
-            return None
-        gains = self.gains[rows].copy()
-        unset = np.isnan(gains).all(axis=1)
-        gains[unset] = require_pid(template, "a batch with per-variant gains").as_array()
-        return gains
+    def settings_of(self, row: int, template: RunSettings) -> RunSettings:
+        """The settings row ``row`` runs with alone (`..sim.settings.with_settings`)."""
+        return with_settings(template, self.values_of(row))
 
 
 @dataclass
 class BatchResult:
-    """What a batch gave, per variant (rows as in the table).
+    """What a batch gave, per row (rows as in the table).
 
     Attributes
     ----------
     metrics : list of Metrics or None
-        None where the variant failed.
+        None where the row failed.
     failures : list of str or None
-        The reason a variant failed, as it would alone.
+        The reason a row failed, as it would alone.
     results : dict of int to SimulationResult
-        The variants kept whole.
+        The rows kept whole.
     """
 
     metrics: list[Metrics | None]
@@ -175,15 +205,28 @@ class Outcome:
         return self.failure is None
 
 
-#: What the reference of a variant depends on (see `reference_keys`).
+#: What the reference of a row depends on (see `reference_keys`).
 ReferenceKey = tuple[float, ...]
 
 
-def reference_keys(table: VariantTable, feedforward: bool) -> np.ndarray:
-    """Per row what its reference depends on: the geometry, the trajectory's scale, and
-    every parameter with feedforward (the inverse dynamics); shape (n, k)."""
-    columns = table.params if feedforward else table.params[:, _GEOMETRY]
-    return np.column_stack([columns, table.scales()])
+def reference_keys(table: VariantTable, template: RunSettings) -> list[ReferenceKey]:
+    """Per row what its reference depends on: the geometry, the trajectory's scale, the
+    discrete controller's period and, with feedforward, every parameter and the motor (the
+    inverse dynamics through the motor's static inverse)."""
+    n, base = len(table), setting_values(template)
+
+    def column(name: str) -> np.ndarray:
+        return table.settings.get(name, np.full(n, base.get(name, np.nan)))[:, None]
+
+    feedforward = template.controller.feedforward is not Feedforward.NONE
+    parts = [table.params if feedforward else table.params[:, KINEMATIC_ENTRIES]]
+    parts.append(column("trajectory_scale"))
+    if template.controller.mode is ControllerMode.DISCRETE:
+        parts.append(column("rate"))
+    if feedforward:
+        motor = ("K_m", *ARMATURE_NAMES) if template.motor.armature else ("K_m",)
+        parts += [column(name) for name in motor]
+    return [tuple(row) for row in np.column_stack(parts).tolist()]
 
 
 def simulate_batch(
@@ -202,9 +245,9 @@ def simulate_batch(
     for i, variant in enumerate(variants):
         hint = " (wrap it: Variant(params))" if isinstance(variant, Params) else ""
         require_type(f"variants[{i}]", variant, Variant, f"a Variant{hint}")
-    batch = simulate_table(
-        VariantTable.of(variants), settings, group_size, keep, threads, references
-    )
+    require_type("settings", settings, RunSettings, "a RunSettings(trajectory, controller, ...)")
+    table = VariantTable.of(variants, settings)
+    batch = simulate_table(table, settings, group_size, keep, threads, references)
     return [
         Outcome(i, batch.metrics[i], batch.failures[i], batch.results.get(i))
         for i in range(len(variants))
@@ -224,11 +267,9 @@ def simulate_table(
     Parameters
     ----------
     settings : RunSettings
-        The template: trajectory, step, duration, motor and the controller's
-        mode, rate, limit and feedforward are shared; gains come from the
-        table when it has them.
+        The template: every setting the table does not vary is its.
     group_size : int
-        Variants per executor call (memory grows with it for the kept ones).
+        Rows per executor call (memory grows with it for the kept ones).
     keep : iterable of int
         Rows whose whole run (`BatchResult.results`) is returned.
     threads : int, optional
@@ -236,17 +277,24 @@ def simulate_table(
     references : dict, optional
         Reference inputs by key (`reference_keys`), kept by the caller to share
         them between batches (a sweep's groups); filled as they are computed.
+
+    Raises
+    ------
+    ParameterError
+        A column the template cannot vary (a rate beside a continuous
+        controller, armature constants beside the ideal motor, gains beside a
+        coupled law), or a bad group size.
     """
     require_type("settings", settings, RunSettings, "a RunSettings(trajectory, controller, ...)")
-    if not (isinstance(group_size, int) and group_size > 0):
-        raise ParameterError(f"group_size = {group_size!r} must be a positive integer")
+    if isinstance(group_size, bool) or not (isinstance(group_size, int) and group_size > 0):
+        raise ParameterError(f"group_size = {group_size!r} must be a positive whole number")
+    check_columns(table.settings, settings)
     count, keep = len(table), set(keep)
     threads = threads or os.cpu_count() or 1
     references = {} if references is None else references
     metrics: list[Metrics | None] = [None] * count
-    failures: list[str | None] = _invalid_rows(table)
-    feedforward = settings.controller.feedforward is not Feedforward.NONE
-    keys = [tuple(row) for row in reference_keys(table, feedforward)]
+    failures = invalid_rows_of(table, settings)
+    keys = reference_keys(table, settings)
     runnable = [i for i in range(count) if failures[i] is None]
     _compute_references(table, runnable, keys, settings, references, threads)
     ready = []
@@ -264,8 +312,7 @@ def simulate_table(
             [references[k] for k in distinct],  # type: ignore[misc]
             np.array([distinct.index(keys[i]) for i in rows]),
             table.params[rows], settings,
-            None if table.initial_offset is None else table.initial_offset[rows],
-            table.gains_for(rows, settings.controller.gains),
+            {name: column[rows] for name, column in table.settings.items()},
         )  # fmt: skip
         kept = [slot for slot, i in enumerate(rows.tolist()) if i in keep]
         output = execute(batch, threads=threads, traces=kept)
@@ -275,62 +322,61 @@ def simulate_table(
         for slot in kept:
             i = int(rows[slot])
             if slot in output.traces and output.failures[slot] is None:
-                alone = _row_settings(table, i, settings)
+                alone = table.settings_of(i, settings)
                 result.results[i] = SimulationResult.of(
                     batch, output, slot, alone, table.params_of(i)
                 )
     return result
 
 
-def _invalid_rows(table: VariantTable) -> list[str | None]:
-    """Per row the error its parameters, gains or scale give (or None): checked in bulk,
-    and for the rows that fail, by the classes that own the checks (their messages)."""
-    failures: list[str | None] = [None] * len(table)
-    x = table.params
-    suspect = ~np.isfinite(x).all(axis=1)  # NaN masses, or anything non-finite
-    suspect |= (x[:, : PARAM_NAMES.index("r")] <= 0.0).any(axis=1)  # a, b, d, e
-    index = {name: k for k, name in enumerate(PARAM_NAMES)}
-    suspect |= x[:, index["b"]] <= x[:, index["d"]] + x[:, index["e"]]
-    if table.gains is not None:
-        unset = np.isnan(table.gains).all(axis=1)
-        suspect |= ~unset & ~(np.isfinite(table.gains) & (table.gains >= 0)).all(axis=1)
-    suspect |= ~(np.isfinite(table.scales()) & (table.scales() > 0))
+def check_columns(names: Iterable[str], template: RunSettings) -> None:
+    """Refuse a varied setting that the template has no such setting for (whatever its
+    values): a rate beside a continuous controller, armature constants beside the ideal
+    motor, gains beside a coupled law."""
+    have = set(setting_values(template))
+    for name in names:
+        if name in have:
+            continue
+        if name in GAIN_NAMES:
+            require_pid(template.controller.gains, "a batch with per-variant gains")
+        if name in ("rate", "derivative_filter"):
+            raise ParameterError(
+                f"{name} varies a discrete controller's, but the template's is continuous: "
+                "give it mode = discrete and a rate"
+            )
+        if name in ARMATURE_NAMES:
+            raise ParameterError(
+                f"{name} varies an armature motor's, but the template's motor is the ideal "
+                "tau = K_m V: give it an armature"
+            )
+
+
+def invalid_rows_of(table: VariantTable, template: RunSettings) -> list[str | None]:
+    """Per row the error a single run with its parameters and settings would raise (or
+    None): checked in bulk by the rules themselves (`..model.params.invalid_rows`, each
+    setting's `..sim.settings.Setting.valid`, the controller's period on the step), and for
+    the rows that fail, by the classes that own the rules (their messages)."""
+    failures: list[str | None] = (
+        list(table.failures) if table.failures is not None else [None] * len(table)
+    )
+    suspect = invalid_rows(table.params)
+    masses = table.params[:, [PARAM_NAMES.index(name) for name in MASS_NAMES]]
+    suspect |= np.isnan(masses).any(axis=1)  # unknown masses: no dynamics
+    for name, column in table.settings.items():
+        suspect |= ~SETTINGS[name].valid(column)
+    if "rate" in table.settings:
+        for k, rate in enumerate(table.settings["rate"]):
+            if SETTINGS["rate"].valid(rate) and period_steps(float(rate), template.dt)[1]:
+                suspect[k] = True
     for i in np.flatnonzero(suspect):
+        if failures[i] is not None:
+            continue
         try:
             table.params_of(int(i)).masses()
-            if table.gains is not None and not np.isnan(table.gains[i]).all():
-                PIDGains(*table.gains[i])
-            Scaled(_Nowhere(), float(table.scales()[i]))
+            table.settings_of(int(i), template)
         except MarylandError as exc:
             failures[int(i)] = str(exc)
     return failures
-
-
-@dataclass(frozen=True)
-class _Nowhere:
-    """A stand-in trajectory, for checking a scale alone."""
-
-    duration: float = 1.0
-    name: str = ""
-
-    def evaluate(self, t: np.ndarray):  # pragma: no cover - never evaluated
-        raise NotImplementedError
-
-
-def _row_settings(table: VariantTable, row: int, template: RunSettings) -> RunSettings:
-    """The settings row ``row`` runs with alone."""
-    controller = template.controller
-    gains = table.gains_for(np.array([row]), controller.gains)
-    if gains is not None:
-        controller = dataclasses.replace(controller, gains=PIDGains(*gains[0]))
-    scale = float(table.scales()[row])
-    trajectory = template.trajectory if scale == 1.0 else Scaled(template.trajectory, scale)
-    return dataclasses.replace(template, trajectory=trajectory, controller=controller)
-
-
-def variant_settings(variant: Variant, template: RunSettings) -> RunSettings:
-    """The settings ``variant`` runs with alone."""
-    return _row_settings(VariantTable.of([variant]), 0, template)
 
 
 def _compute_references(
@@ -341,16 +387,17 @@ def _compute_references(
     references: dict[ReferenceKey, ReferenceInputs | MarylandError],
     threads: int,
 ) -> None:
-    """Fill ``references`` for every key of ``rows`` not there yet: one map call per scale."""
-    missing: dict[float, dict[ReferenceKey, int]] = {}
-    scales = table.scales()
+    """Fill ``references`` for every key of ``rows`` not there yet: one map call for the
+    rows that differ in their geometry alone."""
+    missing: dict[tuple, dict[ReferenceKey, int]] = {}
+    varied = ("trajectory_scale", "rate", "K_m", *ARMATURE_NAMES)
+    shared = [name for name in varied if name in table.settings]
     for i in rows:
         if keys[i] not in references:
-            missing.setdefault(float(scales[i]), {}).setdefault(keys[i], i)
-    for scale, by_key in missing.items():
-        scaled = settings
-        if scale != 1.0:
-            scaled = dataclasses.replace(settings, trajectory=Scaled(settings.trajectory, scale))
+            values = tuple(float(table.settings[n][i]) for n in shared)
+            missing.setdefault(values, {}).setdefault(keys[i], i)
+    for values, by_key in missing.items():
+        alone = with_settings(settings, dict(zip(shared, values, strict=True)))
         params = [table.params_of(i) for i in by_key.values()]
-        computed = reference_inputs_many(params, scaled, threads)
+        computed = reference_inputs_many(params, alone, threads)
         references.update(zip(by_key, computed, strict=True))

@@ -2,15 +2,16 @@
 
 A sweep file names a base case, a design and its factors::
 
-    [base]
+    [base]                       # a run, in the settings of `..sim.run_spec.RunSpec`
     preset = "maryland"          # or params = "robot.toml"
     trajectory = "paper"         # or a trajectory TOML file
     duration = 18.283            # s, optional
     dt = 0.001                   # s, optional; "auto": the largest stable, accurate step
                                  # for the base case and the design's extreme variants
-    mode = "continuous"          # controller template, optional
-    voltage_limit = 24.0         # V, optional
-    feedforward = "none"         # optional
+    mode = "discrete"            # the controller, optional, as `maryland simulate`'s
+    rate = 1000.0                # Hz
+    voltage_limit = 24.0         # V
+    # gains = [10.0, 16.78, 10.03]   hold one controller for every variant (see below)
 
     [design]
     kind = "lhs"                 # grid | random | lhs
@@ -18,10 +19,20 @@ A sweep file names a base case, a design and its factors::
     seed = 1
 
     [[factor]]
-    name = "m_p"                 # a parameter (a, b, d, e, r, h, s, f, m_a, m_b, m_p, I_m),
-    distribution = "uniform"     # a gain (K_i, K_p, K_d), an LQR weight (Q1, Q2, Q3, R),
-    low = 0.37                   # an initial error (offset_x, offset_y, offset_z, m)
-    high = 0.45                  # or trajectory_scale (excursion factor)
+    name = "m_p"                 # any of `FACTOR_NAMES`: a parameter (a .. f, m_a, m_b,
+    distribution = "uniform"     # m_p, I_m), a gain (K_i, K_p, K_d), an LQR weight (Q1, Q2,
+    low = 0.37                   # Q3, R, c_d) or a numeric setting of the run (K_m,
+    high = 0.45                  # voltage_limit, rate, derivative_filter, armature_R ..,
+                                 # offset_x .., trajectory_scale)
+
+A variant is the run ``maryland simulate`` makes with the base's settings
+and the variant's values, checked by the same rules: a variant a single run
+would refuse fails with its reason, and the sweep goes on. Without ``gains``
+in the base each variant's PID is designed as a single run designs it (the
+paper's LQR on its own single-link model, with its Q, R, c_d and K_m;
+`..sim.single_link.lqr_pid_many` designs all the rows of a group at once),
+and gain factors then replace entries of the design; with ``gains`` one
+controller is held across the design, as a robustness study wants.
 
 Results go to the folder's Parquet parts as groups finish (`.sweep_store`:
 one row per variant, its inputs, ``status`` ("ok" or "failed"), ``failure``
@@ -50,75 +61,79 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from ..choices import ControllerDesign
 from ..errors import MarylandError, ParameterError
 from ..loop.metrics import METRIC_COLUMNS
-from ..model.params import DEFAULT_PRESET, FIELD_UNITS, PARAM_NAMES, Params
+from ..model.params import FIELD_UNITS, MASS_NAMES, PARAM_NAMES, Params, invalid_rows
 from ..model.robot import Robot
 from ..sim.run_inputs import ReferenceInputs
+from ..sim.run_spec import RunSpec
 from ..sim.settings import (
     AUTO_STEP,
     DEFAULT_DT,
-    DEFAULT_FEEDFORWARD,
-    DEFAULT_MODE,
-    GAIN_UNITS,
-    NO_VOLTAGE_LIMIT,
+    GAIN_NAMES,
     PAPER_Q,
     PAPER_R,
-    Controller,
-    PIDGains,
+    ROW_SETTINGS,
+    SETTINGS,
     RunSettings,
-    require_pid,
 )
-from ..sim.single_link import SingleLinkModel, lqr_pid, paper_gains
+from ..sim.single_link import (
+    error_state_space_many,
+    gravity_of,
+    inertia_and_gravity,
+    lqr_pid_many,
+)
 from ..sim.step_choice import StepChoice, choose_step
-from ..sim.trajectory import DEFAULT_TRAJECTORY, load_trajectory
 from .batch import (
     DEFAULT_GROUP_SIZE,
     BatchResult,
     ReferenceKey,
-    Variant,
     VariantTable,
+    check_columns,
+    invalid_rows_of,
     simulate_table,
-    variant_settings,
 )
 from .designs import Design
 from .sweep_store import CSV_ROWS, SweepStore, schema
 
-PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
-GAIN_FACTORS = ("K_i", "K_p", "K_d")
-WEIGHT_FACTORS = ("Q1", "Q2", "Q3", "R")
-OFFSET_FACTORS = ("offset_x", "offset_y", "offset_z")
-FACTOR_NAMES = (*PARAM_FACTORS, *GAIN_FACTORS, *WEIGHT_FACTORS, *OFFSET_FACTORS, "trajectory_scale")
+#: The parameters a sweep varies (phi and gravity are vectors: not factors).
+PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", *MASS_NAMES)
+#: The inputs of the PID's LQR design besides the parameters: its weights and damping.
+DESIGN_FACTORS = ("Q1", "Q2", "Q3", "R", "c_d")
+#: Every factor a sweep may vary: parameters, design inputs, and the run's numeric settings.
+FACTOR_NAMES = (*PARAM_FACTORS, *DESIGN_FACTORS, *ROW_SETTINGS)
+#: What the single-link design reads: these varying make each variant design its own PID.
+_DESIGNED_FROM = ("a", *MASS_NAMES, *DESIGN_FACTORS, "K_m")
 #: The unit of each factor, as axes label it ("-": a ratio or a weight).
 FACTOR_UNITS: dict[str, str] = {
     **{name: FIELD_UNITS[name] for name in PARAM_FACTORS},
-    **GAIN_UNITS,
-    **dict.fromkeys(WEIGHT_FACTORS, "-"),
-    **dict.fromkeys(OFFSET_FACTORS, "m"),
-    "trajectory_scale": "-",
+    **{name: SETTINGS[name].unit for name in (*DESIGN_FACTORS, *ROW_SETTINGS)},
 }
-_BASE_KEYS = (
-    "preset",
-    "params",
-    "trajectory",
-    "duration",
-    "dt",
-    "mode",
-    "rate",
-    "voltage_limit",
-    "feedforward",
-)
 
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A parsed sweep file: the base robot and run, and the design.
+    """A parsed sweep file: the base run, its robot and settings, and the design.
 
     ``references`` keeps the reference inputs computed so far, so that the
     groups of a sweep share them (one per distinct geometry); it travels
     empty to Dask workers, which fill their own.
+
+    Attributes
+    ----------
+    base : RunSpec
+        The ``[base]`` table, as written (``dt`` may be ``"auto"``).
+    params : Params
+        The base robot.
+    settings : RunSettings
+        The base run, every variant's template (its step chosen when ``auto``).
+    design : Design
+    text_hash : str
+    step_choice : StepChoice or None
     """
 
+    base: RunSpec
     params: Params
     settings: RunSettings
     design: Design
@@ -158,50 +173,56 @@ class SweepSpec:
         for key in data:
             if key not in ("base", "design", "factor"):
                 raise ParameterError(f"unknown table {key}; valid: base, design, factor")
-        base = data.get("base", {})
-        for key in base:
-            if key not in _BASE_KEYS:
-                raise ParameterError(f"unknown key base.{key}; valid: {', '.join(_BASE_KEYS)}")
-        params = (
-            Params.from_toml(folder / base["params"])
-            if "params" in base
-            else Params.preset(base.get("preset", DEFAULT_PRESET))
-        )
-        trajectory = load_trajectory(base.get("trajectory", DEFAULT_TRAJECTORY), folder)
+        table = data.get("base", {})
+        if not isinstance(table, dict):
+            raise ParameterError(f"base must be a table ([base]), got {table!r}")
+        base = RunSpec.from_mapping(table, folder, where="base.")
         design = Design.from_mapping(data)
         for factor in design.factors:
             if factor.name not in FACTOR_NAMES:
                 raise ParameterError(
                     f"factor {factor.name!r} is not sweepable; valid: {', '.join(FACTOR_NAMES)}"
                 )
-        gains = paper_gains(params)
-        controller = Controller(
-            gains,
-            mode=base.get("mode", DEFAULT_MODE),
-            rate=base.get("rate"),
-            voltage_limit=float(base.get("voltage_limit", NO_VOLTAGE_LIMIT)),
-            feedforward=base.get("feedforward", DEFAULT_FEEDFORWARD),
-        )
-        step = base.get("dt", DEFAULT_DT)
-        if step != AUTO_STEP and (isinstance(step, bool) or not isinstance(step, int | float)):
-            raise ParameterError(f"base.dt = {step!r} must be a step in s or {AUTO_STEP!r}")
-        settings = RunSettings(
-            trajectory, controller, dt=DEFAULT_DT if step == AUTO_STEP else float(step),
-            duration=base.get("duration"),
-        )  # fmt: skip
-        spec = cls(params, settings, design, text_hash)
-        return spec.with_automatic_step() if step == AUTO_STEP else spec
+        varied = set(design.names)
+        if base.gains is not None and varied & set(DESIGN_FACTORS):
+            raise ParameterError(
+                f"factors {sorted(varied & set(DESIGN_FACTORS))} design the PID, but base.gains "
+                "hold it fixed: leave out base.gains, or these factors"
+            )
+        coupled = base.controller is ControllerDesign.LQR_COUPLED
+        if coupled and varied & {*GAIN_NAMES, *DESIGN_FACTORS}:
+            raise ParameterError(
+                "a sweep varies the independent-joint PID's gains and design; controller = "
+                "lqr-coupled has gain matrices: sweep its other settings, or use the pid"
+            )
+        automatic = base.dt == AUTO_STEP
+        template = dataclasses.replace(
+            base,
+            dt=DEFAULT_DT if automatic else base.dt,
+            trajectory_scale=1.0 if "trajectory_scale" in varied else base.trajectory_scale,
+        )  # a factor's values are the scale itself, not a factor of the base's
+        params = base.load_params()
+        settings = template.resolve(params).settings
+        check_columns([n for n in design.names if n in ROW_SETTINGS], settings)
+        spec = cls(base, params, settings, design, text_hash)
+        return spec.with_automatic_step() if automatic else spec
 
     def with_automatic_step(self) -> SweepSpec:
         """This sweep with the step `choose_step` gives for its base case and for the
         design's extreme variants (the rows where a factor takes its least and its
         greatest value): the smallest of them, so that no variant gets an unstable one.
-        Extreme variants that cannot run at all (their trajectory leaves the
-        workspace) are left to fail in the sweep."""
+        Extreme variants that cannot run at all (a single run refuses them, or their
+        trajectory leaves the workspace) are left to fail in the sweep."""
         cases = [(self.params, self.settings)]
-        for row in self.design.extremes():
-            variant = self.variant(row)
-            cases.append((variant.params, variant_settings(variant, self.settings)))
+        extremes = self.design.extremes()
+        if len(extremes):
+            table = self.variant_table(extremes)
+            failures = invalid_rows_of(table, self.settings)
+            cases += [
+                (table.params_of(i), table.settings_of(i, self.settings))
+                for i in range(len(table))
+                if failures[i] is None
+            ]
         choices = [choose_step(Robot(cases[0][0]), cases[0][1])]  # the base case must run
         for params, settings in cases[1:]:
             try:
@@ -213,21 +234,12 @@ class SweepSpec:
             self, settings=dataclasses.replace(self.settings, dt=smallest.dt), step_choice=smallest
         )
 
-    def variant(self, row: np.ndarray) -> Variant:
-        """The `Variant` of one design row (columns in `Design.names` order)."""
-        table = self.variant_table(row[None, :])
-        params = Params.from_vector(table.params[0], self.params.name)
-        gains = None
-        if table.gains is not None and not np.isnan(table.gains[0]).all():
-            gains = PIDGains(*table.gains[0])
-        offset = table.initial_offset[0] if table.initial_offset is not None else np.zeros(3)
-        return Variant(params, gains, (offset[0], offset[1], offset[2]), table.scales()[0])
-
     def variant_table(self, rows: np.ndarray) -> VariantTable:
-        """The variants of design rows ``rows`` (n, factors) as arrays, column by column.
+        """The variants of design rows ``rows`` (n, factors) as a table, column by column.
 
-        LQR weights become gains one row at a time (python-control's Riccati
-        solver); everything else is array arithmetic.
+        Without ``base.gains`` and with a factor the PID's design reads (the
+        masses, ``a``, ``K_m``, the weights, ``c_d``), every row designs its own
+        (`_designed_gains`); gain factors then replace entries of the gains.
         """
         columns = dict(zip(self.design.names, np.asarray(rows, dtype=float).T, strict=True))
         n = rows.shape[0]
@@ -235,34 +247,48 @@ class SweepSpec:
         for name in PARAM_FACTORS:
             if name in columns:
                 params[:, PARAM_NAMES.index(name)] = columns[name]
-        gains = None
-        if any(k in columns for k in WEIGHT_FACTORS):
-            Q = np.column_stack(
-                [columns.get(f"Q{i}", np.full(n, PAPER_Q[i - 1])) for i in (1, 2, 3)]
-            )
-            R = columns.get("R", np.full(n, PAPER_R))
-            gains = np.array([self._weights_gains(params[k], Q[k], R[k]) for k in range(n)])
-        if any(k in columns for k in GAIN_FACTORS):
-            if gains is None:
-                pid = require_pid(self.settings.controller.gains, "a sweep of the gains")
-                gains = np.tile(pid.as_array(), (n, 1))
-            for k, name in enumerate(GAIN_FACTORS):
-                if name in columns:
-                    gains[:, k] = columns[name]
-        offsets = None
-        if any(k in columns for k in OFFSET_FACTORS):
-            offsets = np.column_stack([columns.get(k, np.zeros(n)) for k in OFFSET_FACTORS])
-        return VariantTable(
-            params, gains, offsets, columns.get("trajectory_scale"), self.params.name
-        )
+        settings = {name: columns[name] for name in ROW_SETTINGS if name in columns}
+        failures = None
+        designs = self.base.gains is None and self.base.controller is ControllerDesign.PID
+        if designs and any(name in columns for name in _DESIGNED_FROM):
+            gains, failures = self._designed_gains(params, columns)
+            for k, name in enumerate(GAIN_NAMES):
+                settings.setdefault(name, gains[:, k])
+        return VariantTable(params, settings, failures, self.params.name)
 
-    def _weights_gains(self, vector: np.ndarray, Q: np.ndarray, R: float) -> np.ndarray:
-        """PID gains of LQR weights on a row's single-link model (NaN: its parameters fail)."""
-        try:
-            model = SingleLinkModel.from_params(Params.from_vector(vector, self.params.name))
-            return lqr_pid(model, Q=Q, R=float(R)).gains.as_array()
-        except MarylandError:
-            return np.full(3, np.inf)  # the batch reports the row's parameter error
+    def _designed_gains(
+        self, params: np.ndarray, columns: dict[str, np.ndarray]
+    ) -> tuple[np.ndarray, tuple[str | None, ...]]:
+        """Each row's PID by the base's design (the paper's LQR on the row's single-link
+        model, `..sim.single_link.lqr_pid_many`), and per row the reason a design input is
+        refused (NaN gains there; the rows whose parameters are refused are left to the
+        batch, which names them)."""
+        n = params.shape[0]
+        base = self.base
+        given = {
+            "Q1": (base.Q or PAPER_Q)[0], "Q2": (base.Q or PAPER_Q)[1],
+            "Q3": (base.Q or PAPER_Q)[2], "R": PAPER_R if base.R is None else base.R,
+            "c_d": 0.0 if base.c_d is None else base.c_d, "K_m": base.K_m,
+        }  # fmt: skip
+        inputs = {name: columns.get(name, np.full(n, value)) for name, value in given.items()}
+        failures: list[str | None] = [None] * n
+        usable = ~invalid_rows(params) & ~np.isnan(params).any(axis=1)
+        for name, values in inputs.items():
+            refused = ~SETTINGS[name].valid(values)
+            for i in np.flatnonzero(refused & usable):
+                failures[i] = failures[i] or SETTINGS[name].message(float(values[i]))
+            usable &= ~refused
+        gains = np.full((n, 3), np.nan)
+        if usable.any():
+            entry = {name: params[usable, PARAM_NAMES.index(name)] for name in ("a", *MASS_NAMES)}
+            alpha, beta = inertia_and_gravity(
+                entry["a"], entry["m_a"], entry["m_b"], entry["m_p"], entry["I_m"],
+                gravity_of(self.params),
+            )  # fmt: skip
+            A, B = error_state_space_many(alpha, beta, inputs["c_d"][usable], inputs["K_m"][usable])
+            weights = np.column_stack([inputs[name][usable] for name in ("Q1", "Q2", "Q3")])
+            gains[usable] = lqr_pid_many(A, B, weights, inputs["R"][usable])
+        return gains, tuple(failures)
 
 
 def _group_table(

@@ -30,15 +30,18 @@ def _one_line_error(result: subprocess.CompletedProcess, message: str) -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("--rate", "250"), "--rate 250 applies to the discrete controller: add --mode discrete"),
+        (("--rate", "250"), "rate = 250 Hz is for mode = discrete; the continuous PID"),
         (
             ("--derivative-filter", "0.01"),
-            "--derivative-filter applies to the discrete controller (the continuous PID "
+            "derivative_filter = 0.01 s is for mode = discrete (the continuous PID "
             "differentiates exactly)",
         ),
         (("--gains", "1", "2", "3", "--Q", "1", "1", "1"), "give one or the other"),
         (("--gains", "1", "2", "3", "--R", "0.1"), "give one or the other"),
-        (("--mode", "discrete"), "--mode discrete needs --rate HZ"),
+        (("--gains", "1", "2", "3", "--c-d", "0.1"), "give one or the other"),
+        (("--mode", "discrete"), "a discrete controller needs its rate in Hz"),
+        (("--design-pose", "0", "0", "0.3"), "design_pose is where controller = lqr-coupled"),
+        (("--controller", "lqr-coupled", "--gains", "1", "2", "3"), "give one or the other"),
         (("--dt", "0.001", "--mode", "discrete", "--rate", "300"), "e.g. rate = "),
     ],
 )

@@ -162,4 +162,4 @@ def test_cli_design_pose(tmp_path):
     assert chosen.returncode == 0, chosen.stderr
     assert "on the full model at p = (0, 0, 0.3) m" in chosen.stdout
     misplaced = run_cli("simulate", "--design-pose", "0", "0", "0.3", "--out", str(tmp_path))
-    assert misplaced.returncode == 2 and "add --controller lqr-coupled" in misplaced.stderr
+    assert misplaced.returncode == 2 and "set controller = lqr-coupled" in misplaced.stderr

@@ -31,6 +31,7 @@ import pytest
 
 from maryland import Controller, RunSettings, paper_gains, paper_trajectory
 from maryland.runtime.model.manifest import load_manifest
+from maryland.runtime.model.params import MASS_NAMES, PARAM_NAMES
 from maryland.runtime.sim import executor, run_library
 from maryland.runtime.sim.executor import execute
 from maryland.runtime.sim.run_inputs import prepare_batch, reference_inputs
@@ -56,7 +57,8 @@ def _variants(robot, settings):
     rng = np.random.default_rng(3)
     count = 11
     params = np.tile(robot.params.vector(), (count, 1))
-    params[:, 14:18] *= rng.uniform(0.8, 1.2, size=(count, 4))  # m_a, m_b, m_p, I_m
+    masses = [PARAM_NAMES.index(name) for name in MASS_NAMES]
+    params[:, masses] *= rng.uniform(0.8, 1.2, size=(count, 4))
     params[0] = robot.params.vector()
     gains = np.tile(settings.controller.gains.as_array(), (count, 1))
     gains[3:6] *= rng.uniform(0.5, 3.0, size=(3, 3))
@@ -65,7 +67,9 @@ def _variants(robot, settings):
     offsets[6] = (0.0, 0.004, -0.003)
     offsets[-1] = (0.0, 0.0, 0.5)  # starts outside the workspace: non-finite at once
     reference = reference_inputs(robot, settings)
-    return prepare_batch([reference], np.zeros(count, dtype=int), params, settings, offsets, gains)
+    overrides = dict(zip(("K_i", "K_p", "K_d", "offset_x", "offset_y", "offset_z"),
+                         np.hstack([gains, offsets]).T, strict=True))  # fmt: skip
+    return prepare_batch([reference], np.zeros(count, dtype=int), params, settings, overrides)
 
 
 @pytest.fixture(scope="module", params=["unlimited", "limited", "discrete"])

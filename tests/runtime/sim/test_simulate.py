@@ -187,9 +187,9 @@ def test_unreachable_trajectory_names_time_point_and_limb(maryland, gains):
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"dt": 0.0}, r"dt = 0\.0 s must be a positive"),
+        ({"dt": 0.0}, r"dt = 0 s must be a positive"),
         ({"dt": -1e-3}, r"dt = -0\.001 s"),
-        ({"duration": -1.0}, r"duration = -1\.0 s must be positive"),
+        ({"duration": -1.0}, r"duration = -1 s must be a positive finite number"),
     ],
 )
 def test_bad_steps_are_refused(gains, kwargs, message):
@@ -202,9 +202,9 @@ def test_bad_controller_settings_are_refused(gains, maryland_params):
         Controller(gains, mode="discrete")
     with pytest.raises(ParameterError, match=r"rate = -5 Hz must be a positive"):
         Controller(gains, mode="discrete", rate=-5)
-    with pytest.raises(ParameterError, match=r"rate = 500 Hz is for mode = 'discrete'"):
+    with pytest.raises(ParameterError, match=r"rate = 500 Hz is for mode = discrete"):
         Controller(gains, rate=500)  # a continuous PID would ignore it
-    with pytest.raises(ParameterError, match=r"derivative_filter = 0.01 s is for mode = 'disc"):
+    with pytest.raises(ParameterError, match=r"derivative_filter = 0.01 s is for mode = disc"):
         Controller(gains, derivative_filter=0.01)
     with pytest.raises(ParameterError, match=r"gains = LQRTuning \(an LQRTuning: pass its \.gains"):
         Controller(lqr_pid(SingleLinkModel.from_params(maryland_params)))

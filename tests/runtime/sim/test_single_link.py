@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from maryland import ParameterError
-from maryland.runtime.sim.single_link import PIDGains, SingleLinkModel, lqr_pid
+from maryland.runtime.sim.single_link import (
+    PIDGains,
+    SingleLinkModel,
+    error_state_space_many,
+    lqr_pid,
+    lqr_pid_many,
+)
 
 
 def test_model_md_check_values(maryland_params):
@@ -58,8 +64,8 @@ def test_damping_enters_zeta(maryland_params):
         ({"Q": (1, -1, 1)}, "positive semi-definite"),
         ({"Q": (1, 1)}, "must be 3 finite numbers"),
         ({"Q": (1, math.nan, 1)}, "must be 3 finite numbers"),
-        ({"R": 0.0}, r"R = 0.0 \(weight\) must be a positive"),
-        ({"R": -1.0}, r"R = -1.0"),
+        ({"R": 0.0}, r"R = 0 \(weight\) must be a positive"),
+        ({"R": -1.0}, r"R = -1 "),
     ],
 )
 def test_bad_weights_are_refused(maryland_params, kwargs, message):
@@ -71,3 +77,41 @@ def test_bad_weights_are_refused(maryland_params, kwargs, message):
 def test_bad_gains_are_refused(bad):
     with pytest.raises(ParameterError, match="must be a finite number >= 0"):
         PIDGains(*bad)
+
+
+def test_the_batched_design_is_python_controls_at_many_models_and_weights(maryland_params):
+    """lqr_pid_many against lqr_pid (python-control) over masses, motors, damping and
+    weights spanning the tuner's box: within python-control's own accuracy (its Riccati
+    residual is 1e-11 relative for the extreme weights), and to round-off for the paper's."""
+    rng = np.random.default_rng(3)
+    count = 40
+    models = [
+        SingleLinkModel.from_params(
+            maryland_params.replace(m_p=rng.uniform(0.3, 0.6), m_a=rng.uniform(0.1, 0.3)),
+            c_d=rng.uniform(0.0, 0.05),
+            motor_constant=rng.uniform(0.5, 1.5),
+        )
+        for _ in range(count)
+    ]
+    Q = 10.0 ** rng.uniform(-2, 4, size=(count, 3))
+    R = 10.0 ** rng.uniform(-3, 0, size=count)
+    expected = np.array(
+        [lqr_pid(m, Q=q, R=r).gains.as_array() for m, q, r in zip(models, Q, R, strict=True)]
+    )
+    A, B = error_state_space_many(
+        *(
+            np.array([getattr(m, name) for m in models])
+            for name in ("alpha", "beta", "c_d", "motor_constant")
+        )
+    )
+    got = lqr_pid_many(A, B, Q, R)
+    assert got == pytest.approx(expected, rel=1e-9)
+    paper = lqr_pid_many(
+        *error_state_space_many(models[0].alpha, models[0].beta, 0.0, 0.99),
+        np.ones((1, 3)),
+        np.array([0.01]),
+    )
+    reference = lqr_pid(
+        SingleLinkModel(models[0].alpha, models[0].beta, 0.0, 0.99)
+    ).gains.as_array()
+    assert paper[0] == pytest.approx(reference, rel=1e-13)

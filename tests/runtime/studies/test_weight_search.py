@@ -73,7 +73,7 @@ def test_cli_tune_prints_weights_gains_and_improvement(tmp_path):
     assert "max |V| of the best run " in result.stdout
     assert (tmp_path / "tune_comparison.png").stat().st_size > 1000
     command = result.stdout.split("run it: ")[1].splitlines()[0]
-    assert command.startswith("maryland simulate --trajectory paper --voltage-limit 24 ")
+    assert command.startswith("maryland simulate --gains ") and "--voltage-limit 24.0" in command
     words = shlex.split(command)[1:]
     rerun = run_cli(*words, "--no-plots", "--out", str(tmp_path / "rerun"))
     assert rerun.returncode == 0, rerun.stderr

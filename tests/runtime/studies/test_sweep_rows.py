@@ -1,0 +1,83 @@
+"""A sweep's row is the single run of its settings: the numeric settings swept by name."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helpers import run_cli
+from maryland import load_sweep, simulate
+from maryland.runtime.loop.metrics import METRIC_COLUMNS
+from maryland.runtime.sim.run_spec import RunSpec
+from maryland.runtime.studies.sweep import SweepSpec, run_sweep
+
+TRAJECTORY = """
+[[segment]]
+type = "hold"
+point = [0, 0, 0.3]
+duration = 0.2
+[[segment]]
+type = "line"
+start = [0, 0, 0.3]
+end = [0.03, 0.02, 0.26]
+duration = 0.8
+"""
+
+
+def _sweep(tmp_path, base: str, factors: dict[str, list[float]]):
+    (tmp_path / "line.toml").write_text(TRAJECTORY)
+    text = f'[base]\ntrajectory = "line.toml"\n{base}\n[design]\nkind = "grid"\n'
+    for name, values in factors.items():
+        text += f'[[factor]]\nname = "{name}"\nvalues = {values}\n'
+    (tmp_path / "sweep.toml").write_text(text)
+    spec = SweepSpec.from_toml(tmp_path / "sweep.toml")
+    return spec, load_sweep(run_sweep(spec, tmp_path / "out")).to_pylist()
+
+
+def _metrics(spec: RunSpec) -> np.ndarray:
+    run = spec.resolve()
+    return np.array(list(simulate(run.robot, run.settings).metrics.columns().values()))
+
+
+def test_a_voltage_limit_by_motor_constant_grid_is_simulate_row_by_row(tmp_path):
+    factors = {"voltage_limit": [1.5, 3.0, 24.0], "K_m": [0.8, 0.99, 1.2]}
+    _, rows = _sweep(tmp_path, "", factors)
+    assert [row["status"] for row in rows] == ["ok"] * 9
+    for row in rows:
+        alone = RunSpec(trajectory=tmp_path / "line.toml", voltage_limit=row["voltage_limit"],
+                        K_m=row["K_m"])  # fmt: skip
+        got = np.array([row[name] for name in METRIC_COLUMNS])
+        assert got == pytest.approx(_metrics(alone), rel=1e-12, abs=0.0)
+
+
+def test_the_filter_and_the_rate_of_a_discrete_controller_are_factors(tmp_path):
+    base = 'mode = "discrete"\nrate = 1000.0'
+    factors = {"derivative_filter": [0.0, 0.003], "rate": [500.0, 1000.0]}
+    _, rows = _sweep(tmp_path, base, factors)
+    assert [row["status"] for row in rows] == ["ok"] * 4
+    for row in rows:
+        alone = RunSpec(trajectory=tmp_path / "line.toml", mode="discrete", rate=row["rate"],
+                        derivative_filter=row["derivative_filter"])  # fmt: skip
+        got = np.array([row[name] for name in METRIC_COLUMNS])
+        assert got == pytest.approx(_metrics(alone), rel=1e-12, abs=0.0)
+
+
+def test_the_command_line_gives_the_rows_numbers(tmp_path):
+    """The same, through `maryland simulate` itself, for one row."""
+    _, rows = _sweep(tmp_path, "", {"voltage_limit": [2.0], "K_m": [1.3]})
+    result = run_cli(
+        "simulate", "--trajectory", str(tmp_path / "line.toml"), "--voltage-limit", "2",
+        "--K-m", "1.3", "--no-plots", "--out", str(tmp_path / "run"),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    import json
+
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert rows[0]["rms_error_1"] == pytest.approx(metrics["rms_error_rad"][0], rel=1e-12)
+    assert rows[0]["max_abs_voltage_V"] == pytest.approx(metrics["max_abs_voltage_V"], rel=1e-12)
+
+
+def test_a_row_that_a_single_run_refuses_fails_with_its_reason(tmp_path):
+    _, rows = _sweep(tmp_path, 'mode = "discrete"\nrate = 1000.0', {"rate": [1000.0, 300.0]})
+    assert rows[0]["status"] == "ok"
+    assert rows[1]["status"] == "failed" and "e.g. rate = 333.333333333 Hz" in rows[1]["failure"]
