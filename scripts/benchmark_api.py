@@ -6,9 +6,10 @@ interleaved, medians of `REPEATS`:
 
 1. repeated: the same settings again (an optimiser's loop, a notebook's
    rerun): the reference comes from `REFERENCES`;
-2. first call with a new trajectory: the paper trajectory scaled by a factor
-   new at every call (1 + k 1e-9), so that nothing is cached: the trajectory
-   is evaluated, the point map runs and the inputs are assembled.
+2. first call with a new trajectory: the paper trajectory with its circle's
+   radius new at every call (0.06 (1 + k 1e-9) m), so that nothing is cached:
+   the trajectory is evaluated, the point map runs and the inputs are
+   assembled.
 
 For each, the wall time of the `simulate` call, the compiled call's own
 (`Metrics.simulation_call_wall_time_s`, the same call's) and their ratio.
@@ -16,6 +17,7 @@ For each, the wall time of the `simulate` call, the compiled call's own
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import sys
 import time
@@ -27,11 +29,19 @@ from benchmark import machine
 
 from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
 from maryland.runtime.sim.run_inputs import REFERENCES
-from maryland.runtime.sim.trajectory import Scaled
+from maryland.runtime.sim.trajectory import Circle, Sequence
 
 REPEATS = 15
 #: The targets of issue 18: wall time over the compiled call's.
 REPEATED_TARGET, FIRST_CALL_TARGET = 1.25, 2.0
+
+
+def new_trajectory(k: int) -> Sequence:
+    """The paper trajectory with its circle's radius scaled by 1 + k 1e-9 (a new value)."""
+    descent, circle, ascent = paper_trajectory().pieces
+    assert isinstance(circle, Circle)
+    wider = dataclasses.replace(circle, radius=circle.radius * (1 + k * 1e-9))
+    return Sequence([descent, wider, ascent], name=f"paper, radius x (1 + {k}e-9)")
 
 
 def timed(robot: Robot, settings: RunSettings) -> tuple[float, float]:
@@ -49,11 +59,11 @@ def main() -> None:
     repeated = RunSettings(paper, controller)
     for _ in range(3):  # warm: builds, loads, the cache's first entry
         simulate(robot, repeated)
-        simulate(robot, RunSettings(Scaled(paper, 1.0 - 1e-9), controller))
+        simulate(robot, RunSettings(new_trajectory(-1), controller))
     walls: dict[str, list[float]] = {"repeated": [], "first": []}
     calls: dict[str, list[float]] = {"repeated": [], "first": []}
     for k in range(REPEATS):  # interleaved: the machine's drift hits both alike
-        fresh = RunSettings(Scaled(paper, 1.0 + (k + 1) * 1e-9), controller)
+        fresh = RunSettings(new_trajectory(k + 1), controller)
         for label, settings in (("repeated", repeated), ("first", fresh)):
             wall, call = timed(robot, settings)
             walls[label].append(wall)

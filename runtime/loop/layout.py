@@ -77,9 +77,10 @@ class Layout:
             return {name: vector[..., block] for name, block in self.slices.items()}
         return {name: vector[block] for name, block in self.slices.items()}
 
-    def join(self, parts: Mapping[str, Any]) -> Any:
+    def join(self, parts: Mapping[str, Any], out: np.ndarray | None = None) -> Any:
         """The flat vector of ``parts`` (every block by name): NumPy arrays concatenated
-        along the last axis (scalars and shorter arrays broadcast), CasADi pieces stacked."""
+        along the last axis (scalars and shorter arrays broadcast), into ``out`` if given;
+        CasADi pieces stacked."""
         missing = [name for name in self.names if name not in parts]
         if missing:
             raise ValueError(f"no value for {missing} of the layout {list(self.names)}")
@@ -89,12 +90,16 @@ class Layout:
 
             return ca.vertcat(*values)
         arrays = [np.asarray(value, dtype=float) for value in values]
-        rows = np.broadcast_shapes(*(a.shape[:-1] if a.ndim else () for a in arrays))
-        blocks = [
-            np.broadcast_to(a.reshape(*a.shape[:-1], -1) if a.ndim else a, (*rows, width))
-            for a, width in zip(arrays, (w for _, w in self.blocks), strict=True)
-        ]
-        return np.concatenate(blocks, axis=-1)
+        widths = [width for _, width in self.blocks]
+        leading = {a.shape[:-1] for a in arrays if a.ndim}
+        exact = all(a.ndim and a.shape[-1] == w for a, w in zip(arrays, widths, strict=True))
+        if not (len(leading) == 1 and exact):  # broadcast the scalars and the short ones
+            rows = np.broadcast_shapes(*(a.shape[:-1] if a.ndim else () for a in arrays))
+            arrays = [
+                np.broadcast_to(a.reshape(*a.shape[:-1], -1) if a.ndim else a, (*rows, width))
+                for a, width in zip(arrays, widths, strict=True)
+            ]
+        return np.concatenate(arrays, axis=-1, out=out)
 
     def extended(self, *blocks: tuple[str, int]) -> Layout:
         """This layout with ``blocks`` appended."""

@@ -7,12 +7,20 @@ depends on the geometry (and on the masses when feedforward is on) but not on
 the gains or the initial error, so batches share it between variants.
 `prepare_run` adds what each run has of its own: the initial state, the
 parameter vector and the constants (gains, motor, step).
+
+A single run's reference is kept by value (`REFERENCES`: the trajectory's
+``cache_key``, the geometry, the step, the grid, the controller's sampling
+and, with feedforward, the masses and the motor), so that a repeated run, an
+optimiser's or a notebook's, pays only for its compiled call. Its arrays are
+read-only: the runs share them.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,10 +28,11 @@ import numpy as np
 from ..choices import Backend, ControllerMode, Feedforward
 from ..errors import InputError, MarylandError, ParameterError, UnreachableError
 from ..loop.graph import reference_map_name
+from ..loop.layout import Layout
 from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
-from ..model.params import Params
+from ..model.params import KINEMATIC_ENTRIES, Params
 from ..model.robot import Robot, unreachable_reason
-from .run_library import POINT_MAPS, batch_lanes, load_run_library, thread_pool
+from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library, thread_pool
 from .settings import (
     OFFSET_NAMES,
     CoupledGains,
@@ -32,11 +41,16 @@ from .settings import (
     period_steps,
     setting_values,
 )
-from .trajectory import Trajectory
+from .trajectory import Trajectory, value_key
 
 #: Refuse runs whose traces would need more memory than this, bytes
 #: (override with $MARYLAND_MAX_RUN_BYTES).
 DEFAULT_MAX_RUN_BYTES = 4 * 2**30
+#: The single runs' references kept for a repeated run, bytes at most (the paper run's
+#: is about 5 MB).
+REFERENCE_CACHE_BYTES = 64 * 2**20
+#: Points a thread of a single geometry's point map takes at least (fewer: one thread).
+POINTS_PER_THREAD = 8192
 
 
 @dataclass(frozen=True)
@@ -53,6 +67,8 @@ class ReferenceInputs:
         Reference inputs of each step (`LoopStructure.inputs`).
     p_ref, theta_ref : ndarray, shape (N + 1, 3), m and rad
         The reference at the step times.
+
+    The arrays are read-only (runs share them).
     """
 
     structure: LoopStructure
@@ -61,6 +77,11 @@ class ReferenceInputs:
     u: np.ndarray
     p_ref: np.ndarray
     theta_ref: np.ndarray
+
+    @property
+    def nbytes(self) -> int:
+        """The arrays' size, bytes."""
+        return sum(a.nbytes for a in (self.t, self.u, self.p_ref, self.theta_ref))
 
 
 @dataclass(frozen=True)
@@ -110,11 +131,75 @@ class RunBatch:
         return self.references[int(self.reference_index[run])]
 
 
-def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
-    """Check the run of ``robot`` and compute its per-step reference inputs.
+class ReferenceCache:
+    """Reference inputs by value, the most recently used kept up to a size (thread-safe).
 
-    With the generated C (`reference_inputs_many`), else (the CasADi VM
-    backend, no compiler) with the robot's own IK, J and inverse dynamics.
+    Parameters
+    ----------
+    max_bytes : int
+        The entries' arrays together at most; the least recently used go first.
+    """
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = max_bytes
+        self._entries: OrderedDict[Hashable, ReferenceInputs] = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+
+    def get(self, key: Hashable) -> ReferenceInputs | None:
+        with self._lock:
+            found = self._entries.get(key)
+            if found is not None:
+                self._entries.move_to_end(key)
+            return found
+
+    def put(self, key: Hashable, reference: ReferenceInputs) -> None:
+        size = reference.nbytes
+        with self._lock:
+            if size > self.max_bytes or key in self._entries:
+                return
+            self._entries[key] = reference
+            self._bytes += size
+            while self._bytes > self.max_bytes:
+                _, dropped = self._entries.popitem(last=False)
+                self._bytes -= dropped.nbytes
+
+    def clear(self) -> None:
+        with self._lock:
+            self._entries.clear()
+            self._bytes = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
+#: The single runs' references (`reference_inputs`).
+REFERENCES = ReferenceCache(REFERENCE_CACHE_BYTES)
+
+
+def reference_key(params: Params, settings: RunSettings, source: str) -> Hashable | None:
+    """What a run's reference depends on, as a hashable value, or None where the
+    trajectory has no ``cache_key`` (a custom one: never cached). ``source`` names what
+    computes it (the generated point map, or a robot backend's functions)."""
+    trajectory = value_key(settings.trajectory)
+    if trajectory is None:
+        return None
+    controller, vector = settings.controller, params.vector()
+    feedforward = controller.feedforward is not Feedforward.NONE
+    entries = vector if feedforward else vector[list(KINEMATIC_ENTRIES)]
+    motor = settings.motor if feedforward else None
+    grid = (settings.dt, settings.steps, settings.structure, settings.period_steps)
+    return (source, trajectory, entries.tobytes(), grid, controller.feedforward, motor)
+
+
+def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
+    """Check the run of ``robot`` and compute its per-step reference inputs, or take them
+    from `REFERENCES` when the same reference was computed before.
+
+    With the generated C, the steps split over the cores (each thread
+    evaluates its stretch of the trajectory, maps it and fills its rows of the
+    inputs: the same numbers as one pass), else (the CasADi VM backend, no
+    compiler) with the robot's own IK, J and inverse dynamics.
 
     Raises
     ------
@@ -126,23 +211,75 @@ def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
     ParameterError
         A run too long for memory (with the estimate).
     """
-    if robot.backend != Backend.CASADI_VM and load_run_library(1) is not None:
-        (reference,) = reference_inputs_many([robot.params], settings, lanes=1)
-        if isinstance(reference, Exception):
-            raise reference
-        return reference
-    return _robot_reference(robot, settings)
+    _check_memory(settings.steps, settings.structure)  # the run's traces, cached or not
+    library = None if robot.backend == Backend.CASADI_VM else load_run_library(1)
+    key = reference_key(robot.params, settings, "generated" if library else robot.backend)
+    cached = None if key is None else REFERENCES.get(key)
+    if cached is not None:
+        return cached
+    robot.params.masses()
+    if library is not None:
+        computed = _generated_reference(library, robot.params, settings, os.cpu_count() or 1)
+    else:
+        computed = _robot_reference(robot, settings)
+    if key is not None:
+        REFERENCES.put(key, computed)
+    return computed
 
 
 def _robot_reference(robot: Robot, settings: RunSettings) -> ReferenceInputs:
     """`reference_inputs` with the robot's own IK, J and inverse dynamics."""
     robot.params.masses()
-    structure, t, stage_times = _grid(settings)
+    structure, t = _grid(settings)
+    filled = _Filled.empty(structure, t)
+    stage_times = _reference_times(structure, t, settings.dt)
     p_ref, theta_ref, theta_dot_ref, v_ff = desired_motion(
         robot, settings.trajectory, stage_times.ravel(), settings.controller.feedforward,
         settings.motor,
     )  # fmt: skip
-    return _assemble(structure, settings, t, p_ref, theta_ref, theta_dot_ref, v_ff)
+    stages = len(structure.stages)
+    reference = {
+        stage: {name: values.reshape(-1, stages, 3)[:, s]
+                for name, values in (("theta_ref", theta_ref), ("theta_dot_ref", theta_dot_ref),
+                                     ("v_ff", v_ff))}
+        for s, stage in enumerate(structure.stages)
+    }  # fmt: skip
+    filled.fill(settings, slice(None), p_ref.reshape(-1, stages, 3)[:, 0], reference)
+    return filled.done(settings)
+
+
+def _generated_reference(
+    library: RunLibrary, params: Params, settings: RunSettings, threads: int
+) -> ReferenceInputs:
+    """One geometry's reference from the generated point map, its steps in stretches over
+    ``threads`` (ctypes and NumPy release the GIL); the first failing stretch's error."""
+    structure, t = _grid(settings)
+    filled = _Filled.empty(structure, t)
+    name = reference_map_name(settings.controller.feedforward is not Feedforward.NONE)
+    vector = params.vector()[None, :]
+    points = len(t) * len(structure.stages)
+    count = max(1, min(threads, points // POINTS_PER_THREAD))
+    bounds = np.linspace(0, len(t), count + 1).astype(int)
+
+    def stretch(k: int) -> MarylandError | None:
+        rows = slice(bounds[k], bounds[k + 1])
+        mapped = _MappedStages.of(
+            settings, structure, t[rows], POINT_MAPS[name],
+            lambda points: library.points(name, points, vector),
+        )  # fmt: skip
+        if mapped.first_bad[0] >= 0:
+            return mapped.failure(0, params)
+        filled.fill(settings, rows, mapped.p_ref, mapped.reference(settings, 0))
+        return None
+
+    if count > 1:
+        failures = list(thread_pool(threads).map(stretch, range(count)))
+    else:
+        failures = [stretch(0)]
+    failure = next((f for f in failures if f is not None), None)
+    if failure is not None:
+        raise failure
+    return filled.done(settings)
 
 
 def reference_inputs_many(
@@ -162,11 +299,7 @@ def reference_inputs_many(
         Per parameter set its `ReferenceInputs`, or the error that set would
         raise alone (no masses, the trajectory leaves its workspace).
     """
-    structure, t, stage_times = _grid(settings)
-    times = stage_times.ravel()
-    p_ref, p_dot_ref, p_ddot_ref = settings.trajectory.evaluate(times)
-    points = REFERENCE_POINT.join({"p": p_ref, "p_dot": p_dot_ref, "p_ddot": p_ddot_ref})
-    feedforward = settings.controller.feedforward
+    structure, t = _grid(settings)
     results: list[ReferenceInputs | MarylandError | None] = [None] * len(params)
     usable = []
     for k, entry in enumerate(params):
@@ -184,39 +317,142 @@ def reference_inputs_many(
             except MarylandError as exc:
                 results[k] = exc
         return [r for r in results if r is not None]
-    name = reference_map_name(feedforward is not Feedforward.NONE)
+    name = reference_map_name(settings.controller.feedforward is not Feedforward.NONE)
     groups = [usable[i : i + library.lanes] for i in range(0, len(usable), library.lanes)]
 
-    def joint_reference(group: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        return library.points(name, points, np.stack([params[k].vector() for k in group]))
+    def joint_reference(group: list[int]) -> _MappedStages:
+        vectors = np.stack([params[k].vector() for k in group])
+        return _MappedStages.of(
+            settings, structure, t, POINT_MAPS[name],
+            lambda points: library.points(name, points, vectors),
+        )  # fmt: skip
 
     pool = thread_pool(threads) if threads > 1 and len(groups) > 1 else None
-    outputs = list(pool.map(joint_reference, groups) if pool else map(joint_reference, groups))
-    for group, (out, first_bad) in zip(groups, outputs, strict=True):
+    mapped = list(pool.map(joint_reference, groups) if pool else map(joint_reference, groups))
+    for group, stages in zip(groups, mapped, strict=True):
         for slot, k in enumerate(group):
-            parts = POINT_MAPS[name].split(out[slot])
-            if first_bad[slot] >= 0:
-                results[k] = _reference_failure(
-                    parts, int(first_bad[slot]), params[k], p_ref, times
-                )
+            if stages.first_bad[slot] >= 0:
+                results[k] = stages.failure(slot, params[k])
                 continue
-            v_ff = np.zeros_like(p_ref)
-            if feedforward is not Feedforward.NONE:
-                held = feedforward is Feedforward.GRAVITY
-                tau = parts["tau_hold" if held else "tau_computed"]
-                v_ff = settings.motor.static_voltage(tau, parts["theta1_dot"])
-            results[k] = _assemble(
-                structure, settings, t, p_ref, parts["theta1"], parts["theta1_dot"], v_ff
-            )
+            filled = _Filled.empty(structure, t)
+            filled.fill(settings, slice(None), stages.p_ref, stages.reference(settings, slot))
+            results[k] = filled.done(settings)
     return [r for r in results if r is not None]
 
 
-def _grid(settings: RunSettings) -> tuple[LoopStructure, np.ndarray, np.ndarray]:
-    """The run's structure, step times (N + 1,) and reference times (N + 1, stages)."""
+@dataclass(frozen=True)
+class _MappedStages:
+    """The point map's outputs at the stage times of some steps, each stage's rows in step
+    order.
+
+    A continuous run's reference at the end of step k (t_k + h) is the one at the start
+    of step k + 1 wherever the two times are the same float (about two steps in three):
+    those points are mapped once.
+
+    Attributes
+    ----------
+    layout : Layout
+        The map's outputs (`..sim.run_library.POINT_MAPS`).
+    p_ref : ndarray, shape (m, 3)
+        The task-space reference at the steps' starts.
+    stages : dict of str to ndarray, shape (L, m, n_out)
+        Per stage (`..loop.structure.STAGES`), the map's outputs for each of its L
+        parameter sets.
+    times, points, out, first_bad
+        What was mapped: times (n,), points (n, 9), outputs (L, n, n_out), and per
+        parameter set the first point out of reach or not finite (-1: none).
+    """
+
+    layout: Layout
+    p_ref: np.ndarray
+    stages: dict[str, np.ndarray]
+    times: np.ndarray
+    points: np.ndarray
+    out: np.ndarray
+    first_bad: np.ndarray
+
+    @classmethod
+    def of(
+        cls,
+        settings: RunSettings,
+        structure: LoopStructure,
+        t: np.ndarray,
+        layout: Layout,
+        map_points: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    ) -> _MappedStages:
+        stage_times = _reference_times(structure, t, settings.dt)
+        m = len(t)
+        blocks = [stage_times[:, s] for s in range(stage_times.shape[1])]
+        repeated = np.zeros(m, dtype=bool)
+        if structure.mode is ControllerMode.CONTINUOUS:
+            repeated[:-1] = stage_times[:-1, 2] == stage_times[1:, 0]  # the same float
+            blocks[2] = blocks[2][~repeated]
+        points = _stage_points(settings.trajectory, blocks)
+        out, first_bad = map_points(points)
+        stages = {structure.stages[0]: out[:, :m]}
+        if structure.mode is ControllerMode.CONTINUOUS:
+            end = np.empty_like(out[:, :m])
+            end[:, repeated] = out[:, 1:m][:, repeated[:-1]]
+            end[:, ~repeated] = out[:, 2 * m :]
+            stages.update({structure.stages[1]: out[:, m : 2 * m], structure.stages[2]: end})
+        times = np.concatenate(blocks)
+        return cls(layout, points[:m, :3], stages, times, points, out, first_bad)
+
+    def reference(self, settings: RunSettings, slot: int) -> dict:
+        """Parameter set ``slot``'s joint reference per stage: theta_ref, theta_dot_ref and
+        the feedforward voltage, each (m, 3)."""
+        reference = {}
+        for stage, out in self.stages.items():
+            parts = self.layout.split(out[slot])
+            reference[stage] = {
+                "theta_ref": parts["theta1"],
+                "theta_dot_ref": parts["theta1_dot"],
+                "v_ff": _feedforward_voltage(settings, parts),
+            }
+        return reference
+
+    def failure(self, slot: int, params: Params) -> MarylandError:
+        """Parameter set ``slot``'s error at the earliest point out of reach or not finite."""
+        out = self.out[slot]
+        parts = self.layout.split(out)
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(out).all(axis=1) | ~(np.abs(parts["reach"]) <= 1.0).all(axis=1)
+        row = int(np.flatnonzero(bad)[np.argmin(self.times[bad])])
+        return _reference_failure(parts, row, params, self.points[:, :3], self.times)
+
+
+def _stage_points(trajectory: Trajectory, blocks: list[np.ndarray]) -> np.ndarray:
+    """The task-space reference at the times of ``blocks`` (each in order), one after the
+    other, as the point map reads it: (n, 9), written in place where the trajectory can
+    (`..sim.trajectory.Sequence.evaluate_into`)."""
+    points = np.empty((sum(len(b) for b in blocks), REFERENCE_POINT.width))
+    into = getattr(trajectory, "evaluate_into", None)
+    start = 0
+    for times in blocks:
+        rows = points[start : start + len(times)]
+        start += len(times)
+        if into is not None:
+            into(times, *(rows[:, REFERENCE_POINT[name]] for name in REFERENCE_POINT.names))
+        else:
+            motion = dict(zip(REFERENCE_POINT.names, trajectory.evaluate(times), strict=True))
+            REFERENCE_POINT.join(motion, out=rows)
+    return points
+
+
+def _feedforward_voltage(settings: RunSettings, parts: dict[str, np.ndarray]) -> np.ndarray:
+    """The feedforward voltage of the point map's outputs ``parts``, (n, 3) V."""
+    feedforward = settings.controller.feedforward
+    if feedforward is Feedforward.NONE:
+        return np.broadcast_to(0.0, parts["theta1"].shape)  # read, never written: no copy
+    tau = parts["tau_hold" if feedforward is Feedforward.GRAVITY else "tau_computed"]
+    return settings.motor.static_voltage(tau, parts["theta1_dot"])
+
+
+def _grid(settings: RunSettings) -> tuple[LoopStructure, np.ndarray]:
+    """The run's structure and step times (N + 1,), s (refused when too long for memory)."""
     structure, steps, dt = settings.structure, settings.steps, settings.dt
     _check_memory(steps, structure)
-    t = np.arange(steps + 1) * dt
-    return structure, t, _reference_times(structure, t, dt)
+    return structure, np.arange(steps + 1) * dt
 
 
 def _reference_failure(
@@ -244,42 +480,55 @@ def _reference_failure(
     )
 
 
-def _assemble(
-    structure: LoopStructure,
-    settings: RunSettings,
-    t: np.ndarray,
-    p_ref: np.ndarray,
-    theta_ref: np.ndarray,
-    theta_dot_ref: np.ndarray,
-    v_ff: np.ndarray,
-) -> ReferenceInputs:
-    """The per-step inputs from the reference at every stage time (rows (N + 1) * stages)."""
-    steps, stages = settings.steps, structure.stages
-    at_stage = {
-        "theta_ref": theta_ref.reshape(steps + 1, len(stages), 3),
-        "theta_dot_ref": theta_dot_ref.reshape(steps + 1, len(stages), 3),
-        "v_ff": v_ff.reshape(steps + 1, len(stages), 3),
-    }
-    p_start = p_ref.reshape(steps + 1, len(stages), 3)[:, 0, :]
-    if structure.mode is ControllerMode.CONTINUOUS:
-        parts = {
-            f"{name}_{stage}": at_stage[name][:, s, :]
-            for s, stage in enumerate(stages)
-            for name in STAGE_REFERENCE.names
-        }
-    else:
-        tick = (np.arange(steps + 1) % settings.period_steps == 0).astype(float)[:, None]
-        parts = {"theta_ref": at_stage["theta_ref"][:, 0], "v_ff": at_stage["v_ff"][:, 0],
-                 "tick": tick}  # fmt: skip
-    u = structure.inputs.join({**parts, "p_ref": p_start})
-    return ReferenceInputs(
-        structure=structure,
-        steps=steps,
-        t=t,
-        u=u,
-        p_ref=p_start.copy(),
-        theta_ref=at_stage["theta_ref"][:, 0, :].copy(),
-    )
+@dataclass(frozen=True)
+class _Filled:
+    """A run's reference inputs being filled in, stretch by stretch of its steps."""
+
+    structure: LoopStructure
+    t: np.ndarray
+    u: np.ndarray
+    p_ref: np.ndarray
+    theta_ref: np.ndarray
+
+    @classmethod
+    def empty(cls, structure: LoopStructure, t: np.ndarray) -> _Filled:
+        rows = len(t)
+        return cls(structure, t, np.empty((rows, structure.inputs.width)),
+                   np.empty((rows, 3)), np.empty((rows, 3)))  # fmt: skip
+
+    def fill(
+        self,
+        settings: RunSettings,
+        rows: slice,
+        p_ref: np.ndarray,
+        reference: dict[str, dict[str, np.ndarray]],
+    ) -> None:
+        """Steps ``rows`` from the task-space reference at their starts (m, 3) and, per stage,
+        the joint reference (`STAGE_REFERENCE`'s blocks, each (m, 3)), by the names of
+        `LoopStructure.inputs`."""
+        structure = self.structure
+        start = reference[structure.stages[0]]
+        if structure.mode is ControllerMode.CONTINUOUS:
+            parts = {
+                f"{name}_{stage}": reference[stage][name]
+                for stage in structure.stages
+                for name in STAGE_REFERENCE.names
+            }
+        else:
+            steps = np.arange(len(self.t))[rows]
+            tick = (steps % settings.period_steps == 0).astype(float)[:, None]
+            parts = {"theta_ref": start["theta_ref"], "v_ff": start["v_ff"], "tick": tick}
+        structure.inputs.join({**parts, "p_ref": p_ref}, out=self.u[rows])
+        self.p_ref[rows] = p_ref
+        self.theta_ref[rows] = start["theta_ref"]
+
+    def done(self, settings: RunSettings) -> ReferenceInputs:
+        """The filled inputs, read-only: the runs that follow share them."""
+        for array in (self.t, self.u, self.p_ref, self.theta_ref):
+            array.flags.writeable = False
+        return ReferenceInputs(
+            self.structure, settings.steps, self.t, self.u, self.p_ref, self.theta_ref
+        )
 
 
 def prepare_batch(

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +36,7 @@ from .executor import execute
 from .linearisation import loop_eigenvalues, rk4_limit
 from .run_inputs import prepare_run, reference_inputs
 from .settings import DEFAULT_DT, RunSettings
-from .trajectory import Trajectory
+from .trajectory import Trajectory, value_key
 
 #: Fraction of the RK4 stability limit used.
 STABILITY_MARGIN = 0.75
@@ -133,6 +134,10 @@ class _Shifted:
     @property
     def name(self) -> str:
         return f"{self.trajectory.name} from {self.start:g} s"
+
+    def cache_key(self) -> Hashable | None:
+        inner = value_key(self.trajectory)
+        return None if inner is None else ("shifted", inner, self.start, self.length)
 
     def evaluate(self, t: np.ndarray):
         return self.trajectory.evaluate(np.asarray(t, dtype=float) + self.start)

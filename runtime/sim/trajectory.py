@@ -40,8 +40,10 @@ TOML format (README, "Trajectory files")::
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -75,7 +77,12 @@ class Segment(Protocol):
 
 @runtime_checkable  # RunSettings checks what it is given
 class Trajectory(Protocol):
-    """What the simulators need of a trajectory: its duration, a name, evaluate."""
+    """What the simulators need of a trajectory: its duration, a name, evaluate.
+
+    A trajectory may also offer ``cache_key()``: a hashable value equal for
+    trajectories that evaluate alike, so that a repeated run reuses its
+    reference (`value_key`); the shipped kinds do.
+    """
 
     @property
     def duration(self) -> float:
@@ -90,6 +97,17 @@ class Trajectory(Protocol):
     def evaluate(self, t: np.ndarray) -> Motion:
         """(p, p_dot, p_ddot) at global times ``t`` (shape (N,), s), each (N, 3)."""
         ...
+
+
+def value_key(trajectory: Any) -> Hashable | None:
+    """``trajectory``'s ``cache_key()``: equal for trajectories that evaluate alike (the
+    shipped kinds, by their values), or None for one that has none (never cached)."""
+    key = getattr(trajectory, "cache_key", None)
+    return key() if callable(key) else None
+
+
+def _array_key(array: np.ndarray) -> tuple:
+    return (array.shape, array.tobytes())
 
 
 def _vector(name: str, value: Any) -> np.ndarray:
@@ -122,13 +140,20 @@ class Polynomial:
         object.__setattr__(self, "coefficients", c)
         _positive_duration("polynomial duration", self.duration)
 
+    def cache_key(self) -> Hashable:
+        return ("polynomial", _array_key(self.coefficients), float(self.duration))
+
     def evaluate(self, tau: np.ndarray) -> Motion:
-        tau = np.asarray(tau, dtype=float)
-        c = self.coefficients
-        # polyval over axis 0 of c evaluates the three axes' polynomials at once.
-        values = [polynomial.polyval(tau, polynomial.polyder(c, k, axis=0)) for k in range(3)]
-        p, p_dot, p_ddot = (np.broadcast_to(v.T, (tau.size, 3)).copy() for v in values)
+        tau = np.asarray(tau, dtype=float).reshape(-1)
+        # polyval over axis 0 of c evaluates the three axes' polynomials at once, (3, N):
+        # long rows, fast; returned as (N, 3) views.
+        p, p_dot, p_ddot = (polynomial.polyval(tau, c).T for c in self._derivatives)
         return p, p_dot, p_ddot
+
+    @functools.cached_property
+    def _derivatives(self) -> tuple[np.ndarray, ...]:
+        """The coefficients of p, p_dot and p_ddot, each (K, 3) (exact: whole multiples)."""
+        return tuple(polynomial.polyder(self.coefficients, k, axis=0) for k in range(3))
 
 
 def quintic_coefficients(
@@ -206,14 +231,22 @@ class Circle:
             raise ParameterError(f"circle angular_velocity = {self.angular_velocity!r} rad/s")
         _positive_duration("circle duration", self.duration)
 
+    def cache_key(self) -> Hashable:
+        vectors = tuple(_array_key(getattr(self, name)) for name in ("center", "u", "v"))
+        numbers = (self.radius, self.angular_velocity, self.duration, self.phase)
+        return ("circle", vectors, tuple(float(x) for x in numbers))
+
     def evaluate(self, tau: np.ndarray) -> Motion:
-        angle = self.angular_velocity * np.asarray(tau, dtype=float)[:, None] + self.phase
+        angle = self.angular_velocity * np.asarray(tau, dtype=float).reshape(-1) + self.phase
         w, r = self.angular_velocity, self.radius
         cos, sin = np.cos(angle), np.sin(angle)
-        p = self.center + r * (cos * self.u + sin * self.v)
-        p_dot = r * w * (-sin * self.u + cos * self.v)
-        p_ddot = -r * w**2 * (cos * self.u + sin * self.v)
-        return p, p_dot, p_ddot
+        # Computed as (3, N), long rows (fast), and returned as (N, 3) views.
+        u, v, center = self.u[:, None], self.v[:, None], self.center[:, None]
+        radial = cos * u + sin * v  # the unit vector from the centre
+        p = center + r * radial
+        p_dot = r * w * (-sin * u + cos * v)
+        p_ddot = -r * w**2 * radial
+        return p.T, p_dot.T, p_ddot.T
 
 
 def _state(segment: Segment, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -262,27 +295,46 @@ class Sequence:
         """Total duration, s."""
         return float(self.starts[-1] + self.segments[-1].duration)
 
+    def cache_key(self) -> Hashable | None:
+        pieces = tuple(value_key(piece) for piece in self.pieces)
+        if any(key is None for key in pieces):
+            return None
+        return ("sequence", pieces, float(self.transfer_duration), float(self.tolerance))
+
     def evaluate(self, t: np.ndarray) -> Motion:
         """(p, p_dot, p_ddot) at global times ``t`` (shape (N,), s), each (N, 3).
 
         Outside [0, duration] the platform holds the first or last point at
         rest (zero velocity and acceleration).
         """
+        size = np.asarray(t).size
+        motion = (np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 3)))
+        self.evaluate_into(t, *motion)
+        return motion
+
+    def evaluate_into(
+        self, t: np.ndarray, p: np.ndarray, p_dot: np.ndarray, p_ddot: np.ndarray
+    ) -> None:
+        """`evaluate` written into ``p``, ``p_dot``, ``p_ddot`` (each (N, 3), views allowed:
+        the columns of a caller's wider array)."""
         requested = np.asarray(t, dtype=float)
         t = np.clip(requested, 0.0, self.duration)
         index = np.clip(
             np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.segments) - 1
         )
-        p, p_dot, p_ddot = (np.empty((t.size, 3)) for _ in range(3))
-        for k, segment in enumerate(self.segments):
-            rows = np.flatnonzero(index == k)
-            if rows.size:
+        pieces: list[Any]  # a slice each, or the rows of each
+        if t.size < 2 or bool((index[1:] >= index[:-1]).all()):  # in order: a slice each
+            bounds = np.searchsorted(index, np.arange(len(self.segments) + 1))
+            pieces = [slice(bounds[k], bounds[k + 1]) for k in range(len(self.segments))]
+        else:
+            pieces = [np.flatnonzero(index == k) for k in range(len(self.segments))]
+        for k, (segment, rows) in enumerate(zip(self.segments, pieces, strict=True)):
+            if np.size(t[rows]):
                 local = np.minimum(t[rows] - self.starts[k], segment.duration)
                 p[rows], p_dot[rows], p_ddot[rows] = segment.evaluate(local)
         outside = (requested < 0.0) | (requested > self.duration)
         p_dot[outside] = 0.0
         p_ddot[outside] = 0.0
-        return p, p_dot, p_ddot
 
 
 @dataclass(frozen=True)
@@ -308,6 +360,10 @@ class Scaled:
     @property
     def name(self) -> str:
         return f"{self.trajectory.name} x{self.scale:g}"
+
+    def cache_key(self) -> Hashable | None:
+        inner = value_key(self.trajectory)
+        return None if inner is None else ("scaled", inner, float(self.scale))
 
     def evaluate(self, t: np.ndarray) -> Motion:
         p, p_dot, p_ddot = self.trajectory.evaluate(t)
