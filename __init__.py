@@ -21,6 +21,7 @@ from .runtime.errors import (
     MissingDynamicsError,
     ModelBuildError,
     ParameterError,
+    StepLimitError,
     UnreachableError,
 )
 from .runtime.loop.metrics import Metrics
@@ -57,6 +58,7 @@ __all__ = [
     "RunSettings",
     "SimulationResult",
     "SingleLinkModel",
+    "StepLimitError",
     "UnreachableError",
     "Variant",
     "coupled_lqr",

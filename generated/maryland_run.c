@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:906d8b614a06005800c66638f6debe73ae04dd5a7f34cdda0a8c8c02826b4757
+ * Input hash: sha256:1efe558c43f06e7904615b14894ad7276d804d017ca4432cc8205bd959d32946
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               2999 instructions
@@ -40,6 +40,7 @@ typedef double T;
 #define FMAX(a, b) fmax(a, b)
 #define SQRT(a) sqrt(a)
 #define FABS(a) fabs(a)
+#define SIGN(a) ((a) < 0.0 ? -1.0 : (a) > 0.0 ? 1.0 : (a))
 #define SIN(a) sin(a)
 #define COS(a) cos(a)
 #define ATAN2(a, b) atan2(a, b)

@@ -57,6 +57,10 @@ class MissingDynamicsError(MarylandError, ValueError):
     """A dynamics call on a parameter set whose masses are unknown."""
 
 
+class StepLimitError(ParameterError):
+    """A fixed step beyond RK4's stability limit for the run's loop (names the limit)."""
+
+
 class DivergenceError(MarylandError, RuntimeError):
     """A simulation's state became non-finite (names the time)."""
 

@@ -103,7 +103,9 @@ def add_run_options(
         help_text = about["help"] + _default_text(name, default)
         options: dict[str, Any] = {"default": None, "help": help_text.replace("%", "%%")}
         metavar = about["metavar"]
-        if name == "preset":
+        if isinstance(default, bool):
+            options = {"action": "store_true", "default": None, "help": about["help"]}
+        elif name == "preset":
             options["choices"] = PRESET_NAMES
         elif name == "params":
             options["type"] = Path
@@ -117,7 +119,7 @@ def add_run_options(
             options["type"] = float
         if isinstance(metavar, tuple):
             options["nargs"] = len(metavar)
-        if metavar is not None:
+        if metavar is not None and "action" not in options:
             options["metavar"] = metavar
         target.add_argument(option_flag(name), dest=name, **options)
     parser.set_defaults(run_defaults=defaults)
@@ -149,6 +151,9 @@ def option_words(values: Mapping[str, Any]) -> list[str]:
         if name not in values:
             continue
         value = values[name]
+        if isinstance(value, bool):
+            words += [option_flag(name)] if value else []
+            continue
         entries = value if isinstance(value, tuple) else (value,)
         words += [option_flag(name), *(word(v) for v in entries)]
     return words

@@ -250,7 +250,8 @@ def _tune_by_gradient(args: argparse.Namespace, run):
     verdict = "converged" if result.converged else "did NOT converge (the best point is kept)"
     what = "the gains" if on_gains else "the LQR weights"
     print(
-        f"maryland tune: {result.runs} runs ({result.diverged} diverged), voltage limit "
+        f"maryland tune: {result.runs} runs ({result.diverged} diverged, {result.beyond_step} "
+        f"refused: the step beyond RK4's limit for their gains), voltage limit "
         f"{run.settings.controller.voltage_limit:g} V, {what} by L-BFGS-B with exact "
         f"gradients, {result.wall_time:.1f} s"
     )

@@ -163,6 +163,8 @@ def _declared() -> tuple[MetricSpec, ...]:
 
 #: The declared metrics, in `Metrics` field order.
 METRICS: tuple[MetricSpec, ...] = _declared()
+#: The declared metrics by name.
+METRICS_BY_NAME: dict[str, MetricSpec] = {spec.name: spec for spec in METRICS}
 #: Every metric's flat columns, in order (sweep rows, the C's output).
 METRIC_COLUMNS: tuple[str, ...] = tuple(c for spec in METRICS for c in spec.columns)
 #: The first row whose state is not finite, or -1: the whole-run C's last column.

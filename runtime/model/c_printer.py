@@ -36,6 +36,7 @@ _MACROS = {
     ca.OP_FMAX: "FMAX",
     ca.OP_SQRT: "SQRT",
     ca.OP_FABS: "FABS",
+    ca.OP_SIGN: "SIGN",  # d|x|/dx, in the loop's Jacobian (no run or export uses it)
     ca.OP_SIN: "SIN",
     ca.OP_COS: "COS",
     ca.OP_ATAN2: "ATAN2",
@@ -60,6 +61,7 @@ SCALAR_MACROS = r"""typedef double T;
 #define FMAX(a, b) fmax(a, b)
 #define SQRT(a) sqrt(a)
 #define FABS(a) fabs(a)
+#define SIGN(a) ((a) < 0.0 ? -1.0 : (a) > 0.0 ? 1.0 : (a))
 #define SIN(a) sin(a)
 #define COS(a) cos(a)
 #define ATAN2(a, b) atan2(a, b)

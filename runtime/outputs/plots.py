@@ -20,6 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from ..loop.metrics import METRICS_BY_NAME
 from ..sim.result import SimulationResult
 
 if TYPE_CHECKING:
@@ -147,11 +148,13 @@ def sweep_summary(table) -> bytes:
     keep = np.flatnonzero(ok)
     if keep.size > SUMMARY_POINTS:
         keep = keep[np.linspace(0, keep.size - 1, SUMMARY_POINTS).astype(int)]
-    worst = np.max([table[f"rms_error_{i}"].to_numpy()[keep] for i in (1, 2, 3)], axis=0)
+    drawn = METRICS_BY_NAME["rms_error_rad"]  # per limb: the worst limb's is drawn
+    worst = np.max([table[column].to_numpy()[keep] for column in drawn.columns], axis=0)
     figure, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.5), squeeze=False)
     for axis, name in zip(axes[0], names, strict=True):
         axis.plot(table[name].to_numpy()[keep], worst, ".", markersize=2 if keep.size > 5000 else 4)
-        axis.set(xlabel=f"{name} [{FACTOR_UNITS[name]}]", ylabel="worst-limb RMS error [rad]")
+        axis.set(xlabel=f"{name} [{FACTOR_UNITS[name]}]",
+                 ylabel=f"worst-limb RMS error [{drawn.unit}]")  # fmt: skip
     failed = table.num_rows - int(ok.sum())
     shown = f" ({keep.size:,} drawn)" if keep.size < ok.sum() else ""
     figure.suptitle(

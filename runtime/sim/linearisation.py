@@ -2,8 +2,8 @@
 
 The continuous loop (`..loop.graph.build_rhs`, the right-hand side the runs
 integrate) is linearised at `SAMPLES` points of the trajectory, the platform
-on its reference with the controller's integrator empty: exact Jacobians
-(CasADi) of the state derivative with respect to the state. `rk4_limit` is the
+on its reference with the controller's integrator empty: exact Jacobians of
+the state derivative with respect to the state (`.loop_jacobians`, compiled). `rk4_limit` is the
 largest step RK4 is stable at for a set of eigenvalues; `sampled_loop_radius`
 tells whether a discrete controller's sampled loop is stable. Used by the step
 choice (`.step_choice`) and by the diagnosis of a run that diverged
@@ -15,15 +15,14 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
 from ..choices import ControllerMode
-from ..loop.graph import build_rhs
 from ..loop.structure import STAGE_REFERENCE, LoopStructure
 from ..model.linear_plant import plant_jacobians
 from ..model.robot import Robot
+from .loop_jacobians import loop_jacobians
 from .run_inputs import constants_vector, feedforward_voltage
 from .settings import NO_DERIVATIVE_FILTER, CoupledGains, PIDGains, RunSettings
 
@@ -36,26 +35,74 @@ def sample_times(settings: RunSettings) -> np.ndarray:
     return np.linspace(0.0, settings.trajectory.duration, SAMPLES)
 
 
-def rk4_limit(eigenvalues: np.ndarray) -> tuple[float, complex]:
-    """The largest h with |R(h lambda)| <= 1 for every stable eigenvalue, and the one that sets it.
+#: Steps of the grid `rk4_limit` searches each eigenvalue's ray on, up to 3 / |lambda|.
+_RAY_POINTS = 3000
+#: The coarse grid's step in fine steps: a ray is scanned coarsely, then finely within the
+#: first coarse step that leaves the stability region.
+_COARSE = 30
+#: RK4 is stable for every h lambda in the left half-plane with |h lambda| below this (the
+#: least first exit from the stability region over the left half-plane's directions,
+#: at 122.65 deg; 2.785 on the negative real axis).
+LEFT_HALF_DISC = 2.6156
+#: No ray in the left half-plane leaves RK4's stability region later than this (at 97.75 deg).
+FARTHEST_EXIT = 2.961
 
-    Eigenvalues with a non-negative real part (the loop itself not decaying
-    there) or |lambda| below 1e-9 1/s do not limit the step.
+
+def _rk4_growth(z: np.ndarray) -> np.ndarray:
+    """|R(z)| of classical RK4, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24."""
+    return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+
+
+def _ray_limits(candidates: np.ndarray) -> np.ndarray:
+    """Per stable eigenvalue (1/s, 1-D) the last stable step of its ray's grid, s (inf if the
+    ray does not leave the region within 3 / |lambda|)."""
+    direction = candidates / np.abs(candidates)
+    step = 3.0 / _RAY_POINTS  # of |h lambda|
+    coarse = np.arange(_COARSE, _RAY_POINTS + 1, _COARSE)  # grid indices, 1-based
+    outside = _rk4_growth(coarse[None, :] * step * direction[:, None]) > 1.0 + 1e-12
+    rows = np.flatnonzero(outside.any(axis=1))
+    first = coarse[np.argmax(outside[rows], axis=1)]  # the first coarse point outside
+    fine = first[:, None] - _COARSE + 1 + np.arange(_COARSE)[None, :]  # its coarse step, finely
+    outside = _rk4_growth(fine * step * direction[rows, None]) > 1.0 + 1e-12
+    index = fine[np.arange(rows.size), np.argmax(outside, axis=1)]  # first fine point outside
+    limits = np.full(candidates.shape, math.inf)
+    limits[rows] = (index - 1) * step / np.abs(candidates[rows])
+    return limits
+
+
+def rk4_row_limits(eigenvalues: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of ``eigenvalues`` (k, m), 1/s, the largest h (s) with |R(h lambda)| <= 1 for
+    each of its eigenvalues, and the eigenvalue that sets it (inf and 0 where none does).
+
+    Each eigenvalue's ray is searched on a grid of `_RAY_POINTS` steps up to
+    3 / |lambda| (the last stable grid step counts), coarsely first and then
+    finely within the first coarse step that leaves the region; only those
+    whose ray can exit first (|lambda| within `LEFT_HALF_DISC` / `FARTHEST_EXIT`
+    of the row's largest) are searched. Eigenvalues with a non-negative real
+    part (the loop itself not decaying there) or |lambda| below 1e-9 1/s do not
+    limit the step.
     """
-    candidates = [
-        lam for lam in np.ravel(eigenvalues) if abs(lam) > 1e-9 and lam.real < -1e-9 * abs(lam)
-    ]
-    best, which = math.inf, complex(0.0)
-    for lam in candidates:
-        h = np.linspace(0.0, 3.0 / abs(lam), 3001)[1:]
-        z = h * lam
-        growth = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
-        unstable = growth > 1.0 + 1e-12
-        if unstable.any():
-            limit = float(h[np.argmax(unstable)] - h[0])
-            if limit < best:
-                best, which = limit, complex(lam)
-    return best, which
+    values = np.asarray(eigenvalues, dtype=complex)
+    k = len(values)
+    if values.shape[1] == 0:
+        return np.full(k, math.inf), np.zeros(k, dtype=complex)
+    size = np.abs(values)
+    stable = (size > 1e-9) & (values.real < -1e-9 * size)
+    largest = np.where(stable, size, 0.0).max(axis=1)
+    grid = 3.0 / _RAY_POINTS  # a grid limit is within one step of the exit
+    searched = stable & (size * FARTHEST_EXIT >= largest[:, None] * (LEFT_HALF_DISC - grid))
+    limits = np.full(values.shape, math.inf)
+    limits[searched] = _ray_limits(values[searched])
+    which = np.argmin(limits, axis=1)
+    least = limits[np.arange(k), which]
+    return least, np.where(np.isinf(least), 0.0, values[np.arange(k), which])
+
+
+def rk4_limit(eigenvalues: np.ndarray) -> tuple[float, complex]:
+    """The largest h (s) with |R(h lambda)| <= 1 for every eigenvalue (1/s, any shape), and
+    the one that sets it (`rk4_row_limits`)."""
+    least, fastest = rk4_row_limits(np.ravel(eigenvalues)[None, :])
+    return float(least[0]), complex(fastest[0])
 
 
 def loop_eigenvalues(
@@ -75,18 +122,22 @@ def loop_eigenvalues(
         Per point (at `sample_times`) the eigenvalues of the continuous loop's
         Jacobian with respect to its state.
     """
+    return np.linalg.eigvals(loop_matrices(robot, settings, sample_times(settings), plant_only))
+
+
+def loop_matrices(
+    robot: Robot, settings: RunSettings, t: np.ndarray, plant_only: bool | None = None
+) -> np.ndarray:
+    """The continuous loop's Jacobians d(x_dot)/dx at times ``t`` (n,) of the trajectory,
+    the platform on its reference, the integrator empty (`plant_only` as in
+    `loop_eigenvalues`); shape (n, n_x, n_x)."""
     discrete = (
         settings.controller.mode is ControllerMode.DISCRETE if plant_only is None else plant_only
     )
     structure = LoopStructure(
         ControllerMode.CONTINUOUS, settings.motor.armature is not None, settings.controller.coupled
     )
-    rhs = build_rhs(structure)
-    symbols = [ca.SX.sym(name, rhs.sparsity_in(i)) for i, name in enumerate(rhs.name_in())]
-    jacobian = ca.Function("A", symbols, [ca.jacobian(rhs(*symbols), symbols[0])])
-    trajectory = settings.trajectory
-    t = sample_times(settings)
-    p, p_dot, p_ddot = trajectory.evaluate(t)
+    p, p_dot, p_ddot = settings.trajectory.evaluate(t)
     theta = robot.ik(p)[:, :, 0]
     theta_dot = np.einsum("nij,nj->ni", robot.jacobian(p), p_dot)
     motor, feedforward = settings.motor, settings.controller.feedforward
@@ -102,11 +153,7 @@ def loop_eigenvalues(
         zero = CoupledGains.of(PIDGains(0.0, 0.0, 0.0)) if controller.coupled else PIDGains(0, 0, 0)
         controller = dataclasses.replace(controller, gains=zero)
     constants = constants_vector(structure, dataclasses.replace(settings, controller=controller))
-    matrices = np.array(
-        jacobian.map(SAMPLES)(x.T, r.T, robot.params.vector(), constants)
-    )  # (n, n * SAMPLES), column-major per point
-    n = x.shape[1]
-    return np.linalg.eigvals(matrices.reshape(n, SAMPLES, n).transpose(1, 0, 2))
+    return loop_jacobians(structure)(x, r, robot.params.vector()[None], constants[None])
 
 
 def sampled_loop_radius(

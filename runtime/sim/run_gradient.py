@@ -44,6 +44,7 @@ from ..model.robot import Robot
 from .run_inputs import prepare_run, reference_inputs
 from .settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings
 from .single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
+from .step_check import check_step
 
 #: Steps per inner chunk of the rolled-out run (the graph compiled once per chunk).
 CHUNK_STEPS = 256
@@ -83,6 +84,8 @@ def run_cost(
     ------
     ParameterError
         An unknown cost or a negative or non-finite weight.
+    StepLimitError
+        The step is beyond RK4's stability limit for the run's loop (`.step_check`).
     DivergenceError
         The run's state became non-finite (no gradient exists).
     """
@@ -91,6 +94,7 @@ def run_cost(
     if not (np.isfinite(voltage_weight) and voltage_weight >= 0):
         raise ParameterError(f"voltage_weight = {voltage_weight!r} rad/V must be >= 0")
     structure, chunks, arguments = cost_inputs(robot, settings, voltage_weight)
+    check_step(robot, settings)
     value, gradient = cost_gradient(structure, chunks, cost)(*arguments)
     value, gradient = float(value), np.array(gradient).ravel()
     if not np.isfinite(value):

@@ -562,20 +562,12 @@ def prepare_batch(
         overrides.get(name, np.full(count, value))
         for name, value in zip(OFFSET_NAMES, settings.initial_offset, strict=True)
     ])  # fmt: skip
-    constants = np.tile(constants_vector(structure, settings), (count, 1))
-    layout = structure.constants
-    for name, column in overrides.items():
-        if name in layout:
-            constants[:, layout[name]] = np.asarray(column, dtype=float)[:, None]
-    if "rate" in overrides:
-        steps = [period_steps(float(rate), settings.dt)[0] for rate in overrides["rate"]]
-        constants[:, layout["period"]] = (np.array(steps) * settings.dt)[:, None]
     return RunBatch(
         references=references,
         reference_index=reference_index,
         x0=initial_states(structure, starts + offsets, initial_velocity),
         params=np.ascontiguousarray(params, dtype=float),
-        constants=constants,
+        constants=constants_rows(structure, settings, overrides, count),
     )
 
 
@@ -669,6 +661,23 @@ def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndar
         entries = np.concatenate([matrix.ravel() for matrix in gains.matrices()])
         values.update(zip(structure.gains.names, entries.tolist(), strict=True))
     return np.array([values[name] for name in structure.constants.names])
+
+
+def constants_rows(
+    structure: LoopStructure, settings: RunSettings, overrides: Mapping[str, np.ndarray], count: int
+) -> np.ndarray:
+    """The constants of ``count`` runs of ``settings``, some settings per run by name
+    (``overrides``, `.settings.ROW_SETTINGS`: the constants of the same names, the period
+    from ``rate``); shape (count, n_constants)."""
+    constants = np.tile(constants_vector(structure, settings), (count, 1))
+    layout = structure.constants
+    for name, column in overrides.items():
+        if name in layout:
+            constants[:, layout[name]] = np.asarray(column, dtype=float)[:, None]
+    if "rate" in overrides and "period" in layout:
+        steps = [period_steps(float(rate), settings.dt)[0] for rate in overrides["rate"]]
+        constants[:, layout["period"]] = (np.array(steps) * settings.dt)[:, None]
+    return constants
 
 
 def _reference_times(structure: LoopStructure, t: np.ndarray, h: float) -> np.ndarray:

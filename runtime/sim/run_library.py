@@ -221,6 +221,42 @@ class RunLibrary:
         )  # fmt: skip
         return np.moveaxis(out[:, :, :count], -1, 0), first_bad[:count]
 
+    def points_of_rows(self, name: str, points: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """Point map ``name`` at a few ``points`` for any number of parameter sets, W a call.
+
+        Parameters
+        ----------
+        points : ndarray, shape (n, n_point)
+            Shared by every parameter set.
+        params : ndarray, shape (L, n_params)
+
+        Returns
+        -------
+        out : ndarray, shape (L, n, n_out)
+            NaN where a set leaves the workspace (as `points`' first_bad tells).
+        """
+        count, lanes = params.shape[0], self.lanes
+        calls = -(-count // lanes)
+        padded = np.concatenate([params, np.repeat(params[-1:], calls * lanes - count, axis=0)])
+        lane_params = np.ascontiguousarray(padded.reshape(calls, lanes, -1).transpose(0, 2, 1))
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        n, width = points.shape[0], POINT_MAPS[name].width
+        out = np.empty((calls, n, width, lanes))
+        first_bad = np.empty((calls, lanes), dtype=np.int64)
+        function, point_data = self._functions[name], points.ctypes.data
+        params_data, out_data, bad_data = (a.ctypes.data for a in (lane_params, out, first_bad))
+        for call in range(calls):  # addresses by hand: a few microseconds a call
+            function(
+                n, ctypes.cast(point_data, _DOUBLE_P),
+                ctypes.cast(params_data + call * lane_params[0].nbytes, _DOUBLE_P),
+                ctypes.cast(out_data + call * out[0].nbytes, _DOUBLE_P),
+                ctypes.cast(bad_data + call * first_bad[0].nbytes, _LONG_P),
+            )  # fmt: skip
+        rows = out.transpose(0, 3, 1, 2).reshape(calls * lanes, n, width)[:count]
+        bad = first_bad.reshape(-1)[:count]
+        rows[bad >= 0] = np.nan
+        return rows
+
     def run(
         self,
         structure: LoopStructure,

@@ -168,6 +168,10 @@ class RunSpec:
         default=NO_OFFSET,
         metadata=_about("the platform's position error at t = 0, m", ("X", "Y", "Z"), OFFSET_NAMES),
     )
+    allow_unstable_step: bool = field(
+        default=False,
+        metadata=_about("run a fixed step beyond RK4's stability limit anyway (refused otherwise)"),
+    )
 
     def __post_init__(self) -> None:
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -197,6 +201,10 @@ class RunSpec:
             set_("R", SETTINGS["R"].check(self.R))
         if self.c_d is not None:
             set_("c_d", SETTINGS["c_d"].check(self.c_d))
+        if not isinstance(self.allow_unstable_step, bool):
+            raise ParameterError(
+                f"allow_unstable_step = {self.allow_unstable_step!r} must be true or false"
+            )
         if self.dt != AUTO_STEP:
             if isinstance(self.dt, str):
                 raise ParameterError(f"dt = {self.dt!r} must be a step in s or {AUTO_STEP!r}")
@@ -318,6 +326,7 @@ class RunSpec:
         settings = RunSettings(
             trajectory, controller, motor, dt=DEFAULT_DT if automatic else float(self.dt),
             duration=self.duration, initial_offset=self.initial_offset,
+            allow_unstable_step=self.allow_unstable_step,
         )  # fmt: skip
         choice = None
         if automatic:

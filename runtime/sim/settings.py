@@ -390,6 +390,9 @@ class RunSettings:
         Default: the trajectory's (afterwards its last point is held at rest).
     initial_offset : tuple of 3 float, m
         The platform's position error at t = 0 (default none).
+    allow_unstable_step : bool
+        Run a fixed step beyond RK4's stability limit for the loop anyway
+        (`.step_check`; by default such a step is refused, with the limit).
 
     Variants are `dataclasses.replace` of one (steps and period are
     recomputed), or `with_settings` by setting name.
@@ -408,6 +411,7 @@ class RunSettings:
     dt: float = DEFAULT_DT
     duration: float | None = None
     initial_offset: tuple[float, float, float] = NO_OFFSET
+    allow_unstable_step: bool = False
     steps: int = field(init=False)
     period_steps: int = field(init=False)
 
@@ -436,6 +440,7 @@ class RunSettings:
             raise ParameterError(f"initial_offset = {offset!r} must be 3 numbers, m")
         entries = [SETTINGS[name].check(v) for name, v in zip(OFFSET_NAMES, offset, strict=True)]
         object.__setattr__(self, "initial_offset", tuple(entries))
+        require_type("allow_unstable_step", self.allow_unstable_step, bool, "True or False")
         object.__setattr__(self, "steps", steps)
         object.__setattr__(self, "period_steps", self._period_steps())
 
@@ -478,6 +483,7 @@ class RunSettings:
             "K_m": motor.K_m,
             "armature": None if motor.armature is None else vars(motor.armature),
             "initial_offset_m": list(self.initial_offset),
+            "allow_unstable_step": self.allow_unstable_step,
         }
 
 

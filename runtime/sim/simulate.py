@@ -16,6 +16,7 @@ from .executor import execute
 from .result import SimulationResult
 from .run_inputs import prepare_run, reference_inputs
 from .settings import RunSettings, require_type
+from .step_check import check_step
 
 
 def simulate(
@@ -45,6 +46,9 @@ def simulate(
         point, the limb and the reason).
     ParameterError
         A run too long for memory (with the estimate).
+    StepLimitError
+        A fixed step beyond RK4's stability limit for the loop (with the limit;
+        ``allow_unstable_step`` runs it anyway).
     DivergenceError
         The state became non-finite (names the time).
     """
@@ -52,7 +56,9 @@ def simulate(
     require_type("settings", settings, RunSettings, "a RunSettings(trajectory, controller, ...)")
     if engine is None:
         engine = Engine.CASADI_VM if robot.backend == Backend.CASADI_VM else Engine.GENERATED
-    batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
+    reference = reference_inputs(robot, settings)  # names an unreachable point first
+    check_step(robot, settings)  # a step beyond RK4's limit goes wrong without diverging
+    batch = prepare_run(reference, robot.params, settings)
     output = execute(batch, engine, lanes=1)
     if output.failures[0] is not None:
         from .diagnosis import diagnose_divergence

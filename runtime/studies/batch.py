@@ -6,7 +6,9 @@ per row a parameter vector and, by name, any of the run's numeric settings
 ``rate``, ``derivative_filter``, the armature's constants, the initial
 offset, the trajectory's scale). `simulate_table` checks every row by the
 rules a single run is checked by (a row that breaks one fails with the
-message the single run gets, and the batch goes on), then runs the rows in
+message the single run gets, and the batch goes on; a row whose step is
+beyond RK4's stability limit for its loop fails too, `..sim.step_check`),
+then runs the rows in
 groups through the executor single runs use (`..sim.executor`: the
 generated whole-run C, W rows per call in vector lanes, the lane groups
 threaded over the cores), with the metrics computed in C and the traces
@@ -53,6 +55,7 @@ from ..sim.settings import (
     setting_values,
     with_settings,
 )
+from ..sim.step_check import rows_beyond_step_limit
 
 #: Variants per executor call unless told otherwise: 16 lane groups of 8, enough
 #: to keep both cores busy (memory grows with it only for the runs kept whole).
@@ -297,13 +300,17 @@ def simulate_table(
     keys = reference_keys(table, settings)
     runnable = [i for i in range(count) if failures[i] is None]
     _compute_references(table, runnable, keys, settings, references, threads)
-    ready = []
+    reachable = []
     for i in runnable:
         reference = references[keys[i]]
         if isinstance(reference, MarylandError):
             failures[i] = str(reference)
         else:
-            ready.append(i)
+            reachable.append(i)
+    beyond = rows_beyond_step_limit(settings, table.params, table.settings, np.array(reachable))
+    for i, reason in beyond.items():
+        failures[i] = reason
+    ready = [i for i in reachable if i not in beyond]
     result = BatchResult(metrics, failures)
     for start in range(0, len(ready), group_size):
         rows = np.array(ready[start : start + group_size])

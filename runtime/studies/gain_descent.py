@@ -8,9 +8,10 @@ weights (`descend_weights`, the Latin hypercube's search space), with the
 exact reverse-mode gradient of the whole run (chained through the design's
 Riccati equation for the weights; d cost / d log x = x ln 10 d cost / d x).
 Logarithms keep the values positive and the steps scale-free. Each evaluation
-is one run and its gradient. A run that diverges counts as `DIVERGED_COST`
-with no gradient, so the line search steps back from it; the best point seen
-is kept whatever the optimiser's status.
+is one run and its gradient. A run that diverges, or whose gains make the
+loop too fast for the fixed step (`..sim.step_check`: its numbers would be
+wrong), counts as `DIVERGED_COST` with no gradient, so the line search steps
+back from it; the best point seen is kept whatever the optimiser's status.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DivergenceError, ParameterError
+from ..errors import DivergenceError, ParameterError, StepLimitError
 from ..model.robot import Robot
 from ..sim.run_gradient import run_cost, run_cost_over_weights
 from ..sim.settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings, require_pid
@@ -35,6 +36,10 @@ DEFAULT_MAX_RUNS = 40
 GAIN_LOG10_BOUNDS = (-2.0, 4.0)
 #: The cost given to a run that diverged, rad: far above any run that tracks.
 DIVERGED_COST = 10.0
+
+
+class _OutOfRunsError(Exception):
+    """The descent's runs are spent (raised through the optimiser to stop it)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,8 @@ class DescentResult:
         Cost and gradient evaluations (one run each).
     diverged : int
         Of those, runs that diverged.
+    beyond_step : int
+        Of those, gains refused before their run: the step is beyond RK4's limit for them.
     converged : bool
         The optimiser's own verdict; ``message`` is its status.
     message : str
@@ -65,6 +72,7 @@ class DescentResult:
     best_cost: float
     runs: int
     diverged: int
+    beyond_step: int
     converged: bool
     message: str
     wall_time: float
@@ -138,10 +146,12 @@ def _descend(
     start_time = time.perf_counter()
     start_cost, _, start_gains = evaluate(start)
     best = (start_cost, start_gains, start)
-    counts = {"runs": 1, "diverged": 0}
+    counts = {"runs": 1, "diverged": 0, "beyond_step": 0}
 
     def in_logs(log_x: np.ndarray) -> tuple[float, np.ndarray]:
         nonlocal best
+        if counts["runs"] >= max_runs:  # L-BFGS-B checks maxfun only between line searches
+            raise _OutOfRunsError
         x = 10.0**log_x
         counts["runs"] += 1
         try:
@@ -149,14 +159,21 @@ def _descend(
         except DivergenceError:
             counts["diverged"] += 1
             return DIVERGED_COST, np.zeros_like(log_x)
+        except StepLimitError:
+            counts["beyond_step"] += 1
+            return DIVERGED_COST, np.zeros_like(log_x)
         if value < best[0]:
             best = (value, gains, x)
         return value, gradient * x * math.log(10.0)  # d cost / d log10 x
 
-    outcome = minimize(
-        in_logs, np.log10(start), jac=True, method="L-BFGS-B", bounds=bounds,
-        options={"maxfun": max_runs - 1},
-    )  # fmt: skip
+    try:
+        outcome = minimize(
+            in_logs, np.log10(start), jac=True, method="L-BFGS-B", bounds=bounds,
+            options={"maxfun": max_runs - 1},
+        )  # fmt: skip
+        converged, message = bool(outcome.success), str(outcome.message)
+    except _OutOfRunsError:
+        converged, message = False, f"stopped within a line search: max_runs = {max_runs} made"
     best_cost, best_gains, best_x = best
     return DescentResult(
         start=start_gains,
@@ -166,7 +183,8 @@ def _descend(
         best_cost=best_cost,
         runs=counts["runs"],
         diverged=counts["diverged"],
-        converged=bool(outcome.success),
-        message=str(outcome.message),
+        beyond_step=counts["beyond_step"],
+        converged=converged,
+        message=message,
         wall_time=time.perf_counter() - start_time,
     )

@@ -13,6 +13,7 @@ import pytest
 from maryland import (
     Controller,
     DivergenceError,
+    ParameterError,
     PIDGains,
     RunSettings,
     paper_gains,
@@ -51,7 +52,10 @@ def test_zero_gains_are_named(maryland):
 
 
 def test_a_step_beyond_rk4s_limit_is_named(maryland, gains):
-    message = _failure(maryland, Controller(gains), dt=0.008)
+    """Refused before it runs; allowed to run, its divergence names the step."""
+    with pytest.raises(ParameterError, match=r"dt = 8 ms is beyond RK4's stability limit 2\.99"):
+        simulate(maryland, RunSettings(paper_trajectory(), Controller(gains), dt=0.008))
+    message = _failure(maryland, Controller(gains), dt=0.008, allow_unstable_step=True)
     assert "the step dt = 8 ms is beyond RK4's stability limit" in message
 
 

@@ -14,7 +14,16 @@ import numpy as np
 import pytest
 
 from helpers import run_cli
-from maryland import Controller, PIDGains, RunSettings, paper_gains, paper_trajectory, simulate
+from maryland import (
+    Controller,
+    DivergenceError,
+    PIDGains,
+    RunSettings,
+    StepLimitError,
+    paper_gains,
+    paper_trajectory,
+    simulate,
+)
 from maryland.runtime.sim.adaptive import simulate_adaptive
 from maryland.runtime.sim.linearisation import rk4_limit
 from maryland.runtime.sim.step_choice import DEFAULT_STEP_TOLERANCE, STABILITY_MARGIN, choose_step
@@ -55,8 +64,10 @@ def test_stiffer_gains_get_a_smaller_step_never_an_unstable_one(
     assert choice.dt < 0.5 * paper_choice.dt
     assert choice.dt <= STABILITY_MARGIN * choice.stability_limit
     simulate(maryland, choice.settings)  # runs: no DivergenceError
-    with pytest.raises(Exception, match="diverged"):  # the paper gains' step is unstable here
-        simulate(maryland, dataclasses.replace(stiff, dt=paper_choice.dt))
+    with pytest.raises(StepLimitError, match=r"beyond RK4's stability limit 0\.99"):
+        simulate(maryland, dataclasses.replace(stiff, dt=paper_choice.dt))  # unstable here
+    with pytest.raises(DivergenceError):  # as it is, run anyway
+        simulate(maryland, dataclasses.replace(stiff, dt=paper_choice.dt, allow_unstable_step=True))
 
 
 def test_the_chosen_step_is_as_accurate_as_promised(maryland, paper_settings, paper_choice):

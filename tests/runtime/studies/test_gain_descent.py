@@ -19,6 +19,7 @@ from maryland import (
     paper_gains,
 )
 from maryland.runtime.sim.run_gradient import run_cost
+from maryland.runtime.sim.step_check import step_limit
 from maryland.runtime.studies.gain_descent import descend_gains, descend_weights
 from maryland.runtime.studies.weight_search import DEFAULT_BOUNDS
 
@@ -32,11 +33,14 @@ def settings(maryland_params) -> RunSettings:
 
 def test_the_descent_improves_and_its_best_is_what_it_reports(maryland, settings):
     result = descend_gains(maryland, settings, max_runs=12)
-    assert result.runs <= 12 + 2  # L-BFGS-B may overrun maxfun within its last line search
-    assert result.best_cost < 0.2 * result.start_cost  # stiffer gains track far better
+    assert result.runs <= 12
+    assert result.best_cost < 0.3 * result.start_cost  # stiffer gains track far better
     rerun = dataclasses.replace(
         settings, controller=dataclasses.replace(settings.controller, gains=result.best)
     )
+    # as stiff as the step allows, not beyond: unchecked, the descent's best had a limit of
+    # 0.65 ms at dt = 1 ms and an error 11 times below the start's, none of it real
+    assert result.beyond_step > 0 and step_limit(maryland, rerun).limit > settings.dt
     assert run_cost(maryland, rerun).value == pytest.approx(result.best_cost, rel=1e-12)
     assert result.start == settings.controller.gains and result.message
 

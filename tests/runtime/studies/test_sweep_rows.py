@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from helpers import run_cli
-from maryland import load_sweep, simulate
+from maryland import StepLimitError, load_sweep, simulate
 from maryland.runtime.loop.metrics import METRIC_COLUMNS
 from maryland.runtime.sim.run_spec import RunSpec
 from maryland.runtime.studies.sweep import SweepSpec, run_sweep
@@ -81,3 +81,15 @@ def test_a_row_that_a_single_run_refuses_fails_with_its_reason(tmp_path):
     _, rows = _sweep(tmp_path, 'mode = "discrete"\nrate = 1000.0', {"rate": [1000.0, 300.0]})
     assert rows[0]["status"] == "ok"
     assert rows[1]["status"] == "failed" and "e.g. rate = 333.333333333 Hz" in rows[1]["failure"]
+
+
+def test_a_row_whose_step_is_beyond_rk4s_limit_fails_with_the_limit(tmp_path):
+    """K_d = 80 makes the loop's fastest eigenvalue about -3300 1/s: 1 ms is beyond RK4's
+    limit, and the run would not diverge, only be wrong; its own run is refused too."""
+    _, rows = _sweep(tmp_path, "", {"K_d": [10.0, 80.0]})
+    assert [row["status"] for row in rows] == ["ok", "failed"]
+    assert "dt = 1 ms is beyond RK4's stability limit 0.83" in rows[1]["failure"]
+    designed = RunSpec(trajectory=tmp_path / "line.toml").resolve().settings.controller.gains
+    alone = RunSpec(trajectory=tmp_path / "line.toml", gains=(designed.K_i, designed.K_p, 80.0))
+    with pytest.raises(StepLimitError, match=r"stability limit 0\.83\d* ms"):
+        _metrics(alone)

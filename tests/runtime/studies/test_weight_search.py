@@ -50,13 +50,14 @@ def test_a_voltage_limit_bounds_what_stiffness_can_buy(maryland, trajectory):
 
 
 def test_failed_candidates_are_listed_with_their_likely_cause(maryland_params, trajectory):
-    """Q3 = 1e4, R = 1e-3: K_d so large that RK4 at 1 ms is unstable; every candidate fails."""
+    """Q3 = 1e4, R = 1e-3: K_d so large that RK4 at 1 ms is unstable; every candidate is
+    refused before it runs."""
     stiff = ((0.0, 0.0), (0.0, 0.0), (4.0, 4.0), (-3.0, -3.0))
     result = tune(maryland_params, trajectory, candidates=3, rounds=1, bounds=stiff)
     assert result.failed == 3 and result.best.R == pytest.approx(0.01)  # the paper's kept
     for failure in result.failures:
         assert failure.Q == pytest.approx((1.0, 1.0, 1e4)) and failure.R == pytest.approx(1e-3)
-        assert "likely cause: the step dt = 1 ms is beyond RK4's stability limit" in failure.reason
+        assert "dt = 1 ms is beyond RK4's stability limit 0.02" in failure.reason
 
 
 def test_a_search_where_nothing_runs_says_so(maryland_params, trajectory):

@@ -1,0 +1,117 @@
+"""The continuous closed loop's Jacobian d(x_dot)/dx at many states, in compiled C.
+
+The Jacobian of `..loop.graph.build_rhs` with respect to the state is an SX
+graph; `..model.c_printer` prints it as straight-line C (as the whole-run C is
+printed), a loop over the states around it, and it is compiled once per loop
+structure into the per-user cache (content-addressed by its C). One call
+gives the matrices of every state, each with its own or a shared parameter
+vector and constants: what the step limit (`.linearisation`) reads at every
+sample of a run, and of every row of a batch. Without a compiler, CasADi's
+VM evaluates the same graph.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from ..fileio import atomic_write_bytes
+from ..loop.graph import build_rhs
+from ..loop.structure import LoopStructure
+from ..model import compiled
+from ..model.c_printer import SCALAR_MACROS, read_graph, step_body
+
+#: Flags of the build: errno-free maths, and the compiler's own choices otherwise (a few
+#: milliseconds a run: no vector build is worth its compile time here).
+FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
+
+_DOUBLE_P, _LONG = ctypes.POINTER(ctypes.c_double), ctypes.c_long
+
+Jacobians = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def jacobian_function(structure: LoopStructure) -> ca.Function:
+    """(x, r, params, constants) -> A = d(x_dot)/dx of the continuous loop, SX."""
+    rhs = build_rhs(structure)
+    symbols = [ca.SX.sym(name, rhs.sparsity_in(k)) for k, name in enumerate(rhs.name_in())]
+    A = ca.densify(ca.jacobian(rhs(*symbols), symbols[0]))
+    return ca.Function("loop_jacobian", symbols, [ca.cse(A)], rhs.name_in(), ["A"])
+
+
+def _source(function: ca.Function) -> str:
+    sizes = [function.nnz_in(k) for k in range(4)]
+    n_x, n_r, n_p, n_c = sizes
+    body = step_body(read_graph(function), ("x", "r", "p", "c"), ("A",), pack=False)
+    return f"""/* The continuous closed loop's Jacobian at many states, printed from its SX graph by
+ * maryland.runtime.sim.loop_jacobians: {function.n_instructions()} instructions a state. */
+#include <math.h>
+
+{SCALAR_MACROS}
+static void jacobian(const double *x, const double *r, const double *p, const double *c,
+    double *A) {{
+{body}
+}}
+
+/* n states: x [n][{n_x}], r [n][{n_r}]; params and constants [n][.] each, or one row shared
+ * (p_step, c_step 0); A [n][{n_x}][{n_x}] out, column-major per state. */
+void maryland_loop_jacobians(long n, const double *x, const double *r, const double *p,
+    long p_step, const double *c, long c_step, double *A) {{
+  for (long k = 0; k < n; ++k)
+    jacobian(x + k * {n_x}, r + k * {n_r}, p + k * p_step * {n_p}, c + k * c_step * {n_c},
+             A + k * {n_x * n_x});
+}}
+"""
+
+
+@functools.cache
+def loop_jacobians(structure: LoopStructure) -> Jacobians:
+    """The Jacobians of ``structure``'s continuous loop: ``f(x, r, params, constants)`` with
+    x (n, n_x), r (n, 9) (`STAGE_REFERENCE`), params (n or 1, n_params) and constants
+    (n or 1, n_constants) gives A (n, n_x, n_x), row-major per state."""
+    function = jacobian_function(structure)
+    source = _source(function)
+    folder = compiled.cache_root() / "functions" / hashlib.sha256(source.encode()).hexdigest()[:20]
+    try:
+        path = folder / "loop_jacobian.c"
+        if not path.exists():
+            atomic_write_bytes(path, source.encode())
+        library = ctypes.CDLL(
+            str(compiled.compile_source(path, folder / "libloop.so", flags=FLAGS))
+        )
+    except (compiled.CompilerUnavailableError, OSError):
+        return _vm_jacobians(function)
+    call = library.maryland_loop_jacobians
+    call.restype = None
+    call.argtypes = [_LONG, _DOUBLE_P, _DOUBLE_P, _DOUBLE_P, _LONG, _DOUBLE_P, _LONG, _DOUBLE_P]
+    n_x = function.nnz_in(0)
+
+    def evaluate(x: np.ndarray, r: np.ndarray, params: np.ndarray, constants: np.ndarray):
+        x, r, params, constants = (np.ascontiguousarray(a, dtype=float)
+                                   for a in (x, r, params, constants))  # fmt: skip
+        n = x.shape[0]
+        A = np.empty((n, n_x, n_x))
+        own = [int(a.ndim == 2 and a.shape[0] > 1) for a in (params, constants)]
+        call(n, x.ctypes.data_as(_DOUBLE_P), r.ctypes.data_as(_DOUBLE_P),
+             params.ctypes.data_as(_DOUBLE_P), own[0], constants.ctypes.data_as(_DOUBLE_P),
+             own[1], A.ctypes.data_as(_DOUBLE_P))  # fmt: skip
+        return A.transpose(0, 2, 1)  # CasADi's column-major matrices, as rows
+
+    return evaluate
+
+
+def _vm_jacobians(function: ca.Function) -> Jacobians:
+    """The same in CasADi's VM, for a machine without a compiler."""
+
+    def evaluate(x: np.ndarray, r: np.ndarray, params: np.ndarray, constants: np.ndarray):
+        n, n_x = x.shape
+        columns = [np.broadcast_to(np.atleast_2d(a), (n, np.atleast_2d(a).shape[1])).T
+                   for a in (params, constants)]  # fmt: skip
+        A = np.array(function.map(n)(x.T, r.T, *columns))
+        return A.reshape(n_x, n, n_x).transpose(1, 0, 2)
+
+    return evaluate
