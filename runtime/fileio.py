@@ -1,5 +1,6 @@
-"""Atomic file writes (a reader sees the old file or the new one, never half of one), and
-the check that an output folder can be written before any work is done."""
+"""Atomic file writes (a reader sees the old file or the new one, never half of one), the
+check that an output folder can be written before any work is done, and the records that
+mark a folder as one run's or one sweep's."""
 
 from __future__ import annotations
 
@@ -10,6 +11,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from .errors import OutputError
+
+#: The manifest that marks a folder as one run's (`.outputs.run_folder`), and the record that
+#: marks one as a sweep's (`.studies.sweep_store`): neither writes into the other's folder.
+RUN_RECORD = "run.json"
+SWEEP_RECORD = "sweep.json"
 
 
 def _current_umask() -> int:

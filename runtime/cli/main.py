@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -13,8 +14,18 @@ from ..errors import MarylandError
 from ..version import PACKAGE_VERSION
 from . import export_commands, model_commands, run_commands, study_commands
 
-#: Exit statuses: a user error (one line on stderr), a bug, an interrupt, a closed pipe.
-USER_ERROR, INTERNAL_ERROR, INTERRUPTED, BROKEN_PIPE = 2, 3, 130, 141
+#: Exit statuses: a user error (one line on stderr), a bug, an interrupt (Ctrl-C), a closed
+#: pipe, a termination (SIGTERM: what timeout, batch schedulers and containers send).
+USER_ERROR, INTERNAL_ERROR, INTERRUPTED, BROKEN_PIPE, TERMINATED = 2, 3, 130, 141, 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be: a command stops as it does on an interrupt
+    (a sweep writes its finished groups and says how to resume)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,6 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.command_line = shlex.join(["maryland", *argv])  # what reproduces the run
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         status = int(args.func(args))
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
@@ -56,6 +68,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f": {exc.filename}" if exc.filename else ""
         print(f"maryland: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return USER_ERROR
+    except Terminated:
+        print("maryland: terminated (SIGTERM)", file=sys.stderr)
+        return TERMINATED
     except KeyboardInterrupt:
         print("maryland: interrupted", file=sys.stderr)
         return INTERRUPTED

@@ -15,6 +15,7 @@ from ..errors import MarylandError
 from ..fileio import atomic_write_bytes, writable_folder
 from ..sim.run_gradient import COSTS
 from ..studies.batch import DEFAULT_GROUP_SIZE
+from ..studies.designs import MAX_VARIANTS
 from ..studies.gain_descent import DEFAULT_MAX_RUNS
 from ..studies.sweep_store import CSV_ROWS
 from ..studies.weight_search import (
@@ -67,6 +68,10 @@ def register(commands: argparse._SubParsersAction) -> None:
     sweep.add_argument(
         "--scheduler", default=None, metavar="ADDRESS",
         help="Dask scheduler (tcp://host:port); default: run here",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--max-variants", type=int, default=MAX_VARIANTS, metavar="N",
+        help=f"refuse a design of more variants (default {MAX_VARIANTS:,}: more is often a typo)",
     )  # fmt: skip
     sweep.set_defaults(func=cmd_sweep)
 
@@ -133,13 +138,14 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run (or resume) a sweep file, then draw its summary."""
-    import pyarrow.compute as pc
+    from ..outputs.plots import SUMMARY_POINTS
+    from ..studies.sweep import SweepSpec, check_scheduler, run_sweep
+    from ..studies.sweep_store import sweep_overview
 
-    from ..studies.sweep import SweepSpec, run_sweep
-    from ..studies.sweep_store import load_sweep
-
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
+    spec = SweepSpec.from_toml(args.file, dt=args.dt, max_variants=args.max_variants)
     writable_folder(args.out)
-    spec = SweepSpec.from_toml(args.file, dt=args.dt)
     if spec.step_choice is not None:
         print(f"maryland sweep: {spec.step_choice.summary()}", file=sys.stderr)
     start = time.perf_counter()
@@ -156,15 +162,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         )
         raise
     elapsed = time.perf_counter() - start
-    table = load_sweep(folder)
+    overview = sweep_overview(folder, SUMMARY_POINTS)
     if not args.no_plots:
         from ..outputs.plots import sweep_summary
 
-        atomic_write_bytes(folder / "sweep_summary.png", sweep_summary(table))
-    failed = table.num_rows - (pc.sum(pc.equal(table["status"], "ok")).as_py() or 0)
+        atomic_write_bytes(folder / "sweep_summary.png", sweep_summary(overview))
     csv_note = " and sweep.csv" if (folder / "sweep.csv").exists() else ""
     print(
-        f"maryland sweep: {table.num_rows} variants ({failed} failed) -> {folder}/parts"
+        f"maryland sweep: {overview.rows} variants ({overview.failed} failed) -> {folder}/parts"
         f"{csv_note}; this run {elapsed:.2f} s with its writes"
     )
     return 0

@@ -133,33 +133,30 @@ def compare_errors(runs: dict[str, SimulationResult]) -> bytes:
     return png_bytes(figure)
 
 
-def sweep_summary(table) -> bytes:
-    """PNG of the worst-limb RMS error against each factor of a sweep's rows.
+def sweep_summary(overview) -> bytes:
+    """PNG of the worst-limb RMS error against each factor of a sweep's runs.
 
-    ``table`` is a pyarrow Table of `..studies.sweep_store.load_sweep`: its
-    factor columns lie between ``variant`` and ``status``. Large sweeps are
-    drawn from an even subsample of `SUMMARY_POINTS` of their rows.
+    ``overview`` is a `..studies.sweep_store.SweepOverview` (of `SUMMARY_POINTS`
+    for a sweep's command): its sample's factor columns lie between ``variant``
+    and ``status``; the title counts every row.
     """
     from ..studies.sweep import FACTOR_UNITS  # here: a run's plots need none of the sweeps
 
+    table = overview.sample
     columns = table.column_names
     names = columns[columns.index("variant") + 1 : columns.index("status")]
-    ok = np.array([status == "ok" for status in table["status"].to_pylist()], dtype=bool)
-    keep = np.flatnonzero(ok)
-    if keep.size > SUMMARY_POINTS:
-        keep = keep[np.linspace(0, keep.size - 1, SUMMARY_POINTS).astype(int)]
     drawn = METRICS_BY_NAME["rms_error_rad"]  # per limb: the worst limb's is drawn
-    worst = np.max([table[column].to_numpy()[keep] for column in drawn.columns], axis=0)
+    worst = np.max([table[column].to_numpy() for column in drawn.columns], axis=0)
     figure, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.5), squeeze=False)
     for axis, name in zip(axes[0], names, strict=True):
-        axis.plot(table[name].to_numpy()[keep], worst, ".", markersize=2 if keep.size > 5000 else 4)
+        axis.plot(table[name].to_numpy(), worst, ".", markersize=2 if len(worst) > 5000 else 4)
         axis.set(xlabel=f"{name} [{FACTOR_UNITS[name]}]",
                  ylabel=f"worst-limb RMS error [{drawn.unit}]")  # fmt: skip
-    failed = table.num_rows - int(ok.sum())
-    shown = f" ({keep.size:,} drawn)" if keep.size < ok.sum() else ""
+    ok = overview.rows - overview.failed
+    shown = f" ({table.num_rows:,} drawn)" if table.num_rows < ok else ""
     figure.suptitle(
-        f"{int(ok.sum()):,} runs{shown}"
-        + (f", {failed:,} failed (see the table)" if failed else "")
+        f"{ok:,} runs{shown}"
+        + (f", {overview.failed:,} failed (see the table)" if overview.failed else "")
     )
     return png_bytes(figure)
 

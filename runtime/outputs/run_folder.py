@@ -43,13 +43,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError
-from ..fileio import atomic_write_bytes, writable_folder
+from ..fileio import RUN_RECORD, SWEEP_RECORD, atomic_write_bytes, writable_folder
 from ..sim.result import SimulationResult
-from ..studies.sweep_store import RECORD as SWEEP_RECORD
 from ..version import PACKAGE_VERSION
 
 #: The manifest of a run folder.
-MANIFEST = "run.json"
+MANIFEST = RUN_RECORD
 #: Written by a run that is committing its files; ``complete`` once it has.
 WRITING, COMPLETE = "writing", "complete"
 

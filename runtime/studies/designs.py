@@ -14,7 +14,10 @@ Each factor names an input (e.g. ``m_p``, ``K_p``) and how it varies:
 Designs, each generated lazily (`Design.rows`): any stretch of rows from its
 index alone, so a million-row design is never held whole (a Latin hypercube
 keeps one permutation of its strata per factor, 8 bytes a row), and the same
-rows come out whatever the stretches asked for:
+rows come out whatever the stretches asked for. A design of more than
+`MAX_VARIANTS` is refused unless allowed (`Design.check_size`), naming its
+size; a Latin hypercube whose permutations would not fit in half the
+machine's memory is refused whatever the limit (a random design streams):
 
 - ``grid``: the Cartesian product of every factor's ``values``, the last
   factor varying fastest (row k in mixed radix);
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,6 +44,13 @@ import numpy as np
 from ..errors import ParameterError
 
 DESIGN_KINDS = ("grid", "random", "lhs")
+#: The most variants a design may have unless told otherwise (``--max-variants``): a
+#: bigger one is more often a typo than meant, and takes hours or days to run.
+MAX_VARIANTS = 10_000_000
+#: Seeds are 64-bit keys of the random streams.
+SEED_LIMIT = 2**64
+#: Bytes per variant and factor of a Latin hypercube's permutations of its strata.
+_LHS_BYTES = 8
 #: Rows per block of the random streams: row k's numbers depend on (seed, k) only.
 BLOCK = 4096
 DISTRIBUTIONS = ("uniform", "normal")
@@ -155,6 +166,9 @@ class Design:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        seed = self.seed
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < SEED_LIMIT:
+            raise ParameterError(f"design.seed = {seed!r} must be a whole number in [0, 2**64)")
         if self.kind not in DESIGN_KINDS:
             raise ParameterError(f"design kind = {self.kind!r}; valid: {', '.join(DESIGN_KINDS)}")
         if not self.factors:
@@ -174,6 +188,43 @@ class Design:
             missing = [f.name for f in self.factors if f.distribution is None]
             if missing:
                 raise ParameterError(f"a {self.kind} design needs a distribution for: {missing}")
+
+    def check_size(self, max_variants: int = MAX_VARIANTS) -> None:
+        """Refuse a design of more than ``max_variants`` variants, or a Latin hypercube
+        whose permutations would not fit in memory, before anything is allocated.
+
+        Raises
+        ------
+        ParameterError
+            With the size, the limit and how to go on.
+        """
+        if isinstance(max_variants, bool) or not (
+            isinstance(max_variants, int) and max_variants > 0
+        ):
+            raise ParameterError(f"max_variants = {max_variants!r} must be a positive whole number")
+        size = self.size
+        if size > max_variants:
+            if self.kind == "grid":
+                counts = " x ".join(f"{len(f.values or ())} {f.name}" for f in self.factors)
+                what = f"a grid of {counts}"
+            else:
+                what = f"samples = {self.samples:,}"
+            raise ParameterError(
+                f"the design has {size:,} variants ({what}), more than max_variants = "
+                f"{max_variants:,}: if that is meant, allow it with --max-variants {size} "
+                "(Python: max_variants=); its rows stream, a sweep's memory grows by a bit a "
+                "variant"
+            )
+        if self.kind == "lhs":
+            needed = _LHS_BYTES * size * len(self.factors)
+            memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+            if needed > memory / 2:
+                raise ParameterError(
+                    f"a Latin hypercube of {size:,} samples keeps a permutation of its strata "
+                    f"per factor: {needed / 2**30:.3g} GiB for {len(self.factors)} factors, more "
+                    f'than half this machine\'s {memory / 2**30:.3g} GiB; use kind = "random" '
+                    "(its rows stream) or fewer samples"
+                )
 
     @property
     def names(self) -> list[str]:
@@ -240,12 +291,14 @@ class Design:
     @functools.cached_property
     def _permutations(self) -> list[np.ndarray]:
         """Per factor the stratum of every row (a seeded permutation of 0 .. size - 1)."""
+        self.check_size(max_variants=self.size)  # whatever size was allowed, it must fit
         generator = np.random.Generator(np.random.Philox(key=[self.seed, 2**62]))
         return [generator.permutation(self.size) for _ in self.factors]
 
     @classmethod
-    def from_mapping(cls, data: dict[str, Any]) -> Design:
-        """From the parsed TOML of a sweep file: ``[design]`` and ``[[factor]]`` tables."""
+    def from_mapping(cls, data: dict[str, Any], max_variants: int = MAX_VARIANTS) -> Design:
+        """From the parsed TOML of a sweep file: ``[design]`` and ``[[factor]]`` tables, its
+        size checked (`check_size`)."""
         design = data.get("design")
         if not isinstance(design, dict):
             raise ParameterError("[design] table is missing (kind, samples, seed)")
@@ -255,12 +308,11 @@ class Design:
         factors = data.get("factor")
         if not isinstance(factors, list) or not factors:
             raise ParameterError("no [[factor]] tables")
-        seed = design.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ParameterError(f"design.seed = {seed!r} must be an integer")
-        return cls(
+        result = cls(
             kind=design.get("kind", ""),
             factors=tuple(Factor.from_table(t) for t in factors),
             samples=design.get("samples"),
-            seed=seed,
+            seed=design.get("seed", 0),
         )
+        result.check_size(max_variants)
+        return result

@@ -41,8 +41,12 @@ at the end; ``maryland sweep`` also draws ``sweep_summary.png``
 (`..outputs.plots.sweep_summary`). `load_sweep` reads them back. Running the
 same file again into the same folder skips the variants already finished (an
 interrupted sweep resumes) and refuses a folder holding a different design.
-The design is generated a stretch at a time (`.designs.Design.rows`), so the
-sweep's memory does not grow with its size.
+The design is generated a stretch at a time (`.designs.Design.rows`), and
+which variants are done is a bit each (`.sweep_store.SweepStore.finished`),
+so the sweep's memory grows by an eighth of a byte a variant (and, for a
+Latin hypercube, 8 bytes a variant a factor); a design of more than
+`.designs.MAX_VARIANTS` variants is refused unless allowed (``max_variants``,
+``--max-variants``).
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ import dataclasses
 import hashlib
 import json
 import sys
+import time
 import tomllib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -85,6 +90,7 @@ from ..sim.single_link import (
     lqr_pid_many,
 )
 from ..sim.step_choice import StepChoice, choose_step
+from ..sim.trajectory import value_key
 from .batch import (
     DEFAULT_GROUP_SIZE,
     BatchResult,
@@ -94,7 +100,7 @@ from .batch import (
     invalid_rows_of,
     simulate_table,
 )
-from .designs import Design
+from .designs import MAX_VARIANTS, Design
 from .sweep_store import CSV_ROWS, SweepStore, schema
 
 #: The parameters a sweep varies (phi and gravity are vectors: not factors).
@@ -129,7 +135,6 @@ class SweepSpec:
     settings : RunSettings
         The base run, every variant's template (its step chosen when ``auto``).
     design : Design
-    text_hash : str
     step_choice : StepChoice or None
     """
 
@@ -137,7 +142,6 @@ class SweepSpec:
     params: Params
     settings: RunSettings
     design: Design
-    text_hash: str
     step_choice: StepChoice | None = None
     references: dict[ReferenceKey, ReferenceInputs | MarylandError] = field(
         default_factory=dict, compare=False, repr=False
@@ -145,14 +149,25 @@ class SweepSpec:
 
     @property
     def design_hash(self) -> str:
-        """The sweep's identity: the file's text (its design and seed), the step and the
-        metric columns its rows hold."""
-        identity = {"file": self.text_hash, "dt": self.settings.dt, "metrics": METRIC_COLUMNS}
-        return hashlib.sha256(json.dumps(identity).encode()).hexdigest()
+        """The sweep's identity, over what it parsed to (not the file's text: a comment or a
+        reordered key is the same sweep): the base as written, its robot, its run's
+        settings and trajectory by value, the design and the metric columns its rows hold."""
+        identity = {
+            "base": dataclasses.asdict(self.base),
+            "params": self.params.vector().tolist(),
+            "settings": self.settings.record(),
+            "trajectory": repr(value_key(self.settings.trajectory)),
+            "design": dataclasses.asdict(self.design),
+            "metrics": METRIC_COLUMNS,
+        }
+        return hashlib.sha256(json.dumps(identity, default=str).encode()).hexdigest()
 
     @classmethod
-    def from_toml(cls, path: str | Path, dt: float | str | None = None) -> SweepSpec:
-        """Parse and check a sweep file; ``dt`` (s, or ``"auto"``) overrides its ``base.dt``."""
+    def from_toml(
+        cls, path: str | Path, dt: float | str | None = None, max_variants: int = MAX_VARIANTS
+    ) -> SweepSpec:
+        """Parse and check a sweep file; ``dt`` (s, or ``"auto"``) overrides its ``base.dt``;
+        a design of more than ``max_variants`` variants is refused (`Design.check_size`)."""
         path = Path(path)
         try:
             raw = path.read_bytes()
@@ -164,12 +179,12 @@ class SweepSpec:
         if dt is not None:
             data.setdefault("base", {})["dt"] = dt
         try:
-            return cls._from_mapping(data, path.parent, hashlib.sha256(raw).hexdigest())
+            return cls._from_mapping(data, path.parent, max_variants)
         except ParameterError as exc:
             raise ParameterError(f"{path}: {exc}") from exc
 
     @classmethod
-    def _from_mapping(cls, data: dict[str, Any], folder: Path, text_hash: str) -> SweepSpec:
+    def _from_mapping(cls, data: dict[str, Any], folder: Path, max_variants: int) -> SweepSpec:
         for key in data:
             if key not in ("base", "design", "factor"):
                 raise ParameterError(f"unknown table {key}; valid: base, design, factor")
@@ -177,7 +192,7 @@ class SweepSpec:
         if not isinstance(table, dict):
             raise ParameterError(f"base must be a table ([base]), got {table!r}")
         base = RunSpec.from_mapping(table, folder, where="base.")
-        design = Design.from_mapping(data)
+        design = Design.from_mapping(data, max_variants)
         for factor in design.factors:
             if factor.name not in FACTOR_NAMES:
                 raise ParameterError(
@@ -204,7 +219,7 @@ class SweepSpec:
         params = base.load_params()
         settings = template.resolve(params).settings
         check_columns([n for n in design.names if n in ROW_SETTINGS], settings)
-        spec = cls(base, params, settings, design, text_hash)
+        spec = cls(base, params, settings, design)
         return spec.with_automatic_step() if automatic else spec
 
     def with_automatic_step(self) -> SweepSpec:
@@ -381,14 +396,15 @@ def run_sweep(
     """
     if isinstance(group_size, bool) or not isinstance(group_size, int) or group_size < 1:
         raise ParameterError(f"group_size = {group_size!r} must be a positive whole number")
+    if scheduler is not None:
+        check_scheduler(scheduler)
     out_dir = Path(out_dir)
     size = spec.design.size
     store = SweepStore(out_dir, spec.design_hash, size, spec.design.names)
     done = store.finished()
-    todo = np.flatnonzero(~done)
-    groups = [todo[k : k + group_size] for k in range(0, todo.size, group_size)]
-    bar = _progress_bar(size, int(done.sum())) if progress is True else None
-    finished, failed = int(done.sum()), 0
+    finished, failed = int(np.bitwise_count(done).sum()), 0
+    groups = _groups(done, size, group_size)
+    bar = _Progress(size, finished) if progress is True else None
     try:
         results = (
             ((g, evaluate_group(spec, g, threads)) for g in groups)
@@ -400,8 +416,7 @@ def run_sweep(
             finished += len(group)
             failed += rows.num_rows - pc.sum(pc.equal(rows["status"], "ok")).as_py()
             if bar is not None:
-                bar.update(len(group))
-                bar.set_postfix(failed=failed, refresh=False)
+                bar.update(len(group), failed)
             elif callable(progress):
                 progress(finished, failed)
     finally:
@@ -413,19 +428,92 @@ def run_sweep(
     return out_dir
 
 
-def _progress_bar(total: int, initial: int):
-    from tqdm import tqdm
+#: Variants whose done-bits are unpacked at once to find the next groups.
+_SCAN = 1 << 20
 
-    return tqdm(total=total, initial=initial, unit="run", file=sys.stderr, smoothing=0.1,
-                dynamic_ncols=True)  # fmt: skip
+
+def _groups(done: np.ndarray, size: int, group_size: int) -> Iterator[np.ndarray]:
+    """The variants not ``done`` (packed bits, `.sweep_store.SweepStore.finished`) in groups
+    of ``group_size``, in order, found `_SCAN` variants at a time (the same groups as
+    slicing the whole list, without holding it)."""
+    waiting = np.empty(0, dtype=np.int64)
+    for start in range(0, size, _SCAN):
+        stop = min(start + _SCAN, size)
+        bits = np.unpackbits(done[start // 8 : -(-stop // 8)], bitorder="little")[: stop - start]
+        waiting = np.concatenate([waiting, start + np.flatnonzero(bits == 0)])
+        whole = waiting.size // group_size * group_size
+        for k in range(0, whole, group_size):
+            yield waiting[k : k + group_size]
+        waiting = waiting[whole:]
+    if waiting.size:
+        yield waiting
+
+
+#: Seconds between the progress lines written where stderr is not a terminal (a log).
+PROGRESS_SECONDS = 30.0
+
+
+class _Progress:
+    """A sweep's progress on stderr: tqdm's bar on a terminal; in a log, a line every
+    `PROGRESS_SECONDS` from the first group's (a bar's redraws are noise there; the command
+    sums up the end)."""
+
+    def __init__(self, total: int, initial: int) -> None:
+        self.total, self.done, self.failed = total, initial, 0
+        self.start, self.initial = time.monotonic(), initial
+        self.last: float | None = None
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit="run", file=sys.stderr,
+                            smoothing=0.1, dynamic_ncols=True)  # fmt: skip
+
+    def update(self, count: int, failed: int) -> None:
+        self.done, self.failed = self.done + count, failed
+        if self.bar is not None:
+            self.bar.set_postfix(failed=failed, refresh=False)
+            self.bar.update(count)
+        elif self.last is None or time.monotonic() - self.last >= PROGRESS_SECONDS:
+            self._line()  # the first group's at once: the sweep is under way, at this rate
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+    def _line(self) -> None:
+        now = time.monotonic()
+        self.last = now
+        rate = (self.done - self.initial) / max(now - self.start, 1e-9)
+        print(f"maryland sweep: {self.done:,} of {self.total:,} variants ({self.failed:,} "
+              f"failed), {rate:.0f} runs/s", file=sys.stderr, flush=True)  # fmt: skip
 
 
 #: How long to wait for a Dask scheduler to answer, s.
 SCHEDULER_TIMEOUT = 15.0
 
 
+def check_scheduler(address: str) -> None:
+    """Refuse what is not a Dask scheduler's address (Dask's own parser), before any work.
+
+    Raises
+    ------
+    ParameterError
+        Naming the address, why, and what one looks like.
+    """
+    from distributed.comm import get_address_host_port
+
+    try:
+        get_address_host_port(address)
+    except (ValueError, TypeError) as exc:
+        raise ParameterError(
+            f"--scheduler {address!r} is not a Dask scheduler address ({exc}); e.g. "
+            "tcp://10.0.0.5:8786"
+        ) from exc
+
+
 def _distributed_results(
-    scheduler: str, spec: SweepSpec, groups: list[np.ndarray]
+    scheduler: str, spec: SweepSpec, groups: Iterator[np.ndarray]
 ) -> Iterator[tuple[np.ndarray, pa.Table]]:
     """Groups evaluated on a Dask cluster, yielded as they finish.
 

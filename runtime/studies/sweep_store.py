@@ -26,21 +26,23 @@ the names or `..loop.metrics.COLUMN_UNITS`; float64, NaN where the run failed).
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from ..errors import ParameterError
-from ..fileio import atomic_output, atomic_write_bytes
+from ..fileio import RUN_RECORD, SWEEP_RECORD, atomic_output, atomic_write_bytes
 from ..loop.metrics import METRIC_COLUMNS
 
-RECORD = "sweep.json"
 PARTS = "parts"
 CSV = "sweep.csv"
 #: A part is written once this many rows wait, or this many seconds after the last.
@@ -90,9 +92,15 @@ class SweepStore:
         self._claim()
 
     def _claim(self) -> None:
-        """Write sweep.json for this design, or check that the folder holds it."""
-        record = self.folder / RECORD
+        """Write sweep.json for this design, or check that the folder holds it. A folder
+        whose record is another design's but that holds no finished part (a sweep that
+        failed at its start) has nothing to lose: this design takes it over."""
+        record = self.folder / SWEEP_RECORD
         identity = {"design_hash": self.design_hash, "variants": self.size, "factors": self.names}
+        if (self.folder / RUN_RECORD).exists():
+            raise ParameterError(
+                f"{self.folder} holds a simulate run ({RUN_RECORD}): use another --out folder"
+            )
         if record.exists():
             try:
                 saved = json.loads(record.read_text())
@@ -100,7 +108,7 @@ class SweepStore:
                 raise ParameterError(
                     f"{record} is not a sweep record ({exc}): delete the folder or use another"
                 ) from exc
-            if saved.get("design_hash") != self.design_hash:
+            if saved.get("design_hash") != self.design_hash and self.part_files():
                 held = str(saved.get("design_hash", "?"))[:12]
                 raise ParameterError(
                     f"{self.folder} holds results of a different sweep (design hash {held}...): "
@@ -108,7 +116,7 @@ class SweepStore:
                 )
         elif (self.folder / CSV).exists() and not self.parts.exists():
             raise ParameterError(
-                f"{self.folder} holds a sweep.csv of another sweep and no {RECORD}: "
+                f"{self.folder} holds a sweep.csv of another sweep and no {SWEEP_RECORD}: "
                 "use another --out folder or delete it"
             )
         self.parts.mkdir(parents=True, exist_ok=True)
@@ -121,8 +129,15 @@ class SweepStore:
         return sorted(self.parts.glob("part-*.parquet"))
 
     def finished(self) -> np.ndarray:
-        """Which variants are done, a bool array of length `size` (reads only ``variant``)."""
-        done = np.zeros(self.size, dtype=bool)
+        """Which variants are done, a bit each (reads only ``variant``).
+
+        Returns
+        -------
+        ndarray of uint8, shape (ceil(size / 8),)
+            Variant k's bit is ``done[k // 8] >> (k % 8) & 1`` (`numpy.packbits`'
+            little bit order): an eighth of a byte a variant.
+        """
+        done = np.zeros(-(-self.size // 8), dtype=np.uint8)
         for part in self.part_files():
             try:
                 if pq.read_schema(part).metadata.get(_HASH_KEY) != self.design_hash.encode():
@@ -138,7 +153,8 @@ class SweepStore:
                     stacklevel=2,
                 )
                 continue
-            done[variants[(variants >= 0) & (variants < self.size)]] = True
+            variants = variants[(variants >= 0) & (variants < self.size)]
+            np.bitwise_or.at(done, variants >> 3, np.left_shift(1, variants & 7).astype(np.uint8))
         return done
 
     def append(self, rows: pa.Table) -> None:
@@ -178,6 +194,42 @@ class SweepStore:
         return path
 
 
+@dataclass(frozen=True)
+class SweepOverview:
+    """What a sweep's folder holds, read a few columns at a time (any size fits).
+
+    Attributes
+    ----------
+    rows, failed : int
+        Finished variants, and of those the failed ones.
+    sample : pyarrow.Table
+        The runs that finished ``ok`` whose variant number is a multiple of the
+        smallest power of two that keeps them to ``points`` or so: ``variant``,
+        the factors, ``status`` and the metric columns.
+    """
+
+    rows: int
+    failed: int
+    sample: pa.Table
+
+
+def sweep_overview(folder: str | Path, points: int) -> SweepOverview:
+    """`SweepOverview` of the sweep in ``folder``, an even sample of about ``points`` runs."""
+    import pyarrow.dataset as ds
+
+    parts = sorted((Path(folder) / PARTS).glob("part-*.parquet"))
+    if not parts:
+        return SweepOverview(0, 0, load_sweep(folder))
+    dataset = ds.dataset([str(p) for p in parts], format="parquet")
+    rows = dataset.count_rows()
+    failed = dataset.count_rows(filter=ds.field("status") != "ok")
+    spacing = 1 << max(0, math.ceil(math.log2(max(rows, 1) / points)))
+    keep = (ds.field("status") == "ok") & (pc.bit_wise_and(ds.field("variant"), spacing - 1) == 0)
+    columns = [name for name in dataset.schema.names if name != "failure"]
+    sample = dataset.to_table(columns=columns, filter=keep).sort_by("variant")
+    return SweepOverview(rows, failed, sample)
+
+
 def load_sweep(folder: str | Path, as_pandas: bool = False):
     """The finished rows of the sweep in ``folder``, sorted by variant.
 
@@ -193,10 +245,10 @@ def load_sweep(folder: str | Path, as_pandas: bool = False):
     """
     folder = Path(folder)
     parts = sorted((folder / PARTS).glob("part-*.parquet"))
-    if not (folder / RECORD).exists():
-        raise ParameterError(f"{folder} holds no sweep ({RECORD} is missing)")
+    if not (folder / SWEEP_RECORD).exists():
+        raise ParameterError(f"{folder} holds no sweep ({SWEEP_RECORD} is missing)")
     if not parts:
-        names = json.loads((folder / RECORD).read_text()).get("factors", [])
+        names = json.loads((folder / SWEEP_RECORD).read_text()).get("factors", [])
         table = schema(names, "").empty_table()
     else:
         table = pa.concat_tables(_read_part(part) for part in parts).sort_by("variant")

@@ -14,7 +14,7 @@ import pytest
 
 from helpers import run_cli as run
 from maryland import load_sweep
-from maryland.runtime.cli.main import INTERRUPTED
+from maryland.runtime.cli.main import INTERRUPTED, TERMINATED
 
 
 def test_ik_prints_the_check_values():
@@ -94,7 +94,12 @@ def test_sweep_writes_its_table_and_summary(tmp_path):
     assert "maryland sweep: dt auto:" in bare.stderr
 
 
-def test_a_sweep_stopped_by_sigint_keeps_its_rows_and_resumes(tmp_path):
+@pytest.mark.parametrize(
+    ("stop", "status"), [(signal.SIGINT, INTERRUPTED), (signal.SIGTERM, TERMINATED)]
+)
+def test_a_sweep_stopped_by_a_signal_keeps_its_rows_and_resumes(tmp_path, stop, status):
+    """Ctrl-C, or SIGTERM (what timeout, schedulers and containers send): the finished
+    groups are written, the message says how to resume, and the same command does."""
     total = 3000
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(
@@ -104,7 +109,7 @@ def test_a_sweep_stopped_by_sigint_keeps_its_rows_and_resumes(tmp_path):
     out = tmp_path / "out"
     command = [sys.executable, "-m", "maryland.runtime.cli", "sweep", str(sweep)]
     command += ["--out", str(out), "--no-plots", "--group-size", "16"]
-    seen = bytearray()  # the progress bar: "N/3000" once a group is in
+    seen = bytearray()  # the progress line in a log: "N of 3,000 variants" once a group is in
     # A shell's background job inherits SIGINT ignored, and so would the sweep: restore
     # the default, so that the interpreter installs its Ctrl-C handler as in a terminal.
     with subprocess.Popen(
@@ -120,12 +125,12 @@ def test_a_sweep_stopped_by_sigint_keeps_its_rows_and_resumes(tmp_path):
 
         reader = threading.Thread(target=read_stderr)
         reader.start()
-        deadline = time.monotonic() + 120
-        while not re.search(rb"[1-9]\d*/%d" % total, seen) and time.monotonic() < deadline:
+        end = time.monotonic() + 120
+        while not re.search(rb"[1-9][\d,]* of 3,000 variants", seen) and time.monotonic() < end:
             assert child.poll() is None, seen.decode()
             time.sleep(0.02)
-        child.send_signal(signal.SIGINT)
-        assert child.wait(timeout=60) == INTERRUPTED
+        child.send_signal(stop)
+        assert child.wait(timeout=60) == status
         reader.join()
     assert b"the same command resumes" in seen, seen.decode()
     kept = load_sweep(out).num_rows

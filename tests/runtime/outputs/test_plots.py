@@ -62,16 +62,19 @@ def test_run_plots_have_units_and_uncovered_uncut_titles_and_legends(maryland, f
 def test_the_sweep_summary_names_each_factors_unit(figures):
     import pyarrow as pa
 
+    from maryland.runtime.studies.sweep_store import SweepOverview
+
     table = pa.table(
         {
-            "variant": [0, 1, 2],
-            "m_p": [0.3, 0.4, 0.5],
-            "K_p": [10.0, 20.0, 30.0],
-            "status": ["ok", "ok", "failed"],
-            **{f"rms_error_{i}": [0.01, 0.02, np.nan] for i in (1, 2, 3)},
+            "variant": [0, 1],
+            "m_p": [0.3, 0.4],
+            "K_p": [10.0, 20.0],
+            "status": ["ok", "ok"],
+            **{f"rms_error_{i}": [0.01, 0.02] for i in (1, 2, 3)},
         }
     )
-    plots.sweep_summary(table)
+    plots.sweep_summary(SweepOverview(rows=3, failed=1, sample=table))
     (figure,) = figures
     assert [axis.get_xlabel() for axis in figure.axes] == ["m_p [kg]", "K_p [V/rad]"]
+    assert figure.texts[0].get_text() == "2 runs, 1 failed (see the table)"
     _check(figure)

@@ -110,7 +110,7 @@ def test_from_toml_mapping():
         ),
         (
             {"design": {"kind": "grid", "seed": 1.5}, "factor": [{"name": "a", "values": [1]}]},
-            r"design.seed = 1.5 must be an integer",
+            r"design.seed = 1.5 must be a whole number in \[0, 2\*\*64\)",
         ),
         (
             {"design": {"kind": "grid"}, "factor": [{"name": "a", "values": [1], "step": 2}]},
@@ -159,3 +159,35 @@ def test_a_million_row_design_is_streamed_not_held():
     tail = design.rows(999_990, 1_000_000)
     assert tail.shape == (10, 1) and ((0.3 <= tail) & (tail < 0.5)).all()
     assert np.array_equal(design.rows(500_000, 500_100), design.rows(499_000, 501_000)[1000:1100])
+
+
+@pytest.mark.parametrize("seed", [-1, 2**64, 18446744073709551616, True])
+def test_a_seed_outside_64_bits_is_refused(seed):
+    factor = Factor("a", distribution="uniform", low=0.0, high=1.0)
+    with pytest.raises(ParameterError, match=r"must be a whole number in \[0, 2\*\*64\)"):
+        Design("random", (factor,), samples=10, seed=seed)
+
+
+def test_a_huge_design_is_refused_before_anything_is_allocated():
+    """A 1e9-point grid and a 1e9-sample hypercube, each named with its size; allowed, a
+    grid streams, a hypercube too big for half the memory is refused still."""
+    values = {"values": list(range(1000))}
+    grid = {"design": {"kind": "grid"}, "factor": [{"name": n, **values} for n in "abc"]}
+    with pytest.raises(ParameterError) as refused:
+        Design.from_mapping(grid)
+    message = str(refused.value)
+    assert "the design has 1,000,000,000 variants (a grid of 1000 a x 1000 b x 1000 c)" in message
+    assert (
+        "more than max_variants = 10,000,000" in message and "--max-variants 1000000000" in message
+    )
+    allowed = Design.from_mapping(grid, max_variants=10**9)
+    assert allowed.rows(10**9 - 1, 10**9).tolist() == [[999.0, 999.0, 999.0]]
+    uniform = {"distribution": "uniform", "low": 0.0, "high": 1.0}
+    lhs = {"design": {"kind": "lhs", "samples": 10**12}, "factor": [{"name": "a", **uniform}]}
+    with pytest.raises(ParameterError, match=r"samples = 1,000,000,000,000\), more than"):
+        Design.from_mapping(lhs)
+    with pytest.raises(ParameterError, match=r"a Latin hypercube of 1,000,000,000,000 samples "
+                       r"keeps a permutation .* use kind = \"random\""):  # fmt: skip
+        Design.from_mapping(lhs, max_variants=10**12)
+    with pytest.raises(ParameterError, match=r"max_variants = 0 must be a positive whole"):
+        Design.from_mapping(lhs, max_variants=0)

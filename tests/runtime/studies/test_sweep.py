@@ -19,7 +19,12 @@ from maryland.runtime.outputs.plots import sweep_summary
 from maryland.runtime.studies import sweep as sweep_module
 from maryland.runtime.studies import sweep_store
 from maryland.runtime.studies.sweep import SweepSpec, run_sweep
-from maryland.runtime.studies.sweep_store import METRIC_COLUMNS, SweepRecordWarning, SweepStore
+from maryland.runtime.studies.sweep_store import (
+    METRIC_COLUMNS,
+    SweepRecordWarning,
+    SweepStore,
+    sweep_overview,
+)
 
 SWEEP = """
 [base]
@@ -79,7 +84,11 @@ def test_grid_sweep_reports_failed_variants_with_their_reason(tmp_path, sweep_fi
     assert table.column_names == ["variant", "b", "K_p", "status", "failure", *METRIC_COLUMNS]
     assert table.schema.field("K_p").type == pa.float64()
     assert table["rms_error_1"].to_pylist()[:3] == [float(r["rms_error_1"]) for r in rows[:3]]
-    assert sweep_summary(table).startswith(b"\x89PNG")
+    overview = sweep_overview(folder, points=4)
+    assert (overview.rows, overview.failed) == (6, 3)
+    even = [int(r["variant"]) for r in ok if int(r["variant"]) % 2 == 0]  # 2: 6 rows to 4
+    assert overview.sample["variant"].to_pylist() == even
+    assert sweep_summary(overview).startswith(b"\x89PNG")
 
 
 def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path, sweep_file, monkeypatch):
@@ -118,6 +127,40 @@ def test_bad_group_sizes_and_foreign_folders_are_refused(tmp_path, sweep_file):
     sweep_file.write_text(SWEEP.replace("30.0", "40.0"))
     with pytest.raises(ParameterError, match="holds results of a different sweep"):
         run_sweep(SweepSpec.from_toml(sweep_file), tmp_path / "out")
+
+
+def test_a_comment_or_reordered_key_is_the_same_sweep_and_resumes(tmp_path, sweep_file):
+    first = SweepSpec.from_toml(sweep_file)
+    run_sweep(first, tmp_path / "out")
+    sweep_file.write_text(
+        "# the same sweep, said again\n"
+        + SWEEP.replace(
+            'preset = "maryland"\nduration = 0.5', 'duration = 0.5  # s\npreset = "maryland"'
+        )
+    )
+    again = SweepSpec.from_toml(sweep_file)
+    assert again.design_hash == first.design_hash
+    run_sweep(again, tmp_path / "out")  # resumes: nothing left to run
+    sweep_file.write_text(SWEEP.replace("duration = 0.5", "duration = 0.6"))
+    assert SweepSpec.from_toml(sweep_file).design_hash != first.design_hash
+
+
+def test_a_sweep_that_failed_at_its_start_does_not_block_the_fixed_one(tmp_path, sweep_file):
+    """Its folder holds a record and no finished part: nothing to lose, so the next design
+    takes it over; one with finished parts is refused."""
+    SweepStore(tmp_path / "out", "a-design-that-never-ran", 6, ["b", "K_p"])
+    folder = run_sweep(SweepSpec.from_toml(sweep_file), tmp_path / "out")
+    assert load_sweep(folder).num_rows == 6
+    with pytest.raises(ParameterError, match="holds results of a different sweep"):
+        SweepStore(tmp_path / "out", "another-design", 6, ["b", "K_p"])
+
+
+def test_a_sweep_and_a_simulate_run_never_share_a_folder(tmp_path, sweep_file):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "run.json").write_text("{}")
+    with pytest.raises(ParameterError, match=r"holds a simulate run \(run.json\)"):
+        run_sweep(SweepSpec.from_toml(sweep_file), tmp_path / "run")
+    assert not (tmp_path / "run" / "sweep.json").exists()
 
 
 def test_lhs_designs_are_reproducible_from_the_seed(tmp_path):
@@ -211,7 +254,10 @@ def test_writing_costs_the_rows_written_not_the_rows_before(tmp_path):
         store.flush()
     first, last = np.median(store.write_times[:10]), np.median(store.write_times[-10:])
     assert last < 3 * first
-    assert store.finished().all() and load_sweep(tmp_path).num_rows == 100_000
+    assert (
+        np.unpackbits(store.finished(), bitorder="little")[:100_000].all()
+        and load_sweep(tmp_path).num_rows == 100_000
+    )
 
 
 def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, sweep_file, monkeypatch):
@@ -302,3 +348,17 @@ def test_an_automatic_step_suits_the_design_s_stiffest_variant(tmp_path, sweep_f
     assert _csv_rows(a) == _csv_rows(b)
     with pytest.raises(ParameterError, match=r"base\.dt = 'fast' must be a step in s or 'auto'"):
         SweepSpec.from_toml(sweep_file, dt="fast")
+
+
+@pytest.mark.parametrize("group_size", [1, 7, 64, 1000])
+def test_the_streamed_groups_are_the_groups_of_the_whole_list(monkeypatch, group_size):
+    """Found a stretch of done-bits at a time, the groups are those of slicing the list of
+    every variant not done, whatever the stretch."""
+    monkeypatch.setattr(sweep_module, "_SCAN", 256)
+    size = 5003
+    done = np.random.default_rng(3).random(size) < 0.3
+    packed = np.packbits(done, bitorder="little")
+    todo = np.flatnonzero(~done)
+    expected = [todo[k : k + group_size] for k in range(0, todo.size, group_size)]
+    got = list(sweep_module._groups(packed, size, group_size))
+    assert len(got) == len(expected) and all(map(np.array_equal, got, expected))

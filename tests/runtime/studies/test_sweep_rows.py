@@ -93,3 +93,19 @@ def test_a_row_whose_step_is_beyond_rk4s_limit_fails_with_the_limit(tmp_path):
     alone = RunSpec(trajectory=tmp_path / "line.toml", gains=(designed.K_i, designed.K_p, 80.0))
     with pytest.raises(StepLimitError, match=r"stability limit 0\.83\d* ms"):
         _metrics(alone)
+
+
+@pytest.mark.parametrize(
+    ("factors", "statuses", "reason"),
+    [
+        ({"m_p": [0.4, -0.1, 0.0]}, ["ok", "failed", "failed"], "mass.m_p = -0.1 kg must be"),
+        ({"m_a": [-1.0]}, ["failed"], "mass.m_a = -1.0 kg must be positive"),
+        ({"I_m": [-0.004]}, ["failed"], "mass.I_m = -0.004 kg m^2 must be"),
+        ({"R": [0.01, 0.0]}, ["ok", "failed"], "R = 0 (weight) must be a positive finite number"),
+    ],
+)
+def test_a_bad_mass_or_weight_fails_its_row_with_its_name(tmp_path, factors, statuses, reason):
+    """Whichever row comes first: the sweep goes on and names the bad value."""
+    _, rows = _sweep(tmp_path, "", factors)
+    assert [row["status"] for row in rows] == statuses
+    assert reason in next(row["failure"] for row in rows if row["status"] == "failed")
