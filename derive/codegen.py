@@ -186,7 +186,8 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
         },
         "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(files.items())},
     }
-    files[MANIFEST] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()
+    text = json.dumps(manifest, indent=2, sort_keys=True, allow_nan=False)  # strict JSON
+    files[MANIFEST] = (text + "\n").encode()
     return files
 
 

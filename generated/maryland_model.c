@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:1efe558c43f06e7904615b14894ad7276d804d017ca4432cc8205bd959d32946
+ * Input hash: sha256:31fe1b75931a3520f3ab6ae2054f4fec9c16470cd91ebc167ca4e1e86d547df0
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

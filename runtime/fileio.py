@@ -1,21 +1,73 @@
 """Atomic file writes (a reader sees the old file or the new one, never half of one), the
-check that an output folder can be written before any work is done, and the records that
-mark a folder as one run's or one sweep's."""
+check that an output folder can be written before any work is done, the records that mark
+a folder as one run's or one sweep's, strict JSON (`json_bytes`) and the reading of a
+user's TOML file (`read_toml`)."""
 
 from __future__ import annotations
 
 import contextlib
+import json
+import math
 import os
 import tempfile
+import tomllib
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
-from .errors import OutputError
+from .errors import OutputError, ParameterError
 
 #: The manifest that marks a folder as one run's (`.outputs.run_folder`), and the record that
 #: marks one as a sweep's (`.studies.sweep_store`): neither writes into the other's folder.
 RUN_RECORD = "run.json"
 SWEEP_RECORD = "sweep.json"
+#: How the JSON files write a float that JSON has no number for.
+JSON_NON_FINITE = {"inf": "inf", "-inf": "-inf", "nan": None}
+
+
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The parsed TOML file ``path``, a ``what`` file (e.g. "parameter").
+
+    Raises
+    ------
+    ParameterError
+        One line naming the file: it cannot be read (the OS's reason), is not
+        UTF-8 (where), or is not TOML (TOML's reason).
+    """
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ParameterError(f"cannot read {what} file {path}: {exc.strerror}") from exc
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ParameterError(
+            f"{what} file {path} is not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
+            f"{exc.start}); save it as UTF-8"
+        ) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def json_bytes(value: Any) -> bytes:
+    """``value`` as strict JSON (RFC 8259), indented, with a final newline.
+
+    JSON has no infinity or NaN: +-inf is written as the string ``"inf"`` or
+    ``"-inf"`` (e.g. ``"voltage_limit_V": "inf"``, no limit) and NaN as
+    ``null`` (`JSON_NON_FINITE`), so that strict readers (jq, JavaScript,
+    ``json.loads(..., parse_constant=...)``) read every file.
+    """
+    return (json.dumps(_finite_json(value), indent=2, allow_nan=False) + "\n").encode()
+
+
+def _finite_json(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return JSON_NON_FINITE[str(value)]
+    if isinstance(value, dict):
+        return {key: _finite_json(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_json(item) for item in value]
+    return value
 
 
 def _current_umask() -> int:

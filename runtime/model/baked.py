@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ..choices import Backend
-from ..fileio import atomic_write_bytes
+from ..fileio import atomic_write_bytes, json_bytes
 from . import compiled
 from .manifest import Manifest, load_manifest
 from .params import Params
@@ -70,7 +70,7 @@ def build(params: Params, manifest: Manifest | None = None) -> Path:
     atomic_write_bytes(folder / BAKED_SOURCE, source)
     library = compiled.compile_source(folder / BAKED_SOURCE, folder / compiled.LIBRARY_NAME)
     record = {"name": params.name, "params": vector.tolist(), "manifest": manifest.digest}
-    atomic_write_bytes(folder / PARAMS_RECORD, (json.dumps(record, indent=2) + "\n").encode())
+    atomic_write_bytes(folder / PARAMS_RECORD, json_bytes(record))
     return library
 
 

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import MissingDynamicsError, ParameterError
+from ..fileio import read_toml
 from . import presets
 
 #: Order of the flat parameter vector passed to every generated function.
@@ -256,12 +257,9 @@ class Params:
             Naming the file, the key, the value and the expected unit or range.
         """
         path = Path(path)
+        data = read_toml(path, "parameter")
         try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ParameterError(f"cannot read parameter file {path}: {exc.strerror}") from exc
-        try:
-            return cls.from_toml_string(text, default_name=path.stem)
+            return cls.from_mapping(data, default_name=path.stem)
         except ParameterError as exc:
             raise ParameterError(f"{path}: {exc}") from exc
 

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError
-from ..fileio import RUN_RECORD, SWEEP_RECORD, atomic_write_bytes, writable_folder
+from ..fileio import RUN_RECORD, SWEEP_RECORD, atomic_write_bytes, json_bytes, writable_folder
 from ..sim.result import SimulationResult
 from ..version import PACKAGE_VERSION
 
@@ -96,7 +96,7 @@ def result_files(result: SimulationResult, linear: np.ndarray | None = None) -> 
     return {
         "results.csv": text.getvalue().encode(),
         "results.npz": binary.getvalue(),
-        "metrics.json": (json.dumps(metrics, indent=2) + "\n").encode(),
+        "metrics.json": json_bytes(metrics),
         # the robot of the run: `maryland animate` and the report redraw it from here
         "params.toml": result.params.to_toml().encode(),
     }
@@ -216,7 +216,7 @@ class RunFolder:
         return manifest
 
     def _write_manifest(self, manifest: dict) -> None:
-        self._write(MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
+        self._write(MANIFEST, json_bytes(manifest))
 
     def _write(self, name: str, data: bytes) -> Path:
         path = self.path / name

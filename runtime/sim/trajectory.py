@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import functools
 import math
-import tomllib
 from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +51,7 @@ import numpy as np
 from numpy.polynomial import polynomial
 
 from ..errors import ParameterError
+from ..fileio import read_toml
 
 Motion = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, p_dot, p_ddot, each (N, 3)
 
@@ -434,12 +434,7 @@ def _segment_from_table(index: int, table: dict[str, Any]) -> Segment:
 def trajectory_from_toml(path: str | Path) -> Sequence:
     """Load a trajectory file (format in this module's docstring)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError(f"cannot read trajectory file {path}: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "trajectory")
     try:
         for key in data:
             if key not in ("segment", "transfer_duration", "name"):

@@ -56,7 +56,6 @@ import hashlib
 import json
 import sys
 import time
-import tomllib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,6 +67,7 @@ import pyarrow.compute as pc
 
 from ..choices import ControllerDesign
 from ..errors import MarylandError, ParameterError
+from ..fileio import read_toml
 from ..loop.metrics import METRIC_COLUMNS
 from ..model.params import FIELD_UNITS, MASS_NAMES, PARAM_NAMES, Params, invalid_rows
 from ..model.robot import Robot
@@ -169,13 +169,7 @@ class SweepSpec:
         """Parse and check a sweep file; ``dt`` (s, or ``"auto"``) overrides its ``base.dt``;
         a design of more than ``max_variants`` variants is refused (`Design.check_size`)."""
         path = Path(path)
-        try:
-            raw = path.read_bytes()
-            data = tomllib.loads(raw.decode("utf-8"))
-        except OSError as exc:
-            raise ParameterError(f"cannot read sweep file {path}: {exc.strerror}") from exc
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+        data = read_toml(path, "sweep")
         if dt is not None:
             data.setdefault("base", {})["dt"] = dt
         try:

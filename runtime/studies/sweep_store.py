@@ -40,7 +40,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from ..errors import ParameterError
-from ..fileio import RUN_RECORD, SWEEP_RECORD, atomic_output, atomic_write_bytes
+from ..fileio import RUN_RECORD, SWEEP_RECORD, atomic_output, atomic_write_bytes, json_bytes
 from ..loop.metrics import METRIC_COLUMNS
 
 PARTS = "parts"
@@ -120,7 +120,7 @@ class SweepStore:
                 "use another --out folder or delete it"
             )
         self.parts.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(record, (json.dumps(identity, indent=2) + "\n").encode())
+        atomic_write_bytes(record, json_bytes(identity))
         for leftover in self.parts.glob(".part-*"):  # an interrupted write's temporary file
             leftover.unlink(missing_ok=True)
 

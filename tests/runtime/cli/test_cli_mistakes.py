@@ -176,3 +176,46 @@ def test_every_help_text_renders(command):
         else next(a for a in parser._actions if a.dest == "command").choices[command]
     )
     assert target.format_help()
+
+
+NOT_UTF8 = b'name = "caf\xe9"\n'  # Latin-1, as an old editor saves it
+
+
+@pytest.mark.parametrize(
+    ("command", "file_text", "message"),
+    [
+        (("simulate", "--params"), NOT_UTF8,
+         "parameter file {} is not UTF-8 text (byte 0xe9 at offset 11)"),
+        (("simulate", "--trajectory"), NOT_UTF8, "trajectory file {} is not UTF-8 text"),
+        (("ik", "0", "0", "0.3", "--params"), NOT_UTF8, "parameter file {} is not UTF-8"),
+        (("sweep",), NOT_UTF8, "sweep file {} is not UTF-8 text"),
+        (("sweep",), SWEEP.replace("seed = 2", "seed = 18446744073709551616").encode(),
+         "design.seed = 18446744073709551616 must be a whole number in [0, 2**64)"),
+        (("sweep",), SWEEP.replace("samples = 4", "samples = 100000000").encode(),
+         "the design has 100,000,000 variants (samples = 100,000,000), more than max_variants"),
+    ],
+)  # fmt: skip
+def test_a_bad_file_is_one_line_naming_it_never_an_internal_error(
+    tmp_path, command, file_text, message
+):
+    path = tmp_path / "input.toml"
+    path.write_bytes(file_text)
+    out = tmp_path / "out"
+    if command[0] == "sweep":
+        result = run("sweep", str(path), "--out", str(out))
+    else:
+        result = run(*command, str(path), *(() if command[0] == "ik" else ("--out", str(out))))
+    _one_line_error(result, message.format(path))
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("address", "why"),
+    [("notanaddress", "missing port number"), ("http://localhost:8786", "unknown address scheme")],
+)
+def test_a_bad_scheduler_address_is_refused_before_the_work(tmp_path, address, why):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(SWEEP)
+    result = run("sweep", str(sweep), "--scheduler", address, "--out", str(tmp_path / "out"))
+    _one_line_error(result, f"--scheduler {address!r} is not a Dask scheduler address ({why}")
+    assert not (tmp_path / "out").exists()
