@@ -13,10 +13,8 @@ from collections.abc import Sequence
 from ..errors import MarylandError
 from ..version import PACKAGE_VERSION
 from . import export_commands, model_commands, run_commands, study_commands
-
-#: Exit statuses: a user error (one line on stderr), a bug, an interrupt (Ctrl-C), a closed
-#: pipe, a termination (SIGTERM: what timeout, batch schedulers and containers send).
-USER_ERROR, INTERNAL_ERROR, INTERRUPTED, BROKEN_PIPE, TERMINATED = 2, 3, 130, 141, 143
+from .options import OneLineParser
+from .status import BROKEN_PIPE, INTERNAL_ERROR, INTERRUPTED, TERMINATED, USER_ERROR
 
 
 class Terminated(KeyboardInterrupt):
@@ -30,7 +28,7 @@ def _terminate(signum: int, frame: object) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand, each handler set as ``func``."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="maryland",
         description="SymPy -> CasADi -> C model and closed-loop simulator of the Maryland "
         "(Tsai-Stamper) manipulator",
@@ -39,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     for group in (model_commands, run_commands, study_commands, export_commands):
         group.register(commands)
+    for subparser in commands.choices.values():
+        subparser.set_defaults(subparser=subparser)
     return parser
 
 
@@ -51,7 +51,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``maryland`` command."""
     warnings.formatwarning = _one_line_warning
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # named by the subcommand's parser, whose help lists what it takes
+        args.subparser.error(f"unrecognized arguments: {' '.join(extra)}")
     args.command_line = shlex.join(["maryland", *argv])  # what reproduces the run
     signal.signal(signal.SIGTERM, _terminate)
     try:

@@ -15,7 +15,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -23,6 +23,7 @@ from ..choices import ControllerDesign, ControllerMode, Feedforward
 from ..model.params import DEFAULT_PRESET, PRESET_NAMES, Params
 from ..sim.run_spec import RunSpec
 from ..sim.settings import AUTO_STEP, DEFAULT_DT
+from .status import USER_ERROR
 
 #: The run settings every command that runs the closed loop takes, in help order.
 RUN_OPTIONS = tuple(f.name for f in dataclasses.fields(RunSpec))
@@ -81,6 +82,47 @@ def _default_text(name: str, value: Any) -> str:
     return f" (default {value})"
 
 
+class _Exactly(argparse.Action):
+    """An option of as many numbers as it has names (``--Q Q1 Q2 Q3``), read as one or more
+    so that more or fewer are named with how many it takes (not "unrecognized arguments:
+    1", as argparse's fixed count says of a fourth)."""
+
+    def __init__(self, *args: Any, names: tuple[str, ...] = (), **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.names = names
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        names = self.names
+        if len(values) != len(names):
+            raise argparse.ArgumentError(
+                self, f"takes {len(names)} numbers ({' '.join(names)}), got {len(values)}: "
+                f"{' '.join(f'{v:g}' for v in values)}"
+            )  # fmt: skip
+        setattr(namespace, self.dest, values)
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Usage and help that show an `_Exactly` option's names (``--Q Q1 Q2 Q3``)."""
+
+    def _format_args(self, action: argparse.Action, default_metavar: str) -> str:
+        if isinstance(action, _Exactly):
+            return " ".join(action.names)
+        return super()._format_args(action, default_metavar)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """The command's parser (and its subcommands'): a mistake is one line, as the command's
+    other errors are (argparse prints its whole usage first, many lines before the one that
+    matters), and `_Exactly` options show their names."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(USER_ERROR, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def add_run_options(
     parser: argparse.ArgumentParser,
     names: Iterable[str] = RUN_OPTIONS,
@@ -117,8 +159,9 @@ def add_run_options(
             options["type"] = step
         else:
             options["type"] = float
-        if isinstance(metavar, tuple):
-            options["nargs"] = len(metavar)
+        if isinstance(metavar, tuple):  # "+" so that a miscount is named, then held to it
+            options.update(nargs="+", action=_Exactly, names=metavar)
+            metavar = None
         if metavar is not None and "action" not in options:
             options["metavar"] = metavar
         target.add_argument(option_flag(name), dest=name, **options)

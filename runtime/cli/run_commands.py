@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MarylandError
+from ..fileio import writable_folder
 from ..model.params import Params
 from ..outputs.animation import DEFAULT_FPS, DEFAULT_SPEED
 from .options import DESIGN_OPTIONS, add_robot_options, add_run_options, robot_params, run_spec
@@ -141,6 +142,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
         p = np.column_stack([run[f"p_{axis}"] for axis in "xyz"])
         p_ref = np.column_stack([run[f"p_ref_{axis}"] for axis in "xyz"])
     out = args.out or args.results / "animation.gif"
+    writable_folder(out.parent, option=f"--out {out}: the folder")  # before the rendering
     from tqdm import tqdm
 
     start = time.perf_counter()

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ..choices import Backend
-from ..fileio import atomic_write_bytes, json_bytes
+from ..fileio import json_bytes
 from . import compiled
 from .manifest import Manifest, load_manifest
 from .params import Params
@@ -60,17 +60,16 @@ def build(params: Params, manifest: Manifest | None = None) -> Path:
     singles = [_bake(f, vector) for f in vm.values() if f.is_a("SXFunction")]
     functions = [*singles, *(batched(f, manifest.batch_size) for f in singles)]
     folder = baked_dir(manifest, params)
-    folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="maryland-bake-") as scratch:
         generator = ca.CodeGenerator(BAKED_SOURCE, {"with_header": False})
         for function in functions:
             generator.add(function)
         generator.generate(scratch + "/")
         source = (Path(scratch) / BAKED_SOURCE).read_bytes()
-    atomic_write_bytes(folder / BAKED_SOURCE, source)
+    compiled.write_cache_file(folder / BAKED_SOURCE, source)
     library = compiled.compile_source(folder / BAKED_SOURCE, folder / compiled.LIBRARY_NAME)
     record = {"name": params.name, "params": vector.tolist(), "manifest": manifest.digest}
-    atomic_write_bytes(folder / PARAMS_RECORD, json_bytes(record))
+    compiled.write_cache_file(folder / PARAMS_RECORD, json_bytes(record))
     return library
 
 

@@ -32,7 +32,7 @@ from pathlib import Path
 import casadi as ca
 
 from ..choices import Backend
-from ..errors import ModelBuildError
+from ..errors import ModelBuildError, OutputError
 from ..fileio import atomic_write_bytes
 from .manifest import C_SOURCE, SERIALISED, Manifest, load_manifest
 from .point_maps import batched
@@ -57,6 +57,24 @@ def cache_root() -> Path:
         return Path(explicit)
     xdg = os.environ.get("XDG_CACHE_HOME")
     return (Path(xdg) if xdg else Path.home() / ".cache") / "maryland"
+
+
+def cache_error(exc: OSError) -> OutputError:
+    """An OS error in the build cache as one line that says it is the cache, and how to
+    choose another."""
+    where = f": {exc.filename}" if exc.filename else ""
+    return OutputError(
+        f"cannot write the build cache {cache_root()} ({exc.strerror or exc}{where}): set "
+        "MARYLAND_CACHE_DIR to a folder you can write"
+    )
+
+
+def write_cache_file(path: Path, data: bytes) -> None:
+    """``data`` into the cache file ``path``, atomically (`cache_error` if it cannot be)."""
+    try:
+        atomic_write_bytes(path, data)
+    except OSError as exc:
+        raise cache_error(exc.__cause__ if isinstance(exc.__cause__, OSError) else exc) from exc
 
 
 def find_compiler() -> str | None:
@@ -105,7 +123,11 @@ def is_intact(library: Path) -> bool:
 
 @contextmanager
 def _build_lock(folder: Path) -> Iterator[None]:
-    with open(folder / ".lock", "a") as handle:
+    try:
+        handle = open(folder / ".lock", "a")
+    except OSError as exc:
+        raise cache_error(exc) from exc
+    with handle:
         fcntl.flock(handle, fcntl.LOCK_EX)
         try:
             yield
@@ -135,7 +157,10 @@ def compile_source(
         raise CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
     if not force and is_intact(library):
         return library
-    library.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        library.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise cache_error(exc) from exc
     with _build_lock(library.parent):
         if not force and is_intact(library):
             return library  # another process built it while we waited
@@ -154,7 +179,7 @@ def compile_source(
             digest = hashlib.sha256(Path(tmp_name).read_bytes()).hexdigest()
             os.chmod(tmp_name, 0o755)
             os.replace(tmp_name, library)
-            atomic_write_bytes(_stamp_path(library), (digest + "\n").encode())
+            write_cache_file(_stamp_path(library), (digest + "\n").encode())
         finally:
             Path(tmp_name).unlink(missing_ok=True)
     return library
@@ -266,7 +291,7 @@ def compile_cached(function: ca.Function) -> ca.Function:
     folder = cache_root() / "functions" / hashlib.sha256(source).hexdigest()[:20]
     source_path = folder / f"{function.name()}.c"
     if not source_path.exists():
-        atomic_write_bytes(source_path, source)
+        write_cache_file(source_path, source)
     try:
         library = compile_source(source_path, folder / LIBRARY_NAME)
     except CompilerUnavailableError:

@@ -44,6 +44,8 @@ SINGULAR_CONDITION = 1e6
 
 def _points(name: str, value: Any, width: int) -> tuple[np.ndarray, bool]:
     """``value`` as a float array (width,) or (N, width); returns (array, batched)."""
+    if np.iscomplexobj(value):  # NumPy would drop the imaginary parts with a warning
+        raise InputError(f"{name} = {value!r} is complex: give real numbers")
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -230,7 +232,7 @@ class Robot:
         """
         call = self._single.get(name) or self._call(name, batched=False)
         for buffer, value in zip(call.free_inputs, values, strict=True):
-            if type(value) is not np.ndarray or value.shape != buffer.shape:
+            if type(value) is not np.ndarray or value.shape != buffer.shape or value.dtype != float:
                 return None
             buffer[...] = value
         call()

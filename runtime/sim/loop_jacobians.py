@@ -20,7 +20,6 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from ..fileio import atomic_write_bytes
 from ..loop.graph import build_rhs
 from ..loop.structure import LoopStructure
 from ..model import compiled
@@ -79,7 +78,7 @@ def loop_jacobians(structure: LoopStructure) -> Jacobians:
     try:
         path = folder / "loop_jacobian.c"
         if not path.exists():
-            atomic_write_bytes(path, source.encode())
+            compiled.write_cache_file(path, source.encode())
         library = ctypes.CDLL(
             str(compiled.compile_source(path, folder / "libloop.so", flags=FLAGS))
         )

@@ -41,7 +41,7 @@ from .settings import (
     period_steps,
     setting_values,
 )
-from .trajectory import Trajectory, value_key
+from .trajectory import Trajectory, checked_motion, value_key
 
 #: Refuse runs whose traces would need more memory than this, bytes
 #: (override with $MARYLAND_MAX_RUN_BYTES).
@@ -434,7 +434,9 @@ def _stage_points(trajectory: Trajectory, blocks: list[np.ndarray]) -> np.ndarra
         if into is not None:
             into(times, *(rows[:, REFERENCE_POINT[name]] for name in REFERENCE_POINT.names))
         else:
-            motion = dict(zip(REFERENCE_POINT.names, trajectory.evaluate(times), strict=True))
+            motion = dict(
+                zip(REFERENCE_POINT.names, checked_motion(trajectory, times), strict=True)
+            )
             REFERENCE_POINT.join(motion, out=rows)
     return points
 
@@ -603,7 +605,7 @@ def desired_motion(
     UnreachableError
         At the first time the trajectory leaves the workspace.
     """
-    p_ref, p_dot_ref, p_ddot_ref = trajectory.evaluate(times)
+    p_ref, p_dot_ref, p_ddot_ref = checked_motion(trajectory, times)
     theta_ref = _reachable_ik(robot, p_ref, times)[:, :, 0]
     theta_dot_ref = np.einsum("nij,nj->ni", robot.jacobian(p_ref), p_dot_ref)
     v_ff = feedforward_voltage(

@@ -28,7 +28,7 @@ import numpy as np
 from ..choices import ControllerMode, Feedforward, parse_choice
 from ..errors import ParameterError
 from ..loop.structure import LoopStructure
-from .trajectory import Scaled, Trajectory
+from .trajectory import Scaled, Trajectory, checked_motion, value_key
 
 #: RK4 step of a run, s (the paper's controller runs at 1 kHz), and the output
 #: grid a chosen step keeps near.
@@ -430,6 +430,8 @@ class RunSettings:
         object.__setattr__(self, "dt", SETTINGS["dt"].check(self.dt))
         duration = self.trajectory.duration if self.duration is None else self.duration
         SETTINGS["duration"].check(duration)
+        if value_key(self.trajectory) is None:  # a user's own class: its contract, now
+            checked_motion(self.trajectory, np.linspace(0.0, float(duration), 4))
         steps = round(duration / self.dt)
         if steps < 1:
             raise ParameterError(

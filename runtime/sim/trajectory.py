@@ -50,7 +50,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.polynomial import polynomial
 
-from ..errors import ParameterError
+from ..errors import InputError, ParameterError
 from ..fileio import read_toml
 
 Motion = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, p_dot, p_ddot, each (N, 3)
@@ -97,6 +97,39 @@ class Trajectory(Protocol):
     def evaluate(self, t: np.ndarray) -> Motion:
         """(p, p_dot, p_ddot) at global times ``t`` (shape (N,), s), each (N, 3)."""
         ...
+
+
+def checked_motion(trajectory: Trajectory, t: np.ndarray) -> Motion:
+    """``trajectory.evaluate(t)``, held to the protocol: three (N, 3) arrays of finite
+    numbers for the N times ``t`` (the shipped kinds are by construction; a user's own
+    class is checked here, so that its mistake is named rather than seen as a point
+    outside the workspace or a NumPy broadcasting error).
+
+    Raises
+    ------
+    InputError
+        Naming the trajectory, the array, what it gave and the first bad time.
+    """
+    motion = trajectory.evaluate(t)
+    where = f"trajectory {getattr(trajectory, 'name', '?')!r}: evaluate(t) for {len(t)} times"
+    if not isinstance(motion, tuple | list) or len(motion) != 3:
+        raise InputError(f"{where} gave {type(motion).__name__}; it must give (p, p_dot, p_ddot)")
+    arrays = []
+    for name, unit, value in zip(
+        ("p", "p_dot", "p_ddot"), ("m", "m/s", "m/s^2"), motion, strict=True
+    ):
+        array = np.asarray(value)
+        if array.shape != (len(t), 3) or not np.isrealobj(array):
+            raise InputError(
+                f"{where} gave {name} of shape {array.shape} ({array.dtype}); it must be "
+                f"({len(t)}, 3) real numbers, {unit}: one row per time"
+            )
+        bad = ~np.isfinite(array).all(axis=1)
+        if bad.any():
+            first = int(np.argmax(bad))
+            raise InputError(f"{where} gave {name} = {array[first]} {unit} at t = {t[first]:.4g} s")
+        arrays.append(array.astype(float, copy=False))
+    return arrays[0], arrays[1], arrays[2]
 
 
 def value_key(trajectory: Any) -> Hashable | None:
@@ -190,6 +223,7 @@ def quintic_transfer(
 def line(start: Any, end: Any, duration: float) -> Polynomial:
     """A straight line from rest to rest (quintic time scaling)."""
     zero = np.zeros(3)
+    duration = _positive_duration("line duration", duration)
     return quintic_transfer(
         (_vector("line start", start), zero, zero), (_vector("line end", end), zero, zero), duration
     )

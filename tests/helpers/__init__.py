@@ -7,6 +7,7 @@ model the simulation is checked against is `helpers.independent_model`.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -29,14 +30,16 @@ def random_states(seed: int, count: int) -> dict[str, np.ndarray]:
     }
 
 
-def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    """``maryland ARGS`` in a fresh interpreter (run in ``cwd``), output captured (5 min cap)."""
+def run_cli(*args: str, cwd=None, env=None) -> subprocess.CompletedProcess:
+    """``maryland ARGS`` in a fresh interpreter (run in ``cwd``, ``env`` added to the
+    environment), output captured (5 min cap)."""
     return subprocess.run(
         [sys.executable, "-m", "maryland.runtime.cli", *args],
         capture_output=True,
         text=True,
         timeout=300,
         cwd=cwd,
+        env=None if env is None else {**os.environ, **env},
     )
 
 

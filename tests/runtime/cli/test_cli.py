@@ -14,7 +14,7 @@ import pytest
 
 from helpers import run_cli as run
 from maryland import load_sweep
-from maryland.runtime.cli.main import INTERRUPTED, TERMINATED
+from maryland.runtime.cli.status import INTERRUPTED, TERMINATED
 
 
 def test_ik_prints_the_check_values():

@@ -12,7 +12,7 @@ import sys
 import pytest
 
 from helpers import run_cli as run
-from maryland.runtime.cli.main import BROKEN_PIPE, USER_ERROR
+from maryland.runtime.cli.status import BROKEN_PIPE, USER_ERROR
 from maryland.runtime.version import PACKAGE_VERSION
 
 SWEEP = (
@@ -219,3 +219,37 @@ def test_a_bad_scheduler_address_is_refused_before_the_work(tmp_path, address, w
     result = run("sweep", str(sweep), "--scheduler", address, "--out", str(tmp_path / "out"))
     _one_line_error(result, f"--scheduler {address!r} is not a Dask scheduler address ({why}")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_miscounted_vector_option_says_how_many_it_takes(tmp_path):
+    result = run("simulate", "--Q", "1", "1", "1", "1", "--out", str(tmp_path / "out"))
+    _one_line_error(result, "argument --Q: takes 3 numbers (Q1 Q2 Q3), got 4: 1 1 1 1")
+    assert "(see maryland simulate --help)" in result.stderr
+    unknown = run("simulate", "--bogus", "--out", str(tmp_path / "out"))
+    _one_line_error(unknown, "maryland simulate: error: unrecognized arguments: --bogus")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_line_segments_own_duration_is_named(tmp_path):
+    line = tmp_path / "line.toml"
+    line.write_text(
+        '[[segment]]\ntype = "line"\nstart = [0, 0, 0.3]\nend = [0.03, 0.02, 0.26]\nduration = 0\n'
+    )
+    result = run("simulate", "--trajectory", str(line), "--out", str(tmp_path / "out"))
+    _one_line_error(result, "segment[0]: line duration = 0 s must be a positive finite number")
+
+
+def test_an_animation_under_a_file_names_the_file(tmp_path):
+    run("simulate", "--duration", "0.2", "--no-plots", "--out", str(tmp_path / "run"))
+    (tmp_path / "afile.txt").write_text("")
+    result = run("animate", str(tmp_path / "run"), "--out", str(tmp_path / "afile.txt" / "x.gif"))
+    _one_line_error(result, f"the folder {tmp_path / 'afile.txt'} is a file, not a folder")
+
+
+def test_a_build_cache_that_cannot_be_written_is_named_with_the_way_out(tmp_path):
+    (tmp_path / "afile.txt").write_text("")
+    cache = tmp_path / "afile.txt" / "cache"
+    result = run("simulate", "--duration", "0.2", "--no-plots", "--out", str(tmp_path / "out"),
+                 env={"MARYLAND_CACHE_DIR": str(cache)})  # fmt: skip
+    _one_line_error(result, f"cannot write the build cache {cache} (Not a directory")
+    assert "set MARYLAND_CACHE_DIR to a folder you can write" in result.stderr

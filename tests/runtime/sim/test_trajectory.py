@@ -164,3 +164,50 @@ def test_bad_trajectory_files_name_the_problem(tmp_path, body, message):
     with pytest.raises(ParameterError, match=message) as info:
         trajectory_from_toml(path)
     assert str(path) in str(info.value)
+
+
+class _Own:
+    """A user's own trajectory class, with one mistake (``kind``)."""
+
+    name, duration = "mine", 1.0
+
+    def __init__(self, kind: str) -> None:
+        self.kind = kind
+
+    def evaluate(self, t):
+        n = len(t)
+        p = {"(N, 2)": np.zeros((n, 2)), "(3, N)": np.zeros((3, n)),
+             "N - 1 rows": np.tile([0.0, 0.0, 0.3], (n - 1, 1))}.get(self.kind)  # fmt: skip
+        if p is None:
+            p = np.tile([0.0, 0.0, 0.3], (n, 1))
+            p[t > 0.5] = np.nan  # "NaN rows": after half its duration
+        return p, np.zeros_like(p), np.zeros_like(p)
+
+
+@pytest.mark.parametrize(
+    ("kind", "message"),
+    [
+        ("(N, 2)", r"gave p of shape \(4, 2\) \(float64\); it must be \(4, 3\) real numbers"),
+        ("(3, N)", r"gave p of shape \(3, 4\)"),
+        ("N - 1 rows", r"gave p of shape \(3, 3\)"),
+        ("NaN rows", r"gave p = \[nan nan nan\] m at t = 0.6667 s"),
+    ],
+)
+def test_a_users_own_trajectory_is_held_to_the_protocol(kind, message):
+    """Named as the trajectory's mistake, not as a point outside the workspace or a NumPy
+    broadcasting error, when the settings are made."""
+    from maryland import Controller, InputError, PIDGains, RunSettings
+
+    with pytest.raises(
+        InputError, match=r"trajectory 'mine': evaluate\(t\) for 4 times " + message
+    ):
+        RunSettings(_Own(kind), Controller(PIDGains(10.0, 16.8, 10.0)))
+
+
+def test_a_complex_point_or_a_duration_as_text_is_named(maryland):
+    from maryland import Controller, InputError, PIDGains, RunSettings
+
+    with pytest.raises(InputError, match=r"p = .* is complex: give real numbers"):
+        maryland.ik(np.array([0.0, 0.0, 0.3 + 1e-3j]))
+    with pytest.raises(ParameterError, match=r"duration = '5' s must be a positive finite"):
+        RunSettings(paper_trajectory(), Controller(PIDGains(10.0, 16.8, 10.0)), duration="5")
