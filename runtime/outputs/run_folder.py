@@ -19,7 +19,9 @@ So that a folder never mixes two runs unnoticed, a run is committed in order:
 5. the manifest is rewritten with status ``complete`` and this run's files.
 
 An interrupted run leaves status ``writing`` behind (a reader can tell) and
-the next run into the folder cleans up after it.
+the next run into the folder cleans up after it, its temporary files too.
+Commits are serialised by a lock on the folder: two runs into one folder at
+once leave the last to finish, whole.
 
 CSV/NPZ columns (SI units): ``t`` (s); ``p_x, p_y, p_z`` (m); ``p_dot_x, ...``
 (m/s); ``p_ref_x, ...`` (m); ``position_error_x, ...`` (p_ref - p, m);
@@ -31,13 +33,16 @@ was run, ``theta1_linear_1`` (rad).
 
 from __future__ import annotations
 
+import contextlib
 import datetime
+import fcntl
+import glob
 import hashlib
 import io
 import json
 import os
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -149,7 +154,15 @@ class RunFolder:
             The files written, in the order given (the manifest last).
         """
         self.prepare()
+        self.path.mkdir(parents=True, exist_ok=True)
+        with self._lock():
+            return self._commit(files, settings, command)
+
+    def _commit(self, files: Mapping[str, bytes], settings: str, command: str | None) -> list[Path]:
         previous = self._previous()  # name -> SHA-256 (None: an interrupted run's)
+        for name in {*previous, *files, MANIFEST}:  # an interrupted write's temporaries
+            for leftover in self.path.glob(f".{glob.escape(name)}.*"):
+                leftover.unlink(missing_ok=True)
         record = {
             "maryland_version": PACKAGE_VERSION,
             "settings_hash": settings,
@@ -166,6 +179,18 @@ class RunFolder:
         digests = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
         self._write_manifest({**record, "status": COMPLETE, "files": digests})
         return [*written, self.path / MANIFEST]
+
+    @contextlib.contextmanager
+    def _lock(self) -> Iterator[None]:
+        """Hold the folder for one run's commit (flock on the folder itself: no lock file).
+        Two runs into one folder at once commit one after the other: the folder holds the
+        last to finish, whole, never a mix."""
+        handle = os.open(self.path, os.O_RDONLY)
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            yield
+        finally:
+            os.close(handle)  # releases the lock
 
     def add(self, name: str, path: Path) -> None:
         """List ``path`` (a file just written in this folder, e.g. the animation) as part

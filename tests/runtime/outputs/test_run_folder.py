@@ -77,9 +77,43 @@ def test_an_interrupted_run_says_so_and_the_next_run_cleans_up(tmp_path, result,
     assert interrupted["files"]["results.csv"] is None  # being written by the dead run
     assert set(old_pictures) <= set(interrupted["files"])  # the old run's, still listed
 
+    (tmp_path / ".results.csv.k3j2x1.csv").write_bytes(b"0" * 1000)  # a kill mid-write's
+    (tmp_path / ".my-notes.txt").write_text("mine")  # not a temporary of the run's
     write_results(result, tmp_path, plots=False)
     assert _manifest(tmp_path)["status"] == "complete"
     assert not list(tmp_path.glob("*.png"))
+    assert [p.name for p in tmp_path.glob(".*")] == [".my-notes.txt"]
+
+
+def test_two_runs_into_one_folder_at_once_leave_the_last_whole(tmp_path, result, monkeypatch):
+    """The second commit waits for the first's lock: the folder is one run, never a mix."""
+    import threading
+
+    inside, release = threading.Event(), threading.Event()
+    real_write = run_folder.atomic_write_bytes
+    order = []
+
+    def slow_first(path, data):
+        if threading.current_thread().name == "first" and path.name == "results.csv":
+            inside.set()
+            release.wait(10)
+        order.append((threading.current_thread().name, path.name))
+        real_write(path, data)
+
+    monkeypatch.setattr(run_folder, "atomic_write_bytes", slow_first)
+    first = threading.Thread(target=write_results, args=(result, tmp_path), name="first")
+    second = threading.Thread(target=write_results, args=(result, tmp_path), name="second")
+    first.start()
+    assert inside.wait(10)
+    second.start()
+    second.join(0.5)
+    assert second.is_alive()  # waiting for the folder
+    release.set()
+    first.join(10)
+    second.join(10)
+    names = [name for name, _ in order]
+    assert names == sorted(names, key=lambda who: who == "second")  # one run, then the other
+    assert _manifest(tmp_path)["status"] == "complete"
 
 
 def test_an_added_animation_belongs_to_the_run_and_is_replaced_with_it(tmp_path, result):
