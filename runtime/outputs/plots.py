@@ -22,6 +22,7 @@ import numpy as np
 
 from ..loop.metrics import METRICS_BY_NAME
 from ..sim.result import SimulationResult
+from ..sim.trajectory import trajectory_label
 
 if TYPE_CHECKING:
     from ..studies.sensitivity import Sensitivity
@@ -40,13 +41,6 @@ def png_bytes(figure: plt.Figure, tight: bool = True) -> bytes:
     figure.savefig(buffer, format="png", dpi=110)
     plt.close(figure)
     return buffer.getvalue()
-
-
-def trajectory_label(name: str) -> str:
-    """How a trajectory is named in titles and summaries (the preset says what it is)."""
-    if name == "paper":
-        return "paper trajectory (reconstruction, derive/CONVENTIONS.md section 6)"
-    return name
 
 
 def _title(axis: plt.Axes, text: str) -> None:

@@ -20,8 +20,8 @@ from ..choices import ControllerMode
 from ..model.params import FIELD_UNITS
 from ..sim.result import SimulationResult
 from ..sim.settings import GAIN_UNITS, CoupledGains, PIDGains
+from ..sim.trajectory import trajectory_label
 from ..version import PACKAGE_VERSION
-from .plots import trajectory_label
 
 _STYLE = """
 body { font-family: sans-serif; max-width: 60em; margin: 2em auto; color: #222; }

@@ -14,7 +14,7 @@ from ..model.robot import without_round_off
 from ..sim.result import SimulationResult
 from ..sim.run_spec import Run
 from ..sim.settings import CoupledGains, PIDGains
-from .plots import trajectory_label
+from ..sim.trajectory import trajectory_label
 
 
 def run_summary(

@@ -16,7 +16,6 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..choices import ControllerMode
 from ..loop.structure import STAGE_REFERENCE, LoopStructure
@@ -201,6 +200,8 @@ def sampled_loop_radius(
     period = (period_steps or settings.period_steps) * settings.dt
     augmented = np.zeros((SAMPLES, 9, 9))
     augmented[:, :6, :6], augmented[:, :6, 6:] = A * period, B * period
+    from scipy.linalg import expm  # on use: SciPy's linalg is half a second of every import
+
     exponential = expm(augmented)
     Ad, Bd = exponential[:, :6, :6], exponential[:, :6, 6:]
     G_i, G_p, G_d = CoupledGains.of(controller.gains).matrices()

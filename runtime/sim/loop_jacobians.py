@@ -3,7 +3,9 @@
 The Jacobian of `..loop.graph.build_rhs` with respect to the state is an SX
 graph; `..model.c_printer` prints it as straight-line C (as the whole-run C is
 printed), a loop over the states around it, and it is compiled once per loop
-structure into the per-user cache (content-addressed by its C). One call
+structure into the per-user cache, keyed by the graph (CasADi's serialisation
+of it) and the printer's code, so a process whose library is built pays
+neither the printing nor the compile. One call
 gives the matrices of every state, each with its own or a shared parameter
 vector and constants: what the step limit (`.linearisation`) reads at every
 sample of a run, and of every row of a batch. Without a compiler, CasADi's
@@ -16,13 +18,14 @@ import ctypes
 import functools
 import hashlib
 from collections.abc import Callable
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from ..loop.graph import build_rhs
 from ..loop.structure import LoopStructure
-from ..model import compiled
+from ..model import c_printer, compiled
 from ..model.c_printer import SCALAR_MACROS, read_graph, step_body
 
 #: Flags of the build: errno-free maths, and the compiler's own choices otherwise (a few
@@ -73,15 +76,16 @@ def loop_jacobians(structure: LoopStructure) -> Jacobians:
     x (n, n_x), r (n, 9) (`STAGE_REFERENCE`), params (n or 1, n_params) and constants
     (n or 1, n_constants) gives A (n, n_x, n_x), row-major per state."""
     function = jacobian_function(structure)
-    source = _source(function)
-    folder = compiled.cache_root() / "functions" / hashlib.sha256(source.encode()).hexdigest()[:20]
+    # What the C is printed from: the graph and the printer (its module and this one's
+    # template); printing it costs more than building the graph, so only a build does.
+    printers = b"".join(Path(f).read_bytes() for f in (c_printer.__file__, __file__) if f)
+    key = hashlib.sha256(function.serialize().encode() + printers).hexdigest()[:20]
+    folder = compiled.cache_root() / "functions" / key
     try:
-        path = folder / "loop_jacobian.c"
-        if not path.exists():
-            compiled.write_cache_file(path, source.encode())
-        library = ctypes.CDLL(
-            str(compiled.compile_source(path, folder / "libloop.so", flags=FLAGS))
-        )
+        path, built = folder / "loop_jacobian.c", folder / "libloop.so"
+        if not compiled.is_intact(built):
+            compiled.write_cache_file(path, _source(function).encode())
+        library = ctypes.CDLL(str(compiled.compile_source(path, built, flags=FLAGS)))
     except (compiled.CompilerUnavailableError, OSError):
         return _vm_jacobians(function)
     call = library.maryland_loop_jacobians

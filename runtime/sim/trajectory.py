@@ -62,6 +62,13 @@ DEFAULT_TRAJECTORY = "paper"
 DEFAULT_TRANSFER_DURATION = 1.0
 
 
+def trajectory_label(name: str) -> str:
+    """How a trajectory is named in titles and summaries (the preset says what it is)."""
+    if name == "paper":
+        return "paper trajectory (reconstruction, derive/CONVENTIONS.md section 6)"
+    return name
+
+
 class Segment(Protocol):
     """A piece of trajectory in local time tau in [0, duration] (s)."""
 

@@ -63,7 +63,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from ..choices import ControllerDesign
 from ..errors import MarylandError, ParameterError
@@ -397,6 +396,8 @@ def run_sweep(
     store = SweepStore(out_dir, spec.design_hash, size, spec.design.names)
     done = store.finished()
     finished, failed = int(np.bitwise_count(done).sum()), 0
+    import pyarrow.compute as pc  # on use: a tenth of a second of every command's start
+
     groups = _groups(done, size, group_size)
     bar = _Progress(size, finished) if progress is True else None
     try:

@@ -36,7 +36,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from ..errors import ParameterError
@@ -215,6 +214,7 @@ class SweepOverview:
 
 def sweep_overview(folder: str | Path, points: int) -> SweepOverview:
     """`SweepOverview` of the sweep in ``folder``, an even sample of about ``points`` runs."""
+    import pyarrow.compute as pc  # on use, as the dataset module: slow to import
     import pyarrow.dataset as ds
 
     parts = sorted((Path(folder) / PARTS).glob("part-*.parquet"))
