@@ -55,8 +55,11 @@ def sweep_file(samples: int) -> str:
         f"low = {0.9 * value!r}\nhigh = {1.1 * value!r}\n"
         for name, value in MASSES
     )
+    # The base's gains held for every variant: the batch's controller, so the sweep
+    # does the batch's work (without them each variant designs its own PID).
+    gains = ", ".join(repr(float(g)) for g in paper_gains(Params.preset("maryland")).as_array())
     return (
-        f'[base]\npreset = "maryland"\ntrajectory = "paper"\n\n'
+        f'[base]\npreset = "maryland"\ntrajectory = "paper"\ngains = [{gains}]\n\n'
         f'[design]\nkind = "lhs"\nsamples = {samples}\nseed = 1\n{factors}'
     )
 

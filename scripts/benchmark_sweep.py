@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchmark import machine
 
-from maryland import load_sweep
+from maryland import Params, load_sweep, paper_gains
 from maryland.runtime.studies.sweep import SweepSpec, run_sweep
 from maryland.runtime.studies.sweep_store import PART_ROWS, SweepStore
 
@@ -42,9 +42,13 @@ start = [0.0, 0.0, 0.30]
 end = [0.01, 0.0, 0.29]
 duration = 0.25
 """
+# One controller held for every variant (K_p replaced by the factor): the
+# sweep's work is the rows' runs, not their PID designs.
+GAINS = ", ".join(repr(float(g)) for g in paper_gains(Params.preset("maryland")).as_array())
 SWEEP = f"""
 [base]
 trajectory = "step.toml"
+gains = [{GAINS}]
 [design]
 kind = "lhs"
 samples = {VARIANTS}

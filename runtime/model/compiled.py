@@ -40,10 +40,10 @@ from .point_maps import batched
 CFLAGS = ("-O3", "-fPIC", "-shared")
 LIBRARY_NAME = "libmaryland_model.so"
 
-#: From scripts/benchmark.py on the development machine (section 4: the VM's
-#: forward_dynamics map was 7-8x slower per point; a single call from Python
-#: 1.7x, as Python overhead dominates there).
-VM_SLOWDOWN_NOTE = "about 8x slower per point in batches than the compiled library"
+#: What the fallback costs (scripts/benchmark.py, section 4, measures it: the VM's
+#: forward_dynamics map was 7x to 16x slower per point on the machines it ran on; a
+#: single call from Python less, as Python's overhead dominates there).
+VM_SLOWDOWN_NOTE = "many times slower per point in batches than the compiled library"
 
 
 class CompilerUnavailableError(Exception):

@@ -8,11 +8,11 @@ gives the gradient of the cost with respect to the PID gains and to every
 entry of the parameter vector at once.
 
 Reverse mode: one adjoint sweep gives all 24 derivatives (3 gains, 21
-parameters) at 2.7 times the cost of the run itself (0.174 s against 0.065 s
-for the paper run here); forward mode needs a sweep per direction, and even
-for the 3 gains alone took 0.269 s (``scripts/benchmark_gradient.py`` prints
-these). The function is compiled into the cache once per loop structure and
-run length (a few seconds), then reused.
+parameters) at a few times the cost of the run itself; forward mode needs a
+sweep per direction, and costs more for the 3 gains alone
+(``scripts/benchmark_gradient.py`` times the three). The function is
+compiled into the cache once per loop structure and run length (a few
+seconds), then reused.
 
 Costs (e = theta_ref - theta1 over the three limbs and every row, V the motor
 voltages; ``voltage_weight`` in rad/V):

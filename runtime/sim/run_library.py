@@ -50,9 +50,8 @@ from ..model.manifest import RUN_SOURCE, Manifest, load_manifest
 
 #: Flags of every build: errno-free maths (sqrt inlines and vectorises),
 #: contraction of a * b + c into FMA where the CPU has it, and scheduling that
-#: minds register pressure (the step is one block of ~3000 operations: 15 %
-#: faster on 8 lanes, 6 % on one, measured by scripts/benchmark_batch.py's
-#: machine).
+#: minds register pressure (the step is one block of ~3000 operations, which the
+#: default scheduler spills; scripts/benchmark_batch.py measures the builds).
 BASE_FLAGS = (
     "-O3", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=fast", "-fschedule-insns",
     "-fsched-pressure",
