@@ -7,10 +7,11 @@ The names below are the short public face; everything else lives at its
 path (``maryland.runtime.studies.sweep``, ...). Conventions, equations and the
 paper's errata: ``derive/CONVENTIONS.md``.
 
-    from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
+    from maryland import Robot, RunSpec, simulate
     robot = Robot.preset("maryland")
     theta = robot.ik([0.0, 0.0, 0.35])          # (3, 3): limbs x (theta1, theta2, theta3)
-    result = simulate(robot, RunSettings(paper_trajectory(), Controller(paper_gains(robot.params))))
+    run = RunSpec(voltage_limit=24.0).resolve()  # the paper run, as `maryland simulate` makes it
+    result = simulate(run.robot, run.settings)
 """
 
 from .runtime.errors import (
@@ -29,6 +30,7 @@ from .runtime.model.params import PARAM_NAMES, PRESET_NAMES, Params
 from .runtime.model.robot import Robot
 from .runtime.sim.coupled_lqr import coupled_lqr
 from .runtime.sim.result import SimulationResult
+from .runtime.sim.run_spec import RunSpec
 from .runtime.sim.settings import Armature, Controller, CoupledGains, Motor, PIDGains, RunSettings
 from .runtime.sim.simulate import simulate
 from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains
@@ -56,6 +58,7 @@ __all__ = [
     "Params",
     "Robot",
     "RunSettings",
+    "RunSpec",
     "SimulationResult",
     "SingleLinkModel",
     "StepLimitError",

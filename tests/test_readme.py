@@ -43,3 +43,18 @@ def test_the_licence_file_is_the_one_pyproject_declares():
     project = tomllib.loads((README.parent / "pyproject.toml").read_text())["project"]
     assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
     assert (README.parent / "LICENSE").read_text().startswith("MIT License\n")
+
+
+def test_readme_sweep_file_is_a_valid_sweep(tmp_path):
+    from maryland.runtime.studies.sweep import SweepSpec
+
+    path = tmp_path / "monte-carlo.toml"
+    path.write_text(_toml_block_after("Sweep files"))
+    spec = SweepSpec.from_toml(path)
+    assert spec.design.size == 1000 and spec.design.names == ["m_p", "K_m"]
+    assert spec.settings.controller.voltage_limit == 24.0
+
+
+def test_readme_stays_a_newcomers_page():
+    lines = README.read_text().splitlines()
+    assert len(lines) < 450, f"README has {len(lines)} lines: move detail beside its code"
