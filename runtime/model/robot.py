@@ -58,10 +58,12 @@ def _points(name: str, value: Any, width: int) -> tuple[np.ndarray, bool]:
 
 
 def without_round_off(values: np.ndarray) -> np.ndarray:
-    """``values`` with entries below 1e-12 of the largest set to +0: round-off (1e-33 beside
-    0.489, -5e-15 beside 36) is noise, and would print as a number or as "-0"."""
+    """``values`` with entries below 1e-12 of the largest finite one (and below 1e-9, so that
+    a huge entry does not wipe out real ones) set to +0: round-off (1e-33 beside 0.489,
+    -5e-15 beside 36) is noise, and would print as a number or as "-0"."""
     values = np.asarray(values, dtype=float)
-    floor = 1e-12 * float(np.max(np.abs(values), initial=0.0))
+    finite = np.abs(values[np.isfinite(values)])
+    floor = min(1e-12 * float(np.max(finite, initial=0.0)), 1e-9)
     return np.where(np.abs(values) < floor, 0.0, values) + 0.0
 
 

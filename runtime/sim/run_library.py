@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..loop.graph import reference_map_name
 from ..loop.metrics import RUN_COLUMNS
 from ..loop.structure import (
@@ -109,7 +110,7 @@ def batch_lanes() -> int:
     text = os.environ.get("MARYLAND_LANES")
     if text is not None:
         if text not in {str(w) for w in LANE_COUNTS}:
-            raise ValueError(
+            raise ParameterError(
                 f"$MARYLAND_LANES = {text!r}; valid: {', '.join(map(str, LANE_COUNTS))}"
             )
         return int(text)

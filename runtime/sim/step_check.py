@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+import warnings
 from collections import OrderedDict
 from collections.abc import Hashable, Mapping
 from dataclasses import dataclass
@@ -84,6 +85,14 @@ class StepLimit:
             "(--allow-unstable-step) to run it anyway"
         )
 
+    def allowed(self, dt: float) -> str:
+        """The warning of a step ``dt`` (s) beyond the limit that the user allowed."""
+        return (
+            f"dt = {dt * 1e3:.4g} ms is beyond RK4's stability limit {self.limit * 1e3:.4g} ms "
+            "for this loop, run as allowed (allow_unstable_step): its numbers need not mean "
+            "anything"
+        )
+
 
 def _balanced_bounds(A: np.ndarray, sweeps: int = 2) -> np.ndarray:
     """Per matrix of ``A`` (n, m, m) an upper bound of its spectral radius: the infinity
@@ -140,7 +149,7 @@ _VERDICTS = _Kept()
 
 def check_step(robot: Robot, settings: RunSettings) -> None:
     """Refuse ``settings``' step where it is beyond RK4's stability limit for the run's loop
-    (unless ``settings.allow_unstable_step``).
+    (unless ``settings.allow_unstable_step``: then a `RuntimeWarning` says so).
 
     Raises
     ------
@@ -148,6 +157,9 @@ def check_step(robot: Robot, settings: RunSettings) -> None:
         With the limit, the eigenvalue that sets it and where (`StepLimit.message`).
     """
     if settings.allow_unstable_step:
+        allowed = _run_verdict(robot, settings)
+        if allowed is not None:
+            warnings.warn(allowed.allowed(settings.dt), RuntimeWarning, stacklevel=3)
         return
     structure = _linearised(settings)
     trajectory = value_key(settings.trajectory)

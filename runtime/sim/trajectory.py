@@ -504,4 +504,10 @@ def load_trajectory(name: str, folder: Path | None = None) -> Sequence:
     """A preset by name (`TRAJECTORY_PRESETS`), else a TOML file (relative to ``folder``)."""
     if name in TRAJECTORY_PRESETS:
         return trajectory_preset(name)
-    return trajectory_from_toml(Path(folder or ".") / name)
+    path = Path(folder or ".") / name
+    if not path.exists() and path.suffix != ".toml":  # a mistyped preset, most likely
+        raise ParameterError(
+            f"trajectory {name!r} is neither a preset ({', '.join(TRAJECTORY_PRESETS)}) "
+            f"nor a file ({path} does not exist)"
+        )
+    return trajectory_from_toml(path)

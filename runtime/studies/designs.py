@@ -184,7 +184,13 @@ class Design:
                 )
         else:
             if not (isinstance(self.samples, int) and self.samples > 0):
-                raise ParameterError(f"samples = {self.samples!r} must be a positive integer")
+                written = self.samples
+                hint = (
+                    f" (written without a point or exponent: {int(written)})"
+                    if isinstance(written, float) and written.is_integer() and written > 0
+                    else ""
+                )
+                raise ParameterError(f"samples = {written!r} must be a positive integer{hint}")
             missing = [f.name for f in self.factors if f.distribution is None]
             if missing:
                 raise ParameterError(f"a {self.kind} design needs a distribution for: {missing}")

@@ -253,3 +253,24 @@ def test_a_build_cache_that_cannot_be_written_is_named_with_the_way_out(tmp_path
                  env={"MARYLAND_CACHE_DIR": str(cache)})  # fmt: skip
     _one_line_error(result, f"cannot write the build cache {cache} (Not a directory")
     assert "set MARYLAND_CACHE_DIR to a folder you can write" in result.stderr
+
+
+def test_a_bad_lane_count_in_the_environment_is_a_user_error():
+    result = run("info", env={"MARYLAND_LANES": "7"})
+    assert result.returncode == USER_ERROR, result.stderr
+    assert "$MARYLAND_LANES = '7'; valid: 1, 2, 4, 8" in result.stderr
+    assert "internal error" not in result.stderr
+
+
+def test_a_mistyped_trajectory_preset_names_the_presets(tmp_path):
+    result = run("simulate", "--trajectory", "papr", "--out", str(tmp_path / "out"), cwd=tmp_path)
+    _one_line_error(result, "trajectory 'papr' is neither a preset (paper) nor a file")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("x", "shown"),
+    [("inf", "p = (inf, 0, 0.35) is not finite"), ("1e308", "p = (1e+308, 0, 0.35)")],
+)
+def test_an_unreachable_or_infinite_point_is_quoted_whole(x, shown):
+    _one_line_error(run("ik", x, "0", "0.35"), shown)

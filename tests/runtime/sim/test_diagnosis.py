@@ -55,7 +55,8 @@ def test_a_step_beyond_rk4s_limit_is_named(maryland, gains):
     """Refused before it runs; allowed to run, its divergence names the step."""
     with pytest.raises(ParameterError, match=r"dt = 8 ms is beyond RK4's stability limit 2\.99"):
         simulate(maryland, RunSettings(paper_trajectory(), Controller(gains), dt=0.008))
-    message = _failure(maryland, Controller(gains), dt=0.008, allow_unstable_step=True)
+    with pytest.warns(RuntimeWarning, match="run as allowed"):
+        message = _failure(maryland, Controller(gains), dt=0.008, allow_unstable_step=True)
     assert "the step dt = 8 ms is beyond RK4's stability limit" in message
 
 

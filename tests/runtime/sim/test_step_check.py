@@ -62,7 +62,8 @@ def test_a_step_beyond_the_limit_is_refused_and_runs_when_allowed(maryland, pape
     with pytest.raises(StepLimitError):  # the verdict kept for a repeated run is the same
         check_step(maryland, beyond)
     allowed = RunSettings(paper.trajectory, paper.controller, dt=3.5e-3, allow_unstable_step=True)
-    result = simulate(maryland, allowed)  # bounded, and nonsense: what the check is for
+    with pytest.warns(RuntimeWarning, match=r"dt = 3.5 ms is beyond .* run as allowed"):
+        result = simulate(maryland, allowed)  # bounded, and nonsense: what the check is for
     assert result.metrics.max_abs_voltage_V > 100.0
 
 
@@ -156,4 +157,6 @@ def test_the_command_line_refuses_the_step_and_allows_it_when_told(tmp_path):
     assert not (tmp_path / "refused").exists()
     allowed = run_cli(*words, "--allow-unstable-step", "--out", str(tmp_path / "allowed"))
     assert allowed.returncode == 0, allowed.stderr
+    assert "warning: dt = 3.5 ms is beyond RK4's stability limit" in allowed.stderr
+    assert "its numbers need not mean anything" in allowed.stderr
     assert (tmp_path / "allowed" / "metrics.json").exists()

@@ -66,8 +66,9 @@ def test_stiffer_gains_get_a_smaller_step_never_an_unstable_one(
     simulate(maryland, choice.settings)  # runs: no DivergenceError
     with pytest.raises(StepLimitError, match=r"beyond RK4's stability limit 0\.99"):
         simulate(maryland, dataclasses.replace(stiff, dt=paper_choice.dt))  # unstable here
-    with pytest.raises(DivergenceError):  # as it is, run anyway
-        simulate(maryland, dataclasses.replace(stiff, dt=paper_choice.dt, allow_unstable_step=True))
+    run_anyway = dataclasses.replace(stiff, dt=paper_choice.dt, allow_unstable_step=True)
+    with pytest.raises(DivergenceError), pytest.warns(RuntimeWarning, match="run as allowed"):
+        simulate(maryland, run_anyway)
 
 
 def test_the_chosen_step_is_as_accurate_as_promised(maryland, paper_settings, paper_choice):

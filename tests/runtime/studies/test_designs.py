@@ -82,6 +82,14 @@ def test_from_toml_mapping():
         ),
         (
             {
+                "design": {"kind": "lhs", "samples": 1e12},
+                "factor": [{"name": "a", "distribution": "uniform", "low": 0, "high": 1}],
+            },
+            r"samples = 1000000000000.0 must be a positive integer \(written without a point "
+            r"or exponent: 1000000000000\)",
+        ),
+        (
+            {
                 "design": {"kind": "grid"},
                 "factor": [{"name": "a", "distribution": "uniform", "low": 0, "high": 1}],
             },
