@@ -64,10 +64,6 @@ class Layout:
     def __contains__(self, name: object) -> bool:
         return name in self.slices
 
-    def width_of(self, name: str) -> int:
-        block = self.slices[name]
-        return block.stop - block.start
-
     def split(self, vector: Any) -> dict[str, Any]:
         """The blocks of ``vector`` by name: views along the last axis of an ndarray (a
         width-1 block keeps its axis), or pieces of a CasADi column vector."""

@@ -168,11 +168,6 @@ def require_positive(name: str, value: Any, unit: str) -> float:
     return Setting(name, unit, Rule.POSITIVE).check(value)
 
 
-def require_nonnegative(name: str, value: Any, unit: str) -> float:
-    """``value`` as a float, or a `ParameterError` naming it unless finite and >= 0."""
-    return Setting(name, unit, Rule.NONNEGATIVE).check(value)
-
-
 def require_type(name: str, value: Any, expected: type | tuple[type, ...], valid: str) -> None:
     """A `ParameterError` naming ``value``'s type and what is ``valid`` unless it is ``expected``.
 

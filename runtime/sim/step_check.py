@@ -217,14 +217,14 @@ def rows_beyond_step_limit(
     rows : ndarray of int
         The rows to check (those that are valid otherwise).
     """
+    if settings.allow_unstable_step or rows.size == 0:
+        return {}
     library = load_run_library(batch_lanes())
-    if settings.allow_unstable_step or rows.size == 0 or library is None:
+    if library is None:
         return {}
     structure = _linearised(settings)
     first = int(rows[0])
-    alone = with_settings(
-        settings, {name: float(values[first]) for name, values in overrides.items()}
-    )
+    alone = _row_settings(settings, overrides, first)
     times = sample_times(alone)[::_POSE_CHOICE_STRIDE]
     bounds = _balanced_bounds(loop_matrices(Robot(Params.from_vector(params[first])), alone, times))
     poses = times[np.sort(np.argsort(-bounds, kind="stable")[:ROW_POSES])]
@@ -262,13 +262,18 @@ def rows_beyond_step_limit(
                     )
                 else:  # near (or saturated, fed forward): the row's whole trajectory, as a
                     # run of its own would be
-                    own = with_settings(
-                        settings, {name: float(values[row]) for name, values in overrides.items()}
-                    )
+                    own = _row_settings(settings, overrides, row)
                     verdict = _run_verdict(Robot(Params.from_vector(params[row])), own)
                 if verdict is not None:
                     failures[row] = verdict.message(settings.dt)
     return failures
+
+
+def _row_settings(
+    settings: RunSettings, overrides: Mapping[str, np.ndarray], row: int
+) -> RunSettings:
+    """The settings of batch row ``row``: the template with the row's overrides."""
+    return with_settings(settings, {name: float(values[row]) for name, values in overrides.items()})
 
 
 def _row_matrices(

@@ -387,6 +387,8 @@ def run_sweep(
         A bad group size, a folder holding another sweep, a scheduler that
         does not answer.
     """
+    import pyarrow.compute as pc  # on use: a tenth of a second of every command's start
+
     if isinstance(group_size, bool) or not isinstance(group_size, int) or group_size < 1:
         raise ParameterError(f"group_size = {group_size!r} must be a positive whole number")
     if scheduler is not None:
@@ -396,7 +398,6 @@ def run_sweep(
     store = SweepStore(out_dir, spec.design_hash, size, spec.design.names)
     done = store.finished()
     finished, failed = int(np.bitwise_count(done).sum()), 0
-    import pyarrow.compute as pc  # on use: a tenth of a second of every command's start
 
     groups = _groups(done, size, group_size)
     bar = _Progress(size, finished) if progress is True else None
