@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:31fe1b75931a3520f3ab6ae2054f4fec9c16470cd91ebc167ca4e1e86d547df0
+ * Input hash: sha256:b119221bb694d26e888ddbb7fc88db7f1e2c6dc3ca229ea84e8cc9eb75e77f06
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               2999 instructions
