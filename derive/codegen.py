@@ -177,6 +177,7 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
         "point_maps": {
             f.name(): {
                 "function": f"maryland_points_{f.name()}",
+                "along": f"maryland_points_{f.name()}_along",
                 "point": f.nnz_in(0),
                 "params": f.nnz_in(1),
                 "out": f.nnz_out(0),

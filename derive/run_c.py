@@ -27,8 +27,11 @@ metrics freeze, its divergence step is recorded); its neighbours are not
 touched, and the loop ends early once every lane has. The same text compiles
 for every W: the runtime chooses W for the CPU (`runtime/sim/run_library.py`).
 
-`points_function` prints pointwise maps the same way, W parameter sets in the
-lanes: the runs' joint reference for many geometries in one call.
+`points_function` prints pointwise maps the same way, twice: W parameter sets
+in the lanes (the runs' joint reference for many geometries in one call), and
+W consecutive points in the lanes for one parameter set (one geometry's
+reference, W times fewer calls of the map's body). A point's output is the
+same in both, bit for bit: each lane runs the same instructions.
 """
 
 from __future__ import annotations
@@ -189,7 +192,13 @@ static inline T atan2_(T a, T b) {
  * points    [n][n_point] shared by the lanes, params [n_params][W] one set per lane
  * out       [n][n_out][W] out
  * first_bad [W] out: per lane the first point whose output is not finite or whose bounded
- *           entries (the IK's reach) leave [-1, 1], or -1 */
+ *           entries (the IK's reach) leave [-1, 1], or -1
+ *   void maryland_points_<name>_along(long n, const double *points, long stride,
+ *       const double *params, double *out, double *into, long into_stride, long into_width,
+ *       long *first_bad)
+ * the same map for one parameter set, W points a call: entry j of point k at
+ * points[j * stride + k] (entry-major), params [n_params], out [n][n_out], first_bad [1];
+ * into NULL, or point k's first into_width outputs copied to into + k * into_stride too */
 int maryland_run_lanes(void) { return W; }
 """
 
@@ -355,13 +364,24 @@ long {spec.symbol}(long steps, const double *x0, const double *u, long u_lanes,
 
 
 def points_function(function: ca.Function, bounded: slice | None = None) -> str:
-    """C of SX ``function`` (point, params) -> out over many points, W parameter sets at once.
+    """C of SX ``function`` (point, params) -> out over many points, in two functions.
 
     ``maryland_points_<name>(long n, const double *points, const double *params,
-    double *out, long *first_bad)``: ``points`` [n][n_point] shared by the lanes,
-    ``params`` [n_params][W] one set per lane, ``out`` [n][n_out][W];
-    ``first_bad`` [W] the first point per lane whose outputs are not finite, or
-    whose ``bounded`` entries (the IK's reach) leave [-1, 1], else -1.
+    double *out, long *first_bad)``: W parameter sets at once, ``points``
+    [n][n_point] shared by the lanes, ``params`` [n_params][W] one set per
+    lane, ``out`` [n][n_out][W]; ``first_bad`` [W] the first point per lane
+    whose outputs are not finite, or whose ``bounded`` entries (the IK's
+    reach) leave [-1, 1], else -1.
+
+    ``maryland_points_<name>_along(long n, const double *points, long stride,
+    const double *params, double *out, double *into, long into_stride,
+    long into_width, long *first_bad)``: one parameter set, W points in the
+    lanes of each call; entry j of point k at ``points[j * stride + k]``
+    (entry-major: a call's W points load as one vector, and a stretch of a
+    longer array is its address and the array's stride), ``params``
+    [n_params], ``out`` [n][n_out], ``first_bad`` [1]; unless ``into`` is
+    NULL, point k's first ``into_width`` outputs also go to ``into + k *
+    into_stride`` (a run's rows of reference inputs, filled as it maps).
     """
     name = function.name()
     n_point, n_p, n_out = function.nnz_in(0), function.nnz_in(1), function.nnz_out(0)
@@ -390,6 +410,38 @@ void maryland_points_{name}(long n, const double *points, const double *params, 
       for (int j = 0; j < {n_out}; ++j) good &= isfinite(o[j * W + l]) != 0;
       for (int j = {low}; j < {high}; ++j) good &= fabs(o[j * W + l]) <= 1.0;
       if (!good) first_bad[l] = k;
+    }}
+  }}
+}}
+
+void maryland_points_{name}_along(long n, const double *points, long stride,
+    const double *params, double *out, double *into, long into_stride, long into_width,
+    long *first_bad) {{
+  double point[{n_point} * W] ALIGNED_, p[{n_p} * W] ALIGNED_, o[{n_out} * W] ALIGNED_;
+  double lanes_bad[W] ALIGNED_;
+  for (int j = 0; j < {n_p}; ++j) STORE(p, j, SPLAT(params[j]));
+  *first_bad = -1;
+  for (long k = 0; k < n; k += W) {{
+    for (int l = 0; l < W; ++l) {{
+      const long at = k + l < n ? k + l : n - 1; /* the last call's spare lanes repeat a point */
+      for (int j = 0; j < {n_point}; ++j) point[j * W + l] = points[j * stride + at];
+    }}
+    point_{name}(point, p, o);
+    /* NaN in the lanes whose outputs are not all finite or whose bounded ones leave [-1, 1] */
+    T bad = SPLAT(0.0);
+    for (int j = 0; j < {n_out}; ++j) {{
+      const T v = LOAD(o, j);
+      bad += v - v;
+    }}
+    for (int j = {low}; j < {high}; ++j)
+      bad += SELECT(FABS(LOAD(o, j)) <= 1.0, SPLAT(0.0), SPLAT(NAN));
+    STORE(lanes_bad, 0, bad);
+    for (int l = 0; l < W && k + l < n; ++l) {{
+      double *row = out + (k + l) * {n_out};
+      for (int j = 0; j < {n_out}; ++j) row[j] = o[j * W + l];
+      if (lanes_bad[l] != 0.0 && *first_bad < 0) *first_bad = k + l;
+      if (into)
+        memcpy(into + (k + l) * into_stride, row, into_width * sizeof(double));
     }}
   }}
 }}

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:b119221bb694d26e888ddbb7fc88db7f1e2c6dc3ca229ea84e8cc9eb75e77f06
+ * Input hash: sha256:862b27321d969fce587b0c625a85195e696de54ce88e6ab829da70a56ebfd5e8
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:b119221bb694d26e888ddbb7fc88db7f1e2c6dc3ca229ea84e8cc9eb75e77f06
+ * Input hash: sha256:862b27321d969fce587b0c625a85195e696de54ce88e6ab829da70a56ebfd5e8
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               2999 instructions
@@ -177,7 +177,13 @@ static inline T atan2_(T a, T b) {
  * points    [n][n_point] shared by the lanes, params [n_params][W] one set per lane
  * out       [n][n_out][W] out
  * first_bad [W] out: per lane the first point whose output is not finite or whose bounded
- *           entries (the IK's reach) leave [-1, 1], or -1 */
+ *           entries (the IK's reach) leave [-1, 1], or -1
+ *   void maryland_points_<name>_along(long n, const double *points, long stride,
+ *       const double *params, double *out, double *into, long into_stride, long into_width,
+ *       long *first_bad)
+ * the same map for one parameter set, W points a call: entry j of point k at
+ * points[j * stride + k] (entry-major), params [n_params], out [n][n_out], first_bad [1];
+ * into NULL, or point k's first into_width outputs copied to into + k * into_stride too */
 int maryland_run_lanes(void) { return W; }
 
 /* closed_loop_continuous: 2999 instructions per step; x 9, u 30, params 21,
@@ -12898,6 +12904,38 @@ void maryland_points_joint_reference(long n, const double *points, const double 
   }
 }
 
+void maryland_points_joint_reference_along(long n, const double *points, long stride,
+    const double *params, double *out, double *into, long into_stride, long into_width,
+    long *first_bad) {
+  double point[9 * W] ALIGNED_, p[21 * W] ALIGNED_, o[12 * W] ALIGNED_;
+  double lanes_bad[W] ALIGNED_;
+  for (int j = 0; j < 21; ++j) STORE(p, j, SPLAT(params[j]));
+  *first_bad = -1;
+  for (long k = 0; k < n; k += W) {
+    for (int l = 0; l < W; ++l) {
+      const long at = k + l < n ? k + l : n - 1; /* the last call's spare lanes repeat a point */
+      for (int j = 0; j < 9; ++j) point[j * W + l] = points[j * stride + at];
+    }
+    point_joint_reference(point, p, o);
+    /* NaN in the lanes whose outputs are not all finite or whose bounded ones leave [-1, 1] */
+    T bad = SPLAT(0.0);
+    for (int j = 0; j < 12; ++j) {
+      const T v = LOAD(o, j);
+      bad += v - v;
+    }
+    for (int j = 6; j < 12; ++j)
+      bad += SELECT(FABS(LOAD(o, j)) <= 1.0, SPLAT(0.0), SPLAT(NAN));
+    STORE(lanes_bad, 0, bad);
+    for (int l = 0; l < W && k + l < n; ++l) {
+      double *row = out + (k + l) * 12;
+      for (int j = 0; j < 12; ++j) row[j] = o[j * W + l];
+      if (lanes_bad[l] != 0.0 && *first_bad < 0) *first_bad = k + l;
+      if (into)
+        memcpy(into + (k + l) * into_stride, row, into_width * sizeof(double));
+    }
+  }
+}
+
 /* joint_reference_feedforward: 682 instructions per point; point 9, params 21,
  * out 18. */
 static inline void point_joint_reference_feedforward(const double *restrict point, const double *restrict p,
@@ -13601,6 +13639,38 @@ void maryland_points_joint_reference_feedforward(long n, const double *points, c
       for (int j = 0; j < 18; ++j) good &= isfinite(o[j * W + l]) != 0;
       for (int j = 6; j < 12; ++j) good &= fabs(o[j * W + l]) <= 1.0;
       if (!good) first_bad[l] = k;
+    }
+  }
+}
+
+void maryland_points_joint_reference_feedforward_along(long n, const double *points, long stride,
+    const double *params, double *out, double *into, long into_stride, long into_width,
+    long *first_bad) {
+  double point[9 * W] ALIGNED_, p[21 * W] ALIGNED_, o[18 * W] ALIGNED_;
+  double lanes_bad[W] ALIGNED_;
+  for (int j = 0; j < 21; ++j) STORE(p, j, SPLAT(params[j]));
+  *first_bad = -1;
+  for (long k = 0; k < n; k += W) {
+    for (int l = 0; l < W; ++l) {
+      const long at = k + l < n ? k + l : n - 1; /* the last call's spare lanes repeat a point */
+      for (int j = 0; j < 9; ++j) point[j * W + l] = points[j * stride + at];
+    }
+    point_joint_reference_feedforward(point, p, o);
+    /* NaN in the lanes whose outputs are not all finite or whose bounded ones leave [-1, 1] */
+    T bad = SPLAT(0.0);
+    for (int j = 0; j < 18; ++j) {
+      const T v = LOAD(o, j);
+      bad += v - v;
+    }
+    for (int j = 6; j < 12; ++j)
+      bad += SELECT(FABS(LOAD(o, j)) <= 1.0, SPLAT(0.0), SPLAT(NAN));
+    STORE(lanes_bad, 0, bad);
+    for (int l = 0; l < W && k + l < n; ++l) {
+      double *row = out + (k + l) * 18;
+      for (int j = 0; j < 18; ++j) row[j] = o[j * W + l];
+      if (lanes_bad[l] != 0.0 && *first_bad < 0) *first_bad = k + l;
+      if (into)
+        memcpy(into + (k + l) * into_stride, row, into_width * sizeof(double));
     }
   }
 }

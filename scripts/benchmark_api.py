@@ -12,7 +12,10 @@ interleaved, medians of `REPEATS`:
    assembled.
 
 For each, the wall time of the `simulate` call, the compiled call's own
-(`Metrics.simulation_call_wall_time_s`, the same call's) and their ratio.
+(`Metrics.simulation_call_wall_time_s`, the same call's) and their ratio; and
+the first call's wall time over the repeated run's compiled call of the same
+pair (a call with nothing beside it: the first call's step check runs beside
+its compiled call, on the other core).
 """
 
 from __future__ import annotations
@@ -79,6 +82,10 @@ def main() -> None:
         )
         print(f"{text:<32} wall {wall * 1e3:7.2f} ms, its compiled call {call * 1e3:7.2f} ms: "
               f"{ratios[label]:.2f}x")  # fmt: skip
+    undisturbed = statistics.median(
+        w / c for w, c in zip(walls["first"], calls["repeated"], strict=True)
+    )
+    print(f"   first call over the repeated run's compiled call: {undisturbed:.2f}x")
     print(f"   ({len(REFERENCES)} references cached)")
     print(
         f"\ntargets: repeated <= {REPEATED_TARGET}x the compiled call (measured "

@@ -17,10 +17,11 @@ read-only: the runs share them.
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence, Set
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ from ..choices import Backend, ControllerMode, Feedforward
 from ..errors import InputError, MarylandError, ParameterError, UnreachableError
 from ..loop.graph import reference_map_name
 from ..loop.layout import Layout
-from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
+from ..loop.structure import OUTPUTS, REFERENCE_POINT, LoopStructure
 from ..model.params import KINEMATIC_ENTRIES, Params
 from ..model.robot import Robot, unreachable_reason
 from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library, thread_pool
@@ -51,6 +52,9 @@ DEFAULT_MAX_RUN_BYTES = 4 * 2**30
 REFERENCE_CACHE_BYTES = 64 * 2**20
 #: Points a thread of a single geometry's point map takes at least (fewer: one thread).
 POINTS_PER_THREAD = 8192
+#: The blocks of `..loop.structure.STAGE_REFERENCE` that the point map gives as they
+#: are, by the map's names.
+MAP_OF_STAGE = {"theta_ref": "theta1", "theta_dot_ref": "theta1_dot"}
 
 
 @dataclass(frozen=True)
@@ -68,7 +72,8 @@ class ReferenceInputs:
     p_ref, theta_ref : ndarray, shape (N + 1, 3), m and rad
         The reference at the step times.
 
-    The arrays are read-only (runs share them).
+    The arrays are read-only (runs share them); ``p_ref`` and ``theta_ref`` are
+    views of ``u``'s columns.
     """
 
     structure: LoopStructure
@@ -80,8 +85,8 @@ class ReferenceInputs:
 
     @property
     def nbytes(self) -> int:
-        """The arrays' size, bytes."""
-        return sum(a.nbytes for a in (self.t, self.u, self.p_ref, self.theta_ref))
+        """The arrays' size, bytes (``p_ref`` and ``theta_ref`` are views of ``u``)."""
+        return self.t.nbytes + self.u.nbytes
 
 
 @dataclass(frozen=True)
@@ -196,10 +201,10 @@ def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
     """Check the run of ``robot`` and compute its per-step reference inputs, or take them
     from `REFERENCES` when the same reference was computed before.
 
-    With the generated C, the steps split over the cores (each thread
-    evaluates its stretch of the trajectory, maps it and fills its rows of the
-    inputs: the same numbers as one pass), else (the CasADi VM backend, no
-    compiler) with the robot's own IK, J and inverse dynamics.
+    With the generated C, the point map runs W points a call (the batches'
+    build, so a point's numbers are a batch's), its points split over the
+    cores, else (the CasADi VM backend, no compiler) with the robot's own IK,
+    J and inverse dynamics.
 
     Raises
     ------
@@ -212,7 +217,7 @@ def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
         A run too long for memory (with the estimate).
     """
     _check_memory(settings.steps, settings.structure)  # the run's traces, cached or not
-    library = None if robot.backend == Backend.CASADI_VM else load_run_library(1)
+    library = reference_library(robot)
     key = reference_key(robot.params, settings, "generated" if library else robot.backend)
     cached = None if key is None else REFERENCES.get(key)
     if cached is not None:
@@ -225,6 +230,12 @@ def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
     if key is not None:
         REFERENCES.put(key, computed)
     return computed
+
+
+def reference_library(robot: Robot) -> RunLibrary | None:
+    """The build whose point map computes ``robot``'s references (the batches' lanes), or
+    None: then `reference_inputs` calls the robot's own functions."""
+    return None if robot.backend == Backend.CASADI_VM else load_run_library(batch_lanes())
 
 
 def _robot_reference(robot: Robot, settings: RunSettings) -> ReferenceInputs:
@@ -251,35 +262,80 @@ def _robot_reference(robot: Robot, settings: RunSettings) -> ReferenceInputs:
 def _generated_reference(
     library: RunLibrary, params: Params, settings: RunSettings, threads: int
 ) -> ReferenceInputs:
-    """One geometry's reference from the generated point map, its steps in stretches over
-    ``threads`` (ctypes and NumPy release the GIL); the first failing stretch's error."""
+    """One geometry's reference from the generated point map, W points a call (the
+    library's lanes), the points in stretches over ``threads`` (ctypes releases the GIL).
+
+    The map writes the joint reference of the stages whose points are the rows' own
+    straight into the run's inputs (`_direct_block`); the end of a continuous step, mapped
+    only where it is not the next step's start, is filled after."""
     structure, t = _grid(settings)
-    filled = _Filled.empty(structure, t)
     name = reference_map_name(settings.controller.feedforward is not Feedforward.NONE)
-    vector = params.vector()[None, :]
-    points = len(t) * len(structure.stages)
-    count = max(1, min(threads, points // POINTS_PER_THREAD))
-    bounds = np.linspace(0, len(t), count + 1).astype(int)
+    layout, vector = POINT_MAPS[name], np.ascontiguousarray(params.vector())
+    filled = _Filled.empty(structure, t)
+    rows = len(t)
+    aligned = (
+        structure.stages[:2] if structure.mode is ControllerMode.CONTINUOUS else structure.stages
+    )
+    direct = {stage: _direct_block(structure, layout, stage) for stage in aligned}
 
-    def stretch(k: int) -> MarylandError | None:
-        rows = slice(bounds[k], bounds[k + 1])
-        mapped = _MappedStages.of(
-            settings, structure, t[rows], POINT_MAPS[name],
-            lambda points: library.points(name, points, vector),
-        )  # fmt: skip
-        if mapped.first_bad[0] >= 0:
-            return mapped.failure(0, params)
-        filled.fill(settings, rows, mapped.p_ref, mapped.reference(settings, 0))
-        return None
+    def map_points(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out = np.empty((points.shape[1], layout.width))
+        count = max(1, min(threads, points.shape[1] // POINTS_PER_THREAD))
+        # Each stage's points in `count` stretches, each with the input columns it fills
+        # too (None: the ends of the continuous steps, filled after).
+        targets = [filled.u[:, direct[stage][0]] for stage in aligned] + [None]
+        starts = [s * rows for s in range(len(aligned) + 1)] + [points.shape[1]]
+        stretches: list[tuple[slice, np.ndarray | None]] = []
+        for (first, last), into in zip(itertools.pairwise(starts), targets, strict=True):
+            bounds = np.linspace(first, last, count + 1).astype(int)
+            for start, stop in itertools.pairwise(bounds):
+                if stop > start:
+                    part = None if into is None else into[start - first : stop - first]
+                    stretches.append((slice(start, stop), part))
 
-    if count > 1:
-        failures = list(thread_pool(threads).map(stretch, range(count)))
-    else:
-        failures = [stretch(0)]
-    failure = next((f for f in failures if f is not None), None)
-    if failure is not None:
-        raise failure
+        def stretch(k: int) -> int:
+            at, into = stretches[k]
+            first = library.points_along(name, points[:, at], vector, out[at], into)
+            return -1 if first < 0 else at.start + first
+
+        pool = thread_pool(count) if count > 1 else None
+        firsts = list(pool.map(stretch, range(len(stretches))) if pool else
+                      map(stretch, range(len(stretches))))  # fmt: skip
+        bad = [first for first in firsts if first >= 0]
+        return out[None], np.array([min(bad, default=-1)])
+
+    mapped = _MappedStages.of(settings, structure, t, layout, map_points)
+    if mapped.first_bad[0] >= 0:
+        raise mapped.failure(0, params)
+    written = {name for stage in aligned for name in direct[stage][1]}
+    filled.fill(settings, slice(None), mapped.p_ref, mapped.reference(settings, 0), written)
     return filled.done(settings)
+
+
+def _direct_block(
+    structure: LoopStructure, layout: Layout, stage: str
+) -> tuple[slice, tuple[str, ...]]:
+    """The columns of ``structure``'s inputs that the point map's first outputs (``layout``)
+    fill for ``stage`` as they are, in order (`MAP_OF_STAGE`), and their input names."""
+    inputs = structure.inputs
+    start = inputs[_input_name(structure, "theta_ref", stage)].start
+    names: list[str] = []
+    width = 0
+    for stage_name, map_name in MAP_OF_STAGE.items():
+        input_name = _input_name(structure, stage_name, stage)
+        if input_name not in inputs or inputs[input_name].start != start + width:
+            break
+        if layout[map_name].start != width:
+            break
+        names.append(input_name)
+        width = inputs[input_name].stop - start
+    return slice(start, start + width), tuple(names)
+
+
+def _input_name(structure: LoopStructure, name: str, stage: str) -> str:
+    """The name among ``structure``'s inputs of `STAGE_REFERENCE` block ``name`` at ``stage``
+    (a discrete controller reads one stage: its names are the blocks')."""
+    return f"{name}_{stage}" if structure.mode is ControllerMode.CONTINUOUS else name
 
 
 def reference_inputs_many(
@@ -324,7 +380,7 @@ def reference_inputs_many(
         vectors = np.stack([params[k].vector() for k in group])
         return _MappedStages.of(
             settings, structure, t, POINT_MAPS[name],
-            lambda points: library.points(name, points, vectors),
+            lambda points: library.points(name, np.ascontiguousarray(points.T), vectors),
         )  # fmt: skip
 
     pool = thread_pool(threads) if threads > 1 and len(groups) > 1 else None
@@ -380,6 +436,8 @@ class _MappedStages:
         layout: Layout,
         map_points: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     ) -> _MappedStages:
+        """The stage times of steps ``t`` mapped by ``map_points``: (n_point, n) points,
+        entry-major (`_stage_points`) -> ((L, n, n_out) outputs, (L,) first bad points)."""
         stage_times = _reference_times(structure, t, settings.dt)
         m = len(t)
         blocks = [stage_times[:, s] for s in range(stage_times.shape[1])]
@@ -396,7 +454,7 @@ class _MappedStages:
             end[:, ~repeated] = out[:, 2 * m :]
             stages.update({structure.stages[1]: out[:, m : 2 * m], structure.stages[2]: end})
         times = np.concatenate(blocks)
-        return cls(layout, points[:m, :3], stages, times, points, out, first_bad)
+        return cls(layout, points[:3, :m].T, stages, times, points.T, out, first_bad)
 
     def reference(self, settings: RunSettings, slot: int) -> dict:
         """Parameter set ``slot``'s joint reference per stage: theta_ref, theta_dot_ref and
@@ -404,11 +462,8 @@ class _MappedStages:
         reference = {}
         for stage, out in self.stages.items():
             parts = self.layout.split(out[slot])
-            reference[stage] = {
-                "theta_ref": parts["theta1"],
-                "theta_dot_ref": parts["theta1_dot"],
-                "v_ff": _feedforward_voltage(settings, parts),
-            }
+            reference[stage] = {name: parts[map_name] for name, map_name in MAP_OF_STAGE.items()}
+            reference[stage]["v_ff"] = _feedforward_voltage(settings, parts)
         return reference
 
     def failure(self, slot: int, params: Params) -> MarylandError:
@@ -423,13 +478,14 @@ class _MappedStages:
 
 def _stage_points(trajectory: Trajectory, blocks: list[np.ndarray]) -> np.ndarray:
     """The task-space reference at the times of ``blocks`` (each in order), one after the
-    other, as the point map reads it: (n, 9), written in place where the trajectory can
-    (`..sim.trajectory.Sequence.evaluate_into`)."""
-    points = np.empty((sum(len(b) for b in blocks), REFERENCE_POINT.width))
+    other: (n_point, n), entry-major (`..loop.structure.REFERENCE_POINT`'s entries, a row
+    each, as the one-geometry point map reads them), written in place where the trajectory
+    can (`..sim.trajectory.Sequence.evaluate_into`: its (3, N) rows then copy whole)."""
+    points = np.empty((REFERENCE_POINT.width, sum(len(b) for b in blocks)))
     into = getattr(trajectory, "evaluate_into", None)
     start = 0
     for times in blocks:
-        rows = points[start : start + len(times)]
+        rows = points[:, start : start + len(times)].T  # (N, n_point) view
         start += len(times)
         if into is not None:
             into(times, *(rows[:, REFERENCE_POINT[name]] for name in REFERENCE_POINT.names))
@@ -441,11 +497,12 @@ def _stage_points(trajectory: Trajectory, blocks: list[np.ndarray]) -> np.ndarra
     return points
 
 
-def _feedforward_voltage(settings: RunSettings, parts: dict[str, np.ndarray]) -> np.ndarray:
-    """The feedforward voltage of the point map's outputs ``parts``, (n, 3) V."""
+def _feedforward_voltage(settings: RunSettings, parts: dict[str, np.ndarray]) -> np.ndarray | None:
+    """The feedforward voltage of the point map's outputs ``parts``, (n, 3) V, or None
+    without feedforward (the inputs' zeros stay)."""
     feedforward = settings.controller.feedforward
     if feedforward is Feedforward.NONE:
-        return np.broadcast_to(0.0, parts["theta1"].shape)  # read, never written: no copy
+        return None
     tau = parts["tau_hold" if feedforward is Feedforward.GRAVITY else "tau_computed"]
     return settings.motor.static_voltage(tau, parts["theta1_dot"])
 
@@ -484,53 +541,55 @@ def _reference_failure(
 
 @dataclass(frozen=True)
 class _Filled:
-    """A run's reference inputs being filled in, stretch by stretch of its steps."""
+    """A run's reference inputs being filled in, stretch by stretch of its steps (zeros
+    where nothing is written: the feedforward voltage without feedforward)."""
 
     structure: LoopStructure
     t: np.ndarray
     u: np.ndarray
-    p_ref: np.ndarray
-    theta_ref: np.ndarray
 
     @classmethod
     def empty(cls, structure: LoopStructure, t: np.ndarray) -> _Filled:
-        rows = len(t)
-        return cls(structure, t, np.empty((rows, structure.inputs.width)),
-                   np.empty((rows, 3)), np.empty((rows, 3)))  # fmt: skip
+        return cls(structure, t, np.zeros((len(t), structure.inputs.width)))
 
     def fill(
         self,
         settings: RunSettings,
         rows: slice,
         p_ref: np.ndarray,
-        reference: dict[str, dict[str, np.ndarray]],
+        reference: Mapping[str, Mapping[str, np.ndarray | None]],
+        written: Set[str] = frozenset(),
     ) -> None:
         """Steps ``rows`` from the task-space reference at their starts (m, 3) and, per stage,
-        the joint reference (`STAGE_REFERENCE`'s blocks, each (m, 3)), by the names of
-        `LoopStructure.inputs`."""
+        the joint reference (`STAGE_REFERENCE`'s blocks, each (m, 3), None: zeros), by the
+        names of `LoopStructure.inputs`, but for the inputs ``written`` already."""
         structure = self.structure
-        start = reference[structure.stages[0]]
         if structure.mode is ControllerMode.CONTINUOUS:
-            parts = {
-                f"{name}_{stage}": reference[stage][name]
+            parts: dict[str, np.ndarray | None] = {
+                _input_name(structure, name, stage): value
                 for stage in structure.stages
-                for name in STAGE_REFERENCE.names
+                for name, value in reference[stage].items()
             }
-        else:
+        else:  # the sampled reference (its rate is the controller's filtered difference)
+            start = reference[structure.stages[0]]
             steps = np.arange(len(self.t))[rows]
             tick = (steps % settings.period_steps == 0).astype(float)[:, None]
             parts = {"theta_ref": start["theta_ref"], "v_ff": start["v_ff"], "tick": tick}
-        structure.inputs.join({**parts, "p_ref": p_ref}, out=self.u[rows])
-        self.p_ref[rows] = p_ref
-        self.theta_ref[rows] = start["theta_ref"]
+        parts["p_ref"] = p_ref
+        inputs = structure.inputs
+        for name, value in parts.items():
+            if value is not None and name not in written:
+                self.u[rows, inputs[name]] = value
 
     def done(self, settings: RunSettings) -> ReferenceInputs:
         """The filled inputs, read-only: the runs that follow share them."""
-        for array in (self.t, self.u, self.p_ref, self.theta_ref):
+        for array in (self.t, self.u):
             array.flags.writeable = False
+        inputs, start = self.structure.inputs, self.structure.stages[0]
         return ReferenceInputs(
-            self.structure, settings.steps, self.t, self.u, self.p_ref, self.theta_ref
-        )
+            self.structure, settings.steps, self.t, self.u, self.u[:, inputs["p_ref"]],
+            self.u[:, inputs[_input_name(self.structure, "theta_ref", start)]],
+        )  # fmt: skip
 
 
 def prepare_batch(

@@ -16,10 +16,12 @@ W       needs                               flags
 
 `batch_lanes` is the widest this CPU runs (``$MARYLAND_LANES`` = 1, 2, 4 or 8
 overrides it); single runs use W = 1, since a lane-wide call costs the time
-of W runs. Where libmvec (glibc >= 2.35) or the vector build is missing, the
-scalar build is used with one warning; where no build works, the caller falls
-back to CasADi's path. The functions are called through ctypes, which
-releases the GIL, so threads run lane groups on all cores.
+of W runs, but their reference's point map runs in the widest build with W
+points a call (`RunLibrary.points_along`), the numbers a batch gets. Where
+libmvec (glibc >= 2.35) or the vector build is missing, the scalar build is
+used with one warning; where no build works, the caller falls back to
+CasADi's path. The functions are called through ctypes, which releases the
+GIL, so threads run lane groups on all cores.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ POINT_MAPS = {
 }
 LIBRARY_NAME = "libmaryland_run.so"
 _DOUBLE_P, _LONG_P = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
+_ITEM = np.dtype(np.float64).itemsize
 
 
 class RunBuildWarning(RuntimeWarning):
@@ -174,10 +177,18 @@ class RunLibrary:
             ]  # fmt: skip
             functions[structure.name] = function
         for name in POINT_MAPS:
-            function = getattr(library, self.manifest.data["point_maps"][name]["function"])
+            record = self.manifest.data["point_maps"][name]
+            function = getattr(library, record["function"])
             function.restype = None
             function.argtypes = [ctypes.c_long, double_p, double_p, double_p, long_p]
             functions[name] = function
+            along = getattr(library, record["along"])
+            along.restype = None
+            along.argtypes = [
+                ctypes.c_long, double_p, ctypes.c_long, double_p, double_p, double_p,
+                ctypes.c_long, ctypes.c_long, long_p,
+            ]  # fmt: skip
+            functions[_along(name)] = along
         lanes = library.maryland_run_lanes()
         if lanes != self.lanes:
             raise RuntimeError(f"{self.path} runs {lanes} lanes, not {self.lanes}")
@@ -220,6 +231,58 @@ class RunLibrary:
             first_bad.ctypes.data_as(_LONG_P),
         )  # fmt: skip
         return np.moveaxis(out[:, :, :count], -1, 0), first_bad[:count]
+
+    def points_along(
+        self,
+        name: str,
+        points: np.ndarray,
+        params: np.ndarray,
+        out: np.ndarray,
+        into: np.ndarray | None = None,
+    ) -> int:
+        """Point map ``name`` (`POINT_MAPS`) at ``points`` for one parameter set, W points a
+        call; each point's output is the one `points` gives, bit for bit.
+
+        Parameters
+        ----------
+        points : ndarray, shape (n_point, n), float64
+            Entry-major, each entry's row contiguous (a stretch of a longer array's
+            columns will do).
+        params : ndarray, shape (n_params,), C-contiguous float64
+        out : ndarray, shape (n, n_out), C-contiguous float64
+            Written.
+        into : ndarray, shape (n, w), float64, optional
+            Also written: each point's first w outputs (rows of any stride, each row
+            contiguous: a few columns of a run's reference inputs).
+
+        Returns
+        -------
+        int
+            The first point whose output is not finite or whose reach leaves [-1, 1], or -1.
+        """
+        n, width = points.shape[1], POINT_MAPS[name].width
+        if not _rows_contiguous(points):
+            raise ValueError("the points must be float64, each entry's row contiguous")
+        for array in (params, out):
+            if not array.flags.c_contiguous or array.dtype != np.float64:
+                raise ValueError("the parameters and the outputs must be C-contiguous float64")
+        if out.shape != (n, width):
+            raise ValueError(f"out has shape {out.shape}, not {(n, width)}")
+        if into is not None and not (
+            _rows_contiguous(into) and into.shape[0] == n and into.shape[1] <= width
+        ):
+            raise ValueError(f"into must be float64 rows of {n} points, at most {width} wide")
+        first_bad = np.empty(1, dtype=np.int64)
+        into_address, into_stride, into_width = (
+            (None, 0, 0) if into is None
+            else (into.ctypes.data_as(_DOUBLE_P), into.strides[0] // _ITEM, into.shape[1])
+        )  # fmt: skip
+        self._functions[_along(name)](
+            n, points.ctypes.data_as(_DOUBLE_P), points.strides[0] // _ITEM,
+            params.ctypes.data_as(_DOUBLE_P), out.ctypes.data_as(_DOUBLE_P), into_address,
+            into_stride, into_width, first_bad.ctypes.data_as(_LONG_P),
+        )  # fmt: skip
+        return int(first_bad[0])
 
     def points_of_rows(self, name: str, points: np.ndarray, params: np.ndarray) -> np.ndarray:
         """Point map ``name`` at a few ``points`` for any number of parameter sets, W a call.
@@ -337,8 +400,22 @@ def _manifest_matches(manifest: Manifest) -> bool:
     maps = manifest.data.get("point_maps", {})
     return all(
         maps.get(name, {}).get("layout") == [list(block) for block in layout.blocks]
+        and "along" in maps[name]
         for name, layout in POINT_MAPS.items()
     )
+
+
+def _rows_contiguous(array: np.ndarray) -> bool:
+    """A 2-D float64 array whose rows are each contiguous, at any whole-element stride."""
+    return (
+        array.dtype == np.float64 and array.ndim == 2 and array.strides[1] == _ITEM
+        and array.strides[0] % _ITEM == 0 and array.strides[0] >= 0
+    )  # fmt: skip
+
+
+def _along(name: str) -> str:
+    """The key of point map ``name``'s one-parameter-set function (W points a call)."""
+    return f"{name}_along"
 
 
 def _compile(manifest: Manifest, lanes: int, libmvec: bool, portable: bool = False) -> RunLibrary:

@@ -8,6 +8,9 @@ point.
 
 from __future__ import annotations
 
+import functools
+from concurrent import futures
+
 from ..choices import Backend, Engine
 from ..errors import DivergenceError
 from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS
@@ -16,7 +19,7 @@ from .executor import execute
 from .result import SimulationResult
 from .run_inputs import prepare_run, reference_inputs
 from .settings import RunSettings, require_type
-from .step_check import check_step
+from .step_check import enforce_step, step_verdict
 
 
 def simulate(
@@ -57,9 +60,16 @@ def simulate(
     if engine is None:
         engine = Engine.CASADI_VM if robot.backend == Backend.CASADI_VM else Engine.GENERATED
     reference = reference_inputs(robot, settings)  # names an unreachable point first
-    check_step(robot, settings)  # a step beyond RK4's limit goes wrong without diverging
     batch = prepare_run(reference, robot.params, settings)
-    output = execute(batch, engine, lanes=1)
+    # The step check (a step beyond RK4's limit goes wrong without diverging) linearises
+    # the loop beside the compiled call (it releases the GIL); a refused step's run is
+    # dropped. The robot's functions are the check's alone meanwhile: the run has a batch.
+    verdict = _step_checks().submit(step_verdict, robot, settings)
+    try:
+        output = execute(batch, engine, lanes=1)
+    finally:
+        futures.wait([verdict])
+    enforce_step(settings, verdict.result())
     if output.failures[0] is not None:
         from .diagnosis import diagnose_divergence
 
@@ -72,3 +82,10 @@ def simulate(
             f"the simulation diverged at t = {diverged:.4f} s (non-finite state): {cause}"
         )
     return SimulationResult.of(batch, output, 0, settings, robot.params)
+
+
+@functools.cache
+def _step_checks() -> futures.ThreadPoolExecutor:
+    """The thread the step checks run in beside the compiled calls (its own: a check
+    never waits behind a lane group)."""
+    return futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="maryland-step-check")

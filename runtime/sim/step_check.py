@@ -156,11 +156,13 @@ def check_step(robot: Robot, settings: RunSettings) -> None:
     StepLimitError
         With the limit, the eigenvalue that sets it and where (`StepLimit.message`).
     """
-    if settings.allow_unstable_step:
-        allowed = _run_verdict(robot, settings)
-        if allowed is not None:
-            warnings.warn(allowed.allowed(settings.dt), RuntimeWarning, stacklevel=3)
-        return
+    enforce_step(settings, step_verdict(robot, settings), stacklevel=4)
+
+
+def step_verdict(robot: Robot, settings: RunSettings) -> StepLimit | None:
+    """The limit of ``settings``' run where its step is beyond it (along the whole
+    trajectory), else None; kept by value for a repeated run (thread-safe, but ``robot``'s
+    own functions are used: not beside another user of the same robot)."""
     structure = _linearised(settings)
     trajectory = value_key(settings.trajectory)
     key = None
@@ -170,13 +172,22 @@ def check_step(robot: Robot, settings: RunSettings) -> None:
                settings.controller.mode, settings.dt)  # fmt: skip
         known, verdict = _VERDICTS.get(key)
         if known:
-            if verdict is not None:
-                raise StepLimitError(verdict.message(settings.dt))
-            return
+            return verdict
     verdict = _run_verdict(robot, settings)
     if key is not None:
         _VERDICTS.put(key, verdict)
-    if verdict is not None:
+    return verdict
+
+
+def enforce_step(settings: RunSettings, verdict: StepLimit | None, stacklevel: int = 3) -> None:
+    """`check_step` of a known `step_verdict`: refuse, or warn where the step is allowed
+    (``stacklevel`` as `warnings.warn`'s, seen from this function: 3 names its caller's
+    caller)."""
+    if verdict is None:
+        return
+    if settings.allow_unstable_step:
+        warnings.warn(verdict.allowed(settings.dt), RuntimeWarning, stacklevel=stacklevel)
+    else:
         raise StepLimitError(verdict.message(settings.dt))
 
 

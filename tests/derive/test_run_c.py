@@ -1,6 +1,7 @@
 """The whole-run C printer (derive/run_c.py) against CasADi on small graphs and on the step.
 
-The printed point maps are compiled for W = 1 (libm, and libmvec's packed
+The printed point maps (the lanes version, and the one-parameter-set version that
+puts W points in the lanes) are compiled for W = 1 (libm, and libmvec's packed
 calls where the CPU has AVX2), 2, 4 and 8 lanes (libm lane by lane, and
 libmvec where the CPU runs it) and evaluated against CasADi's VM on seeded
 points, every operation the printer knows among them. Tolerance 1e-14
@@ -100,3 +101,45 @@ def test_the_step_shares_reciprocals_and_packs_its_calls():
     body = run_c.step_body(program, ("x", "u", "p", "c"), ("x_next", "y"))
     assert divisions > 300 and body.count(" / ") < 80
     assert body.count("ATAN2_X3(") == 4 and "ATAN2(" not in body.replace("ATAN2_X3(", "")
+
+
+@pytest.mark.parametrize(("lanes", "libmvec"), BUILDS)
+def test_points_along_give_each_point_what_the_lanes_version_gives(tmp_path, lanes, libmvec):
+    """One parameter set with W points a call (entry-major points at a stride, a tail of
+    spare lanes, a strided copy of the first outputs): bit for bit the parameter-set lanes'
+    numbers, and the same first point out of bounds."""
+    function = _every_operation()
+    bounded = slice(0, 1)  # a + b within [-1, 1]
+    source = run_c.render([], [(function, bounded)], "/* test */\n")
+    library = compile_shared(
+        source, tmp_path, _flags(lanes, libmvec) + (["-lmvec"] if libmvec else []), "along"
+    )
+    rng = np.random.default_rng(10 + lanes)
+    n, width = 2 * lanes + 3, function.nnz_out(0)  # a last call with spare lanes
+    points = rng.uniform(-0.4, 0.4, size=(n, 4))
+    points[n - 4, :2] = 0.8  # the first point out of bounds
+    params = rng.uniform(-1, 1, size=2)
+    double_p, long_p = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
+    lanes_call = library.maryland_points_every_operation
+    lanes_call.argtypes = [ctypes.c_long, double_p, double_p, double_p, long_p]
+    expected = np.empty((n, width, lanes))
+    expected_bad = np.empty(lanes, dtype=np.int64)
+    lane_params = np.ascontiguousarray(np.repeat(params[:, None], lanes, axis=1))
+    lanes_call(n, points.ctypes.data_as(double_p), lane_params.ctypes.data_as(double_p),
+               expected.ctypes.data_as(double_p), expected_bad.ctypes.data_as(long_p))  # fmt: skip
+    wider = np.full((4, n + 5), np.nan)  # the points as columns 2 .. n + 1 of a wider array
+    wider[:, 2 : n + 2] = points.T
+    out = np.empty((n, width))
+    rows = np.full((n, 10), -1.0)  # its columns 3 .. 6 get each point's first 4 outputs
+    first_bad = np.empty(1, dtype=np.int64)
+    along = library.maryland_points_every_operation_along
+    along.argtypes = [ctypes.c_long, double_p, ctypes.c_long, double_p, double_p, double_p,
+                      ctypes.c_long, ctypes.c_long, long_p]  # fmt: skip
+    along(n, wider[:, 2:].ctypes.data_as(double_p), wider.shape[1],
+          params.ctypes.data_as(double_p), out.ctypes.data_as(double_p),
+          rows[:, 3:].ctypes.data_as(double_p), rows.shape[1], 4,
+          first_bad.ctypes.data_as(long_p))  # fmt: skip
+    assert np.array_equal(out, expected[:, :, 0])
+    assert first_bad[0] == expected_bad[0] == n - 4
+    assert np.array_equal(rows[:, 3:7], out[:, :4])
+    assert (rows[:, :3] == -1).all() and (rows[:, 7:] == -1).all()
