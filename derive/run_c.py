@@ -197,8 +197,8 @@ static inline T atan2_(T a, T b) {
  *       const double *params, double *out, double *into, long into_stride, long into_width,
  *       long *first_bad)
  * the same map for one parameter set, W points a call: entry j of point k at
- * points[j * stride + k] (entry-major), params [n_params], out [n][n_out], first_bad [1];
- * into NULL, or point k's first into_width outputs copied to into + k * into_stride too */
+ * points[j * stride + k] (entry-major), params [n_params], out NULL or [n][n_out],
+ * first_bad [1]; into NULL, or point k's first into_width outputs at into + k * into_stride */
 int maryland_run_lanes(void) { return W; }
 """
 
@@ -379,9 +379,9 @@ def points_function(function: ca.Function, bounded: slice | None = None) -> str:
     lanes of each call; entry j of point k at ``points[j * stride + k]``
     (entry-major: a call's W points load as one vector, and a stretch of a
     longer array is its address and the array's stride), ``params``
-    [n_params], ``out`` [n][n_out], ``first_bad`` [1]; unless ``into`` is
-    NULL, point k's first ``into_width`` outputs also go to ``into + k *
-    into_stride`` (a run's rows of reference inputs, filled as it maps).
+    [n_params], ``out`` NULL or [n][n_out], ``first_bad`` [1]; unless
+    ``into`` is NULL, point k's first ``into_width`` outputs go to ``into + k
+    * into_stride`` too (a run's rows of reference inputs, filled as it maps).
     """
     name = function.name()
     n_point, n_p, n_out = function.nnz_in(0), function.nnz_in(1), function.nnz_out(0)
@@ -437,11 +437,11 @@ void maryland_points_{name}_along(long n, const double *points, long stride,
       bad += SELECT(FABS(LOAD(o, j)) <= 1.0, SPLAT(0.0), SPLAT(NAN));
     STORE(lanes_bad, 0, bad);
     for (int l = 0; l < W && k + l < n; ++l) {{
-      double *row = out + (k + l) * {n_out};
-      for (int j = 0; j < {n_out}; ++j) row[j] = o[j * W + l];
       if (lanes_bad[l] != 0.0 && *first_bad < 0) *first_bad = k + l;
+      if (out)
+        for (int j = 0; j < {n_out}; ++j) out[(k + l) * {n_out} + j] = o[j * W + l];
       if (into)
-        memcpy(into + (k + l) * into_stride, row, into_width * sizeof(double));
+        for (int j = 0; j < into_width; ++j) into[(k + l) * into_stride + j] = o[j * W + l];
     }}
   }}
 }}

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:862b27321d969fce587b0c625a85195e696de54ce88e6ab829da70a56ebfd5e8
+ * Input hash: sha256:e1a56e2b80bc456466edf71228f6c1080cb707abc0c10d7a05b28bc46fc66ede
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:862b27321d969fce587b0c625a85195e696de54ce88e6ab829da70a56ebfd5e8
+ * Input hash: sha256:e1a56e2b80bc456466edf71228f6c1080cb707abc0c10d7a05b28bc46fc66ede
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               2999 instructions
@@ -182,8 +182,8 @@ static inline T atan2_(T a, T b) {
  *       const double *params, double *out, double *into, long into_stride, long into_width,
  *       long *first_bad)
  * the same map for one parameter set, W points a call: entry j of point k at
- * points[j * stride + k] (entry-major), params [n_params], out [n][n_out], first_bad [1];
- * into NULL, or point k's first into_width outputs copied to into + k * into_stride too */
+ * points[j * stride + k] (entry-major), params [n_params], out NULL or [n][n_out],
+ * first_bad [1]; into NULL, or point k's first into_width outputs at into + k * into_stride */
 int maryland_run_lanes(void) { return W; }
 
 /* closed_loop_continuous: 2999 instructions per step; x 9, u 30, params 21,
@@ -12927,11 +12927,11 @@ void maryland_points_joint_reference_along(long n, const double *points, long st
       bad += SELECT(FABS(LOAD(o, j)) <= 1.0, SPLAT(0.0), SPLAT(NAN));
     STORE(lanes_bad, 0, bad);
     for (int l = 0; l < W && k + l < n; ++l) {
-      double *row = out + (k + l) * 12;
-      for (int j = 0; j < 12; ++j) row[j] = o[j * W + l];
       if (lanes_bad[l] != 0.0 && *first_bad < 0) *first_bad = k + l;
+      if (out)
+        for (int j = 0; j < 12; ++j) out[(k + l) * 12 + j] = o[j * W + l];
       if (into)
-        memcpy(into + (k + l) * into_stride, row, into_width * sizeof(double));
+        for (int j = 0; j < into_width; ++j) into[(k + l) * into_stride + j] = o[j * W + l];
     }
   }
 }
@@ -13666,11 +13666,11 @@ void maryland_points_joint_reference_feedforward_along(long n, const double *poi
       bad += SELECT(FABS(LOAD(o, j)) <= 1.0, SPLAT(0.0), SPLAT(NAN));
     STORE(lanes_bad, 0, bad);
     for (int l = 0; l < W && k + l < n; ++l) {
-      double *row = out + (k + l) * 18;
-      for (int j = 0; j < 18; ++j) row[j] = o[j * W + l];
       if (lanes_bad[l] != 0.0 && *first_bad < 0) *first_bad = k + l;
+      if (out)
+        for (int j = 0; j < 18; ++j) out[(k + l) * 18 + j] = o[j * W + l];
       if (into)
-        memcpy(into + (k + l) * into_stride, row, into_width * sizeof(double));
+        for (int j = 0; j < into_width; ++j) into[(k + l) * into_stride + j] = o[j * W + l];
     }
   }
 }

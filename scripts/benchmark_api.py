@@ -15,12 +15,14 @@ For each, the wall time of the `simulate` call, the compiled call's own
 (`Metrics.simulation_call_wall_time_s`, the same call's) and their ratio; and
 the first call's wall time over the repeated run's compiled call of the same
 pair (a call with nothing beside it: the first call's step check runs beside
-its compiled call, on the other core).
+its compiled call, on the other core). The minor page faults of each call
+(memory paged in: a cost of its own on a VM).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import resource
 import statistics
 import sys
 import time
@@ -47,11 +49,14 @@ def new_trajectory(k: int) -> Sequence:
     return Sequence([descent, wider, ascent], name=f"paper, radius x (1 + {k}e-9)")
 
 
-def timed(robot: Robot, settings: RunSettings) -> tuple[float, float]:
-    """(wall time of `simulate`, the compiled call's), s."""
+def timed(robot: Robot, settings: RunSettings) -> tuple[float, float, int]:
+    """(wall time of `simulate`, the compiled call's), s, and its minor page faults."""
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     start = time.perf_counter()
     result = simulate(robot, settings)
-    return time.perf_counter() - start, result.metrics.simulation_call_wall_time_s
+    wall = time.perf_counter() - start
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
+    return wall, result.metrics.simulation_call_wall_time_s, faults
 
 
 def main() -> None:
@@ -65,12 +70,14 @@ def main() -> None:
         simulate(robot, RunSettings(new_trajectory(-1), controller))
     walls: dict[str, list[float]] = {"repeated": [], "first": []}
     calls: dict[str, list[float]] = {"repeated": [], "first": []}
+    faults: dict[str, list[int]] = {"repeated": [], "first": []}
     for k in range(REPEATS):  # interleaved: the machine's drift hits both alike
         fresh = RunSettings(new_trajectory(k + 1), controller)
         for label, settings in (("repeated", repeated), ("first", fresh)):
-            wall, call = timed(robot, settings)
+            wall, call, paged = timed(robot, settings)
             walls[label].append(wall)
             calls[label].append(call)
+            faults[label].append(paged)
     print(f"\npaper run, {repeated.steps} RK4 steps of 1 ms; simulate() from Python, median of "
           f"{REPEATS} (interleaved):")  # fmt: skip
     ratios = {}
@@ -80,8 +87,9 @@ def main() -> None:
         ratios[label] = statistics.median(
             w / c for w, c in zip(walls[label], calls[label], strict=True)
         )
+        paged = statistics.median(faults[label])
         print(f"{text:<32} wall {wall * 1e3:7.2f} ms, its compiled call {call * 1e3:7.2f} ms: "
-              f"{ratios[label]:.2f}x")  # fmt: skip
+              f"{ratios[label]:.2f}x; {paged:.0f} page faults")  # fmt: skip
     undisturbed = statistics.median(
         w / c for w, c in zip(walls["first"], calls["repeated"], strict=True)
     )

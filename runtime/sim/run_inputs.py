@@ -21,7 +21,7 @@ import itertools
 import os
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Mapping, Sequence, Set
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +30,7 @@ from ..choices import Backend, ControllerMode, Feedforward
 from ..errors import InputError, MarylandError, ParameterError, UnreachableError
 from ..loop.graph import reference_map_name
 from ..loop.layout import Layout
-from ..loop.structure import OUTPUTS, REFERENCE_POINT, LoopStructure
+from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
 from ..model.params import KINEMATIC_ENTRIES, Params
 from ..model.robot import Robot, unreachable_reason
 from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library, thread_pool
@@ -265,61 +265,88 @@ def _generated_reference(
     """One geometry's reference from the generated point map, W points a call (the
     library's lanes), the points in stretches over ``threads`` (ctypes releases the GIL).
 
-    The map writes the joint reference of the stages whose points are the rows' own
-    straight into the run's inputs (`_direct_block`); the end of a continuous step, mapped
-    only where it is not the next step's start, is filled after."""
+    The map writes each stage's joint reference (`MAP_OF_STAGE`) straight into the run's
+    rows of inputs where the stage's points are the rows' own (`_direct_block`), and keeps
+    its whole outputs only where they are read after: the ends of the continuous steps
+    that are not the next step's start, and the torques a feedforward turns into volts.
+    A point out of reach: the generic path (`_MappedStages`) names it."""
     structure, t = _grid(settings)
-    name = reference_map_name(settings.controller.feedforward is not Feedforward.NONE)
+    feedforward = settings.controller.feedforward is not Feedforward.NONE
+    name = reference_map_name(feedforward)
     layout, vector = POINT_MAPS[name], np.ascontiguousarray(params.vector())
+    blocks, repeated = _stage_blocks(structure, t, settings.dt)
+    points = _stage_points(settings.trajectory, blocks)
     filled = _Filled.empty(structure, t)
-    rows = len(t)
-    aligned = (
-        structure.stages[:2] if structure.mode is ControllerMode.CONTINUOUS else structure.stages
-    )
-    direct = {stage: _direct_block(structure, layout, stage) for stage in aligned}
+    rows, n = len(t), points.shape[1]
+    stages = structure.stages
+    aligned = stages[:2] if structure.mode is ControllerMode.CONTINUOUS else stages
+    starts = [s * rows for s in range(len(aligned) + 1)] + [n]
+    targets = [filled.u[:, _direct_block(structure, layout, stage)] for stage in aligned]
+    out = np.empty((n, layout.width))  # its pages touched only where written
+    count = max(1, min(threads, n // POINTS_PER_THREAD))
+    stretches: list[tuple[slice, np.ndarray | None, bool]] = []
+    for (first, last), into in zip(itertools.pairwise(starts), [*targets, None], strict=True):
+        bounds = np.linspace(first, last, count + 1).astype(int)
+        for start, stop in itertools.pairwise(bounds):
+            if stop > start:
+                part = None if into is None else into[start - first : stop - first]
+                stretches.append((slice(start, stop), part, feedforward or into is None))
 
-    def map_points(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        out = np.empty((points.shape[1], layout.width))
-        count = max(1, min(threads, points.shape[1] // POINTS_PER_THREAD))
-        # Each stage's points in `count` stretches, each with the input columns it fills
-        # too (None: the ends of the continuous steps, filled after).
-        targets = [filled.u[:, direct[stage][0]] for stage in aligned] + [None]
-        starts = [s * rows for s in range(len(aligned) + 1)] + [points.shape[1]]
-        stretches: list[tuple[slice, np.ndarray | None]] = []
-        for (first, last), into in zip(itertools.pairwise(starts), targets, strict=True):
-            bounds = np.linspace(first, last, count + 1).astype(int)
-            for start, stop in itertools.pairwise(bounds):
-                if stop > start:
-                    part = None if into is None else into[start - first : stop - first]
-                    stretches.append((slice(start, stop), part))
+    def stretch(k: int) -> int:
+        at, into, keep = stretches[k]
+        first = library.points_along(name, points[:, at], vector, out[at] if keep else None, into)
+        return -1 if first < 0 else at.start + first
 
-        def stretch(k: int) -> int:
-            at, into = stretches[k]
-            first = library.points_along(name, points[:, at], vector, out[at], into)
-            return -1 if first < 0 else at.start + first
-
-        pool = thread_pool(count) if count > 1 else None
-        firsts = list(pool.map(stretch, range(len(stretches))) if pool else
-                      map(stretch, range(len(stretches))))  # fmt: skip
-        bad = [first for first in firsts if first >= 0]
-        return out[None], np.array([min(bad, default=-1)])
-
-    mapped = _MappedStages.of(settings, structure, t, layout, map_points)
-    if mapped.first_bad[0] >= 0:
+    pool = thread_pool(count) if count > 1 else None
+    firsts = list(pool.map(stretch, range(len(stretches))) if pool else
+                  map(stretch, range(len(stretches))))  # fmt: skip
+    if max(firsts) >= 0:
+        mapped = _MappedStages.of(
+            settings, structure, t, layout,
+            lambda every: library.points(name, np.ascontiguousarray(every.T), vector[None]),
+        )  # fmt: skip
         raise mapped.failure(0, params)
-    written = {name for stage in aligned for name in direct[stage][1]}
-    filled.fill(settings, slice(None), mapped.p_ref, mapped.reference(settings, 0), written)
+    reference: dict[str, dict[str, np.ndarray | None]] = {
+        stage: dict.fromkeys(STAGE_REFERENCE.names) for stage in stages
+    }
+    for s, stage in enumerate(aligned):  # (the torques are in `out` only with feedforward)
+        parts = layout.split(out[starts[s] : starts[s + 1]])
+        reference[stage]["v_ff"] = _feedforward_voltage(settings, parts)
+    filled.fill(settings, slice(None), points[REFERENCE_POINT["p"], :rows].T, reference)
+    if structure.mode is ControllerMode.CONTINUOUS:
+        _fill_step_ends(filled.u, settings, layout, out[starts[-2] :], repeated)
     return filled.done(settings)
 
 
-def _direct_block(
-    structure: LoopStructure, layout: Layout, stage: str
-) -> tuple[slice, tuple[str, ...]]:
+def _fill_step_ends(
+    u: np.ndarray,
+    settings: RunSettings,
+    layout: Layout,
+    ends: np.ndarray,
+    repeated: np.ndarray,
+) -> None:
+    """The joint reference at the ends of a continuous run's steps in its inputs ``u``:
+    the next step's start, then, where the end is not the next step's start
+    (``repeated`` False), the point map's outputs ``ends`` (``layout``'s, one row each)."""
+    structure = settings.structure
+    start, end = structure.stages[0], structure.stages[-1]
+    own, inputs = np.flatnonzero(~repeated), structure.inputs
+    direct = _direct_block(structure, layout, end)
+    columns = [(direct, _direct_block(structure, layout, start)),
+               (inputs[_input_name(structure, "v_ff", end)],
+                inputs[_input_name(structure, "v_ff", start)])]  # fmt: skip
+    values = [ends[:, : direct.stop - direct.start],
+              _feedforward_voltage(settings, layout.split(ends))]  # fmt: skip
+    for (at_end, at_start), value in zip(columns, values, strict=True):
+        u[:-1, at_end] = u[1:, at_start]  # whole blocks: cheaper than picking the rows
+        u[own, at_end] = value
+
+
+def _direct_block(structure: LoopStructure, layout: Layout, stage: str) -> slice:
     """The columns of ``structure``'s inputs that the point map's first outputs (``layout``)
-    fill for ``stage`` as they are, in order (`MAP_OF_STAGE`), and their input names."""
+    fill for ``stage`` as they are, in order (`MAP_OF_STAGE`)."""
     inputs = structure.inputs
     start = inputs[_input_name(structure, "theta_ref", stage)].start
-    names: list[str] = []
     width = 0
     for stage_name, map_name in MAP_OF_STAGE.items():
         input_name = _input_name(structure, stage_name, stage)
@@ -327,9 +354,8 @@ def _direct_block(
             break
         if layout[map_name].start != width:
             break
-        names.append(input_name)
         width = inputs[input_name].stop - start
-    return slice(start, start + width), tuple(names)
+    return slice(start, start + width)
 
 
 def _input_name(structure: LoopStructure, name: str, stage: str) -> str:
@@ -438,13 +464,8 @@ class _MappedStages:
     ) -> _MappedStages:
         """The stage times of steps ``t`` mapped by ``map_points``: (n_point, n) points,
         entry-major (`_stage_points`) -> ((L, n, n_out) outputs, (L,) first bad points)."""
-        stage_times = _reference_times(structure, t, settings.dt)
         m = len(t)
-        blocks = [stage_times[:, s] for s in range(stage_times.shape[1])]
-        repeated = np.zeros(m, dtype=bool)
-        if structure.mode is ControllerMode.CONTINUOUS:
-            repeated[:-1] = stage_times[:-1, 2] == stage_times[1:, 0]  # the same float
-            blocks[2] = blocks[2][~repeated]
+        blocks, repeated = _stage_blocks(structure, t, settings.dt)
         points = _stage_points(settings.trajectory, blocks)
         out, first_bad = map_points(points)
         stages = {structure.stages[0]: out[:, :m]}
@@ -476,6 +497,22 @@ class _MappedStages:
         return _reference_failure(parts, row, params, self.points[:, :3], self.times)
 
 
+def _stage_blocks(
+    structure: LoopStructure, t: np.ndarray, h: float
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """The times of steps ``t`` at which each stage needs the reference, a block per stage,
+    and which steps end where the next starts, (N + 1,) bool: a continuous run's end of
+    step k (t_k + h) is the start of step k + 1 wherever the two times are the same float
+    (about two steps in three), and those are not in the last block."""
+    stage_times = _reference_times(structure, t, h)
+    blocks = [stage_times[:, s] for s in range(stage_times.shape[1])]
+    repeated = np.zeros(len(t), dtype=bool)
+    if structure.mode is ControllerMode.CONTINUOUS:
+        repeated[:-1] = stage_times[:-1, 2] == stage_times[1:, 0]  # the same float
+        blocks[2] = blocks[2][~repeated]
+    return blocks, repeated
+
+
 def _stage_points(trajectory: Trajectory, blocks: list[np.ndarray]) -> np.ndarray:
     """The task-space reference at the times of ``blocks`` (each in order), one after the
     other: (n_point, n), entry-major (`..loop.structure.REFERENCE_POINT`'s entries, a row
@@ -497,12 +534,11 @@ def _stage_points(trajectory: Trajectory, blocks: list[np.ndarray]) -> np.ndarra
     return points
 
 
-def _feedforward_voltage(settings: RunSettings, parts: dict[str, np.ndarray]) -> np.ndarray | None:
-    """The feedforward voltage of the point map's outputs ``parts``, (n, 3) V, or None
-    without feedforward (the inputs' zeros stay)."""
+def _feedforward_voltage(settings: RunSettings, parts: dict[str, np.ndarray]) -> np.ndarray:
+    """The feedforward voltage of the point map's outputs ``parts``, (n, 3) V."""
     feedforward = settings.controller.feedforward
     if feedforward is Feedforward.NONE:
-        return None
+        return np.broadcast_to(0.0, parts["theta1"].shape)  # read, never written: no copy
     tau = parts["tau_hold" if feedforward is Feedforward.GRAVITY else "tau_computed"]
     return settings.motor.static_voltage(tau, parts["theta1_dot"])
 
@@ -541,8 +577,7 @@ def _reference_failure(
 
 @dataclass(frozen=True)
 class _Filled:
-    """A run's reference inputs being filled in, stretch by stretch of its steps (zeros
-    where nothing is written: the feedforward voltage without feedforward)."""
+    """A run's reference inputs being filled in, stretch by stretch of its steps."""
 
     structure: LoopStructure
     t: np.ndarray
@@ -550,7 +585,7 @@ class _Filled:
 
     @classmethod
     def empty(cls, structure: LoopStructure, t: np.ndarray) -> _Filled:
-        return cls(structure, t, np.zeros((len(t), structure.inputs.width)))
+        return cls(structure, t, np.empty((len(t), structure.inputs.width)))
 
     def fill(
         self,
@@ -558,11 +593,10 @@ class _Filled:
         rows: slice,
         p_ref: np.ndarray,
         reference: Mapping[str, Mapping[str, np.ndarray | None]],
-        written: Set[str] = frozenset(),
     ) -> None:
         """Steps ``rows`` from the task-space reference at their starts (m, 3) and, per stage,
-        the joint reference (`STAGE_REFERENCE`'s blocks, each (m, 3), None: zeros), by the
-        names of `LoopStructure.inputs`, but for the inputs ``written`` already."""
+        the joint reference (`..loop.structure.STAGE_REFERENCE`'s blocks, each (m, 3); None:
+        left as it is), by the names of `LoopStructure.inputs`."""
         structure = self.structure
         if structure.mode is ControllerMode.CONTINUOUS:
             parts: dict[str, np.ndarray | None] = {
@@ -578,7 +612,7 @@ class _Filled:
         parts["p_ref"] = p_ref
         inputs = structure.inputs
         for name, value in parts.items():
-            if value is not None and name not in written:
+            if value is not None:
                 self.u[rows, inputs[name]] = value
 
     def done(self, settings: RunSettings) -> ReferenceInputs:

@@ -237,7 +237,7 @@ class RunLibrary:
         name: str,
         points: np.ndarray,
         params: np.ndarray,
-        out: np.ndarray,
+        out: np.ndarray | None,
         into: np.ndarray | None = None,
     ) -> int:
         """Point map ``name`` (`POINT_MAPS`) at ``points`` for one parameter set, W points a
@@ -249,10 +249,10 @@ class RunLibrary:
             Entry-major, each entry's row contiguous (a stretch of a longer array's
             columns will do).
         params : ndarray, shape (n_params,), C-contiguous float64
-        out : ndarray, shape (n, n_out), C-contiguous float64
-            Written.
+        out : ndarray, shape (n, n_out), C-contiguous float64, or None
+            Written (None: not kept).
         into : ndarray, shape (n, w), float64, optional
-            Also written: each point's first w outputs (rows of any stride, each row
+            Written too: each point's first w outputs (rows of any stride, each row
             contiguous: a few columns of a run's reference inputs).
 
         Returns
@@ -264,9 +264,9 @@ class RunLibrary:
         if not _rows_contiguous(points):
             raise ValueError("the points must be float64, each entry's row contiguous")
         for array in (params, out):
-            if not array.flags.c_contiguous or array.dtype != np.float64:
+            if array is not None and not (array.flags.c_contiguous and array.dtype == np.float64):
                 raise ValueError("the parameters and the outputs must be C-contiguous float64")
-        if out.shape != (n, width):
+        if out is not None and out.shape != (n, width):
             raise ValueError(f"out has shape {out.shape}, not {(n, width)}")
         if into is not None and not (
             _rows_contiguous(into) and into.shape[0] == n and into.shape[1] <= width
@@ -279,7 +279,8 @@ class RunLibrary:
         )  # fmt: skip
         self._functions[_along(name)](
             n, points.ctypes.data_as(_DOUBLE_P), points.strides[0] // _ITEM,
-            params.ctypes.data_as(_DOUBLE_P), out.ctypes.data_as(_DOUBLE_P), into_address,
+            params.ctypes.data_as(_DOUBLE_P),
+            None if out is None else out.ctypes.data_as(_DOUBLE_P), into_address,
             into_stride, into_width, first_bad.ctypes.data_as(_LONG_P),
         )  # fmt: skip
         return int(first_bad[0])

@@ -143,3 +143,8 @@ def test_points_along_give_each_point_what_the_lanes_version_gives(tmp_path, lan
     assert first_bad[0] == expected_bad[0] == n - 4
     assert np.array_equal(rows[:, 3:7], out[:, :4])
     assert (rows[:, :3] == -1).all() and (rows[:, 7:] == -1).all()
+    rows[:] = -1.0  # the outputs not kept (out NULL): the copies and the bad point alone
+    along(n, wider[:, 2:].ctypes.data_as(double_p), wider.shape[1],
+          params.ctypes.data_as(double_p), None, rows[:, 3:].ctypes.data_as(double_p),
+          rows.shape[1], 4, first_bad.ctypes.data_as(long_p))  # fmt: skip
+    assert np.array_equal(rows[:, 3:7], out[:, :4]) and first_bad[0] == n - 4
