@@ -218,7 +218,8 @@ def reference_inputs(robot: Robot, settings: RunSettings) -> ReferenceInputs:
     """
     _check_memory(settings.steps, settings.structure)  # the run's traces, cached or not
     library = reference_library(robot)
-    key = reference_key(robot.params, settings, "generated" if library else robot.backend)
+    source = str(robot.backend) if library is None else f"generated, {library.path.parent.name}"
+    key = reference_key(robot.params, settings, source)  # the build: its numbers
     cached = None if key is None else REFERENCES.get(key)
     if cached is not None:
         return cached
@@ -255,7 +256,7 @@ def _robot_reference(robot: Robot, settings: RunSettings) -> ReferenceInputs:
                                      ("v_ff", v_ff))}
         for s, stage in enumerate(structure.stages)
     }  # fmt: skip
-    filled.fill(settings, slice(None), p_ref.reshape(-1, stages, 3)[:, 0], reference)
+    filled.fill(settings, p_ref.reshape(-1, stages, 3)[:, 0], reference)
     return filled.done(settings)
 
 
@@ -292,27 +293,30 @@ def _generated_reference(
                 part = None if into is None else into[start - first : stop - first]
                 stretches.append((slice(start, stop), part, feedforward or into is None))
 
-    def stretch(k: int) -> int:
+    def stretch(k: int) -> bool:
+        """Whether stretch ``k`` has a point out of reach or not finite."""
         at, into, keep = stretches[k]
-        first = library.points_along(name, points[:, at], vector, out[at] if keep else None, into)
-        return -1 if first < 0 else at.start + first
+        kept = out[at] if keep else None
+        return library.points_along(name, points[:, at], vector, kept, into) >= 0
 
     pool = thread_pool(count) if count > 1 else None
-    firsts = list(pool.map(stretch, range(len(stretches))) if pool else
-                  map(stretch, range(len(stretches))))  # fmt: skip
-    if max(firsts) >= 0:
-        mapped = _MappedStages.of(
-            settings, structure, t, layout,
-            lambda every: library.points(name, np.ascontiguousarray(every.T), vector[None]),
-        )  # fmt: skip
-        raise mapped.failure(0, params)
+    if any(list(pool.map(stretch, range(len(stretches))) if pool else
+                map(stretch, range(len(stretches))))):  # fmt: skip
+
+        def every_output(every: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            whole = np.empty((every.shape[1], layout.width))
+            first_bad = library.points_along(name, every, vector, whole)
+            return whole[None], np.array([first_bad])
+
+        # the same function then names the earliest bad time, from all its outputs
+        raise _MappedStages.of(settings, structure, t, layout, every_output).failure(0, params)
     reference: dict[str, dict[str, np.ndarray | None]] = {
         stage: dict.fromkeys(STAGE_REFERENCE.names) for stage in stages
     }
     for s, stage in enumerate(aligned):  # (the torques are in `out` only with feedforward)
         parts = layout.split(out[starts[s] : starts[s + 1]])
         reference[stage]["v_ff"] = _feedforward_voltage(settings, parts)
-    filled.fill(settings, slice(None), points[REFERENCE_POINT["p"], :rows].T, reference)
+    filled.fill(settings, points[REFERENCE_POINT["p"], :rows].T, reference)
     if structure.mode is ControllerMode.CONTINUOUS:
         _fill_step_ends(filled.u, settings, layout, out[starts[-2] :], repeated)
     return filled.done(settings)
@@ -344,16 +348,20 @@ def _fill_step_ends(
 
 def _direct_block(structure: LoopStructure, layout: Layout, stage: str) -> slice:
     """The columns of ``structure``'s inputs that the point map's first outputs (``layout``)
-    fill for ``stage`` as they are, in order (`MAP_OF_STAGE`)."""
+    fill for ``stage`` as they are: every `MAP_OF_STAGE` block the inputs have, in order,
+    side by side in both (checked: a reordered layout is a bug, not a slower path)."""
     inputs = structure.inputs
     start = inputs[_input_name(structure, "theta_ref", stage)].start
     width = 0
     for stage_name, map_name in MAP_OF_STAGE.items():
         input_name = _input_name(structure, stage_name, stage)
-        if input_name not in inputs or inputs[input_name].start != start + width:
-            break
-        if layout[map_name].start != width:
-            break
+        if input_name not in inputs:
+            continue
+        if inputs[input_name].start != start + width or layout[map_name].start != width:
+            raise ValueError(
+                f"the point map's {map_name} and the inputs' {input_name} are not at the same "
+                "place after the blocks before them: the map cannot fill the inputs directly"
+            )
         width = inputs[input_name].stop - start
     return slice(start, start + width)
 
@@ -417,7 +425,7 @@ def reference_inputs_many(
                 results[k] = stages.failure(slot, params[k])
                 continue
             filled = _Filled.empty(structure, t)
-            filled.fill(settings, slice(None), stages.p_ref, stages.reference(settings, slot))
+            filled.fill(settings, stages.p_ref, stages.reference(settings, slot))
             results[k] = filled.done(settings)
     return [r for r in results if r is not None]
 
@@ -577,7 +585,7 @@ def _reference_failure(
 
 @dataclass(frozen=True)
 class _Filled:
-    """A run's reference inputs being filled in, stretch by stretch of its steps."""
+    """A run's reference inputs being filled in."""
 
     structure: LoopStructure
     t: np.ndarray
@@ -590,12 +598,11 @@ class _Filled:
     def fill(
         self,
         settings: RunSettings,
-        rows: slice,
         p_ref: np.ndarray,
         reference: Mapping[str, Mapping[str, np.ndarray | None]],
     ) -> None:
-        """Steps ``rows`` from the task-space reference at their starts (m, 3) and, per stage,
-        the joint reference (`..loop.structure.STAGE_REFERENCE`'s blocks, each (m, 3); None:
+        """The steps from the task-space reference at their starts (N + 1, 3) and, per stage,
+        the joint reference (`..loop.structure.STAGE_REFERENCE`'s blocks, each (N + 1, 3); None:
         left as it is), by the names of `LoopStructure.inputs`."""
         structure = self.structure
         if structure.mode is ControllerMode.CONTINUOUS:
@@ -606,14 +613,14 @@ class _Filled:
             }
         else:  # the sampled reference (its rate is the controller's filtered difference)
             start = reference[structure.stages[0]]
-            steps = np.arange(len(self.t))[rows]
+            steps = np.arange(len(self.t))
             tick = (steps % settings.period_steps == 0).astype(float)[:, None]
             parts = {"theta_ref": start["theta_ref"], "v_ff": start["v_ff"], "tick": tick}
         parts["p_ref"] = p_ref
         inputs = structure.inputs
         for name, value in parts.items():
             if value is not None:
-                self.u[rows, inputs[name]] = value
+                self.u[:, inputs[name]] = value
 
     def done(self, settings: RunSettings) -> ReferenceInputs:
         """The filled inputs, read-only: the runs that follow share them."""

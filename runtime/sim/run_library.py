@@ -260,18 +260,24 @@ class RunLibrary:
         int
             The first point whose output is not finite or whose reach leaves [-1, 1], or -1.
         """
-        n, width = points.shape[1], POINT_MAPS[name].width
-        if not _rows_contiguous(points):
-            raise ValueError("the points must be float64, each entry's row contiguous")
-        for array in (params, out):
-            if array is not None and not (array.flags.c_contiguous and array.dtype == np.float64):
-                raise ValueError("the parameters and the outputs must be C-contiguous float64")
-        if out is not None and out.shape != (n, width):
-            raise ValueError(f"out has shape {out.shape}, not {(n, width)}")
+        record = self.manifest.data["point_maps"][name]
+        n, width = points.shape[1], record["out"]
+        if not (_rows_contiguous(points) and points.shape[0] == record["point"]):
+            raise ValueError(f"the points must be {record['point']} float64 rows, each contiguous")
+        if params.shape != (record["params"],) or not params.flags.c_contiguous:
+            raise ValueError(f"params must be {record['params']} contiguous numbers")
+        if out is not None and not (out.shape == (n, width) and out.flags.c_contiguous):
+            raise ValueError(f"out must be C-contiguous, shape {(n, width)}, not {out.shape}")
         if into is not None and not (
             _rows_contiguous(into) and into.shape[0] == n and into.shape[1] <= width
         ):
             raise ValueError(f"into must be float64 rows of {n} points, at most {width} wide")
+        for array in (params, out, into):
+            if array is not None and array.dtype != np.float64:
+                raise ValueError("the point map's arrays must be float64")
+        for array in (out, into):
+            if array is not None and not array.flags.writeable:
+                raise ValueError("the point map's outputs must be writeable")
         first_bad = np.empty(1, dtype=np.int64)
         into_address, into_stride, into_width = (
             (None, 0, 0) if into is None
@@ -383,6 +389,10 @@ def thread_pool(threads: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="maryland-run")
 
 
+# A forked child has none of its parent's threads: its pools start anew.
+os.register_at_fork(after_in_child=thread_pool.cache_clear)
+
+
 def _manifest_matches(manifest: Manifest) -> bool:
     """True when the generated runs were written for this runtime's loop structures."""
     runs = manifest.data.get("runs", {})
@@ -407,9 +417,11 @@ def _manifest_matches(manifest: Manifest) -> bool:
 
 
 def _rows_contiguous(array: np.ndarray) -> bool:
-    """A 2-D float64 array whose rows are each contiguous, at any whole-element stride."""
+    """A 2-D float64 array whose rows are each contiguous, at any whole-element stride
+    (a row of one element or none is contiguous whatever NumPy's stride says)."""
     return (
-        array.dtype == np.float64 and array.ndim == 2 and array.strides[1] == _ITEM
+        array.dtype == np.float64 and array.ndim == 2
+        and (array.strides[1] == _ITEM or array.shape[1] <= 1)
         and array.strides[0] % _ITEM == 0 and array.strides[0] >= 0
     )  # fmt: skip
 

@@ -3,23 +3,23 @@
 The run's reference is checked and computed (`.run_inputs`), then executed
 as a group of one by the executor that batches use too (`.executor`):
 fixed-step RK4, default h = 1 ms, the robot at rest on the trajectory's first
-point.
+point. The step check (`.step_check`) runs beside the compiled call.
 """
 
 from __future__ import annotations
 
-import functools
 from concurrent import futures
 
 from ..choices import Backend, Engine
 from ..errors import DivergenceError
 from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS
 from ..model.robot import Robot
+from .beside import beside
 from .executor import execute
 from .result import SimulationResult
 from .run_inputs import prepare_run, reference_inputs
 from .settings import RunSettings, require_type
-from .step_check import enforce_step, step_verdict
+from .step_check import enforce_step, known_verdict, step_verdict
 
 
 def simulate(
@@ -61,15 +61,21 @@ def simulate(
         engine = Engine.CASADI_VM if robot.backend == Backend.CASADI_VM else Engine.GENERATED
     reference = reference_inputs(robot, settings)  # names an unreachable point first
     batch = prepare_run(reference, robot.params, settings)
-    # The step check (a step beyond RK4's limit goes wrong without diverging) linearises
-    # the loop beside the compiled call (it releases the GIL); a refused step's run is
-    # dropped. The robot's functions are the check's alone meanwhile: the run has a batch.
-    verdict = _step_checks().submit(step_verdict, robot, settings)
-    try:
+    # The step check (a step beyond RK4's limit goes wrong without diverging): a repeated
+    # run's verdict is known at once; else the loop is linearised beside the compiled call
+    # (it releases the GIL) and a refused step's run is dropped. The robot's functions are
+    # the check's alone meanwhile: the run has a batch.
+    known, verdict = known_verdict(robot, settings)
+    if known:
+        enforce_step(settings, verdict)
         output = execute(batch, engine, lanes=1)
-    finally:
-        futures.wait([verdict])
-    enforce_step(settings, verdict.result())
+    else:
+        check = beside(step_verdict, robot, settings)
+        try:
+            output = execute(batch, engine, lanes=1)
+        finally:
+            futures.wait([check])
+        enforce_step(settings, check.result())
     if output.failures[0] is not None:
         from .diagnosis import diagnose_divergence
 
@@ -82,10 +88,3 @@ def simulate(
             f"the simulation diverged at t = {diverged:.4f} s (non-finite state): {cause}"
         )
     return SimulationResult.of(batch, output, 0, settings, robot.params)
-
-
-@functools.cache
-def _step_checks() -> futures.ThreadPoolExecutor:
-    """The thread the step checks run in beside the compiled calls (its own: a check
-    never waits behind a lane group)."""
-    return futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="maryland-step-check")

@@ -5,9 +5,10 @@ the state blow up: the loop can go on, bounded by its nonlinearity, with
 numbers that are nonsense (on the paper run, ``dt = 3.5 ms`` gives 866 V and
 errors of 0.15 rad). So a run's step is held to the limit before it runs:
 
-- a single run (`check_step`): the loop linearised at the `SAMPLES` points of
-  the trajectory (`.linearisation.loop_matrices`, what ``dt = auto`` chooses
-  from); a step is accepted at once where the balanced infinity norm of every
+- a single run (`check_step`, or `step_verdict` then `enforce_step`, as
+  `..sim.simulate` does beside the compiled call): the loop linearised at the
+  `SAMPLES` points of the trajectory (`.linearisation.loop_matrices`, what
+  ``dt = auto`` chooses from); a step is accepted at once where the balanced infinity norm of every
   matrix bounds its eigenvalues inside `LEFT_HALF_DISC` (RK4 is stable there),
   else its eigenvalues decide (`.linearisation.rk4_limit`). The result is kept
   by value for a repeated run.
@@ -39,7 +40,7 @@ from ..model.params import Params
 from ..model.robot import Robot
 from .linearisation import LEFT_HALF_DISC, loop_matrices, rk4_limit, rk4_row_limits, sample_times
 from .loop_jacobians import loop_jacobians
-from .run_inputs import constants_rows
+from .run_inputs import MAP_OF_STAGE, constants_rows
 from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library
 from .settings import PIDGains, RunSettings, with_settings
 from .trajectory import Scaled, Trajectory, value_key
@@ -163,20 +164,32 @@ def step_verdict(robot: Robot, settings: RunSettings) -> StepLimit | None:
     """The limit of ``settings``' run where its step is beyond it (along the whole
     trajectory), else None; kept by value for a repeated run (thread-safe, but ``robot``'s
     own functions are used: not beside another user of the same robot)."""
-    structure = _linearised(settings)
-    trajectory = value_key(settings.trajectory)
-    key = None
-    if trajectory is not None:
-        constants = constants_rows(structure, _held(settings), {}, 1)
-        key = (trajectory, robot.params.vector().tobytes(), constants.tobytes(), structure,
-               settings.controller.mode, settings.dt)  # fmt: skip
-        known, verdict = _VERDICTS.get(key)
-        if known:
-            return verdict
+    known, verdict = known_verdict(robot, settings)
+    if known:
+        return verdict
     verdict = _run_verdict(robot, settings)
+    key = _verdict_key(robot, settings)
     if key is not None:
         _VERDICTS.put(key, verdict)
     return verdict
+
+
+def known_verdict(robot: Robot, settings: RunSettings) -> tuple[bool, StepLimit | None]:
+    """(True, `step_verdict`) where a run with the same values was judged before, else
+    (False, None); nothing computed."""
+    key = _verdict_key(robot, settings)
+    return (False, None) if key is None else _VERDICTS.get(key)
+
+
+def _verdict_key(robot: Robot, settings: RunSettings) -> Hashable | None:
+    """What a run's verdict depends on, or None (a trajectory without a ``cache_key``)."""
+    trajectory = value_key(settings.trajectory)
+    if trajectory is None:
+        return None
+    structure = _linearised(settings)
+    constants = constants_rows(structure, _held(settings), {}, 1)
+    return (trajectory, robot.params.vector().tobytes(), constants.tobytes(), structure,
+            settings.controller.mode, settings.dt)  # fmt: skip
 
 
 def enforce_step(settings: RunSettings, verdict: StepLimit | None, stacklevel: int = 3) -> None:
@@ -309,8 +322,8 @@ def _row_matrices(
     if settings.motor.armature is not None:
         K_t = constants[:, structure.constants["armature_K_t"]]
         state["current"] = parts["tau_hold"] / K_t[:, :, None]
-    reference = {"theta_ref": parts["theta1"], "theta_dot_ref": parts["theta1_dot"],
-                 "v_ff": np.zeros(shape)}  # fmt: skip
+    reference = {name: parts[map_name] for name, map_name in MAP_OF_STAGE.items()}
+    reference["v_ff"] = np.zeros(shape)
     x = structure.state.join(state).reshape(-1, structure.state.width)
     r = STAGE_REFERENCE.join(reference).reshape(-1, STAGE_REFERENCE.width)
     matrices = loop_jacobians(structure)(

@@ -3,6 +3,8 @@ inputs as it maps) against a batch's and against the robot's own functions."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -13,6 +15,7 @@ from maryland.runtime.sim.run_inputs import (
     _robot_reference,
     reference_inputs,
     reference_inputs_many,
+    reference_library,
 )
 from maryland.runtime.sim.run_library import batch_lanes
 from maryland.runtime.sim.trajectory import Sequence, hold, line
@@ -55,3 +58,48 @@ def test_an_unreachable_point_is_the_robots_own_first(maryland):
         _robot_reference(maryland, settings)
     assert str(generated.value) == str(robot.value)
     assert generated.value.limb == robot.value.limb == 1
+
+
+@pytest.mark.parametrize("mode", ["continuous", "discrete"])
+@pytest.mark.parametrize("feedforward", ["none", "computed-torque"])
+def test_stretches_over_threads_fill_every_input(maryland, monkeypatch, feedforward, mode):
+    """Many odd stretches on three threads, the inputs NaN before: every entry written, the
+    numbers one pass gives."""
+    from maryland.runtime.sim import run_inputs
+
+    settings = _settings(maryland.params, feedforward, mode)
+    (batch,) = reference_inputs_many([maryland.params], settings, lanes=batch_lanes())
+    empty = run_inputs._Filled.empty
+    monkeypatch.setattr(run_inputs, "POINTS_PER_THREAD", 97)
+    monkeypatch.setattr(
+        run_inputs._Filled, "empty",
+        classmethod(lambda cls, structure, t: dataclasses.replace(
+            empty(structure, t), u=np.full((len(t), structure.inputs.width), np.nan))),
+    )  # fmt: skip
+    library = run_inputs.reference_library(maryland)
+    threaded = run_inputs._generated_reference(library, maryland.params, settings, threads=3)
+    assert not np.isnan(threaded.u).any()
+    assert np.array_equal(threaded.u, batch.u)
+
+
+def test_the_map_refuses_arrays_it_cannot_read(maryland):
+    from maryland.runtime.loop.graph import reference_map_name
+    from maryland.runtime.loop.structure import REFERENCE_POINT
+
+    library = reference_library(maryland)
+    name = reference_map_name(False)
+    vector = np.ascontiguousarray(maryland.params.vector())
+    point = np.zeros(REFERENCE_POINT.width)
+    point[2] = 0.3
+    width = library.manifest.data["point_maps"][name]["out"]
+    with pytest.raises(ValueError, match="9 float64 rows"):
+        library.points_along(name, np.zeros((3, 5)), vector, np.empty((5, width)))
+    with pytest.raises(ValueError, match="params must be"):
+        library.points_along(name, point[:, None], vector[:-1], np.empty((1, width)))
+    frozen = np.empty((1, width))
+    frozen.flags.writeable = False
+    with pytest.raises(ValueError, match="writeable"):
+        library.points_along(name, point[:, None], vector, frozen)
+    out = np.empty((1, width))  # one point as a column: any stride along the points
+    assert library.points_along(name, point[:, None], vector, out) == -1
+    assert np.isfinite(out).all()
