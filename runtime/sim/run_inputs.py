@@ -410,11 +410,14 @@ def reference_inputs_many(
     name = reference_map_name(settings.controller.feedforward is not Feedforward.NONE)
     groups = [usable[i : i + library.lanes] for i in range(0, len(usable), library.lanes)]
 
+    points = _stage_points(settings.trajectory, _stage_blocks(structure, t, settings.dt)[0])
+    point_rows = np.ascontiguousarray(points.T)  # as the parameter-set-lanes map reads them
+
     def joint_reference(group: list[int]) -> _MappedStages:
         vectors = np.stack([params[k].vector() for k in group])
         return _MappedStages.of(
             settings, structure, t, POINT_MAPS[name],
-            lambda points: library.points(name, np.ascontiguousarray(points.T), vectors),
+            lambda _: library.points(name, point_rows, vectors), points,
         )  # fmt: skip
 
     pool = thread_pool(threads) if threads > 1 and len(groups) > 1 else None
@@ -469,12 +472,15 @@ class _MappedStages:
         t: np.ndarray,
         layout: Layout,
         map_points: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+        points: np.ndarray | None = None,
     ) -> _MappedStages:
         """The stage times of steps ``t`` mapped by ``map_points``: (n_point, n) points,
-        entry-major (`_stage_points`) -> ((L, n, n_out) outputs, (L,) first bad points)."""
+        entry-major (`_stage_points`, or ``points`` where the caller has them already) ->
+        ((L, n, n_out) outputs, (L,) first bad points)."""
         m = len(t)
         blocks, repeated = _stage_blocks(structure, t, settings.dt)
-        points = _stage_points(settings.trajectory, blocks)
+        if points is None:
+            points = _stage_points(settings.trajectory, blocks)
         out, first_bad = map_points(points)
         stages = {structure.stages[0]: out[:, :m]}
         if structure.mode is ControllerMode.CONTINUOUS:
