@@ -8,10 +8,10 @@ errors of 0.15 rad). So a run's step is held to the limit before it runs:
 - a single run (`check_step`, or `step_verdict` then `enforce_step`, as
   `..sim.simulate` does beside the compiled call): the loop linearised at the
   `SAMPLES` points of the trajectory (`.linearisation.loop_matrices`, what
-  ``dt = auto`` chooses from); a step is accepted at once where the balanced infinity norm of every
-  matrix bounds its eigenvalues inside `LEFT_HALF_DISC` (RK4 is stable there),
-  else its eigenvalues decide (`.linearisation.rk4_limit`). The result is kept
-  by value for a repeated run.
+  ``dt = auto`` chooses from); a step is accepted at once where the balanced
+  infinity norm of every matrix bounds its eigenvalues inside `LEFT_HALF_DISC`
+  (RK4 is stable there), else its eigenvalues decide
+  (`.linearisation.rk4_limit`). The result is kept by value for a repeated run.
 - a batch's rows (`rows_beyond_step_limit`): each row's loop (its parameters,
   gains, motor and trajectory scale) at the `ROW_POSES` poses where the first
   row's limit is lowest (the limit varies along a trajectory by a factor of 2
@@ -164,20 +164,22 @@ def step_verdict(robot: Robot, settings: RunSettings) -> StepLimit | None:
     """The limit of ``settings``' run where its step is beyond it (along the whole
     trajectory), else None; kept by value for a repeated run (thread-safe, but ``robot``'s
     own functions are used: not beside another user of the same robot)."""
-    known, verdict = known_verdict(robot, settings)
-    if known:
-        return verdict
-    verdict = _run_verdict(robot, settings)
     key = _verdict_key(robot, settings)
-    if key is not None:
-        _VERDICTS.put(key, verdict)
+    known, verdict = _known(key)
+    if not known:
+        verdict = _run_verdict(robot, settings)
+        if key is not None:
+            _VERDICTS.put(key, verdict)
     return verdict
 
 
 def known_verdict(robot: Robot, settings: RunSettings) -> tuple[bool, StepLimit | None]:
     """(True, `step_verdict`) where a run with the same values was judged before, else
     (False, None); nothing computed."""
-    key = _verdict_key(robot, settings)
+    return _known(_verdict_key(robot, settings))
+
+
+def _known(key: Hashable | None) -> tuple[bool, StepLimit | None]:
     return (False, None) if key is None else _VERDICTS.get(key)
 
 

@@ -373,10 +373,10 @@ class Sequence:
             if np.size(t[rows]):
                 local = np.minimum(t[rows] - self.starts[k], segment.duration)
                 p[rows], p_dot[rows], p_ddot[rows] = segment.evaluate(local)
+        # held at rest (a few rows: by index, not a mask over every row of the views)
         outside = np.flatnonzero((requested < 0.0) | (requested > self.duration))
-        if outside.size:  # held at rest (a few rows: indices, not a mask over all)
-            p_dot[outside] = 0.0
-            p_ddot[outside] = 0.0
+        p_dot[outside] = 0.0
+        p_ddot[outside] = 0.0
 
 
 @dataclass(frozen=True)
