@@ -342,8 +342,9 @@ def _fill_step_ends(
     values = [ends[:, : direct.stop - direct.start],
               _feedforward_voltage(settings, layout.split(ends))]  # fmt: skip
     for (at_end, at_start), value in zip(columns, values, strict=True):
-        u[:-1, at_end] = u[1:, at_start]  # whole blocks: cheaper than picking the rows
-        u[own, at_end] = value
+        if value is not None:  # (None: no feedforward, zero at both ends)
+            u[:-1, at_end] = u[1:, at_start]  # whole blocks: cheaper than picking the rows
+            u[own, at_end] = value
 
 
 def _direct_block(structure: LoopStructure, layout: Layout, stage: str) -> slice:
@@ -548,11 +549,12 @@ def _stage_points(trajectory: Trajectory, blocks: list[np.ndarray]) -> np.ndarra
     return points
 
 
-def _feedforward_voltage(settings: RunSettings, parts: dict[str, np.ndarray]) -> np.ndarray:
-    """The feedforward voltage of the point map's outputs ``parts``, (n, 3) V."""
+def _feedforward_voltage(settings: RunSettings, parts: dict[str, np.ndarray]) -> np.ndarray | None:
+    """The feedforward voltage of the point map's outputs ``parts``, (n, 3) V, or None
+    without feedforward (the zeros `_Filled` starts from)."""
     feedforward = settings.controller.feedforward
     if feedforward is Feedforward.NONE:
-        return np.broadcast_to(0.0, parts["theta1"].shape)  # read, never written: no copy
+        return None
     tau = parts["tau_hold" if feedforward is Feedforward.GRAVITY else "tau_computed"]
     return settings.motor.static_voltage(tau, parts["theta1_dot"])
 
@@ -599,7 +601,8 @@ class _Filled:
 
     @classmethod
     def empty(cls, structure: LoopStructure, t: np.ndarray) -> _Filled:
-        return cls(structure, t, np.empty((len(t), structure.inputs.width)))
+        # zeros: what a block left None means (calloc: fresh pages need no clearing)
+        return cls(structure, t, np.zeros((len(t), structure.inputs.width)))
 
     def fill(
         self,
@@ -609,7 +612,7 @@ class _Filled:
     ) -> None:
         """The steps from the task-space reference at their starts (N + 1, 3) and, per stage,
         the joint reference (`..loop.structure.STAGE_REFERENCE`'s blocks, each (N + 1, 3); None:
-        left as it is), by the names of `LoopStructure.inputs`."""
+        left as it is, zero unless written before), by the names of `LoopStructure.inputs`."""
         structure = self.structure
         if structure.mode is ControllerMode.CONTINUOUS:
             parts: dict[str, np.ndarray | None] = {

@@ -163,6 +163,15 @@ def _positive_duration(name: str, value: float) -> float:
     return float(value)
 
 
+def _evaluated(segment: Any, tau: np.ndarray) -> Motion:
+    """A shipped segment's motion at ``tau`` through its ``evaluate_into``: each (N, 3), the
+    transposes of (3, N) rows."""
+    rows = np.empty((3, 3, np.size(tau)))
+    motion = (rows[0].T, rows[1].T, rows[2].T)
+    segment.evaluate_into(tau, *motion)
+    return motion
+
+
 @dataclass(frozen=True)
 class Polynomial:
     """p(tau) = sum_k coefficients[k] tau^k; ``coefficients`` shape (K, 3), SI."""
@@ -184,11 +193,24 @@ class Polynomial:
         return ("polynomial", _array_key(self.coefficients), float(self.duration))
 
     def evaluate(self, tau: np.ndarray) -> Motion:
+        return _evaluated(self, tau)
+
+    def evaluate_into(
+        self, tau: np.ndarray, p: np.ndarray, p_dot: np.ndarray, p_ddot: np.ndarray
+    ) -> None:
+        """`evaluate` written into ``p``, ``p_dot``, ``p_ddot`` (each (N, 3), views allowed).
+
+        Horner's rule in place on the (3, N) transposes (rows contiguous when the
+        destinations are the entry-major rows of a reference): numpy's ``polyval``'s
+        arithmetic, c[-1] + 0 tau then c[-i] + acc tau, without its temporaries."""
         tau = np.asarray(tau, dtype=float).reshape(-1)
-        # polyval over axis 0 of c evaluates the three axes' polynomials at once, (3, N):
-        # long rows, fast; returned as (N, 3) views.
-        p, p_dot, p_ddot = (polynomial.polyval(tau, c).T for c in self._derivatives)
-        return p, p_dot, p_ddot
+        for out, c in zip((p, p_dot, p_ddot), self._derivatives, strict=True):
+            acc = out.T  # (3, N)
+            np.multiply(tau, 0.0, out=acc)
+            acc += c[-1][:, None]
+            for row in c[-2::-1]:
+                acc *= tau
+                acc += row[:, None]
 
     @functools.cached_property
     def _derivatives(self) -> tuple[np.ndarray, ...]:
@@ -278,16 +300,28 @@ class Circle:
         return ("circle", vectors, tuple(float(x) for x in numbers))
 
     def evaluate(self, tau: np.ndarray) -> Motion:
+        return _evaluated(self, tau)
+
+    def evaluate_into(
+        self, tau: np.ndarray, p: np.ndarray, p_dot: np.ndarray, p_ddot: np.ndarray
+    ) -> None:
+        """`evaluate` written into ``p``, ``p_dot``, ``p_ddot`` (each (N, 3), views allowed),
+        computed on their (3, N) transposes (long rows)."""
         angle = self.angular_velocity * np.asarray(tau, dtype=float).reshape(-1) + self.phase
         w, r = self.angular_velocity, self.radius
         cos, sin = np.cos(angle), np.sin(angle)
-        # Computed as (3, N), long rows (fast), and returned as (N, 3) views.
         u, v, center = self.u[:, None], self.v[:, None], self.center[:, None]
-        radial = cos * u + sin * v  # the unit vector from the centre
-        p = center + r * radial
-        p_dot = r * w * (-sin * u + cos * v)
-        p_ddot = -r * w**2 * radial
-        return p.T, p_dot.T, p_ddot.T
+        p, p_dot, p_ddot = p.T, p_dot.T, p_ddot.T
+        scratch = np.empty_like(p)
+        radial = p_ddot  # the unit vector from the centre, cos u + sin v, then scaled
+        np.multiply(cos, u, out=radial)
+        radial += np.multiply(sin, v, out=scratch)
+        np.multiply(radial, r, out=p)
+        p += center  # center + r radial
+        np.multiply(np.negative(sin, out=sin), u, out=p_dot)
+        p_dot += np.multiply(cos, v, out=scratch)
+        p_dot *= r * w  # r w (-sin u + cos v)
+        radial *= -r * w**2  # -r w^2 radial
 
 
 def _state(segment: Segment, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -372,7 +406,11 @@ class Sequence:
         for k, (segment, rows) in enumerate(zip(self.segments, pieces, strict=True)):
             if np.size(t[rows]):
                 local = np.minimum(t[rows] - self.starts[k], segment.duration)
-                p[rows], p_dot[rows], p_ddot[rows] = segment.evaluate(local)
+                into = getattr(segment, "evaluate_into", None)
+                if into is not None and isinstance(rows, slice):  # straight into the views
+                    into(local, p[rows], p_dot[rows], p_ddot[rows])
+                else:
+                    p[rows], p_dot[rows], p_ddot[rows] = segment.evaluate(local)
         # held at rest (a few rows: by index, not a mask over every row of the views)
         outside = np.flatnonzero((requested < 0.0) | (requested > self.duration))
         p_dot[outside] = 0.0

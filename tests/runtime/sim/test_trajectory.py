@@ -43,6 +43,37 @@ def test_velocities_and_accelerations_are_the_derivatives(segment):
         assert p_ddot == pytest.approx(acceleration, abs=1e-4)
 
 
+def test_in_place_evaluation_is_the_closed_forms_bit_for_bit():
+    """The segments write in place (no temporaries) with the textbook arithmetic:
+    numpy's polyval of the derivatives, the circle's expressions as written."""
+    tau = np.linspace(0.0, 2.0, 1001)
+    poly = Polynomial(np.array([[0, 0, 0.35], [0.1, -0.0, 0], [0, 0, -0.01], [3e-3, 1e-3, 0]]), 2.0)
+    for got, k in zip(poly.evaluate(tau), range(3), strict=True):
+        coefficients = np.polynomial.polynomial.polyder(poly.coefficients, k, axis=0)
+        assert np.array_equal(got, np.polynomial.polynomial.polyval(tau, coefficients).T)
+    circle = Circle(np.array([0, 0, 0.3]), 0.05, np.array([1, 0, 0]), np.array([0, 0.6, 0.8]),
+                    1.3, 3.0, 0.4)  # fmt: skip
+    angle = circle.angular_velocity * tau + circle.phase
+    u, v, w, r = circle.u[:, None], circle.v[:, None], circle.angular_velocity, circle.radius
+    radial = np.cos(angle) * u + np.sin(angle) * v
+    expected = (circle.center[:, None] + r * radial,
+                r * w * (-np.sin(angle) * u + np.cos(angle) * v), -r * w**2 * radial)  # fmt: skip
+    for got, want in zip(circle.evaluate(tau), expected, strict=True):
+        assert np.array_equal(got, want.T)
+
+
+def test_a_sequence_writes_into_the_columns_of_a_wider_array_in_any_order():
+    trajectory = paper_trajectory()
+    t = np.random.default_rng(3).uniform(-1.0, trajectory.duration + 1.0, 500)
+    for times in (np.sort(t), t):  # in order: a slice per segment; else the rows of each
+        wide = np.full((9, 2 * len(times)), np.nan)[:, ::2]  # entry-major, strided rows
+        trajectory.evaluate_into(times, wide[0:3].T, wide[3:6].T, wide[6:9].T)
+        for k, (p, p_dot, p_ddot) in enumerate(zip(*trajectory.evaluate(times), strict=True)):
+            assert np.array_equal(wide[:, k], np.concatenate([p, p_dot, p_ddot]))
+        one_by_one = [trajectory.evaluate(np.array([x]))[0][0] for x in times[:20]]
+        assert np.array_equal(wide[0:3, :20].T, one_by_one)
+
+
 def test_quintic_transfer_matches_both_end_states():
     start = (np.array([0, 0, 0.1]), np.array([0, 0, -0.1]), np.array([0, 0, -0.02]))
     end = (np.array([0, 0.06, 0.3]), np.array([0, 0, 0.06]), np.array([0, -0.06, 0]))
