@@ -32,7 +32,7 @@ import casadi as ca
 import sympy as sp
 
 from ..runtime.fileio import atomic_write_bytes
-from ..runtime.loop.graph import build_reference, build_step
+from ..runtime.loop.graph import REFERENCE_MAPS, build_reference, build_step
 from ..runtime.loop.metrics import METRICS, RUN_COLUMNS
 from ..runtime.loop.structure import FEEDFORWARD_REFERENCE, LOOP_STRUCTURES, OUTPUTS, REFERENCE
 from ..runtime.model.manifest import C_SOURCE, GENERATED_DIR, MANIFEST, RUN_SOURCE, SERIALISED
@@ -48,10 +48,13 @@ _PACKAGE_ROOT = GENERATED_DIR.parent
 def _input_sources() -> list[str]:
     """Sources whose content defines the generated code, as the repository names them:
     the derivation, the loop floor whole (structures, layouts, metrics, the graph), the
-    choices that name its structures, the printer and the point-map form."""
+    choices that name its structures, the parameters (their order, the frictionless
+    joints' entries), the printer and the point-map form."""
     loop = sorted(f"runtime/loop/{p.name}" for p in (_PACKAGE_ROOT / "runtime/loop").glob("*.py"))
     derive = sorted(f"derive/{p.name}" for p in (_PACKAGE_ROOT / "derive").glob("*.py"))
-    model_files = ["runtime/model/c_printer.py", "runtime/model/point_maps.py"]
+    model_files = [
+        "runtime/model/c_printer.py", "runtime/model/params.py", "runtime/model/point_maps.py"
+    ]  # fmt: skip
     return [*derive, *loop, "runtime/choices.py", *model_files]
 
 
@@ -137,7 +140,8 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
     by_name = {f.name(): f for f in functions}
     steps = {s: build_step(s, by_name) for s in LOOP_STRUCTURES}
     references = {
-        feedforward: build_reference(feedforward, by_name) for feedforward in (False, True)
+        (feedforward, friction): build_reference(feedforward, by_name, friction)
+        for feedforward, friction in REFERENCE_MAPS
     }
     runs = [run_c.RunFunction(s.symbol, step, OUTPUTS, METRICS) for s, step in steps.items()]
     run_preamble = _preamble(
@@ -152,7 +156,7 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
     reach = REFERENCE["reach"]  # the same place in both maps' outputs
     maps = [(f, reach) for f in references.values()]
     files[RUN_SOURCE] = run_c.render(runs, maps, run_preamble).encode()
-    layouts = {False: REFERENCE, True: FEEDFORWARD_REFERENCE}
+    layouts = {False: REFERENCE, True: FEEDFORWARD_REFERENCE}  # by feedforward
 
     manifest = {
         "generator": "maryland.derive.codegen",
@@ -183,7 +187,7 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
                 "out": f.nnz_out(0),
                 "layout": [list(block) for block in layouts[feedforward].blocks],
             }
-            for feedforward, f in references.items()
+            for (feedforward, _), f in references.items()
         },
         "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(files.items())},
     }

@@ -8,13 +8,15 @@ with rotor inertia I_m. With m_P = m_p + 3 m_b and I_eq = I_m + m_a a^2/3 + m_b 
     V = -m_P g_vec . p - sum_i (m_a/2 + m_b) g_vec . (A_iB_i in the base frame)
 
 which for g_vec = (0, 0, -g) is the paper's V = m_P g p_z + sum (m_a/2 + m_b) g a
-sin theta1_i. Generalised forces Q = (f_ext on the platform, tau on the inputs).
+sin theta1_i. Generalised forces Q = (f_ext on the platform, tau - tau_f on the inputs):
+the actuators' torque tau less the joints' friction tau_f(theta1_dot) (`joint_friction`).
 """
 
 from __future__ import annotations
 
 import sympy as sp
 
+from ..runtime.model.params import FRICTION_KEYS
 from . import kinematics
 from .lagrange import ConstrainedLagrangian, constrained_lagrangian
 from .symbols import (
@@ -58,6 +60,20 @@ def potential_energy() -> sp.Expr:
         )
         V -= link_mass * (gravity.T * base_link)[0]
     return V
+
+
+def joint_friction() -> sp.Matrix:
+    """tau_f(theta1_dot), (3, 1) N m: the friction torque at each actuated joint, opposing
+    it (CONVENTIONS.md section 4): viscous w + tanh(w / smoothing_velocity) (coulomb +
+    (static - coulomb) exp(-(w / stribeck_velocity)^2)), w = theta1_dot_i."""
+    torques = []
+    for i, w in enumerate(theta1_dot, start=1):
+        viscous, coulomb, static, stribeck, smoothing = (
+            getattr(P, f"{key}_{i}") for key in FRICTION_KEYS
+        )
+        dry = coulomb + (static - coulomb) * sp.exp(-((w / stribeck) ** 2))
+        torques.append(viscous * w + sp.tanh(w / smoothing) * dry)
+    return sp.Matrix(torques)
 
 
 def equations_of_motion() -> ConstrainedLagrangian:

@@ -41,6 +41,7 @@ class Derivation:
     gamma: sp.Matrix  # Gamma(w), (3, 1); w = eom.intermediates(p, theta1)
     eom: dynamics.ConstrainedLagrangian
     energy: sp.Expr  # T + V in (q, q_dot)
+    friction: sp.Matrix  # tau_f(theta1_dot), (3, 1): the joints' friction torques
     sphere_centres: list[sp.Matrix]  # zero-offset FK seed spheres
 
 
@@ -57,6 +58,7 @@ def derive() -> Derivation:
         gamma=kinematics.constraints_of_w(),
         eom=eom,
         energy=dynamics.kinetic_energy() + dynamics.potential_energy(),
+        friction=dynamics.joint_friction(),
         sphere_centres=kinematics.three_sphere_points(),
     )
 
@@ -96,7 +98,13 @@ class _Terms:
         }  # fmt: skip
         translate = _translator(d, {**bindings, **(known or {})})
         self.mass_matrix = translate(d.eom.mass_matrix)
-        self.bias = translate(d.eom.bias)
+        # The joints' friction tau_f(theta1_dot) is a velocity term like the rest of the
+        # bias: M q_ddot + bias + (0, tau_f) + Gamma_q^T lam = (f_ext, tau). Added to the
+        # bias (not subtracted from tau) so that frictionless joints (tau_f = +0) leave
+        # every operation, and the C compiler's contractions of them, as they were.
+        friction = translate(d.friction)
+        rigid = translate(d.eom.bias)
+        self.bias = ca.vertcat(rigid[:3], rigid[3:] + friction)
         self.gamma_q = translate(d.eom.constraint_jacobian)
         self.gamma_bias = translate(d.eom.constraint_bias)
         self.energy = translate(d.energy)
@@ -185,7 +193,8 @@ def build_functions(d: Derivation | None = None) -> list[ca.Function]:
     )
 
     # Inverse dynamics: theta1_ddot from the acceleration-level constraint, then
-    # the platform rows give lam (3x3 solve) and the actuator rows give tau.
+    # the platform rows give lam (3x3 solve) and the actuator rows give tau (which
+    # overcomes the joints' friction too: it is in the bias).
     t = task.terms
     q_ddot = task.selection @ p_ddot + ca.vertcat(ca.SX.zeros(3), task.c_theta)
     generalised = t.mass_matrix @ q_ddot + t.bias

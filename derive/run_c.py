@@ -9,7 +9,7 @@ each loop structure, a C function that runs a whole run:
   written once in macros (``T``, ``LOAD``, ``LT``, ``ATAN2``...) that the
   preamble defines for ``MARYLAND_LANES`` = W: W = 1 is plain ``double``
   code, W > 1 uses GCC vector types (W runs in lockstep, one per vector lane)
-  and glibc's vector maths library (libmvec) for sin, cos and atan2, or
+  and glibc's vector maths library (libmvec) for sin, cos, atan2, tanh and exp, or
   scalar libm per lane where it is missing (``MARYLAND_LIBMVEC`` = 0);
 - one reciprocal per denominator that is used more than once, and
   multiplication by the reciprocal of constant denominators (division
@@ -142,12 +142,18 @@ static inline T sqrt_(T a) {
 T VECTOR_(sin)(T);
 T VECTOR_(cos)(T);
 T VECTOR2_(atan2)(T, T);
+T VECTOR_(tanh)(T);
+T VECTOR_(exp)(T);
 #define SIN(a) VECTOR_(sin)(a)
 #define COS(a) VECTOR_(cos)(a)
 #define ATAN2(a, b) VECTOR2_(atan2)(a, b)
+#define TANH(a) VECTOR_(tanh)(a)
+#define EXP(a) VECTOR_(exp)(a)
 #else /* no libmvec: libm lane by lane */
 static inline T sin_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = sin(a[i]); return r; }
 static inline T cos_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = cos(a[i]); return r; }
+static inline T tanh_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = tanh(a[i]); return r; }
+static inline T exp_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = exp(a[i]); return r; }
 static inline T atan2_(T a, T b) {
   T r;
   for (int i = 0; i < W; ++i) r[i] = atan2(a[i], b[i]);
@@ -156,6 +162,8 @@ static inline T atan2_(T a, T b) {
 #define SIN(a) sin_(a)
 #define COS(a) cos_(a)
 #define ATAN2(a, b) atan2_(a, b)
+#define TANH(a) tanh_(a)
+#define EXP(a) exp_(a)
 #endif
 #endif
 

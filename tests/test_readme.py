@@ -28,9 +28,11 @@ def _toml_block_after(heading: str) -> str:
 
 def test_readme_file_formats_load_as_written(tmp_path):
     from maryland import Params, load_trajectory
+    from maryland.runtime.model.params import Friction
 
     params = Params.from_toml_string(_toml_block_after("Parameter files"))
-    assert params == Params.preset("maryland").replace(name=params.name)
+    friction = Friction(viscous=0.003, coulomb=0.02, static=0.03, stribeck_velocity=0.05)
+    assert params == Params.preset("maryland").replace(name=params.name, friction=friction)
     path = tmp_path / "example.toml"
     path.write_text(_toml_block_after("Trajectory files"))
     trajectory = load_trajectory(str(path))

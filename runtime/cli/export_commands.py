@@ -58,10 +58,13 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def cmd_export_mjcf(args: argparse.Namespace) -> int:
     """Write the MJCF model of the robot."""
-    from ..interop.mjcf import write_mjcf
+    from ..interop.mjcf import unexported_friction, write_mjcf
 
     params = robot_params(args)
     path = write_mjcf(params, args.out, timestep=args.timestep)
+    note = unexported_friction(params)
+    if note is not None:
+        print(f"note: {note}", file=sys.stderr)
     if args.timestep > STABLE_TIMESTEP:
         print(
             f"warning: --timestep {args.timestep:g} s is above {STABLE_TIMESTEP:g} s, the "

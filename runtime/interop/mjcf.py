@@ -16,6 +16,12 @@ tree, in limb frame i (base frame turned by phi_i about z), rooted at A_i:
                  parallelogram keeps the far short side parallel to the near
                  one; C_i is e along u_i from there
 
+Joint friction (derive/CONVENTIONS.md section 4): the viscous part is the input
+hinge's ``damping`` (MuJoCo's -damping * qvel, qvel = theta1_dot). The dry part
+(coulomb, static, Stribeck) is not exported: MuJoCo's ``frictionloss`` is a
+constraint that sticks below its torque, not this smooth law, and has no Stribeck
+hump (`unexported_friction` says so, the file carries a comment).
+
 and the loop is closed by a ``connect`` equality between C_i on the ankle and
 C_i on the platform (h along x_i, f along y_i from P). The platform only
 translates (that is what the three parallelograms do), so it is one body on
@@ -123,6 +129,18 @@ def qpos_from(p: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return np.concatenate([p, limbs])
 
 
+def unexported_friction(params: Params) -> str | None:
+    """What of ``params``' joint friction the MJCF cannot carry, in a sentence, or None."""
+    friction = params.friction
+    if not any((*friction.coulomb, *friction.breakaway)):
+        return None
+    return (
+        "the joints' dry friction (coulomb, static, Stribeck) is not exported: MuJoCo's "
+        "frictionloss is a constraint that sticks, not this smooth law; only the viscous "
+        "friction is (as joint damping)"
+    )
+
+
 def mjcf(
     params: Params, timestep: float = DEFAULT_TIMESTEP, time_constant: float | None = None
 ) -> str:
@@ -148,6 +166,9 @@ def mjcf(
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
             raise ParameterError(f"{key} = {value!r} s must be a positive finite number")
     root = ET.Element("mujoco", model=f"maryland-{params.name}")
+    note = unexported_friction(params)
+    if note is not None:
+        root.append(ET.Comment(f" {note} "))
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     ET.SubElement(
         root, "option", timestep=_fmt(timestep), gravity=_fmt(params.gravity), integrator="RK4"
@@ -181,9 +202,11 @@ def mjcf(
             world, "body", name=f"input_link_{i}",
             pos=_fmt(rotation @ [params.r, params.s, 0.0]), quat=_quat_z(phi),
         )  # fmt: skip
-        ET.SubElement(
-            link, "joint", name=f"theta1_{i}", type="hinge", axis="0 -1 0", armature=_fmt(I_m)
-        )
+        hinge = {"name": f"theta1_{i}", "type": "hinge", "axis": "0 -1 0", "armature": _fmt(I_m)}
+        viscous = params.friction.viscous[i - 1]
+        if viscous:
+            hinge["damping"] = _fmt(viscous)
+        ET.SubElement(link, "joint", hinge)
         _inertial(link, m_a, (a / 2, 0, 0), [PASSIVE_INERTIA, m_a * a**2 / 12, m_a * a**2 / 12])
         _capsule(link, (a, 0, 0), "0.8 0.3 0.2 1")
         elbow = ET.SubElement(link, "body", name=f"elbow_mass_{i}", pos=_fmt([a, 0, 0]))

@@ -38,6 +38,7 @@ import casadi as ca
 from ..choices import ControllerMode
 from ..model.compiled import load_vm_functions
 from ..model.manifest import load_manifest
+from ..model.params import PARAM_NAMES, Friction
 from .layout import Layout
 from .structure import (
     FEEDFORWARD_REFERENCE,
@@ -116,6 +117,8 @@ class _Loop:
     ) -> None:
         self.f = functions
         self.structure, self.params, self.k = structure, params, constants
+        #: What the dynamics read: the parameters, or the ideal robot's frictionless joints.
+        self.dynamics_params = frictionless(params) if structure.ideal else params
 
     def gain(self, term: str, vector: ca.SX) -> ca.SX:
         """Gain ``term`` ("i", "p" or "d") times ``vector``: K * vector per joint, or the
@@ -140,7 +143,9 @@ class _Loop:
             tau = k["armature_K_t"] * state["current"]
         else:
             tau = k["K_m"] * voltage
-        p_ddot, lam = self.f["forward_dynamics"](p, p_dot, tau, ca.SX.zeros(3), self.params)
+        p_ddot, lam = self.f["forward_dynamics"](
+            p, p_dot, tau, ca.SX.zeros(3), self.dynamics_params
+        )
         rates = {"p": p_dot, "p_dot": p_ddot}
         if self.structure.armature:
             _, theta1_dot = self.joints(p, p_dot)
@@ -192,6 +197,16 @@ class _Loop:
         return ca.mmax(ca.fabs(self.f["constraint"](p, theta[0, :].T, self.params)))
 
 
+def frictionless(params: ca.SX) -> ca.SX:
+    """``params`` with the friction entries of frictionless joints (`Friction()`'s) as
+    constants: CasADi then drops every friction term of the dynamics (0 * x, x + 0)."""
+    entries = Friction().entries()
+    return ca.vertcat(
+        *[ca.SX(entries[name]) if name in entries else params[k]
+          for k, name in enumerate(PARAM_NAMES)]
+    )  # fmt: skip
+
+
 def _n_params(functions: Mapping[str, ca.Function]) -> int:
     return functions["ik"].nnz_in(1)
 
@@ -220,13 +235,14 @@ def build_rhs(
 
 
 def build_reference(
-    feedforward: bool, functions: Mapping[str, ca.Function] | None = None
+    feedforward: bool, functions: Mapping[str, ca.Function] | None = None, friction: bool = True
 ) -> ca.Function:
     """The joint reference of a task-space point: (r, params) -> ref.
 
     ``r`` is a `REFERENCE_POINT` (p, p_dot, p_ddot, SI); ``ref`` stacks
     `REFERENCE` (`FEEDFORWARD_REFERENCE` with ``feedforward``: the inverse
-    dynamics twice more, so only when a run needs it).
+    dynamics twice more, so only when a run needs it; without ``friction`` its
+    frictionless specialisation, as `LoopStructure.ideal`'s).
     """
     functions = functions or model_functions()
     r, point = _symbols("r", REFERENCE_POINT)
@@ -241,16 +257,25 @@ def build_reference(
     layout = REFERENCE
     if feedforward:
         zero = ca.SX.zeros(3)
-        parts["tau_hold"] = functions["inverse_dynamics"](p, zero, zero, zero, params)[0]
-        parts["tau_computed"] = functions["inverse_dynamics"](p, p_dot, p_ddot, zero, params)[0]
+        dynamics = params if friction else frictionless(params)
+        parts["tau_hold"] = functions["inverse_dynamics"](p, zero, zero, zero, dynamics)[0]
+        parts["tau_computed"] = functions["inverse_dynamics"](p, p_dot, p_ddot, zero, dynamics)[0]
         layout = FEEDFORWARD_REFERENCE
-    name = reference_map_name(feedforward)
+    name = reference_map_name(feedforward, friction)
     return ca.Function(name, [r, params], [ca.cse(layout.join(parts))], ["r", "params"], ["ref"])
 
 
-def reference_map_name(feedforward: bool) -> str:
-    """The name of the joint-reference point map (its C symbol is ``maryland_points_<name>``)."""
-    return "joint_reference" + ("_feedforward" if feedforward else "")
+#: The joint-reference maps the whole-run C carries, as (feedforward, friction): without
+#: feedforward the map reads no dynamics, so friction does not matter to it.
+REFERENCE_MAPS = ((False, True), (True, True), (True, False))
+
+
+def reference_map_name(feedforward: bool, friction: bool = True) -> str:
+    """The name of the joint-reference point map (its C symbol is ``maryland_points_<name>``):
+    with the inverse dynamics for a ``feedforward``, frictionless unless ``friction``."""
+    if not feedforward:
+        return "joint_reference"
+    return "joint_reference_feedforward" + ("" if friction else "_frictionless")
 
 
 def build_step(

@@ -67,11 +67,19 @@ class LoopStructure:
         The armature motor model (a current state per motor).
     coupled : bool
         Gain matrices (`..sim.settings.CoupledGains`) instead of K_i, K_p, K_d.
+    ideal : bool
+        The ideal robot's specialisation, which the whole-run C carries beside the
+        general step: frictionless joints (the friction entries replaced by zero
+        torques; CasADi drops the zero terms), so that an ideal robot's step is the
+        frictionless one operation for operation and its numbers do not move with the
+        C compiler's contractions around the friction terms. Every other graph reads
+        the friction from the parameters (False). The layouts do not depend on it.
     """
 
     mode: ControllerMode = ControllerMode.CONTINUOUS
     armature: bool = False
     coupled: bool = False
+    ideal: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode", ControllerMode(self.mode))
@@ -83,6 +91,7 @@ class LoopStructure:
             self.mode
             + ("_armature" if self.armature else "")
             + ("_coupled" if self.coupled else "")
+            + ("_ideal" if self.ideal else "")
         )
 
     @property
@@ -141,7 +150,11 @@ class LoopStructure:
 
 
 #: Every structure the code generator writes a whole-run C function for: the
-#: independent-joint PID's. Coupled structures run on CasADi's C (`..sim.executor`).
+#: independent-joint PID's, general and ideal. Coupled structures run on CasADi's C
+#: (`..sim.executor`).
 LOOP_STRUCTURES = tuple(
-    LoopStructure(mode, armature) for mode in ControllerMode for armature in (False, True)
+    LoopStructure(mode, armature, ideal=ideal)
+    for mode in ControllerMode
+    for armature in (False, True)
+    for ideal in (False, True)
 )

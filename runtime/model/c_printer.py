@@ -41,6 +41,8 @@ _MACROS = {
     ca.OP_COS: "COS",
     ca.OP_ATAN2: "ATAN2",
     ca.OP_ACOS: "ACOS",  # the IK's theta3 (the standalone export; no run uses it)
+    ca.OP_TANH: "TANH",  # the joints' friction: its smooth sign
+    ca.OP_EXP: "EXP",  # the joints' friction: its Stribeck hump
 }
 _ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 
@@ -66,6 +68,8 @@ SCALAR_MACROS = r"""typedef double T;
 #define COS(a) cos(a)
 #define ATAN2(a, b) atan2(a, b)
 #define ACOS(a) acos(a)
+#define TANH(a) tanh(a)
+#define EXP(a) exp(a)
 """
 #: Calls worth packing into one vector call in the scalar build.
 _PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS)

@@ -26,6 +26,16 @@ TOML format (see README, "Parameter files")::
     I_m = 0.00434                # kg m^2, rotor inertia
     [environment]                # optional
     gravity = [0.0, 0.0, -9.81]  # m/s^2, base frame
+    [friction]                   # optional (none: frictionless joints); each entry a
+    viscous = 0.003              # number (the three joints) or a list of three.
+    coulomb = 0.02               # N m s/rad, N m
+    static = 0.03                # N m, >= coulomb (default = coulomb: no Stribeck hump)
+    stribeck_velocity = 0.05     # rad/s (default 0.1)
+    smoothing_velocity = 0.01    # rad/s, the smooth sign's width (default 0.01)
+
+The friction law at each actuated joint (derive/CONVENTIONS.md section 4):
+tau_f(w) = viscous w + tanh(w / smoothing_velocity) (coulomb + (static - coulomb)
+exp(-(w / stribeck_velocity)^2)), w = theta1_dot, opposing the joint.
 """
 
 from __future__ import annotations
@@ -43,6 +53,21 @@ from ..errors import MissingDynamicsError, ParameterError
 from ..fileio import read_toml
 from . import presets
 
+#: The entries of the joint friction law, each per joint, with their units and bounds
+#: ("pos" > 0, "nonneg" >= 0): in the parameter vector as <entry>_1, <entry>_2, <entry>_3.
+FRICTION_KEYS: dict[str, tuple[str, str]] = {
+    "viscous": ("N m s/rad", "nonneg"),
+    "coulomb": ("N m", "nonneg"),
+    "static": ("N m", "nonneg"),
+    "stribeck_velocity": ("rad/s", "pos"),
+    "smoothing_velocity": ("rad/s", "pos"),
+}
+#: The friction law's velocities where a parameter file gives none, rad/s.
+DEFAULT_STRIBECK_VELOCITY = 0.1
+DEFAULT_SMOOTHING_VELOCITY = 0.01
+#: The friction entries of the parameter vector, in order.
+FRICTION_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in FRICTION_KEYS for i in (1, 2, 3))
+
 #: Order of the flat parameter vector passed to every generated function.
 #: Limb i's angle phi_i enters as the unit vector (cos phi_i, sin phi_i): the
 #: generated code then needs no trigonometry of parameters at each call.
@@ -51,6 +76,7 @@ PARAM_NAMES: tuple[str, ...] = (
     "cos_phi_1", "sin_phi_1", "cos_phi_2", "sin_phi_2", "cos_phi_3", "sin_phi_3",
     "m_a", "m_b", "m_p", "I_m",
     "g_x", "g_y", "g_z",
+    *FRICTION_NAMES,
 )  # fmt: skip
 
 _GEOMETRY_KEYS = {
@@ -85,12 +111,14 @@ FIELD_UNITS: dict[str, str] = {
     **{key: unit for key, (unit, _) in _MASS_KEYS.items()},
     "gravity": "m/s^2",
 }
-_TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment")
+_TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment", "friction")
 
 #: The entries of the parameter vector the kinematics reads (lengths and limb angles): what
 #: a reference without feedforward depends on.
 KINEMATIC_ENTRIES: tuple[int, ...] = tuple(
-    k for k, name in enumerate(PARAM_NAMES) if name not in MASS_NAMES and not name.startswith("g_")
+    k
+    for k, name in enumerate(PARAM_NAMES)
+    if name not in MASS_NAMES and name not in FRICTION_NAMES and not name.startswith("g_")
 )
 
 PRESET_NAMES: tuple[str, ...] = ("maryland", "maryland-zero-offset", "falcon")
@@ -98,6 +126,96 @@ PRESET_NAMES: tuple[str, ...] = ("maryland", "maryland-zero-offset", "falcon")
 DEFAULT_PRESET = "maryland"
 #: The platform position of the check values (derive/CONVENTIONS.md section 2), m.
 CHECK_POSE = (0.0, 0.0, 0.35)
+
+
+Triple = tuple[float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class Friction:
+    """Friction at each actuated joint: the torque tau_f(theta1_dot) opposing it (N m).
+
+    tau_f(w) = viscous w + tanh(w / smoothing_velocity) (coulomb + (static - coulomb)
+    exp(-(w / stribeck_velocity)^2)); derive/CONVENTIONS.md section 4. Each field is
+    one value per joint (a number is taken for all three); the default is none.
+
+    Parameters
+    ----------
+    viscous : float or 3 floats, N m s/rad
+    coulomb : float or 3 floats, N m
+        The dry friction at speed (well above the Stribeck velocity).
+    static : float or 3 floats or None, N m
+        The breakaway torque, >= coulomb; None: equal to coulomb (no Stribeck hump).
+    stribeck_velocity : float or 3 floats, rad/s
+        How fast the static torque falls to the Coulomb one.
+    smoothing_velocity : float or 3 floats, rad/s
+        The width of the smooth sign (tanh) that replaces sign(w).
+    """
+
+    viscous: Triple = (0.0, 0.0, 0.0)
+    coulomb: Triple = (0.0, 0.0, 0.0)
+    static: Triple | None = None
+    stribeck_velocity: Triple = (DEFAULT_STRIBECK_VELOCITY,) * 3
+    smoothing_velocity: Triple = (DEFAULT_SMOOTHING_VELOCITY,) * 3
+
+    def __post_init__(self) -> None:
+        for key, (unit, bound) in FRICTION_KEYS.items():
+            value = getattr(self, key)
+            if value is None:
+                continue
+            name = f"friction.{key}"
+            if isinstance(value, list | tuple):
+                triple = _triple(name, value, unit)
+                for i, component in enumerate(triple):
+                    _check_number(f"{name}[{i}]", component, unit, bound)
+            else:  # one number for the three joints
+                _check_number(name, value, unit, bound)
+                triple = (float(value),) * 3
+            object.__setattr__(self, key, triple)
+        for i, (static, coulomb) in enumerate(zip(self.breakaway, self.coulomb, strict=True)):
+            if static < coulomb:
+                raise ParameterError(
+                    f"friction.static = {static!r} N m at joint {i + 1} must be >= "
+                    f"friction.coulomb = {coulomb!r} N m (breakaway is at least sliding)"
+                )
+
+    @property
+    def breakaway(self) -> Triple:
+        """The static torque per joint, N m (the Coulomb one where none was given)."""
+        return self.coulomb if self.static is None else self.static
+
+    @property
+    def is_zero(self) -> bool:
+        """True for frictionless joints (every torque zero)."""
+        return not any((*self.viscous, *self.coulomb, *self.breakaway))
+
+    def entries(self) -> dict[str, float]:
+        """The parameter vector's friction entries by `FRICTION_NAMES`."""
+        values = {**{key: getattr(self, key) for key in FRICTION_KEYS}, "static": self.breakaway}
+        return {f"{key}_{i + 1}": values[key][i] for key in FRICTION_KEYS for i in range(3)}
+
+    @classmethod
+    def from_entries(cls, values: dict[str, float]) -> Friction:
+        """The friction of a parameter vector's entries (a static equal to the Coulomb
+        torque at every joint reads as None, as it was most likely written)."""
+        triples: dict[str, tuple[float, ...] | None] = {
+            key: tuple(values[f"{key}_{i}"] for i in (1, 2, 3)) for key in FRICTION_KEYS
+        }
+        if triples["static"] == triples["coulomb"]:
+            triples["static"] = None
+        return cls(**triples)  # type: ignore[arg-type]
+
+    def to_toml(self) -> list[str]:
+        """This friction as the lines of a [friction] table (a number where the joints
+        agree)."""
+        lines = ["[friction]  # N m s/rad, N m, rad/s"]
+        for key in FRICTION_KEYS:
+            value = getattr(self, key)
+            if value is None:
+                continue
+            text = repr(value[0]) if len(set(value)) == 1 else f"[{', '.join(map(repr, value))}]"
+            lines.append(f"{key} = {text}")
+        return lines
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,6 +241,8 @@ class Params:
         Rotor inertia of each actuator.
     gravity : tuple of 3 float, m/s^2
         Gravity vector in the base frame.
+    friction : Friction
+        The actuated joints' friction (default none).
     name : str
         A label for messages and plots.
     """
@@ -141,6 +261,7 @@ class Params:
     m_p: float | None = None
     I_m: float | None = None
     gravity: tuple[float, float, float] = _DEFAULT_GRAVITY
+    friction: Friction = dataclasses.field(default_factory=lambda: Friction())
     name: str = "custom"
 
     def __post_init__(self) -> None:
@@ -170,6 +291,8 @@ class Params:
                         "or none of them (kinematics only)"
                     )
                 _check_number(f"mass.{key}", value, unit, bound)
+        if not isinstance(self.friction, Friction):
+            raise ParameterError(f"friction = {self.friction!r} must be a Friction(...)")
 
     @property
     def has_dynamics(self) -> bool:
@@ -197,11 +320,12 @@ class Params:
 
         Returns
         -------
-        ndarray, shape (18,)
+        ndarray, shape (len(PARAM_NAMES),)
             Unknown masses are NaN, so a dynamics result computed from them is
             NaN rather than plausible-looking.
         """
         values = {"g_x": self.gravity[0], "g_y": self.gravity[1], "g_z": self.gravity[2]}
+        values.update(self.friction.entries())
         for i, angle in enumerate(self.phi, start=1):
             values[f"cos_phi_{i}"], values[f"sin_phi_{i}"] = math.cos(angle), math.sin(angle)
         for key in ("a", "b", "d", "e", "r", "h", "s", "f", *_MASS_KEYS):
@@ -225,6 +349,7 @@ class Params:
             phi=(phi[0], phi[1], phi[2]),
             **masses,  # type: ignore[arg-type]
             gravity=(values["g_x"], values["g_y"], values["g_z"]),
+            friction=Friction.from_entries(values),
             name=name,
         )
 
@@ -245,6 +370,8 @@ class Params:
             lines += [f"{key} = {getattr(self, key)!r}" for key in _MASS_KEYS]
         gravity = ", ".join(repr(x) for x in self.gravity)
         lines += ["", "[environment]  # m/s^2", f"gravity = [{gravity}]", ""]
+        if self.friction != Friction():
+            lines += [*self.friction.to_toml(), ""]
         return "\n".join(lines)
 
     @classmethod
@@ -303,6 +430,10 @@ class Params:
             _reject_unknown("environment.", environment, ("gravity",))
             if "gravity" in environment:
                 kwargs["gravity"] = _triple("environment.gravity", environment["gravity"], "m/s^2")
+        friction = _table(data, "friction", required=False)
+        if friction is not None:
+            _reject_unknown("friction.", friction, tuple(FRICTION_KEYS))
+            kwargs["friction"] = Friction(**friction)
         name = data.get("name", default_name)
         if not isinstance(name, str):
             raise ParameterError(f"name = {name!r} must be a string")
@@ -390,7 +521,22 @@ def invalid_rows(vectors: np.ndarray) -> np.ndarray:
     unknown = np.isnan(masses).all(axis=1)
     for k, (_, bound) in enumerate(_MASS_KEYS.values()):
         bad |= ~unknown & ~_within(masses[:, k], bound)
+    for key, (_, bound) in FRICTION_KEYS.items():
+        for i in (1, 2, 3):
+            bad |= ~_within(column[f"{key}_{i}"], bound)
+    for i in (1, 2, 3):
+        with np.errstate(invalid="ignore"):
+            bad |= ~(column[f"static_{i}"] >= column[f"coulomb_{i}"])
     return bad
+
+
+def with_friction(vectors: np.ndarray) -> np.ndarray:
+    """Which parameter vectors ((n, len(`PARAM_NAMES`)), or one (len(`PARAM_NAMES`),)) give
+    their joints friction: a viscous, Coulomb or static entry not zero (bool, (n,) or ())."""
+    vectors = np.asarray(vectors, dtype=float)
+    torques = [PARAM_NAMES.index(f"{key}_{i}") for key in ("viscous", "coulomb", "static")
+               for i in (1, 2, 3)]  # fmt: skip
+    return (vectors[..., torques] != 0.0).any(axis=-1)
 
 
 def _check_vector(key: str, value: Any, unit: str) -> None:

@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from ..choices import ControllerMode
-from ..model.params import FIELD_UNITS
+from ..model.params import FIELD_UNITS, FRICTION_KEYS
 from ..sim.result import SimulationResult
 from ..sim.settings import GAIN_UNITS, CoupledGains, PIDGains
 from ..sim.trajectory import trajectory_label
@@ -114,6 +114,11 @@ def parameter_rows(result: SimulationResult) -> list[tuple[str, str, str]]:
             rows.append((key, ", ".join(f"{v:.6g}" for v in value), unit))
         else:
             rows.append((key, f"{value:.6g}", unit))
+    if not params.friction.is_zero:  # the [friction] table's entries, per joint
+        friction = params.friction
+        for key, (unit, _) in FRICTION_KEYS.items():
+            values = friction.breakaway if key == "static" else getattr(friction, key)
+            rows.append((key, ", ".join(f"{v:.6g}" for v in values), unit))
     return rows
 
 

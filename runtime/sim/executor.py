@@ -29,6 +29,7 @@ only that run.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from collections.abc import Iterable
@@ -43,6 +44,7 @@ from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS, Metrics, metric_row
 from ..loop.structure import OUTPUTS, LoopStructure
 from ..model.compiled import compile_cached
 from ..model.fastcall import BufferedFunction
+from ..model.params import with_friction
 from .run_inputs import RunBatch
 from .run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
 
@@ -152,12 +154,22 @@ def execute(
 def _execute_generated(
     library: RunLibrary, batch: RunBatch, threads: int, wanted: set[int]
 ) -> BatchOutput:
-    # Runs that share a reference go side by side, so that their lanes share it too.
-    order = np.argsort(batch.reference_index, kind="stable")
+    # Runs that share a reference go side by side, so that their lanes share it too; runs
+    # of an ideal robot (frictionless) apart, in the ideal specialisation (`LoopStructure.
+    # ideal`): a run's numbers do not depend on its neighbours'.
+    frictional = with_friction(batch.params)
+    order = np.lexsort((batch.reference_index, frictional))
     lanes, count = library.lanes, len(batch)
-    groups = [order[start : start + lanes] for start in range(0, count, lanes)]
+    split = int(np.searchsorted(frictional[order], True))  # (False sorts first)
+    groups = [
+        part[start : start + lanes]
+        for part in (order[:split], order[split:])
+        for start in range(0, len(part), lanes)
+    ]
+    ideal = dataclasses.replace(batch.structure, ideal=True)
 
     def run_group(group: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, float]:
+        structure = batch.structure if frictional[group[0]] else ideal
         which = batch.reference_index[group]
         shared = bool((which == which[0]).all())
         u = (
@@ -167,7 +179,7 @@ def _execute_generated(
         )
         start = time.perf_counter()
         metrics, trace = library.run(
-            batch.structure, batch.steps, batch.x0[group], u, batch.params[group],
+            structure, batch.steps, batch.x0[group], u, batch.params[group],
             batch.constants[group], traces=any(int(i) in wanted for i in group),
         )  # fmt: skip
         return metrics, trace, time.perf_counter() - start

@@ -273,7 +273,7 @@ def _generated_reference(
     A point out of reach: the generic path (`_MappedStages`) names it."""
     structure, t = _grid(settings)
     feedforward = settings.controller.feedforward is not Feedforward.NONE
-    name = reference_map_name(feedforward)
+    name = reference_map_name(feedforward, not params.friction.is_zero)
     layout, vector = POINT_MAPS[name], np.ascontiguousarray(params.vector())
     blocks, repeated = _stage_blocks(structure, t, settings.dt)
     points = _stage_points(settings.trajectory, blocks)
@@ -408,13 +408,23 @@ def reference_inputs_many(
             except MarylandError as exc:
                 results[k] = exc
         return [r for r in results if r is not None]
-    name = reference_map_name(settings.controller.feedforward is not Feedforward.NONE)
-    groups = [usable[i : i + library.lanes] for i in range(0, len(usable), library.lanes)]
+    feedforward = settings.controller.feedforward is not Feedforward.NONE
+    # A feedforward's map reads the dynamics: the parameter sets with frictionless joints
+    # in lane groups of their own, in its frictionless specialisation (as a single run's)
+    frictional = {k: not (feedforward and params[k].friction.is_zero) for k in usable}
+    groups = [
+        (friction, members[i : i + library.lanes])
+        for friction in (False, True)
+        for members in [[k for k in usable if frictional[k] is friction]]
+        for i in range(0, len(members), library.lanes)
+    ]
 
     points = _stage_points(settings.trajectory, _stage_blocks(structure, t, settings.dt)[0])
     point_rows = np.ascontiguousarray(points.T)  # as the parameter-set-lanes map reads them
 
-    def joint_reference(group: list[int]) -> _MappedStages:
+    def joint_reference(kind_and_group: tuple[bool, list[int]]) -> _MappedStages:
+        friction, group = kind_and_group
+        name = reference_map_name(feedforward, friction)
         vectors = np.stack([params[k].vector() for k in group])
         return _MappedStages.of(
             settings, structure, t, POINT_MAPS[name],
@@ -423,7 +433,7 @@ def reference_inputs_many(
 
     pool = thread_pool(threads) if threads > 1 and len(groups) > 1 else None
     mapped = list(pool.map(joint_reference, groups) if pool else map(joint_reference, groups))
-    for group, stages in zip(groups, mapped, strict=True):
+    for (_, group), stages in zip(groups, mapped, strict=True):
         for slot, k in enumerate(group):
             if stages.first_bad[slot] >= 0:
                 results[k] = stages.failure(slot, params[k])

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
-from ..loop.graph import reference_map_name
+from ..loop.graph import REFERENCE_MAPS, reference_map_name
 from ..loop.metrics import RUN_COLUMNS
 from ..loop.structure import (
     FEEDFORWARD_REFERENCE,
@@ -72,8 +72,8 @@ LEVEL_CPU_FLAGS = {
 LANE_COUNTS = (1, 2, 4, 8)
 #: The point maps of the file and their outputs (`..loop.graph.build_reference`).
 POINT_MAPS = {
-    reference_map_name(False): REFERENCE,
-    reference_map_name(True): FEEDFORWARD_REFERENCE,
+    reference_map_name(feedforward, friction): FEEDFORWARD_REFERENCE if feedforward else REFERENCE
+    for feedforward, friction in REFERENCE_MAPS
 }
 LIBRARY_NAME = "libmaryland_run.so"
 _DOUBLE_P, _LONG_P = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)

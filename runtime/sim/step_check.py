@@ -36,7 +36,7 @@ from ..choices import ControllerMode, Feedforward
 from ..errors import StepLimitError
 from ..loop.graph import reference_map_name
 from ..loop.structure import REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
-from ..model.params import Params
+from ..model.params import Params, with_friction
 from ..model.robot import Robot
 from .linearisation import LEFT_HALF_DISC, loop_matrices, rk4_limit, rk4_row_limits, sample_times
 from .loop_jacobians import loop_jacobians
@@ -316,7 +316,8 @@ def _row_matrices(
     n = params.shape[0]
     p, p_dot, p_ddot = trajectory.evaluate(poses)
     points = REFERENCE_POINT.join({"p": p, "p_dot": p_dot, "p_ddot": p_ddot})
-    map_name = reference_map_name(settings.motor.armature is not None)  # a holding current
+    armature = settings.motor.armature is not None  # a holding current (a feedforward map)
+    map_name = reference_map_name(armature, bool(with_friction(params).any()))
     parts = POINT_MAPS[map_name].split(library.points_of_rows(map_name, points, params))
     shape = (n, poses.size, 3)
     state = {"p": np.broadcast_to(p, shape), "p_dot": np.broadcast_to(p_dot, shape),

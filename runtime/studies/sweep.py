@@ -68,7 +68,15 @@ from ..choices import ControllerDesign
 from ..errors import MarylandError, ParameterError
 from ..fileio import read_toml
 from ..loop.metrics import METRIC_COLUMNS
-from ..model.params import FIELD_UNITS, MASS_NAMES, PARAM_NAMES, Params, invalid_rows
+from ..model.params import (
+    FIELD_UNITS,
+    FRICTION_KEYS,
+    FRICTION_NAMES,
+    MASS_NAMES,
+    PARAM_NAMES,
+    Params,
+    invalid_rows,
+)
 from ..model.robot import Robot
 from ..sim.run_inputs import ReferenceInputs
 from ..sim.run_spec import RunSpec
@@ -104,17 +112,44 @@ from .sweep_store import CSV_ROWS, SweepStore, schema
 
 #: The parameters a sweep varies (phi and gravity are vectors: not factors).
 PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", *MASS_NAMES)
+#: The joints' friction a sweep varies: an entry of the law for the three joints
+#: (``viscous``) or for one (``viscous_2``).
+FRICTION_FACTORS = (*FRICTION_KEYS, *FRICTION_NAMES)
 #: The inputs of the PID's LQR design besides the parameters: its weights and damping.
 DESIGN_FACTORS = ("Q1", "Q2", "Q3", "R", "c_d")
 #: Every factor a sweep may vary: parameters, design inputs, and the run's numeric settings.
-FACTOR_NAMES = (*PARAM_FACTORS, *DESIGN_FACTORS, *ROW_SETTINGS)
+FACTOR_NAMES = (*PARAM_FACTORS, *FRICTION_FACTORS, *DESIGN_FACTORS, *ROW_SETTINGS)
 #: What the single-link design reads: these varying make each variant design its own PID.
 _DESIGNED_FROM = ("a", *MASS_NAMES, *DESIGN_FACTORS, "K_m")
 #: The unit of each factor, as axes label it ("-": a ratio or a weight).
 FACTOR_UNITS: dict[str, str] = {
     **{name: FIELD_UNITS[name] for name in PARAM_FACTORS},
+    **{
+        name: unit
+        for key, (unit, _) in FRICTION_KEYS.items()
+        for name in (key, f"{key}_1", f"{key}_2", f"{key}_3")
+    },
     **{name: SETTINGS[name].unit for name in (*DESIGN_FACTORS, *ROW_SETTINGS)},
 }
+
+
+def _set_friction(params: np.ndarray, columns: dict[str, np.ndarray], static_follows: bool) -> None:
+    """Write the friction factors among ``columns`` into the rows' parameter vectors
+    ``params`` (n, len(PARAM_NAMES)): a law entry's column into its three joints', a
+    joint's into its own. Where the base gave no static torque (``static_follows``) and no
+    factor sets one, it stays equal to the Coulomb torque, as a parameter file without
+    ``static`` has it."""
+    for key in FRICTION_KEYS:
+        for i in (1, 2, 3):
+            for name in (key, f"{key}_{i}"):  # the joint's own after the three joints'
+                if name in columns:
+                    params[:, PARAM_NAMES.index(f"{key}_{i}")] = columns[name]
+    if static_follows:
+        for i in (1, 2, 3):
+            if "static" not in columns and f"static_{i}" not in columns:
+                params[:, PARAM_NAMES.index(f"static_{i}")] = params[
+                    :, PARAM_NAMES.index(f"coulomb_{i}")
+                ]
 
 
 @dataclass(frozen=True)
@@ -255,6 +290,7 @@ class SweepSpec:
         for name in PARAM_FACTORS:
             if name in columns:
                 params[:, PARAM_NAMES.index(name)] = columns[name]
+        _set_friction(params, columns, self.params.friction.static is None)
         settings = {name: columns[name] for name in ROW_SETTINGS if name in columns}
         failures = None
         designs = self.base.gains is None and self.base.controller is ControllerDesign.PID

@@ -86,8 +86,8 @@ def test_printed_point_map_matches_casadi(tmp_path, lanes, libmvec):
 
 def test_unknown_operations_are_named():
     x = ca.SX.sym("x")
-    with pytest.raises(ValueError, match="OP_EXP"):
-        run_c.read_graph(ca.Function("f", [x], [ca.exp(x)]))
+    with pytest.raises(ValueError, match="OP_LOG"):
+        run_c.read_graph(ca.Function("f", [x], [ca.log(x)]))
     with pytest.raises(TypeError, match="not an SX function"):
         y = ca.MX.sym("y")
         run_c.read_graph(ca.Function("g", [y], [y * 2]))

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from helpers import run_cli
-from maryland import Params
+from maryland import Params, Robot
 from maryland.runtime.errors import MissingDynamicsError, ParameterError
 from maryland.runtime.interop import mjcf
 
@@ -58,6 +58,29 @@ def test_mujoco_platform_path_matches_ours_within_constraint_softness(robot_name
     assert stiff.loop_gap < 1e-4
     softer = compare_open_loop(robot, DURATION, dt, 2 * mjcf.TIME_CONSTANT_STEPS * dt)
     assert softer.difference > 3 * stiff.difference  # the difference is MuJoCo's softness
+
+
+def test_viscous_friction_is_mujocos_joint_damping(maryland):
+    """Viscous joint friction exported as the input hinges' damping: MuJoCo's path under
+    the same torques stays within the bound while friction moves ours by 30 times it
+    (measured: 0.10 mm against an 11 mm effect at 0.04-0.05 N m s/rad)."""
+    from maryland.runtime.interop.mujoco_run import open_loop_torques, rigid_path
+    from maryland.runtime.model.params import Friction
+
+    rough = Robot(maryland.params.replace(friction=Friction(viscous=[0.05, 0.04, 0.05])))
+    model = mujoco.MjModel.from_xml_string(mjcf.mjcf(rough.params))
+    hinges = [model.joint(f"theta1_{i}").id for i in (1, 2, 3)]
+    assert model.dof_damping[model.jnt_dofadr[hinges]].tolist() == [0.05, 0.04, 0.05]
+    dt = mjcf.DEFAULT_TIMESTEP
+    compared = compare_open_loop(rough, DURATION, dt, mjcf.TIME_CONSTANT_STEPS * dt)
+    assert compared.difference < PATH_BOUND
+    torques = open_loop_torques(rough, round(DURATION / dt), dt)
+    effect = rigid_path(rough, torques, dt) - rigid_path(maryland, torques, dt)
+    assert np.linalg.norm(effect, axis=1).max() > 30 * PATH_BOUND
+    assert mjcf.unexported_friction(rough.params) is None
+    dry = maryland.params.replace(friction=Friction(coulomb=0.02))
+    assert "not exported" in mjcf.unexported_friction(dry)
+    assert "not exported" in mjcf.mjcf(dry) and "damping=" not in mjcf.mjcf(dry)
 
 
 def test_export_mjcf_command_writes_a_loadable_file(tmp_path):

@@ -3,7 +3,7 @@
 Every build of ``generated/maryland_run.c`` (W = 1, 2, 4, 8 lanes; libmvec
 where the CPU runs its variant, libm lane by lane everywhere) runs the paper
 run and perturbed variants of it (masses, gains, a saturating voltage limit,
-an initial error, a diverging and a discrete controller) and is held to
+an initial error, a diverging and a discrete controller, joint friction) and is held to
 CasADi's compiled chunked path: traces and metrics to 1e-12 relative, the
 same divergence time, and lanes that do not disturb each other.
 
@@ -29,9 +29,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from maryland import Controller, RunSettings, paper_gains, paper_trajectory
+from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory
 from maryland.runtime.model.manifest import load_manifest
-from maryland.runtime.model.params import MASS_NAMES, PARAM_NAMES
+from maryland.runtime.model.params import MASS_NAMES, PARAM_NAMES, Friction
 from maryland.runtime.sim import executor, run_library
 from maryland.runtime.sim.executor import execute
 from maryland.runtime.sim.run_inputs import prepare_batch, reference_inputs
@@ -53,13 +53,16 @@ BUILDS = [
 def _variants(robot, settings):
     """The paper run and perturbed variants, as one batch: the last two diverge; with a
     voltage limit or a discrete controller some others fail later (they fall out of
-    the workspace, or their stiffer gains are too fast for the rate)."""
+    the workspace, or their stiffer gains are too fast for the rate). A robot with
+    friction has one frictionless variant among them (it runs in the ideal build)."""
     rng = np.random.default_rng(3)
     count = 11
     params = np.tile(robot.params.vector(), (count, 1))
     masses = [PARAM_NAMES.index(name) for name in MASS_NAMES]
     params[:, masses] *= rng.uniform(0.8, 1.2, size=(count, 4))
     params[0] = robot.params.vector()
+    frictionless = Friction().entries()
+    params[1, [PARAM_NAMES.index(name) for name in frictionless]] = list(frictionless.values())
     gains = np.tile(settings.controller.gains.as_array(), (count, 1))
     gains[3:6] *= rng.uniform(0.5, 3.0, size=(3, 3))
     gains[-2] = (1e4, 1e5, 1e4)  # too stiff for the step: diverges (chatters when limited)
@@ -72,9 +75,12 @@ def _variants(robot, settings):
     return prepare_batch([reference], np.zeros(count, dtype=int), params, settings, overrides)
 
 
-@pytest.fixture(scope="module", params=["unlimited", "limited", "discrete"])
+@pytest.fixture(scope="module", params=["unlimited", "limited", "discrete", "friction"])
 def case(request, maryland):
     controller = Controller(paper_gains(maryland.params))
+    if request.param == "friction":  # the whole law at work (smooth: held to 1e-12)
+        friction = Friction(viscous=0.003, coulomb=0.02, static=0.03, stribeck_velocity=0.05)
+        maryland = Robot(maryland.params.replace(friction=friction))
     if request.param == "limited":
         # The paper run peaks at 1.21 V: at 1.0 V every variant saturates (and holds).
         controller = dataclasses.replace(controller, voltage_limit=1.0)

@@ -62,6 +62,28 @@ def test_the_filter_and_the_rate_of_a_discrete_controller_are_factors(tmp_path):
         assert got == pytest.approx(_metrics(alone), rel=1e-12, abs=0.0)
 
 
+def test_joint_friction_factors_are_simulate_row_by_row(tmp_path):
+    """Friction entries as factors (all joints, and one joint's), the gains designed once:
+    each row is the single run of the robot with that friction (which moves the error)."""
+    from maryland import Params
+    from maryland.runtime.model.params import Friction
+
+    factors = {"viscous": [0.0, 0.01], "coulomb": [0.0, 0.05], "stribeck_velocity_2": [0.05]}
+    _, rows = _sweep(tmp_path, "gains = [10.0, 16.78, 10.03]", factors)
+    assert [row["status"] for row in rows] == ["ok"] * 4
+    maryland = Params.preset("maryland")
+    for row in rows:
+        friction = Friction(viscous=row["viscous"], coulomb=row["coulomb"],
+                            stribeck_velocity=[0.1, row["stribeck_velocity_2"], 0.1])  # fmt: skip
+        params = maryland.replace(friction=friction)  # static follows coulomb, as in a file
+        alone = RunSpec(params=params, trajectory=tmp_path / "line.toml",
+                        gains=(10.0, 16.78, 10.03))  # fmt: skip
+        got = np.array([row[name] for name in METRIC_COLUMNS])
+        assert got == pytest.approx(_metrics(alone), rel=1e-12, abs=0.0)
+    errors = {(row["viscous"], row["coulomb"]): row["rms_error_1"] for row in rows}
+    assert errors[(0.01, 0.05)] != pytest.approx(errors[(0.0, 0.0)], rel=1e-3)
+
+
 def test_the_command_line_gives_the_rows_numbers(tmp_path):
     """The same, through `maryland simulate` itself, for one row."""
     _, rows = _sweep(tmp_path, "", {"voltage_limit": [2.0], "K_m": [1.3]})
