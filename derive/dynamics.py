@@ -72,8 +72,21 @@ def joint_friction() -> sp.Matrix:
             getattr(P, f"{key}_{i}") for key in FRICTION_KEYS
         )
         dry = coulomb + (static - coulomb) * sp.exp(-((w / stribeck) ** 2))
-        torques.append(viscous * w + sp.tanh(w / smoothing) * dry)
+        torques.append(viscous * w + smooth_sign(w / smoothing) * dry)
     return sp.Matrix(torques)
+
+
+#: Where tanh is +-1 to double precision (1 - tanh(20) = 8.5e-18).
+_TANH_SATURATES = 20
+
+
+def smooth_sign(x: sp.Expr) -> sp.Expr:
+    """tanh(x), as 1 - 2 / (exp(2 x) + 1) with x clamped to +-`_TANH_SATURATES`: one exp
+    (libmvec's costs half its tanh, and the scalar build packs the joints' exps into one
+    call), no overflow, and a derivative that stays finite (zero beyond the clamp, where
+    tanh's is below 1e-16). Equal to tanh within an absolute 2e-16."""
+    clamped = sp.Min(sp.Max(x, -_TANH_SATURATES), _TANH_SATURATES)
+    return 1 - 2 / (sp.exp(2 * clamped) + 1)
 
 
 def equations_of_motion() -> ConstrainedLagrangian:

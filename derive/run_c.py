@@ -9,14 +9,14 @@ each loop structure, a C function that runs a whole run:
   written once in macros (``T``, ``LOAD``, ``LT``, ``ATAN2``...) that the
   preamble defines for ``MARYLAND_LANES`` = W: W = 1 is plain ``double``
   code, W > 1 uses GCC vector types (W runs in lockstep, one per vector lane)
-  and glibc's vector maths library (libmvec) for sin, cos, atan2, tanh and exp, or
+  and glibc's vector maths library (libmvec) for sin, cos, atan2 and exp, or
   scalar libm per lane where it is missing (``MARYLAND_LIBMVEC`` = 0);
 - one reciprocal per denominator that is used more than once, and
   multiplication by the reciprocal of constant denominators (division
   throughput dominates the step);
 - in the scalar build, independent calls of one function (the three limbs'
-  atan2 of an RK4 stage, their sin and cos) packed into one 4-lane libmvec
-  call where AVX2 and libmvec are there;
+  atan2 of an RK4 stage, their sin and cos, the joints' friction exps) packed
+  into one 4-lane libmvec call where AVX2 and libmvec are there;
 - the RK4 loop over the steps, the run's metrics (RMS and max joint errors,
   RMS and max platform position errors per axis and as a distance, max |V|,
   max |tau|, max constraint residual, the first non-finite step)
@@ -69,6 +69,7 @@ PREAMBLE = r"""#include <math.h>
 __m256d _ZGVdN4v_sin(__m256d);
 __m256d _ZGVdN4v_cos(__m256d);
 __m256d _ZGVdN4vv_atan2(__m256d, __m256d);
+__m256d _ZGVdN4v_exp(__m256d);
 static inline void unpack_(__m256d v, int n, T *o0, T *o1, T *o2, T *o3) {
   double t[4];
   _mm256_storeu_pd(t, v);
@@ -91,6 +92,10 @@ static inline void unpack_(__m256d v, int n, T *o0, T *o1, T *o2, T *o3) {
   unpack_(_ZGVdN4vv_atan2(P4_(y0, y1, y2, y2), P4_(x0, x1, x2, x2)), 3, o0, o1, o2, 0)
 #define ATAN2_X4(o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3) \
   unpack_(_ZGVdN4vv_atan2(P4_(y0, y1, y2, y3), P4_(x0, x1, x2, x3)), 4, o0, o1, o2, o3)
+#define EXP_X2(o0, o1, a0, a1) unpack_(_ZGVdN4v_exp(P4_(a0, a1, a1, a1)), 2, o0, o1, 0, 0)
+#define EXP_X3(o0, o1, o2, a0, a1, a2) unpack_(_ZGVdN4v_exp(P4_(a0, a1, a2, a2)), 3, o0, o1, o2, 0)
+#define EXP_X4(o0, o1, o2, o3, a0, a1, a2, a3) \
+  unpack_(_ZGVdN4v_exp(P4_(a0, a1, a2, a3)), 4, o0, o1, o2, o3)
 #endif
 
 #else /* W lanes in GCC vector types */
@@ -142,17 +147,14 @@ static inline T sqrt_(T a) {
 T VECTOR_(sin)(T);
 T VECTOR_(cos)(T);
 T VECTOR2_(atan2)(T, T);
-T VECTOR_(tanh)(T);
 T VECTOR_(exp)(T);
 #define SIN(a) VECTOR_(sin)(a)
 #define COS(a) VECTOR_(cos)(a)
 #define ATAN2(a, b) VECTOR2_(atan2)(a, b)
-#define TANH(a) VECTOR_(tanh)(a)
 #define EXP(a) VECTOR_(exp)(a)
 #else /* no libmvec: libm lane by lane */
 static inline T sin_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = sin(a[i]); return r; }
 static inline T cos_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = cos(a[i]); return r; }
-static inline T tanh_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = tanh(a[i]); return r; }
 static inline T exp_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = exp(a[i]); return r; }
 static inline T atan2_(T a, T b) {
   T r;
@@ -162,7 +164,6 @@ static inline T atan2_(T a, T b) {
 #define SIN(a) sin_(a)
 #define COS(a) cos_(a)
 #define ATAN2(a, b) atan2_(a, b)
-#define TANH(a) tanh_(a)
 #define EXP(a) exp_(a)
 #endif
 #endif
@@ -179,6 +180,9 @@ static inline T atan2_(T a, T b) {
   (ATAN2_X2(o0, o1, y0, x0, y1, x1), *(o2) = ATAN2(y2, x2))
 #define ATAN2_X4(o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3) \
   (ATAN2_X3(o0, o1, o2, y0, x0, y1, x1, y2, x2), *(o3) = ATAN2(y3, x3))
+#define EXP_X2(o0, o1, a0, a1) (*(o0) = EXP(a0), *(o1) = EXP(a1))
+#define EXP_X3(o0, o1, o2, a0, a1, a2) (EXP_X2(o0, o1, a0, a1), *(o2) = EXP(a2))
+#define EXP_X4(o0, o1, o2, o3, a0, a1, a2, a3) (EXP_X3(o0, o1, o2, a0, a1, a2), *(o3) = EXP(a3))
 #endif
 
 #define ALIGNED_ __attribute__((aligned(64)))

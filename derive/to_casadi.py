@@ -23,10 +23,11 @@ _FUNCTIONS: dict[type, Callable[..., ca.SX]] = {
     sp.atan: ca.atan,
     sp.atan2: ca.atan2,
     sp.exp: ca.exp,
-    sp.tanh: ca.tanh,
     sp.log: ca.log,
     sp.Abs: ca.fabs,
     sp.sign: ca.sign,
+    sp.Min: ca.fmin,
+    sp.Max: ca.fmax,
 }
 
 

@@ -6,7 +6,7 @@ is the compiler's; `step_body` prints them as C statements in macros (``T``,
 ``LOAD``, ``STORE``, ``LT``, ``ATAN2``, ...) that the including file defines:
 one reciprocal per denominator used more than once, multiplication by the
 reciprocal of a constant denominator, and optionally independent calls of
-atan2, sin and cos packed into one 4-lane call (``ATAN2_X3(...)``).
+atan2, sin, cos and exp packed into one 4-lane call (``ATAN2_X3(...)``).
 
 `SCALAR_MACROS` defines them for plain C99 doubles: the standalone C export
 (`..interop.c_export`) includes them as they are, and the whole-run generator
@@ -41,8 +41,7 @@ _MACROS = {
     ca.OP_COS: "COS",
     ca.OP_ATAN2: "ATAN2",
     ca.OP_ACOS: "ACOS",  # the IK's theta3 (the standalone export; no run uses it)
-    ca.OP_TANH: "TANH",  # the joints' friction: its smooth sign
-    ca.OP_EXP: "EXP",  # the joints' friction: its Stribeck hump
+    ca.OP_EXP: "EXP",  # the joints' friction: its smooth sign and Stribeck hump
 }
 _ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 
@@ -68,11 +67,10 @@ SCALAR_MACROS = r"""typedef double T;
 #define COS(a) cos(a)
 #define ATAN2(a, b) atan2(a, b)
 #define ACOS(a) acos(a)
-#define TANH(a) tanh(a)
 #define EXP(a) exp(a)
 """
 #: Calls worth packing into one vector call in the scalar build.
-_PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS)
+_PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS, ca.OP_EXP)
 _PACK_WIDTH = 4
 _OP_NAMES = {getattr(ca, name): name for name in dir(ca) if name.startswith("OP_")}
 
@@ -176,7 +174,7 @@ def step_body(
     program: list[Instruction], inputs: Sequence[str], outputs: Sequence[str], pack: bool = True
 ) -> str:
     """C statements of the step: ``inputs``/``outputs`` name its argument arrays in order;
-    ``pack`` packs independent atan2, sin and cos calls (`_packed_groups`)."""
+    ``pack`` packs independent atan2, sin, cos and exp calls (`_packed_groups`)."""
     denominators = collections.Counter(i.args[1] for i in program if i.op == ca.OP_DIV)
     constants = {i.out: i.value for i in program if i.op == ca.OP_CONST}
     # A constant that only ever divides becomes a factor (its reciprocal): not a variable.

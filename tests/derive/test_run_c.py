@@ -94,8 +94,9 @@ def test_unknown_operations_are_named():
 
 
 def test_the_step_shares_reciprocals_and_packs_its_calls():
-    """The paper's step: 317 divisions become about 70, the limbs' atan2 go in threes."""
-    step = build_step(LoopStructure("continuous", False))
+    """The paper's step (the ideal robot's): 317 divisions become about 70, the limbs'
+    atan2 go in threes."""
+    step = build_step(LoopStructure("continuous", False, ideal=True))
     program = run_c.read_graph(step)
     divisions = sum(1 for i in program if i.op == ca.OP_DIV)
     body = run_c.step_body(program, ("x", "u", "p", "c"), ("x_next", "y"))

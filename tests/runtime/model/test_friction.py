@@ -163,7 +163,7 @@ def test_the_frictionless_specialisation_is_the_loop_with_zero_friction(maryland
     structure = settings.structure
     rough, ideal = (build_step(dataclasses.replace(structure, ideal=i)) for i in (False, True))
     ops = [{f.instruction_id(k) for k in range(f.n_instructions())} for f in (rough, ideal)]
-    assert {ca.OP_TANH, ca.OP_EXP} <= ops[0] and not {ca.OP_TANH, ca.OP_EXP} & ops[1]
+    assert ca.OP_EXP in ops[0] and ca.OP_EXP not in ops[1]
     reference = reference_inputs(maryland, settings)
     batch = prepare_run(reference, maryland.params, settings)
     x, u, c = batch.x0[0], reference.u[len(reference.u) // 2], batch.constants[0]
