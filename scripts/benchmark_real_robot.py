@@ -88,7 +88,7 @@ def main() -> None:
 
     steps = results["ideal"].t.size - 1
     print(f"\npaper run, {steps} RK4 steps of 1 ms; friction {FRICTION}")
-    print("1. one run, the compiled call (median of %d, interleaved):" % REPEATS)
+    print(f"1. one run, the compiled call (median of {REPEATS}, interleaved):")
     for name in robots:
         print(f"   {name:9s} {call[name] * 1e3:8.2f} ms")
     one_run = call["friction"] / call["ideal"]
