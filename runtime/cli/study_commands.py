@@ -310,7 +310,8 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
         f"{elapsed:.1f} s)"
     )
     moves = f"+{RELATIVE_CHANGE:.0%} moves the cost by"
-    print(f"  {'':6}{'value':>12}  {'unit':<10}{'d cost / d value':>18}  {moves:>26}")
+    width = max(6, *(len(row.name) for row in rows))  # a friction entry's name is longer
+    print(f"  {'':{width}}{'value':>12}  {'unit':<10}{'d cost / d value':>18}  {moves:>26}")
     for row in rows:
         effect = (
             f"{row.effect:+.3e} rad ({row.effect / value:+.2%})"
@@ -318,7 +319,7 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
             else "- (value 0)"
         )
         print(
-            f"  {row.name:<6}{row.value:>12.5g}  {row.unit:<10}{row.derivative:>18.4e}  "
+            f"  {row.name:<{width}}{row.value:>12.5g}  {row.unit:<10}{row.derivative:>18.4e}  "
             f"{effect:>26}"
         )
     path = args.out / "sensitivity.png"

@@ -6,6 +6,9 @@ change of the cost a +1 % change of it makes to first order:
 d cost / d q * 0.01 q. Parameters that are 0 (the offsets s and f of the
 paper's robot) have no 1 % change: their derivative is reported per unit.
 
+A robot with joint friction also gets a row per friction entry and joint
+(``viscous_1`` ...): what a 1 % error in an identified friction costs.
+
 Geometry derivatives hold the controller's reference (the IK of the
 trajectory) at the nominal parameters: they measure a robot whose geometry
 differs from its model's, which is what an error in a length does.
@@ -15,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..model.params import FIELD_UNITS
+from ..model.params import FIELD_UNITS, FRICTION_KEYS, PARAM_NAMES
 from ..model.robot import Robot
 from ..sim.run_gradient import run_cost
 from ..sim.settings import GAIN_UNITS, RunSettings, require_pid
@@ -58,6 +61,13 @@ def parameter_sensitivity(
         _row(name, FIELD_UNITS[name], getattr(robot.params, name), result.d_params[name])
         for name in SENSITIVITY_PARAMETERS
     ]
+    if not robot.params.friction.is_zero:
+        vector = robot.params.vector()
+        rows += [
+            _row(name, unit, vector[PARAM_NAMES.index(name)], result.d_params[name])
+            for key, (unit, _) in FRICTION_KEYS.items()
+            for name in (f"{key}_{i}" for i in (1, 2, 3))
+        ]
     rows += [
         _row(name, unit, getattr(gains, name), result.d_gains[name])
         for name, unit in GAIN_UNITS.items()

@@ -73,6 +73,31 @@ def test_parameter_derivatives_match_central_differences(maryland, settings, nam
     assert exact == pytest.approx(numeric, rel=1e-5)
 
 
+@pytest.mark.parametrize("name", ["viscous", "coulomb", "static", "stribeck_velocity"])
+def test_friction_derivatives_match_central_differences(maryland, settings, name):
+    """Each friction entry of joint 2 (the whole law at work), through the general step."""
+    from maryland import Robot
+    from maryland.runtime.model.params import Friction
+
+    base = {"viscous": 0.003, "coulomb": 0.02, "static": 0.03, "stribeck_velocity": 0.05}
+
+    def robot(value: float) -> Robot:
+        entry = list(Friction(**base).breakaway if name == "static" else [base[name]] * 3)
+        entry[1] = value
+        return Robot(maryland.params.replace(friction=Friction(**{**base, name: entry})))
+
+    value = base[name]
+    exact = run_cost(robot(value), settings).d_params[f"{name}_2"]
+    h = 1e-4 * value
+    plus, minus = (robot(value + s * h).params for s in (1, -1))
+    numeric = (
+        cost_from_metrics(robot(value), settings, plus)
+        - cost_from_metrics(robot(value), settings, minus)
+    ) / (2 * h)
+    assert exact == pytest.approx(numeric, rel=1e-5), (exact, numeric)
+    assert abs(exact) > 1e-6  # the entry matters to the cost
+
+
 def test_bad_costs_are_refused(maryland, settings):
     with pytest.raises(ParameterError, match=r"cost = 'mean'; valid: rms, max"):
         run_cost(maryland, settings, "mean")

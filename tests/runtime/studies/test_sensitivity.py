@@ -38,6 +38,20 @@ def test_a_one_percent_change_moves_the_cost_as_predicted(maryland, settings, na
     assert actual == pytest.approx(row.effect, rel=tolerance)
 
 
+def test_a_robot_with_friction_gets_a_row_per_entry_and_joint(maryland, settings):
+    from maryland import Robot
+    from maryland.runtime.model.params import FRICTION_NAMES, Friction
+
+    rough = Robot(maryland.params.replace(friction=Friction(coulomb=0.02, viscous=0.003)))
+    _, rows = parameter_sensitivity(rough, settings)
+    by_name = {row.name: row for row in rows}
+    assert set(FRICTION_NAMES) <= set(by_name)
+    assert by_name["coulomb_2"].value == 0.02 and by_name["coulomb_2"].unit == "N m"
+    assert by_name["coulomb_2"].effect == pytest.approx(
+        by_name["coulomb_2"].derivative * 0.01 * 0.02, rel=1e-12
+    )
+
+
 def test_cli_sensitivity_prints_the_table_and_draws_it(tmp_path):
     result = run_cli("sensitivity", "--duration", "2", "--out", str(tmp_path))
     assert result.returncode == 0, result.stderr
