@@ -39,7 +39,7 @@ from maryland.runtime.sim.run_library import batch_lanes
 from maryland.runtime.studies.designs import Design
 
 VARIANTS = int(os.environ.get("MARYLAND_BENCH_VARIANTS", "512"))
-REPEATS = 9
+REPEATS = 15
 FRICTION = Friction(viscous=0.003, coulomb=0.02, static=0.03, stribeck_velocity=0.05)
 MASSES = (("m_a", 0.184), ("m_b", 0.085), ("m_p", 0.413), ("I_m", 0.00434))
 #: The targets of the real-robot issue: with the effects over without.
@@ -78,7 +78,7 @@ def main() -> None:
     for batch in batches.values():
         execute(batch, threads=2, traces=False, lanes=lanes)  # warm
     rates: dict[str, list[float]] = {name: [] for name in robots}
-    for _ in range(3):
+    for _ in range(5):
         for name, batch in batches.items():
             start = time.perf_counter()
             out = execute(batch, threads=2, traces=False, lanes=lanes)
@@ -91,13 +91,22 @@ def main() -> None:
     print(f"1. one run, the compiled call (median of {REPEATS}, interleaved):")
     for name in robots:
         print(f"   {name:9s} {call[name] * 1e3:8.2f} ms")
-    one_run = call["friction"] / call["ideal"]
-    print(f"   with friction over ideal: {one_run:.2f}x (target <= {ONE_RUN_TARGET}x)")
-    print(f"2. Monte Carlo, {VARIANTS} mass variants, {lanes} lanes on 2 threads (median of 3):")
+    # the ratio of each interleaved pair, then their median: the machine's phases cancel
+    one_run = statistics.median(
+        f / i for f, i in zip(calls["friction"], calls["ideal"], strict=True)
+    )
+    print(
+        f"   with friction over ideal, median of the pairs' ratios: {one_run:.2f}x "
+        f"(target <= {ONE_RUN_TARGET}x)"
+    )
+    print(f"2. Monte Carlo, {VARIANTS} mass variants, {lanes} lanes on 2 threads (median of 5):")
     for name in robots:
         print(f"   {name:9s} {rate[name]:8.1f} runs/s")
-    mc = rate["friction"] / rate["ideal"]
-    print(f"   with friction over ideal: {mc:.2f}x the rate (target >= {MONTE_CARLO_TARGET}x)")
+    mc = statistics.median(f / i for f, i in zip(rates["friction"], rates["ideal"], strict=True))
+    print(
+        f"   with friction over ideal, median of the pairs' ratios: {mc:.2f}x the rate "
+        f"(target >= {MONTE_CARLO_TARGET}x)"
+    )
     print("what friction does to the paper run:")
     for name, result in results.items():
         m = result.metrics
