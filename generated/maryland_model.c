@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:fc733c8a0919c9d590b592d79b6ff2dcd3247432dbcf9a73abdf3607eb92b7ed
+ * Input hash: sha256:2551422b0ed50d5b260f9beb3fef449ca7838c049d580ed66642170358da561f
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -125,6 +126,10 @@ def _example_loop(spec, params):
     gains = require_pid(controller.gains, "the C export's example loop")
     if settings.motor.armature is not None:
         raise MarylandError("the example loop's motor is tau = K_m V: leave out --armature")
+    if settings.motor.torque_limit < math.inf:
+        raise MarylandError(
+            "the example loop's driver has no torque limit: leave out --torque-limit"
+        )
     if settings.initial_offset != NO_OFFSET:
         raise MarylandError(
             "the example loop starts on its reference's first point: leave out --initial-offset"

@@ -21,7 +21,9 @@ discrete controller (rate 1/T, T a whole number of steps; zero-order hold)
     integrates the plant alone.
 
 motor: ideal tau = K_m V (the paper), or armature L i_dot = V - R i - K_b
-theta1_dot with tau = K_t i.
+theta1_dot with tau = K_t i; its driver limits the torque (ideal) or holds the
+current at its limit (armature: its rate stops there, each step ends within it),
+inf: no limit.
 
 The controller laws alone (`build_pid_sample`, `build_pid_continuous_sample`)
 are what the C export prints as its PID steps: the same expressions as the
@@ -78,6 +80,12 @@ def _integrate_unless_winding_up(error: ca.SX, raw: ca.SX, limit: ca.SX) -> ca.S
     """e, or 0 per channel while saturated and e would push further into saturation."""
     winding = ca.logic_and(ca.fabs(raw) > limit, error * raw > 0)
     return ca.if_else(winding, 0, error)
+
+
+def _held_at_limit(value: ca.SX, rate: ca.SX, limit: ca.SX) -> ca.SX:
+    """``rate``, or 0 per channel where ``value`` is at or beyond +-``limit`` and the rate
+    would take it further."""
+    return ca.if_else(ca.logic_and(ca.fabs(value) >= limit, value * rate > 0), 0, rate)
 
 
 def _outputs(theta1: ca.SX, error: ca.SX, voltage: ca.SX, tau: ca.SX, lam: ca.SX) -> dict:
@@ -139,10 +147,16 @@ class _Loop:
         """State derivatives of p, p_dot (and current) under ``voltage``; tau, lam."""
         k = self.k
         p, p_dot = state["p"], state["p_dot"]
+        general = not self.structure.ideal  # (the ideal robot's driver has no limit)
         if self.structure.armature:
-            tau = k["armature_K_t"] * state["current"]
+            current = state["current"]
+            if general:  # the driver holds the current at its limit
+                current = _saturate(current, k["current_limit"])
+            tau = k["armature_K_t"] * current
         else:
             tau = k["K_m"] * voltage
+            if general:  # the driver's torque limit
+                tau = _saturate(tau, k["torque_limit"])
         p_ddot, lam = self.f["forward_dynamics"](
             p, p_dot, tau, ca.SX.zeros(3), self.dynamics_params
         )
@@ -151,7 +165,10 @@ class _Loop:
             _, theta1_dot = self.joints(p, p_dot)
             back_emf = k["armature_K_b"] * theta1_dot
             resistance, inductance = k["armature_R"], k["armature_L"]
-            rates["current"] = (voltage - resistance * state["current"] - back_emf) / inductance
+            current_dot = (voltage - resistance * state["current"] - back_emf) / inductance
+            if general:  # no further than the limit: the driver stops driving it up
+                current_dot = _held_at_limit(state["current"], current_dot, k["current_limit"])
+            rates["current"] = current_dot
         return rates, tau, lam
 
     def continuous_law(
@@ -324,6 +341,8 @@ def build_step(
         _, tau, lam = loop.plant(plant_state, voltage)
         y = _outputs(theta1, error, voltage, tau, lam)
 
+    if structure.armature and not structure.ideal:  # the driver: within its current limit
+        x_next["current"] = _saturate(x_next["current"], k["current_limit"])
     y["residual"] = loop.residual(x0["p"])
     y["position_error"] = reference["p_ref"] - x0["p"]
     return ca.Function(

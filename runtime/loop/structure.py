@@ -21,7 +21,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..choices import ControllerMode
+from ..model.params import with_friction
 from .layout import Layout
 
 #: The step's outputs at the start of each step (its ``y``).
@@ -51,9 +54,15 @@ STAGES = ("t0", "t_half", "t1")
 #: The joint reference the continuous controller reads at each stage.
 STAGE_REFERENCE = Layout((("theta_ref", 3), ("theta_dot_ref", 3), ("v_ff", 3)))
 
-#: The motor's constants: the ideal tau = K_m V, or the armature's R, L, K_t, K_b.
-IDEAL_MOTOR = (("K_m", 1),)
-ARMATURE = (("armature_R", 1), ("armature_L", 1), ("armature_K_t", 1), ("armature_K_b", 1))
+#: The motor's constants: the ideal tau = K_m V with its driver's torque limit, or the
+#: armature's R, L, K_t, K_b with its driver's current limit (inf: none).
+IDEAL_MOTOR = (("K_m", 1), ("torque_limit", 1))
+ARMATURE = (
+    ("armature_R", 1), ("armature_L", 1), ("armature_K_t", 1), ("armature_K_b", 1),
+    ("current_limit", 1),
+)  # fmt: skip
+#: The driver's limits among the constants: finite, a run needs the general step.
+DRIVER_LIMITS = ("torque_limit", "current_limit")
 
 
 @dataclass(frozen=True)
@@ -70,10 +79,12 @@ class LoopStructure:
     ideal : bool
         The ideal robot's specialisation, which the whole-run C carries beside the
         general step: frictionless joints (the friction entries replaced by zero
-        torques; CasADi drops the zero terms), so that an ideal robot's step is the
-        frictionless one operation for operation and its numbers do not move with the
-        C compiler's contractions around the friction terms. Every other graph reads
-        the friction from the parameters (False). The layouts do not depend on it.
+        torques; CasADi drops the zero terms) and an unlimited driver, so that an ideal
+        robot's step is the one without them operation for operation and its numbers
+        do not move with the C compiler's contractions around their terms
+        (`needs_general` says which runs it cannot take). Every other graph reads
+        friction and limits from the parameters and constants (False). The layouts do
+        not depend on it.
     """
 
     mode: ControllerMode = ControllerMode.CONTINUOUS
@@ -147,6 +158,19 @@ class LoopStructure:
         if self.mode is ControllerMode.DISCRETE:
             timing += [("period", 1), ("derivative_filter", 1)]
         return Layout((*self.gains.blocks, ("voltage_limit", 1), *motor, *timing))
+
+
+def needs_general(
+    structure: LoopStructure, params: np.ndarray, constants: np.ndarray
+) -> np.ndarray:
+    """Which runs of ``structure`` its ideal specialisation cannot run: joints with friction
+    (``params``, (n, len(PARAM_NAMES))) or a finite driver limit (``constants``, (n,
+    ``structure.constants.width``)); bool (n,)."""
+    rows = with_friction(params)
+    for name in DRIVER_LIMITS:
+        if name in structure.constants:
+            rows = rows | np.isfinite(constants[:, structure.constants[name]]).any(axis=1)
+    return rows
 
 
 #: Every structure the code generator writes a whole-run C function for: the

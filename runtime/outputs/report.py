@@ -96,7 +96,10 @@ def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
             ("armature L", _number(a.L, "H")),
             ("armature K_t", _number(a.K_t, "N m/A")),
             ("armature K_b", _number(a.K_b, "V s/rad")),
+            ("driver current limit", _number(motor.current_limit, "A")),
         ]
+    else:
+        rows.append(("driver torque limit", _number(motor.torque_limit, "N m")))
     rows.append(("engine", result.engine))
     return rows
 

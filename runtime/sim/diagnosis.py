@@ -60,28 +60,38 @@ def _control_causes(robot: Robot, settings: RunSettings) -> list[str]:
     G_i, G_p, _ = CoupledGains.of(controller.gains).matrices()
     if not G_p.any() and not G_i.any():
         return ["K_p = K_i = 0: nothing holds the platform up against gravity, so it falls"]
+    armature = motor.armature
+    torque_limit = motor.torque_limit if armature is None else armature.K_t * motor.current_limit
     limit = controller.voltage_limit
-    if not np.isfinite(limit):
+    if not (np.isfinite(limit) or np.isfinite(torque_limit)):
         return []
     t = sample_times(settings)
     p, p_dot, p_ddot = settings.trajectory.evaluate(t)
     zero = np.zeros_like(p)
     tau_hold, _ = robot.inverse_dynamics(p, zero, zero)
     theta_dot = np.einsum("nij,nj->ni", robot.jacobian(p), p_dot)
+    driver = (
+        f"the driver's torque limit {torque_limit:g} N m" if armature is None
+        else f"the driver's current limit {motor.current_limit:g} A (K_t i = {torque_limit:g} N m)"
+    )  # fmt: skip
     for what, tau, speed in (
         ("hold the platform still on its reference", tau_hold, zero),
         ("follow the trajectory", robot.inverse_dynamics(p, p_dot, p_ddot)[0], theta_dot),
     ):
         volts = np.abs(motor.static_voltage(tau, speed))
-        over = volts.max(axis=1) > limit
-        if over.any():
-            row = int(np.argmax(over))  # the first time it is not enough
-            limb = int(np.argmax(volts[row]))
-            return [
-                f"the voltage limit {limit:g} V is below what it takes to {what}: "
-                f"{volts[row, limb]:.3g} V on motor {limb + 1} at t = {t[row]:.3g} s "
-                f"(up to {volts.max():.3g} V along the run)"
-            ]
+        for needed, bound, name, unit in (
+            (np.abs(tau), torque_limit, driver, "N m"),
+            (volts, limit, f"the voltage limit {limit:g} V", "V"),
+        ):
+            over = needed.max(axis=1) > bound
+            if over.any():
+                row = int(np.argmax(over))  # the first time it is not enough
+                limb = int(np.argmax(needed[row]))
+                return [
+                    f"{name} is below what it takes to {what}: {needed[row, limb]:.3g} {unit} "
+                    f"on motor {limb + 1} at t = {t[row]:.3g} s (up to {needed.max():.3g} {unit} "
+                    "along the run)"
+                ]
     return []
 
 

@@ -41,10 +41,9 @@ import numpy as np
 from ..choices import Engine, parse_choice
 from ..loop.graph import build_step
 from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS, Metrics, metric_row
-from ..loop.structure import OUTPUTS, LoopStructure
+from ..loop.structure import OUTPUTS, LoopStructure, needs_general
 from ..model.compiled import compile_cached
 from ..model.fastcall import BufferedFunction
-from ..model.params import with_friction
 from .run_inputs import RunBatch
 from .run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
 
@@ -155,12 +154,13 @@ def _execute_generated(
     library: RunLibrary, batch: RunBatch, threads: int, wanted: set[int]
 ) -> BatchOutput:
     # Runs that share a reference go side by side, so that their lanes share it too; runs
-    # of an ideal robot (frictionless) apart, in the ideal specialisation (`LoopStructure.
-    # ideal`): a run's numbers do not depend on its neighbours'.
-    frictional = with_friction(batch.params)
-    order = np.lexsort((batch.reference_index, frictional))
+    # of an ideal robot (frictionless, its driver unlimited) apart, in the ideal
+    # specialisation (`LoopStructure.ideal`): a run's numbers do not depend on its
+    # neighbours'.
+    general = needs_general(batch.structure, batch.params, batch.constants)
+    order = np.lexsort((batch.reference_index, general))
     lanes, count = library.lanes, len(batch)
-    split = int(np.searchsorted(frictional[order], True))  # (False sorts first)
+    split = int(np.searchsorted(general[order], True))  # (False sorts first)
     groups = [
         part[start : start + lanes]
         for part in (order[:split], order[split:])
@@ -169,7 +169,7 @@ def _execute_generated(
     ideal = dataclasses.replace(batch.structure, ideal=True)
 
     def run_group(group: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, float]:
-        structure = batch.structure if frictional[group[0]] else ideal
+        structure = batch.structure if general[group[0]] else ideal
         which = batch.reference_index[group]
         shared = bool((which == which[0]).all())
         u = (

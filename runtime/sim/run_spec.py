@@ -20,6 +20,8 @@ derivative_filter  discrete derivative filter time constant (s)         0
 voltage_limit      V                                                    none
 feedforward        none, gravity, computed-torque                       none
 K_m, armature      the motor: tau = K_m V, or an armature R L K_t K_b   K_m = 0.99
+torque_limit       the ideal motor's driver limit (N m)                 none
+current_limit      the armature's driver limit (A)                      none
 dt, duration       RK4 step (s, or "auto") and the run's length (s)     1 ms, the
                                                                         trajectory's
 initial_offset     the platform's error at t = 0 (m)                    0
@@ -57,6 +59,7 @@ from .settings import (
     DEFAULT_FEEDFORWARD,
     DEFAULT_MODE,
     GAIN_NAMES,
+    NO_DRIVER_LIMIT,
     NO_OFFSET,
     NO_VOLTAGE_LIMIT,
     OFFSET_NAMES,
@@ -156,6 +159,14 @@ class RunSpec:
             ARMATURE_NAMES,
         ),
     )
+    torque_limit: float = field(
+        default=NO_DRIVER_LIMIT,
+        metadata=_about("the ideal motor's driver: torque limit, N m", "N_M"),
+    )
+    current_limit: float = field(
+        default=NO_DRIVER_LIMIT,
+        metadata=_about("the armature's driver: current limit, A (with --armature)", "A"),
+    )
     dt: float | str = field(
         default=DEFAULT_DT,
         metadata=_about(
@@ -193,7 +204,7 @@ class RunSpec:
             if value is not None:
                 set_(name, _numbers(name, value, size))
         for name in ("trajectory_scale", "voltage_limit", "K_m", "rate", "derivative_filter",
-                     "duration"):  # fmt: skip
+                     "torque_limit", "current_limit", "duration"):  # fmt: skip
             value = getattr(self, name)
             if value is not None:
                 set_(name, SETTINGS[name].check(value))
@@ -305,7 +316,10 @@ class RunSpec:
         params = params or self.load_params()
         robot = Robot(params)
         trajectory = self.load_trajectory()
-        motor = Motor(self.K_m, Armature(*self.armature) if self.armature else None)
+        motor = Motor(
+            self.K_m, Armature(*self.armature) if self.armature else None,
+            torque_limit=self.torque_limit, current_limit=self.current_limit,
+        )  # fmt: skip
         design: Any = None
         if self.gains is not None:
             gains: Any = PIDGains(*self.gains)

@@ -44,6 +44,8 @@ DEFAULT_FEEDFORWARD = Feedforward.NONE
 RATE_TOLERANCE = 1e-9
 #: No saturation of the motor voltage.
 NO_VOLTAGE_LIMIT = math.inf
+#: The motor driver's torque or current limit by default: none.
+NO_DRIVER_LIMIT = math.inf
 #: A plain backward difference for the discrete derivative (filter time constant 0 s).
 NO_DERIVATIVE_FILTER = 0.0
 #: The paper's LQR weights (`.single_link.lqr_pid`): Q = diag(PAPER_Q) on
@@ -136,6 +138,8 @@ SETTINGS: dict[str, Setting] = _settings(
     ("armature_L", "H", Rule.POSITIVE),
     ("armature_K_t", "N m/A", Rule.POSITIVE),
     ("armature_K_b", "V s/rad", Rule.POSITIVE),
+    ("torque_limit", "N m", Rule.LIMIT),
+    ("current_limit", "A", Rule.LIMIT),
     ("offset_x", "m", Rule.FINITE),
     ("offset_y", "m", Rule.FINITE),
     ("offset_z", "m", Rule.FINITE),
@@ -152,8 +156,8 @@ SETTINGS: dict[str, Setting] = _settings(
 #: The settings a batch may vary row by row (the step and the duration fix a run's rows).
 ROW_SETTINGS = (
     "K_i", "K_p", "K_d", "voltage_limit", "K_m", "rate", "derivative_filter", "armature_R",
-    "armature_L", "armature_K_t", "armature_K_b", "offset_x", "offset_y", "offset_z",
-    "trajectory_scale",
+    "armature_L", "armature_K_t", "armature_K_b", "torque_limit", "current_limit", "offset_x",
+    "offset_y", "offset_z", "trajectory_scale",
 )  # fmt: skip
 #: The independent-joint PID's gains and the armature's constants, in their orders.
 GAIN_NAMES = ("K_i", "K_p", "K_d")
@@ -270,14 +274,40 @@ class Armature:
 
 @dataclass(frozen=True)
 class Motor:
-    """tau = K_m V (the paper's ideal motor) or an armature model."""
+    """tau = K_m V (the paper's ideal motor) or an armature model, and its driver's limit.
+
+    Parameters
+    ----------
+    K_m : float, N m/V
+    armature : Armature, optional
+    torque_limit : float, N m
+        The ideal motor's driver saturates the torque at +-torque_limit (inf: none).
+    current_limit : float, A
+        The armature's driver holds the current within +-current_limit (inf: none).
+    The voltage limit (`Controller.voltage_limit`) applies as well.
+    """
 
     K_m: float = PAPER_MOTOR_CONSTANT
     armature: Armature | None = None
+    torque_limit: float = NO_DRIVER_LIMIT
+    current_limit: float = NO_DRIVER_LIMIT
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K_m", SETTINGS["K_m"].check(self.K_m))
         require_type("armature", self.armature, (Armature, type(None)), "an Armature or None")
+        for name in ("torque_limit", "current_limit"):
+            object.__setattr__(self, name, SETTINGS[name].check(getattr(self, name)))
+        if self.armature is None and self.current_limit < math.inf:
+            raise ParameterError(
+                f"current_limit = {shown(self.current_limit)} A limits an armature's current, "
+                "but the motor is the ideal tau = K_m V: give it an armature (R L KT KB), or "
+                "limit its torque (torque_limit)"
+            )
+        if self.armature is not None and self.torque_limit < math.inf:
+            raise ParameterError(
+                f"torque_limit = {shown(self.torque_limit)} N m is the ideal motor's driver "
+                "limit; an armature's driver limits its current: current_limit (A)"
+            )
 
     def static_voltage(self, tau: np.ndarray, theta1_dot: np.ndarray) -> np.ndarray:
         """Voltage that gives torque ``tau`` at speed ``theta1_dot`` in steady state, V."""
@@ -479,6 +509,8 @@ class RunSettings:
             "feedforward": str(controller.feedforward),
             "K_m": motor.K_m,
             "armature": None if motor.armature is None else vars(motor.armature),
+            "torque_limit_Nm": motor.torque_limit,
+            "current_limit_A": motor.current_limit,
             "initial_offset_m": list(self.initial_offset),
             "allow_unstable_step": self.allow_unstable_step,
         }
@@ -511,6 +543,9 @@ def setting_values(settings: RunSettings) -> dict[str, float]:
         values["rate"], values["derivative_filter"] = controller.rate, controller.derivative_filter
     if motor.armature is not None:
         values.update(motor.armature.values())
+        values["current_limit"] = motor.current_limit
+    else:
+        values["torque_limit"] = motor.torque_limit
     values.update(zip(OFFSET_NAMES, settings.initial_offset, strict=True))
     values["trajectory_scale"] = 1.0
     return values
@@ -549,7 +584,8 @@ def with_settings(settings: RunSettings, values: Mapping[str, float]) -> RunSett
     scale = SETTINGS["trajectory_scale"].check(now["trajectory_scale"])
     trajectory = settings.trajectory if scale == 1.0 else Scaled(settings.trajectory, scale)
     x, y, z = (now[name] for name in OFFSET_NAMES)
+    limits = {name: now[name] for name in ("torque_limit", "current_limit") if name in now}
     return dataclasses.replace(
         settings, trajectory=trajectory, controller=controller,
-        motor=Motor(now["K_m"], armature), initial_offset=(x, y, z),
+        motor=Motor(now["K_m"], armature, **limits), initial_offset=(x, y, z),
     )  # fmt: skip

@@ -20,10 +20,12 @@ A sweep file names a base case, a design and its factors::
 
     [[factor]]
     name = "m_p"                 # any of `FACTOR_NAMES`: a parameter (a .. f, m_a, m_b,
-    distribution = "uniform"     # m_p, I_m), a gain (K_i, K_p, K_d), an LQR weight (Q1, Q2,
-    low = 0.37                   # Q3, R, c_d) or a numeric setting of the run (K_m,
-    high = 0.45                  # voltage_limit, rate, derivative_filter, armature_R ..,
-                                 # offset_x .., trajectory_scale)
+    distribution = "uniform"     # m_p, I_m; the friction's viscous .. smoothing_velocity
+    low = 0.37                   # for all joints or viscous_1 .. for one), a gain (K_i, K_p,
+    high = 0.45                  # K_d), an LQR weight (Q1, Q2, Q3, R, c_d) or a numeric
+                                 # setting of the run (K_m, voltage_limit, rate,
+                                 # derivative_filter, armature_R .., torque_limit,
+                                 # current_limit, offset_x .., trajectory_scale)
 
 A variant is the run ``maryland simulate`` makes with the base's settings
 and the variant's values, checked by the same rules: a variant a single run

@@ -84,6 +84,18 @@ def test_joint_friction_factors_are_simulate_row_by_row(tmp_path):
     assert errors[(0.01, 0.05)] != pytest.approx(errors[(0.0, 0.0)], rel=1e-3)
 
 
+def test_the_drivers_torque_limit_is_a_factor(tmp_path):
+    _, rows = _sweep(tmp_path, "", {"torque_limit": [0.55, 0.7], "K_m": [0.9, 1.1]})
+    assert [row["status"] for row in rows] == ["ok"] * 4
+    for row in rows:
+        alone = RunSpec(trajectory=tmp_path / "line.toml", torque_limit=row["torque_limit"],
+                        K_m=row["K_m"])  # fmt: skip
+        got = np.array([row[name] for name in METRIC_COLUMNS])
+        # (abs: the constraint residual, 1e-17 m^2, is rounding noise of the two builds)
+        assert got == pytest.approx(_metrics(alone), rel=1e-12, abs=1e-15)
+    assert max(row["max_abs_tau_Nm"] for row in rows) <= 0.7 * (1 + 1e-12)
+
+
 def test_the_command_line_gives_the_rows_numbers(tmp_path):
     """The same, through `maryland simulate` itself, for one row."""
     _, rows = _sweep(tmp_path, "", {"voltage_limit": [2.0], "K_m": [1.3]})
