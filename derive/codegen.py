@@ -34,7 +34,13 @@ import sympy as sp
 from ..runtime.fileio import atomic_write_bytes
 from ..runtime.loop.graph import REFERENCE_MAPS, build_reference, build_step
 from ..runtime.loop.metrics import METRICS, RUN_COLUMNS
-from ..runtime.loop.structure import FEEDFORWARD_REFERENCE, LOOP_STRUCTURES, OUTPUTS, REFERENCE
+from ..runtime.loop.structure import (
+    FEEDFORWARD_REFERENCE,
+    LOOP_STRUCTURES,
+    OUTPUTS,
+    REFERENCE,
+    period_entries,
+)
 from ..runtime.model.manifest import C_SOURCE, GENERATED_DIR, MANIFEST, RUN_SOURCE, SERIALISED
 from ..runtime.model.params import PARAM_NAMES
 from . import model, run_c
@@ -143,7 +149,18 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
         (feedforward, friction): build_reference(feedforward, by_name, friction)
         for feedforward, friction in REFERENCE_MAPS
     }
-    runs = [run_c.RunFunction(s.symbol, step, OUTPUTS, METRICS) for s, step in steps.items()]
+    runs = [
+        run_c.RunFunction(
+            s.symbol,
+            step,
+            OUTPUTS,
+            METRICS,
+            period_entries(s),
+            noise=s.inputs["noise"].start if "noise" in s.inputs else None,
+            exact=not s.ideal,
+        )
+        for s, step in steps.items()
+    ]
     run_preamble = _preamble(
         digest,
         [

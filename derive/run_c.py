@@ -73,25 +73,31 @@ __m256d _ZGVdN4v_exp(__m256d);
 static inline void unpack_(__m256d v, int n, T *o0, T *o1, T *o2, T *o3) {
   double t[4];
   _mm256_storeu_pd(t, v);
-  *o0 = t[0]; *o1 = t[1];
+  *o0 = t[0];
+  if (n > 1) *o1 = t[1];
   if (n > 2) *o2 = t[2];
   if (n > 3) *o3 = t[3];
 }
 #define P4_(a, b, c, d) _mm256_set_pd(d, c, b, a)
+#define SIN_X1(o0, a0) unpack_(_ZGVdN4v_sin(P4_(a0, a0, a0, a0)), 1, o0, 0, 0, 0)
 #define SIN_X2(o0, o1, a0, a1) unpack_(_ZGVdN4v_sin(P4_(a0, a1, a1, a1)), 2, o0, o1, 0, 0)
 #define SIN_X3(o0, o1, o2, a0, a1, a2) unpack_(_ZGVdN4v_sin(P4_(a0, a1, a2, a2)), 3, o0, o1, o2, 0)
 #define SIN_X4(o0, o1, o2, o3, a0, a1, a2, a3) \
   unpack_(_ZGVdN4v_sin(P4_(a0, a1, a2, a3)), 4, o0, o1, o2, o3)
+#define COS_X1(o0, a0) unpack_(_ZGVdN4v_cos(P4_(a0, a0, a0, a0)), 1, o0, 0, 0, 0)
 #define COS_X2(o0, o1, a0, a1) unpack_(_ZGVdN4v_cos(P4_(a0, a1, a1, a1)), 2, o0, o1, 0, 0)
 #define COS_X3(o0, o1, o2, a0, a1, a2) unpack_(_ZGVdN4v_cos(P4_(a0, a1, a2, a2)), 3, o0, o1, o2, 0)
 #define COS_X4(o0, o1, o2, o3, a0, a1, a2, a3) \
   unpack_(_ZGVdN4v_cos(P4_(a0, a1, a2, a3)), 4, o0, o1, o2, o3)
+#define ATAN2_X1(o0, y0, x0) \
+  unpack_(_ZGVdN4vv_atan2(P4_(y0, y0, y0, y0), P4_(x0, x0, x0, x0)), 1, o0, 0, 0, 0)
 #define ATAN2_X2(o0, o1, y0, x0, y1, x1) \
   unpack_(_ZGVdN4vv_atan2(P4_(y0, y1, y1, y1), P4_(x0, x1, x1, x1)), 2, o0, o1, 0, 0)
 #define ATAN2_X3(o0, o1, o2, y0, x0, y1, x1, y2, x2) \
   unpack_(_ZGVdN4vv_atan2(P4_(y0, y1, y2, y2), P4_(x0, x1, x2, x2)), 3, o0, o1, o2, 0)
 #define ATAN2_X4(o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3) \
   unpack_(_ZGVdN4vv_atan2(P4_(y0, y1, y2, y3), P4_(x0, x1, x2, x3)), 4, o0, o1, o2, o3)
+#define EXP_X1(o0, a0) unpack_(_ZGVdN4v_exp(P4_(a0, a0, a0, a0)), 1, o0, 0, 0, 0)
 #define EXP_X2(o0, o1, a0, a1) unpack_(_ZGVdN4v_exp(P4_(a0, a1, a1, a1)), 2, o0, o1, 0, 0)
 #define EXP_X3(o0, o1, o2, a0, a1, a2) unpack_(_ZGVdN4v_exp(P4_(a0, a1, a2, a2)), 3, o0, o1, o2, 0)
 #define EXP_X4(o0, o1, o2, o3, a0, a1, a2, a3) \
@@ -131,6 +137,12 @@ static inline T sqrt_(T a) {
   return r;
 }
 #define SQRT(a) sqrt_(a)
+static inline T floor_(T a) {
+  T r;
+  for (int i = 0; i < W; ++i) r[i] = __builtin_floor(a[i]);
+  return r;
+}
+#define FLOOR(a) floor_(a)
 #if MARYLAND_LIBMVEC
 #if W == 8
 #define VECTOR_(f) _ZGVeN8v_##f
@@ -169,6 +181,10 @@ static inline T atan2_(T a, T b) {
 #endif
 
 #ifndef SIN_X2 /* no packed calls: one call each */
+#define SIN_X1(o0, a0) (*(o0) = SIN(a0))
+#define COS_X1(o0, a0) (*(o0) = COS(a0))
+#define ATAN2_X1(o0, y0, x0) (*(o0) = ATAN2(y0, x0))
+#define EXP_X1(o0, a0) (*(o0) = EXP(a0))
 #define SIN_X2(o0, o1, a0, a1) (*(o0) = SIN(a0), *(o1) = SIN(a1))
 #define SIN_X3(o0, o1, o2, a0, a1, a2) (SIN_X2(o0, o1, a0, a1), *(o2) = SIN(a2))
 #define SIN_X4(o0, o1, o2, o3, a0, a1, a2, a3) (SIN_X3(o0, o1, o2, a0, a1, a2), *(o3) = SIN(a3))
@@ -186,14 +202,19 @@ static inline T atan2_(T a, T b) {
 #endif
 
 #define ALIGNED_ __attribute__((aligned(64)))
+/* What an exact step is compiled with: no contraction of a * b + c into FMA, which the
+ * compiler decides differently for scalar and vector code. */
+#define EXACT_ __attribute__((optimize("fp-contract=off")))
 
 /* The run ABI, for every structure (arrays lane-minor: element j of lane l at [j * W + l]):
  *   long maryland_run_closed_loop_<structure>(long steps, const double *x0, const double *u,
- *       long u_lanes, const double *params, const double *constants,
+ *       long u_lanes, const double *noise, const double *params, const double *constants,
  *       double *metrics, double *traces)
  * steps     N: the run's rows are t_0 .. t_N (N + 1 evaluations of the step)
  * x0        [n_x][W] initial states
  * u         [N + 1][n_u][u_lanes] reference inputs per row, u_lanes 1 (shared) or W
+ * noise     NULL, or [N + 1][3][W]: each lane's own entries of u's noise block (a discrete
+ *           controller's measurement noise draws), written over u's
  * params    [n_params][W], constants [n_constants][W]
  * metrics   [n_metrics][W] out (the metric names are in MANIFEST.json)
  * traces    NULL, or [N + 1][n_x + n_y][W] out: the state and the outputs of each row
@@ -230,12 +251,27 @@ class RunFunction:
     metrics : tuple of MetricSpec
         What the run accumulates, in order (`..loop.metrics.METRICS`); the
         ``metrics`` output is `..loop.metrics.RUN_COLUMNS`.
+    period : tuple of (int, int), optional
+        Where the constants hold the controller's period and the step (s): the
+        samples `..loop.metrics.Reduction.RMS_CHANGE` counts; None: every step is one.
+    noise : int, optional
+        Where the step's inputs hold the measurement noise block (3 entries), which the
+        run may take per lane from its own array; None: the step reads no noise.
+    exact : bool
+        The same numbers in every build (W = 1, 2, 4 on one instruction set): no FMA
+        contraction and every sin, cos, atan2 and exp through the vector maths library
+        where the lanes use it. An encoder's rounding makes a run's course depend on
+        the last bit of its angles, so the general step is exact: a sweep's row (the
+        lanes) and ``simulate`` of it (W = 1) agree bit for bit.
     """
 
     symbol: str
     step: ca.Function
     outputs: Layout
     metrics: tuple[MetricSpec, ...]
+    period: tuple[int, int] | None = None
+    noise: int | None = None
+    exact: bool = False
 
 
 def _accumulators(spec: RunFunction) -> tuple[str, str, str, str]:
@@ -245,13 +281,24 @@ def _accumulators(spec: RunFunction) -> tuple[str, str, str, str]:
     declare, zero, update, final = [], [], [], []
     column = {name: k for k, name in enumerate(RUN_COLUMNS)}
     rows = "(double)(steps + 1)"
+    period_steps = (
+        "1.0" if spec.period is None
+        else f"nearbyint(c[{spec.period[0]} * W + l] / c[{spec.period[1]} * W + l])"
+    )  # fmt: skip
+    samples = f"fmax(1.0, floor((double)steps / {period_steps}))"  # metrics.change_samples
     accumulator = {metric.name: f"acc{k}" for k, metric in enumerate(spec.metrics)}
     for metric in spec.metrics:
         name, size = accumulator[metric.name], len(metric.columns)
         declare.append(f"double {name}[{size} * W] ALIGNED_; /* {metric.name} */")
         zero.append(f"for (int j = 0; j < {size} * W; ++j) {name}[j] = 0.0;")
         first = column[metric.columns[0]]
-        if metric.reduction is Reduction.RMS:
+        if metric.reduction is Reduction.RMS_CHANGE:
+            declare.append(f"double last{name}[{size} * W] ALIGNED_; /* the previous row's */")
+            final.append(
+                f"for (int i = 0; i < {size}; ++i)\n"
+                f"  metrics[({first} + i) * W + l] = sqrt({name}[i * W + l] / {samples});"
+            )
+        elif metric.reduction is Reduction.RMS:
             final.append(
                 f"for (int i = 0; i < {size}; ++i)\n"
                 f"  metrics[({first} + i) * W + l] = sqrt({name}[i * W + l] / {rows});"
@@ -280,6 +327,11 @@ def _accumulators(spec: RunFunction) -> tuple[str, str, str, str]:
             if metric.reduction is Reduction.RMS:
                 added = "SELECT(live, e * e, SPLAT(0.0))"
                 inside.append(f"STORE({name}, i, LOAD({name}, i) + {added});")
+            elif metric.reduction is Reduction.RMS_CHANGE:
+                inside.append(f"const T d{name} = e - LOAD(last{name}, i);")
+                added = f"SELECT(live, d{name} * d{name}, SPLAT(0.0))"
+                inside.append(f"if (k > 0) STORE({name}, i, LOAD({name}, i) + {added});")
+                inside.append(f"STORE(last{name}, i, e);")
             elif metric.reduction is Reduction.MAX_ABS:
                 inside.append(f"const T w{name} = LOAD({name}, i);")
                 inside.append(f"STORE({name}, i, SELECT(live & (size > w{name}), size, w{name}));")
@@ -314,21 +366,28 @@ def run_function(spec: RunFunction) -> str:
     n_x, n_u, n_p, n_c, n_y = (
         step.nnz_in(0), step.nnz_in(1), step.nnz_in(2), step.nnz_in(3), step.nnz_out(1),
     )  # fmt: skip
-    body = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next", "y"))
+    body = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next", "y"), exact=spec.exact)
+    exact = "EXACT_ " if spec.exact else ""
+    copy = f"memcpy(uk + {spec.noise} * W, noise + k * 3 * W, 3 * W * sizeof(double));"
+    noise = (
+        "    (void)noise; /* (this step reads none) */\n" if spec.noise is None
+        else f"    if (noise)\n      {copy}\n"
+    )  # fmt: skip
     declare, zero, update, final = _accumulators(spec)
     diverged = RUN_COLUMNS.index(DIVERGED_STEP)
     name = spec.symbol.removeprefix("maryland_run_")
     return f"""
 /* {name}: {step.n_instructions()} instructions per step; x {n_x}, u {n_u}, params {n_p},
  * constants {n_c}, y {n_y}. */
-static inline void step_{name}(const double *restrict x, const double *restrict u,
+{exact}static inline void step_{name}(const double *restrict x, const double *restrict u,
     const double *restrict p, const double *restrict c, double *restrict x_next,
     double *restrict y) {{
 {body}
 }}
 
-long {spec.symbol}(long steps, const double *x0, const double *u, long u_lanes,
-    const double *params, const double *constants, double *metrics, double *traces) {{
+{exact}long {spec.symbol}(long steps, const double *x0, const double *u, long u_lanes,
+    const double *noise, const double *params, const double *constants, double *metrics,
+    double *traces) {{
   double x[{n_x} * W] ALIGNED_, x_next[{n_x} * W] ALIGNED_, uk[{n_u} * W] ALIGNED_;
   double p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_, y[{n_y} * W] ALIGNED_;
   double diverged[W] ALIGNED_;
@@ -346,7 +405,7 @@ long {spec.symbol}(long steps, const double *x0, const double *u, long u_lanes,
       for (int j = 0; j < {n_u}; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    step_{name}(x, uk, p, c, x_next, y);
+{noise}    step_{name}(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
     for (int j = 0; j < {n_x}; ++j) {{

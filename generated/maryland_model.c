@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:2551422b0ed50d5b260f9beb3fef449ca7838c049d580ed66642170358da561f
+ * Input hash: sha256:92ef237a96ee9a77881b726028190d4a92b8ba9cdc108917fa020d9dbff7f323
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

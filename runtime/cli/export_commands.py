@@ -130,6 +130,11 @@ def _example_loop(spec, params):
         raise MarylandError(
             "the example loop's driver has no torque limit: leave out --torque-limit"
         )
+    if controller.noise_std:
+        raise MarylandError(
+            "the example loop reads its angles from the model, which has no noise (a real "
+            "loop's comes from its sensors): leave out --noise-std"
+        )
     if settings.initial_offset != NO_OFFSET:
         raise MarylandError(
             "the example loop starts on its reference's first point: leave out --initial-offset"
@@ -143,6 +148,7 @@ def _example_loop(spec, params):
         step=settings.dt, period_steps=settings.period_steps, K_m=settings.motor.K_m,
         K_i=gains.K_i, K_p=gains.K_p, K_d=gains.K_d,
         derivative_filter=controller.derivative_filter, voltage_limit=controller.voltage_limit,
+        encoder_counts=controller.encoder_counts or 0, delay_samples=controller.delay_samples,
     )  # fmt: skip
     inputs = reference.structure.inputs.split(reference.u)
     return loop, reference.t, inputs["theta_ref"], inputs["v_ff"], reference.p_ref

@@ -44,6 +44,7 @@ _DEFAULT_WORDS = {
     "derivative_filter": "0 in discrete mode",
     "voltage_limit": "none",
     "armature": "tau = K_m V",
+    "encoder_counts": "none (the exact angle)",
     "duration": "the trajectory's",
 }
 _CHOICES: dict[str, type[StrEnum]] = {
@@ -157,6 +158,8 @@ def add_run_options(
             pass
         elif name == "dt":
             options["type"] = step
+        elif isinstance(default, int):  # a count: the seed, the delay
+            options["type"] = int
         else:
             options["type"] = float
         if isinstance(metavar, tuple):  # "+" so that a miscount is named, then held to it

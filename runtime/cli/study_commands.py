@@ -100,7 +100,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--rounds", type=int, default=DEFAULT_ROUNDS,
         help=f"lhs: search rounds (default {DEFAULT_ROUNDS})",
     )  # fmt: skip
-    tune.add_argument("--seed", type=int, default=0, help="lhs: the samples' seed (default 0)")
+    tune.add_argument(
+        "--search-seed", type=int, default=0, help="lhs: the samples' seed (default 0)"
+    )
     tune.add_argument(
         "--out", type=Path, default=DEFAULT_RUN_FOLDER, help="folder for the comparison plot"
     )
@@ -228,7 +230,7 @@ def _tune_by_weights(args: argparse.Namespace, run):
 
     result = search_weights(
         run.robot.params, run.settings, candidates=args.candidates, rounds=args.rounds,
-        seed=args.seed,
+        seed=args.search_seed,
     )  # fmt: skip
     q = ", ".join(f"{v:.4g}" for v in np.diag(result.best.Q))
     print(

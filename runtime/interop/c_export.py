@@ -474,6 +474,11 @@ class ExampleLoop:
         V/(rad s), V/rad, V s/rad.
     derivative_filter, voltage_limit : float
         s, V.
+    encoder_counts : int
+        The encoders the PID reads the angles from, counts per revolution (0: the
+        angle as it is).
+    delay_samples : int
+        Controller periods from a measurement to its voltage at the motor.
     """
 
     case: str
@@ -485,6 +490,8 @@ class ExampleLoop:
     K_d: float
     derivative_filter: float
     voltage_limit: float
+    encoder_counts: int = 0
+    delay_samples: int = 0
 
 
 def example_files(
@@ -493,9 +500,11 @@ def example_files(
     """``example_loop.c`` and its ``reference.csv``: the closed loop of ``loop`` in C.
 
     The example runs what ``maryland simulate --mode discrete`` runs, step for
-    step: the exported IK and discrete PID each controller sample (the
-    voltage held between), tau = K_m V, RK4 on the exported forward dynamics,
-    at rest on the reference's first point. The reference (t in s, theta_ref
+    step: the exported IK and discrete PID each controller sample on the angles
+    an encoder reads (`..loop.graph`'s rounding), its voltage applied after the
+    delay (held between samples), tau = K_m V, RK4 on the exported forward
+    dynamics (with the robot's joint friction), at rest on the reference's first
+    point. The reference (t in s, theta_ref
     in rad, v_ff in V, p_ref in m, each (N + 1,) or (N + 1, 3), one row per
     step) comes from a CSV, as a real loop's comes from its planner; the
     example prints t, p, theta1, the voltages and torques as CSV.
@@ -515,6 +524,8 @@ def example_files(
         "K_D": _c_number(loop.K_d),
         "DERIVATIVE_FILTER": _c_number(loop.derivative_filter),
         "VOLTAGE_LIMIT": _c_number(loop.voltage_limit),
+        "ENCODER_COUNTS": str(int(loop.encoder_counts)),
+        "DELAY_SAMPLES": str(int(loop.delay_samples)),
     }
     defines = "\n".join(f"#define {name} {value}" for name, value in constants.items())
     source = _EXAMPLE.replace("@DEFINES@", defines).replace("@CASE@", loop.case)
@@ -532,6 +543,16 @@ _EXAMPLE = r"""/* example_loop.c: the closed loop of `maryland simulate` in C, t
 #include "maryland_export.h"
 
 @DEFINES@
+
+#define TWO_PI 6.283185307179586
+
+/* The angle an encoder of ENCODER_COUNTS counts per revolution reads: the nearest count,
+ * halves rounded up (no encoder: the angle itself). */
+static double encoder_reading(double angle) {
+  const double counts = ENCODER_COUNTS;
+  if (counts == 0) return angle;
+  return floor(angle * (counts / TWO_PI) + 0.5) * (TWO_PI / counts);
+}
 
 /* x = (p, p_dot): x_dot = (p_dot, p_ddot) under the torques tau held over the step. */
 static int rates(const double x[6], const double tau[3], double x_dot[6]) {
@@ -568,7 +589,10 @@ int main(int argc, char **argv) {
                                       VOLTAGE_LIMIT};
   maryland_pid_state state;
   memset(&state, 0, sizeof state);
-  double x[6] = {0}, voltage[3] = {0}, tau[3], theta[9], theta1[3];
+  double x[6] = {0}, voltage[3] = {0}, tau[3], theta[9], theta1[3], measured[3];
+  /* The delay line: pending[d] reaches the motor d + 1 samples from now (zero at first). */
+  double pending[DELAY_SAMPLES + 1][3], computed[3];
+  memset(pending, 0, sizeof pending);
   double t, theta_ref[3], v_ff[3], p_ref[3];
   printf("t,p_x,p_y,p_z,theta1_1,theta1_2,theta1_3,voltage_1,voltage_2,voltage_3,"
          "tau_1,tau_2,tau_3\n");
@@ -579,7 +603,17 @@ int main(int argc, char **argv) {
     int status = maryland_ik(&maryland_default_params, x, theta);
     for (int j = 0; j < 3; ++j) theta1[j] = theta[3 * j];
     if (status == MARYLAND_OK && k % PERIOD_STEPS == 0) {
-      status = maryland_pid_step(&config, &state, theta_ref, theta1, v_ff, voltage);
+      for (int j = 0; j < 3; ++j) measured[j] = encoder_reading(theta1[j]);
+      status = maryland_pid_step(&config, &state, theta_ref, measured, v_ff, computed);
+      if (DELAY_SAMPLES == 0) {
+        memcpy(voltage, computed, sizeof computed);
+      } else {
+        memcpy(voltage, pending[0], sizeof voltage);
+        for (int d = 0; d + 1 < DELAY_SAMPLES; ++d) {
+          memcpy(pending[d], pending[d + 1], sizeof voltage);
+        }
+        memcpy(pending[DELAY_SAMPLES > 0 ? DELAY_SAMPLES - 1 : 0], computed, sizeof computed);
+      }
     }
     for (int j = 0; j < 3; ++j) tau[j] = K_M * voltage[j];
     if (status != MARYLAND_OK) {

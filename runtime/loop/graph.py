@@ -18,7 +18,11 @@ discrete controller (rate 1/T, T a whole number of steps; zero-order hold)
     at each tick: z += T e, D = (T_f D + K_d (e - e_prev)) / (T_f + T) (a
     filtered derivative, T_f the filter time constant), V = sat(K_i z + K_p e
     + D + V_ff) with the same anti-windup; between ticks V is held and RK4
-    integrates the plant alone.
+    integrates the plant alone. e is the measured error theta_ref - theta_m: the
+    derivative is the filtered difference of measured angles (no tachometer),
+    theta_m = Q(theta1 + sigma n) with n the sample's standard normal draw and Q
+    an encoder's rounding to whole counts; with a delay of K periods the voltage
+    computed at a tick reaches the motor K ticks later (zero until then).
 
 motor: ideal tau = K_m V (the paper), or armature L i_dot = V - R i - K_b
 theta1_dot with tau = K_t i; its driver limits the torque (ideal) or holds the
@@ -44,6 +48,7 @@ from ..model.params import PARAM_NAMES, Friction
 from .layout import Layout
 from .structure import (
     FEEDFORWARD_REFERENCE,
+    MAX_DELAY_SAMPLES,
     OUTPUTS,
     REFERENCE,
     REFERENCE_POINT,
@@ -208,6 +213,31 @@ class _Loop:
         after = {"integral": integral, "error_previous": error, "derivative": derivative}
         return after, voltage
 
+    def measured(self, theta1: ca.SX, noise: ca.SX) -> ca.SX:
+        """The angle the discrete controller reads: theta1 plus ``noise_std`` times the
+        sample's standard normal draw ``noise``, then an encoder of N = ``encoder_counts``
+        counts per revolution rounds it to its count, round(theta N / (2 pi)) 2 pi / N with
+        halves rounded up (N = 0: no encoder)."""
+        k = self.k
+        counts = k["encoder_counts"]
+        angle = theta1 + k["noise_std"] * noise
+        count = ca.floor(angle * (counts / (2 * ca.pi)) + 0.5)
+        return ca.if_else(counts > 0, count * (2 * ca.pi / counts), angle)
+
+    def delayed(self, voltage: ca.SX, pending: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """The voltage a sample applies with a delay of K = ``delay_samples`` controller
+        periods, and the delay line after it. ``pending`` holds `MAX_DELAY_SAMPLES` voltages
+        (3 each), the one due at the next sample first: K = 0 applies ``voltage`` now; else
+        the first pending one, and ``voltage`` joins the line K samples out."""
+        delay = self.k["delay_samples"]
+        slots = [pending[3 * j : 3 * j + 3] for j in range(MAX_DELAY_SAMPLES)]
+        applied = ca.if_else(delay == 0, voltage, slots[0])
+        after = [
+            ca.if_else(delay == j + 1, voltage, slots[j + 1] if j + 1 < len(slots) else 0)
+            for j in range(len(slots))
+        ]
+        return applied, ca.vertcat(*after)
+
     def residual(self, p: ca.SX) -> ca.SX:
         """max_i |Gamma_i(p, IK(p))|, m^2."""
         theta, _ = self.f["ik"](p, self.params)
@@ -323,14 +353,24 @@ def build_step(
         theta1, _ = loop.joints(x0["p"], x0["p_dot"])
         tick = reference["tick"]
         error = reference["theta_ref"] - theta1
+        measured_error = error
+        if not structure.ideal:  # what the controller sees: the encoder's reading
+            measured_error = reference["theta_ref"] - loop.measured(theta1, reference["noise"])
         memory, voltage_new = loop.sample(
-            {name: x0[name] for name in PID_MEMORY.names}, error, reference["v_ff"]
+            {name: x0[name] for name in PID_MEMORY.names}, measured_error, reference["v_ff"]
         )
+        pending = x0["voltage_pending"]
+        if not structure.ideal:  # the voltage of K samples ago reaches the motor now
+            voltage_new, pending = loop.delayed(voltage_new, pending)
         voltage = ca.if_else(tick, voltage_new, x0["voltage_held"])
         controller_next = {
             name: ca.if_else(tick, memory[name], x0[name]) for name in PID_MEMORY.names
         }
         controller_next["voltage_held"] = voltage
+        controller_next["voltage_pending"] = (
+            x0["voltage_pending"] if structure.ideal
+            else ca.if_else(tick, pending, x0["voltage_pending"])
+        )  # fmt: skip
         plant_state: dict[str, ca.SX] = {
             name: x0[name] for name in ("p", "p_dot", "current") if name in x0
         }

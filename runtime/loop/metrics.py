@@ -31,6 +31,10 @@ class Reduction(StrEnum):
     MAX_ABS_ANY = "max_abs_any"  # one value: max over rows and channels of |x|
     RMS_NORM = "rms_norm"  # one value: sqrt(sum over rows of |x|^2 / rows), |x| over channels
     MAX_NORM = "max_norm"  # one value: max over rows of |x|
+    # per channel: sqrt(sum over rows k >= 1 of (x_k - x_(k-1))^2 / samples), samples the
+    # controller's samples after the first (the rows / the steps per period, rounded down):
+    # the RMS of the change from one controller sample to the next (held between)
+    RMS_CHANGE = "rms_change"
 
 
 #: Channel names of the per-limb and the per-axis outputs.
@@ -61,7 +65,7 @@ class MetricSpec:
 
     @property
     def per_channel(self) -> bool:
-        return self.reduction in (Reduction.RMS, Reduction.MAX_ABS)
+        return self.reduction in (Reduction.RMS, Reduction.MAX_ABS, Reduction.RMS_CHANGE)
 
 
 def metric(output: str, reduction: Reduction, unit: str, stem: str = "", channels=()) -> Any:
@@ -85,6 +89,9 @@ class Metrics:
         RMS and largest distance |p_ref - p| between the desired and the
         actual platform position.
     max_abs_voltage_V : float, V
+    rms_voltage_change_V : tuple of 3 float, V
+        The voltage's chatter per motor: the RMS of its change from one controller
+        sample to the next (each step, for the continuous PID).
     max_abs_tau_Nm : float, N m
     max_constraint_residual_m2 : float, m^2
         Largest |Gamma_i| along the run (0 up to rounding: the IK closes the loop).
@@ -108,6 +115,9 @@ class Metrics:
     rms_position_distance_m: float = metric("position_error", Reduction.RMS_NORM, "m")
     max_position_distance_m: float = metric("position_error", Reduction.MAX_NORM, "m")
     max_abs_voltage_V: float = metric("voltage", Reduction.MAX_ABS_ANY, "V")
+    rms_voltage_change_V: tuple[float, float, float] = metric(
+        "voltage", Reduction.RMS_CHANGE, "V", "rms_voltage_change", LIMBS
+    )
     max_abs_tau_Nm: float = metric("tau", Reduction.MAX_ABS_ANY, "N m")
     max_constraint_residual_m2: float = metric("residual", Reduction.MAX_ABS_ANY, "m^2")
     simulation_call_wall_time_s: float = 0.0
@@ -175,9 +185,19 @@ RUN_COLUMNS: tuple[str, ...] = (*METRIC_COLUMNS, DIVERGED_STEP)
 COLUMN_UNITS: dict[str, str] = {c: spec.unit for spec in METRICS for c in spec.columns}
 
 
-def reduce(reduction: Reduction, values: np.ndarray) -> np.ndarray:
+def change_samples(steps: int, period_steps: int) -> int:
+    """The controller's samples after the first in a run of ``steps`` + 1 rows, sampling
+    every ``period_steps`` rows (at least 1): `Reduction.RMS_CHANGE`'s count."""
+    return max(1, steps // period_steps)
+
+
+def reduce(reduction: Reduction, values: np.ndarray, period_steps: int = 1) -> np.ndarray:
     """``values`` (rows, channels) reduced over the rows as `Reduction` says: shape
-    (channels,) for the per-channel reductions, else (1,)."""
+    (channels,) for the per-channel reductions, else (1,); ``period_steps``, the rows per
+    controller sample, counts the samples of `Reduction.RMS_CHANGE`."""
+    if reduction is Reduction.RMS_CHANGE:
+        samples = change_samples(len(values) - 1, period_steps)
+        return np.sqrt(np.sum(np.diff(values, axis=0) ** 2, axis=0) / samples)
     if reduction is Reduction.RMS:
         return np.sqrt(np.mean(values**2, axis=0))
     if reduction is Reduction.MAX_ABS:
@@ -190,9 +210,13 @@ def reduce(reduction: Reduction, values: np.ndarray) -> np.ndarray:
     return np.array([np.sqrt(squared.max())])
 
 
-def metric_row(outputs: dict[str, np.ndarray]) -> np.ndarray:
+def metric_row(outputs: dict[str, np.ndarray], period_steps: int = 1) -> np.ndarray:
     """A run's metrics from its traces (``outputs`` by `.structure.OUTPUTS` name, each
-    (N + 1, width)), as the whole-run C gives them: `RUN_COLUMNS` order, not diverged."""
-    parts = [reduce(spec.reduction, outputs[spec.output].reshape(len(outputs[spec.output]), -1))
-             for spec in METRICS]  # fmt: skip
+    (N + 1, width)) with its controller sampling every ``period_steps`` rows, as the
+    whole-run C gives them: `RUN_COLUMNS` order, not diverged."""
+    parts = [
+        reduce(spec.reduction, outputs[spec.output].reshape(len(outputs[spec.output]), -1),
+               period_steps)
+        for spec in METRICS
+    ]  # fmt: skip
     return np.concatenate([*parts, [-1.0]])

@@ -63,6 +63,13 @@ ARMATURE = (
 )  # fmt: skip
 #: The driver's limits among the constants: finite, a run needs the general step.
 DRIVER_LIMITS = ("torque_limit", "current_limit")
+#: What the discrete controller's sensing and timing read among the constants: the
+#: encoder's counts per revolution (0: the angle as it is), the noise's standard deviation
+#: (rad) and the delay in controller periods; any nonzero, a run needs the general step.
+SENSING = (("encoder_counts", 1), ("noise_std", 1), ("delay_samples", 1))
+#: The longest delay the discrete step carries, controller periods: its state holds the
+#: voltages computed but not yet applied.
+MAX_DELAY_SAMPLES = 4
 
 
 @dataclass(frozen=True)
@@ -79,12 +86,13 @@ class LoopStructure:
     ideal : bool
         The ideal robot's specialisation, which the whole-run C carries beside the
         general step: frictionless joints (the friction entries replaced by zero
-        torques; CasADi drops the zero terms) and an unlimited driver, so that an ideal
-        robot's step is the one without them operation for operation and its numbers
-        do not move with the C compiler's contractions around their terms
-        (`needs_general` says which runs it cannot take). Every other graph reads
-        friction and limits from the parameters and constants (False). The layouts do
-        not depend on it.
+        torques; CasADi drops the zero terms), an unlimited driver and (discrete) the
+        angle measured as it is, at once, so that an ideal robot's step is the one
+        without them operation for operation and its numbers do not move with the C
+        compiler's contractions around their terms (`needs_general` says which runs it
+        cannot take). Every other graph reads friction, limits and sensing from the
+        parameters and constants (False). The layouts do not depend on it: the ideal
+        step carries the delay line unchanged and reads no noise.
     """
 
     mode: ControllerMode = ControllerMode.CONTINUOUS
@@ -124,13 +132,18 @@ class LoopStructure:
         names.append("integral")
         if self.mode is ControllerMode.DISCRETE:
             names += ["error_previous", "derivative", "voltage_held"]
-        return Layout(tuple((name, 3) for name in names))
+        blocks = [(name, 3) for name in names]
+        if self.mode is ControllerMode.DISCRETE:  # the delay line, the next due first
+            blocks.append(("voltage_pending", 3 * MAX_DELAY_SAMPLES))
+        return Layout(tuple(blocks))
 
     @property
     def inputs(self) -> Layout:
         """Per-step inputs: the continuous controller's `STAGE_REFERENCE` at each stage, or
-        the discrete one's sample (``tick`` 1 at a controller sample, else 0); ``p_ref`` at
-        the step's start, for the platform error the step reports."""
+        the discrete one's sample (``tick`` 1 at a controller sample, else 0, and ``noise``,
+        the measurement noise's standard normal draw of that sample, scaled by the
+        ``noise_std`` constant); ``p_ref`` at the step's start, for the platform error the
+        step reports."""
         if self.mode is ControllerMode.CONTINUOUS:
             blocks = [
                 (f"{name}_{stage}", width)
@@ -138,7 +151,7 @@ class LoopStructure:
                 for name, width in STAGE_REFERENCE.blocks
             ]
             return Layout((*blocks, ("p_ref", 3)))
-        return Layout((("theta_ref", 3), ("v_ff", 3), ("tick", 1), ("p_ref", 3)))
+        return Layout((("theta_ref", 3), ("v_ff", 3), ("tick", 1), ("p_ref", 3), ("noise", 3)))
 
     @property
     def gains(self) -> Layout:
@@ -156,20 +169,38 @@ class LoopStructure:
         motor = ARMATURE if self.armature else IDEAL_MOTOR
         timing = [("dt", 1)]
         if self.mode is ControllerMode.DISCRETE:
-            timing += [("period", 1), ("derivative_filter", 1)]
+            timing += [("period", 1), ("derivative_filter", 1), *SENSING]
         return Layout((*self.gains.blocks, ("voltage_limit", 1), *motor, *timing))
+
+
+def period_entries(structure: LoopStructure) -> tuple[int, int] | None:
+    """Where ``structure``'s constants hold the discrete controller's period and the step
+    (s), or None for the continuous controller (a sample every step)."""
+    if structure.mode is not ControllerMode.DISCRETE:
+        return None
+    return structure.constants["period"].start, structure.constants["dt"].start
+
+
+def period_steps_of(structure: LoopStructure, constants: np.ndarray) -> int:
+    """Steps per controller period of the run of ``constants`` (one row)."""
+    entries = period_entries(structure)
+    return 1 if entries is None else round(constants[entries[0]] / constants[entries[1]])
 
 
 def needs_general(
     structure: LoopStructure, params: np.ndarray, constants: np.ndarray
 ) -> np.ndarray:
     """Which runs of ``structure`` its ideal specialisation cannot run: joints with friction
-    (``params``, (n, len(PARAM_NAMES))) or a finite driver limit (``constants``, (n,
-    ``structure.constants.width``)); bool (n,)."""
+    (``params``, (n, len(PARAM_NAMES))), a finite driver limit or imperfect sensing
+    (``constants``, (n, ``structure.constants.width``)); bool (n,)."""
     rows = with_friction(params)
+    layout = structure.constants
     for name in DRIVER_LIMITS:
-        if name in structure.constants:
-            rows = rows | np.isfinite(constants[:, structure.constants[name]]).any(axis=1)
+        if name in layout:
+            rows = rows | np.isfinite(constants[:, layout[name]]).any(axis=1)
+    for name, _ in SENSING:
+        if name in layout:
+            rows = rows | (constants[:, layout[name]] != 0).any(axis=1)
     return rows
 
 

@@ -42,6 +42,7 @@ _MACROS = {
     ca.OP_ATAN2: "ATAN2",
     ca.OP_ACOS: "ACOS",  # the IK's theta3 (the standalone export; no run uses it)
     ca.OP_EXP: "EXP",  # the joints' friction: its smooth sign and Stribeck hump
+    ca.OP_FLOOR: "FLOOR",  # an encoder's count
 }
 _ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 
@@ -68,6 +69,7 @@ SCALAR_MACROS = r"""typedef double T;
 #define ATAN2(a, b) atan2(a, b)
 #define ACOS(a) acos(a)
 #define EXP(a) exp(a)
+#define FLOOR(a) floor(a)
 """
 #: Calls worth packing into one vector call in the scalar build.
 _PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS, ca.OP_EXP)
@@ -126,13 +128,18 @@ def read_graph(function: ca.Function) -> list[Instruction]:
     return program
 
 
-def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]]], set[int]]:
+def _packed_groups(
+    program: list[Instruction], singles: bool = False
+) -> tuple[dict[int, list[list[int]]], set[int]]:
     """Independent calls of one function, packed in groups of up to four.
 
     A call can run anywhere after its arguments are computed and before its
     result is first used; calls whose windows overlap can share one vector
     call. Intervals stabbed greedily at their earliest end (optimal for
     interval stabbing), four at a time.
+
+    ``singles`` packs a call that has no partner too, as a group of one: every call then
+    goes through the vector call (the lanes' maths library), none through libm's.
 
     Returns
     -------
@@ -162,7 +169,7 @@ def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]
         while windows:
             end = windows[0][1]
             members = [w for w in windows if w[0] < end][:_PACK_WIDTH]
-            if len(members) > 1:
+            if len(members) > 1 or singles:
                 groups[end].append(sorted(w[2] for w in members))
                 replaced.update(w[2] for w in members)
             for w in members:
@@ -170,11 +177,92 @@ def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]
     return groups, replaced
 
 
+def _gathered(program: list[Instruction]) -> list[Instruction]:
+    """``program`` reordered so that independent calls of one function sit side by side,
+    up to four, and the window packing (`_packed_groups`) packs them: each group is
+    emitted once all its members' arguments are, and the instructions that read a member
+    wait for it; everything else keeps its order. CasADi's order puts each call's first
+    user right after it (a joint's friction exps), so that calls whose arguments are
+    ready together rarely overlap in their windows. The values are the same (SSA); only
+    where the C compiler contracts a * b + c could the order matter, so the printer
+    gathers only exact steps. ``program`` itself where no order packs them."""
+    calls = [n for n, i in enumerate(program) if i.op in _PACKED]
+    if not calls:
+        return program
+    defined = {i.out: n for n, i in enumerate(program) if isinstance(i.out, str)}
+    users: dict[str, list[int]] = collections.defaultdict(list)
+    for n, instruction in enumerate(program):
+        if instruction.op not in (ca.OP_INPUT, ca.OP_CONST):
+            for arg in instruction.args:
+                users[arg].append(n)
+
+    def downstream(n: int) -> set[int]:
+        seen, stack = set(), [n]
+        while stack:
+            for user in users.get(str(program[stack.pop()].out), ()):
+                if user not in seen:
+                    seen.add(user)
+                    stack.append(user)
+        return seen
+
+    group_of: dict[int, tuple[int, ...]] = {}
+    for op in _PACKED:
+        ready = sorted(
+            (max(defined[a] for a in program[n].args), n) for n in calls if program[n].op == op
+        )
+        group: list[int] = []
+        reach: set[int] = set()
+        for _, n in [*ready, (0, -1)]:  # (-1: the end, closing the last group)
+            if n < 0 or len(group) == _PACK_WIDTH or n in reach:
+                group_of.update({member: tuple(group) for member in group})
+                group, reach = [], set()
+            if n >= 0:
+                group.append(n)
+                reach |= downstream(n)
+    emitted: set[str] = set()
+    order: list[Instruction] = []
+
+    def is_ready(n: int) -> bool:
+        instruction = program[n]
+        return instruction.op in (ca.OP_INPUT, ca.OP_CONST) or all(
+            a in emitted for a in instruction.args
+        )
+
+    waiting, done = list(range(len(program))), set()
+    while waiting:
+        rest = []
+        for n in waiting:
+            if n in done:
+                continue
+            members = group_of.get(n, (n,))
+            if all(is_ready(m) for m in members):
+                for m in members:
+                    order.append(program[m])
+                    done.add(m)
+                    out = program[m].out
+                    if isinstance(out, str):
+                        emitted.add(out)
+            else:
+                rest.append(n)
+        if len(rest) == len(waiting):  # two groups wait for each other: no such order
+            return program
+        waiting = rest
+    return order
+
+
 def step_body(
-    program: list[Instruction], inputs: Sequence[str], outputs: Sequence[str], pack: bool = True
+    program: list[Instruction],
+    inputs: Sequence[str],
+    outputs: Sequence[str],
+    pack: bool = True,
+    exact: bool = False,
 ) -> str:
     """C statements of the step: ``inputs``/``outputs`` name its argument arrays in order;
-    ``pack`` packs independent atan2, sin, cos and exp calls (`_packed_groups`)."""
+    ``pack`` packs independent atan2, sin, cos and exp calls (`_packed_groups`); ``exact``
+    packs the single calls too (``*_X1``), so that the scalar build calls the maths
+    functions the lanes call, after gathering the calls into groups (`_gathered`)."""
+    if pack and exact:
+        program = _gathered(program)
     denominators = collections.Counter(i.args[1] for i in program if i.op == ca.OP_DIV)
     constants = {i.out: i.value for i in program if i.op == ca.OP_CONST}
     # A constant that only ever divides becomes a factor (its reciprocal): not a variable.
@@ -185,7 +273,7 @@ def step_body(
         for k, arg in enumerate(i.args)
         if not (i.op == ca.OP_DIV and k == 1 and arg in constants)
     }
-    groups, replaced = _packed_groups(program) if pack else ({}, set())
+    groups, replaced = _packed_groups(program, singles=exact) if pack else ({}, set())
     lines: list[str] = []
     reciprocals: set[str] = set()
     for n, instruction in enumerate(program):

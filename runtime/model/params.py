@@ -218,6 +218,22 @@ class Friction:
         return lines
 
 
+def _angle_of(cos_phi: float, sin_phi: float) -> float:
+    """An angle whose cosine and sine are ``cos_phi`` and ``sin_phi`` to the last bit where
+    one lies within a few ulps of atan2's or of it plus or minus 2 pi (so that a vector read
+    back gives itself, and the run of a table's row computes with the row's own entries),
+    else atan2's."""
+    angle = math.atan2(sin_phi, cos_phi)
+    for turn in (angle, angle + 2 * math.pi, angle - 2 * math.pi):
+        up = down = turn
+        for _ in range(8):
+            for trial in (up, down):
+                if math.cos(trial) == cos_phi and math.sin(trial) == sin_phi:
+                    return trial
+            up, down = math.nextafter(up, math.inf), math.nextafter(down, -math.inf)
+    return angle
+
+
 @dataclasses.dataclass(frozen=True)
 class Params:
     """Geometry, inertia and gravity of one robot, SI units.
@@ -340,7 +356,7 @@ class Params:
         NaN masses mean unknown (kinematics only), as `vector` writes them.
         """
         values = dict(zip(PARAM_NAMES, (float(v) for v in vector), strict=True))
-        phi = tuple(math.atan2(values[f"sin_phi_{i}"], values[f"cos_phi_{i}"]) for i in (1, 2, 3))
+        phi = tuple(_angle_of(values[f"cos_phi_{i}"], values[f"sin_phi_{i}"]) for i in (1, 2, 3))
         masses: dict[str, float | None] = {key: values[key] for key in _MASS_KEYS}
         if all(math.isnan(values[key]) for key in _MASS_KEYS):
             masses = dict.fromkeys(_MASS_KEYS)

@@ -82,6 +82,15 @@ def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
         rows += [
             ("rate", _number(controller.rate, "Hz")),
             ("derivative filter T_f", _number(controller.derivative_filter, "s")),
+            (
+                "encoder",
+                "none"
+                if controller.encoder_counts is None
+                else f"{controller.encoder_counts} counts/rev",
+            ),
+            ("measurement noise", _number(controller.noise_std, "rad")),
+            ("noise seed", str(settings.seed)),
+            ("delay", _number(controller.delay_samples, "periods")),
         ]
     rows += [
         ("voltage limit", _number(controller.voltage_limit, "V")),
@@ -154,6 +163,10 @@ def render_report(
     )
     scalar_rows = [
         ("max |V|", _number(metrics.max_abs_voltage_V, "V")),
+        (
+            "voltage chatter (RMS change per sample), motors 1-3",
+            ", ".join(f"{v:.4g}" for v in metrics.rms_voltage_change_V) + " V",
+        ),
         ("max |tau|", _number(metrics.max_abs_tau_Nm, "N m")),
         ("max constraint residual", f"{metrics.max_constraint_residual_m2:.2g} m^2"),
         ("RK4 steps", str(metrics.steps)),

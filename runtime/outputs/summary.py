@@ -13,8 +13,21 @@ from pathlib import Path
 from ..model.robot import without_round_off
 from ..sim.result import SimulationResult
 from ..sim.run_spec import Run
-from ..sim.settings import CoupledGains, PIDGains
+from ..sim.settings import Controller, CoupledGains, PIDGains
 from ..sim.trajectory import trajectory_label
+
+
+def sensing_text(controller: Controller, seed: int) -> str:
+    """What the discrete controller's measurement adds to a run's description ("" when
+    it reads the exact angle at once)."""
+    parts = []
+    if controller.encoder_counts is not None:
+        parts.append(f"encoders of {controller.encoder_counts} counts/rev")
+    if controller.noise_std:
+        parts.append(f"noise {controller.noise_std:.4g} rad (seed {seed})")
+    if controller.delay_samples:
+        parts.append(f"delay {controller.delay_samples} periods")
+    return "".join(f", {part}" for part in parts)
 
 
 def run_summary(
@@ -31,6 +44,7 @@ def run_summary(
     pid_text = f"continuous {law}" if rate is None else f"discrete {law} at {rate:.12g} Hz"
     if rate is not None:
         pid_text += f" (every {settings.period_steps} steps)"
+        pid_text += sensing_text(settings.controller, settings.seed)
     lines.append(
         f"  {metrics.steps} RK4 steps of {settings.dt * 1e3:g} ms ({result.t[-1]:.3f} s), "
         f"{pid_text}, model {run.robot.backend}, run {result.engine}"
@@ -71,6 +85,8 @@ def run_summary(
         f"max |tau| = {metrics.max_abs_tau_Nm:.4g} N m, "
         f"max constraint residual = {metrics.max_constraint_residual_m2:.3g} m^2"
     )
+    chatter = ", ".join(f"{v:.4g}" for v in metrics.rms_voltage_change_V)
+    lines.append(f"  voltage chatter (RMS change per controller sample) = {chatter} V")
     lines.append(
         f"  simulation call {metrics.simulation_call_wall_time_s * 1e3:.1f} ms; "
         f"total with outputs {total:.2f} s"

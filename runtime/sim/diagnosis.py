@@ -3,7 +3,9 @@
 A run whose state became non-finite has usually done one of a few things,
 checked here in order of how plainly they explain it:
 
-1. nothing held the platform up: no proportional and no integral gain;
+1. nothing held the platform up: no proportional and no integral gain; or
+   the discrete controller's measurement did it: the same run without its
+   delay, encoder or noise (each alone, then all) does not diverge by then;
 2. the motors could not: the voltage that holds the platform still on its
    reference (the generated inverse dynamics at rest, through the motor's
    static inverse) exceeds the voltage limit somewhere, or the voltage that
@@ -26,8 +28,11 @@ advice. The checks cost a few milliseconds and run only for a failed run.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
+from ..choices import ControllerMode
 from ..errors import MarylandError, UnreachableError
 from ..model.robot import Robot
 from .linearisation import loop_eigenvalues, rk4_limit, sample_times, sampled_loop_radius
@@ -48,7 +53,11 @@ def diagnose_divergence(
         The platform positions of the run's rows before it diverged (t_0 ..),
         for the workspace check.
     """
-    causes = [*_control_causes(robot, settings), *_stability_causes(robot, settings)]
+    causes = [
+        *_control_causes(robot, settings),
+        *_sensing_causes(robot, settings, t_diverged),
+        *_stability_causes(robot, settings),
+    ]
     causes += _workspace_causes(robot, settings, p_rows)
     if not causes:
         return "the gains, the controller rate or the step may be unstable for this robot"
@@ -93,6 +102,57 @@ def _control_causes(robot: Robot, settings: RunSettings) -> list[str]:
                     "along the run)"
                 ]
     return []
+
+
+#: The discrete controller's measurement effects, how a cause names each, and its settings
+#: when it is left out.
+_SENSING = (
+    ("delay_samples", "the delay of {} controller periods (it costs the loop phase: lower "
+     "K_d, filter the derivative or raise the rate)", 0),
+    ("encoder_counts", "the encoders' {} counts per revolution (their steps reach the "
+     "derivative as jumps: filter it)", None),
+    ("noise_std", "the measurement noise of {} rad", 0.0),
+)  # fmt: skip
+
+
+def _sensing_causes(robot: Robot, settings: RunSettings, t_diverged: float) -> list[str]:
+    """The measurement effects the divergence needs: the run up to just after it without
+    each (alone, then all together) stays finite."""
+    controller = settings.controller
+    if controller.mode is not ControllerMode.DISCRETE:
+        return []
+    present = [entry for entry in _SENSING if getattr(controller, entry[0]) != entry[2]]
+    if not present:
+        return []
+    duration = min(settings.steps * settings.dt, t_diverged + 10 * settings.dt)
+
+    def finite_without(entries) -> bool:
+        changes = {name: unset for name, _, unset in entries}
+        run = dataclasses.replace(
+            settings, controller=dataclasses.replace(controller, **changes), duration=duration
+        )
+        return _finite(robot, run)
+
+    alone = [
+        f"{text.format(getattr(controller, name))}: without it the same run does not diverge"
+        for name, text, unset in present
+        if finite_without([(name, text, unset)])
+    ]
+    if alone:
+        return alone
+    if len(present) > 1 and finite_without(present):
+        named = ", ".join(name for name, _, _ in present)
+        return [f"the measurement's {named} together: the same run without them does not diverge"]
+    return []
+
+
+def _finite(robot: Robot, settings: RunSettings) -> bool:
+    """Whether ``settings``' run stays finite (the whole-run C, one lane)."""
+    from .executor import execute
+    from .run_inputs import prepare_run, reference_inputs
+
+    batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
+    return execute(batch, lanes=1, traces=False).failures[0] is None
 
 
 def _stability_causes(robot: Robot, settings: RunSettings) -> list[str]:

@@ -41,7 +41,7 @@ import numpy as np
 from ..choices import Engine, parse_choice
 from ..loop.graph import build_step
 from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS, Metrics, metric_row
-from ..loop.structure import OUTPUTS, LoopStructure, needs_general
+from ..loop.structure import OUTPUTS, LoopStructure, needs_general, period_steps_of
 from ..model.compiled import compile_cached
 from ..model.fastcall import BufferedFunction
 from .run_inputs import RunBatch
@@ -171,16 +171,15 @@ def _execute_generated(
     def run_group(group: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, float]:
         structure = batch.structure if general[group[0]] else ideal
         which = batch.reference_index[group]
-        shared = bool((which == which[0]).all())
-        u = (
-            batch.references[which[0]].u
-            if shared
-            else np.stack([batch.references[k].u for k in which])
-        )
+        if (which == which[0]).all():
+            u = batch.references[which[0]].u
+        else:
+            u = np.stack([batch.references[k].u for k in which])
+        noise = batch.noise(group) if batch.noisy(group) else None  # each lane its own
         start = time.perf_counter()
         metrics, trace = library.run(
             structure, batch.steps, batch.x0[group], u, batch.params[group],
-            batch.constants[group], traces=any(int(i) in wanted for i in group),
+            batch.constants[group], traces=any(int(i) in wanted for i in group), noise=noise,
         )  # fmt: skip
         return metrics, trace, time.perf_counter() - start
 
@@ -255,8 +254,7 @@ def _execute_casadi(batch: RunBatch, engine: Engine, threads: int, wanted: set[i
     call.inputs["x"].reshape(size, n_x)[...] = batch.x0
     u_in = call.inputs["u"].reshape(size, total, -1)
     for run in range(size):
-        u = batch.reference(run).u
-        u_in[run, : steps + 1] = u
+        u = batch.inputs(run, out=u_in[run, : steps + 1])
         u_in[run, steps + 1 :] = u[-1]  # padding: the reference held
     call.inputs["params"].reshape(size, chunks, -1)[...] = batch.params[:, None, :]
     call.inputs["constants"].reshape(size, chunks, -1)[...] = batch.constants[:, None, :]
@@ -280,7 +278,7 @@ def _execute_casadi(batch: RunBatch, engine: Engine, threads: int, wanted: set[i
                 kept[run] = _split(structure, rows[:diverged])
             continue
         traces = _split(structure, rows)
-        metrics[run] = metric_row(traces.outputs)
+        metrics[run] = metric_row(traces.outputs, period_steps_of(structure, batch.constants[run]))
         if run in wanted:
             kept[run] = traces
     return BatchOutput(metrics, failures, kept, engine, wall_time, steps)

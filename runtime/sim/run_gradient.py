@@ -117,7 +117,7 @@ def cost_inputs(
     batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
     rows = batch.steps + 1
     chunks = -(-rows // CHUNK_STEPS)
-    reference = batch.reference(0).u
+    reference = batch.inputs(0)  # with the run's noise draws, held fixed
     u = np.zeros((chunks * CHUNK_STEPS, reference.shape[1] + 1))
     u[:rows, :-1], u[rows:, :-1] = reference, reference[-1]  # the reference held beyond
     u[:rows, -1] = 1.0  # the weight of each row: padding rows do not count

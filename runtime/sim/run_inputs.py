@@ -33,6 +33,7 @@ from ..loop.layout import Layout
 from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
 from ..model.params import KINEMATIC_ENTRIES, Params
 from ..model.robot import Robot, unreachable_reason
+from .noise import noise_inputs
 from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library, thread_pool
 from .settings import (
     OFFSET_NAMES,
@@ -107,6 +108,8 @@ class RunBatch:
         Parameter vectors (`..model.params.PARAM_NAMES` order).
     constants : ndarray, shape (n, n_constants)
         The step's constants (`LoopStructure.constants`).
+    seeds : ndarray of int, shape (n,)
+        Each run's noise seed (`.noise`; read where its ``noise_std`` is not 0).
     """
 
     references: list[ReferenceInputs]
@@ -114,6 +117,7 @@ class RunBatch:
     x0: np.ndarray
     params: np.ndarray
     constants: np.ndarray
+    seeds: np.ndarray
 
     def __post_init__(self) -> None:
         first = self.references[0]
@@ -134,6 +138,37 @@ class RunBatch:
     def reference(self, run: int) -> ReferenceInputs:
         """The reference inputs of run ``run``."""
         return self.references[int(self.reference_index[run])]
+
+    def noisy(self, runs: np.ndarray) -> bool:
+        """Whether any of ``runs`` (indices) measures with noise."""
+        layout = self.structure.constants
+        return "noise_std" in layout and bool(self.constants[runs, layout["noise_std"]].any())
+
+    def noise(self, runs: np.ndarray) -> np.ndarray:
+        """The ``noise`` inputs of ``runs`` (indices), (len(runs), N + 1, 3): each run's draws
+        (`.noise.noise_inputs`) where it measures with noise, else zeros."""
+        rows = np.zeros((len(runs), self.steps + 1, 3))
+        layout = self.structure.constants
+        for slot, run in enumerate(np.asarray(runs).tolist()):
+            if self.constants[run, layout["noise_std"]].any():
+                ticks = self.reference(run).u[:, self.structure.inputs["tick"]][:, 0] != 0
+                rows[slot] = noise_inputs(int(self.seeds[run]), ticks)
+        return rows
+
+    def inputs(self, run: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Run ``run``'s per-step inputs (N + 1, n_u): its reference's, with its noise's
+        draws (`.noise.noise_inputs`) where it measures with noise (then a copy, into
+        ``out`` if given; else the shared read-only reference unless ``out`` is given)."""
+        u = self.reference(run).u
+        noisy = self.noisy(np.array([run]))
+        if out is None and not noisy:
+            return u
+        out = np.array(u) if out is None else out
+        if out is not u:
+            out[: len(u)] = u
+        if noisy:
+            out[: len(u), self.structure.inputs["noise"]] = self.noise(np.array([run]))[0]
+        return out
 
 
 class ReferenceCache:
@@ -659,6 +694,7 @@ def prepare_batch(
     settings: RunSettings,
     overrides: Mapping[str, np.ndarray] | None = None,
     initial_velocity: np.ndarray | None = None,
+    seeds: np.ndarray | None = None,
 ) -> RunBatch:
     """Runs of the parameter vectors ``params`` (n, n_params) under ``settings``.
 
@@ -673,6 +709,8 @@ def prepare_batch(
         (``trajectory_scale`` is the references' business).
     initial_velocity : ndarray, shape (n, 3), m/s, optional
         The runs start at rest unless given.
+    seeds : ndarray of int, shape (n,), optional
+        Each run's noise seed (default: ``settings.seed`` for all).
     """
     overrides = overrides or {}
     reference_index = np.asarray(reference_index, dtype=int)
@@ -689,6 +727,7 @@ def prepare_batch(
         x0=initial_states(structure, starts + offsets, initial_velocity),
         params=np.ascontiguousarray(params, dtype=float),
         constants=constants_rows(structure, settings, overrides, count),
+        seeds=np.full(count, settings.seed) if seeds is None else np.asarray(seeds),
     )
 
 
@@ -761,9 +800,9 @@ def initial_states(
     structure: LoopStructure, p0: np.ndarray, p_dot0: np.ndarray | None = None
 ) -> np.ndarray:
     """States (n, n_x) on ``p0`` (n, 3) m, at rest unless ``p_dot0`` (n, 3) m/s is given,
-    controller memory and currents zero (`LoopStructure.state`)."""
+    controller memory, delay line and currents zero (`LoopStructure.state`)."""
     p0 = np.atleast_2d(p0)
-    blocks = {name: np.zeros_like(p0, dtype=float) for name in structure.state.names}
+    blocks = {name: np.zeros((len(p0), width)) for name, width in structure.state.blocks}
     blocks["p"] = p0
     if p_dot0 is not None:
         blocks["p_dot"] = np.broadcast_to(p_dot0, p0.shape)

@@ -173,7 +173,7 @@ class RunLibrary:
             function.restype = ctypes.c_long
             function.argtypes = [
                 ctypes.c_long, double_p, double_p, ctypes.c_long, double_p, double_p, double_p,
-                double_p,
+                double_p, double_p,
             ]  # fmt: skip
             functions[structure.name] = function
         for name in POINT_MAPS:
@@ -336,6 +336,7 @@ class RunLibrary:
         params: np.ndarray,
         constants: np.ndarray,
         traces: bool = False,
+        noise: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Run up to W runs in one call.
 
@@ -346,6 +347,9 @@ class RunLibrary:
         u : ndarray, shape (steps + 1, n_u) shared by all, or (L, steps + 1, n_u)
         traces : bool
             Also return each row's state and outputs.
+        noise : ndarray, shape (L, steps + 1, 3), optional
+            Each run's own entries of u's ``noise`` block (`.noise.noise_inputs`), over
+            the shared ``u``'s (a discrete step's; others read none).
 
         Returns
         -------
@@ -362,21 +366,29 @@ class RunLibrary:
             padded = np.concatenate([rows, np.repeat(rows[-1:], lanes - count, axis=0)])
             return np.ascontiguousarray(padded.T)
 
+        def lane_minor_rows(rows: np.ndarray) -> np.ndarray:  # (L, N + 1, n) -> (N + 1, n, W)
+            padded = np.concatenate([rows, np.repeat(rows[-1:], lanes - count, axis=0)])
+            return np.ascontiguousarray(np.moveaxis(padded, 0, -1))
+
         if u.ndim == 2:
             u_lanes, u_buffer = 1, np.ascontiguousarray(u)
         else:
-            padded = np.concatenate([u, np.repeat(u[-1:], lanes - count, axis=0)])
-            u_lanes, u_buffer = lanes, np.ascontiguousarray(np.moveaxis(padded, 0, -1))
+            u_lanes, u_buffer = lanes, lane_minor_rows(u)
         n_x = x0.shape[1]
         metrics = np.empty((len(RUN_COLUMNS), lanes))
         trace = np.empty((steps + 1, n_x + OUTPUTS.width, lanes)) if traces else None
         arrays = [lane_minor(x0), u_buffer, lane_minor(params), lane_minor(constants)]
+        noise_pointer = None
+        if noise is not None:
+            arrays.append(lane_minor_rows(noise))
+            noise_pointer = arrays[-1].ctypes.data_as(_DOUBLE_P)
         pointer = [a.ctypes.data_as(_DOUBLE_P) for a in arrays]
         out = metrics.ctypes.data_as(_DOUBLE_P)
         trace_pointer = None if trace is None else trace.ctypes.data_as(_DOUBLE_P)
         self._functions[structure.name](
-            steps, pointer[0], pointer[1], u_lanes, pointer[2], pointer[3], out, trace_pointer
-        )
+            steps, pointer[0], pointer[1], u_lanes, noise_pointer, pointer[2], pointer[3], out,
+            trace_pointer,
+        )  # fmt: skip
         return (
             np.ascontiguousarray(metrics[:, :count].T),
             None if trace is None else np.moveaxis(trace[:, :, :count], -1, 0),

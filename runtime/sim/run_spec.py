@@ -17,6 +17,10 @@ Q, R, c_d          the LQR design's weights and the single-link damping paper's
 design_pose        where lqr-coupled linearises (m)                     the start
 mode, rate         continuous, or discrete at a rate (Hz)               continuous
 derivative_filter  discrete derivative filter time constant (s)         0
+encoder_counts     discrete: the encoder's counts per revolution         none
+noise_std          discrete: Gaussian noise on the measured angle (rad)  0
+delay_samples      discrete: controller periods until V is applied       0
+seed               the noise's seed (whole number)                      0
 voltage_limit      V                                                    none
 feedforward        none, gravity, computed-torque                       none
 K_m, armature      the motor: tau = K_m V, or an armature R L K_t K_b   K_m = 0.99
@@ -58,8 +62,12 @@ from .settings import (
     DEFAULT_DT,
     DEFAULT_FEEDFORWARD,
     DEFAULT_MODE,
+    DEFAULT_SEED,
     GAIN_NAMES,
+    NO_DELAY,
     NO_DRIVER_LIMIT,
+    NO_ENCODER,
+    NO_NOISE,
     NO_OFFSET,
     NO_VOLTAGE_LIMIT,
     OFFSET_NAMES,
@@ -72,6 +80,7 @@ from .settings import (
     Motor,
     PIDGains,
     RunSettings,
+    checked_seed,
 )
 from .trajectory import DEFAULT_TRAJECTORY, TRAJECTORY_PRESETS, Scaled, Trajectory, load_trajectory
 
@@ -144,6 +153,24 @@ class RunSpec:
             "the discrete derivative's filter time constant, s (0: a difference)", "T_F"
         ),
     )
+    encoder_counts: int | None = field(
+        default=NO_ENCODER,
+        metadata=_about("discrete: the controller reads encoders of N counts per revolution", "N"),
+    )
+    noise_std: float = field(
+        default=NO_NOISE,
+        metadata=_about("discrete: Gaussian noise on each measured angle, rad", "RAD"),
+    )
+    delay_samples: int = field(
+        default=NO_DELAY,
+        metadata=_about(
+            "discrete: controller periods from a measurement to its voltage at the motor", "K"
+        ),
+    )
+    seed: int = field(
+        default=DEFAULT_SEED,
+        metadata=_about("the measurement noise's seed: the same seed, the same noise", "SEED"),
+    )
     voltage_limit: float = field(
         default=NO_VOLTAGE_LIMIT, metadata=_about("motor voltage limit, V", "V")
     )
@@ -208,6 +235,12 @@ class RunSpec:
             value = getattr(self, name)
             if value is not None:
                 set_(name, SETTINGS[name].check(value))
+        for name in ("encoder_counts", "delay_samples"):
+            value = getattr(self, name)
+            if value is not None:
+                set_(name, int(SETTINGS[name].check(value)))
+        set_("noise_std", SETTINGS["noise_std"].check(self.noise_std))
+        set_("seed", checked_seed(self.seed))
         if self.R is not None:
             set_("R", SETTINGS["R"].check(self.R))
         if self.c_d is not None:
@@ -335,12 +368,14 @@ class RunSpec:
         controller = Controller(
             gains, mode=self.mode, rate=self.rate, derivative_filter=self.derivative_filter,
             voltage_limit=self.voltage_limit, feedforward=self.feedforward,
+            encoder_counts=self.encoder_counts, noise_std=self.noise_std,
+            delay_samples=self.delay_samples,
         )  # fmt: skip
         automatic = self.dt == AUTO_STEP
         settings = RunSettings(
             trajectory, controller, motor, dt=DEFAULT_DT if automatic else float(self.dt),
             duration=self.duration, initial_offset=self.initial_offset,
-            allow_unstable_step=self.allow_unstable_step,
+            allow_unstable_step=self.allow_unstable_step, seed=self.seed,
         )  # fmt: skip
         choice = None
         if automatic:

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..choices import ControllerMode, Feedforward, parse_choice
 from ..errors import ParameterError
-from ..loop.structure import LoopStructure
+from ..loop.structure import MAX_DELAY_SAMPLES, LoopStructure
 from .trajectory import Scaled, Trajectory, checked_motion, value_key
 
 #: RK4 step of a run, s (the paper's controller runs at 1 kHz), and the output
@@ -48,6 +48,15 @@ NO_VOLTAGE_LIMIT = math.inf
 NO_DRIVER_LIMIT = math.inf
 #: A plain backward difference for the discrete derivative (filter time constant 0 s).
 NO_DERIVATIVE_FILTER = 0.0
+#: The discrete controller reads the angle as it is by default: no encoder (None), no
+#: noise (rad), no delay (controller periods: the voltage of a sample is applied at once).
+NO_ENCODER = None
+NO_NOISE = 0.0
+NO_DELAY = 0
+#: The measurement noise's seed by default (`.noise`).
+DEFAULT_SEED = 0
+#: A seed is a whole number below this (it keys NumPy's Philox and a sweep's int64 column).
+SEED_LIMIT = 2**63
 #: The paper's LQR weights (`.single_link.lqr_pid`): Q = diag(PAPER_Q) on
 #: (int e, e, e_dot), R = PAPER_R on the voltage.
 PAPER_Q = (1.0, 1.0, 1.0)
@@ -65,11 +74,18 @@ class Rule(StrEnum):
     NONNEGATIVE = "a finite number >= 0"
     FINITE = "a finite number"
     LIMIT = "positive (inf: no limit)"
+    COUNTS = "a whole number >= 2"
+    DELAY = f"a whole number from 0 to {MAX_DELAY_SAMPLES}"
 
     def valid(self, values: Any) -> np.ndarray:
         """Which of ``values`` (array_like of float) meet the rule."""
         v = np.asarray(values, dtype=float)
         with np.errstate(invalid="ignore"):
+            whole = np.isfinite(v) & (v == np.floor(v))
+            if self is Rule.COUNTS:
+                return whole & (v >= 2)
+            if self is Rule.DELAY:
+                return whole & (v >= 0) & (v <= MAX_DELAY_SAMPLES)
             if self is Rule.POSITIVE:
                 return np.isfinite(v) & (v > 0)
             if self is Rule.NONNEGATIVE:
@@ -134,6 +150,9 @@ SETTINGS: dict[str, Setting] = _settings(
     ("K_m", "N m/V", Rule.POSITIVE),
     ("rate", "Hz", Rule.POSITIVE),
     ("derivative_filter", "s", Rule.NONNEGATIVE),
+    ("encoder_counts", "counts/rev", Rule.COUNTS),
+    ("noise_std", "rad", Rule.NONNEGATIVE),
+    ("delay_samples", "periods", Rule.DELAY),
     ("armature_R", "ohm", Rule.POSITIVE),
     ("armature_L", "H", Rule.POSITIVE),
     ("armature_K_t", "N m/A", Rule.POSITIVE),
@@ -155,10 +174,13 @@ SETTINGS: dict[str, Setting] = _settings(
 )
 #: The settings a batch may vary row by row (the step and the duration fix a run's rows).
 ROW_SETTINGS = (
-    "K_i", "K_p", "K_d", "voltage_limit", "K_m", "rate", "derivative_filter", "armature_R",
-    "armature_L", "armature_K_t", "armature_K_b", "torque_limit", "current_limit", "offset_x",
-    "offset_y", "offset_z", "trajectory_scale",
+    "K_i", "K_p", "K_d", "voltage_limit", "K_m", "rate", "derivative_filter", "encoder_counts",
+    "noise_std", "delay_samples", "armature_R", "armature_L", "armature_K_t", "armature_K_b",
+    "torque_limit", "current_limit", "offset_x", "offset_y", "offset_z", "trajectory_scale",
 )  # fmt: skip
+#: The discrete controller's sensing and timing (`Controller`): the settings of a real
+#: controller's measurement, none of which the continuous PID has.
+SENSING_NAMES = ("encoder_counts", "noise_std", "delay_samples")
 #: The independent-joint PID's gains and the armature's constants, in their orders.
 GAIN_NAMES = ("K_i", "K_p", "K_d")
 ARMATURE_NAMES = ("armature_R", "armature_L", "armature_K_t", "armature_K_b")
@@ -348,6 +370,21 @@ class Controller:
         while saturated (anti-windup).
     feedforward : Feedforward or {"none", "gravity", "computed-torque"}
         Voltage added from the generated inverse dynamics of the reference.
+    encoder_counts : int, optional
+        Discrete mode only: the controller reads each angle from an encoder of this
+        many counts per revolution, round(theta1 N / (2 pi)) 2 pi / N (None: the angle
+        as it is).
+    noise_std : float, rad
+        Discrete mode only: Gaussian noise on each measured angle (before the encoder
+        rounds it), one independent draw per joint and sample (`.noise`; the run's seed
+        picks them).
+    delay_samples : int
+        Discrete mode only: whole controller periods between a measurement and the
+        voltage it produces reaching the motor (0: at once, the zero-order hold), at most
+        `MAX_DELAY_SAMPLES`.
+
+    The discrete PID differentiates the measured angles (a filtered backward difference
+    of the measured error): a real controller has no tachometer.
     """
 
     gains: PIDGains | CoupledGains
@@ -356,6 +393,9 @@ class Controller:
     derivative_filter: float | None = None
     voltage_limit: float = NO_VOLTAGE_LIMIT
     feedforward: Feedforward = DEFAULT_FEEDFORWARD
+    encoder_counts: int | None = NO_ENCODER
+    noise_std: float = NO_NOISE
+    delay_samples: int = NO_DELAY
 
     def __post_init__(self) -> None:
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -377,7 +417,19 @@ class Controller:
             set_("derivative_filter", SETTINGS["derivative_filter"].check(
                 self.derivative_filter if filter_time is None else filter_time
             ))  # fmt: skip
+            if self.encoder_counts is not None:
+                set_("encoder_counts", int(SETTINGS["encoder_counts"].check(self.encoder_counts)))
+            set_("noise_std", SETTINGS["noise_std"].check(self.noise_std))
+            set_("delay_samples", int(SETTINGS["delay_samples"].check(self.delay_samples)))
         else:
+            for name, unset in zip(SENSING_NAMES, (NO_ENCODER, NO_NOISE, NO_DELAY), strict=True):
+                value = getattr(self, name)
+                if value != unset:
+                    raise ParameterError(
+                        f"{name} = {shown(value)} is for mode = discrete (the continuous PID "
+                        "reads the exact angle at once): set mode = discrete and a rate, or "
+                        "leave it out"
+                    )
             if self.rate is not None:
                 raise ParameterError(
                     f"rate = {shown(self.rate)} Hz is for mode = discrete; the continuous PID "
@@ -418,6 +470,9 @@ class RunSettings:
     allow_unstable_step : bool
         Run a fixed step beyond RK4's stability limit for the loop anyway
         (`.step_check`; by default such a step is refused, with the limit).
+    seed : int
+        Picks the measurement noise's draws (`.noise`), 0 <= seed < 2**63 (default
+        `DEFAULT_SEED`); the same seed, the same noise, bit for bit.
 
     Variants are `dataclasses.replace` of one (steps and period are
     recomputed), or `with_settings` by setting name.
@@ -437,6 +492,7 @@ class RunSettings:
     duration: float | None = None
     initial_offset: tuple[float, float, float] = NO_OFFSET
     allow_unstable_step: bool = False
+    seed: int = DEFAULT_SEED
     steps: int = field(init=False)
     period_steps: int = field(init=False)
 
@@ -468,6 +524,7 @@ class RunSettings:
         entries = [SETTINGS[name].check(v) for name, v in zip(OFFSET_NAMES, offset, strict=True)]
         object.__setattr__(self, "initial_offset", tuple(entries))
         require_type("allow_unstable_step", self.allow_unstable_step, bool, "True or False")
+        object.__setattr__(self, "seed", checked_seed(self.seed))
         object.__setattr__(self, "steps", steps)
         object.__setattr__(self, "period_steps", self._period_steps())
 
@@ -511,9 +568,21 @@ class RunSettings:
             "armature": None if motor.armature is None else vars(motor.armature),
             "torque_limit_Nm": motor.torque_limit,
             "current_limit_A": motor.current_limit,
+            "encoder_counts": controller.encoder_counts,
+            "noise_std_rad": controller.noise_std,
+            "delay_samples": controller.delay_samples,
+            "seed": self.seed,
             "initial_offset_m": list(self.initial_offset),
             "allow_unstable_step": self.allow_unstable_step,
         }
+
+
+def checked_seed(seed: Any) -> int:
+    """``seed`` as an int, or a `ParameterError` unless a whole number in [0, `SEED_LIMIT`)."""
+    whole = isinstance(seed, int | np.integer) and not isinstance(seed, bool | np.bool_)
+    if not whole or not 0 <= seed < SEED_LIMIT:
+        raise ParameterError(f"seed = {shown(seed)} must be a whole number from 0 to 2**63 - 1")
+    return int(seed)
 
 
 def period_steps(rate: float, dt: float) -> tuple[int, str]:
@@ -541,6 +610,11 @@ def setting_values(settings: RunSettings) -> dict[str, float]:
     if controller.mode is ControllerMode.DISCRETE:
         assert controller.rate is not None and controller.derivative_filter is not None
         values["rate"], values["derivative_filter"] = controller.rate, controller.derivative_filter
+        values["encoder_counts"] = controller.encoder_counts or 0  # (0: none, the constant's)
+        values["noise_std"], values["delay_samples"] = (
+            controller.noise_std,
+            controller.delay_samples,
+        )
     if motor.armature is not None:
         values.update(motor.armature.values())
         values["current_limit"] = motor.current_limit
@@ -565,7 +639,7 @@ def with_settings(settings: RunSettings, values: Mapping[str, float]) -> RunSett
         require_pid(gains, "varying the gains")
         gains = PIDGains(*(now[name] for name in GAIN_NAMES))
     if controller.mode is not ControllerMode.DISCRETE:
-        for name in ("rate", "derivative_filter"):
+        for name in ("rate", "derivative_filter", *SENSING_NAMES):
             if name in values:
                 raise ParameterError(
                     f"{name} varies the discrete controller's, but the run's is continuous: "
@@ -576,9 +650,15 @@ def with_settings(settings: RunSettings, values: Mapping[str, float]) -> RunSett
             "the armature's constants vary an armature motor, but the run's motor is the ideal "
             "tau = K_m V: give the run an armature"
         )
+    given = values.get("encoder_counts")  # (else 0 stands for none among the values)
+    counts = controller.encoder_counts
+    if given is not None:
+        counts = int(SETTINGS["encoder_counts"].check(given))
     controller = dataclasses.replace(
         controller, gains=gains, voltage_limit=now["voltage_limit"], rate=now.get("rate"),
-        derivative_filter=now.get("derivative_filter"),
+        derivative_filter=now.get("derivative_filter"), encoder_counts=counts,
+        noise_std=now.get("noise_std", NO_NOISE),
+        delay_samples=int(SETTINGS["delay_samples"].check(now.get("delay_samples", NO_DELAY))),
     )  # fmt: skip
     armature = None if motor.armature is None else Armature(*(now[n] for n in ARMATURE_NAMES))
     scale = SETTINGS["trajectory_scale"].check(now["trajectory_scale"])

@@ -28,6 +28,7 @@ one generated map call over all of them
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -46,6 +47,7 @@ from ..sim.settings import (
     GAIN_NAMES,
     OFFSET_NAMES,
     ROW_SETTINGS,
+    SENSING_NAMES,
     SETTINGS,
     PIDGains,
     RunSettings,
@@ -104,6 +106,8 @@ class VariantTable:
     sources : tuple of Params, optional
         The parameter sets the rows were made from (`of`): kept results carry
         them as they were given.
+    seeds : ndarray of int, shape (n,), optional
+        Each row's measurement-noise seed (default: the template's for every row).
     """
 
     params: np.ndarray
@@ -111,6 +115,7 @@ class VariantTable:
     failures: tuple[str | None, ...] | None = None
     name: str = "custom"
     sources: tuple[Params, ...] | None = field(default=None, repr=False)
+    seeds: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         params = np.asarray(self.params, dtype=float)
@@ -133,6 +138,14 @@ class VariantTable:
                 )
             columns[name] = column
         object.__setattr__(self, "settings", columns)
+        if self.seeds is not None:
+            seeds = np.asarray(self.seeds)
+            if seeds.shape != (len(params),) or not np.issubdtype(seeds.dtype, np.integer):
+                raise ParameterError(
+                    f"seeds of shape {seeds.shape} ({seeds.dtype}): the table needs one whole "
+                    f"number per row, {len(params)}"
+                )
+            object.__setattr__(self, "seeds", seeds.astype(np.int64))
 
     def __len__(self) -> int:
         return int(self.params.shape[0])
@@ -171,8 +184,12 @@ class VariantTable:
         return {name: float(column[row]) for name, column in self.settings.items()}
 
     def settings_of(self, row: int, template: RunSettings) -> RunSettings:
-        """The settings row ``row`` runs with alone (`..sim.settings.with_settings`)."""
-        return with_settings(template, self.values_of(row))
+        """The settings row ``row`` runs with alone (`..sim.settings.with_settings`, and the
+        row's seed)."""
+        alone = with_settings(template, self.values_of(row))
+        if self.seeds is None:
+            return alone
+        return dataclasses.replace(alone, seed=int(self.seeds[row]))
 
 
 @dataclass
@@ -320,6 +337,7 @@ def simulate_table(
             np.array([distinct.index(keys[i]) for i in rows]),
             table.params[rows], settings,
             {name: column[rows] for name, column in table.settings.items()},
+            seeds=None if table.seeds is None else table.seeds[rows],
         )  # fmt: skip
         kept = [slot for slot, i in enumerate(rows.tolist()) if i in keep]
         output = execute(batch, threads=threads, traces=kept)
@@ -346,7 +364,7 @@ def check_columns(names: Iterable[str], template: RunSettings) -> None:
             continue
         if name in GAIN_NAMES:
             require_pid(template.controller.gains, "a batch with per-variant gains")
-        if name in ("rate", "derivative_filter"):
+        if name in ("rate", "derivative_filter", *SENSING_NAMES):
             raise ParameterError(
                 f"{name} varies a discrete controller's, but the template's is continuous: "
                 "give it mode = discrete and a rate"

@@ -80,6 +80,7 @@ from ..model.params import (
     invalid_rows,
 )
 from ..model.robot import Robot
+from ..sim.noise import variant_seeds
 from ..sim.run_inputs import ReferenceInputs
 from ..sim.run_spec import RunSpec
 from ..sim.settings import (
@@ -279,8 +280,10 @@ class SweepSpec:
             self, settings=dataclasses.replace(self.settings, dt=smallest.dt), step_choice=smallest
         )
 
-    def variant_table(self, rows: np.ndarray) -> VariantTable:
-        """The variants of design rows ``rows`` (n, factors) as a table, column by column.
+    def variant_table(self, rows: np.ndarray, variants: np.ndarray | None = None) -> VariantTable:
+        """The variants of design rows ``rows`` (n, factors) as a table, column by column;
+        given their indices ``variants`` (n,), each with its noise seed
+        (`..sim.noise.variant_seeds` of the base's seed), else the base's.
 
         Without ``base.gains`` and with a factor the PID's design reads (the
         masses, ``a``, ``K_m``, the weights, ``c_d``), every row designs its own
@@ -300,7 +303,8 @@ class SweepSpec:
             gains, failures = self._designed_gains(params, columns)
             for k, name in enumerate(GAIN_NAMES):
                 settings.setdefault(name, gains[:, k])
-        return VariantTable(params, settings, failures, self.params.name)
+        seeds = None if variants is None else variant_seeds(self.settings.seed, variants)
+        return VariantTable(params, settings, failures, self.params.name, seeds=seeds)
 
     def _designed_gains(
         self, params: np.ndarray, columns: dict[str, np.ndarray]
@@ -358,6 +362,7 @@ def _group_table(
                 metrics[k] = list(m.columns().values())
     columns: dict[str, object] = {"variant": np.asarray(indices, dtype=np.int64)}
     columns.update(zip(spec.design.names, np.asarray(inputs, dtype=float).T, strict=True))
+    columns["seed"] = variant_seeds(spec.settings.seed, indices)
     columns["status"] = ["failed" if f else "ok" for f in failures]
     columns["failure"] = failures
     columns.update(zip(METRIC_COLUMNS, metrics.T, strict=True))
@@ -374,7 +379,8 @@ def evaluate_group(spec: SweepSpec, indices: np.ndarray, threads: int | None = N
     start = int(indices[0])
     inputs = spec.design.rows(start, int(indices[-1]) + 1)[indices - start]
     batch = simulate_table(
-        spec.variant_table(inputs), spec.settings, group_size=len(indices), threads=threads,
+        spec.variant_table(inputs, indices), spec.settings, group_size=len(indices),
+        threads=threads,
         references=spec.references,
     )  # fmt: skip
     return _group_table(spec, indices, inputs, batch)

@@ -60,6 +60,7 @@ def schema(names: Sequence[str], design_hash: str) -> pa.Schema:
     """The columns of a sweep over factors ``names``, with the design's hash."""
     fields = [pa.field("variant", pa.int64())]
     fields += [pa.field(name, pa.float64()) for name in names]
+    fields.append(pa.field("seed", pa.int64()))  # the variant's noise seed (`..sim.noise`)
     fields += [pa.field("status", pa.string()), pa.field("failure", pa.string())]
     fields += [pa.field(name, pa.float64()) for name in METRIC_COLUMNS]
     return pa.schema(fields, metadata={_HASH_KEY: design_hash.encode()})

@@ -153,11 +153,28 @@ def test_fk_without_a_solution_says_so(tmp_path):
     assert status == STATUS_CODES["MARYLAND_FK_NO_SOLUTION"]
 
 
-def test_the_example_loop_is_maryland_simulate_in_c(tmp_path):
-    """The paper run, discrete PID at 1 kHz: every shared column to 1e-9."""
-    from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
+@pytest.mark.parametrize(
+    "words, sensing",
+    [([], {}),
+     (["--gains", "10", "16.78", "3", "--encoder-counts", "16384", "--delay-samples", "2",
+       "--derivative-filter", "0.002"],
+      {"encoder_counts": 16384, "delay_samples": 2, "derivative_filter": 0.002})],
+    ids=["paper", "encoder-and-delay"],
+)  # fmt: skip
+def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing):
+    """The paper run, discrete PID at 1 kHz (and with 14-bit encoders, two samples of
+    delay): every shared column to 1e-9."""
+    from maryland import (
+        Controller,
+        PIDGains,
+        Robot,
+        RunSettings,
+        paper_gains,
+        paper_trajectory,
+        simulate,
+    )  # fmt: skip
 
-    result = run_cli("export-c", "--out", str(tmp_path))
+    result = run_cli("export-c", *words, "--out", str(tmp_path))
     assert result.returncode == 0, result.stderr
     subprocess.run(
         ["gcc", *STRICT, "example_loop.c", "maryland_export.c", "-lm", "-o", "example_loop"],
@@ -170,7 +187,8 @@ def test_the_example_loop_is_maryland_simulate_in_c(tmp_path):
     (tmp_path / "run.csv").write_text(run.stdout)
     c = np.genfromtxt(tmp_path / "run.csv", delimiter=",", names=True)
     robot = Robot.preset("maryland")
-    controller = Controller(paper_gains(robot.params), mode="discrete", rate=1000.0)
+    gains = PIDGains(10.0, 16.78, 3.0) if sensing else paper_gains(robot.params)
+    controller = Controller(gains, mode="discrete", rate=1000.0, **sensing)
     expected = simulate(robot, RunSettings(paper_trajectory(), controller))
     assert len(c) == len(expected.t)
     assert np.abs(c["t"] - expected.t).max() <= 1e-9

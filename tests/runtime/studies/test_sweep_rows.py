@@ -84,6 +84,40 @@ def test_joint_friction_factors_are_simulate_row_by_row(tmp_path):
     assert errors[(0.01, 0.05)] != pytest.approx(errors[(0.0, 0.0)], rel=1e-3)
 
 
+def test_a_real_robots_sweep_is_simulate_with_each_rows_seed(tmp_path):
+    """Friction, encoders and noise as factors of a discrete controller with a delay: each
+    row records its noise seed, and simulate with it (the scalar build; the sweep ran the
+    lanes) gives the row's numbers, bit for bit where quantisation would amplify a last-bit
+    difference into a count."""
+    from maryland import Params
+    from maryland.runtime.model.params import Friction
+
+    base = (
+        'mode = "discrete"\nrate = 1000.0\nderivative_filter = 0.002\ndelay_samples = 1\n'
+        "gains = [10.0, 16.78, 3.0]\nseed = 11"
+    )
+    factors = {
+        "viscous": [0.0, 0.003], "coulomb": [0.0, 0.02], "encoder_counts": [4096, 16384],
+        "noise_std": [0.0, 2e-4],
+    }  # fmt: skip
+    _, rows = _sweep(tmp_path, base, factors)
+    assert [row["status"] for row in rows] == ["ok"] * 16
+    assert len({row["seed"] for row in rows}) == 16  # each variant its own draws
+    maryland = Params.preset("maryland")
+    for row in rows:
+        friction = Friction(viscous=row["viscous"], coulomb=row["coulomb"])
+        alone = RunSpec(
+            params=maryland.replace(friction=friction), trajectory=tmp_path / "line.toml",
+            mode="discrete", rate=1000.0, derivative_filter=0.002, delay_samples=1,
+            gains=(10.0, 16.78, 3.0), encoder_counts=int(row["encoder_counts"]),
+            noise_std=row["noise_std"], seed=row["seed"],
+        )  # fmt: skip
+        got = np.array([row[name] for name in METRIC_COLUMNS])
+        assert got == pytest.approx(_metrics(alone), rel=1e-12, abs=0.0)
+    noisy = [row for row in rows if row["noise_std"] and row["viscous"] and row["coulomb"]]
+    assert noisy[0]["rms_error_1"] != noisy[1]["rms_error_1"]  # independent across variants
+
+
 def test_the_drivers_torque_limit_is_a_factor(tmp_path):
     _, rows = _sweep(tmp_path, "", {"torque_limit": [0.55, 0.7], "K_m": [0.9, 1.1]})
     assert [row["status"] for row in rows] == ["ok"] * 4
@@ -91,7 +125,8 @@ def test_the_drivers_torque_limit_is_a_factor(tmp_path):
         alone = RunSpec(trajectory=tmp_path / "line.toml", torque_limit=row["torque_limit"],
                         K_m=row["K_m"])  # fmt: skip
         got = np.array([row[name] for name in METRIC_COLUMNS])
-        # (abs: the constraint residual, 1e-17 m^2, is rounding noise of the two builds)
+        # (abs: each row's gains are designed in bulk, an ulp from a single run's design,
+        # and the constraint residual, 1e-17 m^2, is rounding noise)
         assert got == pytest.approx(_metrics(alone), rel=1e-12, abs=1e-15)
     assert max(row["max_abs_tau_Nm"] for row in rows) <= 0.7 * (1 + 1e-12)
 

@@ -1,0 +1,242 @@
+"""What a real discrete controller measures and when its voltage arrives: encoders, noise,
+delay; and the voltage's chatter. Each checked by a property a user can check, or by the
+controller's law computed again here in NumPy from the run's traces."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from helpers import run_cli, short_trajectory
+from maryland import Controller, Motor, ParameterError, PIDGains, RunSettings, simulate
+from maryland.runtime.loop.structure import MAX_DELAY_SAMPLES, needs_general
+from maryland.runtime.sim.executor import execute
+from maryland.runtime.sim.noise import noise_inputs, standard_draws, variant_seeds
+from maryland.runtime.sim.run_inputs import prepare_batch, prepare_run, reference_inputs
+
+GAINS = PIDGains(10.0, 16.78, 3.0)
+#: A 1 kHz controller on the 1 ms step with a filtered derivative: every row a sample.
+RATE, FILTER = 1000.0, 0.002
+
+
+def _settings(gains=GAINS, motor=None, seed=0, **sensing) -> RunSettings:
+    controller = Controller(gains, mode="discrete", rate=RATE, derivative_filter=FILTER,
+                            **sensing)  # fmt: skip
+    return RunSettings(short_trajectory(), controller, motor or Motor(), seed=seed)
+
+
+def _replayed_voltage(result, settings: RunSettings) -> np.ndarray:
+    """The discrete PID of derive/CONVENTIONS.md section 5 run again on the run's own
+    angles: the encoder's rounding of theta1 plus the seed's draws, the filtered
+    difference, the anti-windup, the delay line; the voltage at each row, (N + 1, 3)."""
+    controller = settings.controller
+    gains = controller.gains
+    period, filter_time = 1.0 / RATE, controller.derivative_filter
+    counts, sigma = controller.encoder_counts, controller.noise_std
+    draws = standard_draws(settings.seed, len(result.t)) if sigma else np.zeros((len(result.t), 3))
+    integral, derivative, previous = np.zeros(3), np.zeros(3), np.zeros(3)
+    pending = [np.zeros(3)] * controller.delay_samples
+    applied = []
+    for k in range(len(result.t)):
+        angle = result.theta1[k] + sigma * draws[k]
+        if counts:
+            angle = np.floor(angle * (counts / (2 * math.pi)) + 0.5) * (2 * math.pi / counts)
+        error = result.theta_ref[k] - angle
+        derivative = (filter_time * derivative + gains.K_d * (error - previous)) / (
+            filter_time + period
+        )
+        without_integral = gains.K_p * error + derivative
+        raw = gains.K_i * (integral + period * error) + without_integral
+        winding = (np.abs(raw) > controller.voltage_limit) & (error * raw > 0)
+        integral = integral + period * np.where(winding, 0.0, error)
+        computed = np.clip(gains.K_i * integral + without_integral, -controller.voltage_limit,
+                           controller.voltage_limit)  # fmt: skip
+        previous = error
+        pending.append(computed)
+        applied.append(pending.pop(0))
+    return np.array(applied)
+
+
+@pytest.mark.parametrize(
+    "sensing",
+    [{"encoder_counts": 4096}, {"noise_std": 3e-4}, {"delay_samples": 2},
+     {"encoder_counts": 16384, "noise_std": 1e-4, "delay_samples": 1}],
+    ids=["encoder", "noise", "delay", "all"],
+)  # fmt: skip
+def test_the_voltage_is_the_pid_of_the_measured_angles(maryland, sensing):
+    settings = _settings(seed=5, **sensing)
+    result = simulate(maryland, settings)
+    assert np.abs(result.voltage - _replayed_voltage(result, settings)).max() < 1e-9
+    ideal = simulate(maryland, _settings())
+    assert np.abs(result.voltage - ideal.voltage).max() > 1e-3  # the effect is there
+
+
+def test_the_controller_reads_whole_counts_of_the_encoder(maryland):
+    """With K_p alone (no delay), V = K_p (theta_ref - theta_measured): the measured angle
+    theta_ref - V / K_p is a whole number of counts, 2 pi / N each."""
+    counts = 2**12
+    settings = _settings(PIDGains(0.0, 16.78, 0.0), encoder_counts=counts)
+    result = simulate(maryland, dataclasses.replace(settings, duration=0.3))
+    measured = result.theta_ref - result.voltage / 16.78
+    in_counts = measured * counts / (2 * math.pi)
+    assert np.abs(in_counts - np.round(in_counts)).max() < 1e-6
+    assert len(np.unique(np.round(in_counts[:, 0]))) > 1  # it moves through counts
+
+
+def test_a_delay_of_k_samples_shifts_the_voltage_by_k_periods_open_loop(maryland_params):
+    """A motor too weak to move the robot (K_m 1e-12, no gravity) opens the loop: the
+    measurements are the same whatever the delay, and the voltage K samples late."""
+    from maryland import Robot
+
+    robot = Robot(maryland_params.replace(gravity=(0.0, 0.0, 0.0)))
+    runs = {
+        k: simulate(robot, _settings(motor=Motor(K_m=1e-12), delay_samples=k)).voltage
+        for k in (0, 1, 3)
+    }
+    for k in (1, 3):
+        assert np.all(runs[k][:k] == 0.0)  # nothing arrives before the first sample's
+        assert np.abs(runs[k][k:] - runs[0][:-k]).max() < 1e-9
+    assert np.abs(runs[0]).max() > 0.1
+
+
+def test_the_delay_line_holds_the_longest_delay(maryland):
+    result = simulate(maryland, _settings(delay_samples=MAX_DELAY_SAMPLES))
+    assert np.all(result.voltage[:MAX_DELAY_SAMPLES] == 0.0)
+    with pytest.raises(ParameterError, match=f"from 0 to {MAX_DELAY_SAMPLES}"):
+        _settings(delay_samples=MAX_DELAY_SAMPLES + 1)
+
+
+def test_the_noise_is_the_seeds_in_any_lane_and_build(maryland):
+    """Four noisy runs (two seeds, twice, among quiet ones) in the 4-lane build and each
+    alone in the scalar build: each run's numbers are its seed's, bit for bit."""
+    settings = _settings(noise_std=2e-4, encoder_counts=16384)
+    reference = reference_inputs(maryland, settings)
+    params = np.tile(maryland.params.vector(), (6, 1))
+    seeds = np.array([3, 4, 3, 9, 4, 3])
+    noise = np.array([2e-4, 2e-4, 2e-4, 0.0, 2e-4, 2e-4])
+    batch = prepare_batch([reference], np.zeros(6, dtype=int), params, settings,
+                          {"noise_std": noise}, seeds=seeds)  # fmt: skip
+    lanes = execute(batch, lanes=4, traces=False).metrics
+    assert np.array_equal(lanes[0], lanes[2]) and np.array_equal(lanes[0], lanes[5])
+    assert np.array_equal(lanes[1], lanes[4]) and not np.array_equal(lanes[0], lanes[1])
+    for run in (0, 1):
+        alone = dataclasses.replace(settings, seed=int(seeds[run]))
+        single = execute(prepare_run(reference, maryland.params, alone), lanes=1, traces=False)
+        assert np.array_equal(single.metrics[0], lanes[run])
+    casadi = execute(prepare_run(reference, maryland.params, settings), "casadi", traces=False)
+    assert casadi.metrics[0] == pytest.approx(
+        execute(prepare_run(reference, maryland.params, settings), lanes=1).metrics[0],
+        rel=1e-6,
+    )
+
+
+def test_the_draws_are_standard_normal_and_independent_across_variants():
+    seeds = variant_seeds(7, np.arange(4))
+    assert len(set(seeds.tolist())) == 4 and (seeds >= 0).all()
+    assert np.array_equal(variant_seeds(7, np.array([2])), seeds[2:3])  # alone or in a group
+    draws = [standard_draws(int(seed), 20000) for seed in seeds]
+    assert np.array_equal(draws[1], standard_draws(int(seeds[1]), 20000))
+    assert np.array_equal(standard_draws(int(seeds[1]), 100), draws[1][:100])  # a prefix
+    for d in draws:
+        assert abs(d.mean()) < 0.03 and d.std() == pytest.approx(1.0, abs=0.02)
+    first = draws[0][:, 0]
+    for other in (draws[0][:, 1], draws[1][:, 0], draws[2][:, 2]):
+        assert abs(np.corrcoef(first, other)[0, 1]) < 0.03  # joints and variants apart
+    ticks = np.zeros(7, dtype=bool)
+    ticks[::3] = True  # a controller every 3 steps: its draws at its samples, 0 between
+    rows = noise_inputs(5, ticks)
+    assert np.array_equal(rows[ticks], standard_draws(5, 3)) and not rows[~ticks].any()
+
+
+def test_a_sweep_resumed_or_split_keeps_each_variants_noise(tmp_path):
+    """The unit of work (a group of variants, what a resume or a Dask worker runs): a
+    variant's row is the same in any group."""
+    from maryland.runtime.studies.sweep import SweepSpec, evaluate_group
+
+    (tmp_path / "sweep.toml").write_text(
+        '[base]\nmode = "discrete"\nrate = 1000.0\nduration = 0.3\nnoise_std = 2e-4\n'
+        'seed = 5\n[design]\nkind = "grid"\n[[factor]]\nname = "K_p"\n'
+        "values = [14.0, 15.0, 16.0, 17.0, 18.0]\n"
+    )
+    spec = SweepSpec.from_toml(tmp_path / "sweep.toml")
+    whole = evaluate_group(spec, np.arange(5)).to_pylist()
+    part = evaluate_group(spec, np.array([1, 3])).to_pylist()
+    assert part == [whole[1], whole[3]]
+    assert whole[1]["seed"] == int(variant_seeds(5, np.array([1]))[0])
+
+
+def test_the_chatter_is_the_rms_change_per_sample(maryland):
+    for rate in (1000.0, 250.0):  # (250 Hz: the voltage held 4 steps, counted per sample)
+        settings = dataclasses.replace(
+            _settings(encoder_counts=4096),
+            controller=dataclasses.replace(_settings().controller, rate=rate,
+                                           encoder_counts=4096),
+        )  # fmt: skip
+        result = simulate(maryland, settings)
+        changes = np.diff(result.voltage[:: settings.period_steps], axis=0)
+        samples = settings.steps // settings.period_steps
+        expected = np.sqrt(np.sum(changes**2, axis=0) / samples)
+        assert result.metrics.rms_voltage_change_V == pytest.approx(expected, rel=1e-12)
+        casadi = simulate(maryland, settings, engine="casadi").metrics.rms_voltage_change_V
+        assert casadi == pytest.approx(expected, rel=1e-6)
+
+
+def test_sensing_needs_the_general_step_and_nothing_the_ideal(maryland):
+    for settings, general in ((_settings(), False), (_settings(noise_std=1e-4), True),
+                              (_settings(encoder_counts=1024), True),
+                              (_settings(delay_samples=1), True)):  # fmt: skip
+        batch = prepare_run(reference_inputs(maryland, settings), maryland.params, settings)
+        assert needs_general(batch.structure, batch.params, batch.constants)[0] == general
+
+
+def test_the_gradient_holds_the_draws_and_the_counts(maryland):
+    """Noise enters as fixed draws, so the cost is smooth in the gains: the exact gradient
+    is the central difference's. (An encoder's rounding has derivative 0 almost everywhere:
+    the gradient is the loop's with the counts held, blind to where a count flips.)"""
+    from maryland.runtime.sim.run_gradient import run_cost
+
+    settings = _settings(noise_std=2e-4, seed=3)
+    exact = run_cost(maryland, settings).d_gains["K_p"]
+    h = 1e-4
+
+    def cost(K_p: float) -> float:
+        gains = PIDGains(GAINS.K_i, K_p, GAINS.K_d)
+        return run_cost(maryland, _settings(gains, noise_std=2e-4, seed=3)).value
+
+    central = (cost(GAINS.K_p + h) - cost(GAINS.K_p - h)) / (2 * h)
+    assert exact == pytest.approx(central, rel=1e-5)
+    counted = run_cost(maryland, _settings(encoder_counts=4096)).d_gains
+    assert all(np.isfinite(v) for v in counted.values())
+
+
+@pytest.mark.parametrize(
+    "words, message",
+    [
+        (["--encoder-counts", "1"], "encoder_counts = 1 counts/rev must be a whole number >= 2"),
+        (["--encoder-counts", "4096.5"], "encoder_counts = 4096.5"),
+        (["--delay-samples", "-1"], "delay_samples = -1 periods must be a whole number from 0"),
+        (["--delay-samples", "9"], f"from 0 to {MAX_DELAY_SAMPLES}"),
+        (["--noise-std", "-0.001"], "noise_std = -0.001 rad must be a finite number >= 0"),
+        (["--noise-std", "nan"], "noise_std = nan rad"),
+        (["--seed", "-3"], "seed = -3 must be a whole number from 0 to 2**63 - 1"),
+    ],
+)
+def test_bad_sensing_is_refused_in_one_line(tmp_path, words, message):
+    out = tmp_path / "out"
+    result = run_cli("simulate", "--mode", "discrete", "--rate", "1000", *words, "--out", str(out))
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [("--encoder-counts", "4096"), ("--noise-std", "1e-4"), ("--delay-samples", "1")],
+)
+def test_sensing_in_continuous_mode_is_refused(tmp_path, option, value):
+    result = run_cli("simulate", option, value, "--out", str(tmp_path / "out"))
+    assert result.returncode == 2 and "is for mode = discrete" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
