@@ -167,7 +167,8 @@ def sampled_loop_radius(
     (zero-order hold: the matrix exponential of the augmented system), and
     closed with the sampled PID of `..loop.graph` (integral z += T e, filtered
     difference D = (T_f D + K_d (e - e_prev)) / (T_f + T),
-    V = K_i z + K_p e + D), anti-windup and limits aside. A radius above 1
+    V = K_i z + K_p e + D, reaching the motor ``delay_samples`` periods later),
+    anti-windup, limits and the encoder's rounding aside. A radius above 1
     somewhere: the sampled loop is unstable there, whatever the step. (On the
     paper's run this frozen-pose test calls every rate right: 200, 250 and
     333 Hz are above 1 and their nonlinear runs diverge, 500 Hz is below.)
@@ -206,14 +207,32 @@ def sampled_loop_radius(
     Ad, Bd = exponential[:, :6, :6], exponential[:, :6, 6:]
     G_i, G_p, G_d = CoupledGains.of(controller.gains).matrices()
     T_f = controller.derivative_filter or NO_DERIVATIVE_FILTER
-    # state (x_k, z_{k-1}, e_{k-1}, D_{k-1}) -> (x_{k+1}, z_k, e_k, D_k), e_k = -C x_k
+    # state (x_k, z_{k-1}, e_{k-1}, D_{k-1}, the delay line P_1 .. P_K) -> (x_{k+1}, z_k, e_k,
+    # D_k, P'), e_k = -C x_k, V_k the PID's: x_{k+1} = Ad x_k + Bd (V_k, or P_1 with a delay),
+    # P'_j = P_{j+1}, P'_K = V_k
+    delay = controller.delay_samples
     eye, zeros = np.broadcast_to(np.eye(3), (SAMPLES, 3, 3)), np.zeros((SAMPLES, 3, 3))
-    e_row = np.concatenate([-C, zeros, zeros, zeros], axis=2)
-    z_row = np.concatenate([-period * C, eye, zeros, zeros], axis=2)
-    d_row = np.concatenate([-G_d @ C, zeros, -G_d @ eye, T_f * eye], axis=2) / (T_f + period)
+    line = [zeros] * delay
+
+    def row(*blocks: np.ndarray) -> np.ndarray:
+        return np.concatenate([*blocks, *line], axis=2)
+
+    e_row = row(-C, zeros, zeros, zeros)
+    z_row = row(-period * C, eye, zeros, zeros)
+    d_row = row(-G_d @ C, zeros, -G_d @ eye, T_f * eye) / (T_f + period)
     v_row = G_i @ z_row + G_p @ e_row + d_row
-    x_row = np.concatenate([Ad, np.zeros((SAMPLES, 6, 9))], axis=2) + Bd @ v_row
-    closed = np.concatenate([x_row, z_row, e_row, d_row], axis=1)
+    size = v_row.shape[2]
+    pending = [np.zeros((SAMPLES, 3, size)) for _ in range(delay)]
+    for j in range(delay):  # P_{j+1} sits after the 15 entries of (x, z, e, D)
+        if j + 1 < delay:
+            pending[j][:, :, 15 + 3 * (j + 1) : 18 + 3 * (j + 1)] = np.eye(3)
+        else:
+            pending[j] = v_row
+    applied = v_row if delay == 0 else np.zeros((SAMPLES, 3, size))
+    if delay:
+        applied[:, :, 15:18] = np.eye(3)
+    x_row = np.concatenate([Ad, np.zeros((SAMPLES, 6, size - 6))], axis=2) + Bd @ applied
+    closed = np.concatenate([x_row, z_row, e_row, d_row, *pending], axis=1)
     radius = np.abs(np.linalg.eigvals(closed)).max(axis=1)
     worst = int(np.argmax(radius))
     return float(radius[worst]), float(t[worst])

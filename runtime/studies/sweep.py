@@ -111,7 +111,7 @@ from .batch import (
     simulate_table,
 )
 from .designs import MAX_VARIANTS, Design
-from .sweep_store import CSV_ROWS, SweepStore, schema
+from .sweep_store import CSV_ROWS, SEED_COLUMN, SweepStore, schema
 
 #: The parameters a sweep varies (phi and gravity are vectors: not factors).
 PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", *MASS_NAMES)
@@ -362,9 +362,9 @@ def _group_table(
                 metrics[k] = list(m.columns().values())
     columns: dict[str, object] = {"variant": np.asarray(indices, dtype=np.int64)}
     columns.update(zip(spec.design.names, np.asarray(inputs, dtype=float).T, strict=True))
-    columns["seed"] = variant_seeds(spec.settings.seed, indices)
     columns["status"] = ["failed" if f else "ok" for f in failures]
     columns["failure"] = failures
+    columns[SEED_COLUMN] = variant_seeds(spec.settings.seed, indices)
     columns.update(zip(METRIC_COLUMNS, metrics.T, strict=True))
     return pa.table(columns, schema=schema(spec.design.names, spec.design_hash))
 

@@ -56,12 +56,16 @@ class SweepRecordWarning(RuntimeWarning):
     """A part of a sweep could not be read: it was set aside and is redone."""
 
 
+#: The column of each variant's measurement-noise seed (`..sim.noise.variant_seeds`).
+SEED_COLUMN = "seed"
+
+
 def schema(names: Sequence[str], design_hash: str) -> pa.Schema:
     """The columns of a sweep over factors ``names``, with the design's hash."""
     fields = [pa.field("variant", pa.int64())]
     fields += [pa.field(name, pa.float64()) for name in names]
-    fields.append(pa.field("seed", pa.int64()))  # the variant's noise seed (`..sim.noise`)
     fields += [pa.field("status", pa.string()), pa.field("failure", pa.string())]
+    fields.append(pa.field(SEED_COLUMN, pa.int64()))
     fields += [pa.field(name, pa.float64()) for name in METRIC_COLUMNS]
     return pa.schema(fields, metadata={_HASH_KEY: design_hash.encode()})
 

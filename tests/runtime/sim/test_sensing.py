@@ -240,3 +240,25 @@ def test_sensing_in_continuous_mode_is_refused(tmp_path, option, value):
     result = run_cli("simulate", option, value, "--out", str(tmp_path / "out"))
     assert result.returncode == 2 and "is for mode = discrete" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
+
+
+def test_the_sampled_loop_with_the_delay_predicts_the_divergence(maryland):
+    """A second formulation of the delay: the frozen-pose sampled loop (linearisation's
+    matrices, the delay line as K more voltage states) says which gains two samples of
+    delay destabilise, and the nonlinear run agrees, with the diagnosis naming the delay."""
+    from maryland import DivergenceError, paper_gains, paper_trajectory
+    from maryland.runtime.sim.linearisation import sampled_loop_radius
+
+    def paper_run(gains, delay):
+        controller = Controller(gains, mode="discrete", rate=RATE, delay_samples=delay)
+        return RunSettings(paper_trajectory(), controller)
+
+    paper = paper_gains(maryland.params)
+    assert sampled_loop_radius(maryland, paper_run(paper, 0))[0] < 1.0
+    assert sampled_loop_radius(maryland, paper_run(paper, 2))[0] > 1.1
+    with pytest.raises(DivergenceError, match="the delay of 2 controller periods") as failed:
+        simulate(maryland, paper_run(paper, 2))
+    assert "without it the same run does not diverge" in str(failed.value)
+    softer = PIDGains(paper.K_i, paper.K_p, 3.0)
+    assert sampled_loop_radius(maryland, paper_run(softer, 2))[0] < 1.0
+    assert simulate(maryland, paper_run(softer, 2)).metrics.max_position_distance_m < 0.02
