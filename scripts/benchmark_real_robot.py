@@ -7,7 +7,8 @@ the continuous PID on the ideal robot) against the same run on the real robot,
 every effect on (`REAL`): joint friction with its static hump, a torque-limited
 driver, and the discrete PID at 1 kHz reading 14-bit encoders with noise, one
 sample late, its derivative filtered and K_d lowered to 3 V s/rad (the paper's
-10 does not survive the delay). Interleaved, medians:
+10 does not survive the delay), and against that run with every effect off (``none``:
+the same discrete controller on the ideal robot and sensors). Interleaved, medians:
 
 1. one run: `maryland.simulate`'s compiled call (the scalar build; the ideal
    robot runs its ideal specialisation, the real one the general, exact step);
@@ -64,14 +65,16 @@ MASSES = (("m_a", 0.184), ("m_b", 0.085), ("m_p", 0.413), ("I_m", 0.00434))
 ONE_RUN_TARGET, MONTE_CARLO_TARGET = 1.3, 0.8
 
 
-def real_settings(trajectory) -> RunSettings:
-    """The real robot's run of ``trajectory`` (`REAL`)."""
+def real_settings(trajectory, effects: bool = True) -> RunSettings:
+    """The real robot's run of ``trajectory`` (`REAL`), or its controller alone with the
+    sensing and the driver's limit left out."""
+    sensing = {name: REAL[name] for name in ("encoder_counts", "noise_std", "delay_samples")}
     controller = Controller(
         REAL["gains"], mode="discrete", rate=REAL["rate"],
-        derivative_filter=REAL["derivative_filter"], encoder_counts=REAL["encoder_counts"],
-        noise_std=REAL["noise_std"], delay_samples=REAL["delay_samples"],
+        derivative_filter=REAL["derivative_filter"], **(sensing if effects else {}),
     )  # fmt: skip
-    return RunSettings(trajectory, controller, Motor(torque_limit=REAL["torque_limit"]))
+    motor = Motor(torque_limit=REAL["torque_limit"]) if effects else Motor()
+    return RunSettings(trajectory, controller, motor)
 
 
 def monte_carlo(robot: Robot, settings: RunSettings):
@@ -97,7 +100,11 @@ def main() -> None:
     ideal = Robot.preset("maryland", backend="compiled")
     rough = Robot(ideal.params.replace(friction=FRICTION), backend="compiled")
     paper = RunSettings(paper_trajectory(), Controller(paper_gains(ideal.params)))
-    cases = {"ideal": (ideal, paper), "real": (rough, real_settings(paper_trajectory()))}
+    cases = {
+        "ideal": (ideal, paper),
+        "none": (ideal, real_settings(paper_trajectory(), effects=False)),
+        "real": (rough, real_settings(paper_trajectory())),
+    }
     results = {name: simulate(*case) for name, case in cases.items()}  # warm
     calls: dict[str, list[float]] = {name: [] for name in cases}
     for _ in range(REPEATS):  # interleaved: the machine's drift hits both alike
@@ -123,19 +130,21 @@ def main() -> None:
     for name in cases:
         print(f"   {name:9s} {call[name] * 1e3:8.2f} ms")
     # the ratio of each interleaved pair, then their median: the machine's phases cancel
-    one_run = statistics.median(f / i for f, i in zip(calls["real"], calls["ideal"], strict=True))
-    print(
-        f"   real over ideal, median of the pairs' ratios: {one_run:.2f}x "
-        f"(target <= {ONE_RUN_TARGET}x)"
-    )
+    for base in ("ideal", "none"):
+        one_run = statistics.median(r / b for r, b in zip(calls["real"], calls[base], strict=True))
+        print(
+            f"   real over {base}, median of the pairs' ratios: {one_run:.2f}x "
+            f"(target <= {ONE_RUN_TARGET}x)"
+        )
     print(f"2. Monte Carlo, {VARIANTS} mass variants, {lanes} lanes on 2 threads (median of 5):")
     for name in cases:
         print(f"   {name:9s} {rate[name]:8.1f} runs/s")
-    mc = statistics.median(f / i for f, i in zip(rates["real"], rates["ideal"], strict=True))
-    print(
-        f"   real over ideal, median of the pairs' ratios: {mc:.2f}x the rate "
-        f"(target >= {MONTE_CARLO_TARGET}x)"
-    )
+    for base in ("ideal", "none"):
+        mc = statistics.median(r / b for r, b in zip(rates["real"], rates[base], strict=True))
+        print(
+            f"   real over {base}, median of the pairs' ratios: {mc:.2f}x the rate "
+            f"(target >= {MONTE_CARLO_TARGET}x)"
+        )
     print("what the real robot does to the paper run:")
     for name, result in results.items():
         m = result.metrics

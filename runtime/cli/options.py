@@ -158,7 +158,7 @@ def add_run_options(
             pass
         elif name == "dt":
             options["type"] = step
-        elif isinstance(default, int):  # a count: the seed, the delay
+        elif name == "seed":  # a whole number beyond float's 2**53
             options["type"] = int
         else:
             options["type"] = float

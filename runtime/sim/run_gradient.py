@@ -23,6 +23,13 @@ voltages; ``voltage_weight`` in rad/V):
 
 `run_cost_over_weights` carries the gradient on to the LQR weights that
 design the paper's PID.
+
+A real robot's effects: joint friction and the driver's limits are smooth or
+piecewise smooth and differentiate as they are. The measurement noise enters
+as the run's fixed draws (`.noise`), so the gradient is that of the run with
+those draws, exact. An encoder's rounding (floor) has derivative 0 almost
+everywhere: the gradient is the loop's with every count held, blind to where a
+count would flip (a finite difference across a flip jumps).
 """
 
 from __future__ import annotations

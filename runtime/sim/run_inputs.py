@@ -156,18 +156,19 @@ class RunBatch:
         return rows
 
     def inputs(self, run: int, out: np.ndarray | None = None) -> np.ndarray:
-        """Run ``run``'s per-step inputs (N + 1, n_u): its reference's, with its noise's
-        draws (`.noise.noise_inputs`) where it measures with noise (then a copy, into
-        ``out`` if given; else the shared read-only reference unless ``out`` is given)."""
+        """Run ``run``'s per-step inputs (N + 1, n_u) with its own noise draws in the
+        ``noise`` block (`noise`): written into ``out`` if given, else the shared
+        read-only reference where the run has no noise, or a copy of it."""
         u = self.reference(run).u
         noisy = self.noisy(np.array([run]))
         if out is None and not noisy:
             return u
-        out = np.array(u) if out is None else out
-        if out is not u:
-            out[: len(u)] = u
+        if out is None:
+            out = np.array(u)
+        else:
+            out[...] = u
         if noisy:
-            out[: len(u), self.structure.inputs["noise"]] = self.noise(np.array([run]))[0]
+            out[:, self.structure.inputs["noise"]] = self.noise(np.array([run]))[0]
         return out
 
 

@@ -64,8 +64,8 @@ def test_an_unreachable_point_is_the_robots_own_first(maryland):
 @pytest.mark.parametrize("feedforward", ["none", "computed-torque"])
 def test_stretches_over_threads_fill_every_input(maryland, monkeypatch, feedforward, mode):
     """Many odd stretches on three threads, the inputs NaN before: every entry written but
-    the feedforward's when there is none (left as `_Filled.empty` makes them: zero), the
-    numbers one pass gives."""
+    the feedforward's when there is none and the noise's (each run's own, `RunBatch.noise`),
+    left as `_Filled.empty` makes them: zero; the numbers one pass gives."""
     from maryland.runtime.sim import run_inputs
 
     settings = _settings(maryland.params, feedforward, mode)
@@ -81,8 +81,9 @@ def test_stretches_over_threads_fill_every_input(maryland, monkeypatch, feedforw
     threaded = run_inputs._generated_reference(library, maryland.params, settings, threads=3)
     inputs = settings.structure.inputs
     left = [name for name in inputs.names if np.isnan(threaded.u[:, inputs[name]]).any()]
-    assert left == ([name for name in inputs.names if name.startswith("v_ff")]
-                    if feedforward == "none" else [])  # fmt: skip
+    unwritten = [name for name in inputs.names if name.startswith("v_ff")]
+    assert left == [*(unwritten if feedforward == "none" else []),
+                    *(["noise"] if mode == "discrete" else [])]  # fmt: skip
     assert not empty(settings.structure, np.arange(4.0)).u.any()  # what they are left as
     assert np.array_equal(np.nan_to_num(threaded.u, nan=0.0), batch.u)
 

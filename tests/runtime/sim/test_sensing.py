@@ -262,3 +262,11 @@ def test_the_sampled_loop_with_the_delay_predicts_the_divergence(maryland):
     softer = PIDGains(paper.K_i, paper.K_p, 3.0)
     assert sampled_loop_radius(maryland, paper_run(softer, 2))[0] < 1.0
     assert simulate(maryland, paper_run(softer, 2)).metrics.max_position_distance_m < 0.02
+
+
+def test_the_c_exports_loop_refuses_noise(tmp_path):
+    out = tmp_path / "c"
+    result = run_cli("export-c", "--mode", "discrete", "--rate", "1000", "--noise-std", "1e-4",
+                     "--out", str(out))  # fmt: skip
+    assert result.returncode == 2 and "leave out --noise-std" in result.stderr
+    assert not out.exists()

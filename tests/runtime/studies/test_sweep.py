@@ -21,6 +21,7 @@ from maryland.runtime.studies import sweep_store
 from maryland.runtime.studies.sweep import SweepSpec, run_sweep
 from maryland.runtime.studies.sweep_store import (
     METRIC_COLUMNS,
+    SEED_COLUMN,
     SweepRecordWarning,
     SweepStore,
     sweep_overview,
@@ -81,7 +82,9 @@ def test_grid_sweep_reports_failed_variants_with_their_reason(tmp_path, sweep_fi
     errors = [float(r["rms_error_1"]) for r in sorted(ok, key=lambda r: float(r["K_p"]))]
     assert errors[0] > errors[1] > errors[2]  # higher K_p tracks better
     table = load_sweep(folder)
-    assert table.column_names == ["variant", "b", "K_p", "status", "failure", *METRIC_COLUMNS]
+    assert table.column_names == [
+        "variant", "b", "K_p", "status", "failure", SEED_COLUMN, *METRIC_COLUMNS
+    ]  # fmt: skip
     assert table.schema.field("K_p").type == pa.float64()
     assert table["rms_error_1"].to_pylist()[:3] == [float(r["rms_error_1"]) for r in rows[:3]]
     overview = sweep_overview(folder, points=4)
@@ -249,6 +252,7 @@ def test_writing_costs_the_rows_written_not_the_rows_before(tmp_path):
         columns = {"variant": np.arange(start, start + 1000), "m_p": rng.random(1000)}
         columns["status"] = ["ok"] * 1000
         columns["failure"] = [""] * 1000
+        columns[SEED_COLUMN] = np.arange(start, start + 1000)
         columns.update({name: rng.random(1000) for name in METRIC_COLUMNS})
         store.append(pa.table(columns, schema=store.schema))
         store.flush()
@@ -285,6 +289,24 @@ def test_a_dask_cluster_gives_the_same_results_as_a_local_run(tmp_path, sweep_fi
         run_sweep(spec, tmp_path / "dask", group_size=2, scheduler=cluster.scheduler_address)
     )
     assert _same(remote, local)
+
+
+def test_a_noisy_sweep_draws_the_same_noise_on_dask_and_in_other_groups(tmp_path, cluster):
+    """Each variant's measurement noise is its seed's: one variant per Dask task, or
+    three per local group, the same table."""
+    path = tmp_path / "noisy.toml"
+    path.write_text(
+        '[base]\nmode = "discrete"\nrate = 1000.0\nduration = 0.3\nnoise_std = 2e-4\n'
+        'encoder_counts = 4096\nseed = 9\n[design]\nkind = "grid"\n[[factor]]\nname = "K_p"\n'
+        "values = [14.0, 15.0, 16.0, 17.0]\n"
+    )
+    spec = SweepSpec.from_toml(path)
+    local = load_sweep(run_sweep(spec, tmp_path / "local", group_size=3))
+    remote = load_sweep(
+        run_sweep(spec, tmp_path / "dask", group_size=1, scheduler=cluster.scheduler_address)
+    )
+    assert _same(remote, local)
+    assert len(set(local.column("seed").to_pylist())) == 4
 
 
 def test_a_killed_worker_does_not_change_the_table(tmp_path, cluster):
