@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:92ef237a96ee9a77881b726028190d4a92b8ba9cdc108917fa020d9dbff7f323
+ * Input hash: sha256:4d0bfae34fdfd5bd20d6cee28ed4a198c5932d045278a4c829159c40ce3e10ee
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

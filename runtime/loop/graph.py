@@ -36,10 +36,12 @@ loop's.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from functools import cache
 
 import casadi as ca
+import numpy as np
 
 from ..choices import ControllerMode
 from ..model.compiled import load_vm_functions
@@ -213,16 +215,18 @@ class _Loop:
         after = {"integral": integral, "error_previous": error, "derivative": derivative}
         return after, voltage
 
-    def measured(self, theta1: ca.SX, noise: ca.SX) -> ca.SX:
+    def measured(self, theta1: ca.SX, noise: ca.SX, rounding: ca.SX | None = None) -> ca.SX:
         """The angle the discrete controller reads: theta1 plus ``noise_std`` times the
         sample's standard normal draw ``noise``, then an encoder of N = ``encoder_counts``
         counts per revolution rounds it to its count, round(theta N / (2 pi)) 2 pi / N with
-        halves rounded up (N = 0: no encoder)."""
+        halves rounded up (N = 0: no encoder). Given ``rounding``, the encoder's offset
+        from the angle at this sample instead (the straight-through step)."""
         k = self.k
         counts = k["encoder_counts"]
         angle = theta1 + k["noise_std"] * noise
-        count = ca.floor(angle * (counts / (2 * ca.pi)) + 0.5)
-        return ca.if_else(counts > 0, count * (2 * ca.pi / counts), angle)
+        if rounding is not None:
+            return angle + rounding
+        return ca.if_else(counts > 0, encoder_reading(angle, counts), angle)
 
     def delayed(self, voltage: ca.SX, pending: ca.SX) -> tuple[ca.SX, ca.SX]:
         """The voltage a sample applies with a delay of K = ``delay_samples`` controller
@@ -242,6 +246,14 @@ class _Loop:
         """max_i |Gamma_i(p, IK(p))|, m^2."""
         theta, _ = self.f["ik"](p, self.params)
         return ca.mmax(ca.fabs(self.f["constraint"](p, theta[0, :].T, self.params)))
+
+
+def encoder_reading(angle, counts):
+    """The angle an encoder of ``counts`` (> 0) counts per revolution reads: the nearest
+    count, halves up, floor(angle N / (2 pi) + 1/2) 2 pi / N; SX or NumPy, operation for
+    operation alike."""
+    floor = ca.floor if isinstance(angle, ca.SX) else np.floor
+    return floor(angle * (counts / (2 * math.pi)) + 0.5) * (2 * math.pi / counts)
 
 
 def frictionless(params: ca.SX) -> ca.SX:
@@ -326,13 +338,21 @@ def reference_map_name(feedforward: bool, friction: bool = True) -> str:
 
 
 def build_step(
-    structure: LoopStructure, functions: Mapping[str, ca.Function] | None = None
+    structure: LoopStructure,
+    functions: Mapping[str, ca.Function] | None = None,
+    straight_through: bool = False,
 ) -> ca.Function:
     """The SX function of one RK4 step: (x, u, params, constants) -> (x_next, y).
 
     ``y`` stacks `OUTPUTS` at the start of the step. ``functions`` are the
     model's SX functions by name (default: the generated ones, from
     ``generated/``; the code generator passes its fresh ones).
+
+    ``straight_through`` (a general discrete structure's): the encoder's rounding enters
+    as a fifth input, ``rounding`` (3), its offset from the measured angle at the step's
+    sample (`encoder_reading` minus the angle, from the run itself), so that the step's
+    derivatives pass straight through it (d theta_m / d theta1 = 1, the feedback kept)
+    where the rounding's own derivative is 0 (what the run gradients differentiate).
     """
     functions = functions or model_functions()
     x, x0 = _symbols("x", structure.state)
@@ -340,6 +360,7 @@ def build_step(
     params = ca.SX.sym("params", _n_params(functions))
     c, k = _symbols("constants", structure.constants)
     loop = _Loop(structure, params, k, functions)
+    rounding = ca.SX.sym("rounding", 3) if straight_through else None
     h = k["dt"]
 
     if structure.mode is ControllerMode.CONTINUOUS:
@@ -355,22 +376,21 @@ def build_step(
         error = reference["theta_ref"] - theta1
         measured_error = error
         if not structure.ideal:  # what the controller sees: the encoder's reading
-            measured_error = reference["theta_ref"] - loop.measured(theta1, reference["noise"])
+            measured = loop.measured(theta1, reference["noise"], rounding)
+            measured_error = reference["theta_ref"] - measured
         memory, voltage_new = loop.sample(
             {name: x0[name] for name in PID_MEMORY.names}, measured_error, reference["v_ff"]
         )
-        pending = x0["voltage_pending"]
+        line = x0["voltage_pending"]  # (the ideal step carries it unchanged)
         if not structure.ideal:  # the voltage of K samples ago reaches the motor now
-            voltage_new, pending = loop.delayed(voltage_new, pending)
+            voltage_new, line_after = loop.delayed(voltage_new, line)
+            line = ca.if_else(tick, line_after, line)
         voltage = ca.if_else(tick, voltage_new, x0["voltage_held"])
         controller_next = {
             name: ca.if_else(tick, memory[name], x0[name]) for name in PID_MEMORY.names
         }
         controller_next["voltage_held"] = voltage
-        controller_next["voltage_pending"] = (
-            x0["voltage_pending"] if structure.ideal
-            else ca.if_else(tick, pending, x0["voltage_pending"])
-        )  # fmt: skip
+        controller_next["voltage_pending"] = line
         plant_state: dict[str, ca.SX] = {
             name: x0[name] for name in ("p", "p_dot", "current") if name in x0
         }
@@ -385,10 +405,12 @@ def build_step(
         x_next["current"] = _saturate(x_next["current"], k["current_limit"])
     y["residual"] = loop.residual(x0["p"])
     y["position_error"] = reference["p_ref"] - x0["p"]
+    inputs, names = [x, u, params, c], ["x", "u", "params", "constants"]
+    if rounding is not None:
+        inputs, names = [*inputs, rounding], [*names, "rounding"]
     return ca.Function(
-        "closed_loop_step", [x, u, params, c],
-        ca.cse([structure.state.join(x_next), OUTPUTS.join(y)]),
-        ["x", "u", "params", "constants"], ["x_next", "y"],
+        "closed_loop_step", inputs, ca.cse([structure.state.join(x_next), OUTPUTS.join(y)]),
+        names, ["x_next", "y"],
     )  # fmt: skip
 
 

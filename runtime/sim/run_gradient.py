@@ -27,9 +27,12 @@ design the paper's PID.
 A real robot's effects: joint friction and the driver's limits are smooth or
 piecewise smooth and differentiate as they are. The measurement noise enters
 as the run's fixed draws (`.noise`), so the gradient is that of the run with
-those draws, exact. An encoder's rounding (floor) has derivative 0 almost
-everywhere: the gradient is the loop's with every count held, blind to where a
-count would flip (a finite difference across a flip jumps).
+those draws, exact. An encoder's rounding has derivative 0 almost everywhere,
+which would cut the feedback through the measured angle out of the gradient;
+the gradient passes straight through it instead (the rounding's offset at each
+sample taken from the run itself, `encoder_rounding`, d theta_m / d theta1 = 1):
+the derivative of the loop with the encoder's steps held where they fell, blind
+to where a count would flip (a finite difference across a flip jumps).
 """
 
 from __future__ import annotations
@@ -42,13 +45,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..choices import ControllerMode
 from ..errors import DivergenceError, ParameterError
-from ..loop.graph import build_step
+from ..loop.graph import build_step, encoder_reading
 from ..loop.structure import OUTPUTS, LoopStructure
 from ..model.compiled import compile_cached
 from ..model.params import PARAM_NAMES
 from ..model.robot import Robot
-from .run_inputs import prepare_run, reference_inputs
+from .executor import execute
+from .run_inputs import RunBatch, prepare_run, reference_inputs
 from .settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings
 from .single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
 from .step_check import check_step
@@ -119,18 +124,45 @@ def cost_inputs(
     robot: Robot, settings: RunSettings, voltage_weight: float = 0.0
 ) -> tuple[LoopStructure, int, tuple]:
     """The run's loop structure, its length in chunks and the arguments of `cost_graph`'s
-    inputs: (x0, u, params, constants, rows, voltage_weight), u with one column per row and
-    each row's weight last (1, or 0 for the padding to whole chunks)."""
+    inputs: (x0, u, params, constants, rows, voltage_weight), u with one column per row:
+    the step's inputs (the run's noise draws held fixed), for a discrete controller the
+    encoder's rounding at each row (`encoder_rounding`), then the row's weight (1, or 0
+    for the padding to whole chunks)."""
     batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
     rows = batch.steps + 1
     chunks = -(-rows // CHUNK_STEPS)
-    reference = batch.inputs(0)  # with the run's noise draws, held fixed
+    reference = batch.inputs(0)
+    if batch.structure.mode is ControllerMode.DISCRETE:
+        reference = np.hstack([reference, encoder_rounding(batch)])
     u = np.zeros((chunks * CHUNK_STEPS, reference.shape[1] + 1))
     u[:rows, :-1], u[rows:, :-1] = reference, reference[-1]  # the reference held beyond
     u[:rows, -1] = 1.0  # the weight of each row: padding rows do not count
     x0 = np.r_[batch.x0[0], 0.0, 0.0]
     arguments = (x0, u.T, batch.params[0], batch.constants[0], rows, voltage_weight)
     return batch.structure, chunks, arguments
+
+
+def encoder_rounding(batch: RunBatch) -> np.ndarray:
+    """The encoder's offset from the measured angle at each of the run's rows, (N + 1, 3),
+    rad: Q(m) - m with m = theta1 + noise_std n, from the run itself (the whole-run C, one
+    lane), zero without an encoder and between samples. What the straight-through step
+    (`..loop.graph.build_step`) adds to the angle: the run's value, derivative 1."""
+    structure, constants = batch.structure, batch.constants[0]
+    counts = float(constants[structure.constants["encoder_counts"]][0])
+    rounding = np.zeros((batch.steps + 1, 3))
+    if counts == 0:
+        return rounding
+    output = execute(batch, lanes=1, traces=True)
+    if output.failures[0] is not None:
+        raise DivergenceError(
+            "the run diverged (non-finite state): no gradient; simulate it for the likely cause"
+        )
+    u = batch.inputs(0)
+    noise = float(constants[structure.constants["noise_std"]][0])
+    angle = output.traces[0].outputs["theta1"] + noise * u[:, structure.inputs["noise"]]
+    ticks = u[:, structure.inputs["tick"]][:, 0] != 0
+    rounding[ticks] = encoder_reading(angle[ticks], counts) - angle[ticks]
+    return rounding
 
 
 @dataclass(frozen=True)
@@ -196,16 +228,19 @@ def cost_graph(structure: LoopStructure, chunks: int, cost: str) -> tuple[list[c
     ``u`` has one column per row, the last entry each row's weight; the state
     carries (x, sum or max of e, sum or max of V).
     """
-    step = build_step(structure)
+    discrete = structure.mode is ControllerMode.DISCRETE
+    step = build_step(structure, straight_through=discrete)
+    n_u = step.size1_in(1)
 
     x = ca.SX.sym("x", step.sparsity_in(0))
-    u = ca.SX.sym("u", step.size1_in(1) + 1)
+    u = ca.SX.sym("u", n_u + (3 if discrete else 0) + 1)
     params, constants = (
         ca.SX.sym("params", step.sparsity_in(2)),
         ca.SX.sym("c", step.sparsity_in(3)),
     )
     accumulated = ca.SX.sym("accumulated", 2)
-    x_next, y = step(x, u[:-1], params, constants)
+    rounding = [u[n_u : n_u + 3]] if discrete else []
+    x_next, y = step(x, u[:n_u], params, constants, *rounding)
     outputs = OUTPUTS.split(y)
     error, voltage, weight = outputs["error"], outputs["voltage"], u[-1]
     if cost == "rms":

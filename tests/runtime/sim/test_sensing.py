@@ -192,10 +192,12 @@ def test_sensing_needs_the_general_step_and_nothing_the_ideal(maryland):
         assert needs_general(batch.structure, batch.params, batch.constants)[0] == general
 
 
-def test_the_gradient_holds_the_draws_and_the_counts(maryland):
+def test_the_gradient_holds_the_draws_and_passes_through_the_counts(maryland):
     """Noise enters as fixed draws, so the cost is smooth in the gains: the exact gradient
-    is the central difference's. (An encoder's rounding has derivative 0 almost everywhere:
-    the gradient is the loop's with the counts held, blind to where a count flips.)"""
+    is the central difference's. An encoder's rounding passes the gradient straight
+    through (its derivative, 0, would cut the feedback): with fine counts the gradient is
+    the encoder-free run's, and the cost is the run's own metric."""
+    from helpers import cost_from_metrics
     from maryland.runtime.sim.run_gradient import run_cost
 
     settings = _settings(noise_std=2e-4, seed=3)
@@ -208,8 +210,16 @@ def test_the_gradient_holds_the_draws_and_the_counts(maryland):
 
     central = (cost(GAINS.K_p + h) - cost(GAINS.K_p - h)) / (2 * h)
     assert exact == pytest.approx(central, rel=1e-5)
-    counted = run_cost(maryland, _settings(encoder_counts=4096)).d_gains
-    assert all(np.isfinite(v) for v in counted.values())
+    fine = _settings(encoder_counts=2**22)
+    through = run_cost(maryland, fine)
+    free = run_cost(maryland, _settings())
+    for name in ("K_i", "K_p", "K_d"):
+        assert through.d_gains[name] == pytest.approx(free.d_gains[name], rel=1e-3)
+    assert through.d_params["e"] == pytest.approx(free.d_params["e"], rel=1e-3)
+    coarse = _settings(encoder_counts=4096)
+    assert run_cost(maryland, coarse).value == pytest.approx(
+        cost_from_metrics(maryland, coarse), rel=1e-9
+    )
 
 
 @pytest.mark.parametrize(
