@@ -26,7 +26,8 @@ def sensing_text(controller: Controller, seed: int) -> str:
     if controller.noise_std:
         parts.append(f"noise {controller.noise_std:.4g} rad (seed {seed})")
     if controller.delay_samples:
-        parts.append(f"delay {controller.delay_samples} periods")
+        delay = controller.delay_samples
+        parts.append(f"delay {delay} period{'' if delay == 1 else 's'}")
     return "".join(f", {part}" for part in parts)
 
 

@@ -107,7 +107,7 @@ def _control_causes(robot: Robot, settings: RunSettings) -> list[str]:
 #: The discrete controller's measurement effects, how a cause names each, and its settings
 #: when it is left out.
 _SENSING = (
-    ("delay_samples", "the delay of {} controller periods (it costs the loop phase: lower "
+    ("delay_samples", "the delay of {} controller period(s) (it costs the loop phase: lower "
      "K_d, filter the derivative or raise the rate)", 0),
     ("encoder_counts", "the encoders' {} counts per revolution (their steps reach the "
      "derivative as jumps: filter it)", None),

@@ -266,7 +266,7 @@ def test_the_sampled_loop_with_the_delay_predicts_the_divergence(maryland):
     paper = paper_gains(maryland.params)
     assert sampled_loop_radius(maryland, paper_run(paper, 0))[0] < 1.0
     assert sampled_loop_radius(maryland, paper_run(paper, 2))[0] > 1.1
-    with pytest.raises(DivergenceError, match="the delay of 2 controller periods") as failed:
+    with pytest.raises(DivergenceError, match=r"the delay of 2 controller period\(s\)") as failed:
         simulate(maryland, paper_run(paper, 2))
     assert "without it the same run does not diverge" in str(failed.value)
     softer = PIDGains(paper.K_i, paper.K_p, 3.0)
