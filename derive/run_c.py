@@ -164,6 +164,38 @@ T VECTOR_(exp)(T);
 #define COS(a) VECTOR_(cos)(a)
 #define ATAN2(a, b) VECTOR2_(atan2)(a, b)
 #define EXP(a) VECTOR_(exp)(a)
+#if W != 4 /* an exact step's calls: the 4-lane (AVX2) routines the scalar build packs into */
+#define EXACT_CALLS_ 1
+#include <immintrin.h>
+__m256d _ZGVdN4v_sin(__m256d);
+__m256d _ZGVdN4v_cos(__m256d);
+__m256d _ZGVdN4vv_atan2(__m256d, __m256d);
+__m256d _ZGVdN4v_exp(__m256d);
+static inline __m256d quarter_(T a, int i) { /* lanes i .. i + 3 (the last repeated) */
+  double t[4];
+  for (int j = 0; j < 4; ++j) t[j] = a[i + j < W ? i + j : W - 1];
+  return _mm256_loadu_pd(t);
+}
+static inline void put_(T *r, int i, __m256d v) {
+  double t[4];
+  _mm256_storeu_pd(t, v);
+  for (int j = 0; j < 4 && i + j < W; ++j) (*r)[i + j] = t[j];
+}
+static inline T exact1_(T a, __m256d (*f)(__m256d)) {
+  T r = a;
+  for (int i = 0; i < W; i += 4) put_(&r, i, f(quarter_(a, i)));
+  return r;
+}
+static inline T exact2_(T a, T b, __m256d (*f)(__m256d, __m256d)) {
+  T r = a;
+  for (int i = 0; i < W; i += 4) put_(&r, i, f(quarter_(a, i), quarter_(b, i)));
+  return r;
+}
+#define EXACT_SIN(a) exact1_(a, _ZGVdN4v_sin)
+#define EXACT_COS(a) exact1_(a, _ZGVdN4v_cos)
+#define EXACT_ATAN2(a, b) exact2_(a, b, _ZGVdN4vv_atan2)
+#define EXACT_EXP(a) exact1_(a, _ZGVdN4v_exp)
+#endif
 #else /* no libmvec: libm lane by lane */
 static inline T sin_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = sin(a[i]); return r; }
 static inline T cos_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = cos(a[i]); return r; }
@@ -178,6 +210,9 @@ static inline T atan2_(T a, T b) {
 #define ATAN2(a, b) atan2_(a, b)
 #define EXP(a) exp_(a)
 #endif
+#endif
+#ifndef EXACT_CALLS_ /* W = 1 packs into the 4-lane routines, W = 4 calls them; or libm */
+#define EXACT_CALLS_ 0
 #endif
 
 #ifndef SIN_X2 /* no packed calls: one call each */
@@ -258,11 +293,13 @@ class RunFunction:
         Where the step's inputs hold the measurement noise block (3 entries), which the
         run may take per lane from its own array; None: the step reads no noise.
     exact : bool
-        The same numbers in every build (W = 1, 2, 4 on one instruction set): no FMA
-        contraction and every sin, cos, atan2 and exp through the vector maths library
-        where the lanes use it. An encoder's rounding makes a run's course depend on
-        the last bit of its angles, so the general step is exact: a sweep's row (the
-        lanes) and ``simulate`` of it (W = 1) agree bit for bit.
+        The same numbers in every build (W = 1, 2, 4, 8): no FMA contraction, and every
+        sin, cos, atan2 and exp through libmvec's 4-lane (AVX2) routines, which the
+        scalar build packs its calls into and the 2- and 8-lane builds call four lanes
+        at a time (their own routines round differently); libm in every build where
+        libmvec is missing. An encoder's rounding makes a run's course depend on the
+        last bit of its angles, so the general step is exact: a sweep's row (the lanes)
+        and ``simulate`` of it (W = 1) agree bit for bit.
     """
 
     symbol: str
@@ -368,6 +405,18 @@ def run_function(spec: RunFunction) -> str:
     )  # fmt: skip
     body = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next", "y"), exact=spec.exact)
     exact = "EXACT_ " if spec.exact else ""
+    # an exact step calls the routines every build shares (EXACT_SIN ...), restored after
+    calls = ("SIN", "COS", "ATAN2", "EXP")
+    before = after = ""
+    if spec.exact:
+        before = (
+            "#if EXACT_CALLS_\n"
+            + "".join(f'#pragma push_macro("{f}")\n#undef {f}\n' for f in calls)
+            + "#define SIN(a) EXACT_SIN(a)\n#define COS(a) EXACT_COS(a)\n"
+            "#define ATAN2(a, b) EXACT_ATAN2(a, b)\n#define EXP(a) EXACT_EXP(a)\n#endif\n"
+        )
+        after = "#if EXACT_CALLS_\n" + "".join(f'#pragma pop_macro("{f}")\n' for f in calls)
+        after += "#endif\n"
     copy = f"memcpy(uk + {spec.noise} * W, noise + k * 3 * W, 3 * W * sizeof(double));"
     noise = (
         "    (void)noise; /* (this step reads none) */\n" if spec.noise is None
@@ -379,12 +428,12 @@ def run_function(spec: RunFunction) -> str:
     return f"""
 /* {name}: {step.n_instructions()} instructions per step; x {n_x}, u {n_u}, params {n_p},
  * constants {n_c}, y {n_y}. */
-{exact}static inline void step_{name}(const double *restrict x, const double *restrict u,
+{before}{exact}static inline void step_{name}(const double *restrict x, const double *restrict u,
     const double *restrict p, const double *restrict c, double *restrict x_next,
     double *restrict y) {{
 {body}
 }}
-
+{after}
 {exact}long {spec.symbol}(long steps, const double *x0, const double *u, long u_lanes,
     const double *noise, const double *params, const double *constants, double *metrics,
     double *traces) {{

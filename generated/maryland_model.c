@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:4d0bfae34fdfd5bd20d6cee28ed4a198c5932d045278a4c829159c40ce3e10ee
+ * Input hash: sha256:a6c9f8a6a391710152935016d737da9aa405bed93bf74cc18ad55e7e27faf0de
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -551,7 +551,7 @@ _EXAMPLE = r"""/* example_loop.c: the closed loop of `maryland simulate` in C, t
 static double encoder_reading(double angle) {
   const double counts = ENCODER_COUNTS;
   if (counts == 0) return angle;
-  return floor(angle * (counts / TWO_PI) + 0.5) * (TWO_PI / counts);
+  return floor(angle * (counts * (1.0 / TWO_PI)) + 0.5) * (TWO_PI / counts);
 }
 
 /* x = (p, p_dot): x_dot = (p_dot, p_ddot) under the torques tau held over the step. */

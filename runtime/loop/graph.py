@@ -251,9 +251,10 @@ class _Loop:
 def encoder_reading(angle, counts):
     """The angle an encoder of ``counts`` (> 0) counts per revolution reads: the nearest
     count, halves up, floor(angle N / (2 pi) + 1/2) 2 pi / N; SX or NumPy, operation for
-    operation alike."""
+    operation alike (N times the double nearest 1 / (2 pi), as the printer writes a
+    division by a constant, then 2 pi / N)."""
     floor = ca.floor if isinstance(angle, ca.SX) else np.floor
-    return floor(angle * (counts / (2 * math.pi)) + 0.5) * (2 * math.pi / counts)
+    return floor(angle * (counts * (1 / (2 * math.pi))) + 0.5) * (2 * math.pi / counts)
 
 
 def frictionless(params: ca.SX) -> ca.SX:

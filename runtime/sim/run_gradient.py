@@ -105,8 +105,8 @@ def run_cost(
         raise ParameterError(f"cost = {cost!r}; valid: {', '.join(COSTS)}")
     if not (np.isfinite(voltage_weight) and voltage_weight >= 0):
         raise ParameterError(f"voltage_weight = {voltage_weight!r} rad/V must be >= 0")
+    check_step(robot, settings)  # (before the run that an encoder's rounding needs)
     structure, chunks, arguments = cost_inputs(robot, settings, voltage_weight)
-    check_step(robot, settings)
     value, gradient = cost_gradient(structure, chunks, cost)(*arguments)
     value, gradient = float(value), np.array(gradient).ravel()
     if not np.isfinite(value):

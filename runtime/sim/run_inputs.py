@@ -813,6 +813,7 @@ def initial_states(
 def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndarray:
     """The step's constants (`LoopStructure.constants`) of ``settings``, by name."""
     values: dict[str, float] = {
+        "encoder_counts": 0,  # the constant's none (a run without an encoder has no value)
         **setting_values(settings),
         "dt": settings.dt,
         "period": settings.period_steps * settings.dt,

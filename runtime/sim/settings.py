@@ -600,9 +600,10 @@ def period_steps(rate: float, dt: float) -> tuple[int, str]:
 
 
 def setting_values(settings: RunSettings) -> dict[str, float]:
-    """The run's `ROW_SETTINGS` by name (those it has: no gains for a coupled law, no rate or
-    filter for the continuous PID, no armature constants for the ideal motor);
-    ``trajectory_scale`` is 1, the scale of the run's own trajectory."""
+    """The run's `ROW_SETTINGS` by name (those it has: no gains for a coupled law, no rate,
+    filter or sensing for the continuous PID, no encoder_counts without an encoder, no
+    armature constants for the ideal motor); ``trajectory_scale`` is 1, the scale of the
+    run's own trajectory."""
     controller, motor = settings.controller, settings.motor
     values: dict[str, float] = {"voltage_limit": controller.voltage_limit, "K_m": motor.K_m}
     if isinstance(controller.gains, PIDGains):
@@ -610,7 +611,8 @@ def setting_values(settings: RunSettings) -> dict[str, float]:
     if controller.mode is ControllerMode.DISCRETE:
         assert controller.rate is not None and controller.derivative_filter is not None
         values["rate"], values["derivative_filter"] = controller.rate, controller.derivative_filter
-        values["encoder_counts"] = controller.encoder_counts or 0  # (0: none, the constant's)
+        if controller.encoder_counts is not None:
+            values["encoder_counts"] = controller.encoder_counts
         values["noise_std"], values["delay_samples"] = (
             controller.noise_std,
             controller.delay_samples,
@@ -650,7 +652,7 @@ def with_settings(settings: RunSettings, values: Mapping[str, float]) -> RunSett
             "the armature's constants vary an armature motor, but the run's motor is the ideal "
             "tau = K_m V: give the run an armature"
         )
-    given = values.get("encoder_counts")  # (else 0 stands for none among the values)
+    given = values.get("encoder_counts")
     counts = controller.encoder_counts
     if given is not None:
         counts = int(SETTINGS["encoder_counts"].check(given))

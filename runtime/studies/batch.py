@@ -51,6 +51,7 @@ from ..sim.settings import (
     SETTINGS,
     PIDGains,
     RunSettings,
+    checked_seed,
     period_steps,
     require_pid,
     require_type,
@@ -79,12 +80,16 @@ class Variant:
     trajectory_scale : float
         The trajectory's excursion from its start scaled by this factor
         (`..sim.trajectory.Scaled`); 1 leaves it as it is.
+    seed : int, optional
+        The measurement noise's seed (`..sim.noise`); default the settings' (every
+        variant then draws the same noise: give each its own for independent draws).
     """
 
     params: Params
     gains: PIDGains | None = None
     initial_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     trajectory_scale: float = 1.0
+    seed: int | None = None
 
 
 @dataclass(frozen=True)
@@ -166,11 +171,16 @@ class VariantTable:
         scales = np.array([v.trajectory_scale for v in variants], dtype=float)
         if (scales != 1.0).any():
             columns["trajectory_scale"] = scales
+        seeds = None
+        if any(v.seed is not None for v in variants):
+            seeds = np.array([checked_seed(template.seed if v.seed is None else v.seed)
+                              for v in variants])  # fmt: skip
         return cls(
             params=np.stack([v.params.vector() for v in variants]),
             settings=columns,
             name=variants[0].params.name,
             sources=tuple(v.params for v in variants),
+            seeds=seeds,
         )
 
     def params_of(self, row: int) -> Params:
@@ -364,7 +374,8 @@ def check_columns(names: Iterable[str], template: RunSettings) -> None:
             continue
         if name in GAIN_NAMES:
             require_pid(template.controller.gains, "a batch with per-variant gains")
-        if name in ("rate", "derivative_filter", *SENSING_NAMES):
+        discrete = template.controller.mode is ControllerMode.DISCRETE
+        if name in ("rate", "derivative_filter", *SENSING_NAMES) and not discrete:
             raise ParameterError(
                 f"{name} varies a discrete controller's, but the template's is continuous: "
                 "give it mode = discrete and a rate"

@@ -110,8 +110,9 @@ def test_the_delay_line_holds_the_longest_delay(maryland):
 
 
 def test_the_noise_is_the_seeds_in_any_lane_and_build(maryland):
-    """Four noisy runs (two seeds, twice, among quiet ones) in the 4-lane build and each
-    alone in the scalar build: each run's numbers are its seed's, bit for bit."""
+    """Five noisy runs (two seeds, twice and thrice, beside a quiet one) in the 4- and
+    2-lane builds and each alone in the scalar build: each run's numbers are its seed's,
+    bit for bit (the exact step calls the same maths routines in every build)."""
     settings = _settings(noise_std=2e-4, encoder_counts=16384)
     reference = reference_inputs(maryland, settings)
     params = np.tile(maryland.params.vector(), (6, 1))
@@ -122,6 +123,7 @@ def test_the_noise_is_the_seeds_in_any_lane_and_build(maryland):
     lanes = execute(batch, lanes=4, traces=False).metrics
     assert np.array_equal(lanes[0], lanes[2]) and np.array_equal(lanes[0], lanes[5])
     assert np.array_equal(lanes[1], lanes[4]) and not np.array_equal(lanes[0], lanes[1])
+    assert np.array_equal(execute(batch, lanes=2, traces=False).metrics, lanes)
     for run in (0, 1):
         alone = dataclasses.replace(settings, seed=int(seeds[run]))
         single = execute(prepare_run(reference, maryland.params, alone), lanes=1, traces=False)
@@ -131,6 +133,43 @@ def test_the_noise_is_the_seeds_in_any_lane_and_build(maryland):
         execute(prepare_run(reference, maryland.params, settings), lanes=1).metrics[0],
         rel=1e-6,
     )
+
+
+def test_the_encoder_reads_one_formula_in_numpy_and_in_the_graph():
+    """At exact half counts, where one rounding more or less flips the count."""
+    import casadi as ca
+
+    from maryland.runtime.loop.graph import encoder_reading
+
+    angle, counts = ca.SX.sym("angle"), ca.SX.sym("counts")
+    graph = ca.Function("reading", [angle, counts], [encoder_reading(angle, counts)])
+    for n in range(2, 3000):
+        halves = (np.arange(-7, 8) + 0.5) * (2 * math.pi / n)
+        expected = encoder_reading(halves, float(n))
+        assert np.array_equal(np.array(graph(halves[None, :], n)).ravel(), expected), n
+
+
+def test_a_batchs_variants_draw_their_own_seeds(maryland):
+    from maryland import Variant, simulate_batch
+
+    settings = _settings(noise_std=3e-4)
+    outcomes = simulate_batch(
+        [Variant(maryland.params, seed=1), Variant(maryland.params, seed=2),
+         Variant(maryland.params)], settings,
+    )  # fmt: skip
+    rms = [o.metrics.rms_error_rad for o in outcomes]
+    assert rms[0] != rms[1] and rms[2] == simulate(maryland, settings).metrics.rms_error_rad
+    alone = simulate(maryland, dataclasses.replace(settings, seed=2)).metrics.rms_error_rad
+    assert rms[1] == alone
+
+
+def test_a_run_without_an_encoder_gives_back_its_settings(maryland):
+    from maryland.runtime.sim.settings import setting_values, with_settings
+
+    settings = _settings(noise_std=1e-4, delay_samples=2)
+    assert with_settings(settings, setting_values(settings)) == settings
+    coded = _settings(encoder_counts=1024)
+    assert with_settings(coded, {"K_p": 15.0}).controller.encoder_counts == 1024
 
 
 def test_the_draws_are_standard_normal_and_independent_across_variants():
