@@ -71,22 +71,33 @@ def joint_friction() -> sp.Matrix:
         viscous, coulomb, static, stribeck, smoothing = (
             getattr(P, f"{key}_{i}") for key in FRICTION_KEYS
         )
-        dry = coulomb + (static - coulomb) * sp.exp(-((w / stribeck) ** 2))
+        dry = coulomb + (static - coulomb) * stribeck_hump(w / stribeck)
         torques.append(viscous * w + smooth_sign(w / smoothing) * dry)
     return sp.Matrix(torques)
 
 
-#: Where tanh is +-1 to double precision (1 - tanh(20) = 8.5e-18).
-_TANH_SATURATES = 20
+#: The bound of the friction's exp arguments, both laws' (+-40): beyond it tanh is +-1 to
+#: double precision (1 - tanh(20) = 8.5e-18) and the hump exp(-40) = 4.2e-18 of its height,
+#: below half an ulp of the static friction. The whole-run C reads exp(+-40) from a table
+#: and skips a call whose arguments all sit there (`derive.run_c`).
+EXP_ARGUMENT_LIMIT = 40
 
 
 def smooth_sign(x: sp.Expr) -> sp.Expr:
-    """tanh(x), as 1 - 2 / (exp(2 x) + 1) with x clamped to +-`_TANH_SATURATES`: one exp
-    (libmvec's costs half its tanh, and the scalar build packs the joints' exps into one
+    """tanh(x), as 1 - 2 / (exp(2 x) + 1) with 2 x clamped to +-`EXP_ARGUMENT_LIMIT`: one
+    exp (libmvec's costs half its tanh, and the scalar build packs the joints' exps into one
     call), no overflow, and a derivative that stays finite (zero beyond the clamp, where
     tanh's is below 1e-16). Equal to tanh within an absolute 2e-16."""
-    clamped = sp.Min(sp.Max(x, -_TANH_SATURATES), _TANH_SATURATES)
+    half = sp.Rational(EXP_ARGUMENT_LIMIT, 2)
+    clamped = sp.Min(sp.Max(x, -half), half)
     return 1 - 2 / (sp.exp(2 * clamped) + 1)
+
+
+def stribeck_hump(x: sp.Expr) -> sp.Expr:
+    """exp(-x^2) with x^2 clamped to `EXP_ARGUMENT_LIMIT`: held at exp(-40) = 4.2e-18
+    beyond |x| = 6.3 (so the friction law is exact to below half an ulp of the static
+    friction) and never in libmvec's slow path for underflowing arguments."""
+    return sp.exp(-sp.Min(x**2, EXP_ARGUMENT_LIMIT))
 
 
 def equations_of_motion() -> ConstrainedLagrangian:

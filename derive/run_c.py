@@ -40,10 +40,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
+import sympy as sp
 
 from ..runtime.loop.layout import Layout
 from ..runtime.loop.metrics import DIVERGED_STEP, RUN_COLUMNS, MetricSpec, Reduction
 from ..runtime.model.c_printer import SCALAR_MACROS, Instruction, read_graph, step_body
+from .dynamics import EXP_ARGUMENT_LIMIT
 
 __all__ = ["Instruction", "RunFunction", "points_function", "read_graph", "render", "step_body"]
 
@@ -235,8 +237,11 @@ static inline T atan2_(T a, T b) {
 #define EXP_X3(o0, o1, o2, a0, a1, a2) (EXP_X2(o0, o1, a0, a1), *(o2) = EXP(a2))
 #define EXP_X4(o0, o1, o2, o3, a0, a1, a2, a3) (EXP_X3(o0, o1, o2, a0, a1, a2), *(o3) = EXP(a3))
 #endif
-
+@LIMITED_EXP@
 #define ALIGNED_ __attribute__((aligned(64)))
+/* A step, inlined into its run (GCC's limits would call the larger, exact ones, and the
+ * loop's invariant work on the parameters would stay in every step). */
+#define STEP_ static inline __attribute__((always_inline))
 /* What an exact step is compiled with: no contraction of a * b + c into FMA, which the
  * compiler decides differently for scalar and vector code. */
 #define EXACT_ __attribute__((optimize("fp-contract=off")))
@@ -428,7 +433,7 @@ def run_function(spec: RunFunction) -> str:
     return f"""
 /* {name}: {step.n_instructions()} instructions per step; x {n_x}, u {n_u}, params {n_p},
  * constants {n_c}, y {n_y}. */
-{before}{exact}static inline void step_{name}(const double *restrict x, const double *restrict u,
+{before}{exact}STEP_ void step_{name}(const double *restrict x, const double *restrict u,
     const double *restrict p, const double *restrict c, double *restrict x_next,
     double *restrict y) {{
 {body}
@@ -568,6 +573,82 @@ void maryland_points_{name}_along(long n, const double *points, long stride,
 """
 
 
+#: exp at the clamps of the friction's exponents (`..dynamics.EXP_ARGUMENT_LIMIT`): the
+#: table's value in every build, and no call where every argument sits at a clamp.
+_LIMITED_EXP = r"""
+/* exp(+-EXP_LIMIT_), where derive/dynamics.py clamps the friction's exponents (a moving
+ * joint's smooth sign, a fast one's Stribeck hump): the correctly rounded value from this
+ * table in every build (the routines may differ in the last bit), and no call at all when
+ * every argument sits there. */
+#define EXP_LIMIT_ @LIMIT@
+#define EXP_AT_HIGH_ @HIGH@ /* exp(EXP_LIMIT_) */
+#define EXP_AT_LOW_ @LOW@ /* exp(-EXP_LIMIT_) */
+#define AT_EXP_LIMIT_(a) ((a) == EXP_LIMIT_ || (a) == -EXP_LIMIT_)
+#if W == 1
+static inline double exp_raw_(double a) { return EXP(a); }
+static inline double exp_limited_(double a) {
+  return AT_EXP_LIMIT_(a) ? ((a) > 0.0 ? EXP_AT_HIGH_ : EXP_AT_LOW_) : exp_raw_(a);
+}
+#undef EXP
+#define EXP(a) exp_limited_(a)
+#if MARYLAND_LIBMVEC && defined(__AVX2__) /* the packed calls */
+static inline void exp_x_(int n, double *o0, double *o1, double *o2, double *o3, double a0,
+                          double a1, double a2, double a3) {
+  const double a[4] = {a0, a1, a2, a3};
+  double *const o[4] = {o0, o1, o2, o3};
+  double r[4] = {0.0, 0.0, 0.0, 0.0};
+  int call = 0;
+  for (int i = 0; i < n; ++i) call |= !AT_EXP_LIMIT_(a[i]);
+  if (call) _mm256_storeu_pd(r, _ZGVdN4v_exp(P4_(a0, a1, a2, a3)));
+  for (int i = 0; i < n; ++i)
+    *o[i] = AT_EXP_LIMIT_(a[i]) ? (a[i] > 0.0 ? EXP_AT_HIGH_ : EXP_AT_LOW_) : r[i];
+}
+#undef EXP_X1
+#undef EXP_X2
+#undef EXP_X3
+#undef EXP_X4
+#define EXP_X1(o0, a0) exp_x_(1, o0, 0, 0, 0, a0, a0, a0, a0)
+#define EXP_X2(o0, o1, a0, a1) exp_x_(2, o0, o1, 0, 0, a0, a1, a1, a1)
+#define EXP_X3(o0, o1, o2, a0, a1, a2) exp_x_(3, o0, o1, o2, 0, a0, a1, a2, a2)
+#define EXP_X4(o0, o1, o2, o3, a0, a1, a2, a3) exp_x_(4, o0, o1, o2, o3, a0, a1, a2, a3)
+#endif
+#else
+static inline int all_(M m) {
+  int all = 1;
+  for (int i = 0; i < W; ++i) all &= m[i] != 0;
+  return all;
+}
+#define LIMITED_EXP_(name, routine)                                           \
+  static inline T name(T a) {                                                 \
+    const M at = (a == EXP_LIMIT_) | (a == -EXP_LIMIT_);                      \
+    const T table = select_(a > 0.0, SPLAT(EXP_AT_HIGH_), SPLAT(EXP_AT_LOW_)); \
+    return all_(at) ? table : select_(at, table, routine(a));                 \
+  }
+static inline T exp_raw_(T a) { return EXP(a); }
+LIMITED_EXP_(exp_limited_, exp_raw_)
+#undef EXP
+#define EXP(a) exp_limited_(a)
+#if EXACT_CALLS_
+static inline T exact_exp_raw_(T a) { return EXACT_EXP(a); }
+LIMITED_EXP_(exact_exp_limited_, exact_exp_raw_)
+#undef EXACT_EXP
+#define EXACT_EXP(a) exact_exp_limited_(a)
+#endif
+#endif
+"""
+
+
+def _limited_exp() -> str:
+    """`_LIMITED_EXP` for `..dynamics.EXP_ARGUMENT_LIMIT`, exp of it correctly rounded."""
+    # to 60 digits, far past double's: float() then rounds once, correctly
+    high, low = (float(sp.exp(sign * EXP_ARGUMENT_LIMIT).evalf(60)) for sign in (1, -1))
+    return (
+        _LIMITED_EXP.replace("@LIMIT@", f"{float(EXP_ARGUMENT_LIMIT)!r}")
+        .replace("@HIGH@", high.hex())
+        .replace("@LOW@", low.hex())
+    )
+
+
 def render(
     runs: Sequence[RunFunction],
     point_maps: Sequence[tuple[ca.Function, slice | None]],
@@ -576,6 +657,7 @@ def render(
     """The whole C file: ``preamble`` (the generator's comment), the macros, every run and
     every point map (each with its bounded entries, `points_function`)."""
     macros = PREAMBLE.replace("@SCALAR_MACROS@", SCALAR_MACROS)
+    macros = macros.replace("@LIMITED_EXP@", _limited_exp())
     functions = "".join(run_function(spec) for spec in runs)
     maps = "".join(points_function(function, bounded) for function, bounded in point_maps)
     return preamble + macros + functions + maps
