@@ -39,6 +39,7 @@ from ..runtime.loop.structure import (
     LOOP_STRUCTURES,
     OUTPUTS,
     REFERENCE,
+    noise_entries,
     period_entries,
 )
 from ..runtime.model.manifest import C_SOURCE, GENERATED_DIR, MANIFEST, RUN_SOURCE, SERIALISED
@@ -156,7 +157,7 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
             OUTPUTS,
             METRICS,
             period_entries(s),
-            noise=s.inputs["noise"].start if "noise" in s.inputs else None,
+            noise=noise_entries(s),
             exact=not s.ideal,
         )
         for s, step in steps.items()

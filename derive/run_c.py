@@ -17,6 +17,8 @@ each loop structure, a C function that runs a whole run:
 - in the scalar build, independent calls of one function (the three limbs'
   atan2 of an RK4 stage, their sin and cos, the joints' friction exps) packed
   into one 4-lane libmvec call where AVX2 and libmvec are there;
+- the measurement noise's draws made in the loop, each lane from its seed
+  (`NOISE_DRAWS`);
 - the RK4 loop over the steps, the run's metrics (RMS and max joint errors,
   RMS and max platform position errors per axis and as a distance, max |V|,
   max |tau|, max constraint residual, the first non-finite step)
@@ -65,6 +67,14 @@ PREAMBLE = r"""#include <math.h>
 @SCALAR_MACROS@typedef int M;
 #define SELECT(m, a, b) ((m) ? (a) : (b))
 #define ANY_NEGATIVE(v) ((v) < 0.0)
+/* fmin/fmax as the lanes' (minsd/maxsd: a NaN argument gives b): GCC calls libm's
+ * otherwise, and every call spills the step's registers. */
+static inline double fmin_(double a, double b) { return a < b ? a : b; }
+static inline double fmax_(double a, double b) { return a > b ? a : b; }
+#undef FMIN
+#undef FMAX
+#define FMIN(a, b) fmin_(a, b)
+#define FMAX(a, b) fmax_(a, b)
 #if MARYLAND_LIBMVEC && defined(__AVX2__)
 /* Independent scalar calls packed into one 4-lane call of glibc's libmvec. */
 #include <immintrin.h>
@@ -129,9 +139,24 @@ static inline int any_negative_(T v) {
 #define AND(a, b) truth_(((a) != 0.0) & ((b) != 0.0))
 #define OR(a, b) truth_(((a) != 0.0) | ((b) != 0.0))
 #define IF_ELSE_ZERO(c, x) select_((c) != 0.0, x, SPLAT(0.0))
-/* fmin/fmax as C99 defines them: a NaN argument gives the other one. */
-#define FMIN(a, b) select_(((a) < (b)) | ((b) != (b)), a, b)
-#define FMAX(a, b) select_(((a) > (b)) | ((b) != (b)), a, b)
+/* fmin/fmax as x86's minpd/maxpd (a < b ? a : b: a NaN argument gives b), in every build
+ * (C99's would give a where b is NaN; here the NaN goes on to the divergence check). */
+#if W == 8 && defined(__AVX512F__)
+#include <immintrin.h>
+#define FMIN(a, b) ((T)_mm512_min_pd((__m512d)(a), (__m512d)(b)))
+#define FMAX(a, b) ((T)_mm512_max_pd((__m512d)(a), (__m512d)(b)))
+#elif W == 4 && defined(__AVX__)
+#include <immintrin.h>
+#define FMIN(a, b) ((T)_mm256_min_pd((__m256d)(a), (__m256d)(b)))
+#define FMAX(a, b) ((T)_mm256_max_pd((__m256d)(a), (__m256d)(b)))
+#elif W == 2 && defined(__SSE2__)
+#include <immintrin.h>
+#define FMIN(a, b) ((T)_mm_min_pd((__m128d)(a), (__m128d)(b)))
+#define FMAX(a, b) ((T)_mm_max_pd((__m128d)(a), (__m128d)(b)))
+#else
+#define FMIN(a, b) select_((a) < (b), a, b)
+#define FMAX(a, b) select_((a) > (b), a, b)
+#endif
 #define FABS(a) ((T)((M)(a) & ((M){} + 0x7fffffffffffffffLL)))
 static inline T sqrt_(T a) {
   T r;
@@ -245,16 +270,18 @@ static inline T atan2_(T a, T b) {
 /* What an exact step is compiled with: no contraction of a * b + c into FMA, which the
  * compiler decides differently for scalar and vector code. */
 #define EXACT_ __attribute__((optimize("fp-contract=off")))
+@NOISE_DRAWS@
 
 /* The run ABI, for every structure (arrays lane-minor: element j of lane l at [j * W + l]):
  *   long maryland_run_closed_loop_<structure>(long steps, const double *x0, const double *u,
- *       long u_lanes, const double *noise, const double *params, const double *constants,
+ *       long u_lanes, const long long *seeds, const double *params, const double *constants,
  *       double *metrics, double *traces)
  * steps     N: the run's rows are t_0 .. t_N (N + 1 evaluations of the step)
  * x0        [n_x][W] initial states
  * u         [N + 1][n_u][u_lanes] reference inputs per row, u_lanes 1 (shared) or W
- * noise     NULL, or [N + 1][3][W]: each lane's own entries of u's noise block (a discrete
- *           controller's measurement noise draws), written over u's
+ * seeds     NULL (u's noise block as given), or [W]: each lane's noise seed; a discrete
+ *           step's noise block is then the lane's next sample's draws at each row whose
+ *           tick is not 0 (noise_draws_), 0 between
  * params    [n_params][W], constants [n_constants][W]
  * metrics   [n_metrics][W] out (the metric names are in MANIFEST.json)
  * traces    NULL, or [N + 1][n_x + n_y][W] out: the state and the outputs of each row
@@ -271,7 +298,10 @@ static inline T atan2_(T a, T b) {
  *       long *first_bad)
  * the same map for one parameter set, W points a call: entry j of point k at
  * points[j * stride + k] (entry-major), params [n_params], out NULL or [n][n_out],
- * first_bad [1]; into NULL, or point k's first into_width outputs at into + k * into_stride */
+ * first_bad [1]; into NULL, or point k's first into_width outputs at into + k * into_stride
+ * The noise:
+ *   void maryland_noise_draws(long long seed, long samples, double *out)
+ * out       [samples][3] out: the first samples' draws of the run of seed (noise_draws_) */
 int maryland_run_lanes(void) { return W; }
 """
 
@@ -294,9 +324,10 @@ class RunFunction:
     period : tuple of (int, int), optional
         Where the constants hold the controller's period and the step (s): the
         samples `..loop.metrics.Reduction.RMS_CHANGE` counts; None: every step is one.
-    noise : int, optional
-        Where the step's inputs hold the measurement noise block (3 entries), which the
-        run may take per lane from its own array; None: the step reads no noise.
+    noise : (int, int), optional
+        Where the step's inputs hold the measurement noise block (3 entries) and the
+        controller's sample flag (``tick``): the run draws each lane's noise from its seed
+        at the rows whose tick is not 0 (`NOISE_DRAWS`); None: the step reads no noise.
     exact : bool
         The same numbers in every build (W = 1, 2, 4, 8): no FMA contraction, and every
         sin, cos, atan2 and exp through libmvec's 4-lane (AVX2) routines, which the
@@ -312,7 +343,7 @@ class RunFunction:
     outputs: Layout
     metrics: tuple[MetricSpec, ...]
     period: tuple[int, int] | None = None
-    noise: int | None = None
+    noise: tuple[int, int] | None = None
     exact: bool = False
 
 
@@ -422,11 +453,25 @@ def run_function(spec: RunFunction) -> str:
         )
         after = "#if EXACT_CALLS_\n" + "".join(f'#pragma pop_macro("{f}")\n' for f in calls)
         after += "#endif\n"
-    copy = f"memcpy(uk + {spec.noise} * W, noise + k * 3 * W, 3 * W * sizeof(double));"
-    noise = (
-        "    (void)noise; /* (this step reads none) */\n" if spec.noise is None
-        else f"    if (noise)\n      {copy}\n"
-    )  # fmt: skip
+    noise, draws = "    (void)seeds; /* (this step reads none) */\n", ""
+    if spec.noise is not None:
+        draws = """  double drawn[W * 3 * NOISE_CHUNK_]; /* each lane's chunk of noise draws */
+  int used[W]; /* of it */
+  word_ chunks[W]; /* made */
+  for (int l = 0; l < W; ++l) used[l] = NOISE_CHUNK_, chunks[l] = 0;
+"""
+        at, tick = spec.noise
+        noise = f"""    if (seeds) {{ /* each lane's next sample's draws at its ticks */
+      for (int l = 0; l < W; ++l) {{
+        for (int i = 0; i < 3; ++i) uk[({at} + i) * W + l] = 0.0;
+        if (uk[{tick} * W + l] == 0.0) continue;
+        double *chunk = drawn + l * 3 * NOISE_CHUNK_;
+        if (used[l] == NOISE_CHUNK_) noise_chunk_((word_)seeds[l], chunks[l]++, chunk), used[l] = 0;
+        for (int i = 0; i < 3; ++i) uk[({at} + i) * W + l] = chunk[3 * used[l] + i];
+        ++used[l];
+      }}
+    }}
+"""
     declare, zero, update, final = _accumulators(spec)
     diverged = RUN_COLUMNS.index(DIVERGED_STEP)
     name = spec.symbol.removeprefix("maryland_run_")
@@ -440,12 +485,12 @@ def run_function(spec: RunFunction) -> str:
 }}
 {after}
 {exact}long {spec.symbol}(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {{
   double x[{n_x} * W] ALIGNED_, x_next[{n_x} * W] ALIGNED_, uk[{n_u} * W] ALIGNED_;
   double p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_, y[{n_y} * W] ALIGNED_;
   double diverged[W] ALIGNED_;
-{declare}
+{draws}{declare}
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -573,6 +618,87 @@ void maryland_points_{name}_along(long n, const double *points, long stride,
 """
 
 
+#: The measurement noise's draws, in every build the same (`..runtime.sim.noise` defines
+#: them and says why they are made here, in the loop).
+NOISE_DRAWS = r"""
+/* The measurement noise (runtime/sim/noise.py): sample j (from 0) of the run of seed s
+ * reads words 2 j and 2 j + 1 of Philox4x64-10 under key (s, 0) (NumPy's
+ * Philox(key=s).random_raw: block b from 1 holds words 4 (b - 1) .. 4 b - 1), four
+ * uniforms u = (2 k + 1) 2^-24 from the top 23 bits k of each word's high and low half,
+ * and three standard normals by Box-Muller in single precision:
+ * r0 (cos, sin)(2 pi u1), r2 cos(2 pi u3) with r = sqrt(-2 log u). A lane draws
+ * NOISE_CHUNK_ samples at a time; logf, sinf and cosf are libmvec's 8-lane routines
+ * element by element in every build (libm where libmvec is missing): a draw does not
+ * depend on W or on what is drawn beside it. */
+typedef unsigned long long word_;
+#define NOISE_CHUNK_ 16 /* samples a lane draws at once: 8 blocks, two 8-lane calls each */
+static inline void philox_(word_ counter, word_ key, word_ *out) {
+  word_ c0 = counter, c1 = 0, c2 = 0, c3 = 0, k0 = key, k1 = 0;
+  for (int round = 0; round < 10; ++round) {
+    const unsigned __int128 p0 = (unsigned __int128)0xD2E7470EE14C6C93ULL * c0;
+    const unsigned __int128 p2 = (unsigned __int128)0xCA5A826395121157ULL * c2;
+    const word_ hi0 = (word_)(p0 >> 64), hi2 = (word_)(p2 >> 64);
+    c0 = hi2 ^ c1 ^ k0;
+    c1 = (word_)p2;
+    c2 = hi0 ^ c3 ^ k1;
+    c3 = (word_)p0;
+    k0 += 0x9E3779B97F4A7C15ULL;
+    k1 += 0xBB67AE8584CAA73BULL;
+  }
+  out[0] = c0, out[1] = c1, out[2] = c2, out[3] = c3;
+}
+/* (2 k + 1) 2^-24 for the top 23 bits k of a word's high (half 1) or low (half 0) half. */
+static inline float uniform_(word_ w, int half) {
+  return (float)((((w >> (32 * half + 9)) & 0x7FFFFF) << 1) | 1) * 0x1p-24f;
+}
+#if MARYLAND_LIBMVEC && defined(__AVX2__)
+#include <immintrin.h>
+__m256 _ZGVdN8v_logf(__m256);
+__m256 _ZGVdN8v_sinf(__m256);
+__m256 _ZGVdN8v_cosf(__m256);
+#define NOISE_MAP_(f, a)                             \
+  for (int i_ = 0; i_ < NOISE_CHUNK_; i_ += 8) \
+  _mm256_store_ps((a) + i_, _ZGVdN8v_##f(_mm256_load_ps((a) + i_)))
+#else
+#define NOISE_MAP_(f, a) \
+  for (int i_ = 0; i_ < NOISE_CHUNK_; ++i_) (a)[i_] = f((a)[i_])
+#endif
+/* z [NOISE_CHUNK_][3]: the draws of samples chunk NOISE_CHUNK_ .. of the run of key. */
+EXACT_ static void noise_chunk_(word_ key, word_ chunk, double *z) {
+  float r0[NOISE_CHUNK_] ALIGNED_, r2[NOISE_CHUNK_] ALIGNED_, c1[NOISE_CHUNK_] ALIGNED_;
+  float s1[NOISE_CHUNK_] ALIGNED_, c3[NOISE_CHUNK_] ALIGNED_;
+  const float two_pi = 0x1.921fb6p+2f;
+  for (int b = 0; b < NOISE_CHUNK_ / 2; ++b) {
+    word_ w[4];
+    philox_(chunk * (NOISE_CHUNK_ / 2) + b + 1, key, w);
+    for (int h = 0; h < 2; ++h) { /* sample 2 b + h: words 2 h, 2 h + 1 */
+      const int j = 2 * b + h;
+      r0[j] = uniform_(w[2 * h], 1), c1[j] = two_pi * uniform_(w[2 * h], 0);
+      r2[j] = uniform_(w[2 * h + 1], 1), c3[j] = two_pi * uniform_(w[2 * h + 1], 0);
+      s1[j] = c1[j];
+    }
+  }
+  NOISE_MAP_(logf, r0);
+  NOISE_MAP_(logf, r2);
+  NOISE_MAP_(cosf, c1);
+  NOISE_MAP_(sinf, s1);
+  NOISE_MAP_(cosf, c3);
+  for (int j = 0; j < NOISE_CHUNK_; ++j) {
+    const float q0 = sqrtf(-2.0f * r0[j]), q2 = sqrtf(-2.0f * r2[j]);
+    z[3 * j] = q0 * c1[j], z[3 * j + 1] = q0 * s1[j], z[3 * j + 2] = q2 * c3[j];
+  }
+}
+void maryland_noise_draws(long long seed, long samples, double *out) {
+  double z[3 * NOISE_CHUNK_];
+  for (long k = 0; k < samples; k += NOISE_CHUNK_) {
+    noise_chunk_((word_)seed, (word_)(k / NOISE_CHUNK_), z);
+    const long n = samples - k < NOISE_CHUNK_ ? samples - k : NOISE_CHUNK_;
+    memcpy(out + 3 * k, z, 3 * n * sizeof(double));
+  }
+}
+"""
+
+
 #: exp at the clamps of the friction's exponents (`..dynamics.EXP_ARGUMENT_LIMIT`): the
 #: table's value in every build, and no call where every argument sits at a clamp.
 _LIMITED_EXP = r"""
@@ -657,7 +783,7 @@ def render(
     """The whole C file: ``preamble`` (the generator's comment), the macros, every run and
     every point map (each with its bounded entries, `points_function`)."""
     macros = PREAMBLE.replace("@SCALAR_MACROS@", SCALAR_MACROS)
-    macros = macros.replace("@LIMITED_EXP@", _limited_exp())
+    macros = macros.replace("@LIMITED_EXP@", _limited_exp()).replace("@NOISE_DRAWS@", NOISE_DRAWS)
     functions = "".join(run_function(spec) for spec in runs)
     maps = "".join(points_function(function, bounded) for function, bounded in point_maps)
     return preamble + macros + functions + maps

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:6bdb6c88af7809bcd23154ceaec4caad861df89e78cd0e08e34576b6eb8a3326
+ * Input hash: sha256:08315470b8c53c18c3ff92fe3806a6ba85c8808b720d8348ad2ce2aec6bfc2ed
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:6bdb6c88af7809bcd23154ceaec4caad861df89e78cd0e08e34576b6eb8a3326
+ * Input hash: sha256:08315470b8c53c18c3ff92fe3806a6ba85c8808b720d8348ad2ce2aec6bfc2ed
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3277 instructions
@@ -55,6 +55,14 @@ typedef double T;
 typedef int M;
 #define SELECT(m, a, b) ((m) ? (a) : (b))
 #define ANY_NEGATIVE(v) ((v) < 0.0)
+/* fmin/fmax as the lanes' (minsd/maxsd: a NaN argument gives b): GCC calls libm's
+ * otherwise, and every call spills the step's registers. */
+static inline double fmin_(double a, double b) { return a < b ? a : b; }
+static inline double fmax_(double a, double b) { return a > b ? a : b; }
+#undef FMIN
+#undef FMAX
+#define FMIN(a, b) fmin_(a, b)
+#define FMAX(a, b) fmax_(a, b)
 #if MARYLAND_LIBMVEC && defined(__AVX2__)
 /* Independent scalar calls packed into one 4-lane call of glibc's libmvec. */
 #include <immintrin.h>
@@ -119,9 +127,24 @@ static inline int any_negative_(T v) {
 #define AND(a, b) truth_(((a) != 0.0) & ((b) != 0.0))
 #define OR(a, b) truth_(((a) != 0.0) | ((b) != 0.0))
 #define IF_ELSE_ZERO(c, x) select_((c) != 0.0, x, SPLAT(0.0))
-/* fmin/fmax as C99 defines them: a NaN argument gives the other one. */
-#define FMIN(a, b) select_(((a) < (b)) | ((b) != (b)), a, b)
-#define FMAX(a, b) select_(((a) > (b)) | ((b) != (b)), a, b)
+/* fmin/fmax as x86's minpd/maxpd (a < b ? a : b: a NaN argument gives b), in every build
+ * (C99's would give a where b is NaN; here the NaN goes on to the divergence check). */
+#if W == 8 && defined(__AVX512F__)
+#include <immintrin.h>
+#define FMIN(a, b) ((T)_mm512_min_pd((__m512d)(a), (__m512d)(b)))
+#define FMAX(a, b) ((T)_mm512_max_pd((__m512d)(a), (__m512d)(b)))
+#elif W == 4 && defined(__AVX__)
+#include <immintrin.h>
+#define FMIN(a, b) ((T)_mm256_min_pd((__m256d)(a), (__m256d)(b)))
+#define FMAX(a, b) ((T)_mm256_max_pd((__m256d)(a), (__m256d)(b)))
+#elif W == 2 && defined(__SSE2__)
+#include <immintrin.h>
+#define FMIN(a, b) ((T)_mm_min_pd((__m128d)(a), (__m128d)(b)))
+#define FMAX(a, b) ((T)_mm_max_pd((__m128d)(a), (__m128d)(b)))
+#else
+#define FMIN(a, b) select_((a) < (b), a, b)
+#define FMAX(a, b) select_((a) > (b), a, b)
+#endif
 #define FABS(a) ((T)((M)(a) & ((M){} + 0x7fffffffffffffffLL)))
 static inline T sqrt_(T a) {
   T r;
@@ -296,15 +319,93 @@ LIMITED_EXP_(exact_exp_limited_, exact_exp_raw_)
  * compiler decides differently for scalar and vector code. */
 #define EXACT_ __attribute__((optimize("fp-contract=off")))
 
+/* The measurement noise (runtime/sim/noise.py): sample j (from 0) of the run of seed s
+ * reads words 2 j and 2 j + 1 of Philox4x64-10 under key (s, 0) (NumPy's
+ * Philox(key=s).random_raw: block b from 1 holds words 4 (b - 1) .. 4 b - 1), four
+ * uniforms u = (2 k + 1) 2^-24 from the top 23 bits k of each word's high and low half,
+ * and three standard normals by Box-Muller in single precision:
+ * r0 (cos, sin)(2 pi u1), r2 cos(2 pi u3) with r = sqrt(-2 log u). A lane draws
+ * NOISE_CHUNK_ samples at a time; logf, sinf and cosf are libmvec's 8-lane routines
+ * element by element in every build (libm where libmvec is missing): a draw does not
+ * depend on W or on what is drawn beside it. */
+typedef unsigned long long word_;
+#define NOISE_CHUNK_ 16 /* samples a lane draws at once: 8 blocks, two 8-lane calls each */
+static inline void philox_(word_ counter, word_ key, word_ *out) {
+  word_ c0 = counter, c1 = 0, c2 = 0, c3 = 0, k0 = key, k1 = 0;
+  for (int round = 0; round < 10; ++round) {
+    const unsigned __int128 p0 = (unsigned __int128)0xD2E7470EE14C6C93ULL * c0;
+    const unsigned __int128 p2 = (unsigned __int128)0xCA5A826395121157ULL * c2;
+    const word_ hi0 = (word_)(p0 >> 64), hi2 = (word_)(p2 >> 64);
+    c0 = hi2 ^ c1 ^ k0;
+    c1 = (word_)p2;
+    c2 = hi0 ^ c3 ^ k1;
+    c3 = (word_)p0;
+    k0 += 0x9E3779B97F4A7C15ULL;
+    k1 += 0xBB67AE8584CAA73BULL;
+  }
+  out[0] = c0, out[1] = c1, out[2] = c2, out[3] = c3;
+}
+/* (2 k + 1) 2^-24 for the top 23 bits k of a word's high (half 1) or low (half 0) half. */
+static inline float uniform_(word_ w, int half) {
+  return (float)((((w >> (32 * half + 9)) & 0x7FFFFF) << 1) | 1) * 0x1p-24f;
+}
+#if MARYLAND_LIBMVEC && defined(__AVX2__)
+#include <immintrin.h>
+__m256 _ZGVdN8v_logf(__m256);
+__m256 _ZGVdN8v_sinf(__m256);
+__m256 _ZGVdN8v_cosf(__m256);
+#define NOISE_MAP_(f, a)                             \
+  for (int i_ = 0; i_ < NOISE_CHUNK_; i_ += 8) \
+  _mm256_store_ps((a) + i_, _ZGVdN8v_##f(_mm256_load_ps((a) + i_)))
+#else
+#define NOISE_MAP_(f, a) \
+  for (int i_ = 0; i_ < NOISE_CHUNK_; ++i_) (a)[i_] = f((a)[i_])
+#endif
+/* z [NOISE_CHUNK_][3]: the draws of samples chunk NOISE_CHUNK_ .. of the run of key. */
+EXACT_ static void noise_chunk_(word_ key, word_ chunk, double *z) {
+  float r0[NOISE_CHUNK_] ALIGNED_, r2[NOISE_CHUNK_] ALIGNED_, c1[NOISE_CHUNK_] ALIGNED_;
+  float s1[NOISE_CHUNK_] ALIGNED_, c3[NOISE_CHUNK_] ALIGNED_;
+  const float two_pi = 0x1.921fb6p+2f;
+  for (int b = 0; b < NOISE_CHUNK_ / 2; ++b) {
+    word_ w[4];
+    philox_(chunk * (NOISE_CHUNK_ / 2) + b + 1, key, w);
+    for (int h = 0; h < 2; ++h) { /* sample 2 b + h: words 2 h, 2 h + 1 */
+      const int j = 2 * b + h;
+      r0[j] = uniform_(w[2 * h], 1), c1[j] = two_pi * uniform_(w[2 * h], 0);
+      r2[j] = uniform_(w[2 * h + 1], 1), c3[j] = two_pi * uniform_(w[2 * h + 1], 0);
+      s1[j] = c1[j];
+    }
+  }
+  NOISE_MAP_(logf, r0);
+  NOISE_MAP_(logf, r2);
+  NOISE_MAP_(cosf, c1);
+  NOISE_MAP_(sinf, s1);
+  NOISE_MAP_(cosf, c3);
+  for (int j = 0; j < NOISE_CHUNK_; ++j) {
+    const float q0 = sqrtf(-2.0f * r0[j]), q2 = sqrtf(-2.0f * r2[j]);
+    z[3 * j] = q0 * c1[j], z[3 * j + 1] = q0 * s1[j], z[3 * j + 2] = q2 * c3[j];
+  }
+}
+void maryland_noise_draws(long long seed, long samples, double *out) {
+  double z[3 * NOISE_CHUNK_];
+  for (long k = 0; k < samples; k += NOISE_CHUNK_) {
+    noise_chunk_((word_)seed, (word_)(k / NOISE_CHUNK_), z);
+    const long n = samples - k < NOISE_CHUNK_ ? samples - k : NOISE_CHUNK_;
+    memcpy(out + 3 * k, z, 3 * n * sizeof(double));
+  }
+}
+
+
 /* The run ABI, for every structure (arrays lane-minor: element j of lane l at [j * W + l]):
  *   long maryland_run_closed_loop_<structure>(long steps, const double *x0, const double *u,
- *       long u_lanes, const double *noise, const double *params, const double *constants,
+ *       long u_lanes, const long long *seeds, const double *params, const double *constants,
  *       double *metrics, double *traces)
  * steps     N: the run's rows are t_0 .. t_N (N + 1 evaluations of the step)
  * x0        [n_x][W] initial states
  * u         [N + 1][n_u][u_lanes] reference inputs per row, u_lanes 1 (shared) or W
- * noise     NULL, or [N + 1][3][W]: each lane's own entries of u's noise block (a discrete
- *           controller's measurement noise draws), written over u's
+ * seeds     NULL (u's noise block as given), or [W]: each lane's noise seed; a discrete
+ *           step's noise block is then the lane's next sample's draws at each row whose
+ *           tick is not 0 (noise_draws_), 0 between
  * params    [n_params][W], constants [n_constants][W]
  * metrics   [n_metrics][W] out (the metric names are in MANIFEST.json)
  * traces    NULL, or [N + 1][n_x + n_y][W] out: the state and the outputs of each row
@@ -321,7 +422,10 @@ LIMITED_EXP_(exact_exp_limited_, exact_exp_raw_)
  *       long *first_bad)
  * the same map for one parameter set, W points a call: entry j of point k at
  * points[j * stride + k] (entry-major), params [n_params], out NULL or [n][n_out],
- * first_bad [1]; into NULL, or point k's first into_width outputs at into + k * into_stride */
+ * first_bad [1]; into NULL, or point k's first into_width outputs at into + k * into_stride
+ * The noise:
+ *   void maryland_noise_draws(long long seed, long samples, double *out)
+ * out       [samples][3] out: the first samples' draws of the run of seed (noise_draws_) */
 int maryland_run_lanes(void) { return W; }
 
 /* closed_loop_continuous: 3277 instructions per step; x 9, u 30, params 36,
@@ -3612,7 +3716,7 @@ EXACT_ STEP_ void step_closed_loop_continuous(const double *restrict x, const do
 #endif
 
 EXACT_ long maryland_run_closed_loop_continuous(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {
   double x[9 * W] ALIGNED_, x_next[9 * W] ALIGNED_, uk[30 * W] ALIGNED_;
   double p[36 * W] ALIGNED_, c[7 * W] ALIGNED_, y[19 * W] ALIGNED_;
@@ -3650,7 +3754,7 @@ EXACT_ long maryland_run_closed_loop_continuous(long steps, const double *x0, co
       for (int j = 0; j < 30; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    (void)noise; /* (this step reads none) */
+    (void)seeds; /* (this step reads none) */
     step_closed_loop_continuous(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
@@ -6739,7 +6843,7 @@ STEP_ void step_closed_loop_continuous_ideal(const double *restrict x, const dou
 }
 
 long maryland_run_closed_loop_continuous_ideal(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {
   double x[9 * W] ALIGNED_, x_next[9 * W] ALIGNED_, uk[30 * W] ALIGNED_;
   double p[36 * W] ALIGNED_, c[7 * W] ALIGNED_, y[19 * W] ALIGNED_;
@@ -6777,7 +6881,7 @@ long maryland_run_closed_loop_continuous_ideal(long steps, const double *x0, con
       for (int j = 0; j < 30; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    (void)noise; /* (this step reads none) */
+    (void)seeds; /* (this step reads none) */
     step_closed_loop_continuous_ideal(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
@@ -10361,7 +10465,7 @@ EXACT_ STEP_ void step_closed_loop_continuous_armature(const double *restrict x,
 #endif
 
 EXACT_ long maryland_run_closed_loop_continuous_armature(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {
   double x[12 * W] ALIGNED_, x_next[12 * W] ALIGNED_, uk[30 * W] ALIGNED_;
   double p[36 * W] ALIGNED_, c[10 * W] ALIGNED_, y[19 * W] ALIGNED_;
@@ -10399,7 +10503,7 @@ EXACT_ long maryland_run_closed_loop_continuous_armature(long steps, const doubl
       for (int j = 0; j < 30; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    (void)noise; /* (this step reads none) */
+    (void)seeds; /* (this step reads none) */
     step_closed_loop_continuous_armature(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
@@ -13594,7 +13698,7 @@ STEP_ void step_closed_loop_continuous_armature_ideal(const double *restrict x, 
 }
 
 long maryland_run_closed_loop_continuous_armature_ideal(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {
   double x[12 * W] ALIGNED_, x_next[12 * W] ALIGNED_, uk[30 * W] ALIGNED_;
   double p[36 * W] ALIGNED_, c[10 * W] ALIGNED_, y[19 * W] ALIGNED_;
@@ -13632,7 +13736,7 @@ long maryland_run_closed_loop_continuous_armature_ideal(long steps, const double
       for (int j = 0; j < 30; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    (void)noise; /* (this step reads none) */
+    (void)seeds; /* (this step reads none) */
     step_closed_loop_continuous_armature_ideal(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
@@ -16990,11 +17094,15 @@ EXACT_ STEP_ void step_closed_loop_discrete(const double *restrict x, const doub
 #endif
 
 EXACT_ long maryland_run_closed_loop_discrete(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {
   double x[30 * W] ALIGNED_, x_next[30 * W] ALIGNED_, uk[13 * W] ALIGNED_;
   double p[36 * W] ALIGNED_, c[12 * W] ALIGNED_, y[19 * W] ALIGNED_;
   double diverged[W] ALIGNED_;
+  double drawn[W * 3 * NOISE_CHUNK_]; /* each lane's chunk of noise draws */
+  int used[W]; /* of it */
+  word_ chunks[W]; /* made */
+  for (int l = 0; l < W; ++l) used[l] = NOISE_CHUNK_, chunks[l] = 0;
   double acc0[3 * W] ALIGNED_; /* rms_error_rad */
   double acc1[3 * W] ALIGNED_; /* max_error_rad */
   double acc2[3 * W] ALIGNED_; /* rms_position_error_m */
@@ -17028,8 +17136,16 @@ EXACT_ long maryland_run_closed_loop_discrete(long steps, const double *x0, cons
       for (int j = 0; j < 13; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    if (noise)
-      memcpy(uk + 10 * W, noise + k * 3 * W, 3 * W * sizeof(double));
+    if (seeds) { /* each lane's next sample's draws at its ticks */
+      for (int l = 0; l < W; ++l) {
+        for (int i = 0; i < 3; ++i) uk[(10 + i) * W + l] = 0.0;
+        if (uk[6 * W + l] == 0.0) continue;
+        double *chunk = drawn + l * 3 * NOISE_CHUNK_;
+        if (used[l] == NOISE_CHUNK_) noise_chunk_((word_)seeds[l], chunks[l]++, chunk), used[l] = 0;
+        for (int i = 0; i < 3; ++i) uk[(10 + i) * W + l] = chunk[3 * used[l] + i];
+        ++used[l];
+      }
+    }
     step_closed_loop_discrete(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
@@ -19988,11 +20104,15 @@ STEP_ void step_closed_loop_discrete_ideal(const double *restrict x, const doubl
 }
 
 long maryland_run_closed_loop_discrete_ideal(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {
   double x[30 * W] ALIGNED_, x_next[30 * W] ALIGNED_, uk[13 * W] ALIGNED_;
   double p[36 * W] ALIGNED_, c[12 * W] ALIGNED_, y[19 * W] ALIGNED_;
   double diverged[W] ALIGNED_;
+  double drawn[W * 3 * NOISE_CHUNK_]; /* each lane's chunk of noise draws */
+  int used[W]; /* of it */
+  word_ chunks[W]; /* made */
+  for (int l = 0; l < W; ++l) used[l] = NOISE_CHUNK_, chunks[l] = 0;
   double acc0[3 * W] ALIGNED_; /* rms_error_rad */
   double acc1[3 * W] ALIGNED_; /* max_error_rad */
   double acc2[3 * W] ALIGNED_; /* rms_position_error_m */
@@ -20026,8 +20146,16 @@ long maryland_run_closed_loop_discrete_ideal(long steps, const double *x0, const
       for (int j = 0; j < 13; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    if (noise)
-      memcpy(uk + 10 * W, noise + k * 3 * W, 3 * W * sizeof(double));
+    if (seeds) { /* each lane's next sample's draws at its ticks */
+      for (int l = 0; l < W; ++l) {
+        for (int i = 0; i < 3; ++i) uk[(10 + i) * W + l] = 0.0;
+        if (uk[6 * W + l] == 0.0) continue;
+        double *chunk = drawn + l * 3 * NOISE_CHUNK_;
+        if (used[l] == NOISE_CHUNK_) noise_chunk_((word_)seeds[l], chunks[l]++, chunk), used[l] = 0;
+        for (int i = 0; i < 3; ++i) uk[(10 + i) * W + l] = chunk[3 * used[l] + i];
+        ++used[l];
+      }
+    }
     step_closed_loop_discrete_ideal(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
@@ -23619,11 +23747,15 @@ EXACT_ STEP_ void step_closed_loop_discrete_armature(const double *restrict x, c
 #endif
 
 EXACT_ long maryland_run_closed_loop_discrete_armature(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {
   double x[33 * W] ALIGNED_, x_next[33 * W] ALIGNED_, uk[13 * W] ALIGNED_;
   double p[36 * W] ALIGNED_, c[15 * W] ALIGNED_, y[19 * W] ALIGNED_;
   double diverged[W] ALIGNED_;
+  double drawn[W * 3 * NOISE_CHUNK_]; /* each lane's chunk of noise draws */
+  int used[W]; /* of it */
+  word_ chunks[W]; /* made */
+  for (int l = 0; l < W; ++l) used[l] = NOISE_CHUNK_, chunks[l] = 0;
   double acc0[3 * W] ALIGNED_; /* rms_error_rad */
   double acc1[3 * W] ALIGNED_; /* max_error_rad */
   double acc2[3 * W] ALIGNED_; /* rms_position_error_m */
@@ -23657,8 +23789,16 @@ EXACT_ long maryland_run_closed_loop_discrete_armature(long steps, const double 
       for (int j = 0; j < 13; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    if (noise)
-      memcpy(uk + 10 * W, noise + k * 3 * W, 3 * W * sizeof(double));
+    if (seeds) { /* each lane's next sample's draws at its ticks */
+      for (int l = 0; l < W; ++l) {
+        for (int i = 0; i < 3; ++i) uk[(10 + i) * W + l] = 0.0;
+        if (uk[6 * W + l] == 0.0) continue;
+        double *chunk = drawn + l * 3 * NOISE_CHUNK_;
+        if (used[l] == NOISE_CHUNK_) noise_chunk_((word_)seeds[l], chunks[l]++, chunk), used[l] = 0;
+        for (int i = 0; i < 3; ++i) uk[(10 + i) * W + l] = chunk[3 * used[l] + i];
+        ++used[l];
+      }
+    }
     step_closed_loop_discrete_armature(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);
@@ -26734,11 +26874,15 @@ STEP_ void step_closed_loop_discrete_armature_ideal(const double *restrict x, co
 }
 
 long maryland_run_closed_loop_discrete_armature_ideal(long steps, const double *x0, const double *u, long u_lanes,
-    const double *noise, const double *params, const double *constants, double *metrics,
+    const long long *seeds, const double *params, const double *constants, double *metrics,
     double *traces) {
   double x[33 * W] ALIGNED_, x_next[33 * W] ALIGNED_, uk[13 * W] ALIGNED_;
   double p[36 * W] ALIGNED_, c[15 * W] ALIGNED_, y[19 * W] ALIGNED_;
   double diverged[W] ALIGNED_;
+  double drawn[W * 3 * NOISE_CHUNK_]; /* each lane's chunk of noise draws */
+  int used[W]; /* of it */
+  word_ chunks[W]; /* made */
+  for (int l = 0; l < W; ++l) used[l] = NOISE_CHUNK_, chunks[l] = 0;
   double acc0[3 * W] ALIGNED_; /* rms_error_rad */
   double acc1[3 * W] ALIGNED_; /* max_error_rad */
   double acc2[3 * W] ALIGNED_; /* rms_position_error_m */
@@ -26772,8 +26916,16 @@ long maryland_run_closed_loop_discrete_armature_ideal(long steps, const double *
       for (int j = 0; j < 13; ++j) STORE(uk, j, SPLAT(row[j]));
     else
       memcpy(uk, row, sizeof uk);
-    if (noise)
-      memcpy(uk + 10 * W, noise + k * 3 * W, 3 * W * sizeof(double));
+    if (seeds) { /* each lane's next sample's draws at its ticks */
+      for (int l = 0; l < W; ++l) {
+        for (int i = 0; i < 3; ++i) uk[(10 + i) * W + l] = 0.0;
+        if (uk[6 * W + l] == 0.0) continue;
+        double *chunk = drawn + l * 3 * NOISE_CHUNK_;
+        if (used[l] == NOISE_CHUNK_) noise_chunk_((word_)seeds[l], chunks[l]++, chunk), used[l] = 0;
+        for (int i = 0; i < 3; ++i) uk[(10 + i) * W + l] = chunk[3 * used[l] + i];
+        ++used[l];
+      }
+    }
     step_closed_loop_discrete_armature_ideal(x, uk, p, c, x_next, y);
     /* A lane whose state is not finite dies at this row: its metrics freeze. */
     T bad = SPLAT(0.0);

@@ -1,6 +1,6 @@
 """Benchmark the real robot's effects: the paper run with every one of them and without.
 
-Run: ``python scripts/benchmark_real_robot.py`` (a few minutes;
+Run: ``python scripts/benchmark_real_robot.py`` (about a minute;
 ``MARYLAND_BENCH_VARIANTS`` sets the Monte Carlo's size, default 512). The
 paper run (maryland preset, paper trajectory, the paper's LQR-PID gains, 1 ms,
 the continuous PID on the ideal robot) against the same run on the real robot,
@@ -11,14 +11,15 @@ sample late, its derivative filtered and K_d lowered to 3 V s/rad (the paper's
 the same discrete controller on the ideal robot and sensors). Interleaved, medians:
 
 1. one run: `maryland.simulate`'s compiled call (the scalar build; the ideal
-   robot runs its ideal specialisation, the real one the general, exact step);
+   robot runs its ideal specialisation, the real one the general, exact step,
+   its noise drawn in the call);
 2. the Monte Carlo of the paper run (m_a, m_b, m_p, I_m within +-10 %, Latin
    hypercube, the gains held; the real robot's noise seeded per variant) on the
    CPU's vector build over both cores, in runs per second.
 
 It prints each figure, the ratios (targets: one run with the effects within
-1.3x of the ideal one, the Monte Carlo at >= 0.8x the ideal rate) and what the
-effects do to the tracking.
+1.3x of the ideal one, the Monte Carlo at >= 0.8x the ideal rate; over ``none``,
+what the effects alone cost) and what the effects do to the tracking.
 """
 
 from __future__ import annotations
@@ -54,6 +55,8 @@ from maryland.runtime.studies.designs import Design
 
 VARIANTS = int(os.environ.get("MARYLAND_BENCH_VARIANTS", "512"))
 REPEATS = 15
+#: Monte Carlo passes per case: the machine's noise (+-10 % a pass here) needs a longer median.
+MONTE_CARLO_REPEATS = 11
 FRICTION = Friction(viscous=0.003, coulomb=0.02, static=0.03, stribeck_velocity=0.05)
 #: The real robot's controller and driver (its joints have `FRICTION`).
 REAL = {
@@ -61,8 +64,11 @@ REAL = {
     "encoder_counts": 2**14, "noise_std": 5e-5, "delay_samples": 1, "torque_limit": 5.0,
 }  # fmt: skip
 MASSES = (("m_a", 0.184), ("m_b", 0.085), ("m_p", 0.413), ("I_m", 0.00434))
-#: The targets of the real-robot issue: with the effects over without.
+#: The targets of the real-robot issue: the paper run with every effect on over the paper
+#: run as it is (``ideal``).
 ONE_RUN_TARGET, MONTE_CARLO_TARGET = 1.3, 0.8
+#: What the ``none`` ratio is: the effects' own cost, the controller held.
+_NONE = "the effects alone, the discrete controller held"
 
 
 def real_settings(trajectory, effects: bool = True) -> RunSettings:
@@ -116,7 +122,7 @@ def main() -> None:
     for batch in batches.values():
         execute(batch, threads=2, traces=False, lanes=lanes)  # warm
     rates: dict[str, list[float]] = {name: [] for name in cases}
-    for _ in range(5):
+    for _ in range(MONTE_CARLO_REPEATS):
         for name, batch in batches.items():
             start = time.perf_counter()
             out = execute(batch, threads=2, traces=False, lanes=lanes)
@@ -130,21 +136,18 @@ def main() -> None:
     for name in cases:
         print(f"   {name:9s} {call[name] * 1e3:8.2f} ms")
     # the ratio of each interleaved pair, then their median: the machine's phases cancel
-    for base in ("ideal", "none"):
+    for base, target in (("ideal", f"target <= {ONE_RUN_TARGET}x"), ("none", _NONE)):
         one_run = statistics.median(r / b for r, b in zip(calls["real"], calls[base], strict=True))
-        print(
-            f"   real over {base}, median of the pairs' ratios: {one_run:.2f}x "
-            f"(target <= {ONE_RUN_TARGET}x)"
-        )
-    print(f"2. Monte Carlo, {VARIANTS} mass variants, {lanes} lanes on 2 threads (median of 5):")
+        print(f"   real over {base}, median of the pairs' ratios: {one_run:.2f}x ({target})")
+    print(
+        f"2. Monte Carlo, {VARIANTS} mass variants, {lanes} lanes on 2 threads "
+        f"(median of {MONTE_CARLO_REPEATS}, interleaved):"
+    )
     for name in cases:
         print(f"   {name:9s} {rate[name]:8.1f} runs/s")
-    for base in ("ideal", "none"):
+    for base, target in (("ideal", f"target >= {MONTE_CARLO_TARGET}x"), ("none", _NONE)):
         mc = statistics.median(r / b for r, b in zip(rates["real"], rates[base], strict=True))
-        print(
-            f"   real over {base}, median of the pairs' ratios: {mc:.2f}x the rate "
-            f"(target >= {MONTE_CARLO_TARGET}x)"
-        )
+        print(f"   real over {base}, median of the pairs' ratios: {mc:.2f}x the rate ({target})")
     print("what the real robot does to the paper run:")
     for name, result in results.items():
         m = result.metrics

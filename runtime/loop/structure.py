@@ -181,6 +181,14 @@ def period_entries(structure: LoopStructure) -> tuple[int, int] | None:
     return structure.constants["period"].start, structure.constants["dt"].start
 
 
+def noise_entries(structure: LoopStructure) -> tuple[int, int] | None:
+    """Where ``structure``'s inputs hold the measurement noise block and the controller's
+    sample flag (``tick``), or None for a step that reads no noise."""
+    if "noise" not in structure.inputs:
+        return None
+    return structure.inputs["noise"].start, structure.inputs["tick"].start
+
+
 def period_steps_of(structure: LoopStructure, constants: np.ndarray) -> int:
     """Steps per controller period of the run of ``constants`` (one row)."""
     entries = period_entries(structure)

@@ -175,11 +175,11 @@ def _execute_generated(
             u = batch.references[which[0]].u
         else:
             u = np.stack([batch.references[k].u for k in which])
-        noise = batch.noise(group) if batch.noisy(group) else None  # each lane its own
+        seeds = batch.seeds[group] if batch.noisy(group) else None  # drawn in the loop
         start = time.perf_counter()
         metrics, trace = library.run(
             structure, batch.steps, batch.x0[group], u, batch.params[group],
-            batch.constants[group], traces=any(int(i) in wanted for i in group), noise=noise,
+            batch.constants[group], traces=any(int(i) in wanted for i in group), seeds=seeds,
         )  # fmt: skip
         return metrics, trace, time.perf_counter() - start
 

@@ -144,20 +144,10 @@ class RunBatch:
         layout = self.structure.constants
         return "noise_std" in layout and bool(self.constants[runs, layout["noise_std"]].any())
 
-    def noise(self, runs: np.ndarray) -> np.ndarray:
-        """The ``noise`` inputs of ``runs`` (indices), (len(runs), N + 1, 3): each run's draws
-        (`.noise.noise_inputs`) where it measures with noise, else zeros."""
-        rows = np.zeros((len(runs), self.steps + 1, 3))
-        layout = self.structure.constants
-        for slot, run in enumerate(np.asarray(runs).tolist()):
-            if self.constants[run, layout["noise_std"]].any():
-                ticks = self.reference(run).u[:, self.structure.inputs["tick"]][:, 0] != 0
-                rows[slot] = noise_inputs(int(self.seeds[run]), ticks)
-        return rows
-
     def inputs(self, run: int, out: np.ndarray | None = None) -> np.ndarray:
         """Run ``run``'s per-step inputs (N + 1, n_u) with its own noise draws in the
-        ``noise`` block (`noise`): written into ``out`` if given, else the shared
+        ``noise`` block where it measures with noise (`.noise.noise_inputs`; the whole-run
+        C makes them in its loop instead): written into ``out`` if given, else the shared
         read-only reference where the run has no noise, or a copy of it."""
         u = self.reference(run).u
         noisy = self.noisy(np.array([run]))
@@ -168,7 +158,8 @@ class RunBatch:
         else:
             out[...] = u
         if noisy:
-            out[:, self.structure.inputs["noise"]] = self.noise(np.array([run]))[0]
+            ticks = u[:, self.structure.inputs["tick"]][:, 0] != 0
+            out[:, self.structure.inputs["noise"]] = noise_inputs(int(self.seeds[run]), ticks)
         return out
 
 

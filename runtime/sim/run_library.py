@@ -50,6 +50,7 @@ from ..loop.structure import (
 )
 from ..model import compiled
 from ..model.manifest import RUN_SOURCE, Manifest, load_manifest
+from .settings import checked_seed
 
 #: Flags of every build: errno-free maths (sqrt inlines and vectorises),
 #: contraction of a * b + c into FMA where the CPU has it, and scheduling that
@@ -77,6 +78,9 @@ POINT_MAPS = {
 }
 LIBRARY_NAME = "libmaryland_run.so"
 _DOUBLE_P, _LONG_P = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
+_SEEDS_P = ctypes.POINTER(ctypes.c_longlong)
+#: The key of the library's noise draws (`RunLibrary.noise_draws`).
+_NOISE_DRAWS = "noise_draws"
 _ITEM = np.dtype(np.float64).itemsize
 
 
@@ -172,7 +176,7 @@ class RunLibrary:
             function = getattr(library, self.manifest.data["runs"][structure.name]["function"])
             function.restype = ctypes.c_long
             function.argtypes = [
-                ctypes.c_long, double_p, double_p, ctypes.c_long, double_p, double_p, double_p,
+                ctypes.c_long, double_p, double_p, ctypes.c_long, _SEEDS_P, double_p, double_p,
                 double_p, double_p,
             ]  # fmt: skip
             functions[structure.name] = function
@@ -189,6 +193,10 @@ class RunLibrary:
                 ctypes.c_long, ctypes.c_long, long_p,
             ]  # fmt: skip
             functions[_along(name)] = along
+        draws = library.maryland_noise_draws
+        draws.restype = None
+        draws.argtypes = [ctypes.c_longlong, ctypes.c_long, double_p]
+        functions[_NOISE_DRAWS] = draws
         lanes = library.maryland_run_lanes()
         if lanes != self.lanes:
             raise RuntimeError(f"{self.path} runs {lanes} lanes, not {self.lanes}")
@@ -336,7 +344,7 @@ class RunLibrary:
         params: np.ndarray,
         constants: np.ndarray,
         traces: bool = False,
-        noise: np.ndarray | None = None,
+        seeds: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Run up to W runs in one call.
 
@@ -347,9 +355,9 @@ class RunLibrary:
         u : ndarray, shape (steps + 1, n_u) shared by all, or (L, steps + 1, n_u)
         traces : bool
             Also return each row's state and outputs.
-        noise : ndarray, shape (L, steps + 1, 3), optional
-            Each run's own entries of u's ``noise`` block (`.noise.noise_inputs`), over
-            the shared ``u``'s (a discrete step's; others read none).
+        seeds : ndarray of int, shape (L,), optional
+            Each run's noise seed: a discrete step's ``noise`` block is then the run's
+            draws (`.noise`), made in the loop, in place of ``u``'s (others read none).
 
         Returns
         -------
@@ -378,21 +386,29 @@ class RunLibrary:
         metrics = np.empty((len(RUN_COLUMNS), lanes))
         trace = np.empty((steps + 1, n_x + OUTPUTS.width, lanes)) if traces else None
         arrays = [lane_minor(x0), u_buffer, lane_minor(params), lane_minor(constants)]
-        noise_pointer = None
-        if noise is not None:
-            arrays.append(lane_minor_rows(noise))
-            noise_pointer = arrays[-1].ctypes.data_as(_DOUBLE_P)
         pointer = [a.ctypes.data_as(_DOUBLE_P) for a in arrays]
+        seeds_pointer = None
+        if seeds is not None:
+            lane_seeds = np.asarray(seeds, dtype=np.int64)
+            lane_seeds = np.concatenate([lane_seeds, np.repeat(lane_seeds[-1:], lanes - count)])
+            seeds_pointer = lane_seeds.ctypes.data_as(_SEEDS_P)
         out = metrics.ctypes.data_as(_DOUBLE_P)
         trace_pointer = None if trace is None else trace.ctypes.data_as(_DOUBLE_P)
         self._functions[structure.name](
-            steps, pointer[0], pointer[1], u_lanes, noise_pointer, pointer[2], pointer[3], out,
+            steps, pointer[0], pointer[1], u_lanes, seeds_pointer, pointer[2], pointer[3], out,
             trace_pointer,
         )  # fmt: skip
         return (
             np.ascontiguousarray(metrics[:, :count].T),
             None if trace is None else np.moveaxis(trace[:, :, :count], -1, 0),
         )
+
+    def noise_draws(self, seed: int, samples: int) -> np.ndarray:
+        """The first ``samples`` samples' noise draws of the run of ``seed`` as the loop
+        makes them, shape (samples, 3) (`.noise.standard_draws` is NumPy's)."""
+        out = np.empty((samples, 3))
+        self._functions[_NOISE_DRAWS](checked_seed(seed), samples, out.ctypes.data_as(_DOUBLE_P))
+        return out
 
 
 @functools.cache

@@ -14,7 +14,7 @@ from helpers import run_cli, short_trajectory
 from maryland import Controller, Motor, ParameterError, PIDGains, RunSettings, simulate
 from maryland.runtime.loop.structure import MAX_DELAY_SAMPLES, needs_general
 from maryland.runtime.sim.executor import execute
-from maryland.runtime.sim.noise import noise_inputs, standard_draws, variant_seeds
+from maryland.runtime.sim.noise import loop_draws, noise_inputs, standard_draws, variant_seeds
 from maryland.runtime.sim.run_inputs import prepare_batch, prepare_run, reference_inputs
 
 GAINS = PIDGains(10.0, 16.78, 3.0)
@@ -30,13 +30,14 @@ def _settings(gains=GAINS, motor=None, seed=0, **sensing) -> RunSettings:
 
 def _replayed_voltage(result, settings: RunSettings) -> np.ndarray:
     """The discrete PID of derive/CONVENTIONS.md section 5 run again on the run's own
-    angles: the encoder's rounding of theta1 plus the seed's draws, the filtered
+    angles: the encoder's rounding of theta1 plus the seed's draws (the loop's own, which
+    `test_the_loops_draws_are_the_definitions_in_every_build` checks), the filtered
     difference, the anti-windup, the delay line; the voltage at each row, (N + 1, 3)."""
     controller = settings.controller
     gains = controller.gains
     period, filter_time = 1.0 / RATE, controller.derivative_filter
     counts, sigma = controller.encoder_counts, controller.noise_std
-    draws = standard_draws(settings.seed, len(result.t)) if sigma else np.zeros((len(result.t), 3))
+    draws = loop_draws(settings.seed, len(result.t)) if sigma else np.zeros((len(result.t), 3))
     integral, derivative, previous = np.zeros(3), np.zeros(3), np.zeros(3)
     pending = [np.zeros(3)] * controller.delay_samples
     applied = []
@@ -187,7 +188,61 @@ def test_the_draws_are_standard_normal_and_independent_across_variants():
     ticks = np.zeros(7, dtype=bool)
     ticks[::3] = True  # a controller every 3 steps: its draws at its samples, 0 between
     rows = noise_inputs(5, ticks)
-    assert np.array_equal(rows[ticks], standard_draws(5, 3)) and not rows[~ticks].any()
+    assert np.array_equal(rows[ticks], loop_draws(5, 3)) and not rows[~ticks].any()
+
+
+def _philox4x64(counter: int, key: int) -> list[int]:
+    """Philox4x64-10 of counter (counter, 0, 0, 0) under key (key, 0), from Salmon et al.
+    (SC'11) in Python's integers: the block a sample's draws come from."""
+    mask, c, k = 2**64 - 1, [counter, 0, 0, 0], [key, 0]
+    for _ in range(10):
+        p0, p2 = 0xD2E7470EE14C6C93 * c[0], 0xCA5A826395121157 * c[2]
+        c = [(p2 >> 64) ^ c[1] ^ k[0], p2 & mask, (p0 >> 64) ^ c[3] ^ k[1], p0 & mask]
+        k = [(k[0] + 0x9E3779B97F4A7C15) & mask, (k[1] + 0xBB67AE8584CAA73B) & mask]
+    return c
+
+
+def test_the_loops_draws_are_the_definitions_in_every_build():
+    """The whole-run C's draws (its exported `maryland_noise_draws`) against the
+    definition in NumPy (`standard_draws`: within a few single-precision ulps, NumPy's
+    log, sin and cos being others), NumPy's Philox against the generator's own definition
+    (the words, bit for bit), and the builds against each other (bit for bit)."""
+    from scipy import stats
+
+    from maryland.runtime.sim.run_library import load_run_library
+
+    seed, samples = 2**63 - 25, 5003  # an odd count: the last block half used
+    words = np.random.Philox(key=seed).random_raw(4 * 3).reshape(3, 4)
+    for j in range(3):
+        assert words[j].tolist() == _philox4x64(j + 1, seed)
+    builds = {w: load_run_library(w) for w in (1, 2, 4)}
+    loop = builds[1].noise_draws(seed, samples)
+    ulp = 2.0**-23  # single precision's
+    assert np.abs(loop - standard_draws(seed, samples)).max() < 8 * ulp * np.abs(loop).max()
+    for library in builds.values():
+        assert np.array_equal(library.noise_draws(seed, samples), loop)
+    assert np.array_equal(builds[4].noise_draws(seed, 7), loop[:7])  # a prefix
+    assert np.array_equal(loop_draws(seed, samples), loop)
+    for joint in range(3):  # normal: Kolmogorov-Smirnov (fixed draws: passes or not, always)
+        assert stats.kstest(loop[:, joint], "norm").pvalue > 0.01
+
+
+def test_the_loop_draws_a_sample_at_each_of_its_controllers_ticks(maryland):
+    """A 250 Hz controller on the 1 ms step samples every fourth row: the whole-run C's
+    own draws (a lane's next sample at each tick) give the voltage that CasADi's engine
+    gives from the definition's draws placed at the ticks (`noise_inputs`)."""
+    controller = Controller(GAINS, mode="discrete", rate=250.0, derivative_filter=0.01,
+                            noise_std=3e-4)  # fmt: skip
+    settings = RunSettings(short_trajectory(), controller, Motor(), seed=11)
+    reference = reference_inputs(maryland, settings)
+    run = prepare_run(reference, maryland.params, settings)
+    voltages = [
+        execute(run, engine, traces=True).traces[0].outputs["voltage"]
+        for engine in ("generated", "casadi")
+    ]
+    assert np.abs(voltages[0] - voltages[1]).max() < 1e-9
+    quiet = dataclasses.replace(settings, controller=dataclasses.replace(controller, noise_std=0))
+    assert np.abs(voltages[0] - simulate(maryland, quiet).voltage).max() > 1e-3
 
 
 def test_a_sweep_resumed_or_split_keeps_each_variants_noise(tmp_path):
