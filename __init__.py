@@ -29,6 +29,7 @@ from .runtime.loop.metrics import Metrics
 from .runtime.model.params import PARAM_NAMES, PRESET_NAMES, Params
 from .runtime.model.robot import Robot
 from .runtime.sim.coupled_lqr import coupled_lqr
+from .runtime.sim.margins import Margins, margins
 from .runtime.sim.result import SimulationResult
 from .runtime.sim.run_spec import RunSpec
 from .runtime.sim.settings import Armature, Controller, CoupledGains, Motor, PIDGains, RunSettings
@@ -47,6 +48,7 @@ __all__ = [
     "DivergenceError",
     "ForwardKinematicsError",
     "InputError",
+    "Margins",
     "MarylandError",
     "Metrics",
     "MissingDynamicsError",
@@ -68,6 +70,7 @@ __all__ = [
     "load_sweep",
     "load_trajectory",
     "lqr_pid",
+    "margins",
     "paper_gains",
     "paper_trajectory",
     "simulate",

@@ -110,7 +110,7 @@ def main() -> None:
         )
         local = load_sweep(folder / "local")
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address=None) as cluster:  # fmt: skip
+                          dashboard_address=":0") as cluster:  # fmt: skip
             start = time.perf_counter()
             run_sweep(spec, folder / "dask", scheduler=cluster.scheduler_address)
             dask_time = time.perf_counter() - start

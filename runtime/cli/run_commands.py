@@ -1,4 +1,5 @@
-"""``maryland gains``, ``simulate`` and ``animate``: one closed-loop run and its pictures."""
+"""``maryland gains``, ``simulate``, ``margins`` and ``animate``: one closed loop, its run,
+its stability margins and its pictures."""
 
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ from .options import DESIGN_OPTIONS, add_robot_options, add_run_options, robot_p
 
 #: Output folder of a run unless told otherwise.
 DEFAULT_RUN_FOLDER = Path("out")
+#: ``maryland margins``: its folder and its poses along a trajectory unless told otherwise.
+DEFAULT_MARGINS_FOLDER, DEFAULT_MARGIN_POINTS = Path("margins"), 20
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -41,6 +44,24 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="also write report.html (metrics, settings, parameters, plots)",
     )
     sim.set_defaults(func=cmd_simulate)
+
+    margins_parser = commands.add_parser(
+        "margins", help="stability margins of the loop at a pose or along the trajectory"
+    )
+    add_run_options(margins_parser)
+    margins_parser.add_argument(
+        "--pose", nargs=3, type=float, metavar=("X", "Y", "Z"), default=None,
+        help="one pose (m), instead of poses along the trajectory",
+    )  # fmt: skip
+    margins_parser.add_argument(
+        "--points", type=int, default=DEFAULT_MARGIN_POINTS,
+        help=f"poses along the trajectory, evenly in time (default {DEFAULT_MARGIN_POINTS})",
+    )  # fmt: skip
+    margins_parser.add_argument(
+        "--out", type=Path, default=DEFAULT_MARGINS_FOLDER,
+        help=f"output folder: margins.json, margins.png (default ./{DEFAULT_MARGINS_FOLDER})",
+    )  # fmt: skip
+    margins_parser.set_defaults(func=cmd_margins)
 
     animate_parser = commands.add_parser("animate", help="render a simulate run as a 3D GIF or MP4")
     animate_parser.add_argument(
@@ -114,6 +135,69 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )  # fmt: skip
     print("\n".join(run_summary(run, result, files, args.out, time.perf_counter() - start)))
     return 0
+
+
+def cmd_margins(args: argparse.Namespace) -> int:
+    """Write margins.json (and margins.png along a trajectory) and print the table."""
+    from ..errors import ParameterError
+    from ..fileio import atomic_write_bytes, json_bytes
+    from ..sim.margins import margins
+
+    spec = run_spec(args)
+    if args.pose is not None and args.trajectory is not None:
+        raise ParameterError("--pose and --trajectory: give one (a pose, or poses along it)")
+    if args.points < 1:
+        raise ParameterError(f"--points {args.points}: the poses along the trajectory, >= 1")
+    sensing = (("--encoder-counts", spec.encoder_counts), ("--noise-std", spec.noise_std))
+    for option, value in sensing:
+        if value:
+            raise ParameterError(
+                f"{option} {value:g}: the margins are the linear loop's, which an encoder's "
+                "rounding or noise does not change; leave it out"
+            )
+    folder = writable_folder(args.out)
+    run = spec.resolve()
+    pose = None if args.pose is None else np.array(args.pose)
+    result = margins(run.robot, run.settings, pose, args.points)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(folder / "margins.json", json_bytes(result.record()))
+    written = ["margins.json"]
+    if pose is None and len(result.poses) > 1:
+        from ..outputs.margin_plots import margins_chart
+        from ..sim.trajectory import trajectory_label
+
+        label = trajectory_label(run.settings.trajectory.name)
+        atomic_write_bytes(folder / "margins.png", margins_chart(result, label))
+        written.append("margins.png")
+    print("\n".join(margins_table(result)))
+    print(f"wrote {', '.join(str(folder / name) for name in written)}")
+    return 0
+
+
+def margins_table(result) -> list[str]:
+    """The printed table of `..sim.margins.Margins`: a row per loop and pose, then the
+    least disk margin."""
+    lines = [
+        f"{'t s':>7} {'loop':>4} {'disk':>6} {'gains':>15} {'disk PM':>8} {'PM deg':>8} "
+        f"{'w_c rad/s':>10} {'delay ms':>9} {'all loops':>9}  gain margins"
+    ]
+    for pose in result.poses:
+        for k, loop in enumerate(pose.loops):
+            low, high = loop.disk_gain_range
+            lines.append(
+                f"{pose.t:7.3f} {k + 1:4d} {loop.disk_margin:6.3f} {f'{low:.3g}-{high:.3g}':>15} "
+                f"{loop.disk_phase_margin_deg:8.2f} {loop.phase_margin_deg:8.2f} "
+                f"{loop.crossover_rad_s:10.4g} {loop.delay_margin_s * 1e3:9.3f} "
+                f"{pose.simultaneous_disk_margin:9.3f}  "
+                + ", ".join(f"{g:.4g}" for g in loop.gain_margins)
+            )
+    least = result.minimum()
+    p = ", ".join(f"{v:.4f}" for v in least["p"])
+    lines.append(
+        f"least disk margin {least['disk_margin']:.4g}: loop {least['loop']} at t = "
+        f"{least['t']:.3f} s, p = ({p}) m"
+    )
+    return lines
 
 
 def _run_params(args: argparse.Namespace, results: Path) -> Params:

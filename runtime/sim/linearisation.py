@@ -155,23 +155,135 @@ def loop_matrices(
     return loop_jacobians(structure)(x, r, robot.params.vector()[None], constants[None])
 
 
+def frozen_plant(
+    robot: Robot, settings: RunSettings, p: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The plant linearised at poses ``p`` (n, 3), m, held still there by the holding
+    torque (exact CasADi Jacobians of the generated forward dynamics), from the motor
+    voltages.
+
+    Returns
+    -------
+    A : ndarray, shape (n, m, m)
+        d x_dot / d x, x = (p, p_dot) (m = 6), with an armature (p, p_dot, i) (m = 9).
+    B : ndarray, shape (n, m, 3)
+        d x_dot / d V: K_m through the dynamics, or 1 / L into the currents.
+    C, R : ndarray, shape (n, 3, m)
+        d theta1 / d x and d theta1_dot / d x: what the controller measures.
+    """
+    count = len(p)
+    zero = np.zeros_like(p)
+    tau_hold, _ = robot.inverse_dynamics(p, zero, zero)
+    jacobians = plant_jacobians().map(count)
+    A, B, T = (
+        np.array(m).reshape(-1, count, m.size2() // count).transpose(1, 0, 2)
+        for m in jacobians(np.hstack([p, zero]).T, tau_hold.T, robot.params.vector())
+    )  # each (count, rows, columns)
+    C, R = T[:, :3, :], T[:, 3:, :]
+    armature = settings.motor.armature
+    if armature is None:
+        return A, B * settings.motor.K_m, C, R
+    # L di/dt = V - R_a i - K_b theta1_dot, tau = K_t i (the current the holding torque's)
+    eye, none = np.broadcast_to(np.eye(3), (count, 3, 3)), np.zeros((count, 3, 3))
+    A = np.concatenate([
+        np.concatenate([A, B * armature.K_t], axis=2),
+        np.concatenate([-armature.K_b / armature.L * R, -armature.R / armature.L * eye], axis=2),
+    ], axis=1)  # fmt: skip
+    B = np.concatenate([np.zeros((count, 6, 3)), eye / armature.L], axis=1)
+    C, R = (np.concatenate([M, none], axis=2) for M in (C, R))
+    return A, B, C, R
+
+
+def continuous_loop(
+    robot: Robot, settings: RunSettings, p: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The continuous PID's loop at poses ``p`` (n, 3), frozen (`frozen_plant`): X_dot =
+    A X + B V with the voltages V = K X the controller would apply, X = (x, z) with z the
+    integral of the error e = -theta1 (the reference held): V = G_i z + G_p e - G_d
+    theta1_dot, the derivative on the measured rate (the paper's). Shapes (n, m + 3,
+    m + 3), (n, m + 3, 3), (n, 3, m + 3); closed, A + B K."""
+    plant, inputs, C, R = frozen_plant(robot, settings, p)
+    count, m = plant.shape[0], plant.shape[1]
+    G_i, G_p, G_d = CoupledGains.of(settings.controller.gains).matrices()
+    A = np.zeros((count, m + 3, m + 3))
+    A[:, :m, :m], A[:, m:, :m] = plant, -C
+    B = np.concatenate([inputs, np.zeros((count, 3, 3))], axis=1)
+    K = np.concatenate([-G_p @ C - G_d @ R, np.broadcast_to(G_i, (count, 3, 3))], axis=2)
+    return A, B, K
+
+
+def sampled_loop(
+    robot: Robot, settings: RunSettings, p: np.ndarray, period_steps: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The discrete controller's sampled loop at poses ``p`` (n, 3), frozen
+    (`frozen_plant`): X_(k+1) = Phi X_k + Gamma V_k with the voltages V_k = K X_k that
+    reach the motor at sample k.
+
+    The plant is discretised over the controller period T with the voltage held
+    (zero-order hold: the matrix exponential of the augmented system) and closed with
+    the sampled PID of `..loop.graph` (integral z += T e, filtered difference D =
+    (T_f D + K_d (e - e_prev)) / (T_f + T), V = K_i z + K_p e + D, reaching the motor
+    ``delay_samples`` periods later), anti-windup, limits and the encoder's rounding
+    aside. X = (x_k, z_(k-1), e_(k-1), D_(k-1), the delay line P_1 .. P_K); closed,
+    Phi + Gamma K.
+
+    Parameters
+    ----------
+    period_steps : int, optional
+        T in steps of ``settings.dt`` (default the settings' own).
+    """
+    controller = settings.controller
+    A, B, C, _ = frozen_plant(robot, settings, p)
+    count, m = A.shape[0], A.shape[1]
+    period = (period_steps or settings.period_steps) * settings.dt
+    augmented = np.zeros((count, m + 3, m + 3))
+    augmented[:, :m, :m], augmented[:, :m, m:] = A * period, B * period
+    from scipy.linalg import expm  # on use: SciPy's linalg is half a second of every import
+
+    exponential = expm(augmented)
+    Ad, Bd = exponential[:, :m, :m], exponential[:, :m, m:]
+    G_i, G_p, G_d = CoupledGains.of(controller.gains).matrices()
+    T_f = controller.derivative_filter or NO_DERIVATIVE_FILTER
+    # (x_k, z_{k-1}, e_{k-1}, D_{k-1}, P_1 .. P_K) -> (x_{k+1}, z_k, e_k, D_k, P'),
+    # e_k = -C x_k, V_k the PID's: x_{k+1} = Ad x_k + Bd (V_k, or P_1 with a delay),
+    # P'_j = P_{j+1}, P'_K = V_k
+    delay = controller.delay_samples
+    eye, zeros = np.broadcast_to(np.eye(3), (count, 3, 3)), np.zeros((count, 3, 3))
+    line = [zeros] * delay
+
+    def row(*blocks: np.ndarray) -> np.ndarray:
+        return np.concatenate([*blocks, *line], axis=2)
+
+    e_row = row(-C, zeros, zeros, zeros)
+    z_row = row(-period * C, eye, zeros, zeros)
+    d_row = row(-G_d @ C, zeros, -G_d @ eye, T_f * eye) / (T_f + period)
+    v_row = G_i @ z_row + G_p @ e_row + d_row
+    size, first = v_row.shape[2], m + 9  # P_1 sits after the entries of (x, z, e, D)
+    pending = [np.zeros((count, 3, size)) for _ in range(delay)]
+    for j in range(delay):
+        if j + 1 < delay:
+            pending[j][:, :, first + 3 * (j + 1) : first + 3 * (j + 2)] = np.eye(3)
+        else:
+            pending[j] = v_row
+    applied = v_row if delay == 0 else np.zeros((count, 3, size))
+    if delay:
+        applied[:, :, first : first + 3] = np.eye(3)
+    x_row = np.concatenate([Ad, np.zeros((count, m, size - m))], axis=2)
+    Phi = np.concatenate([x_row, z_row, e_row, d_row, *pending], axis=1)
+    Gamma = np.concatenate([Bd, np.zeros((count, size - m, 3))], axis=1)
+    return Phi, Gamma, applied
+
+
 def sampled_loop_radius(
     robot: Robot, settings: RunSettings, period_steps: int | None = None
 ) -> tuple[float, float] | None:
     """The largest spectral radius of the discrete controller's sampled loop along the run.
 
-    At each of the `SAMPLES` points (`sample_times`) the plant (p, p_dot) is
-    linearised exactly (CasADi Jacobians of the generated forward dynamics)
-    with the platform held still on its reference by the holding torque,
-    discretised over the controller period T with the voltage held
-    (zero-order hold: the matrix exponential of the augmented system), and
-    closed with the sampled PID of `..loop.graph` (integral z += T e, filtered
-    difference D = (T_f D + K_d (e - e_prev)) / (T_f + T),
-    V = K_i z + K_p e + D, reaching the motor ``delay_samples`` periods later),
-    anti-windup, limits and the encoder's rounding aside. A radius above 1
-    somewhere: the sampled loop is unstable there, whatever the step. (On the
-    paper's run this frozen-pose test calls every rate right: 200, 250 and
-    333 Hz are above 1 and their nonlinear runs diverge, 500 Hz is below.)
+    At each of the `SAMPLES` points (`sample_times`) the sampled loop of `sampled_loop`
+    (the plant frozen at the reference, the sampled PID, the delay line). A radius
+    above 1 somewhere: the sampled loop is unstable there, whatever the step. (On the
+    paper's run this frozen-pose test calls every rate right: 200, 250 and 333 Hz are
+    above 1 and their nonlinear runs diverge, 500 Hz is below.)
 
     Parameters
     ----------
@@ -188,51 +300,7 @@ def sampled_loop_radius(
     if controller.mode is not ControllerMode.DISCRETE or settings.motor.armature is not None:
         return None
     t = sample_times(settings)
-    p = settings.trajectory.evaluate(t)[0]
-    zero = np.zeros_like(p)
-    tau_hold, _ = robot.inverse_dynamics(p, zero, zero)
-    jacobians = plant_jacobians().map(SAMPLES)
-    A, B, T = (
-        np.array(m).reshape(-1, SAMPLES, m.size2() // SAMPLES).transpose(1, 0, 2)
-        for m in jacobians(np.hstack([p, zero]).T, tau_hold.T, robot.params.vector())
-    )  # each (SAMPLES, rows, columns)
-    C = T[:, :3, :]  # d theta1 / d x
-    B = B * settings.motor.K_m  # input: the motor voltage
-    period = (period_steps or settings.period_steps) * settings.dt
-    augmented = np.zeros((SAMPLES, 9, 9))
-    augmented[:, :6, :6], augmented[:, :6, 6:] = A * period, B * period
-    from scipy.linalg import expm  # on use: SciPy's linalg is half a second of every import
-
-    exponential = expm(augmented)
-    Ad, Bd = exponential[:, :6, :6], exponential[:, :6, 6:]
-    G_i, G_p, G_d = CoupledGains.of(controller.gains).matrices()
-    T_f = controller.derivative_filter or NO_DERIVATIVE_FILTER
-    # state (x_k, z_{k-1}, e_{k-1}, D_{k-1}, the delay line P_1 .. P_K) -> (x_{k+1}, z_k, e_k,
-    # D_k, P'), e_k = -C x_k, V_k the PID's: x_{k+1} = Ad x_k + Bd (V_k, or P_1 with a delay),
-    # P'_j = P_{j+1}, P'_K = V_k
-    delay = controller.delay_samples
-    eye, zeros = np.broadcast_to(np.eye(3), (SAMPLES, 3, 3)), np.zeros((SAMPLES, 3, 3))
-    line = [zeros] * delay
-
-    def row(*blocks: np.ndarray) -> np.ndarray:
-        return np.concatenate([*blocks, *line], axis=2)
-
-    e_row = row(-C, zeros, zeros, zeros)
-    z_row = row(-period * C, eye, zeros, zeros)
-    d_row = row(-G_d @ C, zeros, -G_d @ eye, T_f * eye) / (T_f + period)
-    v_row = G_i @ z_row + G_p @ e_row + d_row
-    size = v_row.shape[2]
-    pending = [np.zeros((SAMPLES, 3, size)) for _ in range(delay)]
-    for j in range(delay):  # P_{j+1} sits after the 15 entries of (x, z, e, D)
-        if j + 1 < delay:
-            pending[j][:, :, 15 + 3 * (j + 1) : 18 + 3 * (j + 1)] = np.eye(3)
-        else:
-            pending[j] = v_row
-    applied = v_row if delay == 0 else np.zeros((SAMPLES, 3, size))
-    if delay:
-        applied[:, :, 15:18] = np.eye(3)
-    x_row = np.concatenate([Ad, np.zeros((SAMPLES, 6, size - 6))], axis=2) + Bd @ applied
-    closed = np.concatenate([x_row, z_row, e_row, d_row, *pending], axis=1)
-    radius = np.abs(np.linalg.eigvals(closed)).max(axis=1)
+    Phi, Gamma, K = sampled_loop(robot, settings, settings.trajectory.evaluate(t)[0], period_steps)
+    radius = np.abs(np.linalg.eigvals(Phi + Gamma @ K)).max(axis=1)
     worst = int(np.argmax(radius))
     return float(radius[worst]), float(t[worst])

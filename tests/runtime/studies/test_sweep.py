@@ -275,8 +275,9 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, sweep_file, monkeyp
 @pytest.fixture(scope="module")
 def cluster():
     distributed = pytest.importorskip("distributed")
+    # the dashboard on a free port: None means Dask's 8787, which another process may hold
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0"
     ) as local:
         yield local
 

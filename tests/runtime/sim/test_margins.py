@@ -1,0 +1,240 @@
+"""The stability margins (runtime/sim/margins.py) against independent computations: a
+brute-force frequency sweep of the loop built again from `Robot.linearize`, python-control's
+margins, the single-link loop in the uncoupled limit, the sampled loop's eigenvalues, and
+the nonlinear run with a delay on either side of the common delay margin."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import control
+import numpy as np
+import pytest
+
+from helpers import run_cli
+from maryland import (
+    Armature,
+    Controller,
+    DivergenceError,
+    Motor,
+    PIDGains,
+    Robot,
+    RunSettings,
+    simulate,
+)
+from maryland.runtime.sim.margins import (
+    common_delay_margin,
+    linear_loops,
+    loop_margins,
+    margins,
+    mu_upper_bound,
+    simultaneous_disk_margin,
+)
+from maryland.runtime.sim.trajectory import Sequence, hold
+
+POSE = np.array([0.01, -0.02, 0.3])  # off the symmetric axis: the loops differ
+PAPER = PIDGains(10.0, 16.78, 10.033)
+
+
+def _held(controller: Controller, pose=POSE, duration: float = 1.0) -> RunSettings:
+    return RunSettings(Sequence([hold(pose, duration)]), controller)
+
+
+def _brute_force(robot: Robot, gains: PIDGains, pose: np.ndarray, loop: int, motor) -> dict:
+    """Loop ``loop``'s margins from the joint-space plant of `Robot.linearize` with the
+    motor (V = tau / K_m, or the armature's L i' = V - R i - K_b theta_dot, tau = K_t i)
+    and the PID written out here, on a grid of 400,000 frequencies, no refinement."""
+    plant = robot.linearize(pose, coordinates="joint")
+    eye, none = np.eye(3), np.zeros((3, 3))
+    if motor.armature is None:  # X = (theta, theta_dot, z)
+        A_p, B_p = plant.A, plant.B * motor.K_m
+    else:  # X = (theta, theta_dot, i, z)
+        arm = motor.armature
+        A_p = np.block([[plant.A, plant.B * arm.K_t],
+                        [none, -arm.K_b / arm.L * eye, -arm.R / arm.L * eye]])  # fmt: skip
+        B_p = np.vstack([np.zeros((6, 3)), eye / arm.L])
+    n = A_p.shape[0]
+    # z_dot = -theta, V = K_i z - K_p theta - K_d theta_dot
+    A = np.zeros((n + 3, n + 3))
+    A[:n, :n], A[n:, :3] = A_p, -eye
+    B = np.vstack([B_p, none])
+    K = np.hstack([-gains.K_p * eye, -gains.K_d * eye, np.zeros((3, n - 6)), gains.K_i * eye])
+    others = np.eye(3)
+    others[loop, loop] = 0.0
+    A_loop, b, k = A + B @ others @ K, B[:, loop], K[loop]
+    w = np.geomspace(1e-2, 1e5, 400_000)
+    L = -np.array([k @ np.linalg.solve(1j * f * np.eye(n + 3) - A_loop, b) for f in w[::50]])
+    w = w[::50]  # 8,000 points for the solves, then linear interpolation between them
+    fine = np.geomspace(w[0], w[-1], 400_000)
+    L = np.interp(np.log(fine), np.log(w), L.real) + 1j * np.interp(np.log(fine), np.log(w), L.imag)
+    magnitude = np.abs(L)
+    cross = np.flatnonzero(np.diff(np.sign(magnitude - 1.0)))[0]
+    phase = np.flatnonzero((np.diff(np.sign(L.imag)) != 0) & (L.real[:-1] < 0))
+    return {
+        "disk_margin": 1.0 / np.abs(1.0 / (1.0 + L) - 0.5).max(),
+        "crossover_rad_s": fine[cross],
+        "phase_margin_deg": math.degrees(np.angle(-L[cross])),
+        "gain_margins": sorted(-1.0 / L.real[phase]),
+    }
+
+
+MOTORS = {"K_m": Motor(), "armature": Motor(armature=Armature(R=2.0, L=0.002, K_t=0.99,
+                                                               K_b=0.99))}  # fmt: skip
+
+
+@pytest.mark.parametrize("motor", MOTORS.values(), ids=MOTORS.keys())
+@pytest.mark.parametrize("loop", [0, 1, 2])
+def test_continuous_margins_are_a_brute_force_sweep_of_the_joint_space_loop(maryland, loop, motor):
+    settings = RunSettings(Sequence([hold(POSE, 1.0)]), Controller(PAPER), motor)
+    found = margins(maryland, settings, POSE).poses[0].loops[loop]
+    swept = _brute_force(maryland, PAPER, POSE, loop, motor)
+    assert found.disk_margin == pytest.approx(swept["disk_margin"], rel=1e-3)
+    assert found.crossover_rad_s == pytest.approx(swept["crossover_rad_s"], rel=1e-3)
+    assert found.phase_margin_deg == pytest.approx(swept["phase_margin_deg"], rel=1e-3)
+    assert found.gain_margins == pytest.approx(swept["gain_margins"], rel=1e-3)
+    assert len(found.gain_margins) == 1 and found.gain_margins[0] < 1.0  # gravity: a lower one
+
+
+@pytest.mark.parametrize(
+    "controller",
+    [Controller(PAPER), Controller(PIDGains(10.0, 16.78, 3.0), mode="discrete", rate=1000.0,
+                                   delay_samples=1, derivative_filter=0.002)],
+    ids=["continuous", "discrete"],
+)  # fmt: skip
+def test_margins_agree_with_python_control(maryland, controller):
+    settings = _held(controller)
+    loop = linear_loops(maryland, settings, POSE[None])[0]
+    period = None if controller.mode.value == "continuous" else 1.0 / controller.rate
+    for index in range(3):
+        found = loop_margins(loop, index)
+        A, b, k = loop.broken(index)
+        system = control.ss(A, b[:, None], -k[None, :], 0.0, dt=period or 0)
+        w = loop.grid()
+        # the discrete loop's 30 states defeat its polynomial method: its own frequency
+        # response on our grid, and its interpolation of the crossings, instead
+        measured = system if period is None else control.frd(system, w)
+        gm, pm, _, _, wgc, _ = control.stability_margins(measured, returnall=True)
+        tolerance = 1e-6 if period is None else 1e-4
+        assert sorted(gm) == pytest.approx(list(found.gain_margins), rel=tolerance)
+        at = int(np.argmin(pm))
+        assert found.phase_margin_deg == pytest.approx(pm[at], rel=tolerance)
+        assert found.crossover_rad_s == pytest.approx(wgc[at], rel=tolerance)
+        disk, gain_db, phase = control.disk_margins(system, w, skew=0.0)
+        assert found.disk_margin == pytest.approx(disk, rel=1e-4)  # theirs: on the grid alone
+        assert 20 * math.log10(found.disk_gain_range[1]) == pytest.approx(gain_db, rel=1e-4)
+        assert found.disk_phase_margin_deg == pytest.approx(phase, rel=1e-4)
+
+
+def test_the_uncoupled_limit_is_the_single_link_loop(maryland_params):
+    """Rods and platform all but massless: each loop is one input link, alpha theta_ddot =
+    K_m V + beta sin(theta1) theta (derive/CONVENTIONS.md section 5, the physical sign),
+    alpha = I_m + m_a a^2 / 3, beta = a g m_a / 2, under the PID K_i / s + K_p + K_d s."""
+    params = maryland_params.replace(m_b=1e-7, m_p=1e-7)
+    robot = Robot(params)
+    found = margins(robot, _held(Controller(PAPER)), POSE).poses[0].loops
+    theta1 = robot.ik(POSE)[:, 0]
+    a, m_a, g = params.a, params.m_a, 9.81
+    alpha, beta = params.I_m + m_a * a**2 / 3, a * g * m_a / 2
+    s = control.tf("s")
+    for k in range(3):
+        L = (
+            (PAPER.K_i / s + PAPER.K_p + PAPER.K_d * s)
+            * Motor().K_m
+            / (alpha * s**2 - beta * math.sin(theta1[k]))
+        )
+        gm, pm, _, _, wgc, _ = control.stability_margins(L, returnall=True)
+        disk, _, _ = control.disk_margins(L, np.geomspace(1e-3, 1e6, 40_000), skew=0.0)
+        assert found[k].gain_margins == pytest.approx(sorted(gm), rel=1e-3)
+        assert found[k].phase_margin_deg == pytest.approx(pm[0], rel=1e-3)
+        assert found[k].crossover_rad_s == pytest.approx(wgc[0], rel=1e-3)
+        assert found[k].disk_margin == pytest.approx(disk, rel=1e-3)
+
+
+def test_a_gain_margin_puts_the_sampled_loop_on_the_unit_circle(maryland):
+    """The discrete margins and the divergence diagnosis's sampled loop are one model: loop
+    1's gain scaled by each of its gain margins leaves the loop's spectral radius at 1;
+    where the loop is unstable as it is, the disk margin is 0."""
+    controller = Controller(PIDGains(10.0, 16.78, 3.0), mode="discrete", rate=1000.0,
+                            delay_samples=1, derivative_filter=0.002)  # fmt: skip
+    loop = linear_loops(maryland, _held(controller), POSE[None])[0]
+    found = loop_margins(loop, 0)
+    assert len(found.gain_margins) == 2 and found.gain_margins[0] < 1.0 < found.gain_margins[1]
+    for gain in found.gain_margins:
+        K = loop.K.copy()
+        K[0] *= gain
+        radius = np.abs(np.linalg.eigvals(loop.A + loop.B @ K)).max()
+        assert radius == pytest.approx(1.0, abs=1e-8)
+    unstable = Controller(PAPER, mode="discrete", rate=500.0, delay_samples=2)
+    loop = linear_loops(maryland, _held(unstable), POSE[None])[0]
+    assert np.abs(np.linalg.eigvals(loop.A + loop.B @ loop.K)).max() > 1.0
+    assert loop_margins(loop, 0).disk_margin == 0.0 and simultaneous_disk_margin(loop) == 0.0
+
+
+def test_the_common_delay_margin_is_where_the_nonlinear_run_diverges(maryland):
+    """500 Hz, the paper's gains: the margin lies between one and two periods of delay
+    (the resolution a whole-period delay allows); held at the pose, the run with one
+    period is stable and the run with two diverges."""
+    controller = Controller(PAPER, mode="discrete", rate=500.0)
+    loop = linear_loops(maryland, _held(controller), POSE[None])[0]
+    margin, period = common_delay_margin(loop), 1.0 / 500.0
+    assert period < margin < 2 * period
+    late = [dataclasses.replace(controller, delay_samples=k) for k in (1, 2)]
+    result = simulate(maryland, _held(late[0], duration=3.0))  # the fall of its first period
+    error = np.abs(result.theta1 - result.theta_ref).max(axis=1)
+    assert error[-500:].max() < 0.75 * error[1000:1500].max()  # dying out (the slow pole)
+    with pytest.raises(DivergenceError):
+        simulate(maryland, _held(late[1], duration=3.0))
+
+
+def test_the_mu_bound_is_exact_for_uncoupled_loops_and_bounds_the_margins(maryland):
+    rng = np.random.default_rng(4)
+    diagonal = np.zeros((5, 3, 3), dtype=complex)
+    values = rng.normal(size=(5, 3)) + 1j * rng.normal(size=(5, 3))
+    diagonal[:, range(3), range(3)] = values
+    assert mu_upper_bound(diagonal) == pytest.approx(np.abs(values).max(axis=1), rel=1e-12)
+    full = rng.normal(size=(50, 3, 3)) + 1j * rng.normal(size=(50, 3, 3))
+    bound = mu_upper_bound(full)
+    assert (bound >= np.abs(np.linalg.eigvals(full)).max(axis=1) * (1 - 1e-9)).all()
+    assert (bound <= np.linalg.norm(full, ord=2, axis=(1, 2)) * (1 + 1e-12)).all()
+    pose = margins(maryland, _held(Controller(PAPER)), POSE).poses[0]
+    assert 0.0 < pose.simultaneous_disk_margin <= min(m.disk_margin for m in pose.loops)
+
+
+def test_margins_along_the_trajectory_write_json_a_plot_and_a_table(tmp_path):
+    result = run_cli("margins", "--points", "4", "--out", str(tmp_path / "m"))
+    assert result.returncode == 0, result.stderr
+    record = json.loads((tmp_path / "m" / "margins.json").read_text())
+    assert len(record["poses"]) == 4 and (tmp_path / "m" / "margins.png").stat().st_size > 0
+    keys = {"disk_margin", "disk_gain_range", "disk_phase_margin_deg", "gain_margins",
+            "phase_margin_deg", "crossover_rad_s", "delay_margin_s"}  # fmt: skip
+    assert all(set(loop) == keys for pose in record["poses"] for loop in pose["loops"])
+    least = record["minimum"]
+    assert set(least) == keys | {"t", "p", "loop"}
+    assert least["disk_margin"] == min(
+        loop["disk_margin"] for pose in record["poses"] for loop in pose["loops"]
+    )
+    assert "least disk margin" in result.stdout
+    one = run_cli("margins", "--pose", "0", "0", "0.3", "--mode", "discrete", "--rate", "1000",
+                  "--out", str(tmp_path / "one"))  # fmt: skip
+    assert one.returncode == 0, one.stderr
+    assert not (tmp_path / "one" / "margins.png").exists()  # one pose: the table alone
+
+
+@pytest.mark.parametrize(
+    ("words", "message"),
+    [
+        (["--pose", "0", "0", "0.6"], "unreachable"),
+        (["--pose", "0", "0", "0.0826"], "singular pose"),
+        (["--points", "0"], "--points 0"),
+        (["--pose", "0", "0", "0.3", "--trajectory", "paper"], "give one"),
+        (["--mode", "discrete", "--rate", "1000", "--encoder-counts", "4096"], "linear loop"),
+        (["--noise-std", "1e-4"], "noise"),
+    ],
+)
+def test_bad_margins_requests_are_refused_in_one_line(tmp_path, words, message):
+    result = run_cli("margins", *words, "--out", str(tmp_path / "m"))
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "m").exists()
