@@ -1,5 +1,5 @@
-"""``maryland sweep``, ``tune``, ``sensitivity`` and ``workspace``: many runs, one run's
-sensitivities, and the workspace map."""
+"""``maryland sweep``, ``robustness``, ``tune``, ``sensitivity`` and ``workspace``: many
+runs, a design's failure probability, one run's sensitivities, and the workspace map."""
 
 from __future__ import annotations
 
@@ -39,41 +39,23 @@ from .run_commands import DEFAULT_RUN_FOLDER
 SEARCHES = ("gains", "weights")
 #: Failed tuning candidates listed by name (the rest are counted).
 SHOWN_FAILURES = 5
-#: Output folder of a sweep unless told otherwise.
-DEFAULT_SWEEP_FOLDER = Path("sweep-out")
+#: Output folder of a sweep, and of a robustness study, unless told otherwise.
+DEFAULT_SWEEP_FOLDER, DEFAULT_ROBUSTNESS_FOLDER = Path("sweep-out"), Path("robustness-out")
 
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add this module's subcommands to ``commands``."""
     sweep = commands.add_parser("sweep", help="parameter sweep / Monte Carlo from a TOML file")
-    sweep.add_argument("file", type=Path)
-    sweep.add_argument(
-        "--out", type=Path, default=DEFAULT_SWEEP_FOLDER, help=f"default ./{DEFAULT_SWEEP_FOLDER}"
-    )
-    sweep.add_argument(
-        "--group-size", type=int, default=DEFAULT_GROUP_SIZE,
-        help=f"variants per group: one executor call, one write (default {DEFAULT_GROUP_SIZE})",
-    )  # fmt: skip
-    sweep.add_argument(
-        "--dt", type=step, default=None, metavar="S|auto",
-        help="RK4 step, s, or auto, instead of the file's base.dt",
-    )  # fmt: skip
-    sweep.add_argument("--no-plots", action="store_true")
-    written = sweep.add_mutually_exclusive_group()
-    written.add_argument(
-        "--csv", dest="csv", action="store_true", default=None,
-        help=f"also write sweep.csv (default: for sweeps up to {CSV_ROWS:,} variants)",
-    )  # fmt: skip
-    written.add_argument("--no-csv", dest="csv", action="store_false", help="no sweep.csv")
-    sweep.add_argument(
-        "--scheduler", default=None, metavar="ADDRESS",
-        help="Dask scheduler (tcp://host:port); default: run here",
-    )  # fmt: skip
-    sweep.add_argument(
-        "--max-variants", type=int, default=MAX_VARIANTS, metavar="N",
-        help=f"refuse a design of more variants (default {MAX_VARIANTS:,}: more is often a typo)",
-    )  # fmt: skip
+    _add_study_options(sweep, DEFAULT_SWEEP_FOLDER)
     sweep.set_defaults(func=cmd_sweep)
+
+    robust = commands.add_parser(
+        "robustness",
+        help="failure probability over a design of uncertain quantities (a sweep file with "
+        "[[criterion]] tables)",
+    )
+    _add_study_options(robust, DEFAULT_ROBUSTNESS_FOLDER)
+    robust.set_defaults(func=cmd_robustness)
 
     tune = commands.add_parser(
         "tune", help="tune the PID on the nonlinear loop: LQR weights, or gradient descent"
@@ -138,6 +120,36 @@ def register(commands: argparse._SubParsersAction) -> None:
     space.set_defaults(func=cmd_workspace)
 
 
+def _add_study_options(sweep: argparse.ArgumentParser, folder: Path) -> None:
+    """A study file's options (``sweep``'s and ``robustness``'): where its rows go, how
+    they are run."""
+    sweep.add_argument("file", type=Path)
+    sweep.add_argument("--out", type=Path, default=folder, help=f"default ./{folder}")
+    sweep.add_argument(
+        "--group-size", type=int, default=DEFAULT_GROUP_SIZE,
+        help=f"variants per group: one executor call, one write (default {DEFAULT_GROUP_SIZE})",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--dt", type=step, default=None, metavar="S|auto",
+        help="RK4 step, s, or auto, instead of the file's base.dt",
+    )  # fmt: skip
+    sweep.add_argument("--no-plots", action="store_true")
+    written = sweep.add_mutually_exclusive_group()
+    written.add_argument(
+        "--csv", dest="csv", action="store_true", default=None,
+        help=f"also write sweep.csv (default: for sweeps up to {CSV_ROWS:,} variants)",
+    )  # fmt: skip
+    written.add_argument("--no-csv", dest="csv", action="store_false", help="no sweep.csv")
+    sweep.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="Dask scheduler (tcp://host:port); default: run here",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--max-variants", type=int, default=MAX_VARIANTS, metavar="N",
+        help=f"refuse a design of more variants (default {MAX_VARIANTS:,}: more is often a typo)",
+    )  # fmt: skip
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run (or resume) a sweep file, then draw its summary."""
     from ..outputs.plots import SUMMARY_POINTS
@@ -174,6 +186,48 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         f"maryland sweep: {overview.rows} variants ({overview.failed} failed) -> {folder}/parts"
         f"{csv_note}; this run {elapsed:.2f} s with its writes"
     )
+    return 0
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    """Run (or resume) a robustness study, then report its failure probability."""
+    from ..fileio import json_bytes
+    from ..studies.robustness import RobustnessSpec, assess
+    from ..studies.sweep import check_scheduler, run_sweep
+
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
+    spec = RobustnessSpec.from_toml(args.file, dt=args.dt, max_variants=args.max_variants)
+    writable_folder(args.out)
+    try:
+        folder = run_sweep(
+            spec.sweep, args.out, group_size=args.group_size, progress=True,
+            scheduler=args.scheduler, csv=args.csv,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        print(
+            f"maryland robustness: the finished variants are in {args.out}/parts; "
+            "the same command resumes",
+            file=sys.stderr,
+        )
+        raise
+    result = assess(folder, spec)
+    atomic_write_bytes(folder / "robustness.json", json_bytes(result.record()))
+    if not args.no_plots:
+        from ..outputs.robustness_plots import failures_chart
+
+        atomic_write_bytes(folder / "robustness.png", failures_chart(result))
+    low, high = result.interval
+    print(
+        f"failure probability {result.probability:.4g} ({result.failures} of {result.variants} "
+        f"variants), 95 % Wilson interval [{low:.4g}, {high:.4g}]"
+    )
+    influence = ", ".join(f"{name} {score:.3f}" for name, score in result.influence)
+    print(f"influence (|Spearman| with how badly a variant fails): {influence}")
+    for row in result.worst[:5]:
+        if row["failed_by"]:
+            print(f"  variant {row['variant']}: {row['failed_by']}")
+    print(f"maryland robustness: robustness.json -> {folder}")
     return 0
 
 

@@ -209,6 +209,15 @@ class SweepSpec:
         data = read_toml(path, "sweep")
         if dt is not None:
             data.setdefault("base", {})["dt"] = dt
+        return cls.from_mapping(data, path, max_variants)
+
+    @classmethod
+    def from_mapping(
+        cls, data: dict[str, Any], path: str | Path, max_variants: int = MAX_VARIANTS
+    ) -> SweepSpec:
+        """A sweep from the tables of file ``path`` as read (its errors name the file; its
+        relative paths are from the file's folder)."""
+        path = Path(path)
         try:
             return cls._from_mapping(data, path.parent, max_variants)
         except ParameterError as exc:
