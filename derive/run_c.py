@@ -627,9 +627,10 @@ NOISE_DRAWS = r"""
  * uniforms u = (2 k + 1) 2^-24 from the top 23 bits k of each word's high and low half,
  * and three standard normals by Box-Muller in single precision:
  * r0 (cos, sin)(2 pi u1), r2 cos(2 pi u3) with r = sqrt(-2 log u). A lane draws
- * NOISE_CHUNK_ samples at a time; logf, sinf and cosf are libmvec's 8-lane routines
- * element by element in every build (libm where libmvec is missing): a draw does not
- * depend on W or on what is drawn beside it. */
+ * NOISE_CHUNK_ samples at a time; logf, sinf and cosf are libmvec's 8-lane AVX2 routines
+ * element by element in every build where the CPU runs them (MARYLAND_NOISE_LIBMVEC, set
+ * apart from the build's own maths; libm elsewhere): a draw does not depend on W or on
+ * what is drawn beside it. */
 typedef unsigned long long word_;
 #define NOISE_CHUNK_ 16 /* samples a lane draws at once: 8 blocks, two 8-lane calls each */
 static inline void philox_(word_ counter, word_ key, word_ *out) {
@@ -651,7 +652,10 @@ static inline void philox_(word_ counter, word_ key, word_ *out) {
 static inline float uniform_(word_ w, int half) {
   return (float)((((w >> (32 * half + 9)) & 0x7FFFFF) << 1) | 1) * 0x1p-24f;
 }
-#if MARYLAND_LIBMVEC && defined(__AVX2__)
+#ifndef MARYLAND_NOISE_LIBMVEC /* the runtime sets it where the CPU runs the routines */
+#define MARYLAND_NOISE_LIBMVEC MARYLAND_LIBMVEC
+#endif
+#if MARYLAND_NOISE_LIBMVEC && defined(__AVX2__)
 #include <immintrin.h>
 __m256 _ZGVdN8v_logf(__m256);
 __m256 _ZGVdN8v_sinf(__m256);

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:08315470b8c53c18c3ff92fe3806a6ba85c8808b720d8348ad2ce2aec6bfc2ed
+ * Input hash: sha256:1226bd8255d61203a820767d36df1feed72753d78691a135222c371e1ad6dff0
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -191,6 +191,8 @@ def margins_table(result) -> list[str]:
                 f"{pose.simultaneous_disk_margin:9.3f}  "
                 + ", ".join(f"{g:.4g}" for g in loop.gain_margins)
             )
+        if not pose.stable:
+            lines.append(f"{pose.t:7.3f} the loop is unstable here as it is: its margins are 0")
     least = result.minimum()
     p = ", ".join(f"{v:.4f}" for v in least["p"])
     lines.append(

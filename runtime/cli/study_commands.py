@@ -225,7 +225,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     influence = ", ".join(f"{name} {score:.3f}" for name, score in result.influence)
     print(f"influence (|Spearman| with how badly a variant fails): {influence}")
     for row in result.worst[:5]:
-        if row["failed_by"]:
+        if row["fails"]:
             print(f"  variant {row['variant']}: {row['failed_by']}")
     print(f"maryland robustness: robustness.json -> {folder}")
     return 0

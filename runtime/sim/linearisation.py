@@ -20,6 +20,7 @@ import numpy as np
 from ..choices import ControllerMode
 from ..loop.structure import STAGE_REFERENCE, LoopStructure
 from ..model.linear_plant import plant_jacobians
+from ..model.params import PARAM_NAMES
 from ..model.robot import Robot
 from .loop_jacobians import loop_jacobians
 from .run_inputs import constants_vector, feedforward_voltage
@@ -155,12 +156,19 @@ def loop_matrices(
     return loop_jacobians(structure)(x, r, robot.params.vector()[None], constants[None])
 
 
+#: The friction entries the frozen plant leaves out (`frozen_plant`).
+_DRY_FRICTION = ("coulomb", "static")
+
+
 def frozen_plant(
     robot: Robot, settings: RunSettings, p: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The plant linearised at poses ``p`` (n, 3), m, held still there by the holding
     torque (exact CasADi Jacobians of the generated forward dynamics), from the motor
-    voltages.
+    voltages. The joints' dry friction (Coulomb and static) is left out: at rest its
+    smooth sign's slope, coulomb / smoothing_velocity (a thousand times the viscous
+    term), is a device of the model, not damping that a moving joint has; the viscous
+    friction stays.
 
     Returns
     -------
@@ -174,10 +182,12 @@ def frozen_plant(
     count = len(p)
     zero = np.zeros_like(p)
     tau_hold, _ = robot.inverse_dynamics(p, zero, zero)
+    params = robot.params.vector().copy()  # (the robot keeps its own)
+    params[[PARAM_NAMES.index(f"{key}_{i}") for key in _DRY_FRICTION for i in (1, 2, 3)]] = 0.0
     jacobians = plant_jacobians().map(count)
     A, B, T = (
         np.array(m).reshape(-1, count, m.size2() // count).transpose(1, 0, 2)
-        for m in jacobians(np.hstack([p, zero]).T, tau_hold.T, robot.params.vector())
+        for m in jacobians(np.hstack([p, zero]).T, tau_hold.T, params)
     )  # each (count, rows, columns)
     C, R = T[:, :3, :], T[:, 3:, :]
     armature = settings.motor.armature
@@ -294,7 +304,8 @@ def sampled_loop_radius(
     -------
     (float, float) or None
         The largest radius and the time (s) of the point where it is largest;
-        None for a continuous controller or an armature motor (not modelled here).
+        None for a continuous controller or an armature motor (the divergence diagnosis
+        has not been checked on the armature's sampled loop).
     """
     controller = settings.controller
     if controller.mode is not ControllerMode.DISCRETE or settings.motor.armature is not None:

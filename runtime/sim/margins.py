@@ -24,7 +24,8 @@ pi / T. From L_i along the imaginary axis (or the unit circle):
   its crossover frequency;
 - the delay margin, the least over the crossovers of the phase margin (taken in [0,
   2 pi)) over the crossover frequency: the extra delay in this loop alone that brings
-  the loop to the edge, s.
+  the loop to the edge, s (for the sampled loop exact at whole periods, which are pure
+  phase there; in between, an estimate).
 
 The common delay margin is the least delay that, in all three loops at once (what a
 controller's ``delay_samples`` adds), brings the loop to the edge: the eigenvalues of
@@ -34,8 +35,10 @@ And the simultaneous disk margin (every loop's gain and phase changed at once, e
 its own): 1 / mu(S - I/2) with S = (I + L)^-1 of the loop broken at all three inputs
 and mu over diagonal complex perturbations, bounded above by D-scaling (the largest
 singular value of D (S - I/2) D^-1 for a positive diagonal D per frequency, balanced,
-then minimised near the peak): a lower bound of the true margin, exact where the
-loops do not interact.
+then minimised at the largest), on the grid and on a finer one around its peak: a lower
+bound of the true margin up to the grid's resolution of the peak (for three scalar
+blocks the D-scaled bound is mu itself), exact where the loops do not interact, and
+never above a single loop's.
 
 Crossings are found on a dense logarithmic grid of frequencies and refined by Brent's
 method, the disk margin's peak by a bounded search around the grid's largest value.
@@ -44,11 +47,13 @@ method, the disk margin's peak by a bounded search around the grid's largest val
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..choices import ControllerMode
+from ..errors import ParameterError
 from ..model.robot import Robot
 from .linearisation import continuous_loop, sampled_loop
 from .settings import RunSettings
@@ -63,9 +68,9 @@ GRID_POINTS = 4000
 DISCRETE_LOWEST = 1e-6
 #: A gain margin above this is none to speak of (L = 0 but for round-off).
 LARGEST_GAIN_MARGIN = 1e9
-#: Points of the coarser grid of the simultaneous margin's mu bound, and how many of its
-#: largest values are minimised over D.
-MU_POINTS, MU_REFINED = 400, 8
+#: Points of the finer grid around the simultaneous margin's peak, and how many of the mu
+#: bound's largest values on a grid are minimised over D.
+MU_FINE, MU_REFINED = 41, 8
 
 
 @dataclass(frozen=True)
@@ -101,11 +106,14 @@ class LoopMargins:
 @dataclass(frozen=True)
 class PoseMargins:
     """The margins at one pose: ``t`` (s) on the trajectory (0 for a lone pose), ``p``
-    (m), the three loops, the simultaneous disk margin and the common delay margin (a
-    delay in every loop at once, `common_delay_margin`)."""
+    (m), whether the loop is stable there as it is (if not, the disk and delay margins are
+    0, and the gain and phase margins say how far a change would go to restore it), the
+    three loops, the simultaneous disk margin and the common delay margin (a delay in
+    every loop at once, `common_delay_margin`)."""
 
     t: float
     p: tuple[float, float, float]
+    stable: bool
     loops: tuple[LoopMargins, ...]
     simultaneous_disk_margin: float
     common_delay_margin_s: float
@@ -114,6 +122,7 @@ class PoseMargins:
         return {
             "t": self.t,
             "p": list(self.p),
+            "stable": self.stable,
             "loops": [loop.record() for loop in self.loops],
             "simultaneous_disk_margin": self.simultaneous_disk_margin,
             "common_delay_margin_s": self.common_delay_margin_s,
@@ -235,7 +244,7 @@ def loop_margins(loop: _Loop, index: int) -> LoopMargins:
             gain_margins.append(-1.0 / at(w).real)
     # Nyquist: z = -1, where L is real; unless it is round-off about a zero there
     if loop.period is not None and -L.real[-1] * LARGEST_GAIN_MARGIN > 1.0:
-        gain_margins.append(-1.0 / L.real[-1])
+        gain_margins.append(float(-1.0 / L.real[-1]))
     crossings = []
     level = np.log(np.abs(L))
     for k in np.flatnonzero(np.sign(level[:-1]) != np.sign(level[1:])):
@@ -304,15 +313,19 @@ def mu_upper_bound(M: np.ndarray) -> np.ndarray:
     return bound
 
 
-def simultaneous_disk_margin(loop: _Loop) -> float:
-    """The simultaneous (all-loop) balanced disk margin's lower bound, 1 / max_w of
-    `mu_upper_bound` of S - I/2; 0 for an unstable loop."""
+def simultaneous_disk_margin(loop: _Loop, loop_margins: Sequence[float]) -> float:
+    """The simultaneous (all-loop) balanced disk margin, 1 / max_w of `mu_upper_bound` of
+    S - I/2, on the whole grid and on a finer one around its peak; at most the least of
+    ``loop_margins`` (one loop's perturbation is one of all loops'); 0 for an unstable
+    loop."""
     if not loop.stable:
         return 0.0
     grid = loop.grid()
-    w = grid[np.linspace(0, len(grid) - 1, MU_POINTS).astype(int)]
-    peak = float(mu_upper_bound(loop.return_difference(w)).max())
-    return 1.0 / max(peak, 0.5)  # (S - I/2 -> -I/2 or I/2 at the band's ends)
+    bound = mu_upper_bound(loop.return_difference(grid))
+    top = int(np.argmax(bound))
+    fine = np.geomspace(grid[max(top - 1, 0)], grid[min(top + 1, len(grid) - 1)], MU_FINE)
+    peak = max(float(bound[top]), float(mu_upper_bound(loop.return_difference(fine)).max()))
+    return min(1.0 / max(peak, 0.5), *loop_margins)  # (S - I/2 -> +-I/2 at the band's ends)
 
 
 def linear_loops(robot: Robot, settings: RunSettings, p: np.ndarray) -> list[_Loop]:
@@ -335,11 +348,15 @@ def margins(
     ------
     UnreachableError, InputError
         A pose outside the workspace or singular (`Robot.linearize`'s checks).
+    ParameterError
+        ``points`` not a whole number >= 1.
     """
     if p is not None:
         poses, times = np.asarray(p, dtype=float).reshape(1, 3), np.zeros(1)
     else:
-        times = np.linspace(0.0, settings.trajectory.duration, points)
+        if isinstance(points, bool) or not isinstance(points, int) or points < 1:
+            raise ParameterError(f"points = {points!r}: the poses along the trajectory, >= 1")
+        times = np.linspace(0.0, settings.steps * settings.dt, points)  # the run's duration
         poses = settings.trajectory.evaluate(times)[0]
     for pose in poses:
         robot.linearize(pose)  # the workspace and singularity checks, one line each
@@ -347,6 +364,7 @@ def margins(
     for t, pose, loop in zip(times, poses, linear_loops(robot, settings, poses), strict=True):
         loops = tuple(loop_margins(loop, i) for i in range(3))
         x, y, z = (float(v) for v in pose)
-        report.append(PoseMargins(float(t), (x, y, z), loops, simultaneous_disk_margin(loop),
+        simultaneous = simultaneous_disk_margin(loop, [m.disk_margin for m in loops])
+        report.append(PoseMargins(float(t), (x, y, z), loop.stable, loops, simultaneous,
                                   common_delay_margin(loop)))  # fmt: skip
     return Margins(tuple(report))

@@ -142,8 +142,18 @@ def build_flags(lanes: int, libmvec: bool, portable: bool = False) -> tuple[str,
         level = LEVEL_FLAGS["x86-64-v3"]
     else:
         level = ()
-    defines = (f"-DMARYLAND_LANES={lanes}", f"-DMARYLAND_LIBMVEC={int(libmvec)}")
+    defines = (
+        f"-DMARYLAND_LANES={lanes}", f"-DMARYLAND_LIBMVEC={int(libmvec)}",
+        f"-DMARYLAND_NOISE_LIBMVEC={int(noise_libmvec(portable))}",
+    )  # fmt: skip
     return (*BASE_FLAGS, *level, *defines)
+
+
+def noise_libmvec(portable: bool = False) -> bool:
+    """Whether a build draws its noise through libmvec's 8-lane AVX2 routines: wherever
+    the CPU runs them, whatever the build's lanes or its own maths (the draws must be the
+    same bits in every build: `..sim.noise`)."""
+    return not portable and libmvec_usable(1)
 
 
 @dataclass(frozen=True)
@@ -369,6 +379,8 @@ class RunLibrary:
         count, lanes = x0.shape[0], self.lanes
         if not 1 <= count <= lanes:
             raise ValueError(f"{count} runs for a call of {lanes} lanes")
+        if seeds is not None and len(seeds) != count:
+            raise ValueError(f"{len(seeds)} seeds for {count} runs")
 
         def lane_minor(rows: np.ndarray) -> np.ndarray:  # (L, n) -> (n, W)
             padded = np.concatenate([rows, np.repeat(rows[-1:], lanes - count, axis=0)])
@@ -465,7 +477,7 @@ def _compile(manifest: Manifest, lanes: int, libmvec: bool, portable: bool = Fal
         raise compiled.CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
     flags = build_flags(lanes, libmvec, portable)
     path = compiled.library_path(manifest, compiler, flags, LIBRARY_NAME)
-    libraries = ("-lmvec", "-lm") if libmvec else ("-lm",)
+    libraries = ("-lmvec", "-lm") if libmvec or noise_libmvec(portable) else ("-lm",)
     compiled.compile_source(manifest.artefact(RUN_SOURCE), path, flags=flags, libraries=libraries)
     library = RunLibrary(lanes, libmvec, path, manifest)
     library._functions  # noqa: B018 - load now: a foreign or stale file fails here

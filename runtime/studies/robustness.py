@@ -12,7 +12,8 @@ the criteria. The sweep runs as any sweep does (the lanes, a Dask scheduler, a r
 from its folder: the rows do not depend on the criteria, so a new criterion on a
 finished study runs nothing). Reported: the failure fraction k / n with its 95 %
 Wilson score interval (SciPy's ``binomtest``), the worst variants (by how far past
-its threshold their worst criterion is, a variant that did not finish first), and
+its threshold their worst criterion is, a variant that did not finish or whose metric
+is NaN first; the closest to failing where fewer fail), and
 each factor's influence: |Spearman's rank correlation| between the factor and that
 badness, over the variants.
 """
@@ -94,6 +95,11 @@ class RobustnessSpec:
         if dt is not None:
             data.setdefault("base", {})["dt"] = dt
         tables = data.pop("criterion", None)
+        if isinstance(tables, dict):
+            raise ParameterError(
+                f"{path}: [criterion] must be an array of tables: write [[criterion]] (one "
+                "per criterion)"
+            )
         if not isinstance(tables, list) or not tables:
             raise ParameterError(
                 f"{path}: no [[criterion]]: state when a variant fails, e.g. [[criterion]] "
@@ -159,23 +165,25 @@ def assess(folder: str | Path, spec: RobustnessSpec) -> Robustness:
     excess = np.stack(
         [c.excess(table[c.metric].to_numpy(zero_copy_only=False)) for c in spec.criteria], axis=1
     )
-    badness = np.where(finished, np.nan_to_num(excess, nan=np.inf).max(axis=1), np.inf)
+    excess = np.nan_to_num(excess, nan=np.inf)  # a metric that is NaN fails its criterion
+    badness = np.where(finished, excess.max(axis=1), np.inf)
     failed = badness > 0.0
     names = list(spec.sweep.design.names)
     factors = {name: table[name].to_numpy(zero_copy_only=False) for name in names}
+    ranked = np.nan_to_num(badness, posinf=np.finfo(float).max)  # (ranks: inf ties)
     influence = []
     for name in names:
         values = factors[name]
-        if np.ptp(values) == 0.0 or np.ptp(np.nan_to_num(badness, posinf=1e300)) == 0.0:
+        if np.ptp(values) == 0.0 or np.ptp(ranked) == 0.0:
             influence.append((name, 0.0))
             continue
-        rho = spearmanr(values, np.nan_to_num(badness, posinf=1e300)).statistic
+        rho = spearmanr(values, ranked).statistic
         influence.append((name, float(abs(rho)) if np.isfinite(rho) else 0.0))
     influence.sort(key=lambda pair: -pair[1])
     variant, failure = table["variant"].to_pylist(), table["failure"].to_pylist()
     worst = []
-    for k in np.argsort(-np.nan_to_num(badness, posinf=np.inf), kind="stable")[:WORST]:
-        row: dict[str, object] = {"variant": int(variant[k])}
+    for k in np.argsort(-badness, kind="stable")[:WORST]:
+        row: dict[str, object] = {"variant": int(variant[k]), "fails": bool(failed[k])}
         row.update({name: float(factors[name][k]) for name in names})
         if not finished[k]:
             row["failed_by"] = f"did not finish: {failure[k]}"

@@ -19,6 +19,7 @@ from maryland import (
     Controller,
     DivergenceError,
     Motor,
+    ParameterError,
     PIDGains,
     Robot,
     RunSettings,
@@ -169,7 +170,8 @@ def test_a_gain_margin_puts_the_sampled_loop_on_the_unit_circle(maryland):
     unstable = Controller(PAPER, mode="discrete", rate=500.0, delay_samples=2)
     loop = linear_loops(maryland, _held(unstable), POSE[None])[0]
     assert np.abs(np.linalg.eigvals(loop.A + loop.B @ loop.K)).max() > 1.0
-    assert loop_margins(loop, 0).disk_margin == 0.0 and simultaneous_disk_margin(loop) == 0.0
+    assert loop_margins(loop, 0).disk_margin == 0.0
+    assert simultaneous_disk_margin(loop, [1.0, 1.0, 1.0]) == 0.0
 
 
 def test_the_common_delay_margin_is_where_the_nonlinear_run_diverges(maryland):
@@ -200,6 +202,27 @@ def test_the_mu_bound_is_exact_for_uncoupled_loops_and_bounds_the_margins(maryla
     assert (bound <= np.linalg.norm(full, ord=2, axis=(1, 2)) * (1 + 1e-12)).all()
     pose = margins(maryland, _held(Controller(PAPER)), POSE).poses[0]
     assert 0.0 < pose.simultaneous_disk_margin <= min(m.disk_margin for m in pose.loops)
+
+
+def test_dry_friction_is_left_out_of_the_frozen_loop_and_viscous_kept(maryland_params):
+    """At rest the smooth sign's slope (coulomb / smoothing_velocity) would count as heavy
+    damping that a moving joint does not have: the margins with Coulomb and static friction
+    are those with the viscous part alone, which moves them."""
+    from maryland.runtime.model.params import Friction
+
+    controller = Controller(PIDGains(10.0, 16.78, 3.0), mode="discrete", rate=1000.0,
+                            delay_samples=1, derivative_filter=0.002)  # fmt: skip
+    found = {}
+    for name, friction in {
+        "dry": Friction(viscous=0.003, coulomb=0.02, static=0.03),
+        "viscous": Friction(viscous=0.003),
+        "none": Friction(),
+    }.items():
+        robot = Robot(maryland_params.replace(friction=friction))
+        found[name] = margins(robot, _held(controller), POSE).record()
+    assert found["dry"] == found["viscous"] != found["none"]
+    with pytest.raises(ParameterError, match="points = 0"):
+        margins(Robot(maryland_params), _held(controller), points=0)
 
 
 def test_margins_along_the_trajectory_write_json_a_plot_and_a_table(tmp_path):

@@ -215,7 +215,8 @@ def test_the_loops_draws_are_the_definitions_in_every_build():
     words = np.random.Philox(key=seed).random_raw(4 * 3).reshape(3, 4)
     for j in range(3):
         assert words[j].tolist() == _philox4x64(j + 1, seed)
-    builds = {w: load_run_library(w) for w in (1, 2, 4)}
+    builds = {w: load_run_library(w) for w in (1, 2, 4, 8)}  # (8 without AVX-512: libm's
+    # own maths for its steps, the noise still libmvec's wherever the CPU runs it)
     loop = builds[1].noise_draws(seed, samples)
     ulp = 2.0**-23  # single precision's
     assert np.abs(loop - standard_draws(seed, samples)).max() < 8 * ulp * np.abs(loop).max()
