@@ -132,9 +132,12 @@ def libmvec_usable(lanes: int) -> bool:
             4: "x86-64-v3" in levels, 8: "x86-64-v4" in levels}[lanes]  # fmt: skip
 
 
-def build_flags(lanes: int, libmvec: bool, portable: bool = False) -> tuple[str, ...]:
+def build_flags(
+    lanes: int, libmvec: bool, portable: bool = False, noise_mvec: bool | None = None
+) -> tuple[str, ...]:
     """Compiler flags of the build with ``lanes`` lanes for this CPU (no instruction-set
-    flags at all when ``portable``: the last resort, for compilers that lack them)."""
+    flags at all when ``portable``: the last resort, for compilers that lack them), its
+    noise through libmvec where ``noise_mvec`` (default `noise_libmvec`)."""
     levels = set() if portable else cpu_levels()
     if lanes == 8 and "x86-64-v4" in levels:
         level: tuple[str, ...] = LEVEL_FLAGS["x86-64-v4"]
@@ -142,17 +145,18 @@ def build_flags(lanes: int, libmvec: bool, portable: bool = False) -> tuple[str,
         level = LEVEL_FLAGS["x86-64-v3"]
     else:
         level = ()
+    noise_mvec = noise_libmvec(portable) if noise_mvec is None else noise_mvec
     defines = (
         f"-DMARYLAND_LANES={lanes}", f"-DMARYLAND_LIBMVEC={int(libmvec)}",
-        f"-DMARYLAND_NOISE_LIBMVEC={int(noise_libmvec(portable))}",
+        f"-DMARYLAND_NOISE_LIBMVEC={int(noise_mvec)}",
     )  # fmt: skip
     return (*BASE_FLAGS, *level, *defines)
 
 
 def noise_libmvec(portable: bool = False) -> bool:
     """Whether a build draws its noise through libmvec's 8-lane AVX2 routines: wherever
-    the CPU runs them, whatever the build's lanes or its own maths (the draws must be the
-    same bits in every build: `..sim.noise`)."""
+    the CPU runs them (and libmvec links: `load_run_library`), whatever the build's lanes
+    or its own maths (the draws must be the same bits in every build: `..sim.noise`)."""
     return not portable and libmvec_usable(1)
 
 
@@ -471,13 +475,17 @@ def _along(name: str) -> str:
     return f"{name}_along"
 
 
-def _compile(manifest: Manifest, lanes: int, libmvec: bool, portable: bool = False) -> RunLibrary:
+def _compile(
+    manifest: Manifest, lanes: int, libmvec: bool, portable: bool = False,
+    noise_mvec: bool | None = None,
+) -> RunLibrary:  # fmt: skip
     compiler = compiled.find_compiler()
     if compiler is None:
         raise compiled.CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
-    flags = build_flags(lanes, libmvec, portable)
+    noise_mvec = noise_libmvec(portable) if noise_mvec is None else noise_mvec
+    flags = build_flags(lanes, libmvec, portable, noise_mvec)
     path = compiled.library_path(manifest, compiler, flags, LIBRARY_NAME)
-    libraries = ("-lmvec", "-lm") if libmvec or noise_libmvec(portable) else ("-lm",)
+    libraries = ("-lmvec", "-lm") if libmvec or noise_mvec else ("-lm",)
     compiled.compile_source(manifest.artefact(RUN_SOURCE), path, flags=flags, libraries=libraries)
     library = RunLibrary(lanes, libmvec, path, manifest)
     library._functions  # noqa: B018 - load now: a foreign or stale file fails here
@@ -509,11 +517,15 @@ def load_run_library(lanes: int) -> RunLibrary | None:
         (w, mvec, portable) for w, mvec, portable in attempts if libmvec_usable(w) or not mvec
     ]
     failures = []
+    unlinked = False  # libmvec would not link: the noise's draws go through libm too
     for width, libmvec, portable in attempts:
         try:
-            library = _compile(manifest, width, libmvec, portable)
+            library = _compile(
+                manifest, width, libmvec, portable, noise_libmvec(portable) and not unlinked
+            )
         except (compiled.CompilerUnavailableError, OSError, RuntimeError) as exc:
             failures.append(f"W = {width}{' with libmvec' if libmvec else ''}: {exc}")
+            unlinked = unlinked or "mvec" in str(exc)
             continue
         if failures:
             warnings.warn(
