@@ -61,6 +61,9 @@ PREAMBLE = r"""#include <math.h>
 #ifndef MARYLAND_LIBMVEC
 #define MARYLAND_LIBMVEC 0
 #endif
+#ifndef MARYLAND_SHARED_MVEC /* the runtime sets it where the CPU runs libmvec's AVX2 routines */
+#define MARYLAND_SHARED_MVEC MARYLAND_LIBMVEC
+#endif
 #define W MARYLAND_LANES
 
 #if W == 1
@@ -191,7 +194,23 @@ T VECTOR_(exp)(T);
 #define COS(a) VECTOR_(cos)(a)
 #define ATAN2(a, b) VECTOR2_(atan2)(a, b)
 #define EXP(a) VECTOR_(exp)(a)
-#if W != 4 /* an exact step's calls: the 4-lane (AVX2) routines the scalar build packs into */
+#else /* no libmvec: libm lane by lane */
+static inline T sin_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = sin(a[i]); return r; }
+static inline T cos_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = cos(a[i]); return r; }
+static inline T exp_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = exp(a[i]); return r; }
+static inline T atan2_(T a, T b) {
+  T r;
+  for (int i = 0; i < W; ++i) r[i] = atan2(a[i], b[i]);
+  return r;
+}
+#define SIN(a) sin_(a)
+#define COS(a) cos_(a)
+#define ATAN2(a, b) atan2_(a, b)
+#define EXP(a) exp_(a)
+#endif
+/* An exact step's calls: the 4-lane (AVX2) routines the scalar build packs into, wherever
+ * the CPU runs them (MARYLAND_SHARED_MVEC), whatever this build's own maths. */
+#if MARYLAND_SHARED_MVEC && defined(__AVX2__) && (W != 4 || !MARYLAND_LIBMVEC)
 #define EXACT_CALLS_ 1
 #include <immintrin.h>
 __m256d _ZGVdN4v_sin(__m256d);
@@ -222,20 +241,6 @@ static inline T exact2_(T a, T b, __m256d (*f)(__m256d, __m256d)) {
 #define EXACT_COS(a) exact1_(a, _ZGVdN4v_cos)
 #define EXACT_ATAN2(a, b) exact2_(a, b, _ZGVdN4vv_atan2)
 #define EXACT_EXP(a) exact1_(a, _ZGVdN4v_exp)
-#endif
-#else /* no libmvec: libm lane by lane */
-static inline T sin_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = sin(a[i]); return r; }
-static inline T cos_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = cos(a[i]); return r; }
-static inline T exp_(T a) { T r; for (int i = 0; i < W; ++i) r[i] = exp(a[i]); return r; }
-static inline T atan2_(T a, T b) {
-  T r;
-  for (int i = 0; i < W; ++i) r[i] = atan2(a[i], b[i]);
-  return r;
-}
-#define SIN(a) sin_(a)
-#define COS(a) cos_(a)
-#define ATAN2(a, b) atan2_(a, b)
-#define EXP(a) exp_(a)
 #endif
 #endif
 #ifndef EXACT_CALLS_ /* W = 1 packs into the 4-lane routines, W = 4 calls them; or libm */
@@ -628,7 +633,7 @@ NOISE_DRAWS = r"""
  * and three standard normals by Box-Muller in single precision:
  * r0 (cos, sin)(2 pi u1), r2 cos(2 pi u3) with r = sqrt(-2 log u). A lane draws
  * NOISE_CHUNK_ samples at a time; logf, sinf and cosf are libmvec's 8-lane AVX2 routines
- * element by element in every build where the CPU runs them (MARYLAND_NOISE_LIBMVEC, set
+ * element by element in every build where the CPU runs them (MARYLAND_SHARED_MVEC, set
  * apart from the build's own maths; libm elsewhere): a draw does not depend on W or on
  * what is drawn beside it. */
 typedef unsigned long long word_;
@@ -652,10 +657,7 @@ static inline void philox_(word_ counter, word_ key, word_ *out) {
 static inline float uniform_(word_ w, int half) {
   return (float)((((w >> (32 * half + 9)) & 0x7FFFFF) << 1) | 1) * 0x1p-24f;
 }
-#ifndef MARYLAND_NOISE_LIBMVEC /* the runtime sets it where the CPU runs the routines */
-#define MARYLAND_NOISE_LIBMVEC MARYLAND_LIBMVEC
-#endif
-#if MARYLAND_NOISE_LIBMVEC && defined(__AVX2__)
+#if MARYLAND_SHARED_MVEC && defined(__AVX2__)
 #include <immintrin.h>
 __m256 _ZGVdN8v_logf(__m256);
 __m256 _ZGVdN8v_sinf(__m256);

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:1226bd8255d61203a820767d36df1feed72753d78691a135222c371e1ad6dff0
+ * Input hash: sha256:ecadc476b9c8ac0357cb582c97227388ba16b32d22de9d19feb92049e393d560
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

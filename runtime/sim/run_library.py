@@ -133,11 +133,11 @@ def libmvec_usable(lanes: int) -> bool:
 
 
 def build_flags(
-    lanes: int, libmvec: bool, portable: bool = False, noise_mvec: bool | None = None
+    lanes: int, libmvec: bool, portable: bool = False, shared_mvec: bool | None = None
 ) -> tuple[str, ...]:
     """Compiler flags of the build with ``lanes`` lanes for this CPU (no instruction-set
     flags at all when ``portable``: the last resort, for compilers that lack them), its
-    noise through libmvec where ``noise_mvec`` (default `noise_libmvec`)."""
+    shared calls through libmvec where ``shared_mvec`` (default `shared_libmvec`)."""
     levels = set() if portable else cpu_levels()
     if lanes == 8 and "x86-64-v4" in levels:
         level: tuple[str, ...] = LEVEL_FLAGS["x86-64-v4"]
@@ -145,18 +145,19 @@ def build_flags(
         level = LEVEL_FLAGS["x86-64-v3"]
     else:
         level = ()
-    noise_mvec = noise_libmvec(portable) if noise_mvec is None else noise_mvec
+    shared_mvec = shared_libmvec(portable) if shared_mvec is None else shared_mvec
     defines = (
         f"-DMARYLAND_LANES={lanes}", f"-DMARYLAND_LIBMVEC={int(libmvec)}",
-        f"-DMARYLAND_NOISE_LIBMVEC={int(noise_mvec)}",
+        f"-DMARYLAND_SHARED_MVEC={int(shared_mvec)}",
     )  # fmt: skip
     return (*BASE_FLAGS, *level, *defines)
 
 
-def noise_libmvec(portable: bool = False) -> bool:
-    """Whether a build draws its noise through libmvec's 8-lane AVX2 routines: wherever
-    the CPU runs them (and libmvec links: `load_run_library`), whatever the build's lanes
-    or its own maths (the draws must be the same bits in every build: `..sim.noise`)."""
+def shared_libmvec(portable: bool = False) -> bool:
+    """Whether a build calls libmvec's AVX2 routines where every build must compute the
+    same bits (an exact step's calls, 4 lanes at a time; the noise's draws: `..sim.noise`):
+    wherever the CPU runs them (and libmvec links: `load_run_library`), whatever the
+    build's lanes or its own maths."""
     return not portable and libmvec_usable(1)
 
 
@@ -477,15 +478,15 @@ def _along(name: str) -> str:
 
 def _compile(
     manifest: Manifest, lanes: int, libmvec: bool, portable: bool = False,
-    noise_mvec: bool | None = None,
+    shared_mvec: bool | None = None,
 ) -> RunLibrary:  # fmt: skip
     compiler = compiled.find_compiler()
     if compiler is None:
         raise compiled.CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
-    noise_mvec = noise_libmvec(portable) if noise_mvec is None else noise_mvec
-    flags = build_flags(lanes, libmvec, portable, noise_mvec)
+    shared_mvec = shared_libmvec(portable) if shared_mvec is None else shared_mvec
+    flags = build_flags(lanes, libmvec, portable, shared_mvec)
     path = compiled.library_path(manifest, compiler, flags, LIBRARY_NAME)
-    libraries = ("-lmvec", "-lm") if libmvec or noise_mvec else ("-lm",)
+    libraries = ("-lmvec", "-lm") if libmvec or shared_mvec else ("-lm",)
     compiled.compile_source(manifest.artefact(RUN_SOURCE), path, flags=flags, libraries=libraries)
     library = RunLibrary(lanes, libmvec, path, manifest)
     library._functions  # noqa: B018 - load now: a foreign or stale file fails here
@@ -517,11 +518,11 @@ def load_run_library(lanes: int) -> RunLibrary | None:
         (w, mvec, portable) for w, mvec, portable in attempts if libmvec_usable(w) or not mvec
     ]
     failures = []
-    unlinked = False  # libmvec would not link: the noise's draws go through libm too
+    unlinked = False  # libmvec would not link: the shared calls go through libm too
     for width, libmvec, portable in attempts:
         try:
             library = _compile(
-                manifest, width, libmvec, portable, noise_libmvec(portable) and not unlinked
+                manifest, width, libmvec, portable, shared_libmvec(portable) and not unlinked
             )
         except (compiled.CompilerUnavailableError, OSError, RuntimeError) as exc:
             failures.append(f"W = {width}{' with libmvec' if libmvec else ''}: {exc}")

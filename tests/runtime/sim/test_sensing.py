@@ -111,8 +111,8 @@ def test_the_delay_line_holds_the_longest_delay(maryland):
 
 
 def test_the_noise_is_the_seeds_in_any_lane_and_build(maryland):
-    """Five noisy runs (two seeds, twice and thrice, beside a quiet one) in the 4- and
-    2-lane builds and each alone in the scalar build: each run's numbers are its seed's,
+    """Five noisy runs (two seeds, twice and thrice, beside a quiet one) in the 4-, 2- and
+    8-lane builds and each alone in the scalar build: each run's numbers are its seed's,
     bit for bit (the exact step calls the same maths routines in every build)."""
     settings = _settings(noise_std=2e-4, encoder_counts=16384)
     reference = reference_inputs(maryland, settings)
@@ -125,6 +125,8 @@ def test_the_noise_is_the_seeds_in_any_lane_and_build(maryland):
     assert np.array_equal(lanes[0], lanes[2]) and np.array_equal(lanes[0], lanes[5])
     assert np.array_equal(lanes[1], lanes[4]) and not np.array_equal(lanes[0], lanes[1])
     assert np.array_equal(execute(batch, lanes=2, traces=False).metrics, lanes)
+    # 8 lanes (without AVX-512 its own maths are libm's, its exact calls still the 4-lane ones)
+    assert np.array_equal(execute(batch, lanes=8, traces=False).metrics, lanes)
     for run in (0, 1):
         alone = dataclasses.replace(settings, seed=int(seeds[run]))
         single = execute(prepare_run(reference, maryland.params, alone), lanes=1, traces=False)
