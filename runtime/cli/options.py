@@ -159,7 +159,7 @@ def add_run_options(
         elif name == "dt":
             options["type"] = step
         elif name == "seed":  # a whole number beyond float's 2**53
-            options["type"] = int
+            options["type"] = _seed
         else:
             options["type"] = float
         if isinstance(metavar, tuple):  # "+" so that a miscount is named, then held to it
@@ -169,6 +169,16 @@ def add_run_options(
             options["metavar"] = metavar
         target.add_argument(option_flag(name), dest=name, **options)
     parser.set_defaults(run_defaults=defaults)
+
+
+def _seed(text: str) -> int:
+    """A --seed word as a whole number (its range is the run's to check)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} must be a whole number from 0 to 2**63 - 1"
+        ) from None
 
 
 def run_spec(args: argparse.Namespace, names: Iterable[str] = RUN_OPTIONS) -> RunSpec:

@@ -425,8 +425,9 @@ class Controller:
             for name, unset in zip(SENSING_NAMES, (NO_ENCODER, NO_NOISE, NO_DELAY), strict=True):
                 value = getattr(self, name)
                 if value != unset:
+                    unit = f" {SETTINGS[name].unit}" if SETTINGS[name].unit else ""
                     raise ParameterError(
-                        f"{name} = {shown(value)} is for mode = discrete (the continuous PID "
+                        f"{name} = {shown(value)}{unit} is for mode = discrete (the continuous PID "
                         "reads the exact angle at once): set mode = discrete and a rate, or "
                         "leave it out"
                     )

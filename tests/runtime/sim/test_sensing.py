@@ -329,6 +329,7 @@ def test_the_gradient_holds_the_draws_and_passes_through_the_counts(maryland):
         (["--noise-std", "-0.001"], "noise_std = -0.001 rad must be a finite number >= 0"),
         (["--noise-std", "nan"], "noise_std = nan rad"),
         (["--seed", "-3"], "seed = -3 must be a whole number from 0 to 2**63 - 1"),
+        (["--seed", "1.5"], "'1.5' must be a whole number from 0 to 2**63 - 1"),
     ],
 )
 def test_bad_sensing_is_refused_in_one_line(tmp_path, words, message):
@@ -340,12 +341,14 @@ def test_bad_sensing_is_refused_in_one_line(tmp_path, words, message):
 
 
 @pytest.mark.parametrize(
-    "option, value",
-    [("--encoder-counts", "4096"), ("--noise-std", "1e-4"), ("--delay-samples", "1")],
-)
-def test_sensing_in_continuous_mode_is_refused(tmp_path, option, value):
+    "option, value, named",
+    [("--encoder-counts", "4096", "encoder_counts = 4096 counts/rev"),
+     ("--noise-std", "1e-4", "noise_std = 0.0001 rad"),
+     ("--delay-samples", "1", "delay_samples = 1 periods")],
+)  # fmt: skip
+def test_sensing_in_continuous_mode_is_refused(tmp_path, option, value, named):
     result = run_cli("simulate", option, value, "--out", str(tmp_path / "out"))
-    assert result.returncode == 2 and "is for mode = discrete" in result.stderr
+    assert result.returncode == 2 and f"{named} is for mode = discrete" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
 
 
