@@ -150,31 +150,39 @@ def _add_study_options(sweep: argparse.ArgumentParser, folder: Path) -> None:
     )  # fmt: skip
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    """Run (or resume) a sweep file, then draw its summary."""
-    from ..outputs.plots import SUMMARY_POINTS
-    from ..studies.sweep import SweepSpec, check_scheduler, run_sweep
-    from ..studies.sweep_store import sweep_overview
+def _run_study(spec, args: argparse.Namespace) -> Path:
+    """Run (or resume) the sweep ``spec`` (`..studies.sweep.SweepSpec`) of a study command
+    into ``args.out``, with its options; an interrupt says how to resume."""
+    from ..studies.sweep import run_sweep
 
-    if args.scheduler is not None:
-        check_scheduler(args.scheduler)
-    spec = SweepSpec.from_toml(args.file, dt=args.dt, max_variants=args.max_variants)
     writable_folder(args.out)
     if spec.step_choice is not None:
-        print(f"maryland sweep: {spec.step_choice.summary()}", file=sys.stderr)
-    start = time.perf_counter()
+        print(f"maryland {args.command}: {spec.step_choice.summary()}", file=sys.stderr)
     try:
-        folder = run_sweep(
+        return run_sweep(
             spec, args.out, group_size=args.group_size, progress=True, scheduler=args.scheduler,
             csv=args.csv,
         )  # fmt: skip
     except KeyboardInterrupt:
         print(
-            f"maryland sweep: the finished variants are in {args.out}/parts; "
+            f"maryland {args.command}: the finished variants are in {args.out}/parts; "
             "the same command resumes",
             file=sys.stderr,
         )
         raise
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run (or resume) a sweep file, then draw its summary."""
+    from ..outputs.plots import SUMMARY_POINTS
+    from ..studies.sweep import SweepSpec, check_scheduler
+    from ..studies.sweep_store import sweep_overview
+
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
+    spec = SweepSpec.from_toml(args.file, dt=args.dt, max_variants=args.max_variants)
+    start = time.perf_counter()
+    folder = _run_study(spec, args)
     elapsed = time.perf_counter() - start
     overview = sweep_overview(folder, SUMMARY_POINTS)
     if not args.no_plots:
@@ -193,24 +201,12 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     """Run (or resume) a robustness study, then report its failure probability."""
     from ..fileio import json_bytes
     from ..studies.robustness import RobustnessSpec, assess
-    from ..studies.sweep import check_scheduler, run_sweep
+    from ..studies.sweep import check_scheduler
 
     if args.scheduler is not None:
         check_scheduler(args.scheduler)
     spec = RobustnessSpec.from_toml(args.file, dt=args.dt, max_variants=args.max_variants)
-    writable_folder(args.out)
-    try:
-        folder = run_sweep(
-            spec.sweep, args.out, group_size=args.group_size, progress=True,
-            scheduler=args.scheduler, csv=args.csv,
-        )  # fmt: skip
-    except KeyboardInterrupt:
-        print(
-            f"maryland robustness: the finished variants are in {args.out}/parts; "
-            "the same command resumes",
-            file=sys.stderr,
-        )
-        raise
+    folder = _run_study(spec.sweep, args)
     result = assess(folder, spec)
     atomic_write_bytes(folder / "robustness.json", json_bytes(result.record()))
     if not args.no_plots:
