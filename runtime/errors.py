@@ -71,3 +71,7 @@ class OutputError(MarylandError, OSError):
 
 class ModelBuildError(MarylandError, RuntimeError):
     """The generated model could not be compiled, loaded or verified."""
+
+
+class InfeasibleError(MarylandError, RuntimeError):
+    """No tuning candidate met the design's constraints (names the nearest miss)."""

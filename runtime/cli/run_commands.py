@@ -14,12 +14,13 @@ from ..errors import MarylandError
 from ..fileio import writable_folder
 from ..model.params import Params
 from ..outputs.animation import DEFAULT_FPS, DEFAULT_SPEED
+from ..sim.margins import DEFAULT_POINTS as DEFAULT_MARGIN_POINTS
 from .options import DESIGN_OPTIONS, add_robot_options, add_run_options, robot_params, run_spec
 
 #: Output folder of a run unless told otherwise.
 DEFAULT_RUN_FOLDER = Path("out")
 #: ``maryland margins``: its folder and its poses along a trajectory unless told otherwise.
-DEFAULT_MARGINS_FOLDER, DEFAULT_MARGIN_POINTS = Path("margins"), 20
+DEFAULT_MARGINS_FOLDER = Path("margins")
 
 
 def register(commands: argparse._SubParsersAction) -> None:

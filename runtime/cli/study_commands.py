@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MarylandError
+from ..errors import DivergenceError, MarylandError
 from ..fileio import atomic_write_bytes, writable_folder
+from ..sim.margins import DEFAULT_POINTS as DEFAULT_MARGIN_POINTS
 from ..sim.run_gradient import COSTS
 from ..studies.batch import DEFAULT_GROUP_SIZE
 from ..studies.designs import MAX_VARIANTS
@@ -37,6 +38,8 @@ from .run_commands import DEFAULT_RUN_FOLDER
 
 #: What ``tune --method gradient`` descends on, the default first.
 SEARCHES = ("gains", "weights")
+#: A tuned gain or weight this close to its search box's edge (log10) is at the box.
+AT_BOUND_DECADES = 0.05
 #: Failed tuning candidates listed by name (the rest are counted).
 SHOWN_FAILURES = 5
 #: Output folder of a sweep, and of a robustness study, unless told otherwise.
@@ -86,8 +89,30 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--search-seed", type=int, default=0, help="lhs: the samples' seed (default 0)"
     )
     tune.add_argument(
-        "--out", type=Path, default=DEFAULT_RUN_FOLDER, help="folder for the comparison plot"
-    )
+        "--min-disk-margin", type=float, metavar="ALPHA",
+        help="reject designs whose least disk margin along the trajectory (any loop broken "
+        "at its voltage, the others closed) is below this, in (0, 2); 0.5: gains x 0.6-1.67 "
+        "or +-28 deg",
+    )  # fmt: skip
+    tune.add_argument(
+        "--min-delay-margin", type=float, metavar="S",
+        help="reject designs whose least delay margin along the trajectory (one loop's, or "
+        "all loops' at once) is below this many seconds",
+    )  # fmt: skip
+    tune.add_argument(
+        "--max-chatter", type=float, metavar="V",
+        help="reject designs whose largest RMS voltage change per controller sample is above "
+        "this many volts (in the run's own sensing: give --encoder-counts, --noise-std)",
+    )  # fmt: skip
+    tune.add_argument(
+        "--points", type=int, default=DEFAULT_MARGIN_POINTS,
+        help=f"poses along the trajectory the margins are taken at, evenly in time (default "
+        f"{DEFAULT_MARGIN_POINTS})",
+    )  # fmt: skip
+    tune.add_argument(
+        "--out", type=Path, default=DEFAULT_RUN_FOLDER,
+        help="folder for the comparison plot and the tuned design's margins.json",
+    )  # fmt: skip
     tune.set_defaults(func=cmd_tune)
 
     sensitivity = commands.add_parser(
@@ -228,12 +253,18 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    """Tune the PID on the nonlinear loop (LQR weights or the gains), compare with the start."""
+    """Tune the PID on the nonlinear loop (LQR weights or the gains), within the design
+    limits given; compare with the start and report the tuned design's margins."""
     import dataclasses
 
+    from ..fileio import json_bytes
     from ..outputs import plots
+    from ..outputs.margin_plots import margins_chart
+    from ..sim.margins import margins
     from ..sim.settings import require_pid
     from ..sim.simulate import simulate
+    from ..sim.trajectory import trajectory_label
+    from ..studies.tuning_constraints import TuningConstraints
 
     if args.search is not None and args.method != "gradient":
         raise MarylandError(
@@ -241,78 +272,143 @@ def cmd_tune(args: argparse.Namespace) -> int:
             "hypercube (--method lhs) searches the LQR weights: add --method gradient, or "
             "leave out --search"
         )
+    constraints = TuningConstraints(
+        args.min_disk_margin, args.min_delay_margin, args.max_chatter, args.points
+    )
     spec = run_spec(args)
     writable_folder(args.out)  # before the search, not after it
     run = spec.resolve()
     require_pid(run.settings.controller.gains, "tune")
     robot, settings, controller = run.robot, run.settings, run.settings.controller
+    if constraints.max_chatter_V is not None and not (
+        controller.encoder_counts or controller.noise_std
+    ):
+        print(
+            f"warning: --max-chatter {constraints.max_chatter_V:g} with ideal sensors: the "
+            "chatter of an encoder's steps and of noise is not in it (give --encoder-counts, "
+            "--noise-std)",
+            file=sys.stderr,
+        )
     search = _tune_by_weights if args.method == "lhs" else _tune_by_gradient
-    gains = search(args, run)
+    gains = search(args, run, constraints)
+    tuned = dataclasses.replace(settings, controller=dataclasses.replace(controller, gains=gains))
     runs = {}
-    for label, tuned in (("start gains", controller.gains), ("tuned gains", gains)):
-        law = dataclasses.replace(controller, gains=tuned)
-        runs[label] = simulate(robot, dataclasses.replace(settings, controller=law))
-    best, start = runs["tuned gains"].metrics, runs["start gains"].metrics
+    try:
+        runs["start gains"] = simulate(robot, settings)
+    except DivergenceError as failed:  # a real robot's sensing can break the paper's design
+        print(f"  the starting gains diverge: {failed}")
+    runs["tuned gains"] = simulate(robot, tuned)
+    best = runs["tuned gains"].metrics
+    chatter = max(best.rms_voltage_change_V)
     print(f"  PID gains K_i = {gains.K_i:.5g}, K_p = {gains.K_p:.5g}, K_d = {gains.K_d:.5g}")
-    print(f"  max |V| of the best run {best.max_abs_voltage_V:.3g} V")
-    print(
-        f"  worst-limb RMS error {best.worst_rms_error_rad:.4g} rad vs "
-        f"{start.worst_rms_error_rad:.4g} rad with the starting gains: "
-        f"{start.worst_rms_error_rad / best.worst_rms_error_rad:.2f}x better"
-    )
-    quarter = dataclasses.replace(
-        settings, controller=dataclasses.replace(controller, gains=gains), dt=settings.dt / 4
-    )
-    finer = simulate(robot, quarter).metrics.worst_rms_error_rad
-    holds = holds_at_quarter_step(best.worst_rms_error_rad, finer)
+    print(f"  max |V| of the best run {best.max_abs_voltage_V:.3g} V, chatter {chatter:.3g} V")
+    if "start gains" in runs:
+        start = runs["start gains"].metrics
+        print(
+            f"  worst-limb RMS error {best.worst_rms_error_rad:.4g} rad vs "
+            f"{start.worst_rms_error_rad:.4g} rad with the starting gains: "
+            f"{start.worst_rms_error_rad / best.worst_rms_error_rad:.2f}x better"
+        )
+    finer = simulate(robot, dataclasses.replace(tuned, dt=settings.dt / 4)).metrics
+    holds = holds_at_quarter_step(best.worst_rms_error_rad, finer.worst_rms_error_rad)
     check = "holds" if holds else "does NOT hold (stiff gains: use a smaller step)"
-    print(f"  at a quarter of the step the best gives {finer:.4g} rad: {check}")
+    print(f"  at a quarter of the step the best gives {finer.worst_rms_error_rad:.4g} rad: {check}")
+    report = margins(robot, tuned, points=args.points)
+    least = report.minimum()
+    delay = min(min(loop.delay_margin_s for loop in pose.loops) for pose in report.poses)
+    common = min(pose.common_delay_margin_s for pose in report.poses)
+    print(
+        f"  margins along the trajectory ({args.points} poses): least disk margin "
+        f"{least['disk_margin']:.3g} (loop {least['loop']} at t = {least['t']:.3g} s), "
+        f"least delay margin {delay * 1e3:.3g} ms (all loops at once {common * 1e3:.3g} ms), "
+        f"least all-loop disk margin {min(p.simultaneous_disk_margin for p in report.poses):.3g}"
+    )
     print(f"  run it: {_simulate_command(args, spec, gains)}")
-    path = args.out / "tune_comparison.png"
-    atomic_write_bytes(path, plots.compare_errors(runs))
-    print(f"  wrote {path}")
+    written = {
+        "tune_comparison.png": plots.compare_errors(runs),
+        "margins.json": json_bytes(report.record()),
+    }
+    if len(report.poses) > 1:
+        written["margins.png"] = margins_chart(report, trajectory_label(settings.trajectory.name))
+    for name, content in written.items():
+        atomic_write_bytes(args.out / name, content)
+    print(f"  wrote {', '.join(str(args.out / name) for name in written)}")
     return 0
 
 
-def _tune_by_weights(args: argparse.Namespace, run):
+def _print_rejected(rejected: list[tuple[str, str]]) -> None:
+    """The candidates that ran but missed a limit: (what, which limits), the first few."""
+    for what, why in rejected[:SHOWN_FAILURES]:
+        print(f"  rejected: {what}: {why}")
+    if len(rejected) > SHOWN_FAILURES:
+        print(f"  ... and {len(rejected) - SHOWN_FAILURES} more rejected")
+
+
+def _tune_by_weights(args: argparse.Namespace, run, constraints):
     """The Latin-hypercube search of the LQR weights; prints its part, returns the gains."""
-    from ..studies.weight_search import search_weights
+    from ..studies.weight_search import DEFAULT_BOUNDS, search_weights
 
     result = search_weights(
         run.robot.params, run.settings, candidates=args.candidates, rounds=args.rounds,
-        seed=args.search_seed,
+        seed=args.search_seed, constraints=constraints,
     )  # fmt: skip
     q = ", ".join(f"{v:.4g}" for v in np.diag(result.best.Q))
     print(
         f"maryland tune: {result.evaluated} runs ({result.failed} failed), "
         f"voltage limit {run.settings.controller.voltage_limit:g} V, LQR weights by Latin "
-        "hypercube"
+        f"hypercube; limits: {constraints.describe()}"
     )
     for failure in result.failures[:SHOWN_FAILURES]:
         weights = ", ".join(f"{v:.3g}" for v in failure.Q)
         print(f"  failed: Q = diag({weights}), R = {failure.R:.3g}: {failure.reason}")
     if result.failed > SHOWN_FAILURES:
         print(f"  ... and {result.failed - SHOWN_FAILURES} more failed")
+    if constraints.active:
+        print(f"  {len(result.rejected)} tracked better than the best but missed a limit")
+    _print_rejected([
+        (f"Q = diag({', '.join(f'{v:.3g}' for v in c.Q)}), R = {c.R:.3g}", c.reason)
+        for c in result.rejected
+    ])  # fmt: skip
     print(f"  best Q = diag({q}), R = {result.best.R:.4g}")
+    logs = np.log10([*np.diag(result.best.Q), result.best.R])
+    _print_at_bounds(("Q1", "Q2", "Q3", "R"), logs, DEFAULT_BOUNDS)
     return result.best.gains
 
 
-def _tune_by_gradient(args: argparse.Namespace, run):
+def _print_at_bounds(names, logs, bounds) -> None:
+    """Name the values (log10) that sit at their search box's edge (`AT_BOUND_DECADES`)."""
+    at = [
+        name for name, value, (low, high) in zip(names, logs, bounds, strict=True)
+        if not low + AT_BOUND_DECADES < value < high - AT_BOUND_DECADES
+    ]  # fmt: skip
+    if at:
+        print(
+            f"  {', '.join(at)} at the search box's edge (within {AT_BOUND_DECADES:g} decades): "
+            "stiffer still would track better here; a margin or chatter limit, the voltage "
+            "limit and the step decide how far to go"
+        )
+
+
+def _tune_by_gradient(args: argparse.Namespace, run, constraints):
     """L-BFGS-B on the gains with exact gradients; prints its part, returns the gains."""
     from ..studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains, descend_weights
+    from ..studies.weight_search import DEFAULT_BOUNDS
 
     on_gains = (args.search or SEARCHES[0]) == "gains"
     descend = descend_gains if on_gains else descend_weights
-    result = descend(run.robot, run.settings, max_runs=args.max_runs)
+    result = descend(run.robot, run.settings, max_runs=args.max_runs, constraints=constraints)
     verdict = "converged" if result.converged else "did NOT converge (the best point is kept)"
     what = "the gains" if on_gains else "the LQR weights"
     print(
         f"maryland tune: {result.runs} runs ({result.diverged} diverged, {result.beyond_step} "
         f"refused: the step beyond RK4's limit for their gains), voltage limit "
         f"{run.settings.controller.voltage_limit:g} V, {what} by L-BFGS-B with exact "
-        f"gradients, {result.wall_time:.1f} s"
+        f"gradients, {result.wall_time:.1f} s; limits: {constraints.describe()}"
     )
     print(f"  optimiser {verdict}: {result.message}")
+    _print_rejected([
+        (f"K = ({g.K_i:.4g}, {g.K_p:.4g}, {g.K_d:.4g})", why) for g, why in result.rejected
+    ])  # fmt: skip
     print(
         f"  RMS joint error (all limbs) {result.best_cost:.4g} rad from {result.start_cost:.4g} "
         "rad with the starting gains"
@@ -320,17 +416,10 @@ def _tune_by_gradient(args: argparse.Namespace, run):
     if result.best_weights is not None:
         Q1, Q2, Q3, R = result.best_weights
         print(f"  best Q = diag({Q1:.4g}, {Q2:.4g}, {Q3:.4g}), R = {R:.4g}")
+        _print_at_bounds(("Q1", "Q2", "Q3", "R"), np.log10(result.best_weights), DEFAULT_BOUNDS)
         return result.best
-    at_bound = [
-        name for name, value in zip(("K_i", "K_p", "K_d"), result.best.as_array(), strict=True)
-        if not GAIN_LOG10_BOUNDS[0] + 1e-9 < np.log10(value) < GAIN_LOG10_BOUNDS[1] - 1e-9
-    ]  # fmt: skip
-    if at_bound:
-        low, high = (10.0**b for b in GAIN_LOG10_BOUNDS)
-        print(
-            f"  {', '.join(at_bound)} at the search's bound ({low:g} .. {high:g}): stiffer still "
-            "would track better here; the voltage limit and the step decide how far to go"
-        )
+    _print_at_bounds(("K_i", "K_p", "K_d"), np.log10(result.best.as_array()),
+                     [GAIN_LOG10_BOUNDS] * 3)  # fmt: skip
     return result.best
 
 

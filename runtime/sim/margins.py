@@ -71,6 +71,8 @@ LARGEST_GAIN_MARGIN = 1e9
 #: Points of the finer grid around the simultaneous margin's peak, and how many of the mu
 #: bound's largest values on a grid are minimised over D.
 MU_FINE, MU_REFINED = 41, 8
+#: Poses along a trajectory the margins are taken at unless told otherwise.
+DEFAULT_POINTS = 20
 
 
 @dataclass(frozen=True)
@@ -183,21 +185,38 @@ class _Loop:
         """L_loop at frequencies ``w`` (rad/s), complex, shape of ``w``."""
         A, b, k = self.broken(loop)
         w = np.asarray(w, dtype=float)
-        points = self._points(w.ravel())
-        eye = np.eye(A.shape[0])
-        x = np.linalg.solve(points[:, None, None] * eye - A, np.broadcast_to(b, (len(points),
-                            len(b)))[..., None])  # fmt: skip
-        return (-(x[..., 0] @ k)).reshape(w.shape)
+        L = _resolvent(A, -k[None, :], b[:, None], self._points(w.ravel()))
+        return L[:, 0, 0].reshape(w.shape)
 
     def all_broken(self, w: np.ndarray) -> np.ndarray:
         """L broken at every input, -K (s I - A)^-1 B, shape (len(w), 3, 3)."""
-        points = self._points(np.asarray(w, dtype=float))
-        eye = np.eye(self.A.shape[0])
-        return -self.K @ np.linalg.solve(points[:, None, None] * eye - self.A, self.B)
+        return _resolvent(self.A, -self.K, self.B, self._points(np.asarray(w, dtype=float)))
 
     def return_difference(self, w: np.ndarray) -> np.ndarray:
         """S - I/2 with S = (I + L)^-1, L broken at every input, shape (len(w), 3, 3)."""
         return np.linalg.inv(np.eye(3) + self.all_broken(w)) - 0.5 * np.eye(3)
+
+
+#: Above this condition number of A's eigenvectors the resolvent is solved point by point.
+EIGENVECTOR_CONDITION_LIMIT = 1e8
+
+
+def _resolvent(A: np.ndarray, left: np.ndarray, right: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """left (s I - A)^-1 right at each point of ``s`` (m,): shape (m, rows of left,
+    columns of right).
+
+    On a grid, through A = V diag(lambda) V^-1 (left V diag(1 / (s - lambda)) V^-1 right:
+    one product per point instead of a solve, a thirtieth of the time on the 18-state
+    sampled loop); where V is too ill-conditioned for that to hold to ~1e-8 (a nearly
+    defective A), or at a point or two (a root finder's), by a solve per point.
+    """
+    if len(s) > 2:
+        values, vectors = np.linalg.eig(A)
+        if np.linalg.cond(vectors) < EIGENVECTOR_CONDITION_LIMIT:
+            outer, inner = left @ vectors, np.linalg.solve(vectors, right)
+            return np.einsum("in,mn,nj->mij", outer, 1.0 / (s[:, None] - values), inner)
+    eye = np.eye(A.shape[0])
+    return left @ np.linalg.solve(s[:, None, None] * eye - A, right)
 
 
 def common_delay_margin(loop: _Loop) -> float:
@@ -338,8 +357,23 @@ def linear_loops(robot: Robot, settings: RunSettings, p: np.ndarray) -> list[_Lo
     return [_Loop(a, b, k, None) for a, b, k in zip(A, B, K, strict=True)]
 
 
+def trajectory_poses(settings: RunSettings, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """``points`` times (s), evenly spaced over the run's duration, and the trajectory's
+    poses then, (points, 3) m.
+
+    Raises
+    ------
+    ParameterError
+        ``points`` not a whole number >= 1.
+    """
+    if isinstance(points, bool) or not isinstance(points, int) or points < 1:
+        raise ParameterError(f"points = {points!r}: the poses along the trajectory, >= 1")
+    times = np.linspace(0.0, settings.steps * settings.dt, points)
+    return times, settings.trajectory.evaluate(times)[0]
+
+
 def margins(
-    robot: Robot, settings: RunSettings, p: np.ndarray | None = None, points: int = 20
+    robot: Robot, settings: RunSettings, p: np.ndarray | None = None, points: int = DEFAULT_POINTS
 ) -> Margins:
     """The margins of ``settings``' loop on ``robot`` at pose ``p`` (3,), m, or else at
     ``points`` poses evenly spaced in time along ``settings.trajectory``.
@@ -354,10 +388,7 @@ def margins(
     if p is not None:
         poses, times = np.asarray(p, dtype=float).reshape(1, 3), np.zeros(1)
     else:
-        if isinstance(points, bool) or not isinstance(points, int) or points < 1:
-            raise ParameterError(f"points = {points!r}: the poses along the trajectory, >= 1")
-        times = np.linspace(0.0, settings.steps * settings.dt, points)  # the run's duration
-        poses = settings.trajectory.evaluate(times)[0]
+        times, poses = trajectory_poses(settings, points)
     for pose in poses:
         robot.linearize(pose)  # the workspace and singularity checks, one line each
     report = []

@@ -12,6 +12,14 @@ is one run and its gradient. A run that diverges, or whose gains make the
 loop too fast for the fixed step (`..sim.step_check`: its numbers would be
 wrong), counts as `DIVERGED_COST` with no gradient, so the line search steps
 back from it; the best point seen is kept whatever the optimiser's status.
+
+With `.tuning_constraints.TuningConstraints` (disk and delay margins along the
+trajectory, chatter) the descent minimises the cost plus a penalty: `PENALTY_WEIGHT`
+times the starting cost times the squared relative shortfall of each limit, aimed
+`PENALTY_AIM` inside it so that the descent settles on the right side of the edge; the
+penalty's gradient is a forward difference (`PENALTY_STEP` in log10 x) where a limit is
+missed and 0 elsewhere (margins have no run gradient). The best point is then the best
+that meets every limit as given.
 """
 
 from __future__ import annotations
@@ -24,10 +32,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DivergenceError, ParameterError, StepLimitError
+from ..errors import DivergenceError, InfeasibleError, ParameterError, StepLimitError
 from ..model.robot import Robot
 from ..sim.run_gradient import run_cost, run_cost_over_weights
 from ..sim.settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings, require_pid
+from ..sim.simulate import simulate
+from ..sim.single_link import SingleLinkModel, lqr_pid
+from .tuning_constraints import DesignCheck, TuningConstraints, check_design
 from .weight_search import DEFAULT_BOUNDS
 
 #: Runs (cost and gradient evaluations) a descent may make unless told otherwise.
@@ -36,6 +47,10 @@ DEFAULT_MAX_RUNS = 40
 GAIN_LOG10_BOUNDS = (-2.0, 4.0)
 #: The cost given to a run that diverged, rad: far above any run that tracks.
 DIVERGED_COST = 10.0
+#: The penalty on a missed limit: this times the starting cost times the squared relative
+#: shortfall; the limits tightened by `PENALTY_AIM` for it; its forward-difference step,
+#: log10 x.
+PENALTY_WEIGHT, PENALTY_AIM, PENALTY_STEP = 100.0, 0.02, 0.01
 
 
 class _OutOfRunsError(Exception):
@@ -59,6 +74,10 @@ class DescentResult:
         Of those, runs that diverged.
     beyond_step : int
         Of those, gains refused before their run: the step is beyond RK4's limit for them.
+    rejected : tuple of (PIDGains, str)
+        Points that ran but missed a constraint, with the limits they missed.
+    best_check : DesignCheck or None
+        The best point against the constraints (None without constraints).
     converged : bool
         The optimiser's own verdict; ``message`` is its status.
     message : str
@@ -73,6 +92,8 @@ class DescentResult:
     runs: int
     diverged: int
     beyond_step: int
+    rejected: tuple[tuple[PIDGains, str], ...]
+    best_check: DesignCheck | None
     converged: bool
     message: str
     wall_time: float
@@ -87,8 +108,10 @@ def descend_gains(
     settings: RunSettings,
     max_runs: int = DEFAULT_MAX_RUNS,
     voltage_weight: float = 0.0,
+    constraints: TuningConstraints | None = None,
 ) -> DescentResult:
-    """Minimise the RMS joint error of ``settings``' run over the PID gains, from its gains.
+    """Minimise the RMS joint error of ``settings``' run over the PID gains, from its gains
+    (within ``constraints``, if given).
 
     Raises
     ------
@@ -96,6 +119,8 @@ def descend_gains(
         ``max_runs`` < 2, or starting gains that are not all > 0.
     DivergenceError
         The run with the starting gains diverges (there is nothing to descend from).
+    InfeasibleError
+        No point the descent ran met the constraints (names the nearest miss).
     """
     start = require_pid(settings.controller.gains, "the gradient descent")
     if min(start.as_array()) <= 0:
@@ -111,7 +136,8 @@ def descend_gains(
         return result.value, np.array([result.d_gains[name] for name in GAIN_UNITS]), gains
 
     bounds = [GAIN_LOG10_BOUNDS] * 3
-    return _descend(evaluate, start.as_array(), bounds, max_runs, with_weights=False)
+    penalty = _penalty(robot, settings, constraints, lambda x: PIDGains(*x.tolist()))
+    return _descend(evaluate, start.as_array(), bounds, max_runs, penalty, with_weights=False)
 
 
 def descend_weights(
@@ -119,16 +145,71 @@ def descend_weights(
     settings: RunSettings,
     max_runs: int = DEFAULT_MAX_RUNS,
     voltage_weight: float = 0.0,
+    constraints: TuningConstraints | None = None,
 ) -> DescentResult:
     """Minimise the RMS joint error over the LQR weights (Q1, Q2, Q3, R) of the paper's PID
-    design, from the paper's weights, within the weight search's bounds (`DEFAULT_BOUNDS`)."""
+    design, from the paper's weights, within the weight search's bounds (`DEFAULT_BOUNDS`)
+    and ``constraints`` (if given)."""
 
     def evaluate(x: np.ndarray) -> tuple[float, np.ndarray, PIDGains]:
         result = run_cost_over_weights(robot, settings, x[:3], float(x[3]), "rms", voltage_weight)
         return result.value, np.array(list(result.d_weights.values())), result.gains
 
+    model = SingleLinkModel.from_params(robot.params, motor_constant=settings.motor.K_m)
+    penalty = _penalty(robot, settings, constraints, lambda x: lqr_pid(model, x[:3], x[3]).gains)
     start = np.array([*PAPER_Q, PAPER_R])
-    return _descend(evaluate, start, list(DEFAULT_BOUNDS), max_runs, with_weights=True)
+    return _descend(evaluate, start, list(DEFAULT_BOUNDS), max_runs, penalty, with_weights=True)
+
+
+class _Penalty:
+    """The constraints' penalty at log10 x: its value, forward-difference gradient and the
+    point's check (`check_design`, whose run is ``settings``' with the gains of x)."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        settings: RunSettings,
+        constraints: TuningConstraints,
+        gains_at: Callable[[np.ndarray], PIDGains],
+    ):
+        self.robot, self.settings, self.constraints, self.gains_at = (
+            robot, settings, constraints, gains_at
+        )  # fmt: skip
+        self.weight = math.nan  # PENALTY_WEIGHT x the starting cost, set by the descent
+
+    def check(self, log_x: np.ndarray) -> DesignCheck:
+        """The point's check; raises DivergenceError if its run diverges."""
+        controller = dataclasses.replace(self.settings.controller, gains=self.gains_at(10.0**log_x))
+        run = dataclasses.replace(self.settings, controller=controller)
+        metrics = simulate(self.robot, run).metrics
+        return check_design(self.robot, run, metrics, self.constraints, aim=PENALTY_AIM)
+
+    def gradient(self, log_x: np.ndarray, at: DesignCheck) -> np.ndarray:
+        """d penalty / d log10 x by forward differences (0 where every limit is met)."""
+        gradient = np.zeros_like(log_x)
+        if at.shortfall == 0.0:
+            return gradient
+        for j in range(len(log_x)):
+            step = np.zeros_like(log_x)
+            step[j] = PENALTY_STEP
+            try:
+                ahead = self.check(log_x + step).shortfall
+            except DivergenceError:  # a step towards divergence: steeply worse
+                ahead = at.shortfall + 1.0
+            gradient[j] = self.weight * (ahead - at.shortfall) / PENALTY_STEP
+        return gradient
+
+
+def _penalty(
+    robot: Robot,
+    settings: RunSettings,
+    constraints: TuningConstraints | None,
+    gains_at: Callable[[np.ndarray], PIDGains],
+) -> _Penalty | None:
+    """The penalty of ``constraints``, or None when none is set."""
+    if constraints is None or not constraints.active:
+        return None
+    return _Penalty(robot, settings, constraints, gains_at)
 
 
 def _descend(
@@ -136,17 +217,36 @@ def _descend(
     start: np.ndarray,
     bounds: list[tuple[float, float]],
     max_runs: int,
+    penalty: _Penalty | None,
     with_weights: bool,
 ) -> DescentResult:
-    """L-BFGS-B in log10 x from ``start`` within ``bounds`` (log10), keeping the best point."""
+    """L-BFGS-B in log10 x from ``start`` within ``bounds`` (log10), keeping the best point
+    (the best that meets the penalty's constraints, if any)."""
     from scipy.optimize import minimize  # on use: SciPy's optimiser imports slowly
 
     if not (isinstance(max_runs, int) and max_runs >= 2):
         raise ParameterError(f"max_runs = {max_runs!r} must be a whole number >= 2")
     start_time = time.perf_counter()
     start_cost, _, start_gains = evaluate(start)
-    best = (start_cost, start_gains, start)
     counts = {"runs": 1, "diverged": 0, "beyond_step": 0}
+    rejected: list[tuple[PIDGains, str]] = []
+    checks: list[DesignCheck] = []
+
+    def judge(log_x: np.ndarray, gains: PIDGains) -> tuple[DesignCheck | None, float]:
+        """The point's check (None without constraints) and its penalty."""
+        if penalty is None:
+            return None, 0.0
+        check = penalty.check(log_x)
+        checks.append(check)
+        if not check.ok:
+            rejected.append((gains, ", ".join(check.violated)))
+        return check, penalty.weight * check.shortfall
+
+    if penalty is not None:
+        penalty.weight = PENALTY_WEIGHT * start_cost
+    start_check, _ = judge(np.log10(start), start_gains)
+    start_ok = start_check is None or start_check.ok
+    best = (start_cost if start_ok else math.inf, start_gains, start, start_check)
 
     def in_logs(log_x: np.ndarray) -> tuple[float, np.ndarray]:
         nonlocal best
@@ -156,15 +256,19 @@ def _descend(
         counts["runs"] += 1
         try:
             value, gradient, gains = evaluate(x)
+            gradient = gradient * x * math.log(10.0)  # d cost / d log10 x
+            check, extra = judge(log_x, gains)
+            if penalty is not None and check is not None:
+                gradient = gradient + penalty.gradient(log_x, check)
         except DivergenceError:
             counts["diverged"] += 1
             return DIVERGED_COST, np.zeros_like(log_x)
         except StepLimitError:
             counts["beyond_step"] += 1
             return DIVERGED_COST, np.zeros_like(log_x)
-        if value < best[0]:
-            best = (value, gains, x)
-        return value, gradient * x * math.log(10.0)  # d cost / d log10 x
+        if (check is None or check.ok) and value < best[0]:
+            best = (value, gains, x, check)
+        return value + extra, gradient
 
     try:
         outcome = minimize(
@@ -174,7 +278,15 @@ def _descend(
         converged, message = bool(outcome.success), str(outcome.message)
     except _OutOfRunsError:
         converged, message = False, f"stopped within a line search: max_runs = {max_runs} made"
-    best_cost, best_gains, best_x = best
+    best_cost, best_gains, best_x, best_check = best
+    if best_cost == math.inf:
+        assert penalty is not None
+        nearest = min(checks, key=lambda check: check.shortfall)
+        raise InfeasibleError(
+            f"none of the {len(checks)} points the descent ran meets "
+            f"{penalty.constraints.describe()}: the nearest {', '.join(nearest.violated)}; "
+            "loosen the limits, start from gains that meet them, or give it more --max-runs"
+        )
     return DescentResult(
         start=start_gains,
         best=best_gains,
@@ -184,6 +296,8 @@ def _descend(
         runs=counts["runs"],
         diverged=counts["diverged"],
         beyond_step=counts["beyond_step"],
+        rejected=tuple(rejected),
+        best_check=best_check,
         converged=converged,
         message=message,
         wall_time=time.perf_counter() - start_time,

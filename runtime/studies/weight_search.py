@@ -18,13 +18,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DivergenceError, MarylandError, ParameterError
+from ..errors import DivergenceError, InfeasibleError, MarylandError, ParameterError
 from ..model.params import Params
 from ..model.robot import Robot
 from ..sim.settings import PAPER_Q, PAPER_R, RunSettings
 from ..sim.simulate import simulate
 from ..sim.single_link import LQRTuning, SingleLinkModel, lqr_pid
 from .batch import Outcome, Variant, simulate_batch
+from .tuning_constraints import DesignCheck, TuningConstraints, check_design
 
 #: log10 bounds of (Q1, Q2, Q3, R) searched by default.
 DEFAULT_BOUNDS = ((-2.0, 4.0), (-2.0, 4.0), (-2.0, 4.0), (-3.0, 0.0))
@@ -49,7 +50,8 @@ def holds_at_quarter_step(rms: float, rms_quarter_step: float) -> bool:
 
 @dataclass(frozen=True)
 class FailedCandidate:
-    """A candidate whose run failed: its weights (diag(Q), R) and the run's reason."""
+    """A candidate whose run failed, or that missed a constraint: its weights (diag(Q), R)
+    and why (the run's reason, or the limits it missed)."""
 
     Q: tuple[float, float, float]
     R: float
@@ -68,6 +70,8 @@ class WeightSearchResult:
     paper_rms: float  # rad, worst limb
     evaluated: int
     failures: tuple[FailedCandidate, ...]
+    rejected: tuple[FailedCandidate, ...] = ()  # ran, but missed a constraint
+    best_check: DesignCheck | None = None  # the best against the constraints, if any
 
     @property
     def failed(self) -> int:
@@ -96,8 +100,10 @@ def search_weights(
     rounds: int = DEFAULT_ROUNDS,
     seed: int = 0,
     bounds: tuple[tuple[float, float], ...] = DEFAULT_BOUNDS,
+    constraints: TuningConstraints | None = None,
 ) -> WeightSearchResult:
-    """Search diag(Q) and R for the lowest worst-limb RMS error.
+    """Search diag(Q) and R for the lowest worst-limb RMS error (of the candidates that
+    meet ``constraints``, if given).
 
     Parameters
     ----------
@@ -109,11 +115,15 @@ def search_weights(
         wide (in log10) around the best so far.
     bounds : 4 pairs of float
         log10 bounds of Q1, Q2, Q3 and R.
+    constraints : TuningConstraints, optional
+        Limits every candidate that reaches the end is checked against.
 
     Raises
     ------
     DivergenceError
         No run reached the end, the paper's weights' included (with its reason).
+    InfeasibleError
+        Runs reached the end, but none met the constraints (names the nearest miss).
     """
     from scipy.stats import qmc  # on use: SciPy's stats takes most of a second to import
 
@@ -143,12 +153,32 @@ def search_weights(
         return failure
 
     robot = Robot(params)
+    limits = constraints if constraints is not None and constraints.active else None
+    checks: dict[bytes, DesignCheck] = {}
+    rejected: list[FailedCandidate] = []
+
+    def meets_limits(weights: np.ndarray, outcome: Outcome) -> bool:
+        """True when the finished candidate meets every limit; else it is listed."""
+        if limits is None:
+            return True
+        gains = lqr_pid(model, Q=10.0 ** weights[:3], R=10.0 ** weights[3]).gains
+        run = dataclasses.replace(
+            settings, controller=dataclasses.replace(settings.controller, gains=gains)
+        )
+        assert outcome.metrics is not None
+        check = checks[weights.tobytes()] = check_design(robot, run, outcome.metrics, limits)
+        if not check.ok:
+            why = "misses " + ", ".join(check.violated)
+            rejected.append(FailedCandidate(tuple(10.0 ** weights[:3]), float(10.0**weights[3]),
+                                            why))  # fmt: skip
+        return check.ok
 
     paper_outcome = evaluate([_PAPER_WEIGHTS])[0]
     paper_rms = _score(paper_outcome)
     low, high = np.array(bounds, dtype=float).T
-    best_weights, best_outcome = _PAPER_WEIGHTS, paper_outcome
-    evaluated, failures = 1, []
+    best_weights, best_outcome, best_score = _PAPER_WEIGHTS, paper_outcome, math.inf
+    pool: list[tuple[np.ndarray, Outcome]] = [(_PAPER_WEIGHTS, paper_outcome)]
+    evaluated, failures, finished = 1, [], paper_outcome.metrics is not None
     for round_index in range(rounds):
         sample = qmc.LatinHypercube(d=4, seed=seed + round_index).random(candidates)
         weights = [low + (high - low) * row for row in sample]
@@ -159,20 +189,36 @@ def search_weights(
             for w, o in zip(weights, outcomes, strict=True)
             if o.failure is not None
         ]
-        scores = [_score(o) for o in outcomes]
-        k = int(np.argmin(scores))
-        if scores[k] < _score(best_outcome):
-            best_weights, best_outcome = weights[k], outcomes[k]
+        finished = finished or any(o.metrics is not None for o in outcomes)
+        # The limits are checked best-tracking first, and only while a candidate could win:
+        # the listed rejects are those that tracked better than the winner
+        pool += list(zip(weights, outcomes, strict=True))
+        for w, o in sorted(pool, key=lambda candidate: _score(candidate[1])):
+            if _score(o) >= best_score:
+                break
+            if meets_limits(w, o):
+                best_weights, best_outcome, best_score = w, o, _score(o)
+                break
+        pool = []
         half_width = (high - low) / 8
         low = np.maximum(np.array(bounds)[:, 0], best_weights - half_width)
         high = np.minimum(np.array(bounds)[:, 1], best_weights + half_width)
-    best = lqr_pid(model, Q=10.0 ** best_weights[:3], R=10.0 ** best_weights[3])
-    quarter = _score(evaluate([best_weights], dataclasses.replace(settings, dt=settings.dt / 4))[0])
-    if best_outcome.metrics is None:  # the paper's weights failed, and so did every candidate
+    if not finished:  # the paper's weights failed, and so did every candidate
         raise DivergenceError(
             f"none of the {evaluated} runs (the paper's weights and every candidate) reached "
             f"the end: the paper's {paper_outcome.failure}"
         )
+    if best_score == math.inf:  # runs finished, but none met the limits
+        assert limits is not None
+        nearest = min(checks.values(), key=lambda check: check.shortfall)
+        raise InfeasibleError(
+            f"none of the {len(checks)} candidates that ran to the end meets "
+            f"{limits.describe()}: the nearest {', '.join(nearest.violated)}; loosen the "
+            "limits, or search wider (--candidates, --rounds)"
+        )
+    assert best_outcome.metrics is not None
+    best = lqr_pid(model, Q=10.0 ** best_weights[:3], R=10.0 ** best_weights[3])
+    quarter = _score(evaluate([best_weights], dataclasses.replace(settings, dt=settings.dt / 4))[0])
     return WeightSearchResult(
         best,
         _score(best_outcome),
@@ -182,6 +228,8 @@ def search_weights(
         paper_rms,
         evaluated,
         tuple(failures),
+        tuple(rejected),
+        checks.get(best_weights.tobytes()),
     )
 
 
