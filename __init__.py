@@ -17,6 +17,7 @@ paper's errata: ``derive/CONVENTIONS.md``.
 from .runtime.errors import (
     DivergenceError,
     ForwardKinematicsError,
+    InfeasibleError,
     InputError,
     MarylandError,
     MissingDynamicsError,
@@ -38,6 +39,7 @@ from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains
 from .runtime.sim.trajectory import load_trajectory, paper_trajectory
 from .runtime.studies.batch import Outcome, Variant, simulate_batch
 from .runtime.studies.sweep_store import load_sweep
+from .runtime.studies.tuning_constraints import TuningConstraints
 
 __all__ = [
     "PARAM_NAMES",
@@ -47,6 +49,7 @@ __all__ = [
     "CoupledGains",
     "DivergenceError",
     "ForwardKinematicsError",
+    "InfeasibleError",
     "InputError",
     "Margins",
     "MarylandError",
@@ -64,6 +67,7 @@ __all__ = [
     "SimulationResult",
     "SingleLinkModel",
     "StepLimitError",
+    "TuningConstraints",
     "UnreachableError",
     "Variant",
     "coupled_lqr",

@@ -157,6 +157,7 @@ class _Loop:
 
     def __init__(self, A: np.ndarray, B: np.ndarray, K: np.ndarray, period: float | None):
         self.A, self.B, self.K, self.period = A, B, K, period
+        self._resolvents: dict[int | None, _Resolvent] = {}
         closed = np.linalg.eigvals(A + B @ K)
         self.stable = bool(
             (np.abs(closed) < 1.0).all() if period is not None else (closed.real < 0.0).all()
@@ -181,16 +182,24 @@ class _Loop:
         others[loop, loop] = 0.0
         return self.A + self.B @ others @ self.K, self.B[:, loop], self.K[loop]
 
+    def _resolvent(self, loop: int | None) -> _Resolvent:
+        """L broken at input ``loop`` (the others closed), or at every input (None)."""
+        if loop not in self._resolvents:
+            if loop is None:
+                self._resolvents[loop] = _Resolvent(self.A, -self.K, self.B)
+            else:
+                A, b, k = self.broken(loop)
+                self._resolvents[loop] = _Resolvent(A, -k[None, :], b[:, None])
+        return self._resolvents[loop]
+
     def response(self, loop: int, w: np.ndarray) -> np.ndarray:
         """L_loop at frequencies ``w`` (rad/s), complex, shape of ``w``."""
-        A, b, k = self.broken(loop)
         w = np.asarray(w, dtype=float)
-        L = _resolvent(A, -k[None, :], b[:, None], self._points(w.ravel()))
-        return L[:, 0, 0].reshape(w.shape)
+        return self._resolvent(loop)(self._points(w.ravel()))[:, 0, 0].reshape(w.shape)
 
     def all_broken(self, w: np.ndarray) -> np.ndarray:
         """L broken at every input, -K (s I - A)^-1 B, shape (len(w), 3, 3)."""
-        return _resolvent(self.A, -self.K, self.B, self._points(np.asarray(w, dtype=float)))
+        return self._resolvent(None)(self._points(np.asarray(w, dtype=float)))
 
     def return_difference(self, w: np.ndarray) -> np.ndarray:
         """S - I/2 with S = (I + L)^-1, L broken at every input, shape (len(w), 3, 3)."""
@@ -201,22 +210,31 @@ class _Loop:
 EIGENVECTOR_CONDITION_LIMIT = 1e8
 
 
-def _resolvent(A: np.ndarray, left: np.ndarray, right: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """left (s I - A)^-1 right at each point of ``s`` (m,): shape (m, rows of left,
-    columns of right).
+class _Resolvent:
+    """s -> left (s I - A)^-1 right at each point of s (m,): shape (m, rows of left, columns
+    of right).
 
-    On a grid, through A = V diag(lambda) V^-1 (left V diag(1 / (s - lambda)) V^-1 right:
-    one product per point instead of a solve, a thirtieth of the time on the 18-state
-    sampled loop); where V is too ill-conditioned for that to hold to ~1e-8 (a nearly
-    defective A), or at a point or two (a root finder's), by a solve per point.
+    Through A = V diag(lambda) V^-1, as left V diag(1 / (s - lambda)) V^-1 right: a product
+    per point instead of a solve (a thirtieth of the time on the 18-state sampled loop's
+    grid); where V is too ill-conditioned for that to hold to ~1e-8 (a nearly defective A)
+    by a solve per point. One route for every point, so that a root finder between two
+    grid points sees the function the grid saw.
     """
-    if len(s) > 2:
+
+    def __init__(self, A: np.ndarray, left: np.ndarray, right: np.ndarray):
+        self.A, self.left, self.right = A, left, right
         values, vectors = np.linalg.eig(A)
-        if np.linalg.cond(vectors) < EIGENVECTOR_CONDITION_LIMIT:
-            outer, inner = left @ vectors, np.linalg.solve(vectors, right)
-            return np.einsum("in,mn,nj->mij", outer, 1.0 / (s[:, None] - values), inner)
-    eye = np.eye(A.shape[0])
-    return left @ np.linalg.solve(s[:, None, None] * eye - A, right)
+        self.modal = np.linalg.cond(vectors) < EIGENVECTOR_CONDITION_LIMIT
+        if self.modal:
+            self.values = values
+            self.outer, self.inner = left @ vectors, np.linalg.solve(vectors, right)
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        if self.modal:
+            return np.einsum("in,mn,nj->mij", self.outer, 1.0 / (s[:, None] - self.values),
+                             self.inner)  # fmt: skip
+        eye = np.eye(self.A.shape[0])
+        return self.left @ np.linalg.solve(s[:, None, None] * eye - self.A, self.right)
 
 
 def common_delay_margin(loop: _Loop) -> float:
@@ -259,7 +277,7 @@ def loop_margins(loop: _Loop, index: int) -> LoopMargins:
         if L.real[k] >= 0.0 and L.real[k + 1] >= 0.0:
             continue
         w = brentq(lambda f: at(f).imag, grid[k], grid[k + 1], xtol=1e-12 * grid[k])
-        if at(w).real < 0.0:
+        if -at(w).real * LARGEST_GAIN_MARGIN > 1.0:  # not round-off about L = 0
             gain_margins.append(-1.0 / at(w).real)
     # Nyquist: z = -1, where L is real; unless it is round-off about a zero there
     if loop.period is not None and -L.real[-1] * LARGEST_GAIN_MARGIN > 1.0:

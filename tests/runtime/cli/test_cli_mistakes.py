@@ -80,6 +80,22 @@ def test_an_unwritable_out_is_refused_before_the_work(tmp_path, command):
     assert (tmp_path / "a_file").read_text() == "mine\n"
 
 
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--min-disk-margin", "3"), "min_disk_margin (--min-disk-margin) = 3.0: it must be "
+         "between 0 and 2"),
+        (("--min-delay-margin", "0"), "min_delay_margin_s (--min-delay-margin) = 0.0 s"),
+        (("--max-chatter", "-0.1"), "max_chatter_V (--max-chatter) = -0.1 V: it must be > 0"),
+        (("--points", "0"), "points (--points) = 0: the poses along the trajectory, >= 1"),
+    ],
+)  # fmt: skip
+def test_a_bad_tuning_limit_is_refused_before_the_search(tmp_path, args, message):
+    result = run("tune", *args, "--out", str(tmp_path / "out"))
+    _one_line_error(result, message)
+    assert result.stdout == "" and not (tmp_path / "out").exists()
+
+
 def test_an_out_that_is_a_file_is_refused(tmp_path):
     (tmp_path / "a_file").write_text("mine\n")
     result = run("simulate", "--out", str(tmp_path / "a_file"))

@@ -261,3 +261,21 @@ def test_bad_margins_requests_are_refused_in_one_line(tmp_path, words, message):
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "m").exists()
+
+
+def test_the_resolvent_of_a_nearly_defective_matrix_is_solved_point_by_point():
+    """The grid's eigenvector route is refused where A's eigenvectors are ill-conditioned
+    (a Jordan block: a defective A): the response matches a solve per point."""
+    from maryland.runtime.sim.margins import EIGENVECTOR_CONDITION_LIMIT, _Resolvent
+
+    A = np.array([[-1.0, 1.0, 0.0], [0.0, -1.0, 1.0], [0.0, 0.0, -2.0]])
+    assert np.linalg.cond(np.linalg.eig(A)[1]) > EIGENVECTOR_CONDITION_LIMIT
+    left, right = np.array([[1.0, 2.0, -1.0]]), np.array([[0.5], [0.0], [1.0]])
+    s = 1j * np.geomspace(1e-2, 1e2, 50)
+    expected = [left @ np.linalg.solve(point * np.eye(3) - A, right) for point in s]
+    assert not _Resolvent(A, left, right).modal
+    assert np.allclose(_Resolvent(A, left, right)(s), expected, rtol=1e-12, atol=0)
+    B = np.diag([-1.0, -2.0, -3.0]) + np.triu(np.ones((3, 3)), 1)  # well-conditioned
+    expected = [left @ np.linalg.solve(point * np.eye(3) - B, right) for point in s]
+    assert _Resolvent(B, left, right).modal
+    assert np.allclose(_Resolvent(B, left, right)(s), expected, rtol=1e-12, atol=0)
