@@ -105,6 +105,12 @@ def register(commands: argparse._SubParsersAction) -> None:
         "this many volts (in the run's own sensing: give --encoder-counts, --noise-std)",
     )  # fmt: skip
     tune.add_argument(
+        "--uncertainty", type=Path, metavar="FILE",
+        help="a TOML file of [design] and [[factor]] tables (as a sweep file's, no [base]): "
+        "the robots and runs the design must work on; each candidate is scored by its worst "
+        "variant and its limits checked on every one",
+    )  # fmt: skip
+    tune.add_argument(
         "--points", type=int, default=DEFAULT_MARGIN_POINTS,
         help=f"poses along the trajectory the margins are taken at, evenly in time (default "
         f"{DEFAULT_MARGIN_POINTS})",
@@ -289,8 +295,16 @@ def cmd_tune(args: argparse.Namespace) -> int:
             "--noise-std)",
             file=sys.stderr,
         )
+    uncertainty = None
+    if args.uncertainty is not None:
+        from ..studies.uncertainty import Uncertainty
+
+        uncertainty = Uncertainty.from_toml(args.uncertainty, robot, settings)
+        names = ", ".join(uncertainty.design.names)
+        print(f"maryland tune: the worst case over {len(uncertainty)} variants of {names} "
+              f"({args.uncertainty})")  # fmt: skip
     search = _tune_by_weights if args.method == "lhs" else _tune_by_gradient
-    gains = search(args, run, constraints)
+    gains = search(args, run, constraints, uncertainty)
     tuned = dataclasses.replace(settings, controller=dataclasses.replace(controller, gains=gains))
     runs = {}
     try:
@@ -344,17 +358,20 @@ def _print_rejected(rejected: list[tuple[str, str]]) -> None:
         print(f"  ... and {len(rejected) - SHOWN_FAILURES} more rejected")
 
 
-def _tune_by_weights(args: argparse.Namespace, run, constraints):
+def _tune_by_weights(args: argparse.Namespace, run, constraints, uncertainty):
     """The Latin-hypercube search of the LQR weights; prints its part, returns the gains."""
     from ..studies.weight_search import DEFAULT_BOUNDS, search_weights
 
     result = search_weights(
         run.robot.params, run.settings, candidates=args.candidates, rounds=args.rounds,
-        seed=args.search_seed, constraints=constraints,
+        seed=args.search_seed, constraints=constraints, uncertainty=uncertainty,
     )  # fmt: skip
     q = ", ".join(f"{v:.4g}" for v in np.diag(result.best.Q))
+    runs = f"{result.evaluated} runs"
+    if uncertainty is not None:
+        runs = f"{result.evaluated} candidates x {len(uncertainty)} variants"
     print(
-        f"maryland tune: {result.evaluated} runs ({result.failed} failed), "
+        f"maryland tune: {runs} ({result.failed} failed), "
         f"voltage limit {run.settings.controller.voltage_limit:g} V, LQR weights by Latin "
         f"hypercube; limits: {constraints.describe()}"
     )
@@ -370,9 +387,25 @@ def _tune_by_weights(args: argparse.Namespace, run, constraints):
         for c in result.rejected
     ])  # fmt: skip
     print(f"  best Q = diag({q}), R = {result.best.R:.4g}")
+    if uncertainty is not None:
+        print(f"  its worst variant's worst-limb RMS error {result.best_rms:.4g} rad")
+    _print_check(result.best_check, uncertainty)
     logs = np.log10([*np.diag(result.best.Q), result.best.R])
     _print_at_bounds(("Q1", "Q2", "Q3", "R"), logs, DEFAULT_BOUNDS)
     return result.best.gains
+
+
+def _print_check(check, uncertainty) -> None:
+    """The best design's measures against the limits (`DesignCheck`), if any were given."""
+    if check is None:
+        return
+    measures = [f"chatter {check.chatter_V:.3g} V"]
+    if check.disk_margin is not None:
+        measures.insert(0, f"disk margin {check.disk_margin:.3g}")
+    if check.delay_margin_s is not None:
+        measures.insert(1, f"delay margin {check.delay_margin_s * 1e3:.3g} ms")
+    where = "" if uncertainty is None else f" (the least over its {len(uncertainty)} variants)"
+    print(f"  the best against the limits{where}: {', '.join(measures)}")
 
 
 def _print_at_bounds(names, logs, bounds) -> None:
@@ -389,14 +422,17 @@ def _print_at_bounds(names, logs, bounds) -> None:
         )
 
 
-def _tune_by_gradient(args: argparse.Namespace, run, constraints):
+def _tune_by_gradient(args: argparse.Namespace, run, constraints, uncertainty):
     """L-BFGS-B on the gains with exact gradients; prints its part, returns the gains."""
     from ..studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains, descend_weights
     from ..studies.weight_search import DEFAULT_BOUNDS
 
     on_gains = (args.search or SEARCHES[0]) == "gains"
     descend = descend_gains if on_gains else descend_weights
-    result = descend(run.robot, run.settings, max_runs=args.max_runs, constraints=constraints)
+    result = descend(
+        run.robot, run.settings, max_runs=args.max_runs, constraints=constraints,
+        uncertainty=uncertainty,
+    )  # fmt: skip
     verdict = "converged" if result.converged else "did NOT converge (the best point is kept)"
     what = "the gains" if on_gains else "the LQR weights"
     print(
@@ -409,10 +445,12 @@ def _tune_by_gradient(args: argparse.Namespace, run, constraints):
     _print_rejected([
         (f"K = ({g.K_i:.4g}, {g.K_p:.4g}, {g.K_d:.4g})", why) for g, why in result.rejected
     ])  # fmt: skip
+    worst = "" if uncertainty is None else ", the worst variant's"
     print(
-        f"  RMS joint error (all limbs) {result.best_cost:.4g} rad from {result.start_cost:.4g} "
-        "rad with the starting gains"
+        f"  RMS joint error (all limbs{worst}) {result.best_cost:.4g} rad from "
+        f"{result.start_cost:.4g} rad with the starting gains"
     )
+    _print_check(result.best_check, uncertainty)
     if result.best_weights is not None:
         Q1, Q2, Q3, R = result.best_weights
         print(f"  best Q = diag({Q1:.4g}, {Q2:.4g}, {Q3:.4g}), R = {R:.4g}")

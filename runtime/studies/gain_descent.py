@@ -20,6 +20,10 @@ times the starting cost times the squared relative shortfall of each limit, aime
 penalty's gradient is a forward difference (`PENALTY_STEP` in log10 x) where a limit is
 missed and 0 elsewhere (margins have no run gradient). The best point is then the best
 that meets every limit as given.
+
+With an `.uncertainty.Uncertainty` each evaluation runs every variant: the cost is the
+worst variant's, with its gradient (a subgradient of the maximum), and the limits are
+checked on every variant.
 """
 
 from __future__ import annotations
@@ -29,17 +33,21 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import DivergenceError, InfeasibleError, ParameterError, StepLimitError
 from ..model.robot import Robot
-from ..sim.run_gradient import run_cost, run_cost_over_weights
+from ..sim.run_gradient import run_cost
 from ..sim.settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings, require_pid
 from ..sim.simulate import simulate
-from ..sim.single_link import SingleLinkModel, lqr_pid
+from ..sim.single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
 from .tuning_constraints import DesignCheck, TuningConstraints, check_design
 from .weight_search import DEFAULT_BOUNDS
+
+if TYPE_CHECKING:
+    from .uncertainty import Uncertainty  # (it imports the sweeps, and pyarrow with them)
 
 #: Runs (cost and gradient evaluations) a descent may make unless told otherwise.
 DEFAULT_MAX_RUNS = 40
@@ -109,9 +117,11 @@ def descend_gains(
     max_runs: int = DEFAULT_MAX_RUNS,
     voltage_weight: float = 0.0,
     constraints: TuningConstraints | None = None,
+    uncertainty: Uncertainty | None = None,
 ) -> DescentResult:
     """Minimise the RMS joint error of ``settings``' run over the PID gains, from its gains
-    (within ``constraints``, if given).
+    (within ``constraints``, if given; of the worst variant of ``uncertainty``, if given: the
+    gradient is then the worst variant's, a subgradient of the maximum).
 
     Raises
     ------
@@ -128,15 +138,10 @@ def descend_gains(
 
     def evaluate(x: np.ndarray) -> tuple[float, np.ndarray, PIDGains]:
         gains = PIDGains(*x.tolist())
-        controller = dataclasses.replace(settings.controller, gains=gains)
-        result = run_cost(
-            robot, dataclasses.replace(settings, controller=controller),
-            voltage_weight=voltage_weight,
-        )  # fmt: skip
-        return result.value, np.array([result.d_gains[name] for name in GAIN_UNITS]), gains
+        return (*_worst_run_cost(robot, settings, gains, uncertainty, voltage_weight), gains)
 
     bounds = [GAIN_LOG10_BOUNDS] * 3
-    penalty = _penalty(robot, settings, constraints, lambda x: PIDGains(*x.tolist()))
+    penalty = _penalty(robot, settings, constraints, uncertainty, lambda x: PIDGains(*x.tolist()))
     return _descend(evaluate, start.as_array(), bounds, max_runs, penalty, with_weights=False)
 
 
@@ -146,43 +151,72 @@ def descend_weights(
     max_runs: int = DEFAULT_MAX_RUNS,
     voltage_weight: float = 0.0,
     constraints: TuningConstraints | None = None,
+    uncertainty: Uncertainty | None = None,
 ) -> DescentResult:
     """Minimise the RMS joint error over the LQR weights (Q1, Q2, Q3, R) of the paper's PID
-    design, from the paper's weights, within the weight search's bounds (`DEFAULT_BOUNDS`)
-    and ``constraints`` (if given)."""
+    design (on the nominal robot's single-link model), from the paper's weights, within the
+    weight search's bounds (`DEFAULT_BOUNDS`), ``constraints`` and over ``uncertainty``'s
+    variants (as `descend_gains`)."""
+    model = SingleLinkModel.from_params(robot.params, motor_constant=settings.motor.K_m)
+
+    def gains_at(x: np.ndarray) -> PIDGains:
+        return lqr_pid(model, x[:3], x[3]).gains
 
     def evaluate(x: np.ndarray) -> tuple[float, np.ndarray, PIDGains]:
-        result = run_cost_over_weights(robot, settings, x[:3], float(x[3]), "rms", voltage_weight)
-        return result.value, np.array(list(result.d_weights.values())), result.gains
+        gains = gains_at(x)
+        value, d_gains = _worst_run_cost(robot, settings, gains, uncertainty, voltage_weight)
+        return value, d_gains @ lqr_pid_jacobian(model, x[:3], x[3]), gains
 
-    model = SingleLinkModel.from_params(robot.params, motor_constant=settings.motor.K_m)
-    penalty = _penalty(robot, settings, constraints, lambda x: lqr_pid(model, x[:3], x[3]).gains)
+    penalty = _penalty(robot, settings, constraints, uncertainty, gains_at)
     start = np.array([*PAPER_Q, PAPER_R])
     return _descend(evaluate, start, list(DEFAULT_BOUNDS), max_runs, penalty, with_weights=True)
 
 
+def _cases(
+    robot: Robot, settings: RunSettings, gains: PIDGains, uncertainty: Uncertainty | None
+) -> list[tuple[Robot, RunSettings]]:
+    """The runs a point makes with ``gains``: the nominal one, or each variant's."""
+    run = dataclasses.replace(settings, controller=dataclasses.replace(settings.controller,
+                                                                       gains=gains))  # fmt: skip
+    return [(robot, run)] if uncertainty is None else uncertainty.cases(run)
+
+
+def _worst_run_cost(
+    robot: Robot,
+    settings: RunSettings,
+    gains: PIDGains,
+    uncertainty: Uncertainty | None,
+    voltage_weight: float,
+) -> tuple[float, np.ndarray]:
+    """The cost (`run_cost`) with ``gains`` and d cost / d (K_i, K_p, K_d): the nominal
+    run's, or the worst variant's."""
+    results = [run_cost(r, s, voltage_weight=voltage_weight) for r, s in
+               _cases(robot, settings, gains, uncertainty)]  # fmt: skip
+    worst = max(results, key=lambda result: result.value)
+    return worst.value, np.array([worst.d_gains[name] for name in GAIN_UNITS])
+
+
 class _Penalty:
     """The constraints' penalty at log10 x: its value, forward-difference gradient and the
-    point's check (`check_design`, whose run is ``settings``' with the gains of x)."""
+    point's check (`check_design` on the runs of `_cases` with the gains of x)."""
 
     def __init__(
         self,
         robot: Robot,
         settings: RunSettings,
         constraints: TuningConstraints,
+        uncertainty: Uncertainty | None,
         gains_at: Callable[[np.ndarray], PIDGains],
     ):
-        self.robot, self.settings, self.constraints, self.gains_at = (
-            robot, settings, constraints, gains_at
-        )  # fmt: skip
+        self.robot, self.settings, self.constraints = robot, settings, constraints
+        self.uncertainty, self.gains_at = uncertainty, gains_at
         self.weight = math.nan  # PENALTY_WEIGHT x the starting cost, set by the descent
 
     def check(self, log_x: np.ndarray) -> DesignCheck:
-        """The point's check; raises DivergenceError if its run diverges."""
-        controller = dataclasses.replace(self.settings.controller, gains=self.gains_at(10.0**log_x))
-        run = dataclasses.replace(self.settings, controller=controller)
-        metrics = simulate(self.robot, run).metrics
-        return check_design(self.robot, run, metrics, self.constraints, aim=PENALTY_AIM)
+        """The point's check; raises DivergenceError if one of its runs diverges."""
+        cases = _cases(self.robot, self.settings, self.gains_at(10.0**log_x), self.uncertainty)
+        measured = [(robot, run, simulate(robot, run).metrics) for robot, run in cases]
+        return check_design(measured, self.constraints, aim=PENALTY_AIM)
 
     def gradient(self, log_x: np.ndarray, at: DesignCheck) -> np.ndarray:
         """d penalty / d log10 x by forward differences (0 where every limit is met)."""
@@ -204,12 +238,13 @@ def _penalty(
     robot: Robot,
     settings: RunSettings,
     constraints: TuningConstraints | None,
+    uncertainty: Uncertainty | None,
     gains_at: Callable[[np.ndarray], PIDGains],
 ) -> _Penalty | None:
     """The penalty of ``constraints``, or None when none is set."""
     if constraints is None or not constraints.active:
         return None
-    return _Penalty(robot, settings, constraints, gains_at)
+    return _Penalty(robot, settings, constraints, uncertainty, gains_at)
 
 
 def _descend(

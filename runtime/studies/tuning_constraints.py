@@ -20,6 +20,7 @@ candidate against them:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from ..errors import ParameterError
@@ -145,15 +146,17 @@ def least_margins(
     return disk, least_delay
 
 
+#: One case a design is checked on: the robot, the run with the design's gains, and the
+#: metrics that run gave.
+Case = tuple[Robot, RunSettings, Metrics]
+
+
 def check_design(
-    robot: Robot,
-    settings: RunSettings,
-    metrics: Metrics,
-    constraints: TuningConstraints,
-    aim: float = 0.0,
+    cases: Sequence[Case], constraints: TuningConstraints, aim: float = 0.0
 ) -> DesignCheck:
-    """Measure the design of ``settings`` (its controller's gains), whose run gave
-    ``metrics``, against ``constraints``.
+    """Measure a design against ``constraints`` on each of ``cases`` (the nominal robot, or
+    every variant of an uncertainty design): its least margins and largest chatter over
+    them.
 
     Parameters
     ----------
@@ -165,9 +168,13 @@ def check_design(
     disk = delay = None
     if constraints.needs_margins:
         delay_limited = constraints.min_delay_margin_s is not None
-        disk, delay = least_margins(robot, settings, constraints.points, delay_limited)
-        delay = delay if delay_limited else None
-    chatter = max(metrics.rms_voltage_change_V)
+        least = [
+            least_margins(robot, settings, constraints.points, delay_limited)
+            for robot, settings, _ in cases
+        ]
+        disk = min(margin for margin, _ in least)
+        delay = min(margin for _, margin in least) if delay_limited else None
+    chatter = max(max(metrics.rms_voltage_change_V) for _, _, metrics in cases)
     violated, shortfall = [], 0.0
     if constraints.min_disk_margin is not None and disk is not None:
         low = constraints.min_disk_margin

@@ -15,17 +15,21 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import DivergenceError, InfeasibleError, MarylandError, ParameterError
 from ..model.params import Params
 from ..model.robot import Robot
-from ..sim.settings import PAPER_Q, PAPER_R, RunSettings
+from ..sim.settings import PAPER_Q, PAPER_R, PIDGains, RunSettings
 from ..sim.simulate import simulate
 from ..sim.single_link import LQRTuning, SingleLinkModel, lqr_pid
-from .batch import Outcome, Variant, simulate_batch
+from .batch import Outcome, Variant, simulate_batch, simulate_table
 from .tuning_constraints import DesignCheck, TuningConstraints, check_design
+
+if TYPE_CHECKING:
+    from .uncertainty import Uncertainty  # (it imports the sweeps, and pyarrow with them)
 
 #: log10 bounds of (Q1, Q2, Q3, R) searched by default.
 DEFAULT_BOUNDS = ((-2.0, 4.0), (-2.0, 4.0), (-2.0, 4.0), (-3.0, 0.0))
@@ -101,9 +105,10 @@ def search_weights(
     seed: int = 0,
     bounds: tuple[tuple[float, float], ...] = DEFAULT_BOUNDS,
     constraints: TuningConstraints | None = None,
+    uncertainty: Uncertainty | None = None,
 ) -> WeightSearchResult:
     """Search diag(Q) and R for the lowest worst-limb RMS error (of the candidates that
-    meet ``constraints``, if given).
+    meet ``constraints``, if given; of the worst variant of ``uncertainty``, if given).
 
     Parameters
     ----------
@@ -117,6 +122,9 @@ def search_weights(
         log10 bounds of Q1, Q2, Q3 and R.
     constraints : TuningConstraints, optional
         Limits every candidate that reaches the end is checked against.
+    uncertainty : Uncertainty, optional
+        Variants of the robot and run every candidate runs: its score is its worst
+        variant's, its limits are checked on every variant, and it fails if one does.
 
     Raises
     ------
@@ -129,24 +137,38 @@ def search_weights(
 
     if candidates < 1 or rounds < 1:
         raise ParameterError(f"candidates = {candidates} and rounds = {rounds} must be >= 1")
-    model = SingleLinkModel.from_params(params)
+    model = SingleLinkModel.from_params(params, motor_constant=settings.motor.K_m)
     paper = lqr_pid(model)
 
-    def evaluate(weights: list[np.ndarray], run: RunSettings = settings) -> list[Outcome]:
-        tunings = [lqr_pid(model, Q=10.0 ** w[:3], R=10.0 ** w[3]) for w in weights]
-        return simulate_batch([Variant(params, gains=t.gains) for t in tunings], run)
+    def gains_of(weights: np.ndarray) -> PIDGains:
+        return lqr_pid(model, Q=10.0 ** weights[:3], R=10.0 ** weights[3]).gains
 
-    def _reason(robot: Robot, outcome: Outcome, weights: np.ndarray) -> str:
-        """A failed candidate's reason; a divergence rerun alone, which names its likely cause."""
-        gains = lqr_pid(model, Q=10.0 ** weights[:3], R=10.0 ** weights[3]).gains
+    def evaluate(weights: list[np.ndarray], run: RunSettings = settings) -> list[list[Outcome]]:
+        """Each candidate's outcomes: the nominal run's, or one per variant."""
+        gains = [gains_of(w) for w in weights]
+        if uncertainty is None:
+            return [[o] for o in simulate_batch([Variant(params, gains=g) for g in gains], run)]
+        batch = simulate_table(uncertainty.with_gains(gains), run)
+        n = len(uncertainty)
+        return [
+            [Outcome(v, batch.metrics[c * n + v], batch.failures[c * n + v]) for v in range(n)]
+            for c in range(len(gains))
+        ]
+
+    def _reason(robot: Robot, cases: list[Outcome], weights: np.ndarray) -> str:
+        """A failed candidate's reason; a divergence rerun alone, which names its likely cause
+        (an uncertainty's: the first variant that failed, and why)."""
+        if uncertainty is not None:
+            failed = next(o for o in cases if o.failure is not None)
+            return f"{uncertainty.describe(failed.index)}: {failed.failure}"
         alone = dataclasses.replace(
-            settings, controller=dataclasses.replace(settings.controller, gains=gains)
+            settings, controller=dataclasses.replace(settings.controller, gains=gains_of(weights))
         )
         try:
             simulate(robot, alone)
         except MarylandError as exc:
             return str(exc)
-        failure = str(outcome.failure)
+        failure = str(cases[0].failure)
         if failure.startswith("diverged at t = "):  # lanes round differently: a marginal loop
             when = failure.split(" (")[0]
             return f"{when} in its batch but not when run alone: on the edge of stability"
@@ -157,28 +179,34 @@ def search_weights(
     checks: dict[bytes, DesignCheck] = {}
     rejected: list[FailedCandidate] = []
 
-    def meets_limits(weights: np.ndarray, outcome: Outcome) -> bool:
-        """True when the finished candidate meets every limit; else it is listed."""
+    def meets_limits(weights: np.ndarray, cases: list[Outcome]) -> bool:
+        """True when the finished candidate meets every limit (on every variant); else it is
+        listed."""
         if limits is None:
             return True
-        gains = lqr_pid(model, Q=10.0 ** weights[:3], R=10.0 ** weights[3]).gains
+        gains = gains_of(weights)
         run = dataclasses.replace(
             settings, controller=dataclasses.replace(settings.controller, gains=gains)
         )
-        assert outcome.metrics is not None
-        check = checks[weights.tobytes()] = check_design(robot, run, outcome.metrics, limits)
+        where = [(robot, run)] if uncertainty is None else uncertainty.cases(run)
+        measured = [  # (every run finished: the candidate scored)
+            (r, s, o.metrics)
+            for (r, s), o in zip(where, cases, strict=True)
+            if o.metrics is not None
+        ]
+        check = checks[weights.tobytes()] = check_design(measured, limits)
         if not check.ok:
             why = "misses " + ", ".join(check.violated)
             rejected.append(FailedCandidate(tuple(10.0 ** weights[:3]), float(10.0**weights[3]),
                                             why))  # fmt: skip
         return check.ok
 
-    paper_outcome = evaluate([_PAPER_WEIGHTS])[0]
-    paper_rms = _score(paper_outcome)
+    paper_cases = evaluate([_PAPER_WEIGHTS])[0]
+    paper_rms = _score(paper_cases)
     low, high = np.array(bounds, dtype=float).T
-    best_weights, best_outcome, best_score = _PAPER_WEIGHTS, paper_outcome, math.inf
-    pool: list[tuple[np.ndarray, Outcome]] = [(_PAPER_WEIGHTS, paper_outcome)]
-    evaluated, failures, finished = 1, [], paper_outcome.metrics is not None
+    best_weights, best_cases, best_score = _PAPER_WEIGHTS, paper_cases, math.inf
+    pool: list[tuple[np.ndarray, list[Outcome]]] = [(_PAPER_WEIGHTS, paper_cases)]
+    evaluated, failures, finished = 1, [], _finished(paper_cases)
     for round_index in range(rounds):
         sample = qmc.LatinHypercube(d=4, seed=seed + round_index).random(candidates)
         weights = [low + (high - low) * row for row in sample]
@@ -187,9 +215,9 @@ def search_weights(
         failures += [
             FailedCandidate(tuple(10.0 ** w[:3]), float(10.0 ** w[3]), _reason(robot, o, w))
             for w, o in zip(weights, outcomes, strict=True)
-            if o.failure is not None
+            if not _finished(o)
         ]
-        finished = finished or any(o.metrics is not None for o in outcomes)
+        finished = finished or any(_finished(o) for o in outcomes)
         # The limits are checked best-tracking first, and only while a candidate could win:
         # the listed rejects are those that tracked better than the winner
         pool += list(zip(weights, outcomes, strict=True))
@@ -197,7 +225,7 @@ def search_weights(
             if _score(o) >= best_score:
                 break
             if meets_limits(w, o):
-                best_weights, best_outcome, best_score = w, o, _score(o)
+                best_weights, best_cases, best_score = w, o, _score(o)
                 break
         pool = []
         half_width = (high - low) / 8
@@ -205,8 +233,8 @@ def search_weights(
         high = np.minimum(np.array(bounds)[:, 1], best_weights + half_width)
     if not finished:  # the paper's weights failed, and so did every candidate
         raise DivergenceError(
-            f"none of the {evaluated} runs (the paper's weights and every candidate) reached "
-            f"the end: the paper's {paper_outcome.failure}"
+            f"none of the {evaluated} candidates (the paper's weights and every other) ran to "
+            f"the end: the paper's {_reason(robot, paper_cases, _PAPER_WEIGHTS)}"
         )
     if best_score == math.inf:  # runs finished, but none met the limits
         assert limits is not None
@@ -216,13 +244,12 @@ def search_weights(
             f"{limits.describe()}: the nearest {', '.join(nearest.violated)}; loosen the "
             "limits, or search wider (--candidates, --rounds)"
         )
-    assert best_outcome.metrics is not None
     best = lqr_pid(model, Q=10.0 ** best_weights[:3], R=10.0 ** best_weights[3])
     quarter = _score(evaluate([best_weights], dataclasses.replace(settings, dt=settings.dt / 4))[0])
     return WeightSearchResult(
         best,
-        _score(best_outcome),
-        best_outcome.metrics.max_abs_voltage_V,
+        best_score,
+        max(o.metrics.max_abs_voltage_V for o in best_cases if o.metrics is not None),
         quarter,
         paper,
         paper_rms,
@@ -233,6 +260,15 @@ def search_weights(
     )
 
 
-def _score(outcome: Outcome) -> float:
-    """The objective: the worst limb's RMS joint error, rad (inf for a failed run)."""
-    return math.inf if outcome.metrics is None else outcome.metrics.worst_rms_error_rad
+def _finished(cases: list[Outcome]) -> bool:
+    """True when every run of a candidate (the nominal, or each variant) reached the end."""
+    return all(o.metrics is not None for o in cases)
+
+
+def _score(cases: list[Outcome]) -> float:
+    """The objective: the worst limb's RMS joint error, rad, of the worst run of a candidate
+    (inf if one failed)."""
+    return max(
+        (math.inf if o.metrics is None else o.metrics.worst_rms_error_rad for o in cases),
+        default=math.inf,
+    )
