@@ -38,8 +38,6 @@ from .run_commands import DEFAULT_RUN_FOLDER
 
 #: What ``tune --method gradient`` descends on, the default first.
 SEARCHES = ("gains", "weights")
-#: A tuned gain or weight this close to its search box's edge (log10) is at the box.
-AT_BOUND_DECADES = 0.05
 #: Failed tuning candidates listed by name (the rest are counted).
 SHOWN_FAILURES = 5
 #: Output folder of a sweep, and of a robustness study, unless told otherwise.
@@ -409,11 +407,10 @@ def _print_check(check, uncertainty) -> None:
 
 
 def _print_at_bounds(names, logs, bounds) -> None:
-    """Name the values (log10) that sit at their search box's edge (`AT_BOUND_DECADES`)."""
-    at = [
-        name for name, value, (low, high) in zip(names, logs, bounds, strict=True)
-        if not low + AT_BOUND_DECADES < value < high - AT_BOUND_DECADES
-    ]  # fmt: skip
+    """Name the values (log10) that sit at their search box's edge (`at_box_edge`)."""
+    from ..studies.weight_search import AT_BOUND_DECADES, at_box_edge
+
+    at = at_box_edge(names, logs, bounds)
     if at:
         print(
             f"  {', '.join(at)} at the search box's edge (within {AT_BOUND_DECADES:g} decades): "

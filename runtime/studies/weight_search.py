@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -40,6 +41,21 @@ DEFAULT_ROUNDS = 2
 DEFAULT_TUNE_VOLTAGE_LIMIT = 24.0
 #: The paper's weights in the search's coordinates, log10 (Q1, Q2, Q3, R).
 _PAPER_WEIGHTS = np.log10([*PAPER_Q, PAPER_R])
+
+
+#: A tuned gain or weight this close to its search box's edge (log10) is at the box.
+AT_BOUND_DECADES = 0.05
+
+
+def at_box_edge(
+    names: Sequence[str], logs: Sequence[float], bounds: Sequence[tuple[float, float]]
+) -> list[str]:
+    """The names of the tuned values (log10 ``logs``) within `AT_BOUND_DECADES` of their
+    search box's edge (``bounds``, log10 pairs): stiffer still would have been chosen."""
+    return [
+        name for name, value, (low, high) in zip(names, logs, bounds, strict=True)
+        if not low + AT_BOUND_DECADES < value < high - AT_BOUND_DECADES
+    ]  # fmt: skip
 
 
 #: How far (relative) a tuned run's error may move when rerun at a quarter of the step.

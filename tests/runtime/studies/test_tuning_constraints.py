@@ -23,11 +23,14 @@ from maryland import (
     lqr_pid,
     simulate,
 )
-from maryland.runtime.cli.study_commands import AT_BOUND_DECADES
 from maryland.runtime.sim.margins import margins
 from maryland.runtime.studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains
 from maryland.runtime.studies.tuning_constraints import TuningConstraints, least_margins
-from maryland.runtime.studies.weight_search import DEFAULT_BOUNDS, search_weights
+from maryland.runtime.studies.weight_search import (
+    AT_BOUND_DECADES,
+    DEFAULT_BOUNDS,
+    search_weights,
+)
 
 FRICTION = Path(__file__).resolve().parents[3] / "scripts" / "maryland-friction.toml"
 #: The real robot's controller: 1 kHz, 14-bit encoders, noise, one sample of delay.
