@@ -39,6 +39,7 @@ from ..runtime.loop.structure import (
     LOOP_STRUCTURES,
     OUTPUTS,
     REFERENCE,
+    limit_entries,
     noise_entries,
     period_entries,
 )
@@ -157,6 +158,7 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
             OUTPUTS,
             METRICS,
             period_entries(s),
+            limit_entries(s),
             noise=noise_entries(s),
             exact=not s.ideal,
         )

@@ -329,6 +329,10 @@ class RunFunction:
     period : tuple of (int, int), optional
         Where the constants hold the controller's period and the step (s): the
         samples `..loop.metrics.Reduction.RMS_CHANGE` counts; None: every step is one.
+    limit : (int, int), optional
+        Where the constants hold the voltage limit (V) and the step (s): what
+        `..loop.metrics.Reduction.LONGEST_AT_LIMIT` reads (needed if it is among the
+        metrics).
     noise : (int, int), optional
         Where the step's inputs hold the measurement noise block (3 entries) and the
         controller's sample flag (``tick``): the run draws each lane's noise from its seed
@@ -348,6 +352,7 @@ class RunFunction:
     outputs: Layout
     metrics: tuple[MetricSpec, ...]
     period: tuple[int, int] | None = None
+    limit: tuple[int, int] | None = None
     noise: tuple[int, int] | None = None
     exact: bool = False
 
@@ -365,6 +370,12 @@ def _accumulators(spec: RunFunction) -> tuple[str, str, str, str]:
     )  # fmt: skip
     samples = f"fmax(1.0, floor((double)steps / {period_steps}))"  # metrics.change_samples
     accumulator = {metric.name: f"acc{k}" for k, metric in enumerate(spec.metrics)}
+
+    def limit_of(metric: MetricSpec) -> tuple[int, int]:
+        if spec.limit is None:
+            raise ValueError(f"{spec.symbol}: metric {metric.name} needs the limit's entries")
+        return spec.limit
+
     for metric in spec.metrics:
         name, size = accumulator[metric.name], len(metric.columns)
         declare.append(f"double {name}[{size} * W] ALIGNED_; /* {metric.name} */")
@@ -390,6 +401,12 @@ def _accumulators(spec: RunFunction) -> tuple[str, str, str, str]:
             final.append(f"metrics[{first} * W + l] = {name}[l];")
         elif metric.reduction is Reduction.RMS_NORM:
             final.append(f"metrics[{first} * W + l] = sqrt({name}[l] / {rows});")
+        elif metric.reduction is Reduction.LONGEST_AT_LIMIT:
+            declare.append(f"double run{name}[W] ALIGNED_; /* rows at the limit so far */")
+            zero.append(f"for (int j = 0; j < W; ++j) run{name}[j] = 0.0;")
+            final.append(
+                f"metrics[{first} * W + l] = {name}[l] * c[{limit_of(metric)[1]} * W + l];"
+            )
         else:
             final.append(f"metrics[{first} * W + l] = sqrt({name}[l]);")
     for output in dict.fromkeys(metric.output for metric in spec.metrics):
@@ -417,6 +434,15 @@ def _accumulators(spec: RunFunction) -> tuple[str, str, str, str]:
                 before.append(f"T m{name} = LOAD({name}, 0);")
                 inside.append(f"m{name} = SELECT(live & (size > m{name}), size, m{name});")
                 after.append(f"STORE({name}, 0, m{name});")
+            elif metric.reduction is Reduction.LONGEST_AT_LIMIT:
+                before.append(f"const T limit{name} = LOAD(c, {limit_of(metric)[0]});")
+                before.append(f"T hit{name} = SPLAT(0.0);")
+                inside.append(f"hit{name} = SELECT(size >= limit{name}, SPLAT(1.0), hit{name});")
+                stretch = f"SELECT(live & (hit{name} > 0.0), LOAD(run{name}, 0) + 1.0, SPLAT(0.0))"
+                after.append(f"const T r{name} = {stretch};")
+                after.append(f"STORE(run{name}, 0, r{name});")
+                after.append(f"const T w{name} = LOAD({name}, 0);")
+                after.append(f"STORE({name}, 0, SELECT(r{name} > w{name}, r{name}, w{name}));")
             elif metric.reduction is Reduction.RMS_NORM:
                 after.append(
                     f"STORE({name}, 0, LOAD({name}, 0) + SELECT(live, squared, SPLAT(0.0)));"

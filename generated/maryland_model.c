@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:ecadc476b9c8ac0357cb582c97227388ba16b32d22de9d19feb92049e393d560
+ * Input hash: sha256:6fc47fe1197f6dff6158a584ad8de53109fdf16b8132becdff43a7d8bb4c222d
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

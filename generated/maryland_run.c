@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:ecadc476b9c8ac0357cb582c97227388ba16b32d22de9d19feb92049e393d560
+ * Input hash: sha256:6fc47fe1197f6dff6158a584ad8de53109fdf16b8132becdff43a7d8bb4c222d
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3277 instructions
@@ -3736,8 +3736,10 @@ EXACT_ long maryland_run_closed_loop_continuous(long steps, const double *x0, co
   double acc6[1 * W] ALIGNED_; /* max_abs_voltage_V */
   double acc7[3 * W] ALIGNED_; /* rms_voltage_change_V */
   double lastacc7[3 * W] ALIGNED_; /* the previous row's */
-  double acc8[1 * W] ALIGNED_; /* max_abs_tau_Nm */
-  double acc9[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
+  double acc8[1 * W] ALIGNED_; /* longest_saturation_s */
+  double runacc8[W] ALIGNED_; /* rows at the limit so far */
+  double acc9[1 * W] ALIGNED_; /* max_abs_tau_Nm */
+  double acc10[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -3750,7 +3752,9 @@ EXACT_ long maryland_run_closed_loop_continuous(long steps, const double *x0, co
   for (int j = 0; j < 1 * W; ++j) acc6[j] = 0.0;
   for (int j = 0; j < 3 * W; ++j) acc7[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc8[j] = 0.0;
+  for (int j = 0; j < W; ++j) runacc8[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc9[j] = 0.0;
+  for (int j = 0; j < 1 * W; ++j) acc10[j] = 0.0;
   for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
@@ -3795,30 +3799,37 @@ EXACT_ long maryland_run_closed_loop_continuous(long steps, const double *x0, co
     }
     {
       T macc6 = LOAD(acc6, 0);
+      const T limitacc8 = LOAD(c, 3);
+      T hitacc8 = SPLAT(0.0);
       for (int i = 0; i < 3; ++i) {
         const T e = LOAD(y, 6 + i), size = FABS(e);
         macc6 = SELECT(live & (size > macc6), size, macc6);
         const T dacc7 = e - LOAD(lastacc7, i);
         if (k > 0) STORE(acc7, i, LOAD(acc7, i) + SELECT(live, dacc7 * dacc7, SPLAT(0.0)));
         STORE(lastacc7, i, e);
+        hitacc8 = SELECT(size >= limitacc8, SPLAT(1.0), hitacc8);
       }
       STORE(acc6, 0, macc6);
-    }
-    {
-      T macc8 = LOAD(acc8, 0);
-      for (int i = 0; i < 3; ++i) {
-        const T e = LOAD(y, 9 + i), size = FABS(e);
-        macc8 = SELECT(live & (size > macc8), size, macc8);
-      }
-      STORE(acc8, 0, macc8);
+      const T racc8 = SELECT(live & (hitacc8 > 0.0), LOAD(runacc8, 0) + 1.0, SPLAT(0.0));
+      STORE(runacc8, 0, racc8);
+      const T wacc8 = LOAD(acc8, 0);
+      STORE(acc8, 0, SELECT(racc8 > wacc8, racc8, wacc8));
     }
     {
       T macc9 = LOAD(acc9, 0);
-      for (int i = 0; i < 1; ++i) {
-        const T e = LOAD(y, 15 + i), size = FABS(e);
+      for (int i = 0; i < 3; ++i) {
+        const T e = LOAD(y, 9 + i), size = FABS(e);
         macc9 = SELECT(live & (size > macc9), size, macc9);
       }
       STORE(acc9, 0, macc9);
+    }
+    {
+      T macc10 = LOAD(acc10, 0);
+      for (int i = 0; i < 1; ++i) {
+        const T e = LOAD(y, 15 + i), size = FABS(e);
+        macc10 = SELECT(live & (size > macc10), size, macc10);
+      }
+      STORE(acc10, 0, macc10);
     }
     alive = ANY_NEGATIVE(now);
     if (traces) {
@@ -3842,9 +3853,10 @@ EXACT_ long maryland_run_closed_loop_continuous(long steps, const double *x0, co
     metrics[14 * W + l] = acc6[l];
     for (int i = 0; i < 3; ++i)
       metrics[(15 + i) * W + l] = sqrt(acc7[i * W + l] / fmax(1.0, floor((double)steps / 1.0)));
-    metrics[18 * W + l] = acc8[l];
+    metrics[18 * W + l] = acc8[l] * c[6 * W + l];
     metrics[19 * W + l] = acc9[l];
-    metrics[20 * W + l] = diverged[l];
+    metrics[20 * W + l] = acc10[l];
+    metrics[21 * W + l] = diverged[l];
   }
   return k;
 }
@@ -6863,8 +6875,10 @@ long maryland_run_closed_loop_continuous_ideal(long steps, const double *x0, con
   double acc6[1 * W] ALIGNED_; /* max_abs_voltage_V */
   double acc7[3 * W] ALIGNED_; /* rms_voltage_change_V */
   double lastacc7[3 * W] ALIGNED_; /* the previous row's */
-  double acc8[1 * W] ALIGNED_; /* max_abs_tau_Nm */
-  double acc9[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
+  double acc8[1 * W] ALIGNED_; /* longest_saturation_s */
+  double runacc8[W] ALIGNED_; /* rows at the limit so far */
+  double acc9[1 * W] ALIGNED_; /* max_abs_tau_Nm */
+  double acc10[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -6877,7 +6891,9 @@ long maryland_run_closed_loop_continuous_ideal(long steps, const double *x0, con
   for (int j = 0; j < 1 * W; ++j) acc6[j] = 0.0;
   for (int j = 0; j < 3 * W; ++j) acc7[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc8[j] = 0.0;
+  for (int j = 0; j < W; ++j) runacc8[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc9[j] = 0.0;
+  for (int j = 0; j < 1 * W; ++j) acc10[j] = 0.0;
   for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
@@ -6922,30 +6938,37 @@ long maryland_run_closed_loop_continuous_ideal(long steps, const double *x0, con
     }
     {
       T macc6 = LOAD(acc6, 0);
+      const T limitacc8 = LOAD(c, 3);
+      T hitacc8 = SPLAT(0.0);
       for (int i = 0; i < 3; ++i) {
         const T e = LOAD(y, 6 + i), size = FABS(e);
         macc6 = SELECT(live & (size > macc6), size, macc6);
         const T dacc7 = e - LOAD(lastacc7, i);
         if (k > 0) STORE(acc7, i, LOAD(acc7, i) + SELECT(live, dacc7 * dacc7, SPLAT(0.0)));
         STORE(lastacc7, i, e);
+        hitacc8 = SELECT(size >= limitacc8, SPLAT(1.0), hitacc8);
       }
       STORE(acc6, 0, macc6);
-    }
-    {
-      T macc8 = LOAD(acc8, 0);
-      for (int i = 0; i < 3; ++i) {
-        const T e = LOAD(y, 9 + i), size = FABS(e);
-        macc8 = SELECT(live & (size > macc8), size, macc8);
-      }
-      STORE(acc8, 0, macc8);
+      const T racc8 = SELECT(live & (hitacc8 > 0.0), LOAD(runacc8, 0) + 1.0, SPLAT(0.0));
+      STORE(runacc8, 0, racc8);
+      const T wacc8 = LOAD(acc8, 0);
+      STORE(acc8, 0, SELECT(racc8 > wacc8, racc8, wacc8));
     }
     {
       T macc9 = LOAD(acc9, 0);
-      for (int i = 0; i < 1; ++i) {
-        const T e = LOAD(y, 15 + i), size = FABS(e);
+      for (int i = 0; i < 3; ++i) {
+        const T e = LOAD(y, 9 + i), size = FABS(e);
         macc9 = SELECT(live & (size > macc9), size, macc9);
       }
       STORE(acc9, 0, macc9);
+    }
+    {
+      T macc10 = LOAD(acc10, 0);
+      for (int i = 0; i < 1; ++i) {
+        const T e = LOAD(y, 15 + i), size = FABS(e);
+        macc10 = SELECT(live & (size > macc10), size, macc10);
+      }
+      STORE(acc10, 0, macc10);
     }
     alive = ANY_NEGATIVE(now);
     if (traces) {
@@ -6969,9 +6992,10 @@ long maryland_run_closed_loop_continuous_ideal(long steps, const double *x0, con
     metrics[14 * W + l] = acc6[l];
     for (int i = 0; i < 3; ++i)
       metrics[(15 + i) * W + l] = sqrt(acc7[i * W + l] / fmax(1.0, floor((double)steps / 1.0)));
-    metrics[18 * W + l] = acc8[l];
+    metrics[18 * W + l] = acc8[l] * c[6 * W + l];
     metrics[19 * W + l] = acc9[l];
-    metrics[20 * W + l] = diverged[l];
+    metrics[20 * W + l] = acc10[l];
+    metrics[21 * W + l] = diverged[l];
   }
   return k;
 }
@@ -10485,8 +10509,10 @@ EXACT_ long maryland_run_closed_loop_continuous_armature(long steps, const doubl
   double acc6[1 * W] ALIGNED_; /* max_abs_voltage_V */
   double acc7[3 * W] ALIGNED_; /* rms_voltage_change_V */
   double lastacc7[3 * W] ALIGNED_; /* the previous row's */
-  double acc8[1 * W] ALIGNED_; /* max_abs_tau_Nm */
-  double acc9[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
+  double acc8[1 * W] ALIGNED_; /* longest_saturation_s */
+  double runacc8[W] ALIGNED_; /* rows at the limit so far */
+  double acc9[1 * W] ALIGNED_; /* max_abs_tau_Nm */
+  double acc10[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -10499,7 +10525,9 @@ EXACT_ long maryland_run_closed_loop_continuous_armature(long steps, const doubl
   for (int j = 0; j < 1 * W; ++j) acc6[j] = 0.0;
   for (int j = 0; j < 3 * W; ++j) acc7[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc8[j] = 0.0;
+  for (int j = 0; j < W; ++j) runacc8[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc9[j] = 0.0;
+  for (int j = 0; j < 1 * W; ++j) acc10[j] = 0.0;
   for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
@@ -10544,30 +10572,37 @@ EXACT_ long maryland_run_closed_loop_continuous_armature(long steps, const doubl
     }
     {
       T macc6 = LOAD(acc6, 0);
+      const T limitacc8 = LOAD(c, 3);
+      T hitacc8 = SPLAT(0.0);
       for (int i = 0; i < 3; ++i) {
         const T e = LOAD(y, 6 + i), size = FABS(e);
         macc6 = SELECT(live & (size > macc6), size, macc6);
         const T dacc7 = e - LOAD(lastacc7, i);
         if (k > 0) STORE(acc7, i, LOAD(acc7, i) + SELECT(live, dacc7 * dacc7, SPLAT(0.0)));
         STORE(lastacc7, i, e);
+        hitacc8 = SELECT(size >= limitacc8, SPLAT(1.0), hitacc8);
       }
       STORE(acc6, 0, macc6);
-    }
-    {
-      T macc8 = LOAD(acc8, 0);
-      for (int i = 0; i < 3; ++i) {
-        const T e = LOAD(y, 9 + i), size = FABS(e);
-        macc8 = SELECT(live & (size > macc8), size, macc8);
-      }
-      STORE(acc8, 0, macc8);
+      const T racc8 = SELECT(live & (hitacc8 > 0.0), LOAD(runacc8, 0) + 1.0, SPLAT(0.0));
+      STORE(runacc8, 0, racc8);
+      const T wacc8 = LOAD(acc8, 0);
+      STORE(acc8, 0, SELECT(racc8 > wacc8, racc8, wacc8));
     }
     {
       T macc9 = LOAD(acc9, 0);
-      for (int i = 0; i < 1; ++i) {
-        const T e = LOAD(y, 15 + i), size = FABS(e);
+      for (int i = 0; i < 3; ++i) {
+        const T e = LOAD(y, 9 + i), size = FABS(e);
         macc9 = SELECT(live & (size > macc9), size, macc9);
       }
       STORE(acc9, 0, macc9);
+    }
+    {
+      T macc10 = LOAD(acc10, 0);
+      for (int i = 0; i < 1; ++i) {
+        const T e = LOAD(y, 15 + i), size = FABS(e);
+        macc10 = SELECT(live & (size > macc10), size, macc10);
+      }
+      STORE(acc10, 0, macc10);
     }
     alive = ANY_NEGATIVE(now);
     if (traces) {
@@ -10591,9 +10626,10 @@ EXACT_ long maryland_run_closed_loop_continuous_armature(long steps, const doubl
     metrics[14 * W + l] = acc6[l];
     for (int i = 0; i < 3; ++i)
       metrics[(15 + i) * W + l] = sqrt(acc7[i * W + l] / fmax(1.0, floor((double)steps / 1.0)));
-    metrics[18 * W + l] = acc8[l];
+    metrics[18 * W + l] = acc8[l] * c[9 * W + l];
     metrics[19 * W + l] = acc9[l];
-    metrics[20 * W + l] = diverged[l];
+    metrics[20 * W + l] = acc10[l];
+    metrics[21 * W + l] = diverged[l];
   }
   return k;
 }
@@ -13718,8 +13754,10 @@ long maryland_run_closed_loop_continuous_armature_ideal(long steps, const double
   double acc6[1 * W] ALIGNED_; /* max_abs_voltage_V */
   double acc7[3 * W] ALIGNED_; /* rms_voltage_change_V */
   double lastacc7[3 * W] ALIGNED_; /* the previous row's */
-  double acc8[1 * W] ALIGNED_; /* max_abs_tau_Nm */
-  double acc9[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
+  double acc8[1 * W] ALIGNED_; /* longest_saturation_s */
+  double runacc8[W] ALIGNED_; /* rows at the limit so far */
+  double acc9[1 * W] ALIGNED_; /* max_abs_tau_Nm */
+  double acc10[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -13732,7 +13770,9 @@ long maryland_run_closed_loop_continuous_armature_ideal(long steps, const double
   for (int j = 0; j < 1 * W; ++j) acc6[j] = 0.0;
   for (int j = 0; j < 3 * W; ++j) acc7[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc8[j] = 0.0;
+  for (int j = 0; j < W; ++j) runacc8[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc9[j] = 0.0;
+  for (int j = 0; j < 1 * W; ++j) acc10[j] = 0.0;
   for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
@@ -13777,30 +13817,37 @@ long maryland_run_closed_loop_continuous_armature_ideal(long steps, const double
     }
     {
       T macc6 = LOAD(acc6, 0);
+      const T limitacc8 = LOAD(c, 3);
+      T hitacc8 = SPLAT(0.0);
       for (int i = 0; i < 3; ++i) {
         const T e = LOAD(y, 6 + i), size = FABS(e);
         macc6 = SELECT(live & (size > macc6), size, macc6);
         const T dacc7 = e - LOAD(lastacc7, i);
         if (k > 0) STORE(acc7, i, LOAD(acc7, i) + SELECT(live, dacc7 * dacc7, SPLAT(0.0)));
         STORE(lastacc7, i, e);
+        hitacc8 = SELECT(size >= limitacc8, SPLAT(1.0), hitacc8);
       }
       STORE(acc6, 0, macc6);
-    }
-    {
-      T macc8 = LOAD(acc8, 0);
-      for (int i = 0; i < 3; ++i) {
-        const T e = LOAD(y, 9 + i), size = FABS(e);
-        macc8 = SELECT(live & (size > macc8), size, macc8);
-      }
-      STORE(acc8, 0, macc8);
+      const T racc8 = SELECT(live & (hitacc8 > 0.0), LOAD(runacc8, 0) + 1.0, SPLAT(0.0));
+      STORE(runacc8, 0, racc8);
+      const T wacc8 = LOAD(acc8, 0);
+      STORE(acc8, 0, SELECT(racc8 > wacc8, racc8, wacc8));
     }
     {
       T macc9 = LOAD(acc9, 0);
-      for (int i = 0; i < 1; ++i) {
-        const T e = LOAD(y, 15 + i), size = FABS(e);
+      for (int i = 0; i < 3; ++i) {
+        const T e = LOAD(y, 9 + i), size = FABS(e);
         macc9 = SELECT(live & (size > macc9), size, macc9);
       }
       STORE(acc9, 0, macc9);
+    }
+    {
+      T macc10 = LOAD(acc10, 0);
+      for (int i = 0; i < 1; ++i) {
+        const T e = LOAD(y, 15 + i), size = FABS(e);
+        macc10 = SELECT(live & (size > macc10), size, macc10);
+      }
+      STORE(acc10, 0, macc10);
     }
     alive = ANY_NEGATIVE(now);
     if (traces) {
@@ -13824,9 +13871,10 @@ long maryland_run_closed_loop_continuous_armature_ideal(long steps, const double
     metrics[14 * W + l] = acc6[l];
     for (int i = 0; i < 3; ++i)
       metrics[(15 + i) * W + l] = sqrt(acc7[i * W + l] / fmax(1.0, floor((double)steps / 1.0)));
-    metrics[18 * W + l] = acc8[l];
+    metrics[18 * W + l] = acc8[l] * c[9 * W + l];
     metrics[19 * W + l] = acc9[l];
-    metrics[20 * W + l] = diverged[l];
+    metrics[20 * W + l] = acc10[l];
+    metrics[21 * W + l] = diverged[l];
   }
   return k;
 }
@@ -17118,8 +17166,10 @@ EXACT_ long maryland_run_closed_loop_discrete(long steps, const double *x0, cons
   double acc6[1 * W] ALIGNED_; /* max_abs_voltage_V */
   double acc7[3 * W] ALIGNED_; /* rms_voltage_change_V */
   double lastacc7[3 * W] ALIGNED_; /* the previous row's */
-  double acc8[1 * W] ALIGNED_; /* max_abs_tau_Nm */
-  double acc9[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
+  double acc8[1 * W] ALIGNED_; /* longest_saturation_s */
+  double runacc8[W] ALIGNED_; /* rows at the limit so far */
+  double acc9[1 * W] ALIGNED_; /* max_abs_tau_Nm */
+  double acc10[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -17132,7 +17182,9 @@ EXACT_ long maryland_run_closed_loop_discrete(long steps, const double *x0, cons
   for (int j = 0; j < 1 * W; ++j) acc6[j] = 0.0;
   for (int j = 0; j < 3 * W; ++j) acc7[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc8[j] = 0.0;
+  for (int j = 0; j < W; ++j) runacc8[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc9[j] = 0.0;
+  for (int j = 0; j < 1 * W; ++j) acc10[j] = 0.0;
   for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
@@ -17186,30 +17238,37 @@ EXACT_ long maryland_run_closed_loop_discrete(long steps, const double *x0, cons
     }
     {
       T macc6 = LOAD(acc6, 0);
+      const T limitacc8 = LOAD(c, 3);
+      T hitacc8 = SPLAT(0.0);
       for (int i = 0; i < 3; ++i) {
         const T e = LOAD(y, 6 + i), size = FABS(e);
         macc6 = SELECT(live & (size > macc6), size, macc6);
         const T dacc7 = e - LOAD(lastacc7, i);
         if (k > 0) STORE(acc7, i, LOAD(acc7, i) + SELECT(live, dacc7 * dacc7, SPLAT(0.0)));
         STORE(lastacc7, i, e);
+        hitacc8 = SELECT(size >= limitacc8, SPLAT(1.0), hitacc8);
       }
       STORE(acc6, 0, macc6);
-    }
-    {
-      T macc8 = LOAD(acc8, 0);
-      for (int i = 0; i < 3; ++i) {
-        const T e = LOAD(y, 9 + i), size = FABS(e);
-        macc8 = SELECT(live & (size > macc8), size, macc8);
-      }
-      STORE(acc8, 0, macc8);
+      const T racc8 = SELECT(live & (hitacc8 > 0.0), LOAD(runacc8, 0) + 1.0, SPLAT(0.0));
+      STORE(runacc8, 0, racc8);
+      const T wacc8 = LOAD(acc8, 0);
+      STORE(acc8, 0, SELECT(racc8 > wacc8, racc8, wacc8));
     }
     {
       T macc9 = LOAD(acc9, 0);
-      for (int i = 0; i < 1; ++i) {
-        const T e = LOAD(y, 15 + i), size = FABS(e);
+      for (int i = 0; i < 3; ++i) {
+        const T e = LOAD(y, 9 + i), size = FABS(e);
         macc9 = SELECT(live & (size > macc9), size, macc9);
       }
       STORE(acc9, 0, macc9);
+    }
+    {
+      T macc10 = LOAD(acc10, 0);
+      for (int i = 0; i < 1; ++i) {
+        const T e = LOAD(y, 15 + i), size = FABS(e);
+        macc10 = SELECT(live & (size > macc10), size, macc10);
+      }
+      STORE(acc10, 0, macc10);
     }
     alive = ANY_NEGATIVE(now);
     if (traces) {
@@ -17233,9 +17292,10 @@ EXACT_ long maryland_run_closed_loop_discrete(long steps, const double *x0, cons
     metrics[14 * W + l] = acc6[l];
     for (int i = 0; i < 3; ++i)
       metrics[(15 + i) * W + l] = sqrt(acc7[i * W + l] / fmax(1.0, floor((double)steps / nearbyint(c[7 * W + l] / c[6 * W + l]))));
-    metrics[18 * W + l] = acc8[l];
+    metrics[18 * W + l] = acc8[l] * c[6 * W + l];
     metrics[19 * W + l] = acc9[l];
-    metrics[20 * W + l] = diverged[l];
+    metrics[20 * W + l] = acc10[l];
+    metrics[21 * W + l] = diverged[l];
   }
   return k;
 }
@@ -20128,8 +20188,10 @@ long maryland_run_closed_loop_discrete_ideal(long steps, const double *x0, const
   double acc6[1 * W] ALIGNED_; /* max_abs_voltage_V */
   double acc7[3 * W] ALIGNED_; /* rms_voltage_change_V */
   double lastacc7[3 * W] ALIGNED_; /* the previous row's */
-  double acc8[1 * W] ALIGNED_; /* max_abs_tau_Nm */
-  double acc9[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
+  double acc8[1 * W] ALIGNED_; /* longest_saturation_s */
+  double runacc8[W] ALIGNED_; /* rows at the limit so far */
+  double acc9[1 * W] ALIGNED_; /* max_abs_tau_Nm */
+  double acc10[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -20142,7 +20204,9 @@ long maryland_run_closed_loop_discrete_ideal(long steps, const double *x0, const
   for (int j = 0; j < 1 * W; ++j) acc6[j] = 0.0;
   for (int j = 0; j < 3 * W; ++j) acc7[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc8[j] = 0.0;
+  for (int j = 0; j < W; ++j) runacc8[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc9[j] = 0.0;
+  for (int j = 0; j < 1 * W; ++j) acc10[j] = 0.0;
   for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
@@ -20196,30 +20260,37 @@ long maryland_run_closed_loop_discrete_ideal(long steps, const double *x0, const
     }
     {
       T macc6 = LOAD(acc6, 0);
+      const T limitacc8 = LOAD(c, 3);
+      T hitacc8 = SPLAT(0.0);
       for (int i = 0; i < 3; ++i) {
         const T e = LOAD(y, 6 + i), size = FABS(e);
         macc6 = SELECT(live & (size > macc6), size, macc6);
         const T dacc7 = e - LOAD(lastacc7, i);
         if (k > 0) STORE(acc7, i, LOAD(acc7, i) + SELECT(live, dacc7 * dacc7, SPLAT(0.0)));
         STORE(lastacc7, i, e);
+        hitacc8 = SELECT(size >= limitacc8, SPLAT(1.0), hitacc8);
       }
       STORE(acc6, 0, macc6);
-    }
-    {
-      T macc8 = LOAD(acc8, 0);
-      for (int i = 0; i < 3; ++i) {
-        const T e = LOAD(y, 9 + i), size = FABS(e);
-        macc8 = SELECT(live & (size > macc8), size, macc8);
-      }
-      STORE(acc8, 0, macc8);
+      const T racc8 = SELECT(live & (hitacc8 > 0.0), LOAD(runacc8, 0) + 1.0, SPLAT(0.0));
+      STORE(runacc8, 0, racc8);
+      const T wacc8 = LOAD(acc8, 0);
+      STORE(acc8, 0, SELECT(racc8 > wacc8, racc8, wacc8));
     }
     {
       T macc9 = LOAD(acc9, 0);
-      for (int i = 0; i < 1; ++i) {
-        const T e = LOAD(y, 15 + i), size = FABS(e);
+      for (int i = 0; i < 3; ++i) {
+        const T e = LOAD(y, 9 + i), size = FABS(e);
         macc9 = SELECT(live & (size > macc9), size, macc9);
       }
       STORE(acc9, 0, macc9);
+    }
+    {
+      T macc10 = LOAD(acc10, 0);
+      for (int i = 0; i < 1; ++i) {
+        const T e = LOAD(y, 15 + i), size = FABS(e);
+        macc10 = SELECT(live & (size > macc10), size, macc10);
+      }
+      STORE(acc10, 0, macc10);
     }
     alive = ANY_NEGATIVE(now);
     if (traces) {
@@ -20243,9 +20314,10 @@ long maryland_run_closed_loop_discrete_ideal(long steps, const double *x0, const
     metrics[14 * W + l] = acc6[l];
     for (int i = 0; i < 3; ++i)
       metrics[(15 + i) * W + l] = sqrt(acc7[i * W + l] / fmax(1.0, floor((double)steps / nearbyint(c[7 * W + l] / c[6 * W + l]))));
-    metrics[18 * W + l] = acc8[l];
+    metrics[18 * W + l] = acc8[l] * c[6 * W + l];
     metrics[19 * W + l] = acc9[l];
-    metrics[20 * W + l] = diverged[l];
+    metrics[20 * W + l] = acc10[l];
+    metrics[21 * W + l] = diverged[l];
   }
   return k;
 }
@@ -23771,8 +23843,10 @@ EXACT_ long maryland_run_closed_loop_discrete_armature(long steps, const double 
   double acc6[1 * W] ALIGNED_; /* max_abs_voltage_V */
   double acc7[3 * W] ALIGNED_; /* rms_voltage_change_V */
   double lastacc7[3 * W] ALIGNED_; /* the previous row's */
-  double acc8[1 * W] ALIGNED_; /* max_abs_tau_Nm */
-  double acc9[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
+  double acc8[1 * W] ALIGNED_; /* longest_saturation_s */
+  double runacc8[W] ALIGNED_; /* rows at the limit so far */
+  double acc9[1 * W] ALIGNED_; /* max_abs_tau_Nm */
+  double acc10[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -23785,7 +23859,9 @@ EXACT_ long maryland_run_closed_loop_discrete_armature(long steps, const double 
   for (int j = 0; j < 1 * W; ++j) acc6[j] = 0.0;
   for (int j = 0; j < 3 * W; ++j) acc7[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc8[j] = 0.0;
+  for (int j = 0; j < W; ++j) runacc8[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc9[j] = 0.0;
+  for (int j = 0; j < 1 * W; ++j) acc10[j] = 0.0;
   for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
@@ -23839,30 +23915,37 @@ EXACT_ long maryland_run_closed_loop_discrete_armature(long steps, const double 
     }
     {
       T macc6 = LOAD(acc6, 0);
+      const T limitacc8 = LOAD(c, 3);
+      T hitacc8 = SPLAT(0.0);
       for (int i = 0; i < 3; ++i) {
         const T e = LOAD(y, 6 + i), size = FABS(e);
         macc6 = SELECT(live & (size > macc6), size, macc6);
         const T dacc7 = e - LOAD(lastacc7, i);
         if (k > 0) STORE(acc7, i, LOAD(acc7, i) + SELECT(live, dacc7 * dacc7, SPLAT(0.0)));
         STORE(lastacc7, i, e);
+        hitacc8 = SELECT(size >= limitacc8, SPLAT(1.0), hitacc8);
       }
       STORE(acc6, 0, macc6);
-    }
-    {
-      T macc8 = LOAD(acc8, 0);
-      for (int i = 0; i < 3; ++i) {
-        const T e = LOAD(y, 9 + i), size = FABS(e);
-        macc8 = SELECT(live & (size > macc8), size, macc8);
-      }
-      STORE(acc8, 0, macc8);
+      const T racc8 = SELECT(live & (hitacc8 > 0.0), LOAD(runacc8, 0) + 1.0, SPLAT(0.0));
+      STORE(runacc8, 0, racc8);
+      const T wacc8 = LOAD(acc8, 0);
+      STORE(acc8, 0, SELECT(racc8 > wacc8, racc8, wacc8));
     }
     {
       T macc9 = LOAD(acc9, 0);
-      for (int i = 0; i < 1; ++i) {
-        const T e = LOAD(y, 15 + i), size = FABS(e);
+      for (int i = 0; i < 3; ++i) {
+        const T e = LOAD(y, 9 + i), size = FABS(e);
         macc9 = SELECT(live & (size > macc9), size, macc9);
       }
       STORE(acc9, 0, macc9);
+    }
+    {
+      T macc10 = LOAD(acc10, 0);
+      for (int i = 0; i < 1; ++i) {
+        const T e = LOAD(y, 15 + i), size = FABS(e);
+        macc10 = SELECT(live & (size > macc10), size, macc10);
+      }
+      STORE(acc10, 0, macc10);
     }
     alive = ANY_NEGATIVE(now);
     if (traces) {
@@ -23886,9 +23969,10 @@ EXACT_ long maryland_run_closed_loop_discrete_armature(long steps, const double 
     metrics[14 * W + l] = acc6[l];
     for (int i = 0; i < 3; ++i)
       metrics[(15 + i) * W + l] = sqrt(acc7[i * W + l] / fmax(1.0, floor((double)steps / nearbyint(c[10 * W + l] / c[9 * W + l]))));
-    metrics[18 * W + l] = acc8[l];
+    metrics[18 * W + l] = acc8[l] * c[9 * W + l];
     metrics[19 * W + l] = acc9[l];
-    metrics[20 * W + l] = diverged[l];
+    metrics[20 * W + l] = acc10[l];
+    metrics[21 * W + l] = diverged[l];
   }
   return k;
 }
@@ -26898,8 +26982,10 @@ long maryland_run_closed_loop_discrete_armature_ideal(long steps, const double *
   double acc6[1 * W] ALIGNED_; /* max_abs_voltage_V */
   double acc7[3 * W] ALIGNED_; /* rms_voltage_change_V */
   double lastacc7[3 * W] ALIGNED_; /* the previous row's */
-  double acc8[1 * W] ALIGNED_; /* max_abs_tau_Nm */
-  double acc9[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
+  double acc8[1 * W] ALIGNED_; /* longest_saturation_s */
+  double runacc8[W] ALIGNED_; /* rows at the limit so far */
+  double acc9[1 * W] ALIGNED_; /* max_abs_tau_Nm */
+  double acc10[1 * W] ALIGNED_; /* max_constraint_residual_m2 */
   memcpy(x, x0, sizeof x);
   memcpy(p, params, sizeof p);
   memcpy(c, constants, sizeof c);
@@ -26912,7 +26998,9 @@ long maryland_run_closed_loop_discrete_armature_ideal(long steps, const double *
   for (int j = 0; j < 1 * W; ++j) acc6[j] = 0.0;
   for (int j = 0; j < 3 * W; ++j) acc7[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc8[j] = 0.0;
+  for (int j = 0; j < W; ++j) runacc8[j] = 0.0;
   for (int j = 0; j < 1 * W; ++j) acc9[j] = 0.0;
+  for (int j = 0; j < 1 * W; ++j) acc10[j] = 0.0;
   for (int l = 0; l < W; ++l) diverged[l] = -1.0;
   long k = 0;
   int alive = 1;
@@ -26966,30 +27054,37 @@ long maryland_run_closed_loop_discrete_armature_ideal(long steps, const double *
     }
     {
       T macc6 = LOAD(acc6, 0);
+      const T limitacc8 = LOAD(c, 3);
+      T hitacc8 = SPLAT(0.0);
       for (int i = 0; i < 3; ++i) {
         const T e = LOAD(y, 6 + i), size = FABS(e);
         macc6 = SELECT(live & (size > macc6), size, macc6);
         const T dacc7 = e - LOAD(lastacc7, i);
         if (k > 0) STORE(acc7, i, LOAD(acc7, i) + SELECT(live, dacc7 * dacc7, SPLAT(0.0)));
         STORE(lastacc7, i, e);
+        hitacc8 = SELECT(size >= limitacc8, SPLAT(1.0), hitacc8);
       }
       STORE(acc6, 0, macc6);
-    }
-    {
-      T macc8 = LOAD(acc8, 0);
-      for (int i = 0; i < 3; ++i) {
-        const T e = LOAD(y, 9 + i), size = FABS(e);
-        macc8 = SELECT(live & (size > macc8), size, macc8);
-      }
-      STORE(acc8, 0, macc8);
+      const T racc8 = SELECT(live & (hitacc8 > 0.0), LOAD(runacc8, 0) + 1.0, SPLAT(0.0));
+      STORE(runacc8, 0, racc8);
+      const T wacc8 = LOAD(acc8, 0);
+      STORE(acc8, 0, SELECT(racc8 > wacc8, racc8, wacc8));
     }
     {
       T macc9 = LOAD(acc9, 0);
-      for (int i = 0; i < 1; ++i) {
-        const T e = LOAD(y, 15 + i), size = FABS(e);
+      for (int i = 0; i < 3; ++i) {
+        const T e = LOAD(y, 9 + i), size = FABS(e);
         macc9 = SELECT(live & (size > macc9), size, macc9);
       }
       STORE(acc9, 0, macc9);
+    }
+    {
+      T macc10 = LOAD(acc10, 0);
+      for (int i = 0; i < 1; ++i) {
+        const T e = LOAD(y, 15 + i), size = FABS(e);
+        macc10 = SELECT(live & (size > macc10), size, macc10);
+      }
+      STORE(acc10, 0, macc10);
     }
     alive = ANY_NEGATIVE(now);
     if (traces) {
@@ -27013,9 +27108,10 @@ long maryland_run_closed_loop_discrete_armature_ideal(long steps, const double *
     metrics[14 * W + l] = acc6[l];
     for (int i = 0; i < 3; ++i)
       metrics[(15 + i) * W + l] = sqrt(acc7[i * W + l] / fmax(1.0, floor((double)steps / nearbyint(c[10 * W + l] / c[9 * W + l]))));
-    metrics[18 * W + l] = acc8[l];
+    metrics[18 * W + l] = acc8[l] * c[9 * W + l];
     metrics[19 * W + l] = acc9[l];
-    metrics[20 * W + l] = diverged[l];
+    metrics[20 * W + l] = acc10[l];
+    metrics[21 * W + l] = diverged[l];
   }
   return k;
 }

@@ -35,6 +35,9 @@ class Reduction(StrEnum):
     # controller's samples after the first (the rows / the steps per period, rounded down):
     # the RMS of the change from one controller sample to the next (held between)
     RMS_CHANGE = "rms_change"
+    # one value: the longest stretch of consecutive rows in which some channel's |x| is at
+    # the run's voltage limit (or beyond), times the step, s: how long the supply saturates
+    LONGEST_AT_LIMIT = "longest_at_limit"
 
 
 #: Channel names of the per-limb and the per-axis outputs.
@@ -92,6 +95,8 @@ class Metrics:
     rms_voltage_change_V : tuple of 3 float, V
         The voltage's chatter per motor: the RMS of its change from one controller
         sample to the next (each step, for the continuous PID).
+    longest_saturation_s : float, s
+        The longest time some motor's voltage stays at the voltage limit (0 without one).
     max_abs_tau_Nm : float, N m
     max_constraint_residual_m2 : float, m^2
         Largest |Gamma_i| along the run (0 up to rounding: the IK closes the loop).
@@ -118,6 +123,7 @@ class Metrics:
     rms_voltage_change_V: tuple[float, float, float] = metric(
         "voltage", Reduction.RMS_CHANGE, "V", "rms_voltage_change", LIMBS
     )
+    longest_saturation_s: float = metric("voltage", Reduction.LONGEST_AT_LIMIT, "s")
     max_abs_tau_Nm: float = metric("tau", Reduction.MAX_ABS_ANY, "N m")
     max_constraint_residual_m2: float = metric("residual", Reduction.MAX_ABS_ANY, "m^2")
     simulation_call_wall_time_s: float = 0.0
@@ -191,10 +197,27 @@ def change_samples(steps: int, period_steps: int) -> int:
     return max(1, steps // period_steps)
 
 
-def reduce(reduction: Reduction, values: np.ndarray, period_steps: int = 1) -> np.ndarray:
+def longest_stretch(flags: np.ndarray) -> int:
+    """The length of the longest run of consecutive True entries of ``flags`` (1-D)."""
+    edges = np.diff(np.concatenate([[0], flags.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return int((stops - starts).max(initial=0))
+
+
+def reduce(
+    reduction: Reduction,
+    values: np.ndarray,
+    period_steps: int = 1,
+    dt: float = 0.0,
+    voltage_limit: float = np.inf,
+) -> np.ndarray:
     """``values`` (rows, channels) reduced over the rows as `Reduction` says: shape
     (channels,) for the per-channel reductions, else (1,); ``period_steps``, the rows per
-    controller sample, counts the samples of `Reduction.RMS_CHANGE`."""
+    controller sample, counts the samples of `Reduction.RMS_CHANGE`; the step ``dt`` (s)
+    and the ``voltage_limit`` (V) time `Reduction.LONGEST_AT_LIMIT`."""
+    if reduction is Reduction.LONGEST_AT_LIMIT:
+        at_limit = (np.abs(values) >= voltage_limit).any(axis=1)
+        return np.array([longest_stretch(at_limit) * dt])
     if reduction is Reduction.RMS_CHANGE:
         samples = change_samples(len(values) - 1, period_steps)
         return np.sqrt(np.sum(np.diff(values, axis=0) ** 2, axis=0) / samples)
@@ -210,13 +233,16 @@ def reduce(reduction: Reduction, values: np.ndarray, period_steps: int = 1) -> n
     return np.array([np.sqrt(squared.max())])
 
 
-def metric_row(outputs: dict[str, np.ndarray], period_steps: int = 1) -> np.ndarray:
+def metric_row(
+    outputs: dict[str, np.ndarray], period_steps: int, dt: float, voltage_limit: float
+) -> np.ndarray:
     """A run's metrics from its traces (``outputs`` by `.structure.OUTPUTS` name, each
-    (N + 1, width)) with its controller sampling every ``period_steps`` rows, as the
-    whole-run C gives them: `RUN_COLUMNS` order, not diverged."""
+    (N + 1, width)) with its controller sampling every ``period_steps`` rows, its step
+    ``dt`` (s) and ``voltage_limit`` (V), as the whole-run C gives them: `RUN_COLUMNS`
+    order, not diverged."""
     parts = [
         reduce(spec.reduction, outputs[spec.output].reshape(len(outputs[spec.output]), -1),
-               period_steps)
+               period_steps, dt, voltage_limit)
         for spec in METRICS
     ]  # fmt: skip
     return np.concatenate([*parts, [-1.0]])

@@ -181,6 +181,12 @@ def period_entries(structure: LoopStructure) -> tuple[int, int] | None:
     return structure.constants["period"].start, structure.constants["dt"].start
 
 
+def limit_entries(structure: LoopStructure) -> tuple[int, int]:
+    """Where ``structure``'s constants hold the voltage limit (V) and the step (s): what
+    `..loop.metrics.Reduction.LONGEST_AT_LIMIT` reads."""
+    return structure.constants["voltage_limit"].start, structure.constants["dt"].start
+
+
 def noise_entries(structure: LoopStructure) -> tuple[int, int] | None:
     """Where ``structure``'s inputs hold the measurement noise block and the controller's
     sample flag (``tick``), or None for a step that reads no noise."""

@@ -167,6 +167,7 @@ def render_report(
             "voltage chatter (RMS change per sample), motors 1-3",
             ", ".join(f"{v:.4g}" for v in metrics.rms_voltage_change_V) + " V",
         ),
+        ("longest stretch at the voltage limit", _number(metrics.longest_saturation_s, "s")),
         ("max |tau|", _number(metrics.max_abs_tau_Nm, "N m")),
         ("max constraint residual", f"{metrics.max_constraint_residual_m2:.2g} m^2"),
         ("RK4 steps", str(metrics.steps)),

@@ -8,6 +8,7 @@ voltage, torque and constraint residual, and the files.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from ..model.robot import without_round_off
@@ -88,6 +89,10 @@ def run_summary(
     )
     chatter = ", ".join(f"{v:.4g}" for v in metrics.rms_voltage_change_V)
     lines.append(f"  voltage chatter (RMS change per controller sample) = {chatter} V")
+    if math.isfinite(limit := settings.controller.voltage_limit):
+        lines.append(
+            f"  longest stretch at the {limit:g} V limit = {metrics.longest_saturation_s:.4g} s"
+        )
     lines.append(
         f"  simulation call {metrics.simulation_call_wall_time_s * 1e3:.1f} ms; "
         f"total with outputs {total:.2f} s"

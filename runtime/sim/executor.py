@@ -41,7 +41,13 @@ import numpy as np
 from ..choices import Engine, parse_choice
 from ..loop.graph import build_step
 from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS, Metrics, metric_row
-from ..loop.structure import OUTPUTS, LoopStructure, needs_general, period_steps_of
+from ..loop.structure import (
+    OUTPUTS,
+    LoopStructure,
+    limit_entries,
+    needs_general,
+    period_steps_of,
+)
 from ..model.compiled import compile_cached
 from ..model.fastcall import BufferedFunction
 from .run_inputs import RunBatch
@@ -278,7 +284,9 @@ def _execute_casadi(batch: RunBatch, engine: Engine, threads: int, wanted: set[i
                 kept[run] = _split(structure, rows[:diverged])
             continue
         traces = _split(structure, rows)
-        metrics[run] = metric_row(traces.outputs, period_steps_of(structure, batch.constants[run]))
+        constants = batch.constants[run]
+        limit, dt = (constants[k] for k in limit_entries(structure))
+        metrics[run] = metric_row(traces.outputs, period_steps_of(structure, constants), dt, limit)
         if run in wanted:
             kept[run] = traces
     return BatchOutput(metrics, failures, kept, engine, wall_time, steps)

@@ -164,9 +164,26 @@ def test_feedforward_reduces_the_error(maryland, gains, paper_run):
     assert feedforward.metrics.worst_rms_error_rad < 0.1 * paper_run.metrics.worst_rms_error_rad
 
 
-def test_voltage_limit_is_respected(maryland, gains):
+def _longest_at(voltage: np.ndarray, limit: float) -> int:
+    """The most consecutive rows in which some motor's |V| is at ``limit``, counted row by
+    row (the metric's own count is NumPy's run lengths, and the C's)."""
+    longest = stretch = 0
+    for row in np.abs(voltage):
+        stretch = stretch + 1 if row.max() >= limit else 0
+        longest = max(longest, stretch)
+    return longest
+
+
+def test_voltage_limit_is_respected_and_its_saturation_timed(maryland, gains, paper_run):
     limited = run(maryland, Controller(gains, voltage_limit=1.0))
     assert np.abs(limited.voltage).max() <= 1.0 + 1e-12
+    longest = _longest_at(limited.voltage, 1.0)
+    assert longest > 10  # the paper run peaks at 1.21 V: at 1.0 V it saturates a while
+    assert limited.metrics.longest_saturation_s == pytest.approx(longest * 1e-3, rel=1e-12)
+    assert paper_run.metrics.longest_saturation_s == 0.0  # no limit, never saturated
+    sampled = run(maryland, Controller(gains, voltage_limit=1.0, mode="discrete", rate=500.0))
+    expected = _longest_at(sampled.voltage, 1.0) * 1e-3
+    assert expected > 0 and sampled.metrics.longest_saturation_s == pytest.approx(expected)
 
 
 def test_armature_motor_approaches_the_ideal_one(maryland, gains, paper_run):

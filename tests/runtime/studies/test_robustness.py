@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from helpers import run_cli
-from maryland import load_sweep
+from maryland import RunSpec, load_sweep, simulate
 from maryland.runtime.studies.robustness import (
     RobustnessSpec,
     assess,
@@ -100,6 +100,44 @@ def test_the_failures_are_the_rows_past_the_criterion(tmp_path, study):
     assert [f["factor"] for f in record["influence"]] == ["K_m", "m_p"]  # the motor decides
     assert (tmp_path / "out" / "robustness.png").stat().st_size > 0
     assert "failure probability" in result.stdout
+
+
+SATURATION_STUDY = """
+[base]
+preset = "maryland"
+duration = 3.0
+
+[design]
+kind = "lhs"
+samples = 12
+seed = 1
+
+[[factor]]
+name = "voltage_limit"
+distribution = "uniform"
+low = 0.6
+high = 1.6
+
+[[criterion]]
+metric = "longest_saturation_s"
+above = 0.05
+"""
+
+
+def test_a_voltage_at_its_limit_for_longer_than_a_time_is_a_criterion(tmp_path):
+    """The voltage at its limit for longer than 0.05 s: the variants whose longest stretch
+    at the limit is longer, each timed as its run alone times it."""
+    path = tmp_path / "saturation.toml"
+    path.write_text(SATURATION_STUDY)
+    spec = RobustnessSpec.from_toml(path)
+    folder = run_sweep(spec.sweep, tmp_path / "out", group_size=4)
+    table = load_sweep(folder)
+    longest = table["longest_saturation_s"].to_numpy()
+    result = assess(folder, spec)
+    assert result.failures == int((longest > 0.05).sum()) and 0 < result.failures < 12
+    run = RunSpec(duration=3.0, voltage_limit=float(table["voltage_limit"][0])).resolve()
+    alone = simulate(run.robot, run.settings).metrics.longest_saturation_s
+    assert longest[0] == pytest.approx(alone, rel=1e-12)
 
 
 def test_a_finished_study_resumes_and_a_new_criterion_runs_nothing(tmp_path, study):
