@@ -250,7 +250,7 @@ def search_weights(
     if not finished:  # the paper's weights failed, and so did every candidate
         raise DivergenceError(
             f"none of the {evaluated} candidates (the paper's weights and every other) ran to "
-            f"the end: the paper's {_reason(robot, paper_cases, _PAPER_WEIGHTS)}"
+            f"the end; the paper's weights: {_reason(robot, paper_cases, _PAPER_WEIGHTS)}"
         )
     if best_score == math.inf:  # runs finished, but none met the limits
         assert limits is not None

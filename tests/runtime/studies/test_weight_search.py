@@ -61,7 +61,10 @@ def test_failed_candidates_are_listed_with_their_likely_cause(maryland_params, t
 
 
 def test_a_search_where_nothing_runs_says_so(maryland_params, trajectory):
-    with pytest.raises(DivergenceError, match=r"none of the 3 runs .* the paper's diverged"):
+    with pytest.raises(
+        DivergenceError,
+        match=r"none of the 3 candidates .* paper's weights: the simulation diverged",
+    ):
         tune(maryland_params, trajectory, voltage_limit=0.3, candidates=2, rounds=1)
 
 
