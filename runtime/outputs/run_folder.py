@@ -27,8 +27,10 @@ CSV/NPZ columns (SI units): ``t`` (s); ``p_x, p_y, p_z`` (m); ``p_dot_x, ...``
 (m/s); ``p_ref_x, ...`` (m); ``position_error_x, ...`` (p_ref - p, m);
 ``theta_ref_1..3``, ``theta1_1..3``, ``error_1..3`` (rad, error = theta_ref -
 theta1); ``voltage_1..3`` (V); ``tau_1..3`` (N m); ``lam_1..3`` (N/m);
-``residual`` (max |Gamma_i|, m^2); and, when the linear single-link comparison
-was run, ``theta1_linear_1`` (rad).
+``residual`` (max |Gamma_i|, m^2); with the discrete controller
+``theta1_measured_1..3`` (rad, the angles it read: noise and encoder counts, held between
+samples); and, when the linear single-link comparison was run, ``theta1_linear_1``
+(rad).
 """
 
 from __future__ import annotations
@@ -71,6 +73,9 @@ def columns(result: SimulationResult, linear: np.ndarray | None = None) -> dict[
         for limb, values in enumerate(getattr(result, name).T, start=1):
             table[f"{name}_{limb}"] = values
     table["residual"] = result.residual
+    if result.settings.controller_rate is not None:  # what a real robot's log holds
+        for limb, values in enumerate(result.measured_theta1().T, start=1):
+            table[f"theta1_measured_{limb}"] = values
     if linear is not None:
         table["theta1_linear_1"] = linear
     return table

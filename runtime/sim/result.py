@@ -11,9 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..choices import Engine
+from ..loop.graph import encoder_reading
 from ..loop.metrics import Metrics
 from ..model.params import Params
 from .executor import BatchOutput
+from .noise import loop_draws
 from .run_inputs import RunBatch
 from .settings import RunSettings
 
@@ -80,6 +82,22 @@ class SimulationResult:
             params=params,
             engine=output.engine,
         )
+
+    def measured_theta1(self) -> np.ndarray:
+        """The angles the controller read, rad, (N + 1, 3): the discrete controller's
+        reading at each sample (theta1 plus its noise draw, then the encoder's count;
+        derive/CONVENTIONS.md section 5), held to the next sample; the continuous PID
+        reads theta1 itself."""
+        controller = self.settings.controller
+        if self.settings.controller_rate is None:
+            return self.theta1
+        samples = np.arange(0, len(self.t), self.settings.period_steps)
+        angle = self.theta1[samples]
+        if controller.noise_std:
+            angle = angle + controller.noise_std * loop_draws(self.settings.seed, len(samples))
+        if controller.encoder_counts:
+            angle = encoder_reading(angle, controller.encoder_counts)
+        return np.repeat(angle, self.settings.period_steps, axis=0)[: len(self.t)]
 
     def settings_record(self) -> dict[str, object]:
         """What ran, as plain JSON values: the robot's name, the settings, the engine."""

@@ -87,6 +87,24 @@ def test_the_controller_reads_whole_counts_of_the_encoder(maryland):
     assert len(np.unique(np.round(in_counts[:, 0]))) > 1  # it moves through counts
 
 
+def test_the_measured_angles_are_what_the_controller_read(maryland):
+    """With K_p alone and no delay, V = K_p (theta_ref - theta_measured) at each sample
+    (500 Hz on the 1 ms step: every other row), the reading held between: what
+    results.csv's theta1_measured columns hold."""
+    settings = _settings(PIDGains(0.0, 16.78, 0.0), seed=2, encoder_counts=2**14,
+                         noise_std=2e-4)  # fmt: skip
+    settings = dataclasses.replace(
+        settings, controller=dataclasses.replace(settings.controller, rate=500.0), duration=0.3
+    )
+    result = simulate(maryland, settings)
+    measured = result.measured_theta1()
+    samples = slice(0, None, 2)
+    expected = result.theta_ref[samples] - result.voltage[samples] / 16.78
+    assert np.abs(measured[samples] - expected).max() < 1e-12
+    assert np.array_equal(measured[1::2], measured[0:-1:2])  # held to the next sample
+    assert np.abs(measured - result.theta1).max() > 1e-4  # the noise is in it
+
+
 def test_a_delay_of_k_samples_shifts_the_voltage_by_k_periods_open_loop(maryland_params):
     """A motor too weak to move the robot (K_m 1e-12, no gravity) opens the loop: the
     measurements are the same whatever the delay, and the voltage K samples late."""
