@@ -148,7 +148,9 @@ def cmd_margins(args: argparse.Namespace) -> int:
     if args.pose is not None and args.trajectory is not None:
         raise ParameterError("--pose and --trajectory: give one (a pose, or poses along it)")
     if args.points < 1:
-        raise ParameterError(f"--points {args.points}: the poses along the trajectory, >= 1")
+        raise ParameterError(
+            f"points (--points) = {args.points}: the poses along the trajectory, >= 1"
+        )
     sensing = (("--encoder-counts", spec.encoder_counts), ("--noise-std", spec.noise_std))
     for option, value in sensing:
         if value:

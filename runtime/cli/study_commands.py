@@ -40,6 +40,8 @@ from .run_commands import DEFAULT_RUN_FOLDER
 SEARCHES = ("gains", "weights")
 #: Failed tuning candidates listed by name (the rest are counted).
 SHOWN_FAILURES = 5
+#: Output folder of ``tune`` unless told otherwise (not a run's: it holds no run).
+DEFAULT_TUNE_FOLDER = Path("tune-out")
 #: Output folder of a sweep, and of a robustness study, unless told otherwise.
 DEFAULT_SWEEP_FOLDER, DEFAULT_ROBUSTNESS_FOLDER = Path("sweep-out"), Path("robustness-out")
 
@@ -114,8 +116,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         f"{DEFAULT_MARGIN_POINTS})",
     )  # fmt: skip
     tune.add_argument(
-        "--out", type=Path, default=DEFAULT_RUN_FOLDER,
-        help="folder for the comparison plot and the tuned design's margins.json",
+        "--out", type=Path, default=DEFAULT_TUNE_FOLDER, metavar="DIR",
+        help="folder for the comparison plot and the tuned design's margins.json (default "
+        f"./{DEFAULT_TUNE_FOLDER})",
     )  # fmt: skip
     tune.set_defaults(func=cmd_tune)
 
@@ -326,11 +329,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
     check = "holds" if holds else "does NOT hold (stiff gains: use a smaller step)"
     print(f"  at a quarter of the step the best gives {finer.worst_rms_error_rad:.4g} rad: {check}")
     report = margins(robot, tuned, points=args.points)
+    nominal = "" if uncertainty is None else ", the nominal robot: margins.json"
     least = report.minimum()
     delay = min(min(loop.delay_margin_s for loop in pose.loops) for pose in report.poses)
     common = min(pose.common_delay_margin_s for pose in report.poses)
     print(
-        f"  margins along the trajectory ({args.points} poses): least disk margin "
+        f"  margins along the trajectory ({args.points} poses{nominal}): least disk margin "
         f"{least['disk_margin']:.3g} (loop {least['loop']} at t = {least['t']:.3g} s), "
         f"least delay margin {delay * 1e3:.3g} ms (all loops at once {common * 1e3:.3g} ms), "
         f"least all-loop disk margin {min(p.simultaneous_disk_margin for p in report.poses):.3g}"

@@ -260,7 +260,9 @@ def _descend(
     from scipy.optimize import minimize  # on use: SciPy's optimiser imports slowly
 
     if not (isinstance(max_runs, int) and max_runs >= 2):
-        raise ParameterError(f"max_runs = {max_runs!r} must be a whole number >= 2")
+        raise ParameterError(
+            f"max_runs (--max-runs) = {max_runs!r}: it must be a whole number >= 2"
+        )
     start_time = time.perf_counter()
     start_cost, _, start_gains = evaluate(start)
     counts = {"runs": 1, "diverged": 0, "beyond_step": 0}

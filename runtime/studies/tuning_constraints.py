@@ -68,7 +68,7 @@ class TuningConstraints:
         )
         for name, value, high, unit in limits:
             if value is not None and not 0.0 < value < high:
-                valid = f"between 0 and {high:g}" if high < math.inf else "> 0 and finite"
+                valid = f"above 0 and below {high:g}" if high < math.inf else "> 0 and finite"
                 raise ParameterError(f"{name} = {value!r}{unit}: it must be {valid}")
         if isinstance(self.points, bool) or not isinstance(self.points, int) or self.points < 1:
             raise ParameterError(

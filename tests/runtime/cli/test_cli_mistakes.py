@@ -84,7 +84,7 @@ def test_an_unwritable_out_is_refused_before_the_work(tmp_path, command):
     ("args", "message"),
     [
         (("--min-disk-margin", "3"), "min_disk_margin (--min-disk-margin) = 3.0: it must be "
-         "between 0 and 2"),
+         "above 0 and below 2"),
         (("--min-delay-margin", "0"), "min_delay_margin_s (--min-delay-margin) = 0.0 s"),
         (("--max-chatter", "-0.1"), "max_chatter_V (--max-chatter) = -0.1 V: it must be > 0"),
         (("--points", "0"), "points (--points) = 0: the poses along the trajectory, >= 1"),

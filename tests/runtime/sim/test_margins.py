@@ -250,7 +250,7 @@ def test_margins_along_the_trajectory_write_json_a_plot_and_a_table(tmp_path):
     [
         (["--pose", "0", "0", "0.6"], "unreachable"),
         (["--pose", "0", "0", "0.0826"], "singular pose"),
-        (["--points", "0"], "--points 0"),
+        (["--points", "0"], "points (--points) = 0"),
         (["--pose", "0", "0", "0.3", "--trajectory", "paper"], "give one"),
         (["--mode", "discrete", "--rate", "1000", "--encoder-counts", "4096"], "linear loop"),
         (["--noise-std", "1e-4"], "noise"),

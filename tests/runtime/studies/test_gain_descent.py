@@ -52,7 +52,9 @@ def test_a_descent_cut_short_keeps_its_best_and_says_so(maryland, settings):
 
 
 def test_bad_starts_are_refused(maryland, settings):
-    with pytest.raises(ParameterError, match=r"max_runs = 1 must be a whole number >= 2"):
+    with pytest.raises(
+        ParameterError, match=r"max_runs \(--max-runs\) = 1: it must be a whole number >= 2"
+    ):
         descend_gains(maryland, settings, max_runs=1)
     zero = dataclasses.replace(settings, controller=Controller(PIDGains(0.0, 10.0, 1.0)))
     with pytest.raises(ParameterError, match=r"must all be > 0 \(the search is in log K\)"):

@@ -136,8 +136,8 @@ def test_limits_nothing_meets_are_refused_naming_the_nearest_miss(real):
     ("limits", "message"),
     [
         ({"min_disk_margin": 2.5}, "min_disk_margin (--min-disk-margin) = 2.5: it must be "
-         "between 0 and 2"),
-        ({"min_disk_margin": 0.0}, "between 0 and 2"),
+         "above 0 and below 2"),
+        ({"min_disk_margin": 0.0}, "above 0 and below 2"),
         ({"min_delay_margin_s": -1e-3}, "min_delay_margin_s (--min-delay-margin) = -0.001 s"),
         ({"max_chatter_V": math.inf}, "max_chatter_V (--max-chatter) = inf V: it must be > 0"),
         ({"max_chatter_V": math.nan}, "max_chatter_V (--max-chatter) = nan V"),

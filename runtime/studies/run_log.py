@@ -1,0 +1,164 @@
+"""A logged run of a robot, as ``maryland identify`` reads it: CSV with a header.
+
+The columns, by the names of ``maryland simulate``'s results.csv:
+
+- ``t``: time, s, increasing (uniform or not);
+- the input: ``voltage_1..3`` (V; the plant's torque is K_m V) or ``tau_1..3`` (N m),
+  applied from its row's time to the next row's (held);
+- the measured input-joint angles: ``theta1_1..3`` (rad), or ``theta1_measured_1..3``
+  where the file has them (what a discrete controller read: a simulated run's
+  results.csv has both, the true and the measured angles; the measured ones are what a
+  real robot logs, so they are preferred).
+
+``columns`` maps these names to a file's own (``{"voltage_1": "u1", ...}``). Any other
+column is ignored (`RunLog.ignored` lists them).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError
+
+JOINTS = ("1", "2", "3")
+#: The input columns, by kind: the voltage (V) or the torque (N m) of each motor.
+INPUTS = {"voltage": tuple(f"voltage_{j}" for j in JOINTS),
+          "tau": tuple(f"tau_{j}" for j in JOINTS)}  # fmt: skip
+#: The angle columns, in order of preference: the measured, then the plain ones.
+ANGLES = (tuple(f"theta1_measured_{j}" for j in JOINTS), tuple(f"theta1_{j}" for j in JOINTS))
+#: Every name a log's columns can be mapped to.
+LOG_NAMES = ("t", *INPUTS["voltage"], *INPUTS["tau"], *ANGLES[0], *ANGLES[1])
+
+
+@dataclass(frozen=True)
+class RunLog:
+    """One logged run.
+
+    Attributes
+    ----------
+    source : str
+        Where it came from (the file).
+    t : ndarray, shape (N,), s
+    inputs : ndarray, shape (N, 3)
+        V or N m (``input_kind``), held from each row to the next.
+    input_kind : {"voltage", "tau"}
+    theta : ndarray, shape (N, 3), rad
+        The measured angles.
+    angle_columns : tuple of str
+        The file's columns they came from.
+    ignored : tuple of str
+        The file's columns not read.
+    """
+
+    source: str
+    t: np.ndarray
+    inputs: np.ndarray
+    input_kind: str
+    theta: np.ndarray
+    angle_columns: tuple[str, ...]
+    ignored: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def rows(self, start: int, stop: int) -> RunLog:
+        """Rows ``start`` to ``stop`` (exclusive) as a log of their own."""
+        return RunLog(self.source, self.t[start:stop], self.inputs[start:stop],
+                      self.input_kind, self.theta[start:stop], self.angle_columns,
+                      self.ignored)  # fmt: skip
+
+
+def parse_columns(text: str) -> dict[str, str]:
+    """``--columns name=column,...`` as a mapping, each name one of `LOG_NAMES`."""
+    mapping: dict[str, str] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, equals, column = item.partition("=")
+        name, column = name.strip(), column.strip()
+        if not equals or not name or not column:
+            raise ParameterError(f"--columns {item!r}: give name=column, for example voltage_1=u1")
+        if name not in LOG_NAMES:
+            raise ParameterError(
+                f"--columns {item!r}: {name!r} is not a log column; valid: {', '.join(LOG_NAMES)}"
+            )
+        mapping[name] = column
+    return mapping
+
+
+def read_log(path: str | Path, columns: Mapping[str, str] | None = None) -> RunLog:
+    """Read a logged run from CSV (see the module's docstring).
+
+    Raises
+    ------
+    ParameterError
+        A missing file or column, a value that is not a finite number (its row and column
+        named), times that do not increase.
+    """
+    path = Path(path)
+    rename = dict(columns or {})
+    try:
+        with path.open(newline="", encoding="utf-8") as handle:
+            lines = list(csv.reader(handle))
+    except FileNotFoundError:
+        raise ParameterError(f"{path}: no such log file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"{path}: cannot read the log: {exc}") from None
+    if not lines:
+        raise ParameterError(f"{path}: the log is empty; it needs a header row and data rows")
+    header = [name.strip() for name in lines[0]]
+    where = {name: k for k, name in enumerate(header)}
+
+    def column_of(name: str) -> str:
+        return rename.get(name, name)
+
+    def present(names: tuple[str, ...]) -> bool:
+        return all(column_of(name) in where for name in names)
+
+    for name, column in rename.items():
+        if column not in where:
+            raise ParameterError(
+                f"{path}: --columns {name}={column}: the log has no column {column!r}"
+            )
+    kinds = [kind for kind, names in INPUTS.items() if present(names)]
+    angles = next((names for names in ANGLES if present(names)), None)
+    if column_of("t") not in where or not kinds or angles is None:
+        raise ParameterError(
+            f"{path}: a log needs the columns t, voltage_1..3 (or tau_1..3) and theta1_1..3 "
+            f"(or give --columns name=column,...); it has {', '.join(header) or 'none'}"
+        )
+    if len(kinds) > 1:
+        raise ParameterError(
+            f"{path}: the log has both voltage_1..3 and tau_1..3; say which drives the plant "
+            "with --columns (map only one of them), or drop one"
+        )
+    kind = kinds[0]
+    read = (column_of("t"), *(column_of(n) for n in INPUTS[kind]), *(column_of(n) for n in angles))
+    data = np.empty((len(lines) - 1, len(read)))
+    for row, line in enumerate(lines[1:]):
+        for j, column in enumerate(read):
+            text = line[where[column]] if where[column] < len(line) else ""
+            try:
+                value = float(text)
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                raise ParameterError(
+                    f"{path}: row {row + 1} (line {row + 2}), column {column}: {text.strip()!r} "
+                    "is not a finite number"
+                )
+            data[row, j] = value
+    t = data[:, 0]
+    steps = np.diff(t)
+    if (steps <= 0).any():
+        bad = int(np.argmax(steps <= 0)) + 1
+        raise ParameterError(
+            f"{path}: row {bad + 1} (line {bad + 2}): t = {t[bad]:.10g} s does not increase "
+            f"from the row before's {t[bad - 1]:.10g} s; the times must increase"
+        )
+    ignored = tuple(name for name in header if name not in read)
+    return RunLog(str(path), t, data[:, 1:4], kind, data[:, 4:7], tuple(read[4:7]), ignored)
