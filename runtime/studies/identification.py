@@ -1,0 +1,687 @@
+"""Fit a robot's parameters to logged runs (``maryland identify``): multiple-shooting
+output error, with the identifiability of the asked names checked first.
+
+The method. Each log (`.run_log.RunLog`: times, the inputs that drove the plant, the
+measured input-joint angles) is cut into segments of `SEGMENT_ROWS` rows. On each
+segment the plant (the generated task-space forward dynamics with the joints' friction;
+tau = K_m V, the driver's torque limit if any, the input held from row to row; RK4 on
+the log's own times) starts from a state of its own, p and p_dot, fitted with the
+parameters. No simulation runs longer than a segment, so the plant, open-loop unstable
+(gravity on a raised input link), cannot run away from the data, as it does in an
+output-error fit over a whole 18 s log; and no controller is simulated, so neither its
+gains nor its noise enter: the logged inputs are what drove the robot. The fit minimises
+the squared difference of the measured and the simulated angles over every row
+(Levenberg-Marquardt, the segments' states eliminated by a Schur complement at each
+iteration) with exact sensitivities of the discrete RK4 map: CasADi's algorithmic
+differentiation through the generated model, compiled once into the cache.
+
+The measurement error (an encoder's rounding, noise) is then the only error, so the
+least-squares covariance s^2 N^-1 of the reduced normal matrix N (the parameters' block
+with the segments' states eliminated) gives the standard errors and 95 % intervals, and
+N / s^2 is the Fisher information of the names on these logs: its rank and condition
+number (of its correlation form, unit-free) are reported, and a set it cannot separate
+is refused before the fit. The masses are checked by the model's structure first: m_a,
+m_b, m_p and I_m enter only through m_P, I_eq and the gravity coefficient
+(derive/CONVENTIONS.md section 4).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import MarylandError, ParameterError
+from ..loop.graph import model_functions
+from ..model.compiled import compile_cached
+from ..model.params import (
+    FIELD_UNITS,
+    FRICTION_KEYS,
+    FRICTION_NAMES,
+    MASS_NAMES,
+    PARAM_NAMES,
+    Params,
+)
+from ..model.robot import Robot
+from .run_log import RunLog
+
+#: Rows of a segment: each starts from a state of its own (0.25 s of a 1 kHz log).
+SEGMENT_ROWS = 250
+#: A log's last rows fewer than this make no segment of their own (too few to fit its state).
+MIN_SEGMENT_ROWS = 20
+#: The geometry a fit may estimate (phi and gravity are not).
+GEOMETRY_NAMES = ("a", "b", "d", "e", "r", "h", "s", "f")
+#: The parameter-vector entries the segment function differentiates, then K_m.
+_ENTRIES = (*GEOMETRY_NAMES, *MASS_NAMES, *FRICTION_NAMES)
+_Z = (*_ENTRIES, "K_m")
+#: Every name ``--estimate`` takes: a parameter, a friction entry for the three joints
+#: (``viscous``) or one (``viscous_2``), the motor constant.
+ESTIMABLE = (*GEOMETRY_NAMES, *MASS_NAMES, *FRICTION_KEYS, *FRICTION_NAMES, "K_m")
+#: The unit of each estimable name.
+UNITS = {
+    **{name: FIELD_UNITS[name] for name in (*GEOMETRY_NAMES, *MASS_NAMES)},
+    **{name: unit for key, (unit, _) in FRICTION_KEYS.items()
+       for name in (key, f"{key}_1", f"{key}_2", f"{key}_3")},
+    "K_m": "N m/V",
+}  # fmt: skip
+#: Below this fraction of the largest eigenvalue of the Fisher information's correlation
+#: form, a direction is unseen (rank); a pair correlated beyond `NEAR_CORRELATION` warns.
+RANK_TOLERANCE, NEAR_CORRELATION = 1e-9, 0.99
+#: The fit stops when an accepted step lowers the squared error by less than this
+#: fraction (a step of about 0.01 standard errors on a 1 kHz log), the first fit of the
+#: segments' states alone at `STATES_CONVERGENCE`; after `MAX_ITERATIONS` it stops
+#: unconverged.
+CONVERGENCE, STATES_CONVERGENCE, MAX_ITERATIONS = 1e-9, 1e-4, 60
+#: Standard normal quantile of the two-sided 95 % interval.
+Z95 = 1.959963984540054
+METHOD = (
+    "multiple-shooting output error: the plant driven by the logged inputs from a fitted "
+    f"state every {SEGMENT_ROWS} rows, Levenberg-Marquardt with exact RK4 sensitivities; "
+    "standard errors from the least-squares covariance"
+)
+
+
+class IdentificationError(MarylandError, RuntimeError):
+    """The fit could not be made: it diverged, or the data cannot separate the names."""
+
+
+class IdentificationWarning(UserWarning):
+    """A fit that ran but whose result needs care: names nearly confounded, a bound hit."""
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One estimated name: its value, standard error and 95 % interval, in its unit
+    (`UNITS`), and where the fit started."""
+
+    value: float
+    standard_error: float
+    ci95: tuple[float, float]
+    start: float
+
+    def record(self) -> dict[str, object]:
+        return {"value": self.value, "standard_error": self.standard_error,
+                "ci95": list(self.ci95), "start": self.start}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class FittedLog:
+    """A log's fitted rows: times (s), measured and simulated angles (rad), (rows, 3)."""
+
+    source: str
+    t: np.ndarray
+    measured: np.ndarray
+    fitted: np.ndarray
+    held_out: bool
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What ``identify`` found.
+
+    Attributes
+    ----------
+    estimates : dict of str to Estimate
+    params : Params
+        The start with the estimates in.
+    K_m : float
+        The motor constant, N m/V (estimated, or the start's).
+    rms_fit_rad, rms_holdout_rad : float
+        RMS of measured minus simulated angles over the fitted rows, and over the held-out
+        rows (their segments' states fitted, the parameters held; NaN without a holdout).
+    fisher_rank : int
+    fisher_condition : float
+        Of the Fisher information's correlation form (unit-free).
+    correlations : ndarray, shape (k, k)
+    iterations : int
+    converged : bool
+    logs : tuple of FittedLog
+    """
+
+    estimates: dict[str, Estimate]
+    params: Params
+    K_m: float
+    rms_fit_rad: float
+    rms_holdout_rad: float
+    fisher_rank: int
+    fisher_condition: float
+    correlations: np.ndarray
+    iterations: int
+    converged: bool
+    logs: tuple[FittedLog, ...]
+
+    def record(self) -> dict[str, object]:
+        """identification.json."""
+        return {
+            "estimates": {name: e.record() for name, e in self.estimates.items()},
+            "K_m": self.K_m,
+            "rms_fit_rad": self.rms_fit_rad,
+            "rms_holdout_rad": None if math.isnan(self.rms_holdout_rad) else self.rms_holdout_rad,
+            "fisher_rank": self.fisher_rank,
+            "fisher_condition": self.fisher_condition,
+            "correlations": self.correlations.tolist(),
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "method": METHOD,
+        }
+
+
+# --- the names ----------------------------------------------------------------------
+
+
+def _entries_of(name: str, params: Params, names: Sequence[str]) -> list[str]:
+    """The `_Z` entries one name moves: a friction key its three joints', a Coulomb entry
+    its static one too where the start's static follows it (no ``static`` in the file)."""
+    if name in FRICTION_KEYS:
+        moved = [f"{name}_{i}" for i in (1, 2, 3)]
+    else:
+        moved = [name]
+    follows = params.friction.static is None and not any(n.startswith("static") for n in names)
+    if follows:
+        moved += [m.replace("coulomb", "static") for m in moved if m.startswith("coulomb")]
+    return moved
+
+
+def check_names(names: Sequence[str], params: Params, input_kind: str) -> None:
+    """Refuse names that do not exist, repeat, overlap, or that the model's structure
+    cannot separate (with the combinations it sees)."""
+    if not names:
+        raise ParameterError(f"--estimate: give at least one name; valid: {', '.join(ESTIMABLE)}")
+    for name in names:
+        if name not in ESTIMABLE:
+            raise ParameterError(
+                f"--estimate {name}: not a parameter a fit can estimate; valid: "
+                f"{', '.join(ESTIMABLE)}"
+            )
+    if len(set(names)) < len(names):
+        twice = next(n for n in names if names.count(n) > 1)
+        raise ParameterError(f"--estimate {twice} is given twice")
+    for key in FRICTION_KEYS:
+        joints = [n for n in names if n.startswith(f"{key}_")]
+        if key in names and joints:
+            raise ParameterError(
+                f"--estimate {key} and {joints[0]} overlap: {key} is the three joints' "
+                f"value; give {key}, or {key}_1 .. {key}_3"
+            )
+        if key in names:
+            values = getattr(params.friction, key if key != "static" else "breakaway")
+            if len(set(values)) > 1:
+                raise ParameterError(
+                    f"--estimate {key}: the start's {key} differs by joint {values}; estimate "
+                    f"{key}_1 .. {key}_3 instead"
+                )
+    if input_kind == "tau" and "K_m" in names:
+        raise ParameterError(
+            "--estimate K_m: the log gives the torques (tau_1..3), so the motor constant "
+            "does not enter; a log of voltages (voltage_1..3) can estimate it"
+        )
+    if not params.has_dynamics:
+        raise ParameterError(
+            f"{params.name}: the start has no masses ([mass]); identification needs a start "
+            "value of every mass (a guess will do)"
+        )
+    _check_mass_structure(names, params)
+
+
+def _check_mass_structure(names: Sequence[str], params: Params) -> None:
+    """m_a, m_b, m_p and I_m enter the dynamics only through m_P = m_p + 3 m_b, I_eq =
+    I_m + m_a a^2/3 + m_b a^2 and the gravity coefficient (m_a/2 + m_b) g a: a set of
+    them whose columns in those three are dependent cannot be estimated."""
+    asked = [name for name in MASS_NAMES if name in names]
+    if len(asked) < 2:
+        return
+    a, g = params.a, float(np.linalg.norm(params.gravity))
+    columns = {"m_a": (0.0, a * a / 3, g * a / 2), "m_b": (3.0, a * a, g * a),
+               "m_p": (1.0, 0.0, 0.0), "I_m": (0.0, 1.0, 0.0)}  # fmt: skip
+    matrix = np.array([columns[name] for name in asked]).T
+    matrix = matrix / np.linalg.norm(matrix, axis=0)
+    rank = int(np.linalg.matrix_rank(matrix, tol=1e-9))
+    if rank < len(asked):
+        raise ParameterError(
+            f"--estimate {', '.join(asked)}: they enter the dynamics only through "
+            "m_P = m_p + 3 m_b, I_eq = I_m + m_a a^2/3 + m_b a^2 and the gravity coefficient "
+            f"(m_a/2 + m_b) g a (derive/CONVENTIONS.md section 4), so any data sees {rank} "
+            f"combinations of these {len(asked)}: estimate at most {rank} of them and hold "
+            "the others at their values"
+        )
+
+
+# --- the segment function -----------------------------------------------------------
+
+
+@functools.cache
+def segment_function() -> ca.Function:
+    """(x0 [6], u [3 x L], h [1 x L], params, K_m, torque_limit) -> (theta [3 x L],
+    dtheta [3 x (6 + n_z) L]): one segment of `SEGMENT_ROWS` rows from state x0 = (p,
+    p_dot) (m, m/s), row k's input u held for h_k seconds (RK4), the angles theta1 at
+    each row and their derivatives with respect to x0 and `_Z` (row k's block at columns
+    k (6 + n_z) ...), compiled into the cache."""
+    f = model_functions()
+    n_z = len(_Z)
+    x, u, h = ca.SX.sym("x", 6), ca.SX.sym("u", 3), ca.SX.sym("h")
+    params = ca.SX.sym("params", len(PARAM_NAMES))
+    motor, limit = ca.SX.sym("K_m"), ca.SX.sym("torque_limit")
+    z = ca.vertcat(*(params[PARAM_NAMES.index(name)] for name in _ENTRIES), motor)
+    sensitivity = ca.SX.sym("S", 6, 6 + n_z)
+    tau = ca.fmin(ca.fmax(motor * u, -limit), limit)
+
+    def rates(state: ca.SX) -> ca.SX:
+        p_ddot, _ = f["forward_dynamics"](state[:3], state[3:], tau, ca.SX.zeros(3), params)
+        return ca.vertcat(state[3:], p_ddot)
+
+    k1 = rates(x)
+    k2 = rates(x + h / 2 * k1)
+    k3 = rates(x + h / 2 * k2)
+    k4 = rates(x + h * k3)
+    x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    theta, _ = f["ik"](x[:3], params)
+    theta1 = theta[0, :].T
+    s_next = ca.jacobian(x_next, x) @ sensitivity + ca.horzcat(
+        ca.SX.zeros(6, 6), ca.jacobian(x_next, z)
+    )
+    d_theta = ca.jacobian(theta1, x) @ sensitivity + ca.horzcat(
+        ca.SX.zeros(3, 6), ca.jacobian(theta1, z)
+    )
+    step = ca.Function(
+        "identify_row", [x, sensitivity, u, h, params, motor, limit],
+        [x_next, s_next, theta1, d_theta],
+    )  # fmt: skip
+    rows = step.mapaccum("identify_rows", SEGMENT_ROWS, [0, 1], [0, 1])
+    x0, u_rows, h_rows = (
+        ca.MX.sym("x0", 6),
+        ca.MX.sym("u", 3, SEGMENT_ROWS),
+        ca.MX.sym("h", 1, SEGMENT_ROWS),
+    )
+    p, k_m, tl = ca.MX.sym("params", len(PARAM_NAMES)), ca.MX.sym("K_m"), ca.MX.sym("tl")
+    start = ca.DM(np.hstack([np.eye(6), np.zeros((6, n_z))]))
+    _, _, angles, derivatives = rows(
+        x0, start, u_rows, h_rows, ca.repmat(p, 1, SEGMENT_ROWS),
+        ca.repmat(k_m, 1, SEGMENT_ROWS), ca.repmat(tl, 1, SEGMENT_ROWS),
+    )  # fmt: skip
+    segment = ca.Function(
+        "identify_segment", [x0, u_rows, h_rows, p, k_m, tl], [angles, derivatives]
+    )
+    return compile_cached(segment)
+
+
+@functools.lru_cache(maxsize=4)
+def _mapped(count: int) -> ca.Function:
+    return segment_function().map(count, "thread", 2)
+
+
+# --- the problem --------------------------------------------------------------------
+
+
+@dataclass
+class _Segments:
+    """The segments of the logs, stacked: inputs u (n, L, 3), steps h (n, L), measured
+    angles (n, L, 3), row weights (n, L: 1 a row of the log, 0 padding), and where each
+    came from (log index, first row)."""
+
+    u: np.ndarray
+    h: np.ndarray
+    measured: np.ndarray
+    weight: np.ndarray
+    origin: list[tuple[int, int]]
+
+    def __len__(self) -> int:
+        return len(self.u)
+
+
+def _cut(logs: Sequence[RunLog]) -> _Segments:
+    u, h, measured, weight, origin = [], [], [], [], []
+    for index, log in enumerate(logs):
+        for first in range(0, len(log), SEGMENT_ROWS):
+            rows = min(SEGMENT_ROWS, len(log) - first)
+            if rows < MIN_SEGMENT_ROWS:
+                continue
+            stop = first + rows
+            steps = np.zeros(SEGMENT_ROWS)
+            steps[: rows - 1] = np.diff(log.t[first:stop])
+            pad = ((0, SEGMENT_ROWS - rows), (0, 0))
+            u.append(np.pad(log.inputs[first:stop], pad))
+            measured.append(np.pad(log.theta[first:stop], pad))
+            h.append(steps)
+            weight.append(np.r_[np.ones(rows), np.zeros(SEGMENT_ROWS - rows)])
+            origin.append((index, first))
+    return _Segments(np.array(u), np.array(h), np.array(measured), np.array(weight), origin)
+
+
+class _Problem:
+    """The fit's model of the segments: evaluation, the normal equations, the step."""
+
+    def __init__(self, segments: _Segments, params: Params, K_m: float, torque_limit: float,
+                 names: Sequence[str], input_kind: str) -> None:  # fmt: skip
+        self.segments, self.params, self.names = segments, params, list(names)
+        self.K_m, self.torque_limit = (K_m if input_kind == "voltage" else 1.0), torque_limit
+        self.z0 = np.r_[params.vector()[[PARAM_NAMES.index(n) for n in _ENTRIES]], self.K_m]
+        # the directions each name moves z in: z = z0 + D (theta - theta0)
+        self.directions = np.zeros((len(_Z), len(self.names)))
+        for j, name in enumerate(self.names):
+            for entry in _entries_of(name, params, self.names):
+                self.directions[_Z.index(entry), j] = 1.0
+        first = np.argmax(self.directions, axis=0)
+        self.start = self.z0[first] if len(self.names) else np.zeros(0)
+        self.lower = np.array([_lower_bound(name) for name in self.names])
+
+    def project(self, theta: np.ndarray, step: np.ndarray) -> np.ndarray:
+        """theta + step, where that would cross a bound a tenth of the way to it instead."""
+        trial = theta + step
+        bounded = np.isfinite(self.lower)
+        low = np.where(bounded, self.lower, 0.0)
+        crossing = bounded & (trial <= low)
+        return np.where(crossing, low + (theta - low) / 10, trial)
+
+    def z(self, theta: np.ndarray) -> np.ndarray:
+        return self.z0 + self.directions @ (theta - self.start)
+
+    def vector(self, theta: np.ndarray) -> tuple[np.ndarray, float]:
+        """The parameter vector and K_m of ``theta``."""
+        z, vector = self.z(theta), self.params.vector().copy()
+        vector[[PARAM_NAMES.index(n) for n in _ENTRIES]] = z[:-1]
+        return vector, float(z[-1])
+
+    def evaluate(self, states: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Residuals (measured - simulated, (n, 3L)), d sim / d state (n, 3L, 6) and
+        d sim / d theta (n, 3L, k), the padding rows weighted 0."""
+        seg, n, rows = self.segments, len(self.segments), SEGMENT_ROWS
+        vector, motor = self.vector(theta)
+        angles, derivatives = _mapped(n)(
+            states.T, seg.u.transpose(2, 0, 1).reshape(3, n * rows),
+            seg.h.reshape(1, n * rows), np.tile(vector[:, None], (1, n)),
+            np.full((1, n), motor), np.full((1, n), self.torque_limit),
+        )  # fmt: skip
+        simulated = np.asarray(angles).reshape(3, n, rows).transpose(1, 2, 0).reshape(n, -1)
+        blocks = np.asarray(derivatives).reshape(3, n, rows, -1).transpose(1, 2, 0, 3)
+        d = blocks.reshape(n, 3 * rows, -1)
+        weight = np.repeat(seg.weight, 3, axis=1)
+        residual = (seg.measured.reshape(n, -1) - simulated) * weight
+        d_state = d[:, :, :6] * weight[:, :, None]
+        d_theta = (d[:, :, 6:] @ self.directions) * weight[:, :, None]
+        return residual, d_state, d_theta
+
+    def simulated(self, states: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        residual, _, _ = self.evaluate(states, theta)
+        return self.segments.measured - residual.reshape(len(self.segments), SEGMENT_ROWS, 3)
+
+
+def _lower_bound(name: str) -> float:
+    """A name's lower bound: 0 for masses, friction, K_m and lengths (s, f: none)."""
+    return -math.inf if name in ("s", "f") else 0.0
+
+
+@dataclass
+class _Normal:
+    """The normal equations' blocks over the segments and the parameters."""
+
+    A: np.ndarray  # (n, 6, 6)
+    B: np.ndarray  # (n, 6, k)
+    C: np.ndarray  # (k, k)
+    g_state: np.ndarray  # (n, 6)
+    g_theta: np.ndarray  # (k,)
+    cost: float
+
+    @classmethod
+    def of(cls, residual, d_state, d_theta) -> _Normal:
+        return cls(
+            np.einsum("sri,srj->sij", d_state, d_state),
+            np.einsum("sri,srj->sij", d_state, d_theta),
+            np.einsum("sri,srj->ij", d_theta, d_theta),
+            np.einsum("sri,sr->si", d_state, residual),
+            np.einsum("sri,sr->i", d_theta, residual),
+            float(np.sum(residual**2)),
+        )
+
+    def reduced(self, damping: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The parameters' normal matrix with the states eliminated, its right-hand side,
+        and the damped states' inverse blocks."""
+        A = self.A + damping * _diagonal(self.A) + 1e-30 * np.eye(6)
+        inverse = np.linalg.inv(A)
+        BtAinv = np.einsum("sij,sik->sjk", self.B, inverse)
+        N = self.C + damping * np.diag(np.diag(self.C)) - np.einsum("sjk,skl->jl", BtAinv, self.B)
+        rhs = self.g_theta - np.einsum("sjk,sk->j", BtAinv, self.g_state)
+        return N, rhs, inverse
+
+
+def _diagonal(blocks: np.ndarray) -> np.ndarray:
+    """The diagonal part of each (6, 6) block."""
+    return np.einsum("sii->si", blocks)[:, :, None] * np.eye(blocks.shape[-1])
+
+
+Progress = Callable[[int, float], None]
+
+
+Fitted = tuple[np.ndarray, np.ndarray, "_Normal", int, bool]
+
+
+def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
+         progress: Progress | None = None) -> Fitted:  # fmt: skip
+    """Levenberg-Marquardt on the segments' states (and the parameters if ``free``):
+    the states, the parameters, the normal equations there, iterations, converged."""
+    rows = float(np.sum(problem.segments.weight)) * 3
+    normal = _Normal.of(*problem.evaluate(states, theta))
+    if not math.isfinite(normal.cost):
+        raise IdentificationError(
+            "the plant's simulation is not finite from the starting guess: a segment left the "
+            "workspace (check the log's columns and units: angles in rad, inputs in V or N m)"
+        )
+    damping = 1e-3
+    for iteration in range(1, MAX_ITERATIONS + 1):
+        while True:
+            N, rhs, inverse = normal.reduced(damping)
+            step_theta = np.linalg.solve(N, rhs) if free and len(theta) else np.zeros(len(theta))
+            g = normal.g_state - np.einsum("sij,j->si", normal.B, step_theta)
+            step_states = np.einsum("sij,sj->si", inverse, g)
+            trial_theta = problem.project(theta, step_theta)
+            trial = _Normal.of(*problem.evaluate(states + step_states, trial_theta))
+            if math.isfinite(trial.cost) and trial.cost <= normal.cost:
+                break
+            damping *= 4.0
+            if damping > 1e12:
+                if math.isfinite(trial.cost):  # no step lowers it: at the minimum
+                    return states, theta, normal, iteration, True
+                raise IdentificationError(
+                    "the fit diverged: every step leaves the plant's simulation non-finite; "
+                    "start nearer (--params), or estimate fewer names"
+                )
+        decrease = normal.cost - trial.cost
+        states, theta, normal = states + step_states, trial_theta, trial
+        damping = max(damping / 3.0, 1e-9)
+        if progress is not None:
+            progress(iteration, math.sqrt(normal.cost / rows))
+        if decrease <= (CONVERGENCE if free else STATES_CONVERGENCE) * normal.cost:
+            return states, theta, normal, iteration, True
+    return states, theta, normal, MAX_ITERATIONS, False
+
+
+def _initial_states(robot: Robot, segments: _Segments) -> np.ndarray:
+    """Each segment's starting state from its first rows: p by the forward kinematics of
+    the measured angles, p_dot from their slope over the first rows (a line fit)."""
+    states = np.zeros((len(segments), 6))
+    for s in range(len(segments)):
+        rows = min(int(segments.weight[s].sum()), 15)
+        t = np.r_[0.0, np.cumsum(segments.h[s, : rows - 1])]
+        angles = segments.measured[s, :rows]
+        slope = np.polyfit(t, angles, 1)[0]
+        p = robot.fk(angles[0])
+        states[s, :3] = p
+        states[s, 3:] = np.linalg.solve(robot.jacobian(p), slope)
+    return states
+
+
+def identify(
+    logs: Sequence[RunLog],
+    params: Params,
+    names: Sequence[str],
+    K_m: float,
+    torque_limit: float = math.inf,
+    holdout: float = 0.0,
+    progress: Progress | None = None,
+) -> Identification:
+    """Estimate ``names`` from ``logs`` (see the module's docstring).
+
+    Parameters
+    ----------
+    logs : sequence of RunLog
+        Each driven by voltages, or each by torques.
+    params : Params
+        The start: every parameter not estimated is held at its value.
+    names : sequence of str
+        Among `ESTIMABLE`.
+    K_m : float, N m/V
+        The motor constant (the start, if ``"K_m"`` is estimated).
+    torque_limit : float, N m
+        The driver's limit the logged run had (inf: none).
+    holdout : float
+        The fraction of each log's rows, at its end, kept out of the fit and scored after.
+    progress : callable (iteration, rms rad), optional
+
+    Raises
+    ------
+    ParameterError
+        Names that do not exist or that the model's structure cannot separate; too few
+        rows; a bad holdout.
+    IdentificationError
+        The logs cannot separate the names (the combination named), or the fit diverged.
+    """
+    kinds = {log.input_kind for log in logs}
+    if len(kinds) > 1:
+        raise ParameterError("the logs mix voltages and torques: give logs of one kind")
+    kind = kinds.pop()
+    check_names(names, params, kind)
+    if not 0.0 <= holdout < 1.0:
+        raise ParameterError(f"--holdout {holdout!r}: a fraction of the rows, from 0 to below 1")
+    fitted_logs, held_logs = [], []
+    for log in logs:
+        keep = len(log) - round(holdout * len(log))
+        fitted_logs.append(log.rows(0, keep))
+        if keep < len(log):
+            held_logs.append(log.rows(keep, len(log)))
+    segments = _cut(fitted_logs)
+    needed = 6 * len(segments) + len(names)
+    rows = 3 * int(segments.weight.sum()) if len(segments) else 0
+    if not len(segments) or rows < 2 * needed:
+        raise ParameterError(
+            f"{sum(len(log) for log in fitted_logs)} rows are too few to fit: each segment of "
+            f"{SEGMENT_ROWS} rows fits its own state (6 unknowns) besides the {len(names)} "
+            f"names; give at least {2 * SEGMENT_ROWS} rows"
+        )
+    robot = Robot(params)
+    problem = _Problem(segments, params, K_m, torque_limit, names, kind)
+    theta = problem.start.copy()
+    states, _, normal, _, _ = _fit(problem, _initial_states(robot, segments), theta, free=False)
+    _check_information(problem, normal, theta)
+    states, theta, normal, iterations, converged = _fit(problem, states, theta, True, progress)
+    N, _, _ = normal.reduced()
+    dof = rows - needed
+    variance = normal.cost / dof
+    covariance = variance * np.linalg.inv(N)
+    errors = np.sqrt(np.diag(covariance))
+    correlations = covariance / np.outer(errors, errors)
+    rank, condition = _rank_and_condition(N)
+    estimates = {
+        name: Estimate(float(v), float(se), (float(v - Z95 * se), float(v + Z95 * se)),
+                       float(start))
+        for name, v, se, start in zip(names, theta, errors, problem.start, strict=True)
+    }  # fmt: skip
+    _warn_if_confounded(names, correlations)
+    for name, value, low in zip(names, theta, problem.lower, strict=True):
+        if low > -math.inf and value <= low + 1e-9 * max(1.0, abs(low)):
+            warnings.warn(f"{name} ended at its bound {low:g}", IdentificationWarning, 2)
+    vector, motor = problem.vector(theta)
+    try:
+        identified = Params.from_vector(vector, name=f"{params.name}-identified")
+    except ParameterError as exc:
+        raise IdentificationError(f"the estimates make no robot: {exc}") from None
+    logs_out = _fitted_logs(problem, states, theta, fitted_logs, held=False)
+    rms_holdout = math.nan
+    if held_logs:
+        held = _Problem(_cut(held_logs), identified, motor, torque_limit, [], kind)
+        held_states, _, held_normal, _, _ = _fit(
+            held, _initial_states(Robot(identified), held.segments), np.zeros(0), free=False
+        )
+        rms_holdout = math.sqrt(held_normal.cost / (3 * held.segments.weight.sum()))
+        logs_out += _fitted_logs(held, held_states, np.zeros(0), held_logs, held=True)
+    return Identification(
+        estimates, identified, motor if kind == "voltage" else K_m,
+        math.sqrt(normal.cost / rows), rms_holdout, rank, condition, correlations,
+        iterations, converged, tuple(logs_out),
+    )  # fmt: skip
+
+
+def _fitted_logs(problem: _Problem, states: np.ndarray, theta: np.ndarray,
+                 logs: Sequence[RunLog], held: bool) -> list[FittedLog]:  # fmt: skip
+    """Each log's segments' rows, measured and simulated, back to back."""
+    simulated = problem.simulated(states, theta)
+    out = []
+    for index, log in enumerate(logs):
+        parts = [(first, s) for s, (i, first) in enumerate(problem.segments.origin) if i == index]
+        t, measured, fitted = [], [], []
+        for first, s in parts:
+            rows = int(problem.segments.weight[s].sum())
+            t.append(log.t[first : first + rows])
+            measured.append(problem.segments.measured[s, :rows])
+            fitted.append(simulated[s, :rows])
+        if parts:
+            out.append(FittedLog(log.source, np.concatenate(t), np.concatenate(measured),
+                                 np.concatenate(fitted), held))  # fmt: skip
+    return out
+
+
+def _rank_and_condition(N: np.ndarray) -> tuple[int, float]:
+    """The rank and condition number of ``N``'s correlation form."""
+    scale = np.sqrt(np.diag(N))
+    if len(N) == 0 or (scale == 0).any():
+        return int(np.count_nonzero(scale)), math.inf
+    eigenvalues = np.linalg.eigvalsh(N / np.outer(scale, scale))
+    rank = int(np.count_nonzero(eigenvalues > RANK_TOLERANCE * eigenvalues.max()))
+    condition = eigenvalues.max() / eigenvalues.min() if eigenvalues.min() > 0 else math.inf
+    return rank, float(condition)
+
+
+def _check_information(problem: _Problem, normal: _Normal, theta: np.ndarray) -> None:
+    """Refuse names the logs cannot see, or cannot separate, naming the combination."""
+    names = problem.names
+    N, _, _ = normal.reduced()
+    scale = np.sqrt(np.clip(np.diag(N), 0.0, None))
+    unseen = [
+        name for name, s in zip(names, scale, strict=True) if s <= 1e-12 * max(scale.max(), 1e-300)
+    ]
+    if unseen:
+        raise IdentificationError(
+            f"{', '.join(unseen)}: no effect on the angles of these logs at the start values "
+            "(a friction law's velocity where its torque is 0, a static torque equal to the "
+            "Coulomb one...): estimate it with the entries that make it matter"
+        )
+    rank, _ = _rank_and_condition(N)
+    if rank == len(names):
+        return
+    _, vectors = np.linalg.eigh(N / np.outer(scale, scale))
+    direction = vectors[:, 0] / scale  # in the names' units
+    relative = direction / np.where(theta != 0, np.abs(theta), 1.0)
+    relative /= np.abs(relative).max()
+    moved = [(name, r) for name, r in zip(names, relative, strict=True) if abs(r) > 1e-3]
+    together = ", ".join(f"{r:+.3g} {name}" for name, r in moved)
+    raise IdentificationError(
+        f"these logs cannot separate {', '.join(n for n, _ in moved)}: changing them together "
+        f"as ({together}) (relative changes) leaves the angles unchanged (Fisher information "
+        f"rank {rank} of {len(names)}); hold one of them at its value, or excite the robot "
+        "more"
+    )
+
+
+def _warn_if_confounded(names: Sequence[str], correlations: np.ndarray) -> None:
+    for i, j in zip(*(index.tolist() for index in np.triu_indices(len(names), 1)), strict=True):
+        if abs(correlations[i, j]) > NEAR_CORRELATION:
+            warnings.warn(
+                f"{names[i]} and {names[j]} are correlated {correlations[i, j]:+.4f} on these "
+                "logs: their estimates trade off against each other; hold one at its value, "
+                "or excite the robot more",
+                IdentificationWarning,
+                3,
+            )
