@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 from ..errors import MarylandError
 from ..version import PACKAGE_VERSION
-from . import export_commands, model_commands, run_commands, study_commands
+from . import export_commands, identify_commands, model_commands, run_commands, study_commands
 from .options import OneLineParser
 from .status import BROKEN_PIPE, INTERNAL_ERROR, INTERRUPTED, TERMINATED, USER_ERROR
 
@@ -35,7 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"maryland {PACKAGE_VERSION}")
     commands = parser.add_subparsers(dest="command", required=True)
-    for group in (model_commands, run_commands, study_commands, export_commands):
+    for group in (model_commands, run_commands, study_commands, identify_commands,
+                  export_commands):  # fmt: skip
         group.register(commands)
     for subparser in commands.choices.values():
         subparser.set_defaults(subparser=subparser)

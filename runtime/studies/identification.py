@@ -54,6 +54,8 @@ from .run_log import RunLog
 SEGMENT_ROWS = 250
 #: A log's last rows fewer than this make no segment of their own (too few to fit its state).
 MIN_SEGMENT_ROWS = 20
+#: A fit needs this many angles (3 a row) per unknown (the states and the names) at least.
+ROWS_PER_UNKNOWN = 10
 #: The geometry a fit may estimate (phi and gravity are not).
 GEOMETRY_NAMES = ("a", "b", "d", "e", "r", "h", "s", "f")
 #: The parameter-vector entries the segment function differentiates, then K_m.
@@ -565,11 +567,12 @@ def identify(
     segments = _cut(fitted_logs)
     needed = 6 * len(segments) + len(names)
     rows = 3 * int(segments.weight.sum()) if len(segments) else 0
-    if not len(segments) or rows < 2 * needed:
+    fitted_rows = sum(len(log) for log in fitted_logs)
+    if fitted_rows < SEGMENT_ROWS or rows < ROWS_PER_UNKNOWN * needed:
         raise ParameterError(
-            f"{sum(len(log) for log in fitted_logs)} rows are too few to fit: each segment of "
-            f"{SEGMENT_ROWS} rows fits its own state (6 unknowns) besides the {len(names)} "
-            f"names; give at least {2 * SEGMENT_ROWS} rows"
+            f"{fitted_rows} rows (to fit) are too few: each segment of {SEGMENT_ROWS} rows "
+            f"fits its own state (6 unknowns) besides the {len(names)} names; give at least "
+            f"{SEGMENT_ROWS} rows"
         )
     robot = Robot(params)
     problem = _Problem(segments, params, K_m, torque_limit, names, kind)
@@ -669,9 +672,9 @@ def _check_information(problem: _Problem, normal: _Normal, theta: np.ndarray) ->
     together = ", ".join(f"{r:+.3g} {name}" for name, r in moved)
     raise IdentificationError(
         f"these logs cannot separate {', '.join(n for n, _ in moved)}: changing them together "
-        f"as ({together}) (relative changes) leaves the angles unchanged (Fisher information "
-        f"rank {rank} of {len(names)}); hold one of them at its value, or excite the robot "
-        "more"
+        f"in the proportions ({together}) of their values leaves the angles unchanged (Fisher "
+        f"information rank {rank} of {len(names)}); hold one of them at its value, or excite "
+        "the robot more"
     )
 
 
@@ -679,7 +682,7 @@ def _warn_if_confounded(names: Sequence[str], correlations: np.ndarray) -> None:
     for i, j in zip(*(index.tolist() for index in np.triu_indices(len(names), 1)), strict=True):
         if abs(correlations[i, j]) > NEAR_CORRELATION:
             warnings.warn(
-                f"{names[i]} and {names[j]} are correlated {correlations[i, j]:+.4f} on these "
+                f"{names[i]} and {names[j]} are correlated {correlations[i, j]:+.6f} on these "
                 "logs: their estimates trade off against each other; hold one at its value, "
                 "or excite the robot more",
                 IdentificationWarning,

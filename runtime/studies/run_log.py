@@ -4,7 +4,8 @@ The columns, by the names of ``maryland simulate``'s results.csv:
 
 - ``t``: time, s, increasing (uniform or not);
 - the input: ``voltage_1..3`` (V; the plant's torque is K_m V) or ``tau_1..3`` (N m),
-  applied from its row's time to the next row's (held);
+  applied from its row's time to the next row's (held); where a file has both (a
+  simulated run's results.csv), the voltages unless ``input_kind`` says otherwise;
 - the measured input-joint angles: ``theta1_1..3`` (rad), or ``theta1_measured_1..3``
   where the file has them (what a discrete controller read: a simulated run's
   results.csv has both, the true and the measured angles; the measured ones are what a
@@ -90,8 +91,11 @@ def parse_columns(text: str) -> dict[str, str]:
     return mapping
 
 
-def read_log(path: str | Path, columns: Mapping[str, str] | None = None) -> RunLog:
-    """Read a logged run from CSV (see the module's docstring).
+def read_log(
+    path: str | Path, columns: Mapping[str, str] | None = None, input_kind: str | None = None
+) -> RunLog:
+    """Read a logged run from CSV (see the module's docstring); ``input_kind`` "voltage"
+    or "tau" picks the input columns (None: the voltages where the file has them).
 
     Raises
     ------
@@ -124,17 +128,17 @@ def read_log(path: str | Path, columns: Mapping[str, str] | None = None) -> RunL
             raise ParameterError(
                 f"{path}: --columns {name}={column}: the log has no column {column!r}"
             )
+    if input_kind is not None and input_kind not in INPUTS:
+        raise ParameterError(f"input {input_kind!r}: it must be one of {', '.join(INPUTS)}")
     kinds = [kind for kind, names in INPUTS.items() if present(names)]
+    if input_kind is not None:
+        kinds = [kind for kind in kinds if kind == input_kind]
     angles = next((names for names in ANGLES if present(names)), None)
     if column_of("t") not in where or not kinds or angles is None:
+        inputs = f"{input_kind}_1..3" if input_kind else "voltage_1..3 (or tau_1..3)"
         raise ParameterError(
-            f"{path}: a log needs the columns t, voltage_1..3 (or tau_1..3) and theta1_1..3 "
-            f"(or give --columns name=column,...); it has {', '.join(header) or 'none'}"
-        )
-    if len(kinds) > 1:
-        raise ParameterError(
-            f"{path}: the log has both voltage_1..3 and tau_1..3; say which drives the plant "
-            "with --columns (map only one of them), or drop one"
+            f"{path}: a log needs the columns t, {inputs} and theta1_1..3 (or give --columns "
+            f"name=column,...); it has {', '.join(header) or 'none'}"
         )
     kind = kinds[0]
     read = (column_of("t"), *(column_of(n) for n in INPUTS[kind]), *(column_of(n) for n in angles))

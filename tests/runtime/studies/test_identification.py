@@ -1,0 +1,226 @@
+"""Identification from logged runs (runtime/studies/identification.py, ``maryland
+identify``): synthetic truth from ``maryland simulate`` with a real robot's encoder and
+noise, the 95 % intervals' coverage over 40 seeded repeats, sets the data cannot
+separate refused with what the data sees, near-confounded ones warned, bad logs
+refused in one line."""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+import warnings
+
+import numpy as np
+import pytest
+
+from helpers import run_cli
+from maryland import ParameterError, Params, RunSpec, simulate
+from maryland.runtime.model.params import Friction
+from maryland.runtime.studies.identification import (
+    IdentificationError,
+    IdentificationWarning,
+    identify,
+)
+from maryland.runtime.studies.run_log import RunLog, read_log
+
+#: The real controller of the logged runs: 1 kHz, 14-bit encoders, noise, one sample late.
+REAL = {
+    "mode": "discrete", "rate": 1000.0, "encoder_counts": 2**14, "noise_std": 1e-4,
+    "delay_samples": 1, "derivative_filter": 0.002, "gains": (10.0, 16.78, 3.0),
+}  # fmt: skip
+NAMES = ("m_p", "I_m", "viscous", "coulomb")
+TRUE = {"m_p": 0.45, "I_m": 0.0050, "viscous": 0.004, "coulomb": 0.025}
+#: The issue's bounds on the relative error: 2 % for m_p and I_m, 10 % for the friction.
+BOUNDS = {"m_p": 0.02, "I_m": 0.02, "viscous": 0.10, "coulomb": 0.10}
+
+
+def _robot(m_p, I_m, viscous, coulomb) -> Params:
+    base = Params.preset("maryland")
+    friction = Friction(viscous=viscous, coulomb=coulomb, static=0.03, stribeck_velocity=0.05)
+    return base.replace(name="real", m_p=m_p, I_m=I_m, friction=friction)
+
+
+@pytest.fixture(scope="module")
+def truth() -> Params:
+    return _robot(**TRUE)
+
+
+@pytest.fixture(scope="module")
+def start() -> Params:
+    return _robot(m_p=0.413, I_m=0.00434, viscous=0.002, coulomb=0.015)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, truth, start):
+    folder = tmp_path_factory.mktemp("robots")
+    (folder / "truth.toml").write_text(truth.to_toml())
+    (folder / "start.toml").write_text(start.to_toml())
+    return folder
+
+
+def _log(params_file, seed: int, duration: float) -> RunLog:
+    """A logged run of the robot of ``params_file``: the voltages and the measured angles
+    as the controller read them."""
+    run = RunSpec(params=params_file, seed=seed, duration=duration, **REAL).resolve()
+    result = simulate(run.robot, run.settings)
+    return RunLog("simulated", result.t, result.voltage, "voltage", result.measured_theta1(),
+                  ("theta1_measured_1", "theta1_measured_2", "theta1_measured_3"), ())  # fmt: skip
+
+
+def test_the_paper_run_gives_back_its_robot_from_simulates_results(tmp_path, files):
+    """The whole paper run logged by ``maryland simulate`` (results.csv: 18,284 rows at
+    1 kHz), fitted from a start 8 %, 13 %, 50 % and 40 % off: within the issue's bounds
+    (2 %, 2 %, 10 %, 10 %), each interval holding the truth; identified.toml runs."""
+    log = tmp_path / "log"
+    words = ["--mode", "discrete", "--rate", "1000", "--encoder-counts", "16384",
+             "--noise-std", "1e-4", "--delay-samples", "1", "--gains", "10", "16.78", "3",
+             "--derivative-filter", "0.002"]  # fmt: skip
+    ran = run_cli("simulate", "--params", str(files / "truth.toml"), *words, "--no-plots",
+                  "--out", str(log))  # fmt: skip
+    assert ran.returncode == 0, ran.stderr
+    out = tmp_path / "fit"
+    fitted = run_cli("identify", str(log / "results.csv"), "--params", str(files / "start.toml"),
+                     "--estimate", *NAMES, "--out", str(out))  # fmt: skip
+    assert fitted.returncode == 0, fitted.stderr
+    assert "angles from theta1_measured_1" in fitted.stdout  # what the controller read
+    record = json.loads((out / "identification.json").read_text())
+    for name in NAMES:
+        estimate = record["estimates"][name]
+        assert abs(estimate["value"] / TRUE[name] - 1) < BOUNDS[name], name
+        low, high = estimate["ci95"]
+        assert low <= TRUE[name] <= high, name
+    assert record["fisher_rank"] == 4 and record["converged"]
+    assert 1e-4 < record["rms_fit_rad"] < 2e-4  # the encoder's and the noise's: q/sqrt(12), 1e-4
+    assert {"rms_holdout_rad", "fisher_condition", "correlations", "method"} <= set(record)
+    identified = Params.from_toml(out / "identified.toml")
+    assert identified.m_p == pytest.approx(record["estimates"]["m_p"]["value"])
+    again = ["--duration", "0.5", "--no-plots", "--out", str(tmp_path / "rerun")]
+    rerun = run_cli("simulate", "--params", str(out / "identified.toml"), *words, *again)
+    assert rerun.returncode == 0, rerun.stderr
+
+
+def test_the_intervals_cover_the_truth_about_95_percent_of_40_repeats(files, start):
+    """40 logs of 2 s, each with its own noise seed: the 160 intervals (4 names) hold the
+    truth at least 144 times (a Binomial(160, 0.95) falls below that with probability
+    < 0.1 %), and the errors in standard errors have an RMS near 1 (the intervals are
+    honest, neither too narrow nor wide)."""
+    covered, z = 0, []
+    with warnings.catch_warnings():  # a 2 s log may end a friction entry at its bound 0
+        warnings.simplefilter("ignore", IdentificationWarning)
+        for seed in range(40):
+            result = identify([_log(files / "truth.toml", seed, 2.0)], start, NAMES, K_m=0.99)
+            for name, estimate in result.estimates.items():
+                covered += estimate.ci95[0] <= TRUE[name] <= estimate.ci95[1]
+                z.append((estimate.value - TRUE[name]) / estimate.standard_error)
+    assert 144 <= covered <= 160
+    assert 0.7 < math.sqrt(np.mean(np.square(z))) < 1.3
+
+
+@pytest.fixture(scope="module")
+def short_log(files) -> RunLog:
+    return _log(files / "truth.toml", 0, 2.0)
+
+
+def test_the_four_masses_are_refused_naming_what_the_data_sees(short_log, start):
+    with pytest.raises(ParameterError, match=r"m_P = m_p \+ 3 m_b, I_eq = I_m \+ m_a a\^2/3"):
+        identify([short_log], start, ["m_a", "m_b", "m_p", "I_m"], K_m=0.99)
+    with pytest.raises(ParameterError, match="3 combinations of these 4: estimate at most 3"):
+        identify([short_log], start, ["m_a", "m_b", "m_p", "I_m"], K_m=0.99)
+
+
+def test_a_set_the_logs_cannot_separate_is_refused_with_the_combination():
+    """On the ideal robot (no friction) K_m scales m_P, I_eq and the gravity torque alike:
+    K_m, m_p, I_m and m_b are rank 3 of 4 on any log."""
+    run = RunSpec(mode="discrete", rate=1000.0, duration=2.0).resolve()
+    result = simulate(run.robot, run.settings)
+    log = RunLog("ideal", result.t, result.voltage, "voltage", result.theta1, (), ())
+    with pytest.raises(IdentificationError, match=r"cannot separate K_m, m_p, I_m, m_b: .*"
+                       r"rank 3 of 4"):  # fmt: skip
+        identify([log], run.robot.params, ["K_m", "m_p", "I_m", "m_b"], K_m=0.99)
+
+
+def test_a_nearly_confounded_pair_warns_with_its_correlation(short_log, start):
+    with pytest.warns(IdentificationWarning, match=r"K_m and m_p are correlated \+0\.999"):
+        identify([short_log], start, ["K_m", "m_p", "I_m"], K_m=0.99)
+
+
+def test_a_holdout_is_scored_after_the_fit_and_tells_a_wrong_model(short_log, start):
+    """The last quarter held out: with the right names its residual is the fit's (the
+    measurement's); with the friction held at the start's wrong values it is larger."""
+    right = identify([short_log], start, NAMES, K_m=0.99, holdout=0.25)
+    assert right.rms_holdout_rad == pytest.approx(right.rms_fit_rad, rel=0.2)
+    held = [log for log in right.logs if log.held_out]
+    assert len(held) == 1 and held[0].t[0] >= 1.5 - 1e-9
+    wrong = identify([short_log], start, ["m_p", "I_m"], K_m=0.99, holdout=0.25)
+    assert wrong.rms_holdout_rad > 1.5 * right.rms_holdout_rad
+
+
+def _write(path, header, rows):
+    path.write_text(",".join(header) + "\n" + "\n".join(",".join(map(str, r)) for r in rows))
+    return path
+
+
+COLUMNS = ["t", "voltage_1", "voltage_2", "voltage_3", "theta1_1", "theta1_2", "theta1_3"]
+
+
+def test_a_log_with_its_own_column_names_reads_through_columns(tmp_path, short_log):
+    rows = np.column_stack([short_log.t, short_log.inputs, short_log.theta, short_log.t])
+    path = _write(tmp_path / "own.csv", ["time", "u1", "u2", "u3", "e1", "e2", "e3", "extra"],
+                  rows.tolist())  # fmt: skip
+    mapping = {"t": "time", "voltage_1": "u1", "voltage_2": "u2", "voltage_3": "u3",
+               "theta1_1": "e1", "theta1_2": "e2", "theta1_3": "e3"}  # fmt: skip
+    log = read_log(path, mapping)
+    assert np.array_equal(log.theta, short_log.theta) and log.ignored == ("extra",)
+
+
+@pytest.mark.parametrize(
+    ("rows", "message"),
+    [
+        ([[0, 1, 1, 1, 0.5, 0.5, 0.5], [0.001, 1, "nan", 1, 0.5, 0.5, 0.5]],
+         "row 2 (line 3), column voltage_2: 'nan' is not a finite number"),
+        ([[0, 1, 1, 1, 0.5, 0.5, 0.5], [0, 1, 1, 1, 0.5, 0.5, 0.5]],
+         "row 2 (line 3): t = 0 s does not increase"),
+    ],
+    ids=["nan", "time"],
+)  # fmt: skip
+def test_a_bad_log_names_its_row(tmp_path, rows, message):
+    with pytest.raises(ParameterError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        read_log(_write(tmp_path / "bad.csv", COLUMNS, rows))
+
+
+@pytest.mark.parametrize(
+    ("words", "message"),
+    [
+        (["--estimate", "mass"], "--estimate mass: not a parameter a fit can estimate; valid:"),
+        (["--estimate", "viscous", "viscous_2"], "viscous and viscous_2 overlap"),
+        (["--estimate", "m_p", "--holdout", "1.5"], "--holdout 1.5: a fraction of the rows"),
+        (["--estimate", "m_p", "--columns", "speed=s1"], "'speed' is not a log column"),
+        (["--estimate", "m_p", "--K-m", "0"], "--K-m 0.0: the motor constant must be > 0"),
+    ],
+    ids=["unknown", "overlap", "holdout", "columns", "K_m"],
+)  # fmt: skip
+def test_cli_bad_requests_are_one_line_and_write_nothing(tmp_path, short_log, words, message):
+    rows = np.column_stack([short_log.t, short_log.inputs, short_log.theta])
+    path = _write(tmp_path / "log.csv", COLUMNS, rows.tolist())
+    result = run_cli("identify", str(path), *words, "--out", str(tmp_path / "out"))
+    assert result.returncode == 2 and result.stdout.count("\n") <= 1, result.stdout
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_too_few_rows_and_a_missing_column_are_refused(tmp_path):
+    short = _write(tmp_path / "short.csv", COLUMNS,
+                   [[k * 1e-3, 1, 1, 1, 0.5, 0.5, 0.5] for k in range(30)])  # fmt: skip
+    result = run_cli("identify", str(short), "--estimate", "m_p", "--out", str(tmp_path / "o"))
+    assert result.returncode == 2 and "30 rows (to fit) are too few" in result.stderr
+    missing = _write(tmp_path / "missing.csv", COLUMNS[:4], [[0, 1, 1, 1]])
+    result = run_cli("identify", str(missing), "--estimate", "m_p", "--out", str(tmp_path / "o"))
+    assert result.returncode == 2 and "a log needs the columns t, voltage_1..3" in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_identified_toml_is_a_parameter_file(tmp_path, short_log, start):
+    result = identify([short_log], start, ["m_p"], K_m=0.99)
+    text = result.params.to_toml()
+    assert tomllib.loads(text)["mass"]["m_p"] == pytest.approx(result.estimates["m_p"].value)
