@@ -10,10 +10,14 @@ from pathlib import Path
 
 from ..fileio import atomic_write_bytes, json_bytes, writable_folder
 from ..sim.settings import PAPER_MOTOR_CONSTANT
-from .options import add_robot_options, robot_params
+from .options import RUN_OPTIONS, add_robot_options, add_run_options, robot_params, run_spec
 
-#: Output folder of ``identify`` unless told otherwise.
-DEFAULT_IDENTIFY_FOLDER = Path("identify-out")
+#: Output folder of ``identify`` unless told otherwise; the trajectory file of ``excite``.
+DEFAULT_IDENTIFY_FOLDER, DEFAULT_EXCITATION_FILE = Path("identify-out"), Path("excitation.toml")
+#: ``excite``'s run options: the run's but its duration (``--duration`` is the excitation's).
+EXCITE_OPTIONS = tuple(name for name in RUN_OPTIONS if name != "duration")
+#: ``excite``'s default supply, V, as ``tune``'s (an excitation must not saturate it).
+EXCITE_VOLTAGE_LIMIT = 24.0
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -62,6 +66,38 @@ def register(commands: argparse._SubParsersAction) -> None:
         f"identification.json, identification.png; segments of {SEGMENT_ROWS} rows",
     )  # fmt: skip
     identify.set_defaults(func=cmd_identify)
+
+    from ..studies.excitation import DEFAULT_CANDIDATES, DEFAULT_DURATION, DEFAULT_SPEED_LIMIT
+
+    excite = commands.add_parser(
+        "excite", help="an excitation trajectory: the most information about named parameters"
+    )
+    add_run_options(excite, EXCITE_OPTIONS, {"voltage_limit": EXCITE_VOLTAGE_LIMIT})
+    excite.add_argument(
+        "--names", nargs="+", required=True, metavar="NAME",
+        help=f"the parameters to excite, of {', '.join(ESTIMABLE)}",
+    )  # fmt: skip
+    excite.add_argument(
+        "--duration", type=float, default=DEFAULT_DURATION, metavar="S",
+        help=f"the excitation's length, s (default {DEFAULT_DURATION:g})",
+    )  # fmt: skip
+    excite.add_argument(
+        "--speed-limit", type=float, default=DEFAULT_SPEED_LIMIT, metavar="M_S",
+        help=f"the platform's peak speed, m/s (default {DEFAULT_SPEED_LIMIT:g})",
+    )  # fmt: skip
+    excite.add_argument(
+        "--candidates", type=int, default=DEFAULT_CANDIDATES, metavar="N",
+        help=f"random candidates tried (default {DEFAULT_CANDIDATES})",
+    )  # fmt: skip
+    excite.add_argument(
+        "--search-seed", type=int, default=0, metavar="SEED",
+        help="seed of the candidates (default 0)",
+    )  # fmt: skip
+    excite.add_argument(
+        "--out", type=Path, default=DEFAULT_EXCITATION_FILE, metavar="FILE",
+        help=f"the trajectory file written (default {DEFAULT_EXCITATION_FILE})",
+    )  # fmt: skip
+    excite.set_defaults(func=cmd_excite)
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
@@ -127,4 +163,36 @@ def cmd_identify(args: argparse.Namespace) -> int:
     rerun = ["maryland", "simulate", "--params", str(args.out / "identified.toml"),
              "--K-m", f"{result.K_m:.10g}"]  # fmt: skip
     print(f"  run it: {shlex.join(rerun)} (and the logged run's other options)")
+    return 0
+
+
+def cmd_excite(args: argparse.Namespace) -> int:
+    """Search the candidates, print the information against the reference's, write the
+    trajectory file."""
+    from ..studies.excitation import excite
+    from ..studies.identification import check_names
+
+    spec = run_spec(args, EXCITE_OPTIONS)
+    writable_folder(args.out.parent, option=f"--out {args.out}: the folder")
+    run = spec.resolve()
+    check_names(args.names, run.robot.params, "voltage", "--names")
+    start = time.perf_counter()
+    result = excite(run.robot, run.settings, args.names, args.duration, args.speed_limit,
+                    args.candidates, args.search_seed)  # fmt: skip
+    reference = f"{run.settings.trajectory.name} trajectory"
+    print(
+        f"maryland excite: {result.candidates} candidates of {args.duration:g} s "
+        f"({result.dropped} dropped: unreachable, saturating or diverging), speed limit "
+        f"{args.speed_limit:g} m/s, voltage limit {run.settings.controller.voltage_limit:g} V; "
+        f"{time.perf_counter() - start:.1f} s"
+    )
+    names = ", ".join(args.names)
+    for label, info in (("excitation", result.information), (reference, result.reference)):
+        print(f"  {label:<24} Fisher information of {names}: condition {info.condition:.4g}, "
+              f"rank {info.rank}, log det (relative) {info.log_det:.4g}")  # fmt: skip
+    ratio = result.reference.condition / result.information.condition
+    print(f"  the excitation's condition number is {ratio:.3g}x lower than the reference's")
+    atomic_write_bytes(args.out, result.toml().encode())
+    print(f"  wrote {args.out}: maryland simulate --trajectory {shlex.quote(str(args.out))} "
+          "(and these run options), then maryland identify its results.csv")  # fmt: skip
     return 0

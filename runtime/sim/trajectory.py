@@ -522,14 +522,20 @@ def trajectory_from_toml(path: str | Path) -> Sequence:
         tables = data.get("segment", [])
         if not isinstance(tables, list) or not tables:
             raise ParameterError("no [[segment]] tables")
-        pieces = [_segment_from_table(i, table) for i, table in enumerate(tables)]
-        return Sequence(
-            pieces,
-            transfer_duration=data.get("transfer_duration", DEFAULT_TRANSFER_DURATION),
-            name=str(data.get("name", path.stem)),
-        )
+        return trajectory_from_tables(
+            tables, str(data.get("name", path.stem)),
+            data.get("transfer_duration", DEFAULT_TRANSFER_DURATION),
+        )  # fmt: skip
     except ParameterError as exc:
         raise ParameterError(f"{path}: {exc}") from exc
+
+
+def trajectory_from_tables(
+    tables: list[dict[str, Any]], name: str, transfer_duration: float = DEFAULT_TRANSFER_DURATION
+) -> Sequence:
+    """The trajectory of a file's ``[[segment]]`` tables (as dicts, by the file's keys)."""
+    pieces = [_segment_from_table(i, table) for i, table in enumerate(tables)]
+    return Sequence(pieces, transfer_duration=transfer_duration, name=name)
 
 
 def trajectory_preset(name: str) -> Sequence:

@@ -189,37 +189,39 @@ def _entries_of(name: str, params: Params, names: Sequence[str]) -> list[str]:
     return moved
 
 
-def check_names(names: Sequence[str], params: Params, input_kind: str) -> None:
+def check_names(
+    names: Sequence[str], params: Params, input_kind: str, option: str = "--estimate"
+) -> None:
     """Refuse names that do not exist, repeat, overlap, or that the model's structure
-    cannot separate (with the combinations it sees)."""
+    cannot separate (with the combinations it sees); messages name them as ``option``."""
     if not names:
-        raise ParameterError(f"--estimate: give at least one name; valid: {', '.join(ESTIMABLE)}")
+        raise ParameterError(f"{option}: give at least one name; valid: {', '.join(ESTIMABLE)}")
     for name in names:
         if name not in ESTIMABLE:
             raise ParameterError(
-                f"--estimate {name}: not a parameter a fit can estimate; valid: "
+                f"{option} {name}: not a parameter a fit can estimate; valid: "
                 f"{', '.join(ESTIMABLE)}"
             )
     if len(set(names)) < len(names):
         twice = next(n for n in names if names.count(n) > 1)
-        raise ParameterError(f"--estimate {twice} is given twice")
+        raise ParameterError(f"{option} {twice} is given twice")
     for key in FRICTION_KEYS:
         joints = [n for n in names if n.startswith(f"{key}_")]
         if key in names and joints:
             raise ParameterError(
-                f"--estimate {key} and {joints[0]} overlap: {key} is the three joints' "
+                f"{option} {key} and {joints[0]} overlap: {key} is the three joints' "
                 f"value; give {key}, or {key}_1 .. {key}_3"
             )
         if key in names:
             values = getattr(params.friction, key if key != "static" else "breakaway")
             if len(set(values)) > 1:
                 raise ParameterError(
-                    f"--estimate {key}: the start's {key} differs by joint {values}; estimate "
+                    f"{option} {key}: the start's {key} differs by joint {values}; estimate "
                     f"{key}_1 .. {key}_3 instead"
                 )
     if input_kind == "tau" and "K_m" in names:
         raise ParameterError(
-            "--estimate K_m: the log gives the torques (tau_1..3), so the motor constant "
+            f"{option} K_m: the log gives the torques (tau_1..3), so the motor constant "
             "does not enter; a log of voltages (voltage_1..3) can estimate it"
         )
     if not params.has_dynamics:
@@ -227,10 +229,10 @@ def check_names(names: Sequence[str], params: Params, input_kind: str) -> None:
             f"{params.name}: the start has no masses ([mass]); identification needs a start "
             "value of every mass (a guess will do)"
         )
-    _check_mass_structure(names, params)
+    _check_mass_structure(names, params, option)
 
 
-def _check_mass_structure(names: Sequence[str], params: Params) -> None:
+def _check_mass_structure(names: Sequence[str], params: Params, option: str) -> None:
     """m_a, m_b, m_p and I_m enter the dynamics only through m_P = m_p + 3 m_b, I_eq =
     I_m + m_a a^2/3 + m_b a^2 and the gravity coefficient (m_a/2 + m_b) g a: a set of
     them whose columns in those three are dependent cannot be estimated."""
@@ -245,7 +247,7 @@ def _check_mass_structure(names: Sequence[str], params: Params) -> None:
     rank = int(np.linalg.matrix_rank(matrix, tol=1e-9))
     if rank < len(asked):
         raise ParameterError(
-            f"--estimate {', '.join(asked)}: they enter the dynamics only through "
+            f"{option} {', '.join(asked)}: they enter the dynamics only through "
             "m_P = m_p + 3 m_b, I_eq = I_m + m_a a^2/3 + m_b a^2 and the gravity coefficient "
             f"(m_a/2 + m_b) g a (derive/CONVENTIONS.md section 4), so any data sees {rank} "
             f"combinations of these {len(asked)}: estimate at most {rank} of them and hold "
@@ -615,6 +617,52 @@ def identify(
         math.sqrt(normal.cost / rows), rms_holdout, rank, condition, correlations,
         iterations, converged, tuple(logs_out),
     )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Information:
+    """The Fisher information of names on a run, at known states and parameters.
+
+    Attributes
+    ----------
+    fisher : ndarray, shape (k, k)
+        In the names' units, for angles measured with standard deviation ``sigma`` (rad).
+    rank : int
+    condition : float
+        Of its correlation form (unit-free): what ``identify`` reports.
+    log_det : float
+        log det of it in relative units (each name scaled by its value, or 1 where 0).
+    """
+
+    fisher: np.ndarray
+    rank: int
+    condition: float
+    log_det: float
+
+
+def run_information(
+    log: RunLog,
+    states: np.ndarray,
+    params: Params,
+    names: Sequence[str],
+    K_m: float,
+    sigma: float,
+    torque_limit: float = math.inf,
+) -> Information:
+    """The Fisher information of ``names`` on ``log`` (its angles measured with noise of
+    standard deviation ``sigma``, rad) where the robot is ``params`` and ``states`` (rows,
+    6: p and p_dot at each of the log's rows, m, m/s) are known: a simulated run's, for
+    designing an experiment before it is made."""
+    check_names(names, params, log.input_kind)
+    segments = _cut([log])
+    problem = _Problem(segments, params, K_m, torque_limit, names, log.input_kind)
+    starts = np.array([states[first] for _, first in segments.origin])
+    N, _, _ = _Normal.of(*problem.evaluate(starts, problem.start)).reduced()
+    fisher = N / sigma**2
+    rank, condition = _rank_and_condition(N)
+    scale = np.where(problem.start != 0, np.abs(problem.start), 1.0)
+    sign, log_det = np.linalg.slogdet(fisher * np.outer(scale, scale))
+    return Information(fisher, rank, condition, float(log_det) if sign > 0 else -math.inf)
 
 
 def _fitted_logs(problem: _Problem, states: np.ndarray, theta: np.ndarray,

@@ -10,6 +10,7 @@ import json
 import math
 import tomllib
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from maryland.runtime.studies.identification import (
     IdentificationError,
     IdentificationWarning,
     identify,
+    run_information,
 )
 from maryland.runtime.studies.run_log import RunLog, read_log
 
@@ -30,6 +32,7 @@ REAL = {
     "delay_samples": 1, "derivative_filter": 0.002, "gains": (10.0, 16.78, 3.0),
 }  # fmt: skip
 NAMES = ("m_p", "I_m", "viscous", "coulomb")
+ROBOT_FILE = Path(__file__).resolve().parents[3] / "scripts" / "maryland-friction.toml"
 TRUE = {"m_p": 0.45, "I_m": 0.0050, "viscous": 0.004, "coulomb": 0.025}
 #: The issue's bounds on the relative error: 2 % for m_p and I_m, 10 % for the friction.
 BOUNDS = {"m_p": 0.02, "I_m": 0.02, "viscous": 0.10, "coulomb": 0.10}
@@ -224,3 +227,36 @@ def test_identified_toml_is_a_parameter_file(tmp_path, short_log, start):
     result = identify([short_log], start, ["m_p"], K_m=0.99)
     text = result.params.to_toml()
     assert tomllib.loads(text)["mass"]["m_p"] == pytest.approx(result.estimates["m_p"].value)
+
+
+def test_the_excitation_lowers_the_condition_number_against_the_paper_trajectory(tmp_path):
+    """``maryland excite`` on the real robot for the four names: its trajectory file runs,
+    and the Fisher information on it is better conditioned than on the paper trajectory
+    (measured here on the file as written, simulated again)."""
+    real = ["--params", str(ROBOT_FILE), "--mode", "discrete", "--rate", "1000",
+            "--encoder-counts", "16384", "--noise-std", "1e-4", "--delay-samples", "1",
+            "--gains", "10", "16.78", "3", "--derivative-filter", "0.002"]  # fmt: skip
+    out = tmp_path / "excitation.toml"
+    result = run_cli("excite", *real, "--names", *NAMES, "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    conditions = {}
+    for name, trajectory in (("excitation", str(out)), ("paper", "paper")):
+        run = RunSpec(params=ROBOT_FILE, trajectory=trajectory, voltage_limit=24.0,
+                      **REAL).resolve()  # fmt: skip
+        simulated = simulate(run.robot, run.settings)
+        assert simulated.metrics.longest_saturation_s == 0.0
+        log = RunLog(name, simulated.t, simulated.voltage, "voltage", simulated.theta1, (), ())
+        states = np.hstack([simulated.p, simulated.p_dot])
+        info = run_information(log, states, run.robot.params, NAMES, 0.99, 1.5e-4)
+        conditions[name] = info.condition
+    assert conditions["excitation"] < conditions["paper"]
+    assert f"condition {conditions['excitation']:.4g}" in result.stdout
+
+
+def test_cli_excite_refuses_a_bad_speed_and_an_unknown_name(tmp_path):
+    out = tmp_path / "e.toml"
+    result = run_cli("excite", "--names", "m_p", "--speed-limit", "0", "--out", str(out))
+    assert result.returncode == 2 and "--speed-limit 0.0: it must be > 0" in result.stderr
+    result = run_cli("excite", "--names", "mass", "--out", str(out))
+    assert result.returncode == 2 and "--names mass: not a parameter a fit can" in result.stderr
+    assert not out.exists()
