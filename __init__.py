@@ -17,6 +17,8 @@ paper's errata: ``derive/CONVENTIONS.md``.
 from .runtime.errors import (
     DivergenceError,
     ForwardKinematicsError,
+    IdentificationError,
+    IdentificationWarning,
     InfeasibleError,
     InputError,
     MarylandError,
@@ -38,6 +40,8 @@ from .runtime.sim.simulate import simulate
 from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains
 from .runtime.sim.trajectory import load_trajectory, paper_trajectory
 from .runtime.studies.batch import Outcome, Variant, simulate_batch
+from .runtime.studies.identification import Identification, identify
+from .runtime.studies.run_log import RunLog, read_log
 from .runtime.studies.sweep_store import load_sweep
 from .runtime.studies.tuning_constraints import TuningConstraints
 
@@ -49,6 +53,9 @@ __all__ = [
     "CoupledGains",
     "DivergenceError",
     "ForwardKinematicsError",
+    "Identification",
+    "IdentificationError",
+    "IdentificationWarning",
     "InfeasibleError",
     "InputError",
     "Margins",
@@ -62,6 +69,7 @@ __all__ = [
     "ParameterError",
     "Params",
     "Robot",
+    "RunLog",
     "RunSettings",
     "RunSpec",
     "SimulationResult",
@@ -71,12 +79,14 @@ __all__ = [
     "UnreachableError",
     "Variant",
     "coupled_lqr",
+    "identify",
     "load_sweep",
     "load_trajectory",
     "lqr_pid",
     "margins",
     "paper_gains",
     "paper_trajectory",
+    "read_log",
     "simulate",
     "simulate_batch",
 ]

@@ -75,3 +75,11 @@ class ModelBuildError(MarylandError, RuntimeError):
 
 class InfeasibleError(MarylandError, RuntimeError):
     """No tuning candidate met the design's constraints (names the nearest miss)."""
+
+
+class IdentificationError(MarylandError, RuntimeError):
+    """A fit could not be made: it diverged, or the logs cannot separate the names."""
+
+
+class IdentificationWarning(UserWarning):
+    """A fit that ran but needs care: names nearly confounded, an estimate at its bound."""

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..errors import MarylandError, ParameterError
+from ..errors import IdentificationError, IdentificationWarning, ParameterError
 from ..loop.graph import model_functions
 from ..model.compiled import compile_cached
 from ..model.params import (
@@ -86,14 +86,6 @@ METHOD = (
     f"state every {SEGMENT_ROWS} rows, Levenberg-Marquardt with exact RK4 sensitivities; "
     "standard errors from the least-squares covariance"
 )
-
-
-class IdentificationError(MarylandError, RuntimeError):
-    """The fit could not be made: it diverged, or the data cannot separate the names."""
-
-
-class IdentificationWarning(UserWarning):
-    """A fit that ran but whose result needs care: names nearly confounded, a bound hit."""
 
 
 @dataclass(frozen=True)

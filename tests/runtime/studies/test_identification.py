@@ -16,14 +16,17 @@ import numpy as np
 import pytest
 
 from helpers import run_cli
-from maryland import ParameterError, Params, RunSpec, simulate
-from maryland.runtime.model.params import Friction
-from maryland.runtime.studies.identification import (
+from maryland import (
     IdentificationError,
     IdentificationWarning,
+    ParameterError,
+    Params,
+    RunSpec,
     identify,
-    run_information,
+    simulate,
 )
+from maryland.runtime.model.params import Friction
+from maryland.runtime.studies.identification import run_information
 from maryland.runtime.studies.run_log import RunLog, read_log
 
 #: The real controller of the logged runs: 1 kHz, 14-bit encoders, noise, one sample late.

@@ -1,0 +1,91 @@
+"""Identification from a logged run (``maryland identify``) and its excitation design
+(``maryland excite``), timed.
+
+Run: ``python scripts/benchmark_identification.py`` (about two minutes; the first run on
+a machine also compiles the fit's segment function into the cache, timed apart).
+
+1. The log: the paper run (18.28 s at 1 kHz: 18,284 rows) of a robot whose payload,
+   rotor inertia and friction differ from ``maryland-friction.toml``'s (m_p 0.45 kg, I_m
+   0.005 kg m^2, viscous 0.004 N m s/rad, Coulomb 0.025 N m), in the real controller
+   (14-bit encoders, 1e-4 rad of noise, one sample of delay); the angles as it read them.
+2. The fit of m_p, I_m, viscous and Coulomb friction from ``maryland-friction.toml``'s
+   values (8 %, 13 %, 25 %, 20 % off), wall time the median of 3; the estimates against
+   the truth in standard errors. Target: under 30 s.
+3. ``excite`` for the same names (48 candidates of 10 s): the Fisher information's
+   condition number on its trajectory against the paper trajectory's.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from benchmark import machine
+
+from maryland import Params, RunSpec, simulate
+from maryland.runtime.model.params import Friction
+from maryland.runtime.studies.excitation import excite
+from maryland.runtime.studies.identification import identify, segment_function
+from maryland.runtime.studies.run_log import RunLog
+
+ROBOT = Path(__file__).resolve().parent / "maryland-friction.toml"
+REAL = {"mode": "discrete", "rate": 1000.0, "encoder_counts": 2**14, "noise_std": 1e-4,
+        "delay_samples": 1, "derivative_filter": 0.002, "gains": (10.0, 16.78, 3.0)}  # fmt: skip
+TRUE = {"m_p": 0.45, "I_m": 0.005, "viscous": 0.004, "coulomb": 0.025}
+REPEATS = 3
+TARGET_S = 30.0
+
+
+def main() -> None:
+    print(machine())
+    start = Params.from_toml(ROBOT)
+    friction = Friction(viscous=TRUE["viscous"], coulomb=TRUE["coulomb"], static=0.03,
+                        stribeck_velocity=0.05)  # fmt: skip
+    truth = start.replace(name="truth", m_p=TRUE["m_p"], I_m=TRUE["I_m"], friction=friction)
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "truth.toml"
+        path.write_text(truth.to_toml())
+        run = RunSpec(params=path, **REAL).resolve()
+    result = simulate(run.robot, run.settings)
+    log = RunLog("paper run", result.t, result.voltage, "voltage", result.measured_theta1(),
+                 (), ())  # fmt: skip
+    print(f"1. the log: {len(log)} rows over {log.t[-1]:.2f} s (1 kHz), 14-bit encoders, "
+          "noise 1e-4 rad, 1 sample of delay")  # fmt: skip
+    loaded = time.perf_counter()
+    segment_function()
+    print(f"   the segment function, compiled or loaded from the cache: "
+          f"{time.perf_counter() - loaded:.1f} s (once per machine and version)")  # fmt: skip
+    times, fit = [], None
+    for _ in range(REPEATS):
+        began = time.perf_counter()
+        fit = identify([log], start, list(TRUE), K_m=run.settings.motor.K_m)
+        times.append(time.perf_counter() - began)
+    assert fit is not None
+    median = statistics.median(times)
+    verdict = "met" if median < TARGET_S else "NOT met"
+    print(f"2. the fit of {', '.join(TRUE)}: {median:.1f} s (median of {REPEATS}: "
+          f"{', '.join(f'{t:.1f}' for t in times)}), {fit.iterations} iterations, RMS "
+          f"residual {fit.rms_fit_rad:.3g} rad; target < {TARGET_S:g} s: {verdict}")  # fmt: skip
+    print(f"   {'name':<9}{'start':>10}{'truth':>10}{'estimate':>12}{'error':>10}{'in SE':>8}")
+    for name, estimate in fit.estimates.items():
+        error = estimate.value / TRUE[name] - 1
+        z = (estimate.value - TRUE[name]) / estimate.standard_error
+        print(f"   {name:<9}{estimate.start:10.4g}{TRUE[name]:10.4g}{estimate.value:12.6g}"
+              f"{error:10.2e}{z:8.2f}")  # fmt: skip
+    nominal = RunSpec(params=ROBOT, voltage_limit=24.0, **REAL).resolve()  # excite's 24 V
+    began = time.perf_counter()
+    design = excite(nominal.robot, nominal.settings, list(TRUE))
+    print(f"3. excite ({design.candidates} candidates of 10 s, {design.dropped} dropped, "
+          f"{time.perf_counter() - began:.1f} s): Fisher condition number "
+          f"{design.information.condition:.3g} against the paper trajectory's "
+          f"{design.reference.condition:.3g} "
+          f"({design.reference.condition / design.information.condition:.2f}x lower)")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
