@@ -25,6 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import numpy as np
 from benchmark import machine
 
 from maryland import Params, RunSpec, simulate
@@ -85,6 +86,14 @@ def main() -> None:
           f"{design.information.condition:.3g} against the paper trajectory's "
           f"{design.reference.condition:.3g} "
           f"({design.reference.condition / design.information.condition:.2f}x lower)")  # fmt: skip
+    names = list(TRUE)
+    for label, info in (("excitation", design.information), ("paper", design.reference)):
+        covariance = np.linalg.inv(info.fisher)
+        errors = np.sqrt(np.diag(covariance))
+        correlation = covariance / np.outer(errors, errors)
+        i, j = np.unravel_index(np.argmax(np.abs(np.triu(correlation, 1))), correlation.shape)
+        print(f"   {label:<10} log det (relative) {info.log_det:.4g}; most correlated: "
+              f"{names[i]} and {names[j]} {correlation[i, j]:+.3f}")  # fmt: skip
 
 
 if __name__ == "__main__":

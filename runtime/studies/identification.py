@@ -589,7 +589,13 @@ def identify(
     _warn_if_confounded(names, correlations)
     for name, value, low in zip(names, theta, problem.lower, strict=True):
         if low > -math.inf and value <= low + 1e-9 * max(1.0, abs(low)):
-            warnings.warn(f"{name} ended at its bound {low:g}", IdentificationWarning, 2)
+            warnings.warn(
+                f"{name} ended at its bound {low:g}: the logs prefer a value beyond it, so "
+                "the model lacks something they show (another friction entry, a wrong held "
+                "value); hold it at a value, or estimate what it stands in for",
+                IdentificationWarning,
+                2,
+            )
     vector, motor = problem.vector(theta)
     try:
         identified = Params.from_vector(vector, name=f"{params.name}-identified")

@@ -263,3 +263,13 @@ def test_cli_excite_refuses_a_bad_speed_and_an_unknown_name(tmp_path):
     result = run_cli("excite", "--names", "mass", "--out", str(out))
     assert result.returncode == 2 and "--names mass: not a parameter a fit can" in result.stderr
     assert not out.exists()
+
+
+def test_an_estimate_pushed_past_its_bound_warns_what_to_do(files):
+    """A start whose Coulomb torque is far too high, held there: the logs want a negative
+    viscous coefficient to make up for it, and get 0 with the warning."""
+    friction = Friction(viscous=0.004, coulomb=0.08, static=0.08, stribeck_velocity=0.05)
+    wrong = _robot(**TRUE).replace(friction=friction)
+    with pytest.warns(IdentificationWarning, match="viscous ended at its bound 0: the logs"):
+        result = identify([_log(files / "truth.toml", 0, 2.0)], wrong, ["viscous"], K_m=0.99)
+    assert result.estimates["viscous"].value >= 0.0
