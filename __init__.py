@@ -31,6 +31,7 @@ from .runtime.errors import (
 from .runtime.loop.metrics import Metrics
 from .runtime.model.params import PARAM_NAMES, PRESET_NAMES, Params
 from .runtime.model.robot import Robot
+from .runtime.sim.control_loop import closed_loop_nlsys
 from .runtime.sim.coupled_lqr import coupled_lqr
 from .runtime.sim.margins import Margins, margins
 from .runtime.sim.result import SimulationResult
@@ -78,6 +79,7 @@ __all__ = [
     "TuningConstraints",
     "UnreachableError",
     "Variant",
+    "closed_loop_nlsys",
     "coupled_lqr",
     "identify",
     "load_sweep",

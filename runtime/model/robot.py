@@ -642,6 +642,20 @@ class Robot:
             outputs=outputs, name=f"{self.params.name}_{coordinates}_space",
         )  # fmt: skip
 
+    def nlsys(
+        self,
+        inputs: str = "tau",
+        K_m: float | None = None,
+        armature: tuple[float, float, float, float] | None = None,
+    ) -> control.NonlinearIOSystem:
+        """The plant as a python-control `NonlinearIOSystem`: states p, p_dot (and the
+        armature's currents), inputs tau_1..3 or voltage_1..3 (``K_m`` or ``armature`` =
+        (R, L, K_t, K_b)), outputs theta1_1..3, theta1_dot_1..3, p_x..p_z; signals named
+        as `linearize` names them (`.nonlinear_plant`)."""
+        from .nonlinear_plant import plant_nlsys
+
+        return plant_nlsys(self, inputs, K_m, armature)
+
     def _same_shape(self, **named: tuple[Any, int]) -> tuple[dict[str, np.ndarray], bool]:
         """Validate several arguments; ``None`` (optional forces) means zeros."""
         arrays: dict[str, np.ndarray] = {}
