@@ -104,7 +104,14 @@ def cmd_identify(args: argparse.Namespace) -> int:
     """Read the logs, fit, print the estimates and write the results."""
     from ..errors import ParameterError
     from ..outputs.identification_plots import identification_chart
-    from ..studies.identification import SEGMENT_ROWS, UNITS, identify
+    from ..studies.identification import (
+        SEGMENT_ROWS,
+        UNITS,
+        check_holdout,
+        check_names,
+        identify,
+        segment_function,
+    )
     from ..studies.run_log import parse_columns, read_log
 
     if not (args.K_m > 0 and math.isfinite(args.K_m)):
@@ -113,6 +120,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         raise ParameterError(f"--torque-limit {args.torque_limit!r}: it must be > 0 N m")
     columns = parse_columns(args.columns)
     params = robot_params(args)
+    check_names(args.estimate, params, args.input)  # before the logs are read
+    check_holdout(args.holdout)
     writable_folder(args.out)
     logs = [read_log(path, columns, args.input) for path in args.logs]
     rows = sum(len(log) for log in logs)
@@ -123,10 +132,15 @@ def cmd_identify(args: argparse.Namespace) -> int:
     for log in logs:
         if log.ignored:
             print(f"  {log.source}: ignored columns {', '.join(log.ignored)}")
+    print("  the fit's compiled model: loading (its first use on a machine compiles it, "
+          "about a minute)", end="", flush=True)  # fmt: skip
+    loading = time.perf_counter()
+    segment_function()
+    print(f": {time.perf_counter() - loading:.1f} s")
     start = time.perf_counter()
 
     def progress(iteration: int, rms: float) -> None:
-        print(f"  iteration {iteration}: RMS residual {rms:.4g} rad", flush=True)
+        print(f"  iteration {iteration}: RMS residual {rms:.6g} rad", flush=True)
 
     result = identify(logs, params, args.estimate, args.K_m, args.torque_limit, args.holdout,
                       progress)  # fmt: skip

@@ -112,15 +112,14 @@ def sigma_of(settings: RunSettings) -> float:
 
 def candidate_tables(rng: np.random.Generator, duration: float,
                      speed_limit: float) -> list[dict[str, Any]]:  # fmt: skip
-    """One random candidate's ``[[segment]]`` tables, about ``duration`` seconds long (the
-    transfers between pieces not counted)."""
+    """One random candidate's ``[[segment]]`` tables: pieces are added until the
+    trajectory, the transfers between them counted, lasts ``duration`` seconds or more."""
     low, high = np.array(WAYPOINT_BOX).T
     here = (low + high) / 2
     tables: list[dict[str, Any]] = [
         {"type": "hold", "point": here.tolist(), "duration": START_HOLD}
     ]
-    elapsed = START_HOLD
-    while elapsed < duration:
+    while trajectory_from_tables(tables, "candidate").duration < duration:
         if rng.random() < 0.5:
             point = np.asarray(rng.uniform(low, high))
             fastest = QUINTIC_PEAK * float(np.linalg.norm(point - here)) / speed_limit
@@ -139,7 +138,6 @@ def candidate_tables(rng: np.random.Generator, duration: float,
                            "u": u.tolist(), "v": v.tolist(), "angular_velocity": speed / radius,
                            "duration": time})  # fmt: skip
             here = center + radius * u  # where it starts and ends (phase 0)
-        elapsed += time
     return tables
 
 

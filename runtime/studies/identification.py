@@ -79,6 +79,9 @@ RANK_TOLERANCE, NEAR_CORRELATION = 1e-9, 0.99
 #: segments' states alone at `STATES_CONVERGENCE`; after `MAX_ITERATIONS` it stops
 #: unconverged.
 CONVERGENCE, STATES_CONVERGENCE, MAX_ITERATIONS = 1e-9, 1e-4, 60
+#: Held-out rows fitting worse than the fitted ones by more than this factor warn: the
+#: model misses something (with the right model the two agree within a few per cent).
+HOLDOUT_WARNING = 1.2
 #: Standard normal quantile of the two-sided 95 % interval.
 Z95 = 1.959963984540054
 METHOD = (
@@ -182,10 +185,12 @@ def _entries_of(name: str, params: Params, names: Sequence[str]) -> list[str]:
 
 
 def check_names(
-    names: Sequence[str], params: Params, input_kind: str, option: str = "--estimate"
+    names: Sequence[str], params: Params, input_kind: str | None, option: str = "--estimate"
 ) -> None:
     """Refuse names that do not exist, repeat, overlap, or that the model's structure
-    cannot separate (with the combinations it sees); messages name them as ``option``."""
+    cannot separate (with the combinations it sees); messages name them as ``option``.
+    ``input_kind`` (the logs' "voltage" or "tau"; None: not read yet) refuses K_m where
+    torques drive."""
     if not names:
         raise ParameterError(f"{option}: give at least one name; valid: {', '.join(ESTIMABLE)}")
     for name in names:
@@ -245,6 +250,12 @@ def _check_mass_structure(names: Sequence[str], params: Params, option: str) -> 
             f"combinations of these {len(asked)}: estimate at most {rank} of them and hold "
             "the others at their values"
         )
+
+
+def check_holdout(holdout: float) -> None:
+    """Refuse a holdout that is not a fraction of the rows."""
+    if not 0.0 <= holdout < 1.0:
+        raise ParameterError(f"--holdout {holdout!r}: a fraction of the rows, from 0 to below 1")
 
 
 # --- the segment function -----------------------------------------------------------
@@ -456,9 +467,10 @@ Fitted = tuple[np.ndarray, np.ndarray, "_Normal", int, bool]
 
 
 def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
-         progress: Progress | None = None) -> Fitted:  # fmt: skip
-    """Levenberg-Marquardt on the segments' states (and the parameters if ``free``):
-    the states, the parameters, the normal equations there, iterations, converged."""
+         progress: Progress | None = None, convergence: float = CONVERGENCE) -> Fitted:  # fmt: skip
+    """Levenberg-Marquardt on the segments' states (and the parameters if ``free``) until
+    a step lowers the squared error by less than ``convergence`` of it: the states, the
+    parameters, the normal equations there, iterations, converged."""
     rows = float(np.sum(problem.segments.weight)) * 3
     normal = _Normal.of(*problem.evaluate(states, theta))
     if not math.isfinite(normal.cost):
@@ -490,7 +502,7 @@ def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
         damping = max(damping / 3.0, 1e-9)
         if progress is not None:
             progress(iteration, math.sqrt(normal.cost / rows))
-        if decrease <= (CONVERGENCE if free else STATES_CONVERGENCE) * normal.cost:
+        if decrease <= convergence * normal.cost:
             return states, theta, normal, iteration, True
     return states, theta, normal, MAX_ITERATIONS, False
 
@@ -550,8 +562,7 @@ def identify(
         raise ParameterError("the logs mix voltages and torques: give logs of one kind")
     kind = kinds.pop()
     check_names(names, params, kind)
-    if not 0.0 <= holdout < 1.0:
-        raise ParameterError(f"--holdout {holdout!r}: a fraction of the rows, from 0 to below 1")
+    check_holdout(holdout)
     fitted_logs, held_logs = [], []
     for log in logs:
         keep = len(log) - round(holdout * len(log))
@@ -571,7 +582,13 @@ def identify(
     robot = Robot(params)
     problem = _Problem(segments, params, K_m, torque_limit, names, kind)
     theta = problem.start.copy()
-    states, _, normal, _, _ = _fit(problem, _initial_states(robot, segments), theta, free=False)
+    states, _, normal, _, _ = _fit(
+        problem,
+        _initial_states(robot, segments),
+        theta,
+        free=False,
+        convergence=STATES_CONVERGENCE,
+    )
     _check_information(problem, normal, theta)
     states, theta, normal, iterations, converged = _fit(problem, states, theta, True, progress)
     N, _, _ = normal.reduced()
@@ -609,6 +626,17 @@ def identify(
             held, _initial_states(Robot(identified), held.segments), np.zeros(0), free=False
         )
         rms_holdout = math.sqrt(held_normal.cost / (3 * held.segments.weight.sum()))
+        rms_fit = math.sqrt(normal.cost / rows)
+        if rms_holdout > HOLDOUT_WARNING * rms_fit:
+            warnings.warn(
+                f"the held-out rows fit {rms_holdout / rms_fit:.2f}x worse than the fitted "
+                f"ones ({rms_holdout:.4g} against {rms_fit:.4g} rad): the model misses "
+                "something the logs show (a friction entry held at a wrong value, such as "
+                "static or stribeck_velocity?), and the intervals, which assume the model "
+                "is right, are too narrow; estimate or correct it",
+                IdentificationWarning,
+                2,
+            )
         logs_out += _fitted_logs(held, held_states, np.zeros(0), held_logs, held=True)
     return Identification(
         estimates, identified, motor if kind == "voltage" else K_m,

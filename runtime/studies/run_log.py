@@ -137,8 +137,9 @@ def read_log(
     if column_of("t") not in where or not kinds or angles is None:
         inputs = f"{input_kind}_1..3" if input_kind else "voltage_1..3 (or tau_1..3)"
         raise ParameterError(
-            f"{path}: a log needs the columns t, {inputs} and theta1_1..3 (or give --columns "
-            f"name=column,...); it has {', '.join(header) or 'none'}"
+            f"{path}: a log needs the columns t, {inputs} and theta1_1..3 (or "
+            f"theta1_measured_1..3; or give --columns name=column,...); it has "
+            f"{', '.join(header) or 'none'}"
         )
     kind = kinds[0]
     read = (column_of("t"), *(column_of(n) for n in INPUTS[kind]), *(column_of(n) for n in angles))

@@ -158,7 +158,8 @@ def test_a_holdout_is_scored_after_the_fit_and_tells_a_wrong_model(short_log, st
     assert right.rms_holdout_rad == pytest.approx(right.rms_fit_rad, rel=0.2)
     held = [log for log in right.logs if log.held_out]
     assert len(held) == 1 and held[0].t[0] >= 1.5 - 1e-9
-    wrong = identify([short_log], start, ["m_p", "I_m"], K_m=0.99, holdout=0.25)
+    with pytest.warns(IdentificationWarning, match=r"the held-out rows fit \d\.\d\dx worse"):
+        wrong = identify([short_log], start, ["m_p", "I_m"], K_m=0.99, holdout=0.25)
     assert wrong.rms_holdout_rad > 1.5 * right.rms_holdout_rad
 
 
@@ -210,7 +211,7 @@ def test_cli_bad_requests_are_one_line_and_write_nothing(tmp_path, short_log, wo
     rows = np.column_stack([short_log.t, short_log.inputs, short_log.theta])
     path = _write(tmp_path / "log.csv", COLUMNS, rows.tolist())
     result = run_cli("identify", str(path), *words, "--out", str(tmp_path / "out"))
-    assert result.returncode == 2 and result.stdout.count("\n") <= 1, result.stdout
+    assert result.returncode == 2 and result.stdout == "", result.stdout  # before the log
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
 
