@@ -161,11 +161,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
         interval = f"[{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]"
         print(f"  {name:<12}{e.start:12.6g}{e.value:13.6g}{e.standard_error:11.2g}  "
               f"{interval:<26}{UNITS[name]}")  # fmt: skip
-    toml = (
-        f"# identified by: {args.command_line}\n"
-        f"# the motor constant is a run setting: simulate --K-m {result.K_m:.10g}\n"
-        + result.params.to_toml()
-    )
+    motor = [] if kind == "tau" else ["--K-m", f"{result.K_m:.10g}"]  # torques: K_m unused
+    note = f"# the motor constant is a run setting: simulate {' '.join(motor)}\n" if motor else ""
+    toml = f"# identified by: {args.command_line}\n" + note + result.params.to_toml()
     written = {
         "identified.toml": toml.encode(),
         "identification.json": json_bytes(result.record()),
@@ -174,8 +172,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     for name, content in written.items():
         atomic_write_bytes(args.out / name, content)
     print(f"  wrote {', '.join(str(args.out / name) for name in written)}")
-    rerun = ["maryland", "simulate", "--params", str(args.out / "identified.toml"),
-             "--K-m", f"{result.K_m:.10g}"]  # fmt: skip
+    rerun = ["maryland", "simulate", "--params", str(args.out / "identified.toml"), *motor]
     print(f"  run it: {shlex.join(rerun)} (and the logged run's other options)")
     return 0
 
@@ -205,7 +202,11 @@ def cmd_excite(args: argparse.Namespace) -> int:
         print(f"  {label:<24} Fisher information of {names}: condition {info.condition:.4g}, "
               f"rank {info.rank}, log det (relative) {info.log_det:.4g}")  # fmt: skip
     ratio = result.reference.condition / result.information.condition
-    print(f"  the excitation's condition number is {ratio:.3g}x lower than the reference's")
+    if math.isfinite(ratio) and ratio > 1:
+        print(f"  the excitation's condition number is {ratio:.3g}x lower than the reference's")
+    else:  # every candidate was worse conditioned (or neither separates the names)
+        print("  no candidate is better conditioned than the reference: try --candidates more, "
+              "a longer --duration, or a higher --speed-limit")  # fmt: skip
     atomic_write_bytes(args.out, result.toml().encode())
     print(f"  wrote {args.out}: maryland simulate --trajectory {shlex.quote(str(args.out))} "
           "(and these run options), then maryland identify its results.csv")  # fmt: skip

@@ -51,8 +51,9 @@ def closed_loop_nlsys(robot: Robot, settings: RunSettings) -> control.Interconne
          "a driver's limit"),
     ]  # fmt: skip
     named = [what for refuse, what in refused if refuse]
-    if named or not isinstance(gains, PIDGains):
+    if named:
         raise InputError(f"closed_loop_nlsys models the paper's continuous PID; not {named[0]}")
+    assert isinstance(gains, PIDGains)  # (refused above otherwise)
     armature = motor.armature
     plant = (
         robot.nlsys("voltage", K_m=motor.K_m) if armature is None

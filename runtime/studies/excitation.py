@@ -174,6 +174,11 @@ def excite(
             raise ParameterError(f"{label} {value!r}: it must be > 0 and finite")
     if duration < 2 * START_HOLD:
         raise ParameterError(f"--duration {duration!r}: it must be at least {2 * START_HOLD} s")
+    if settings.motor.armature is not None:
+        raise ParameterError(
+            "--armature: excite scores the plant as identify fits it, tau = K_m V; give the "
+            "run without an armature"
+        )
     if not (isinstance(candidates, int) and candidates >= 1):
         raise ParameterError(f"--candidates {candidates!r}: a whole number >= 1")
     reference = _information(robot, simulate(robot, settings), names, settings)

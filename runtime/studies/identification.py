@@ -173,14 +173,17 @@ class Identification:
 
 def _entries_of(name: str, params: Params, names: Sequence[str]) -> list[str]:
     """The `_Z` entries one name moves: a friction key its three joints', a Coulomb entry
-    its static one too where the start's static follows it (no ``static`` in the file)."""
+    its joint's static one too where the start's static follows it (no ``static`` in the
+    file) and neither ``static`` nor that joint's ``static_i`` is estimated."""
     if name in FRICTION_KEYS:
         moved = [f"{name}_{i}" for i in (1, 2, 3)]
     else:
         moved = [name]
-    follows = params.friction.static is None and not any(n.startswith("static") for n in names)
-    if follows:
-        moved += [m.replace("coulomb", "static") for m in moved if m.startswith("coulomb")]
+    if params.friction.static is None:
+        for entry in [m for m in moved if m.startswith("coulomb_")]:
+            static = entry.replace("coulomb", "static")
+            if "static" not in names and static not in names:
+                moved.append(static)
     return moved
 
 
@@ -377,7 +380,8 @@ class _Problem:
         self.lower = np.array([_lower_bound(name) for name in self.names])
 
     def project(self, theta: np.ndarray, step: np.ndarray) -> np.ndarray:
-        """theta + step, where that would cross a bound a tenth of the way to it instead."""
+        """theta + step; where that would reach or cross a bound, nine tenths of the way to
+        the bound instead (a value never lands on it)."""
         trial = theta + step
         bounded = np.isfinite(self.lower)
         low = np.where(bounded, self.lower, 0.0)
@@ -483,9 +487,10 @@ def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
         while True:
             N, rhs, inverse = normal.reduced(damping)
             step_theta = np.linalg.solve(N, rhs) if free and len(theta) else np.zeros(len(theta))
-            g = normal.g_state - np.einsum("sij,j->si", normal.B, step_theta)
-            step_states = np.einsum("sij,sj->si", inverse, g)
             trial_theta = problem.project(theta, step_theta)
+            # the states' step for the parameters' step as taken (a bound may have cut it)
+            g = normal.g_state - np.einsum("sij,j->si", normal.B, trial_theta - theta)
+            step_states = np.einsum("sij,sj->si", inverse, g)
             trial = _Normal.of(*problem.evaluate(states + step_states, trial_theta))
             if math.isfinite(trial.cost) and trial.cost <= normal.cost:
                 break
@@ -572,12 +577,19 @@ def identify(
     segments = _cut(fitted_logs)
     needed = 6 * len(segments) + len(names)
     rows = 3 * int(segments.weight.sum()) if len(segments) else 0
-    fitted_rows = sum(len(log) for log in fitted_logs)
+    fitted_rows = int(segments.weight.sum()) if len(segments) else 0
     if fitted_rows < SEGMENT_ROWS or rows < ROWS_PER_UNKNOWN * needed:
         raise ParameterError(
-            f"{fitted_rows} rows (to fit) are too few: each segment of {SEGMENT_ROWS} rows "
-            f"fits its own state (6 unknowns) besides the {len(names)} names; give at least "
-            f"{SEGMENT_ROWS} rows"
+            f"{fitted_rows} rows to fit (of {sum(len(log) for log in fitted_logs)}; a log's "
+            f"last rows under {MIN_SEGMENT_ROWS} make no segment) are too few: each segment of "
+            f"{SEGMENT_ROWS} rows fits its own state (6 unknowns) besides the {len(names)} "
+            f"names, and a fit needs {ROWS_PER_UNKNOWN} angles an unknown; give at least "
+            f"{max(SEGMENT_ROWS, -(-ROWS_PER_UNKNOWN * needed // 3))} rows"
+        )
+    if held_logs and not len(_cut(held_logs)):
+        raise ParameterError(
+            f"--holdout {holdout!r} keeps {sum(len(log) for log in held_logs)} rows out, too "
+            f"few to score: a held-out part needs {MIN_SEGMENT_ROWS} rows or more"
         )
     robot = Robot(params)
     problem = _Problem(segments, params, K_m, torque_limit, names, kind)
@@ -604,12 +616,13 @@ def identify(
         for name, v, se, start in zip(names, theta, errors, problem.start, strict=True)
     }  # fmt: skip
     _warn_if_confounded(names, correlations)
-    for name, value, low in zip(names, theta, problem.lower, strict=True):
-        if low > -math.inf and value <= low + 1e-9 * max(1.0, abs(low)):
+    for name, value, low, error in zip(names, theta, problem.lower, errors, strict=True):
+        if low > -math.inf and value - low < error:
             warnings.warn(
-                f"{name} ended at its bound {low:g}: the logs prefer a value beyond it, so "
-                "the model lacks something they show (another friction entry, a wrong held "
-                "value); hold it at a value, or estimate what it stands in for",
+                f"{name} = {value:.4g} is within a standard error ({error:.2g}) of its bound "
+                f"{low:g}, so its interval reaches past it: the logs tell little about it, "
+                "or want a value beyond it (the model lacking something, a wrong held "
+                "value); excite it more, hold it at a value, or estimate what it stands in for",
                 IdentificationWarning,
                 2,
             )
@@ -617,7 +630,10 @@ def identify(
     try:
         identified = Params.from_vector(vector, name=f"{params.name}-identified")
     except ParameterError as exc:
-        raise IdentificationError(f"the estimates make no robot: {exc}") from None
+        raise IdentificationError(
+            f"the estimates make no robot: {exc}; estimate the static torque with the Coulomb "
+            "one, or hold both"
+        ) from None
     logs_out = _fitted_logs(problem, states, theta, fitted_logs, held=False)
     rms_holdout = math.nan
     if held_logs:

@@ -9,7 +9,7 @@ import control
 import numpy as np
 import pytest
 
-from maryland import InputError, Robot, RunSpec, simulate
+from maryland import InputError, MarylandError, Robot, RunSpec, simulate
 from maryland.runtime.sim.control_loop import closed_loop_nlsys, initial_state
 
 POSE = np.array([0.02, -0.01, 0.30])
@@ -70,6 +70,7 @@ def test_the_closed_loop_response_is_simulates_run(motor, tolerance):
         ({"mode": "discrete", "rate": 1000.0}, "not the discrete controller"),
         ({"feedforward": "gravity"}, "not feedforward"),
         ({"torque_limit": 2.0}, "not a driver's limit"),
+        ({"controller": "lqr-coupled"}, "not a coupled controller"),
     ],
 )
 def test_a_loop_it_does_not_model_is_refused(options, message):
@@ -92,5 +93,5 @@ def test_bad_plant_requests_are_refused(maryland, kwargs, message):
 
 
 def test_a_robot_without_masses_has_no_plant():
-    with pytest.raises(Exception, match="no masses"):
+    with pytest.raises(MarylandError, match="no masses"):
         Robot.preset("falcon").nlsys()
