@@ -29,6 +29,7 @@ import numpy as np
 from benchmark import machine
 
 from maryland import Params, RunSpec, simulate
+from maryland.runtime.cli.identify_commands import EXCITE_VOLTAGE_LIMIT
 from maryland.runtime.model.params import Friction
 from maryland.runtime.studies.excitation import excite
 from maryland.runtime.studies.identification import identify, segment_function
@@ -78,7 +79,7 @@ def main() -> None:
         z = (estimate.value - TRUE[name]) / estimate.standard_error
         print(f"   {name:<9}{estimate.start:10.4g}{TRUE[name]:10.4g}{estimate.value:12.6g}"
               f"{error:10.2e}{z:8.2f}")  # fmt: skip
-    nominal = RunSpec(params=ROBOT, voltage_limit=24.0, **REAL).resolve()  # excite's 24 V
+    nominal = RunSpec(params=ROBOT, voltage_limit=EXCITE_VOLTAGE_LIMIT, **REAL).resolve()
     began = time.perf_counter()
     design = excite(nominal.robot, nominal.settings, list(TRUE))
     print(f"3. excite ({design.candidates} candidates of 10 s, {design.dropped} dropped, "

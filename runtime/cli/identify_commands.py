@@ -10,14 +10,15 @@ from pathlib import Path
 
 from ..fileio import atomic_write_bytes, json_bytes, writable_folder
 from ..sim.settings import PAPER_MOTOR_CONSTANT
+from ..studies.weight_search import DEFAULT_TUNE_VOLTAGE_LIMIT
 from .options import RUN_OPTIONS, add_robot_options, add_run_options, robot_params, run_spec
 
 #: Output folder of ``identify`` unless told otherwise; the trajectory file of ``excite``.
 DEFAULT_IDENTIFY_FOLDER, DEFAULT_EXCITATION_FILE = Path("identify-out"), Path("excitation.toml")
 #: ``excite``'s run options: the run's but its duration (``--duration`` is the excitation's).
 EXCITE_OPTIONS = tuple(name for name in RUN_OPTIONS if name != "duration")
-#: ``excite``'s default supply, V, as ``tune``'s (an excitation must not saturate it).
-EXCITE_VOLTAGE_LIMIT = 24.0
+#: ``excite``'s default supply, V: ``tune``'s (an excitation must not saturate it).
+EXCITE_VOLTAGE_LIMIT = DEFAULT_TUNE_VOLTAGE_LIMIT
 
 
 def register(commands: argparse._SubParsersAction) -> None:

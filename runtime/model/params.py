@@ -111,6 +111,18 @@ FIELD_UNITS: dict[str, str] = {
     **{key: unit for key, (unit, _) in _MASS_KEYS.items()},
     "gravity": "m/s^2",
 }
+#: The unit of each friction entry: for the three joints (``viscous``) or one (``viscous_2``).
+FRICTION_UNITS: dict[str, str] = {
+    name: unit
+    for key, (unit, _) in FRICTION_KEYS.items()
+    for name in (key, f"{key}_1", f"{key}_2", f"{key}_3")
+}
+#: The lower bound of each length, mass and friction key: "pos" (> 0), "nonneg" (>= 0) or
+#: None (any real), as a parameter file is checked.
+FIELD_BOUNDS: dict[str, str | None] = {
+    key: bound for table in (_GEOMETRY_KEYS, _MASS_KEYS, FRICTION_KEYS)
+    for key, (_, bound) in table.items()
+}  # fmt: skip
 _TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment", "friction")
 
 #: The entries of the parameter vector the kinematics reads (lengths and limb angles): what

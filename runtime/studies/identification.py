@@ -40,14 +40,17 @@ from ..errors import IdentificationError, IdentificationWarning, ParameterError
 from ..loop.graph import model_functions
 from ..model.compiled import compile_cached
 from ..model.params import (
+    FIELD_BOUNDS,
     FIELD_UNITS,
     FRICTION_KEYS,
     FRICTION_NAMES,
+    FRICTION_UNITS,
     MASS_NAMES,
     PARAM_NAMES,
     Params,
 )
 from ..model.robot import Robot
+from ..sim.settings import SETTINGS
 from .run_log import RunLog
 
 #: Rows of a segment: each starts from a state of its own (0.25 s of a 1 kHz log).
@@ -67,10 +70,9 @@ ESTIMABLE = (*GEOMETRY_NAMES, *MASS_NAMES, *FRICTION_KEYS, *FRICTION_NAMES, "K_m
 #: The unit of each estimable name.
 UNITS = {
     **{name: FIELD_UNITS[name] for name in (*GEOMETRY_NAMES, *MASS_NAMES)},
-    **{name: unit for key, (unit, _) in FRICTION_KEYS.items()
-       for name in (key, f"{key}_1", f"{key}_2", f"{key}_3")},
-    "K_m": "N m/V",
-}  # fmt: skip
+    **FRICTION_UNITS,
+    "K_m": SETTINGS["K_m"].unit,
+}
 #: Below this fraction of the largest eigenvalue of the Fisher information's correlation
 #: form, a direction is unseen (rank); a pair correlated beyond `NEAR_CORRELATION` warns.
 RANK_TOLERANCE, NEAR_CORRELATION = 1e-9, 0.99
@@ -375,8 +377,7 @@ class _Problem:
         for j, name in enumerate(self.names):
             for entry in _entries_of(name, params, self.names):
                 self.directions[_Z.index(entry), j] = 1.0
-        first = np.argmax(self.directions, axis=0)
-        self.start = self.z0[first] if len(self.names) else np.zeros(0)
+        self.start = self.z0[np.argmax(self.directions, axis=0)]  # each name's first entry
         self.lower = np.array([_lower_bound(name) for name in self.names])
 
     def project(self, theta: np.ndarray, step: np.ndarray) -> np.ndarray:
@@ -422,8 +423,10 @@ class _Problem:
 
 
 def _lower_bound(name: str) -> float:
-    """A name's lower bound: 0 for masses, friction, K_m and lengths (s, f: none)."""
-    return -math.inf if name in ("s", "f") else 0.0
+    """A name's lower bound: 0 where a parameter file holds it >= 0 or > 0 (`FIELD_BOUNDS`;
+    a joint's friction entry as its key; K_m > 0), else none."""
+    key = name[: -len("_1")] if name in FRICTION_NAMES else name
+    return 0.0 if name == "K_m" or FIELD_BOUNDS[key] is not None else -math.inf
 
 
 @dataclass

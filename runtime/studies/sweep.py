@@ -74,6 +74,7 @@ from ..model.params import (
     FIELD_UNITS,
     FRICTION_KEYS,
     FRICTION_NAMES,
+    FRICTION_UNITS,
     MASS_NAMES,
     PARAM_NAMES,
     Params,
@@ -127,11 +128,7 @@ _DESIGNED_FROM = ("a", *MASS_NAMES, *DESIGN_FACTORS, "K_m")
 #: The unit of each factor, as axes label it ("-": a ratio or a weight).
 FACTOR_UNITS: dict[str, str] = {
     **{name: FIELD_UNITS[name] for name in PARAM_FACTORS},
-    **{
-        name: unit
-        for key, (unit, _) in FRICTION_KEYS.items()
-        for name in (key, f"{key}_1", f"{key}_2", f"{key}_3")
-    },
+    **FRICTION_UNITS,
     **{name: SETTINGS[name].unit for name in (*DESIGN_FACTORS, *ROW_SETTINGS)},
 }
 
