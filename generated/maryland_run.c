@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:6fc47fe1197f6dff6158a584ad8de53109fdf16b8132becdff43a7d8bb4c222d
+ * Input hash: sha256:3cc436ff14f5b1522edbea01e2c1718e8e4ca91d528adbd9284e5cd0d90c1b1e
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3277 instructions
