@@ -32,9 +32,19 @@ import casadi as ca
 import sympy as sp
 
 from ..runtime.fileio import atomic_write_bytes
-from ..runtime.loop.graph import REFERENCE_MAPS, build_reference, build_step
+from ..runtime.loop.graph import (
+    REFERENCE_MAPS,
+    build_environment_observation,
+    build_environment_step,
+    build_reference,
+    build_step,
+)
 from ..runtime.loop.metrics import METRICS, RUN_COLUMNS
 from ..runtime.loop.structure import (
+    ENVIRONMENT_CONSTANTS,
+    ENVIRONMENT_FUNCTION,
+    ENVIRONMENT_OBSERVED,
+    ENVIRONMENT_STATE,
     FEEDFORWARD_REFERENCE,
     LOOP_STRUCTURES,
     OUTPUTS,
@@ -164,18 +174,22 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
         )
         for s, step in steps.items()
     ]
+    environment = (build_environment_step(by_name), build_environment_observation(by_name))
     run_preamble = _preamble(
         digest,
         [
             (s.symbol.removeprefix("maryland_run_"), step.n_instructions())
             for s, step in steps.items()
         ]
-        + [(f.name(), f.n_instructions()) for f in references.values()],
+        + [(f.name(), f.n_instructions()) for f in references.values()]
+        + [(f.name(), f.n_instructions()) for f in environment],
         "the closed loop of runtime/loop/",
     )
     reach = REFERENCE["reach"]  # the same place in both maps' outputs
     maps = [(f, reach) for f in references.values()]
-    files[RUN_SOURCE] = run_c.render(runs, maps, run_preamble).encode()
+    files[RUN_SOURCE] = run_c.render(
+        runs, maps, run_preamble, (ENVIRONMENT_FUNCTION, *environment)
+    ).encode()
     layouts = {False: REFERENCE, True: FEEDFORWARD_REFERENCE}  # by feedforward
 
     manifest = {
@@ -198,6 +212,13 @@ def render(functions: Sequence[ca.Function] | None = None) -> dict[str, bytes]:
             for structure, step in steps.items()
         },
         "run_metrics": list(RUN_COLUMNS),
+        "environment": {
+            "function": ENVIRONMENT_FUNCTION,
+            "state": ENVIRONMENT_STATE.width,
+            "params": environment[0].nnz_in(2),
+            "constants": ENVIRONMENT_CONSTANTS.width,
+            "observed": [list(block) for block in ENVIRONMENT_OBSERVED.blocks],
+        },
         "point_maps": {
             f.name(): {
                 "function": f"maryland_points_{f.name()}",

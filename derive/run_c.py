@@ -49,7 +49,10 @@ from ..runtime.loop.metrics import DIVERGED_STEP, RUN_COLUMNS, MetricSpec, Reduc
 from ..runtime.model.c_printer import SCALAR_MACROS, Instruction, read_graph, step_body
 from .dynamics import EXP_ARGUMENT_LIMIT
 
-__all__ = ["Instruction", "RunFunction", "points_function", "read_graph", "render", "step_body"]
+__all__ = [
+    "Instruction", "RunFunction", "environment_function", "points_function", "read_graph",
+    "render", "step_body",
+]  # fmt: skip
 
 #: The preamble: the macros of the step bodies for W = MARYLAND_LANES lanes.
 PREAMBLE = r"""#include <math.h>
@@ -306,7 +309,19 @@ static inline T exact2_(T a, T b, __m256d (*f)(__m256d, __m256d)) {
  * first_bad [1]; into NULL, or point k's first into_width outputs at into + k * into_stride
  * The noise:
  *   void maryland_noise_draws(long long seed, long samples, double *out)
- * out       [samples][3] out: the first samples' draws of the run of seed (noise_draws_) */
+ * out       [samples][3] out: the first samples' draws of the run of seed (noise_draws_)
+ * The environments (arrays environment-major: entry j of environment e at [e * width + j]):
+ *   void maryland_environment_step(long n, long substeps, double *state,
+ *       const double *voltage, const double *params, long params_stride,
+ *       const double *constants, const long long *seeds, const long *samples,
+ *       double *observed)
+ * state     [n][n_x] in and out: each environment's plant, substeps RK4 steps on
+ * voltage   NULL (0 V) or [n][3] held over them
+ * params    environment e's at params + e * params_stride (0: one set for all)
+ * constants [n_constants] shared
+ * seeds     NULL (no noise), or [n] with samples [n]: environment e's noise is sample
+ *           samples[e] of the run of seeds[e] (noise_sample_)
+ * observed  [n][n_observed] out: the observation at the state after the steps */
 int maryland_run_lanes(void) { return W; }
 """
 
@@ -688,13 +703,14 @@ static inline float uniform_(word_ w, int half) {
 __m256 _ZGVdN8v_logf(__m256);
 __m256 _ZGVdN8v_sinf(__m256);
 __m256 _ZGVdN8v_cosf(__m256);
-#define NOISE_MAP_(f, a)                             \
-  for (int i_ = 0; i_ < NOISE_CHUNK_; i_ += 8) \
+#define NOISE_MAP_N_(f, a, n)            \
+  for (int i_ = 0; i_ < (n); i_ += 8) \
   _mm256_store_ps((a) + i_, _ZGVdN8v_##f(_mm256_load_ps((a) + i_)))
 #else
-#define NOISE_MAP_(f, a) \
-  for (int i_ = 0; i_ < NOISE_CHUNK_; ++i_) (a)[i_] = f((a)[i_])
+#define NOISE_MAP_N_(f, a, n) \
+  for (int i_ = 0; i_ < (n); ++i_) (a)[i_] = f((a)[i_])
 #endif
+#define NOISE_MAP_(f, a) NOISE_MAP_N_(f, a, NOISE_CHUNK_)
 /* z [NOISE_CHUNK_][3]: the draws of samples chunk NOISE_CHUNK_ .. of the run of key. */
 EXACT_ static void noise_chunk_(word_ key, word_ chunk, double *z) {
   float r0[NOISE_CHUNK_] ALIGNED_, r2[NOISE_CHUNK_] ALIGNED_, c1[NOISE_CHUNK_] ALIGNED_;
@@ -719,6 +735,27 @@ EXACT_ static void noise_chunk_(word_ key, word_ chunk, double *z) {
     const float q0 = sqrtf(-2.0f * r0[j]), q2 = sqrtf(-2.0f * r2[j]);
     z[3 * j] = q0 * c1[j], z[3 * j + 1] = q0 * s1[j], z[3 * j + 2] = q2 * c3[j];
   }
+}
+/* z [3]: the draws of sample j alone of the run of key, noise_chunk_'s numbers (its
+ * block, its half, the same routines on a vector of eight copies). */
+EXACT_ static void noise_sample_(word_ key, word_ j, double *z) {
+  float r0[8] ALIGNED_, r2[8] ALIGNED_, c1[8] ALIGNED_, s1[8] ALIGNED_, c3[8] ALIGNED_;
+  const float two_pi = 0x1.921fb6p+2f;
+  word_ w[4];
+  philox_(j / 2 + 1, key, w);
+  const int h = (int)(j % 2);
+  for (int i = 0; i < 8; ++i) {
+    r0[i] = uniform_(w[2 * h], 1), c1[i] = two_pi * uniform_(w[2 * h], 0);
+    r2[i] = uniform_(w[2 * h + 1], 1), c3[i] = two_pi * uniform_(w[2 * h + 1], 0);
+    s1[i] = c1[i];
+  }
+  NOISE_MAP_N_(logf, r0, 8);
+  NOISE_MAP_N_(logf, r2, 8);
+  NOISE_MAP_N_(cosf, c1, 8);
+  NOISE_MAP_N_(sinf, s1, 8);
+  NOISE_MAP_N_(cosf, c3, 8);
+  const float q0 = sqrtf(-2.0f * r0[0]), q2 = sqrtf(-2.0f * r2[0]);
+  z[0] = q0 * c1[0], z[1] = q0 * s1[0], z[2] = q2 * c3[0];
 }
 void maryland_noise_draws(long long seed, long samples, double *out) {
   double z[3 * NOISE_CHUNK_];
@@ -796,6 +833,63 @@ LIMITED_EXP_(exact_exp_limited_, exact_exp_raw_)
 """
 
 
+def environment_function(symbol: str, step: ca.Function, observation: ca.Function) -> str:
+    """C of the Gymnasium environments' step, ``symbol``: n environments
+    W at a time, each a lane (`..runtime.loop.graph.build_environment_step` and
+    ``build_environment_observation``; the signature is in the preamble's table)."""
+    n_x, n_p, n_c = step.nnz_in(0), step.nnz_in(2), step.nnz_in(3)
+    n_o = observation.nnz_out(0)
+    advance = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next",))
+    observe = step_body(read_graph(observation), ("x", "z", "p", "c"), ("o",))
+    return f"""
+/* environment: {step.n_instructions()} instructions per RK4 step, {observation.n_instructions()}
+ * per observation; x {n_x}, voltage 3, params {n_p}, constants {n_c}, observed {n_o}. */
+STEP_ void environment_step_(const double *restrict x, const double *restrict u,
+    const double *restrict p, const double *restrict c, double *restrict x_next) {{
+{advance}
+}}
+STEP_ void environment_observe_(const double *restrict x, const double *restrict z,
+    const double *restrict p, const double *restrict c, double *restrict o) {{
+{observe}
+}}
+
+void {symbol}(long n, long substeps, double *state, const double *voltage,
+    const double *params, long params_stride, const double *constants,
+    const long long *seeds, const long *samples, double *observed) {{
+  double x[{n_x} * W] ALIGNED_, x_next[{n_x} * W] ALIGNED_, u[3 * W] ALIGNED_;
+  double z[3 * W] ALIGNED_, p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_;
+  double o[{n_o} * W] ALIGNED_;
+  for (int j = 0; j < {n_c}; ++j) STORE(c, j, SPLAT(constants[j]));
+  if (params_stride == 0) /* one robot for all: its parameters once */
+    for (int j = 0; j < {n_p}; ++j) STORE(p, j, SPLAT(params[j]));
+  for (int j = 0; j < 3 * W; ++j) z[j] = 0.0;
+  for (long k = 0; k < n; k += W) {{
+    for (int l = 0; l < W; ++l) {{
+      const long e = k + l < n ? k + l : n - 1; /* the last call's spare lanes repeat one */
+      for (int j = 0; j < {n_x}; ++j) x[j * W + l] = state[e * {n_x} + j];
+      for (int j = 0; j < 3; ++j) u[j * W + l] = voltage ? voltage[e * 3 + j] : 0.0;
+      if (params_stride != 0)
+        for (int j = 0; j < {n_p}; ++j) p[j * W + l] = params[e * params_stride + j];
+      if (seeds) {{
+        double draws[3];
+        noise_sample_((word_)seeds[e], (word_)samples[e], draws);
+        for (int j = 0; j < 3; ++j) z[j * W + l] = draws[j];
+      }}
+    }}
+    for (long s = 0; s < substeps; ++s) {{
+      environment_step_(x, u, p, c, x_next);
+      memcpy(x, x_next, sizeof x);
+    }}
+    environment_observe_(x, z, p, c, o);
+    for (int l = 0; l < W && k + l < n; ++l) {{
+      for (int j = 0; j < {n_x}; ++j) state[(k + l) * {n_x} + j] = x[j * W + l];
+      for (int j = 0; j < {n_o}; ++j) observed[(k + l) * {n_o} + j] = o[j * W + l];
+    }}
+  }}
+}}
+"""
+
+
 def _limited_exp() -> str:
     """`_LIMITED_EXP` for `..dynamics.EXP_ARGUMENT_LIMIT`, exp of it correctly rounded."""
     # to 60 digits, far past double's: float() then rounds once, correctly
@@ -811,11 +905,14 @@ def render(
     runs: Sequence[RunFunction],
     point_maps: Sequence[tuple[ca.Function, slice | None]],
     preamble: str,
+    environment: tuple[str, ca.Function, ca.Function] | None = None,
 ) -> str:
-    """The whole C file: ``preamble`` (the generator's comment), the macros, every run and
-    every point map (each with its bounded entries, `points_function`)."""
+    """The whole C file: ``preamble`` (the generator's comment), the macros, every run,
+    every point map (each with its bounded entries, `points_function`) and, given, the
+    environments' step (its C name, the step and the observation: `environment_function`)."""
     macros = PREAMBLE.replace("@SCALAR_MACROS@", SCALAR_MACROS)
     macros = macros.replace("@LIMITED_EXP@", _limited_exp()).replace("@NOISE_DRAWS@", NOISE_DRAWS)
     functions = "".join(run_function(spec) for spec in runs)
     maps = "".join(points_function(function, bounded) for function, bounded in point_maps)
-    return preamble + macros + functions + maps
+    step = environment_function(*environment) if environment is not None else ""
+    return preamble + macros + functions + maps + step

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:3cc436ff14f5b1522edbea01e2c1718e8e4ca91d528adbd9284e5cd0d90c1b1e
+ * Input hash: sha256:2a611a415a62ccc83699478a74dcfd81f8e731335e919464105f634ebdda6c59
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -33,6 +33,13 @@ class Feedforward(StrEnum):
     COMPUTED_TORQUE = "computed-torque"  # the full inverse dynamics of the reference motion
 
 
+class EnvironmentTask(StrEnum):
+    """What a Gymnasium environment's episode asks of the robot (`..envs`)."""
+
+    TRACK = "track"  # follow a trajectory's joint reference to its end
+    REACH = "reach"  # hold a random target in the workspace, drawn at each reset
+
+
 class ControllerDesign(StrEnum):
     """How a run's controller is designed when its gains are not given."""
 

@@ -29,7 +29,8 @@ ALLOWED = {
     "studies": {"ground", "model", "loop", "sim", "studies"},
     "outputs": {"ground", "model", "loop", "sim", "studies", "outputs"},
     "cli": {"ground", "model", "loop", "sim", "interop", "studies", "outputs", "cli", "derive"},
-    "face": {"ground", "model", "loop", "sim", "studies"},
+    "envs": {"ground", "model", "loop", "sim", "studies", "envs"},
+    "face": {"ground", "model", "loop", "sim", "studies", "envs"},
     "derive": {"ground", "model", "loop", "derive"},  # beside sim/, never above it
     "generated": set(),
 }

@@ -49,6 +49,9 @@ from ..model.manifest import load_manifest
 from ..model.params import PARAM_NAMES, Friction
 from .layout import Layout
 from .structure import (
+    ENVIRONMENT_CONSTANTS,
+    ENVIRONMENT_OBSERVED,
+    ENVIRONMENT_STATE,
     FEEDFORWARD_REFERENCE,
     MAX_DELAY_SAMPLES,
     OUTPUTS,
@@ -452,4 +455,54 @@ def build_pid_continuous_sample() -> ca.Function:
     return ca.Function(
         "pid_continuous_sample", [z, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff, config],
         ca.cse([z_next, voltage]), [*names, "config"], ["integral_next", "voltage"],
+    )  # fmt: skip
+
+
+def _environment_loop(
+    params: ca.SX, constants: dict[str, ca.SX], functions: Mapping[str, ca.Function]
+) -> _Loop:
+    """The general plant and sensing of the loop (friction, the driver's torque limit, the
+    encoder and the noise) on `ENVIRONMENT_CONSTANTS`, for the environments' graphs."""
+    return _Loop(LoopStructure(ControllerMode.DISCRETE), params, constants, functions)
+
+
+def build_environment_step(functions: Mapping[str, ca.Function] | None = None) -> ca.Function:
+    """One RK4 step of the plant alone under a voltage held over it: (x, voltage, params,
+    constants) -> x_next, on `ENVIRONMENT_STATE` and `ENVIRONMENT_CONSTANTS` (the loop's
+    plant, `_Loop.plant`: what the Gymnasium environments step, the action as the voltage)."""
+    functions = functions or model_functions()
+    x, state = _symbols("x", ENVIRONMENT_STATE)
+    voltage = ca.SX.sym("voltage", 3)
+    params = ca.SX.sym("params", _n_params(functions))
+    c, k = _symbols("constants", ENVIRONMENT_CONSTANTS)
+    loop = _environment_loop(params, k, functions)
+    x_next = _rk4(lambda s, _: loop.plant(s, voltage)[0], state, k["dt"])
+    return ca.Function(
+        "environment_step", [x, voltage, params, c], [ca.cse(ENVIRONMENT_STATE.join(x_next))],
+        ["x", "voltage", "params", "constants"], ["x_next"],
+    )  # fmt: skip
+
+
+def build_environment_observation(
+    functions: Mapping[str, ca.Function] | None = None,
+) -> ca.Function:
+    """What the environments observe at a state: (x, noise, params, constants) -> observed
+    (`ENVIRONMENT_OBSERVED`), the angle measured as the discrete loop measures it
+    (`_Loop.measured`, ``noise`` the sample's standard normal draws)."""
+    functions = functions or model_functions()
+    x, state = _symbols("x", ENVIRONMENT_STATE)
+    noise = ca.SX.sym("noise", 3)
+    params = ca.SX.sym("params", _n_params(functions))
+    c, k = _symbols("constants", ENVIRONMENT_CONSTANTS)
+    loop = _environment_loop(params, k, functions)
+    theta1, theta1_dot = loop.joints(state["p"], state["p_dot"])
+    _, reach = functions["ik"](state["p"], params)
+    observed = {
+        "theta1_measured": loop.measured(theta1, noise), "theta1": theta1,
+        "theta1_dot": theta1_dot, "reach": ca.vec(reach),
+    }  # fmt: skip
+    return ca.Function(
+        "environment_observation", [x, noise, params, c],
+        [ca.cse(ENVIRONMENT_OBSERVED.join(observed))],
+        ["x", "noise", "params", "constants"], ["observed"],
     )  # fmt: skip

@@ -67,6 +67,19 @@ DRIVER_LIMITS = ("torque_limit", "current_limit")
 #: encoder's counts per revolution (0: the angle as it is), the noise's standard deviation
 #: (rad) and the delay in controller periods; any nonzero, a run needs the general step.
 SENSING = (("encoder_counts", 1), ("noise_std", 1), ("delay_samples", 1))
+#: The environments' plant (`..graph.build_environment_step`, `..graph.build_environment_
+#: observation`): its state, the platform's position (m) and velocity (m/s) ...
+ENVIRONMENT_STATE = Layout((("p", 3), ("p_dot", 3)))
+#: ... what it reads of the settings (the ideal motor and its driver's torque limit, the
+#: RK4 step, the encoder and the noise's standard deviation, as the loop's constants) ...
+ENVIRONMENT_CONSTANTS = Layout((*IDEAL_MOTOR, ("dt", 1), *SENSING[:2]))
+#: ... and what it observes at a state: the angles the controller would read (noise and
+#: encoder), the true ones (rad), their rates (rad/s) and the IK's reach (`REFERENCE`'s).
+ENVIRONMENT_OBSERVED = Layout(
+    (("theta1_measured", 3), ("theta1", 3), ("theta1_dot", 3), ("reach", 6))
+)
+#: The C name of the environments' step (``generated/maryland_run.c``).
+ENVIRONMENT_FUNCTION = "maryland_environment_step"
 #: The longest delay the discrete step carries, controller periods: its state holds the
 #: voltages computed but not yet applied.
 MAX_DELAY_SAMPLES = 4

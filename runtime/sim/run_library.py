@@ -42,6 +42,10 @@ from ..errors import ParameterError
 from ..loop.graph import REFERENCE_MAPS, reference_map_name
 from ..loop.metrics import RUN_COLUMNS
 from ..loop.structure import (
+    ENVIRONMENT_CONSTANTS,
+    ENVIRONMENT_FUNCTION,
+    ENVIRONMENT_OBSERVED,
+    ENVIRONMENT_STATE,
     FEEDFORWARD_REFERENCE,
     LOOP_STRUCTURES,
     OUTPUTS,
@@ -208,6 +212,16 @@ class RunLibrary:
                 ctypes.c_long, ctypes.c_long, long_p,
             ]  # fmt: skip
             functions[_along(name)] = along
+        environment = getattr(library, ENVIRONMENT_FUNCTION)
+        environment.restype = None
+        # addresses as plain integers: an environment's step is short, and data_as costs
+        # microseconds a pointer
+        address = ctypes.c_void_p
+        environment.argtypes = [
+            ctypes.c_long, ctypes.c_long, address, address, address, ctypes.c_long, address,
+            address, address, address,
+        ]  # fmt: skip
+        functions[ENVIRONMENT_FUNCTION] = environment
         draws = library.maryland_noise_draws
         draws.restype = None
         draws.argtypes = [ctypes.c_longlong, ctypes.c_long, double_p]
@@ -420,6 +434,72 @@ class RunLibrary:
             None if trace is None else np.moveaxis(trace[:, :, :count], -1, 0),
         )
 
+    def environment_step(
+        self,
+        state: np.ndarray,
+        voltage: np.ndarray | None,
+        params: np.ndarray,
+        constants: np.ndarray,
+        substeps: int,
+        noise: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """Step n environments' plants in place and observe them, one call for all.
+
+        Parameters
+        ----------
+        state : ndarray, shape (n, 6), C-contiguous float64
+            `..loop.structure.ENVIRONMENT_STATE` per environment, advanced in place.
+        voltage : ndarray, shape (n, 3), or None
+            V, held over the ``substeps`` RK4 steps (None: 0 V).
+        params : ndarray, shape (n_params,) or (n, n_params)
+            One robot for all, or one per environment.
+        constants : ndarray, shape (n_constants,)
+            `..loop.structure.ENVIRONMENT_CONSTANTS`.
+        substeps : int
+            RK4 steps of the constants' ``dt`` (0: observe only).
+        noise : (seeds, samples), optional
+            int64 arrays (n,): environment e reads sample ``samples[e]`` of the noise of
+            the run of ``seeds[e]`` (`noise_draws`'s); None: no noise.
+
+        Returns
+        -------
+        ndarray, shape (n, `..loop.structure.ENVIRONMENT_OBSERVED`.width)
+        """
+        n = state.shape[0]
+        for name, array, width in (
+            ("state", state, ENVIRONMENT_STATE.width),
+            ("voltage", voltage, 3),
+        ):
+            if array is None:
+                continue
+            if (
+                array.shape != (n, width)
+                or array.dtype != np.float64
+                or not array.flags.c_contiguous
+            ):
+                raise ValueError(f"{name} must be a C-contiguous float64 array ({n}, {width})")
+        if params.dtype != np.float64 or not params.flags.c_contiguous:
+            raise ValueError("params must be a C-contiguous float64 array")
+        stride = 0 if params.ndim == 1 else params.shape[1]
+        if params.ndim == 2 and params.shape[0] != n:
+            raise ValueError(f"params for {params.shape[0]} environments, not {n}")
+        constants = np.ascontiguousarray(constants, dtype=np.float64)
+        if constants.shape != (ENVIRONMENT_CONSTANTS.width,):
+            raise ValueError(f"constants must have {ENVIRONMENT_CONSTANTS.width} entries")
+        observed = np.empty((n, ENVIRONMENT_OBSERVED.width))
+        seeds_at, samples_at = None, None
+        if noise is not None:
+            seeds, samples = (np.ascontiguousarray(a, dtype=np.int64) for a in noise)
+            if seeds.shape != (n,) or samples.shape != (n,):
+                raise ValueError(f"noise seeds and samples must have shape ({n},)")
+            seeds_at, samples_at = seeds.ctypes.data, samples.ctypes.data
+        self._functions[ENVIRONMENT_FUNCTION](
+            n, substeps, state.ctypes.data, None if voltage is None else voltage.ctypes.data,
+            params.ctypes.data, stride, constants.ctypes.data, seeds_at, samples_at,
+            observed.ctypes.data,
+        )  # fmt: skip
+        return observed
+
     def noise_draws(self, seed: int, samples: int) -> np.ndarray:
         """The first ``samples`` samples' noise draws of the run of ``seed`` as the loop
         makes them, shape (samples, 3) (`.noise.standard_draws` is NumPy's)."""
@@ -453,6 +533,13 @@ def _manifest_matches(manifest: Manifest) -> bool:
             return False
         if record["reference"] != structure.inputs.width or record["outputs"] != OUTPUTS.width:
             return False
+    environment = manifest.data.get("environment", {})
+    if environment.get("function") != ENVIRONMENT_FUNCTION or environment.get("observed") != [
+        list(block) for block in ENVIRONMENT_OBSERVED.blocks
+    ]:
+        return False
+    if environment["constants"] != ENVIRONMENT_CONSTANTS.width:
+        return False
     maps = manifest.data.get("point_maps", {})
     return all(
         maps.get(name, {}).get("layout") == [list(block) for block in layout.blocks]
