@@ -7,15 +7,21 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ..choices import ControllerMode
-from ..errors import MarylandError
+from ..errors import MarylandError, OutputError
 from ..fileio import atomic_write_bytes, writable_folder
 from ..interop.c_export import EXPORTABLE
+from ..interop.fmu import INPUT_KINDS
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
+from ..sim.settings import PAPER_MOTOR_CONSTANT, SETTINGS
 from .options import add_robot_options, add_run_options, robot_params, run_spec
 
 #: The MJCF file unless told otherwise.
 DEFAULT_MJCF_FILE = Path("maryland.xml")
+#: The FMU's file unless told otherwise.
+DEFAULT_FMU_FILE = Path("maryland.fmu")
 #: The C export's folder unless told otherwise.
 DEFAULT_C_FOLDER = Path("maryland-c")
 #: The C example's run unless told otherwise: the discrete PID sampled at every 1 ms step.
@@ -55,6 +61,26 @@ def register(commands: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     add_run_options(c_export, defaults=EXAMPLE_DEFAULTS)  # the example loop's run
     c_export.set_defaults(func=cmd_export_c)
+
+    fmu = commands.add_parser(
+        "export-fmu", help="an FMI 2.0 co-simulation FMU of the plant (Modelica, Simulink...)"
+    )
+    add_robot_options(fmu)
+    fmu.add_argument(
+        "--inputs", choices=INPUT_KINDS, default="tau",
+        help="the FMU's inputs: the motor torques (N m) or voltages (V, tau = K_m V); "
+        "default tau",
+    )  # fmt: skip
+    fmu.add_argument(
+        "--K-m", type=float, default=PAPER_MOTOR_CONSTANT, metavar="NM_PER_V",
+        help=f"motor constant for voltage inputs, N m/V (default {PAPER_MOTOR_CONSTANT:g}; "
+        "a parameter of the FMU)",
+    )  # fmt: skip
+    fmu.add_argument(
+        "--out", type=Path, default=DEFAULT_FMU_FILE, metavar="FILE",
+        help=f"the FMU file, ending in .fmu (default {DEFAULT_FMU_FILE})",
+    )  # fmt: skip
+    fmu.set_defaults(func=cmd_export_fmu)
 
 
 def cmd_export_mjcf(args: argparse.Namespace) -> int:
@@ -105,6 +131,32 @@ def cmd_export_c(args: argparse.Namespace) -> int:
         )
     else:
         print("  no example loop: it needs forward_dynamics and pid among --functions")
+    return 0
+
+
+def cmd_export_fmu(args: argparse.Namespace) -> int:
+    """Build and write the FMU of the plant, starting at the paper trajectory's start."""
+    from ..interop.fmu import DEFAULT_STEP, build_command, export_fmu, platform_folder
+    from ..sim.trajectory import paper_trajectory
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise OutputError(
+            f"--out {out} is a folder: give the FMU's file name, e.g. {out}/robot.fmu"
+        )
+    if out.suffix != ".fmu":
+        raise OutputError(f"--out {out}: an FMU's file name ends in .fmu")
+    writable_folder(out.parent, "--out")
+    K_m = SETTINGS["K_m"].check(args.K_m)
+    params = robot_params(args)
+    p, p_dot, _ = paper_trajectory().evaluate(np.zeros(1))
+    data = export_fmu(params, args.inputs, K_m, np.hstack([p[0], p_dot[0]]))
+    atomic_write_bytes(out, data)
+    print(f"maryland export-fmu: {params.name} -> {out} (FMI 2.0 co-simulation, "
+          f"{args.inputs} inputs, binaries/{platform_folder()}; RK4 step {DEFAULT_STEP:g} s, "
+          "a parameter)")  # fmt: skip
+    print(f"  another platform: unzip it, in sources/: {' '.join(build_command())}, and put "
+          "the library in binaries/<platform>/")  # fmt: skip
     return 0
 
 

@@ -1,0 +1,126 @@
+"""The FMU export: FMPy's validation, a replay of a run's torques (and voltages) through
+FMPy's simulate_fmu, tunable parameters, the standard's headers, bad input."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from helpers import run_cli
+from maryland import RunSpec, simulate
+from maryland.runtime.interop.fmu import SOURCE, WRAPPER_SOURCE
+from maryland.runtime.model.params import PARAM_NAMES, Friction, Params
+
+#: The robot the replays run: the preset with friction and another payload (the FMU is
+#: exported for the preset, so its parameters are set through the FMU).
+FRICTION = Friction(viscous=(0.004, 0.004, 0.004), coulomb=(0.025, 0.025, 0.025))
+STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fsyntax-only"]
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory) -> dict[str, Path]:
+    """The preset's FMU with torque and with voltage inputs, written by the command."""
+    folder = tmp_path_factory.mktemp("fmu")
+    written = {}
+    for inputs in ("tau", "voltage"):
+        path = folder / f"{inputs}.fmu"
+        result = run_cli("export-fmu", "--inputs", inputs, "--out", str(path))
+        assert result.returncode == 0, result.stderr
+        assert "FMI 2.0 co-simulation" in result.stdout
+        written[inputs] = path
+    return written
+
+
+@pytest.mark.parametrize("inputs", ["tau", "voltage"])
+def test_fmpy_validates_the_fmu(fmus, inputs):
+    assert validate_fmu(str(fmus[inputs])) == []
+
+
+def test_the_fmu_is_reproducible(fmus, tmp_path):
+    again = tmp_path / "again.fmu"
+    assert run_cli("export-fmu", "--out", str(again)).returncode == 0
+    assert again.read_bytes() == fmus["tau"].read_bytes()
+
+
+@pytest.mark.parametrize("inputs", ["tau", "voltage"])
+def test_a_replay_of_a_runs_inputs_reproduces_the_run(fmus, tmp_path, inputs):
+    """A discrete-PID run at 1 kHz on the 1 ms step (its voltage held over each step) of a
+    robot with friction and a heavier payload, 1 s; its torques (or voltages) replayed
+    through FMPy's simulate_fmu, the robot's parameters set through the FMU: the platform
+    and the angles within 1e-9 (measured 1e-15: the same RK4 of the same model)."""
+    robot = Params.preset("maryland").replace(friction=FRICTION, m_p=0.45)
+    (tmp_path / "robot.toml").write_text(robot.to_toml())
+    run = RunSpec(params=tmp_path / "robot.toml", mode="discrete", rate=1000.0, duration=1.0)
+    resolved = run.resolve()
+    result = simulate(resolved.robot, resolved.settings)
+    signal = result.tau if inputs == "tau" else result.voltage
+    table = np.zeros(len(result.t), dtype=[("time", float)] + [(f"{inputs}_{i}", float)
+                                                                for i in (1, 2, 3)])  # fmt: skip
+    table["time"] = result.t
+    for i in range(3):
+        table[f"{inputs}_{i + 1}"] = signal[:, i]
+    start = {f"p0_{a}": result.p[0, k] for k, a in enumerate("xyz")}
+    start |= {f"p_dot0_{a}": result.p_dot[0, k] for k, a in enumerate("xyz")}
+    start |= dict(zip(PARAM_NAMES, robot.vector(), strict=True))
+    start["K_m"] = resolved.settings.motor.K_m
+    outputs = [f"p_{a}" for a in "xyz"] + [f"theta1_{i}" for i in (1, 2, 3)]
+    replay = fmpy.simulate_fmu(
+        str(fmus[inputs]), start_time=0.0, stop_time=result.t[-1], step_size=1e-3,
+        output_interval=1e-3, input=table, start_values=start, output=outputs,
+    )  # fmt: skip
+    assert len(replay) == len(result.t)
+    np.testing.assert_allclose(replay["time"], result.t, rtol=0, atol=1e-12)
+    p = np.stack([replay[f"p_{a}"] for a in "xyz"], axis=1)
+    theta1 = np.stack([replay[f"theta1_{i}"] for i in (1, 2, 3)], axis=1)
+    np.testing.assert_allclose(p, result.p, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(theta1, result.theta1, rtol=0, atol=1e-9)
+    moved = np.abs(result.p - result.p[0]).max()
+    assert moved > 0.01  # the run goes somewhere: the agreement is not of a robot at rest
+
+
+def test_the_wrapper_matches_the_standards_declarations(fmus, tmp_path):
+    """Built against FMI 2.0's own headers (FMPy's copy), every function's signature is
+    checked by the compiler."""
+    with zipfile.ZipFile(fmus["tau"]) as fmu:
+        fmu.extractall(tmp_path)
+    headers = Path(fmpy.__file__).parent / "c-code"
+    compiler = shutil.which("gcc") or shutil.which("cc")
+    done = subprocess.run(
+        [compiler, *STRICT, "-DMARYLAND_FMI_HEADERS", f"-I{headers}",
+         str(tmp_path / "sources" / WRAPPER_SOURCE)],
+        capture_output=True, text=True, cwd=tmp_path / "sources",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "sources" / SOURCE).exists()
+
+
+def test_an_unreachable_start_fails_with_a_logged_reason(fmus):
+    with pytest.raises(Exception, match="fmi2ExitInitializationMode"):
+        fmpy.simulate_fmu(str(fmus["tau"]), stop_time=0.01, start_values={"p0_z": 2.0})
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["--out", "{folder}"], "is a folder"),
+        (["--out", "{file}/robot.fmu"], "is a file, not a folder"),
+        (["--out", "{folder}/robot.zip"], "ends in .fmu"),
+        (["--K-m", "-1"], "K_m = -1 N m/V must be"),
+        (["--inputs", "current"], "invalid choice: 'current'"),
+    ],
+)
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, arguments, message):
+    (tmp_path / "a_file").write_text("")
+    filled = [a.format(folder=tmp_path, file=tmp_path / "a_file") for a in arguments]
+    result = run_cli("export-fmu", *filled, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) <= 3  # argparse adds its usage lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
