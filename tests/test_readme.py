@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -13,6 +16,19 @@ def test_readme_python_example_runs():
     assert blocks, "README has no python example"
     for block in blocks:
         exec(compile(block, str(README), "exec"), {})
+
+
+def test_readme_fmu_example_runs(tmp_path):
+    """The FMU lines of "In your tools", in the venv's shell (its bin first on PATH)."""
+    block = README.read_text().split("<!-- fmu-example -->\n```sh\n", 1)[1].split("```", 1)[0]
+    path = f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
+    for line in block.strip().splitlines():
+        done = subprocess.run(
+            line, shell=True, cwd=tmp_path, env={**os.environ, "PATH": path},
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert done.returncode == 0, f"{line}: {done.stderr}"
+    assert (tmp_path / "robot.fmu").exists()
 
 
 def test_ci_runs_the_readme_test_command():
