@@ -313,7 +313,7 @@ static inline T exact2_(T a, T b, __m256d (*f)(__m256d, __m256d)) {
  * The environments (arrays environment-major: entry j of environment e at [e * width + j]):
  *   void maryland_environment_step(long n, long substeps, double *state,
  *       const double *voltage, const double *params, long params_stride,
- *       const double *constants, const long long *seeds, const long *samples,
+ *       const double *constants, const long long *seeds, const long long *samples,
  *       double *observed)
  * state     [n][n_x] in and out: each environment's plant, substeps RK4 steps on
  * voltage   NULL (0 V) or [n][3] held over them
@@ -855,7 +855,7 @@ STEP_ void environment_observe_(const double *restrict x, const double *restrict
 
 void {symbol}(long n, long substeps, double *state, const double *voltage,
     const double *params, long params_stride, const double *constants,
-    const long long *seeds, const long *samples, double *observed) {{
+    const long long *seeds, const long long *samples, double *observed) {{
   double x[{n_x} * W] ALIGNED_, x_next[{n_x} * W] ALIGNED_, u[3 * W] ALIGNED_;
   double z[3 * W] ALIGNED_, p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_;
   double o[{n_o} * W] ALIGNED_;

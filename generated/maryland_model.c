@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:2a611a415a62ccc83699478a74dcfd81f8e731335e919464105f634ebdda6c59
+ * Input hash: sha256:8cb9ae6fad3412b0b07ed9fe372c7be48b5005f800e779b8f6981cf49a4a0b22
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:2a611a415a62ccc83699478a74dcfd81f8e731335e919464105f634ebdda6c59
+ * Input hash: sha256:8cb9ae6fad3412b0b07ed9fe372c7be48b5005f800e779b8f6981cf49a4a0b22
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3277 instructions
@@ -459,7 +459,7 @@ void maryland_noise_draws(long long seed, long samples, double *out) {
  * The environments (arrays environment-major: entry j of environment e at [e * width + j]):
  *   void maryland_environment_step(long n, long substeps, double *state,
  *       const double *voltage, const double *params, long params_stride,
- *       const double *constants, const long long *seeds, const long *samples,
+ *       const double *constants, const long long *seeds, const long long *samples,
  *       double *observed)
  * state     [n][n_x] in and out: each environment's plant, substeps RK4 steps on
  * voltage   NULL (0 V) or [n][3] held over them
@@ -32253,7 +32253,7 @@ STEP_ void environment_observe_(const double *restrict x, const double *restrict
 
 void maryland_environment_step(long n, long substeps, double *state, const double *voltage,
     const double *params, long params_stride, const double *constants,
-    const long long *seeds, const long *samples, double *observed) {
+    const long long *seeds, const long long *samples, double *observed) {
   double x[6 * W] ALIGNED_, x_next[6 * W] ALIGNED_, u[3 * W] ALIGNED_;
   double z[3 * W] ALIGNED_, p[36 * W] ALIGNED_, c[5 * W] ALIGNED_;
   double o[15 * W] ALIGNED_;

@@ -6,9 +6,12 @@ Run: ``python scripts/benchmark_envs.py`` (about a minute).
 steps, one RK4 step each) at N = 1, 64, 1024 and 8192 environments, on one thread and
 on two (the plant's call split in two, this thread stepping one half): environment
 steps per second (N per ``step`` call), the median of ``ROUNDS`` rounds, the one- and
-two-thread rounds interleaved. Then the same for the real robot's sensing (14-bit
-encoder, 1e-4 rad noise, one step of delay) at N = 1024, and the generated call alone
-at N = 1024 (what the Python around it costs). Target: >= 1e6 steps/s at N = 1024.
+two-thread rounds interleaved. A PD on the observation (`K_P`, `K_D`, outside the timed
+calls) picks the actions, so that the platform follows the trajectory and the rounds
+time steps, not resets; the episodes that ended anyway are counted and printed. Then the
+same for the real robot's sensing (14-bit encoder, 1e-4 rad noise, one step of delay)
+at N = 1024, and the generated call alone at N = 1024 (what the Python around it
+costs). Target: >= 1e6 steps/s at N = 1024.
 """
 
 from __future__ import annotations
@@ -20,38 +23,52 @@ import numpy as np
 from benchmark import machine
 
 from maryland.envs import MarylandVectorEnv
+from maryland.runtime.envs.batch import OBSERVATION
 
 #: Environments per vector environment.
 SIZES = (1, 64, 1024, 8192)
 #: Rounds per configuration (medians), and environment steps per round, at least.
-ROUNDS, STEPS_PER_ROUND = 7, 20_000
+ROUNDS, STEPS_PER_ROUND = 7, 10_000
 TARGET_N, TARGET_RATE = 1024, 1e6
 #: The real robot's sensing and timing, as options.
 REAL = {"encoder_counts": 2**14, "noise_std": 1e-4, "delay_steps": 1}
 
 
-def _round(env: MarylandVectorEnv, actions: np.ndarray) -> float:
-    """Environment steps per second of one round of ``env.step``."""
-    calls = max(20, STEPS_PER_ROUND // env.num_envs)
-    began = time.perf_counter()
-    for k in range(calls):
-        env.step(actions[k % len(actions)])
-    return calls * env.num_envs / (time.perf_counter() - began)
+#: Episode ends in the timed rounds, by N (printed: the rounds should time steps).
+ENDED: dict[int, int] = {}
+#: The PD that picks the actions (the paper's K_p, K_d, V/rad and V s/rad), outside the
+#: timed calls: it keeps the platform on the trajectory, so that the rounds time steps.
+K_P, K_D = 16.78, 10.03
+
+
+def _round(env: MarylandVectorEnv, observation: np.ndarray) -> tuple[float, np.ndarray]:
+    """Environment steps per second of one round of ``env.step`` (only the calls timed),
+    and the last observation."""
+    calls, ended, spent = max(20, STEPS_PER_ROUND // env.num_envs), 0, 0.0
+    scale = env.options.voltage_limit
+    for _ in range(calls):
+        error = observation[:, OBSERVATION["theta_ref"]] - observation[:, OBSERVATION["theta1"]]
+        rate = (observation[:, OBSERVATION["theta_dot_ref"]]
+                - observation[:, OBSERVATION["theta1_dot"]])  # fmt: skip
+        action = np.clip((K_P * error + K_D * rate) / scale, -1.0, 1.0)
+        began = time.perf_counter()
+        observation, _, terminated, truncated, _ = env.step(action)
+        spent += time.perf_counter() - began
+        ended += int(terminated.sum() + truncated.sum())
+    ENDED[env.num_envs] = ENDED.get(env.num_envs, 0) + ended
+    return calls * env.num_envs / spent, observation
 
 
 def rates(n: int, options: dict) -> dict[int, list[float]]:
     """Steps per second per round, by thread count, the thread counts interleaved."""
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-0.02, 0.02, (16, n, 3))  # small: no episode ends in a round
     envs = {threads: MarylandVectorEnv(n, threads=threads, **options) for threads in (1, 2)}
     for env in envs.values():
-        env.reset(seed=0)
-        _round(env, actions)  # warm: the library loaded, the pool started
+        _round(env, env.reset(seed=0)[0])  # warm: the library loaded, the pool started
+    ENDED.pop(n, None)
     measured: dict[int, list[float]] = {1: [], 2: []}
     for _ in range(ROUNDS):
         for threads, env in envs.items():
-            env.reset(seed=0)
-            measured[threads].append(_round(env, actions))
+            measured[threads].append(_round(env, env.reset(seed=0)[0])[0])
     return measured
 
 
@@ -63,16 +80,19 @@ def main() -> None:
         measured = rates(n, {})
         one, two = (statistics.median(measured[t]) for t in (1, 2))
         at_target = one if n == TARGET_N else at_target
-        print(f"  N = {n:>5}: {one:10.3g} | {two:10.3g}   (two / one {two / one:.2f})")
+        print(f"  N = {n:>5}: {one:10.3g} | {two:10.3g}   (two / one {two / one:.2f}; "
+              f"episodes ended while timed: {ENDED.get(n, 0)})")  # fmt: skip
     measured = rates(TARGET_N, REAL)
     one, two = (statistics.median(measured[t]) for t in (1, 2))
-    print(f"  N = {TARGET_N:>5}, real robot's sensing: {one:10.3g} | {two:10.3g}")
+    print(f"  N = {TARGET_N:>5}, real robot's sensing: {one:10.3g} | {two:10.3g} "
+          f"(episodes ended while timed: {ENDED.get(TARGET_N, 0)})")  # fmt: skip
     env = MarylandVectorEnv(TARGET_N)
     env.reset(seed=0)
     batch = env._batch
-    voltage = np.zeros((TARGET_N, 3))
+    start, voltage = batch.state.copy(), np.zeros((TARGET_N, 3))
     calls = []
-    for _ in range(ROUNDS):
+    for _ in range(ROUNDS):  # 0.1 s of 0 V from the start: the platform stays in reach
+        batch.state[:] = start
         began = time.perf_counter()
         for _ in range(100):
             batch._library.environment_step(

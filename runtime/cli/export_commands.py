@@ -136,7 +136,7 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 
 def cmd_export_fmu(args: argparse.Namespace) -> int:
     """Build and write the FMU of the plant, starting at the paper trajectory's start."""
-    from ..interop.fmu import DEFAULT_STEP, build_command, export_fmu, platform_folder
+    from ..interop.fmu import DEFAULT_STEP, build_command, export_fmu, platform_binary
     from ..sim.trajectory import paper_trajectory
 
     out = Path(args.out)
@@ -152,11 +152,12 @@ def cmd_export_fmu(args: argparse.Namespace) -> int:
     p, p_dot, _ = paper_trajectory().evaluate(np.zeros(1))
     data = export_fmu(params, args.inputs, K_m, np.hstack([p[0], p_dot[0]]))
     atomic_write_bytes(out, data)
+    folder, _ = platform_binary()
     print(f"maryland export-fmu: {params.name} -> {out} (FMI 2.0 co-simulation, "
-          f"{args.inputs} inputs, binaries/{platform_folder()}; RK4 step {DEFAULT_STEP:g} s, "
+          f"{args.inputs} inputs, binaries/{folder}; RK4 step {DEFAULT_STEP:g} s, "
           "a parameter)")  # fmt: skip
-    print(f"  another platform: unzip it, in sources/: {' '.join(build_command())}, and put "
-          "the library in binaries/<platform>/")  # fmt: skip
+    print(f"  another platform: in the FMU's sources/, {' '.join(build_command())} (with the "
+          "platform's suffix: .dylib on macOS), the library into binaries/<platform>/")  # fmt: skip
     return 0
 
 

@@ -19,12 +19,13 @@ One step of an environment, of `EnvironmentOptions.period` T:
    (the model's J p_dot when the sensing is ideal, else the backward difference
    of the measured angles over T: what a controller without a tachometer has),
    and the reference at the new time (theta_ref, theta_dot_ref);
-4. the reward -(|theta_ref - theta1|^2 / `ERROR_SCALE`^2 + ``effort_weight``
-   |a|^2), on the true angles; the episode terminates where the state is no
-   longer finite, the IK has no solution (the platform left the workspace) or a
-   joint turns faster than `VELOCITY_BOUND` (then the reward is
-   -`DIVERGENCE_PENALTY` and the observation the last one inside); it is
-   truncated at the trajectory's end (``track``) or after
+4. the reward exp(-|theta_ref - theta1| / `ERROR_SCALE`) - ``effort_weight`` |a|^2
+   on the true angles (|.| the norm of the three): at most 1 a step, so an
+   episode's return counts the steps it tracked and one that ends early forfeits
+   the rest; the episode terminates where the state is no longer finite, the IK
+   has no solution (the platform left the workspace) or a joint turns faster than
+   `VELOCITY_BOUND` (that step's reward is 0 and its observation the last one
+   inside); it is truncated at the trajectory's end (``track``) or after
    ``episode_duration`` (``reach``).
 
 Measurement noise: environment e's noise at its k-th observation (k = 0 at the
@@ -35,6 +36,7 @@ depend on the environments beside it.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -61,10 +63,12 @@ OBSERVATION = Layout((("theta1", 3), ("theta1_dot", 3), ("theta_ref", 3), ("thet
 #: The rates' bound in the observation space, rad/s: a joint faster than this ends its
 #: episode (the paper run's joints stay under 2 rad/s).
 VELOCITY_BOUND = 50.0
-#: The joint error that costs 1 per step in the reward, rad.
-ERROR_SCALE = 0.01
-#: The reward of the step that ends an episode by divergence.
-DIVERGENCE_PENALTY = 100.0
+#: The joint error (the norm of the three) at which a step's tracking reward is 1/e, rad:
+#: the paper run's errors earn about 0.8, a target across the workspace (0.5 rad) 0.007.
+ERROR_SCALE = 0.1
+#: The most RK4 steps per environment step, and the longest delay, environment steps
+#: (the delay line holds that many actions per environment).
+MAX_SUBSTEPS, MAX_DELAY_STEPS = 1000, 1000
 #: The weight of |a|^2 (the action, voltages over V_max) in the reward.
 DEFAULT_EFFORT_WEIGHT = 0.01
 #: The start's random offset from the trajectory's start (``track``) or the workspace
@@ -83,11 +87,12 @@ def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
     return -high, high
 
 
-def _whole(name: str, value: Any, low: int) -> int:
+def _whole(name: str, value: Any, low: int, high: int | None = None) -> int:
+    valid = f"a whole number >= {low}" + ("" if high is None else f" and <= {high}")
     if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
-        raise ParameterError(f"{name} = {value!r} must be a whole number >= {low}")
-    if value < low:
-        raise ParameterError(f"{name} = {value} must be a whole number >= {low}")
+        raise ParameterError(f"{name} = {value!r} must be {valid}")
+    if value < low or (high is not None and value > high):
+        raise ParameterError(f"{name} = {value} must be {valid}")
     return int(value)
 
 
@@ -151,11 +156,20 @@ class EnvironmentOptions:
             raise ParameterError("voltage_limit = inf V: the action's scale must be finite")
         if self.encoder_counts != 0:  # 0: no encoder
             set_(self, "encoder_counts", int(SETTINGS["encoder_counts"].check(self.encoder_counts)))
-        set_(self, "substeps", _whole("substeps", self.substeps, 1))
-        set_(self, "delay_steps", _whole("delay_steps", self.delay_steps, 0))
+        set_(self, "substeps", _whole("substeps", self.substeps, 1, MAX_SUBSTEPS))
+        set_(self, "delay_steps", _whole("delay_steps", self.delay_steps, 0, MAX_DELAY_STEPS))
         set_(self, "effort_weight", _nonnegative("effort_weight", self.effort_weight, ""))
         set_(self, "start_spread", _nonnegative("start_spread", self.start_spread, "m"))
         set_(self, "episode_duration", SETTINGS["duration"].check(self.episode_duration))
+
+    @classmethod
+    def of(cls, options: dict[str, Any]) -> EnvironmentOptions:
+        """Options from keywords, an unknown one refused with the valid names."""
+        valid = [field.name for field in dataclasses.fields(cls)]
+        unknown = sorted(set(options) - set(valid))
+        if unknown:
+            raise ParameterError(f"unknown option {unknown[0]!r}; valid: {', '.join(valid)}")
+        return cls(**options)
 
     @property
     def ideal_sensing(self) -> bool:
@@ -249,7 +263,8 @@ class EnvironmentBatch:
         self.state = np.zeros((self.n, 6))
         self.steps = np.zeros(self.n, dtype=np.int64)
         self._keys = np.zeros(self.n, dtype=np.int64)
-        self._pending = np.zeros((self.n, options.delay_steps, 3))
+        self._pending = np.zeros((self.n, options.delay_steps, 3))  # a ring ...
+        self._due = 0  # ... whose entry due now is this one (all environments step together)
         self._measured = np.zeros((self.n, 3))
         self._observation = np.zeros((self.n, OBSERVATION.width))
 
@@ -289,9 +304,17 @@ class EnvironmentBatch:
         self.state[rows] = state
         return observed
 
-    def reset(self, rows: np.ndarray, generators: list[np.random.Generator]) -> np.ndarray:
-        """Reset environments ``rows`` (int (m,)), drawing from their ``generators``; their
-        observations (m, `OBSERVATION`.width)."""
+    def reset(
+        self, rows: np.ndarray, generators: list[np.random.Generator]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Reset environments ``rows`` (int (m,)), drawing from their ``generators``.
+
+        Returns
+        -------
+        observation : ndarray, shape (m, `OBSERVATION`.width)
+        observed : ndarray, shape (m, `..loop.structure.ENVIRONMENT_OBSERVED`.width)
+            What the plant's call gave at the start (the true angles, their rates).
+        """
         spread = self.options.start_spread
         for row, generator in zip(rows, generators, strict=True):
             start = self._start.copy()
@@ -300,7 +323,7 @@ class EnvironmentBatch:
                 low, high = np.array(WAYPOINT_BOX).T
                 target = generator.uniform(low, high)
                 self._targets[row] = np.hstack([self._robot.ik(target)[:, 0], np.zeros(3)])
-            self._keys[row] = generator.integers(0, SEED_LIMIT - 1, dtype=np.int64)
+            self._keys[row] = generator.integers(0, SEED_LIMIT, dtype=np.int64)
             self.state[row] = start
         self.steps[rows] = 0
         self._pending[rows] = 0.0
@@ -314,7 +337,7 @@ class EnvironmentBatch:
             np.hstack([measured, rates, self._reference(rows)]), self.low, self.high
         )
         self._observation[rows] = observation
-        return observation
+        return observation, observed
 
     def step(
         self, action: np.ndarray
@@ -331,10 +354,10 @@ class EnvironmentBatch:
         """
         action = np.clip(action, -1.0, 1.0)
         voltage = action * self.options.voltage_limit
-        if self.options.delay_steps:
-            applied = self._pending[:, 0].copy()
-            self._pending[:, :-1] = self._pending[:, 1:]
-            self._pending[:, -1] = voltage
+        if self.options.delay_steps:  # the voltage of delay_steps ago; this one joins the ring
+            applied = self._pending[:, self._due].copy()
+            self._pending[:, self._due] = voltage
+            self._due = (self._due + 1) % self.options.delay_steps
             voltage = applied
         self.steps += 1
         observed = self._advance(slice(None), np.ascontiguousarray(voltage), self.options.substeps)
@@ -348,18 +371,17 @@ class EnvironmentBatch:
         # NaN compares False: a diverged row fails the test too
         bad = ~(np.abs(observed[:, self._checked]) <= self._limits).all(axis=1)
         error = reference[:, :3] - theta1
-        reward = -(
-            np.einsum("ij,ij->i", error, error) / ERROR_SCALE**2
-            + self.options.effort_weight * np.einsum("ij,ij->i", action, action)
-        )
+        with np.errstate(invalid="ignore"):  # a diverged row's NaN: its reward is 0 below
+            tracking = np.exp(-np.sqrt(np.einsum("ij,ij->i", error, error)) / ERROR_SCALE)
+        reward = tracking - self.options.effort_weight * np.einsum("ij,ij->i", action, action)
         observation = np.empty((self.n, OBSERVATION.width))
         observation[:, OBSERVATION["theta1"]] = measured
         observation[:, OBSERVATION["theta1_dot"]] = rates
         observation[:, OBSERVATION["theta_ref"].start :] = reference
         np.clip(observation, self.low, self.high, out=observation)
         if bad.any():
-            reward[bad] = -DIVERGENCE_PENALTY
+            reward[bad] = 0.0
             observation[bad] = self._observation[bad]
-        self._observation = observation
+        self._observation = observation.copy()  # (the caller's may be changed in place)
         truncated = (self.steps >= self.episode_steps) & ~bad
         return observation, reward, bad, truncated, observed

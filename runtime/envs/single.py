@@ -47,12 +47,21 @@ def observation_space(batch: EnvironmentBatch) -> spaces.Box:
 
 
 def step_info(batch: EnvironmentBatch, observed: np.ndarray, rows: Any) -> dict[str, Any]:
-    """What a step reports beside the observation: the true angles (rad), the platform's
-    position (m) and the steps since the reset."""
+    """What a step (or a reset) reports beside the observation: the true angles (rad), the
+    platform's position (m) and the steps since the reset."""
     return {
         "theta1": observed[rows, ENVIRONMENT_OBSERVED["theta1"]],
         "p": batch.state[rows, :3].copy(),
         "steps": batch.steps[rows].copy(),
+    }
+
+
+def reset_info(batch: EnvironmentBatch, observed: np.ndarray, row: int) -> dict[str, Any]:
+    """`step_info` of environment ``row`` just reset (``observed``: the reset's rows)."""
+    return {
+        "theta1": observed[0, ENVIRONMENT_OBSERVED["theta1"]],
+        "p": batch.state[row, :3].copy(),
+        "steps": int(batch.steps[row]),
     }
 
 
@@ -80,21 +89,28 @@ class MarylandEnv(gymnasium.Env):
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}; valid: None (no rendering)")
-        self.options = EnvironmentOptions(**options)
+        self.options = EnvironmentOptions.of(options)
         self._batch = EnvironmentBatch(1, robot, self.options)
         self.action_space = action_space()
         self.observation_space = observation_space(self._batch)
         self.render_mode = render_mode
+        self._ended = True  # no episode yet: step needs a reset first
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        observation = self._batch.reset(np.array([0]), [self.np_random])[0]
-        return observation, {"p": self._batch.state[0, :3].copy(), "steps": 0}
+        observation, observed = self._batch.reset(np.array([0]), [self.np_random])
+        self._ended = False
+        return observation[0], reset_info(self._batch, observed, 0)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._ended:
+            raise gymnasium.error.ResetNeeded(
+                "step() before reset() or after the episode ended: call reset()"
+            )
         array = checked_action(action, (3,))
         observation, reward, terminated, truncated, observed = self._batch.step(array[None])
+        self._ended = bool(terminated[0] or truncated[0])
         info = step_info(self._batch, observed, 0)
         return observation[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info

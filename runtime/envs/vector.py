@@ -3,6 +3,7 @@ of the generated C per step for all of them."""
 
 from __future__ import annotations
 
+import numbers
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from ..loop.structure import ENVIRONMENT_OBSERVED
 from ..model.params import Params
 from .batch import EnvironmentBatch, EnvironmentOptions
 from .single import action_space, checked_action, observation_space, step_info
@@ -22,10 +24,10 @@ def _seeds(seed: int | list[int | None] | None, n: int) -> list[int | None]:
     rule), a list's entry i, or None (fresh entropy) for each."""
     if seed is None:
         return [None] * n
-    if isinstance(seed, int) and not isinstance(seed, bool):
-        return [seed + i for i in range(n)]
+    if isinstance(seed, numbers.Integral) and not isinstance(seed, bool | np.bool_):
+        return [int(seed) + i for i in range(n)]
     if isinstance(seed, list | tuple) and len(seed) == n:
-        return list(seed)
+        return [s if s is None or isinstance(s, bool) else int(s) for s in seed]
     raise gymnasium.error.Error(
         f"seed = {seed!r}; valid: None, an int, or a list of {n} ints (one per environment)"
     )
@@ -66,7 +68,7 @@ class MarylandVectorEnv(gymnasium.vector.VectorEnv):
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}; valid: None (no rendering)")
-        self.options = EnvironmentOptions(**options)
+        self.options = EnvironmentOptions.of(options)
         self._batch = EnvironmentBatch(num_envs, robot, self.options, threads)
         self.num_envs = self._batch.n
         self.render_mode = render_mode
@@ -88,22 +90,26 @@ class MarylandVectorEnv(gymnasium.vector.VectorEnv):
         if seed is not None or not self._generators:
             self._generators = [seeding.np_random(s)[0] for s in seeds]
         rows = np.arange(self.num_envs)
-        observation = self._batch.reset(rows, self._generators)
+        observation, observed = self._batch.reset(rows, self._generators)
         self._ended[:] = False
-        return observation, {"p": self._batch.state[:, :3].copy(), "_p": self._everyone.copy()}
+        info = step_info(self._batch, observed, slice(None))
+        return observation, {**info, **{f"_{key}": self._everyone.copy() for key in info}}
 
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._generators:
+            raise gymnasium.error.ResetNeeded("step() before reset(): call reset() first")
         array = checked_action(actions, (self.num_envs, 3))
         observation, reward, terminated, truncated, observed = self._batch.step(array)
         info = step_info(self._batch, observed, slice(None))
         if self._ended.any():  # next-step autoreset of the episodes the last step ended
             rows = np.flatnonzero(self._ended)
-            observation[rows] = self._batch.reset(rows, [self._generators[i] for i in rows])
+            fresh, observed_fresh = self._batch.reset(rows, [self._generators[i] for i in rows])
+            observation[rows] = fresh
             reward[rows], terminated[rows], truncated[rows] = 0.0, False, False
-            info["steps"][rows] = 0
-            info["p"][rows] = self._batch.state[rows, :3]
+            info["theta1"][rows] = observed_fresh[:, ENVIRONMENT_OBSERVED["theta1"]]
+            info["p"][rows], info["steps"][rows] = self._batch.state[rows, :3], 0
         self._ended = terminated | truncated
         info.update({f"_{key}": self._everyone.copy() for key in list(info)})
         return observation, reward, terminated, truncated, info

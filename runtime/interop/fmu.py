@@ -5,14 +5,16 @@ IK and the forward dynamics, with friction) with a wrapper of the FMI 2.0
 co-simulation functions (`WRAPPER`) under ``sources/``, and their shared
 library for this platform under ``binaries/<platform>/`` (Linux x86-64:
 ``linux64``). Another platform builds the same sources: `build_command`
-prints the line (FMPy's ``fmpy add-remoting`` or ``compile_platform_binary``
-do it too), and the model description lists them (``SourceFiles``).
+prints the line, and the model description lists them (``SourceFiles``, which
+FMPy's ``compile_platform_binary`` reads).
 
 The model, with value references in `variables` order:
 
-- parameters (tunable): the robot's vector (`..model.params.PARAM_NAMES`, SI), ``K_m``
-  (N m/V, read with voltage inputs) and ``step`` (s): the internal RK4 step; fixed:
-  the start ``p0_x..z`` (m) and ``p_dot0_x..z`` (m/s);
+- parameters: the robot's vector (`..model.params.PARAM_NAMES`, SI), its geometry fixed
+  (set before the initialisation; each limb's cos and sin of phi a unit pair) and its
+  masses, gravity and friction tunable; ``K_m`` (N m/V, read with voltage inputs) and
+  ``step`` (s, the internal RK4 step), tunable; the start ``p0_x..z`` (m) and
+  ``p_dot0_x..z`` (m/s), fixed;
 - inputs: ``tau_1..3`` (N m), or ``voltage_1..3`` (V, tau = K_m V), held over each
   communication step (the zero-order hold of a sampled controller);
 - outputs: ``theta1_1..3`` (rad), ``p_x..z`` (m), ``p_dot_x..z`` (m/s) at the step's end.
@@ -20,7 +22,8 @@ The model, with value references in `variables` order:
 ``fmi2DoStep`` from t over H takes ceil(H / step) RK4 steps of H / that count (one of
 ``step`` when H is ``step``), the formula of the simulator's (`..loop.graph._rk4`), on
 x = (p, p_dot), x_dot = (p_dot, p_ddot(p, p_dot, tau)); a pose the IK cannot reach ends
-the step with fmi2Error and a logged reason. Not offered: FMU state get/set and
+the step with fmi2Error and a logged reason, as does a call out of FMI 2.0's order (a
+step before the initialisation ends, say). Not offered: FMU state get/set and
 directional derivatives (the flags say so).
 """
 
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import math
 import platform
 import subprocess
 import tempfile
@@ -40,7 +44,7 @@ import numpy as np
 
 from ..errors import ModelBuildError, ParameterError
 from ..model.compiled import find_compiler
-from ..model.params import PARAM_NAMES, Params
+from ..model.params import FIELD_UNITS, FRICTION_UNITS, MASS_NAMES, PARAM_NAMES, Params
 from ..version import PACKAGE_VERSION
 from .c_export import HEADER, SOURCE, export_c
 
@@ -54,8 +58,10 @@ INPUT_KINDS = ("tau", "voltage")
 DEFAULT_STEP, DEFAULT_STOP_TIME = 1e-3, 1.0
 #: The compiler's line for the FMU's library (the sources' folder as the working one).
 BUILD_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden")
-#: The platform folder of this machine's binary (FMI 2.0's names), by (system, machine).
-PLATFORMS = {("Linux", "x86_64"): "linux64", ("Darwin", "x86_64"): "darwin64"}
+#: The platform folder (FMI 2.0's names) and the library's suffix, by (system, machine).
+PLATFORMS = {("Linux", "x86_64"): ("linux64", ".so"), ("Darwin", "x86_64"): ("darwin64", ".dylib")}
+#: The parameter vector's geometry (its entries before the masses): fixed in the FMU.
+GEOMETRY = PARAM_NAMES[: PARAM_NAMES.index(MASS_NAMES[0])]
 #: Every entry's date in the zip.
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
@@ -72,12 +78,21 @@ class Variable:
     description: str
 
 
+def _unit(name: str) -> str:
+    """The FMI unit name of parameter vector entry ``name`` ("" for cos and sin of phi)."""
+    if name.startswith(("cos_phi", "sin_phi")):
+        return ""
+    key = "gravity" if name.startswith("g_") else name
+    unit = FIELD_UNITS.get(key) or FRICTION_UNITS[key]
+    return unit.replace(" ", ".").replace("^", "")  # kg m^2 -> kg.m2
+
+
 def variables(params: Params, inputs: str, K_m: float, start: np.ndarray) -> list[Variable]:
     """The model's variables in value-reference order (the wrapper's ``VR_`` macros)."""
     values = params.vector()
     listed = [
-        Variable(name, "parameter", "tunable", float(values[k]), "",
-                 f"the robot's parameter vector, entry {k} (SI)")
+        Variable(name, "parameter", "fixed" if name in GEOMETRY else "tunable",
+                 float(values[k]), _unit(name), f"the robot's parameter vector, entry {k}")
         for k, name in enumerate(PARAM_NAMES)
     ]  # fmt: skip
     listed.append(Variable("K_m", "parameter", "tunable", K_m, "N.m/V", "motor constant"))
@@ -160,8 +175,9 @@ def model_description(listed: list[Variable], guid: str, name: str, inputs: str)
 """
 
 
-def platform_folder() -> str:
-    """This machine's FMI 2.0 platform folder, or a `ModelBuildError` naming the others."""
+def platform_binary() -> tuple[str, str]:
+    """This machine's FMI 2.0 platform folder and library suffix, or a `ModelBuildError`
+    naming the platforms an FMU is built for here."""
     key = (platform.system(), platform.machine())
     if key not in PLATFORMS:
         raise ModelBuildError(
@@ -171,10 +187,10 @@ def platform_folder() -> str:
     return PLATFORMS[key]
 
 
-def build_command(compiler: str = "cc") -> list[str]:
+def build_command(compiler: str = "cc", suffix: str = ".so") -> list[str]:
     """The line that builds the FMU's library from its sources/ (run there)."""
     return [compiler, *BUILD_FLAGS, WRAPPER_SOURCE, SOURCE, "-lm",
-            "-o", f"{MODEL_IDENTIFIER}.so"]  # fmt: skip
+            "-o", f"{MODEL_IDENTIFIER}{suffix}"]  # fmt: skip
 
 
 def export_fmu(params: Params, inputs: str, K_m: float, start: np.ndarray) -> bytes:
@@ -184,12 +200,16 @@ def export_fmu(params: Params, inputs: str, K_m: float, start: np.ndarray) -> by
     Raises
     ------
     ParameterError
-        Unknown inputs, a robot without masses, a start that is not 6 finite numbers.
+        Unknown inputs, K_m not a positive number, a robot without masses, a start that is
+        not 6 finite numbers.
     ModelBuildError
-        No C compiler, or the build failed (its message), or no platform name here.
+        No platform name here (before any work), no C compiler, or the build failed.
     """
+    folder, suffix = platform_binary()
     if inputs not in INPUT_KINDS:
         raise ParameterError(f"inputs = {inputs!r}; valid: {', '.join(INPUT_KINDS)}")
+    if not (isinstance(K_m, int | float) and 0 < K_m < math.inf):
+        raise ParameterError(f"K_m = {K_m!r} N m/V must be a positive number")
     if not params.has_dynamics:
         raise ParameterError(f"{params.name} has no masses: an FMU of its dynamics needs them")
     start = np.asarray(start, dtype=float)
@@ -205,13 +225,12 @@ def export_fmu(params: Params, inputs: str, K_m: float, start: np.ndarray) -> by
     wrapper = wrapper.replace("@GUID@", guid)
     sources = {WRAPPER_SOURCE: wrapper.encode(), SOURCE: exported[SOURCE],
                HEADER: exported[HEADER]}  # fmt: skip
-    binary = _build(sources)
-    folder = platform_folder()
+    binary = _build(sources, suffix)
     archive = io.BytesIO()
     entries = {
         "modelDescription.xml": model_description(listed, guid, params.name, inputs).encode(),
         **{f"sources/{name}": data for name, data in sources.items()},
-        f"binaries/{folder}/{MODEL_IDENTIFIER}.so": binary,
+        f"binaries/{folder}/{MODEL_IDENTIFIER}{suffix}": binary,
     }
     with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as fmu:
         for name, data in entries.items():  # one date: the same inputs, the same bytes
@@ -219,8 +238,8 @@ def export_fmu(params: Params, inputs: str, K_m: float, start: np.ndarray) -> by
     return archive.getvalue()
 
 
-def _build(sources: dict[str, bytes]) -> bytes:
-    """The shared library of ``sources`` for this machine."""
+def _build(sources: dict[str, bytes], suffix: str) -> bytes:
+    """The shared library of ``sources`` for this machine (its name ending in ``suffix``)."""
     compiler = find_compiler()
     if compiler is None:
         raise ModelBuildError("no C compiler found ($CC, cc, gcc): an FMU needs its binary")
@@ -228,11 +247,12 @@ def _build(sources: dict[str, bytes]) -> bytes:
         for name, data in sources.items():
             (Path(scratch) / name).write_bytes(data)
         done = subprocess.run(
-            build_command(compiler), cwd=scratch, capture_output=True, text=True, check=False
-        )
+            build_command(compiler, suffix), cwd=scratch, capture_output=True, text=True,
+            check=False,
+        )  # fmt: skip
         if done.returncode != 0:
             raise ModelBuildError(f"the FMU's build failed: {done.stderr.strip()[:500]}")
-        return (Path(scratch) / f"{MODEL_IDENTIFIER}.so").read_bytes()
+        return (Path(scratch) / f"{MODEL_IDENTIFIER}{suffix}").read_bytes()
 
 
 def _wrapper(listed: list[Variable], inputs: str, start: np.ndarray) -> str:
@@ -242,7 +262,7 @@ def _wrapper(listed: list[Variable], inputs: str, start: np.ndarray) -> str:
         return next(k for k, v in enumerate(listed) if v.name.startswith(prefix))
 
     macros = {
-        "@N_VARIABLES@": str(len(listed)),
+        "@N_VARIABLES@": str(len(listed)), "@N_FIXED_PARAMS@": str(len(GEOMETRY)),
         "@VR_K_M@": str(first("K_m")), "@VR_STEP@": str(first("step")),
         "@VR_START@": str(first("p0_x")), "@VR_INPUTS@": str(first(f"{inputs}_1")),
         "@VR_THETA1@": str(first("theta1_1")), "@VR_P@": str(first("p_x")),
@@ -322,6 +342,14 @@ typedef struct {
 #define VR_P_ @VR_P@
 #define VR_P_DOT_ @VR_P_DOT@
 #define VOLTAGE_INPUTS_ @VOLTAGE_INPUTS@ /* 1: the inputs are V and tau = K_m V */
+#define N_FIXED_PARAMS_ @N_FIXED_PARAMS@ /* the geometry's entries lead the vector: fixed */
+#define MAX_INTERNAL_STEPS_ 1e9 /* RK4 steps a communication step may take */
+
+/* FMI 2.0's co-simulation states, as far as this FMU keeps them. */
+typedef enum { INSTANTIATED_, INITIALISATION_, STEPPING_, TERMINATED_, FAILED_ } phase_;
+static const char *const PHASE_NAMES_[] = {"instantiated", "initialisation", "stepping",
+                                           "terminated", "error"};
+#define IN_(phase) (1 << (phase))
 
 typedef struct {
   maryland_params params;
@@ -330,8 +358,7 @@ typedef struct {
   double u[3];                /* the inputs */
   double theta1[3];           /* the output angles at x */
   double time;
-  int initialised; /* fmi2ExitInitializationMode was called: the start is fixed */
-  int in_initialisation;
+  phase_ phase;
   const fmi2CallbackFunctions *functions;
   fmi2String name;
 } instance_;
@@ -340,6 +367,27 @@ static void log_(instance_ *m, fmi2Status status, const char *message) {
   if (m->functions && m->functions->logger)
     m->functions->logger(m->functions->componentEnvironment, m->name, status, "logStatusError",
                          "%s", message);
+}
+
+/* Whether call is allowed in m's phase (a mask of IN_(...)); logs why not. */
+static int allowed_(instance_ *m, const char *call, int phases) {
+  if (phases & IN_(m->phase)) return 1;
+  char message[160];
+  snprintf(message, sizeof message, "%s: not allowed in the %s state", call,
+           PHASE_NAMES_[m->phase]);
+  log_(m, fmi2Error, message);
+  return 0;
+}
+
+/* The defaults of the model description: parameters, start, inputs, outputs, time. */
+static void defaults_(instance_ *m) {
+  const double start[6] = {@START@};
+  m->params = maryland_default_params;
+  m->K_m = @K_M@, m->step = @STEP@;
+  memcpy(m->start, start, sizeof start);
+  memcpy(m->x, start, sizeof start);
+  for (int i = 0; i < 3; ++i) m->u[i] = 0.0, m->theta1[i] = 0.0;
+  m->time = 0.0, m->phase = INSTANTIATED_;
 }
 
 /* The storage of value reference vr, or NULL. */
@@ -394,6 +442,7 @@ static fmi2Status failed_(instance_ *m, int status, const char *what) {
            m->time, m->x[0], m->x[1], m->x[2],
            status >= 1 && status <= 3 ? "a limb cannot reach the pose" : "not finite", status);
   log_(m, fmi2Error, message);
+  m->phase = FAILED_;
   return fmi2Error;
 }
 
@@ -431,11 +480,7 @@ EXPORT_ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     return NULL;
   }
   strcpy(name, probe.name);
-  const double start[6] = {@START@};
-  m->params = maryland_default_params;
-  m->K_m = @K_M@, m->step = @STEP@;
-  memcpy(m->start, start, sizeof start);
-  memcpy(m->x, start, sizeof start);
+  defaults_(m);
   m->functions = functions, m->name = name;
   return m;
 }
@@ -452,43 +497,60 @@ EXPORT_ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDef
                                        fmi2Real tolerance, fmi2Real startTime,
                                        fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
   (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
-  ((instance_ *)c)->time = startTime;
+  instance_ *m = c;
+  if (!allowed_(m, "fmi2SetupExperiment", IN_(INSTANTIATED_))) return fmi2Error;
+  m->time = startTime;
   return fmi2OK;
 }
 
 EXPORT_ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-  ((instance_ *)c)->in_initialisation = 1;
+  instance_ *m = c;
+  if (!allowed_(m, "fmi2EnterInitializationMode", IN_(INSTANTIATED_))) return fmi2Error;
+  m->phase = INITIALISATION_;
   return fmi2OK;
 }
 
 EXPORT_ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
   instance_ *m = c;
-  m->in_initialisation = 0, m->initialised = 1;
+  if (!allowed_(m, "fmi2ExitInitializationMode", IN_(INITIALISATION_))) return fmi2Error;
   if (!(m->step > 0) || !isfinite(m->step)) {
-    log_(m, fmi2Error, "the parameter step must be a positive number of seconds");
+    log_(m, fmi2Error, "fmi2ExitInitializationMode: step must be a positive number of seconds");
     return fmi2Error;
+  }
+  for (int i = 0; i < 3; ++i) {
+    const double cos_phi = m->params.v[MARYLAND_P_COS_PHI_1 + 2 * i];
+    const double sin_phi = m->params.v[MARYLAND_P_SIN_PHI_1 + 2 * i];
+    if (!(fabs(cos_phi * cos_phi + sin_phi * sin_phi - 1.0) <= 1e-9)) {
+      log_(m, fmi2Error, "fmi2ExitInitializationMode: (cos_phi_i, sin_phi_i) of a limb is not "
+                         "a unit vector: set both from one angle");
+      return fmi2Error;
+    }
   }
   memcpy(m->x, m->start, sizeof m->x);
   int status = observe_(m);
-  return status == MARYLAND_OK ? fmi2OK : failed_(m, status, "the start");
+  if (status != MARYLAND_OK) return failed_(m, status, "fmi2ExitInitializationMode: the start");
+  m->phase = STEPPING_;
+  return fmi2OK;
 }
 
 EXPORT_ fmi2Status fmi2Terminate(fmi2Component c) {
-  (void)c;
+  instance_ *m = c;
+  if (!allowed_(m, "fmi2Terminate", IN_(STEPPING_) | IN_(FAILED_))) return fmi2Error;
+  m->phase = TERMINATED_;
   return fmi2OK;
 }
 
 EXPORT_ fmi2Status fmi2Reset(fmi2Component c) {
-  instance_ *m = c;
-  memcpy(m->x, m->start, sizeof m->x);
-  m->time = 0.0, m->initialised = 0, m->in_initialisation = 0;
+  defaults_((instance_ *)c);
   return fmi2OK;
 }
 
 EXPORT_ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                fmi2Real value[]) {
   instance_ *m = c;
-  if (m->in_initialisation) { /* the outputs of the start as set so far */
+  const int after = IN_(INITIALISATION_) | IN_(STEPPING_) | IN_(TERMINATED_) | IN_(FAILED_);
+  if (!allowed_(m, "fmi2GetReal", after)) return fmi2Error;
+  if (m->phase == INITIALISATION_) { /* the outputs of the start as set so far */
     memcpy(m->x, m->start, sizeof m->x);
     if (observe_(m) != MARYLAND_OK)
       for (int i = 0; i < 3; ++i) m->theta1[i] = NAN;
@@ -507,14 +569,17 @@ EXPORT_ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], s
 EXPORT_ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                const fmi2Real value[]) {
   instance_ *m = c;
+  const int before = IN_(INSTANTIATED_) | IN_(INITIALISATION_);
+  if (!allowed_(m, "fmi2SetReal", before | IN_(STEPPING_))) return fmi2Error;
   for (size_t i = 0; i < nvr; ++i) {
     double *at = slot_(m, vr[i]);
     if (!at || vr[i] >= VR_THETA1_) {
       log_(m, fmi2Error, "fmi2SetReal: not a parameter or an input");
       return fmi2Error;
     }
-    if (vr[i] >= VR_START_ && vr[i] < VR_START_ + 6 && m->initialised) {
-      log_(m, fmi2Error, "fmi2SetReal: the start is fixed after the initialisation");
+    const int fixed = vr[i] < N_FIXED_PARAMS_ || (vr[i] >= VR_START_ && vr[i] < VR_START_ + 6);
+    if (fixed && !(before & IN_(m->phase))) {
+      log_(m, fmi2Error, "fmi2SetReal: the geometry and the start are fixed once initialised");
       return fmi2Error;
     }
     *at = value[i];
@@ -620,9 +685,15 @@ EXPORT_ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoin
                               fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
   instance_ *m = c;
   (void)noSetFMUStatePriorToCurrentPoint;
+  if (!allowed_(m, "fmi2DoStep", IN_(STEPPING_))) return fmi2Error;
   const double H = communicationStepSize;
   if (!(H > 0) || !isfinite(H) || !(m->step > 0) || !isfinite(m->step)) {
     log_(m, fmi2Error, "fmi2DoStep: the step and the communication step must be > 0");
+    return fmi2Error;
+  }
+  const double ratio = H / m->step;
+  if (!(ratio <= MAX_INTERNAL_STEPS_)) {
+    log_(m, fmi2Error, "fmi2DoStep: more than 1e9 RK4 steps of step in one communication step");
     return fmi2Error;
   }
   for (int i = 0; i < 3; ++i)
@@ -631,10 +702,11 @@ EXPORT_ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoin
       return fmi2Error;
     }
   m->time = currentCommunicationPoint;
-  const double ratio = H / m->step;
-  const long count = ratio - floor(ratio) < 1e-9 * ratio ? (long)floor(ratio) : (long)ceil(ratio);
-  const double h = H / (double)(count > 0 ? count : 1);
-  for (long k = 0; k < (count > 0 ? count : 1); ++k) {
+  /* ceil, unless H is a whole number of steps to round-off: then that number */
+  const double whole = floor(ratio);
+  const long count = (long)(ratio - whole < 1e-9 * ratio && whole >= 1.0 ? whole : ceil(ratio));
+  const double h = H / (double)count;
+  for (long k = 0; k < count; ++k) {
     int status = rk4_(m, h);
     if (status != MARYLAND_OK) return failed_(m, status, "fmi2DoStep");
     m->time += h;

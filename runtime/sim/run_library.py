@@ -54,6 +54,7 @@ from ..loop.structure import (
 )
 from ..model import compiled
 from ..model.manifest import RUN_SOURCE, Manifest, load_manifest
+from ..model.params import PARAM_NAMES
 from .settings import checked_seed
 
 #: Flags of every build: errno-free maths (sqrt inlines and vectorises),
@@ -478,11 +479,17 @@ class RunLibrary:
                 or not array.flags.c_contiguous
             ):
                 raise ValueError(f"{name} must be a C-contiguous float64 array ({n}, {width})")
-        if params.dtype != np.float64 or not params.flags.c_contiguous:
-            raise ValueError("params must be a C-contiguous float64 array")
-        stride = 0 if params.ndim == 1 else params.shape[1]
-        if params.ndim == 2 and params.shape[0] != n:
-            raise ValueError(f"params for {params.shape[0]} environments, not {n}")
+        n_params = self.manifest.data["environment"]["params"]
+        shapes = ((n_params,), (n, n_params))
+        if (
+            params.dtype != np.float64
+            or not params.flags.c_contiguous
+            or params.shape not in shapes
+        ):
+            raise ValueError(
+                f"params must be a C-contiguous float64 array {shapes[0]} or {shapes[1]}"
+            )
+        stride = 0 if params.ndim == 1 else n_params
         constants = np.ascontiguousarray(constants, dtype=np.float64)
         if constants.shape != (ENVIRONMENT_CONSTANTS.width,):
             raise ValueError(f"constants must have {ENVIRONMENT_CONSTANTS.width} entries")
@@ -534,11 +541,12 @@ def _manifest_matches(manifest: Manifest) -> bool:
         if record["reference"] != structure.inputs.width or record["outputs"] != OUTPUTS.width:
             return False
     environment = manifest.data.get("environment", {})
-    if environment.get("function") != ENVIRONMENT_FUNCTION or environment.get("observed") != [
-        list(block) for block in ENVIRONMENT_OBSERVED.blocks
-    ]:
-        return False
-    if environment["constants"] != ENVIRONMENT_CONSTANTS.width:
+    expected = {
+        "function": ENVIRONMENT_FUNCTION, "state": ENVIRONMENT_STATE.width,
+        "constants": ENVIRONMENT_CONSTANTS.width, "params": len(PARAM_NAMES),
+        "observed": [list(block) for block in ENVIRONMENT_OBSERVED.blocks],
+    }  # fmt: skip
+    if any(environment.get(key) != value for key, value in expected.items()):
         return False
     maps = manifest.data.get("point_maps", {})
     return all(

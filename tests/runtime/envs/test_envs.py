@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 
 import maryland.envs as envs
 from maryland import Params, Robot
-from maryland.runtime.envs.batch import DIVERGENCE_PENALTY, OBSERVATION, EnvironmentOptions
+from maryland.runtime.envs.batch import OBSERVATION, EnvironmentOptions
 from maryland.runtime.errors import ParameterError
 from maryland.runtime.loop.graph import build_environment_observation, build_environment_step
 from maryland.runtime.model.params import Friction
@@ -54,19 +54,23 @@ def test_vector_environment_agrees_with_single_ones_step_for_step(threads):
     observation, _ = vector.reset(seed=seed)
     for i, single in enumerate(singles):
         np.testing.assert_array_equal(single.reset(seed=seed + i)[0], observation[i])
+    info_keys = ("theta1", "p", "steps")
     actions = np.random.default_rng(0).uniform(-1.0, 1.0, (steps, n, 3))
     actions[:, 0], actions[:, 3] = 1.0, -1.0  # full voltage: out of the workspace in ~200 steps
     ended = np.zeros(n, dtype=bool)
     counts = {"terminated": 0, "truncated": 0}
     for k in range(steps):
-        observation, reward, terminated, truncated, _ = vector.step(actions[k])
+        observation, reward, terminated, truncated, info = vector.step(actions[k])
         for i, single in enumerate(singles):
             if ended[i]:  # Gymnasium's next-step autoreset
-                expected = (single.reset()[0], 0.0, False, False)
+                observed, single_info = single.reset()
+                expected = (observed, 0.0, False, False)
             else:
-                expected = single.step(actions[k, i])[:4]
+                *expected, single_info = single.step(actions[k, i])
             np.testing.assert_array_equal(observation[i], expected[0], err_msg=f"step {k}")
-            assert (reward[i], terminated[i], truncated[i]) == expected[1:], f"step {k}, env {i}"
+            assert (reward[i], terminated[i], truncated[i]) == tuple(expected[1:]), f"step {k}"
+            for key in info_keys:
+                np.testing.assert_array_equal(info[key][i], single_info[key], err_msg=key)
         ended = terminated | truncated
         counts["terminated"] += int(terminated.sum())
         counts["truncated"] += int(truncated.sum())
@@ -149,7 +153,46 @@ def test_an_episode_that_leaves_the_workspace_terminates_inside_the_space():
         assert env.observation_space.contains(observation)
         if terminated or truncated:
             break
-    assert terminated and reward == -DIVERGENCE_PENALTY
+    assert terminated and reward == 0.0
+    with pytest.raises(gymnasium.error.ResetNeeded, match="call reset"):
+        env.step(np.zeros(3))
+
+
+def test_a_step_before_the_reset_is_refused():
+    with pytest.raises(gymnasium.error.ResetNeeded, match="call reset"):
+        envs.MarylandEnv().step(np.zeros(3))
+    with pytest.raises(gymnasium.error.ResetNeeded, match="call reset"):
+        envs.MarylandVectorEnv(2).step(np.zeros((2, 3)))
+
+
+def _pd_episode(env, steps):
+    """The return of a PD on the observation (the paper's K_p, K_d, voltages over 24 V)."""
+    observation, _ = env.reset(seed=1)
+    total = 0.0
+    for _ in range(steps):
+        error = observation[OBSERVATION["theta_ref"]] - observation[OBSERVATION["theta1"]]
+        rate = observation[OBSERVATION["theta_dot_ref"]] - observation[OBSERVATION["theta1_dot"]]
+        action = np.clip((16.78 * error + 10.03 * rate) / env.options.voltage_limit, -1, 1)
+        observation, reward, terminated, truncated, _ = env.step(action)
+        total += reward
+        if terminated or truncated:
+            break
+    return total
+
+
+def test_tracking_earns_more_than_crashing():
+    """Each step's reward is at most 1 and a divergent step's 0: an episode that leaves the
+    workspace early forfeits the rest, so a crash at full voltage returns less than a
+    plain PD's tracking of the same targets."""
+    env = envs.MarylandEnv(task="reach", episode_duration=0.3)
+    tracked = _pd_episode(env, 300)
+    env.reset(seed=1)
+    crashed, terminated, steps = 0.0, False, 0
+    while not terminated and steps < 300:
+        _, reward, terminated, _, _ = env.step(np.ones(3))
+        crashed, steps = crashed + reward, steps + 1
+    assert terminated and steps < 300
+    assert crashed < 0.1 * tracked and tracked <= 300.0
 
 
 def test_track_truncates_at_the_trajectorys_end(tmp_path):
@@ -199,11 +242,14 @@ def test_bad_actions_and_seeds_of_the_vector_environment():
         ({"voltage_limit": np.inf}, "must be finite"),
         ({"substeps": 0}, "substeps = 0 must be a whole number >= 1"),
         ({"delay_steps": 1.5}, "delay_steps = 1.5 must be a whole number"),
+        ({"delay_steps": 10**9}, "must be a whole number >= 0 and <= 1000"),
+        ({"substeps": 10**6}, "must be a whole number >= 1 and <= 1000"),
+        ({"noise": 0.1}, "unknown option 'noise'; valid: task, trajectory"),
     ],
 )
 def test_bad_options_are_one_line_errors(options, message):
     with pytest.raises(ParameterError, match=message):
-        EnvironmentOptions(**options)
+        EnvironmentOptions.of(options)
 
 
 def test_generated_environment_step_matches_casadis_graph():

@@ -54,7 +54,7 @@ def test_a_replay_of_a_runs_inputs_reproduces_the_run(fmus, tmp_path, inputs):
     """A discrete-PID run at 1 kHz on the 1 ms step (its voltage held over each step) of a
     robot with friction and a heavier payload, 1 s; its torques (or voltages) replayed
     through FMPy's simulate_fmu, the robot's parameters set through the FMU: the platform
-    and the angles within 1e-9 (measured 1e-15: the same RK4 of the same model)."""
+    and the angles within 1e-9 (measured 6e-16: the same RK4 of the same model)."""
     robot = Params.preset("maryland").replace(friction=FRICTION, m_p=0.45)
     (tmp_path / "robot.toml").write_text(robot.to_toml())
     run = RunSpec(params=tmp_path / "robot.toml", mode="discrete", rate=1000.0, duration=1.0)
@@ -99,6 +99,57 @@ def test_the_wrapper_matches_the_standards_declarations(fmus, tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "sources" / SOURCE).exists()
+
+
+def _slave(path: Path, folder: Path):
+    """The FMU unpacked into ``folder``, instantiated by FMPy's low-level API; its value
+    references and start values by name."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    unzipped = extract(str(path), unzipdir=str(folder))
+    description = read_model_description(unzipped)
+    slave = FMU2Slave(
+        guid=description.guid, unzipDirectory=unzipped, instanceName="robot",
+        modelIdentifier=description.coSimulation.modelIdentifier,
+    )  # fmt: skip
+    slave.instantiate()
+    variables = {v.name: v for v in description.modelVariables}
+    return slave, {n: v.valueReference for n, v in variables.items()}, variables
+
+
+def test_the_fmi_order_of_calls_is_kept_and_reset_restores_the_defaults(fmus, tmp_path):
+    from fmpy.fmi1 import FMICallException
+
+    slave, vr, variables = _slave(fmus["tau"], tmp_path / "unzipped")
+    with pytest.raises(FMICallException):  # a step before the initialisation
+        slave.doStep(0.0, 1e-3)
+    slave.setReal([vr["m_p"], vr["p0_z"], vr["tau_1"]], [0.6, 0.3, 0.1])
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    with pytest.raises(FMICallException):  # the geometry is fixed now
+        slave.setReal([vr["a"]], [0.3])
+    slave.setReal([vr["m_p"]], [0.5])  # a mass is tunable
+    slave.doStep(0.0, 1e-3)
+    slave.reset()
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    names = ("m_p", "p0_z", "tau_1")
+    defaults = [float(variables[n].start) for n in names]
+    assert slave.getReal([vr[n] for n in names]) == defaults
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_a_limbs_angle_must_stay_a_unit_pair(fmus, tmp_path):
+    from fmpy.fmi1 import FMICallException
+
+    slave, vr, _ = _slave(fmus["tau"], tmp_path / "unzipped")
+    slave.setReal([vr["cos_phi_1"]], [0.5])
+    slave.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        slave.exitInitializationMode()
+    slave.freeInstance()
 
 
 def test_an_unreachable_start_fails_with_a_logged_reason(fmus):
