@@ -10,8 +10,8 @@ two-thread rounds interleaved. A PD on the observation (`K_P`, `K_D`, outside th
 calls) picks the actions, so that the platform follows the trajectory and the rounds
 time steps, not resets; the episodes that ended anyway are counted and printed. Then the
 same for the real robot's sensing (14-bit encoder, 1e-4 rad noise, one step of delay)
-at N = 1024, and the generated call alone at N = 1024 (what the Python around it
-costs). Target: >= 1e6 steps/s at N = 1024.
+at N = 1024, and the generated call's share of a step at N = 1024 (the rest is Python
+and NumPy). Target: >= 1e6 steps/s at N = 1024.
 """
 
 from __future__ import annotations
@@ -72,6 +72,19 @@ def rates(n: int, options: dict) -> dict[int, list[float]]:
     return measured
 
 
+class _TimedLibrary:
+    """A run library whose ``environment_step`` adds its wall time to ``spent``."""
+
+    def __init__(self, library) -> None:
+        self.library, self.spent = library, 0.0
+
+    def environment_step(self, *args, **kwargs):
+        began = time.perf_counter()
+        observed = self.library.environment_step(*args, **kwargs)
+        self.spent += time.perf_counter() - began
+        return observed
+
+
 def main() -> None:
     print(machine())
     print(f"environment steps per second, median of {ROUNDS} rounds (one thread | two)")
@@ -86,21 +99,16 @@ def main() -> None:
     one, two = (statistics.median(measured[t]) for t in (1, 2))
     print(f"  N = {TARGET_N:>5}, real robot's sensing: {one:10.3g} | {two:10.3g} "
           f"(episodes ended while timed: {ENDED.get(TARGET_N, 0)})")  # fmt: skip
-    env = MarylandVectorEnv(TARGET_N)
-    env.reset(seed=0)
-    batch = env._batch
-    start, voltage = batch.state.copy(), np.zeros((TARGET_N, 3))
-    calls = []
-    for _ in range(ROUNDS):  # 0.1 s of 0 V from the start: the platform stays in reach
-        batch.state[:] = start
-        began = time.perf_counter()
-        for _ in range(100):
-            batch._library.environment_step(
-                batch.state, voltage, batch._param_vector, batch._constants, 1
-            )
-        calls.append(100 * TARGET_N / (time.perf_counter() - began))
-    print(f"  N = {TARGET_N:>5}, the generated call alone (one thread): "
-          f"{statistics.median(calls):.3g}")  # fmt: skip
+    env = MarylandVectorEnv(TARGET_N)  # the same PD-driven steps, the generated call timed
+    timed = _TimedLibrary(env._batch._library)
+    env._batch._library = timed  # type: ignore[assignment]
+    shares, calls = [], max(20, STEPS_PER_ROUND // TARGET_N)
+    for _ in range(ROUNDS):
+        timed.spent = 0.0
+        rate, _ = _round(env, env.reset(seed=0)[0])
+        shares.append(timed.spent / (calls * TARGET_N / rate))
+    print(f"  N = {TARGET_N:>5}, one thread: the generated call's share of a step "
+          f"{statistics.median(shares):.0%} (the rest: Python and NumPy)")  # fmt: skip
     verdict = "met" if at_target >= TARGET_RATE else "NOT met"
     print(f"target >= {TARGET_RATE:.0e} steps/s at N = {TARGET_N}: {at_target:.3g}, {verdict}")
 
