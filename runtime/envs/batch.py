@@ -52,7 +52,7 @@ from ..loop.structure import ENVIRONMENT_CONSTANTS, ENVIRONMENT_OBSERVED
 from ..model.params import Params
 from ..model.robot import Robot
 from ..sim.run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
-from ..sim.settings import DEFAULT_DT, PAPER_MOTOR_CONSTANT, SEED_LIMIT, SETTINGS
+from ..sim.settings import DEFAULT_DT, PAPER_MOTOR_CONSTANT, SEED_LIMIT, SETTINGS, Setting
 from ..sim.trajectory import DEFAULT_TRAJECTORY, checked_motion, load_trajectory
 from ..studies.excitation import WAYPOINT_BOX
 from ..studies.weight_search import DEFAULT_TUNE_VOLTAGE_LIMIT
@@ -149,7 +149,8 @@ class EnvironmentOptions:
         set_(self, "task", parse_choice(EnvironmentTask, "task", self.task))
         if not isinstance(self.trajectory, str | Path):
             raise ParameterError(f"trajectory = {self.trajectory!r} must be a preset or a file")
-        set_(self, "period", SETTINGS["dt"].check(self.period))
+        # the runs' rules under these names: the period is a step, the episode a duration
+        set_(self, "period", Setting("period", "s", SETTINGS["dt"].rule).check(self.period))
         for name in ("K_m", "voltage_limit", "torque_limit", "noise_std"):
             set_(self, name, SETTINGS[name].check(getattr(self, name)))
         if not math.isfinite(self.voltage_limit):
@@ -160,7 +161,8 @@ class EnvironmentOptions:
         set_(self, "delay_steps", _whole("delay_steps", self.delay_steps, 0, MAX_DELAY_STEPS))
         set_(self, "effort_weight", _nonnegative("effort_weight", self.effort_weight, ""))
         set_(self, "start_spread", _nonnegative("start_spread", self.start_spread, "m"))
-        set_(self, "episode_duration", SETTINGS["duration"].check(self.episode_duration))
+        episode = Setting("episode_duration", "s", SETTINGS["duration"].rule)
+        set_(self, "episode_duration", episode.check(self.episode_duration))
 
     @classmethod
     def of(cls, options: dict[str, Any]) -> EnvironmentOptions:
@@ -235,6 +237,10 @@ class EnvironmentBatch:
         self.threads = _whole("threads", threads, 1)
         self.options = options
         self.params = robot_params(robot)
+        if not self.params.has_dynamics:
+            raise ParameterError(
+                f"robot {self.params.name!r} has no masses: an environment needs its dynamics"
+            )
         self._robot = Robot(self.params)
         self._param_vector = np.ascontiguousarray(self.params.vector(), dtype=np.float64)
         self._constants = options.constants()

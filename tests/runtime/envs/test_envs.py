@@ -223,6 +223,11 @@ def test_bad_actions_raise_gymnasiums_invalid_action(action, message):
     assert "\n" not in str(caught.value)
 
 
+def test_a_robot_without_masses_is_refused():
+    with pytest.raises(ParameterError, match="'falcon' has no masses"):
+        envs.MarylandEnv("falcon")
+
+
 def test_bad_actions_and_seeds_of_the_vector_environment():
     vector = envs.MarylandVectorEnv(2)
     vector.reset(seed=0)
@@ -238,7 +243,8 @@ def test_bad_actions_and_seeds_of_the_vector_environment():
     ("options", "message"),
     [
         ({"task": "walk"}, "task = 'walk'; valid: track, reach"),
-        ({"period": -1.0}, "dt = -1 s must be"),
+        ({"period": -1.0}, "period = -1 s must be"),
+        ({"episode_duration": 0}, "episode_duration = 0 s must be"),
         ({"voltage_limit": np.inf}, "must be finite"),
         ({"substeps": 0}, "substeps = 0 must be a whole number >= 1"),
         ({"delay_steps": 1.5}, "delay_steps = 1.5 must be a whole number"),
