@@ -72,7 +72,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "default tau",
     )  # fmt: skip
     fmu.add_argument(
-        "--K-m", type=float, default=PAPER_MOTOR_CONSTANT, metavar="NM_PER_V",
+        "--K-m", type=float, default=None, metavar="NM_PER_V",
         help=f"motor constant for voltage inputs, N m/V (default {PAPER_MOTOR_CONSTANT:g}; "
         "a parameter of the FMU)",
     )  # fmt: skip
@@ -147,15 +147,18 @@ def cmd_export_fmu(args: argparse.Namespace) -> int:
     if out.suffix != ".fmu":
         raise OutputError(f"--out {out}: an FMU's file name ends in .fmu")
     writable_folder(out.parent, "--out")
-    K_m = SETTINGS["K_m"].check(args.K_m)
+    if args.inputs == "tau" and args.K_m is not None:
+        raise MarylandError("--K-m is the voltage inputs' motor constant: add --inputs voltage")
+    given = PAPER_MOTOR_CONSTANT if args.K_m is None else args.K_m
+    K_m = None if args.inputs == "tau" else SETTINGS["K_m"].check(given)
     params = robot_params(args)
     p, p_dot, _ = paper_trajectory().evaluate(np.zeros(1))
-    data = export_fmu(params, args.inputs, K_m, np.hstack([p[0], p_dot[0]]))
+    data = export_fmu(params, args.inputs, np.hstack([p[0], p_dot[0]]), K_m)
     atomic_write_bytes(out, data)
     folder, _ = platform_binary()
     print(f"maryland export-fmu: {params.name} -> {out} (FMI 2.0 co-simulation, "
           f"{args.inputs} inputs, binaries/{folder}; RK4 step {DEFAULT_STEP:g} s, "
-          "a parameter)")  # fmt: skip
+          "a parameter; the communication step is the importer's)")  # fmt: skip
     print(f"  another platform: in the FMU's sources/, {' '.join(build_command())} (with the "
           "platform's suffix: .dylib on macOS), the library into binaries/<platform>/")  # fmt: skip
     return 0

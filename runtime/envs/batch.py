@@ -113,8 +113,8 @@ class EnvironmentOptions:
     task : EnvironmentTask or str
         ``track`` (a trajectory's joint reference) or ``reach`` (a random target in
         the workspace box, `..studies.excitation.WAYPOINT_BOX`, at each reset).
-    trajectory : str
-        ``track``: a preset (``paper``) or a trajectory TOML file.
+    trajectory : str, optional
+        ``track`` only: a preset or a trajectory TOML file (default ``paper``).
     period : float, s
         One step of the environment (an action held over it).
     substeps : int
@@ -125,13 +125,15 @@ class EnvironmentOptions:
     encoder_counts, noise_std, delay_steps :
         The sensing: counts per revolution (0: none), rad, and the action's delay in
         environment steps.
-    effort_weight, start_spread, episode_duration :
-        The reward's weight of |a|^2, the start's random offset (m) and a ``reach``
-        episode's length (s).
+    effort_weight, start_spread : float
+        The reward's weight of |a|^2 and the start's random offset (m).
+    episode_duration : float, optional
+        ``reach`` only: an episode's length, s (default `DEFAULT_EPISODE_DURATION`; a
+        ``track`` episode lasts its trajectory).
     """
 
     task: EnvironmentTask | str = EnvironmentTask.TRACK
-    trajectory: str = DEFAULT_TRAJECTORY
+    trajectory: str | None = None
     period: float = DEFAULT_DT
     substeps: int = 1
     K_m: float = PAPER_MOTOR_CONSTANT
@@ -142,13 +144,25 @@ class EnvironmentOptions:
     delay_steps: int = 0
     effort_weight: float = DEFAULT_EFFORT_WEIGHT
     start_spread: float = DEFAULT_START_SPREAD
-    episode_duration: float = DEFAULT_EPISODE_DURATION
+    episode_duration: float | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         set_(self, "task", parse_choice(EnvironmentTask, "task", self.task))
-        if not isinstance(self.trajectory, str | Path):
-            raise ParameterError(f"trajectory = {self.trajectory!r} must be a preset or a file")
+        track = self.task is EnvironmentTask.TRACK
+        for name, given in (("trajectory", not track), ("episode_duration", track)):
+            if given and getattr(self, name) is not None:  # an option the task would ignore
+                raise ParameterError(f"{name} is not an option of the {self.task} task")
+        if track:
+            trajectory = DEFAULT_TRAJECTORY if self.trajectory is None else self.trajectory
+            if not isinstance(trajectory, str | Path):
+                raise ParameterError(f"trajectory = {trajectory!r} must be a preset or a file")
+            set_(self, "trajectory", str(trajectory))
+        else:
+            duration = self.episode_duration
+            duration = DEFAULT_EPISODE_DURATION if duration is None else duration
+            episode = Setting("episode_duration", "s", SETTINGS["duration"].rule)
+            set_(self, "episode_duration", episode.check(duration))
         # the runs' rules under these names: the period is a step, the episode a duration
         set_(self, "period", Setting("period", "s", SETTINGS["dt"].rule).check(self.period))
         for name in ("K_m", "voltage_limit", "torque_limit", "noise_std"):
@@ -156,13 +170,15 @@ class EnvironmentOptions:
         if not math.isfinite(self.voltage_limit):
             raise ParameterError("voltage_limit = inf V: the action's scale must be finite")
         if self.encoder_counts != 0:  # 0: no encoder
-            set_(self, "encoder_counts", int(SETTINGS["encoder_counts"].check(self.encoder_counts)))
+            try:
+                counts = SETTINGS["encoder_counts"].check(self.encoder_counts)
+            except ParameterError as exc:
+                raise ParameterError(f"{exc}, or 0 (no encoder)") from None
+            set_(self, "encoder_counts", int(counts))
         set_(self, "substeps", _whole("substeps", self.substeps, 1, MAX_SUBSTEPS))
         set_(self, "delay_steps", _whole("delay_steps", self.delay_steps, 0, MAX_DELAY_STEPS))
         set_(self, "effort_weight", _nonnegative("effort_weight", self.effort_weight, ""))
         set_(self, "start_spread", _nonnegative("start_spread", self.start_spread, "m"))
-        episode = Setting("episode_duration", "s", SETTINGS["duration"].rule)
-        set_(self, "episode_duration", episode.check(self.episode_duration))
 
     @classmethod
     def of(cls, options: dict[str, Any]) -> EnvironmentOptions:
@@ -253,7 +269,8 @@ class EnvironmentBatch:
         self._limits = np.r_[np.full(3, VELOCITY_BOUND), np.ones(reach.stop - reach.start)]
         T = options.period
         if options.task is EnvironmentTask.TRACK:
-            trajectory = load_trajectory(str(options.trajectory))
+            assert options.trajectory is not None  # (the track task's default is set)
+            trajectory = load_trajectory(options.trajectory)
             self.episode_steps = max(1, round(trajectory.duration / T))
             times = np.arange(self.episode_steps + 1) * T
             p, p_dot, _ = checked_motion(trajectory, np.minimum(times, trajectory.duration))
@@ -262,6 +279,7 @@ class EnvironmentBatch:
             self._table = np.ascontiguousarray(np.hstack([theta, theta_dot]))
             self._start = np.hstack([p[0], p_dot[0]])
         else:
+            assert options.episode_duration is not None  # (the reach task's default is set)
             self.episode_steps = max(1, round(options.episode_duration / T))
             centre = np.array([sum(side) / 2 for side in WAYPOINT_BOX])
             self._start = np.hstack([centre, np.zeros(3)])

@@ -9,6 +9,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from ..errors import ParameterError
 from ..loop.structure import ENVIRONMENT_OBSERVED
 from ..model.params import Params
 from .batch import EnvironmentBatch, EnvironmentOptions
@@ -28,12 +29,23 @@ def checked_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
             f"action of shape {array.shape}; it must be {shape}: voltages / voltage_limit, "
             "in [-1, 1]"
         )
-    if not np.isfinite(array).all():
+    finite = np.isfinite(array)
+    if not finite.all():
+        where = tuple(int(k) for k in np.unravel_index(int(np.argmin(finite)), array.shape))
         raise gymnasium.error.InvalidAction(
-            f"action = {np.array2string(array, threshold=12)} is not finite; give numbers in "
-            "[-1, 1] (voltages / voltage_limit)"
+            f"action{list(where)} = {array[where]} is not finite; give numbers in [-1, 1] "
+            "(voltages / voltage_limit)"
         )
     return array
+
+
+def refuse_reset_options(options: dict[str, Any] | None) -> None:
+    """A reset takes no options (the environment's are its constructor's)."""
+    if options:
+        raise ParameterError(
+            f"reset options {sorted(options)}: there are none (give the environment's "
+            "options when making it)"
+        )
 
 
 def action_space() -> spaces.Box:
@@ -99,6 +111,7 @@ class MarylandEnv(gymnasium.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        refuse_reset_options(options)
         super().reset(seed=seed)
         observation, observed = self._batch.reset(np.array([0]), [self.np_random])
         self._ended = False
@@ -114,3 +127,7 @@ class MarylandEnv(gymnasium.Env):
         self._ended = bool(terminated[0] or truncated[0])
         info = step_info(self._batch, observed, 0)
         return observation[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def render(self) -> None:
+        """Nothing to render (``render_mode`` None): None, as Gymnasium specifies."""
+        return None

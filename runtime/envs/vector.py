@@ -16,7 +16,13 @@ from gymnasium.vector.utils import batch_space
 from ..loop.structure import ENVIRONMENT_OBSERVED
 from ..model.params import Params
 from .batch import EnvironmentBatch, EnvironmentOptions
-from .single import action_space, checked_action, observation_space, step_info
+from .single import (
+    action_space,
+    checked_action,
+    observation_space,
+    refuse_reset_options,
+    step_info,
+)
 
 
 def _seeds(seed: int | list[int | None] | None, n: int) -> list[int | None]:
@@ -26,8 +32,10 @@ def _seeds(seed: int | list[int | None] | None, n: int) -> list[int | None]:
         return [None] * n
     if isinstance(seed, numbers.Integral) and not isinstance(seed, bool | np.bool_):
         return [int(seed) + i for i in range(n)]
-    if isinstance(seed, list | tuple) and len(seed) == n:
-        return [s if s is None or isinstance(s, bool) else int(s) for s in seed]
+    whole = [s is None or (isinstance(s, numbers.Integral) and not isinstance(s, bool))
+             for s in (seed if isinstance(seed, list | tuple) else [])]  # fmt: skip
+    if isinstance(seed, list | tuple) and len(seed) == n and all(whole):
+        return [None if s is None else int(s) for s in seed]
     raise gymnasium.error.Error(
         f"seed = {seed!r}; valid: None, an int, or a list of {n} ints (one per environment)"
     )
@@ -86,6 +94,7 @@ class MarylandVectorEnv(gymnasium.vector.VectorEnv):
         seed: int | list[int | None] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        refuse_reset_options(options)
         seeds = _seeds(seed, self.num_envs)
         if seed is not None or not self._generators:
             self._generators = [seeding.np_random(s)[0] for s in seeds]

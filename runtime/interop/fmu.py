@@ -12,11 +12,14 @@ The model, with value references in `variables` order:
 
 - parameters: the robot's vector (`..model.params.PARAM_NAMES`, SI), its geometry fixed
   (set before the initialisation; each limb's cos and sin of phi a unit pair) and its
-  masses, gravity and friction tunable; ``K_m`` (N m/V, read with voltage inputs) and
-  ``step`` (s, the internal RK4 step), tunable; the start ``p0_x..z`` (m) and
-  ``p_dot0_x..z`` (m/s), fixed;
+  masses, gravity and friction tunable, each held to a parameter file's bounds
+  (`..model.params.FIELD_BOUNDS`) at the initialisation and at every step; with voltage
+  inputs ``K_m`` (N m/V, > 0); ``step`` (s, the internal RK4 step), tunable; the start
+  ``p0_x..z`` (m) and ``p_dot0_x..z`` (m/s), fixed;
 - inputs: ``tau_1..3`` (N m), or ``voltage_1..3`` (V, tau = K_m V), held over each
-  communication step (the zero-order hold of a sampled controller);
+  communication step (the zero-order hold of a sampled controller; the importer's step:
+  FMPy's ``output_interval``); their start values hold the platform at rest at the
+  start (the gravity torques there), so the default experiment stays put;
 - outputs: ``theta1_1..3`` (rad), ``p_x..z`` (m), ``p_dot_x..z`` (m/s) at the step's end.
 
 ``fmi2DoStep`` from t over H takes ceil(H / step) RK4 steps of H / that count (one of
@@ -44,7 +47,15 @@ import numpy as np
 
 from ..errors import ModelBuildError, ParameterError
 from ..model.compiled import find_compiler
-from ..model.params import FIELD_UNITS, FRICTION_UNITS, MASS_NAMES, PARAM_NAMES, Params
+from ..model.params import (
+    FIELD_BOUNDS,
+    FIELD_UNITS,
+    FRICTION_UNITS,
+    MASS_NAMES,
+    PARAM_NAMES,
+    Params,
+)
+from ..model.robot import Robot
 from ..version import PACKAGE_VERSION
 from .c_export import HEADER, SOURCE, export_c
 
@@ -87,7 +98,16 @@ def _unit(name: str) -> str:
     return unit.replace(" ", ".").replace("^", "")  # kg m^2 -> kg.m2
 
 
-def variables(params: Params, inputs: str, K_m: float, start: np.ndarray) -> list[Variable]:
+def _bound(name: str) -> int:
+    """Parameter vector entry ``name``'s bound as the wrapper checks it: 1 > 0, 0 >= 0, -1
+    any finite value (cos and sin of phi: any, their pair checked as a unit vector)."""
+    if name.startswith(("cos_phi", "sin_phi", "g_")):
+        return -1
+    key = name if name in FIELD_BOUNDS else name.rsplit("_", 1)[0]  # viscous_2 -> viscous
+    return {"pos": 1, "nonneg": 0, None: -1}[FIELD_BOUNDS[key]]
+
+
+def variables(params: Params, inputs: str, K_m: float | None, start: np.ndarray) -> list[Variable]:
     """The model's variables in value-reference order (the wrapper's ``VR_`` macros)."""
     values = params.vector()
     listed = [
@@ -95,7 +115,8 @@ def variables(params: Params, inputs: str, K_m: float, start: np.ndarray) -> lis
                  float(values[k]), _unit(name), f"the robot's parameter vector, entry {k}")
         for k, name in enumerate(PARAM_NAMES)
     ]  # fmt: skip
-    listed.append(Variable("K_m", "parameter", "tunable", K_m, "N.m/V", "motor constant"))
+    if K_m is not None:  # (voltage inputs)
+        listed.append(Variable("K_m", "parameter", "tunable", K_m, "N.m/V", "motor constant"))
     listed.append(Variable("step", "parameter", "tunable", DEFAULT_STEP, "s", "RK4 step"))
     for axis, value in zip("xyz", start[:3], strict=True):
         listed.append(Variable(f"p0_{axis}", "parameter", "fixed", float(value), "m", "start"))
@@ -104,7 +125,13 @@ def variables(params: Params, inputs: str, K_m: float, start: np.ndarray) -> lis
             Variable(f"p_dot0_{axis}", "parameter", "fixed", float(value), "m/s", "start")
         )
     unit, what = ("N.m", "motor torque") if inputs == "tau" else ("V", "motor voltage")
-    listed += [Variable(f"{inputs}_{i}", "input", "continuous", 0.0, unit, what) for i in (1, 2, 3)]
+    hold = Robot(params).inverse_dynamics(start[:3], np.zeros(3), np.zeros(3))[0]
+    holding = hold if K_m is None else hold / K_m
+    listed += [
+        Variable(f"{inputs}_{i}", "input", "continuous", float(holding[i - 1]), unit,
+                 f"{what} (start: what holds the platform at rest at the start)")
+        for i in (1, 2, 3)
+    ]  # fmt: skip
     listed += [
         Variable(f"theta1_{i}", "output", "continuous", None, "rad", "actuated joint angle")
         for i in (1, 2, 3)
@@ -193,23 +220,25 @@ def build_command(compiler: str = "cc", suffix: str = ".so") -> list[str]:
             "-o", f"{MODEL_IDENTIFIER}{suffix}"]  # fmt: skip
 
 
-def export_fmu(params: Params, inputs: str, K_m: float, start: np.ndarray) -> bytes:
-    """The FMU's bytes for ``params``: ``inputs`` tau or voltage (`INPUT_KINDS`), ``K_m``
-    (N m/V) and the start ``start`` (p, p_dot), (6,) m and m/s.
+def export_fmu(params: Params, inputs: str, start: np.ndarray, K_m: float | None = None) -> bytes:
+    """The FMU's bytes for ``params``: ``inputs`` tau or voltage (`INPUT_KINDS`), the start
+    ``start`` (p, p_dot), (6,) m and m/s, and with voltage inputs ``K_m`` (N m/V).
 
     Raises
     ------
     ParameterError
-        Unknown inputs, K_m not a positive number, a robot without masses, a start that is
-        not 6 finite numbers.
+        Unknown inputs, K_m missing, not positive or given for torque inputs, a robot
+        without masses, a start that is not 6 finite numbers.
     ModelBuildError
         No platform name here (before any work), no C compiler, or the build failed.
     """
     folder, suffix = platform_binary()
     if inputs not in INPUT_KINDS:
         raise ParameterError(f"inputs = {inputs!r}; valid: {', '.join(INPUT_KINDS)}")
-    if not (isinstance(K_m, int | float) and 0 < K_m < math.inf):
-        raise ParameterError(f"K_m = {K_m!r} N m/V must be a positive number")
+    if inputs == "tau" and K_m is not None:
+        raise ParameterError(f"K_m = {K_m!r}: torque inputs need no motor constant")
+    if inputs == "voltage" and not (isinstance(K_m, int | float) and 0 < K_m < math.inf):
+        raise ParameterError(f"K_m = {K_m!r} N m/V must be a positive number (tau = K_m V)")
     if not params.has_dynamics:
         raise ParameterError(f"{params.name} has no masses: an FMU of its dynamics needs them")
     start = np.asarray(start, dtype=float)
@@ -262,13 +291,17 @@ def _wrapper(listed: list[Variable], inputs: str, start: np.ndarray) -> str:
         return next(k for k, v in enumerate(listed) if v.name.startswith(prefix))
 
     macros = {
-        "@N_VARIABLES@": str(len(listed)), "@N_FIXED_PARAMS@": str(len(GEOMETRY)),
-        "@VR_K_M@": str(first("K_m")), "@VR_STEP@": str(first("step")),
+        "@N_FIXED_PARAMS@": str(len(GEOMETRY)),
+        "@VR_K_M@": str(first("K_m")) if inputs == "voltage" else "0 /* (none) */",
+        "@VR_STEP@": str(first("step")),
         "@VR_START@": str(first("p0_x")), "@VR_INPUTS@": str(first(f"{inputs}_1")),
         "@VR_THETA1@": str(first("theta1_1")), "@VR_P@": str(first("p_x")),
         "@VR_P_DOT@": str(first("p_dot_x")),
         "@VOLTAGE_INPUTS@": str(int(inputs == "voltage")),
-        "@K_M@": repr(next(v.start for v in listed if v.name == "K_m")),
+        "@K_M@": repr(next((v.start for v in listed if v.name == "K_m"), 0.0)),
+        "@U@": ", ".join(repr(v.start) for v in listed if v.causality == "input"),
+        "@PARAM_NAMES@": ", ".join(f'"{name}"' for name in PARAM_NAMES),
+        "@PARAM_BOUNDS@": ", ".join(str(_bound(name)) for name in PARAM_NAMES),
         "@STEP@": repr(DEFAULT_STEP),
         "@START@": ", ".join(repr(float(value)) for value in start),
     }  # fmt: skip
@@ -333,7 +366,6 @@ typedef struct {
 #endif
 
 #define GUID_ "@GUID@"
-#define N_VARIABLES_ @N_VARIABLES@
 #define VR_K_M_ @VR_K_M@
 #define VR_STEP_ @VR_STEP@
 #define VR_START_ @VR_START@
@@ -343,7 +375,10 @@ typedef struct {
 #define VR_P_DOT_ @VR_P_DOT@
 #define VOLTAGE_INPUTS_ @VOLTAGE_INPUTS@ /* 1: the inputs are V and tau = K_m V */
 #define N_FIXED_PARAMS_ @N_FIXED_PARAMS@ /* the geometry's entries lead the vector: fixed */
-#define MAX_INTERNAL_STEPS_ 1e9 /* RK4 steps a communication step may take */
+#define MAX_INTERNAL_STEPS_ 1e6 /* RK4 steps a communication step may take: seconds */
+/* The parameter vector's names and bounds (a parameter file's): 1 > 0, 0 >= 0, -1 any. */
+static const char *const PARAM_NAMES_[MARYLAND_N_PARAMS] = {@PARAM_NAMES@};
+static const signed char PARAM_BOUNDS_[MARYLAND_N_PARAMS] = {@PARAM_BOUNDS@};
 
 /* FMI 2.0's co-simulation states, as far as this FMU keeps them. */
 typedef enum { INSTANTIATED_, INITIALISATION_, STEPPING_, TERMINATED_, FAILED_ } phase_;
@@ -386,14 +421,18 @@ static void defaults_(instance_ *m) {
   m->K_m = @K_M@, m->step = @STEP@;
   memcpy(m->start, start, sizeof start);
   memcpy(m->x, start, sizeof start);
-  for (int i = 0; i < 3; ++i) m->u[i] = 0.0, m->theta1[i] = 0.0;
+  const double u[3] = {@U@};
+  memcpy(m->u, u, sizeof u);
+  for (int i = 0; i < 3; ++i) m->theta1[i] = 0.0;
   m->time = 0.0, m->phase = INSTANTIATED_;
 }
 
 /* The storage of value reference vr, or NULL. */
 static double *slot_(instance_ *m, fmi2ValueReference vr) {
   if (vr < MARYLAND_N_PARAMS) return &m->params.v[vr];
+#if VOLTAGE_INPUTS_
   if (vr == VR_K_M_) return &m->K_m;
+#endif
   if (vr == VR_STEP_) return &m->step;
   if (vr >= VR_START_ && vr < VR_START_ + 6) return &m->start[vr - VR_START_];
   if (vr >= VR_INPUTS_ && vr < VR_INPUTS_ + 3) return &m->u[vr - VR_INPUTS_];
@@ -401,6 +440,42 @@ static double *slot_(instance_ *m, fmi2ValueReference vr) {
   if (vr >= VR_P_ && vr < VR_P_ + 3) return &m->x[vr - VR_P_];
   if (vr >= VR_P_DOT_ && vr < VR_P_DOT_ + 3) return &m->x[3 + vr - VR_P_DOT_];
   return NULL;
+}
+
+/* Whether the parameters are in their bounds, the pairs of cos and sin of phi unit
+ * vectors, K_m and the step positive; logs the first that is not, for call. */
+static int parameters_ok_(instance_ *m, const char *call) {
+  char message[200];
+  for (int k = 0; k < MARYLAND_N_PARAMS; ++k) {
+    const double v = m->params.v[k];
+    const int bound = PARAM_BOUNDS_[k];
+    if (isfinite(v) && (bound < 0 || (bound == 0 ? v >= 0.0 : v > 0.0))) continue;
+    snprintf(message, sizeof message, "%s: the parameter %s = %g must be finite%s", call,
+             PARAM_NAMES_[k], v, bound < 0 ? "" : bound == 0 ? " and >= 0" : " and > 0");
+    log_(m, fmi2Error, message);
+    return 0;
+  }
+  for (int i = 0; i < 3; ++i) {
+    const double cos_phi = m->params.v[MARYLAND_P_COS_PHI_1 + 2 * i];
+    const double sin_phi = m->params.v[MARYLAND_P_SIN_PHI_1 + 2 * i];
+    if (!(fabs(cos_phi * cos_phi + sin_phi * sin_phi - 1.0) <= 1e-9)) {
+      snprintf(message, sizeof message, "%s: (cos_phi_%d, sin_phi_%d) is not a unit vector: "
+               "set both from one angle", call, i + 1, i + 1);
+      log_(m, fmi2Error, message);
+      return 0;
+    }
+  }
+  if (VOLTAGE_INPUTS_ && !(m->K_m > 0.0 && isfinite(m->K_m))) {
+    snprintf(message, sizeof message, "%s: K_m = %g N m/V must be positive", call, m->K_m);
+    log_(m, fmi2Error, message);
+    return 0;
+  }
+  if (!(m->step > 0.0) || !isfinite(m->step)) {
+    snprintf(message, sizeof message, "%s: step = %g s must be positive", call, m->step);
+    log_(m, fmi2Error, message);
+    return 0;
+  }
+  return 1;
 }
 
 /* x_dot = (p_dot, p_ddot) under the inputs; a status of maryland_export.h. */
@@ -513,19 +588,7 @@ EXPORT_ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 EXPORT_ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
   instance_ *m = c;
   if (!allowed_(m, "fmi2ExitInitializationMode", IN_(INITIALISATION_))) return fmi2Error;
-  if (!(m->step > 0) || !isfinite(m->step)) {
-    log_(m, fmi2Error, "fmi2ExitInitializationMode: step must be a positive number of seconds");
-    return fmi2Error;
-  }
-  for (int i = 0; i < 3; ++i) {
-    const double cos_phi = m->params.v[MARYLAND_P_COS_PHI_1 + 2 * i];
-    const double sin_phi = m->params.v[MARYLAND_P_SIN_PHI_1 + 2 * i];
-    if (!(fabs(cos_phi * cos_phi + sin_phi * sin_phi - 1.0) <= 1e-9)) {
-      log_(m, fmi2Error, "fmi2ExitInitializationMode: (cos_phi_i, sin_phi_i) of a limb is not "
-                         "a unit vector: set both from one angle");
-      return fmi2Error;
-    }
-  }
+  if (!parameters_ok_(m, "fmi2ExitInitializationMode")) return fmi2Error;
   memcpy(m->x, m->start, sizeof m->x);
   int status = observe_(m);
   if (status != MARYLAND_OK) return failed_(m, status, "fmi2ExitInitializationMode: the start");
@@ -687,13 +750,15 @@ EXPORT_ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoin
   (void)noSetFMUStatePriorToCurrentPoint;
   if (!allowed_(m, "fmi2DoStep", IN_(STEPPING_))) return fmi2Error;
   const double H = communicationStepSize;
-  if (!(H > 0) || !isfinite(H) || !(m->step > 0) || !isfinite(m->step)) {
-    log_(m, fmi2Error, "fmi2DoStep: the step and the communication step must be > 0");
+  if (!(H > 0) || !isfinite(H)) {
+    log_(m, fmi2Error, "fmi2DoStep: the communication step must be > 0");
     return fmi2Error;
   }
+  if (!parameters_ok_(m, "fmi2DoStep")) return fmi2Error; /* the tunable ones may change */
   const double ratio = H / m->step;
   if (!(ratio <= MAX_INTERNAL_STEPS_)) {
-    log_(m, fmi2Error, "fmi2DoStep: more than 1e9 RK4 steps of step in one communication step");
+    log_(m, fmi2Error, "fmi2DoStep: more than 1e6 RK4 steps of step in one communication "
+                       "step: a larger step, or shorter communication steps");
     return fmi2Error;
   }
   for (int i = 0; i < 3; ++i)

@@ -211,7 +211,7 @@ def test_track_truncates_at_the_trajectorys_end(tmp_path):
     ("action", "message"),
     [
         (np.zeros(2), r"action of shape \(2,\); it must be \(3,\)"),
-        (np.array([0.0, np.nan, 0.0]), "is not finite"),
+        (np.array([0.0, np.nan, 0.0]), r"action\[1\] = nan is not finite"),
         ("up", "is not numeric"),
     ],
 )
@@ -221,6 +221,16 @@ def test_bad_actions_raise_gymnasiums_invalid_action(action, message):
     with pytest.raises(gymnasium.error.InvalidAction, match=message) as caught:
         env.step(action)
     assert "\n" not in str(caught.value)
+
+
+def test_a_registered_id_keeps_its_task_and_resets_take_no_options():
+    with pytest.raises(ParameterError, match="maryland/Track-v0 is the track task"):
+        gymnasium.make("maryland/Track-v0", task="reach")
+    env = envs.MarylandEnv()
+    with pytest.raises(ParameterError, match=r"reset options \['foo'\]: there are none"):
+        env.reset(seed=0, options={"foo": 1})
+    env.reset(seed=0, options={})
+    assert env.render() is None
 
 
 def test_a_robot_without_masses_is_refused():
@@ -235,6 +245,11 @@ def test_bad_actions_and_seeds_of_the_vector_environment():
         vector.step(np.zeros(3))
     with pytest.raises(gymnasium.error.Error, match="a list of 2 ints"):
         vector.reset(seed="one")
+    with pytest.raises(gymnasium.error.Error, match="a list of 2 ints"):
+        vector.reset(seed=["a", "b"])
+    with pytest.raises(gymnasium.error.InvalidAction, match=r"action\[1, 2\] = inf"):
+        vector.step(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, np.inf]]))
+    vector.reset(seed=[np.int64(3), None])  # NumPy ints are ints
     with pytest.raises(gymnasium.error.Error, match="python integer"):
         envs.MarylandEnv().reset(seed=1.5)
 
@@ -244,13 +259,16 @@ def test_bad_actions_and_seeds_of_the_vector_environment():
     [
         ({"task": "walk"}, "task = 'walk'; valid: track, reach"),
         ({"period": -1.0}, "period = -1 s must be"),
-        ({"episode_duration": 0}, "episode_duration = 0 s must be"),
+        ({"task": "reach", "episode_duration": 0}, "episode_duration = 0 s must be"),
         ({"voltage_limit": np.inf}, "must be finite"),
         ({"substeps": 0}, "substeps = 0 must be a whole number >= 1"),
         ({"delay_steps": 1.5}, "delay_steps = 1.5 must be a whole number"),
         ({"delay_steps": 10**9}, "must be a whole number >= 0 and <= 1000"),
         ({"substeps": 10**6}, "must be a whole number >= 1 and <= 1000"),
         ({"noise": 0.1}, "unknown option 'noise'; valid: task, trajectory"),
+        ({"task": "reach", "trajectory": "paper"}, "trajectory is not an option of the reach"),
+        ({"episode_duration": 1.0}, "episode_duration is not an option of the track task"),
+        ({"encoder_counts": -5}, r"must be a whole number >= 2, or 0 \(no encoder\)"),
     ],
 )
 def test_bad_options_are_one_line_errors(options, message):

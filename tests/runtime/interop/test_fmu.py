@@ -69,7 +69,8 @@ def test_a_replay_of_a_runs_inputs_reproduces_the_run(fmus, tmp_path, inputs):
     start = {f"p0_{a}": result.p[0, k] for k, a in enumerate("xyz")}
     start |= {f"p_dot0_{a}": result.p_dot[0, k] for k, a in enumerate("xyz")}
     start |= dict(zip(PARAM_NAMES, robot.vector(), strict=True))
-    start["K_m"] = resolved.settings.motor.K_m
+    if inputs == "voltage":
+        start["K_m"] = resolved.settings.motor.K_m
     outputs = [f"p_{a}" for a in "xyz"] + [f"theta1_{i}" for i in (1, 2, 3)]
     replay = fmpy.simulate_fmu(
         str(fmus[inputs]), start_time=0.0, stop_time=result.t[-1], step_size=1e-3,
@@ -141,6 +142,30 @@ def test_the_fmi_order_of_calls_is_kept_and_reset_restores_the_defaults(fmus, tm
     slave.freeInstance()
 
 
+@pytest.mark.parametrize("inputs", ["tau", "voltage"])
+def test_the_default_experiment_holds_the_platform_at_its_start(fmus, inputs):
+    """The inputs' start values are the gravity torques at the start (voltages: over K_m):
+    the FMU's own experiment (1 s) ends where it began, to 1e-9 m."""
+    result = fmpy.simulate_fmu(str(fmus[inputs]), output=["p_x", "p_y", "p_z"])
+    assert result["time"][-1] == pytest.approx(1.0)
+    p = np.stack([result[f"p_{a}"] for a in "xyz"], axis=1)
+    np.testing.assert_allclose(p, np.broadcast_to(p[0], p.shape), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("start", "logged"),
+    [
+        ({"m_p": -1.0}, "the parameter m_p = -1 must be finite and > 0"),
+        ({"viscous_2": -0.1}, "the parameter viscous_2 = -0.1 must be finite and >= 0"),
+        ({"step": 1e-12}, "more than 1e6 RK4 steps"),
+    ],
+)
+def test_a_bad_parameter_is_refused_by_name(fmus, start, logged, capfd):
+    with pytest.raises(Exception, match="failed with status 3"):
+        fmpy.simulate_fmu(str(fmus["tau"]), stop_time=0.01, start_values=start)
+    assert logged in capfd.readouterr().out
+
+
 def test_a_limbs_angle_must_stay_a_unit_pair(fmus, tmp_path):
     from fmpy.fmi1 import FMICallException
 
@@ -163,7 +188,8 @@ def test_an_unreachable_start_fails_with_a_logged_reason(fmus):
         (["--out", "{folder}"], "is a folder"),
         (["--out", "{file}/robot.fmu"], "is a file, not a folder"),
         (["--out", "{folder}/robot.zip"], "ends in .fmu"),
-        (["--K-m", "-1"], "K_m = -1 N m/V must be"),
+        (["--inputs", "voltage", "--K-m", "-1"], "K_m = -1 N m/V must be"),
+        (["--K-m", "0.5"], "--K-m is the voltage inputs' motor constant"),
         (["--inputs", "current"], "invalid choice: 'current'"),
     ],
 )
