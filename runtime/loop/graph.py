@@ -458,25 +458,26 @@ def build_pid_continuous_sample() -> ca.Function:
     )  # fmt: skip
 
 
-def _environment_loop(
-    params: ca.SX, constants: dict[str, ca.SX], functions: Mapping[str, ca.Function]
-) -> _Loop:
-    """The general plant and sensing of the loop (friction, the driver's torque limit, the
-    encoder and the noise) on `ENVIRONMENT_CONSTANTS`, for the environments' graphs."""
-    return _Loop(LoopStructure(ControllerMode.DISCRETE), params, constants, functions)
+def _environment_symbols(
+    functions: Mapping[str, ca.Function],
+) -> tuple[ca.SX, dict[str, ca.SX], ca.SX, ca.SX, _Loop]:
+    """The environments' graphs' symbols: x (`ENVIRONMENT_STATE`) and its blocks, the
+    parameters, the constants (`ENVIRONMENT_CONSTANTS`), and the loop's general plant and
+    sensing on them (friction, the driver's torque limit, the encoder and the noise)."""
+    x, state = _symbols("x", ENVIRONMENT_STATE)
+    params = ca.SX.sym("params", _n_params(functions))
+    c, k = _symbols("constants", ENVIRONMENT_CONSTANTS)
+    loop = _Loop(LoopStructure(ControllerMode.DISCRETE), params, k, functions)
+    return x, state, params, c, loop
 
 
 def build_environment_step(functions: Mapping[str, ca.Function] | None = None) -> ca.Function:
     """One RK4 step of the plant alone under a voltage held over it: (x, voltage, params,
     constants) -> x_next, on `ENVIRONMENT_STATE` and `ENVIRONMENT_CONSTANTS` (the loop's
     plant, `_Loop.plant`: what the Gymnasium environments step, the action as the voltage)."""
-    functions = functions or model_functions()
-    x, state = _symbols("x", ENVIRONMENT_STATE)
+    x, state, params, c, loop = _environment_symbols(functions or model_functions())
     voltage = ca.SX.sym("voltage", 3)
-    params = ca.SX.sym("params", _n_params(functions))
-    c, k = _symbols("constants", ENVIRONMENT_CONSTANTS)
-    loop = _environment_loop(params, k, functions)
-    x_next = _rk4(lambda s, _: loop.plant(s, voltage)[0], state, k["dt"])
+    x_next = _rk4(lambda s, _: loop.plant(s, voltage)[0], state, loop.k["dt"])
     return ca.Function(
         "environment_step", [x, voltage, params, c], [ca.cse(ENVIRONMENT_STATE.join(x_next))],
         ["x", "voltage", "params", "constants"], ["x_next"],
@@ -489,14 +490,10 @@ def build_environment_observation(
     """What the environments observe at a state: (x, noise, params, constants) -> observed
     (`ENVIRONMENT_OBSERVED`), the angle measured as the discrete loop measures it
     (`_Loop.measured`, ``noise`` the sample's standard normal draws)."""
-    functions = functions or model_functions()
-    x, state = _symbols("x", ENVIRONMENT_STATE)
+    x, state, params, c, loop = _environment_symbols(functions or model_functions())
     noise = ca.SX.sym("noise", 3)
-    params = ca.SX.sym("params", _n_params(functions))
-    c, k = _symbols("constants", ENVIRONMENT_CONSTANTS)
-    loop = _environment_loop(params, k, functions)
     theta1, theta1_dot = loop.joints(state["p"], state["p_dot"])
-    _, reach = functions["ik"](state["p"], params)
+    _, reach = loop.f["ik"](state["p"], params)
     observed = {
         "theta1_measured": loop.measured(theta1, noise), "theta1": theta1,
         "theta1_dot": theta1_dot, "reach": ca.vec(reach),
