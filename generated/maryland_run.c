@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:fd7921be392d6b5827f46572387a7d348b46f4a43ca69595b8d156da6ad25e6b
+ * Input hash: sha256:a450fa079ea4e7f4517c742177fe16704622dda22b8054be50d82a37f9a53e6c
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3277 instructions

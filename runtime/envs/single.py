@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from ..errors import ParameterError
 from ..loop.structure import ENVIRONMENT_OBSERVED
-from ..model.params import Params
+from ..model.params import DEFAULT_PRESET, Params
 from .batch import EnvironmentBatch, EnvironmentOptions
 
 
@@ -84,7 +84,8 @@ class MarylandEnv(gymnasium.Env):
     Parameters
     ----------
     robot : Params, str or Path
-        A preset's name (default ``maryland``), a parameter TOML file or `Params`.
+        A preset's name (default `..model.params.DEFAULT_PRESET`), a parameter TOML file or
+        `Params`.
     render_mode : None
         No rendering (Gymnasium's keyword, accepted as None).
     **options
@@ -97,7 +98,7 @@ class MarylandEnv(gymnasium.Env):
     }
 
     def __init__(
-        self, robot: Params | str | Path = "maryland", render_mode: None = None, **options: Any
+        self, robot: Params | str | Path = DEFAULT_PRESET, render_mode: None = None, **options: Any
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}; valid: None (no rendering)")

@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from ..loop.structure import ENVIRONMENT_OBSERVED
-from ..model.params import Params
+from ..model.params import DEFAULT_PRESET, Params
 from .batch import EnvironmentBatch, EnvironmentOptions
 from .single import (
     action_space,
@@ -69,7 +69,7 @@ class MarylandVectorEnv(gymnasium.vector.VectorEnv):
     def __init__(
         self,
         num_envs: int,
-        robot: Params | str | Path = "maryland",
+        robot: Params | str | Path = DEFAULT_PRESET,
         threads: int = 1,
         render_mode: None = None,
         **options: Any,

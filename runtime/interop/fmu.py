@@ -54,6 +54,7 @@ from ..model.params import (
     MASS_NAMES,
     PARAM_NAMES,
     Params,
+    field_key,
 )
 from ..model.robot import Robot
 from ..version import PACKAGE_VERSION
@@ -93,18 +94,14 @@ def _unit(name: str) -> str:
     """The FMI unit name of parameter vector entry ``name`` ("" for cos and sin of phi)."""
     if name.startswith(("cos_phi", "sin_phi")):
         return ""
-    key = "gravity" if name.startswith("g_") else name
-    unit = FIELD_UNITS.get(key) or FRICTION_UNITS[key]
+    unit = FRICTION_UNITS.get(name) or FIELD_UNITS[field_key(name)]
     return unit.replace(" ", ".").replace("^", "")  # kg m^2 -> kg.m2
 
 
 def _bound(name: str) -> int:
     """Parameter vector entry ``name``'s bound as the wrapper checks it: 1 > 0, 0 >= 0, -1
     any finite value (cos and sin of phi: any, their pair checked as a unit vector)."""
-    if name.startswith(("cos_phi", "sin_phi", "g_")):
-        return -1
-    key = name if name in FIELD_BOUNDS else name.rsplit("_", 1)[0]  # viscous_2 -> viscous
-    return {"pos": 1, "nonneg": 0, None: -1}[FIELD_BOUNDS[key]]
+    return {"pos": 1, "nonneg": 0, None: -1}[FIELD_BOUNDS.get(field_key(name))]
 
 
 def variables(params: Params, inputs: str, K_m: float | None, start: np.ndarray) -> list[Variable]:

@@ -125,6 +125,16 @@ FIELD_BOUNDS: dict[str, str | None] = {
 }  # fmt: skip
 _TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment", "friction")
 
+
+def field_key(name: str) -> str:
+    """The parameter file's key of a parameter-vector entry or friction name, as
+    `FIELD_UNITS` and `FIELD_BOUNDS` hold it: a joint's friction entry its key
+    (``viscous_2`` -> ``viscous``), a gravity component ``gravity``, else ``name``."""
+    if name in FRICTION_NAMES:
+        return name.rsplit("_", 1)[0]
+    return "gravity" if name in ("g_x", "g_y", "g_z") else name
+
+
 #: The entries of the parameter vector the kinematics reads (lengths and limb angles): what
 #: a reference without feedforward depends on.
 KINEMATIC_ENTRIES: tuple[int, ...] = tuple(

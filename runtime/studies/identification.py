@@ -48,6 +48,7 @@ from ..model.params import (
     MASS_NAMES,
     PARAM_NAMES,
     Params,
+    field_key,
 )
 from ..model.robot import Robot
 from ..sim.settings import SETTINGS
@@ -425,8 +426,7 @@ class _Problem:
 def _lower_bound(name: str) -> float:
     """A name's lower bound: 0 where a parameter file holds it >= 0 or > 0 (`FIELD_BOUNDS`;
     a joint's friction entry as its key; K_m > 0), else none."""
-    key = name[: -len("_1")] if name in FRICTION_NAMES else name
-    return 0.0 if name == "K_m" or FIELD_BOUNDS[key] is not None else -math.inf
+    return 0.0 if name == "K_m" or FIELD_BOUNDS[field_key(name)] is not None else -math.inf
 
 
 @dataclass
