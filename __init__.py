@@ -29,6 +29,7 @@ from .runtime.errors import (
     UnreachableError,
 )
 from .runtime.loop.metrics import Metrics
+from .runtime.loop.settings import Armature, Controller, CoupledGains, Motor, PIDGains, Sampling
 from .runtime.model.params import PARAM_NAMES, PRESET_NAMES, Params
 from .runtime.model.robot import Robot
 from .runtime.sim.control_loop import closed_loop_nlsys
@@ -36,7 +37,7 @@ from .runtime.sim.coupled_lqr import coupled_lqr
 from .runtime.sim.margins import Margins, margins
 from .runtime.sim.result import SimulationResult
 from .runtime.sim.run_spec import RunSpec
-from .runtime.sim.settings import Armature, Controller, CoupledGains, Motor, PIDGains, RunSettings
+from .runtime.sim.settings import RunSettings
 from .runtime.sim.simulate import simulate
 from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains
 from .runtime.sim.trajectory import load_trajectory, paper_trajectory
@@ -73,6 +74,7 @@ __all__ = [
     "RunLog",
     "RunSettings",
     "RunSpec",
+    "Sampling",
     "SimulationResult",
     "SingleLinkModel",
     "StepLimitError",

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:a450fa079ea4e7f4517c742177fe16704622dda22b8054be50d82a37f9a53e6c
+ * Input hash: sha256:299a0e15681431b511d3384ec8f0997401c54f9c78a5cdf433986db36efe71ee
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3277 instructions

@@ -23,13 +23,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchmark import machine
 
-from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
-from maryland.runtime.interop.c_export import export_c
+from maryland import (
+    Controller,
+    Robot,
+    RunSettings,
+    Sampling,
+    paper_gains,
+    paper_trajectory,
+    simulate,
+)
+from maryland.runtime.interop.c_export import config_initializer, export_c
 from maryland.runtime.model.compiled import load_vm_functions
 from maryland.runtime.model.manifest import load_manifest
+from maryland.runtime.sim.run_inputs import constants_vector, reference_inputs
 
 REPEATS = 50
 EVERY = 10
+VOLTAGE_LIMIT = 24.0  # V: the timed PID's saturation (the paper run's voltages stay inside)
 
 HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -55,7 +65,7 @@ int main(int argc, char **argv) {
   FILE *in = fopen(argv[1], "rb");
   if (!in || fread(s, sizeof(double), 15 * n, in) != (size_t)(15 * n)) return 1;
   const maryland_params *P = &maryland_default_params;
-  maryland_pid_config config = {10.0, 16.78, 10.03, 1e-3, 0.0, 24.0};
+  maryland_pid_config config = @CONFIG@;
   double out[9], lam[3], sink = 0.0;
   const char *names[] = {"ik", "fk", "jacobian", "inverse_dynamics", "forward_dynamics",
                          "pid_step"};
@@ -89,8 +99,14 @@ int main(int argc, char **argv) {
 def main() -> None:
     print(machine())
     robot = Robot.preset("maryland")
-    controller = Controller(paper_gains(robot.params), mode="discrete", rate=1000.0)
-    run = simulate(robot, RunSettings(paper_trajectory(), controller))
+    controller = Controller(
+        paper_gains(robot.params), sampling=Sampling(rate=1000.0), voltage_limit=VOLTAGE_LIMIT
+    )
+    settings = RunSettings(paper_trajectory(), controller)
+    run = simulate(robot, settings)
+    structure = reference_inputs(robot, settings).structure
+    config = dict(zip(structure.constants.names, constants_vector(structure, settings),
+                      strict=True))  # fmt: skip
     rows = slice(None, None, EVERY)
     theta_ref = robot.ik(run.p_ref[rows])[:, :, 0]
     states = np.hstack([run.p[rows], run.p_dot[rows], run.tau[rows], run.theta1[rows], theta_ref])
@@ -102,7 +118,9 @@ def main() -> None:
         folder = Path(folder)
         for name, data in export_c(robot.params).items():
             (folder / name).write_bytes(data)
-        (folder / "timing.c").write_text(HARNESS.replace("REPEATS", str(REPEATS)))
+        (folder / "timing.c").write_text(
+            HARNESS.replace("REPEATS", str(REPEATS)).replace("@CONFIG@", config_initializer(config))
+        )
         (folder / "states.bin").write_bytes(np.ascontiguousarray(states).tobytes())
         subprocess.run(
             ["cc", "-std=c99", "-O2", "timing.c", "maryland_export.c", "-lm", "-o", "timing"],

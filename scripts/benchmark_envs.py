@@ -31,7 +31,7 @@ SIZES = (1, 64, 1024, 8192)
 ROUNDS, STEPS_PER_ROUND = 7, 10_000
 TARGET_N, TARGET_RATE = 1024, 1e6
 #: The real robot's sensing and timing, as options.
-REAL = {"encoder_counts": 2**14, "noise_std": 1e-4, "delay_steps": 1}
+REAL = {"encoder_counts": 2**14, "noise_std": 1e-4, "delay_samples": 1}
 
 
 #: Episode ends in the timed rounds, by N (printed: the rounds should time steps).

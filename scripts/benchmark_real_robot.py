@@ -42,6 +42,7 @@ from maryland import (
     PIDGains,
     Robot,
     RunSettings,
+    Sampling,
     paper_gains,
     paper_trajectory,
     simulate,
@@ -75,10 +76,8 @@ def real_settings(trajectory, effects: bool = True) -> RunSettings:
     """The real robot's run of ``trajectory`` (`REAL`), or its controller alone with the
     sensing and the driver's limit left out."""
     sensing = {name: REAL[name] for name in ("encoder_counts", "noise_std", "delay_samples")}
-    controller = Controller(
-        REAL["gains"], mode="discrete", rate=REAL["rate"],
-        derivative_filter=REAL["derivative_filter"], **(sensing if effects else {}),
-    )  # fmt: skip
+    sampling = Sampling(REAL["rate"], REAL["derivative_filter"], **(sensing if effects else {}))
+    controller = Controller(REAL["gains"], sampling)
     motor = Motor(torque_limit=REAL["torque_limit"]) if effects else Motor()
     return RunSettings(trajectory, controller, motor)
 

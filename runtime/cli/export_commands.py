@@ -15,7 +15,8 @@ from ..fileio import atomic_write_bytes, writable_folder
 from ..interop.c_export import EXPORTABLE
 from ..interop.fmu import INPUT_KINDS
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
-from ..sim.settings import PAPER_MOTOR_CONSTANT, SETTINGS
+from ..loop.settings import PAPER_MOTOR_CONSTANT
+from ..sim.settings import SETTINGS
 from .options import add_robot_options, add_run_options, robot_params, run_spec
 
 #: The MJCF file unless told otherwise.
@@ -168,8 +169,9 @@ def _example_loop(spec, params):
     """The example's loop and its reference of the run options: the discrete PID with the
     ideal motor, starting on the reference (what example_loop.c implements)."""
     from ..interop.c_export import ExampleLoop
-    from ..sim.run_inputs import reference_inputs
-    from ..sim.settings import NO_OFFSET, require_pid
+    from ..loop.graph import PID_CONFIG
+    from ..sim.run_inputs import constants_vector, reference_inputs
+    from ..sim.settings import require_pid
 
     if spec.mode is not ControllerMode.DISCRETE:
         raise MarylandError(
@@ -186,25 +188,27 @@ def _example_loop(spec, params):
         raise MarylandError(
             "the example loop's driver has no torque limit: leave out --torque-limit"
         )
-    if controller.noise_std:
+    if controller.sampling is not None and controller.sampling.noise_std:
         raise MarylandError(
             "the example loop reads its angles from the model, which has no noise (a real "
             "loop's comes from its sensors): leave out --noise-std"
         )
-    if settings.initial_offset != NO_OFFSET:
+    if any(settings.initial_offset):
         raise MarylandError(
             "the example loop starts on its reference's first point: leave out --initial-offset"
         )
-    assert controller.derivative_filter is not None  # discrete
     reference = reference_inputs(run.robot, settings)
+    structure = reference.structure
+    constants = dict(zip(structure.constants.names, constants_vector(structure, settings),
+                         strict=True))  # fmt: skip
     loop = ExampleLoop(
         case=f"{params.name}, {settings.trajectory.name} trajectory, PID gains "
         f"({gains.K_i:.6g}, {gains.K_p:.6g}, {gains.K_d:.6g}) at "
         f"{settings.controller_rate:.12g} Hz, RK4 steps of {settings.dt:g} s",
         step=settings.dt, period_steps=settings.period_steps, K_m=settings.motor.K_m,
-        K_i=gains.K_i, K_p=gains.K_p, K_d=gains.K_d,
-        derivative_filter=controller.derivative_filter, voltage_limit=controller.voltage_limit,
-        encoder_counts=controller.encoder_counts or 0, delay_samples=controller.delay_samples,
+        config={name: constants[name] for name in PID_CONFIG.names if name != "period"},
+        encoder_counts=int(constants["encoder_counts"]),
+        delay_samples=int(constants["delay_samples"]),
     )  # fmt: skip
     inputs = reference.structure.inputs.split(reference.u)
     return loop, reference.t, inputs["theta_ref"], inputs["v_ff"], reference.p_ref

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from ..fileio import atomic_write_bytes, json_bytes, writable_folder
-from ..sim.settings import PAPER_MOTOR_CONSTANT
+from ..loop.settings import PAPER_MOTOR_CONSTANT
 from ..studies.weight_search import DEFAULT_TUNE_VOLTAGE_LIMIT
 from .options import RUN_OPTIONS, add_robot_options, add_run_options, robot_params, run_spec
 

@@ -19,8 +19,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from ..choices import ControllerDesign, ControllerMode, Feedforward
-from ..model.params import DEFAULT_PRESET, PRESET_NAMES, Params
+from ..model.params import PRESET_NAMES, Params
 from ..sim.run_spec import RunSpec
 from ..sim.settings import AUTO_STEP, DEFAULT_DT
 from .status import USER_ERROR
@@ -31,27 +30,6 @@ RUN_OPTIONS = tuple(f.name for f in dataclasses.fields(RunSpec))
 ROBOT_OPTIONS = ("preset", "params")
 #: The single-link model and its LQR design (``maryland gains``).
 DESIGN_OPTIONS = (*ROBOT_OPTIONS, "Q", "R", "c_d", "K_m")
-#: How each default reads in a help text where its value does not say it.
-_DEFAULT_WORDS = {
-    "preset": DEFAULT_PRESET,
-    "params": None,
-    "gains": "the LQR design's",
-    "Q": "1 1 1 (the paper's)",
-    "R": "0.01 (the paper's)",
-    "c_d": "0",
-    "design_pose": "the trajectory's start",
-    "rate": None,
-    "derivative_filter": "0 in discrete mode",
-    "voltage_limit": "none",
-    "armature": "tau = K_m V",
-    "encoder_counts": "none (the exact angle)",
-    "duration": "the trajectory's",
-}
-_CHOICES: dict[str, type[StrEnum]] = {
-    "controller": ControllerDesign,
-    "mode": ControllerMode,
-    "feedforward": Feedforward,
-}
 
 
 def option_flag(name: str) -> str:
@@ -72,10 +50,11 @@ def step(text: str) -> float | str:
 
 
 def _default_text(name: str, value: Any) -> str:
-    if name in _DEFAULT_WORDS and _DEFAULT_WORDS[name] is None:
+    words = RunSpec.__dataclass_fields__[name].metadata["about"].words
+    if words == "":  # no default to quote
         return ""
-    if name in _DEFAULT_WORDS and value == RunSpec.__dataclass_fields__[name].default:
-        return f" (default {_DEFAULT_WORDS[name]})"
+    if words is not None and value == RunSpec.__dataclass_fields__[name].default:
+        return f" (default {words})"
     if isinstance(value, tuple):
         return f" (default {' '.join(f'{v:g}' for v in value)})"
     if isinstance(value, float):
@@ -140,20 +119,20 @@ def add_run_options(
     if "preset" in names and "params" in names:
         robot = parser.add_mutually_exclusive_group()
     for name in names:
-        about = fields[name].metadata
+        about = fields[name].metadata["about"]
         default = defaults.get(name, fields[name].default)
         target = robot if name in ROBOT_OPTIONS and "params" in names else parser
-        help_text = about["help"] + _default_text(name, default)
+        help_text = about.help + _default_text(name, default)
         options: dict[str, Any] = {"default": None, "help": help_text.replace("%", "%%")}
-        metavar = about["metavar"]
+        metavar = about.metavar
         if isinstance(default, bool):
-            options = {"action": "store_true", "default": None, "help": about["help"]}
+            options = {"action": "store_true", "default": None, "help": about.help}
         elif name == "preset":
             options["choices"] = PRESET_NAMES
         elif name == "params":
             options["type"] = Path
-        elif name in _CHOICES:
-            options["choices"] = [member.value for member in _CHOICES[name]]
+        elif isinstance(choice := fields[name].default, StrEnum):  # a choice
+            options["choices"] = [member.value for member in type(choice)]
         elif name == "trajectory":
             pass
         elif name == "dt":

@@ -286,9 +286,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     writable_folder(args.out)  # before the search, not after it
     run = spec.resolve()
     require_pid(run.settings.controller.gains, "tune")
-    robot, settings, controller = run.robot, run.settings, run.settings.controller
+    robot, settings, sampling = run.robot, run.settings, run.settings.controller.sampling
     if constraints.max_chatter_V is not None and not (
-        controller.encoder_counts or controller.noise_std
+        sampling is not None and (sampling.encoder_counts or sampling.noise_std)
     ):
         print(
             f"warning: --max-chatter {constraints.max_chatter_V:g} with ideal sensors: the "
@@ -306,7 +306,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
               f"({args.uncertainty})")  # fmt: skip
     search = _tune_by_weights if args.method == "lhs" else _tune_by_gradient
     gains = search(args, run, constraints, uncertainty)
-    tuned = dataclasses.replace(settings, controller=dataclasses.replace(controller, gains=gains))
+    tuned = dataclasses.replace(
+        settings, controller=dataclasses.replace(settings.controller, gains=gains)
+    )
     runs = {}
     try:
         runs["start gains"] = simulate(robot, settings)

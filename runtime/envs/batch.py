@@ -10,8 +10,9 @@ reset (which draws from each environment's own generator).
 One step of an environment, of `EnvironmentOptions.period` T:
 
 1. the action a (3,), in [-1, 1] (clipped there, as the driver saturates), is
-   the voltage a V_max, V_max = ``voltage_limit``; with ``delay_steps`` = K the
-   motor gets the voltage of K steps ago (0 V until then);
+   the voltage a V_max, V_max = ``voltage_limit``; with ``delay_samples`` = K the
+   motor gets the voltage of K steps ago (0 V until then: an environment's step is
+   its controller's sample);
 2. the plant (the loop's, `..loop.graph.build_environment_step`: friction, the
    driver's torque limit) runs ``substeps`` RK4 steps of T / substeps under it;
 3. the observation `OBSERVATION`: the angles as the discrete loop measures them
@@ -48,11 +49,12 @@ import numpy as np
 from ..choices import EnvironmentTask, parse_choice
 from ..errors import ParameterError
 from ..loop.layout import Layout
+from ..loop.settings import LOOP_SETTINGS, Motor, Sampling, Setting, declared
 from ..loop.structure import ENVIRONMENT_CONSTANTS, ENVIRONMENT_OBSERVED
 from ..model.params import Params
 from ..model.robot import Robot
 from ..sim.run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
-from ..sim.settings import DEFAULT_DT, PAPER_MOTOR_CONSTANT, SEED_LIMIT, SETTINGS, Setting
+from ..sim.settings import DEFAULT_DT, SEED_LIMIT, SETTINGS
 from ..sim.trajectory import DEFAULT_TRAJECTORY, checked_motion, load_trajectory
 from ..studies.excitation import WAYPOINT_BOX
 from ..studies.weight_search import DEFAULT_TUNE_VOLTAGE_LIMIT
@@ -68,7 +70,7 @@ VELOCITY_BOUND = 50.0
 ERROR_SCALE = 0.1
 #: The most RK4 steps per environment step, and the longest delay, environment steps
 #: (the delay line holds that many actions per environment).
-MAX_SUBSTEPS, MAX_DELAY_STEPS = 1000, 1000
+MAX_SUBSTEPS, MAX_DELAY = 1000, 1000
 #: The weight of |a|^2 (the action, voltages over V_max) in the reward.
 DEFAULT_EFFORT_WEIGHT = 0.01
 #: The start's random offset from the trajectory's start (``track``) or the workspace
@@ -76,6 +78,15 @@ DEFAULT_EFFORT_WEIGHT = 0.01
 DEFAULT_START_SPREAD = 0.002
 #: A ``reach`` episode's length, s.
 DEFAULT_EPISODE_DURATION = 2.0
+
+
+#: The run settings an environment takes, by their names, and their defaults (the runs',
+#: `..loop.settings`; the voltage limit's is the environments' own, finite).
+_DEFAULTS = {
+    d.field: d.default for holder in (Motor, Sampling) for d in declared(holder)
+    if d.field in ("K_m", "torque_limit", "encoder_counts", "noise_std", "delay_samples")
+}  # fmt: skip
+_DEFAULTS["voltage_limit"] = DEFAULT_TUNE_VOLTAGE_LIMIT
 
 
 def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
@@ -121,10 +132,11 @@ class EnvironmentOptions:
         RK4 steps per environment step.
     K_m, voltage_limit, torque_limit : float
         The motor (N m/V), the action's scale V_max (V, finite) and the driver's torque
-        limit (N m, inf: none).
-    encoder_counts, noise_std, delay_steps :
-        The sensing: counts per revolution (0: none), rad, and the action's delay in
-        environment steps.
+        limit (N m, inf: none): the run's settings of these names.
+    encoder_counts, noise_std, delay_samples :
+        The sensing, the run's settings of these names: counts per revolution (None:
+        none), rad, and the action's delay in environment steps (its samples; up to
+        `MAX_DELAY`, a ring of actions, where a run's step carries 4).
     effort_weight, start_spread : float
         The reward's weight of |a|^2 and the start's random offset (m).
     episode_duration : float, optional
@@ -136,12 +148,12 @@ class EnvironmentOptions:
     trajectory: str | None = None
     period: float = DEFAULT_DT
     substeps: int = 1
-    K_m: float = PAPER_MOTOR_CONSTANT
+    K_m: float = _DEFAULTS["K_m"]
     voltage_limit: float = DEFAULT_TUNE_VOLTAGE_LIMIT
-    torque_limit: float = math.inf
-    encoder_counts: int = 0
-    noise_std: float = 0.0
-    delay_steps: int = 0
+    torque_limit: float = _DEFAULTS["torque_limit"]
+    encoder_counts: int | None = _DEFAULTS["encoder_counts"]
+    noise_std: float = _DEFAULTS["noise_std"]
+    delay_samples: int = _DEFAULTS["delay_samples"]
     effort_weight: float = DEFAULT_EFFORT_WEIGHT
     start_spread: float = DEFAULT_START_SPREAD
     episode_duration: float | None = None
@@ -165,18 +177,13 @@ class EnvironmentOptions:
             set_(self, "episode_duration", episode.check(duration))
         # the runs' rules under these names: the period is a step, the episode a duration
         set_(self, "period", Setting("period", "s", SETTINGS["dt"].rule).check(self.period))
-        for name in ("K_m", "voltage_limit", "torque_limit", "noise_std"):
-            set_(self, name, SETTINGS[name].check(getattr(self, name)))
+        for name in _DEFAULTS:  # the run's rules under the run's names
+            if name != "delay_samples":
+                set_(self, name, LOOP_SETTINGS[name].checked(getattr(self, name)))
         if not math.isfinite(self.voltage_limit):
             raise ParameterError("voltage_limit = inf V: the action's scale must be finite")
-        if self.encoder_counts != 0:  # 0: no encoder
-            try:
-                counts = SETTINGS["encoder_counts"].check(self.encoder_counts)
-            except ParameterError as exc:
-                raise ParameterError(f"{exc}, or 0 (no encoder)") from None
-            set_(self, "encoder_counts", int(counts))
         set_(self, "substeps", _whole("substeps", self.substeps, 1, MAX_SUBSTEPS))
-        set_(self, "delay_steps", _whole("delay_steps", self.delay_steps, 0, MAX_DELAY_STEPS))
+        set_(self, "delay_samples", _whole("delay_samples", self.delay_samples, 0, MAX_DELAY))
         set_(self, "effort_weight", _nonnegative("effort_weight", self.effort_weight, ""))
         set_(self, "start_spread", _nonnegative("start_spread", self.start_spread, "m"))
 
@@ -192,13 +199,13 @@ class EnvironmentOptions:
     @property
     def ideal_sensing(self) -> bool:
         """No encoder and no noise: the observed rates are the model's."""
-        return self.encoder_counts == 0 and self.noise_std == 0.0
+        return self.encoder_counts is None and self.noise_std == 0.0
 
     def constants(self) -> np.ndarray:
         """`..loop.structure.ENVIRONMENT_CONSTANTS` of these options."""
         return ENVIRONMENT_CONSTANTS.join(
             {"K_m": self.K_m, "torque_limit": self.torque_limit, "dt": self.period / self.substeps,
-             "encoder_counts": float(self.encoder_counts), "noise_std": self.noise_std}
+             "encoder_counts": float(self.encoder_counts or 0), "noise_std": self.noise_std}
         )  # fmt: skip
 
 
@@ -287,7 +294,7 @@ class EnvironmentBatch:
         self.state = np.zeros((self.n, 6))
         self.steps = np.zeros(self.n, dtype=np.int64)
         self._keys = np.zeros(self.n, dtype=np.int64)
-        self._pending = np.zeros((self.n, options.delay_steps, 3))  # a ring ...
+        self._pending = np.zeros((self.n, options.delay_samples, 3))  # a ring ...
         self._due = 0  # ... whose entry due now is this one (all environments step together)
         self._measured = np.zeros((self.n, 3))
         self._observation = np.zeros((self.n, OBSERVATION.width))
@@ -378,10 +385,10 @@ class EnvironmentBatch:
         """
         action = np.clip(action, -1.0, 1.0)
         voltage = action * self.options.voltage_limit
-        if self.options.delay_steps:  # the voltage of delay_steps ago; this one joins the ring
+        if self.options.delay_samples:  # the voltage of delay_samples ago; this one joins the ring
             applied = self._pending[:, self._due].copy()
             self._pending[:, self._due] = voltage
-            self._due = (self._due + 1) % self.options.delay_steps
+            self._due = (self._due + 1) % self.options.delay_samples
             voltage = applied
         self.steps += 1
         observed = self._advance(slice(None), np.ascontiguousarray(voltage), self.options.substeps)

@@ -39,7 +39,7 @@ closed loop of ``maryland simulate --mode discrete`` in C.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -53,6 +53,8 @@ from ..loop.graph import (
     build_pid_sample,
 )
 from ..loop.layout import Layout
+from ..loop.settings import LOOP_SETTINGS, Rule
+from ..loop.structure import PERIOD
 from ..model.c_printer import SCALAR_MACROS, read_graph, step_body
 from ..model.compiled import load_vm_functions
 from ..model.manifest import load_manifest
@@ -250,10 +252,7 @@ int maryland_forward_dynamics(const maryland_params *params, const double p[3],
  * saturates in the direction e pushes: anti-windup), the filtered difference
  * D = (T_f D + K_d (e - e_prev)) / (T_f + T), V = sat(K_i z + K_p e + D + v_ff). */
 typedef struct {{
-  double K_i, K_p, K_d;     /* V/(rad s), V/rad, V s/rad, each >= 0 */
-  double period;            /* T, s (> 0) */
-  double derivative_filter; /* T_f, s (>= 0; 0: a plain difference) */
-  double voltage_limit;     /* V (> 0; INFINITY for none) */
+{_config_fields()}
 }} maryland_pid_config;
 
 /* The controller's memory: zero it before the first sample (as the simulator starts). */
@@ -380,8 +379,7 @@ int maryland_forward_dynamics(const maryland_params *params, const double p[3],
 
 #if MARYLAND_WITH_PID
 static int config_ok(const maryland_pid_config *c) {{
-  return c->K_i >= 0.0 && c->K_p >= 0.0 && c->K_d >= 0.0 && c->period > 0.0 &&
-         c->derivative_filter >= 0.0 && c->voltage_limit > 0.0;
+  return {_config_checks()};
 }}
 
 /* The config as the printed laws read it. */
@@ -423,6 +421,28 @@ int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid
 """
 
 
+def _config_entries() -> list[tuple[str, str, Rule]]:
+    """The PID settings of the export's ``maryland_pid_config``, in `PID_CONFIG` order: each
+    one's name, unit and rule (the period's is the sample period's)."""
+    return [
+        (name, "s", Rule.POSITIVE) if name == PERIOD[0]
+        else (name, LOOP_SETTINGS[name].unit, LOOP_SETTINGS[name].rule)
+        for name in PID_CONFIG.names
+    ]  # fmt: skip
+
+
+def _config_fields() -> str:
+    """``maryland_pid_config``'s fields, a line each with its unit and rule."""
+    lines = [f"  double {name}; /* {'T, ' if name == PERIOD[0] else ''}{unit}: {rule.value} */"
+             for name, unit, rule in _config_entries()]  # fmt: skip
+    return "\n".join(lines)
+
+
+def _config_checks() -> str:
+    """The C condition that a ``maryland_pid_config *c`` meets every setting's rule."""
+    return " &&\n         ".join(rule.c_check(f"c->{name}") for name, _, rule in _config_entries())
+
+
 def _pack(vector: str, layout: Layout, owner: str) -> str:
     """C that fills ``vector`` from the struct fields named as ``layout``'s blocks."""
     lines = []
@@ -457,6 +477,16 @@ def _c_number(value: float) -> str:
     return repr(value)
 
 
+def config_initializer(values: Mapping[str, float | str]) -> str:
+    """A ``maryland_pid_config`` initializer (C99 designated) of ``values`` by `PID_CONFIG`
+    name: a number each (its C digits) or a C expression (a str)."""
+    entries = (
+        f".{name} = {value if isinstance(value, str) else _c_number(value)}"
+        for name, value in ((name, values[name]) for name in PID_CONFIG.names)
+    )
+    return "{" + ", ".join(entries) + "}"
+
+
 @dataclass(frozen=True)
 class ExampleLoop:
     """What the example's closed loop runs: the discrete PID and the ideal motor.
@@ -470,10 +500,9 @@ class ExampleLoop:
     period_steps : int
         Steps per controller sample.
     K_m : float, N m/V
-    K_i, K_p, K_d : float
-        V/(rad s), V/rad, V s/rad.
-    derivative_filter, voltage_limit : float
-        s, V.
+    config : dict of str to float
+        The PID's settings by name, `PID_CONFIG`'s but the period (which is
+        ``period_steps`` steps).
     encoder_counts : int
         The encoders the PID reads the angles from, counts per revolution (0: the
         angle as it is).
@@ -485,11 +514,7 @@ class ExampleLoop:
     step: float
     period_steps: int
     K_m: float
-    K_i: float
-    K_p: float
-    K_d: float
-    derivative_filter: float
-    voltage_limit: float
+    config: dict[str, float]
     encoder_counts: int = 0
     delay_samples: int = 0
 
@@ -519,16 +544,19 @@ def example_files(
         "STEP": _c_number(loop.step),
         "PERIOD_STEPS": str(int(loop.period_steps)),
         "K_M": _c_number(loop.K_m),
-        "K_I": _c_number(loop.K_i),
-        "K_P": _c_number(loop.K_p),
-        "K_D": _c_number(loop.K_d),
-        "DERIVATIVE_FILTER": _c_number(loop.derivative_filter),
-        "VOLTAGE_LIMIT": _c_number(loop.voltage_limit),
+        **{name.upper(): _c_number(value) for name, value in loop.config.items()},
         "ENCODER_COUNTS": str(int(loop.encoder_counts)),
         "DELAY_SAMPLES": str(int(loop.delay_samples)),
     }
     defines = "\n".join(f"#define {name} {value}" for name, value in constants.items())
-    source = _EXAMPLE.replace("@DEFINES@", defines).replace("@CASE@", loop.case)
+    config = config_initializer(
+        {name: "PERIOD_STEPS * STEP" if name == PERIOD[0] else name.upper()
+         for name in PID_CONFIG.names}
+    )  # fmt: skip
+    source = (
+        _EXAMPLE.replace("@DEFINES@", defines).replace("@CASE@", loop.case)
+        .replace("@CONFIG@", config)
+    )  # fmt: skip
     return {EXAMPLE: source.encode(), REFERENCE: (header + "\n" + rows + "\n").encode()}
 
 
@@ -585,8 +613,7 @@ int main(int argc, char **argv) {
     fprintf(stderr, "example_loop: cannot read %s\n", path);
     return 1;
   }
-  const maryland_pid_config config = {K_I, K_P, K_D, PERIOD_STEPS * STEP, DERIVATIVE_FILTER,
-                                      VOLTAGE_LIMIT};
+  const maryland_pid_config config = @CONFIG@;
   maryland_pid_state state;
   memset(&state, 0, sizeof state);
   double x[6] = {0}, voltage[3] = {0}, tau[3], theta[9], theta1[3], measured[3];

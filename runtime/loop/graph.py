@@ -48,13 +48,14 @@ from ..model.compiled import load_vm_functions
 from ..model.manifest import load_manifest
 from ..model.params import PARAM_NAMES, Friction
 from .layout import Layout
+from .settings import MAX_DELAY_SAMPLES, SENSING_NAMES, Controller, Sampling
 from .structure import (
     ENVIRONMENT_CONSTANTS,
     ENVIRONMENT_OBSERVED,
     ENVIRONMENT_STATE,
     FEEDFORWARD_REFERENCE,
-    MAX_DELAY_SAMPLES,
     OUTPUTS,
+    PERIOD,
     REFERENCE,
     REFERENCE_POINT,
     STAGE_REFERENCE,
@@ -63,10 +64,14 @@ from .structure import (
 
 #: The discrete controller's memory between samples, 3 entries each.
 PID_MEMORY = Layout((("integral", 3), ("error_previous", 3), ("derivative", 3)))
-#: What a sampled PID reads of its settings, one entry each.
+#: What the PID's law reads of its settings, one entry each (the C export's PID settings):
+#: the gains, the period, the sampling's settings of the law (not the sensing's, which
+#: the step applies before it) and the controller's.
+_DISCRETE = LoopStructure(ControllerMode.DISCRETE)
 PID_CONFIG = Layout(
-    (("K_i", 1), ("K_p", 1), ("K_d", 1), ("period", 1), ("derivative_filter", 1),
-     ("voltage_limit", 1))
+    (*_DISCRETE.gains.blocks, PERIOD,
+     *((s.name, 1) for s in (*_DISCRETE.read(Sampling), *_DISCRETE.read(Controller))
+       if s.name not in SENSING_NAMES))
 )  # fmt: skip
 
 

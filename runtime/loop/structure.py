@@ -19,6 +19,7 @@ The joint reference of a task-space point comes from a point map
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,15 @@ import numpy as np
 from ..choices import ControllerMode
 from ..model.params import with_friction
 from .layout import Layout
+from .settings import (
+    MAX_DELAY_SAMPLES,
+    Armature,
+    Controller,
+    Motor,
+    Sampling,
+    Setting,
+    declared,
+)
 
 #: The step's outputs at the start of each step (its ``y``).
 OUTPUTS = Layout(
@@ -54,25 +64,17 @@ STAGES = ("t0", "t_half", "t1")
 #: The joint reference the continuous controller reads at each stage.
 STAGE_REFERENCE = Layout((("theta_ref", 3), ("theta_dot_ref", 3), ("v_ff", 3)))
 
-#: The motor's constants: the ideal tau = K_m V with its driver's torque limit, or the
-#: armature's R, L, K_t, K_b with its driver's current limit (inf: none).
-IDEAL_MOTOR = (("K_m", 1), ("torque_limit", 1))
-ARMATURE = (
-    ("armature_R", 1), ("armature_L", 1), ("armature_K_t", 1), ("armature_K_b", 1),
-    ("current_limit", 1),
-)  # fmt: skip
-#: The driver's limits among the constants: finite, a run needs the general step.
-DRIVER_LIMITS = ("torque_limit", "current_limit")
-#: What the discrete controller's sensing and timing read among the constants: the
-#: encoder's counts per revolution (0: the angle as it is), the noise's standard deviation
-#: (rad) and the delay in controller periods; any nonzero, a run needs the general step.
-SENSING = (("encoder_counts", 1), ("noise_std", 1), ("delay_samples", 1))
+#: The constants the loop reads besides the declared settings (`.settings`): the RK4 step
+#: and the discrete controller's period, s.
+TIMING, PERIOD = ("dt", 1), ("period", 1)
 #: The environments' plant (`..graph.build_environment_step`, `..graph.build_environment_
 #: observation`): its state, the platform's position (m) and velocity (m/s) ...
 ENVIRONMENT_STATE = Layout((("p", 3), ("p_dot", 3)))
 #: ... what it reads of the settings (the ideal motor and its driver's torque limit, the
 #: RK4 step, the encoder and the noise's standard deviation, as the loop's constants) ...
-ENVIRONMENT_CONSTANTS = Layout((*IDEAL_MOTOR, ("dt", 1), *SENSING[:2]))
+ENVIRONMENT_CONSTANTS = Layout(
+    (("K_m", 1), ("torque_limit", 1), TIMING, ("encoder_counts", 1), ("noise_std", 1))
+)
 #: ... and what it observes at a state: the angles the controller would read (noise and
 #: encoder), the true ones (rad), their rates (rad/s) and the IK's reach (`REFERENCE`'s).
 ENVIRONMENT_OBSERVED = Layout(
@@ -80,9 +82,6 @@ ENVIRONMENT_OBSERVED = Layout(
 )
 #: The C name of the environments' step (``generated/maryland_run.c``).
 ENVIRONMENT_FUNCTION = "maryland_environment_step"
-#: The longest delay the discrete step carries, controller periods: its state holds the
-#: voltages computed but not yet applied.
-MAX_DELAY_SAMPLES = 4
 
 
 @dataclass(frozen=True)
@@ -177,13 +176,39 @@ class LoopStructure:
         )
 
     @property
+    def traits(self) -> tuple[bool, bool, bool]:
+        """(discrete, independent-joint PID, armature): what `..settings.Presence` asks."""
+        return self.mode is ControllerMode.DISCRETE, not self.coupled, self.armature
+
+    def reads(self, setting: Setting) -> bool:
+        """Whether this structure's step reads ``setting`` as a constant."""
+        return setting.constant is not None and setting.constant.holds(*self.traits)
+
+    def read(self, holder: type) -> tuple[Setting, ...]:
+        """The settings of ``holder``'s fields that this structure's step reads as constants,
+        in field order (the motor's armature at its field)."""
+        found: list[Setting] = []
+        for name in (f.name for f in dataclasses.fields(holder)):
+            if holder is Motor and name == "armature":
+                found += self.read(Armature)
+            for declaration in declared(holder):
+                if declaration.field == name:
+                    found += [s for s in declaration.settings if self.reads(s)]
+        return tuple(found)
+
+    @property
     def constants(self) -> Layout:
-        """What the step reads of the run's settings, one entry each."""
-        motor = ARMATURE if self.armature else IDEAL_MOTOR
-        timing = [("dt", 1)]
+        """What the step reads of the run's settings, one entry each: the gains, the
+        controller's and the motor's declared settings it reads, the step and, discrete,
+        the period and the sampling's."""
+        blocks = [
+            *self.gains.blocks,
+            *((s.name, 1) for s in (*self.read(Controller), *self.read(Motor))),
+        ]
+        blocks.append(TIMING)
         if self.mode is ControllerMode.DISCRETE:
-            timing += [("period", 1), ("derivative_filter", 1), *SENSING]
-        return Layout((*self.gains.blocks, ("voltage_limit", 1), *motor, *timing))
+            blocks += [PERIOD, *((s.name, 1) for s in self.read(Sampling))]
+        return Layout(tuple(blocks))
 
 
 def period_entries(structure: LoopStructure) -> tuple[int, int] | None:
@@ -218,17 +243,22 @@ def needs_general(
     structure: LoopStructure, params: np.ndarray, constants: np.ndarray
 ) -> np.ndarray:
     """Which runs of ``structure`` its ideal specialisation cannot run: joints with friction
-    (``params``, (n, len(PARAM_NAMES))), a finite driver limit or imperfect sensing
-    (``constants``, (n, ``structure.constants.width``)); bool (n,)."""
+    (``params``, (n, len(PARAM_NAMES))), or a constant off the value the ideal step assumes
+    (`..settings.Setting.ideal`: a finite driver limit, imperfect sensing) (``constants``,
+    (n, ``structure.constants.width``)); bool (n,)."""
     rows = with_friction(params)
     layout = structure.constants
-    for name in DRIVER_LIMITS:
-        if name in layout:
-            rows = rows | np.isfinite(constants[:, layout[name]]).any(axis=1)
-    for name, _ in SENSING:
-        if name in layout:
-            rows = rows | (constants[:, layout[name]] != 0).any(axis=1)
+    for setting in IDEAL_ASSUMES:
+        if setting.name in layout:
+            rows = rows | (constants[:, layout[setting.name]] != setting.ideal).any(axis=1)
     return rows
+
+
+#: The constants whose values the ideal step assumes (`..settings.Setting.ideal`).
+IDEAL_ASSUMES = tuple(
+    s for holder in (Controller, Motor, Armature, Sampling)
+    for d in declared(holder) for s in d.settings if s.ideal is not None
+)  # fmt: skip
 
 
 #: Every structure the code generator writes a whole-run C function for: the

@@ -16,10 +16,10 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from ..choices import ControllerMode
+from ..loop.settings import GAIN_UNITS, CoupledGains, PIDGains, options
 from ..model.params import FIELD_UNITS, FRICTION_KEYS
 from ..sim.result import SimulationResult
-from ..sim.settings import GAIN_UNITS, CoupledGains, PIDGains
+from ..sim.settings import held, holders
 from ..sim.trajectory import trajectory_label
 from ..version import PACKAGE_VERSION
 
@@ -67,48 +67,25 @@ def _gain_rows(gains: PIDGains | CoupledGains) -> list[tuple[str, str]]:
 
 
 def settings_rows(result: SimulationResult) -> list[tuple[str, str]]:
-    """The run's settings, each with its unit ("none" where a setting is off)."""
+    """The run's settings, each with its unit ("none" where a setting is off): the
+    trajectory, the duration, the controller and its gains, then every labelled setting
+    the run has (`..loop.settings.setting`'s ``label``), the motor and the engine."""
     settings, controller = result.settings, result.settings.controller
     gains, motor = controller.gains, settings.motor
     rows = [
         ("trajectory", trajectory_label(settings.trajectory.name)),
-        ("step dt", _number(settings.dt * 1e3, "ms")),
         ("duration", _number(settings.steps * settings.dt, "s")),
         ("controller", f"{controller.mode} {'coupled ' if controller.coupled else ''}PID"),
         *_gain_rows(gains),
+        ("motor", "ideal, tau = K_m V" if motor.armature is None else "armature"),
     ]
-    if controller.mode is ControllerMode.DISCRETE:
-        assert controller.rate is not None and controller.derivative_filter is not None
-        rows += [
-            ("rate", _number(controller.rate, "Hz")),
-            ("derivative filter T_f", _number(controller.derivative_filter, "s")),
-            (
-                "encoder",
-                "none"
-                if controller.encoder_counts is None
-                else f"{controller.encoder_counts} counts/rev",
-            ),
-            ("measurement noise", _number(controller.noise_std, "rad")),
-            ("noise seed", str(settings.seed)),
-            ("delay", _number(controller.delay_samples, "periods")),
-        ]
-    rows += [
-        ("voltage limit", _number(controller.voltage_limit, "V")),
-        ("feedforward", controller.feedforward),
-        ("motor", f"ideal, tau = K_m V, K_m = {_number(motor.K_m, 'N m/V')}"
-         if motor.armature is None else "armature"),
-    ]  # fmt: skip
-    if motor.armature is not None:
-        a = motor.armature
-        rows += [
-            ("armature R", _number(a.R, "ohm")),
-            ("armature L", _number(a.L, "H")),
-            ("armature K_t", _number(a.K_t, "N m/A")),
-            ("armature K_b", _number(a.K_b, "V s/rad")),
-            ("driver current limit", _number(motor.current_limit, "A")),
-        ]
-    else:
-        rows.append(("driver torque limit", _number(motor.torque_limit, "N m")))
+    for declaration, value in held(settings):
+        entries = value if declaration.vector else (value,)
+        rows += [(s.label, _number(v, s.unit)) for s, v in zip(declaration.settings, entries,
+                                                               strict=True) if s.label]  # fmt: skip
+    for holder in holders(settings):
+        rows += [(o.label, str(getattr(holder, o.field))) for o in options(type(holder))
+                 if o.label]  # fmt: skip
     rows.append(("engine", result.engine))
     return rows
 

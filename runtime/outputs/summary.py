@@ -11,23 +11,23 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from ..loop.settings import CoupledGains, PIDGains, Sampling
 from ..model.robot import without_round_off
 from ..sim.result import SimulationResult
 from ..sim.run_spec import Run
-from ..sim.settings import Controller, CoupledGains, PIDGains
 from ..sim.trajectory import trajectory_label
 
 
-def sensing_text(controller: Controller, seed: int) -> str:
+def sensing_text(sampling: Sampling, seed: int) -> str:
     """What the discrete controller's measurement adds to a run's description ("" when
     it reads the exact angle at once)."""
     parts = []
-    if controller.encoder_counts is not None:
-        parts.append(f"encoders of {controller.encoder_counts} counts/rev")
-    if controller.noise_std:
-        parts.append(f"noise {controller.noise_std:.4g} rad (seed {seed})")
-    if controller.delay_samples:
-        delay = controller.delay_samples
+    if sampling.encoder_counts is not None:
+        parts.append(f"encoders of {sampling.encoder_counts} counts/rev")
+    if sampling.noise_std:
+        parts.append(f"noise {sampling.noise_std:.4g} rad (seed {seed})")
+    if sampling.delay_samples:
+        delay = sampling.delay_samples
         parts.append(f"delay {delay} period{'' if delay == 1 else 's'}")
     return "".join(f", {part}" for part in parts)
 
@@ -41,12 +41,12 @@ def run_summary(
     gains = settings.controller.gains
     trajectory = trajectory_label(settings.trajectory.name)
     lines = [f"maryland simulate: {run.robot.params.name}, {trajectory}"]
-    rate = settings.controller_rate
+    rate, sampling = settings.controller_rate, settings.controller.sampling
     law = "coupled PID" if isinstance(gains, CoupledGains) else "PID"
     pid_text = f"continuous {law}" if rate is None else f"discrete {law} at {rate:.12g} Hz"
-    if rate is not None:
+    if sampling is not None:
         pid_text += f" (every {settings.period_steps} steps)"
-        pid_text += sensing_text(settings.controller, settings.seed)
+        pid_text += sensing_text(sampling, settings.seed)
     lines.append(
         f"  {metrics.steps} RK4 steps of {settings.dt * 1e3:g} ms ({result.t[-1]:.3f} s), "
         f"{pid_text}, model {run.robot.backend}, run {result.engine}"

@@ -14,7 +14,6 @@ import functools
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..choices import ControllerMode
 from ..errors import ParameterError
 from ..loop.graph import build_rhs
 from ..loop.structure import LoopStructure
@@ -54,7 +53,7 @@ def simulate_adaptive(
         ``p`` (N, 3) m, ``theta1`` (N, 3) rad, ``nfev`` (int).
     """
     controller, motor, trajectory = settings.controller, settings.motor, settings.trajectory
-    if controller.mode is not ControllerMode.CONTINUOUS:
+    if controller.sampling is not None:
         raise ParameterError("the adaptive reference integrates the continuous controller only")
     robot.params.masses()
     structure = settings.structure

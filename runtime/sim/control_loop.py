@@ -17,9 +17,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import InputError
+from ..loop.settings import PIDGains
 from ..model.nonlinear_plant import VOLTAGE_NAMES
 from ..model.robot import Robot
-from .settings import PIDGains, RunSettings
+from .settings import RunSettings
 from .trajectory import checked_motion
 
 if TYPE_CHECKING:

@@ -28,8 +28,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
+from ..loop.settings import CoupledGains, Motor
 from ..model.robot import Robot
-from .settings import PAPER_Q, PAPER_R, CoupledGains, Motor, require_positive
+from .settings import PAPER_Q, PAPER_R, require_positive
 
 
 @dataclass(frozen=True)

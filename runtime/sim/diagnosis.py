@@ -32,11 +32,11 @@ import dataclasses
 
 import numpy as np
 
-from ..choices import ControllerMode
 from ..errors import MarylandError, UnreachableError
+from ..loop.settings import SENSING_NAMES, CoupledGains, Sampling, declared
 from ..model.robot import Robot
 from .linearisation import loop_eigenvalues, rk4_limit, sample_times, sampled_loop_radius
-from .settings import CoupledGains, RunSettings
+from .settings import RunSettings
 
 #: A platform this far from its reference (m) has fallen, not drifted.
 FALLEN = 0.05
@@ -104,44 +104,47 @@ def _control_causes(robot: Robot, settings: RunSettings) -> list[str]:
     return []
 
 
-#: The discrete controller's measurement effects, how a cause names each, and its settings
-#: when it is left out.
-_SENSING = (
-    ("delay_samples", "the delay of {} controller period(s) (it costs the loop phase: lower "
-     "K_d, filter the derivative or raise the rate)", 0),
-    ("encoder_counts", "the encoders' {} counts per revolution (their steps reach the "
-     "derivative as jumps: filter it)", None),
-    ("noise_std", "the measurement noise of {} rad", 0.0),
-)  # fmt: skip
+#: How a cause names each of the discrete controller's measurement effects
+#: (`..loop.settings.SENSING_NAMES`), in the order the causes list them.
+_SENSING = {
+    "delay_samples": "the delay of {} controller period(s) (it costs the loop phase: lower "
+    "K_d, filter the derivative or raise the rate)",
+    "encoder_counts": "the encoders' {} counts per revolution (their steps reach the "
+    "derivative as jumps: filter it)",
+    "noise_std": "the measurement noise of {} rad",
+}
+#: Each measurement effect left out: the sampling's default (`..loop.settings.Sampling`).
+_LEFT_OUT = {d.field: d.default for d in declared(Sampling) if d.field in SENSING_NAMES}
 
 
 def _sensing_causes(robot: Robot, settings: RunSettings, t_diverged: float) -> list[str]:
     """The measurement effects the divergence needs: the run up to just after it without
     each (alone, then all together) stays finite."""
-    controller = settings.controller
-    if controller.mode is not ControllerMode.DISCRETE:
+    controller, sampling = settings.controller, settings.controller.sampling
+    if sampling is None:
         return []
-    present = [entry for entry in _SENSING if getattr(controller, entry[0]) != entry[2]]
+    present = [name for name in _SENSING if getattr(sampling, name) != _LEFT_OUT[name]]
     if not present:
         return []
     duration = min(settings.steps * settings.dt, t_diverged + 10 * settings.dt)
 
-    def finite_without(entries) -> bool:
-        changes = {name: unset for name, _, unset in entries}
+    def finite_without(names) -> bool:
+        left = dataclasses.replace(sampling, **{name: _LEFT_OUT[name] for name in names})
         run = dataclasses.replace(
-            settings, controller=dataclasses.replace(controller, **changes), duration=duration
+            settings, controller=dataclasses.replace(controller, sampling=left), duration=duration
         )
         return _finite(robot, run)
 
     alone = [
-        f"{text.format(getattr(controller, name))}: without it the same run does not diverge"
-        for name, text, unset in present
-        if finite_without([(name, text, unset)])
+        f"{_SENSING[name].format(getattr(sampling, name))}: without it the same run does not "
+        "diverge"
+        for name in present
+        if finite_without([name])
     ]
     if alone:
         return alone
     if len(present) > 1 and finite_without(present):
-        named = ", ".join(name for name, _, _ in present)
+        named = ", ".join(present)
         return [f"the measurement's {named} together: the same run without them does not diverge"]
     return []
 

@@ -18,13 +18,14 @@ import math
 import numpy as np
 
 from ..choices import ControllerMode
+from ..loop.settings import CoupledGains, PIDGains
 from ..loop.structure import STAGE_REFERENCE, LoopStructure
 from ..model.linear_plant import plant_jacobians
 from ..model.params import PARAM_NAMES
 from ..model.robot import Robot
 from .loop_jacobians import loop_jacobians
 from .run_inputs import constants_vector, feedforward_voltage
-from .settings import NO_DERIVATIVE_FILTER, CoupledGains, PIDGains, RunSettings
+from .settings import RunSettings
 
 #: Points along the trajectory where the loop is linearised.
 SAMPLES = 200
@@ -131,9 +132,7 @@ def loop_matrices(
     """The continuous loop's Jacobians d(x_dot)/dx at times ``t`` (n,) of the trajectory,
     the platform on its reference, the integrator empty (`plant_only` as in
     `loop_eigenvalues`); shape (n, n_x, n_x)."""
-    discrete = (
-        settings.controller.mode is ControllerMode.DISCRETE if plant_only is None else plant_only
-    )
+    discrete = settings.controller.sampling is not None if plant_only is None else plant_only
     structure = LoopStructure(
         ControllerMode.CONTINUOUS, settings.motor.armature is not None, settings.controller.coupled
     )
@@ -242,7 +241,9 @@ def sampled_loop(
     period_steps : int, optional
         T in steps of ``settings.dt`` (default the settings' own).
     """
-    controller = settings.controller
+    controller, sampling = settings.controller, settings.controller.sampling
+    if sampling is None:
+        raise ValueError("a sampled loop needs a discrete controller (a Sampling)")
     A, B, C, _ = frozen_plant(robot, settings, p)
     count, m = A.shape[0], A.shape[1]
     period = (period_steps or settings.period_steps) * settings.dt
@@ -253,11 +254,11 @@ def sampled_loop(
     exponential = expm(augmented)
     Ad, Bd = exponential[:, :m, :m], exponential[:, :m, m:]
     G_i, G_p, G_d = CoupledGains.of(controller.gains).matrices()
-    T_f = controller.derivative_filter or NO_DERIVATIVE_FILTER
+    T_f = sampling.derivative_filter
     # (x_k, z_{k-1}, e_{k-1}, D_{k-1}, P_1 .. P_K) -> (x_{k+1}, z_k, e_k, D_k, P'),
     # e_k = -C x_k, V_k the PID's: x_{k+1} = Ad x_k + Bd (V_k, or P_1 with a delay),
     # P'_j = P_{j+1}, P'_K = V_k
-    delay = controller.delay_samples
+    delay = sampling.delay_samples
     eye, zeros = np.broadcast_to(np.eye(3), (count, 3, 3)), np.zeros((count, 3, 3))
     line = [zeros] * delay
 
@@ -307,8 +308,7 @@ def sampled_loop_radius(
         None for a continuous controller or an armature motor (the divergence diagnosis
         has not been checked on the armature's sampled loop).
     """
-    controller = settings.controller
-    if controller.mode is not ControllerMode.DISCRETE or settings.motor.armature is not None:
+    if settings.controller.sampling is None or settings.motor.armature is not None:
         return None
     t = sample_times(settings)
     Phi, Gamma, K = sampled_loop(robot, settings, settings.trajectory.evaluate(t)[0], period_steps)

@@ -52,7 +52,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..choices import ControllerMode
 from ..errors import ParameterError
 from ..model.robot import Robot
 from .linearisation import continuous_loop, sampled_loop
@@ -367,7 +366,7 @@ def simultaneous_disk_margin(loop: _Loop, loop_margins: Sequence[float]) -> floa
 
 def linear_loops(robot: Robot, settings: RunSettings, p: np.ndarray) -> list[_Loop]:
     """The linear loop of ``settings``' controller at each pose of ``p`` (n, 3)."""
-    if settings.controller.mode is ControllerMode.DISCRETE:
+    if settings.controller.sampling is not None:
         A, B, K = sampled_loop(robot, settings, p)
         period = settings.period_steps * settings.dt
         return [_Loop(a, b, k, period) for a, b, k in zip(A, B, K, strict=True)]

@@ -88,15 +88,15 @@ class SimulationResult:
         reading at each sample (theta1 plus its noise draw, then the encoder's count;
         derive/CONVENTIONS.md section 5), held to the next sample; the continuous PID
         reads theta1 itself."""
-        controller = self.settings.controller
-        if self.settings.controller_rate is None:
+        sampling = self.settings.controller.sampling
+        if sampling is None:
             return self.theta1
         samples = np.arange(0, len(self.t), self.settings.period_steps)
         angle = self.theta1[samples]
-        if controller.noise_std:
-            angle = angle + controller.noise_std * loop_draws(self.settings.seed, len(samples))
-        if controller.encoder_counts:
-            angle = encoder_reading(angle, controller.encoder_counts)
+        if sampling.noise_std:
+            angle = angle + sampling.noise_std * loop_draws(self.settings.seed, len(samples))
+        if sampling.encoder_counts:
+            angle = encoder_reading(angle, sampling.encoder_counts)
         return np.repeat(angle, self.settings.period_steps, axis=0)[: len(self.t)]
 
     def settings_record(self) -> dict[str, object]:

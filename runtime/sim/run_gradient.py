@@ -48,13 +48,14 @@ import numpy as np
 from ..choices import ControllerMode
 from ..errors import DivergenceError, ParameterError
 from ..loop.graph import build_step, encoder_reading
+from ..loop.settings import GAIN_UNITS, PIDGains
 from ..loop.structure import OUTPUTS, LoopStructure
 from ..model.compiled import compile_cached
 from ..model.params import PARAM_NAMES
 from ..model.robot import Robot
 from .executor import execute
 from .run_inputs import RunBatch, prepare_run, reference_inputs
-from .settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings
+from .settings import PAPER_Q, PAPER_R, RunSettings
 from .single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
 from .step_check import check_step
 

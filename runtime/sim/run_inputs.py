@@ -23,6 +23,7 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -30,19 +31,13 @@ from ..choices import Backend, ControllerMode, Feedforward
 from ..errors import InputError, MarylandError, ParameterError, UnreachableError
 from ..loop.graph import reference_map_name
 from ..loop.layout import Layout
+from ..loop.settings import CoupledGains, Motor
 from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
 from ..model.params import KINEMATIC_ENTRIES, Params
 from ..model.robot import Robot, unreachable_reason
 from .noise import noise_inputs
 from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library, thread_pool
-from .settings import (
-    OFFSET_NAMES,
-    CoupledGains,
-    Motor,
-    RunSettings,
-    period_steps,
-    setting_values,
-)
+from .settings import OFFSET_NAMES, RunSettings, held, period_steps
 from .trajectory import Trajectory, checked_motion, value_key
 
 #: Refuse runs whose traces would need more memory than this, bytes
@@ -803,12 +798,11 @@ def initial_states(
 
 def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndarray:
     """The step's constants (`LoopStructure.constants`) of ``settings``, by name."""
-    values: dict[str, float] = {
-        "encoder_counts": 0,  # the constant's none (a run without an encoder has no value)
-        **setting_values(settings),
-        "dt": settings.dt,
-        "period": settings.period_steps * settings.dt,
-    }
+    values: dict[str, Any] = {"dt": settings.dt, "period": settings.period_steps * settings.dt}
+    for declaration, value in held(settings):
+        entries = value if declaration.vector else (value,)
+        for setting, entry in zip(declaration.settings, entries, strict=True):
+            values[setting.name] = setting.absent if entry is None else entry  # (encoder: 0)
     gains = settings.controller.gains
     if isinstance(gains, CoupledGains):
         entries = np.concatenate([matrix.ravel() for matrix in gains.matrices()])

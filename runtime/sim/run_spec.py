@@ -43,73 +43,146 @@ run's numeric settings row by row under the same names
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..choices import ControllerDesign, ControllerMode, Feedforward, parse_choice
+from ..choices import ControllerDesign, ControllerMode, parse_choice
 from ..errors import ParameterError
-from ..model.params import DEFAULT_PRESET, PRESET_NAMES, Params
-from ..model.robot import Robot
-from .settings import (
+from ..loop.settings import (
     ARMATURE_NAMES,
-    AUTO_STEP,
-    DEFAULT_DAMPING,
-    DEFAULT_DT,
-    DEFAULT_FEEDFORWARD,
-    DEFAULT_MODE,
-    DEFAULT_SEED,
     GAIN_NAMES,
-    NO_DELAY,
-    NO_DRIVER_LIMIT,
-    NO_ENCODER,
-    NO_NOISE,
-    NO_OFFSET,
-    NO_VOLTAGE_LIMIT,
-    OFFSET_NAMES,
-    PAPER_MOTOR_CONSTANT,
-    PAPER_Q,
-    PAPER_R,
-    SETTINGS,
     Armature,
     Controller,
     Motor,
     PIDGains,
+    Sampling,
+    Setting,
+    declared,
+    options,
+    shown,
+)
+from ..model.params import DEFAULT_PRESET, PRESET_NAMES, Params
+from ..model.robot import Robot
+from .settings import (
+    AUTO_STEP,
+    DEFAULT_DAMPING,
+    DEFAULT_DT,
+    LQR_WEIGHTS,
+    PAPER_Q,
+    PAPER_R,
+    TRAJECTORY_SCALE,
     RunSettings,
     checked_seed,
 )
+from .single_link import LQRTuning, SingleLinkModel, linear_response, lqr_pid
 from .trajectory import DEFAULT_TRAJECTORY, TRAJECTORY_PRESETS, Scaled, Trajectory, load_trajectory
 
 
-def _about(help: str, metavar: Any = None, elements: tuple[str, ...] = ()) -> dict[str, Any]:
-    """A `RunSpec` field's metadata: its help text, its command-line metavar and, for a
-    vector, the names of its entries (what a sweep varies them by)."""
-    return {"help": help, "metavar": metavar, "elements": elements}
+@dataclass(frozen=True)
+class About:
+    """What the command line and the checks know of a `RunSpec` field.
+
+    Attributes
+    ----------
+    help : str
+    metavar : str or tuple of str or None
+        A tuple: a vector's entries, as the option's help names them (``--Q Q1 Q2 Q3``).
+    elements : tuple of str
+        A vector's entries' setting names (what a sweep varies them by).
+    words : str or None
+        How the default reads in the help where its value does not say it.
+    settings : tuple of Setting
+        The declared settings it holds (their rules check it); none for the others.
+    holder : type or None
+        The object a resolved run holds it in (`..loop.settings.Sampling`, ...).
+    discrete_because : str
+        A sampling setting's reason to be refused beside a continuous controller.
+    """
+
+    help: str
+    metavar: str | tuple[str, ...] | None = None
+    elements: tuple[str, ...] = ()
+    words: str | None = None
+    settings: tuple[Setting, ...] = ()
+    holder: type | None = None
+    discrete_because: str = ""
+
+
+def _about(help: str, metavar: Any = None, elements: tuple[str, ...] = (),
+           words: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """A `RunSpec` field's own metadata (one the run's objects do not declare)."""
+    return {"about": About(help, metavar, elements, words)}
+
+
+#: The objects whose declared settings and options `RunSpec` takes as its own fields, by
+#: their names, in this order (the command line's help order after RunSpec's own).
+SPEC_HOLDERS = (Controller, Sampling, Motor, RunSettings)
+
+
+def _declared_fields(cls: type) -> type:
+    """``cls`` with a field for each setting and option `SPEC_HOLDERS` declare (a
+    sampling's default None: not given), added before the dataclass is made of it."""
+    annotations = dict(inspect.get_annotations(cls))
+    for holder in SPEC_HOLDERS:
+        settings = {d.field: d for d in declared(holder)}
+        choices = {o.field: o for o in options(holder)}
+        for f in dataclasses.fields(holder):
+            if f.name in settings:
+                d = settings[f.name]
+                elements = tuple(s.name for s in d.settings) if d.vector else ()
+                about = About(d.help, d.metavar, elements, d.words, d.settings, holder,
+                              d.discrete_because)  # fmt: skip
+                words = d.words
+                if holder is Sampling and words is None:  # given or not, its default reads so
+                    words = format(d.default)
+                about = dataclasses.replace(about, words=words)
+                default = None if holder is Sampling else d.default
+            elif f.name in choices:
+                o = choices[f.name]
+                about, default = About(o.help, o.metavar, (), o.words, (), holder), o.default
+            else:
+                continue
+            if f.name == "dt":  # a run's spec also takes "auto"
+                default = DEFAULT_DT
+            annotations[f.name] = "Any"
+            setattr(cls, f.name, field(default=default, metadata={"about": about}))
+    cls.__annotations__ = annotations
+    return cls
 
 
 @dataclass(frozen=True)
+@_declared_fields
 class RunSpec:
     """A run described by its settings (see the module docstring for the table).
 
     ``None`` means "not given": the run takes the default, and settings that
     only make sense with another one (a rate without the discrete mode, LQR
-    weights beside given gains) are refused when given alone.
+    weights beside given gains) are refused when given alone. Besides its own
+    fields it has one for each setting the run's objects declare (`SPEC_HOLDERS`),
+    by the setting's name.
     """
 
-    preset: str | None = field(default=None, metadata=_about("shipped parameter set"))
+    preset: str | None = field(
+        default=None, metadata=_about("shipped parameter set", words=DEFAULT_PRESET)
+    )
     params: Path | Params | None = field(
-        default=None, metadata=_about("parameter file (TOML)", "FILE")
+        default=None, metadata=_about("parameter file (TOML)", "FILE", words="")
     )
     trajectory: str | Path | Trajectory = field(
         default=DEFAULT_TRAJECTORY, metadata=_about("trajectory preset or TOML file", "NAME|FILE")
     )
     trajectory_scale: float = field(
-        default=1.0, metadata=_about("scale of the trajectory's excursion from its start", "S")
-    )
+        default=TRAJECTORY_SCALE.default,
+        metadata={"about": About(TRAJECTORY_SCALE.help, TRAJECTORY_SCALE.metavar,
+                                 settings=TRAJECTORY_SCALE.settings)},
+    )  # fmt: skip
     controller: ControllerDesign = field(
         default=ControllerDesign.PID,
         metadata=_about(
@@ -120,102 +193,54 @@ class RunSpec:
     )
     gains: tuple[float, float, float] | None = field(
         default=None,
-        metadata=_about(
+        metadata={"about": About(
             "PID gains instead of the LQR design, V/(rad s), V/rad, V s/rad",
-            ("KI", "KP", "KD"),
-            GAIN_NAMES,
-        ),
-    )
+            ("KI", "KP", "KD"), GAIN_NAMES, "the LQR design's",
+            tuple(s for d in declared(PIDGains) for s in d.settings),
+        )},
+    )  # fmt: skip
     Q: tuple[float, float, float] | None = field(
-        default=None,
-        metadata=_about(
-            "LQR state weights of (int e, e, e_dot)", ("Q1", "Q2", "Q3"), ("Q1", "Q2", "Q3")
-        ),
-    )
-    R: float | None = field(default=None, metadata=_about("LQR input weight"))
+        default=None, metadata={"about": About(
+            LQR_WEIGHTS[0].help, LQR_WEIGHTS[0].metavar,
+            tuple(s.name for s in LQR_WEIGHTS[0].settings), LQR_WEIGHTS[0].words,
+            LQR_WEIGHTS[0].settings,
+        )},
+    )  # fmt: skip
+    R: float | None = field(
+        default=None, metadata={"about": About(LQR_WEIGHTS[1].help, words=LQR_WEIGHTS[1].words,
+                                               settings=LQR_WEIGHTS[1].settings)},
+    )  # fmt: skip
     c_d: float | None = field(
-        default=None, metadata=_about("the single-link model's viscous damping, N m s/rad")
-    )
+        default=None, metadata={"about": About(LQR_WEIGHTS[2].help, words=LQR_WEIGHTS[2].words,
+                                               settings=LQR_WEIGHTS[2].settings)},
+    )  # fmt: skip
     design_pose: tuple[float, float, float] | None = field(
         default=None,
-        metadata=_about("lqr-coupled: the pose the design linearises at, m", ("X", "Y", "Z")),
-    )
+        metadata=_about("lqr-coupled: the pose the design linearises at, m", ("X", "Y", "Z"),
+                        words="the trajectory's start"),
+    )  # fmt: skip
     mode: ControllerMode = field(
-        default=DEFAULT_MODE,
+        default=ControllerMode.CONTINUOUS,
         metadata=_about("continuous (the paper's) or discrete, sampled at rate with a hold"),
     )
-    rate: float | None = field(
-        default=None, metadata=_about("the discrete controller's rate, Hz", "HZ")
-    )
-    derivative_filter: float | None = field(
-        default=None,
-        metadata=_about(
-            "the discrete derivative's filter time constant, s (0: a difference)", "T_F"
-        ),
-    )
-    encoder_counts: int | None = field(
-        default=NO_ENCODER,
-        metadata=_about("discrete: the controller reads encoders of N counts per revolution", "N"),
-    )
-    noise_std: float = field(
-        default=NO_NOISE,
-        metadata=_about("discrete: Gaussian noise on each measured angle, rad", "RAD"),
-    )
-    delay_samples: int = field(
-        default=NO_DELAY,
-        metadata=_about(
-            "discrete: controller periods from a measurement to its voltage at the motor", "K"
-        ),
-    )
-    seed: int = field(
-        default=DEFAULT_SEED,
-        metadata=_about("the measurement noise's seed: the same seed, the same noise", "SEED"),
-    )
-    voltage_limit: float = field(
-        default=NO_VOLTAGE_LIMIT, metadata=_about("motor voltage limit, V", "V")
-    )
-    feedforward: Feedforward = field(
-        default=DEFAULT_FEEDFORWARD, metadata=_about("voltage from the generated inverse dynamics")
-    )
-    K_m: float = field(default=PAPER_MOTOR_CONSTANT, metadata=_about("motor constant, N m/V"))
     armature: tuple[float, float, float, float] | None = field(
         default=None,
-        metadata=_about(
+        metadata={"about": About(
             "armature motor model: ohm, H, N m/A, V s/rad (instead of tau = K_m V)",
-            ("R", "L", "KT", "KB"),
-            ARMATURE_NAMES,
-        ),
-    )
-    torque_limit: float = field(
-        default=NO_DRIVER_LIMIT,
-        metadata=_about("the ideal motor's driver: torque limit, N m", "N_M"),
-    )
-    current_limit: float = field(
-        default=NO_DRIVER_LIMIT,
-        metadata=_about("the armature's driver: current limit, A (with --armature)", "A"),
-    )
-    dt: float | str = field(
-        default=DEFAULT_DT,
-        metadata=_about(
-            "RK4 step, s, or auto: the largest stable step that meets the accuracy tolerance",
-            "S|auto",
-        ),
-    )
-    duration: float | None = field(default=None, metadata=_about("the run's length, s", "S"))
-    initial_offset: tuple[float, float, float] = field(
-        default=NO_OFFSET,
-        metadata=_about("the platform's position error at t = 0, m", ("X", "Y", "Z"), OFFSET_NAMES),
-    )
-    allow_unstable_step: bool = field(
-        default=False,
-        metadata=_about("run a fixed step beyond RK4's stability limit anyway (refused otherwise)"),
-    )
+            ("R", "L", "KT", "KB"), ARMATURE_NAMES, "tau = K_m V",
+            tuple(s for d in declared(Armature) for s in d.settings), Armature,
+        )},
+    )  # fmt: skip
+
+    if TYPE_CHECKING:  # the declared settings' fields (`_declared_fields`), by name
+
+        def __getattr__(self, name: str) -> Any: ...
 
     def __post_init__(self) -> None:
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
-        set_("controller", parse_choice(ControllerDesign, "controller", self.controller))
-        set_("mode", parse_choice(ControllerMode, "mode", self.mode))
-        set_("feedforward", parse_choice(Feedforward, "feedforward", self.feedforward))
+        for f in dataclasses.fields(self):
+            if isinstance(f.default, StrEnum):  # a choice: the member of its string
+                set_(f.name, parse_choice(type(f.default), f.name, getattr(self, f.name)))
         if self.preset is not None:
             if self.params is not None:
                 raise ParameterError("give the robot as preset or as params, not both")
@@ -225,38 +250,41 @@ class RunSpec:
                 )
         if isinstance(self.params, str):
             set_("params", Path(self.params))
-        for name, size in (("gains", 3), ("Q", 3), ("design_pose", 3), ("armature", 4),
-                           ("initial_offset", 3)):  # fmt: skip
-            value = getattr(self, name)
-            if value is not None:
-                set_(name, _numbers(name, value, size))
-        for name in ("trajectory_scale", "voltage_limit", "K_m", "rate", "derivative_filter",
-                     "torque_limit", "current_limit", "duration"):  # fmt: skip
-            value = getattr(self, name)
-            if value is not None:
-                set_(name, SETTINGS[name].check(value))
-        for name in ("encoder_counts", "delay_samples"):
-            value = getattr(self, name)
-            if value is not None:
-                set_(name, int(SETTINGS[name].check(value)))
-        set_("noise_std", SETTINGS["noise_std"].check(self.noise_std))
-        set_("seed", checked_seed(self.seed))
-        if self.R is not None:
-            set_("R", SETTINGS["R"].check(self.R))
-        if self.c_d is not None:
-            set_("c_d", SETTINGS["c_d"].check(self.c_d))
         if not isinstance(self.allow_unstable_step, bool):
             raise ParameterError(
                 f"allow_unstable_step = {self.allow_unstable_step!r} must be true or false"
             )
-        if self.dt != AUTO_STEP:
-            if isinstance(self.dt, str):
-                raise ParameterError(f"dt = {self.dt!r} must be a step in s or {AUTO_STEP!r}")
-            set_("dt", SETTINGS["dt"].check(self.dt))
+        set_("seed", checked_seed(self.seed))
+        if self.dt == AUTO_STEP:
+            pass
+        elif isinstance(self.dt, str):
+            raise ParameterError(f"dt = {self.dt!r} must be a step in s or {AUTO_STEP!r}")
+        for f in dataclasses.fields(self):
+            value, about = getattr(self, f.name), f.metadata["about"]
+            if value is None or isinstance(value, str | Path | Params | Trajectory | bool):
+                continue
+            if isinstance(about.metavar, tuple):  # a vector: its count of numbers, each checked
+                numbers = _numbers(f.name, value, len(about.metavar))
+                if about.settings:
+                    checks = zip(about.settings, numbers, strict=True)
+                    numbers = tuple(s.checked(v) for s, v in checks)
+                set_(f.name, numbers)
+            elif about.settings:
+                set_(f.name, about.settings[0].checked(value))
         self._check_what_goes_together()
 
     def _check_what_goes_together(self) -> None:
         """Refuse a setting that would do nothing beside the others given."""
+        if self.mode is ControllerMode.CONTINUOUS:
+            for name, about in _SAMPLING.items():
+                value = getattr(self, name)
+                if value is not None:
+                    unit = about.settings[0].unit
+                    raise ParameterError(
+                        f"{name} = {shown(value)}{f' {unit}' if unit else ''} is for mode = "
+                        f"discrete ({about.discrete_because}): set mode = discrete and a rate, "
+                        "or leave it out"
+                    )
         designed = "LQR weights Q, R and the damping c_d tune the gains"
         if self.gains is not None:
             if self.controller is ControllerDesign.LQR_COUPLED:
@@ -280,6 +308,13 @@ class RunSpec:
                 "c_d is the single-link model's damping, which controller = lqr-coupled does not "
                 "use (it linearises the full model): leave it out"
             )
+
+    def held(self, holder: type) -> dict[str, Any]:
+        """This spec's values of the fields ``holder`` declares (`SPEC_HOLDERS`), by name;
+        a sampling's only where given."""
+        names = [name for name, about in _ABOUT.items() if about.holder is holder]
+        values = {name: getattr(self, name) for name in names}
+        return {k: v for k, v in values.items() if v is not None} if holder is Sampling else values
 
     @classmethod
     def from_mapping(
@@ -349,10 +384,8 @@ class RunSpec:
         params = params or self.load_params()
         robot = Robot(params)
         trajectory = self.load_trajectory()
-        motor = Motor(
-            self.K_m, Armature(*self.armature) if self.armature else None,
-            torque_limit=self.torque_limit, current_limit=self.current_limit,
-        )  # fmt: skip
+        armature = Armature(*self.armature) if self.armature else None
+        motor = Motor(**self.held(Motor), armature=armature)
         design: Any = None
         if self.gains is not None:
             gains: Any = PIDGains(*self.gains)
@@ -365,18 +398,18 @@ class RunSpec:
             pose = self.design_pose or trajectory.evaluate(np.zeros(1))[0][0]
             design = coupled_lqr(robot, pose, self.Q or PAPER_Q, self._R, motor)
             gains = design.gains
-        controller = Controller(
-            gains, mode=self.mode, rate=self.rate, derivative_filter=self.derivative_filter,
-            voltage_limit=self.voltage_limit, feedforward=self.feedforward,
-            encoder_counts=self.encoder_counts, noise_std=self.noise_std,
-            delay_samples=self.delay_samples,
-        )  # fmt: skip
-        automatic = self.dt == AUTO_STEP
-        settings = RunSettings(
-            trajectory, controller, motor, dt=DEFAULT_DT if automatic else float(self.dt),
-            duration=self.duration, initial_offset=self.initial_offset,
-            allow_unstable_step=self.allow_unstable_step, seed=self.seed,
-        )  # fmt: skip
+        sampling = None
+        if self.mode is ControllerMode.DISCRETE:
+            if self.rate is None:
+                raise ParameterError(
+                    "a discrete controller needs its rate in Hz (rate = ..., e.g. 1000)"
+                )
+            sampling = Sampling(**self.held(Sampling))
+        controller = Controller(gains, sampling, **self.held(Controller))
+        run = self.held(RunSettings)
+        automatic = run["dt"] == AUTO_STEP
+        run["dt"] = DEFAULT_DT if automatic else run["dt"]
+        settings = RunSettings(trajectory, controller, motor, **run)
         choice = None
         if automatic:
             from .step_choice import choose_step
@@ -389,18 +422,19 @@ class RunSpec:
     def _R(self) -> float:
         return PAPER_R if self.R is None else self.R
 
-    def single_link_model(self, params: Params):
+    def single_link_model(self, params: Params) -> SingleLinkModel:
         """The paper's single-link model of ``params`` with this spec's damping and K_m."""
-        from .single_link import SingleLinkModel
-
         damping = DEFAULT_DAMPING if self.c_d is None else self.c_d
         return SingleLinkModel.from_params(params, c_d=damping, motor_constant=self.K_m)
 
-    def single_link_tuning(self, params: Params):
+    def single_link_tuning(self, params: Params) -> LQRTuning:
         """The paper's LQR design on `single_link_model` with this spec's Q and R (`LQRTuning`)."""
-        from .single_link import lqr_pid  # python-control: on use
-
         return lqr_pid(self.single_link_model(params), Q=self.Q or PAPER_Q, R=self._R)
+
+
+#: `RunSpec`'s fields' metadata by name, and the sampling's among them.
+_ABOUT: dict[str, About] = {f.name: f.metadata["about"] for f in dataclasses.fields(RunSpec)}
+_SAMPLING = {name: about for name, about in _ABOUT.items() if about.holder is Sampling}
 
 
 @dataclass(frozen=True)
@@ -430,8 +464,6 @@ class Run:
         gains = self.settings.controller.gains
         if not isinstance(gains, PIDGains):
             return None
-        from .single_link import linear_response
-
         return linear_response(self.spec.single_link_model(self.robot.params), gains, t, theta_ref)
 
 

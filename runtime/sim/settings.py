@@ -1,33 +1,49 @@
-"""The settings of one run, every default a run has, and the rule of every numeric setting.
+"""A run's settings: the `RunSettings` of one run, and every run setting by its flat name.
 
-A run is a robot (`..model.robot.Robot`) and a `RunSettings`: the trajectory,
-the `Controller` (PID gains, continuous or discrete, voltage limit,
-feedforward), the `Motor` (ideal tau = K_m V or an armature), the RK4 step,
-the duration and the initial error. The command line, sweeps, tuning and the
-Python API take their defaults from the constants below, and describe runs
-with `.run_spec.RunSpec`, which resolves to these.
+A run is a robot (`..model.robot.Robot`) and a `RunSettings`: the trajectory, the
+`..loop.settings.Controller` (gains, sampling, voltage limit, feedforward), the
+`..loop.settings.Motor`, the RK4 step, the duration, the initial error and the noise's
+seed. Each setting is declared once, as a field of the object that holds it
+(`..loop.settings.setting`); the run's own are declared here, and so are the two a run
+does not hold: the trajectory's scale (a row's scales the run's trajectory) and the LQR
+design's weights (they make the gains).
 
-Every numeric setting is a `Setting` of `SETTINGS`, by its name: its unit and
-its rule, checked the same way for one value (`Setting.check`, which the
-classes below call) and for a column of a batch (`Setting.valid`). The ones a
-batch may vary row by row are `ROW_SETTINGS`; `setting_values` reads them
-from a run and `with_settings` makes the run of one row.
+`SETTINGS` is every numeric setting by its flat name (its unit and rule, checked the
+same way for one value and for a column of a batch); the ones a batch may vary row by
+row are `ROW_SETTINGS`; `setting_values` reads them from a run and `with_settings`
+makes the run of one row; `absent_reason` says why a run does not have one.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
-from ..choices import ControllerMode, Feedforward, parse_choice
 from ..errors import ParameterError
-from ..loop.structure import MAX_DELAY_SAMPLES, LoopStructure
+from ..loop.settings import (
+    CONTROLLER_HOLDERS,
+    LOOP_SETTINGS,
+    Controller,
+    CoupledGains,
+    Declared,
+    Motor,
+    PIDGains,
+    Presence,
+    Rule,
+    Sampling,
+    Setting,
+    check_declared,
+    declared,
+    option,
+    replaced,
+    setting,
+    shown,
+)
+from ..loop.structure import LoopStructure
 from .trajectory import Scaled, Trajectory, checked_motion, value_key
 
 #: RK4 step of a run, s (the paper's controller runs at 1 kHz), and the output
@@ -35,158 +51,36 @@ from .trajectory import Scaled, Trajectory, checked_motion, value_key
 DEFAULT_DT = 1e-3
 #: Asks for the step to be chosen (`.step_choice.choose_step`): ``--dt auto``.
 AUTO_STEP = "auto"
-#: The paper's motor constant K_m, N m / V (derive/CONVENTIONS.md section 5).
-PAPER_MOTOR_CONSTANT = 0.99
-#: The paper's continuous PID, without feedforward.
-DEFAULT_MODE = ControllerMode.CONTINUOUS
-DEFAULT_FEEDFORWARD = Feedforward.NONE
 #: A discrete controller's period may differ from a whole number of steps by this, relative.
 RATE_TOLERANCE = 1e-9
-#: No saturation of the motor voltage.
-NO_VOLTAGE_LIMIT = math.inf
-#: The motor driver's torque or current limit by default: none.
-NO_DRIVER_LIMIT = math.inf
-#: A plain backward difference for the discrete derivative (filter time constant 0 s).
-NO_DERIVATIVE_FILTER = 0.0
-#: The discrete controller reads the angle as it is by default: no encoder (None), no
-#: noise (rad), no delay (controller periods: the voltage of a sample is applied at once).
-NO_ENCODER = None
-NO_NOISE = 0.0
-NO_DELAY = 0
-#: The measurement noise's seed by default (`.noise`).
-DEFAULT_SEED = 0
 #: A seed is a whole number below this (it keys NumPy's Philox and a sweep's int64 column).
 SEED_LIMIT = 2**63
 #: The paper's LQR weights (`.single_link.lqr_pid`): Q = diag(PAPER_Q) on
-#: (int e, e, e_dot), R = PAPER_R on the voltage.
+#: (int e, e, e_dot), R = PAPER_R on the voltage, and the single-link model's viscous
+#: damping of the input link, N m s/rad (the paper gives none).
 PAPER_Q = (1.0, 1.0, 1.0)
 PAPER_R = 0.01
-#: Viscous damping of the input link in the single-link model, N m s/rad: the paper gives none.
 DEFAULT_DAMPING = 0.0
-#: The platform starts on its trajectory's first point.
-NO_OFFSET = (0.0, 0.0, 0.0)
 
-
-class Rule(StrEnum):
-    """What a numeric setting must be (the value is the message's words)."""
-
-    POSITIVE = "a positive finite number"
-    NONNEGATIVE = "a finite number >= 0"
-    FINITE = "a finite number"
-    LIMIT = "positive (inf: no limit)"
-    COUNTS = "a whole number >= 2"
-    DELAY = f"a whole number from 0 to {MAX_DELAY_SAMPLES}"
-
-    def valid(self, values: Any) -> np.ndarray:
-        """Which of ``values`` (array_like of float) meet the rule."""
-        v = np.asarray(values, dtype=float)
-        with np.errstate(invalid="ignore"):
-            whole = np.isfinite(v) & (v == np.floor(v))
-            if self is Rule.COUNTS:
-                return whole & (v >= 2)
-            if self is Rule.DELAY:
-                return whole & (v >= 0) & (v <= MAX_DELAY_SAMPLES)
-            if self is Rule.POSITIVE:
-                return np.isfinite(v) & (v > 0)
-            if self is Rule.NONNEGATIVE:
-                return np.isfinite(v) & (v >= 0)
-            if self is Rule.FINITE:
-                return np.isfinite(v)
-            return v > 0  # LIMIT: inf allowed, NaN not
-
-
-def shown(value: Any) -> str:
-    """A value as a message quotes it: ``inf``, not ``np.float64(inf)``; ``300``, not
-    ``300.0`` (every digit of the others)."""
-    if isinstance(value, np.generic):
-        value = value.item()
-    text = repr(value)
-    return text[:-2] if isinstance(value, float) and text.endswith(".0") else text
-
-
-@dataclass(frozen=True)
-class Setting:
-    """One numeric setting: its name, unit and rule.
-
-    Attributes
-    ----------
-    name : str
-        As every entry point spells it (snake case).
-    unit : str
-    rule : Rule
-    """
-
-    name: str
-    unit: str
-    rule: Rule
-
-    def message(self, value: Any) -> str:
-        """What is wrong with ``value``."""
-        unit = f" {self.unit}" if self.unit else ""
-        return f"{self.name} = {shown(value)}{unit} must be {self.rule.value}"
-
-    def check(self, value: Any) -> float:
-        """``value`` as a float, or a `ParameterError` naming it and the rule."""
-        number = isinstance(value, int | float | np.integer | np.floating)
-        if isinstance(value, bool | np.bool_) or not number or not self.rule.valid(value):
-            raise ParameterError(self.message(value))
-        return float(value)
-
-    def valid(self, column: np.ndarray) -> np.ndarray:
-        """Which rows of ``column`` meet the rule (the same rule as `check`)."""
-        return self.rule.valid(column)
-
-
-def _settings(*entries: tuple[str, str, Rule]) -> dict[str, Setting]:
-    return {name: Setting(name, unit, rule) for name, unit, rule in entries}
-
-
-#: Every numeric setting of a run, by name.
-SETTINGS: dict[str, Setting] = _settings(
-    ("K_i", "V/(rad s)", Rule.NONNEGATIVE),
-    ("K_p", "V/rad", Rule.NONNEGATIVE),
-    ("K_d", "V s/rad", Rule.NONNEGATIVE),
-    ("voltage_limit", "V", Rule.LIMIT),
-    ("K_m", "N m/V", Rule.POSITIVE),
-    ("rate", "Hz", Rule.POSITIVE),
-    ("derivative_filter", "s", Rule.NONNEGATIVE),
-    ("encoder_counts", "counts/rev", Rule.COUNTS),
-    ("noise_std", "rad", Rule.NONNEGATIVE),
-    ("delay_samples", "periods", Rule.DELAY),
-    ("armature_R", "ohm", Rule.POSITIVE),
-    ("armature_L", "H", Rule.POSITIVE),
-    ("armature_K_t", "N m/A", Rule.POSITIVE),
-    ("armature_K_b", "V s/rad", Rule.POSITIVE),
-    ("torque_limit", "N m", Rule.LIMIT),
-    ("current_limit", "A", Rule.LIMIT),
-    ("offset_x", "m", Rule.FINITE),
-    ("offset_y", "m", Rule.FINITE),
-    ("offset_z", "m", Rule.FINITE),
-    ("trajectory_scale", "-", Rule.POSITIVE),
-    ("dt", "s", Rule.POSITIVE),
-    ("duration", "s", Rule.POSITIVE),
-    # the LQR design of the gains (`.single_link.lqr_pid`)
-    ("Q1", "-", Rule.NONNEGATIVE),
-    ("Q2", "-", Rule.NONNEGATIVE),
-    ("Q3", "-", Rule.NONNEGATIVE),
-    ("R", "(weight)", Rule.POSITIVE),
-    ("c_d", "N m s/rad", Rule.NONNEGATIVE),
-)
-#: The settings a batch may vary row by row (the step and the duration fix a run's rows).
-ROW_SETTINGS = (
-    "K_i", "K_p", "K_d", "voltage_limit", "K_m", "rate", "derivative_filter", "encoder_counts",
-    "noise_std", "delay_samples", "armature_R", "armature_L", "armature_K_t", "armature_K_b",
-    "torque_limit", "current_limit", "offset_x", "offset_y", "offset_z", "trajectory_scale",
+#: The trajectory's scale: a row setting no object holds (a row's value scales the run's
+#: trajectory, `.trajectory.Scaled`; a run's own is 1).
+TRAJECTORY_SCALE = Declared(
+    "trajectory_scale", (Setting("trajectory_scale", "-", Rule.POSITIVE),), 1.0,
+    "scale of the trajectory's excursion from its start", "S",
 )  # fmt: skip
-#: The discrete controller's sensing and timing (`Controller`): the settings of a real
-#: controller's measurement, none of which the continuous PID has.
-SENSING_NAMES = ("encoder_counts", "noise_std", "delay_samples")
-#: The independent-joint PID's gains and the armature's constants, in their orders.
-GAIN_NAMES = ("K_i", "K_p", "K_d")
-ARMATURE_NAMES = ("armature_R", "armature_L", "armature_K_t", "armature_K_b")
-OFFSET_NAMES = ("offset_x", "offset_y", "offset_z")
-#: The unit of each PID gain (the controller's output is a voltage).
-GAIN_UNITS = {name: SETTINGS[name].unit for name in GAIN_NAMES}
+#: The inputs of the PID's LQR design besides the robot (`.single_link.lqr_pid`): its
+#: weights and the single-link model's damping (a sweep's design factors, not row settings).
+LQR_WEIGHTS = (
+    Declared(
+        "Q", tuple(Setting(f"Q{k}", "-", Rule.NONNEGATIVE, row=False) for k in (1, 2, 3)),
+        PAPER_Q, "LQR state weights of (int e, e, e_dot)", ("Q1", "Q2", "Q3"),
+        "1 1 1 (the paper's)",
+    ),
+    Declared("R", (Setting("R", "(weight)", Rule.POSITIVE, row=False),), PAPER_R,
+             "LQR input weight", None, "0.01 (the paper's)"),
+    Declared("c_d", (Setting("c_d", "N m s/rad", Rule.NONNEGATIVE, row=False),),
+             DEFAULT_DAMPING, "the single-link model's viscous damping, N m s/rad", None, "0"),
+)  # fmt: skip
 
 
 def require_positive(name: str, value: Any, unit: str) -> float:
@@ -209,136 +103,6 @@ def _short(value: Any) -> str:
     return f"({text})" if len(text) <= 40 else f"({text[:37]}...)"
 
 
-@dataclass(frozen=True)
-class PIDGains:
-    """Independent-joint PID gains, V/(rad s), V/rad, V s/rad."""
-
-    K_i: float
-    K_p: float
-    K_d: float
-
-    def __post_init__(self) -> None:
-        for name in GAIN_NAMES:
-            object.__setattr__(self, name, SETTINGS[name].check(getattr(self, name)))
-
-    def as_array(self) -> np.ndarray:
-        """(K_i, K_p, K_d), shape (3,)."""
-        return np.array([self.K_i, self.K_p, self.K_d])
-
-    def record(self) -> dict[str, float]:
-        """The gains as plain JSON values."""
-        return {"K_i": self.K_i, "K_p": self.K_p, "K_d": self.K_d}
-
-
-Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
-
-
-@dataclass(frozen=True)
-class CoupledGains:
-    """A multivariable PID: V = G_i int(e) + G_p e + G_d e_dot, each G a 3 x 3 matrix.
-
-    Row j gives motor j's voltage from every limb's error, so a limb's motor
-    answers the others' errors too (`.coupled_lqr.coupled_lqr` designs them
-    on the linearised full model). Units as `GAIN_UNITS`, per entry. Stored
-    as tuples so that settings stay hashable; `matrices` gives arrays.
-    """
-
-    G_i: Matrix3
-    G_p: Matrix3
-    G_d: Matrix3
-
-    def __post_init__(self) -> None:
-        for name in ("G_i", "G_p", "G_d"):
-            value = getattr(self, name)
-            try:
-                matrix = np.asarray(value, dtype=float)
-            except (TypeError, ValueError):
-                matrix = np.full(1, np.nan)
-            if matrix.shape != (3, 3) or not np.isfinite(matrix).all():
-                text = matrix.tolist() if matrix.size > 1 else value  # one line, not an array repr
-                raise ParameterError(f"{name} = {text!r} must be a 3 x 3 matrix of finite numbers")
-            object.__setattr__(self, name, tuple(tuple(float(v) for v in row) for row in matrix))
-
-    @classmethod
-    def of(cls, gains: PIDGains | CoupledGains) -> CoupledGains:
-        """``gains`` as a coupled law: an independent-joint PID has no cross terms."""
-        if isinstance(gains, CoupledGains):
-            return gains
-        eye = np.eye(3)
-        return cls(gains.K_i * eye, gains.K_p * eye, gains.K_d * eye)  # type: ignore[arg-type]
-
-    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(G_i, G_p, G_d), each shape (3, 3)."""
-        return tuple(np.array(getattr(self, name)) for name in ("G_i", "G_p", "G_d"))  # type: ignore[return-value]
-
-    def record(self) -> dict[str, object]:
-        """The gain matrices as plain JSON values (nested lists, rows = motors)."""
-        return {name: [list(row) for row in getattr(self, name)] for name in ("G_i", "G_p", "G_d")}
-
-
-@dataclass(frozen=True)
-class Armature:
-    """DC motor armature: resistance (ohm), inductance (H), K_t (N m/A), K_b (V s/rad)."""
-
-    R: float
-    L: float
-    K_t: float
-    K_b: float
-
-    def __post_init__(self) -> None:
-        for name, setting in zip(("R", "L", "K_t", "K_b"), ARMATURE_NAMES, strict=True):
-            object.__setattr__(self, name, SETTINGS[setting].check(getattr(self, name)))
-
-    def values(self) -> dict[str, float]:
-        """The constants by their setting names (``armature_R``, ...)."""
-        return dict(zip(ARMATURE_NAMES, (self.R, self.L, self.K_t, self.K_b), strict=True))
-
-
-@dataclass(frozen=True)
-class Motor:
-    """tau = K_m V (the paper's ideal motor) or an armature model, and its driver's limit.
-
-    Parameters
-    ----------
-    K_m : float, N m/V
-    armature : Armature, optional
-    torque_limit : float, N m
-        The ideal motor's driver saturates the torque at +-torque_limit (inf: none).
-    current_limit : float, A
-        The armature's driver holds the current within +-current_limit (inf: none).
-    The voltage limit (`Controller.voltage_limit`) applies as well.
-    """
-
-    K_m: float = PAPER_MOTOR_CONSTANT
-    armature: Armature | None = None
-    torque_limit: float = NO_DRIVER_LIMIT
-    current_limit: float = NO_DRIVER_LIMIT
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "K_m", SETTINGS["K_m"].check(self.K_m))
-        require_type("armature", self.armature, (Armature, type(None)), "an Armature or None")
-        for name in ("torque_limit", "current_limit"):
-            object.__setattr__(self, name, SETTINGS[name].check(getattr(self, name)))
-        if self.armature is None and self.current_limit < math.inf:
-            raise ParameterError(
-                f"current_limit = {shown(self.current_limit)} A limits an armature's current, "
-                "but the motor is the ideal tau = K_m V: give it an armature (R L KT KB), or "
-                "limit its torque (torque_limit)"
-            )
-        if self.armature is not None and self.torque_limit < math.inf:
-            raise ParameterError(
-                f"torque_limit = {shown(self.torque_limit)} N m is the ideal motor's driver "
-                "limit; an armature's driver limits its current: current_limit (A)"
-            )
-
-    def static_voltage(self, tau: np.ndarray, theta1_dot: np.ndarray) -> np.ndarray:
-        """Voltage that gives torque ``tau`` at speed ``theta1_dot`` in steady state, V."""
-        if self.armature is None:
-            return tau / self.K_m
-        a = self.armature
-        return a.R * tau / a.K_t + a.K_b * theta1_dot
-
-
 def require_pid(gains: PIDGains | CoupledGains, what: str) -> PIDGains:
     """``gains`` if they are an independent-joint PID's, else a `ParameterError` saying
     that ``what`` (which varies or searches K_i, K_p, K_d) has no coupled form."""
@@ -348,106 +112,6 @@ def require_pid(gains: PIDGains | CoupledGains, what: str) -> PIDGains:
         f"{what} works on the independent-joint PID's gains K_i, K_p, K_d; these are "
         "CoupledGains: run them with simulate (or a batch without per-variant gains)"
     )
-
-
-@dataclass(frozen=True)
-class Controller:
-    """PID on theta1: independent per joint (the paper's), or coupled across the joints.
-
-    Parameters
-    ----------
-    gains : PIDGains or CoupledGains
-    mode : ControllerMode or {"continuous", "discrete"}
-    rate : float, Hz
-        Discrete mode only: the sample rate; 1/rate must be a whole number of
-        simulation steps.
-    derivative_filter : float, s, optional
-        Discrete mode only: time constant T_f of the derivative filter
-        (default `NO_DERIVATIVE_FILTER`: a plain backward difference); the
-        continuous PID differentiates exactly and leaves it None.
-    voltage_limit : float, V
-        Saturation of the motor voltage (inf: none); the integrator stops
-        while saturated (anti-windup).
-    feedforward : Feedforward or {"none", "gravity", "computed-torque"}
-        Voltage added from the generated inverse dynamics of the reference.
-    encoder_counts : int, optional
-        Discrete mode only: the controller reads each angle from an encoder of this
-        many counts per revolution, round(theta1 N / (2 pi)) 2 pi / N (None: the angle
-        as it is).
-    noise_std : float, rad
-        Discrete mode only: Gaussian noise on each measured angle (before the encoder
-        rounds it), one independent draw per joint and sample (`.noise`; the run's seed
-        picks them).
-    delay_samples : int
-        Discrete mode only: whole controller periods between a measurement and the
-        voltage it produces reaching the motor (0: at once, the zero-order hold), at most
-        `MAX_DELAY_SAMPLES`.
-
-    The discrete PID differentiates the measured angles (a filtered backward difference
-    of the measured error): a real controller has no tachometer.
-    """
-
-    gains: PIDGains | CoupledGains
-    mode: ControllerMode = DEFAULT_MODE
-    rate: float | None = None
-    derivative_filter: float | None = None
-    voltage_limit: float = NO_VOLTAGE_LIMIT
-    feedforward: Feedforward = DEFAULT_FEEDFORWARD
-    encoder_counts: int | None = NO_ENCODER
-    noise_std: float = NO_NOISE
-    delay_samples: int = NO_DELAY
-
-    def __post_init__(self) -> None:
-        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
-        set_("mode", parse_choice(ControllerMode, "mode", self.mode))
-        set_("feedforward", parse_choice(Feedforward, "feedforward", self.feedforward))
-        if not isinstance(self.gains, PIDGains | CoupledGains):
-            hint = " (an LQRTuning: pass its .gains)" if hasattr(self.gains, "gains") else ""
-            raise ParameterError(
-                f"gains = {type(self.gains).__name__}{hint}: a Controller takes PIDGains(K_i, "
-                "K_p, K_d) or CoupledGains(G_i, G_p, G_d)"
-            )
-        if self.mode is ControllerMode.DISCRETE:
-            if self.rate is None:
-                raise ParameterError(
-                    "a discrete controller needs its rate in Hz (rate = ..., e.g. 1000)"
-                )
-            set_("rate", SETTINGS["rate"].check(self.rate))
-            filter_time = NO_DERIVATIVE_FILTER if self.derivative_filter is None else None
-            set_("derivative_filter", SETTINGS["derivative_filter"].check(
-                self.derivative_filter if filter_time is None else filter_time
-            ))  # fmt: skip
-            if self.encoder_counts is not None:
-                set_("encoder_counts", int(SETTINGS["encoder_counts"].check(self.encoder_counts)))
-            set_("noise_std", SETTINGS["noise_std"].check(self.noise_std))
-            set_("delay_samples", int(SETTINGS["delay_samples"].check(self.delay_samples)))
-        else:
-            for name, unset in zip(SENSING_NAMES, (NO_ENCODER, NO_NOISE, NO_DELAY), strict=True):
-                value = getattr(self, name)
-                if value != unset:
-                    unit = f" {SETTINGS[name].unit}" if SETTINGS[name].unit else ""
-                    raise ParameterError(
-                        f"{name} = {shown(value)}{unit} is for mode = discrete (the continuous PID "
-                        "reads the exact angle at once): set mode = discrete and a rate, or "
-                        "leave it out"
-                    )
-            if self.rate is not None:
-                raise ParameterError(
-                    f"rate = {shown(self.rate)} Hz is for mode = discrete; the continuous PID "
-                    "has no rate: set mode = discrete, or leave the rate out"
-                )
-            if self.derivative_filter is not None:
-                raise ParameterError(
-                    f"derivative_filter = {shown(self.derivative_filter)} s is for mode = "
-                    "discrete (the continuous PID differentiates exactly): set mode = discrete "
-                    "and a rate, or leave it out"
-                )
-        set_("voltage_limit", SETTINGS["voltage_limit"].check(self.voltage_limit))
-
-    @property
-    def coupled(self) -> bool:
-        """True for `CoupledGains` (a loop structure of its own)."""
-        return isinstance(self.gains, CoupledGains)
 
 
 @dataclass(frozen=True)
@@ -461,7 +125,7 @@ class RunSettings:
         (moved by ``initial_offset``).
     controller : Controller
     motor : Motor, optional
-        Default: the paper's tau = K_m V, K_m = `PAPER_MOTOR_CONSTANT`.
+        Default: the paper's tau = K_m V, K_m = `..loop.settings.PAPER_MOTOR_CONSTANT`.
     dt : float, s
         RK4 step (default `DEFAULT_DT`).
     duration : float, s, optional
@@ -472,8 +136,8 @@ class RunSettings:
         Run a fixed step beyond RK4's stability limit for the loop anyway
         (`.step_check`; by default such a step is refused, with the limit).
     seed : int
-        Picks the measurement noise's draws (`.noise`), 0 <= seed < 2**63 (default
-        `DEFAULT_SEED`); the same seed, the same noise, bit for bit.
+        Picks the measurement noise's draws (`.noise`), 0 <= seed < 2**63 (default 0);
+        the same seed, the same noise, bit for bit.
 
     Variants are `dataclasses.replace` of one (steps and period are
     recomputed), or `with_settings` by setting name.
@@ -489,11 +153,26 @@ class RunSettings:
     trajectory: Trajectory
     controller: Controller
     motor: Motor = field(default_factory=Motor)
-    dt: float = DEFAULT_DT
-    duration: float | None = None
-    initial_offset: tuple[float, float, float] = NO_OFFSET
-    allow_unstable_step: bool = False
-    seed: int = DEFAULT_SEED
+    dt: float = setting(
+        DEFAULT_DT, "s", Rule.POSITIVE,
+        "RK4 step, s, or auto: the largest stable step that meets the accuracy tolerance",
+        metavar="S|auto", row=False, label="step dt",
+    )  # fmt: skip
+    duration: float | None = setting(
+        None, "s", Rule.POSITIVE, "the run's length, s", metavar="S", words="the trajectory's",
+        row=False, constant=False,
+    )  # fmt: skip
+    initial_offset: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), "m", Rule.FINITE, "the platform's position error at t = 0, m",
+        names=("offset_x", "offset_y", "offset_z"), metavar=("X", "Y", "Z"), constant=False,
+    )  # fmt: skip
+    allow_unstable_step: bool = option(
+        False, "run a fixed step beyond RK4's stability limit anyway (refused otherwise)"
+    )
+    seed: int = option(
+        0, "the measurement noise's seed: the same seed, the same noise", metavar="SEED",
+        label="noise seed",
+    )  # fmt: skip
     steps: int = field(init=False)
     period_steps: int = field(init=False)
 
@@ -509,7 +188,7 @@ class RunSettings:
         )
         require_type("controller", self.controller, Controller, f"a Controller{hint}")
         require_type("motor", self.motor, Motor, "a Motor (Motor() is the paper's)")
-        object.__setattr__(self, "dt", SETTINGS["dt"].check(self.dt))
+        check_declared(self)
         duration = self.trajectory.duration if self.duration is None else self.duration
         SETTINGS["duration"].check(duration)
         if value_key(self.trajectory) is None:  # a user's own class: its contract, now
@@ -519,22 +198,16 @@ class RunSettings:
             raise ParameterError(
                 f"duration = {duration} s is shorter than one step dt = {self.dt} s"
             )
-        offset = self.initial_offset
-        if isinstance(offset, str) or not hasattr(offset, "__len__") or len(offset) != 3:
-            raise ParameterError(f"initial_offset = {offset!r} must be 3 numbers, m")
-        entries = [SETTINGS[name].check(v) for name, v in zip(OFFSET_NAMES, offset, strict=True)]
-        object.__setattr__(self, "initial_offset", tuple(entries))
         require_type("allow_unstable_step", self.allow_unstable_step, bool, "True or False")
         object.__setattr__(self, "seed", checked_seed(self.seed))
         object.__setattr__(self, "steps", steps)
         object.__setattr__(self, "period_steps", self._period_steps())
 
     def _period_steps(self) -> int:
-        if self.controller.mode is ControllerMode.CONTINUOUS:
+        sampling = self.controller.sampling
+        if sampling is None:
             return 1
-        rate = self.controller.rate
-        assert rate is not None  # Controller checked it
-        steps, message = period_steps(rate, self.dt)
+        steps, message = period_steps(sampling.rate, self.dt)
         if message:
             raise ParameterError(message)
         return steps
@@ -548,34 +221,86 @@ class RunSettings:
     @property
     def controller_rate(self) -> float | None:
         """The discrete controller's exact rate, 1 / (period_steps dt), Hz (None: continuous)."""
-        if self.controller.mode is ControllerMode.CONTINUOUS:
+        if self.controller.sampling is None:
             return None
         return 1.0 / (self.period_steps * self.dt)
 
     def record(self) -> dict[str, object]:
-        """The settings as plain JSON values (``metrics.json``'s ``settings``), SI units."""
+        """The settings as plain JSON values (``metrics.json``'s ``settings``), SI units: every
+        setting the run has, keyed by its name and its unit (``voltage_limit_V``)."""
         controller, motor = self.controller, self.motor
-        return {
+        record: dict[str, object] = {
             "trajectory": self.trajectory.name,
-            "dt_s": self.dt,
-            "duration_s": self.steps * self.dt,
             "mode": str(controller.mode),
-            "rate_Hz": controller.rate,
             "gains": controller.gains.record(),
-            "voltage_limit_V": controller.voltage_limit,
-            "derivative_filter_s": controller.derivative_filter,
-            "feedforward": str(controller.feedforward),
-            "K_m": motor.K_m,
             "armature": None if motor.armature is None else vars(motor.armature),
-            "torque_limit_Nm": motor.torque_limit,
-            "current_limit_A": motor.current_limit,
-            "encoder_counts": controller.encoder_counts,
-            "noise_std_rad": controller.noise_std,
-            "delay_samples": controller.delay_samples,
-            "seed": self.seed,
-            "initial_offset_m": list(self.initial_offset),
-            "allow_unstable_step": self.allow_unstable_step,
+            "duration_s": self.steps * self.dt,
         }
+        for holder, kind in ((self, RunSettings), (controller, Controller),
+                             (controller.sampling, Sampling), (motor, Motor)):  # fmt: skip
+            for declaration in declared(kind):  # a continuous run's sampling: None
+                if declaration.field == "duration":
+                    continue  # as run, above
+                value = None if holder is None else getattr(holder, declaration.field)
+                key = declaration.field + _unit_suffix(declaration.settings[0].unit)
+                record[key] = list(value) if isinstance(value, tuple) else value
+        record.update(feedforward=str(controller.feedforward), seed=self.seed,
+                      allow_unstable_step=self.allow_unstable_step)  # fmt: skip
+        return record
+
+
+def _unit_suffix(unit: str) -> str:
+    """A record key's unit: ``_V``, ``_Nm``, ``_s``; none where the unit is not one of SI's
+    plain ones (``K_m`` in N m/V, counts, periods)."""
+    plain = {"s": "s", "Hz": "Hz", "V": "V", "N m": "Nm", "A": "A", "rad": "rad", "m": "m"}
+    return f"_{plain[unit]}" if unit in plain else ""
+
+
+def holders(settings: RunSettings) -> Iterator[Any]:
+    """The objects that hold ``settings``' declared settings, the run's own first: the run,
+    its PID gains (not a coupled law's), its controller and its sampling (a discrete
+    one's), its motor and its armature (an armature's)."""
+    controller, motor = settings.controller, settings.motor
+    candidates = (settings, controller.gains, controller, controller.sampling, motor,
+                  motor.armature)  # fmt: skip
+    for holder in candidates:
+        if holder is not None and type(holder) in (RunSettings, *CONTROLLER_HOLDERS, Sampling):
+            yield holder
+
+
+def held(settings: RunSettings) -> Iterator[tuple[Declared, Any]]:
+    """Each setting field ``settings`` has, with its value (a run without an armature has no
+    current limit, one with an armature no torque limit)."""
+    traits = run_traits(settings)
+    for holder in holders(settings):
+        for declaration in declared(type(holder)):
+            if declaration.settings[0].present.holds(*traits):
+                yield declaration, getattr(holder, declaration.field)
+
+
+def run_traits(settings: RunSettings) -> tuple[bool, bool, bool]:
+    """(discrete, independent-joint PID, armature) of ``settings``: what `Presence` asks."""
+    controller = settings.controller
+    return (
+        controller.sampling is not None,
+        isinstance(controller.gains, PIDGains),
+        settings.motor.armature is not None,
+    )
+
+
+#: Every numeric setting of a run by its flat name: the controller's and the motor's
+#: (`..loop.settings.LOOP_SETTINGS`), the run's own, the trajectory's scale and the LQR
+#: design's weights.
+SETTINGS: dict[str, Setting] = {
+    **LOOP_SETTINGS,
+    **{s.name: s for d in declared(RunSettings) for s in d.settings},
+    **{s.name: s for d in (TRAJECTORY_SCALE, *LQR_WEIGHTS) for s in d.settings},
+}
+#: The settings a batch may vary row by row (the step and the duration fix a run's rows).
+ROW_SETTINGS = tuple(name for name, s in SETTINGS.items() if s.row)
+#: The initial offset's entries, in order.
+OFFSET_NAMES = tuple(s.name for d in declared(RunSettings) if d.field == "initial_offset"
+                     for s in d.settings)  # fmt: skip
 
 
 def checked_seed(seed: Any) -> int:
@@ -601,31 +326,45 @@ def period_steps(rate: float, dt: float) -> tuple[int, str]:
 
 
 def setting_values(settings: RunSettings) -> dict[str, float]:
-    """The run's `ROW_SETTINGS` by name (those it has: no gains for a coupled law, no rate,
-    filter or sensing for the continuous PID, no encoder_counts without an encoder, no
-    armature constants for the ideal motor); ``trajectory_scale`` is 1, the scale of the
-    run's own trajectory."""
-    controller, motor = settings.controller, settings.motor
-    values: dict[str, float] = {"voltage_limit": controller.voltage_limit, "K_m": motor.K_m}
-    if isinstance(controller.gains, PIDGains):
-        values.update(zip(GAIN_NAMES, controller.gains.as_array().tolist(), strict=True))
-    if controller.mode is ControllerMode.DISCRETE:
-        assert controller.rate is not None and controller.derivative_filter is not None
-        values["rate"], values["derivative_filter"] = controller.rate, controller.derivative_filter
-        if controller.encoder_counts is not None:
-            values["encoder_counts"] = controller.encoder_counts
-        values["noise_std"], values["delay_samples"] = (
-            controller.noise_std,
-            controller.delay_samples,
-        )
-    if motor.armature is not None:
-        values.update(motor.armature.values())
-        values["current_limit"] = motor.current_limit
-    else:
-        values["torque_limit"] = motor.torque_limit
-    values.update(zip(OFFSET_NAMES, settings.initial_offset, strict=True))
+    """The run's `ROW_SETTINGS` by name (those it has: no gains for a coupled law, no
+    sampling for the continuous PID, no encoder_counts without an encoder, no armature
+    constants for the ideal motor); ``trajectory_scale`` is 1, the scale of the run's own
+    trajectory."""
+    values: dict[str, float] = {}
+    for declaration, value in held(settings):
+        entries = value if declaration.vector else (value,)
+        for entry, number in zip(declaration.settings, entries, strict=True):
+            if entry.row and number is not None:
+                values[entry.name] = number
     values["trajectory_scale"] = 1.0
     return values
+
+
+def absent_reason(name: str, settings: RunSettings, what: str = "the run") -> str:
+    """Why ``settings`` (``what``: "the run", "the template") has no setting ``name`` of
+    `SETTINGS` to vary: a sampling setting beside a continuous controller, an armature's
+    beside the ideal motor, gains beside a coupled law ("" if it has it)."""
+    entry = SETTINGS.get(name)
+    discrete, pid, armature = run_traits(settings)
+    if entry is None or entry.present.holds(discrete, pid, armature):
+        return ""
+    if entry.present is Presence.DISCRETE:
+        return (
+            f"{name} varies a discrete controller's, but {what}'s is continuous: give it "
+            "mode = discrete and a rate"
+        )
+    if entry.present is Presence.PID:
+        return (
+            f"varying {name} works on the independent-joint PID's gains K_i, K_p, K_d; "
+            f"{what}'s are CoupledGains: run them with simulate (or a batch without "
+            "per-variant gains)"
+        )
+    if entry.present is Presence.ARMATURE:
+        return (
+            f"{name} varies an armature motor's, but {what}'s motor is the ideal tau = K_m V: "
+            "give it an armature"
+        )
+    return f"{name} varies the ideal motor's driver, but {what}'s motor is an armature"
 
 
 def with_settings(settings: RunSettings, values: Mapping[str, float]) -> RunSettings:
@@ -635,40 +374,22 @@ def with_settings(settings: RunSettings, values: Mapping[str, float]) -> RunSett
     if unknown:
         valid = ", ".join(ROW_SETTINGS)
         raise ParameterError(f"{unknown} are not settings a run varies; valid: {valid}")
-    now = {**setting_values(settings), **values}
+    for name in values:
+        reason = absent_reason(name, settings)
+        if reason:
+            raise ParameterError(reason)
+    changed = dict(values)
     controller, motor = settings.controller, settings.motor
+    sampling = controller.sampling and replaced(controller.sampling, changed)
     gains = controller.gains
-    if any(name in values for name in GAIN_NAMES):
-        require_pid(gains, "varying the gains")
-        gains = PIDGains(*(now[name] for name in GAIN_NAMES))
-    if controller.mode is not ControllerMode.DISCRETE:
-        for name in ("rate", "derivative_filter", *SENSING_NAMES):
-            if name in values:
-                raise ParameterError(
-                    f"{name} varies the discrete controller's, but the run's is continuous: "
-                    "set mode = discrete"
-                )
-    if motor.armature is None and any(name in values for name in ARMATURE_NAMES):
-        raise ParameterError(
-            "the armature's constants vary an armature motor, but the run's motor is the ideal "
-            "tau = K_m V: give the run an armature"
-        )
-    given = values.get("encoder_counts")
-    counts = controller.encoder_counts
-    if given is not None:
-        counts = int(SETTINGS["encoder_counts"].check(given))
-    controller = dataclasses.replace(
-        controller, gains=gains, voltage_limit=now["voltage_limit"], rate=now.get("rate"),
-        derivative_filter=now.get("derivative_filter"), encoder_counts=counts,
-        noise_std=now.get("noise_std", NO_NOISE),
-        delay_samples=int(SETTINGS["delay_samples"].check(now.get("delay_samples", NO_DELAY))),
-    )  # fmt: skip
-    armature = None if motor.armature is None else Armature(*(now[n] for n in ARMATURE_NAMES))
-    scale = SETTINGS["trajectory_scale"].check(now["trajectory_scale"])
+    if isinstance(gains, PIDGains):
+        gains = replaced(gains, changed)
+    armature = motor.armature and replaced(motor.armature, changed)
+    motor = replaced(dataclasses.replace(motor, armature=armature), changed)
+    controller = replaced(dataclasses.replace(controller, gains=gains, sampling=sampling), changed)
+    scale = SETTINGS["trajectory_scale"].check(changed.get("trajectory_scale", 1.0))
     trajectory = settings.trajectory if scale == 1.0 else Scaled(settings.trajectory, scale)
-    x, y, z = (now[name] for name in OFFSET_NAMES)
-    limits = {name: now[name] for name in ("torque_limit", "current_limit") if name in now}
-    return dataclasses.replace(
-        settings, trajectory=trajectory, controller=controller,
-        motor=Motor(now["K_m"], armature, **limits), initial_offset=(x, y, z),
-    )  # fmt: skip
+    return replaced(
+        dataclasses.replace(settings, trajectory=trajectory, controller=controller, motor=motor),
+        changed,
+    )

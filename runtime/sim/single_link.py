@@ -30,15 +30,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ParameterError
+from ..loop.settings import PAPER_MOTOR_CONSTANT, PIDGains
 from ..model.params import Params
-from .settings import (
-    DEFAULT_DAMPING,
-    PAPER_MOTOR_CONSTANT,
-    PAPER_Q,
-    PAPER_R,
-    SETTINGS,
-    PIDGains,
-)
+from .settings import DEFAULT_DAMPING, PAPER_Q, PAPER_R, SETTINGS
 
 if TYPE_CHECKING:
     import control

@@ -35,6 +35,7 @@ import numpy as np
 from ..choices import ControllerMode, Feedforward
 from ..errors import StepLimitError
 from ..loop.graph import reference_map_name
+from ..loop.settings import PIDGains
 from ..loop.structure import REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
 from ..model.params import Params, with_friction
 from ..model.robot import Robot
@@ -42,7 +43,7 @@ from .linearisation import LEFT_HALF_DISC, loop_matrices, rk4_limit, rk4_row_lim
 from .loop_jacobians import loop_jacobians
 from .run_inputs import MAP_OF_STAGE, constants_rows
 from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library
-from .settings import PIDGains, RunSettings, with_settings
+from .settings import RunSettings, with_settings
 from .trajectory import Scaled, Trajectory, value_key
 
 #: Poses of the trajectory a batch's rows are checked at: the first row's worst.
@@ -345,7 +346,7 @@ def _linearised(settings: RunSettings) -> LoopStructure:
 def _held(settings: RunSettings) -> RunSettings:
     """``settings`` as the check linearises them: a discrete controller holds its voltage over
     a step, so its loop is the plant's (gains zero)."""
-    if settings.controller.mode is not ControllerMode.DISCRETE or settings.controller.coupled:
+    if settings.controller.sampling is None or settings.controller.coupled:
         return settings
     zero = dataclasses.replace(settings.controller, gains=PIDGains(0.0, 0.0, 0.0))
     return dataclasses.replace(settings, controller=zero)

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..choices import ControllerMode
 from ..errors import MarylandError, ParameterError
 from ..model.robot import Robot
 from .executor import execute
@@ -199,9 +198,9 @@ def choose_step(
             raise ParameterError(f"dt auto: {name} = {value!r} {unit} must be positive")
     limit, fastest = rk4_limit(loop_eigenvalues(robot, settings))
     dt = _quantise(min(STABILITY_MARGIN * limit, MAX_STEP), grid)
-    if settings.controller.mode is ControllerMode.DISCRETE:
-        assert settings.controller.rate is not None
-        period = 1.0 / settings.controller.rate
+    sampling = settings.controller.sampling
+    if sampling is not None:
+        period = 1.0 / sampling.rate
         dt = period / math.ceil(period / dt - 1e-9)
     window = _window(settings.trajectory)
     error = _joint_error(robot, settings, dt, window)
@@ -209,8 +208,7 @@ def choose_step(
         # RK4's error goes as h^4: aim just below the tolerance, and always shrink.
         shrink = 0.97 * (tolerance / error) ** 0.25 if math.isfinite(error) else 0.5
         candidate = _quantise(dt * min(shrink, 0.97), grid)
-        if settings.controller.mode is ControllerMode.DISCRETE:
-            period = 1.0 / settings.controller.rate  # type: ignore[operator]
+        if sampling is not None:
             candidate = period / math.ceil(period / candidate - 1e-9)
         if candidate < 1e-6:
             raise ParameterError(

@@ -35,22 +35,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..choices import ControllerMode, Feedforward
+from ..choices import Feedforward
 from ..errors import MarylandError, ParameterError
 from ..loop.metrics import Metrics
+from ..loop.settings import ARMATURE_NAMES, GAIN_NAMES, PIDGains
 from ..model.params import KINEMATIC_ENTRIES, MASS_NAMES, PARAM_NAMES, Params, invalid_rows
 from ..sim.executor import execute
 from ..sim.result import SimulationResult
 from ..sim.run_inputs import ReferenceInputs, prepare_batch, reference_inputs_many
 from ..sim.settings import (
-    ARMATURE_NAMES,
-    GAIN_NAMES,
     OFFSET_NAMES,
     ROW_SETTINGS,
-    SENSING_NAMES,
     SETTINGS,
-    PIDGains,
     RunSettings,
+    absent_reason,
     checked_seed,
     period_steps,
     require_pid,
@@ -251,7 +249,7 @@ def reference_keys(table: VariantTable, template: RunSettings) -> list[Reference
     feedforward = template.controller.feedforward is not Feedforward.NONE
     parts = [table.params if feedforward else table.params[:, KINEMATIC_ENTRIES]]
     parts.append(column("trajectory_scale"))
-    if template.controller.mode is ControllerMode.DISCRETE:
+    if template.controller.sampling is not None:
         parts.append(column("rate"))
     if feedforward:
         motor = ("K_m", *ARMATURE_NAMES) if template.motor.armature else ("K_m",)
@@ -368,23 +366,12 @@ def check_columns(names: Iterable[str], template: RunSettings) -> None:
     """Refuse a varied setting that the template has no such setting for (whatever its
     values): a rate beside a continuous controller, armature constants beside the ideal
     motor, gains beside a coupled law."""
-    have = set(setting_values(template))
     for name in names:
-        if name in have:
-            continue
         if name in GAIN_NAMES:
             require_pid(template.controller.gains, "a batch with per-variant gains")
-        discrete = template.controller.mode is ControllerMode.DISCRETE
-        if name in ("rate", "derivative_filter", *SENSING_NAMES) and not discrete:
-            raise ParameterError(
-                f"{name} varies a discrete controller's, but the template's is continuous: "
-                "give it mode = discrete and a rate"
-            )
-        if name in ARMATURE_NAMES:
-            raise ParameterError(
-                f"{name} varies an armature motor's, but the template's motor is the ideal "
-                "tau = K_m V: give it an armature"
-            )
+        reason = absent_reason(name, template, "the template")
+        if reason:
+            raise ParameterError(reason)
 
 
 def invalid_rows_of(table: VariantTable, template: RunSettings) -> list[str | None]:

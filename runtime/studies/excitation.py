@@ -103,10 +103,12 @@ def _toml_value(value: Any) -> str:
 def sigma_of(settings: RunSettings) -> float:
     """The measured angle's standard deviation, rad: an encoder's rounding (q^2 / 12) and
     the noise, or `DEFAULT_SIGMA` for ideal sensors."""
-    controller = settings.controller
-    variance = controller.noise_std**2
-    if controller.encoder_counts:
-        variance += (2 * math.pi / controller.encoder_counts) ** 2 / 12
+    sampling = settings.controller.sampling
+    if sampling is None:
+        return DEFAULT_SIGMA
+    variance = sampling.noise_std**2
+    if sampling.encoder_counts:
+        variance += (2 * math.pi / sampling.encoder_counts) ** 2 / 12
     return math.sqrt(variance) if variance > 0 else DEFAULT_SIGMA
 
 

@@ -38,9 +38,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import DivergenceError, InfeasibleError, ParameterError, StepLimitError
+from ..loop.settings import GAIN_UNITS, PIDGains
 from ..model.robot import Robot
 from ..sim.run_gradient import run_cost
-from ..sim.settings import GAIN_UNITS, PAPER_Q, PAPER_R, PIDGains, RunSettings, require_pid
+from ..sim.settings import PAPER_Q, PAPER_R, RunSettings, require_pid
 from ..sim.simulate import simulate
 from ..sim.single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
 from .tuning_constraints import DesignCheck, TuningConstraints, check_design

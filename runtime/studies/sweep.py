@@ -70,6 +70,7 @@ from ..choices import ControllerDesign
 from ..errors import MarylandError, ParameterError
 from ..fileio import read_toml
 from ..loop.metrics import METRIC_COLUMNS
+from ..loop.settings import GAIN_NAMES
 from ..model.params import (
     FIELD_UNITS,
     FRICTION_KEYS,
@@ -87,7 +88,6 @@ from ..sim.run_spec import RunSpec
 from ..sim.settings import (
     AUTO_STEP,
     DEFAULT_DT,
-    GAIN_NAMES,
     PAPER_Q,
     PAPER_R,
     ROW_SETTINGS,
@@ -248,11 +248,11 @@ class SweepSpec:
                 "lqr-coupled has gain matrices: sweep its other settings, or use the pid"
             )
         automatic = base.dt == AUTO_STEP
-        template = dataclasses.replace(
-            base,
-            dt=DEFAULT_DT if automatic else base.dt,
-            trajectory_scale=1.0 if "trajectory_scale" in varied else base.trajectory_scale,
-        )  # a factor's values are the scale itself, not a factor of the base's
+        given: dict[str, Any] = {
+            "dt": DEFAULT_DT if automatic else base.dt,
+            "trajectory_scale": 1.0 if "trajectory_scale" in varied else base.trajectory_scale,
+        }  # a factor's values are the scale itself, not a factor of the base's
+        template = dataclasses.replace(base, **given)
         params = base.load_params()
         settings = template.resolve(params).settings
         check_columns([n for n in design.names if n in ROW_SETTINGS], settings)
@@ -321,7 +321,7 @@ class SweepSpec:
         batch, which names them)."""
         n = params.shape[0]
         base = self.base
-        given = {
+        given: dict[str, Any] = {
             "Q1": (base.Q or PAPER_Q)[0], "Q2": (base.Q or PAPER_Q)[1],
             "Q3": (base.Q or PAPER_Q)[2], "R": PAPER_R if base.R is None else base.R,
             "c_d": 0.0 if base.c_d is None else base.c_d, "K_m": base.K_m,

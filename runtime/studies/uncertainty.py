@@ -22,9 +22,10 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..fileio import read_toml
+from ..loop.settings import GAIN_NAMES, PIDGains
 from ..model.robot import Robot
 from ..sim.run_spec import RunSpec
-from ..sim.settings import GAIN_NAMES, ROW_SETTINGS, PIDGains, RunSettings, require_pid
+from ..sim.settings import ROW_SETTINGS, RunSettings, require_pid
 from .batch import VariantTable, check_columns
 from .designs import Design
 from .sweep import DESIGN_FACTORS, FACTOR_NAMES, SweepSpec

@@ -21,9 +21,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import DivergenceError, InfeasibleError, MarylandError, ParameterError
+from ..loop.settings import PIDGains
 from ..model.params import Params
 from ..model.robot import Robot
-from ..sim.settings import PAPER_Q, PAPER_R, PIDGains, RunSettings
+from ..sim.settings import PAPER_Q, PAPER_R, RunSettings
 from ..sim.simulate import simulate
 from ..sim.single_link import LQRTuning, SingleLinkModel, lqr_pid
 from .batch import Outcome, Variant, simulate_batch, simulate_table

@@ -30,7 +30,10 @@ def _one_line_error(result: subprocess.CompletedProcess, message: str) -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("--rate", "250"), "rate = 250 Hz is for mode = discrete; the continuous PID"),
+        (
+            ("--rate", "250"),
+            "rate = 250 Hz is for mode = discrete (the continuous PID has no rate)",
+        ),
         (
             ("--derivative-filter", "0.01"),
             "derivative_filter = 0.01 s is for mode = discrete (the continuous PID "

@@ -19,7 +19,7 @@ from maryland.runtime.model.params import Friction
 from maryland.runtime.sim.run_library import batch_lanes, load_run_library
 
 #: The real robot's sensing and timing, as options of an environment.
-REAL_ROBOT = {"noise_std": 1e-4, "encoder_counts": 2**14, "delay_steps": 1, "torque_limit": 2.0}
+REAL_ROBOT = {"noise_std": 1e-4, "encoder_counts": 2**14, "delay_samples": 1, "torque_limit": 2.0}
 
 
 @pytest.mark.parametrize(
@@ -136,7 +136,7 @@ def test_measurement_noise_is_the_runs_noise_of_the_environments_key():
 
 def test_delay_shifts_the_actions_by_whole_steps():
     actions = np.random.default_rng(2).uniform(-0.1, 0.1, (30, 3))
-    delayed = envs.MarylandEnv(delay_steps=2)
+    delayed = envs.MarylandEnv(delay_samples=2)
     direct = envs.MarylandEnv()
     delayed.reset(seed=3)
     direct.reset(seed=3)
@@ -262,13 +262,13 @@ def test_bad_actions_and_seeds_of_the_vector_environment():
         ({"task": "reach", "episode_duration": 0}, "episode_duration = 0 s must be"),
         ({"voltage_limit": np.inf}, "must be finite"),
         ({"substeps": 0}, "substeps = 0 must be a whole number >= 1"),
-        ({"delay_steps": 1.5}, "delay_steps = 1.5 must be a whole number"),
-        ({"delay_steps": 10**9}, "must be a whole number >= 0 and <= 1000"),
+        ({"delay_samples": 1.5}, "delay_samples = 1.5 must be a whole number"),
+        ({"delay_samples": 10**9}, "must be a whole number >= 0 and <= 1000"),
         ({"substeps": 10**6}, "must be a whole number >= 1 and <= 1000"),
         ({"noise": 0.1}, "unknown option 'noise'; valid: task, trajectory"),
         ({"task": "reach", "trajectory": "paper"}, "trajectory is not an option of the reach"),
         ({"episode_duration": 1.0}, "episode_duration is not an option of the track task"),
-        ({"encoder_counts": -5}, r"must be a whole number >= 2, or 0 \(no encoder\)"),
+        ({"encoder_counts": -5}, "encoder_counts = -5 counts/rev must be a whole number >= 2"),
     ],
 )
 def test_bad_options_are_one_line_errors(options, message):

@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 
 from helpers import compile_shared, random_states, run_cli
+from maryland import Controller, PIDGains, Sampling
 from maryland.runtime.interop.c_export import README, SOURCE, STATUS_CODES, export_c
+from maryland.runtime.loop.graph import PID_CONFIG
+from maryland.runtime.loop.settings import flat
 from maryland.runtime.model.params import PARAM_NAMES
 
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -42,12 +45,19 @@ class Params(ctypes.Structure):
 
 
 class PidConfig(ctypes.Structure):
-    """maryland_pid_config."""
+    """maryland_pid_config: `PID_CONFIG`'s settings, by name."""
 
-    _fields_ = [
-        (n, ctypes.c_double)
-        for n in ("K_i", "K_p", "K_d", "period", "derivative_filter", "voltage_limit")
-    ]
+    _fields_ = [(n, ctypes.c_double) for n in PID_CONFIG.names]
+
+
+def _config(K_i, K_p, K_d, period=1e-3, **given) -> PidConfig:
+    """A config of the gains (V/(rad s), V/rad, V s/rad) and sample period (s), the other
+    settings ``given`` by name or their declared defaults (a discrete controller's)."""
+    controller = Controller(PIDGains(K_i, K_p, K_d), Sampling(1000.0))
+    holders = (controller.gains, controller, controller.sampling)
+    values = {s.name: v for holder in holders for s, v in flat(holder)}
+    values |= {"period": period, **given}
+    return PidConfig(**{name: values[name] for name in PID_CONFIG.names})
 
 
 class PidState(ctypes.Structure):
@@ -188,7 +198,7 @@ def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing):
     c = np.genfromtxt(tmp_path / "run.csv", delimiter=",", names=True)
     robot = Robot.preset("maryland")
     gains = PIDGains(10.0, 16.78, 3.0) if sensing else paper_gains(robot.params)
-    controller = Controller(gains, mode="discrete", rate=1000.0, **sensing)
+    controller = Controller(gains, Sampling(1000.0, **sensing))
     expected = simulate(robot, RunSettings(paper_trajectory(), controller))
     assert len(c) == len(expected.t)
     assert np.abs(c["t"] - expected.t).max() <= 1e-9
@@ -204,10 +214,10 @@ def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing):
 def test_the_pid_refuses_a_bad_config(library):
     voltage, state = _array(np.zeros(3), 3), PidState()
     zero, one = _array(np.zeros(3), 3), _array(np.ones(3), 3)
-    bad = PidConfig(10.0, 16.0, 10.0, 0.0, 0.0, 24.0)  # period 0
+    bad = _config(10.0, 16.0, 10.0, period=0.0, voltage_limit=24.0)  # period 0
     assert library.maryland_pid_step(ctypes.byref(bad), ctypes.byref(state), one, zero, None,
                                      voltage) == STATUS_CODES["MARYLAND_BAD_CONFIG"]  # fmt: skip
-    limited = PidConfig(10.0, 16.0, 10.0, 1e-3, 0.0, 5.0)
+    limited = _config(10.0, 16.0, 10.0, voltage_limit=5.0)
     for _ in range(3):  # saturated and pushing further: the integral is held
         assert library.maryland_pid_step(ctypes.byref(limited), ctypes.byref(state), one, zero,
                                          None, voltage) == 0  # fmt: skip
@@ -235,7 +245,7 @@ def test_a_baked_export_computes_the_same_with_fewer_operations(tmp_path, maryla
 
 def test_the_sampled_continuous_pid_is_the_simulators_law(library, maryland):
     """K_i = 0: the voltage of every row of a continuous run, from its theta1 and theta1_dot."""
-    from maryland import Controller, PIDGains, RunSettings, simulate
+    from maryland import RunSettings, simulate
     from maryland.runtime.sim.run_inputs import reference_inputs
     from maryland.runtime.sim.trajectory import Sequence, hold, line
 
@@ -246,7 +256,7 @@ def test_the_sampled_continuous_pid_is_the_simulators_law(library, maryland):
     theta1_dot = np.einsum("nij,nj->ni", maryland.jacobian(run.p), run.p_dot)
 
     config, state, voltage = (
-        PidConfig(0.0, 16.78, 10.03, 1e-3, 0.0, 1.0),
+        _config(0.0, 16.78, 10.03, voltage_limit=1.0),
         PidState(),
         _array(np.zeros(3), 3),
     )
@@ -256,7 +266,7 @@ def test_the_sampled_continuous_pid_is_the_simulators_law(library, maryland):
             _array(run.theta1[k], 3), _array(theta1_dot[k], 3), _array(u[k, 6:9], 3), voltage,
         )  # fmt: skip
         assert status == 0 and np.allclose(np.array(voltage), run.voltage[k], rtol=0, atol=1e-12)
-    integrating = PidConfig(10.0, 0.0, 0.0, 1e-3, 0.0, 24.0)
+    integrating = _config(10.0, 0.0, 0.0, voltage_limit=24.0)
     state, error = PidState(), np.array([0.01, -0.02, 0.0])
     for _ in range(2):
         library.maryland_pid_continuous_step(

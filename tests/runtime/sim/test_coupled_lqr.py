@@ -22,14 +22,15 @@ from maryland import (
     Params,
     Robot,
     RunSettings,
+    Sampling,
     UnreachableError,
     paper_gains,
     paper_trajectory,
     simulate,
 )
+from maryland.runtime.loop.settings import CoupledGains
 from maryland.runtime.sim.coupled_lqr import coupled_lqr
 from maryland.runtime.sim.run_gradient import run_cost
-from maryland.runtime.sim.settings import CoupledGains
 from maryland.runtime.studies.gain_descent import descend_gains
 
 SHORT = short_trajectory()
@@ -39,7 +40,7 @@ SHORT = short_trajectory()
     "options",
     [
         {},
-        {"mode": "discrete", "rate": 500.0, "derivative_filter": 0.002},
+        {"sampling": Sampling(500.0, 0.002)},
         {"voltage_limit": 0.9},
         {"motor": Motor(armature=Armature(1.0, 1e-3, 0.99, 0.1))},
     ],

@@ -16,6 +16,7 @@ from maryland import (
     ParameterError,
     PIDGains,
     RunSettings,
+    Sampling,
     paper_gains,
     paper_trajectory,
     simulate,
@@ -61,7 +62,7 @@ def test_a_step_beyond_rk4s_limit_is_named(maryland, gains):
 
 
 def test_a_too_slow_sampled_loop_is_named_with_a_rate_that_works(maryland, gains):
-    message = _failure(maryland, Controller(gains, mode="discrete", rate=100))
+    message = _failure(maryland, Controller(gains, sampling=Sampling(rate=100)))
     assert "the sampled loop at 100 Hz is unstable on the trajectory" in message
     assert "raise the controller rate to 500 Hz or more (every 2 steps)" in message
 
@@ -70,12 +71,12 @@ def test_the_sampled_loop_radius_predicts_the_nonlinear_runs(maryland, gains):
     """At dt = 1 ms: 1000/3 Hz is above 1 and its full run diverges; 500 Hz is below and holds."""
     radius = {}
     for rate in (1000 / 3, 500):
-        settings = RunSettings(paper_trajectory(), Controller(gains, mode="discrete", rate=rate))
+        settings = RunSettings(paper_trajectory(), Controller(gains, sampling=Sampling(rate=rate)))
         radius[rate], _ = sampled_loop_radius(maryland, settings)
     assert radius[1000 / 3] > 1.0 > radius[500]
-    _failure(maryland, Controller(gains, mode="discrete", rate=1000 / 3))
+    _failure(maryland, Controller(gains, sampling=Sampling(rate=1000 / 3)))
     held = simulate(
-        maryland, RunSettings(paper_trajectory(), Controller(gains, mode="discrete", rate=500))
+        maryland, RunSettings(paper_trajectory(), Controller(gains, sampling=Sampling(rate=500)))
     )
     assert held.metrics.max_position_distance_m < 0.05
 

@@ -5,7 +5,6 @@ the nonlinear run with a delay on either side of the common delay margin."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -23,6 +22,7 @@ from maryland import (
     PIDGains,
     Robot,
     RunSettings,
+    Sampling,
     simulate,
 )
 from maryland.runtime.sim.margins import (
@@ -98,16 +98,15 @@ def test_continuous_margins_are_a_brute_force_sweep_of_the_joint_space_loop(mary
     assert len(found.gain_margins) == 1 and found.gain_margins[0] < 1.0  # gravity: a lower one
 
 
-@pytest.mark.parametrize(
-    "controller",
-    [Controller(PAPER), Controller(PIDGains(10.0, 16.78, 3.0), mode="discrete", rate=1000.0,
-                                   delay_samples=1, derivative_filter=0.002)],
-    ids=["continuous", "discrete"],
-)  # fmt: skip
+#: A discrete controller one sample late, its derivative filtered (2 ms).
+DELAYED = Controller(PIDGains(10.0, 16.78, 3.0), Sampling(1000.0, 0.002, delay_samples=1))
+
+
+@pytest.mark.parametrize("controller", [Controller(PAPER), DELAYED], ids=["continuous", "discrete"])
 def test_margins_agree_with_python_control(maryland, controller):
     settings = _held(controller)
     loop = linear_loops(maryland, settings, POSE[None])[0]
-    period = None if controller.mode.value == "continuous" else 1.0 / controller.rate
+    period = None if controller.sampling is None else 1.0 / controller.sampling.rate
     for index in range(3):
         found = loop_margins(loop, index)
         A, b, k = loop.broken(index)
@@ -157,9 +156,7 @@ def test_a_gain_margin_puts_the_sampled_loop_on_the_unit_circle(maryland):
     """The discrete margins and the divergence diagnosis's sampled loop are one model: loop
     1's gain scaled by each of its gain margins leaves the loop's spectral radius at 1;
     where the loop is unstable as it is, the disk margin is 0."""
-    controller = Controller(PIDGains(10.0, 16.78, 3.0), mode="discrete", rate=1000.0,
-                            delay_samples=1, derivative_filter=0.002)  # fmt: skip
-    loop = linear_loops(maryland, _held(controller), POSE[None])[0]
+    loop = linear_loops(maryland, _held(DELAYED), POSE[None])[0]
     found = loop_margins(loop, 0)
     assert len(found.gain_margins) == 2 and found.gain_margins[0] < 1.0 < found.gain_margins[1]
     for gain in found.gain_margins:
@@ -167,7 +164,7 @@ def test_a_gain_margin_puts_the_sampled_loop_on_the_unit_circle(maryland):
         K[0] *= gain
         radius = np.abs(np.linalg.eigvals(loop.A + loop.B @ K)).max()
         assert radius == pytest.approx(1.0, abs=1e-8)
-    unstable = Controller(PAPER, mode="discrete", rate=500.0, delay_samples=2)
+    unstable = Controller(PAPER, sampling=Sampling(rate=500.0, delay_samples=2))
     loop = linear_loops(maryland, _held(unstable), POSE[None])[0]
     assert np.abs(np.linalg.eigvals(loop.A + loop.B @ loop.K)).max() > 1.0
     assert loop_margins(loop, 0).disk_margin == 0.0
@@ -178,11 +175,11 @@ def test_the_common_delay_margin_is_where_the_nonlinear_run_diverges(maryland):
     """500 Hz, the paper's gains: the margin lies between one and two periods of delay
     (the resolution a whole-period delay allows); held at the pose, the run with one
     period is stable and the run with two diverges."""
-    controller = Controller(PAPER, mode="discrete", rate=500.0)
+    controller = Controller(PAPER, sampling=Sampling(rate=500.0))
     loop = linear_loops(maryland, _held(controller), POSE[None])[0]
     margin, period = common_delay_margin(loop), 1.0 / 500.0
     assert period < margin < 2 * period
-    late = [dataclasses.replace(controller, delay_samples=k) for k in (1, 2)]
+    late = [Controller(PAPER, Sampling(500.0, delay_samples=k)) for k in (1, 2)]
     result = simulate(maryland, _held(late[0], duration=3.0))  # the fall of its first period
     error = np.abs(result.theta1 - result.theta_ref).max(axis=1)
     assert error[-500:].max() < 0.75 * error[1000:1500].max()  # dying out (the slow pole)
@@ -210,8 +207,7 @@ def test_dry_friction_is_left_out_of_the_frozen_loop_and_viscous_kept(maryland_p
     are those with the viscous part alone, which moves them."""
     from maryland.runtime.model.params import Friction
 
-    controller = Controller(PIDGains(10.0, 16.78, 3.0), mode="discrete", rate=1000.0,
-                            delay_samples=1, derivative_filter=0.002)  # fmt: skip
+    controller = DELAYED
     found = {}
     for name, friction in {
         "dry": Friction(viscous=0.003, coulomb=0.02, static=0.03),

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from helpers import short_trajectory
-from maryland import Armature, Controller, Motor, RunSettings, paper_gains, simulate
+from maryland import Armature, Controller, Motor, RunSettings, Sampling, paper_gains, simulate
 from maryland.runtime.sim.run_inputs import REFERENCES, ReferenceCache, reference_inputs
 from maryland.runtime.sim.trajectory import Scaled
 
@@ -41,7 +41,7 @@ def test_what_the_reference_depends_on_is_in_its_key(maryland, settings):
         dataclasses.replace(settings, motor=Motor(armature=Armature(1.0, 1e-3, 0.99, 0.99))),
         dataclasses.replace(
             settings,
-            controller=dataclasses.replace(settings.controller, mode="discrete", rate=500.0),
+            controller=dataclasses.replace(settings.controller, sampling=Sampling(500.0)),
         ),
         dataclasses.replace(settings, dt=5e-4),
         dataclasses.replace(settings, trajectory=Scaled(settings.trajectory, 0.5)),

@@ -21,6 +21,7 @@ from maryland import (
     ParameterError,
     PIDGains,
     RunSettings,
+    Sampling,
     SingleLinkModel,
     lqr_pid,
     paper_gains,
@@ -44,7 +45,7 @@ def test_the_cost_is_the_runs_own_metric(maryland, settings, cost):
 @pytest.mark.parametrize("mode", ["continuous", "discrete"])
 def test_gain_derivatives_match_central_differences(maryland, settings, mode):
     gains = settings.controller.gains
-    controller = Controller(gains, mode=mode, rate=1000.0 if mode == "discrete" else None)
+    controller = Controller(gains, sampling=Sampling(1000.0) if mode == "discrete" else None)
     settings = dataclasses.replace(settings, controller=controller)
     exact = run_cost(maryland, settings).d_gains
     for name, value in dataclasses.asdict(gains).items():

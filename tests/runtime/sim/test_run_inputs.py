@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from helpers import short_trajectory
-from maryland import Controller, RunSettings, UnreachableError, paper_gains
+from maryland import Controller, RunSettings, Sampling, UnreachableError, paper_gains
 from maryland.runtime.sim.run_inputs import (
     REFERENCES,
     _robot_reference,
@@ -26,8 +26,8 @@ AGREEMENT = 1e-12
 
 
 def _settings(params, feedforward: str, mode: str, trajectory=None) -> RunSettings:
-    rate = 500.0 if mode == "discrete" else None
-    controller = Controller(paper_gains(params), feedforward=feedforward, mode=mode, rate=rate)
+    sampling = Sampling(500.0) if mode == "discrete" else None
+    controller = Controller(paper_gains(params), sampling, feedforward=feedforward)
     return RunSettings(trajectory or short_trajectory(), controller)
 
 

@@ -29,7 +29,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory
+from maryland import Controller, Robot, RunSettings, Sampling, paper_gains, paper_trajectory
 from maryland.runtime.model.manifest import load_manifest
 from maryland.runtime.model.params import MASS_NAMES, PARAM_NAMES, Friction
 from maryland.runtime.sim import executor, run_library
@@ -85,7 +85,7 @@ def case(request, maryland):
         # The paper run peaks at 1.21 V: at 1.0 V every variant saturates (and holds).
         controller = dataclasses.replace(controller, voltage_limit=1.0)
     if request.param == "discrete":
-        controller = dataclasses.replace(controller, mode="discrete", rate=1000.0)
+        controller = dataclasses.replace(controller, sampling=Sampling(1000.0))
     settings = RunSettings(paper_trajectory(), controller)
     batch = _variants(maryland, settings)
     return batch, execute(batch, engine="casadi", threads=2)

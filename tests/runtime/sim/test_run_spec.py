@@ -55,7 +55,7 @@ def test_the_command_line_toml_and_python_describe_a_run_alike(tmp_path):
 def test_every_setting_is_an_option_and_every_vector_entry_has_a_name():
     fields = {f.name: f for f in dataclasses.fields(RunSpec)}
     assert set(RUN_OPTIONS) == set(fields)
-    entries = {e for f in fields.values() for e in f.metadata["elements"]}
+    entries = {e for f in fields.values() for e in f.metadata["about"].elements}
     scalars = {name for name in fields if name in SETTINGS}
     assert set(ROW_SETTINGS) <= entries | scalars  # what a batch varies, a run can say
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from helpers import run_cli, short_trajectory
-from maryland import Controller, Motor, ParameterError, PIDGains, RunSettings, simulate
+from maryland import Controller, Motor, ParameterError, PIDGains, RunSettings, Sampling, simulate
 from maryland.runtime.loop.structure import MAX_DELAY_SAMPLES, needs_general
 from maryland.runtime.sim.executor import execute
 from maryland.runtime.sim.noise import loop_draws, noise_inputs, standard_draws, variant_seeds
@@ -23,8 +23,7 @@ RATE, FILTER = 1000.0, 0.002
 
 
 def _settings(gains=GAINS, motor=None, seed=0, **sensing) -> RunSettings:
-    controller = Controller(gains, mode="discrete", rate=RATE, derivative_filter=FILTER,
-                            **sensing)  # fmt: skip
+    controller = Controller(gains, Sampling(RATE, FILTER, **sensing))
     return RunSettings(short_trajectory(), controller, motor or Motor(), seed=seed)
 
 
@@ -33,13 +32,13 @@ def _replayed_voltage(result, settings: RunSettings) -> np.ndarray:
     angles: the encoder's rounding of theta1 plus the seed's draws (the loop's own, which
     `test_the_loops_draws_are_the_definitions_in_every_build` checks), the filtered
     difference, the anti-windup, the delay line; the voltage at each row, (N + 1, 3)."""
-    controller = settings.controller
+    controller, sampling = settings.controller, settings.controller.sampling
     gains = controller.gains
-    period, filter_time = 1.0 / RATE, controller.derivative_filter
-    counts, sigma = controller.encoder_counts, controller.noise_std
+    period, filter_time = 1.0 / RATE, sampling.derivative_filter
+    counts, sigma = sampling.encoder_counts, sampling.noise_std
     draws = loop_draws(settings.seed, len(result.t)) if sigma else np.zeros((len(result.t), 3))
     integral, derivative, previous = np.zeros(3), np.zeros(3), np.zeros(3)
-    pending = [np.zeros(3)] * controller.delay_samples
+    pending = [np.zeros(3)] * sampling.delay_samples
     applied = []
     for k in range(len(result.t)):
         angle = result.theta1[k] + sigma * draws[k]
@@ -93,9 +92,11 @@ def test_the_measured_angles_are_what_the_controller_read(maryland):
     results.csv's theta1_measured columns hold."""
     settings = _settings(PIDGains(0.0, 16.78, 0.0), seed=2, encoder_counts=2**14,
                          noise_std=2e-4)  # fmt: skip
+    sampling = dataclasses.replace(settings.controller.sampling, rate=500.0)
     settings = dataclasses.replace(
-        settings, controller=dataclasses.replace(settings.controller, rate=500.0), duration=0.3
-    )
+        settings, controller=dataclasses.replace(settings.controller, sampling=sampling),
+        duration=0.3,
+    )  # fmt: skip
     result = simulate(maryland, settings)
     measured = result.measured_theta1()
     samples = slice(0, None, 2)
@@ -190,7 +191,7 @@ def test_a_run_without_an_encoder_gives_back_its_settings(maryland):
     settings = _settings(noise_std=1e-4, delay_samples=2)
     assert with_settings(settings, setting_values(settings)) == settings
     coded = _settings(encoder_counts=1024)
-    assert with_settings(coded, {"K_p": 15.0}).controller.encoder_counts == 1024
+    assert with_settings(coded, {"K_p": 15.0}).controller.sampling.encoder_counts == 1024
 
 
 def test_the_draws_are_standard_normal_and_independent_across_variants():
@@ -252,8 +253,7 @@ def test_the_loop_draws_a_sample_at_each_of_its_controllers_ticks(maryland):
     """A 250 Hz controller on the 1 ms step samples every fourth row: the whole-run C's
     own draws (a lane's next sample at each tick) give the voltage that CasADi's engine
     gives from the definition's draws placed at the ticks (`noise_inputs`)."""
-    controller = Controller(GAINS, mode="discrete", rate=250.0, derivative_filter=0.01,
-                            noise_std=3e-4)  # fmt: skip
+    controller = Controller(GAINS, Sampling(250.0, 0.01, noise_std=3e-4))  # fmt: skip
     settings = RunSettings(short_trajectory(), controller, Motor(), seed=11)
     reference = reference_inputs(maryland, settings)
     run = prepare_run(reference, maryland.params, settings)
@@ -262,7 +262,10 @@ def test_the_loop_draws_a_sample_at_each_of_its_controllers_ticks(maryland):
         for engine in ("generated", "casadi")
     ]
     assert np.abs(voltages[0] - voltages[1]).max() < 1e-9
-    quiet = dataclasses.replace(settings, controller=dataclasses.replace(controller, noise_std=0))
+    silent = dataclasses.replace(controller.sampling, noise_std=0)
+    quiet = dataclasses.replace(
+        settings, controller=dataclasses.replace(controller, sampling=silent)
+    )
     assert np.abs(voltages[0] - simulate(maryland, quiet).voltage).max() > 1e-3
 
 
@@ -285,11 +288,8 @@ def test_a_sweep_resumed_or_split_keeps_each_variants_noise(tmp_path):
 
 def test_the_chatter_is_the_rms_change_per_sample(maryland):
     for rate in (1000.0, 250.0):  # (250 Hz: the voltage held 4 steps, counted per sample)
-        settings = dataclasses.replace(
-            _settings(encoder_counts=4096),
-            controller=dataclasses.replace(_settings().controller, rate=rate,
-                                           encoder_counts=4096),
-        )  # fmt: skip
+        sampling = Sampling(rate, FILTER, encoder_counts=4096)
+        settings = dataclasses.replace(_settings(), controller=Controller(GAINS, sampling))
         result = simulate(maryland, settings)
         changes = np.diff(result.voltage[:: settings.period_steps], axis=0)
         samples = settings.steps // settings.period_steps
@@ -378,7 +378,7 @@ def test_the_sampled_loop_with_the_delay_predicts_the_divergence(maryland):
     from maryland.runtime.sim.linearisation import sampled_loop_radius
 
     def paper_run(gains, delay):
-        controller = Controller(gains, mode="discrete", rate=RATE, delay_samples=delay)
+        controller = Controller(gains, sampling=Sampling(rate=RATE, delay_samples=delay))
         return RunSettings(paper_trajectory(), controller)
 
     paper = paper_gains(maryland.params)

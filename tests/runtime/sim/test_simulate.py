@@ -21,6 +21,7 @@ from maryland import (
     PIDGains,
     Robot,
     RunSettings,
+    Sampling,
     SingleLinkModel,
     UnreachableError,
     lqr_pid,
@@ -99,7 +100,7 @@ def test_discrete_controller_converges_to_the_continuous_one(maryland, gains):
     continuous = run(maryland, Controller(gains), dt=2e-4)
     gaps = []
     for rate in (500, 1000, 2500, 5000):
-        discrete = run(maryland, Controller(gains, mode="discrete", rate=rate), dt=2e-4)
+        discrete = run(maryland, Controller(gains, sampling=Sampling(rate=rate)), dt=2e-4)
         gaps.append(np.abs(discrete.theta1 - continuous.theta1).max())
     assert all(later < earlier for earlier, later in itertools.pairwise(gaps))
     assert gaps[-1] < 0.2 * gaps[0]
@@ -108,7 +109,7 @@ def test_discrete_controller_converges_to_the_continuous_one(maryland, gains):
 def test_a_too_slow_discrete_controller_is_reported_as_divergence(maryland, gains):
     """Below ~500 Hz the paper's K_d with a plain difference is unstable (fast pole -506 1/s)."""
     with pytest.raises(DivergenceError, match=r"diverged at t = \d+\.\d+ s"):
-        run(maryland, Controller(gains, mode="discrete", rate=100))
+        run(maryland, Controller(gains, sampling=Sampling(rate=100)))
 
 
 def test_metrics_and_outputs(tmp_path, paper_run):
@@ -181,7 +182,7 @@ def test_voltage_limit_is_respected_and_its_saturation_timed(maryland, gains, pa
     assert longest > 10  # the paper run peaks at 1.21 V: at 1.0 V it saturates a while
     assert limited.metrics.longest_saturation_s == pytest.approx(longest * 1e-3, rel=1e-12)
     assert paper_run.metrics.longest_saturation_s == 0.0  # no limit, never saturated
-    sampled = run(maryland, Controller(gains, voltage_limit=1.0, mode="discrete", rate=500.0))
+    sampled = run(maryland, Controller(gains, sampling=Sampling(rate=500.0), voltage_limit=1.0))
     expected = _longest_at(sampled.voltage, 1.0) * 1e-3
     assert expected > 0 and sampled.metrics.longest_saturation_s == pytest.approx(expected)
 
@@ -215,14 +216,12 @@ def test_bad_steps_are_refused(gains, kwargs, message):
 
 
 def test_bad_controller_settings_are_refused(gains, maryland_params):
-    with pytest.raises(ParameterError, match=r"a discrete controller needs its rate in Hz"):
-        Controller(gains, mode="discrete")
     with pytest.raises(ParameterError, match=r"rate = -5 Hz must be a positive"):
-        Controller(gains, mode="discrete", rate=-5)
-    with pytest.raises(ParameterError, match=r"rate = 500 Hz is for mode = discrete"):
-        Controller(gains, rate=500)  # a continuous PID would ignore it
-    with pytest.raises(ParameterError, match=r"derivative_filter = 0.01 s is for mode = disc"):
-        Controller(gains, derivative_filter=0.01)
+        Controller(gains, sampling=Sampling(rate=-5))
+    with pytest.raises(ParameterError, match=r"derivative_filter = -0.01 s must be a finite"):
+        Controller(gains, sampling=Sampling(1000.0, derivative_filter=-0.01))
+    with pytest.raises(ParameterError, match=r"sampling = str: a Controller takes a Sampling"):
+        Controller(gains, sampling="discrete")  # (the files' and options' words are RunSpec's)
     with pytest.raises(ParameterError, match=r"gains = LQRTuning \(an LQRTuning: pass its \.gains"):
         Controller(lqr_pid(SingleLinkModel.from_params(maryland_params)))
     with pytest.raises(ParameterError, match=r"voltage_limit = -1"):
@@ -233,11 +232,11 @@ def test_bad_controller_settings_are_refused(gains, maryland_params):
 
 def test_rate_must_divide_into_steps_and_the_suggested_rate_passes(gains):
     with pytest.raises(ParameterError, match=r"rate = 300 Hz: its period .* whole number of steps"):
-        RunSettings(paper_trajectory(), Controller(gains, mode="discrete", rate=300))
+        RunSettings(paper_trajectory(), Controller(gains, sampling=Sampling(rate=300)))
     with pytest.raises(ParameterError) as refused:
-        RunSettings(paper_trajectory(), Controller(gains, mode="discrete", rate=333.333))
+        RunSettings(paper_trajectory(), Controller(gains, sampling=Sampling(rate=333.333)))
     suggested = float(str(refused.value).split("e.g. rate = ")[1].split(" Hz")[0])
-    settings = RunSettings(paper_trajectory(), Controller(gains, mode="discrete", rate=suggested))
+    settings = RunSettings(paper_trajectory(), Controller(gains, sampling=Sampling(rate=suggested)))
     assert settings.period_steps == 3 and settings.controller_rate == pytest.approx(1000 / 3)
 
 

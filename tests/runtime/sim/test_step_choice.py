@@ -19,6 +19,7 @@ from maryland import (
     DivergenceError,
     PIDGains,
     RunSettings,
+    Sampling,
     StepLimitError,
     paper_gains,
     paper_trajectory,
@@ -81,7 +82,7 @@ def test_the_chosen_step_is_as_accurate_as_promised(maryland, paper_settings, pa
 
 def test_a_discrete_controller_gets_a_step_that_divides_its_period(maryland, paper_settings):
     discrete = dataclasses.replace(
-        paper_settings, controller=Controller(paper_settings.controller.gains, "discrete", 500.0)
+        paper_settings, controller=Controller(paper_settings.controller.gains, Sampling(500.0))
     )
     choice = choose_step(maryland, discrete)
     period_steps = (1 / 500.0) / choice.dt

@@ -13,6 +13,7 @@ from maryland import (
     PIDGains,
     Robot,
     RunSettings,
+    Sampling,
     Variant,
     paper_gains,
     simulate,
@@ -72,7 +73,7 @@ def test_failed_variants_are_reported_and_do_not_stop_the_batch(maryland_params,
 
 
 def test_diverging_variants_fail_alone_with_the_single_runs_message(maryland, settings, gains):
-    slow = dataclasses.replace(settings, controller=Controller(gains, mode="discrete", rate=100))
+    slow = dataclasses.replace(settings, controller=Controller(gains, sampling=Sampling(rate=100)))
     # At 100 Hz the paper's K_d (fast pole -506 1/s) is unstable; K_d = 1 (pole ~ -50 1/s) is not.
     soft = PIDGains(gains.K_i, gains.K_p, 1.0)
     variants = [Variant(maryland.params), Variant(maryland.params, gains=soft)]
