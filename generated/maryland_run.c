@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:299a0e15681431b511d3384ec8f0997401c54f9c78a5cdf433986db36efe71ee
+ * Input hash: sha256:75cbcffd61c87e5be0948418c00127266ec59ee0283b59af421fa64ff7f15e70
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3277 instructions

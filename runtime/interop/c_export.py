@@ -39,6 +39,7 @@ closed loop of ``maryland simulate --mode discrete`` in C.
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -47,6 +48,8 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..loop.graph import (
+    CONTINUOUS_LAW,
+    DISCRETE_LAW,
     PID_CONFIG,
     PID_MEMORY,
     build_pid_continuous_sample,
@@ -178,6 +181,17 @@ def _header(params: Params, counts: dict[str, int], bake: bool, switches: str) -
         f"#define MARYLAND_P_{name.upper()} {k}" for k, name in enumerate(PARAM_NAMES)
     )
     codes = "\n".join(f"#define {name} {value}" for name, value in STATUS_CODES.items())
+    discrete_comment = _comment(
+        "The discrete PID of `maryland simulate --mode discrete`, one call per sample of "
+        f"period T, e = theta_ref - theta1: {DISCRETE_LAW}; the integral is held per channel "
+        "while its voltage saturates in the direction e pushes (anti-windup)."
+    )
+    continuous_comment = _comment(
+        "The continuous PID of `maryland simulate` (the paper's), sampled: with a measured or "
+        f"estimated joint velocity theta1_dot, {CONTINUOUS_LAW}, then z += T e (held per "
+        "channel while saturated in the direction e pushes). The derivative filter and "
+        "error_previous/derivative of the state are unused."
+    )
     return f"""/* maryland_export.h: standalone C99 kinematics and dynamics of the Maryland
  * (Tsai-Stamper) manipulator architecture, exported by maryland {PACKAGE_VERSION} for the
  * robot "{params.name}". SI units throughout; see README.md. Reentrant: no global mutable
@@ -247,10 +261,7 @@ int maryland_forward_dynamics(const maryland_params *params, const double p[3],
 #endif
 
 #if MARYLAND_WITH_PID
-/* The discrete PID of `maryland simulate --mode discrete`, one call per sample: at sample
- * time T, e = theta_ref - theta1, the integral z += T e (held per channel while its voltage
- * saturates in the direction e pushes: anti-windup), the filtered difference
- * D = (T_f D + K_d (e - e_prev)) / (T_f + T), V = sat(K_i z + K_p e + D + v_ff). */
+{discrete_comment}
 typedef struct {{
 {_config_fields()}
 }} maryland_pid_config;
@@ -266,10 +277,7 @@ int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *sta
                       const double theta_ref[3], const double theta1[3], const double v_ff[3],
                       double voltage[3]);
 
-/* The continuous PID of `maryland simulate` (the paper's), sampled: with a measured or
- * estimated joint velocity theta1_dot, V = sat(K_i z + K_p e + K_d (theta_dot_ref -
- * theta1_dot) + v_ff), then z += T e (held per channel while saturated in the direction e
- * pushes). The derivative filter and error_previous/derivative of the state are unused. */
+{continuous_comment}
 int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid_state *state,
                                  const double theta_ref[3], const double theta_dot_ref[3],
                                  const double theta1[3], const double theta1_dot[3],
@@ -464,6 +472,12 @@ def _unpack(vector: str, layout: Layout, owner: str) -> str:
         f"{block.stop - block.start} * sizeof(double));"
         for name, block in layout.slices.items()
     )
+
+
+def _comment(text: str) -> str:
+    """``text`` as a C comment of lines within 92 columns."""
+    lines = textwrap.wrap(text, 88)
+    return "/* " + "\n * ".join(lines) + " */"
 
 
 def _c_number(value: float) -> str:

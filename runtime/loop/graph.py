@@ -75,6 +75,16 @@ PID_CONFIG = Layout(
 )  # fmt: skip
 
 
+#: The PID laws as the C export's header states them (derive/CONVENTIONS.md section 5):
+#: e = theta_ref - theta1 (measured), z the integral, T the period, T_f the filter's time.
+CONTINUOUS_LAW = "V = sat(K_i z + K_p e + K_d (theta_dot_ref - theta1_dot) + v_ff)"
+DISCRETE_LAW = (
+    "z += T e, D = (T_f D + K_d (e - e_prev)) / (T_f + T), V = sat(K_i z + K_p e + D + v_ff)"
+)
+#: The continuous law's inputs besides its config, each 3 (rad s, rad, rad/s, rad, rad/s, V).
+CONTINUOUS_LAW_INPUTS = ("integral", "theta_ref", "theta_dot_ref", "theta1", "theta1_dot", "v_ff")
+
+
 @cache
 def model_functions() -> dict[str, ca.Function]:
     """The model's SX functions by name, from the generated serialised ones (loaded once)."""
@@ -187,11 +197,18 @@ class _Loop:
         return rates, tau, lam
 
     def continuous_law(
-        self, integral: ca.SX, error: ca.SX, error_dot: ca.SX, v_ff: ca.SX
+        self, integral: ca.SX, reference: dict[str, ca.SX], theta1: ca.SX, theta1_dot: ca.SX
     ) -> tuple[ca.SX, ca.SX]:
-        """The continuous PID: the raw voltage and the saturated one."""
-        raw = self.gain("i", integral) + self.gain("p", error) + self.gain("d", error_dot) + v_ff
-        return raw, _saturate(raw, self.k["voltage_limit"])
+        """The continuous PID (`CONTINUOUS_LAW`) at the joint ``reference`` (theta_ref,
+        theta_dot_ref, v_ff): the integral's rate and the saturated voltage."""
+        error = reference["theta_ref"] - theta1
+        error_dot = reference["theta_dot_ref"] - theta1_dot
+        raw = (
+            self.gain("i", integral) + self.gain("p", error) + self.gain("d", error_dot)
+            + reference["v_ff"]
+        )  # fmt: skip
+        limit = self.k["voltage_limit"]
+        return _integrate_unless_winding_up(error, raw, limit), _saturate(raw, limit)
 
     def continuous(
         self, state: dict[str, ca.SX], reference: dict[str, ca.SX]
@@ -199,20 +216,21 @@ class _Loop:
         """Rates of the whole state with the continuous PID; the outputs of `OUTPUTS`
         but the residual and the platform error."""
         theta1, theta1_dot = self.joints(state["p"], state["p_dot"])
-        error = reference["theta_ref"] - theta1
-        error_dot = reference["theta_dot_ref"] - theta1_dot
-        raw, voltage = self.continuous_law(state["integral"], error, error_dot, reference["v_ff"])
+        integral_rate, voltage = self.continuous_law(
+            state["integral"], reference, theta1, theta1_dot
+        )
         rates, tau, lam = self.plant(state, voltage)
-        rates["integral"] = _integrate_unless_winding_up(error, raw, self.k["voltage_limit"])
-        return rates, _outputs(theta1, error, voltage, tau, lam)
+        rates["integral"] = integral_rate
+        return rates, _outputs(theta1, reference["theta_ref"] - theta1, voltage, tau, lam)
 
     def sample(
-        self, memory: dict[str, ca.SX], error: ca.SX, v_ff: ca.SX
+        self, memory: dict[str, ca.SX], theta_ref: ca.SX, measured: ca.SX, v_ff: ca.SX
     ) -> tuple[dict[str, ca.SX], ca.SX]:
-        """One sample of the discrete PID: its memory (`PID_MEMORY`) after the sample and
-        the voltage it holds until the next."""
+        """One sample of the discrete PID (`DISCRETE_LAW`) on the ``measured`` angles: its
+        memory (`PID_MEMORY`) after the sample and the voltage it holds until the next."""
         k = self.k
         period, filter_time, limit = k["period"], k["derivative_filter"], k["voltage_limit"]
+        error = theta_ref - measured
         derivative = (
             filter_time * memory["derivative"] + self.gain("d", error - memory["error_previous"])
         ) / (filter_time + period)
@@ -383,13 +401,13 @@ def build_step(
         theta1, _ = loop.joints(x0["p"], x0["p_dot"])
         tick = reference["tick"]
         error = reference["theta_ref"] - theta1
-        measured_error = error
+        measured = theta1
         if not structure.ideal:  # what the controller sees: the encoder's reading
             measured = loop.measured(theta1, reference["noise"], rounding)
-            measured_error = reference["theta_ref"] - measured
         memory, voltage_new = loop.sample(
-            {name: x0[name] for name in PID_MEMORY.names}, measured_error, reference["v_ff"]
-        )
+            {name: x0[name] for name in PID_MEMORY.names}, reference["theta_ref"], measured,
+            reference["v_ff"],
+        )  # fmt: skip
         line = x0["voltage_pending"]  # (the ideal step carries it unchanged)
         if not structure.ideal:  # the voltage of K samples ago reaches the motor now
             voltage_new, line_after = loop.delayed(voltage_new, line)
@@ -435,7 +453,7 @@ def build_pid_sample() -> ca.Function:
     memory, memory_parts = _symbols("memory", PID_MEMORY)
     theta_ref, theta1, v_ff = (ca.SX.sym(name, 3) for name in ("theta_ref", "theta1", "v_ff"))
     config, settings = _symbols("config", PID_CONFIG)
-    after, voltage = _controller_loop(settings).sample(memory_parts, theta_ref - theta1, v_ff)
+    after, voltage = _controller_loop(settings).sample(memory_parts, theta_ref, theta1, v_ff)
     return ca.Function(
         "pid_sample", [memory, theta_ref, theta1, v_ff, config],
         ca.cse([PID_MEMORY.join(after), voltage]),
@@ -443,23 +461,35 @@ def build_pid_sample() -> ca.Function:
     )  # fmt: skip
 
 
+def build_pid_continuous_law() -> ca.Function:
+    """The paper's continuous PID alone (`CONTINUOUS_LAW`): (integral, theta_ref,
+    theta_dot_ref, theta1, theta1_dot, v_ff, config) -> (integral_rate, voltage), the loop's
+    law (`_Loop.continuous_law`) on a `PID_CONFIG` vector, for python-control's loop
+    (`..sim.control_loop`) and the C export's sampled step."""
+    z, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff = (
+        ca.SX.sym(name, 3) for name in CONTINUOUS_LAW_INPUTS
+    )
+    config, settings = _symbols("config", PID_CONFIG)
+    reference = {"theta_ref": theta_ref, "theta_dot_ref": theta_dot_ref, "v_ff": v_ff}
+    rate, voltage = _controller_loop(settings).continuous_law(z, reference, theta1, theta1_dot)
+    return ca.Function(
+        "pid_continuous_law", [z, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff, config],
+        ca.cse([rate, voltage]), [*CONTINUOUS_LAW_INPUTS, "config"], ["integral_rate", "voltage"],
+    )  # fmt: skip
+
+
 def build_pid_continuous_sample() -> ca.Function:
     """The paper's continuous PID sampled at period T, for a loop that measures the joint
     velocity: (integral, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff, config) ->
-    (integral_next, voltage), the loop's law (`_Loop.continuous_law`) with the integral
-    advanced by rectangles, z += T e, and the loop's anti-windup."""
-    names = ("integral", "theta_ref", "theta_dot_ref", "theta1", "theta1_dot", "v_ff")
-    z, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff = (ca.SX.sym(n, 3) for n in names)
-    config, settings = _symbols("config", PID_CONFIG)
-    error = theta_ref - theta1
-    raw, voltage = _controller_loop(settings).continuous_law(
-        z, error, theta_dot_ref - theta1_dot, v_ff
-    )
-    limit = settings["voltage_limit"]
-    z_next = z + settings["period"] * _integrate_unless_winding_up(error, raw, limit)
+    (integral_next, voltage), `build_pid_continuous_law` with the integral advanced by
+    rectangles, z += T rate."""
+    inputs = [ca.SX.sym(name, 3) for name in CONTINUOUS_LAW_INPUTS]
+    config = ca.SX.sym("config", PID_CONFIG.width)
+    rate, voltage = build_pid_continuous_law()(*inputs, config)
+    z_next = inputs[0] + config[PID_CONFIG["period"]] * rate
     return ca.Function(
-        "pid_continuous_sample", [z, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff, config],
-        ca.cse([z_next, voltage]), [*names, "config"], ["integral_next", "voltage"],
+        "pid_continuous_sample", [*inputs, config], ca.cse([z_next, voltage]),
+        [*CONTINUOUS_LAW_INPUTS, "config"], ["integral_next", "voltage"],
     )  # fmt: skip
 
 

@@ -1,13 +1,14 @@
 """The paper's closed loop as python-control systems: the plant (`Robot.nlsys`) and the
 continuous PID as its own nonlinear system, joined by `control.interconnect`.
 
-The PID is the continuous one of ``maryland simulate`` (derive/CONVENTIONS.md section 5):
-V = K_i z + K_p e + K_d (theta_dot_ref - theta1_dot), e = theta_ref - theta1, clipped at
-the voltage limit, its integral z held while the clipped voltage would push further
-(anti-windup); the reference theta_ref, theta_dot_ref is the inverse kinematics of the
-run's trajectory at each time (its last point held at rest after it ends). The motor is
-tau = K_m V or the run's armature. ``control.input_output_response`` of the loop then
-integrates what ``simulate``'s RK4 does at its step.
+The PID is the continuous one of ``maryland simulate`` (derive/CONVENTIONS.md section
+5), the loop graph's own law (`..loop.graph.build_pid_continuous_law`, evaluated by
+CasADi): `..loop.graph.CONTINUOUS_LAW`, e = theta_ref - theta1, clipped at the voltage
+limit, its integral z held while the clipped voltage would push further (anti-windup);
+the reference theta_ref, theta_dot_ref is the inverse kinematics of the run's trajectory
+at each time (its last point held at rest after it ends). The motor is tau = K_m V or
+the run's armature. ``control.input_output_response`` of the loop then integrates what
+``simulate``'s RK4 does at its step.
 """
 
 from __future__ import annotations
@@ -17,9 +18,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import InputError
+from ..loop.graph import build_pid_continuous_law
 from ..loop.settings import PIDGains
 from ..model.nonlinear_plant import VOLTAGE_NAMES
 from ..model.robot import Robot
+from .run_inputs import pid_config
 from .settings import RunSettings
 from .trajectory import checked_motion
 
@@ -54,13 +57,11 @@ def closed_loop_nlsys(robot: Robot, settings: RunSettings) -> control.Interconne
     named = [what for refuse, what in refused if refuse]
     if named:
         raise InputError(f"closed_loop_nlsys models the paper's continuous PID; not {named[0]}")
-    assert isinstance(gains, PIDGains)  # (refused above otherwise)
     armature = motor.armature
     plant = (
         robot.nlsys("voltage", K_m=motor.K_m) if armature is None
         else robot.nlsys("voltage", armature=(armature.R, armature.L, armature.K_t, armature.K_b))
     )  # fmt: skip
-    limit = controller.voltage_limit
     trajectory = settings.trajectory
 
     def reference(t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -70,20 +71,19 @@ def closed_loop_nlsys(robot: Robot, settings: RunSettings) -> control.Interconne
         velocity = p_dot[0] if moving else np.zeros(3)
         return robot.ik(p[0])[:, 0], robot.jacobian(p[0]) @ velocity
 
+    pid_law, config, no_feedforward = build_pid_continuous_law(), pid_config(settings), np.zeros(3)
+
     def law(t: float, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The integral's rate and the voltage at ``t``."""
         theta_ref, theta_dot_ref = reference(t)
-        error = theta_ref - u[:3]
-        raw = gains.K_i * z + gains.K_p * error + gains.K_d * (theta_dot_ref - u[3:6])
-        return error, raw
+        rate, voltage = pid_law(z, theta_ref, theta_dot_ref, u[:3], u[3:6], no_feedforward, config)
+        return np.asarray(rate).ravel(), np.asarray(voltage).ravel()
 
     def update(t: float, z: np.ndarray, u: np.ndarray, params: Any = None) -> np.ndarray:
-        error, raw = law(t, z, u)
-        winding = (np.abs(raw) > limit) & (error * raw > 0)
-        return np.where(winding, 0.0, error)
+        return law(t, z, u)[0]
 
     def output(t: float, z: np.ndarray, u: np.ndarray, params: Any = None) -> np.ndarray:
-        _, raw = law(t, z, u)
-        return np.clip(raw, -limit, limit)
+        return law(t, z, u)[1]
 
     measured = [*(f"theta1_{i}" for i in (1, 2, 3)), *(f"theta1_dot_{i}" for i in (1, 2, 3))]
     pid = control.nlsys(update, output, states=INTEGRAL_NAMES, inputs=measured,

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..choices import Backend, ControllerMode, Feedforward
 from ..errors import InputError, MarylandError, ParameterError, UnreachableError
-from ..loop.graph import reference_map_name
+from ..loop.graph import PID_CONFIG, reference_map_name
 from ..loop.layout import Layout
 from ..loop.settings import CoupledGains, Motor
 from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
@@ -796,18 +796,36 @@ def initial_states(
     return structure.state.join(blocks)
 
 
-def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndarray:
-    """The step's constants (`LoopStructure.constants`) of ``settings``, by name."""
+def _loop_values(settings: RunSettings) -> dict[str, Any]:
+    """What a loop may read of ``settings`` by constant name: the step, the period and
+    each declared setting the run has (None as its `absent` value: an encoder's 0)."""
     values: dict[str, Any] = {"dt": settings.dt, "period": settings.period_steps * settings.dt}
     for declaration, value in held(settings):
         entries = value if declaration.vector else (value,)
         for setting, entry in zip(declaration.settings, entries, strict=True):
-            values[setting.name] = setting.absent if entry is None else entry  # (encoder: 0)
+            values[setting.name] = setting.absent if entry is None else entry
+    return values
+
+
+def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndarray:
+    """The step's constants (`LoopStructure.constants`) of ``settings``, by name."""
+    values = _loop_values(settings)
     gains = settings.controller.gains
     if isinstance(gains, CoupledGains):
         entries = np.concatenate([matrix.ravel() for matrix in gains.matrices()])
         values.update(zip(structure.gains.names, entries.tolist(), strict=True))
     return np.array([values[name] for name in structure.constants.names])
+
+
+def pid_config(settings: RunSettings) -> np.ndarray:
+    """The independent-joint PID's settings of ``settings`` as `PID_CONFIG` orders them
+    (the config of `..loop.graph.build_pid_continuous_law` and of the C export's PID). A
+    continuous controller's period is the step; the discrete law's settings it has not
+    (its derivative filter) are 0, which its law does not read."""
+    if settings.controller.coupled:
+        raise ParameterError("a coupled law has no PID config: its gains are matrices")
+    values = _loop_values(settings)
+    return np.array([float(values.get(name, 0.0)) for name in PID_CONFIG.names])
 
 
 def constants_rows(
