@@ -3,33 +3,14 @@
 The command line (one option group, `..cli.options.add_run_options`), a
 sweep's ``[base]`` table and the Python API all describe a run with these
 settings, under these names (snake case; on the command line ``--`` and the
-name with dashes: ``voltage_limit`` is ``--voltage-limit``):
+name with dashes: ``voltage_limit`` is ``--voltage-limit``).
 
-=================  ===================================================  ============
-setting            what                                                 default
-=================  ===================================================  ============
-preset / params    the robot: a shipped parameter set or a TOML file    maryland
-trajectory         a preset name or a trajectory TOML file              paper
-trajectory_scale   the trajectory's excursion from its start, scaled    1
-controller         pid (single-link LQR design) or lqr-coupled          pid
-gains              K_i, K_p, K_d (instead of a design)                  the design's
-Q, R, c_d          the LQR design's weights and the single-link damping paper's
-design_pose        where lqr-coupled linearises (m)                     the start
-mode, rate         continuous, or discrete at a rate (Hz)               continuous
-derivative_filter  discrete derivative filter time constant (s)         0
-encoder_counts     discrete: the encoder's counts per revolution         none
-noise_std          discrete: Gaussian noise on the measured angle (rad)  0
-delay_samples      discrete: controller periods until V is applied       0
-seed               the noise's seed (whole number)                      0
-voltage_limit      V                                                    none
-feedforward        none, gravity, computed-torque                       none
-K_m, armature      the motor: tau = K_m V, or an armature R L K_t K_b   K_m = 0.99
-torque_limit       the ideal motor's driver limit (N m)                 none
-current_limit      the armature's driver limit (A)                      none
-dt, duration       RK4 step (s, or "auto") and the run's length (s)     1 ms, the
-                                                                        trajectory's
-initial_offset     the platform's error at t = 0 (m)                    0
-=================  ===================================================  ============
+Each setting is declared once, beside the object a run holds it in: the
+controller's, the sampling's and the motor's in `..loop.settings`, the run's own
+in `.settings.RunSettings`, the rest (the robot, the trajectory, the gains'
+design, the mode) as `RunSpec`'s own fields below. Its name, unit, default, rule
+and help come from there, so ``maryland simulate --help`` is the list of them all,
+with their defaults.
 
 `RunSpec.resolve` makes the run: reads the files (once), designs the gains
 when they are not given (the paper's LQR on the single-link model, or the
