@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:75cbcffd61c87e5be0948418c00127266ec59ee0283b59af421fa64ff7f15e70
+ * Input hash: sha256:3f86e0b05e173d10b0ca11643ee496faf2f4a2cb37128ac7a58d2e42a188ddb0
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -10,14 +10,16 @@ the same graphs is the engine they are tested against. No SymPy.
 One step of length h from t_k (derive/CONVENTIONS.md section 5; e = theta_ref - theta1):
 
 continuous controller (the paper's: integrator state z inside the ODE)
-    V = sat(K_i z + K_p e + K_d e_dot + V_ff),  z_dot = e (held while saturated
-    in the direction e pushes: conditional-integration anti-windup), RK4 over
+    V = sat(K_i z + K_p (b r - y) + K_d (c r_dot - y_dot) + V_ff), r = theta_ref,
+    y = theta1, b and c the setpoint weights (1 and 1: K_p e + K_d e_dot), z_dot = e
+    (held while saturated in the direction e pushes: conditional-integration
+    anti-windup), RK4 over
     x = (p, p_dot, z[, i]) with the reference at t_k, t_k + h/2, t_k + h;
 
 discrete controller (rate 1/T, T a whole number of steps; zero-order hold)
-    at each tick: z += T e, D = (T_f D + K_d (e - e_prev)) / (T_f + T) (a
-    filtered derivative, T_f the filter time constant), V = sat(K_i z + K_p e
-    + D + V_ff) with the same anti-windup; between ticks V is held and RK4
+    at each tick: z += T e, D = (T_f D + K_d (e_d - e_d,prev)) / (T_f + T) (a
+    filtered derivative of e_d = c r - y, T_f the filter time constant), V = sat(K_i z
+    + K_p (b r - y) + D + V_ff) with the same anti-windup; between ticks V is held and RK4
     integrates the plant alone. e is the measured error theta_ref - theta_m: the
     derivative is the filtered difference of measured angles (no tachometer),
     theta_m = Q(theta1 + sigma n) with n the sample's standard normal draw and Q
@@ -63,7 +65,7 @@ from .structure import (
 )
 
 #: The discrete controller's memory between samples, 3 entries each.
-PID_MEMORY = Layout((("integral", 3), ("error_previous", 3), ("derivative", 3)))
+PID_MEMORY = Layout((("integral", 3), ("error_previous", 3), ("derivative", 3)))  # (e_d's)
 #: What the PID's law reads of its settings, one entry each (the C export's PID settings):
 #: the gains, the period, the sampling's settings of the law (not the sensing's, which
 #: the step applies before it) and the controller's.
@@ -77,9 +79,13 @@ PID_CONFIG = Layout(
 
 #: The PID laws as the C export's header states them (derive/CONVENTIONS.md section 5):
 #: e = theta_ref - theta1 (measured), z the integral, T the period, T_f the filter's time.
-CONTINUOUS_LAW = "V = sat(K_i z + K_p e + K_d (theta_dot_ref - theta1_dot) + v_ff)"
+#: b and c: the setpoint weights (`.settings.Controller.setpoint_weights`).
+CONTINUOUS_LAW = (
+    "V = sat(K_i z + K_p (b theta_ref - theta1) + K_d (c theta_dot_ref - theta1_dot) + v_ff)"
+)
 DISCRETE_LAW = (
-    "z += T e, D = (T_f D + K_d (e - e_prev)) / (T_f + T), V = sat(K_i z + K_p e + D + v_ff)"
+    "z += T e, e_d = c theta_ref - theta1, D = (T_f D + K_d (e_d - e_d_prev)) / (T_f + T), "
+    "V = sat(K_i z + K_p (b theta_ref - theta1) + D + v_ff)"
 )
 #: The continuous law's inputs besides its config, each 3 (rad s, rad, rad/s, rad, rad/s, V).
 CONTINUOUS_LAW_INPUTS = ("integral", "theta_ref", "theta_dot_ref", "theta1", "theta1_dot", "v_ff")
@@ -202,9 +208,10 @@ class _Loop:
         """The continuous PID (`CONTINUOUS_LAW`) at the joint ``reference`` (theta_ref,
         theta_dot_ref, v_ff): the integral's rate and the saturated voltage."""
         error = reference["theta_ref"] - theta1
-        error_dot = reference["theta_dot_ref"] - theta1_dot
+        proportional = self.weighted("setpoint_weight_p", reference["theta_ref"], theta1)
+        error_dot = self.weighted("setpoint_weight_d", reference["theta_dot_ref"], theta1_dot)
         raw = (
-            self.gain("i", integral) + self.gain("p", error) + self.gain("d", error_dot)
+            self.gain("i", integral) + self.gain("p", proportional) + self.gain("d", error_dot)
             + reference["v_ff"]
         )  # fmt: skip
         limit = self.k["voltage_limit"]
@@ -231,15 +238,25 @@ class _Loop:
         k = self.k
         period, filter_time, limit = k["period"], k["derivative_filter"], k["voltage_limit"]
         error = theta_ref - measured
+        differenced = self.weighted("setpoint_weight_d", theta_ref, measured)
         derivative = (
-            filter_time * memory["derivative"] + self.gain("d", error - memory["error_previous"])
+            filter_time * memory["derivative"]
+            + self.gain("d", differenced - memory["error_previous"])
         ) / (filter_time + period)
-        raw_without_integral = self.gain("p", error) + derivative + v_ff
+        proportional = self.weighted("setpoint_weight_p", theta_ref, measured)
+        raw_without_integral = self.gain("p", proportional) + derivative + v_ff
         raw = self.gain("i", memory["integral"] + period * error) + raw_without_integral
         integral = memory["integral"] + period * _integrate_unless_winding_up(error, raw, limit)
         voltage = _saturate(self.gain("i", integral) + raw_without_integral, limit)
-        after = {"integral": integral, "error_previous": error, "derivative": derivative}
+        after = {"integral": integral, "error_previous": differenced, "derivative": derivative}
         return after, voltage
+
+    def weighted(self, weight: str, reference: ca.SX, measured: ca.SX) -> ca.SX:
+        """``weight`` r - y, the reference weighted by a setpoint weight; r - y in the ideal
+        step, which assumes the plain PID's weights of 1 (`.settings.Setting.ideal`)."""
+        if self.structure.ideal:
+            return reference - measured
+        return self.k[weight] * reference - measured
 
     def measured(self, theta1: ca.SX, noise: ca.SX, rounding: ca.SX | None = None) -> ca.SX:
         """The angle the discrete controller reads: theta1 plus ``noise_std`` times the

@@ -516,6 +516,10 @@ class Controller:
     voltage_limit : float, V
         Saturation of the motor voltage (inf: none); the integrator stops while
         saturated (anti-windup).
+    setpoint_weights : tuple of 2 float
+        A 2-DOF PID's weights of the reference, b in the P term and c in the D term:
+        V = K_i int(r - y) + K_p (b r - y) + K_d (c r_dot - y_dot), each in [0, 1]; (1, 1)
+        is the plain PID, c = 0 differentiates the measurement alone (no derivative kick).
     feedforward : Feedforward or {"none", "gravity", "computed-torque"}
         Voltage added from the generated inverse dynamics of the reference.
     """
@@ -525,6 +529,13 @@ class Controller:
     voltage_limit: float = setting(
         math.inf, "V", Rule.LIMIT, "motor voltage limit, V", metavar="V", words="none",
         label="voltage limit",
+    )  # fmt: skip
+    setpoint_weights: tuple[float, float] = setting(
+        (1.0, 1.0), "-", Rule.UNIT_INTERVAL,
+        "2-DOF PID: the reference's weight in the P term (b) and in the D term (c; 0: "
+        "derivative on the measurement)", names=("setpoint_weight_p", "setpoint_weight_d"),
+        metavar=("B", "C"), label=("setpoint weight b (P)", "setpoint weight c (D)"), ideal=1.0,
+        why="a weight above 1 overshoots by construction; 0 to 1 is the literature's range",
     )  # fmt: skip
     feedforward: Feedforward = option(  # noqa: RUF009 (a field: its default is the member)
         Feedforward.NONE, "voltage from the generated inverse dynamics", label="feedforward"

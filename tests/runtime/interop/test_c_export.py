@@ -164,25 +164,18 @@ def test_fk_without_a_solution_says_so(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "words, sensing",
-    [([], {}),
+    "words, sensing, weights",
+    [([], {}, (1.0, 1.0)),
      (["--gains", "10", "16.78", "3", "--encoder-counts", "16384", "--delay-samples", "2",
        "--derivative-filter", "0.002"],
-      {"encoder_counts": 16384, "delay_samples": 2, "derivative_filter": 0.002})],
-    ids=["paper", "encoder-and-delay"],
+      {"encoder_counts": 16384, "delay_samples": 2, "derivative_filter": 0.002}, (1.0, 1.0)),
+     (["--gains", "10", "16.78", "3", "--setpoint-weights", "0.6", "0"], {}, (0.6, 0.0))],
+    ids=["paper", "encoder-and-delay", "setpoint-weights"],
 )  # fmt: skip
-def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing):
+def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing, weights):
     """The paper run, discrete PID at 1 kHz (and with 14-bit encoders, two samples of
-    delay): every shared column to 1e-9."""
-    from maryland import (
-        Controller,
-        PIDGains,
-        Robot,
-        RunSettings,
-        paper_gains,
-        paper_trajectory,
-        simulate,
-    )  # fmt: skip
+    delay; with setpoint weights b = 0.6, c = 0): every shared column to 1e-9."""
+    from maryland import Robot, RunSettings, paper_gains, paper_trajectory, simulate
 
     result = run_cli("export-c", *words, "--out", str(tmp_path))
     assert result.returncode == 0, result.stderr
@@ -197,8 +190,8 @@ def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing):
     (tmp_path / "run.csv").write_text(run.stdout)
     c = np.genfromtxt(tmp_path / "run.csv", delimiter=",", names=True)
     robot = Robot.preset("maryland")
-    gains = PIDGains(10.0, 16.78, 3.0) if sensing else paper_gains(robot.params)
-    controller = Controller(gains, Sampling(1000.0, **sensing))
+    gains = PIDGains(10.0, 16.78, 3.0) if words else paper_gains(robot.params)
+    controller = Controller(gains, Sampling(1000.0, **sensing), setpoint_weights=weights)
     expected = simulate(robot, RunSettings(paper_trajectory(), controller))
     assert len(c) == len(expected.t)
     assert np.abs(c["t"] - expected.t).max() <= 1e-9

@@ -42,10 +42,16 @@ def test_the_cost_is_the_runs_own_metric(maryland, settings, cost):
     )
 
 
-@pytest.mark.parametrize("mode", ["continuous", "discrete"])
-def test_gain_derivatives_match_central_differences(maryland, settings, mode):
+@pytest.mark.parametrize(
+    ("mode", "weights"),
+    [("continuous", (1.0, 1.0)), ("discrete", (1.0, 1.0)), ("continuous", (0.6, 0.0)),
+     ("discrete", (0.6, 0.0))],
+    ids=["continuous", "discrete", "continuous-setpoint-weights", "discrete-setpoint-weights"],
+)  # fmt: skip
+def test_gain_derivatives_match_central_differences(maryland, settings, mode, weights):
     gains = settings.controller.gains
-    controller = Controller(gains, sampling=Sampling(1000.0) if mode == "discrete" else None)
+    sampling = Sampling(1000.0) if mode == "discrete" else None
+    controller = Controller(gains, sampling, setpoint_weights=weights)
     settings = dataclasses.replace(settings, controller=controller)
     exact = run_cost(maryland, settings).d_gains
     for name, value in dataclasses.asdict(gains).items():
