@@ -11,7 +11,7 @@ call.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -21,7 +21,22 @@ from .linear_plant import INPUT_NAMES, STATE_NAMES
 if TYPE_CHECKING:
     import control
 
-    from .robot import Robot
+    from .params import Params
+
+
+class PlantModel(Protocol):
+    """What the plant's system reads of a robot (`.robot.Robot` is one): its forward
+    dynamics, inverse kinematics and Jacobian, and its parameters' name. Named here, not
+    imported, so that this module sits below the robot that offers it (`Robot.nlsys`)."""
+
+    params: Params
+
+    def forward_dynamics(self, p: Any, p_dot: Any, tau: Any) -> np.ndarray: ...
+
+    def ik(self, p: Any) -> np.ndarray: ...
+
+    def jacobian(self, p: Any) -> np.ndarray: ...
+
 
 #: What drives the plant.
 PLANT_INPUTS = ("tau", "voltage")
@@ -33,7 +48,7 @@ CURRENT_NAMES = [f"current_{i}" for i in (1, 2, 3)]
 
 
 def plant_nlsys(
-    robot: Robot,
+    robot: PlantModel,
     inputs: str = "tau",
     K_m: float | None = None,
     armature: tuple[float, float, float, float] | None = None,
@@ -57,7 +72,6 @@ def plant_nlsys(
         raise InputError("inputs = 'tau' takes neither K_m nor an armature (the torques drive)")
     if inputs == "voltage" and (K_m is None) == (armature is None):
         raise InputError("inputs = 'voltage' takes K_m (tau = K_m V) or an armature, one")
-    robot._require_dynamics()
     states = list(STATE_NAMES["task"]) + (CURRENT_NAMES if armature is not None else [])
 
     def torque(x: np.ndarray, u: np.ndarray) -> np.ndarray:

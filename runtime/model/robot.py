@@ -654,6 +654,7 @@ class Robot:
         as `linearize` names them (`.nonlinear_plant`)."""
         from .nonlinear_plant import plant_nlsys
 
+        self._require_dynamics()
         return plant_nlsys(self, inputs, K_m, armature)
 
     def _same_shape(self, **named: tuple[Any, int]) -> tuple[dict[str, np.ndarray], bool]:
