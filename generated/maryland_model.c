@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:3f86e0b05e173d10b0ca11643ee496faf2f4a2cb37128ac7a58d2e42a188ddb0
+ * Input hash: sha256:9126e8e6a029a13f2a9d63a67609e74b7358498f3a6b473280980e7c6ebb7667
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

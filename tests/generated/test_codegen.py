@@ -96,3 +96,20 @@ def test_translation_refuses_undeclared_symbols():
     translate = SympyToCasadi({x: ca.SX.sym("x")})
     with pytest.raises(ValueError, match="symbol stray is not among the declared inputs"):
         translate(x + stray)
+
+
+def test_the_input_hash_reads_code_not_docstrings_comments_or_layout():
+    """A docstring's or comment's edit, or a reformatting, keeps the hash (the generated
+    bytes cannot depend on them); a change of code, a string's included, moves it."""
+    source = (codegen._PACKAGE_ROOT / "runtime/loop/graph.py").read_bytes()
+    text = source.decode()
+    docstring_end = text.index('"""', 3) + 3
+    edited = '"""Another first line."""' + text[docstring_end:]
+    edited = edited.replace("\n\n\n", "\n\n").replace("import math\n", "import math  # why\n")
+    assert codegen.code_only(edited.encode()) == codegen.code_only(source)
+    f_string = 'def f(a):\n    """Doc."""\n    return f"{a!r} b"\n'
+    assert codegen.code_only(f_string.encode()) == b'def f ( a ) : \n > \n return f"{a!r} b" \n <'
+    code, string = '(("integral", 3),', '("integral", 3)'
+    assert code in text
+    for changed in (text.replace(code, '(("integral", 4),'), text.replace(string, '("z", 3)')):
+        assert codegen.code_only(changed.encode()) != codegen.code_only(source)
