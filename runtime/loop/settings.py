@@ -26,6 +26,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import MISSING, dataclass, field
 from enum import StrEnum
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -259,6 +260,11 @@ def setting(
 
 def declared(cls: type) -> tuple[Declared, ...]:
     """The setting fields of dataclass ``cls``, in field order."""
+    return _declared(cls)
+
+
+@cache  # (read on every run: a class's fields do not change)
+def _declared(cls: Any) -> tuple[Declared, ...]:
     found = []
     for f in dataclasses.fields(cls):
         meta = f.metadata.get("setting")
@@ -310,6 +316,11 @@ def option(
 
 def options(cls: type) -> tuple[Option, ...]:
     """The option fields of dataclass ``cls``, in field order."""
+    return _options(cls)
+
+
+@cache
+def _options(cls: Any) -> tuple[Option, ...]:
     return tuple(
         Option(f.name, f.default, **f.metadata["option"])
         for f in dataclasses.fields(cls)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -135,7 +136,7 @@ class LoopStructure:
         """The times within a step the reference is read at."""
         return STAGES if self.mode is ControllerMode.CONTINUOUS else STAGES[:1]
 
-    @property
+    @cached_property  # (a layout per structure: built once)
     def state(self) -> Layout:
         """What the step carries over, 3 entries per block."""
         names = ["p", "p_dot"]
@@ -149,7 +150,7 @@ class LoopStructure:
             blocks.append(("voltage_pending", 3 * MAX_DELAY_SAMPLES))
         return Layout(tuple(blocks))
 
-    @property
+    @cached_property
     def inputs(self) -> Layout:
         """Per-step inputs: the continuous controller's `STAGE_REFERENCE` at each stage, or
         the discrete one's sample (``tick`` 1 at a controller sample, else 0, and ``noise``,
@@ -165,7 +166,7 @@ class LoopStructure:
             return Layout((*blocks, ("p_ref", 3)))
         return Layout((("theta_ref", 3), ("v_ff", 3), ("tick", 1), ("p_ref", 3), ("noise", 3)))
 
-    @property
+    @cached_property
     def gains(self) -> Layout:
         """The gains among the constants: K_i, K_p, K_d, or the 27 matrix entries
         ``G_i_jk`` (row j: motor, column k: limb error), G_i, then G_p, then G_d."""
@@ -196,7 +197,7 @@ class LoopStructure:
                     found += [s for s in declaration.settings if self.reads(s)]
         return tuple(found)
 
-    @property
+    @cached_property
     def constants(self) -> Layout:
         """What the step reads of the run's settings, one entry each: the gains, the
         controller's and the motor's declared settings it reads, the step and, discrete,
