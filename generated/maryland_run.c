@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:9126e8e6a029a13f2a9d63a67609e74b7358498f3a6b473280980e7c6ebb7667
+ * Input hash: sha256:4ff5583c399ae9c6aae1bb792ae1755a3e90ba6b5bab7b176b36bfc9b6d30e15
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3309 instructions

@@ -54,6 +54,7 @@ from ..loop.graph import (
     PID_MEMORY,
     build_pid_continuous_sample,
     build_pid_sample,
+    build_pid_start,
 )
 from ..loop.layout import Layout
 from ..loop.settings import LOOP_SETTINGS, Rule
@@ -126,7 +127,7 @@ def export_c(
     if bake:
         graphs = {name: _baked(graphs[name], params) for name, _, _ in _FUNCTIONS}
     raw = "\n".join(_raw_function(graphs[name], ins, outs) for name, ins, outs in _FUNCTIONS)
-    laws = [build_pid_sample(), build_pid_continuous_sample()]
+    laws = [build_pid_sample(), build_pid_continuous_sample(), build_pid_start()]
     raw += "\n" + "\n".join(_raw_function(f, f.name_in(), f.name_out(), "pid") for f in laws)
     counts = {name: graphs[name].n_instructions() for name, _, _ in _FUNCTIONS}
     source = _source(params, raw, bake)
@@ -266,10 +267,17 @@ typedef struct {{
 {_config_fields()}
 }} maryland_pid_config;
 
-/* The controller's memory: zero it before the first sample (as the simulator starts). */
+/* The controller's memory: start it with maryland_pid_start (as the simulator starts). */
 typedef struct {{
   double integral[3], error_previous[3], derivative[3];
 }} maryland_pid_state;
+
+/* The memory before the first sample, at the reference's first angles theta_ref (rad): zero
+ * but for the differenced error's, (c - 1) theta_ref, so that the first sample differences
+ * e(t0) whatever the setpoint weight c (no kick). Returns MARYLAND_BAD_CONFIG for a config
+ * out of range. */
+int maryland_pid_start(const maryland_pid_config *config, maryland_pid_state *state,
+                       const double theta_ref[3]);
 
 /* One sample: voltage[3] (V) from theta_ref and the measured theta1 (rad), v_ff (V, may be
  * NULL). Returns MARYLAND_BAD_CONFIG (state untouched) for a config out of range. */
@@ -393,6 +401,17 @@ static int config_ok(const maryland_pid_config *c) {{
 /* The config as the printed laws read it. */
 static void config_vector(const maryland_pid_config *c, double config[{PID_CONFIG.width}]) {{
 {_pack("config", PID_CONFIG, "c->")}
+}}
+
+int maryland_pid_start(const maryland_pid_config *config, maryland_pid_state *state,
+                       const double theta_ref[3]) {{
+  double settings[{PID_CONFIG.width}], memory[{PID_MEMORY.width}];
+  if (!config_ok(config)) return MARYLAND_BAD_CONFIG;
+  if (!{_finite("theta_ref", 3)}) return MARYLAND_NOT_FINITE;
+  config_vector(config, settings);
+  raw_pid_start(theta_ref, settings, memory);
+{_unpack("memory", PID_MEMORY, "state->")}
+  return MARYLAND_OK;
 }}
 
 int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *state,
@@ -629,7 +648,6 @@ int main(int argc, char **argv) {
   }
   const maryland_pid_config config = @CONFIG@;
   maryland_pid_state state;
-  memset(&state, 0, sizeof state);
   double x[6] = {0}, voltage[3] = {0}, tau[3], theta[9], theta1[3], measured[3];
   /* The delay line: pending[d] reaches the motor d + 1 samples from now (zero at first). */
   double pending[DELAY_SAMPLES + 1][3], computed[3];
@@ -640,8 +658,12 @@ int main(int argc, char **argv) {
   for (long k = 0; fscanf(reference, "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &t,
                           &theta_ref[0], &theta_ref[1], &theta_ref[2], &v_ff[0], &v_ff[1],
                           &v_ff[2], &p_ref[0], &p_ref[1], &p_ref[2]) == 10; ++k) {
-    if (k == 0) memcpy(x, p_ref, sizeof p_ref); /* at rest on the first point */
-    int status = maryland_ik(&maryland_default_params, x, theta);
+    int status = MARYLAND_OK;
+    if (k == 0) { /* at rest on the first point, the controller started there */
+      memcpy(x, p_ref, sizeof p_ref);
+      status = maryland_pid_start(&config, &state, theta_ref);
+    }
+    if (status == MARYLAND_OK) status = maryland_ik(&maryland_default_params, x, theta);
     for (int j = 0; j < 3; ++j) theta1[j] = theta[3 * j];
     if (status == MARYLAND_OK && k % PERIOD_STEPS == 0) {
       for (int j = 0; j < 3; ++j) measured[j] = encoder_reading(theta1[j]);

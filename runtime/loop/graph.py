@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from functools import cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -475,6 +476,29 @@ def build_pid_sample() -> ca.Function:
         "pid_sample", [memory, theta_ref, theta1, v_ff, config],
         ca.cse([PID_MEMORY.join(after), voltage]),
         ["memory", "theta_ref", "theta1", "v_ff", "config"], ["memory_next", "voltage"],
+    )  # fmt: skip
+
+
+def pid_start(theta_ref: Any, weight_d: Any) -> dict[str, Any]:
+    """The discrete PID's memory (`PID_MEMORY`) before its first sample, at the reference's
+    first angles ``theta_ref`` (rad; NumPy or CasADi, 3 or (n, 3)) with the setpoint weight
+    c = ``weight_d`` ((n, 1) for n runs): no integral, no derivative, and (c - 1) theta_ref
+    as the differenced error's memory, so that the first sample differences e(t0) =
+    theta_ref - theta_m whatever c, as the plain PID does from a zero memory (not a kick
+    of (1 - c) theta_ref / T). c = 1: zero, the memory of every run before the weights."""
+    zero = 0.0 * theta_ref
+    return {"integral": zero, "error_previous": (weight_d - 1.0) * theta_ref + 0.0,
+            "derivative": zero}  # fmt: skip
+
+
+def build_pid_start() -> ca.Function:
+    """`pid_start` on `PID_CONFIG`: (theta_ref, config) -> memory, for the C export."""
+    theta_ref = ca.SX.sym("theta_ref", 3)
+    config, settings = _symbols("config", PID_CONFIG)
+    memory = pid_start(theta_ref, settings["setpoint_weight_d"])
+    return ca.Function(
+        "pid_start", [theta_ref, config], [PID_MEMORY.join(memory)], ["theta_ref", "config"],
+        ["memory"],
     )  # fmt: skip
 
 

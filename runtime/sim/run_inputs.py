@@ -29,7 +29,7 @@ import numpy as np
 
 from ..choices import Backend, ControllerMode, Feedforward
 from ..errors import InputError, MarylandError, ParameterError, UnreachableError
-from ..loop.graph import PID_CONFIG, reference_map_name
+from ..loop.graph import PID_CONFIG, pid_start, reference_map_name
 from ..loop.layout import Layout
 from ..loop.settings import CoupledGains, Motor
 from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
@@ -708,12 +708,18 @@ def prepare_batch(
         overrides.get(name, np.full(count, value))
         for name, value in zip(OFFSET_NAMES, settings.initial_offset, strict=True)
     ])  # fmt: skip
+    x0 = initial_states(structure, starts + offsets, initial_velocity)
+    constants = constants_rows(structure, settings, overrides, count)
+    if "error_previous" in structure.state:  # a discrete PID: its start (`pid_start`)
+        first = np.stack([r.theta_ref[0] for r in references])[reference_index]
+        weight = constants[:, structure.constants["setpoint_weight_d"]]
+        x0[:, structure.state["error_previous"]] = pid_start(first, weight)["error_previous"]
     return RunBatch(
         references=references,
         reference_index=reference_index,
-        x0=initial_states(structure, starts + offsets, initial_velocity),
+        x0=x0,
         params=np.ascontiguousarray(params, dtype=float),
-        constants=constants_rows(structure, settings, overrides, count),
+        constants=constants,
         seeds=np.full(count, settings.seed) if seeds is None else np.asarray(seeds),
     )
 

@@ -49,11 +49,12 @@ def test_the_continuous_law_weights_the_reference_in_p_and_d(maryland):
 
 def _replayed(run, settings: RunSettings) -> np.ndarray:
     """The discrete PID at every row (1 kHz on the 1 ms step): z += T e on e = r - y,
-    the filtered difference of e_d = c r - y, V = K_i z + K_p (b r - y) + D."""
+    the filtered difference of e_d = c r - y, V = K_i z + K_p (b r - y) + D, from the
+    memory (c - 1) r(t0) of e_d (the first difference is e(t0), as the plain PID's)."""
     gains, sampling = settings.controller.gains, settings.controller.sampling
     b, c = settings.controller.setpoint_weights
     period, filter_time = 1.0 / sampling.rate, sampling.derivative_filter
-    integral, derivative, previous = np.zeros(3), np.zeros(3), np.zeros(3)
+    integral, derivative, previous = np.zeros(3), np.zeros(3), (c - 1.0) * run.theta_ref[0]
     voltages = []
     for r, y in zip(run.theta_ref, run.theta1, strict=True):
         integral = integral + period * (r - y)
@@ -71,6 +72,18 @@ def test_the_discrete_law_weights_the_reference_in_p_and_d(maryland, weights):
     settings = _settings(PIDGains(10.0, 16.78, 10.03), weights, Sampling(1000.0, 0.002))
     run = simulate(maryland, settings)
     assert np.abs(run.voltage - _replayed(run, settings)).max() < AGREEMENT
+
+
+def test_the_discrete_pid_starts_without_a_derivative_kick(maryland):
+    """c = 0 from a zero memory would difference -y(t0) at the first sample (thousands of
+    volts at 1 kHz): its first voltage is the plain PID's, and none is far beyond the
+    plain PID's largest."""
+    gains, sampling = PIDGains(10.0, 16.78, 10.03), Sampling(1000.0)
+    on_measurement, plain = (
+        simulate(maryland, _settings(gains, (1.0, c), sampling)) for c in (0.0, 1.0)
+    )
+    assert np.abs(on_measurement.voltage[0] - plain.voltage[0]).max() < 1e-12
+    assert np.abs(on_measurement.voltage).max() < 2 * np.abs(plain.voltage).max()
 
 
 def test_a_coupled_law_without_cross_terms_takes_the_weights_as_the_pid_does(maryland):
