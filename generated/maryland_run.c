@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:4ff5583c399ae9c6aae1bb792ae1755a3e90ba6b5bab7b176b36bfc9b6d30e15
+ * Input hash: sha256:69b02c543adb4364a21d04feb7655e801f63edd72a9803e54286bea0cf9f5a9e
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3309 instructions

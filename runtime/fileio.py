@@ -9,9 +9,10 @@ import contextlib
 import json
 import math
 import os
+import re
 import tempfile
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -144,3 +145,24 @@ def writable_folder(path: str | Path, option: str = "--out") -> Path:
     except OSError as exc:
         raise OutputError(f"cannot write to {option} {path}: {exc.strerror or exc}") from exc
     return path
+
+
+#: A template's fields, as its text marks them: @NAME@ (capitals, digits, underscores).
+_FIELD = re.compile(r"@([A-Z][A-Z0-9_]*)@")
+
+
+def template(beside: str, name: str) -> str:
+    """The text of the template ``name`` in the ``templates`` folder beside the module file
+    ``beside`` (the module's ``__file__``): C that its generator fills in."""
+    return (Path(beside).parent / "templates" / name).read_text(encoding="utf-8")
+
+
+def filled(text: str, fields: Mapping[str, object]) -> str:
+    """``text`` with each ``@NAME@`` replaced by ``str(fields[NAME])``, in one pass. The
+    names must be those of the text's fields, no more and no fewer (a `ValueError`
+    names the others: a template and its generator out of step)."""
+    wanted = set(_FIELD.findall(text))
+    if wanted != set(fields):
+        odd = sorted(wanted ^ set(fields))
+        raise ValueError(f"template fields {odd} are in one of the template and its values only")
+    return _FIELD.sub(lambda match: str(fields[match.group(1)]), text)

@@ -47,6 +47,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError
+from ..fileio import filled, template
 from ..loop.graph import (
     CONTINUOUS_LAW,
     DISCRETE_LAW,
@@ -193,259 +194,53 @@ def _header(params: Params, counts: dict[str, int], bake: bool, switches: str) -
         "channel while saturated in the direction e pushes). The derivative filter and "
         "error_previous/derivative of the state are unused."
     )
-    return f"""/* maryland_export.h: standalone C99 kinematics and dynamics of the Maryland
- * (Tsai-Stamper) manipulator architecture, exported by maryland {PACKAGE_VERSION} for the
- * robot "{params.name}". SI units throughout; see README.md. Reentrant: no global mutable
- * state, no allocation, no work memory (MARYLAND_WORK_BYTES is 0).
- */
-#ifndef MARYLAND_EXPORT_H
-#define MARYLAND_EXPORT_H
-
-#define MARYLAND_N_PARAMS {len(PARAM_NAMES)}
-#define MARYLAND_WORK_BYTES 0
-/* 1: the robot's parameters are compiled in and every params argument is ignored (NULL is
- * fine); 0: the functions compute with the params they are given. */
-#define MARYLAND_BAKED {int(bake)}
-/* The functions compiled in (1) or left out (0); the IK is always in. */
-{switches}
-
-/* The robot: v[MARYLAND_P_...] in m, kg, kg m^2 and m/s^2; limb i's angle phi_i as
- * (cos, sin). */
-typedef struct {{
-  double v[MARYLAND_N_PARAMS];
-}} maryland_params;
-
-{indices}
-
-/* The exported robot's parameters. */
-extern const maryland_params maryland_default_params;
-
-/* Status codes: 0 is success. */
-{codes}
-
-/* Inverse kinematics ({counts["ik"]} instructions): theta[3 * limb + k] for limb 0..2 and
- * k = 0, 1, 2 (theta1, theta2, theta3, rad) of the platform position p (m), knee out.
- * Returns MARYLAND_UNREACHABLE_LIMB_1 + i for the first limb i that cannot reach p. */
-int maryland_ik(const maryland_params *params, const double p[3], double theta[9]);
-
-#if MARYLAND_WITH_FK
-/* Forward kinematics ({counts["fk"]} instructions, Newton's steps unrolled): the platform
- * position p (m) of the actuator angles theta1 (rad). Returns MARYLAND_FK_NO_SOLUTION when
- * the constraints' residual stays above {FK_RESIDUAL_TOL:g} m^2, MARYLAND_FK_NOT_KNEE_OUT
- * when the solution is not the knee-out working mode (its IK differs by more than
- * {FK_MODE_TOL:g} rad), MARYLAND_FK_BOUNDARY on the workspace boundary (a singular pose). */
-int maryland_fk(const maryland_params *params, const double theta1[3], double p[3]);
-#endif
-
-#if MARYLAND_WITH_JACOBIAN
-/* The Jacobian ({counts["jacobian"]} instructions): J[3 * i + j] = d theta1_i / d p_j (rad/m),
- * row-major, with theta1_dot = J p_dot. */
-int maryland_jacobian(const maryland_params *params, const double p[3], double J[9]);
-#endif
-
-#if MARYLAND_WITH_INVERSE_DYNAMICS
-/* Inverse dynamics ({counts["inverse_dynamics"]} instructions): the motor torques tau (N m)
- * and constraint multipliers lam (N/m) of the platform motion p, p_dot, p_ddot (m, m/s,
- * m/s^2) under the external force f_ext (N, may be NULL for none). With p_dot = p_ddot = 0
- * and f_ext = NULL, tau is the gravity feedforward. */
-int maryland_inverse_dynamics(const maryland_params *params, const double p[3],
-                              const double p_dot[3], const double p_ddot[3],
-                              const double f_ext[3], double tau[3], double lam[3]);
-#endif
-
-#if MARYLAND_WITH_FORWARD_DYNAMICS
-/* Forward dynamics ({counts["forward_dynamics"]} instructions): the platform acceleration
- * p_ddot (m/s^2) and lam (N/m) of p, p_dot and the torques tau (f_ext may be NULL). */
-int maryland_forward_dynamics(const maryland_params *params, const double p[3],
-                              const double p_dot[3], const double tau[3],
-                              const double f_ext[3], double p_ddot[3], double lam[3]);
-#endif
-
-#if MARYLAND_WITH_PID
-{discrete_comment}
-typedef struct {{
-{_config_fields()}
-}} maryland_pid_config;
-
-/* The controller's memory: start it with maryland_pid_start (as the simulator starts). */
-typedef struct {{
-  double integral[3], error_previous[3], derivative[3];
-}} maryland_pid_state;
-
-/* The memory before the first sample, at the reference's first angles theta_ref (rad): zero
- * but for the differenced error's, (c - 1) theta_ref, so that the first sample differences
- * e(t0) whatever the setpoint weight c (no kick). Returns MARYLAND_BAD_CONFIG for a config
- * out of range. */
-int maryland_pid_start(const maryland_pid_config *config, maryland_pid_state *state,
-                       const double theta_ref[3]);
-
-/* One sample: voltage[3] (V) from theta_ref and the measured theta1 (rad), v_ff (V, may be
- * NULL). Returns MARYLAND_BAD_CONFIG (state untouched) for a config out of range. */
-int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *state,
-                      const double theta_ref[3], const double theta1[3], const double v_ff[3],
-                      double voltage[3]);
-
-{continuous_comment}
-int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid_state *state,
-                                 const double theta_ref[3], const double theta_dot_ref[3],
-                                 const double theta1[3], const double theta1_dot[3],
-                                 const double v_ff[3], double voltage[3]);
-#endif
-
-#endif
-"""
+    return filled(
+        template(__file__, "maryland_export.h.in"),
+        {
+            "VERSION": PACKAGE_VERSION,
+            "ROBOT": params.name,
+            "N_PARAMS": len(PARAM_NAMES),
+            "BAKED": int(bake),
+            "SWITCHES": switches,
+            "PARAM_INDICES": indices,
+            "STATUS_CODES": codes,
+            "COUNT_IK": counts["ik"],
+            "COUNT_FK": counts["fk"],
+            "FK_RESIDUAL_TOL": f"{FK_RESIDUAL_TOL:g}",
+            "FK_MODE_TOL": f"{FK_MODE_TOL:g}",
+            "COUNT_JACOBIAN": counts["jacobian"],
+            "COUNT_INVERSE_DYNAMICS": counts["inverse_dynamics"],
+            "COUNT_FORWARD_DYNAMICS": counts["forward_dynamics"],
+            "DISCRETE_PID_COMMENT": discrete_comment,
+            "CONFIG_FIELDS": _config_fields(),
+            "CONTINUOUS_PID_COMMENT": continuous_comment,
+        },
+    )
 
 
 def _source(params: Params, raw: str, bake: bool) -> str:
     vector = "NULL" if bake else "params->v"  # baked, the raw functions read no parameter
     pairs = zip(PARAM_NAMES, params.vector(), strict=True)
     values = ",\n    ".join(f"{_c_number(value)} /* {name} */" for name, value in pairs)
-    return f"""/* maryland_export.c (maryland {PACKAGE_VERSION}): export again, do not edit.
- * Build: cc -std=c99 -O2 -Wall -Wextra -Werror -c maryland_export.c */
-#include "maryland_export.h"
-
-#include <math.h>
-#include <stddef.h>
-#include <string.h>
-
-{SCALAR_MACROS}
-const maryland_params maryland_default_params = {{{{
-    {values}
-}}}};
-
-static int all_finite(const double *values, int n) {{
-  for (int k = 0; k < n; ++k) {{
-    if (!isfinite(values[k])) return 0;
-  }}
-  return 1;
-}}
-
-#if MARYLAND_WITH_INVERSE_DYNAMICS || MARYLAND_WITH_FORWARD_DYNAMICS
-static const double no_force[3] = {{0.0, 0.0, 0.0}};
-#endif
-#if MARYLAND_WITH_PID
-static const double no_voltage[3] = {{0.0, 0.0, 0.0}};
-#endif
-
-{raw}
-int maryland_ik(const maryland_params *params, const double p[3], double theta[9]) {{
-  double reach[6];
-  (void)params; /* unread when MARYLAND_BAKED */
-  if (!{_finite("p", 3)}) return MARYLAND_NOT_FINITE;
-  raw_ik(p, {vector}, theta, reach);
-  for (int limb = 0; limb < 3; ++limb) {{
-    /* reach: (cos theta3, cos theta2) per limb; reachable where both are in [-1, 1] */
-    if (!(fabs(reach[2 * limb]) <= 1.0 && fabs(reach[2 * limb + 1]) <= 1.0)) {{
-      return MARYLAND_UNREACHABLE_LIMB_1 + limb;
-    }}
-  }}
-  return {_finite("theta", 9)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
-}}
-
-#if MARYLAND_WITH_FK
-int maryland_fk(const maryland_params *params, const double theta1[3], double p[3]) {{
-  double residual, theta[9];
-  if (!{_finite("theta1", 3)}) return MARYLAND_NOT_FINITE;
-  raw_fk(theta1, {vector}, p, &residual);
-  if (!({_finite("p", 3)} && residual <= {FK_RESIDUAL_TOL!r})) return MARYLAND_FK_NO_SOLUTION;
-  if (maryland_ik(params, p, theta) != MARYLAND_OK) return MARYLAND_FK_BOUNDARY;
-  for (int limb = 0; limb < 3; ++limb) {{
-    if (!(fabs(theta[3 * limb] - theta1[limb]) <= {FK_MODE_TOL!r})) return MARYLAND_FK_NOT_KNEE_OUT;
-  }}
-  return MARYLAND_OK;
-}}
-#endif
-
-#if MARYLAND_WITH_JACOBIAN
-int maryland_jacobian(const maryland_params *params, const double p[3], double J[9]) {{
-  double theta[9], column_major[9];
-  int status = maryland_ik(params, p, theta);
-  if (status != MARYLAND_OK) return status;
-  raw_jacobian(p, {vector}, column_major);
-  for (int i = 0; i < 3; ++i) {{
-    for (int j = 0; j < 3; ++j) J[3 * i + j] = column_major[3 * j + i];
-  }}
-  return {_finite("J", 9)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
-}}
-#endif
-
-#if MARYLAND_WITH_INVERSE_DYNAMICS
-int maryland_inverse_dynamics(const maryland_params *params, const double p[3],
-                              const double p_dot[3], const double p_ddot[3],
-                              const double f_ext[3], double tau[3], double lam[3]) {{
-  double theta[9];
-  int status = maryland_ik(params, p, theta);
-  if (status != MARYLAND_OK) return status;
-  raw_inverse_dynamics(p, p_dot, p_ddot, f_ext ? f_ext : no_force, {vector}, tau, lam);
-  return {_finite("tau", 3)} && {_finite("lam", 3)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
-}}
-#endif
-
-#if MARYLAND_WITH_FORWARD_DYNAMICS
-int maryland_forward_dynamics(const maryland_params *params, const double p[3],
-                              const double p_dot[3], const double tau[3],
-                              const double f_ext[3], double p_ddot[3], double lam[3]) {{
-  double theta[9];
-  int status = maryland_ik(params, p, theta);
-  if (status != MARYLAND_OK) return status;
-  raw_forward_dynamics(p, p_dot, tau, f_ext ? f_ext : no_force, {vector}, p_ddot, lam);
-  return {_finite("p_ddot", 3)} && {_finite("lam", 3)} ? MARYLAND_OK : MARYLAND_NOT_FINITE;
-}}
-#endif
-
-#if MARYLAND_WITH_PID
-static int config_ok(const maryland_pid_config *c) {{
-  return {_config_checks()};
-}}
-
-/* The config as the printed laws read it. */
-static void config_vector(const maryland_pid_config *c, double config[{PID_CONFIG.width}]) {{
-{_pack("config", PID_CONFIG, "c->")}
-}}
-
-int maryland_pid_start(const maryland_pid_config *config, maryland_pid_state *state,
-                       const double theta_ref[3]) {{
-  double settings[{PID_CONFIG.width}], memory[{PID_MEMORY.width}];
-  if (!config_ok(config)) return MARYLAND_BAD_CONFIG;
-  if (!{_finite("theta_ref", 3)}) return MARYLAND_NOT_FINITE;
-  config_vector(config, settings);
-  raw_pid_start(theta_ref, settings, memory);
-{_unpack("memory", PID_MEMORY, "state->")}
-  return MARYLAND_OK;
-}}
-
-int maryland_pid_step(const maryland_pid_config *config, maryland_pid_state *state,
-                      const double theta_ref[3], const double theta1[3], const double v_ff[3],
-                      double voltage[3]) {{
-  double settings[{PID_CONFIG.width}], memory[{PID_MEMORY.width}], memory_next[{PID_MEMORY.width}];
-  if (!config_ok(config)) return MARYLAND_BAD_CONFIG;
-  if (!{_finite("theta_ref", 3)} || !{_finite("theta1", 3)}) return MARYLAND_NOT_FINITE;
-  config_vector(config, settings);
-{_pack("memory", PID_MEMORY, "state->")}
-  raw_pid_sample(memory, theta_ref, theta1, v_ff ? v_ff : no_voltage, settings, memory_next,
-                 voltage);
-{_unpack("memory_next", PID_MEMORY, "state->")}
-  return MARYLAND_OK;
-}}
-
-int maryland_pid_continuous_step(const maryland_pid_config *config, maryland_pid_state *state,
-                                 const double theta_ref[3], const double theta_dot_ref[3],
-                                 const double theta1[3], const double theta1_dot[3],
-                                 const double v_ff[3], double voltage[3]) {{
-  double settings[{PID_CONFIG.width}], integral[3];
-  if (!config_ok(config)) return MARYLAND_BAD_CONFIG;
-  if (!{_finite("theta_ref", 3)} || !{_finite("theta_dot_ref", 3)} ||
-      !{_finite("theta1", 3)} || !{_finite("theta1_dot", 3)}) {{
-    return MARYLAND_NOT_FINITE;
-  }}
-  config_vector(config, settings);
-  raw_pid_continuous_sample(state->integral, theta_ref, theta_dot_ref, theta1, theta1_dot,
-                            v_ff ? v_ff : no_voltage, settings, integral, voltage);
-  memcpy(state->integral, integral, sizeof integral);
-  return MARYLAND_OK;
-}}
-#endif
-"""
+    return filled(
+        template(__file__, "maryland_export.c.in"),
+        {
+            "VERSION": PACKAGE_VERSION,
+            "SCALAR_MACROS": SCALAR_MACROS,
+            "DEFAULT_PARAMS": values,
+            "RAW_FUNCTIONS": raw,
+            "VECTOR": vector,
+            "FK_RESIDUAL_TOL": f"{FK_RESIDUAL_TOL!r}",
+            "FK_MODE_TOL": f"{FK_MODE_TOL!r}",
+            "CONFIG_CHECKS": _config_checks(),
+            "CONFIG_WIDTH": PID_CONFIG.width,
+            "PACK_CONFIG": _pack("config", PID_CONFIG, "c->"),
+            "MEMORY_WIDTH": PID_MEMORY.width,
+            "UNPACK_MEMORY": _unpack("memory", PID_MEMORY, "state->"),
+            "PACK_MEMORY": _pack("memory", PID_MEMORY, "state->"),
+            "UNPACK_MEMORY_NEXT": _unpack("memory_next", PID_MEMORY, "state->"),
+        },
+    )
 
 
 def _config_entries() -> list[tuple[str, str, Rule]]:
@@ -593,109 +388,7 @@ def example_files(
     return {EXAMPLE: source.encode(), REFERENCE: (header + "\n" + rows + "\n").encode()}
 
 
-_EXAMPLE = r"""/* example_loop.c: the closed loop of `maryland simulate` in C, the exported robot's
- * (@CASE@). Reads the reference CSV (default reference.csv), prints the run as CSV.
- * Build: cc -std=c99 -O2 -Wall -Wextra -Werror example_loop.c maryland_export.c -lm
- */
-#include <stdio.h>
-#include <string.h>
-#include <math.h>
-
-#include "maryland_export.h"
-
-@DEFINES@
-
-#define TWO_PI 6.283185307179586
-
-/* The angle an encoder of ENCODER_COUNTS counts per revolution reads: the nearest count,
- * halves rounded up (no encoder: the angle itself). */
-static double encoder_reading(double angle) {
-  const double counts = ENCODER_COUNTS;
-  if (counts == 0) return angle;
-  return floor(angle * (counts * (1.0 / TWO_PI)) + 0.5) * (TWO_PI / counts);
-}
-
-/* x = (p, p_dot): x_dot = (p_dot, p_ddot) under the torques tau held over the step. */
-static int rates(const double x[6], const double tau[3], double x_dot[6]) {
-  double lam[3];
-  memcpy(x_dot, x + 3, 3 * sizeof(double));
-  return maryland_forward_dynamics(&maryland_default_params, x, x + 3, tau, NULL, x_dot + 3,
-                                   lam);
-}
-
-static int rk4(double x[6], const double tau[3], double h) {
-  double k1[6], k2[6], k3[6], k4[6], stage[6];
-  int status = rates(x, tau, k1);
-  for (int j = 0; j < 6 && status == MARYLAND_OK; ++j) stage[j] = x[j] + h / 2 * k1[j];
-  if (status == MARYLAND_OK) status = rates(stage, tau, k2);
-  for (int j = 0; j < 6 && status == MARYLAND_OK; ++j) stage[j] = x[j] + h / 2 * k2[j];
-  if (status == MARYLAND_OK) status = rates(stage, tau, k3);
-  for (int j = 0; j < 6 && status == MARYLAND_OK; ++j) stage[j] = x[j] + h * k3[j];
-  if (status == MARYLAND_OK) status = rates(stage, tau, k4);
-  for (int j = 0; j < 6 && status == MARYLAND_OK; ++j) {
-    x[j] += h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
-  }
-  return status;
-}
-
-int main(int argc, char **argv) {
-  const char *path = argc > 1 ? argv[1] : "reference.csv";
-  FILE *reference = fopen(path, "r");
-  char line[1024];
-  if (!reference || !fgets(line, sizeof line, reference)) {
-    fprintf(stderr, "example_loop: cannot read %s\n", path);
-    return 1;
-  }
-  const maryland_pid_config config = @CONFIG@;
-  maryland_pid_state state;
-  double x[6] = {0}, voltage[3] = {0}, tau[3], theta[9], theta1[3], measured[3];
-  /* The delay line: pending[d] reaches the motor d + 1 samples from now (zero at first). */
-  double pending[DELAY_SAMPLES + 1][3], computed[3];
-  memset(pending, 0, sizeof pending);
-  double t, theta_ref[3], v_ff[3], p_ref[3];
-  printf("t,p_x,p_y,p_z,theta1_1,theta1_2,theta1_3,voltage_1,voltage_2,voltage_3,"
-         "tau_1,tau_2,tau_3\n");
-  for (long k = 0; fscanf(reference, "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &t,
-                          &theta_ref[0], &theta_ref[1], &theta_ref[2], &v_ff[0], &v_ff[1],
-                          &v_ff[2], &p_ref[0], &p_ref[1], &p_ref[2]) == 10; ++k) {
-    int status = MARYLAND_OK;
-    if (k == 0) { /* at rest on the first point, the controller started there */
-      memcpy(x, p_ref, sizeof p_ref);
-      status = maryland_pid_start(&config, &state, theta_ref);
-    }
-    if (status == MARYLAND_OK) status = maryland_ik(&maryland_default_params, x, theta);
-    for (int j = 0; j < 3; ++j) theta1[j] = theta[3 * j];
-    if (status == MARYLAND_OK && k % PERIOD_STEPS == 0) {
-      for (int j = 0; j < 3; ++j) measured[j] = encoder_reading(theta1[j]);
-      status = maryland_pid_step(&config, &state, theta_ref, measured, v_ff, computed);
-      if (DELAY_SAMPLES == 0) {
-        memcpy(voltage, computed, sizeof computed);
-      } else {
-        memcpy(voltage, pending[0], sizeof voltage);
-        for (int d = 0; d + 1 < DELAY_SAMPLES; ++d) {
-          memcpy(pending[d], pending[d + 1], sizeof voltage);
-        }
-        memcpy(pending[DELAY_SAMPLES > 0 ? DELAY_SAMPLES - 1 : 0], computed, sizeof computed);
-      }
-    }
-    for (int j = 0; j < 3; ++j) tau[j] = K_M * voltage[j];
-    if (status != MARYLAND_OK) {
-      fprintf(stderr, "example_loop: status %d at t = %.6f s\n", status, t);
-      return 2;
-    }
-    printf("%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", t,
-           x[0], x[1], x[2], theta1[0], theta1[1], theta1[2], voltage[0], voltage[1],
-           voltage[2], tau[0], tau[1], tau[2]);
-    status = rk4(x, tau, STEP);
-    if (status != MARYLAND_OK) {
-      fprintf(stderr, "example_loop: status %d in the step from t = %.6f s\n", status, t);
-      return 2;
-    }
-  }
-  fclose(reference);
-  return 0;
-}
-"""
+_EXAMPLE = template(__file__, "example_loop.c.in")
 
 
 _STRUCT_NOTE = """Parameters come as a `maryland_params` struct (`v[MARYLAND_P_A]` ...);
