@@ -18,6 +18,7 @@ from types import ModuleType
 import numpy as np
 
 from ..errors import MarylandError
+from ..loop.graph import rk4
 from ..model.params import Params
 from ..model.robot import Robot
 from . import mjcf
@@ -172,15 +173,12 @@ def rigid_path(robot: Robot, torques: np.ndarray, dt: float) -> np.ndarray:
     x = np.concatenate([mjcf.HOME, np.zeros(3)])
     path = [x[:3]]
 
-    def rate(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        return np.concatenate([x[3:], robot.forward_dynamics(x[:3], x[3:], tau)])
-
     for tau in torques:
-        k1 = rate(x, tau)
-        k2 = rate(x + dt / 2 * k1, tau)
-        k3 = rate(x + dt / 2 * k2, tau)
-        k4 = rate(x + dt * k3, tau)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+        def rates(state: np.ndarray, _: str, tau: np.ndarray = tau) -> np.ndarray:
+            return np.concatenate([state[3:], robot.forward_dynamics(state[:3], state[3:], tau)])
+
+        x = rk4(rates, x, dt)
         path.append(x[:3])
     return np.array(path)
 

@@ -124,25 +124,37 @@ def _outputs(theta1: ca.SX, error: ca.SX, voltage: ca.SX, tau: ca.SX, lam: ca.SX
     return {"theta1": theta1, "error": error, "voltage": voltage, "tau": tau, "lam": lam}
 
 
-def _shifted(state: dict[str, ca.SX], rates: dict[str, ca.SX], scale: ca.SX) -> dict[str, ca.SX]:
-    """An RK4 stage point: state + scale * rates, entry by entry."""
-    return {name: value + scale * rates[name] for name, value in state.items()}
+def _combined(state: Any, rates: Callable[[Any], Any]) -> Any:
+    """``rates`` of each block of ``state`` (a dict of blocks, or one vector)."""
+    if isinstance(state, dict):
+        return {name: rates(name) for name in state}
+    return rates(None)
 
 
-Rates = Callable[[dict[str, ca.SX], str], dict[str, ca.SX]]
+def rk4(rates: Callable[[Any, str], Any], state: Any, h: Any) -> Any:
+    """One classical RK4 step of ``state`` over ``h``: every path that steps the plant
+    steps it so (the loop, the environments, the identification's segments, the MuJoCo
+    comparison). ``state`` is a dict of blocks or one vector, CasADi or NumPy;
+    ``rates(state, stage)`` its derivative, stage ``"t0"``, ``"t_half"`` or ``"t1"``
+    naming the time its reference is taken at."""
 
+    def entry(value: Any, name: str | None) -> Any:
+        return value if name is None else value[name]
 
-def _rk4(rates: Rates, state: dict[str, ca.SX], h: ca.SX) -> dict[str, ca.SX]:
-    """One classical RK4 step of ``state``; ``rates(state, stage)`` with stage
-    ``"t0"``, ``"t_half"`` or ``"t1"`` names the time its reference is taken at."""
+    def shifted(k: Any, scale: Any) -> Any:  # a stage point: state + scale * rates
+        return _combined(state, lambda n: entry(state, n) + scale * entry(k, n))
+
     k1 = rates(state, "t0")
-    k2 = rates(_shifted(state, k1, h / 2), "t_half")
-    k3 = rates(_shifted(state, k2, h / 2), "t_half")
-    k4 = rates(_shifted(state, k3, h), "t1")
-    return {
-        name: value + h / 6 * (k1[name] + 2 * k2[name] + 2 * k3[name] + k4[name])
-        for name, value in state.items()
-    }
+    k2 = rates(shifted(k1, h / 2), "t_half")
+    k3 = rates(shifted(k2, h / 2), "t_half")
+    k4 = rates(shifted(k3, h), "t1")
+    return _combined(
+        state,
+        lambda n: (
+            entry(state, n)
+            + h / 6 * (entry(k1, n) + 2 * entry(k2, n) + 2 * entry(k3, n) + entry(k4, n))
+        ),
+    )
 
 
 class _Loop:
@@ -414,7 +426,7 @@ def build_step(
             return {name: reference[f"{name}_{stage}"] for name in STAGE_REFERENCE.names}
 
         y = loop.continuous(x0, at("t0"))[1]  # cse merges it with the first stage
-        x_next = _rk4(lambda state, stage: loop.continuous(state, at(stage))[0], x0, h)
+        x_next = rk4(lambda state, stage: loop.continuous(state, at(stage))[0], x0, h)
     else:
         theta1, _ = loop.joints(x0["p"], x0["p_dot"])
         tick = reference["tick"]
@@ -441,7 +453,7 @@ def build_step(
         }
 
         # The voltage is held over the step: every stage sees the same one.
-        x_next = _rk4(lambda state, _: loop.plant(state, voltage)[0], plant_state, h)
+        x_next = rk4(lambda state, _: loop.plant(state, voltage)[0], plant_state, h)
         x_next.update(controller_next)
         _, tau, lam = loop.plant(plant_state, voltage)
         y = _outputs(theta1, error, voltage, tau, lam)
@@ -553,7 +565,7 @@ def build_environment_step(functions: Mapping[str, ca.Function] | None = None) -
     plant, `_Loop.plant`: what the Gymnasium environments step, the action as the voltage)."""
     x, state, params, c, loop = _environment_symbols(functions or model_functions())
     voltage = ca.SX.sym("voltage", 3)
-    x_next = _rk4(lambda s, _: loop.plant(s, voltage)[0], state, loop.k["dt"])
+    x_next = rk4(lambda s, _: loop.plant(s, voltage)[0], state, loop.k["dt"])
     return ca.Function(
         "environment_step", [x, voltage, params, c], [ca.cse(ENVIRONMENT_STATE.join(x_next))],
         ["x", "voltage", "params", "constants"], ["x_next"],

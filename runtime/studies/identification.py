@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import IdentificationError, IdentificationWarning, ParameterError
-from ..loop.graph import model_functions
+from ..loop.graph import model_functions, rk4
 from ..model.compiled import compile_cached
 from ..model.params import (
     FIELD_BOUNDS,
@@ -287,11 +287,7 @@ def segment_function() -> ca.Function:
         p_ddot, _ = f["forward_dynamics"](state[:3], state[3:], tau, ca.SX.zeros(3), params)
         return ca.vertcat(state[3:], p_ddot)
 
-    k1 = rates(x)
-    k2 = rates(x + h / 2 * k1)
-    k3 = rates(x + h / 2 * k2)
-    k4 = rates(x + h * k3)
-    x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x_next = rk4(lambda state, _: rates(state), x, h)
     theta, _ = f["ik"](x[:3], params)
     theta1 = theta[0, :].T
     s_next = ca.jacobian(x_next, x) @ sensitivity + ca.horzcat(
