@@ -249,6 +249,19 @@ class RunSettings:
         return record
 
 
+def record_defaults() -> dict[str, object]:
+    """The declared defaults of `RunSettings.record`'s settings, by its keys (a setting
+    that must be given has none)."""
+    defaults: dict[str, object] = {}
+    for kind in (RunSettings, Controller, Sampling, Motor):
+        for declaration in declared(kind):
+            if declaration.default is not dataclasses.MISSING:
+                value = declaration.default
+                key = declaration.field + _unit_suffix(declaration.settings[0].unit)
+                defaults[key] = list(value) if isinstance(value, tuple) else value
+    return defaults
+
+
 def _unit_suffix(unit: str) -> str:
     """A record key's unit: ``_V``, ``_Nm``, ``_s``; none where the unit is not one of SI's
     plain ones (``K_m`` in N m/V, counts, periods)."""

@@ -93,6 +93,7 @@ from ..sim.settings import (
     ROW_SETTINGS,
     SETTINGS,
     RunSettings,
+    record_defaults,
 )
 from ..sim.single_link import (
     error_state_space_many,
@@ -185,16 +186,24 @@ class SweepSpec:
     def design_hash(self) -> str:
         """The sweep's identity, over what it parsed to (not the file's text: a comment or a
         reordered key is the same sweep): the base as written, its robot, its run's
-        settings and trajectory by value, the design and the metric columns its rows hold."""
+        settings and trajectory by value, the design and the metric columns its rows hold.
+        A setting at its default is left out of it, so that a sweep written before a new
+        setting existed keeps its identity (and resumes) after."""
+        defaults = record_defaults()
+        settings = {
+            key: value for key, value in self.settings.record().items()
+            if key not in defaults or value != defaults[key]
+        }  # fmt: skip
         identity = {
-            "base": dataclasses.asdict(self.base),
+            "base": self.base.given(),
             "params": self.params.vector().tolist(),
-            "settings": self.settings.record(),
+            "settings": settings,
             "trajectory": repr(value_key(self.settings.trajectory)),
             "design": dataclasses.asdict(self.design),
             "metrics": METRIC_COLUMNS,
         }
-        return hashlib.sha256(json.dumps(identity, default=str).encode()).hexdigest()
+        text = json.dumps(identity, default=str, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
 
     @classmethod
     def from_toml(

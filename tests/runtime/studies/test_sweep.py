@@ -148,6 +148,17 @@ def test_a_comment_or_reordered_key_is_the_same_sweep_and_resumes(tmp_path, swee
     assert SweepSpec.from_toml(sweep_file).design_hash != first.design_hash
 
 
+def test_a_setting_written_at_its_default_is_the_same_sweep(sweep_file):
+    """What a setting added later looks like to an older sweep file: left out, or at its
+    default, the sweep's identity is the same (so an interrupted one resumes); moved, it
+    is another sweep."""
+    first = SweepSpec.from_toml(sweep_file)
+    for words, same in (("setpoint_weights = [1.0, 1.0]", True), ("K_m = 0.99", True),
+                        ("setpoint_weights = [0.5, 1.0]", False)):  # fmt: skip
+        sweep_file.write_text(SWEEP.replace("duration = 0.5", f"duration = 0.5\n{words}"))
+        assert (SweepSpec.from_toml(sweep_file).design_hash == first.design_hash) is same, words
+
+
 def test_a_sweep_that_failed_at_its_start_does_not_block_the_fixed_one(tmp_path, sweep_file):
     """Its folder holds a record and no finished part: nothing to lose, so the next design
     takes it over; one with finished parts is refused."""
