@@ -245,7 +245,7 @@ class RunSpec:
             if value is None or isinstance(value, str | Path | Params | Trajectory | bool):
                 continue
             if isinstance(about.metavar, tuple):  # a vector: its count of numbers, each checked
-                numbers = _numbers(f.name, value, len(about.metavar))
+                numbers = _numbers(f.name, value, len(about.metavar), about.settings)
                 if about.settings:
                     checks = zip(about.settings, numbers, strict=True)
                     numbers = tuple(s.checked(v) for s, v in checks)
@@ -448,15 +448,22 @@ class Run:
         return linear_response(self.spec.single_link_model(self.robot.params), gains, t, theta_ref)
 
 
-def _numbers(name: str, value: Any, size: int) -> tuple[float, ...]:
-    """``value`` as ``size`` finite numbers, or a `ParameterError` naming it."""
+def _numbers(
+    name: str, value: Any, size: int, settings: tuple[Setting, ...] = ()
+) -> tuple[float, ...]:
+    """``value`` as ``size`` finite numbers, or a `ParameterError` naming it (a declared
+    entry by its own name and rule: ``settings``, one per entry)."""
     if isinstance(value, str) or not hasattr(value, "__len__") or len(value) != size:
         raise ParameterError(f"{name} = {value!r} must be {size} numbers")
     numbers = []
-    for entry in value:
+    for k, entry in enumerate(value):
         if isinstance(entry, bool) or not isinstance(entry, int | float | np.number):
             raise ParameterError(f"{name} = {value!r} must be {size} numbers")
         if not math.isfinite(entry):
-            raise ParameterError(f"{name} = {list(value)!r} must be finite")
+            raise ParameterError(
+                settings[k].message(entry)
+                if settings
+                else f"{name} = {list(value)!r} must be finite"
+            )
         numbers.append(float(entry))
     return tuple(numbers)

@@ -128,9 +128,16 @@ def test_bad_weights_are_refused_by_name(weights, message):
         Controller(PIDGains(1.0, 2.0, 3.0), setpoint_weights=weights)
 
 
-@pytest.mark.parametrize("words", [("1.2", "1"), ("inf", "0"), ("0.5",)])
-def test_the_command_line_refuses_bad_weights_in_one_line_and_writes_nothing(tmp_path, words):
+@pytest.mark.parametrize(
+    ("words", "message"),
+    [(("1.2", "1"), "setpoint_weight_p = 1.2 must be a finite number from 0 to 1"),
+     (("1", "nan"), "setpoint_weight_d = nan must be a finite number from 0 to 1"),
+     (("0.5",), "takes 2 numbers (B C), got 1")],
+)  # fmt: skip
+def test_the_command_line_refuses_bad_weights_in_one_line_and_writes_nothing(
+    tmp_path, words, message
+):
     out = tmp_path / "run"
     result = run_cli("simulate", "--setpoint-weights", *words, "--out", str(out))
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
-    assert "setpoint" in result.stderr and not out.exists()
+    assert message in result.stderr and not out.exists()
