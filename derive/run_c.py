@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
-from ..runtime.fileio import template
+from ..runtime.fileio import filled, template
 from ..runtime.loop.layout import Layout
 from ..runtime.loop.metrics import DIVERGED_STEP, RUN_COLUMNS, MetricSpec, Reduction
 from ..runtime.model.c_printer import SCALAR_MACROS, Instruction, read_graph, step_body
@@ -240,76 +240,35 @@ def run_function(spec: RunFunction) -> str:
   for (int l = 0; l < W; ++l) used[l] = NOISE_CHUNK_, chunks[l] = 0;
 """
         at, tick = spec.noise
-        noise = f"""    if (seeds) {{ /* each lane's next sample's draws at its ticks */
-      for (int l = 0; l < W; ++l) {{
-        for (int i = 0; i < 3; ++i) uk[({at} + i) * W + l] = 0.0;
-        if (uk[{tick} * W + l] == 0.0) continue;
-        double *chunk = drawn + l * 3 * NOISE_CHUNK_;
-        if (used[l] == NOISE_CHUNK_) noise_chunk_((word_)seeds[l], chunks[l]++, chunk), used[l] = 0;
-        for (int i = 0; i < 3; ++i) uk[({at} + i) * W + l] = chunk[3 * used[l] + i];
-        ++used[l];
-      }}
-    }}
-"""
+        noise = filled(template(__file__, "noise_sample.c.in"), {"AT": at, "TICK": tick})
     declare, zero, update, final = _accumulators(spec)
     diverged = RUN_COLUMNS.index(DIVERGED_STEP)
     name = spec.symbol.removeprefix("maryland_run_")
-    return f"""
-/* {name}: {step.n_instructions()} instructions per step; x {n_x}, u {n_u}, params {n_p},
- * constants {n_c}, y {n_y}. */
-{before}{exact}STEP_ void step_{name}(const double *restrict x, const double *restrict u,
-    const double *restrict p, const double *restrict c, double *restrict x_next,
-    double *restrict y) {{
-{body}
-}}
-{after}
-{exact}long {spec.symbol}(long steps, const double *x0, const double *u, long u_lanes,
-    const long long *seeds, const double *params, const double *constants, double *metrics,
-    double *traces) {{
-  double x[{n_x} * W] ALIGNED_, x_next[{n_x} * W] ALIGNED_, uk[{n_u} * W] ALIGNED_;
-  double p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_, y[{n_y} * W] ALIGNED_;
-  double diverged[W] ALIGNED_;
-{draws}{declare}
-  memcpy(x, x0, sizeof x);
-  memcpy(p, params, sizeof p);
-  memcpy(c, constants, sizeof c);
-{zero}
-  for (int l = 0; l < W; ++l) diverged[l] = -1.0;
-  long k = 0;
-  int alive = 1;
-  for (; k <= steps && alive; ++k) {{
-    const double *row = u + k * {n_u} * u_lanes;
-    if (u_lanes == 1)
-      for (int j = 0; j < {n_u}; ++j) STORE(uk, j, SPLAT(row[j]));
-    else
-      memcpy(uk, row, sizeof uk);
-{noise}    step_{name}(x, uk, p, c, x_next, y);
-    /* A lane whose state is not finite dies at this row: its metrics freeze. */
-    T bad = SPLAT(0.0);
-    for (int j = 0; j < {n_x}; ++j) {{
-      const T v = LOAD(x, j);
-      bad += v - v; /* NaN once any entry is NaN or infinite */
-    }}
-    const T before = LOAD(diverged, 0);
-    const T now = SELECT((before < 0.0) & (bad != 0.0), SPLAT((double)k), before);
-    STORE(diverged, 0, now);
-    const M live = now < 0.0;
-{update}
-    alive = ANY_NEGATIVE(now);
-    if (traces) {{
-      double *out = traces + k * {n_x + n_y} * W;
-      memcpy(out, x, sizeof x);
-      memcpy(out + {n_x} * W, y, sizeof y);
-    }}
-    memcpy(x, x_next, sizeof x);
-  }}
-  for (int l = 0; l < W; ++l) {{
-{final}
-    metrics[{diverged} * W + l] = diverged[l];
-  }}
-  return k;
-}}
-"""
+    return filled(
+        template(__file__, "run_function.c.in"),
+        {
+            "NAME": name,
+            "STEP_N_INSTRUCTIONS": step.n_instructions(),
+            "N_X": n_x,
+            "N_U": n_u,
+            "N_P": n_p,
+            "N_C": n_c,
+            "N_Y": n_y,
+            "BEFORE": before,
+            "EXACT": exact,
+            "BODY": body,
+            "AFTER": after,
+            "SPEC_SYMBOL": spec.symbol,
+            "DRAWS": draws,
+            "DECLARE": declare,
+            "ZERO": zero,
+            "NOISE": noise,
+            "UPDATE": update,
+            "N_X_N_Y": n_x + n_y,
+            "FINAL": final,
+            "DIVERGED": diverged,
+        },
+    )
 
 
 def points_function(function: ca.Function, bounded: slice | None = None) -> str:
@@ -336,65 +295,19 @@ def points_function(function: ca.Function, bounded: slice | None = None) -> str:
     n_point, n_p, n_out = function.nnz_in(0), function.nnz_in(1), function.nnz_out(0)
     body = step_body(read_graph(function), ("point", "p"), ("out",))
     low, high = (bounded.start, bounded.stop) if bounded is not None else (0, 0)
-    return f"""
-/* {name}: {function.n_instructions()} instructions per point; point {n_point}, params {n_p},
- * out {n_out}. */
-static inline void point_{name}(const double *restrict point, const double *restrict p,
-    double *restrict out) {{
-{body}
-}}
-
-void maryland_points_{name}(long n, const double *points, const double *params, double *out,
-    long *first_bad) {{
-  double point[{n_point} * W] ALIGNED_, p[{n_p} * W] ALIGNED_, o[{n_out} * W] ALIGNED_;
-  memcpy(p, params, sizeof p);
-  for (int l = 0; l < W; ++l) first_bad[l] = -1;
-  for (long k = 0; k < n; ++k) {{
-    for (int j = 0; j < {n_point}; ++j) STORE(point, j, SPLAT(points[k * {n_point} + j]));
-    point_{name}(point, p, o);
-    memcpy(out + k * {n_out} * W, o, sizeof o);
-    for (int l = 0; l < W; ++l) {{
-      if (first_bad[l] >= 0) continue;
-      int good = 1;
-      for (int j = 0; j < {n_out}; ++j) good &= isfinite(o[j * W + l]) != 0;
-      for (int j = {low}; j < {high}; ++j) good &= fabs(o[j * W + l]) <= 1.0;
-      if (!good) first_bad[l] = k;
-    }}
-  }}
-}}
-
-void maryland_points_{name}_along(long n, const double *points, long stride,
-    const double *params, double *out, double *into, long into_stride, long into_width,
-    long *first_bad) {{
-  double point[{n_point} * W] ALIGNED_, p[{n_p} * W] ALIGNED_, o[{n_out} * W] ALIGNED_;
-  double lanes_bad[W] ALIGNED_;
-  for (int j = 0; j < {n_p}; ++j) STORE(p, j, SPLAT(params[j]));
-  *first_bad = -1;
-  for (long k = 0; k < n; k += W) {{
-    for (int l = 0; l < W; ++l) {{
-      const long at = k + l < n ? k + l : n - 1; /* the last call's spare lanes repeat a point */
-      for (int j = 0; j < {n_point}; ++j) point[j * W + l] = points[j * stride + at];
-    }}
-    point_{name}(point, p, o);
-    /* NaN in the lanes whose outputs are not all finite or whose bounded ones leave [-1, 1] */
-    T bad = SPLAT(0.0);
-    for (int j = 0; j < {n_out}; ++j) {{
-      const T v = LOAD(o, j);
-      bad += v - v;
-    }}
-    for (int j = {low}; j < {high}; ++j)
-      bad += SELECT(FABS(LOAD(o, j)) <= 1.0, SPLAT(0.0), SPLAT(NAN));
-    STORE(lanes_bad, 0, bad);
-    for (int l = 0; l < W && k + l < n; ++l) {{
-      if (lanes_bad[l] != 0.0 && *first_bad < 0) *first_bad = k + l;
-      if (out)
-        for (int j = 0; j < {n_out}; ++j) out[(k + l) * {n_out} + j] = o[j * W + l];
-      if (into)
-        for (int j = 0; j < into_width; ++j) into[(k + l) * into_stride + j] = o[j * W + l];
-    }}
-  }}
-}}
-"""
+    return filled(
+        template(__file__, "points_function.c.in"),
+        {
+            "NAME": name,
+            "FUNCTION_N_INSTRUCTIONS": function.n_instructions(),
+            "N_POINT": n_point,
+            "N_P": n_p,
+            "N_OUT": n_out,
+            "BODY": body,
+            "LOW": low,
+            "HIGH": high,
+        },
+    )
 
 
 #: The measurement noise's draws, in every build the same (`..runtime.sim.noise` defines
@@ -415,53 +328,20 @@ def environment_function(symbol: str, step: ca.Function, observation: ca.Functio
     n_o = observation.nnz_out(0)
     advance = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next",))
     observe = step_body(read_graph(observation), ("x", "z", "p", "c"), ("o",))
-    return f"""
-/* environment: {step.n_instructions()} instructions per RK4 step, {observation.n_instructions()}
- * per observation; x {n_x}, voltage 3, params {n_p}, constants {n_c}, observed {n_o}. */
-STEP_ void environment_step_(const double *restrict x, const double *restrict u,
-    const double *restrict p, const double *restrict c, double *restrict x_next) {{
-{advance}
-}}
-STEP_ void environment_observe_(const double *restrict x, const double *restrict z,
-    const double *restrict p, const double *restrict c, double *restrict o) {{
-{observe}
-}}
-
-void {symbol}(long n, long substeps, double *state, const double *voltage,
-    const double *params, long params_stride, const double *constants,
-    const long long *seeds, const long long *samples, double *observed) {{
-  double x[{n_x} * W] ALIGNED_, x_next[{n_x} * W] ALIGNED_, u[3 * W] ALIGNED_;
-  double z[3 * W] ALIGNED_, p[{n_p} * W] ALIGNED_, c[{n_c} * W] ALIGNED_;
-  double o[{n_o} * W] ALIGNED_;
-  for (int j = 0; j < {n_c}; ++j) STORE(c, j, SPLAT(constants[j]));
-  if (params_stride == 0) /* one robot for all: its parameters once */
-    for (int j = 0; j < {n_p}; ++j) STORE(p, j, SPLAT(params[j]));
-  for (int j = 0; j < 3 * W; ++j) z[j] = 0.0;
-  for (long k = 0; k < n; k += W) {{
-    for (int l = 0; l < W; ++l) {{
-      const long e = k + l < n ? k + l : n - 1; /* the last call's spare lanes repeat one */
-      for (int j = 0; j < {n_x}; ++j) x[j * W + l] = state[e * {n_x} + j];
-      for (int j = 0; j < 3; ++j) u[j * W + l] = voltage ? voltage[e * 3 + j] : 0.0;
-      if (params_stride != 0)
-        for (int j = 0; j < {n_p}; ++j) p[j * W + l] = params[e * params_stride + j];
-      if (seeds) {{
-        double draws[3];
-        noise_sample_((word_)seeds[e], (word_)samples[e], draws);
-        for (int j = 0; j < 3; ++j) z[j * W + l] = draws[j];
-      }}
-    }}
-    for (long s = 0; s < substeps; ++s) {{
-      environment_step_(x, u, p, c, x_next);
-      memcpy(x, x_next, sizeof x);
-    }}
-    environment_observe_(x, z, p, c, o);
-    for (int l = 0; l < W && k + l < n; ++l) {{
-      for (int j = 0; j < {n_x}; ++j) state[(k + l) * {n_x} + j] = x[j * W + l];
-      for (int j = 0; j < {n_o}; ++j) observed[(k + l) * {n_o} + j] = o[j * W + l];
-    }}
-  }}
-}}
-"""
+    return filled(
+        template(__file__, "environment_function.c.in"),
+        {
+            "STEP_N_INSTRUCTIONS": step.n_instructions(),
+            "OBSERVATION_N_INSTRUCTIONS": observation.n_instructions(),
+            "N_X": n_x,
+            "N_P": n_p,
+            "N_C": n_c,
+            "N_O": n_o,
+            "ADVANCE": advance,
+            "OBSERVE": observe,
+            "SYMBOL": symbol,
+        },
+    )
 
 
 def _limited_exp() -> str:

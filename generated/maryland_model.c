@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:d7cbef5880791c6e1413bc3733f6e28ea6e0e8bce2bd356c6a3bfba132b1af53
+ * Input hash: sha256:f2e3beda31f115f7016df657477d3dbf83d199e41df5d72ed196d3aac9444f33
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions
