@@ -242,8 +242,7 @@ class RunSettings:
                 if declaration.field == "duration":
                     continue  # as run, above
                 value = None if holder is None else getattr(holder, declaration.field)
-                key = declaration.field + _unit_suffix(declaration.settings[0].unit)
-                record[key] = list(value) if isinstance(value, tuple) else value
+                record.update([_record_entry(declaration, value)])
         record.update(feedforward=str(controller.feedforward), seed=self.seed,
                       allow_unstable_step=self.allow_unstable_step)  # fmt: skip
         return record
@@ -256,10 +255,14 @@ def record_defaults() -> dict[str, object]:
     for kind in (RunSettings, Controller, Sampling, Motor):
         for declaration in declared(kind):
             if declaration.default is not dataclasses.MISSING:
-                value = declaration.default
-                key = declaration.field + _unit_suffix(declaration.settings[0].unit)
-                defaults[key] = list(value) if isinstance(value, tuple) else value
+                defaults.update([_record_entry(declaration, declaration.default)])
     return defaults
+
+
+def _record_entry(declaration: Declared, value: Any) -> tuple[str, object]:
+    """A declared setting's key and JSON value in `RunSettings.record`."""
+    key = declaration.field + _unit_suffix(declaration.settings[0].unit)
+    return key, list(value) if isinstance(value, tuple) else value
 
 
 def _unit_suffix(unit: str) -> str:
