@@ -22,7 +22,11 @@ Exported (all return a status, never a silent NaN):
 - ``maryland_jacobian``: J (row-major, rad/m) with theta1_dot = J p_dot;
 - ``maryland_inverse_dynamics``: tau (N m) and lam (N/m) of a platform motion
   and an external force (gravity and computed-torque feedforward);
-- ``maryland_forward_dynamics``: p_ddot (m/s^2) and lam of p, p_dot, tau.
+- ``maryland_forward_dynamics``: p_ddot (m/s^2) and lam of p, p_dot, tau;
+- ``maryland_plant_step``: one RK4 step of the plant under torques held over it,
+  the simulator's step printed from its own definition (`..loop.graph.rk4` over the
+  forward dynamics), every stage's pose checked as ``maryland_ik`` checks one
+  (compiled in with ``forward_dynamics``).
 
 - ``maryland_pid_step``: the discrete PID of the simulator with its state
   struct (filtered derivative, conditional-integration anti-windup, voltage
@@ -56,6 +60,7 @@ from ..loop.graph import (
     build_pid_continuous_sample,
     build_pid_sample,
     build_pid_start,
+    rk4,
 )
 from ..loop.layout import Layout
 from ..loop.settings import LOOP_SETTINGS, Rule
@@ -128,9 +133,12 @@ def export_c(
     if bake:
         graphs = {name: _baked(graphs[name], params) for name, _, _ in _FUNCTIONS}
     raw = "\n".join(_raw_function(graphs[name], ins, outs) for name, ins, outs in _FUNCTIONS)
+    step = plant_step(graphs["forward_dynamics"], graphs["ik"])
+    raw += "\n" + _raw_function(step, step.name_in(), step.name_out(), _SWITCH["plant_step"])
     laws = [build_pid_sample(), build_pid_continuous_sample(), build_pid_start()]
     raw += "\n" + "\n".join(_raw_function(f, f.name_in(), f.name_out(), "pid") for f in laws)
     counts = {name: graphs[name].n_instructions() for name, _, _ in _FUNCTIONS}
+    counts["plant_step"] = step.n_instructions()
     source = _source(params, raw, bake)
     switches = "\n".join(
         f"#define MARYLAND_WITH_{name.upper()} {int(name in selected)}" for name in EXPORTABLE
@@ -138,7 +146,9 @@ def export_c(
     return {
         HEADER: _header(params, counts, bake, switches).encode(),
         SOURCE: source.encode(),
-        README: _readme(params, {n: c for n, c in counts.items() if n in selected}, bake).encode(),
+        README: _readme(
+            params, {n: c for n, c in counts.items() if _SWITCH.get(n, n) in selected}, bake
+        ).encode(),
     }
 
 
@@ -152,6 +162,49 @@ def _baked(function: ca.Function, params: Params) -> ca.Function:
     at[function.index_in("params")] = ca.DM(params.vector())
     return ca.Function(
         function.name(), inputs, function.call(at), function.name_in(), function.name_out()
+    )
+
+
+#: The exported functions compiled in with another's switch (the plant step needs the
+#: forward dynamics, and is compiled in with it).
+_SWITCH = {"plant_step": "forward_dynamics"}
+
+#: The RK4 stages whose poses `plant_step` reports: t0, two at t_half, t1.
+RK4_STAGES = 4
+
+
+def plant_step(forward_dynamics: ca.Function, ik: ca.Function) -> ca.Function:
+    """One RK4 step of the plant over ``h`` (s) under torques ``tau`` held over it.
+
+    `..loop.graph.rk4` over ``forward_dynamics`` (the loop's own step), as one SX
+    function: inputs ``p``, ``p_dot``, ``tau``, ``f_ext``, ``h``, ``params``;
+    outputs ``p_next``, ``p_dot_next``, the pose of each of the `RK4_STAGES` stages
+    (``stages``, 3 x 4 column-major: the IK's input there) and the IK's ``reach`` at
+    each (6 x 4), so the C can check every stage as ``maryland_ik`` checks one.
+    """
+    names = [forward_dynamics.name_in(k) for k in range(forward_dynamics.n_in())]
+    symbols = {name: ca.SX.sym(name, forward_dynamics.sparsity_in(name)) for name in names}
+    h = ca.SX.sym("h")
+    stages: list[ca.SX] = []
+    reach: list[ca.SX] = []
+
+    def rates(state: dict[str, ca.SX], stage: str) -> dict[str, ca.SX]:
+        del stage  # the torques are held over the step
+        stages.append(state["p"])
+        reach.append(ik(state["p"], symbols["params"])[1])
+        at = {**symbols, "p": state["p"], "p_dot": state["p_dot"]}
+        p_ddot = forward_dynamics(*(at[name] for name in names))[0]
+        return {"p": state["p_dot"], "p_dot": p_ddot}
+
+    after = rk4(rates, {"p": symbols["p"], "p_dot": symbols["p_dot"]}, h)
+    inputs = [symbols["p"], symbols["p_dot"], symbols["tau"], symbols["f_ext"], h,
+              symbols["params"]]  # fmt: skip
+    return ca.Function(
+        "plant_step",
+        inputs,
+        [after["p"], after["p_dot"], ca.horzcat(*stages), ca.horzcat(*reach)],
+        ["p", "p_dot", "tau", "f_ext", "h", "params"],
+        ["p_next", "p_dot_next", "stages", "reach"],
     )
 
 
@@ -211,6 +264,7 @@ def _header(params: Params, counts: dict[str, int], bake: bool, switches: str) -
             "COUNT_JACOBIAN": counts["jacobian"],
             "COUNT_INVERSE_DYNAMICS": counts["inverse_dynamics"],
             "COUNT_FORWARD_DYNAMICS": counts["forward_dynamics"],
+            "COUNT_PLANT_STEP": counts["plant_step"],
             "DISCRETE_PID_COMMENT": discrete_comment,
             "CONFIG_FIELDS": _config_fields(),
             "CONTINUOUS_PID_COMMENT": continuous_comment,
@@ -232,6 +286,7 @@ def _source(params: Params, raw: str, bake: bool) -> str:
             "VECTOR": vector,
             "FK_RESIDUAL_TOL": f"{FK_RESIDUAL_TOL!r}",
             "FK_MODE_TOL": f"{FK_MODE_TOL!r}",
+            "RK4_STAGES": RK4_STAGES,
             "CONFIG_CHECKS": _config_checks(),
             "CONFIG_WIDTH": PID_CONFIG.width,
             "PACK_CONFIG": _pack("config", PID_CONFIG, "c->"),

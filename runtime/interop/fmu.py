@@ -23,8 +23,9 @@ The model, with value references in `variables` order:
 - outputs: ``theta1_1..3`` (rad), ``p_x..z`` (m), ``p_dot_x..z`` (m/s) at the step's end.
 
 ``fmi2DoStep`` from t over H takes ceil(H / step) RK4 steps of H / that count (one of
-``step`` when H is ``step``), the formula of the simulator's (`..loop.graph._rk4`), on
-x = (p, p_dot), x_dot = (p_dot, p_ddot(p, p_dot, tau)); a pose the IK cannot reach ends
+``step`` when H is ``step``): the export's ``maryland_plant_step``, the simulator's step
+printed from its definition (`..loop.graph.rk4`), on x = (p, p_dot), x_dot = (p_dot,
+p_ddot(p, p_dot, tau)); a pose the IK cannot reach ends
 the step with fmi2Error and a logged reason, as does a call out of FMI 2.0's order (a
 step before the initialisation ends, say). Not offered: FMU state get/set and
 directional derivatives (the flags say so).

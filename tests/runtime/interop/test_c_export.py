@@ -110,6 +110,56 @@ def test_the_functions_agree_with_the_python_api(library, maryland):
         assert status == 0 and np.allclose(np.array(p_ddot_out), expected, rtol=1e-12, atol=1e-12)
 
 
+def _rk4_by_hand(maryland, p, p_dot, tau, h):
+    """The classical RK4 step written out here over the Python API's forward dynamics."""
+
+    def rates(x):
+        return np.concatenate([x[3:], maryland.forward_dynamics(x[:3], x[3:], tau)])
+
+    x = np.concatenate([p, p_dot])
+    k1 = rates(x)
+    k2 = rates(x + h / 2 * k1)
+    k3 = rates(x + h / 2 * k2)
+    k4 = rates(x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def test_the_plant_step_is_rk4_of_the_forward_dynamics(library, maryland):
+    params = Params.in_dll(library, "maryland_default_params")
+    states = random_states(13, 10)
+    p_next, p_dot_next = _array(np.zeros(3), 3), _array(np.zeros(3), 3)
+    for k in range(10):
+        p, p_dot, tau = (states[n][k] for n in ("p", "p_dot", "tau"))
+        status = library.maryland_plant_step(
+            ctypes.byref(params), _array(p, 3), _array(p_dot, 3), _array(tau, 3), None,
+            ctypes.c_double(2e-3), p_next, p_dot_next,
+        )  # fmt: skip
+        expected = _rk4_by_hand(maryland, p, p_dot, tau, 2e-3)
+        assert status == 0
+        np.testing.assert_allclose(np.array(p_next), expected[:3], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(np.array(p_dot_next), expected[3:], rtol=1e-12, atol=1e-12)
+    # A start inside the workspace whose stages leave it (1 m/s up, over 0.3 s): the first
+    # failing stage's limb, as the IK names it, and the state untouched.
+    start = np.array([0.0, 0.0, 0.35])
+    p_next = _array(start, 3)
+    theta = _array(np.zeros(9), 9)
+    beyond = library.maryland_ik(
+        ctypes.byref(params), _array(start + np.array([0, 0, 0.15]), 3), theta
+    )
+    status = library.maryland_plant_step(
+        ctypes.byref(params), _array(start, 3), _array([0, 0, 1.0], 3), _array(np.zeros(3), 3),
+        None, ctypes.c_double(0.3), p_next, p_dot_next,
+    )  # fmt: skip
+    assert beyond != 0 and status == beyond
+    assert np.array_equal(np.array(p_next), start)
+    nan_tau = _array([np.nan, 0.0, 0.0], 3)
+    status = library.maryland_plant_step(
+        ctypes.byref(params), _array(start, 3), _array(np.zeros(3), 3), nan_tau, None,
+        ctypes.c_double(1e-3), p_next, p_dot_next,
+    )  # fmt: skip
+    assert status == STATUS_CODES["MARYLAND_NOT_FINITE"]
+
+
 def test_fk_agrees_and_fails_as_the_python_api_does(library, maryland):
     params = Params.in_dll(library, "maryland_default_params")
     p_out = _array(np.zeros(3), 3)
