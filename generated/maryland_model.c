@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:f2e3beda31f115f7016df657477d3dbf83d199e41df5d72ed196d3aac9444f33
+ * Input hash: sha256:15a02c57ba6ac5fa7b82b464727bbe0a041a2e046847b725505dd7259555a931
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

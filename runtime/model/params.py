@@ -68,17 +68,6 @@ DEFAULT_SMOOTHING_VELOCITY = 0.01
 #: The friction entries of the parameter vector, in order.
 FRICTION_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in FRICTION_KEYS for i in (1, 2, 3))
 
-#: Order of the flat parameter vector passed to every generated function.
-#: Limb i's angle phi_i enters as the unit vector (cos phi_i, sin phi_i): the
-#: generated code then needs no trigonometry of parameters at each call.
-PARAM_NAMES: tuple[str, ...] = (
-    "a", "b", "d", "e", "r", "h", "s", "f",
-    "cos_phi_1", "sin_phi_1", "cos_phi_2", "sin_phi_2", "cos_phi_3", "sin_phi_3",
-    "m_a", "m_b", "m_p", "I_m",
-    "g_x", "g_y", "g_z",
-    *FRICTION_NAMES,
-)  # fmt: skip
-
 _GEOMETRY_KEYS = {
     # key: (unit, lower bound kind) ; "pos" > 0, "nonneg" >= 0, None any real
     "a": ("m", "pos"),
@@ -90,19 +79,34 @@ _GEOMETRY_KEYS = {
     "s": ("m", None),
     "f": ("m", None),
 }
-_GEOMETRY_OPTIONAL = {"s": 0.0, "f": 0.0}
-#: Longest length a parameter file may give, m: anything longer is taken for a unit
-#: mistake (lengths in mm) rather than a robot.
-MAX_LENGTH = 5.0
+#: The lengths of the parameter vector (m), in order: the architecture's drawing.
+LENGTH_NAMES: tuple[str, ...] = tuple(_GEOMETRY_KEYS)
+
 _MASS_KEYS = {
     "m_a": ("kg", "pos"),
     "m_b": ("kg", "pos"),
     "m_p": ("kg", "pos"),
     "I_m": ("kg m^2", "nonneg"),
 }
-_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 #: The masses of the parameter vector, in order.
 MASS_NAMES: tuple[str, ...] = tuple(_MASS_KEYS)
+
+#: Order of the flat parameter vector passed to every generated function.
+#: Limb i's angle phi_i enters as the unit vector (cos phi_i, sin phi_i): the
+#: generated code then needs no trigonometry of parameters at each call.
+PARAM_NAMES: tuple[str, ...] = (
+    *LENGTH_NAMES,
+    "cos_phi_1", "sin_phi_1", "cos_phi_2", "sin_phi_2", "cos_phi_3", "sin_phi_3",
+    *MASS_NAMES,
+    "g_x", "g_y", "g_z",
+    *FRICTION_NAMES,
+)  # fmt: skip
+
+_GEOMETRY_OPTIONAL = {"s": 0.0, "f": 0.0}
+#: Longest length a parameter file may give, m: anything longer is taken for a unit
+#: mistake (lengths in mm) rather than a robot.
+MAX_LENGTH = 5.0
+_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
 #: SI unit of every numeric `Params` field (phi is stored in rad).
 FIELD_UNITS: dict[str, str] = {
@@ -366,7 +370,7 @@ class Params:
         values.update(self.friction.entries())
         for i, angle in enumerate(self.phi, start=1):
             values[f"cos_phi_{i}"], values[f"sin_phi_{i}"] = math.cos(angle), math.sin(angle)
-        for key in ("a", "b", "d", "e", "r", "h", "s", "f", *_MASS_KEYS):
+        for key in (*LENGTH_NAMES, *_MASS_KEYS):
             value = getattr(self, key)
             values[key] = math.nan if value is None else value
         return np.array([values[name] for name in PARAM_NAMES], dtype=float)

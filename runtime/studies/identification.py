@@ -45,6 +45,7 @@ from ..model.params import (
     FRICTION_KEYS,
     FRICTION_NAMES,
     FRICTION_UNITS,
+    LENGTH_NAMES,
     MASS_NAMES,
     PARAM_NAMES,
     Params,
@@ -60,17 +61,16 @@ SEGMENT_ROWS = 250
 MIN_SEGMENT_ROWS = 20
 #: A fit needs this many angles (3 a row) per unknown (the states and the names) at least.
 ROWS_PER_UNKNOWN = 10
-#: The geometry a fit may estimate (phi and gravity are not).
-GEOMETRY_NAMES = ("a", "b", "d", "e", "r", "h", "s", "f")
-#: The parameter-vector entries the segment function differentiates, then K_m.
-_ENTRIES = (*GEOMETRY_NAMES, *MASS_NAMES, *FRICTION_NAMES)
+#: The parameter-vector entries a fit may estimate (the lengths, not phi or gravity), which
+#: the segment function differentiates; then K_m.
+_ENTRIES = (*LENGTH_NAMES, *MASS_NAMES, *FRICTION_NAMES)
 _Z = (*_ENTRIES, "K_m")
 #: Every name ``--estimate`` takes: a parameter, a friction entry for the three joints
 #: (``viscous``) or one (``viscous_2``), the motor constant.
-ESTIMABLE = (*GEOMETRY_NAMES, *MASS_NAMES, *FRICTION_KEYS, *FRICTION_NAMES, "K_m")
+ESTIMABLE = (*LENGTH_NAMES, *MASS_NAMES, *FRICTION_KEYS, *FRICTION_NAMES, "K_m")
 #: The unit of each estimable name.
 UNITS = {
-    **{name: FIELD_UNITS[name] for name in (*GEOMETRY_NAMES, *MASS_NAMES)},
+    **{name: FIELD_UNITS[name] for name in (*LENGTH_NAMES, *MASS_NAMES)},
     **FRICTION_UNITS,
     "K_m": SETTINGS["K_m"].unit,
 }

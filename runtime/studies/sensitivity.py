@@ -19,13 +19,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..loop.settings import GAIN_UNITS
-from ..model.params import FIELD_UNITS, FRICTION_KEYS, PARAM_NAMES
+from ..model.params import FIELD_UNITS, FRICTION_KEYS, LENGTH_NAMES, MASS_NAMES, PARAM_NAMES
 from ..model.robot import Robot
 from ..sim.run_gradient import run_cost
 from ..sim.settings import RunSettings, require_pid
 
 #: The parameters reported: geometry and masses (phi and gravity are left out).
-SENSITIVITY_PARAMETERS = ("a", "b", "d", "e", "r", "h", "s", "f", "m_a", "m_b", "m_p", "I_m")
+SENSITIVITY_PARAMETERS = (*LENGTH_NAMES, *MASS_NAMES)
 #: The relative change each effect is scaled to.
 RELATIVE_CHANGE = 0.01
 

@@ -76,6 +76,7 @@ from ..model.params import (
     FRICTION_KEYS,
     FRICTION_NAMES,
     FRICTION_UNITS,
+    LENGTH_NAMES,
     MASS_NAMES,
     PARAM_NAMES,
     Params,
@@ -116,7 +117,7 @@ from .designs import MAX_VARIANTS, Design
 from .sweep_store import CSV_ROWS, SEED_COLUMN, SweepStore, schema
 
 #: The parameters a sweep varies (phi and gravity are vectors: not factors).
-PARAM_FACTORS = ("a", "b", "d", "e", "r", "h", "s", "f", *MASS_NAMES)
+PARAM_FACTORS = (*LENGTH_NAMES, *MASS_NAMES)
 #: The joints' friction a sweep varies: an entry of the law for the three joints
 #: (``viscous``) or for one (``viscous_2``).
 FRICTION_FACTORS = (*FRICTION_KEYS, *FRICTION_NAMES)
