@@ -4,7 +4,7 @@ A batch is a template run (`..sim.settings.RunSettings`) and a `VariantTable`:
 per row a parameter vector and, by name, any of the run's numeric settings
 (`..sim.settings.ROW_SETTINGS`: the gains, ``voltage_limit``, ``K_m``,
 ``rate``, ``derivative_filter``, the armature's constants, the initial
-offset, the trajectory's scale). `simulate_table` checks every row by the
+offset, the trajectory's scale). `simulate_batch` checks every row by the
 rules a single run is checked by (a row that breaks one fails with the
 message the single run gets, and the batch goes on; a row whose step is
 beyond RK4's stability limit for its loop fails too, `..sim.step_check`),
@@ -16,8 +16,9 @@ kept only for the rows asked for, so memory stays bounded by one group. A
 row that diverges, or whose trajectory leaves its workspace, fails with the
 reason it gets alone.
 
-`simulate_batch` takes a list of `Variant` objects (parameters, gains,
-initial offset, trajectory scale) and turns it into a table.
+`simulate_batch` takes the table, or a list of `Variant` objects (parameters,
+gains, initial offset, trajectory scale) it turns into one, and gives an
+`Outcome` per row.
 
 The desired joint motion depends on the geometry only (and on the masses and
 the motor when feedforward is on, and on the rate of a discrete controller):
@@ -201,25 +202,6 @@ class VariantTable:
 
 
 @dataclass
-class BatchResult:
-    """What a batch gave, per row (rows as in the table).
-
-    Attributes
-    ----------
-    metrics : list of Metrics or None
-        None where the row failed.
-    failures : list of str or None
-        The reason a row failed, as it would alone.
-    results : dict of int to SimulationResult
-        The rows kept whole.
-    """
-
-    metrics: list[Metrics | None]
-    failures: list[str | None]
-    results: dict[int, SimulationResult] = field(default_factory=dict)
-
-
-@dataclass
 class Outcome:
     """Result of one variant: metrics, or the reason it failed; the whole run if kept."""
 
@@ -258,48 +240,26 @@ def reference_keys(table: VariantTable, template: RunSettings) -> list[Reference
 
 
 def simulate_batch(
-    variants: Iterable[Variant],
+    variants: Iterable[Variant] | VariantTable,
     settings: RunSettings,
     group_size: int = DEFAULT_GROUP_SIZE,
     keep: Iterable[int] = (),
     threads: int | None = None,
     references: dict[ReferenceKey, ReferenceInputs | MarylandError] | None = None,
 ) -> list[Outcome]:
-    """Run every variant of ``variants``; one `Outcome` per variant, in order.
-
-    Parameters are those of `simulate_table`.
-    """
-    variants = list(variants)
-    for i, variant in enumerate(variants):
-        hint = " (wrap it: Variant(params))" if isinstance(variant, Params) else ""
-        require_type(f"variants[{i}]", variant, Variant, f"a Variant{hint}")
-    require_type("settings", settings, RunSettings, "a RunSettings(trajectory, controller, ...)")
-    table = VariantTable.of(variants, settings)
-    batch = simulate_table(table, settings, group_size, keep, threads, references)
-    return [
-        Outcome(i, batch.metrics[i], batch.failures[i], batch.results.get(i))
-        for i in range(len(variants))
-    ]
-
-
-def simulate_table(
-    table: VariantTable,
-    settings: RunSettings,
-    group_size: int = DEFAULT_GROUP_SIZE,
-    keep: Iterable[int] = (),
-    threads: int | None = None,
-    references: dict[ReferenceKey, ReferenceInputs | MarylandError] | None = None,
-) -> BatchResult:
-    """Run every row of ``table``.
+    """Run every variant; one `Outcome` per variant, in order.
 
     Parameters
     ----------
+    variants : iterable of Variant, or VariantTable
+        The runs: `Variant` objects, or a table of parameter vectors and settings by
+        name (a sweep's rows).
     settings : RunSettings
-        The template: every setting the table does not vary is its.
+        The template: every setting the variants do not vary is its.
     group_size : int
-        Rows per executor call (memory grows with it for the kept ones).
+        Variants per executor call (memory grows with it for the kept ones).
     keep : iterable of int
-        Rows whose whole run (`BatchResult.results`) is returned.
+        Variants whose whole run (`Outcome.result`) is returned.
     threads : int, optional
         Threads over each call's lane groups; default one per core.
     references : dict, optional
@@ -314,6 +274,14 @@ def simulate_table(
         coupled law), or a bad group size.
     """
     require_type("settings", settings, RunSettings, "a RunSettings(trajectory, controller, ...)")
+    if isinstance(variants, VariantTable):
+        table = variants
+    else:
+        variants = list(variants)
+        for i, variant in enumerate(variants):
+            hint = " (wrap it: Variant(params))" if isinstance(variant, Params) else ""
+            require_type(f"variants[{i}]", variant, Variant, f"a Variant{hint}")
+        table = VariantTable.of(variants, settings)
     if isinstance(group_size, bool) or not (isinstance(group_size, int) and group_size > 0):
         raise ParameterError(f"group_size = {group_size!r} must be a positive whole number")
     check_columns(table.settings, settings)
@@ -322,6 +290,7 @@ def simulate_table(
     references = {} if references is None else references
     metrics: list[Metrics | None] = [None] * count
     failures = invalid_rows_of(table, settings)
+    kept_runs: dict[int, SimulationResult] = {}
     keys = reference_keys(table, settings)
     runnable = [i for i in range(count) if failures[i] is None]
     _compute_references(table, runnable, keys, settings, references, threads)
@@ -336,7 +305,6 @@ def simulate_table(
     for i, reason in beyond.items():
         failures[i] = reason
     ready = [i for i in reachable if i not in beyond]
-    result = BatchResult(metrics, failures)
     for start in range(0, len(ready), group_size):
         rows = np.array(ready[start : start + group_size])
         distinct = list(dict.fromkeys(keys[i] for i in rows))
@@ -356,10 +324,8 @@ def simulate_table(
             i = int(rows[slot])
             if slot in output.traces and output.failures[slot] is None:
                 alone = table.settings_of(i, settings)
-                result.results[i] = SimulationResult.of(
-                    batch, output, slot, alone, table.params_of(i)
-                )
-    return result
+                kept_runs[i] = SimulationResult.of(batch, output, slot, alone, table.params_of(i))
+    return [Outcome(i, metrics[i], failures[i], kept_runs.get(i)) for i in range(count)]
 
 
 def check_columns(names: Iterable[str], template: RunSettings) -> None:

@@ -106,12 +106,12 @@ from ..sim.step_choice import StepChoice, choose_step
 from ..sim.trajectory import value_key
 from .batch import (
     DEFAULT_GROUP_SIZE,
-    BatchResult,
+    Outcome,
     ReferenceKey,
     VariantTable,
     check_columns,
     invalid_rows_of,
-    simulate_table,
+    simulate_batch,
 )
 from .designs import MAX_VARIANTS, Design
 from .sweep_store import CSV_ROWS, SEED_COLUMN, SweepStore, schema
@@ -361,21 +361,21 @@ def _group_table(
     spec: SweepSpec,
     indices: np.ndarray,
     inputs: np.ndarray,
-    batch: BatchResult | None,
+    outcomes: list[Outcome] | None,
     failure: str = "",
 ) -> pa.Table:
     """The rows of one group: the variants' inputs, status, failure and metrics.
 
-    ``batch`` None marks every variant failed with ``failure``.
+    ``outcomes`` None marks every variant failed with ``failure``.
     """
     count = len(indices)
     metrics = np.full((count, len(METRIC_COLUMNS)), np.nan)
     failures = [failure] * count
-    if batch is not None:
-        failures = [f or "" for f in batch.failures]
-        for k, m in enumerate(batch.metrics):
-            if m is not None:
-                metrics[k] = list(m.columns().values())
+    if outcomes is not None:
+        failures = [outcome.failure or "" for outcome in outcomes]
+        for k, outcome in enumerate(outcomes):
+            if outcome.metrics is not None:
+                metrics[k] = list(outcome.metrics.columns().values())
     columns: dict[str, object] = {"variant": np.asarray(indices, dtype=np.int64)}
     columns.update(zip(spec.design.names, np.asarray(inputs, dtype=float).T, strict=True))
     columns["status"] = ["failed" if f else "ok" for f in failures]
@@ -394,12 +394,12 @@ def evaluate_group(spec: SweepSpec, indices: np.ndarray, threads: int | None = N
     indices = np.asarray(indices, dtype=np.int64)
     start = int(indices[0])
     inputs = spec.design.rows(start, int(indices[-1]) + 1)[indices - start]
-    batch = simulate_table(
+    outcomes = simulate_batch(
         spec.variant_table(inputs, indices), spec.settings, group_size=len(indices),
         threads=threads,
         references=spec.references,
     )  # fmt: skip
-    return _group_table(spec, indices, inputs, batch)
+    return _group_table(spec, indices, inputs, outcomes)
 
 
 def _failed_group(spec: SweepSpec, indices: np.ndarray, reason: str) -> pa.Table:

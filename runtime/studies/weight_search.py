@@ -27,7 +27,7 @@ from ..model.robot import Robot
 from ..sim.settings import PAPER_Q, PAPER_R, RunSettings
 from ..sim.simulate import simulate
 from ..sim.single_link import LQRTuning, SingleLinkModel, lqr_pid
-from .batch import Outcome, Variant, simulate_batch, simulate_table
+from .batch import Outcome, Variant, simulate_batch
 from .tuning_constraints import DesignCheck, TuningConstraints, check_design
 
 if TYPE_CHECKING:
@@ -165,10 +165,12 @@ def search_weights(
         gains = [gains_of(w) for w in weights]
         if uncertainty is None:
             return [[o] for o in simulate_batch([Variant(params, gains=g) for g in gains], run)]
-        batch = simulate_table(uncertainty.with_gains(gains), run)
-        n = len(uncertainty)
+        outcomes, n = simulate_batch(uncertainty.with_gains(gains), run), len(uncertainty)
         return [
-            [Outcome(v, batch.metrics[c * n + v], batch.failures[c * n + v]) for v in range(n)]
+            [
+                dataclasses.replace(outcome, index=v)
+                for v, outcome in enumerate(outcomes[c * n :][:n])
+            ]
             for c in range(len(gains))
         ]
 

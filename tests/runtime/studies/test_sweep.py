@@ -97,7 +97,7 @@ def test_grid_sweep_reports_failed_variants_with_their_reason(tmp_path, sweep_fi
 def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path, sweep_file, monkeypatch):
     spec = SweepSpec.from_toml(sweep_file)
     calls = []
-    real = sweep_module.simulate_table
+    real = sweep_module.simulate_batch
 
     def interrupted_after_one_group(table, *args, **kwargs):
         if calls:
@@ -105,7 +105,7 @@ def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path, sweep_file, 
         calls.append(len(table))
         return real(table, *args, **kwargs)
 
-    monkeypatch.setattr(sweep_module, "simulate_table", interrupted_after_one_group)
+    monkeypatch.setattr(sweep_module, "simulate_batch", interrupted_after_one_group)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(spec, tmp_path / "out", group_size=2)
     assert load_sweep(tmp_path / "out").num_rows == 2  # what finished was written
@@ -116,7 +116,7 @@ def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path, sweep_file, 
         seen.append(len(table))
         return real(table, *args, **kwargs)
 
-    monkeypatch.setattr(sweep_module, "simulate_table", counting)
+    monkeypatch.setattr(sweep_module, "simulate_batch", counting)
     folder = run_sweep(spec, tmp_path / "out", group_size=2)
     assert sum(seen) == 4 and [int(r["variant"]) for r in _csv_rows(folder)] == list(range(6))
 
