@@ -32,20 +32,20 @@ from .runtime.loop.metrics import Metrics
 from .runtime.loop.settings import Armature, Controller, CoupledGains, Motor, PIDGains, Sampling
 from .runtime.model.params import PARAM_NAMES, PRESET_NAMES, Params
 from .runtime.model.robot import Robot
-from .runtime.sim.control_loop import closed_loop_nlsys
-from .runtime.sim.coupled_lqr import coupled_lqr
-from .runtime.sim.margins import Margins, margins
-from .runtime.sim.result import SimulationResult
+from .runtime.sim.analysis.margins import Margins, margins
+from .runtime.sim.design.coupled_lqr import coupled_lqr
+from .runtime.sim.design.single_link import SingleLinkModel, lqr_pid, paper_gains
+from .runtime.sim.execution.result import SimulationResult
+from .runtime.sim.python_control import closed_loop_nlsys
 from .runtime.sim.run_spec import RunSpec
-from .runtime.sim.settings import RunSettings
+from .runtime.sim.setup.settings import RunSettings
+from .runtime.sim.setup.trajectory import load_trajectory, paper_trajectory
 from .runtime.sim.simulate import simulate
-from .runtime.sim.single_link import SingleLinkModel, lqr_pid, paper_gains
-from .runtime.sim.trajectory import load_trajectory, paper_trajectory
-from .runtime.studies.batch import Outcome, Variant, simulate_batch
 from .runtime.studies.identification import Identification, identify
 from .runtime.studies.run_log import RunLog, read_log
 from .runtime.studies.sweep_store import load_sweep
 from .runtime.studies.tuning_constraints import TuningConstraints
+from .runtime.studies.variants import Outcome, Variant, simulate_batch
 
 __all__ = [
     "PARAM_NAMES",

@@ -6,7 +6,7 @@ file) and ``gymnasium.make("maryland/Reach-v0")`` (random targets) give a
 vectorization_mode="vector_entry_point")`` or `MarylandVectorEnv` directly gives N
 environments stepping in the lanes of the generated C. Needs Gymnasium (``pip install
 'maryland[gym]'``; the test extra has it). What a step does, and every option:
-`maryland.runtime.envs.batch`.
+`maryland.runtime.envs.environment_batch`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium
 
 from .runtime.choices import EnvironmentTask
-from .runtime.envs.batch import EnvironmentBatch, EnvironmentOptions
+from .runtime.envs.environment_batch import EnvironmentBatch, EnvironmentOptions
 from .runtime.envs.single import MarylandEnv
 from .runtime.envs.vector import MarylandVectorEnv
 from .runtime.errors import ParameterError

@@ -27,7 +27,7 @@ each loop structure, a C function that runs a whole run:
 A lane whose state becomes non-finite stops counting at that step (its
 metrics freeze, its divergence step is recorded); its neighbours are not
 touched, and the loop ends early once every lane has. The same text compiles
-for every W: the runtime chooses W for the CPU (`runtime/sim/run_library.py`).
+for every W: the runtime chooses W for the CPU (`runtime/sim/execution/whole_run_c.py`).
 
 `points_function` prints pointwise maps the same way, twice: W parameter sets
 in the lanes (the runs' joint reference for many geometries in one call), and
@@ -310,7 +310,7 @@ def points_function(function: ca.Function, bounded: slice | None = None) -> str:
     )
 
 
-#: The measurement noise's draws, in every build the same (`..runtime.sim.noise` defines
+#: The measurement noise's draws, in every build the same (`..runtime.sim.execution.noise` defines
 #: them and says why they are made here, in the loop).
 NOISE_DRAWS = template(__file__, "noise_draws.c.in")
 

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:15a02c57ba6ac5fa7b82b464727bbe0a041a2e046847b725505dd7259555a931
+ * Input hash: sha256:91011def7ef31aa610d06c84a3e6657b4d0a15e5620f9e4d231c47d6a93dacf5
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:15a02c57ba6ac5fa7b82b464727bbe0a041a2e046847b725505dd7259555a931
+ * Input hash: sha256:91011def7ef31aa610d06c84a3e6657b4d0a15e5620f9e4d231c47d6a93dacf5
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3309 instructions
@@ -326,7 +326,7 @@ LIMITED_EXP_(exact_exp_limited_, exact_exp_raw_)
  * compiler decides differently for scalar and vector code. */
 #define EXACT_ __attribute__((optimize("fp-contract=off")))
 
-/* The measurement noise (runtime/sim/noise.py): sample j (from 0) of the run of seed s
+/* The measurement noise (runtime/sim/execution/noise.py): sample j (from 0) of the run of seed s
  * reads words 2 j and 2 j + 1 of Philox4x64-10 under key (s, 0) (NumPy's
  * Philox(key=s).random_raw: block b from 1 holds words 4 (b - 1) .. 4 b - 1), four
  * uniforms u = (2 k + 1) 2^-24 from the top 23 bits k of each word's high and low half,

@@ -57,7 +57,7 @@ class Backend(StrEnum):
 
 
 class Engine(StrEnum):
-    """What runs a closed-loop run (`..sim.executor`)."""
+    """What runs a closed-loop run (`..sim.execution.executor`)."""
 
     GENERATED = "generated"  # the generated whole-run C, in vector lanes
     CASADI = "casadi"  # CasADi's C for the same step (the reference it is tested against)

@@ -36,7 +36,7 @@ from maryland.derive import model, symbols
 from maryland.runtime.model import baked, compiled
 from maryland.runtime.model.fastcall import BufferedFunction
 from maryland.runtime.model.manifest import C_SOURCE
-from maryland.runtime.sim import run_library
+from maryland.runtime.sim.execution import whole_run_c
 
 POINTS = 100_000
 REPEATS = 11
@@ -62,15 +62,15 @@ def machine() -> str:
         pass
     compiler = compiled.find_compiler()
     compiler_id = compiled._compiler_identity(compiler) if compiler else "none"
-    lanes = run_library.batch_lanes()
-    levels = ", ".join(sorted(run_library.cpu_levels())) or "baseline x86-64 or other"
+    lanes = whole_run_c.batch_lanes()
+    levels = ", ".join(sorted(whole_run_c.cpu_levels())) or "baseline x86-64 or other"
     return (
         f"machine: {cpu}, {os.cpu_count()} cores ({levels}), {platform.system()} "
         f"{platform.release()}\n"
         f"python {platform.python_version()}, numpy {np.__version__}, casadi {ca.__version__}, "
         f"sympy {sp.__version__}, compiler: {compiler_id}\n"
         f"model flags {' '.join(compiled.CFLAGS)}; whole-run C on {lanes} lanes: "
-        f"{' '.join(run_library.build_flags(lanes, run_library.libmvec_usable(lanes)))}"
+        f"{' '.join(whole_run_c.build_flags(lanes, whole_run_c.libmvec_usable(lanes)))}"
     )
 
 

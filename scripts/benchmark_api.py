@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import machine
 
 from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
-from maryland.runtime.sim.run_inputs import REFERENCES
-from maryland.runtime.sim.trajectory import Circle, Sequence
+from maryland.runtime.sim.execution.inputs import REFERENCES
+from maryland.runtime.sim.setup.trajectory import Circle, Sequence
 
 REPEATS = 15
 #: The targets of issue 18: wall time over the compiled call's.

@@ -39,9 +39,9 @@ from benchmark import machine
 
 from maryland import Controller, Params, RunSettings, paper_gains, paper_trajectory
 from maryland.runtime.model.params import PARAM_NAMES
-from maryland.runtime.sim.executor import execute
-from maryland.runtime.sim.run_inputs import prepare_batch, reference_inputs_many
-from maryland.runtime.sim.run_library import batch_lanes
+from maryland.runtime.sim.execution.executor import execute
+from maryland.runtime.sim.execution.inputs import prepare_batch, reference_inputs_many
+from maryland.runtime.sim.execution.whole_run_c import batch_lanes
 from maryland.runtime.studies.designs import Design
 
 VARIANTS = int(os.environ.get("MARYLAND_BENCH_VARIANTS", "1000"))

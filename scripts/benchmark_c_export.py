@@ -35,7 +35,7 @@ from maryland import (
 from maryland.runtime.interop.c_export import config_initializer, export_c
 from maryland.runtime.model.compiled import load_vm_functions
 from maryland.runtime.model.manifest import load_manifest
-from maryland.runtime.sim.run_inputs import constants_vector, reference_inputs
+from maryland.runtime.sim.execution.inputs import constants_vector, reference_inputs
 
 REPEATS = 50
 EVERY = 10

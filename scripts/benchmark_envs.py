@@ -23,7 +23,7 @@ import numpy as np
 from benchmark import machine
 
 from maryland.envs import MarylandVectorEnv
-from maryland.runtime.envs.batch import OBSERVATION
+from maryland.runtime.envs.environment_batch import OBSERVATION
 
 #: Environments per vector environment.
 SIZES = (1, 64, 1024, 8192)

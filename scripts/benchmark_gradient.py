@@ -2,7 +2,7 @@
 
 Run: ``python scripts/benchmark_gradient.py`` (about a minute the first time:
 three functions compile into the cache). The paper run (continuous PID,
-1 ms): the rolled-out cost (`maryland.runtime.sim.run_gradient.cost_graph`)
+1 ms): the rolled-out cost (`maryland.runtime.sim.analysis.gradients.cost_graph`)
 evaluated alone; with its reverse-mode gradient in all 24 inputs (3 gains, 21
 parameters: what `run_cost` uses); and with forward-mode derivatives in the
 3 gains only (``casadi.jtimes``, one forward sweep per gain). Interleaved
@@ -26,7 +26,7 @@ from benchmark import machine
 
 from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory
 from maryland.runtime.model.compiled import compile_cached
-from maryland.runtime.sim.run_gradient import cost_gradient, cost_graph, cost_inputs
+from maryland.runtime.sim.analysis.gradients import cost_gradient, cost_graph, cost_inputs
 
 REPEATS = 5
 

@@ -43,7 +43,7 @@ from maryland import (
 )
 from maryland.runtime.interop import mjcf
 from maryland.runtime.interop.mujoco_run import MujocoRobot, compare_open_loop, import_mujoco
-from maryland.runtime.sim.run_inputs import desired_motion
+from maryland.runtime.sim.execution.inputs import desired_motion
 
 
 def main() -> None:

@@ -48,10 +48,10 @@ from maryland import (
     simulate,
 )  # fmt: skip
 from maryland.runtime.model.params import PARAM_NAMES, Friction
-from maryland.runtime.sim.executor import execute
-from maryland.runtime.sim.noise import variant_seeds
-from maryland.runtime.sim.run_inputs import prepare_batch, reference_inputs
-from maryland.runtime.sim.run_library import batch_lanes
+from maryland.runtime.sim.execution.executor import execute
+from maryland.runtime.sim.execution.inputs import prepare_batch, reference_inputs
+from maryland.runtime.sim.execution.noise import variant_seeds
+from maryland.runtime.sim.execution.whole_run_c import batch_lanes
 from maryland.runtime.studies.designs import Design
 
 VARIANTS = int(os.environ.get("MARYLAND_BENCH_VARIANTS", "512"))

@@ -38,9 +38,9 @@ from maryland.runtime.loop.graph import build_step
 from maryland.runtime.loop.structure import LoopStructure
 from maryland.runtime.model.compiled import compile_cached
 from maryland.runtime.model.fastcall import BufferedFunction
-from maryland.runtime.sim.adaptive import simulate_adaptive
-from maryland.runtime.sim.run_inputs import constants_vector, initial_states, reference_inputs
-from maryland.runtime.sim.step_choice import choose_step
+from maryland.runtime.sim.analysis.adaptive_reference import simulate_adaptive
+from maryland.runtime.sim.analysis.step_choice import choose_step
+from maryland.runtime.sim.execution.inputs import constants_vector, initial_states, reference_inputs
 
 SCIPY_WINDOW = 2.0  # s of simulated time for the lambdify + solve_ivp baseline
 

@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import machine
 
 from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
-from maryland.runtime.sim.run_gradient import run_cost
+from maryland.runtime.sim.analysis.gradients import run_cost
 from maryland.runtime.studies.gain_descent import descend_gains, descend_weights
 from maryland.runtime.studies.weight_search import search_weights
 

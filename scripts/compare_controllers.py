@@ -26,7 +26,7 @@ from benchmark import machine
 from maryland import Controller, Robot, RunSettings, paper_gains, paper_trajectory, simulate
 from maryland.runtime.fileio import atomic_write_bytes
 from maryland.runtime.outputs.plots import compare_errors
-from maryland.runtime.sim.coupled_lqr import coupled_lqr
+from maryland.runtime.sim.design.coupled_lqr import coupled_lqr
 from maryland.runtime.studies.weight_search import search_weights
 
 VOLTAGE_LIMIT = 24.0

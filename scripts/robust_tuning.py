@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import machine
 
 from maryland import DivergenceError, PIDGains, RunSpec, TuningConstraints, simulate
-from maryland.runtime.sim.margins import DEFAULT_POINTS, margins
+from maryland.runtime.sim.analysis.margins import DEFAULT_POINTS, margins
 from maryland.runtime.studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains
 from maryland.runtime.studies.uncertainty import Uncertainty
 from maryland.runtime.studies.weight_search import DEFAULT_BOUNDS, at_box_edge, search_weights

@@ -110,6 +110,34 @@ def test_imports_run_downwards_and_stay_relative(module):
         )
 
 
+#: sim/'s rooms -> the rooms of sim/ each may import (its modules at sim/'s top, RunSpec and
+#: simulate, may import every room; no room imports them).
+SIM_ROOMS = {
+    "setup": {"setup"},
+    "design": {"setup", "design"},
+    "execution": {"setup", "execution"},
+    "analysis": {"setup", "design", "execution", "analysis"},
+    "top": {"setup", "design", "execution", "analysis", "top"},
+}
+
+
+def sim_room(module: str) -> str:
+    """The room of a ``maryland.runtime.sim.<...>`` module: its folder, or ``top``."""
+    parts = module.split(".")[3:]
+    return parts[0] if len(parts) > 1 and parts[0] in SIM_ROOMS else "top"
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if layer_of(m) == "sim"))
+def test_sim_rooms_import_downwards(module):
+    room = sim_room(module)
+    for line, target, _ in imports(module, MODULES[module]):
+        if target.startswith("maryland.runtime.sim.") or target == "maryland.runtime.sim":
+            assert sim_room(target) in SIM_ROOMS[room], (
+                f"{MODULES[module].relative_to(ROOT)}:{line}: sim/{room} imports {target}, but "
+                f"may import only sim/ rooms {sorted(SIM_ROOMS[room])}"
+            )
+
+
 def test_only_the_generate_command_reaches_into_derive():
     reach = [
         module

@@ -16,7 +16,7 @@ from ..interop.c_export import EXPORTABLE
 from ..interop.fmu import INPUT_KINDS
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
 from ..loop.settings import PAPER_MOTOR_CONSTANT
-from ..sim.settings import SETTINGS
+from ..sim.setup.settings import SETTINGS
 from .options import add_robot_options, add_run_options, robot_params, run_spec
 
 #: The MJCF file unless told otherwise.
@@ -138,7 +138,7 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 def cmd_export_fmu(args: argparse.Namespace) -> int:
     """Build and write the FMU of the plant, starting at the paper trajectory's start."""
     from ..interop.fmu import DEFAULT_STEP, build_command, export_fmu, platform_binary
-    from ..sim.trajectory import paper_trajectory
+    from ..sim.setup.trajectory import paper_trajectory
 
     out = Path(args.out)
     if out.is_dir():
@@ -170,8 +170,8 @@ def _example_loop(spec, params):
     ideal motor, starting on the reference (what example_loop.c implements)."""
     from ..interop.c_export import ExampleLoop
     from ..loop.graph import PID_CONFIG
-    from ..sim.run_inputs import constants_vector, reference_inputs
-    from ..sim.settings import require_pid
+    from ..sim.execution.inputs import constants_vector, reference_inputs
+    from ..sim.setup.settings import require_pid
 
     if spec.mode is not ControllerMode.DISCRETE:
         raise MarylandError(

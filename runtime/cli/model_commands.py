@@ -183,10 +183,10 @@ def info(args: argparse.Namespace) -> int:
         path = compiled.library_path(manifest, compiler)
         state = "built" if path.exists() else "not built yet (built on first use)"
         print(f"  library {path}: {state}")
-    from ..sim import run_library
+    from ..sim.execution import whole_run_c
 
-    lanes = run_library.batch_lanes()
-    levels = ", ".join(sorted(run_library.cpu_levels())) or "baseline only"
+    lanes = whole_run_c.batch_lanes()
+    levels = ", ".join(sorted(whole_run_c.cpu_levels())) or "baseline only"
     print(f"whole-run C: batches on {lanes} lanes, single runs on 1 (CPU: {levels})")
     return 0
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..model.params import PRESET_NAMES, Params
 from ..sim.run_spec import RunSpec
-from ..sim.settings import AUTO_STEP, DEFAULT_DT
+from ..sim.setup.settings import AUTO_STEP, DEFAULT_DT
 from .status import USER_ERROR
 
 #: The run settings every command that runs the closed loop takes, in help order.

@@ -14,7 +14,7 @@ from ..errors import MarylandError
 from ..fileio import writable_folder
 from ..model.params import Params
 from ..outputs.animation import DEFAULT_FPS, DEFAULT_SPEED
-from ..sim.margins import DEFAULT_POINTS as DEFAULT_MARGIN_POINTS
+from ..sim.analysis.margins import DEFAULT_POINTS as DEFAULT_MARGIN_POINTS
 from .options import DESIGN_OPTIONS, add_robot_options, add_run_options, robot_params, run_spec
 
 #: Output folder of a run unless told otherwise.
@@ -142,7 +142,7 @@ def cmd_margins(args: argparse.Namespace) -> int:
     """Write margins.json (and margins.png along a trajectory) and print the table."""
     from ..errors import ParameterError
     from ..fileio import atomic_write_bytes, json_bytes
-    from ..sim.margins import margins
+    from ..sim.analysis.margins import margins
 
     spec = run_spec(args)
     if args.pose is not None and args.trajectory is not None:
@@ -167,7 +167,7 @@ def cmd_margins(args: argparse.Namespace) -> int:
     written = ["margins.json"]
     if pose is None and len(result.poses) > 1:
         from ..outputs.margin_plots import margins_chart
-        from ..sim.trajectory import trajectory_label
+        from ..sim.setup.trajectory import trajectory_label
 
         label = trajectory_label(run.settings.trajectory.name)
         atomic_write_bytes(folder / "margins.png", margins_chart(result, label))
@@ -178,7 +178,7 @@ def cmd_margins(args: argparse.Namespace) -> int:
 
 
 def margins_table(result) -> list[str]:
-    """The printed table of `..sim.margins.Margins`: a row per loop and pose, then the
+    """The printed table of `..sim.analysis.margins.Margins`: a row per loop and pose, then the
     least disk margin."""
     lines = [
         f"{'t s':>7} {'loop':>4} {'disk':>6} {'gains':>15} {'disk PM':>8} {'PM deg':>8} "

@@ -13,12 +13,12 @@ import numpy as np
 
 from ..errors import DivergenceError, MarylandError
 from ..fileio import atomic_write_bytes, writable_folder
-from ..sim.margins import DEFAULT_POINTS as DEFAULT_MARGIN_POINTS
-from ..sim.run_gradient import COSTS
-from ..studies.batch import DEFAULT_GROUP_SIZE
+from ..sim.analysis.gradients import COSTS
+from ..sim.analysis.margins import DEFAULT_POINTS as DEFAULT_MARGIN_POINTS
 from ..studies.designs import MAX_VARIANTS
 from ..studies.gain_descent import DEFAULT_MAX_RUNS
 from ..studies.sweep_store import CSV_ROWS
+from ..studies.variants import DEFAULT_GROUP_SIZE
 from ..studies.weight_search import (
     DEFAULT_CANDIDATES,
     DEFAULT_ROUNDS,
@@ -267,10 +267,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from ..fileio import json_bytes
     from ..outputs import plots
     from ..outputs.margin_plots import margins_chart
-    from ..sim.margins import margins
-    from ..sim.settings import require_pid
+    from ..sim.analysis.margins import margins
+    from ..sim.setup.settings import require_pid
+    from ..sim.setup.trajectory import trajectory_label
     from ..sim.simulate import simulate
-    from ..sim.trajectory import trajectory_label
     from ..studies.tuning_constraints import TuningConstraints
 
     if args.search is not None and args.method != "gradient":
@@ -514,7 +514,7 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     """Map the reachable workspace and, optionally, check a trajectory against it."""
     from ..model.robot import Robot
     from ..outputs.workspace_plots import render_workspace
-    from ..sim.trajectory import load_trajectory
+    from ..sim.setup.trajectory import load_trajectory
     from ..studies.workspace import check_trajectory, compute_workspace
 
     writable_folder(args.out)

@@ -12,7 +12,7 @@ from gymnasium import spaces
 from ..errors import ParameterError
 from ..loop.structure import ENVIRONMENT_OBSERVED
 from ..model.params import DEFAULT_PRESET, Params
-from .batch import EnvironmentBatch, EnvironmentOptions
+from .environment_batch import EnvironmentBatch, EnvironmentOptions
 
 
 def checked_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -54,7 +54,7 @@ def action_space() -> spaces.Box:
 
 
 def observation_space(batch: EnvironmentBatch) -> spaces.Box:
-    """One environment's observation (`.batch.OBSERVATION`)."""
+    """One environment's observation (`.environment_batch.OBSERVATION`)."""
     return spaces.Box(batch.low, batch.high, dtype=np.float64)
 
 
@@ -78,7 +78,7 @@ def reset_info(batch: EnvironmentBatch, observed: np.ndarray, row: int) -> dict[
 
 
 class MarylandEnv(gymnasium.Env):
-    """The robot tracking a trajectory or reaching targets (`.batch` says how), one
+    """The robot tracking a trajectory or reaching targets (`.environment_batch` says how), one
     environment; registered as ``maryland/Track-v0`` and ``maryland/Reach-v0``.
 
     Parameters
@@ -89,7 +89,7 @@ class MarylandEnv(gymnasium.Env):
     render_mode : None
         No rendering (Gymnasium's keyword, accepted as None).
     **options
-        `.batch.EnvironmentOptions`' fields (``task``, ``trajectory``, ``period``,
+        `.environment_batch.EnvironmentOptions`' fields (``task``, ``trajectory``, ``period``,
         ``noise_std``...).
     """
 

@@ -15,7 +15,7 @@ from gymnasium.vector.utils import batch_space
 
 from ..loop.structure import ENVIRONMENT_OBSERVED
 from ..model.params import DEFAULT_PRESET, Params
-from .batch import EnvironmentBatch, EnvironmentOptions
+from .environment_batch import EnvironmentBatch, EnvironmentOptions
 from .single import (
     action_space,
     checked_action,
@@ -58,7 +58,7 @@ class MarylandVectorEnv(gymnasium.vector.VectorEnv):
         Threads the plant's call is split over (default 1; each a core's worth).
     render_mode : None
     **options
-        `.batch.EnvironmentOptions`' fields.
+        `.environment_batch.EnvironmentOptions`' fields.
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 - Gymnasium's own declaration

@@ -333,7 +333,7 @@ def build_rhs(
     """Continuous closed loop as an ODE: (x, r, params, constants) -> x_dot.
 
     ``r`` stacks `STAGE_REFERENCE` (theta_ref, theta_dot_ref, v_ff) at the time
-    of evaluation, for adaptive integrators (`..sim.adaptive`).
+    of evaluation, for adaptive integrators (`..sim.analysis.adaptive_reference`).
     """
     if structure.mode is not ControllerMode.CONTINUOUS:
         raise ValueError("an ODE right-hand side exists for the continuous controller only")
@@ -518,7 +518,7 @@ def build_pid_continuous_law() -> ca.Function:
     """The paper's continuous PID alone (`CONTINUOUS_LAW`): (integral, theta_ref,
     theta_dot_ref, theta1, theta1_dot, v_ff, config) -> (integral_rate, voltage), the loop's
     law (`_Loop.continuous_law`) on a `PID_CONFIG` vector, for python-control's loop
-    (`..sim.control_loop`) and the C export's sampled step."""
+    (`..sim.python_control`) and the C export's sampled step."""
     z, theta_ref, theta_dot_ref, theta1, theta1_dot, v_ff = (
         ca.SX.sym(name, 3) for name in CONTINUOUS_LAW_INPUTS
     )

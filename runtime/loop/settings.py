@@ -10,7 +10,7 @@ declarations (`declared`):
 - the checks (`check_declared`: one rule, one message, for a value and a column);
 - the loop's constants (`.structure.LoopStructure.constants`) and the ideal step's
   specialisation (`.structure.needs_general`);
-- the flat names a run has and the values of a run by them (``..sim.settings``),
+- the flat names a run has and the values of a run by them (``..sim.setup.settings``),
   ``RunSpec``'s fields and the command line's options (``..sim.run_spec``);
 - the C export's PID settings, the report's settings table, the environments' options.
 
@@ -411,7 +411,7 @@ class CoupledGains:
     """A multivariable PID: V = G_i int(e) + G_p e + G_d e_dot, each G a 3 x 3 matrix.
 
     Row j gives motor j's voltage from every limb's error, so a limb's motor
-    answers the others' errors too (``..sim.coupled_lqr.coupled_lqr`` designs them
+    answers the others' errors too (``..sim.design.coupled_lqr.coupled_lqr`` designs them
     on the linearised full model). Units as `GAIN_UNITS`, per entry. Stored
     as tuples so that settings stay hashable; `matrices` gives arrays.
     """
@@ -472,7 +472,8 @@ class Sampling:
         revolution, round(theta1 N / (2 pi)) 2 pi / N (None: the angle as it is).
     noise_std : float, rad
         Gaussian noise on each measured angle (before the encoder rounds it), one
-        independent draw per joint and sample (``..sim.noise``; the run's seed picks them).
+        independent draw per joint and sample (``..sim.execution.noise``; the run's seed
+        picks them).
     delay_samples : int
         Whole controller periods between a measurement and the voltage it produces
         reaching the motor (0: at once, the zero-order hold), at most `MAX_DELAY_SAMPLES`.

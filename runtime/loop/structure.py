@@ -8,7 +8,7 @@ gains) fixes the blocks of each vector, which everyone reads by name:
 - ``inputs`` (u): what it reads at each row, the joint reference at each
   stage time (continuous) or the held sample (discrete), and ``p_ref``;
 - ``constants``: the run's settings the step reads, named as the settings are
-  (`..sim.settings`): gains, ``voltage_limit``, the motor, ``dt`` and the
+  (`..sim.setup.settings`): gains, ``voltage_limit``, the motor, ``dt`` and the
   controller's ``period`` and ``derivative_filter``;
 - `OUTPUTS` (y), the same for every structure.
 
@@ -95,7 +95,7 @@ class LoopStructure:
     armature : bool
         The armature motor model (a current state per motor).
     coupled : bool
-        Gain matrices (`..sim.settings.CoupledGains`) instead of K_i, K_p, K_d.
+        Gain matrices (`..sim.setup.settings.CoupledGains`) instead of K_i, K_p, K_d.
     ideal : bool
         The ideal robot's specialisation, which the whole-run C carries beside the
         general step: frictionless joints (the friction entries replaced by zero
@@ -264,7 +264,7 @@ IDEAL_ASSUMES = tuple(
 
 #: Every structure the code generator writes a whole-run C function for: the
 #: independent-joint PID's, general and ideal. Coupled structures run on CasADi's C
-#: (`..sim.executor`).
+#: (`..sim.execution.executor`).
 LOOP_STRUCTURES = tuple(
     LoopStructure(mode, armature, ideal=ideal)
     for mode in ControllerMode

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim.margins import Margins
+from ..sim.analysis.margins import Margins
 from .plots import _legend_outside, _title, plt, png_bytes
 
 

@@ -21,8 +21,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ..loop.metrics import METRICS_BY_NAME
-from ..sim.result import SimulationResult
-from ..sim.trajectory import trajectory_label
+from ..sim.execution.result import SimulationResult
+from ..sim.setup.trajectory import trajectory_label
 
 if TYPE_CHECKING:
     from ..studies.sensitivity import Sensitivity

@@ -2,7 +2,7 @@
 
 The PNG plots are embedded (base64), so the page is one file that can be
 mailed or attached to an issue. Everything shown comes from the run itself:
-its `..sim.result.Metrics`, its settings (with units; "none" and "unlimited"
+its `..sim.execution.result.Metrics`, its settings (with units; "none" and "unlimited"
 where a setting is off), the robot's parameters in its file's units, the
 PNG plots, the package version and the command line that reproduces it.
 """
@@ -18,9 +18,9 @@ from pathlib import Path
 
 from ..loop.settings import GAIN_UNITS, CoupledGains, PIDGains, options
 from ..model.params import FIELD_UNITS, FRICTION_KEYS
-from ..sim.result import SimulationResult
-from ..sim.settings import held, holders
-from ..sim.trajectory import trajectory_label
+from ..sim.execution.result import SimulationResult
+from ..sim.setup.settings import held, holders
+from ..sim.setup.trajectory import trajectory_label
 from ..version import PACKAGE_VERSION
 
 _STYLE = """

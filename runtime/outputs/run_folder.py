@@ -51,7 +51,7 @@ import numpy as np
 
 from ..errors import OutputError
 from ..fileio import RUN_RECORD, SWEEP_RECORD, atomic_write_bytes, json_bytes, writable_folder
-from ..sim.result import SimulationResult
+from ..sim.execution.result import SimulationResult
 from ..version import PACKAGE_VERSION
 
 #: The manifest of a run folder.

@@ -13,9 +13,9 @@ from pathlib import Path
 
 from ..loop.settings import CoupledGains, PIDGains, Sampling
 from ..model.robot import without_round_off
-from ..sim.result import SimulationResult
+from ..sim.execution.result import SimulationResult
 from ..sim.run_spec import Run
-from ..sim.trajectory import trajectory_label
+from ..sim.setup.trajectory import trajectory_label
 
 
 def sensing_text(sampling: Sampling, seed: int) -> str:

@@ -1,13 +1,19 @@
-"""One closed-loop run of a robot along a trajectory.
+"""One closed-loop run of a robot along a trajectory: what it is, how it runs, what it does.
 
-Owns trajectories (`trajectory`), the run's settings and their defaults
-(`settings`: controller, motor, step, duration), the paper's single-link model
-and its LQR-tuned PID gains (`single_link`), the per-step inputs of a run
-(`run_inputs`), the compiled whole-run C (`run_library`), the one executor
-that runs prepared runs in compiled calls (`executor`), results (`result`),
-`simulate` (one run) and the adaptive high-accuracy reference integrator
-(`adaptive`). The closed loop itself, its layouts and its metrics are
-`..loop`'s.
+Its rooms, bottom up (each imports only those before it; `tests/test_layers.py`
+holds them to it):
+
+- `.setup`: what a run is made of, its trajectory and settings;
+- `.design`: controller gains from models (the paper's single-link LQR-PID, the
+  coupled LQR);
+- `.execution`: prepared runs through the compiled whole-run C: the per-step
+  inputs, the noise's draws, the one executor, the results;
+- `.analysis`: the loop linearised, the step check and ``--dt auto``, margins,
+  divergence diagnosis, exact gradients, the adaptive reference integrator;
+
+and at the top `.run_spec` (`RunSpec`: a run as a user says it), `.simulate` (one
+run) and `.python_control` (the loop as python-control systems). The closed loop
+itself, its layouts and its metrics are `..loop`'s.
 
 May import `..loop`, `..model` and the ground; nothing of the studies,
 interop or outputs.

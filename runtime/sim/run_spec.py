@@ -7,7 +7,7 @@ name with dashes: ``voltage_limit`` is ``--voltage-limit``).
 
 Each setting is declared once, beside the object a run holds it in: the
 controller's, the sampling's and the motor's in `..loop.settings`, the run's own
-in `.settings.RunSettings`, the rest (the robot, the trajectory, the gains'
+in `.setup.settings.RunSettings`, the rest (the robot, the trajectory, the gains'
 design, the mode) as `RunSpec`'s own fields below. Its name, unit, default, rule
 and help come from there, so ``maryland simulate --help`` is the list of them all,
 with their defaults.
@@ -15,10 +15,10 @@ with their defaults.
 `RunSpec.resolve` makes the run: reads the files (once), designs the gains
 when they are not given (the paper's LQR on the single-link model, or the
 coupled LQR), chooses the step for ``dt = "auto"`` and checks everything
-with the same rules a `RunSettings` applies (`.settings`), so a setting is
+with the same rules a `RunSettings` applies (`.setup.settings`), so a setting is
 refused with the same message wherever it was written. A batch varies a
 run's numeric settings row by row under the same names
-(`.settings.ROW_SETTINGS`).
+(`.setup.settings.ROW_SETTINGS`).
 """
 
 from __future__ import annotations
@@ -51,7 +51,8 @@ from ..loop.settings import (
 )
 from ..model.params import DEFAULT_PRESET, PRESET_NAMES, Params
 from ..model.robot import Robot
-from .settings import (
+from .design.single_link import LQRTuning, SingleLinkModel, linear_response, lqr_pid
+from .setup.settings import (
     AUTO_STEP,
     DEFAULT_DAMPING,
     DEFAULT_DT,
@@ -62,8 +63,13 @@ from .settings import (
     RunSettings,
     checked_seed,
 )
-from .single_link import LQRTuning, SingleLinkModel, linear_response, lqr_pid
-from .trajectory import DEFAULT_TRAJECTORY, TRAJECTORY_PRESETS, Scaled, Trajectory, load_trajectory
+from .setup.trajectory import (
+    DEFAULT_TRAJECTORY,
+    TRAJECTORY_PRESETS,
+    Scaled,
+    Trajectory,
+    load_trajectory,
+)
 
 
 @dataclass(frozen=True)
@@ -374,7 +380,7 @@ class RunSpec:
             design = self.single_link_tuning(params)
             gains = design.gains
         else:
-            from .coupled_lqr import coupled_lqr
+            from .design.coupled_lqr import coupled_lqr
 
             pose = self.design_pose or trajectory.evaluate(np.zeros(1))[0][0]
             design = coupled_lqr(robot, pose, self.Q or PAPER_Q, self._R, motor)
@@ -393,7 +399,7 @@ class RunSpec:
         settings = RunSettings(trajectory, controller, motor, **run)
         choice = None
         if automatic:
-            from .step_choice import choose_step
+            from .analysis.step_choice import choose_step
 
             choice = choose_step(robot, settings)
             settings = choice.settings

@@ -1,9 +1,9 @@
 """`simulate`: one closed-loop run of a robot along a trajectory, one compiled call.
 
-The run's reference is checked and computed (`.run_inputs`), then executed
-as a group of one by the executor that batches use too (`.executor`):
+The run's reference is checked and computed (`.execution.inputs`), then executed
+as a group of one by the executor that batches use too (`.execution.executor`):
 fixed-step RK4, default h = 1 ms, the robot at rest on the trajectory's first
-point. The step check (`.step_check`) runs beside the compiled call.
+point. The step check (`.analysis.step_check`) runs beside the compiled call.
 """
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ from ..choices import Backend, Engine
 from ..errors import DivergenceError
 from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS
 from ..model.robot import Robot
-from .beside import beside
-from .executor import execute
-from .result import SimulationResult
-from .run_inputs import prepare_run, reference_inputs
-from .settings import RunSettings, require_type
-from .step_check import enforce_step, known_verdict, step_verdict
+from .analysis.step_check import enforce_step, known_verdict, step_verdict
+from .execution.background import in_background
+from .execution.executor import execute
+from .execution.inputs import prepare_run, reference_inputs
+from .execution.result import SimulationResult
+from .setup.settings import RunSettings, require_type
 
 
 def simulate(
@@ -70,14 +70,14 @@ def simulate(
         enforce_step(settings, verdict)
         output = execute(batch, engine, lanes=1)
     else:
-        check = beside(step_verdict, robot, settings)
+        check = in_background(step_verdict, robot, settings)
         try:
             output = execute(batch, engine, lanes=1)
         finally:
             futures.wait([check])
         enforce_step(settings, check.result())
     if output.failures[0] is not None:
-        from .diagnosis import diagnose_divergence
+        from .analysis.diagnosis import diagnose_divergence
 
         diverged = float(output.metrics[0, RUN_COLUMNS.index(DIVERGED_STEP)]) * settings.dt
         rows = output.traces.get(0)

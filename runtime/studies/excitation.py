@@ -29,11 +29,11 @@ import numpy as np
 
 from ..errors import DivergenceError, ParameterError, UnreachableError
 from ..model.robot import Robot
-from ..sim.result import SimulationResult
-from ..sim.settings import RunSettings
+from ..sim.execution.result import SimulationResult
+from ..sim.setup.settings import RunSettings
+from ..sim.setup.trajectory import Sequence as Segments
+from ..sim.setup.trajectory import trajectory_from_tables
 from ..sim.simulate import simulate
-from ..sim.trajectory import Sequence as Segments
-from ..sim.trajectory import trajectory_from_tables
 from .identification import Information, run_information
 from .run_log import RunLog
 

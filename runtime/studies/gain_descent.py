@@ -1,6 +1,6 @@
 """Gradient descent through the nonlinear loop (``tune --method gradient``).
 
-SciPy's L-BFGS-B minimises a run's cost (`..sim.run_gradient.run_cost`: RMS
+SciPy's L-BFGS-B minimises a run's cost (`..sim.analysis.gradients.run_cost`: RMS
 joint error over the three limbs, optionally plus a voltage term) over the
 logarithms of (K_i, K_p, K_d) from the given gains (`descend_gains`), or of
 the LQR weights (Q1, Q2, Q3, R) of the paper's PID design from the paper's
@@ -9,7 +9,7 @@ exact reverse-mode gradient of the whole run (chained through the design's
 Riccati equation for the weights; d cost / d log x = x ln 10 d cost / d x).
 Logarithms keep the values positive and the steps scale-free. Each evaluation
 is one run and its gradient. A run that diverges, or whose gains make the
-loop too fast for the fixed step (`..sim.step_check`: its numbers would be
+loop too fast for the fixed step (`..sim.analysis.step_check`: its numbers would be
 wrong), counts as `DIVERGED_COST` with no gradient, so the line search steps
 back from it; the best point seen is kept whatever the optimiser's status.
 
@@ -40,10 +40,10 @@ import numpy as np
 from ..errors import DivergenceError, InfeasibleError, ParameterError, StepLimitError
 from ..loop.settings import GAIN_UNITS, PIDGains
 from ..model.robot import Robot
-from ..sim.run_gradient import run_cost
-from ..sim.settings import PAPER_Q, PAPER_R, RunSettings, require_pid
+from ..sim.analysis.gradients import run_cost
+from ..sim.design.single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
+from ..sim.setup.settings import PAPER_Q, PAPER_R, RunSettings, require_pid
 from ..sim.simulate import simulate
-from ..sim.single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
 from .tuning_constraints import DesignCheck, TuningConstraints, check_design
 from .weight_search import DEFAULT_BOUNDS
 

@@ -52,7 +52,7 @@ from ..model.params import (
     field_key,
 )
 from ..model.robot import Robot
-from ..sim.settings import SETTINGS
+from ..sim.setup.settings import SETTINGS
 from .run_log import RunLog
 
 #: Rows of a segment: each starts from a state of its own (0.25 s of a 1 kHz log).

@@ -1,6 +1,6 @@
 """Which parameters matter for tracking: exact derivatives of a run's cost, scaled to 1 %.
 
-`parameter_sensitivity` differentiates one run (`..sim.run_gradient.run_cost`,
+`parameter_sensitivity` differentiates one run (`..sim.analysis.gradients.run_cost`,
 reverse mode) and reports, for each physical parameter and each gain, the
 change of the cost a +1 % change of it makes to first order:
 d cost / d q * 0.01 q. Parameters that are 0 (the offsets s and f of the
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from ..loop.settings import GAIN_UNITS
 from ..model.params import FIELD_UNITS, FRICTION_KEYS, LENGTH_NAMES, MASS_NAMES, PARAM_NAMES
 from ..model.robot import Robot
-from ..sim.run_gradient import run_cost
-from ..sim.settings import RunSettings, require_pid
+from ..sim.analysis.gradients import run_cost
+from ..sim.setup.settings import RunSettings, require_pid
 
 #: The parameters reported: geometry and masses (phi and gravity are left out).
 SENSITIVITY_PARAMETERS = (*LENGTH_NAMES, *MASS_NAMES)

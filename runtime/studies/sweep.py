@@ -32,7 +32,7 @@ and the variant's values, checked by the same rules: a variant a single run
 would refuse fails with its reason, and the sweep goes on. Without ``gains``
 in the base each variant's PID is designed as a single run designs it (the
 paper's LQR on its own single-link model, with its Q, R, c_d and K_m;
-`..sim.single_link.lqr_pid_many` designs all the rows of a group at once),
+`..sim.design.single_link.lqr_pid_many` designs all the rows of a group at once),
 and gain factors then replace entries of the design; with ``gains`` one
 controller is held across the design, as a robustness study wants.
 
@@ -83,10 +83,17 @@ from ..model.params import (
     invalid_rows,
 )
 from ..model.robot import Robot
-from ..sim.noise import variant_seeds
-from ..sim.run_inputs import ReferenceInputs
+from ..sim.analysis.step_choice import StepChoice, choose_step
+from ..sim.design.single_link import (
+    error_state_space_many,
+    gravity_of,
+    inertia_and_gravity,
+    lqr_pid_many,
+)
+from ..sim.execution.inputs import ReferenceInputs
+from ..sim.execution.noise import variant_seeds
 from ..sim.run_spec import RunSpec
-from ..sim.settings import (
+from ..sim.setup.settings import (
     AUTO_STEP,
     DEFAULT_DT,
     PAPER_Q,
@@ -94,27 +101,20 @@ from ..sim.settings import (
     ROW_SETTINGS,
     SETTINGS,
     RunSettings,
+    check_varied,
     record_defaults,
 )
-from ..sim.single_link import (
-    error_state_space_many,
-    gravity_of,
-    inertia_and_gravity,
-    lqr_pid_many,
-)
-from ..sim.step_choice import StepChoice, choose_step
-from ..sim.trajectory import value_key
-from .batch import (
+from ..sim.setup.trajectory import value_key
+from .designs import MAX_VARIANTS, Design
+from .sweep_store import CSV_ROWS, SEED_COLUMN, SweepStore, schema
+from .variants import (
     DEFAULT_GROUP_SIZE,
     Outcome,
     ReferenceKey,
     VariantTable,
-    check_columns,
     invalid_rows_of,
     simulate_batch,
 )
-from .designs import MAX_VARIANTS, Design
-from .sweep_store import CSV_ROWS, SEED_COLUMN, SweepStore, schema
 
 #: The parameters a sweep varies (phi and gravity are vectors: not factors).
 PARAM_FACTORS = (*LENGTH_NAMES, *MASS_NAMES)
@@ -265,7 +265,7 @@ class SweepSpec:
         template = dataclasses.replace(base, **given)
         params = base.load_params()
         settings = template.resolve(params).settings
-        check_columns([n for n in design.names if n in ROW_SETTINGS], settings)
+        check_varied([n for n in design.names if n in ROW_SETTINGS], settings)
         spec = cls(base, params, settings, design)
         return spec.with_automatic_step() if automatic else spec
 
@@ -299,7 +299,7 @@ class SweepSpec:
     def variant_table(self, rows: np.ndarray, variants: np.ndarray | None = None) -> VariantTable:
         """The variants of design rows ``rows`` (n, factors) as a table, column by column;
         given their indices ``variants`` (n,), each with its noise seed
-        (`..sim.noise.variant_seeds` of the base's seed), else the base's.
+        (`..sim.execution.noise.variant_seeds` of the base's seed), else the base's.
 
         Without ``base.gains`` and with a factor the PID's design reads (the
         masses, ``a``, ``K_m``, the weights, ``c_d``), every row designs its own
@@ -326,7 +326,7 @@ class SweepSpec:
         self, params: np.ndarray, columns: dict[str, np.ndarray]
     ) -> tuple[np.ndarray, tuple[str | None, ...]]:
         """Each row's PID by the base's design (the paper's LQR on the row's single-link
-        model, `..sim.single_link.lqr_pid_many`), and per row the reason a design input is
+        model, `..sim.design.single_link.lqr_pid_many`), and per row the reason a design input is
         refused (NaN gains there; the rows whose parameters are refused are left to the
         batch, which names them)."""
         n = params.shape[0]

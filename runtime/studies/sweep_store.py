@@ -56,7 +56,7 @@ class SweepRecordWarning(RuntimeWarning):
     """A part of a sweep could not be read: it was set aside and is redone."""
 
 
-#: The column of each variant's measurement-noise seed (`..sim.noise.variant_seeds`).
+#: The column of each variant's measurement-noise seed (`..sim.execution.noise.variant_seeds`).
 SEED_COLUMN = "seed"
 
 

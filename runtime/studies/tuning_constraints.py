@@ -7,7 +7,7 @@ candidate against them:
 
 - the disk margin: the least balanced disk margin of any loop (broken at one joint's
   voltage, the other two closed) at ``points`` poses evenly spaced in time along the
-  trajectory (`..sim.margins`, the frozen pose's linear loop in the controller's mode);
+  trajectory (`..sim.analysis.margins`, the frozen pose's linear loop in the controller's mode);
 - the delay margin: the least delay margin of any loop at those poses, s, or the common
   delay margin (a delay in all three loops at once, what ``delay_samples`` adds) where
   that is less;
@@ -26,14 +26,14 @@ from dataclasses import dataclass
 from ..errors import ParameterError
 from ..loop.metrics import Metrics
 from ..model.robot import Robot
-from ..sim.margins import (
+from ..sim.analysis.margins import (
     DEFAULT_POINTS,
     common_delay_margin,
     linear_loops,
     loop_margins,
     trajectory_poses,
 )
-from ..sim.settings import RunSettings
+from ..sim.setup.settings import RunSettings
 
 #: The largest balanced disk margin there is: |S - 1/2| >= 1/2 at w -> 0 and infinity.
 LARGEST_DISK_MARGIN = 2.0

@@ -6,7 +6,7 @@ uncertainty file states them as a sweep file's ``[design]`` and ``[[factor]]`` t
 ``[base]``: the run is the tuner's own. The tuner then scores each candidate by its worst
 variant (the largest worst-limb RMS error; a candidate any variant of which fails fails),
 checks its limits on every variant (the least margin, the largest chatter), and each
-variant draws its own noise (`..sim.noise.variant_seeds` of the run's seed).
+variant draws its own noise (`..sim.execution.noise.variant_seeds` of the run's seed).
 
 The factors are the robot's and the run's: any sweep factor but the gains and the
 weights of their design, which are what the tuner chooses.
@@ -25,10 +25,10 @@ from ..fileio import read_toml
 from ..loop.settings import GAIN_NAMES, PIDGains
 from ..model.robot import Robot
 from ..sim.run_spec import RunSpec
-from ..sim.settings import ROW_SETTINGS, RunSettings, require_pid
-from .batch import VariantTable, check_columns
+from ..sim.setup.settings import ROW_SETTINGS, RunSettings, check_varied, require_pid
 from .designs import Design
 from .sweep import DESIGN_FACTORS, FACTOR_NAMES, SweepSpec
+from .variants import VariantTable
 
 #: The most variants an uncertainty design may have: each candidate runs every one, and
 #: a candidate's limits are checked on each.
@@ -107,7 +107,7 @@ class Uncertainty:
                 raise ParameterError(
                     f"factor {factor.name!r} is not one a design varies; valid: {', '.join(valid)}"
                 )
-        check_columns([name for name in design.names if name in ROW_SETTINGS], settings)
+        check_varied([name for name in design.names if name in ROW_SETTINGS], settings)
         gains = require_pid(settings.controller.gains, "an uncertainty design")
         base = RunSpec(gains=tuple(gains.as_array().tolist()))  # the rows' gains: no design
         spec = SweepSpec(base, robot.params, settings, design)

@@ -4,7 +4,7 @@ The paper tunes its PID gains by LQR on the single-link linear model and
 chooses Q and R "by trial and error". This search does the trials on the full
 nonlinear coupled model: candidate weights (log-uniform Latin-hypercube
 samples of diag(Q) and R within bounds, then a second, narrower round around
-the best) become PID gains through `..sim.single_link.lqr_pid`, every
+the best) become PID gains through `..sim.design.single_link.lqr_pid`, every
 candidate runs in the batch simulator under the settings' controller (voltage
 limit, mode, feedforward), and the objective is the worst limb's RMS joint
 error over the trajectory.
@@ -24,11 +24,11 @@ from ..errors import DivergenceError, InfeasibleError, MarylandError, ParameterE
 from ..loop.settings import PIDGains
 from ..model.params import Params
 from ..model.robot import Robot
-from ..sim.settings import PAPER_Q, PAPER_R, RunSettings
+from ..sim.design.single_link import LQRTuning, SingleLinkModel, lqr_pid
+from ..sim.setup.settings import PAPER_Q, PAPER_R, RunSettings
 from ..sim.simulate import simulate
-from ..sim.single_link import LQRTuning, SingleLinkModel, lqr_pid
-from .batch import Outcome, Variant, simulate_batch
 from .tuning_constraints import DesignCheck, TuningConstraints, check_design
+from .variants import Outcome, Variant, simulate_batch
 
 if TYPE_CHECKING:
     from .uncertainty import Uncertainty  # (it imports the sweeps, and pyarrow with them)

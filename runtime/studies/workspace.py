@@ -22,8 +22,8 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model.robot import Robot
-from ..sim.settings import DEFAULT_DT
-from ..sim.trajectory import Trajectory
+from ..sim.setup.settings import DEFAULT_DT
+from ..sim.setup.trajectory import Trajectory
 
 #: Grid lines per axis unless told otherwise.
 DEFAULT_RESOLUTION = 41

@@ -20,7 +20,7 @@ from helpers import compile_shared
 from maryland.derive import run_c
 from maryland.runtime.loop.graph import build_step
 from maryland.runtime.loop.structure import LoopStructure
-from maryland.runtime.sim.run_library import cpu_levels
+from maryland.runtime.sim.execution.whole_run_c import cpu_levels
 
 LEVELS = cpu_levels()
 BUILDS = [

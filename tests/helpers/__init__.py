@@ -62,7 +62,7 @@ def compile_shared(source: str, folder, flags: list[str], name: str = "lib"):
 
 def short_trajectory():
     """A 1 s case inside the workspace: hold at (0, 0, 0.3) m for 0.2 s, then a 0.8 s line."""
-    from maryland.runtime.sim.trajectory import Sequence, hold, line
+    from maryland.runtime.sim.setup.trajectory import Sequence, hold, line
 
     return Sequence([hold([0, 0, 0.3], 0.2), line([0, 0, 0.3], [0.03, 0.02, 0.26], 0.8)])
 
@@ -72,8 +72,8 @@ def cost_from_metrics(robot, settings, params=None, cost: str = "rms") -> float:
     for ``robot`` and the plant run with ``params`` (default the robot's): the RMS over the
     three limbs of their RMS joint errors, or the largest max error, rad."""
     from maryland.runtime.loop.metrics import RUN_COLUMNS
-    from maryland.runtime.sim.executor import execute
-    from maryland.runtime.sim.run_inputs import prepare_run, reference_inputs
+    from maryland.runtime.sim.execution.executor import execute
+    from maryland.runtime.sim.execution.inputs import prepare_run, reference_inputs
 
     reference = reference_inputs(robot, settings)
     output = execute(prepare_run(reference, params or robot.params, settings), lanes=1)

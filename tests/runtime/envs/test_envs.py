@@ -12,11 +12,11 @@ from scipy.integrate import solve_ivp
 
 import maryland.envs as envs
 from maryland import Params, Robot
-from maryland.runtime.envs.batch import OBSERVATION, EnvironmentOptions
+from maryland.runtime.envs.environment_batch import OBSERVATION, EnvironmentOptions
 from maryland.runtime.errors import ParameterError
 from maryland.runtime.loop.graph import build_environment_observation, build_environment_step
 from maryland.runtime.model.params import Friction
-from maryland.runtime.sim.run_library import batch_lanes, load_run_library
+from maryland.runtime.sim.execution.whole_run_c import batch_lanes, load_run_library
 
 #: The real robot's sensing and timing, as options of an environment.
 REAL_ROBOT = {"noise_std": 1e-4, "encoder_counts": 2**14, "delay_samples": 1, "torque_limit": 2.0}

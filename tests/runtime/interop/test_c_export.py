@@ -289,8 +289,8 @@ def test_a_baked_export_computes_the_same_with_fewer_operations(tmp_path, maryla
 def test_the_sampled_continuous_pid_is_the_simulators_law(library, maryland):
     """K_i = 0: the voltage of every row of a continuous run, from its theta1 and theta1_dot."""
     from maryland import RunSettings, simulate
-    from maryland.runtime.sim.run_inputs import reference_inputs
-    from maryland.runtime.sim.trajectory import Sequence, hold, line
+    from maryland.runtime.sim.execution.inputs import reference_inputs
+    from maryland.runtime.sim.setup.trajectory import Sequence, hold, line
 
     trajectory = Sequence([hold([0, 0, 0.3], 0.1), line([0, 0, 0.3], [0.03, 0.0, 0.27], 0.4)])
     settings = RunSettings(trajectory, Controller(PIDGains(0.0, 16.78, 10.03), voltage_limit=1.0))

@@ -157,7 +157,7 @@ def test_the_frictionless_specialisation_is_the_loop_with_zero_friction(maryland
     VM: the graphs' own arithmetic); with friction the numbers move."""
     from maryland import Controller, RunSettings, paper_gains, paper_trajectory
     from maryland.runtime.loop.graph import build_step
-    from maryland.runtime.sim.run_inputs import prepare_run, reference_inputs
+    from maryland.runtime.sim.execution.inputs import prepare_run, reference_inputs
 
     settings = RunSettings(paper_trajectory(), Controller(paper_gains(maryland.params)))
     structure = settings.structure

@@ -29,8 +29,8 @@ from maryland import (
     simulate,
 )
 from maryland.runtime.loop.settings import CoupledGains
-from maryland.runtime.sim.coupled_lqr import coupled_lqr
-from maryland.runtime.sim.run_gradient import run_cost
+from maryland.runtime.sim.analysis.gradients import run_cost
+from maryland.runtime.sim.design.coupled_lqr import coupled_lqr
 from maryland.runtime.studies.gain_descent import descend_gains
 
 SHORT = short_trajectory()

@@ -21,7 +21,7 @@ from maryland import (
     paper_trajectory,
     simulate,
 )
-from maryland.runtime.sim.linearisation import sampled_loop_radius
+from maryland.runtime.sim.analysis.linearisation import sampled_loop_radius
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ import pytest
 from helpers import run_cli, short_trajectory
 from maryland import Armature, Controller, Motor, ParameterError, RunSettings, paper_gains, simulate
 from maryland.runtime.loop.structure import needs_general
-from maryland.runtime.sim.executor import execute
-from maryland.runtime.sim.run_inputs import prepare_run, reference_inputs
+from maryland.runtime.sim.execution.executor import execute
+from maryland.runtime.sim.execution.inputs import prepare_run, reference_inputs
 
 #: An armature close to the ideal motor (K_t = K_m), fast enough for the 1 ms step.
 ARMATURE = Armature(R=1.0, L=1e-3, K_t=0.99, K_b=0.05)
@@ -87,7 +87,7 @@ def test_the_command_line_refuses_a_current_limit_without_an_armature(tmp_path):
 
 def test_a_divergence_from_a_driver_too_weak_names_it(maryland):
     from maryland import DivergenceError
-    from maryland.runtime.sim.diagnosis import diagnose_divergence
+    from maryland.runtime.sim.analysis.diagnosis import diagnose_divergence
 
     named = r"the driver's torque limit 0\.3 N m is below what it takes to hold the platform"
     with pytest.raises(DivergenceError, match=named):

@@ -1,4 +1,4 @@
-"""The stability margins (runtime/sim/margins.py) against independent computations: a
+"""The stability margins (runtime/sim/analysis/margins.py) against independent computations: a
 brute-force frequency sweep of the loop built again from `Robot.linearize`, python-control's
 margins, the single-link loop in the uncoupled limit, the sampled loop's eigenvalues, and
 the nonlinear run with a delay on either side of the common delay margin."""
@@ -25,7 +25,7 @@ from maryland import (
     Sampling,
     simulate,
 )
-from maryland.runtime.sim.margins import (
+from maryland.runtime.sim.analysis.margins import (
     common_delay_margin,
     linear_loops,
     loop_margins,
@@ -33,7 +33,7 @@ from maryland.runtime.sim.margins import (
     mu_upper_bound,
     simultaneous_disk_margin,
 )
-from maryland.runtime.sim.trajectory import Sequence, hold
+from maryland.runtime.sim.setup.trajectory import Sequence, hold
 
 POSE = np.array([0.01, -0.02, 0.3])  # off the symmetric axis: the loops differ
 PAPER = PIDGains(10.0, 16.78, 10.033)
@@ -262,7 +262,7 @@ def test_bad_margins_requests_are_refused_in_one_line(tmp_path, words, message):
 def test_the_resolvent_of_a_nearly_defective_matrix_is_solved_point_by_point():
     """The grid's eigenvector route is refused where A's eigenvectors are ill-conditioned
     (a Jordan block: a defective A): the response matches a solve per point."""
-    from maryland.runtime.sim.margins import EIGENVECTOR_CONDITION_LIMIT, _Resolvent
+    from maryland.runtime.sim.analysis.margins import EIGENVECTOR_CONDITION_LIMIT, _Resolvent
 
     A = np.array([[-1.0, 1.0, 0.0], [0.0, -1.0, 1.0], [0.0, 0.0, -2.0]])
     assert np.linalg.cond(np.linalg.eig(A)[1]) > EIGENVECTOR_CONDITION_LIMIT

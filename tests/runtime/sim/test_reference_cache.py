@@ -10,8 +10,8 @@ import pytest
 
 from helpers import short_trajectory
 from maryland import Armature, Controller, Motor, RunSettings, Sampling, paper_gains, simulate
-from maryland.runtime.sim.run_inputs import REFERENCES, ReferenceCache, reference_inputs
-from maryland.runtime.sim.trajectory import Scaled
+from maryland.runtime.sim.execution.inputs import REFERENCES, ReferenceCache, reference_inputs
+from maryland.runtime.sim.setup.trajectory import Scaled
 
 
 @pytest.fixture()

@@ -12,7 +12,7 @@ from maryland import ParameterError, paper_gains
 from maryland.runtime.choices import ControllerDesign, ControllerMode, Feedforward
 from maryland.runtime.cli.options import RUN_OPTIONS, add_run_options, option_words, run_spec
 from maryland.runtime.sim.run_spec import RunSpec
-from maryland.runtime.sim.settings import ROW_SETTINGS, SETTINGS
+from maryland.runtime.sim.setup.settings import ROW_SETTINGS, SETTINGS
 
 
 def _parsed(*words: str) -> argparse.Namespace:

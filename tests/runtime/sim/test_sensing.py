@@ -13,9 +13,14 @@ import pytest
 from helpers import run_cli, short_trajectory
 from maryland import Controller, Motor, ParameterError, PIDGains, RunSettings, Sampling, simulate
 from maryland.runtime.loop.structure import MAX_DELAY_SAMPLES, needs_general
-from maryland.runtime.sim.executor import execute
-from maryland.runtime.sim.noise import loop_draws, noise_inputs, standard_draws, variant_seeds
-from maryland.runtime.sim.run_inputs import prepare_batch, prepare_run, reference_inputs
+from maryland.runtime.sim.execution.executor import execute
+from maryland.runtime.sim.execution.inputs import prepare_batch, prepare_run, reference_inputs
+from maryland.runtime.sim.execution.noise import (
+    loop_draws,
+    noise_inputs,
+    standard_draws,
+    variant_seeds,
+)
 
 GAINS = PIDGains(10.0, 16.78, 3.0)
 #: A 1 kHz controller on the 1 ms step with a filtered derivative: every row a sample.
@@ -186,7 +191,7 @@ def test_a_batchs_variants_draw_their_own_seeds(maryland):
 
 
 def test_a_run_without_an_encoder_gives_back_its_settings(maryland):
-    from maryland.runtime.sim.settings import setting_values, with_settings
+    from maryland.runtime.sim.setup.settings import setting_values, with_settings
 
     settings = _settings(noise_std=1e-4, delay_samples=2)
     assert with_settings(settings, setting_values(settings)) == settings
@@ -230,7 +235,7 @@ def test_the_loops_draws_are_the_definitions_in_every_build():
     (the words, bit for bit), and the builds against each other (bit for bit)."""
     from scipy import stats
 
-    from maryland.runtime.sim.run_library import load_run_library
+    from maryland.runtime.sim.execution.whole_run_c import load_run_library
 
     seed, samples = 2**63 - 25, 5003  # an odd count: the last block half used
     words = np.random.Philox(key=seed).random_raw(4 * 3).reshape(3, 4)
@@ -313,7 +318,7 @@ def test_the_gradient_holds_the_draws_and_passes_through_the_counts(maryland):
     through (its derivative, 0, would cut the feedback): with fine counts the gradient is
     the encoder-free run's, and the cost is the run's own metric."""
     from helpers import cost_from_metrics
-    from maryland.runtime.sim.run_gradient import run_cost
+    from maryland.runtime.sim.analysis.gradients import run_cost
 
     settings = _settings(noise_std=2e-4, seed=3)
     exact = run_cost(maryland, settings).d_gains["K_p"]
@@ -375,7 +380,7 @@ def test_the_sampled_loop_with_the_delay_predicts_the_divergence(maryland):
     matrices, the delay line as K more voltage states) says which gains two samples of
     delay destabilise, and the nonlinear run agrees, with the diagnosis naming the delay."""
     from maryland import DivergenceError, paper_gains, paper_trajectory
-    from maryland.runtime.sim.linearisation import sampled_loop_radius
+    from maryland.runtime.sim.analysis.linearisation import sampled_loop_radius
 
     def paper_run(gains, delay):
         controller = Controller(gains, sampling=Sampling(rate=RATE, delay_samples=delay))

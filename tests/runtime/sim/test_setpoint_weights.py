@@ -20,7 +20,7 @@ from maryland import (
     Sampling,
     simulate,
 )
-from maryland.runtime.sim.run_inputs import reference_inputs
+from maryland.runtime.sim.execution.inputs import reference_inputs
 
 #: A run's voltage against the law replayed on its own angles: the same arithmetic in
 #: another order, V.

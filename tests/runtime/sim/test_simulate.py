@@ -30,8 +30,8 @@ from maryland import (
     simulate,
 )
 from maryland.runtime.outputs.run_folder import write_results
-from maryland.runtime.sim.adaptive import simulate_adaptive
-from maryland.runtime.sim.trajectory import Sequence, hold, line
+from maryland.runtime.sim.analysis.adaptive_reference import simulate_adaptive
+from maryland.runtime.sim.setup.trajectory import Sequence, hold, line
 
 
 def run(robot, controller, trajectory=None, **kwargs):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from maryland import ParameterError
-from maryland.runtime.sim.single_link import (
+from maryland.runtime.sim.design.single_link import (
     PIDGains,
     SingleLinkModel,
     error_state_space_many,

@@ -25,12 +25,21 @@ from maryland.runtime.loop.graph import build_rhs, reference_map_name
 from maryland.runtime.loop.structure import REFERENCE_POINT, LoopStructure
 from maryland.runtime.model.params import PARAM_NAMES, Params
 from maryland.runtime.model.robot import Robot
-from maryland.runtime.sim.linearisation import _ray_limits, loop_matrices, rk4_limit, rk4_row_limits
-from maryland.runtime.sim.loop_jacobians import _vm_jacobians, jacobian_function, loop_jacobians
-from maryland.runtime.sim.run_library import POINT_MAPS, batch_lanes, load_run_library
-from maryland.runtime.sim.settings import with_settings
-from maryland.runtime.sim.step_check import check_step, rows_beyond_step_limit, step_limit
-from maryland.runtime.sim.step_choice import choose_step
+from maryland.runtime.sim.analysis.linearisation import (
+    _ray_limits,
+    loop_matrices,
+    rk4_limit,
+    rk4_row_limits,
+)
+from maryland.runtime.sim.analysis.loop_jacobians import (
+    _vm_jacobians,
+    jacobian_function,
+    loop_jacobians,
+)
+from maryland.runtime.sim.analysis.step_check import check_step, rows_beyond_step_limit, step_limit
+from maryland.runtime.sim.analysis.step_choice import choose_step
+from maryland.runtime.sim.execution.whole_run_c import POINT_MAPS, batch_lanes, load_run_library
+from maryland.runtime.sim.setup.settings import with_settings
 
 
 @pytest.fixture(scope="module")

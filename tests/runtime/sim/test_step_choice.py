@@ -25,9 +25,13 @@ from maryland import (
     paper_trajectory,
     simulate,
 )
-from maryland.runtime.sim.adaptive import simulate_adaptive
-from maryland.runtime.sim.linearisation import rk4_limit
-from maryland.runtime.sim.step_choice import DEFAULT_STEP_TOLERANCE, STABILITY_MARGIN, choose_step
+from maryland.runtime.sim.analysis.adaptive_reference import simulate_adaptive
+from maryland.runtime.sim.analysis.linearisation import rk4_limit
+from maryland.runtime.sim.analysis.step_choice import (
+    DEFAULT_STEP_TOLERANCE,
+    STABILITY_MARGIN,
+    choose_step,
+)
 
 
 def test_rk4_limits_are_the_known_ones():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from maryland import ParameterError
-from maryland.runtime.sim.trajectory import (
+from maryland.runtime.sim.setup.trajectory import (
     Circle,
     Polynomial,
     Sequence,

@@ -18,8 +18,8 @@ from maryland import (
     lqr_pid,
     paper_gains,
 )
-from maryland.runtime.sim.run_gradient import run_cost
-from maryland.runtime.sim.step_check import step_limit
+from maryland.runtime.sim.analysis.gradients import run_cost
+from maryland.runtime.sim.analysis.step_check import step_limit
 from maryland.runtime.studies.gain_descent import descend_gains, descend_weights
 from maryland.runtime.studies.weight_search import DEFAULT_BOUNDS
 

@@ -23,7 +23,7 @@ from maryland import (
     lqr_pid,
     simulate,
 )
-from maryland.runtime.sim.margins import margins
+from maryland.runtime.sim.analysis.margins import margins
 from maryland.runtime.studies.gain_descent import GAIN_LOG10_BOUNDS, descend_gains
 from maryland.runtime.studies.tuning_constraints import TuningConstraints, least_margins
 from maryland.runtime.studies.weight_search import (

@@ -12,7 +12,7 @@ import pytest
 
 from helpers import run_cli
 from maryland import ParameterError, RunSpec, simulate
-from maryland.runtime.sim.noise import variant_seeds
+from maryland.runtime.sim.execution.noise import variant_seeds
 from maryland.runtime.studies.gain_descent import descend_gains
 from maryland.runtime.studies.tuning_constraints import TuningConstraints, least_margins
 from maryland.runtime.studies.uncertainty import Uncertainty

@@ -9,7 +9,7 @@ import pytest
 
 from helpers import run_cli
 from maryland import Controller, DivergenceError, RunSettings, paper_gains, simulate
-from maryland.runtime.sim.trajectory import Sequence, hold, line
+from maryland.runtime.sim.setup.trajectory import Sequence, hold, line
 from maryland.runtime.studies.weight_search import search_weights
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from helpers import run_cli
 from maryland.runtime.errors import ParameterError
-from maryland.runtime.sim.trajectory import line, paper_trajectory
+from maryland.runtime.sim.setup.trajectory import line, paper_trajectory
 from maryland.runtime.studies.workspace import check_trajectory, compute_workspace
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -89,7 +89,7 @@ def test_workspace_command_writes_maps_and_flags_the_trajectory(tmp_path):
 
 def test_the_pictures_label_the_projection_and_give_the_volume(maryland, monkeypatch):
     from maryland.runtime.outputs import workspace_plots
-    from maryland.runtime.sim.trajectory import paper_trajectory
+    from maryland.runtime.sim.setup.trajectory import paper_trajectory
     from maryland.runtime.studies.workspace import check_trajectory
 
     drawn = []

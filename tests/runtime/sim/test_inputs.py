@@ -10,15 +10,15 @@ import pytest
 
 from helpers import short_trajectory
 from maryland import Controller, RunSettings, Sampling, UnreachableError, paper_gains
-from maryland.runtime.sim.run_inputs import (
+from maryland.runtime.sim.execution.inputs import (
     REFERENCES,
     _robot_reference,
     reference_inputs,
     reference_inputs_many,
     reference_library,
 )
-from maryland.runtime.sim.run_library import batch_lanes
-from maryland.runtime.sim.trajectory import Sequence, hold, line
+from maryland.runtime.sim.execution.whole_run_c import batch_lanes
+from maryland.runtime.sim.setup.trajectory import Sequence, hold, line
 
 #: The IK, J and inverse dynamics of the robot's model against the point map's C: the same
 #: graphs, other code (libmvec's atan2 within 4 ulp of libm's), rad and rad/s and V.
@@ -66,7 +66,7 @@ def test_stretches_over_threads_fill_every_input(maryland, monkeypatch, feedforw
     """Many odd stretches on three threads, the inputs NaN before: every entry written but
     the feedforward's when there is none and the noise's (each run's own, `RunBatch.noise`),
     left as `_Filled.empty` makes them: zero; the numbers one pass gives."""
-    from maryland.runtime.sim import run_inputs
+    from maryland.runtime.sim.execution import inputs as run_inputs
 
     settings = _settings(maryland.params, feedforward, mode)
     (batch,) = reference_inputs_many([maryland.params], settings, lanes=batch_lanes())

@@ -1,15 +1,15 @@
 """Many closed-loop runs at once: one run's variants, row by row, by setting name.
 
-A batch is a template run (`..sim.settings.RunSettings`) and a `VariantTable`:
+A batch is a template run (`..sim.setup.settings.RunSettings`) and a `VariantTable`:
 per row a parameter vector and, by name, any of the run's numeric settings
-(`..sim.settings.ROW_SETTINGS`: the gains, ``voltage_limit``, ``K_m``,
+(`..sim.setup.settings.ROW_SETTINGS`: the gains, ``voltage_limit``, ``K_m``,
 ``rate``, ``derivative_filter``, the armature's constants, the initial
 offset, the trajectory's scale). `simulate_batch` checks every row by the
 rules a single run is checked by (a row that breaks one fails with the
 message the single run gets, and the batch goes on; a row whose step is
-beyond RK4's stability limit for its loop fails too, `..sim.step_check`),
+beyond RK4's stability limit for its loop fails too, `..sim.analysis.step_check`),
 then runs the rows in
-groups through the executor single runs use (`..sim.executor`: the
+groups through the executor single runs use (`..sim.execution.executor`: the
 generated whole-run C, W rows per call in vector lanes, the lane groups
 threaded over the cores), with the metrics computed in C and the traces
 kept only for the rows asked for, so memory stays bounded by one group. A
@@ -24,7 +24,7 @@ The desired joint motion depends on the geometry only (and on the masses and
 the motor when feedforward is on, and on the rate of a discrete controller):
 rows that share those share it, and the distinct geometries get theirs from
 one generated map call over all of them
-(`..sim.run_inputs.reference_inputs_many`).
+(`..sim.execution.inputs.reference_inputs_many`).
 """
 
 from __future__ import annotations
@@ -41,15 +41,16 @@ from ..errors import MarylandError, ParameterError
 from ..loop.metrics import Metrics
 from ..loop.settings import ARMATURE_NAMES, GAIN_NAMES, PIDGains
 from ..model.params import KINEMATIC_ENTRIES, MASS_NAMES, PARAM_NAMES, Params, invalid_rows
-from ..sim.executor import execute
-from ..sim.result import SimulationResult
-from ..sim.run_inputs import ReferenceInputs, prepare_batch, reference_inputs_many
-from ..sim.settings import (
+from ..sim.analysis.step_check import rows_beyond_step_limit
+from ..sim.execution.executor import execute
+from ..sim.execution.inputs import ReferenceInputs, prepare_batch, reference_inputs_many
+from ..sim.execution.result import SimulationResult
+from ..sim.setup.settings import (
     OFFSET_NAMES,
     ROW_SETTINGS,
     SETTINGS,
     RunSettings,
-    absent_reason,
+    check_varied,
     checked_seed,
     period_steps,
     require_pid,
@@ -57,7 +58,6 @@ from ..sim.settings import (
     setting_values,
     with_settings,
 )
-from ..sim.step_check import rows_beyond_step_limit
 
 #: Variants per executor call unless told otherwise: 16 lane groups of 8, enough
 #: to keep both cores busy (memory grows with it only for the runs kept whole).
@@ -78,9 +78,9 @@ class Variant:
         Platform position error at t = 0 (the robot starts at rest there).
     trajectory_scale : float
         The trajectory's excursion from its start scaled by this factor
-        (`..sim.trajectory.Scaled`); 1 leaves it as it is.
+        (`..sim.setup.trajectory.Scaled`); 1 leaves it as it is.
     seed : int, optional
-        The measurement noise's seed (`..sim.noise`); default the settings' (every
+        The measurement noise's seed (`..sim.execution.noise`); default the settings' (every
         variant then draws the same noise: give each its own for independent draws).
     """
 
@@ -100,7 +100,7 @@ class VariantTable:
     params : ndarray, shape (n, len(PARAM_NAMES))
         Parameter vectors (`..model.params.Params.vector`; NaN masses: unknown).
     settings : dict of str to ndarray, shape (n,)
-        Per-row values of `..sim.settings.ROW_SETTINGS`, by name; the others
+        Per-row values of `..sim.setup.settings.ROW_SETTINGS`, by name; the others
         are the template run's.
     failures : tuple of (str or None), optional
         Rows already known to fail before they run, with the reason (a sweep's
@@ -193,7 +193,7 @@ class VariantTable:
         return {name: float(column[row]) for name, column in self.settings.items()}
 
     def settings_of(self, row: int, template: RunSettings) -> RunSettings:
-        """The settings row ``row`` runs with alone (`..sim.settings.with_settings`, and the
+        """The settings row ``row`` runs with alone (`..sim.setup.settings.with_settings`, and the
         row's seed)."""
         alone = with_settings(template, self.values_of(row))
         if self.seeds is None:
@@ -284,7 +284,7 @@ def simulate_batch(
         table = VariantTable.of(variants, settings)
     if isinstance(group_size, bool) or not (isinstance(group_size, int) and group_size > 0):
         raise ParameterError(f"group_size = {group_size!r} must be a positive whole number")
-    check_columns(table.settings, settings)
+    check_varied(table.settings, settings)
     count, keep = len(table), set(keep)
     threads = threads or os.cpu_count() or 1
     references = {} if references is None else references
@@ -328,22 +328,10 @@ def simulate_batch(
     return [Outcome(i, metrics[i], failures[i], kept_runs.get(i)) for i in range(count)]
 
 
-def check_columns(names: Iterable[str], template: RunSettings) -> None:
-    """Refuse a varied setting that the template has no such setting for (whatever its
-    values): a rate beside a continuous controller, armature constants beside the ideal
-    motor, gains beside a coupled law."""
-    for name in names:
-        if name in GAIN_NAMES:
-            require_pid(template.controller.gains, "a batch with per-variant gains")
-        reason = absent_reason(name, template, "the template")
-        if reason:
-            raise ParameterError(reason)
-
-
 def invalid_rows_of(table: VariantTable, template: RunSettings) -> list[str | None]:
     """Per row the error a single run with its parameters and settings would raise (or
     None): checked in bulk by the rules themselves (`..model.params.invalid_rows`, each
-    setting's `..sim.settings.Setting.valid`, the controller's period on the step), and for
+    setting's `..sim.setup.settings.Setting.valid`, the controller's period on the step), and for
     the rows that fail, by the classes that own the rules (their messages)."""
     failures: list[str | None] = (
         list(table.failures) if table.failures is not None else [None] * len(table)

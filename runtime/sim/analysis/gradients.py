@@ -1,6 +1,6 @@
 """Exact gradients of a whole run's cost, by CasADi's algorithmic differentiation.
 
-The run is the closed-loop step of `..loop.graph` (the one every engine
+The run is the closed-loop step of `...loop.graph` (the one every engine
 integrates) with a running sum appended to its state, rolled out as a
 ``mapaccum`` of `CHUNK_STEPS`-step chunks over the run's N + 1 rows (the same
 rows the metrics cover; padding rows weigh 0). Differentiating that graph
@@ -26,7 +26,7 @@ design the paper's PID.
 
 A real robot's effects: joint friction and the driver's limits are smooth or
 piecewise smooth and differentiate as they are. The measurement noise enters
-as the run's fixed draws (`.noise`), so the gradient is that of the run with
+as the run's fixed draws (`..execution.noise`), so the gradient is that of the run with
 those draws, exact. An encoder's rounding has derivative 0 almost everywhere,
 which would cut the feedback through the measured angle out of the gradient;
 the gradient passes straight through it instead (the rounding's offset at each
@@ -45,18 +45,18 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..choices import ControllerMode
-from ..errors import DivergenceError, ParameterError
-from ..loop.graph import build_step, encoder_reading
-from ..loop.settings import GAIN_UNITS, PIDGains
-from ..loop.structure import OUTPUTS, LoopStructure
-from ..model.compiled import compile_cached
-from ..model.params import PARAM_NAMES
-from ..model.robot import Robot
-from .executor import execute
-from .run_inputs import RunBatch, prepare_run, reference_inputs
-from .settings import PAPER_Q, PAPER_R, RunSettings
-from .single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
+from ...choices import ControllerMode
+from ...errors import DivergenceError, ParameterError
+from ...loop.graph import build_step, encoder_reading
+from ...loop.settings import GAIN_UNITS, PIDGains
+from ...loop.structure import OUTPUTS, LoopStructure
+from ...model.compiled import compile_cached
+from ...model.params import PARAM_NAMES
+from ...model.robot import Robot
+from ..design.single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
+from ..execution.executor import execute
+from ..execution.inputs import RunBatch, prepare_run, reference_inputs
+from ..setup.settings import PAPER_Q, PAPER_R, RunSettings
 from .step_check import check_step
 
 #: Steps per inner chunk of the rolled-out run (the graph compiled once per chunk).
@@ -147,7 +147,7 @@ def encoder_rounding(batch: RunBatch) -> np.ndarray:
     """The encoder's offset from the measured angle at each of the run's rows, (N + 1, 3),
     rad: Q(m) - m with m = theta1 + noise_std n, from the run itself (the whole-run C, one
     lane), zero without an encoder and between samples. What the straight-through step
-    (`..loop.graph.build_step`) adds to the angle: the run's value, derivative 1."""
+    (`...loop.graph.build_step`) adds to the angle: the run's value, derivative 1."""
     structure, constants = batch.structure, batch.constants[0]
     counts = float(constants[structure.constants["encoder_counts"]][0])
     rounding = np.zeros((batch.steps + 1, 3))
@@ -194,10 +194,10 @@ def run_cost_over_weights(
 ) -> WeightCost:
     """The cost of the run with the paper's LQR-PID design at weights (Q, R), and its gradient.
 
-    The gains are `..sim.single_link.lqr_pid` of diag(Q) and R on the robot's
+    The gains are `..design.single_link.lqr_pid` of diag(Q) and R on the robot's
     single-link model (motor constant the settings' K_m); the gradient chains
     the run's (`run_cost`) with the design's exact Jacobian
-    (`..sim.single_link.lqr_pid_jacobian`, implicit differentiation of the
+    (`..design.single_link.lqr_pid_jacobian`, implicit differentiation of the
     Riccati equation).
     """
     model = SingleLinkModel.from_params(robot.params, motor_constant=settings.motor.K_m)

@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..loop.graph import REFERENCE_MAPS, reference_map_name
-from ..loop.metrics import RUN_COLUMNS
-from ..loop.structure import (
+from ...errors import ParameterError
+from ...loop.graph import REFERENCE_MAPS, reference_map_name
+from ...loop.metrics import RUN_COLUMNS
+from ...loop.structure import (
     ENVIRONMENT_CONSTANTS,
     ENVIRONMENT_FUNCTION,
     ENVIRONMENT_OBSERVED,
@@ -52,10 +52,10 @@ from ..loop.structure import (
     REFERENCE,
     LoopStructure,
 )
-from ..model import compiled
-from ..model.manifest import RUN_SOURCE, Manifest, load_manifest
-from ..model.params import PARAM_NAMES
-from .settings import checked_seed
+from ...model import compiled
+from ...model.manifest import RUN_SOURCE, Manifest, load_manifest
+from ...model.params import PARAM_NAMES
+from ..setup.settings import checked_seed
 
 #: Flags of every build: errno-free maths (sqrt inlines and vectorises),
 #: contraction of a * b + c into FMA where the CPU has it, and scheduling that
@@ -76,7 +76,7 @@ LEVEL_CPU_FLAGS = {
     "x86-64-v4": {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"},
 }
 LANE_COUNTS = (1, 2, 4, 8)
-#: The point maps of the file and their outputs (`..loop.graph.build_reference`).
+#: The point maps of the file and their outputs (`...loop.graph.build_reference`).
 POINT_MAPS = {
     reference_map_name(feedforward, friction): FEEDFORWARD_REFERENCE if feedforward else REFERENCE
     for feedforward, friction in REFERENCE_MAPS
@@ -160,7 +160,7 @@ def build_flags(
 
 def shared_libmvec(portable: bool = False) -> bool:
     """Whether a build calls libmvec's AVX2 routines where every build must compute the
-    same bits (an exact step's calls, 4 lanes at a time; the noise's draws: `..sim.noise`):
+    same bits (an exact step's calls, 4 lanes at a time; the noise's draws: `.noise`):
     wherever the CPU runs them (and libmvec links: `load_run_library`), whatever the
     build's lanes or its own maths."""
     return not portable and libmvec_usable(1)
@@ -449,13 +449,13 @@ class RunLibrary:
         Parameters
         ----------
         state : ndarray, shape (n, 6), C-contiguous float64
-            `..loop.structure.ENVIRONMENT_STATE` per environment, advanced in place.
+            `...loop.structure.ENVIRONMENT_STATE` per environment, advanced in place.
         voltage : ndarray, shape (n, 3), or None
             V, held over the ``substeps`` RK4 steps (None: 0 V).
         params : ndarray, shape (n_params,) or (n, n_params)
             One robot for all, or one per environment.
         constants : ndarray, shape (n_constants,)
-            `..loop.structure.ENVIRONMENT_CONSTANTS`.
+            `...loop.structure.ENVIRONMENT_CONSTANTS`.
         substeps : int
             RK4 steps of the constants' ``dt`` (0: observe only).
         noise : (seeds, samples), optional
@@ -464,7 +464,7 @@ class RunLibrary:
 
         Returns
         -------
-        ndarray, shape (n, `..loop.structure.ENVIRONMENT_OBSERVED`.width)
+        ndarray, shape (n, `...loop.structure.ENVIRONMENT_OBSERVED`.width)
         """
         n = state.shape[0]
         for name, array, width in (

@@ -1,10 +1,10 @@
 """A run's settings: the `RunSettings` of one run, and every run setting by its flat name.
 
-A run is a robot (`..model.robot.Robot`) and a `RunSettings`: the trajectory, the
-`..loop.settings.Controller` (gains, sampling, voltage limit, feedforward), the
-`..loop.settings.Motor`, the RK4 step, the duration, the initial error and the noise's
+A run is a robot (`...model.robot.Robot`) and a `RunSettings`: the trajectory, the
+`...loop.settings.Controller` (gains, sampling, voltage limit, feedforward), the
+`...loop.settings.Motor`, the RK4 step, the duration, the initial error and the noise's
 seed. Each setting is declared once, as a field of the object that holds it
-(`..loop.settings.setting`); the run's own are declared here, and so are the two a run
+(`...loop.settings.setting`); the run's own are declared here, and so are the two a run
 does not hold: the trajectory's scale (a row's scales the run's trajectory) and the LQR
 design's weights (they make the gains).
 
@@ -17,15 +17,16 @@ makes the run of one row; `absent_reason` says why a run does not have one.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..loop.settings import (
+from ...errors import ParameterError
+from ...loop.settings import (
     CONTROLLER_HOLDERS,
+    GAIN_NAMES,
     LOOP_SETTINGS,
     Controller,
     CoupledGains,
@@ -43,19 +44,19 @@ from ..loop.settings import (
     setting,
     shown,
 )
-from ..loop.structure import LoopStructure
+from ...loop.structure import LoopStructure
 from .trajectory import Scaled, Trajectory, checked_motion, value_key
 
 #: RK4 step of a run, s (the paper's controller runs at 1 kHz), and the output
 #: grid a chosen step keeps near.
 DEFAULT_DT = 1e-3
-#: Asks for the step to be chosen (`.step_choice.choose_step`): ``--dt auto``.
+#: Asks for the step to be chosen (`..analysis.step_choice.choose_step`): ``--dt auto``.
 AUTO_STEP = "auto"
 #: A discrete controller's period may differ from a whole number of steps by this, relative.
 RATE_TOLERANCE = 1e-9
 #: A seed is a whole number below this (it keys NumPy's Philox and a sweep's int64 column).
 SEED_LIMIT = 2**63
-#: The paper's LQR weights (`.single_link.lqr_pid`): Q = diag(PAPER_Q) on
+#: The paper's LQR weights (`..design.single_link.lqr_pid`): Q = diag(PAPER_Q) on
 #: (int e, e, e_dot), R = PAPER_R on the voltage, and the single-link model's viscous
 #: damping of the input link, N m s/rad (the paper gives none).
 PAPER_Q = (1.0, 1.0, 1.0)
@@ -68,7 +69,7 @@ TRAJECTORY_SCALE = Declared(
     "trajectory_scale", (Setting("trajectory_scale", "-", Rule.POSITIVE),), 1.0,
     "scale of the trajectory's excursion from its start", "S",
 )  # fmt: skip
-#: The inputs of the PID's LQR design besides the robot (`.single_link.lqr_pid`): its
+#: The inputs of the PID's LQR design besides the robot (`..design.single_link.lqr_pid`): its
 #: weights and the single-link model's damping (a sweep's design factors, not row settings).
 LQR_WEIGHTS = (
     Declared(
@@ -125,7 +126,7 @@ class RunSettings:
         (moved by ``initial_offset``).
     controller : Controller
     motor : Motor, optional
-        Default: the paper's tau = K_m V, K_m = `..loop.settings.PAPER_MOTOR_CONSTANT`.
+        Default: the paper's tau = K_m V, K_m = `...loop.settings.PAPER_MOTOR_CONSTANT`.
     dt : float, s
         RK4 step (default `DEFAULT_DT`).
     duration : float, s, optional
@@ -134,9 +135,9 @@ class RunSettings:
         The platform's position error at t = 0 (default none).
     allow_unstable_step : bool
         Run a fixed step beyond RK4's stability limit for the loop anyway
-        (`.step_check`; by default such a step is refused, with the limit).
+        (`..analysis.step_check`; by default such a step is refused, with the limit).
     seed : int
-        Picks the measurement noise's draws (`.noise`), 0 <= seed < 2**63 (default 0);
+        Picks the measurement noise's draws (`..execution.noise`), 0 <= seed < 2**63 (default 0);
         the same seed, the same noise, bit for bit.
 
     Variants are `dataclasses.replace` of one (steps and period are
@@ -305,7 +306,7 @@ def run_traits(settings: RunSettings) -> tuple[bool, bool, bool]:
 
 
 #: Every numeric setting of a run by its flat name: the controller's and the motor's
-#: (`..loop.settings.LOOP_SETTINGS`), the run's own, the trajectory's scale and the LQR
+#: (`...loop.settings.LOOP_SETTINGS`), the run's own, the trajectory's scale and the LQR
 #: design's weights.
 SETTINGS: dict[str, Setting] = {
     **LOOP_SETTINGS,
@@ -381,6 +382,18 @@ def absent_reason(name: str, settings: RunSettings, what: str = "the run") -> st
             "give it an armature"
         )
     return f"{name} varies the ideal motor's driver, but {what}'s motor is an armature"
+
+
+def check_varied(names: Iterable[str], template: RunSettings) -> None:
+    """Refuse a varied setting that the template has no such setting for (whatever its
+    values): a rate beside a continuous controller, armature constants beside the ideal
+    motor, gains beside a coupled law."""
+    for name in names:
+        if name in GAIN_NAMES:
+            require_pid(template.controller.gains, "a batch with per-variant gains")
+        reason = absent_reason(name, template, "the template")
+        if reason:
+            raise ParameterError(reason)
 
 
 def with_settings(settings: RunSettings, values: Mapping[str, float]) -> RunSettings:

@@ -6,7 +6,7 @@ numbers that are nonsense (on the paper run, ``dt = 3.5 ms`` gives 866 V and
 errors of 0.15 rad). So a run's step is held to the limit before it runs:
 
 - a single run (`check_step`, or `step_verdict` then `enforce_step`, as
-  `..sim.simulate` does beside the compiled call): the loop linearised at the
+  `..simulate` does beside the compiled call): the loop linearised at the
   `SAMPLES` points of the trajectory (`.linearisation.loop_matrices`, what
   ``dt = auto`` chooses from); a step is accepted at once where the balanced
   infinity norm of every matrix bounds its eigenvalues inside `LEFT_HALF_DISC`
@@ -17,7 +17,7 @@ errors of 0.15 rad). So a run's step is held to the limit before it runs:
   row's limit is lowest (the limit varies along a trajectory by a factor of 2
   or so, at the same poses for similar robots), a few microseconds a row.
 
-``allow_unstable_step`` (`..sim.settings.RunSettings`, ``--allow-unstable-step``)
+``allow_unstable_step`` (`..setup.settings.RunSettings`, ``--allow-unstable-step``)
 runs such a step anyway.
 """
 
@@ -32,19 +32,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..choices import ControllerMode, Feedforward
-from ..errors import StepLimitError
-from ..loop.graph import reference_map_name
-from ..loop.settings import PIDGains
-from ..loop.structure import REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
-from ..model.params import Params, with_friction
-from ..model.robot import Robot
+from ...choices import ControllerMode, Feedforward
+from ...errors import StepLimitError
+from ...loop.graph import reference_map_name
+from ...loop.settings import PIDGains
+from ...loop.structure import REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
+from ...model.params import Params, with_friction
+from ...model.robot import Robot
+from ..execution.inputs import MAP_OF_STAGE, constants_rows
+from ..execution.whole_run_c import POINT_MAPS, RunLibrary, batch_lanes, load_run_library
+from ..setup.settings import RunSettings, with_settings
+from ..setup.trajectory import Scaled, Trajectory, value_key
 from .linearisation import LEFT_HALF_DISC, loop_matrices, rk4_limit, rk4_row_limits, sample_times
 from .loop_jacobians import loop_jacobians
-from .run_inputs import MAP_OF_STAGE, constants_rows
-from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library
-from .settings import RunSettings, with_settings
-from .trajectory import Scaled, Trajectory, value_key
 
 #: Poses of the trajectory a batch's rows are checked at: the first row's worst.
 ROW_POSES = 4
@@ -240,7 +240,7 @@ def rows_beyond_step_limit(
         The template of the batch.
     params : ndarray, shape (n, n_params)
     overrides : dict of str to ndarray, shape (n,)
-        Per-row settings by name (`.settings.ROW_SETTINGS`).
+        Per-row settings by name (`..setup.settings.ROW_SETTINGS`).
     rows : ndarray of int
         The rows to check (those that are valid otherwise).
     """

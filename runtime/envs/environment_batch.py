@@ -3,7 +3,7 @@
 `EnvironmentBatch` is what the single environment (n = 1) and the vector
 environment (n = N) share, so that the two agree step for step: one call of
 the generated ``maryland_environment_step`` advances every environment's plant
-and observes it (`..sim.run_library.RunLibrary.environment_step`); the rest
+and observes it (`..sim.execution.whole_run_c.RunLibrary.environment_step`); the rest
 is whole-array NumPy, with no Python loop over the environments except at a
 reset (which draws from each environment's own generator).
 
@@ -31,7 +31,7 @@ One step of an environment, of `EnvironmentOptions.period` T:
 
 Measurement noise: environment e's noise at its k-th observation (k = 0 at the
 reset) is sample k of the run noise of a key drawn at the reset from its
-generator (`..sim.noise`): a function of (key, k) alone, so it does not
+generator (`..sim.execution.noise`): a function of (key, k) alone, so it does not
 depend on the environments beside it.
 """
 
@@ -53,9 +53,9 @@ from ..loop.settings import LOOP_SETTINGS, Motor, Sampling, Setting, declared
 from ..loop.structure import ENVIRONMENT_CONSTANTS, ENVIRONMENT_OBSERVED
 from ..model.params import Params
 from ..model.robot import Robot
-from ..sim.run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
-from ..sim.settings import DEFAULT_DT, SEED_LIMIT, SETTINGS
-from ..sim.trajectory import DEFAULT_TRAJECTORY, checked_motion, load_trajectory
+from ..sim.execution.whole_run_c import RunLibrary, batch_lanes, load_run_library, thread_pool
+from ..sim.setup.settings import DEFAULT_DT, SEED_LIMIT, SETTINGS
+from ..sim.setup.trajectory import DEFAULT_TRAJECTORY, checked_motion, load_trajectory
 from ..studies.excitation import WAYPOINT_BOX
 from ..studies.weight_search import DEFAULT_TUNE_VOLTAGE_LIMIT
 

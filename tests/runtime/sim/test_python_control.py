@@ -1,5 +1,5 @@
 """The plant and the paper's closed loop as python-control nonlinear systems
-(runtime/model/nonlinear_plant.py, runtime/sim/control_loop.py): python-control's own
+(runtime/model/nonlinear_plant.py, runtime/sim/python_control.py): python-control's own
 linearisation of the plant against `Robot.linearize`'s exact one, and its
 input_output_response of the loop against ``simulate``."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from maryland import InputError, MarylandError, Robot, RunSpec, simulate
-from maryland.runtime.sim.control_loop import closed_loop_nlsys, initial_state
+from maryland.runtime.sim.python_control import closed_loop_nlsys, initial_state
 
 POSE = np.array([0.02, -0.01, 0.30])
 

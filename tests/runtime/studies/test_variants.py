@@ -19,7 +19,7 @@ from maryland import (
     simulate,
     simulate_batch,
 )
-from maryland.runtime.sim.trajectory import Scaled, Sequence, hold, line
+from maryland.runtime.sim.setup.trajectory import Scaled, Sequence, hold, line
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""`beside` (a call in another thread) and the library's thread pools: values and
+"""`in_background` (a call in another thread) and the library's thread pools: values and
 exceptions handed back, the caller's context kept, and both still working in a forked
 child and while the interpreter shuts down."""
 
@@ -12,31 +12,31 @@ import textwrap
 import numpy as np
 import pytest
 
-from maryland.runtime.sim.beside import beside
-from maryland.runtime.sim.run_library import thread_pool
+from maryland.runtime.sim.execution.background import in_background
+from maryland.runtime.sim.execution.whole_run_c import thread_pool
 
 
 def test_the_value_and_the_exception_come_back():
-    assert beside(sum, [1, 2, 3]).result() == 6
+    assert in_background(sum, [1, 2, 3]).result() == 6
     with pytest.raises(ValueError, match="invalid literal"):
-        beside(int, "not a number").result()
+        in_background(int, "not a number").result()
 
 
 def test_the_callers_numpy_error_state_is_the_calls():
     with np.errstate(divide="raise"):
-        check = beside(np.divide, np.ones(1), np.zeros(1))
+        check = in_background(np.divide, np.ones(1), np.zeros(1))
         with pytest.raises(FloatingPointError):
             check.result()
 
 
 def _in_child() -> int:
-    return beside(sum, [1, 2]).result() + sum(thread_pool(2).map(abs, [-1, -2]))
+    return in_background(sum, [1, 2]).result() + sum(thread_pool(2).map(abs, [-1, -2]))
 
 
 @pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
 def test_a_forked_child_gets_threads_of_its_own():
     """The parent's pools have started their threads; a child forked after still runs work."""
-    assert beside(sum, [0]).result() == 0 and sum(thread_pool(2).map(abs, [-1, -2])) == 3
+    assert in_background(sum, [0]).result() == 0 and sum(thread_pool(2).map(abs, [-1, -2])) == 3
     context = multiprocessing.get_context("fork")
     with context.Pool(1) as pool:
         assert pool.apply_async(_in_child).get(timeout=60) == 6
@@ -47,11 +47,11 @@ def test_a_call_while_the_interpreter_shuts_down_runs_inline():
     script = textwrap.dedent(
         """
         import threading, time
-        from maryland.runtime.sim.beside import beside
+        from maryland.runtime.sim.execution.background import in_background
 
         def late():
             time.sleep(0.5)  # the main thread has finished by now
-            print("late", beside(sum, [1, 2]).result())
+            print("late", in_background(sum, [1, 2]).result())
 
         threading.Thread(target=late).start()
         """

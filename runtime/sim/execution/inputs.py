@@ -2,7 +2,7 @@
 
 `reference_inputs` checks the trajectory for reachability on the run's grid and
 computes, with the compiled IK, J and inverse dynamics, what the closed-loop
-step reads at each step (`..loop.structure.LoopStructure.inputs`). It
+step reads at each step (`...loop.structure.LoopStructure.inputs`). It
 depends on the geometry (and on the masses when feedforward is on) but not on
 the gains or the initial error, so batches share it between variants.
 `prepare_run` adds what each run has of its own: the initial state, the
@@ -27,18 +27,18 @@ from typing import Any
 
 import numpy as np
 
-from ..choices import Backend, ControllerMode, Feedforward
-from ..errors import InputError, MarylandError, ParameterError, UnreachableError
-from ..loop.graph import PID_CONFIG, pid_start, reference_map_name
-from ..loop.layout import Layout
-from ..loop.settings import CoupledGains, Motor
-from ..loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
-from ..model.params import KINEMATIC_ENTRIES, Params
-from ..model.robot import Robot, unreachable_reason
+from ...choices import Backend, ControllerMode, Feedforward
+from ...errors import InputError, MarylandError, ParameterError, UnreachableError
+from ...loop.graph import PID_CONFIG, pid_start, reference_map_name
+from ...loop.layout import Layout
+from ...loop.settings import CoupledGains, Motor
+from ...loop.structure import OUTPUTS, REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
+from ...model.params import KINEMATIC_ENTRIES, Params
+from ...model.robot import Robot, unreachable_reason
+from ..setup.settings import OFFSET_NAMES, RunSettings, held, period_steps
+from ..setup.trajectory import Trajectory, checked_motion, value_key
 from .noise import noise_inputs
-from .run_library import POINT_MAPS, RunLibrary, batch_lanes, load_run_library, thread_pool
-from .settings import OFFSET_NAMES, RunSettings, held, period_steps
-from .trajectory import Trajectory, checked_motion, value_key
+from .whole_run_c import POINT_MAPS, RunLibrary, batch_lanes, load_run_library, thread_pool
 
 #: Refuse runs whose traces would need more memory than this, bytes
 #: (override with $MARYLAND_MAX_RUN_BYTES).
@@ -48,7 +48,7 @@ DEFAULT_MAX_RUN_BYTES = 4 * 2**30
 REFERENCE_CACHE_BYTES = 64 * 2**20
 #: Points a thread of a single geometry's point map takes at least (fewer: one thread).
 POINTS_PER_THREAD = 8192
-#: The blocks of `..loop.structure.STAGE_REFERENCE` that the point map gives as they
+#: The blocks of `...loop.structure.STAGE_REFERENCE` that the point map gives as they
 #: are, by the map's names.
 MAP_OF_STAGE = {"theta_ref": "theta1", "theta_dot_ref": "theta1_dot"}
 
@@ -100,7 +100,7 @@ class RunBatch:
     x0 : ndarray, shape (n, n_x)
         Initial states (`LoopStructure.state`).
     params : ndarray, shape (n, n_params)
-        Parameter vectors (`..model.params.PARAM_NAMES` order).
+        Parameter vectors (`...model.params.PARAM_NAMES` order).
     constants : ndarray, shape (n, n_constants)
         The step's constants (`LoopStructure.constants`).
     seeds : ndarray of int, shape (n,)
@@ -262,8 +262,8 @@ def reference_library(robot: Robot) -> RunLibrary | None:
 
 
 def _robot_reference(robot: Robot, settings: RunSettings) -> ReferenceInputs:
-    """`reference_inputs` with the robot's own IK, J and inverse dynamics."""
-    robot.params.masses()
+    """`reference_inputs` with the robot's own IK, J and inverse dynamics (its masses
+    checked by the caller)."""
     structure, t = _grid(settings)
     filled = _Filled.empty(structure, t)
     stage_times = _reference_times(structure, t, settings.dt)
@@ -403,7 +403,7 @@ def reference_inputs_many(
     The task-space reference is evaluated once; the joint reference (IK, J
     p_dot and, with feedforward, the inverse dynamics) of every parameter set
     comes from the generated point map, W sets per call
-    (`.run_library.RunLibrary.points`, ``lanes`` as in `.executor.execute`),
+    (`.whole_run_c.RunLibrary.points`, ``lanes`` as in `.executor.execute`),
     lane groups over ``threads``.
 
     Returns
@@ -478,11 +478,11 @@ class _MappedStages:
     Attributes
     ----------
     layout : Layout
-        The map's outputs (`..sim.run_library.POINT_MAPS`).
+        The map's outputs (`.whole_run_c.POINT_MAPS`).
     p_ref : ndarray, shape (m, 3)
         The task-space reference at the steps' starts.
     stages : dict of str to ndarray, shape (L, m, n_out)
-        Per stage (`..loop.structure.STAGES`), the map's outputs for each of its L
+        Per stage (`...loop.structure.STAGES`), the map's outputs for each of its L
         parameter sets.
     times, points, out, first_bad
         What was mapped: times (n,), points (n, 9), outputs (L, n, n_out), and per
@@ -562,9 +562,9 @@ def _stage_blocks(
 
 def _stage_points(trajectory: Trajectory, blocks: list[np.ndarray]) -> np.ndarray:
     """The task-space reference at the times of ``blocks`` (each in order), one after the
-    other: (n_point, n), entry-major (`..loop.structure.REFERENCE_POINT`'s entries, a row
+    other: (n_point, n), entry-major (`...loop.structure.REFERENCE_POINT`'s entries, a row
     each, as the one-geometry point map reads them), written in place where the trajectory
-    can (`..sim.trajectory.Sequence.evaluate_into`: its (3, N) rows then copy whole)."""
+    can (`..setup.trajectory.Sequence.evaluate_into`: its (3, N) rows then copy whole)."""
     points = np.empty((REFERENCE_POINT.width, sum(len(b) for b in blocks)))
     into = getattr(trajectory, "evaluate_into", None)
     start = 0
@@ -643,7 +643,7 @@ class _Filled:
         reference: Mapping[str, Mapping[str, np.ndarray | None]],
     ) -> None:
         """The steps from the task-space reference at their starts (N + 1, 3) and, per stage,
-        the joint reference (`..loop.structure.STAGE_REFERENCE`'s blocks, each (N + 1, 3); None:
+        the joint reference (`...loop.structure.STAGE_REFERENCE`'s blocks, each (N + 1, 3); None:
         left as it is, zero unless written before), by the names of `LoopStructure.inputs`."""
         structure = self.structure
         if structure.mode is ControllerMode.CONTINUOUS:
@@ -690,7 +690,7 @@ def prepare_batch(
     references, reference_index
         The distinct reference inputs and which one each run follows, (n,).
     overrides : dict of str to ndarray, shape (n,), optional
-        Per run, settings by name (`.settings.ROW_SETTINGS`) instead of
+        Per run, settings by name (`..setup.settings.ROW_SETTINGS`) instead of
         ``settings``' own: the step's constants of the same names, the
         controller's period from ``rate``, the start from the offsets
         (``trajectory_scale`` is the references' business).
@@ -778,7 +778,7 @@ def feedforward_voltage(
 
     ``gravity``: the holding torque at p (inverse dynamics at rest);
     ``computed-torque``: the full inverse dynamics; turned into volts by the
-    motor's static inverse (`.settings.Motor.static_voltage`).
+    motor's static inverse (`..setup.settings.Motor.static_voltage`).
     """
     if mode is Feedforward.NONE:
         return np.zeros_like(p)
@@ -825,7 +825,7 @@ def constants_vector(structure: LoopStructure, settings: RunSettings) -> np.ndar
 
 def pid_config(settings: RunSettings) -> np.ndarray:
     """The independent-joint PID's settings of ``settings`` as `PID_CONFIG` orders them
-    (the config of `..loop.graph.build_pid_continuous_law` and of the C export's PID). A
+    (the config of `...loop.graph.build_pid_continuous_law` and of the C export's PID). A
     continuous controller's period is the step; the discrete law's settings it has not
     (its derivative filter) are 0, which its law does not read."""
     if settings.controller.coupled:
@@ -838,7 +838,7 @@ def constants_rows(
     structure: LoopStructure, settings: RunSettings, overrides: Mapping[str, np.ndarray], count: int
 ) -> np.ndarray:
     """The constants of ``count`` runs of ``settings``, some settings per run by name
-    (``overrides``, `.settings.ROW_SETTINGS`: the constants of the same names, the period
+    (``overrides``, `..setup.settings.ROW_SETTINGS`: the constants of the same names, the period
     from ``rate``); shape (count, n_constants)."""
     constants = np.tile(constants_vector(structure, settings), (count, 1))
     layout = structure.constants

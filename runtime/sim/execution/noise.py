@@ -10,7 +10,7 @@ single precision three normals, (n_1, n_2) = sqrt(-2 ln u_0) (cos, sin)(2 pi
 u_1) and n_3 = sqrt(-2 ln u_2) cos(2 pi u_3). Single precision is ample for a
 measurement's noise (7 digits of a draw whose size is noise_std; the tails end
 at 5.8 sigma, probability 8e-9), and it halves the cost. The step scales the
-draws by ``noise_std`` (`..loop.graph`).
+draws by ``noise_std`` (`...loop.graph`).
 
 The whole-run C makes the draws in its loop, each lane from its own seed at its
 own controller's samples (`derive.run_c.NOISE_DRAWS`): a draw is a function of
@@ -35,8 +35,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .run_library import load_run_library
-from .settings import checked_seed
+from ..setup.settings import checked_seed
+from .whole_run_c import load_run_library
 
 #: The uniforms' bits: the top 23 of each 32-bit half of a word.
 _HALF_BITS, _UNIFORM_BITS = 32, 23

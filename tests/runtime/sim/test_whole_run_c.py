@@ -32,10 +32,10 @@ import pytest
 from maryland import Controller, Robot, RunSettings, Sampling, paper_gains, paper_trajectory
 from maryland.runtime.model.manifest import load_manifest
 from maryland.runtime.model.params import MASS_NAMES, PARAM_NAMES, Friction
-from maryland.runtime.sim import executor, run_library
-from maryland.runtime.sim.executor import execute
-from maryland.runtime.sim.run_inputs import prepare_batch, reference_inputs
-from maryland.runtime.sim.run_library import cpu_levels
+from maryland.runtime.sim.execution import executor, whole_run_c
+from maryland.runtime.sim.execution.executor import execute
+from maryland.runtime.sim.execution.inputs import prepare_batch, reference_inputs
+from maryland.runtime.sim.execution.whole_run_c import cpu_levels
 
 LEVELS = cpu_levels()
 BUILDS = [
@@ -103,7 +103,7 @@ def _relative(a: np.ndarray, b: np.ndarray, scale: float | None = None) -> float
 @pytest.mark.parametrize(("lanes", "libmvec"), BUILDS)
 def test_every_build_matches_casadi(case, lanes, libmvec):
     batch, expected = case
-    library = run_library._compile(load_manifest(), lanes, libmvec)
+    library = whole_run_c._compile(load_manifest(), lanes, libmvec)
     got = executor._execute_generated(library, batch, 2, set(range(len(batch))))
     limited = batch.constants[0, batch.structure.constants["voltage_limit"]][0] < np.inf
     compared = [k for k in range(len(batch)) if not (limited and k == len(batch) - 2)]
@@ -169,7 +169,7 @@ def test_lanes_do_not_disturb_each_other(case):
 FALLBACK = textwrap.dedent(
     """
     import os, sys, warnings
-    from maryland.runtime.sim.run_library import load_run_library
+    from maryland.runtime.sim.execution.whole_run_c import load_run_library
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         first = load_run_library(int(sys.argv[1]))

@@ -29,10 +29,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..loop.settings import PAPER_MOTOR_CONSTANT, PIDGains
-from ..model.params import Params
-from .settings import DEFAULT_DAMPING, PAPER_Q, PAPER_R, SETTINGS
+from ...errors import ParameterError
+from ...loop.settings import PAPER_MOTOR_CONSTANT, PIDGains
+from ...model.params import Params
+from ..setup.settings import DEFAULT_DAMPING, PAPER_Q, PAPER_R, SETTINGS
 
 if TYPE_CHECKING:
     import control

@@ -1,6 +1,6 @@
 """The closed loop linearised along its trajectory: eigenvalues and RK4's stable step.
 
-The continuous loop (`..loop.graph.build_rhs`, the right-hand side the runs
+The continuous loop (`...loop.graph.build_rhs`, the right-hand side the runs
 integrate) is linearised at `SAMPLES` points of the trajectory, the platform
 on its reference with the controller's integrator empty: exact Jacobians of
 the state derivative with respect to the state (`.loop_jacobians`, compiled). `rk4_limit` is the
@@ -17,15 +17,15 @@ import math
 
 import numpy as np
 
-from ..choices import ControllerMode
-from ..loop.settings import CoupledGains, PIDGains
-from ..loop.structure import STAGE_REFERENCE, LoopStructure
-from ..model.linear_plant import plant_jacobians
-from ..model.params import PARAM_NAMES
-from ..model.robot import Robot
+from ...choices import ControllerMode
+from ...loop.settings import CoupledGains, PIDGains
+from ...loop.structure import STAGE_REFERENCE, LoopStructure
+from ...model.linear_plant import plant_jacobians
+from ...model.params import PARAM_NAMES
+from ...model.robot import Robot
+from ..execution.inputs import constants_vector, feedforward_voltage
+from ..setup.settings import RunSettings
 from .loop_jacobians import loop_jacobians
-from .run_inputs import constants_vector, feedforward_voltage
-from .settings import RunSettings
 
 #: Points along the trajectory where the loop is linearised.
 SAMPLES = 200
@@ -230,7 +230,7 @@ def sampled_loop(
 
     The plant is discretised over the controller period T with the voltage held
     (zero-order hold: the matrix exponential of the augmented system) and closed with
-    the sampled PID of `..loop.graph` (integral z += T e, filtered difference D =
+    the sampled PID of `...loop.graph` (integral z += T e, filtered difference D =
     (T_f D + K_d (e - e_prev)) / (T_f + T), V = K_i z + K_p e + D, reaching the motor
     ``delay_samples`` periods later), anti-windup, limits and the encoder's rounding
     aside. X = (x_k, z_(k-1), e_(k-1), D_(k-1), the delay line P_1 .. P_K); closed,

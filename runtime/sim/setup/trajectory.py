@@ -50,8 +50,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.polynomial import polynomial
 
-from ..errors import InputError, ParameterError
-from ..fileio import read_toml
+from ...errors import InputError, ParameterError
+from ...fileio import read_toml
 
 Motion = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, p_dot, p_ddot, each (N, 3)
 

@@ -10,14 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..choices import Engine
-from ..loop.graph import encoder_reading
-from ..loop.metrics import Metrics
-from ..model.params import Params
+from ...choices import Engine
+from ...loop.graph import encoder_reading
+from ...loop.metrics import Metrics
+from ...model.params import Params
+from ..setup.settings import RunSettings
 from .executor import BatchOutput
+from .inputs import RunBatch
 from .noise import loop_draws
-from .run_inputs import RunBatch
-from .settings import RunSettings
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ class SimulationResult:
     (theta_ref - theta1, rad), ``voltage`` (V), ``tau`` (N m), ``lam`` (N/m);
     ``t`` and ``residual`` (max |Gamma_i|, m^2) are
     (N + 1,). ``metrics``, the ``settings`` it ran with, the robot's
-    ``params`` and the ``engine`` that ran it (`..choices.Engine`) come along.
+    ``params`` and the ``engine`` that ran it (`...choices.Engine`) come along.
     The traces are views of the buffer the run wrote.
     """
 

@@ -1,4 +1,4 @@
-"""`beside`: one call run in another thread while the caller goes on.
+"""`in_background`: one call run in another thread while the caller goes on.
 
 For work that overlaps a compiled call (ctypes releases the GIL). The threads
 are a pool's (a thread started per call cost a first run about 1.5 ms more),
@@ -23,14 +23,16 @@ T = TypeVar("T")
 
 @functools.cache
 def _pool() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="maryland-beside")
+    return ThreadPoolExecutor(
+        max_workers=os.cpu_count() or 1, thread_name_prefix="maryland-background"
+    )
 
 
 # A forked child has none of its parent's threads: its pool starts anew.
 os.register_at_fork(after_in_child=_pool.cache_clear)
 
 
-def beside(function: Callable[..., T], *args: Any) -> Future[T]:
+def in_background(function: Callable[..., T], *args: Any) -> Future[T]:
     """``function(*args)`` in another thread, the caller's context copied; its future.
 
     Parameters

@@ -29,13 +29,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import MarylandError, ParameterError
-from ..model.robot import Robot
-from .executor import execute
+from ...errors import MarylandError, ParameterError
+from ...model.robot import Robot
+from ..execution.executor import execute
+from ..execution.inputs import prepare_run, reference_inputs
+from ..setup.settings import DEFAULT_DT, RunSettings
+from ..setup.trajectory import Trajectory, value_key
 from .linearisation import loop_eigenvalues, rk4_limit
-from .run_inputs import prepare_run, reference_inputs
-from .settings import DEFAULT_DT, RunSettings
-from .trajectory import Trajectory, value_key
 
 #: Fraction of the RK4 stability limit used.
 STABILITY_MARGIN = 0.75

@@ -22,9 +22,9 @@ from ..loop.graph import build_pid_continuous_law
 from ..loop.settings import PIDGains
 from ..model.nonlinear_plant import VOLTAGE_NAMES
 from ..model.robot import Robot
-from .run_inputs import pid_config
-from .settings import RunSettings
-from .trajectory import checked_motion
+from .execution.inputs import pid_config
+from .setup.settings import RunSettings
+from .setup.trajectory import checked_motion
 
 if TYPE_CHECKING:
     import control

@@ -4,23 +4,23 @@ A single run and a batch take this path alike (a single run is a group of
 one). Three engines run them, the first the default:
 
 - ``generated``: the whole-run C of ``generated/maryland_run.c``
-  (`.run_library`), W runs per call in vector lanes, the metrics accumulated
+  (`.whole_run_c`), W runs per call in vector lanes, the metrics accumulated
   in C, the traces written only for the runs that ask; lane groups spread
   over ``threads`` threads. Batches use the CPU's widest build, single runs
   the scalar one (a lane-wide call costs the time of W runs). The lanes do
   not interact, so a run's numbers do not depend on its neighbours; they may
   differ from the scalar build's in the last bits (the vector maths library's
   sin, cos and atan2 are not bitwise libm's).
-- ``casadi``: CasADi's C for the same step (`..loop.graph`), a ``mapaccum``
+- ``casadi``: CasADi's C for the same step (`...loop.graph`), a ``mapaccum``
   of `STEPS_PER_CHUNK` steps compiled into the cache and a ``mapaccum`` of
   whole chunks over that (padded with the last reference row, the extra steps
   dropped), mapped over the group with threads. The reference the generated
   runs are tested against, and the fallback where they do not build.
 - ``casadi-vm``: the same in CasADi's virtual machine, without a compiler.
 
-(`..choices.Engine` names them.)
+(`...choices.Engine` names them.)
 
-A coupled controller (`.settings.CoupledGains`) has no whole-run C: its runs
+A coupled controller (`..setup.settings.CoupledGains`) has no whole-run C: its runs
 take the ``casadi`` engine whatever was asked.
 
 A run whose state became non-finite is marked with `divergence_message`, and
@@ -38,20 +38,20 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..choices import Engine, parse_choice
-from ..loop.graph import build_step
-from ..loop.metrics import DIVERGED_STEP, RUN_COLUMNS, Metrics, metric_row
-from ..loop.structure import (
+from ...choices import Engine, parse_choice
+from ...loop.graph import build_step
+from ...loop.metrics import DIVERGED_STEP, RUN_COLUMNS, Metrics, metric_row
+from ...loop.structure import (
     OUTPUTS,
     LoopStructure,
     limit_entries,
     needs_general,
     period_steps_of,
 )
-from ..model.compiled import compile_cached
-from ..model.fastcall import BufferedFunction
-from .run_inputs import RunBatch
-from .run_library import RunLibrary, batch_lanes, load_run_library, thread_pool
+from ...model.compiled import compile_cached
+from ...model.fastcall import BufferedFunction
+from .inputs import RunBatch
+from .whole_run_c import RunLibrary, batch_lanes, load_run_library, thread_pool
 
 #: Steps per compiled chunk of CasADi's path: the chunk's loop runs in C;
 #: runs are padded to whole chunks (at most STEPS_PER_CHUNK - 1 extra steps,
@@ -116,7 +116,7 @@ class BatchOutput:
 
 def divergence_message(t: float) -> str:
     """How a run whose state became non-finite at ``t`` (s) is reported in a batch (a
-    single run names the likely cause: `.diagnosis`)."""
+    single run names the likely cause: `..analysis.diagnosis`)."""
     return (
         f"diverged at t = {t:.4f} s (non-finite state): the gains, the voltage limit, the "
         "controller rate or the step (simulate the variant alone for the likely cause)"
@@ -141,7 +141,7 @@ def execute(
         Which runs' traces to return: all, none, or these indices.
     lanes : int, optional
         The build of the generated engine: default the CPU's widest
-        (`.run_library.batch_lanes`); single runs pass 1.
+        (`.whole_run_c.batch_lanes`); single runs pass 1.
     """
     engine = parse_choice(Engine, "engine", engine)
     count = len(batch)

@@ -1,7 +1,7 @@
 """The continuous closed loop's Jacobian d(x_dot)/dx at many states, in compiled C.
 
-The Jacobian of `..loop.graph.build_rhs` with respect to the state is an SX
-graph; `..model.c_printer` prints it as straight-line C (as the whole-run C is
+The Jacobian of `...loop.graph.build_rhs` with respect to the state is an SX
+graph; `...model.c_printer` prints it as straight-line C (as the whole-run C is
 printed), a loop over the states around it, and it is compiled once per loop
 structure into the per-user cache, keyed by the graph (CasADi's serialisation
 of it) and the printer's code, so a process whose library is built pays
@@ -23,10 +23,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..loop.graph import build_rhs
-from ..loop.structure import LoopStructure
-from ..model import c_printer, compiled
-from ..model.c_printer import SCALAR_MACROS, read_graph, step_body
+from ...loop.graph import build_rhs
+from ...loop.structure import LoopStructure
+from ...model import c_printer, compiled
+from ...model.c_printer import SCALAR_MACROS, read_graph, step_body
 
 #: Flags of the build: errno-free maths, and the compiler's own choices otherwise (a few
 #: milliseconds a run: no vector build is worth its compile time here).
@@ -49,8 +49,9 @@ def _source(function: ca.Function) -> str:
     sizes = [function.nnz_in(k) for k in range(4)]
     n_x, n_r, n_p, n_c = sizes
     body = step_body(read_graph(function), ("x", "r", "p", "c"), ("A",), pack=False)
-    return f"""/* The continuous closed loop's Jacobian at many states, printed from its SX graph by
- * maryland.runtime.sim.loop_jacobians: {function.n_instructions()} instructions a state. */
+    return f"""/* The continuous closed loop's Jacobian at many states, printed from its SX graph
+ * by maryland.runtime.sim.analysis.loop_jacobians: {function.n_instructions()} instructions a
+ * state. */
 #include <math.h>
 
 {SCALAR_MACROS}

@@ -32,11 +32,11 @@ import dataclasses
 
 import numpy as np
 
-from ..errors import MarylandError, UnreachableError
-from ..loop.settings import SENSING_NAMES, CoupledGains, Sampling, declared
-from ..model.robot import Robot
+from ...errors import MarylandError, UnreachableError
+from ...loop.settings import SENSING_NAMES, CoupledGains, Sampling, declared
+from ...model.robot import Robot
+from ..setup.settings import RunSettings
 from .linearisation import loop_eigenvalues, rk4_limit, sample_times, sampled_loop_radius
-from .settings import RunSettings
 
 #: A platform this far from its reference (m) has fallen, not drifted.
 FALLEN = 0.05
@@ -105,7 +105,7 @@ def _control_causes(robot: Robot, settings: RunSettings) -> list[str]:
 
 
 #: How a cause names each of the discrete controller's measurement effects
-#: (`..loop.settings.SENSING_NAMES`), in the order the causes list them.
+#: (`...loop.settings.SENSING_NAMES`), in the order the causes list them.
 _SENSING = {
     "delay_samples": "the delay of {} controller period(s) (it costs the loop phase: lower "
     "K_d, filter the derivative or raise the rate)",
@@ -113,7 +113,7 @@ _SENSING = {
     "derivative as jumps: filter it)",
     "noise_std": "the measurement noise of {} rad",
 }
-#: Each measurement effect left out: the sampling's default (`..loop.settings.Sampling`).
+#: Each measurement effect left out: the sampling's default (`...loop.settings.Sampling`).
 _LEFT_OUT = {d.field: d.default for d in declared(Sampling) if d.field in SENSING_NAMES}
 
 
@@ -151,8 +151,8 @@ def _sensing_causes(robot: Robot, settings: RunSettings, t_diverged: float) -> l
 
 def _finite(robot: Robot, settings: RunSettings) -> bool:
     """Whether ``settings``' run stays finite (the whole-run C, one lane)."""
-    from .executor import execute
-    from .run_inputs import prepare_run, reference_inputs
+    from ..execution.executor import execute
+    from ..execution.inputs import prepare_run, reference_inputs
 
     batch = prepare_run(reference_inputs(robot, settings), robot.params, settings)
     return execute(batch, lanes=1, traces=False).failures[0] is None

@@ -52,10 +52,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..model.robot import Robot
+from ...errors import ParameterError
+from ...model.robot import Robot
+from ..setup.settings import RunSettings
 from .linearisation import continuous_loop, sampled_loop
-from .settings import RunSettings
 
 #: The continuous loop's frequency grid, rad/s: log-spaced, far past the motor's own
 #: and the armature's electrical pole (R / L ~ 1e3 1/s).

@@ -26,8 +26,8 @@ from maryland import (
     lqr_pid,
     paper_gains,
 )
-from maryland.runtime.sim.run_gradient import run_cost, run_cost_over_weights
-from maryland.runtime.sim.single_link import lqr_pid_jacobian
+from maryland.runtime.sim.analysis.gradients import run_cost, run_cost_over_weights
+from maryland.runtime.sim.design.single_link import lqr_pid_jacobian
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 
 Where the paper designs each joint's PID on a decoupled single-link model,
 this designs one 3-input law on the full coupled plant linearised at a pose
-(`..model.robot.Robot.linearize`, joint coordinates, at rest with the
+(`...model.robot.Robot.linearize`, joint coordinates, at rest with the
 holding torque). With e = theta_ref - theta1 and the reference held, the
 linearised error dynamics are
 
@@ -15,7 +15,7 @@ so on x = (int e, e, e_dot) (9 states, per joint)
 and u = -K x (python-control's ``lqr``, Q = diag(Q1, Q2, Q3) applied to each
 joint's three states, R times the identity) gives the coupled PID
 V = G_i int(e) + G_p e + G_d e_dot with (G_i, G_p, G_d) = -K: a
-`..sim.settings.CoupledGains`. It runs on the full nonlinear loop exactly as
+`..setup.settings.CoupledGains`. It runs on the full nonlinear loop exactly as
 the PID does (same motors, limits, anti-windup, discrete options). For an
 armature motor the design takes its static gain K_t / R for K_m.
 """
@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..loop.settings import CoupledGains, Motor
-from ..model.robot import Robot
-from .settings import PAPER_Q, PAPER_R, require_positive
+from ...errors import ParameterError
+from ...loop.settings import CoupledGains, Motor
+from ...model.robot import Robot
+from ..setup.settings import PAPER_Q, PAPER_R, require_positive
 
 
 @dataclass(frozen=True)

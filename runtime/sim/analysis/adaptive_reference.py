@@ -1,7 +1,7 @@
 """Adaptive high-accuracy simulation of the continuous closed loop, to check RK4 against.
 
 The same closed-loop right-hand side as the fixed-step runs (controller, motor
-and plant of `..loop.graph`, compiled), integrated by SciPy's
+and plant of `...loop.graph`, compiled), integrated by SciPy's
 ``solve_ivp`` (DOP853 by default) to tight tolerances, with the reference
 evaluated exactly at every time the integrator asks for. Slow (a Python call
 per evaluation) and meant for checking the RK4 runs, not for production.
@@ -14,14 +14,14 @@ import functools
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..errors import ParameterError
-from ..loop.graph import build_rhs
-from ..loop.structure import LoopStructure
-from ..model.compiled import compile_cached
-from ..model.fastcall import BufferedFunction
-from ..model.robot import Robot
-from .run_inputs import constants_vector, feedforward_voltage, initial_states
-from .settings import RunSettings
+from ...errors import ParameterError
+from ...loop.graph import build_rhs
+from ...loop.structure import LoopStructure
+from ...model.compiled import compile_cached
+from ...model.fastcall import BufferedFunction
+from ...model.robot import Robot
+from ..execution.inputs import constants_vector, feedforward_voltage, initial_states
+from ..setup.settings import RunSettings
 
 
 @functools.cache
