@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:91011def7ef31aa610d06c84a3e6657b4d0a15e5620f9e4d231c47d6a93dacf5
+ * Input hash: sha256:1661c3a30b391a40ae768f92eb875d0c2e38fb31d22a7e527e1a50a881335018
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -47,6 +47,13 @@ VOLTAGE_NAMES = [f"voltage_{i}" for i in (1, 2, 3)]
 CURRENT_NAMES = [f"current_{i}" for i in (1, 2, 3)]
 
 
+def linearised_as(system: Any, linear_model: Any) -> None:
+    """Make ``system``'s ``linearize`` (and so ``control.linearize(system, ...)``) that of
+    ``linear_model``, the same system of the robot a linearisation takes
+    (`.robot.Robot.linearised`: without dry friction); its simulation is unchanged."""
+    system.linearize = linear_model.linearize
+
+
 def plant_nlsys(
     robot: PlantModel,
     inputs: str = "tau",

@@ -65,6 +65,10 @@ FRICTION_KEYS: dict[str, tuple[str, str]] = {
 #: The friction law's velocities where a parameter file gives none, rad/s.
 DEFAULT_STRIBECK_VELOCITY = 0.1
 DEFAULT_SMOOTHING_VELOCITY = 0.01
+#: The dry friction's keys: every linearisation leaves them out (at rest the smooth sign's
+#: slope, coulomb / smoothing_velocity, is a device of the model, not damping a joint has;
+#: derive/CONVENTIONS.md, "Dry friction in a linearisation").
+DRY_FRICTION_KEYS = ("coulomb", "static")
 #: The friction entries of the parameter vector, in order.
 FRICTION_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in FRICTION_KEYS for i in (1, 2, 3))
 
@@ -214,6 +218,11 @@ class Friction:
     def is_zero(self) -> bool:
         """True for frictionless joints (every torque zero)."""
         return not any((*self.viscous, *self.coulomb, *self.breakaway))
+
+    def linearised(self) -> Friction:
+        """The friction a linearisation keeps: the viscous alone, `DRY_FRICTION_KEYS` zero
+        (`.robot.Robot.linearised`, `without_dry_friction`)."""
+        return dataclasses.replace(self, **{key: (0.0, 0.0, 0.0) for key in DRY_FRICTION_KEYS})
 
     def entries(self) -> dict[str, float]:
         """The parameter vector's friction entries by `FRICTION_NAMES`."""
@@ -570,6 +579,15 @@ def invalid_rows(vectors: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):
             bad |= ~(column[f"static_{i}"] >= column[f"coulomb_{i}"])
     return bad
+
+
+def without_dry_friction(vectors: np.ndarray) -> np.ndarray:
+    """Parameter vectors ((..., len(`PARAM_NAMES`))) as a linearisation takes them: a copy
+    with the dry friction (`DRY_FRICTION_KEYS`) zero, the viscous kept."""
+    vectors = np.array(vectors, dtype=float)
+    dry = [PARAM_NAMES.index(f"{key}_{i}") for key in DRY_FRICTION_KEYS for i in (1, 2, 3)]
+    vectors[..., dry] = 0.0
+    return vectors
 
 
 def with_friction(vectors: np.ndarray) -> np.ndarray:

@@ -187,6 +187,7 @@ class Robot:
         self._zeros = np.zeros(3)
         self._zeros.flags.writeable = False
         self._forward_hot_path: _ForwardDynamicsHotPath | None = None
+        self._linearised: Robot | None = None
 
     @classmethod
     def preset(cls, name: str, backend: Backend | str = Backend.AUTO) -> Robot:
@@ -591,8 +592,10 @@ class Robot:
         """The plant linearised at one state: a python-control `StateSpace`.
 
         Exact Jacobians of the generated forward dynamics (`.linear_plant`), no
-        finite differences. Task space: states (p, p_dot) in m and m/s, inputs
-        the motor torques tau in N m, outputs p; joint space: states
+        finite differences, of the robot without its joints' dry friction (`linearised`:
+        at rest the smooth sign's slope is a device of the model, not damping; the
+        viscous friction stays; derive/CONVENTIONS.md). Task space: states (p, p_dot) in
+        m and m/s, inputs the motor torques tau in N m, outputs p; joint space: states
         (theta1, theta1_dot) in rad and rad/s, outputs theta1.
 
         Parameters
@@ -602,7 +605,8 @@ class Robot:
             Default at rest.
         tau : array_like, shape (3,), N m, optional
             Default the torque that holds the state without acceleration
-            (`inverse_dynamics` with p_ddot = 0: at rest, gravity balanced).
+            (`inverse_dynamics` with p_ddot = 0 of the linearised robot: at rest,
+            gravity balanced; a torque given is the one into that robot).
         coordinates : {"task", "joint"}
 
         Raises
@@ -631,16 +635,36 @@ class Robot:
                 f"p = {_format_point(point)} m is a singular pose (cond(J) = {condition:.3g} > "
                 f"{SINGULAR_CONDITION:g}): the actuators do not fix the platform's motion there"
             )
+        model = self.linearised()
         if tau is None:
-            torque, _ = self.inverse_dynamics(point, velocity, np.zeros(3))
+            torque, _ = model.inverse_dynamics(point, velocity, np.zeros(3))
         else:
             torque, _ = _points("tau", tau, 3)
-        A, B, C = linear_matrices(point, velocity, torque, self.params.vector(), coordinates)
+        A, B, C = linear_matrices(point, velocity, torque, model.params.vector(), coordinates)
         outputs = STATE_NAMES[coordinates][:3]
         return control.ss(
             A, B, C, np.zeros((3, 3)), states=STATE_NAMES[coordinates], inputs=INPUT_NAMES,
             outputs=outputs, name=f"{self.params.name}_{coordinates}_space",
         )  # fmt: skip
+
+    def linearised(self) -> Robot:
+        """The robot a linearisation takes: this one without its joints' dry friction
+        (Coulomb and static zero, the viscous kept; itself where it has none).
+
+        The rule of every linearisation (`linearize`, `nlsys`'s, the coupled LQR's
+        design, the margins' frozen loops): at rest the smooth sign's slope, coulomb /
+        smoothing_velocity, is a device of the model (hundreds of times a viscous
+        term), not damping a joint has; dry friction enters a linear model as its torque
+        at the operating rate, which is zero at rest (derive/CONVENTIONS.md).
+        """
+        friction = self.params.friction
+        if not any((*friction.coulomb, *friction.breakaway)):
+            return self
+        if self._linearised is None:
+            self._linearised = Robot(
+                self.params.replace(friction=friction.linearised()), self.backend
+            )
+        return self._linearised
 
     def nlsys(
         self,
@@ -651,11 +675,17 @@ class Robot:
         """The plant as a python-control `NonlinearIOSystem`: states p, p_dot (and the
         armature's currents), inputs tau_1..3 or voltage_1..3 (``K_m`` or ``armature`` =
         (R, L, K_t, K_b)), outputs theta1_1..3, theta1_dot_1..3, p_x..p_z; signals named
-        as `linearize` names them (`.nonlinear_plant`)."""
-        from .nonlinear_plant import plant_nlsys
+        as `linearize` names them (`.nonlinear_plant`). Its ``linearize`` (and
+        ``control.linearize`` of it) follows the rule of `linearised`: python-control's
+        differences of the same plant without dry friction."""
+        from .nonlinear_plant import linearised_as, plant_nlsys
 
         self._require_dynamics()
-        return plant_nlsys(self, inputs, K_m, armature)
+        system = plant_nlsys(self, inputs, K_m, armature)
+        model = self.linearised()
+        if model is not self:
+            linearised_as(system, plant_nlsys(model, inputs, K_m, armature))
+        return system
 
     def _same_shape(self, **named: tuple[Any, int]) -> tuple[dict[str, np.ndarray], bool]:
         """Validate several arguments; ``None`` (optional forces) means zeros."""

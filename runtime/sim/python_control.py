@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import InputError
 from ..loop.graph import build_pid_continuous_law
 from ..loop.settings import PIDGains
-from ..model.nonlinear_plant import VOLTAGE_NAMES
+from ..model.nonlinear_plant import VOLTAGE_NAMES, linearised_as
 from ..model.robot import Robot
 from .execution.inputs import pid_config
 from .setup.settings import RunSettings
@@ -44,7 +44,6 @@ def closed_loop_nlsys(robot: Robot, settings: RunSettings) -> control.Interconne
         A run this continuous system does not model: the discrete controller, a coupled
         controller, feedforward, a driver limit.
     """
-    import control
 
     controller, motor, gains = settings.controller, settings.motor, settings.controller.gains
     refused = [
@@ -57,6 +56,18 @@ def closed_loop_nlsys(robot: Robot, settings: RunSettings) -> control.Interconne
     named = [what for refuse, what in refused if refuse]
     if named:
         raise InputError(f"closed_loop_nlsys models the paper's continuous PID; not {named[0]}")
+    system = _loop(robot, settings)
+    model = robot.linearised()
+    if model is not robot:  # its linearisation follows the rule: without dry friction
+        linearised_as(system, _loop(model, settings))
+    return system
+
+
+def _loop(robot: Robot, settings: RunSettings) -> control.InterconnectedSystem:
+    """`closed_loop_nlsys` of ``robot`` as it is."""
+    import control
+
+    motor = settings.motor
     armature = motor.armature
     plant = (
         robot.nlsys("voltage", K_m=motor.K_m) if armature is None

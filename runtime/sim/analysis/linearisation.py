@@ -21,7 +21,6 @@ from ...choices import ControllerMode
 from ...loop.settings import CoupledGains, PIDGains
 from ...loop.structure import STAGE_REFERENCE, LoopStructure
 from ...model.linear_plant import plant_jacobians
-from ...model.params import PARAM_NAMES
 from ...model.robot import Robot
 from ..execution.inputs import constants_vector, feedforward_voltage
 from ..setup.settings import RunSettings
@@ -131,7 +130,9 @@ def loop_matrices(
 ) -> np.ndarray:
     """The continuous loop's Jacobians d(x_dot)/dx at times ``t`` (n,) of the trajectory,
     the platform on its reference, the integrator empty (`plant_only` as in
-    `loop_eigenvalues`); shape (n, n_x, n_x)."""
+    `loop_eigenvalues`), the robot without its dry friction (`...model.robot.Robot.linearised`:
+    the step check, ``--dt auto`` and the diagnosis follow the rule too); shape (n, n_x,
+    n_x)."""
     discrete = settings.controller.sampling is not None if plant_only is None else plant_only
     structure = LoopStructure(
         ControllerMode.CONTINUOUS, settings.motor.armature is not None, settings.controller.coupled
@@ -152,11 +153,8 @@ def loop_matrices(
         zero = CoupledGains.of(PIDGains(0.0, 0.0, 0.0)) if controller.coupled else PIDGains(0, 0, 0)
         controller = dataclasses.replace(controller, gains=zero)
     constants = constants_vector(structure, dataclasses.replace(settings, controller=controller))
-    return loop_jacobians(structure)(x, r, robot.params.vector()[None], constants[None])
-
-
-#: The friction entries the frozen plant leaves out (`frozen_plant`).
-_DRY_FRICTION = ("coulomb", "static")
+    linear_model = robot.linearised()  # without dry friction, as every linearisation
+    return loop_jacobians(structure)(x, r, linear_model.params.vector()[None], constants[None])
 
 
 def frozen_plant(
@@ -164,10 +162,8 @@ def frozen_plant(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The plant linearised at poses ``p`` (n, 3), m, held still there by the holding
     torque (exact CasADi Jacobians of the generated forward dynamics), from the motor
-    voltages. The joints' dry friction (Coulomb and static) is left out: at rest its
-    smooth sign's slope, coulomb / smoothing_velocity (a thousand times the viscous
-    term), is a device of the model, not damping that a moving joint has; the viscous
-    friction stays.
+    voltages. The joints' dry friction (Coulomb and static) is left out, as in every
+    linearisation (`...model.robot.Robot.linearised`); the viscous friction stays.
 
     Returns
     -------
@@ -180,9 +176,9 @@ def frozen_plant(
     """
     count = len(p)
     zero = np.zeros_like(p)
-    tau_hold, _ = robot.inverse_dynamics(p, zero, zero)
-    params = robot.params.vector().copy()  # (the robot keeps its own)
-    params[[PARAM_NAMES.index(f"{key}_{i}") for key in _DRY_FRICTION for i in (1, 2, 3)]] = 0.0
+    model = robot.linearised()
+    tau_hold, _ = model.inverse_dynamics(p, zero, zero)
+    params = model.params.vector()
     jacobians = plant_jacobians().map(count)
     A, B, T = (
         np.array(m).reshape(-1, count, m.size2() // count).transpose(1, 0, 2)

@@ -37,7 +37,7 @@ from ...errors import StepLimitError
 from ...loop.graph import reference_map_name
 from ...loop.settings import PIDGains
 from ...loop.structure import REFERENCE_POINT, STAGE_REFERENCE, LoopStructure
-from ...model.params import Params, with_friction
+from ...model.params import Params, with_friction, without_dry_friction
 from ...model.robot import Robot
 from ..execution.inputs import MAP_OF_STAGE, constants_rows
 from ..execution.whole_run_c import POINT_MAPS, RunLibrary, batch_lanes, load_run_library
@@ -330,9 +330,11 @@ def _row_matrices(
     reference["v_ff"] = np.zeros(shape)
     x = structure.state.join(state).reshape(-1, structure.state.width)
     r = STAGE_REFERENCE.join(reference).reshape(-1, STAGE_REFERENCE.width)
+    linear_params = without_dry_friction(params)  # as every linearisation (`loop_matrices`)
     matrices = loop_jacobians(structure)(
-        x, r, np.repeat(params, poses.size, axis=0), np.repeat(constants, poses.size, axis=0)
-    )
+        x, r, np.repeat(linear_params, poses.size, axis=0),
+        np.repeat(constants, poses.size, axis=0),
+    )  # fmt: skip
     return matrices.reshape(n, poses.size, *matrices.shape[1:])
 
 

@@ -103,3 +103,49 @@ def test_cli_linearize_prints_the_matrices_poles_and_rank():
     assert "-0. " not in result.stdout and "poles (1/s): " in result.stdout
     singular = run_cli("linearize", "0", "0", "0.0826")
     assert singular.returncode == 2 and "singular pose" in singular.stderr
+
+
+def _dry(params: Params) -> tuple[Robot, Robot]:
+    """The paper's robot with scripts/maryland-friction.toml's joint friction, and with its
+    viscous part alone."""
+    from maryland.runtime.model.params import Friction
+
+    dry = Friction(viscous=0.003, coulomb=0.02, static=0.03, stribeck_velocity=0.05)
+    return (Robot(params.replace(friction=dry)),
+            Robot(params.replace(friction=Friction(viscous=0.003))))  # fmt: skip
+
+
+def test_a_linearisation_leaves_dry_friction_out(maryland_params):
+    """At rest the smooth sign's slope, coulomb / smoothing_velocity = 2 N m s/rad, would be
+    damping no joint has (derive/CONVENTIONS.md): the linearisation with dry friction is the
+    one with the viscous part alone, and keeps the open-loop instability the slope hides.
+    The slope's version (the generated model's own Jacobian at the full parameter vector)
+    is computed here to show what the rule removes."""
+    from maryland.runtime.model.linear_plant import linear_matrices
+
+    pose = np.array([0.02, -0.01, 0.30])
+    dry, viscous = _dry(maryland_params)
+    for coordinates in ("task", "joint"):
+        ruled = dry.linearize(pose, coordinates=coordinates)
+        alone = viscous.linearize(pose, coordinates=coordinates)
+        assert np.array_equal(ruled.A, alone.A) and np.array_equal(ruled.B, alone.B)
+    tau, _ = dry.inverse_dynamics(pose, np.zeros(3), np.zeros(3))
+    A_slope, _, _ = linear_matrices(pose, np.zeros(3), tau, dry.params.vector(), "joint")
+    ruled_poles = np.linalg.eigvals(dry.linearize(pose, coordinates="joint").A)
+    slope_poles = np.linalg.eigvals(A_slope)
+    # Unstable open loop (gravity on the raised links) in both; the slope shrinks it and
+    # adds fast poles (below -40 1/s) that no frictionless or viscous robot has.
+    assert ruled_poles.real.max() > 2.0 * slope_poles.real.max() > 0.0
+    assert slope_poles.real.min() < -40.0 and ruled_poles.real.min() > -10.0
+    assert dry.linearised() is not dry and viscous.linearised() is viscous
+
+
+def test_python_controls_linearisation_of_the_plant_follows_the_rule(maryland_params):
+    import control
+
+    pose = np.array([0.02, -0.01, 0.30])
+    dry, _ = _dry(maryland_params)
+    tau, _ = dry.inverse_dynamics(pose, np.zeros(3), np.zeros(3))
+    linear = control.linearize(dry.nlsys(), np.r_[pose, 0.0, 0.0, 0.0], tau)
+    exact = dry.linearize(pose)
+    assert np.abs(linear.A - exact.A).max() < 1e-5 * np.abs(exact.A).max()

@@ -164,3 +164,20 @@ def test_cli_design_pose(tmp_path):
     assert "on the full model at p = (0, 0, 0.3) m" in chosen.stdout
     misplaced = run_cli("simulate", "--design-pose", "0", "0", "0.3", "--out", str(tmp_path))
     assert misplaced.returncode == 2 and "set controller = lqr-coupled" in misplaced.stderr
+
+
+def test_the_coupled_lqr_designs_and_tracks_on_a_robot_with_dry_friction(maryland_params):
+    """It used to refuse ("not controllable, rank 3 of 9": the smooth sign's slope taken
+    for damping). Designed on the linearisation without dry friction (the rule), it runs
+    the paper trajectory on the robot with its friction, tracking it at least as well as
+    the paper's PID on the same robot (RMS 0.0144 against 0.0154 rad)."""
+    from maryland.runtime.model.params import Friction
+
+    dry = Friction(viscous=0.003, coulomb=0.02, static=0.03, stribeck_velocity=0.05)
+    robot = Robot(maryland_params.replace(friction=dry))
+    pose = np.array([0.0, 0.0, 0.3])
+    tuning = coupled_lqr(robot, pose)
+    assert np.array_equal(tuning.gains.G_p, coupled_lqr(robot.linearised(), pose).gains.G_p)
+    run = simulate(robot, RunSettings(paper_trajectory(), Controller(tuning.gains)))
+    pid = simulate(robot, RunSettings(paper_trajectory(), Controller(paper_gains(robot.params))))
+    assert max(run.metrics.rms_error_rad) <= max(pid.metrics.rms_error_rad)

@@ -169,3 +169,23 @@ def test_the_command_line_refuses_the_step_and_allows_it_when_told(tmp_path):
     assert "warning: dt = 3.5 ms is beyond RK4's stability limit" in allowed.stderr
     assert "its numbers need not mean anything" in allowed.stderr
     assert (tmp_path / "allowed" / "metrics.json").exists()
+
+
+def test_dry_friction_is_left_out_of_the_step_check_and_its_runs_hold(maryland_params, paper):
+    """A smooth sign of 1e-4 rad/s: its slope at rest (200 N m s/rad) alone would put RK4's
+    limit at 0.22 ms, yet a 1 ms run agrees with a 0.1 ms one to 1e-5 rad (the tanh
+    saturates within 1e-4 rad/s, so the stiffness cannot grow an error). The check
+    linearises without dry friction (derive/CONVENTIONS.md): the 1 ms step is the viscous
+    robot's, accepted, for the single run and the batch's rows alike."""
+    from maryland.runtime.model.params import Friction
+
+    dry = Friction(viscous=0.003, coulomb=0.02, static=0.03, stribeck_velocity=0.05,
+                   smoothing_velocity=1e-4)  # fmt: skip
+    robot = Robot(maryland_params.replace(friction=dry))
+    limit = step_limit(robot, paper).limit
+    assert limit == step_limit(robot.linearised(), paper).limit > 2e-3
+    run = simulate(robot, paper)
+    fine = simulate(robot, RunSettings(paper.trajectory, paper.controller, dt=1e-4))
+    assert np.abs(run.theta1 - fine.theta1[::10]).max() < 1e-5
+    rows = np.repeat(robot.params.vector()[None], 3, axis=0)
+    assert rows_beyond_step_limit(paper, rows, {}, np.arange(3)) == {}
