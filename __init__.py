@@ -16,6 +16,7 @@ paper's errata: ``derive/CONVENTIONS.md``.
 
 from .runtime.errors import (
     DivergenceError,
+    FitFailedError,
     ForwardKinematicsError,
     IdentificationError,
     IdentificationWarning,
@@ -54,6 +55,7 @@ __all__ = [
     "Controller",
     "CoupledGains",
     "DivergenceError",
+    "FitFailedError",
     "ForwardKinematicsError",
     "Identification",
     "IdentificationError",

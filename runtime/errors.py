@@ -81,5 +81,16 @@ class IdentificationError(MarylandError, RuntimeError):
     """A fit could not be made: it diverged, or the logs cannot separate the names."""
 
 
+class FitFailedError(IdentificationError):
+    """A fit that ran and gave no answer to use: it did not converge, or at its end the
+    logs cannot separate the names (named). ``result`` holds the point it reached, for
+    diagnosis only (an `..studies.identification.Identification`, or None).
+    """
+
+    def __init__(self, message: str, result: object = None) -> None:
+        super().__init__(message)
+        self.result = result
+
+
 class IdentificationWarning(UserWarning):
     """A fit that ran but needs care: names nearly confounded, an estimate at its bound."""

@@ -7,14 +7,21 @@ import math
 import shlex
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..fileio import atomic_write_bytes, json_bytes, writable_folder
 from ..loop.settings import PAPER_MOTOR_CONSTANT
 from ..studies.weight_search import DEFAULT_TUNE_VOLTAGE_LIMIT
 from .options import RUN_OPTIONS, add_robot_options, add_run_options, robot_params, run_spec
 
+if TYPE_CHECKING:
+    from ..studies.identification import Identification
+
 #: Output folder of ``identify`` unless told otherwise; the trajectory file of ``excite``.
 DEFAULT_IDENTIFY_FOLDER, DEFAULT_EXCITATION_FILE = Path("identify-out"), Path("excitation.toml")
+#: The fit's record in ``identify``'s folder: its estimates, residuals and information,
+#: and ``status`` ("ok", or "failed" with the ``failure``: then no identified.toml).
+RECORD = "identification.json"
 #: ``excite``'s run options: the run's but its duration (``--duration`` is the excitation's).
 EXCITE_OPTIONS = tuple(name for name in RUN_OPTIONS if name != "duration")
 #: ``excite``'s default supply, V: ``tune``'s (an excitation must not saturate it).
@@ -103,11 +110,10 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def cmd_identify(args: argparse.Namespace) -> int:
     """Read the logs, fit, print the estimates and write the results."""
-    from ..errors import ParameterError
+    from ..errors import FitFailedError, ParameterError
     from ..outputs.identification_plots import identification_chart
     from ..studies.identification import (
-        SEGMENT_ROWS,
-        UNITS,
+        Identification,
         check_holdout,
         check_names,
         identify,
@@ -143,16 +149,45 @@ def cmd_identify(args: argparse.Namespace) -> int:
     def progress(iteration: int, rms: float) -> None:
         print(f"  iteration {iteration}: RMS residual {rms:.6g} rad", flush=True)
 
-    result = identify(logs, params, args.estimate, args.K_m, args.torque_limit, args.holdout,
-                      progress)  # fmt: skip
-    elapsed = time.perf_counter() - start
-    verdict = "converged" if result.converged else "did NOT converge (the last point is kept)"
+    try:
+        result = identify(logs, params, args.estimate, args.K_m, args.torque_limit,
+                          args.holdout, progress)  # fmt: skip
+    except FitFailedError as exc:  # the last point, for diagnosis: no robot recommended
+        if isinstance(exc.result, Identification):
+            _print_fit(exc.result, args.estimate, time.perf_counter() - start)
+            record = {"status": "failed", "failure": str(exc), **exc.result.record()}
+            atomic_write_bytes(args.out / RECORD, json_bytes(record))
+            print(f"  wrote {args.out / RECORD} (the fit's last point, for diagnosis; "
+                  "no identified.toml: it is no robot to run)")  # fmt: skip
+        raise
+    _print_fit(result, args.estimate, time.perf_counter() - start)
+    motor = [] if kind == "tau" else ["--K-m", f"{result.K_m:.10g}"]  # torques: K_m unused
+    note = f"# the motor constant is a run setting: simulate {' '.join(motor)}\n" if motor else ""
+    toml = f"# identified by: {args.command_line}\n" + note + result.params.to_toml()
+    written = {
+        "identified.toml": toml.encode(),
+        RECORD: json_bytes({"status": "ok", **result.record()}),
+        "identification.png": identification_chart(result),
+    }
+    for name, content in written.items():
+        atomic_write_bytes(args.out / name, content)
+    print(f"  wrote {', '.join(str(args.out / name) for name in written)}")
+    rerun = ["maryland", "simulate", "--params", str(args.out / "identified.toml"), *motor]
+    print(f"  run it: {shlex.join(rerun)} (and the logged run's other options)")
+    return 0
+
+
+def _print_fit(result: Identification, names: list[str], elapsed: float) -> None:
+    """The fit's verdict, residuals, information and each name's estimate."""
+    from ..studies.identification import SEGMENT_ROWS, UNITS
+
+    verdict = "converged" if result.converged else "did NOT converge"
     held = "" if math.isnan(result.rms_holdout_rad) else (
         f", held out {result.rms_holdout_rad:.4g} rad")  # fmt: skip
     print(
         f"  {verdict} in {result.iterations} iterations, {elapsed:.1f} s (segments of "
         f"{SEGMENT_ROWS} rows, each from a fitted state): RMS residual {result.rms_fit_rad:.4g} "
-        f"rad{held}; Fisher information rank {result.fisher_rank} of {len(args.estimate)}, "
+        f"rad{held}; Fisher information rank {result.fisher_rank} of {len(names)}, "
         f"condition {result.fisher_condition:.3g}"
     )
     print(
@@ -162,20 +197,6 @@ def cmd_identify(args: argparse.Namespace) -> int:
         interval = f"[{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]"
         print(f"  {name:<12}{e.start:12.6g}{e.value:13.6g}{e.standard_error:11.2g}  "
               f"{interval:<26}{UNITS[name]}")  # fmt: skip
-    motor = [] if kind == "tau" else ["--K-m", f"{result.K_m:.10g}"]  # torques: K_m unused
-    note = f"# the motor constant is a run setting: simulate {' '.join(motor)}\n" if motor else ""
-    toml = f"# identified by: {args.command_line}\n" + note + result.params.to_toml()
-    written = {
-        "identified.toml": toml.encode(),
-        "identification.json": json_bytes(result.record()),
-        "identification.png": identification_chart(result),
-    }
-    for name, content in written.items():
-        atomic_write_bytes(args.out / name, content)
-    print(f"  wrote {', '.join(str(args.out / name) for name in written)}")
-    rerun = ["maryland", "simulate", "--params", str(args.out / "identified.toml"), *motor]
-    print(f"  run it: {shlex.join(rerun)} (and the logged run's other options)")
-    return 0
 
 
 def cmd_excite(args: argparse.Namespace) -> int:

@@ -10,11 +10,18 @@ import sys
 import warnings
 from collections.abc import Sequence
 
-from ..errors import MarylandError
+from ..errors import DivergenceError, IdentificationError, InfeasibleError, MarylandError
 from ..version import PACKAGE_VERSION
 from . import export_commands, identify_commands, model_commands, run_commands, study_commands
 from .options import OneLineParser
-from .status import BROKEN_PIPE, INTERNAL_ERROR, INTERRUPTED, TERMINATED, USER_ERROR
+from .status import (
+    BROKEN_PIPE,
+    INTERNAL_ERROR,
+    INTERRUPTED,
+    TERMINATED,
+    USER_ERROR,
+    WORK_FAILED,
+)
 
 
 class Terminated(KeyboardInterrupt):
@@ -65,6 +72,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the reader went away (`maryland ... | head`): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return BROKEN_PIPE
+    except (DivergenceError, IdentificationError, InfeasibleError) as exc:  # after the work
+        print(f"maryland: failed: {exc}", file=sys.stderr)
+        return WORK_FAILED
     except MarylandError as exc:
         print(f"maryland: error: {exc}", file=sys.stderr)
         return USER_ERROR

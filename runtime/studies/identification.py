@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..errors import IdentificationError, IdentificationWarning, ParameterError
+from ..errors import FitFailedError, IdentificationError, IdentificationWarning, ParameterError
 from ..loop.graph import model_functions, rk4
 from ..model.compiled import compile_cached
 from ..model.params import (
@@ -487,6 +487,14 @@ def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
             N, rhs, inverse = normal.reduced(damping)
             step_theta = np.linalg.solve(N, rhs) if free and len(theta) else np.zeros(len(theta))
             trial_theta = problem.project(theta, step_theta)
+            cut = trial_theta != theta + step_theta
+            if cut.any() and not cut.all():  # the others' step given the bound's cut ones
+                held, rest = trial_theta[cut] - theta[cut], ~cut
+                step_theta[cut] = held
+                step_theta[rest] = np.linalg.solve(
+                    N[np.ix_(rest, rest)], rhs[rest] - N[np.ix_(rest, cut)] @ held
+                )
+                trial_theta = problem.project(theta, step_theta)
             # the states' step for the parameters' step as taken (a bound may have cut it)
             g = normal.g_state - np.einsum("sij,j->si", normal.B, trial_theta - theta)
             step_states = np.einsum("sij,sj->si", inverse, g)
@@ -559,7 +567,11 @@ def identify(
         Names that do not exist or that the model's structure cannot separate; too few
         rows; a bad holdout.
     IdentificationError
-        The logs cannot separate the names (the combination named), or the fit diverged.
+        The logs cannot separate the names at the start (the combination named), or the
+        estimates make no robot.
+    FitFailedError
+        The fit did not converge, or at its end the logs cannot separate the names: its
+        ``result`` is the point it reached, for diagnosis (no robot to run).
     """
     kinds = {log.input_kind for log in logs}
     if len(kinds) > 1:
@@ -605,15 +617,37 @@ def identify(
     N, _, _ = normal.reduced()
     dof = rows - needed
     variance = normal.cost / dof
-    covariance = variance * np.linalg.inv(N)
-    errors = np.sqrt(np.diag(covariance))
-    correlations = covariance / np.outer(errors, errors)
     rank, condition = _rank_and_condition(N)
+    failure = _inseparable(names, N, theta, "at the fit's end, ") if rank < len(names) else ""
+    if not (failure or converged):
+        failure = (
+            f"the fit did not converge in {iterations} iterations (RMS residual "
+            f"{math.sqrt(normal.cost / rows):.4g} rad at its last point): its estimates are "
+            "no fit; start nearer (--params of closer values), estimate fewer names, or "
+            "give more logs"
+        )
+    with np.errstate(invalid="ignore", divide="ignore"):  # NaN where rank deficient: failed
+        inverse = np.full(N.shape, np.nan) if rank < len(names) else np.linalg.inv(N)
+        covariance = variance * inverse
+        errors = np.sqrt(np.diag(covariance))
+        correlations = covariance / np.outer(errors, errors)
     estimates = {
         name: Estimate(float(v), float(se), (float(v - Z95 * se), float(v + Z95 * se)),
                        float(start))
         for name, v, se, start in zip(names, theta, errors, problem.start, strict=True)
     }  # fmt: skip
+    if failure:
+        vector, motor = problem.vector(theta)
+        try:
+            reached = Params.from_vector(vector, name=f"{params.name}-failed-fit")
+        except ParameterError:  # no robot either: the message says enough
+            raise FitFailedError(failure) from None
+        raise FitFailedError(failure, Identification(
+            estimates, reached, motor if kind == "voltage" else K_m,
+            math.sqrt(normal.cost / rows), math.nan, rank, condition, correlations,
+            iterations, converged, tuple(_fitted_logs(problem, states, theta, fitted_logs,
+                                                      held=False)),
+        ))  # fmt: skip
     _warn_if_confounded(names, correlations)
     for name, value, low, error in zip(names, theta, problem.lower, errors, strict=True):
         if low > -math.inf and value - low < error:
@@ -751,19 +785,26 @@ def _check_information(problem: _Problem, normal: _Normal, theta: np.ndarray) ->
             "Coulomb one...): estimate it with the entries that make it matter"
         )
     rank, _ = _rank_and_condition(N)
-    if rank == len(names):
-        return
+    if rank < len(names):
+        raise IdentificationError(_inseparable(names, N, theta))
+
+
+def _inseparable(names: Sequence[str], N: np.ndarray, theta: np.ndarray, when: str = "") -> str:
+    """What the logs cannot separate (``N`` rank deficient at ``theta``): the names its
+    weakest direction moves and in what proportions of their values, and the advice."""
+    scale = np.sqrt(np.clip(np.diag(N), 1e-300, None))
+    rank, _ = _rank_and_condition(N)
     _, vectors = np.linalg.eigh(N / np.outer(scale, scale))
     direction = vectors[:, 0] / scale  # in the names' units
     relative = direction / np.where(theta != 0, np.abs(theta), 1.0)
     relative /= np.abs(relative).max()
     moved = [(name, r) for name, r in zip(names, relative, strict=True) if abs(r) > 1e-3]
     together = ", ".join(f"{r:+.3g} {name}" for name, r in moved)
-    raise IdentificationError(
-        f"these logs cannot separate {', '.join(n for n, _ in moved)}: changing them together "
-        f"in the proportions ({together}) of their values leaves the angles unchanged (Fisher "
-        f"information rank {rank} of {len(names)}); hold one of them at its value, or excite "
-        "the robot more"
+    return (
+        f"{when}these logs cannot separate {', '.join(n for n, _ in moved)}: changing them "
+        f"together in the proportions ({together}) of their values leaves the angles unchanged "
+        f"(Fisher information rank {rank} of {len(names)}); hold one of them at its value, or "
+        "excite the robot more"
     )
 
 

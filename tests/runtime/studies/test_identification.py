@@ -310,3 +310,38 @@ def test_a_torque_log_fits_without_k_m_and_static_follows_coulomb_per_joint(file
     moved = _entries_of("coulomb", follows, ["coulomb", "static_1"])
     assert moved == ["coulomb_1", "coulomb_2", "coulomb_3", "static_2", "static_3"]
     assert _entries_of("coulomb", start, ["coulomb"]) == ["coulomb_1", "coulomb_2", "coulomb_3"]
+
+
+def test_a_fit_that_did_not_converge_fails_and_recommends_nothing(
+    tmp_path, short_log, files, monkeypatch, capsys
+):
+    """Stopped after one iteration, the fit is no answer: the API raises FitFailedError
+    holding the point it reached; the command prints that point, writes only its record
+    (status "failed"), no identified.toml and no "run it", and ends with status 4 (the work
+    ran and failed, README), its reason in one line. Without the cap the same fit works."""
+    from maryland import FitFailedError
+    from maryland.runtime.cli.main import main
+    from maryland.runtime.studies import identification
+
+    monkeypatch.setattr(identification, "MAX_ITERATIONS", 1)
+    start = Params.from_toml(files / "start.toml")
+    with pytest.raises(FitFailedError, match="did not converge in 1 iterations") as failed:
+        identify([short_log], start, ["m_p", "viscous"], K_m=0.99)
+    assert not failed.value.result.converged
+    assert set(failed.value.result.estimates) == {"m_p", "viscous"}
+    rows = np.column_stack([short_log.t, short_log.inputs, short_log.theta])
+    path = _write(tmp_path / "log.csv", COLUMNS, rows.tolist())
+    out = tmp_path / "out"
+    status = main(["identify", str(path), "--params", str(files / "start.toml"),
+                   "--estimate", "m_p", "viscous", "--out", str(out)])  # fmt: skip
+    printed = capsys.readouterr()
+    assert status == 4 and "did NOT converge" in printed.out and "run it" not in printed.out
+    assert printed.err.count("\n") == 1 and "did not converge in 1 iterations" in printed.err
+    assert sorted(p.name for p in out.iterdir()) == ["identification.json"]
+    record = json.loads((out / "identification.json").read_text())
+    assert record["status"] == "failed" and "did not converge" in record["failure"]
+    monkeypatch.undo()
+    assert main(["identify", str(path), "--params", str(files / "start.toml"),
+                 "--estimate", "m_p", "viscous", "--out", str(out)]) == 0  # fmt: skip
+    assert json.loads((out / "identification.json").read_text())["status"] == "ok"
+    assert (out / "identified.toml").exists()
