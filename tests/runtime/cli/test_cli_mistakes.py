@@ -12,7 +12,7 @@ import sys
 import pytest
 
 from helpers import run_cli as run
-from maryland.runtime.cli.status import BROKEN_PIPE, USER_ERROR
+from maryland.runtime.cli.status import BROKEN_PIPE, USER_ERROR, WORK_FAILED
 from maryland.runtime.version import PACKAGE_VERSION
 
 SWEEP = (
@@ -293,3 +293,14 @@ def test_a_mistyped_trajectory_preset_names_the_presets(tmp_path):
 )
 def test_an_unreachable_or_infinite_point_is_quoted_whole(x, shown):
     _one_line_error(run("ik", x, "0", "0.35"), shown)
+
+
+def test_a_run_that_diverged_is_a_failed_work_status_and_writes_no_folder(tmp_path):
+    """Status 4, not 2: the input was accepted (the step allowed) and the work ran; the
+    reason in one line, no run folder."""
+    result = run("simulate", "--gains", "10", "16.78", "400", "--duration", "1",
+                 "--allow-unstable-step", "--out", str(tmp_path / "run"))  # fmt: skip
+    assert result.returncode == WORK_FAILED == 4, result.stderr
+    failure = [line for line in result.stderr.splitlines() if not line.startswith("warning:")]
+    assert len(failure) == 1 and "diverged at t = 0.0030 s" in failure[0]
+    assert not (tmp_path / "run").exists()
