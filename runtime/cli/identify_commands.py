@@ -47,9 +47,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         "number is the three joints' value)",
     )  # fmt: skip
     identify.add_argument(
-        "--K-m", dest="K_m", type=float, default=PAPER_MOTOR_CONSTANT, metavar="K_M",
+        "--K-m", dest="K_m", type=float, default=None, metavar="K_M",
         help=f"motor constant of the logged run, N m/V (default {PAPER_MOTOR_CONSTANT:g}; the "
-        "start, if K_m is estimated)",
+        "start, if K_m is estimated; not for a torque log)",
     )  # fmt: skip
     identify.add_argument(
         "--torque-limit", type=float, default=math.inf, metavar="N_M",
@@ -121,7 +121,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     )
     from ..studies.run_log import parse_columns, read_log
 
-    if not (args.K_m > 0 and math.isfinite(args.K_m)):
+    if args.K_m is not None and not (args.K_m > 0 and math.isfinite(args.K_m)):
         raise ParameterError(f"--K-m {args.K_m!r}: the motor constant must be > 0 and finite")
     if not args.torque_limit > 0:
         raise ParameterError(f"--torque-limit {args.torque_limit!r}: it must be > 0 N m")
@@ -133,6 +133,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
     logs = [read_log(path, columns, args.input) for path in args.logs]
     rows = sum(len(log) for log in logs)
     kind = logs[0].input_kind
+    if kind == "tau" and args.K_m is not None:
+        raise ParameterError(
+            f"--K-m {args.K_m:g}: the logs give the torques, which drive the plant without a "
+            "motor constant; leave --K-m out"
+        )
+    K_m = PAPER_MOTOR_CONSTANT if args.K_m is None else args.K_m
     print(f"maryland identify: {len(logs)} log(s), {rows} rows, inputs {kind}_1..3, angles from "
           f"{', '.join(logs[0].angle_columns)}; start {params.name}; estimating "
           f"{', '.join(args.estimate)}")  # fmt: skip
@@ -150,7 +156,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         print(f"  iteration {iteration}: RMS residual {rms:.6g} rad", flush=True)
 
     try:
-        result = identify(logs, params, args.estimate, args.K_m, args.torque_limit,
+        result = identify(logs, params, args.estimate, K_m, args.torque_limit,
                           args.holdout, progress)  # fmt: skip
     except FitFailedError as exc:  # the last point, for diagnosis: no robot recommended
         if isinstance(exc.result, Identification):
@@ -202,11 +208,17 @@ def _print_fit(result: Identification, names: list[str], elapsed: float) -> None
 def cmd_excite(args: argparse.Namespace) -> int:
     """Search the candidates, print the information against the reference's, write the
     trajectory file."""
+    from ..errors import OutputError
     from ..studies.excitation import excite
     from ..studies.identification import check_names
 
     spec = run_spec(args, EXCITE_OPTIONS)
     writable_folder(args.out.parent, option=f"--out {args.out}: the folder")
+    if args.out.is_dir():  # found before the search, not after it
+        raise OutputError(
+            f"--out {args.out} is a folder: excite writes one trajectory file; give its "
+            f"name (--out {args.out / DEFAULT_EXCITATION_FILE})"
+        )
     run = spec.resolve()
     check_names(args.names, run.robot.params, "voltage", "--names")
     start = time.perf_counter()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from enum import StrEnum
 from pathlib import Path
@@ -19,6 +20,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..model.params import PRESET_NAMES, Params
 from ..sim.run_spec import RunSpec
 from ..sim.setup.settings import AUTO_STEP, DEFAULT_DT
@@ -90,14 +92,22 @@ class _Formatter(argparse.HelpFormatter):
         return super()._format_args(action, default_metavar)
 
 
+#: What argparse reads as a negative number rather than an option: its own forms (-1, -.5)
+#: and the exponent forms (-1e-4, -2.5E+3).
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
 class OneLineParser(argparse.ArgumentParser):
     """The command's parser (and its subcommands'): a mistake is one line, as the command's
     other errors are (argparse prints its whole usage first, many lines before the one that
-    matters), and `_Exactly` options show their names."""
+    matters), and `_Exactly` options show their names. A negative number in exponent form
+    (``--noise-std -1e-4``) is a value, as ``-0.0001`` is, so that its option's own check
+    names it (argparse took it for an option: "expected one argument")."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", _Formatter)
         super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:
         self.exit(USER_ERROR, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -169,7 +179,14 @@ def run_spec(args: argparse.Namespace, names: Iterable[str] = RUN_OPTIONS) -> Ru
     for name, value in values.items():
         if isinstance(value, list):
             values[name] = tuple(value)
-    return RunSpec.from_mapping(values)
+    spec = RunSpec.from_mapping(values)  # each value checked first
+    varied = getattr(args, "uncertainty", None) is not None  # its rows may give the noise
+    if "seed" in given and not spec.noise_std and not varied:
+        raise ParameterError(
+            f"--seed {given['seed']} picks the measurement noise's draws, but the run has no "
+            "noise: give --noise-std (with --mode discrete), or leave --seed out"
+        )
+    return spec
 
 
 def option_words(values: Mapping[str, Any]) -> list[str]:

@@ -55,8 +55,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="one pose (m), instead of poses along the trajectory",
     )  # fmt: skip
     margins_parser.add_argument(
-        "--points", type=int, default=DEFAULT_MARGIN_POINTS,
-        help=f"poses along the trajectory, evenly in time (default {DEFAULT_MARGIN_POINTS})",
+        "--points", type=int, default=None,
+        help=f"poses along the trajectory, evenly in time (default {DEFAULT_MARGIN_POINTS}; "
+        "not with --pose)",
     )  # fmt: skip
     margins_parser.add_argument(
         "--out", type=Path, default=DEFAULT_MARGINS_FOLDER,
@@ -147,21 +148,18 @@ def cmd_margins(args: argparse.Namespace) -> int:
     spec = run_spec(args)
     if args.pose is not None and args.trajectory is not None:
         raise ParameterError("--pose and --trajectory: give one (a pose, or poses along it)")
-    if args.points < 1:
+    if args.pose is not None and args.points is not None:
         raise ParameterError(
-            f"points (--points) = {args.points}: the poses along the trajectory, >= 1"
+            f"--points {args.points} counts poses along the trajectory; --pose gives one pose: "
+            "give one or the other"
         )
-    sensing = (("--encoder-counts", spec.encoder_counts), ("--noise-std", spec.noise_std))
-    for option, value in sensing:
-        if value:
-            raise ParameterError(
-                f"{option} {value:g}: the margins are the linear loop's, which an encoder's "
-                "rounding or noise does not change; leave it out"
-            )
+    points = DEFAULT_MARGIN_POINTS if args.points is None else args.points
+    if points < 1:
+        raise ParameterError(f"points (--points) = {points}: the poses along the trajectory, >= 1")
     folder = writable_folder(args.out)
     run = spec.resolve()
     pose = None if args.pose is None else np.array(args.pose)
-    result = margins(run.robot, run.settings, pose, args.points)
+    result = margins(run.robot, run.settings, pose, points)
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(folder / "margins.json", json_bytes(result.record()))
     written = ["margins.json"]
@@ -173,6 +171,11 @@ def cmd_margins(args: argparse.Namespace) -> int:
         atomic_write_bytes(folder / "margins.png", margins_chart(result, label))
         written.append("margins.png")
     print("\n".join(margins_table(result)))
+    sensing = [option for option, value in (("--encoder-counts", spec.encoder_counts),
+                                           ("--noise-std", spec.noise_std)) if value]  # fmt: skip
+    if sensing:  # accepted, so that one option string serves simulate, tune and margins
+        print(f"note: {' and '.join(sensing)} do not enter the margins: quantisation and "
+              "noise are not in the frozen linear loop")  # fmt: skip
     print(f"wrote {', '.join(str(folder / name) for name in written)}")
     return 0
 

@@ -38,6 +38,11 @@ from .run_commands import DEFAULT_RUN_FOLDER
 
 #: What ``tune --method gradient`` descends on, the default first.
 SEARCHES = ("gains", "weights")
+#: The options each ``tune --method`` alone reads (``--search`` has its own message).
+METHOD_OPTIONS = {"lhs": ("candidates", "rounds", "search_seed"), "gradient": ("max_runs",)}
+#: Their defaults where the method's own are not given.
+METHOD_DEFAULTS = {"candidates": DEFAULT_CANDIDATES, "rounds": DEFAULT_ROUNDS, "search_seed": 0,
+                   "max_runs": DEFAULT_MAX_RUNS}  # fmt: skip
 #: Failed tuning candidates listed by name (the rest are counted).
 SHOWN_FAILURES = 5
 #: Output folder of ``tune`` unless told otherwise (not a run's: it holds no run).
@@ -65,8 +70,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     add_run_options(tune, defaults={"voltage_limit": DEFAULT_TUNE_VOLTAGE_LIMIT})
     tune.add_argument(
-        "--candidates", type=int, default=DEFAULT_CANDIDATES,
-        help=f"runs per search round (default {DEFAULT_CANDIDATES})",
+        "--candidates", type=int, default=None,
+        help=f"lhs: runs per search round (default {DEFAULT_CANDIDATES})",
     )  # fmt: skip
     tune.add_argument(
         "--method", choices=("lhs", "gradient"), default="lhs",
@@ -78,15 +83,15 @@ def register(commands: argparse._SubParsersAction) -> None:
         help=f"gradient: descend on the gains or on the LQR weights Q, R (default {SEARCHES[0]})",
     )  # fmt: skip
     tune.add_argument(
-        "--max-runs", type=int, default=DEFAULT_MAX_RUNS,
+        "--max-runs", type=int, default=None,
         help=f"gradient: runs (each with its gradient) at most (default {DEFAULT_MAX_RUNS})",
     )  # fmt: skip
     tune.add_argument(
-        "--rounds", type=int, default=DEFAULT_ROUNDS,
+        "--rounds", type=int, default=None,
         help=f"lhs: search rounds (default {DEFAULT_ROUNDS})",
     )  # fmt: skip
     tune.add_argument(
-        "--search-seed", type=int, default=0, help="lhs: the samples' seed (default 0)"
+        "--search-seed", type=int, default=None, help="lhs: the samples' seed (default 0)"
     )
     tune.add_argument(
         "--min-disk-margin", type=float, metavar="ALPHA",
@@ -279,6 +284,17 @@ def cmd_tune(args: argparse.Namespace) -> int:
             "hypercube (--method lhs) searches the LQR weights: add --method gradient, or "
             "leave out --search"
         )
+    other = "gradient" if args.method == "lhs" else "lhs"
+    for name in METHOD_OPTIONS[other]:
+        if getattr(args, name) is not None:
+            option = "--" + name.replace("_", "-")
+            raise MarylandError(
+                f"{option} {getattr(args, name)} is for --method {other}; --method "
+                f"{args.method} does not read it: leave it out, or give --method {other}"
+            )
+    for name, default in METHOD_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
     constraints = TuningConstraints(
         args.min_disk_margin, args.min_delay_margin, args.max_chatter, args.points
     )

@@ -53,6 +53,12 @@ def run_summary(
     )
     if run.step_choice is not None:
         lines.append(f"  {run.step_choice.summary()}")
+    held = result.t[-1] - settings.trajectory.duration
+    if held > settings.dt / 2:  # --duration past the trajectory: its end point is held
+        lines.append(
+            f"  the trajectory ends at {settings.trajectory.duration:.3f} s: its last point "
+            f"is held for the run's last {held:.3f} s"
+        )
     if isinstance(gains, CoupledGains):
         design = run.design
         pose = ", ".join(f"{v:.4g}" for v in design.pose)

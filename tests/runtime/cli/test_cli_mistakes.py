@@ -46,6 +46,11 @@ def _one_line_error(result: subprocess.CompletedProcess, message: str) -> None:
         (("--design-pose", "0", "0", "0.3"), "design_pose is where controller = lqr-coupled"),
         (("--controller", "lqr-coupled", "--gains", "1", "2", "3"), "give one or the other"),
         (("--dt", "0.001", "--mode", "discrete", "--rate", "300"), "e.g. rate = "),
+        (
+            ("--seed", "3"),
+            "--seed 3 picks the measurement noise's draws, but the run has no "
+            "noise: give --noise-std (with --mode discrete), or leave --seed out",
+        ),
     ],
 )
 def test_an_option_that_would_do_nothing_is_an_error(tmp_path, args, message):
@@ -91,6 +96,10 @@ def test_an_unwritable_out_is_refused_before_the_work(tmp_path, command):
         (("--min-delay-margin", "0"), "min_delay_margin_s (--min-delay-margin) = 0.0 s"),
         (("--max-chatter", "-0.1"), "max_chatter_V (--max-chatter) = -0.1 V: it must be > 0"),
         (("--points", "0"), "points (--points) = 0: the poses along the trajectory, >= 1"),
+        (("--method", "gradient", "--candidates", "8"), "--candidates 8 is for --method lhs; "
+         "--method gradient does not read it: leave it out, or give --method lhs"),
+        (("--max-runs", "5"), "--max-runs 5 is for --method gradient; --method lhs does not "
+         "read it"),
     ],
 )  # fmt: skip
 def test_a_bad_tuning_limit_is_refused_before_the_search(tmp_path, args, message):
@@ -304,3 +313,30 @@ def test_a_run_that_diverged_is_a_failed_work_status_and_writes_no_folder(tmp_pa
     failure = [line for line in result.stderr.splitlines() if not line.startswith("warning:")]
     assert len(failure) == 1 and "diverged at t = 0.0030 s" in failure[0]
     assert not (tmp_path / "run").exists()
+
+
+def test_a_negative_number_in_exponent_form_is_a_value_its_check_names(tmp_path):
+    """argparse took -1e-4 for an option ("expected one argument"); as -0.0001 it reaches
+    the setting's own check."""
+    result = run("simulate", "--mode", "discrete", "--rate", "1000", "--noise-std", "-1e-4",
+                 "--out", str(tmp_path / "run"))  # fmt: skip
+    assert result.returncode == USER_ERROR
+    assert (
+        result.stderr.strip()
+        == "maryland: error: noise_std = -0.0001 rad must be a finite number >= 0"
+    )
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_duration_past_the_trajectory_says_its_end_is_held(tmp_path):
+    """--duration 20 runs the paper trajectory (18.283 s) and then holds its last point: the
+    summary says so, and a run of the trajectory's own length does not."""
+    past = run("simulate", "--duration", "20", "--out", str(tmp_path / "past"))
+    own = run("simulate", "--duration", "2", "--trajectory", "paper", "--out",
+              str(tmp_path / "own"))  # fmt: skip
+    assert past.returncode == own.returncode == 0, past.stderr + own.stderr
+    assert (
+        "the trajectory ends at 18.283 s: its last point is held for the run's last "
+        "1.717 s" in past.stdout
+    )
+    assert "is held" not in own.stdout

@@ -248,8 +248,12 @@ def test_margins_along_the_trajectory_write_json_a_plot_and_a_table(tmp_path):
         (["--pose", "0", "0", "0.0826"], "singular pose"),
         (["--points", "0"], "points (--points) = 0"),
         (["--pose", "0", "0", "0.3", "--trajectory", "paper"], "give one"),
-        (["--mode", "discrete", "--rate", "1000", "--encoder-counts", "4096"], "linear loop"),
-        (["--noise-std", "1e-4"], "noise"),
+        (
+            ["--pose", "0", "0", "0.3", "--points", "5"],
+            "--points 5 counts poses along the "
+            "trajectory; --pose gives one pose: give one or the other",
+        ),
+        (["--noise-std", "1e-4"], "noise_std = 0.0001 rad is for mode = discrete"),
     ],
 )
 def test_bad_margins_requests_are_refused_in_one_line(tmp_path, words, message):
@@ -257,6 +261,19 @@ def test_bad_margins_requests_are_refused_in_one_line(tmp_path, words, message):
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "m").exists()
+
+
+def test_the_simulators_sensing_options_are_accepted_and_said_to_leave_margins_alone(tmp_path):
+    """One option string serves simulate, tune and margins: an encoder and noise are taken,
+    the margins those of the same loop without them, and a note says why."""
+    discrete = ["--pose", "0", "0", "0.3", "--mode", "discrete", "--rate", "1000"]
+    plain = run_cli("margins", *discrete, "--out", str(tmp_path / "plain"))
+    sensed = run_cli("margins", *discrete, "--encoder-counts", "4096", "--noise-std", "1e-4",
+                     "--out", str(tmp_path / "sensed"))  # fmt: skip
+    assert plain.returncode == sensed.returncode == 0, sensed.stderr
+    assert "note: --encoder-counts and --noise-std do not enter the margins" in sensed.stdout
+    records = [json.loads((tmp_path / f / "margins.json").read_text()) for f in ("plain", "sensed")]
+    assert records[0] == records[1]
 
 
 def test_the_resolvent_of_a_nearly_defective_matrix_is_solved_point_by_point():

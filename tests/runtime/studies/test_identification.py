@@ -265,6 +265,9 @@ def test_cli_excite_refuses_a_bad_speed_and_an_unknown_name(tmp_path):
     result = run_cli("excite", "--names", "mass", "--out", str(out))
     assert result.returncode == 2 and "--names mass: not a parameter a fit can" in result.stderr
     assert not out.exists()
+    result = run_cli("excite", "--names", "m_p", "--out", str(tmp_path))  # before the search
+    assert result.returncode == 2 and result.stdout == ""
+    assert f"--out {tmp_path} is a folder: excite writes one trajectory file" in result.stderr
 
 
 def test_an_estimate_pushed_past_its_bound_warns_what_to_do(files):
@@ -345,3 +348,19 @@ def test_a_fit_that_did_not_converge_fails_and_recommends_nothing(
                  "--estimate", "m_p", "viscous", "--out", str(out)]) == 0  # fmt: skip
     assert json.loads((out / "identification.json").read_text())["status"] == "ok"
     assert (out / "identified.toml").exists()
+
+
+def test_cli_a_motor_constant_with_a_torque_log_is_refused(tmp_path, short_log):
+    """The torques drive the plant: --K-m would do nothing (README: an option that would be
+    ignored is an error)."""
+    rows = np.column_stack([short_log.t, 0.99 * short_log.inputs, short_log.theta])
+    header = ["t", "tau_1", "tau_2", "tau_3", "theta1_1", "theta1_2", "theta1_3"]
+    path = _write(tmp_path / "torques.csv", header, rows.tolist())
+    result = run_cli("identify", str(path), "--estimate", "m_p", "--K-m", "0.99",
+                     "--out", str(tmp_path / "out"))  # fmt: skip
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        "maryland: error: --K-m 0.99: the logs give the torques, which drive the plant "
+        "without a motor constant; leave --K-m out"
+    )
+    assert not (tmp_path / "out").exists()
