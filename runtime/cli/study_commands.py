@@ -34,7 +34,6 @@ from .options import (
     run_spec,
     step,
 )
-from .run_commands import DEFAULT_RUN_FOLDER
 
 #: What ``tune --method gradient`` descends on, the default first.
 SEARCHES = ("gains", "weights")
@@ -47,6 +46,12 @@ METHOD_DEFAULTS = {"candidates": DEFAULT_CANDIDATES, "rounds": DEFAULT_ROUNDS, "
 SHOWN_FAILURES = 5
 #: Output folder of ``tune`` unless told otherwise (not a run's: it holds no run).
 DEFAULT_TUNE_FOLDER = Path("tune-out")
+#: The output folders of ``sensitivity`` and ``workspace`` unless told otherwise (their own,
+#: not simulate's ./out, which a run's files fill).
+DEFAULT_SENSITIVITY_FOLDER, DEFAULT_WORKSPACE_FOLDER = (
+    Path("sensitivity-out"),
+    Path("workspace-out"),
+)
 #: Output folder of a sweep, and of a robustness study, unless told otherwise.
 DEFAULT_SWEEP_FOLDER, DEFAULT_ROBUSTNESS_FOLDER = Path("sweep-out"), Path("robustness-out")
 
@@ -136,7 +141,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="rms: RMS joint error; max: max |joint error| (default rms)",
     )  # fmt: skip
     sensitivity.add_argument(
-        "--out", type=Path, default=DEFAULT_RUN_FOLDER, help="folder for sensitivity.png"
+        "--out",
+        type=Path,
+        default=DEFAULT_SENSITIVITY_FOLDER,
+        metavar="DIR",
+        help=f"folder for sensitivity.png (default ./{DEFAULT_SENSITIVITY_FOLDER})",
     )
     sensitivity.set_defaults(func=cmd_sensitivity)
 
@@ -151,8 +160,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="also draw this trajectory (preset name or TOML file)",
     )  # fmt: skip
     space.add_argument(
-        "--out", type=Path, default=DEFAULT_RUN_FOLDER, metavar="DIR",
-        help=f"output folder (default ./{DEFAULT_RUN_FOLDER})",
+        "--out", type=Path, default=DEFAULT_WORKSPACE_FOLDER, metavar="DIR",
+        help=f"output folder (default ./{DEFAULT_WORKSPACE_FOLDER})",
     )  # fmt: skip
     space.set_defaults(func=cmd_workspace)
 

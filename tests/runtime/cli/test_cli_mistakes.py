@@ -340,3 +340,11 @@ def test_a_duration_past_the_trajectory_says_its_end_is_held(tmp_path):
         "1.717 s" in past.stdout
     )
     assert "is held" not in own.stdout
+
+
+def test_the_workspace_map_has_its_own_default_folder_not_simulates(tmp_path):
+    """./out is simulate's run folder: a map written there would mix with a run's files."""
+    result = run("workspace", "--resolution", "5", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "workspace-out" / "workspace.npz").exists()
+    assert not (tmp_path / "out").exists()
