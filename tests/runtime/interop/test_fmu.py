@@ -157,6 +157,10 @@ def test_the_default_experiment_holds_the_platform_at_its_start(fmus, inputs):
     [
         ({"m_p": -1.0}, "the parameter m_p = -1 must be finite and > 0"),
         ({"viscous_2": -0.1}, "the parameter viscous_2 = -0.1 must be finite and >= 0"),
+        (
+            {"coulomb_1": 0.02, "static_1": 0.01},
+            "static_1 = 0.01 N m must be >= coulomb_1 = 0.02 N m (breakaway is at least sliding)",
+        ),
         ({"step": 1e-12}, "more than 1e6 RK4 steps"),
     ],
 )
