@@ -235,12 +235,22 @@ def cmd_excite(args: argparse.Namespace) -> int:
     for label, info in (("excitation", result.information), (reference, result.reference)):
         print(f"  {label:<24} Fisher information of {names}: condition {info.condition:.4g}, "
               f"rank {info.rank}, log det (relative) {info.log_det:.4g}")  # fmt: skip
-    ratio = result.reference.condition / result.information.condition
-    if math.isfinite(ratio) and ratio > 1:
-        print(f"  the excitation's condition number is {ratio:.3g}x lower than the reference's")
-    else:  # every candidate was worse conditioned (or neither separates the names)
-        print("  no candidate is better conditioned than the reference: try --candidates more, "
-              "a longer --duration, or a higher --speed-limit")  # fmt: skip
+    if len(args.names) == 1:  # a condition number of 1 whatever the run: the information
+        gain = result.information.log_det - result.reference.log_det
+        if gain > 0:
+            print(f"  the excitation's information about {names} is {math.exp(gain):.3g}x the "
+                  f"reference's (its standard error {math.exp(-gain / 2):.3g}x)")  # fmt: skip
+        else:
+            print(f"  no candidate tells more about {names} than the reference: try "
+                  "--candidates more, a longer --duration, or a higher --speed-limit")  # fmt: skip
+    else:
+        ratio = result.reference.condition / result.information.condition
+        if math.isfinite(ratio) and ratio > 1:
+            print(f"  the excitation's condition number is {ratio:.3g}x lower than the "
+                  "reference's")  # fmt: skip
+        else:  # every candidate was worse conditioned (or neither separates the names)
+            print("  no candidate is better conditioned than the reference: try --candidates "
+                  "more, a longer --duration, or a higher --speed-limit")  # fmt: skip
     atomic_write_bytes(args.out, result.toml().encode())
     print(f"  wrote {args.out}: maryland simulate --trajectory {shlex.quote(str(args.out))} "
           "(and these run options), then maryland identify its results.csv")  # fmt: skip

@@ -12,9 +12,11 @@ separate inertia from gravity and the viscous torque from the Coulomb one. Where
 does not start where the last ended, the trajectory's quintic transfer joins them.
 Every candidate runs the closed loop with the robot and the controller given; one the
 robot cannot reach, whose voltage saturates, or that diverges is dropped. The winner
-has the lowest condition number of the Fisher information of the names (its correlation
-form, `.identification.run_information`) on the run's noise-free angles and states:
-what ``identify`` reports, and what makes the names separable.
+(`better`) has the lowest condition number of the Fisher information of the names (its
+correlation form, `.identification.run_information`) on the run's noise-free angles and
+states: what ``identify`` reports, and what makes the names separable. One name has a
+condition number of 1 whatever the run: its winner has the largest information (log det
+in relative units: the smallest standard error).
 """
 
 from __future__ import annotations
@@ -151,6 +153,14 @@ def _information(robot: Robot, result: SimulationResult, names: Sequence[str],
                            sigma_of(settings), settings.motor.torque_limit)  # fmt: skip
 
 
+def better(information: Information, than: Information, names: int) -> bool:
+    """Whether ``information`` of a run about ``names`` names beats ``than``: a lower
+    condition number, or for one name (whose condition is always 1) a larger log det."""
+    if names == 1:
+        return information.log_det > than.log_det
+    return information.condition < than.condition
+
+
 def excite(
     robot: Robot,
     settings: RunSettings,
@@ -200,7 +210,7 @@ def excite(
             dropped += 1
             continue
         information = _information(robot, result, names, run)
-        if best is None or information.condition < best[0].condition:
+        if best is None or better(information, best[0], len(names)):
             best = (information, trajectory, tables)
     if best is None:
         raise DivergenceError(

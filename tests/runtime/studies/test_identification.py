@@ -364,3 +364,16 @@ def test_cli_a_motor_constant_with_a_torque_log_is_refused(tmp_path, short_log):
         "without a motor constant; leave --K-m out"
     )
     assert not (tmp_path / "out").exists()
+
+
+def test_one_names_excitation_is_chosen_by_its_information(files):
+    """One name's condition number is 1 on every run, so choosing by it kept the first
+    candidate whatever came after; by log det the search of four finds a run that tells
+    more about m_p than the first candidate alone."""
+    from maryland.runtime.studies.excitation import excite
+
+    run = RunSpec(params=ROBOT_FILE, voltage_limit=24.0, **REAL).resolve()
+    first = excite(run.robot, run.settings, ["m_p"], duration=4.0, candidates=1, seed=2)
+    four = excite(run.robot, run.settings, ["m_p"], duration=4.0, candidates=4, seed=2)
+    assert first.information.condition == four.information.condition == 1.0
+    assert four.information.log_det > first.information.log_det
