@@ -31,6 +31,7 @@ from ..fileio import read_toml
 from ..loop.metrics import METRIC_COLUMNS
 from .sweep import SweepSpec
 from .sweep_store import load_sweep
+from .variants import invalid_rows_of
 
 #: The interval's confidence.
 CONFIDENCE = 0.95
@@ -110,7 +111,25 @@ class RobustnessSpec:
             for k, table in enumerate(tables)
         )
         options = {} if max_variants is None else {"max_variants": max_variants}
-        return cls(SweepSpec.from_mapping(data, path, **options), criteria)
+        spec = cls(SweepSpec.from_mapping(data, path, **options), criteria)
+        spec.refuse_invalid_variants(path)
+        return spec
+
+    def refuse_invalid_variants(self, path: Path) -> None:
+        """Refuse a design some of whose variants no run takes (a static torque below the
+        Coulomb one, say), before any run: counted as failures they would be the design's
+        fault, not the uncertainty's, and lead the influence ranking."""
+        design = self.sweep.design
+        table = self.sweep.variant_table(design.rows(0, design.size))
+        invalid = [(k, why) for k, why in enumerate(invalid_rows_of(table, self.sweep.settings))
+                   if why is not None]  # fmt: skip
+        if invalid:
+            first, why = invalid[0]
+            raise ParameterError(
+                f"{path}: {len(invalid)} of {design.size} variants are no run's (variant "
+                f"{first}: {why}): a robustness study counts what the uncertainty does to "
+                "valid robots; narrow the factors' ranges so that every variant is one"
+            )
 
 
 @dataclass(frozen=True)

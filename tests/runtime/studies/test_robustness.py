@@ -183,3 +183,23 @@ def test_bad_criteria_are_refused_in_one_line(tmp_path, change, message):
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_a_design_with_variants_that_are_no_robot_is_refused_before_any_run(tmp_path):
+    """static drawn below coulomb in some variants: counted as failures they made the
+    design look worse and led the influence ranking; refused up front, with the count and
+    the first variant's own reason."""
+    friction = STUDY.replace(
+        "[[criterion]]",
+        '[[factor]]\nname = "static"\ndistribution = "uniform"\nlow = 0.01\nhigh = 0.03\n\n'
+        '[[factor]]\nname = "coulomb"\ndistribution = "uniform"\nlow = 0.015\nhigh = 0.025\n\n'
+        "[[criterion]]",
+    )
+    path = tmp_path / "robust.toml"
+    path.write_text(friction)
+    result = run_cli("robustness", str(path), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2, result.stderr
+    line = result.stderr.strip()
+    assert len(line.splitlines()) == 1 and " of 24 variants are no run's (variant " in line
+    assert "must be >= friction.coulomb" in line and "narrow the factors' ranges" in line
+    assert not (tmp_path / "out").exists()
