@@ -23,6 +23,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ...fileio import filled, template
 from ...loop.graph import build_rhs
 from ...loop.structure import LoopStructure
 from ...model import c_printer, compiled
@@ -49,26 +50,17 @@ def _source(function: ca.Function) -> str:
     sizes = [function.nnz_in(k) for k in range(4)]
     n_x, n_r, n_p, n_c = sizes
     body = step_body(read_graph(function), ("x", "r", "p", "c"), ("A",), pack=False)
-    return f"""/* The continuous closed loop's Jacobian at many states, printed from its SX graph
- * by maryland.runtime.sim.analysis.loop_jacobians: {function.n_instructions()} instructions a
- * state. */
-#include <math.h>
-
-{SCALAR_MACROS}
-static void jacobian(const double *x, const double *r, const double *p, const double *c,
-    double *A) {{
-{body}
-}}
-
-/* n states: x [n][{n_x}], r [n][{n_r}]; params and constants [n][.] each, or one row shared
- * (p_step, c_step 0); A [n][{n_x}][{n_x}] out, column-major per state. */
-void maryland_loop_jacobians(long n, const double *x, const double *r, const double *p,
-    long p_step, const double *c, long c_step, double *A) {{
-  for (long k = 0; k < n; ++k)
-    jacobian(x + k * {n_x}, r + k * {n_r}, p + k * p_step * {n_p}, c + k * c_step * {n_c},
-             A + k * {n_x * n_x});
-}}
-"""
+    fields = {
+        "INSTRUCTIONS": function.n_instructions(),
+        "SCALAR_MACROS": SCALAR_MACROS,
+        "BODY": body,
+        "N_X": n_x,
+        "N_R": n_r,
+        "N_P": n_p,
+        "N_C": n_c,
+        "N_XX": n_x * n_x,
+    }
+    return filled(template(__file__, "loop_jacobians.c.in"), fields)
 
 
 @functools.cache
