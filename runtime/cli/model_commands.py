@@ -31,13 +31,13 @@ def register(commands: argparse._SubParsersAction) -> None:
 
     ik_parser = commands.add_parser("ik", help="inverse kinematics of a platform position (m)")
     for axis in ("x", "y", "z"):
-        ik_parser.add_argument(axis, type=float)
+        ik_parser.add_argument(axis, type=float, help=f"the platform's {axis}, m (base frame)")
     add_robot_options(ik_parser)
     ik_parser.set_defaults(func=ik)
 
     fk_parser = commands.add_parser("fk", help="forward kinematics of three actuator angles")
-    for name in ("t1", "t2", "t3"):
-        fk_parser.add_argument(name, type=float)
+    for limb, name in enumerate(("t1", "t2", "t3"), start=1):
+        fk_parser.add_argument(name, type=float, help=f"limb {limb}'s theta1, in --unit")
     fk_parser.add_argument(
         "--unit", choices=("deg", "rad"), default="deg", help="angle unit (default deg)"
     )
@@ -52,7 +52,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "linearize", help="the plant linearised at a platform position (m): A, B, poles"
     )
     for axis in ("x", "y", "z"):
-        linear.add_argument(axis, type=float)
+        linear.add_argument(axis, type=float, help=f"the platform's {axis}, m (base frame)")
     linear.add_argument(
         "--coordinates", choices=COORDINATES, default="task",
         help="states (p, p_dot) or (theta1, theta1_dot) (default task)",
@@ -148,6 +148,9 @@ def linearize(args: argparse.Namespace) -> int:
         f"holding torque; states ({', '.join(plant.state_labels)}) in {units}, inputs "
         f"({', '.join(plant.input_labels)}) in N m"
     )
+    if robot.linearised() is not robot:
+        print("  its dry friction (Coulomb, static) left out, the viscous kept, as in every "
+              "linearisation (derive/CONVENTIONS.md, section 4)")  # fmt: skip
     with np.printoptions(precision=5, suppress=True, linewidth=100):
         print(f"A =\n{without_round_off(plant.A)}\nB =\n{without_round_off(plant.B)}")
     poles = np.sort_complex(np.linalg.eigvals(plant.A))

@@ -149,3 +149,14 @@ def test_python_controls_linearisation_of_the_plant_follows_the_rule(maryland_pa
     linear = control.linearize(dry.nlsys(), np.r_[pose, 0.0, 0.0, 0.0], tau)
     exact = dry.linearize(pose)
     assert np.abs(linear.A - exact.A).max() < 1e-5 * np.abs(exact.A).max()
+
+
+def test_cli_linearize_says_when_it_leaves_dry_friction_out():
+    from pathlib import Path
+
+    friction = Path(__file__).resolve().parents[3] / "scripts" / "maryland-friction.toml"
+    dry = run_cli("linearize", "0", "0", "0.3", "--params", str(friction))
+    plain = run_cli("linearize", "0", "0", "0.3")
+    assert dry.returncode == plain.returncode == 0, dry.stderr
+    assert "its dry friction (Coulomb, static) left out, the viscous kept" in dry.stdout
+    assert "dry friction" not in plain.stdout
