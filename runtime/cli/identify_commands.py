@@ -203,6 +203,8 @@ def _print_fit(result: Identification, names: list[str], elapsed: float) -> None
         interval = f"[{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]"
         print(f"  {name:<12}{e.start:12.6g}{e.value:13.6g}{e.standard_error:11.2g}  "
               f"{interval:<26}{UNITS[name]}")  # fmt: skip
+    print("  (the errors and intervals assume the held values exact and the model right: a "
+          "wrong held value or a missing effect is not in them)")  # fmt: skip
 
 
 def cmd_excite(args: argparse.Namespace) -> int:

@@ -579,6 +579,7 @@ def identify(
     kind = kinds.pop()
     check_names(names, params, kind)
     check_holdout(holdout)
+    _warn_if_repeated(logs)
     fitted_logs, held_logs = [], []
     for log in logs:
         keep = len(log) - round(holdout * len(log))
@@ -806,6 +807,24 @@ def _inseparable(names: Sequence[str], N: np.ndarray, theta: np.ndarray, when: s
         f"(Fisher information rank {rank} of {len(names)}); hold one of them at its value, or "
         "excite the robot more"
     )
+
+
+def _warn_if_repeated(logs: Sequence[RunLog]) -> None:
+    """Warn of a log given twice: its rows counted twice shrink every standard error by
+    sqrt(2) with no new information."""
+    for j, later in enumerate(logs):
+        for i, earlier in enumerate(logs[:j]):
+            if len(earlier) == len(later) and all(
+                np.array_equal(getattr(earlier, name), getattr(later, name))
+                for name in ("t", "inputs", "theta")
+            ):
+                warnings.warn(
+                    f"logs {i + 1} ({earlier.source}) and {j + 1} ({later.source}) are the same "
+                    "run: counted twice, they shrink every standard error by sqrt(2) without "
+                    "telling anything new; give each run once",
+                    IdentificationWarning,
+                    3,
+                )
 
 
 def _warn_if_confounded(names: Sequence[str], correlations: np.ndarray) -> None:

@@ -377,3 +377,14 @@ def test_one_names_excitation_is_chosen_by_its_information(files):
     four = excite(run.robot, run.settings, ["m_p"], duration=4.0, candidates=4, seed=2)
     assert first.information.condition == four.information.condition == 1.0
     assert four.information.log_det > first.information.log_det
+
+
+def test_the_same_log_given_twice_warns_that_its_errors_shrink_for_nothing(short_log, start):
+    """Counted twice, a log shrinks every standard error by sqrt(2) (shown) and tells
+    nothing new: a warning names the pair."""
+    once = identify([short_log], start, ["m_p"], K_m=0.99)
+    with pytest.warns(IdentificationWarning, match=r"logs 1 \(simulated\) and 2 \(simulated\) "
+                      r"are the same run: .* sqrt\(2\)"):  # fmt: skip
+        twice = identify([short_log, short_log], start, ["m_p"], K_m=0.99)
+    ratio = once.estimates["m_p"].standard_error / twice.estimates["m_p"].standard_error
+    assert ratio == pytest.approx(math.sqrt(2), rel=0.02)
