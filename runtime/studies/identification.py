@@ -376,6 +376,22 @@ class _Problem:
                 self.directions[_Z.index(entry), j] = 1.0
         self.start = self.z0[np.argmax(self.directions, axis=0)]  # each name's first entry
         self.lower = np.array([_lower_bound(name) for name in self.names])
+        self.upper = np.full(len(self.names), math.inf)
+        self._bound_by_breakaway()
+
+    def _bound_by_breakaway(self) -> None:
+        """static_i >= coulomb_i (a parameter file's rule) as bounds of the fit, not a check
+        after it: a name that moves coulomb_i while static_i is held stays below it, one that
+        moves static_i while coulomb_i is held stays above it."""
+        moved = self.directions.sum(axis=1) > 0
+        for i in (1, 2, 3):
+            c, b = _Z.index(f"coulomb_{i}"), _Z.index(f"static_{i}")
+            gap = self.z0[b] - self.z0[c]
+            for j in range(len(self.names)):
+                if self.directions[c, j] and not moved[b]:
+                    self.upper[j] = min(self.upper[j], self.start[j] + gap)
+                if self.directions[b, j] and not moved[c]:
+                    self.lower[j] = max(self.lower[j], self.start[j] - gap)
 
     def project(self, theta: np.ndarray, step: np.ndarray) -> np.ndarray:
         """theta + step; where that would reach or cross a bound, nine tenths of the way to
@@ -384,7 +400,11 @@ class _Problem:
         bounded = np.isfinite(self.lower)
         low = np.where(bounded, self.lower, 0.0)
         crossing = bounded & (trial <= low)
-        return np.where(crossing, low + (theta - low) / 10, trial)
+        trial = np.where(crossing, low + (theta - low) / 10, trial)
+        capped = np.isfinite(self.upper)
+        high = np.where(capped, self.upper, 0.0)
+        above = capped & (trial >= high)
+        return np.where(above, high - (high - theta) / 10, trial)
 
     def z(self, theta: np.ndarray) -> np.ndarray:
         return self.z0 + self.directions @ (theta - self.start)
@@ -650,24 +670,29 @@ def identify(
                                                       held=False)),
         ))  # fmt: skip
     _warn_if_confounded(names, correlations)
-    for name, value, low, error in zip(names, theta, problem.lower, errors, strict=True):
-        if low > -math.inf and value - low < error:
-            warnings.warn(
-                f"{name} = {value:.4g} is within a standard error ({error:.2g}) of its bound "
-                f"{low:g}, so its interval reaches past it: the logs tell little about it, "
-                "or want a value beyond it (the model lacking something, a wrong held "
-                "value); excite it more, hold it at a value, or estimate what it stands in for",
-                IdentificationWarning,
-                2,
-            )
+    bounds = zip(names, theta, problem.lower, problem.upper, errors, strict=True)
+    for name, value, low, high, error in bounds:
+        for bound, near in ((low, value - low < error), (high, high - value < error)):
+            if math.isfinite(bound) and near:
+                warnings.warn(
+                    f"{name} = {value:.4g} is within a standard error ({error:.2g}) of its "
+                    f"bound {bound:.4g}{_BREAKAWAY if bound == high else ''}, so its interval "
+                    "reaches past it: the logs tell little about it, or want a value beyond it "
+                    "(the model lacking something, a wrong held value); excite it more, hold "
+                    "it at a value, or estimate what it stands in for",
+                    IdentificationWarning,
+                    2,
+                )
     vector, motor = problem.vector(theta)
     try:
         identified = Params.from_vector(vector, name=f"{params.name}-identified")
     except ParameterError as exc:
-        raise IdentificationError(
-            f"the estimates make no robot: {exc}; estimate the static torque with the Coulomb "
-            "one, or hold both"
-        ) from None
+        hint = (
+            "estimate the static torque with the Coulomb one, or hold both"
+            if "friction.static" in str(exc)
+            else "start nearer (--params of closer values), or estimate fewer names"
+        )
+        raise IdentificationError(f"the estimates make no robot: {exc}; {hint}") from None
     logs_out = _fitted_logs(problem, states, theta, fitted_logs, held=False)
     rms_holdout = math.nan
     if held_logs:
@@ -807,6 +832,10 @@ def _inseparable(names: Sequence[str], N: np.ndarray, theta: np.ndarray, when: s
         f"(Fisher information rank {rank} of {len(names)}); hold one of them at its value, or "
         "excite the robot more"
     )
+
+
+#: Why a fit's upper bound is there: a held static torque caps the Coulomb one.
+_BREAKAWAY = " (the held static torque: breakaway is at least sliding)"
 
 
 def _warn_if_repeated(logs: Sequence[RunLog]) -> None:

@@ -388,3 +388,19 @@ def test_the_same_log_given_twice_warns_that_its_errors_shrink_for_nothing(short
         twice = identify([short_log, short_log], start, ["m_p"], K_m=0.99)
     ratio = once.estimates["m_p"].standard_error / twice.estimates["m_p"].standard_error
     assert ratio == pytest.approx(math.sqrt(2), rel=0.02)
+
+
+def test_a_coulomb_torque_stays_below_a_held_static_one_during_the_fit(tmp_path):
+    """static >= coulomb is a bound of the fit, not a check after it: with static held at
+    0.026 N m below the truth's Coulomb torque (0.028), the fit that would end above it
+    (before: "the estimates make no robot", after the whole fit) ends below it, warned."""
+    truth = _robot(m_p=0.45, I_m=0.0050, viscous=0.004, coulomb=0.028)
+    (tmp_path / "truth.toml").write_text(truth.to_toml())
+    log = _log(tmp_path / "truth.toml", 0, 2.0)
+    base = Params.preset("maryland")
+    held = Friction(viscous=0.004, coulomb=0.015, static=0.026, stribeck_velocity=0.05)
+    start = base.replace(name="start", m_p=0.45, I_m=0.0050, friction=held)
+    with pytest.warns(IdentificationWarning, match="breakaway is at least sliding"):
+        result = identify([log], start, ["coulomb"], K_m=0.99)
+    assert 0.015 < result.estimates["coulomb"].value < 0.026
+    assert result.params.friction.breakaway == (0.026, 0.026, 0.026)
