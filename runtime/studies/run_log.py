@@ -165,5 +165,14 @@ def read_log(
             f"{path}: row {bad + 1} (line {bad + 2}): t = {t[bad]:.10g} s does not increase "
             f"from the row before's {t[bad - 1]:.10g} s; the times must increase"
         )
+    theta = data[:, 4:7]
+    beyond = np.abs(theta) > 2 * math.pi
+    if beyond.any():  # a joint angle is never a turn or more: degrees, most likely
+        row, joint = (int(k) for k in np.argwhere(beyond)[0])
+        raise ParameterError(
+            f"{path}: row {row + 1} (line {row + 2}), column {read[4 + joint]}: "
+            f"{theta[row, joint]:.6g} is more than a turn in rad: the angles must be in rad "
+            "(degrees? multiply by pi/180)"
+        )
     ignored = tuple(name for name in header if name not in read)
-    return RunLog(str(path), t, data[:, 1:4], kind, data[:, 4:7], tuple(read[4:7]), ignored)
+    return RunLog(str(path), t, data[:, 1:4], kind, theta, tuple(read[4:7]), ignored)

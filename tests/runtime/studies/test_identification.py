@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 import warnings
 from pathlib import Path
@@ -189,11 +190,14 @@ def test_a_log_with_its_own_column_names_reads_through_columns(tmp_path, short_l
          "row 2 (line 3), column voltage_2: 'nan' is not a finite number"),
         ([[0, 1, 1, 1, 0.5, 0.5, 0.5], [0, 1, 1, 1, 0.5, 0.5, 0.5]],
          "row 2 (line 3): t = 0 s does not increase"),
+        ([[0, 1, 1, 1, 35.2, 35.2, 35.2], [0.001, 1, 1, 1, 35.2, 35.2, 35.2]],
+         "row 1 (line 2), column theta1_1: 35.2 is more than a turn in rad: the angles must "
+         "be in rad (degrees? multiply by pi/180)"),
     ],
-    ids=["nan", "time"],
+    ids=["nan", "time", "degrees"],
 )  # fmt: skip
 def test_a_bad_log_names_its_row(tmp_path, rows, message):
-    with pytest.raises(ParameterError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ParameterError, match=re.escape(message)):
         read_log(_write(tmp_path / "bad.csv", COLUMNS, rows))
 
 
