@@ -193,7 +193,8 @@ def _print_fit(result: Identification, names: list[str], elapsed: float) -> None
     print(
         f"  {verdict} in {result.iterations} iterations, {elapsed:.1f} s (segments of "
         f"{SEGMENT_ROWS} rows, each from a fitted state): RMS residual {result.rms_fit_rad:.4g} "
-        f"rad{held}; Fisher information rank {result.fisher_rank} of {len(names)}, "
+        f"rad{held} (the logs' measurement floor {result.measurement_floor_rad:.4g} rad); "
+        f"Fisher information rank {result.fisher_rank} of {len(names)}, "
         f"condition {result.fisher_condition:.3g}"
     )
     print(

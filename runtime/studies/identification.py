@@ -82,6 +82,9 @@ RANK_TOLERANCE, NEAR_CORRELATION = 1e-9, 0.99
 #: segments' states alone at `STATES_CONVERGENCE`; after `MAX_ITERATIONS` it stops
 #: unconverged.
 CONVERGENCE, STATES_CONVERGENCE, MAX_ITERATIONS = 1e-9, 1e-4, 60
+#: A fit whose RMS residual is above this multiple of the logs' measurement floor warns:
+#: the model misses something the logs hold (a right model leaves 0.99 to 1.0 of it).
+FLOOR_WARNING = 2.0
 #: Held-out rows fitting worse than the fitted ones by more than this factor warn: the
 #: model misses something (with the right model the two agree within a few per cent).
 HOLDOUT_WARNING = 1.2
@@ -141,6 +144,9 @@ class Identification:
     iterations : int
     converged : bool
     logs : tuple of FittedLog
+    measurement_floor_rad : float
+        The RMS a right model leaves, estimated from the fitted logs' own angles
+        (`measurement_floor`: the encoder's quantisation and the noise).
     """
 
     estimates: dict[str, Estimate]
@@ -154,6 +160,7 @@ class Identification:
     iterations: int
     converged: bool
     logs: tuple[FittedLog, ...]
+    measurement_floor_rad: float = math.nan
 
     def record(self) -> dict[str, object]:
         """identification.json."""
@@ -162,6 +169,7 @@ class Identification:
             "K_m": self.K_m,
             "rms_fit_rad": self.rms_fit_rad,
             "rms_holdout_rad": None if math.isnan(self.rms_holdout_rad) else self.rms_holdout_rad,
+            "measurement_floor_rad": self.measurement_floor_rad,
             "fisher_rank": self.fisher_rank,
             "fisher_condition": self.fisher_condition,
             "correlations": self.correlations.tolist(),
@@ -668,8 +676,20 @@ def identify(
             math.sqrt(normal.cost / rows), math.nan, rank, condition, correlations,
             iterations, converged, tuple(_fitted_logs(problem, states, theta, fitted_logs,
                                                       held=False)),
+            measurement_floor(fitted_logs),
         ))  # fmt: skip
     _warn_if_confounded(names, correlations)
+    floor, rms_fit = measurement_floor(fitted_logs), math.sqrt(normal.cost / rows)
+    if rms_fit > FLOOR_WARNING * floor:
+        warnings.warn(
+            f"the RMS residual {rms_fit:.4g} rad is {rms_fit / floor:.3g}x the logs' "
+            f"measurement floor {floor:.4g} rad (their encoders and noise, from the data): the "
+            "model misses something the logs hold (a wrong held value or geometry, an "
+            "unmodelled effect), and the intervals, which assume the model right, are too "
+            "narrow",
+            IdentificationWarning,
+            2,
+        )
     bounds = zip(names, theta, problem.lower, problem.upper, errors, strict=True)
     for name, value, low, high, error in bounds:
         for bound, near in ((low, value - low < error), (high, high - value < error)):
@@ -716,7 +736,7 @@ def identify(
     return Identification(
         estimates, identified, motor if kind == "voltage" else K_m,
         math.sqrt(normal.cost / rows), rms_holdout, rank, condition, correlations,
-        iterations, converged, tuple(logs_out),
+        iterations, converged, tuple(logs_out), floor,
     )  # fmt: skip
 
 
@@ -836,6 +856,17 @@ def _inseparable(names: Sequence[str], N: np.ndarray, theta: np.ndarray, when: s
 
 #: Why a fit's upper bound is there: a held static torque caps the Coulomb one.
 _BREAKAWAY = " (the held static torque: breakaway is at least sliding)"
+
+
+def measurement_floor(logs: Sequence[RunLog]) -> float:
+    """The RMS of the measurement's own error in ``logs`` (rad), from the data: the angles'
+    second differences, whose variance is 6 sigma^2 for white errors (the encoder's
+    quantisation and the noise) where the motion's own second difference, theta_ddot
+    dt^2, is far below them (1e-5 rad at 1 kHz); a coarse log's estimate is high."""
+    second = [np.diff(log.theta, 2, axis=0).ravel() for log in logs if len(log) > 2]
+    if not second:
+        return math.nan
+    return float(np.sqrt(np.mean(np.square(np.concatenate(second))) / 6.0))
 
 
 def _warn_if_repeated(logs: Sequence[RunLog]) -> None:

@@ -276,11 +276,15 @@ def test_cli_excite_refuses_a_bad_speed_and_an_unknown_name(tmp_path):
 
 def test_an_estimate_pushed_past_its_bound_warns_what_to_do(files):
     """A start whose Coulomb torque is far too high, held there: the logs want a negative
-    viscous coefficient to make up for it, and get 0 with the warning."""
+    viscous coefficient to make up for it, and get 0 with the warning; the residual, far
+    above the logs' measurement floor, says the model misses something too."""
     friction = Friction(viscous=0.004, coulomb=0.08, static=0.08, stribeck_velocity=0.05)
     wrong = _robot(**TRUE).replace(friction=friction)
-    with pytest.warns(
-        IdentificationWarning, match=r"viscous = .* within a standard error .* bound 0"
+    with (
+        pytest.warns(IdentificationWarning, match=r"x the logs' measurement floor"),
+        pytest.warns(
+            IdentificationWarning, match=r"viscous = .* within a standard error .* bound 0"
+        ),
     ):
         result = identify([_log(files / "truth.toml", 0, 2.0)], wrong, ["viscous"], K_m=0.99)
     estimate = result.estimates["viscous"]
@@ -408,3 +412,22 @@ def test_a_coulomb_torque_stays_below_a_held_static_one_during_the_fit(tmp_path)
         result = identify([log], start, ["coulomb"], K_m=0.99)
     assert 0.015 < result.estimates["coulomb"].value < 0.026
     assert result.params.friction.breakaway == (0.026, 0.026, 0.026)
+
+
+def test_a_residual_well_above_the_measurement_floor_warns(short_log, truth):
+    """The floor from the log's own second differences is what a right model leaves (RMS
+    within 2 % of it here, the friction held at the truth's); an unmodelled 20 Hz wobble of
+    1 mrad on the angles, which no parameter absorbs, leaves several times it, and the fit
+    says so."""
+    start = truth.replace(m_p=0.413, I_m=0.00434)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentificationWarning)  # none on the right model
+        right = identify([short_log], start, ["m_p", "I_m"], K_m=0.99)
+    assert right.rms_fit_rad == pytest.approx(right.measurement_floor_rad, rel=0.02)
+    wobble = 1e-3 * np.sin(2 * np.pi * 20.0 * short_log.t)[:, None]
+    shaken = RunLog("shaken", short_log.t, short_log.inputs, "voltage", short_log.theta + wobble,
+                    short_log.angle_columns, ())  # fmt: skip
+    with pytest.warns(IdentificationWarning, match=r"x the logs' measurement floor .* the "
+                      r"model misses something"):  # fmt: skip
+        wrong = identify([shaken], start, ["m_p", "I_m"], K_m=0.99)
+    assert wrong.rms_fit_rad > 2.0 * wrong.measurement_floor_rad
