@@ -13,10 +13,14 @@ a machine also compiles the fit's segment function into the cache, timed apart).
    the truth in standard errors. Target: under 30 s.
 3. ``excite`` for the same names (48 candidates of 10 s): the Fisher information's
    condition number on its trajectory against the paper trajectory's.
+4. Scale: the same fit on 24 such logs (the paper run with 24 noise seeds: 438,816 rows,
+   about 7 min of a 1 kHz log), once: wall time and the process's peak resident memory.
+   Targets: under 60 s and 1 GB.
 """
 
 from __future__ import annotations
 
+import resource
 import statistics
 import sys
 import tempfile
@@ -32,7 +36,7 @@ from maryland import Params, RunSpec, simulate
 from maryland.runtime.cli.identify_commands import EXCITE_VOLTAGE_LIMIT
 from maryland.runtime.model.params import Friction
 from maryland.runtime.studies.excitation import excite
-from maryland.runtime.studies.identification import identify, segment_function
+from maryland.runtime.studies.identification import identify, load_fit_functions
 from maryland.runtime.studies.run_log import RunLog
 
 ROBOT = Path(__file__).resolve().parent / "maryland-friction.toml"
@@ -41,6 +45,7 @@ REAL = {"mode": "discrete", "rate": 1000.0, "encoder_counts": 2**14, "noise_std"
 TRUE = {"m_p": 0.45, "I_m": 0.005, "viscous": 0.004, "coulomb": 0.025}
 REPEATS = 3
 TARGET_S = 30.0
+SCALE_LOGS, SCALE_TARGET_S, SCALE_TARGET_MB = 24, 60.0, 1024.0
 
 
 def main() -> None:
@@ -52,14 +57,18 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "truth.toml"
         path.write_text(truth.to_toml())
-        run = RunSpec(params=path, **REAL).resolve()
-    result = simulate(run.robot, run.settings)
-    log = RunLog("paper run", result.t, result.voltage, "voltage", result.measured_theta1(),
-                 (), ())  # fmt: skip
+        runs = [RunSpec(params=path, seed=seed, **REAL).resolve() for seed in range(SCALE_LOGS)]
+    run = runs[0]
+    logs = []
+    for seeded in runs:
+        result = simulate(seeded.robot, seeded.settings)
+        logs.append(RunLog(f"paper run, seed {seeded.settings.seed}", result.t, result.voltage,
+                           "voltage", result.measured_theta1(), (), ()))  # fmt: skip
+    log = logs[0]
     print(f"1. the log: {len(log)} rows over {log.t[-1]:.2f} s (1 kHz), 14-bit encoders, "
           "noise 1e-4 rad, 1 sample of delay")  # fmt: skip
     loaded = time.perf_counter()
-    segment_function()
+    load_fit_functions()
     print(f"   the segment function, compiled or loaded from the cache: "
           f"{time.perf_counter() - loaded:.1f} s (once per machine and version)")  # fmt: skip
     times, fit = [], None
@@ -95,6 +104,19 @@ def main() -> None:
         i, j = np.unravel_index(np.argmax(np.abs(np.triu(correlation, 1))), correlation.shape)
         print(f"   {label:<10} log det (relative) {info.log_det:.4g}; most correlated: "
               f"{names[i]} and {names[j]} {correlation[i, j]:+.3f}")  # fmt: skip
+    rows = sum(len(one) for one in logs)
+    began = time.perf_counter()
+    fit = identify(logs, start, list(TRUE), K_m=run.settings.motor.K_m)
+    elapsed = time.perf_counter() - began
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
+    verdict = "met" if elapsed < SCALE_TARGET_S and peak_mb < SCALE_TARGET_MB else "NOT met"
+    print(f"4. scale: {len(logs)} logs, {rows} rows: {elapsed:.1f} s, {fit.iterations} "
+          f"iterations over every row; the process's peak resident memory {peak_mb:.0f} MB; "
+          f"targets < {SCALE_TARGET_S:g} s, < {SCALE_TARGET_MB:g} MB: {verdict}")  # fmt: skip
+    for name, estimate in fit.estimates.items():
+        z = (estimate.value - TRUE[name]) / estimate.standard_error
+        print(f"   {name:<9}{estimate.value:12.6g} +- {estimate.standard_error:.3g} ({z:+.2f} SE "
+              "from the truth)")  # fmt: skip
 
 
 if __name__ == "__main__":

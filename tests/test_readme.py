@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -76,3 +78,29 @@ def test_readme_sweep_file_is_a_valid_sweep(tmp_path):
 def test_readme_stays_a_newcomers_page():
     lines = README.read_text().splitlines()
     assert len(lines) < 450, f"README has {len(lines)} lines: move detail beside its code"
+
+
+def test_readme_excite_then_identify_workflow_runs_and_finds_the_robot(tmp_path):
+    """The commands of "Identifying a real robot" as written (continuation lines joined),
+    in the venv's shell beside a link to scripts/: each exits 0, and the fit from the guess
+    (10 % off in the masses, a third off in the friction) finds the robot the simulator
+    played, scripts/maryland-friction.toml: the masses to 0.1 %, the friction to 5 %."""
+    from maryland import Params
+
+    text = README.read_text().split("<!-- identify-example -->\n```sh\n", 1)[1]
+    commands = text.split("```", 1)[0].replace("\\\n", " ").strip().splitlines()
+    assert [c.split()[1] for c in commands] == ["excite", "simulate", "identify"]
+    (tmp_path / "scripts").symlink_to(README.parent / "scripts")
+    path = f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
+    for command in commands:
+        done = subprocess.run(
+            command, shell=True, cwd=tmp_path, env={**os.environ, "PATH": path},
+            capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+        assert done.returncode == 0, f"{command}: {done.stderr}"
+    found = Params.from_toml(tmp_path / "identify-out" / "identified.toml")
+    robot = Params.from_toml(README.parent / "scripts" / "maryland-friction.toml")
+    assert found.m_p == pytest.approx(robot.m_p, rel=1e-3)
+    assert found.I_m == pytest.approx(robot.I_m, rel=1e-3)
+    for key in ("viscous", "coulomb", "breakaway"):
+        assert getattr(found.friction, key) == pytest.approx(getattr(robot.friction, key), rel=0.05)

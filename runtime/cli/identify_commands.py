@@ -117,7 +117,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         check_holdout,
         check_names,
         identify,
-        segment_function,
+        load_fit_functions,
     )
     from ..studies.run_log import parse_columns, read_log
 
@@ -148,12 +148,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
     print("  the fit's compiled model: loading (its first use on a machine compiles it, "
           "about a minute)", end="", flush=True)  # fmt: skip
     loading = time.perf_counter()
-    segment_function()
+    load_fit_functions()
     print(f": {time.perf_counter() - loading:.1f} s")
     start = time.perf_counter()
 
-    def progress(iteration: int, rms: float) -> None:
-        print(f"  iteration {iteration}: RMS residual {rms:.6g} rad", flush=True)
+    def progress(iteration: int, rms: float, part: str) -> None:
+        fitted = f" ({part})" if part else ""
+        print(f"  iteration {iteration}{fitted}: RMS residual {rms:.6g} rad", flush=True)
 
     try:
         result = identify(logs, params, args.estimate, K_m, args.torque_limit,

@@ -15,6 +15,15 @@ the squared difference of the measured and the simulated angles over every row
 iteration) with exact sensitivities of the discrete RK4 map: CasADi's algorithmic
 differentiation through the generated model, compiled once into the cache.
 
+What it costs. The segments are independent given the parameters, so the normal
+equations are accumulated `CHUNK_SEGMENTS` segments at a time: time linear in the rows,
+memory bounded. The derivatives are taken along the names' directions only (`DIRECTIONS`
+at a time), and only where a step was accepted: a trial step costs the angles alone. A
+long log's fit starts from the fit of an evenly spread subset of its segments
+(`COARSE_SEGMENTS`), so the passes over every row are few. A static torque estimated with
+the Coulomb one of the same joints is fitted as its excess over it, bounded below by 0:
+the parameter file's rule static >= coulomb holds at every step.
+
 The measurement error (an encoder's rounding, noise) is then the only error, so the
 least-squares covariance s^2 N^-1 of the reduced normal matrix N (the parameters' block
 with the segments' states eliminated) gives the standard errors and 95 % intervals, and
@@ -27,6 +36,7 @@ m_b, m_p and I_m enter only through m_P, I_eq and the gravity coefficient
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 import warnings
@@ -39,6 +49,7 @@ import numpy as np
 from ..errors import FitFailedError, IdentificationError, IdentificationWarning, ParameterError
 from ..loop.graph import model_functions, rk4
 from ..model.compiled import compile_cached
+from ..model.fastcall import BufferedFunction
 from ..model.params import (
     FIELD_BOUNDS,
     FIELD_UNITS,
@@ -55,6 +66,9 @@ from ..model.robot import Robot
 from ..sim.setup.settings import SETTINGS
 from .run_log import RunLog
 
+#: A fit of more than twice this many segments starts from the fit of about this many,
+#: spread evenly over the logs: the whole then needs a few iterations, not a dozen.
+COARSE_SEGMENTS = 96
 #: Rows of a segment: each starts from a state of its own (0.25 s of a 1 kHz log).
 SEGMENT_ROWS = 250
 #: A log's last rows fewer than this make no segment of their own (too few to fit its state).
@@ -274,21 +288,22 @@ def check_holdout(holdout: float) -> None:
 
 # --- the segment function -----------------------------------------------------------
 
+#: Names one pass of the segment function differentiates by (more take more passes): the
+#: derivatives' cost grows with the columns (the state's 6 and these), so few.
+DIRECTIONS = 4
+#: Segments per call of the compiled function: the derivatives of this many (each
+#: (3 L, 6 + DIRECTIONS)) are held at once, whatever the logs' length.
+CHUNK_SEGMENTS = 64
 
-@functools.cache
-def segment_function() -> ca.Function:
-    """(x0 [6], u [3 x L], h [1 x L], params, K_m, torque_limit) -> (theta [3 x L],
-    dtheta [3 x (6 + n_z) L]): one segment of `SEGMENT_ROWS` rows from state x0 = (p,
-    p_dot) (m, m/s), row k's input u held for h_k seconds (RK4), the angles theta1 at
-    each row and their derivatives with respect to x0 and `_Z` (row k's block at columns
-    k (6 + n_z) ...), compiled into the cache."""
+
+def _row_model() -> tuple[ca.SX, ...]:
+    """One row's symbols and RK4 step: (x, u, h, params, K_m, torque_limit, z, x_next,
+    theta1), z the `_Z` entries in ``params`` and K_m."""
     f = model_functions()
-    n_z = len(_Z)
     x, u, h = ca.SX.sym("x", 6), ca.SX.sym("u", 3), ca.SX.sym("h")
     params = ca.SX.sym("params", len(PARAM_NAMES))
     motor, limit = ca.SX.sym("K_m"), ca.SX.sym("torque_limit")
     z = ca.vertcat(*(params[PARAM_NAMES.index(name)] for name in _ENTRIES), motor)
-    sensitivity = ca.SX.sym("S", 6, 6 + n_z)
     tau = ca.fmin(ca.fmax(motor * u, -limit), limit)
 
     def rates(state: ca.SX) -> ca.SX:
@@ -297,38 +312,92 @@ def segment_function() -> ca.Function:
 
     x_next = rk4(lambda state, _: rates(state), x, h)
     theta, _ = f["ik"](x[:3], params)
-    theta1 = theta[0, :].T
-    s_next = ca.jacobian(x_next, x) @ sensitivity + ca.horzcat(
-        ca.SX.zeros(6, 6), ca.jacobian(x_next, z)
+    return x, u, h, params, motor, limit, z, x_next, theta[0, :].T
+
+
+#: The segment functions' inputs, by name (the derivatives' function adds "D").
+_SEGMENT_INPUTS = ["x0", "u", "h", "params", "K_m", "torque_limit"]
+
+
+def _segment_symbols() -> tuple[ca.MX, ...]:
+    """A segment's inputs: x0 [6], u [3 x L], h [1 x L], params, K_m, torque_limit."""
+    return (
+        ca.MX.sym("x0", 6), ca.MX.sym("u", 3, SEGMENT_ROWS), ca.MX.sym("h", 1, SEGMENT_ROWS),
+        ca.MX.sym("params", len(PARAM_NAMES)), ca.MX.sym("K_m"), ca.MX.sym("torque_limit"),
+    )  # fmt: skip
+
+
+def _per_row(*values: ca.MX) -> list[ca.MX]:
+    return [ca.repmat(value, 1, SEGMENT_ROWS) for value in values]
+
+
+@functools.cache
+def segment_angles_function() -> ca.Function:
+    """(x0 [6], u [3 x L], h [1 x L], params, K_m, torque_limit) -> theta [3 x L]: one
+    segment of `SEGMENT_ROWS` rows from the state x0 = (p, p_dot) (m, m/s), row k's input
+    u held for h_k seconds (RK4), the angles theta1 at each row (rad); compiled into the
+    cache. What a trial step of the fit costs (no derivatives)."""
+    x, u, h, params, motor, limit, _, x_next, theta1 = _row_model()
+    step = ca.Function("identify_angle_row", [x, u, h, params, motor, limit], [x_next, theta1])
+    rows = step.mapaccum("identify_angle_rows", SEGMENT_ROWS, [0], [0])
+    x0, u_rows, h_rows, p, k_m, tl = _segment_symbols()
+    _, angles = rows(x0, u_rows, h_rows, *_per_row(p, k_m, tl))
+    return compile_cached(
+        ca.Function(
+            "identify_angles",
+            [x0, u_rows, h_rows, p, k_m, tl],
+            [angles],
+            _SEGMENT_INPUTS,
+            ["angles"],
+        )
     )
-    d_theta = ca.jacobian(theta1, x) @ sensitivity + ca.horzcat(
-        ca.SX.zeros(3, 6), ca.jacobian(theta1, z)
-    )
+
+
+@functools.cache
+def segment_function() -> ca.Function:
+    """(x0 [6], u [3 x L], h [1 x L], params, K_m, torque_limit, D [n_z x DIRECTIONS]) ->
+    (theta [3 x L], dtheta [3 x (6 + DIRECTIONS) L]): `segment_angles_function`'s angles
+    and their derivatives with respect to x0 and along the directions D in `_Z` (row k's
+    block at columns k (6 + DIRECTIONS) ...): exact sensitivities of the discrete RK4
+    map, forward through the rows, compiled into the cache."""
+    x, u, h, params, motor, limit, z, x_next, theta1 = _row_model()
+    directions = ca.SX.sym("D", len(_Z), DIRECTIONS)
+    sensitivity = ca.SX.sym("S", 6, 6 + DIRECTIONS)
+
+    def along(value: ca.SX) -> ca.SX:  # d value / d (x0, directions) from d x / d (x0, D)
+        return ca.jacobian(value, x) @ sensitivity + ca.horzcat(
+            ca.SX.zeros(value.shape[0], 6), ca.jacobian(value, z) @ directions
+        )
+
     step = ca.Function(
-        "identify_row", [x, sensitivity, u, h, params, motor, limit],
-        [x_next, s_next, theta1, d_theta],
+        "identify_row", [x, sensitivity, u, h, params, motor, limit, directions],
+        [x_next, along(x_next), theta1, along(theta1)],
     )  # fmt: skip
     rows = step.mapaccum("identify_rows", SEGMENT_ROWS, [0, 1], [0, 1])
-    x0, u_rows, h_rows = (
-        ca.MX.sym("x0", 6),
-        ca.MX.sym("u", 3, SEGMENT_ROWS),
-        ca.MX.sym("h", 1, SEGMENT_ROWS),
-    )
-    p, k_m, tl = ca.MX.sym("params", len(PARAM_NAMES)), ca.MX.sym("K_m"), ca.MX.sym("tl")
-    start = ca.DM(np.hstack([np.eye(6), np.zeros((6, n_z))]))
-    _, _, angles, derivatives = rows(
-        x0, start, u_rows, h_rows, ca.repmat(p, 1, SEGMENT_ROWS),
-        ca.repmat(k_m, 1, SEGMENT_ROWS), ca.repmat(tl, 1, SEGMENT_ROWS),
-    )  # fmt: skip
+    x0, u_rows, h_rows, p, k_m, tl = _segment_symbols()
+    d = ca.MX.sym("D", len(_Z), DIRECTIONS)
+    start = ca.DM(np.hstack([np.eye(6), np.zeros((6, DIRECTIONS))]))
+    _, _, angles, derivatives = rows(x0, start, u_rows, h_rows, *_per_row(p, k_m, tl, d))
     segment = ca.Function(
-        "identify_segment", [x0, u_rows, h_rows, p, k_m, tl], [angles, derivatives]
+        "identify_segment",
+        [x0, u_rows, h_rows, p, k_m, tl, d],
+        [angles, derivatives],
+        [*_SEGMENT_INPUTS, "D"],
+        ["angles", "derivatives"],
     )
     return compile_cached(segment)
 
 
-@functools.lru_cache(maxsize=4)
-def _mapped(count: int) -> ca.Function:
-    return segment_function().map(count, "thread", 2)
+def load_fit_functions() -> None:
+    """Compile (on a machine's first use) or load the fit's two functions from the cache."""
+    segment_angles_function()
+    segment_function()
+
+
+@functools.lru_cache(maxsize=8)
+def _mapped(count: int, derivatives: bool) -> ca.Function:
+    function = segment_function() if derivatives else segment_angles_function()
+    return function.map(count, "thread", 2)
 
 
 # --- the problem --------------------------------------------------------------------
@@ -348,6 +417,11 @@ class _Segments:
 
     def __len__(self) -> int:
         return len(self.u)
+
+    def every(self, step: int) -> _Segments:
+        """Every ``step``-th segment."""
+        return _Segments(self.u[::step], self.h[::step], self.measured[::step],
+                         self.weight[::step], self.origin[::step])  # fmt: skip
 
 
 def _cut(logs: Sequence[RunLog]) -> _Segments:
@@ -375,17 +449,41 @@ class _Problem:
     def __init__(self, segments: _Segments, params: Params, K_m: float, torque_limit: float,
                  names: Sequence[str], input_kind: str) -> None:  # fmt: skip
         self.segments, self.params, self.names = segments, params, list(names)
+        self._functions: dict[tuple[int, bool], BufferedFunction] = {}
         self.K_m, self.torque_limit = (K_m if input_kind == "voltage" else 1.0), torque_limit
         self.z0 = np.r_[params.vector()[[PARAM_NAMES.index(n) for n in _ENTRIES]], self.K_m]
         # the directions each name moves z in: z = z0 + D (theta - theta0)
-        self.directions = np.zeros((len(_Z), len(self.names)))
+        directions = np.zeros((len(_Z), len(self.names)))
         for j, name in enumerate(self.names):
             for entry in _entries_of(name, params, self.names):
-                self.directions[_Z.index(entry), j] = 1.0
-        self.start = self.z0[np.argmax(self.directions, axis=0)]  # each name's first entry
+                directions[_Z.index(entry), j] = 1.0
+        start = self.z0[np.argmax(directions, axis=0)]  # each name's first entry
+        # The fit's own coordinates: a static torque estimated with the Coulomb one of the
+        # same joints is fitted as its excess over it, bounded below by 0 (breakaway is at
+        # least sliding: a parameter file's rule kept during the fit), theta = T eta.
+        self.to_names = np.eye(len(self.names))
+        self.labels = list(self.names)
+        for j, name in enumerate(self.names):
+            coulomb = name.replace("static", "coulomb")
+            if name.startswith("static") and coulomb in self.names:
+                self.to_names[j, self.names.index(coulomb)] = 1.0
+                self.labels[j] = f"{name} - {coulomb}"
+        self.directions = directions @ self.to_names
+        self.start = np.linalg.solve(self.to_names, start)
         self.lower = np.array([_lower_bound(name) for name in self.names])
         self.upper = np.full(len(self.names), math.inf)
         self._bound_by_breakaway()
+
+    def named(self, eta: np.ndarray) -> np.ndarray:
+        """The names' values of the fit's coordinates ``eta``."""
+        return self.to_names @ eta
+
+    def covariance_in_names(self, covariance: np.ndarray) -> np.ndarray:
+        return self.to_names @ covariance @ self.to_names.T
+
+    def information_in_names(self, information: np.ndarray) -> np.ndarray:
+        inverse = np.linalg.inv(self.to_names)
+        return inverse.T @ information @ inverse
 
     def _bound_by_breakaway(self) -> None:
         """static_i >= coulomb_i (a parameter file's rule) as bounds of the fit, not a check
@@ -423,28 +521,73 @@ class _Problem:
         vector[[PARAM_NAMES.index(n) for n in _ENTRIES]] = z[:-1]
         return vector, float(z[-1])
 
-    def evaluate(self, states: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Residuals (measured - simulated, (n, 3L)), d sim / d state (n, 3L, 6) and
-        d sim / d theta (n, 3L, k), the padding rows weighted 0."""
-        seg, n, rows = self.segments, len(self.segments), SEGMENT_ROWS
+    def subset(self, step: int) -> _Problem:
+        """The same fit on every ``step``-th segment."""
+        subset = copy.copy(self)
+        subset.segments, subset._functions = self.segments.every(step), {}
+        return subset
+
+    def _chunks(self) -> list[slice]:
+        n = len(self.segments)
+        return [slice(i, min(i + CHUNK_SEGMENTS, n)) for i in range(0, n, CHUNK_SEGMENTS)]
+
+    def _call(self, chunk: slice, states: np.ndarray, theta: np.ndarray,
+              directions: np.ndarray | None = None) -> dict[str, np.ndarray]:  # fmt: skip
+        """The compiled function on the segments of ``chunk`` (with the derivatives along
+        ``directions``, (n_z, DIRECTIONS), if given): its outputs, arrays it reuses."""
+        count, derivatives = chunk.stop - chunk.start, directions is not None
+        key = (count, derivatives)
+        if key not in self._functions:  # bound once: binding costs more than a call
+            self._functions[key] = BufferedFunction(_mapped(count, derivatives), count)
+        function, seg = self._functions[key], self.segments
         vector, motor = self.vector(theta)
-        angles, derivatives = _mapped(n)(
-            states.T, seg.u.transpose(2, 0, 1).reshape(3, n * rows),
-            seg.h.reshape(1, n * rows), np.tile(vector[:, None], (1, n)),
-            np.full((1, n), motor), np.full((1, n), self.torque_limit),
-        )  # fmt: skip
-        simulated = np.asarray(angles).reshape(3, n, rows).transpose(1, 2, 0).reshape(n, -1)
-        blocks = np.asarray(derivatives).reshape(3, n, rows, -1).transpose(1, 2, 0, 3)
-        d = blocks.reshape(n, 3 * rows, -1)
-        weight = np.repeat(seg.weight, 3, axis=1)
-        residual = (seg.measured.reshape(n, -1) - simulated) * weight
-        d_state = d[:, :, :6] * weight[:, :, None]
-        d_theta = (d[:, :, 6:] @ self.directions) * weight[:, :, None]
-        return residual, d_state, d_theta
+        inputs = function.inputs
+        inputs["x0"][...] = states[chunk]
+        inputs["u"][...] = seg.u[chunk]
+        inputs["h"][...] = seg.h[chunk].reshape(inputs["h"].shape)
+        inputs["params"][...] = vector
+        inputs["K_m"][...] = motor
+        inputs["torque_limit"][...] = self.torque_limit
+        if directions is not None:
+            inputs["D"][...] = directions.T
+        function()
+        return function.outputs
 
     def simulated(self, states: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        residual, _, _ = self.evaluate(states, theta)
-        return self.segments.measured - residual.reshape(len(self.segments), SEGMENT_ROWS, 3)
+        """The simulated angles (n, L, 3), rad (the padding rows' as they come)."""
+        out = np.empty(self.segments.measured.shape)
+        for chunk in self._chunks():
+            out[chunk] = self._call(chunk, states, theta)["angles"]
+        return out
+
+    def cost(self, states: np.ndarray, theta: np.ndarray) -> float:
+        """The squared error over the logs' rows, rad^2: what a trial step costs."""
+        residual = self.segments.measured - self.simulated(states, theta)
+        return float(np.sum((residual * self.segments.weight[:, :, None]) ** 2))
+
+    def normal(self, states: np.ndarray, theta: np.ndarray) -> _Normal:
+        """The normal equations at (``states``, ``theta``), accumulated `CHUNK_SEGMENTS`
+        segments at a time (memory bounded whatever the logs' length), the names
+        `DIRECTIONS` at a time."""
+        seg, k, rows = self.segments, len(self.names), SEGMENT_ROWS
+        columns = 6 + DIRECTIONS
+        blocks = [self.directions[:, i : i + DIRECTIONS] for i in range(0, max(k, 1), DIRECTIONS)]
+        parts = []
+        for chunk in self._chunks():
+            count = chunk.stop - chunk.start
+            weight = np.repeat(seg.weight[chunk], 3, axis=1)[:, :, None]
+            d_theta = []
+            for block in blocks:
+                padded = np.zeros((len(_Z), DIRECTIONS))
+                padded[:, : block.shape[1]] = block
+                out = self._call(chunk, states, theta, padded)
+                # (count, L, columns, 3) -> (count, 3 L, columns): row k's joints in turn
+                d = out["derivatives"].reshape(count, rows, columns, 3).transpose(0, 1, 3, 2)
+                d = d.reshape(count, 3 * rows, columns) * weight
+                d_theta.append(d[:, :, 6 : 6 + block.shape[1]])
+            residual = (seg.measured[chunk] - out["angles"]).reshape(count, -1) * weight[:, :, 0]
+            parts.append(_Normal.of(residual, d[:, :, :6], np.concatenate(d_theta, axis=2)))
+        return _Normal.joined(parts)
 
 
 def _lower_bound(name: str) -> float:
@@ -463,6 +606,18 @@ class _Normal:
     g_state: np.ndarray  # (n, 6)
     g_theta: np.ndarray  # (k,)
     cost: float
+
+    @classmethod
+    def joined(cls, parts: Sequence[_Normal]) -> _Normal:
+        """The normal equations of the segments of all ``parts``."""
+        return cls(
+            np.concatenate([part.A for part in parts]),
+            np.concatenate([part.B for part in parts]),
+            np.sum([part.C for part in parts], axis=0),
+            np.concatenate([part.g_state for part in parts]),
+            np.sum([part.g_theta for part in parts], axis=0),
+            math.fsum(part.cost for part in parts),
+        )
 
     @classmethod
     def of(cls, residual, d_state, d_theta) -> _Normal:
@@ -491,19 +646,22 @@ def _diagonal(blocks: np.ndarray) -> np.ndarray:
     return np.einsum("sii->si", blocks)[:, :, None] * np.eye(blocks.shape[-1])
 
 
-Progress = Callable[[int, float], None]
+#: (iteration, RMS residual rad, the part fitted: "" for every row, else which).
+Progress = Callable[[int, float, str], None]
 
 
 Fitted = tuple[np.ndarray, np.ndarray, "_Normal", int, bool]
 
 
 def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
-         progress: Progress | None = None, convergence: float = CONVERGENCE) -> Fitted:  # fmt: skip
+         progress: Progress | None = None, convergence: float = CONVERGENCE,
+         part: str = "") -> Fitted:  # fmt: skip
     """Levenberg-Marquardt on the segments' states (and the parameters if ``free``) until
     a step lowers the squared error by less than ``convergence`` of it: the states, the
-    parameters, the normal equations there, iterations, converged."""
+    parameters, the normal equations there, iterations, converged. ``part`` names the
+    segments fitted, for ``progress``."""
     rows = float(np.sum(problem.segments.weight)) * 3
-    normal = _Normal.of(*problem.evaluate(states, theta))
+    normal = problem.normal(states, theta)
     if not math.isfinite(normal.cost):
         raise IdentificationError(
             "the plant's simulation is not finite from the starting guess: a segment left the "
@@ -526,22 +684,23 @@ def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
             # the states' step for the parameters' step as taken (a bound may have cut it)
             g = normal.g_state - np.einsum("sij,j->si", normal.B, trial_theta - theta)
             step_states = np.einsum("sij,sj->si", inverse, g)
-            trial = _Normal.of(*problem.evaluate(states + step_states, trial_theta))
-            if math.isfinite(trial.cost) and trial.cost <= normal.cost:
+            trial_cost = problem.cost(states + step_states, trial_theta)
+            if math.isfinite(trial_cost) and trial_cost <= normal.cost:
                 break
             damping *= 4.0
             if damping > 1e12:
-                if math.isfinite(trial.cost):  # no step lowers it: at the minimum
+                if math.isfinite(trial_cost):  # no step lowers it: at the minimum
                     return states, theta, normal, iteration, True
                 raise IdentificationError(
                     "the fit diverged: every step leaves the plant's simulation non-finite; "
                     "start nearer (--params), or estimate fewer names"
                 )
-        decrease = normal.cost - trial.cost
-        states, theta, normal = states + step_states, trial_theta, trial
+        decrease = normal.cost - trial_cost
+        states, theta = states + step_states, trial_theta
+        normal = problem.normal(states, theta)  # the derivatives only where a step landed
         damping = max(damping / 3.0, 1e-9)
         if progress is not None:
-            progress(iteration, math.sqrt(normal.cost / rows))
+            progress(iteration, math.sqrt(normal.cost / rows), part)
         if decrease <= convergence * normal.cost:
             return states, theta, normal, iteration, True
     return states, theta, normal, MAX_ITERATIONS, False
@@ -549,17 +708,19 @@ def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
 
 def _initial_states(robot: Robot, segments: _Segments) -> np.ndarray:
     """Each segment's starting state from its first rows: p by the forward kinematics of
-    the measured angles, p_dot from their slope over the first rows (a line fit)."""
-    states = np.zeros((len(segments), 6))
-    for s in range(len(segments)):
-        rows = min(int(segments.weight[s].sum()), 15)
-        t = np.r_[0.0, np.cumsum(segments.h[s, : rows - 1])]
-        angles = segments.measured[s, :rows]
-        slope = np.polyfit(t, angles, 1)[0]
-        p = robot.fk(angles[0])
-        states[s, :3] = p
-        states[s, 3:] = np.linalg.solve(robot.jacobian(p), slope)
-    return states
+    the measured angles, p_dot from their slope over the first rows (a line fit), all
+    segments in one batch."""
+    rows = np.minimum(segments.weight.sum(axis=1).astype(int), 15)
+    used = (np.arange(15)[None, :] < rows[:, None]).astype(float)  # (n, 15)
+    t = np.concatenate([np.zeros((len(segments), 1)), np.cumsum(segments.h[:, :14], axis=1)], 1)
+    angles = segments.measured[:, :15]
+    t_mean = (t * used).sum(axis=1) / rows
+    a_mean = (angles * used[:, :, None]).sum(axis=1) / rows[:, None]
+    dt = (t - t_mean[:, None]) * used
+    slope = np.einsum("sr,srj->sj", dt, angles - a_mean[:, None, :]) / (dt**2).sum(axis=1)[:, None]
+    p = robot.fk(angles[:, 0])
+    p_dot = np.linalg.solve(robot.jacobian(p), slope[:, :, None])[:, :, 0]
+    return np.hstack([p, p_dot])
 
 
 def identify(
@@ -587,7 +748,9 @@ def identify(
         The driver's limit the logged run had (inf: none).
     holdout : float
         The fraction of each log's rows, at its end, kept out of the fit and scored after.
-    progress : callable (iteration, rms rad), optional
+    progress : callable (iteration, RMS residual rad, part), optional
+        Called after each iteration; ``part`` is "" where the iteration fitted every row,
+        else which segments (a long log's fit starts on an evenly spread subset).
 
     Raises
     ------
@@ -633,17 +796,26 @@ def identify(
         )
     robot = Robot(params)
     problem = _Problem(segments, params, K_m, torque_limit, names, kind)
-    theta = problem.start.copy()
+    eta = problem.start.copy()  # the fit's coordinates (`_Problem.to_names`)
+    # a long log's fit starts from the fit of an evenly spread subset of its segments
+    every = len(segments) // COARSE_SEGMENTS if len(segments) > 2 * COARSE_SEGMENTS else 1
+    first = problem if every == 1 else problem.subset(every)
     states, _, normal, _, _ = _fit(
-        problem,
-        _initial_states(robot, segments),
-        theta,
+        first,
+        _initial_states(robot, first.segments),
+        eta,
         free=False,
         convergence=STATES_CONVERGENCE,
     )
-    _check_information(problem, normal, theta)
-    states, theta, normal, iterations, converged = _fit(problem, states, theta, True, progress)
-    N, _, _ = normal.reduced()
+    _check_information(first, normal, eta)
+    if first is not problem:
+        part = f"the start: one segment in {every}, {len(first.segments)} of {len(segments)}"
+        _, eta, _, _, _ = _fit(first, states, eta, True, progress, part=part)
+        states = _initial_states(robot, segments)
+    states, eta, normal, iterations, converged = _fit(problem, states, eta, True, progress)
+    theta = problem.named(eta)
+    N_eta, _, _ = normal.reduced()
+    N = problem.information_in_names(N_eta)
     dof = rows - needed
     variance = normal.cost / dof
     rank, condition = _rank_and_condition(N)
@@ -656,17 +828,19 @@ def identify(
             "give more logs"
         )
     with np.errstate(invalid="ignore", divide="ignore"):  # NaN where rank deficient: failed
-        inverse = np.full(N.shape, np.nan) if rank < len(names) else np.linalg.inv(N)
-        covariance = variance * inverse
+        inverse = np.full(N.shape, np.nan) if rank < len(names) else np.linalg.inv(N_eta)
+        covariance_eta = variance * inverse
+        covariance = problem.covariance_in_names(covariance_eta)
         errors = np.sqrt(np.diag(covariance))
         correlations = covariance / np.outer(errors, errors)
     estimates = {
         name: Estimate(float(v), float(se), (float(v - Z95 * se), float(v + Z95 * se)),
                        float(start))
-        for name, v, se, start in zip(names, theta, errors, problem.start, strict=True)
+        for name, v, se, start in zip(names, theta, errors, problem.named(problem.start),
+                                      strict=True)
     }  # fmt: skip
     if failure:
-        vector, motor = problem.vector(theta)
+        vector, motor = problem.vector(eta)
         try:
             reached = Params.from_vector(vector, name=f"{params.name}-failed-fit")
         except ParameterError:  # no robot either: the message says enough
@@ -674,7 +848,7 @@ def identify(
         raise FitFailedError(failure, Identification(
             estimates, reached, motor if kind == "voltage" else K_m,
             math.sqrt(normal.cost / rows), math.nan, rank, condition, correlations,
-            iterations, converged, tuple(_fitted_logs(problem, states, theta, fitted_logs,
+            iterations, converged, tuple(_fitted_logs(problem, states, eta, fitted_logs,
                                                       held=False)),
             measurement_floor(fitted_logs),
         ))  # fmt: skip
@@ -690,12 +864,13 @@ def identify(
             IdentificationWarning,
             2,
         )
-    bounds = zip(names, theta, problem.lower, problem.upper, errors, strict=True)
-    for name, value, low, high, error in bounds:
+    errors_eta = np.sqrt(np.diag(covariance_eta))
+    bounds = zip(problem.labels, eta, problem.lower, problem.upper, errors_eta, strict=True)
+    for label, value, low, high, error in bounds:
         for bound, near in ((low, value - low < error), (high, high - value < error)):
             if math.isfinite(bound) and near:
                 warnings.warn(
-                    f"{name} = {value:.4g} is within a standard error ({error:.2g}) of its "
+                    f"{label} = {value:.4g} is within a standard error ({error:.2g}) of its "
                     f"bound {bound:.4g}{_BREAKAWAY if bound == high else ''}, so its interval "
                     "reaches past it: the logs tell little about it, or want a value beyond it "
                     "(the model lacking something, a wrong held value); excite it more, hold "
@@ -703,17 +878,18 @@ def identify(
                     IdentificationWarning,
                     2,
                 )
-    vector, motor = problem.vector(theta)
+    vector, motor = problem.vector(eta)
     try:
         identified = Params.from_vector(vector, name=f"{params.name}-identified")
     except ParameterError as exc:
         hint = (
-            "estimate the static torque with the Coulomb one, or hold both"
+            "estimate the static torque with the Coulomb one of the same joints (static with "
+            "coulomb, static_2 with coulomb_2: the fit then keeps them in order), or hold both"
             if "friction.static" in str(exc)
             else "start nearer (--params of closer values), or estimate fewer names"
         )
         raise IdentificationError(f"the estimates make no robot: {exc}; {hint}") from None
-    logs_out = _fitted_logs(problem, states, theta, fitted_logs, held=False)
+    logs_out = _fitted_logs(problem, states, eta, fitted_logs, held=False)
     rms_holdout = math.nan
     if held_logs:
         held = _Problem(_cut(held_logs), identified, motor, torque_limit, [], kind)
@@ -778,10 +954,11 @@ def run_information(
     segments = _cut([log])
     problem = _Problem(segments, params, K_m, torque_limit, names, log.input_kind)
     starts = np.array([states[first] for _, first in segments.origin])
-    N, _, _ = _Normal.of(*problem.evaluate(starts, problem.start)).reduced()
+    N = problem.information_in_names(problem.normal(starts, problem.start).reduced()[0])
     fisher = N / sigma**2
     rank, condition = _rank_and_condition(N)
-    scale = np.where(problem.start != 0, np.abs(problem.start), 1.0)
+    start = problem.named(problem.start)
+    scale = np.where(start != 0, np.abs(start), 1.0)
     sign, log_det = np.linalg.slogdet(fisher * np.outer(scale, scale))
     return Information(fisher, rank, condition, float(log_det) if sign > 0 else -math.inf)
 
@@ -818,7 +995,7 @@ def _rank_and_condition(N: np.ndarray) -> tuple[int, float]:
 
 def _check_information(problem: _Problem, normal: _Normal, theta: np.ndarray) -> None:
     """Refuse names the logs cannot see, or cannot separate, naming the combination."""
-    names = problem.names
+    names = problem.labels
     N, _, _ = normal.reduced()
     scale = np.sqrt(np.clip(np.diag(N), 0.0, None))
     unseen = [

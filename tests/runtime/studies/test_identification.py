@@ -27,6 +27,7 @@ from maryland import (
     simulate,
 )
 from maryland.runtime.model.params import Friction
+from maryland.runtime.studies import identification
 from maryland.runtime.studies.identification import _entries_of, run_information
 from maryland.runtime.studies.run_log import RunLog, read_log
 
@@ -431,3 +432,44 @@ def test_a_residual_well_above_the_measurement_floor_warns(short_log, truth):
                       r"model misses something"):  # fmt: skip
         wrong = identify([shaken], start, ["m_p", "I_m"], K_m=0.99)
     assert wrong.rms_fit_rad > 2.0 * wrong.measurement_floor_rad
+
+
+def test_a_long_logs_fit_starts_on_a_subset_and_ends_where_the_whole_fit_does(
+    monkeypatch, files, start
+):
+    """A fit of many segments first fits an evenly spread subset, then every row from
+    there (fewer passes over a long log): the same minimum as the fit of every row from the
+    start, to 0.001 standard errors, and the progress says which part each iteration fit.
+    The threshold lowered so that 6 s of log (24 segments) take that path."""
+    log = _log(files / "truth.toml", 3, 6.0)
+    whole = identify([log], start, NAMES, K_m=0.99)
+    monkeypatch.setattr(identification, "COARSE_SEGMENTS", 8)
+    parts: list[str] = []
+    staged = identify([log], start, NAMES, K_m=0.99, progress=lambda i, r, p: parts.append(p))
+    assert parts[0] == "the start: one segment in 3, 8 of 24" and parts[-1] == ""
+    for name in NAMES:
+        one, two = whole.estimates[name], staged.estimates[name]
+        assert abs(one.value - two.value) < 1e-3 * one.standard_error, name
+        assert two.standard_error == pytest.approx(one.standard_error, rel=1e-6)
+
+
+def test_static_and_coulomb_estimated_together_stay_in_order_during_the_fit(tmp_path):
+    """Estimated together, the static torque is fitted as its excess over the Coulomb one,
+    bounded by 0: on a robot with no Stribeck peak (static = Coulomb) the free fit of this
+    log ends with static below Coulomb (before: "the estimates make no robot", after the
+    whole fit); now it ends at the bound, warned, a robot, with the intervals in the
+    names' own terms."""
+    base = Params.preset("maryland")
+    flat = Friction(viscous=0.004, coulomb=0.025, static=0.025, stribeck_velocity=0.05)
+    (tmp_path / "truth.toml").write_text(base.replace(name="flat", friction=flat).to_toml())
+    log = _log(tmp_path / "truth.toml", 1, 2.0)
+    peaked = Friction(viscous=0.004, coulomb=0.02, static=0.03, stribeck_velocity=0.05)
+    start = base.replace(name="start", friction=peaked)
+    with pytest.warns(IdentificationWarning, match=r"static - coulomb = .* within a standard "
+                      r"error .* of its bound 0"):  # fmt: skip
+        result = identify([log], start, ["coulomb", "static"], K_m=0.99)
+    coulomb, static = result.estimates["coulomb"], result.estimates["static"]
+    assert 0.0 <= static.value - coulomb.value < 1e-6
+    assert coulomb.value == pytest.approx(0.025, abs=3 * coulomb.standard_error)
+    assert static.standard_error > coulomb.standard_error > 0  # the excess's error adds
+    assert result.params.friction.breakaway[0] == pytest.approx(static.value)
