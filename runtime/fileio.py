@@ -147,6 +147,24 @@ def writable_folder(path: str | Path, option: str = "--out") -> Path:
     return path
 
 
+def writable_file(path: str | Path, option: str = "--out", example: str | Path = "") -> Path:
+    """Check that ``path`` can be written as one file: not a folder, and its folder is, or
+    can become, one that takes files (`writable_folder`); creates nothing.
+
+    Raises
+    ------
+    OutputError
+        ``path`` is a folder (``example`` names a file to give instead), or its folder
+        cannot take it.
+    """
+    path = Path(path)
+    if path.is_dir():
+        instead = f" (--out {path / example})" if example else ""
+        raise OutputError(f"{option} {path} is a folder: give the file's name{instead}")
+    writable_folder(path.parent, option=f"{option} {path}: the folder")
+    return path
+
+
 #: A template's fields, as its text marks them: @NAME@ (capitals, digits, underscores).
 _FIELD = re.compile(r"@([A-Z][A-Z0-9_]*)@")
 

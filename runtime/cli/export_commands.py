@@ -11,7 +11,7 @@ import numpy as np
 
 from ..choices import ControllerMode
 from ..errors import MarylandError, OutputError
-from ..fileio import atomic_write_bytes, writable_folder
+from ..fileio import atomic_write_bytes, writable_file, writable_folder
 from ..interop.c_export import EXPORTABLE
 from ..interop.fmu import INPUT_KINDS
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
@@ -89,6 +89,7 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
     from ..interop.mjcf import unexported_friction, write_mjcf
 
     params = robot_params(args)
+    writable_file(args.out, example="maryland.xml")
     path = write_mjcf(params, args.out, timestep=args.timestep)
     note = unexported_friction(params)
     if note is not None:
@@ -140,14 +141,9 @@ def cmd_export_fmu(args: argparse.Namespace) -> int:
     from ..interop.fmu import DEFAULT_STEP, build_command, export_fmu, platform_binary
     from ..sim.setup.trajectory import paper_trajectory
 
-    out = Path(args.out)
-    if out.is_dir():
-        raise OutputError(
-            f"--out {out} is a folder: give the FMU's file name, e.g. {out}/robot.fmu"
-        )
+    out = writable_file(args.out, example="robot.fmu")
     if out.suffix != ".fmu":
         raise OutputError(f"--out {out}: an FMU's file name ends in .fmu")
-    writable_folder(out.parent, "--out")
     if args.inputs == "tau" and args.K_m is not None:
         raise MarylandError("--K-m is the voltage inputs' motor constant: add --inputs voltage")
     given = PAPER_MOTOR_CONSTANT if args.K_m is None else args.K_m

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..fileio import atomic_write_bytes, json_bytes, writable_folder
+from ..fileio import atomic_write_bytes, json_bytes, writable_file, writable_folder
 from ..loop.settings import PAPER_MOTOR_CONSTANT
 from ..studies.weight_search import DEFAULT_TUNE_VOLTAGE_LIMIT
 from .options import RUN_OPTIONS, add_robot_options, add_run_options, robot_params, run_spec
@@ -198,12 +198,12 @@ def _print_fit(result: Identification, names: list[str], elapsed: float) -> None
         f"Fisher information rank {result.fisher_rank} of {len(names)}, "
         f"condition {result.fisher_condition:.3g}"
     )
-    print(
-        f"  {'name':<12}{'start':>12}{'estimate':>13}{'std error':>11}  {'95 % interval':<26}unit"
-    )
+    width = max(12, *(len(name) + 1 for name in result.estimates))  # stribeck_velocity_2
+    print(f"  {'name':<{width}}{'start':>12}{'estimate':>13}{'std error':>11}  "
+          f"{'95 % interval':<26}unit")  # fmt: skip
     for name, e in result.estimates.items():
         interval = f"[{e.ci95[0]:.6g}, {e.ci95[1]:.6g}]"
-        print(f"  {name:<12}{e.start:12.6g}{e.value:13.6g}{e.standard_error:11.2g}  "
+        print(f"  {name:<{width}}{e.start:12.6g}{e.value:13.6g}{e.standard_error:11.2g}  "
               f"{interval:<26}{UNITS[name]}")  # fmt: skip
     print("  (the errors and intervals assume the held values exact and the model right: a "
           "wrong held value or a missing effect is not in them)")  # fmt: skip
@@ -212,17 +212,11 @@ def _print_fit(result: Identification, names: list[str], elapsed: float) -> None
 def cmd_excite(args: argparse.Namespace) -> int:
     """Search the candidates, print the information against the reference's, write the
     trajectory file."""
-    from ..errors import OutputError
     from ..studies.excitation import excite
     from ..studies.identification import check_names
 
     spec = run_spec(args, EXCITE_OPTIONS)
-    writable_folder(args.out.parent, option=f"--out {args.out}: the folder")
-    if args.out.is_dir():  # found before the search, not after it
-        raise OutputError(
-            f"--out {args.out} is a folder: excite writes one trajectory file; give its "
-            f"name (--out {args.out / DEFAULT_EXCITATION_FILE})"
-        )
+    writable_file(args.out, example=DEFAULT_EXCITATION_FILE)  # before the search, not after
     run = spec.resolve()
     check_names(args.names, run.robot.params, "voltage", "--names")
     start = time.perf_counter()

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MarylandError
-from ..fileio import writable_folder
+from ..fileio import writable_file, writable_folder
 from ..model.params import Params
 from ..outputs.animation import DEFAULT_FPS, DEFAULT_SPEED
 from ..sim.analysis.margins import DEFAULT_POINTS as DEFAULT_MARGIN_POINTS
@@ -36,6 +36,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     sim.add_argument(
         "--out", type=Path, default=DEFAULT_RUN_FOLDER,
         help=f"output folder (default ./{DEFAULT_RUN_FOLDER})",
+    )  # fmt: skip
+    sim.add_argument(
+        "--no-csv", action="store_true",
+        help="skip results.csv (results.npz holds the same columns; a long run's CSV is large)",
+    )  # fmt: skip
+    sim.add_argument(
+        "--force", action="store_true",
+        help="replace files in --out changed by hand since its run wrote them (else refused)",
     )  # fmt: skip
     plotting = sim.add_mutually_exclusive_group()
     plotting.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -121,20 +129,21 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run the closed loop of the options, write the run's folder and print a summary."""
-    from ..outputs.run_folder import RunFolder, write_results
+    from ..outputs.run_folder import RunFolder, run_file_names, write_results
     from ..outputs.summary import run_summary
     from ..sim.simulate import simulate
 
     spec = run_spec(args)  # every option checked here, before any work
-    RunFolder(args.out).prepare()  # an unwritable --out is found before the work too
+    choices = {"csv": not args.no_csv, "plots": not args.no_plots, "report": args.report}
+    # an unwritable --out, or one holding an edited file, is found before the work too
+    RunFolder(args.out).prepare(run_file_names(**choices), args.force)
     start = time.perf_counter()
     run = spec.resolve()
     result = simulate(run.robot, run.settings)
     linear = run.linear_response(result.t, result.theta_ref[:, 0])
     files = write_results(
-        result, args.out, linear, plots=not args.no_plots, report=args.report,
-        command=args.command_line,
-    )  # fmt: skip
+        result, args.out, linear, **choices, command=args.command_line, force=args.force
+    )
     print("\n".join(run_summary(run, result, files, args.out, time.perf_counter() - start)))
     return 0
 
@@ -183,9 +192,10 @@ def cmd_margins(args: argparse.Namespace) -> int:
 def margins_table(result) -> list[str]:
     """The printed table of `..sim.analysis.margins.Margins`: a row per loop and pose, then the
     least disk margin."""
-    lines = [
-        f"{'t s':>7} {'loop':>4} {'disk':>6} {'gains':>15} {'disk PM':>8} {'PM deg':>8} "
-        f"{'w_c rad/s':>10} {'delay ms':>9} {'all loops':>9}  gain margins"
+    lines = [  # the first line groups the columns: the loop broken, the others closed
+        f"{'':13}{'disk margin of the loop':^31} {'classical margins':^29} {'all loops':>9}",
+        f"{'t s':>7} {'loop':>4} {'alpha':>6} {'gain range':>15} {'PM deg':>8} {'PM deg':>8} "
+        f"{'w_c rad/s':>10} {'delay ms':>9} {'alpha':>9}  gain margins (factors)",
     ]
     for pose in result.poses:
         for k, loop in enumerate(pose.loops):
@@ -234,7 +244,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
         p = np.column_stack([run[f"p_{axis}"] for axis in "xyz"])
         p_ref = np.column_stack([run[f"p_ref_{axis}"] for axis in "xyz"])
     out = args.out or args.results / "animation.gif"
-    writable_folder(out.parent, option=f"--out {out}: the folder")  # before the rendering
+    writable_file(out, example="animation.gif")  # before the rendering
     from tqdm import tqdm
 
     start = time.perf_counter()

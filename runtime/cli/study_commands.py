@@ -260,6 +260,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
         atomic_write_bytes(folder / "robustness.png", failures_chart(result))
     low, high = result.interval
+    when = " or ".join(criterion.text() for criterion in spec.criteria)
+    print(f"a variant fails where {when}, or where its run does not finish")
     print(
         f"failure probability {result.probability:.4g} ({result.failures} of {result.variants} "
         f"variants), 95 % Wilson interval [{low:.4g}, {high:.4g}]"
@@ -268,7 +270,9 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     print(f"influence (|Spearman| with how badly a variant fails): {influence}")
     for row in result.worst[:5]:
         if row["fails"]:
-            print(f"  variant {row['variant']}: {row['failed_by']}")
+            why = row["failed_by"]  # a run's failure, or the criteria it is past
+            shown = ", ".join(why) if isinstance(why, list) else why
+            print(f"  variant {row['variant']}: {shown}")
     print(f"maryland robustness: robustness.json -> {folder}")
     return 0
 
@@ -426,11 +430,13 @@ def _tune_by_weights(args: argparse.Namespace, run, constraints, uncertainty):
 
 def _print_check(check, uncertainty) -> None:
     """The best design's measures against the limits (`DesignCheck`), if any were given."""
+    from ..studies.tuning_constraints import disk_margin_text
+
     if check is None:
         return
     measures = [f"chatter {check.chatter_V:.3g} V"]
     if check.disk_margin is not None:
-        measures.insert(0, f"disk margin {check.disk_margin:.3g}")
+        measures.insert(0, f"disk margin {disk_margin_text(check.disk_margin)}")
     if check.delay_margin_s is not None:
         measures.insert(1, f"delay margin {check.delay_margin_s * 1e3:.3g} ms")
     where = "" if uncertainty is None else f" (the least over its {len(uncertainty)} variants)"

@@ -197,7 +197,7 @@ class Friction:
             if isinstance(value, list | tuple):
                 triple = _triple(name, value, unit)
                 for i, component in enumerate(triple):
-                    _check_number(f"{name}[{i}]", component, unit, bound)
+                    _check_number(f"{name} at joint {i + 1}", component, unit, bound)
             else:  # one number for the three joints
                 _check_number(name, value, unit, bound)
                 triple = (float(value),) * 3

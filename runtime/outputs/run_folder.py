@@ -8,14 +8,16 @@ the settings' hash, the package version and the command line.
 So that a folder never mixes two runs unnoticed, a run is committed in order:
 
 1. the previous manifest is read (a file it does not list, the user's, is
-   never touched);
+   never touched); a file it lists that was changed since (its digest
+   differs: edited by hand), or one this run writes that it does not list, is
+   not replaced: the run is refused before any work, unless ``force``;
 2. the manifest is rewritten with status ``writing``, listing the previous
    run's files (with their digests) and this run's (digest null: being
    written);
 3. every file is written to a temporary name and renamed into place;
 4. the previous run's files that this run did not write are removed, unless
-   one was changed since that run wrote it (its digest differs): then it is
-   the user's now, kept, and a warning says so;
+   one was changed since that run wrote it (with ``force``): then it is the
+   user's now, kept, and a warning says so;
 5. the manifest is rewritten with status ``complete`` and this run's files.
 
 An interrupted run leaves status ``writing`` behind (a reader can tell) and
@@ -44,7 +46,7 @@ import io
 import json
 import os
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -88,23 +90,49 @@ def settings_hash(result: SimulationResult) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def result_files(result: SimulationResult, linear: np.ndarray | None = None) -> dict[str, bytes]:
-    """The data files of a run: file name -> bytes (CSV, NPZ, metrics.json, params.toml)."""
+#: The data files of a run, always written (``results.csv`` unless asked not to).
+CSV_FILE, DATA_FILES = "results.csv", ("results.csv", "results.npz", "metrics.json", "params.toml")
+#: The plots' files (`.plots.render_all`'s names) and the report's.
+PLOT_FILES = (
+    "trajectory_xyz.png", "position_error.png", "theta11_desired.png", "theta11_tracking.png",
+    "joint_errors.png", "voltages.png", "torques.png",
+)  # fmt: skip
+REPORT_FILE = "report.html"
+
+
+def run_file_names(csv: bool = True, plots: bool = True, report: bool = False) -> list[str]:
+    """The files `write_results` writes with these choices (the manifest aside): known
+    before the run, so that a folder that cannot take them is refused before any work."""
+    data = [name for name in DATA_FILES if csv or name != CSV_FILE]
+    return [*data, *(PLOT_FILES if plots else ()), *((REPORT_FILE,) if report else ())]
+
+
+def csv_bytes(table: Mapping[str, np.ndarray]) -> bytes:
+    """``table``'s columns as CSV: a header of the names, each value as the shortest text
+    that reads back to the same double (pyarrow's writer: a million rows in seconds, where
+    NumPy's savetxt formats row by row in Python)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    sink = pa.BufferOutputStream()
+    sink.write((",".join(table) + "\n").encode())  # pyarrow quotes a header it writes
+    options = pa_csv.WriteOptions(include_header=False, quoting_style="none")
+    pa_csv.write_csv(pa.table(dict(table)), sink, options)
+    return sink.getvalue().to_pybytes()
+
+
+def result_files(
+    result: SimulationResult, linear: np.ndarray | None = None, csv: bool = True
+) -> dict[str, bytes]:
+    """The data files of a run: file name -> bytes (`DATA_FILES`: CSV unless ``csv`` is
+    False, NPZ, metrics.json, params.toml)."""
     table = columns(result, linear)
-    text = io.StringIO()
-    np.savetxt(
-        text,
-        np.column_stack(list(table.values())),
-        delimiter=",",
-        header=",".join(table),
-        comments="",
-        fmt="%.10g",
-    )
     binary = io.BytesIO()
     np.savez_compressed(binary, allow_pickle=False, **table)
     metrics = {**result.metrics.record(), "settings": result.settings_record()}
+    files = {CSV_FILE: csv_bytes(table)} if csv else {}
     return {
-        "results.csv": text.getvalue().encode(),
+        **files,
         "results.npz": binary.getvalue(),
         "metrics.json": json_bytes(metrics),
         # the robot of the run: `maryland animate` and the report redraw it from here
@@ -124,24 +152,69 @@ class RunFolder:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
 
-    def prepare(self) -> None:
-        """Check, before any work, that the folder can take a run.
+    def prepare(self, names: Iterable[str] = DATA_FILES, force: bool = False) -> None:
+        """Check, before any work, that the folder can take a run that writes ``names``.
+
+        Parameters
+        ----------
+        names : iterable of str
+            The files the run will write (known before the work: the data files).
+        force : bool
+            Replace files changed by hand (or not the folder's run's) instead of refusing.
 
         Raises
         ------
         OutputError
             The path is a file, the folder holds a sweep, its manifest is not
-            one, or it cannot be created or written to (the OS's reason).
+            one, or it cannot be created or written to (the OS's reason); without
+            ``force``, a file the previous run wrote was changed since (edited by hand),
+            or a file the run would write is there but not the folder's run's.
         """
         if (self.path / SWEEP_RECORD).exists():
             raise OutputError(
                 f"--out {self.path} holds a sweep ({SWEEP_RECORD}): choose another folder"
             )
-        self._previous()  # a manifest that cannot be read is refused now, not at the end
+        previous = self._previous()  # a manifest that cannot be read is refused now
         writable_folder(self.path)
+        if not force:
+            self._refuse_to_replace(previous, names)
+
+    def _refuse_to_replace(self, previous: Mapping[str, str | None], names: Iterable[str]) -> None:
+        """Refuse a run that would replace a file nobody asked it to: one of ``names`` that
+        was changed after the run that wrote it, or that the folder's run did not write.
+        (A changed file the run does not write is kept: `_remove_stale`.)"""
+        names = list(names)
+        edited = [name for name in names if self._changed(name, previous.get(name))]
+        foreign = [name for name in names if name not in previous and (self.path / name).exists()]
+        if edited or foreign:
+            why = (
+                f"{', '.join(edited)} changed after the run that wrote "
+                f"{'them' if len(edited) > 1 else 'it'}"
+                if edited
+                else f"{', '.join(foreign)} {'are' if len(foreign) > 1 else 'is'} not a run's"
+            )
+            raise OutputError(
+                f"--out {self.path}: {why}, and this run would replace "
+                f"{'them' if len(edited or foreign) > 1 else 'it'}: move "
+                f"{'them' if len(edited or foreign) > 1 else 'it'} away, choose another --out, "
+                "or give --force to replace"
+            )
+
+    def _changed(self, name: str, digest: str | None) -> bool:
+        """Whether the previous run's file ``name`` is there and differs from what it wrote."""
+        path = self.path / name
+        return (
+            digest is not None
+            and path.exists()
+            and hashlib.sha256(path.read_bytes()).hexdigest() != digest
+        )
 
     def commit(
-        self, files: Mapping[str, bytes], settings: str, command: str | None = None
+        self,
+        files: Mapping[str, bytes],
+        settings: str,
+        command: str | None = None,
+        force: bool = False,
     ) -> list[Path]:
         """Write ``files`` (name -> bytes) as this folder's run, replacing the previous one.
 
@@ -152,19 +225,25 @@ class RunFolder:
             The run's `settings_hash`.
         command : str, optional
             The command line that reproduces the run.
+        force : bool
+            Replace files changed by hand, or not the folder's run's (else refused: `prepare`).
 
         Returns
         -------
         list of Path
             The files written, in the order given (the manifest last).
         """
-        self.prepare()
+        self.prepare(files, force)
         self.path.mkdir(parents=True, exist_ok=True)
         with self._lock():
-            return self._commit(files, settings, command)
+            return self._commit(files, settings, command, force)
 
-    def _commit(self, files: Mapping[str, bytes], settings: str, command: str | None) -> list[Path]:
+    def _commit(
+        self, files: Mapping[str, bytes], settings: str, command: str | None, force: bool
+    ) -> list[Path]:
         previous = self._previous()  # name -> SHA-256 (None: an interrupted run's)
+        if not force:  # again under the lock: another process may have written meanwhile
+            self._refuse_to_replace(previous, files)
         for name in {*previous, *files, MANIFEST}:  # an interrupted write's temporaries
             for leftover in self.path.glob(f".{glob.escape(name)}.*"):
                 leftover.unlink(missing_ok=True)
@@ -213,11 +292,12 @@ class RunFolder:
         return {} if manifest is None else dict(manifest["files"])
 
     def _remove_stale(self, name: str, digest: str | None) -> None:
-        """Remove a previous run's file, unless it was changed after that run wrote it."""
+        """Remove a previous run's file, unless it was changed after that run wrote it:
+        then it is the user's, kept, and a warning says so."""
         path = self.path / name
         if not path.exists():
             return
-        if digest is not None and hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+        if self._changed(name, digest):
             warnings.warn(
                 f"{path} was changed after the run that wrote it: kept (this run does not "
                 "write it, so it is not this run's)",
@@ -261,6 +341,8 @@ def write_results(
     plots: bool = True,
     report: bool = False,
     command: str | None = None,
+    csv: bool = True,
+    force: bool = False,
 ) -> list[Path]:
     """Write a run's folder (`RunFolder.commit`): data files, plots, optionally the report.
 
@@ -274,13 +356,20 @@ def write_results(
         ``report.html`` (`.report.render_report`), with the plots if drawn.
     command : str, optional
         The command line that reproduces the run (manifest and report).
+    csv : bool
+        ``results.csv`` too (the NPZ holds the same columns).
+    force : bool
+        Replace files changed by hand since the folder's run wrote them, or not its run's
+        (else `OutputError`, nothing written).
 
     Returns
     -------
     list of Path
         The files written, the manifest last.
     """
-    files = result_files(result, linear)
+    folder = RunFolder(out_dir)
+    folder.prepare(run_file_names(csv, plots, report), force)  # before drawing anything
+    files = result_files(result, linear, csv)
     pictures: dict[str, bytes] = {}
     if plots:
         from .plots import render_all  # Matplotlib only when plotting
@@ -290,5 +379,5 @@ def write_results(
     if report:
         from .report import render_report
 
-        files["report.html"] = render_report(result, pictures, command).encode()
-    return RunFolder(out_dir).commit(files, settings_hash(result), command)
+        files[REPORT_FILE] = render_report(result, pictures, command).encode()
+    return folder.commit(files, settings_hash(result), command, force)

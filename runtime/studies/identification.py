@@ -96,6 +96,10 @@ RANK_TOLERANCE, NEAR_CORRELATION = 1e-9, 0.99
 #: segments' states alone at `STATES_CONVERGENCE`; after `MAX_ITERATIONS` it stops
 #: unconverged.
 CONVERGENCE, STATES_CONVERGENCE, MAX_ITERATIONS = 1e-9, 1e-4, 60
+#: Or when a step moved every estimated name by less than this fraction of its standard
+#: error (the next, near Gauss-Newton's quadratic convergence, far less): what ends a long
+#: log's fit, where the squared error's fraction would ask for steps no estimate feels.
+STEP_CONVERGENCE = 0.01
 #: A fit whose RMS residual is above this multiple of the logs' measurement floor warns:
 #: the model misses something the logs hold (a right model leaves 0.99 to 1.0 of it).
 FLOOR_WARNING = 2.0
@@ -663,10 +667,7 @@ def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
     rows = float(np.sum(problem.segments.weight)) * 3
     normal = problem.normal(states, theta)
     if not math.isfinite(normal.cost):
-        raise IdentificationError(
-            "the plant's simulation is not finite from the starting guess: a segment left the "
-            "workspace (check the log's columns and units: angles in rad, inputs in V or N m)"
-        )
+        raise IdentificationError(_non_finite_start(problem, states, theta))
     damping = 1e-3
     for iteration in range(1, MAX_ITERATIONS + 1):
         while True:
@@ -696,14 +697,57 @@ def _fit(problem: _Problem, states: np.ndarray, theta: np.ndarray, free: bool,
                     "start nearer (--params), or estimate fewer names"
                 )
         decrease = normal.cost - trial_cost
+        small = free and _below_standard_errors(normal, trial_theta - theta, rows)
         states, theta = states + step_states, trial_theta
         normal = problem.normal(states, theta)  # the derivatives only where a step landed
         damping = max(damping / 3.0, 1e-9)
         if progress is not None:
             progress(iteration, math.sqrt(normal.cost / rows), part)
-        if decrease <= convergence * normal.cost:
+        if decrease <= convergence * normal.cost or small:
             return states, theta, normal, iteration, True
     return states, theta, normal, MAX_ITERATIONS, False
+
+
+#: A row interval this many times the log's median is a gap (or the times are uneven).
+GAP_FACTOR = 1.5
+
+
+def _non_finite_start(problem: _Problem, states: np.ndarray, theta: np.ndarray) -> str:
+    """Why the plant's simulation is not finite from the starting guess: the first segment
+    that fails, where it is, and the cause its times point to (times in ms, uneven times)
+    before the units of the angles and inputs."""
+    seg = problem.segments
+    failing = ~np.isfinite(problem.simulated(states, theta)).all(axis=(1, 2))
+    s = int(np.argmax(failing))
+    log, first = seg.origin[s]
+    rows = int(seg.weight[s].sum())
+    steps = seg.h[:, :-1][seg.weight[:, 1:] > 0]  # every log's row intervals
+    median, widest = float(np.median(steps)), float(seg.h[s, : rows - 1].max())
+    where = f"log {log + 1}'s rows {first + 1} to {first + rows}"
+    if median > 0.1:
+        cause = (f"its rows are {median:.4g} s apart (the median): times in ms? t must be in s, "
+                 "and the fit steps the plant from row to row")  # fmt: skip
+    elif widest > GAP_FACTOR * median:
+        cause = (
+            f"its rows are up to {widest:.4g} s apart where the logs' median is {median:.4g} s: "
+            "uneven times or a gap, which the fit steps across with the input held; split the "
+            "log at it (a file each side), or resample it evenly"
+        )
+    else:
+        cause = ("a segment left the workspace: check the log's columns and units (angles in "
+                 "rad, inputs in V or N m) and the start's geometry")  # fmt: skip
+    return f"the plant's simulation is not finite from the starting guess on {where}: {cause}"
+
+
+def _below_standard_errors(normal: _Normal, step: np.ndarray, rows: float) -> bool:
+    """Whether ``step`` moves every parameter by less than `STEP_CONVERGENCE` of its
+    standard error (from ``normal``, undamped): further steps would change no estimate."""
+    if not len(step):
+        return False
+    N, _, _ = normal.reduced()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        errors = np.sqrt(np.diag(np.linalg.pinv(N)) * normal.cost / rows)
+    return bool(np.all(np.abs(step) < STEP_CONVERGENCE * errors))
 
 
 def _initial_states(robot: Robot, segments: _Segments) -> np.ndarray:
@@ -771,6 +815,7 @@ def identify(
     check_names(names, params, kind)
     check_holdout(holdout)
     _warn_if_repeated(logs)
+    _warn_if_uneven(logs)
     fitted_logs, held_logs = [], []
     for log in logs:
         keep = len(log) - round(holdout * len(log))
@@ -1044,6 +1089,29 @@ def measurement_floor(logs: Sequence[RunLog]) -> float:
     if not second:
         return math.nan
     return float(np.sqrt(np.mean(np.square(np.concatenate(second))) / 6.0))
+
+
+def _warn_if_uneven(logs: Sequence[RunLog]) -> None:
+    """Warn of rows further apart than `GAP_FACTOR` times a log's median interval: the fit
+    holds each row's input until the next row, which is right for a controller that ran
+    at those times and wrong across rows a logger dropped."""
+    for index, log in enumerate(logs):
+        steps = np.diff(log.t)
+        if not len(steps):
+            continue
+        median = float(np.median(steps))
+        wide = np.flatnonzero(steps > GAP_FACTOR * median)
+        if len(wide):
+            row = int(wide[0]) + 1
+            warnings.warn(
+                f"log {index + 1} ({log.source}): {len(wide)} row interval(s) over "
+                f"{GAP_FACTOR:g}x its median {median:.4g} s, the first {steps[row - 1]:.4g} s "
+                f"before row {row + 1} (t = {log.t[row]:.6g} s): the fit holds each row's input "
+                "until the next; where the logger dropped rows that input is wrong, so split "
+                "the log at the gaps (a file each side)",
+                IdentificationWarning,
+                3,
+            )
 
 
 def _warn_if_repeated(logs: Sequence[RunLog]) -> None:

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..fileio import read_toml
-from ..loop.metrics import METRIC_COLUMNS
+from ..loop.metrics import COLUMN_UNITS, METRIC_COLUMNS, METRICS_BY_NAME
 from .sweep import SweepSpec
 from .sweep_store import load_sweep
 from .variants import invalid_rows_of
@@ -56,6 +56,13 @@ class Criterion:
             raise ParameterError(f"{where}: unknown key {sorted(unknown)[0]}; valid: metric, "
                                  "above, below")  # fmt: skip
         metric = table.get("metric")
+        spec = METRICS_BY_NAME.get(metric) if isinstance(metric, str) else None
+        if spec is not None and metric not in METRIC_COLUMNS:  # metrics.json's name of a list
+            raise ParameterError(
+                f"{where}.metric = {metric!r} is metrics.json's list of {len(spec.columns)}; a "
+                f"sweep's rows hold it per channel: give one of {', '.join(spec.columns)} (a "
+                "criterion each for all)"
+            )
         if metric not in METRIC_COLUMNS:
             raise ParameterError(
                 f"{where}.metric = {metric!r} names no metric; valid: {', '.join(METRIC_COLUMNS)}"
@@ -77,6 +84,13 @@ class Criterion:
 
     def record(self) -> dict[str, object]:
         return {"metric": self.metric, "above" if self.above else "below": self.threshold}
+
+    def text(self, value: float | None = None) -> str:
+        """The failure condition as read, ``metric > threshold`` (or <), with a variant's
+        value if given, in the metric's unit."""
+        unit = COLUMN_UNITS[self.metric]
+        shown = "" if value is None else f" = {value:.4g}"
+        return f"{self.metric}{shown} {'>' if self.above else '<'} {self.threshold:g} {unit}"
 
 
 @dataclass(frozen=True)
@@ -207,9 +221,10 @@ def assess(folder: str | Path, spec: RobustnessSpec) -> Robustness:
         if not finished[k]:
             row["failed_by"] = f"did not finish: {failure[k]}"
         else:
-            row["failed_by"] = [c.metric for c, e in zip(spec.criteria, excess[k], strict=True)
-                                if e > 0.0]  # fmt: skip
-            row.update({c.metric: float(table[c.metric][k].as_py()) for c in spec.criteria})
+            values = {c.metric: float(table[c.metric][k].as_py()) for c in spec.criteria}
+            row.update(values)
+            past = zip(spec.criteria, excess[k], strict=True)
+            row["failed_by"] = [c.text(values[c.metric]) for c, e in past if e > 0.0]
         worst.append(row)
     failures = int(failed.sum())
     return Robustness(

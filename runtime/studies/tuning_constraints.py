@@ -129,6 +129,11 @@ class DesignCheck:
         return not self.violated
 
 
+def disk_margin_text(margin: float) -> str:
+    """A disk margin as printed: five digits (1.0004 is not 1), and 0 named for what it is."""
+    return f"{margin:.5g}" + (" (the frozen loop is unstable at a pose)" if margin == 0 else "")
+
+
 def least_margins(
     robot: Robot, settings: RunSettings, points: int, delay: bool = True
 ) -> tuple[float, float]:
@@ -179,7 +184,7 @@ def check_design(
     if constraints.min_disk_margin is not None and disk is not None:
         low = constraints.min_disk_margin
         if disk < low:
-            violated.append(f"disk margin {disk:.3g} < {low:g}")
+            violated.append(f"disk margin {disk_margin_text(disk)} < {low:g}")
         shortfall += max(0.0, (low * (1 + aim) - disk) / low) ** 2
     if constraints.min_delay_margin_s is not None and delay is not None:
         low = constraints.min_delay_margin_s

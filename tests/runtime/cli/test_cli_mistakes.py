@@ -108,6 +108,24 @@ def test_a_bad_tuning_limit_is_refused_before_the_search(tmp_path, args, message
     assert result.stdout == "" and not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize(
+    ("command", "example"),
+    [(["export-mjcf"], "maryland.xml"), (["export-fmu"], "robot.fmu"),
+     (["excite", "--names", "m_p"], "excitation.toml")],
+)  # fmt: skip
+def test_a_one_file_out_names_the_file_to_give_or_the_file_in_the_way(tmp_path, command, example):
+    """Every command that writes one file: a folder given is refused naming a file in it,
+    a file above it is named (before: export-mjcf said only "cannot write ...: File
+    exists"), before any work."""
+    result = run(*command, "--out", str(tmp_path))
+    _one_line_error(result, f"--out {tmp_path} is a folder: give the file's name (--out "
+                    f"{tmp_path / example})")  # fmt: skip
+    (tmp_path / "a_file").write_text("mine\n")
+    result = run(*command, "--out", str(tmp_path / "a_file" / example))
+    _one_line_error(result, f"the folder {tmp_path / 'a_file'} is a file, not a folder")
+    assert result.stdout == "" and (tmp_path / "a_file").read_text() == "mine\n"
+
+
 def test_an_out_that_is_a_file_is_refused(tmp_path):
     (tmp_path / "a_file").write_text("mine\n")
     result = run("simulate", "--out", str(tmp_path / "a_file"))

@@ -134,7 +134,10 @@ def test_friction_table_round_trip_and_defaults(tmp_path, maryland_params):
         ("viscous = -0.1", "friction.viscous = -0.1 N m s/rad must be zero or positive"),
         ("coulomb = 0.02\nstatic = 0.01", "friction.static = 0.01 N m at joint 1 must be >="),
         ("smoothing_velocity = 0", "friction.smoothing_velocity = 0 rad/s must be positive"),
-        ("stribeck_velocity = [0.1, 0.0, 0.1]", "friction.stribeck_velocity[1] = 0.0 rad/s"),
+        (
+            "stribeck_velocity = [0.1, 0.0, 0.1]",
+            "friction.stribeck_velocity at joint 2 = 0.0 rad/s",
+        ),
         ("coulomb = [0.1, 0.2]", "friction.coulomb = [0.1, 0.2] must be a list of three"),
         ("viscous = nan", "friction.viscous = nan must be finite"),
         ("damping = 0.1", "unknown key friction.damping; valid keys here: viscous, coulomb"),

@@ -149,3 +149,52 @@ def test_a_sweep_folder_is_refused(tmp_path, result):
     (tmp_path / "sweep.json").write_text("{}")
     with pytest.raises(OutputError, match=r"holds a sweep \(sweep\.json\): choose another folder"):
         write_results(result, tmp_path, plots=False)
+
+
+def test_a_file_edited_since_its_run_that_the_next_run_writes_is_refused_not_replaced(
+    tmp_path, result
+):
+    """The README's promise, "one edited by hand is kept", for a file the next run writes
+    too (before: metrics.json replaced silently): refused before anything is drawn or
+    written, the edit and the manifest untouched; with force, replaced."""
+    write_results(result, tmp_path, plots=False)
+    metrics = tmp_path / "metrics.json"
+    metrics.write_text('{"mine": "edited"}')
+    manifest = (tmp_path / MANIFEST).read_bytes()
+    with pytest.raises(OutputError, match=r"metrics\.json changed after the run that wrote it, "
+                       r"and this run would replace it: .* --force"):  # fmt: skip
+        write_results(result, tmp_path, plots=True)
+    assert metrics.read_text() == '{"mine": "edited"}'
+    assert (tmp_path / MANIFEST).read_bytes() == manifest
+    assert not (tmp_path / "voltages.png").exists()
+    write_results(result, tmp_path, plots=False, force=True)
+    assert json.loads(metrics.read_text())["steps"] == result.metrics.steps
+
+
+def test_a_file_of_the_same_name_that_is_no_runs_is_refused(tmp_path, result):
+    (tmp_path / "results.csv").write_text("my own log\n")
+    with pytest.raises(OutputError, match=r"results\.csv is not a run's, and this run would "
+                       r"replace it"):  # fmt: skip
+        write_results(result, tmp_path, plots=False)
+    assert (tmp_path / "results.csv").read_text() == "my own log\n"
+    assert write_results(result, tmp_path, plots=False, csv=False)  # not written: no conflict
+    assert (tmp_path / "results.csv").read_text() == "my own log\n"
+
+
+def test_the_plots_names_are_the_ones_a_folder_is_checked_for(result):
+    from maryland.runtime.outputs.plots import render_all
+
+    assert sorted(render_all(result)) == sorted(run_folder.PLOT_FILES)
+
+
+def test_the_csv_reads_back_to_the_npz_bit_for_bit(tmp_path, result):
+    """Shortest round-trip text (before: 10 significant digits), the same columns."""
+    import numpy as np
+
+    write_results(result, tmp_path, plots=False)
+    header = (tmp_path / "results.csv").read_text().split("\n", 1)[0].split(",")
+    table = np.loadtxt(tmp_path / "results.csv", delimiter=",", skiprows=1)
+    with np.load(tmp_path / "results.npz") as npz:
+        assert header == list(npz.files)
+        for k, name in enumerate(header):
+            assert np.array_equal(table[:, k], npz[name]), name

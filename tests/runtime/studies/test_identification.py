@@ -272,7 +272,8 @@ def test_cli_excite_refuses_a_bad_speed_and_an_unknown_name(tmp_path):
     assert not out.exists()
     result = run_cli("excite", "--names", "m_p", "--out", str(tmp_path))  # before the search
     assert result.returncode == 2 and result.stdout == ""
-    assert f"--out {tmp_path} is a folder: excite writes one trajectory file" in result.stderr
+    instead = f"give the file's name (--out {tmp_path / 'excitation.toml'})"
+    assert f"--out {tmp_path} is a folder: {instead}" in result.stderr
 
 
 def test_an_estimate_pushed_past_its_bound_warns_what_to_do(files):
@@ -473,3 +474,25 @@ def test_static_and_coulomb_estimated_together_stay_in_order_during_the_fit(tmp_
     assert coulomb.value == pytest.approx(0.025, abs=3 * coulomb.standard_error)
     assert static.standard_error > coulomb.standard_error > 0  # the excess's error adds
     assert result.params.friction.breakaway[0] == pytest.approx(static.value)
+
+
+def test_times_in_ms_and_uneven_times_are_named_for_what_they_are(short_log, start):
+    """A log whose simulation fails from the start names its rows and the cause its times
+    show (before: "a segment left the workspace (check ... angles in rad, inputs in V)"):
+    times in ms. Every other row missing from the first second (2 ms steps in a 1 ms log)
+    fits, but holds the wrong inputs there: warned with the first gap (before: only the
+    residual's warning, which does not say why)."""
+    in_ms = RunLog("ms", short_log.t * 1e3, short_log.inputs, "voltage", short_log.theta,
+                   short_log.angle_columns, ())  # fmt: skip
+    with pytest.raises(IdentificationError, match=r"rows 1 to 250: its rows are 1 s apart .*"
+                       r"times in ms\? t must be in s"):  # fmt: skip
+        identify([in_ms], start, ["m_p"], K_m=0.99)
+    keep = np.ones(len(short_log), dtype=bool)
+    keep[:1000:2] = False
+    thinned = RunLog("thinned", short_log.t[keep], short_log.inputs[keep], "voltage",
+                     short_log.theta[keep], short_log.angle_columns, ())  # fmt: skip
+    with pytest.warns(IdentificationWarning, match=r"x the logs' measurement floor"):
+        with pytest.warns(IdentificationWarning, match=r"log 1 \(thinned\): 499 row "
+                          r"interval\(s\) over 1\.5x its median 0\.001 s, the first 0\.002 "
+                          r"s before row 2 .* split the log at the gaps"):  # fmt: skip
+            identify([thinned], start, ["m_p"], K_m=0.99)

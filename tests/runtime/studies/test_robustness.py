@@ -100,6 +100,11 @@ def test_the_failures_are_the_rows_past_the_criterion(tmp_path, study):
     assert [f["factor"] for f in record["influence"]] == ["K_m", "m_p"]  # the motor decides
     assert (tmp_path / "out" / "robustness.png").stat().st_size > 0
     assert "failure probability" in result.stdout
+    # what "above" means, and each worst variant's value against it (before: "['max_...']")
+    assert "a variant fails where max_position_distance_m > 0.016 m, or where" in result.stdout
+    first = record["worst"][0]
+    shown = f"max_position_distance_m = {first['max_position_distance_m']:.4g} > 0.016 m"
+    assert f"  variant {first['variant']}: {shown}\n" in result.stdout
 
 
 SATURATION_STUDY = """
@@ -170,11 +175,17 @@ def test_a_study_on_dask_is_the_study_here(tmp_path, study):
     [
         (lambda t: t.split("[[criterion]]")[0], "no [[criterion]]"),
         (lambda t: t.replace("max_position_distance_m", "max_error_mm"), "names no metric"),
+        (
+            lambda t: t.replace("max_position_distance_m", "rms_error_rad"),
+            "'rms_error_rad' is "
+            "metrics.json's list of 3; a sweep's rows hold it per channel: give one of rms_error_1,"
+            " rms_error_2, rms_error_3",
+        ),
         (lambda t: t.replace("above = 0.016", "above = 0.016\nbelow = 0.001"), "give one of"),
         (lambda t: t.replace("above = 0.016", "above = nan"), "finite number"),
         (lambda t: t.replace("above = 0.016", "over = 0.016"), "unknown key over"),
     ],
-    ids=["none", "no-metric", "both", "nan", "unknown"],
+    ids=["none", "no-metric", "metrics-json-name", "both", "nan", "unknown"],
 )
 def test_bad_criteria_are_refused_in_one_line(tmp_path, change, message):
     path = tmp_path / "robust.toml"

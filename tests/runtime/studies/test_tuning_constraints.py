@@ -148,3 +148,12 @@ def test_bad_limits_are_refused_by_name(limits, message):
     with pytest.raises(ParameterError) as caught:
         TuningConstraints(**limits)
     assert message in str(caught.value)
+
+
+def test_a_disk_margin_prints_with_the_digits_that_tell_it_from_its_limit():
+    """1.0004 printed "1" beside a limit of 1 (before: .3g); 0 is an unstable frozen loop
+    and says so (before: "misses disk margin 0")."""
+    from maryland.runtime.studies.tuning_constraints import disk_margin_text
+
+    assert disk_margin_text(1.0004) == "1.0004" and disk_margin_text(0.557) == "0.557"
+    assert disk_margin_text(0.0) == "0 (the frozen loop is unstable at a pose)"
