@@ -69,7 +69,7 @@ def main() -> None:
           "noise 1e-4 rad, 1 sample of delay")  # fmt: skip
     loaded = time.perf_counter()
     load_fit_functions()
-    print(f"   the segment function, compiled or loaded from the cache: "
+    print(f"   the fit's two functions, compiled or loaded from the cache: "
           f"{time.perf_counter() - loaded:.1f} s (once per machine and version)")  # fmt: skip
     times, fit = [], None
     for _ in range(REPEATS):

@@ -127,9 +127,10 @@ def cmd_export_c(args: argparse.Namespace) -> int:
         )
     elif not params.has_dynamics:
         print(
-            f"  note: {params.name} has no masses: maryland_default_params holds NAN for them, "
+            f"note: {params.name} has no masses: maryland_default_params holds NAN for them, "
             "so the dynamics return MARYLAND_NOT_FINITE until the caller's struct sets them; "
-            "no example loop"
+            "no example loop",
+            file=sys.stderr,
         )
     else:
         print("  no example loop: it needs forward_dynamics and pid among --functions")

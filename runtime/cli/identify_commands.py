@@ -194,8 +194,9 @@ def _print_fit(result: Identification, names: list[str], elapsed: float) -> None
     print(
         f"  {verdict} in {result.iterations} iterations, {elapsed:.1f} s (segments of "
         f"{SEGMENT_ROWS} rows, each from a fitted state): RMS residual {result.rms_fit_rad:.4g} "
-        f"rad{held} (the logs' measurement floor {result.measurement_floor_rad:.4g} rad); "
-        f"Fisher information rank {result.fisher_rank} of {len(names)}, "
+        f"rad{held} (the logs' measurement floor {result.measurement_floor_rad:.4g} rad"
+        f"{_whiteness_text(result.whiteness)}); Fisher information rank {result.fisher_rank} of "
+        f"{len(names)}, "
         f"condition {result.fisher_condition:.3g}"
     )
     width = max(12, *(len(name) + 1 for name in result.estimates))  # stribeck_velocity_2
@@ -207,6 +208,16 @@ def _print_fit(result: Identification, names: list[str], elapsed: float) -> None
               f"{interval:<26}{UNITS[name]}")  # fmt: skip
     print("  (the errors and intervals assume the held values exact and the model right: a "
           "wrong held value or a missing effect is not in them)")  # fmt: skip
+
+
+def _whiteness_text(whiteness) -> str:
+    """The residuals' whiteness as the summary line says it (`Whiteness`)."""
+    from ..studies.identification import WHITENESS_LAGS
+
+    if whiteness is None:
+        return ""
+    return (f"; the residuals' autocorrelation up to {whiteness.largest:.3f} over "
+            f"{WHITENESS_LAGS} rows, Ljung-Box p = {whiteness.p_value:.2g}")  # fmt: skip
 
 
 def cmd_excite(args: argparse.Namespace) -> int:

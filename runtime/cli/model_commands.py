@@ -131,7 +131,8 @@ def fk(args: argparse.Namespace) -> int:
     if condition > SINGULAR_CONDITION:
         print(
             f"note: a singular pose, cond(J) = {condition:.3g}: here the actuators do not "
-            "determine the platform's motion (or cannot move it in some direction)"
+            "determine the platform's motion (or cannot move it in some direction)",
+            file=sys.stderr,
         )
     return 0
 

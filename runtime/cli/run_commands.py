@@ -184,7 +184,7 @@ def cmd_margins(args: argparse.Namespace) -> int:
                                            ("--noise-std", spec.noise_std)) if value]  # fmt: skip
     if sensing:  # accepted, so that one option string serves simulate, tune and margins
         print(f"note: {' and '.join(sensing)} do not enter the margins: quantisation and "
-              "noise are not in the frozen linear loop")  # fmt: skip
+              "noise are not in the frozen linear loop", file=sys.stderr)  # fmt: skip
     print(f"wrote {', '.join(str(folder / name) for name in written)}")
     return 0
 

@@ -15,6 +15,13 @@ the squared difference of the measured and the simulated angles over every row
 iteration) with exact sensitivities of the discrete RK4 map: CasADi's algorithmic
 differentiation through the generated model, compiled once into the cache.
 
+Whether the model is right. The intervals assume it is (the held values exact, the
+errors the measurement's), so the fit checks what the residuals say: their RMS against the
+logs' measurement floor (`measurement_floor`, from the angles' second differences) and
+their whiteness (`residual_whiteness`, a Ljung-Box test): either one failing warns that the
+model misses something the logs hold. Rows further apart than usual warn too (a logger's
+dropped rows hold the wrong input), as does a log given twice.
+
 What it costs. The segments are independent given the parameters, so the normal
 equations are accumulated `CHUNK_SEGMENTS` segments at a time: time linear in the rows,
 memory bounded. The derivatives are taken along the names' directions only (`DIRECTIONS`
@@ -165,6 +172,8 @@ class Identification:
     measurement_floor_rad : float
         The RMS a right model leaves, estimated from the fitted logs' own angles
         (`measurement_floor`: the encoder's quantisation and the noise).
+    whiteness : Whiteness or None
+        The fitted residuals' autocorrelation and Ljung-Box test (`residual_whiteness`).
     """
 
     estimates: dict[str, Estimate]
@@ -179,10 +188,12 @@ class Identification:
     converged: bool
     logs: tuple[FittedLog, ...]
     measurement_floor_rad: float = math.nan
+    whiteness: Whiteness | None = None
 
     def record(self) -> dict[str, object]:
         """identification.json."""
         return {
+            "residual_whiteness": None if self.whiteness is None else self.whiteness.record(),
             "estimates": {name: e.record() for name, e in self.estimates.items()},
             "K_m": self.K_m,
             "rms_fit_rad": self.rms_fit_rad,
@@ -899,6 +910,20 @@ def identify(
         ))  # fmt: skip
     _warn_if_confounded(names, correlations)
     floor, rms_fit = measurement_floor(fitted_logs), math.sqrt(normal.cost / rows)
+    logs_out = _fitted_logs(problem, states, eta, fitted_logs, held=False)
+    whiteness = residual_whiteness(logs_out)
+    if whiteness.p_value < WHITENESS_ALPHA and whiteness.largest > WHITENESS_RHO:
+        warnings.warn(
+            "the residuals are not white (autocorrelation up to "
+            f"{whiteness.largest:.3f} over {WHITENESS_LAGS} rows, lag 1 "
+            f"{whiteness.autocorrelation[0]:+.3f}; Ljung-Box Q = {whiteness.q:.4g} over "
+            f"{WHITENESS_LAGS} lags of each joint, p = "
+            f"{whiteness.p_value:.2g}): the model misses something the logs hold (a wrong held "
+            "value or geometry, an unmodelled effect), and the intervals, which assume white "
+            "errors, are too narrow",
+            IdentificationWarning,
+            2,
+        )
     if rms_fit > FLOOR_WARNING * floor:
         warnings.warn(
             f"the RMS residual {rms_fit:.4g} rad is {rms_fit / floor:.3g}x the logs' "
@@ -934,7 +959,6 @@ def identify(
             else "start nearer (--params of closer values), or estimate fewer names"
         )
         raise IdentificationError(f"the estimates make no robot: {exc}; {hint}") from None
-    logs_out = _fitted_logs(problem, states, eta, fitted_logs, held=False)
     rms_holdout = math.nan
     if held_logs:
         held = _Problem(_cut(held_logs), identified, motor, torque_limit, [], kind)
@@ -957,7 +981,7 @@ def identify(
     return Identification(
         estimates, identified, motor if kind == "voltage" else K_m,
         math.sqrt(normal.cost / rows), rms_holdout, rank, condition, correlations,
-        iterations, converged, tuple(logs_out), floor,
+        iterations, converged, tuple(logs_out), floor, whiteness,
     )  # fmt: skip
 
 
@@ -1089,6 +1113,52 @@ def measurement_floor(logs: Sequence[RunLog]) -> float:
     if not second:
         return math.nan
     return float(np.sqrt(np.mean(np.square(np.concatenate(second))) / 6.0))
+
+
+#: The lags of the residuals' whiteness test, and the p-value below which it warns if an
+#: autocorrelation is also above `WHITENESS_RHO`: on a long log the test finds the
+#: encoders' own rounding correlated (0.02 at some lags: a deterministic function of the
+#: motion without noise to dither it), where a model error leaves 0.2 and more.
+WHITENESS_LAGS, WHITENESS_ALPHA, WHITENESS_RHO = 10, 1e-3, 0.1
+
+
+@dataclass(frozen=True)
+class Whiteness:
+    """The fitted residuals' whiteness: their autocorrelation at lags 1 .. `WHITENESS_LAGS`
+    rows (the three joints' mean), the Ljung-Box statistic summed over the joints and its
+    p-value (chi-squared with 3 `WHITENESS_LAGS` degrees of freedom). A right model leaves
+    the encoders' and the noise's errors, white (|autocorrelation| about 0.01 on the paper
+    run's log, 0.02 with encoders and no noise); a wrong one a slowly varying error, 0.2 to
+    0.99 at lag 1."""
+
+    autocorrelation: tuple[float, ...]
+    q: float
+    p_value: float
+
+    @property
+    def largest(self) -> float:
+        """The largest |autocorrelation| over the lags."""
+        return max(abs(r) for r in self.autocorrelation)
+
+    def record(self) -> dict[str, object]:
+        return {"autocorrelation": list(self.autocorrelation), "ljung_box_q": self.q,
+                "p_value": self.p_value, "lags": WHITENESS_LAGS}  # fmt: skip
+
+
+def residual_whiteness(logs: Sequence[FittedLog]) -> Whiteness:
+    """The Ljung-Box test of the residuals (measured - fitted) of ``logs``, each joint's
+    over every row back to back (a segment's start joins the previous one's end)."""
+    from scipy.stats import chi2
+
+    residual = np.concatenate([log.measured - log.fitted for log in logs])
+    residual = residual - residual.mean(axis=0)
+    n = len(residual)
+    lags = np.arange(1, WHITENESS_LAGS + 1)
+    power = np.sum(residual**2, axis=0)
+    rho = np.array([np.sum(residual[k:] * residual[:-k], axis=0) / power for k in lags])
+    q = float(n * (n + 2) * np.sum(rho**2 / (n - lags)[:, None]))
+    p_value = float(chi2.sf(q, 3 * WHITENESS_LAGS))
+    return Whiteness(tuple(float(r) for r in rho.mean(axis=1)), q, p_value)
 
 
 def _warn_if_uneven(logs: Sequence[RunLog]) -> None:

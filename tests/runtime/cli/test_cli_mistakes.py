@@ -198,7 +198,7 @@ def test_fk_quotes_the_angles_as_given_and_names_a_singular_pose():
     folded = run("fk", "-90", "-90", "-90")
     assert folded.returncode == 0, folded.stderr
     assert "p = (0.000000000, 0.000000000, 0.082600000) m" in folded.stdout
-    assert "note: a singular pose, cond(J) = " in folded.stdout
+    assert "note: a singular pose, cond(J) = " in folded.stderr
     assert "singular" not in run("fk", "35.25763", "35.25763", "35.25763").stdout
 
 

@@ -271,7 +271,7 @@ def test_the_simulators_sensing_options_are_accepted_and_said_to_leave_margins_a
     sensed = run_cli("margins", *discrete, "--encoder-counts", "4096", "--noise-std", "1e-4",
                      "--out", str(tmp_path / "sensed"))  # fmt: skip
     assert plain.returncode == sensed.returncode == 0, sensed.stderr
-    assert "note: --encoder-counts and --noise-std do not enter the margins" in sensed.stdout
+    assert "note: --encoder-counts and --noise-std do not enter the margins" in sensed.stderr
     records = [json.loads((tmp_path / f / "margins.json").read_text()) for f in ("plain", "sensed")]
     assert records[0] == records[1]
 

@@ -31,6 +31,11 @@ from maryland.runtime.studies import identification
 from maryland.runtime.studies.identification import _entries_of, run_information
 from maryland.runtime.studies.run_log import RunLog, read_log
 
+#: Most fits here hold the friction at the start's values, not the truth's (they test
+#: something else), and their residuals rightly fail the whiteness test: its own tests
+#: turn the warning back on.
+pytestmark = pytest.mark.filterwarnings("ignore:the residuals are not white")
+
 #: The real controller of the logged runs: 1 kHz, 14-bit encoders, noise, one sample late.
 REAL = {
     "mode": "discrete", "rate": 1000.0, "encoder_counts": 2**14, "noise_std": 1e-4,
@@ -429,9 +434,10 @@ def test_a_residual_well_above_the_measurement_floor_warns(short_log, truth):
     wobble = 1e-3 * np.sin(2 * np.pi * 20.0 * short_log.t)[:, None]
     shaken = RunLog("shaken", short_log.t, short_log.inputs, "voltage", short_log.theta + wobble,
                     short_log.angle_columns, ())  # fmt: skip
-    with pytest.warns(IdentificationWarning, match=r"x the logs' measurement floor .* the "
-                      r"model misses something"):  # fmt: skip
-        wrong = identify([shaken], start, ["m_p", "I_m"], K_m=0.99)
+    with pytest.warns(IdentificationWarning, match=r"the residuals are not white"):
+        with pytest.warns(IdentificationWarning, match=r"x the logs' measurement floor .* the "
+                          r"model misses something"):  # fmt: skip
+            wrong = identify([shaken], start, ["m_p", "I_m"], K_m=0.99)
     assert wrong.rms_fit_rad > 2.0 * wrong.measurement_floor_rad
 
 
@@ -496,3 +502,24 @@ def test_times_in_ms_and_uneven_times_are_named_for_what_they_are(short_log, sta
                           r"interval\(s\) over 1\.5x its median 0\.001 s, the first 0\.002 "
                           r"s before row 2 .* split the log at the gaps"):  # fmt: skip
             identify([thinned], start, ["m_p"], K_m=0.99)
+
+
+def test_a_wrong_geometry_under_the_floors_warning_is_caught_by_the_residuals_whiteness(
+    files, truth
+):
+    """b 1 % long, 6 s of the paper run: the residual stays under twice the measurement
+    floor (no warning from it), but what it leaves is a slowly varying error, not the
+    encoders' and the noise's: the Ljung-Box test warns (lag-1 autocorrelation above 0.5),
+    where on the right geometry the residuals are white (|autocorrelation| < 0.05, no
+    warning) and the record holds both."""
+    log = _log(files / "truth.toml", 0, 6.0)
+    start = truth.replace(m_p=0.413, I_m=0.00434)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentificationWarning)
+        right = identify([log], start, ["m_p", "I_m"], K_m=0.99)
+    assert abs(right.whiteness.autocorrelation[0]) < 0.05 and right.whiteness.p_value > 1e-3
+    with pytest.warns(IdentificationWarning, match=r"the residuals are not white .* lag 1 "
+                      r"\+0\.[5-9].*Ljung-Box"):  # fmt: skip
+        wrong = identify([log], start.replace(b=start.b * 1.01), ["m_p", "I_m"], K_m=0.99)
+    assert wrong.rms_fit_rad < 2.0 * wrong.measurement_floor_rad  # the floor alone is silent
+    assert wrong.record()["residual_whiteness"]["p_value"] < 1e-3
