@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:1661c3a30b391a40ae768f92eb875d0c2e38fb31d22a7e527e1a50a881335018
+ * Input hash: sha256:c32e0e30d78656f04ffd9f02a1cebc98affc0f3a0fbb1c7514577134a0b3c354
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

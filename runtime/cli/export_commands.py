@@ -11,7 +11,7 @@ import numpy as np
 
 from ..choices import ControllerMode
 from ..errors import MarylandError, OutputError
-from ..fileio import atomic_write_bytes, writable_file, writable_folder
+from ..fileio import atomic_write_bytes, writable_file
 from ..interop.c_export import EXPORTABLE
 from ..interop.fmu import INPUT_KINDS
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
@@ -60,6 +60,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="fold the robot's parameters into the code as constants (fewer operations; "
         "the functions then ignore their params argument)",
     )  # fmt: skip
+    c_export.add_argument(
+        "--force", action="store_true",
+        help="replace files in --out changed by hand since the export wrote them (else refused)",
+    )  # fmt: skip
     add_run_options(c_export, defaults=EXAMPLE_DEFAULTS)  # the example loop's run
     c_export.set_defaults(func=cmd_export_c)
 
@@ -107,17 +111,23 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
 
 def cmd_export_c(args: argparse.Namespace) -> int:
     """Write the standalone C99 library, and an example closed loop when the robot has masses."""
+    import hashlib
+
     from ..interop.c_export import example_files, export_c
+    from ..outputs.run_folder import RunFolder
 
     spec = run_spec(args)
-    writable_folder(args.out)
+    folder = RunFolder(args.out)
+    folder.prepare(names=(), force=args.force)  # an unwritable --out: before the work
     params = spec.load_params()
     files = export_c(params, bake=args.bake, functions=args.functions)
     example = params.has_dynamics and {"forward_dynamics", "pid"} <= set(args.functions)
     if example:
         files.update(example_files(*_example_loop(spec, params)))
-    for name, data in files.items():
-        atomic_write_bytes(args.out / name, data)
+    # a manifest as a run's folder keeps: the next export replaces these files but refuses,
+    # before writing any, one edited by hand since (an example_loop.c made the user's own)
+    exported = hashlib.sha256(b"".join(files[name] for name in sorted(files))).hexdigest()[:16]
+    folder.commit(files, exported, args.command_line, args.force)
     print(f"maryland export-c: {params.name} -> {args.out}/ ({', '.join(files)})")
     print(f"  build: cc -std=c99 -O2 -Wall -Wextra -Werror -c {args.out}/maryland_export.c")
     if example:

@@ -188,8 +188,8 @@ class RunFolder:
         foreign = [name for name in names if name not in previous and (self.path / name).exists()]
         if edited or foreign:
             why = (
-                f"{', '.join(edited)} changed after the run that wrote "
-                f"{'them' if len(edited) > 1 else 'it'}"
+                f"{', '.join(edited)} changed since maryland wrote "
+                f"{'them' if len(edited) > 1 else 'it'} (by hand?)"
                 if edited
                 else f"{', '.join(foreign)} {'are' if len(foreign) > 1 else 'is'} not a run's"
             )

@@ -200,7 +200,23 @@ def test_the_export_is_reproducible_and_the_command_writes_it(tmp_path, maryland
     for name, data in export_c(maryland_params).items():
         assert (tmp_path / "c" / name).read_bytes() == data
     falcon = run_cli("export-c", "--preset", "falcon", "--out", str(tmp_path / "f"))
-    assert falcon.returncode == 0 and "has no masses" in falcon.stdout
+    assert falcon.returncode == 0 and "note: falcon has no masses" in falcon.stderr
+
+
+def test_an_edited_example_loop_is_kept_unless_forced(tmp_path):
+    """The README's promise for export-c's folder too (before: example_loop.c replaced
+    silently): a second export refuses, writing nothing, while the user's edit stands;
+    --force replaces it; an unedited folder is simply rewritten."""
+    out = tmp_path / "c"
+    assert run_cli("export-c", "--out", str(out)).returncode == 0
+    assert run_cli("export-c", "--out", str(out)).returncode == 0  # nothing edited: rewritten
+    (out / "example_loop.c").write_text("/* my loop */\n")
+    again = run_cli("export-c", "--out", str(out))
+    assert again.returncode == 2 and again.stdout == ""
+    assert "example_loop.c changed since maryland wrote it (by hand?)" in again.stderr
+    assert (out / "example_loop.c").read_text() == "/* my loop */\n"
+    forced = run_cli("export-c", "--out", str(out), "--force")
+    assert forced.returncode == 0 and "int main" in (out / "example_loop.c").read_text()
 
 
 def test_fk_without_a_solution_says_so(tmp_path):

@@ -161,8 +161,8 @@ def test_a_file_edited_since_its_run_that_the_next_run_writes_is_refused_not_rep
     metrics = tmp_path / "metrics.json"
     metrics.write_text('{"mine": "edited"}')
     manifest = (tmp_path / MANIFEST).read_bytes()
-    with pytest.raises(OutputError, match=r"metrics\.json changed after the run that wrote it, "
-                       r"and this run would replace it: .* --force"):  # fmt: skip
+    with pytest.raises(OutputError, match=r"metrics\.json changed since maryland wrote it "
+                       r"\(by hand\?\), and this run would replace it: .* --force"):  # fmt: skip
         write_results(result, tmp_path, plots=True)
     assert metrics.read_text() == '{"mine": "edited"}'
     assert (tmp_path / MANIFEST).read_bytes() == manifest
