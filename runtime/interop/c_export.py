@@ -474,6 +474,13 @@ and, where the export wrote `example_loop.c` (the closed loop of `maryland simul
     cc -std=c99 -O2 -Wall -Wextra -Werror example_loop.c maryland_export.c -lm -o example_loop
     ./example_loop reference.csv > run.csv
 
+Its run is `maryland simulate`'s to rounding, and to the bit (measured on x86-64 with
+glibc) for a robot without friction, encoders included. The friction's exp is this C
+library's here and glibc's 4-lane vector routine in the simulator's step (what keeps its
+builds in step); the two differ in the last bit now and then, and with encoders a count
+that rounds the other way can take the runs apart from there (then compare with the
+encoders off).
+
 `MARYLAND_WITH_<NAME>` in the header says which functions are compiled in.
 
 {_BAKED_NOTE if bake else _STRUCT_NOTE} Every function returns
