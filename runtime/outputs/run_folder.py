@@ -46,6 +46,7 @@ import io
 import json
 import os
 import warnings
+import zipfile
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
@@ -121,19 +122,32 @@ def csv_bytes(table: Mapping[str, np.ndarray]) -> bytes:
     return sink.getvalue().to_pybytes()
 
 
+#: zlib's level for results.npz: the fastest (a 1e6-step run's in 1.9 s, where
+#: savez_compressed's default takes 5.8 s, for 8 % more bytes).
+NPZ_COMPRESSION = 1
+
+
+def npz_bytes(table: Mapping[str, np.ndarray]) -> bytes:
+    """``table``'s columns as a compressed NPZ (what ``np.load`` reads; an array each)."""
+    binary = io.BytesIO()
+    with zipfile.ZipFile(binary, "w", zipfile.ZIP_DEFLATED, compresslevel=NPZ_COMPRESSION) as npz:
+        for name, values in table.items():
+            with npz.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(values), allow_pickle=False)
+    return binary.getvalue()
+
+
 def result_files(
     result: SimulationResult, linear: np.ndarray | None = None, csv: bool = True
 ) -> dict[str, bytes]:
     """The data files of a run: file name -> bytes (`DATA_FILES`: CSV unless ``csv`` is
     False, NPZ, metrics.json, params.toml)."""
     table = columns(result, linear)
-    binary = io.BytesIO()
-    np.savez_compressed(binary, allow_pickle=False, **table)
     metrics = {**result.metrics.record(), "settings": result.settings_record()}
     files = {CSV_FILE: csv_bytes(table)} if csv else {}
     return {
         **files,
-        "results.npz": binary.getvalue(),
+        "results.npz": npz_bytes(table),
         "metrics.json": json_bytes(metrics),
         # the robot of the run: `maryland animate` and the report redraw it from here
         "params.toml": result.params.to_toml().encode(),
