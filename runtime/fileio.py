@@ -22,6 +22,9 @@ from .errors import OutputError, ParameterError
 #: marks one as a sweep's (`.studies.sweep_store`): neither writes into the other's folder.
 RUN_RECORD = "run.json"
 SWEEP_RECORD = "sweep.json"
+#: The manifest of ``export-c``'s files in its folder: its own, so that an export beside a
+#: run (or a run beside an export) replaces only what it wrote itself.
+EXPORT_RECORD = "export.json"
 #: How the JSON files write a float that JSON has no number for.
 JSON_NON_FINITE = {"inf": "inf", "-inf": "-inf", "nan": None}
 

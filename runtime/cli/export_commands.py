@@ -11,7 +11,7 @@ import numpy as np
 
 from ..choices import ControllerMode
 from ..errors import MarylandError, OutputError
-from ..fileio import atomic_write_bytes, writable_file
+from ..fileio import EXPORT_RECORD, atomic_write_bytes, writable_file
 from ..interop.c_export import EXPORTABLE
 from ..interop.fmu import INPUT_KINDS
 from ..interop.mjcf import DEFAULT_TIMESTEP, STABLE_TIMESTEP
@@ -117,7 +117,7 @@ def cmd_export_c(args: argparse.Namespace) -> int:
     from ..outputs.run_folder import RunFolder
 
     spec = run_spec(args)
-    folder = RunFolder(args.out)
+    folder = RunFolder(args.out, manifest=EXPORT_RECORD)
     folder.prepare(names=(), force=args.force)  # an unwritable --out: before the work
     params = spec.load_params()
     files = export_c(params, bake=args.bake, functions=args.functions)

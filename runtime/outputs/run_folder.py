@@ -161,10 +161,14 @@ class RunFolder:
     ----------
     path : Path
         The folder; created by `prepare`.
+    manifest : str
+        The manifest's name: what it lists is this writer's (`MANIFEST` for a run, another
+        for another writer sharing the folder: ``export-c``'s files beside a run's).
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, manifest: str = MANIFEST) -> None:
         self.path = Path(path)
+        self.manifest = manifest
 
     def prepare(self, names: Iterable[str] = DATA_FILES, force: bool = False) -> None:
         """Check, before any work, that the folder can take a run that writes ``names``.
@@ -258,7 +262,7 @@ class RunFolder:
         previous = self._previous()  # name -> SHA-256 (None: an interrupted run's)
         if not force:  # again under the lock: another process may have written meanwhile
             self._refuse_to_replace(previous, files)
-        for name in {*previous, *files, MANIFEST}:  # an interrupted write's temporaries
+        for name in {*previous, *files, self.manifest}:  # an interrupted write's temporaries
             for leftover in self.path.glob(f".{glob.escape(name)}.*"):
                 leftover.unlink(missing_ok=True)
         record = {
@@ -276,7 +280,7 @@ class RunFolder:
                 self._remove_stale(name, digest)
         digests = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
         self._write_manifest({**record, "status": COMPLETE, "files": digests})
-        return [*written, self.path / MANIFEST]
+        return [*written, self.path / self.manifest]
 
     @contextlib.contextmanager
     def _lock(self) -> Iterator[None]:
@@ -321,14 +325,14 @@ class RunFolder:
         path.unlink()
 
     def _read_manifest(self) -> dict | None:
-        path = self.path / MANIFEST
+        path = self.path / self.manifest
         if not path.exists():
             return None
         try:
             manifest = json.loads(path.read_text())
             files = manifest["files"]
             if not isinstance(files, dict) or any(
-                not isinstance(name, str) or Path(name).name != name or name == MANIFEST
+                not isinstance(name, str) or Path(name).name != name or name == self.manifest
                 or not (digest is None or isinstance(digest, str))
                 for name, digest in files.items()
             ):  # fmt: skip
@@ -340,7 +344,7 @@ class RunFolder:
         return manifest
 
     def _write_manifest(self, manifest: dict) -> None:
-        self._write(MANIFEST, json_bytes(manifest))
+        self._write(self.manifest, json_bytes(manifest))
 
     def _write(self, name: str, data: bytes) -> Path:
         path = self.path / name

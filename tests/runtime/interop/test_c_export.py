@@ -219,6 +219,19 @@ def test_an_edited_example_loop_is_kept_unless_forced(tmp_path):
     assert forced.returncode == 0 and "int main" in (out / "example_loop.c").read_text()
 
 
+def test_an_export_beside_a_run_leaves_the_runs_files_and_the_run_the_exports(tmp_path):
+    """export-c and simulate into one folder each replace only their own files (each has
+    its own manifest): an export into a run's folder removed the run's files when they
+    shared run.json."""
+    out = tmp_path / "both"
+    assert run_cli("simulate", "--duration", "0.5", "--no-plots", "--out", str(out)).returncode == 0
+    assert run_cli("export-c", "--out", str(out)).returncode == 0
+    assert run_cli("simulate", "--duration", "0.5", "--no-plots", "--out", str(out)).returncode == 0
+    names = {path.name for path in out.iterdir()}
+    assert {"results.csv", "results.npz", "metrics.json", "run.json"} <= names
+    assert {"maryland_export.c", "example_loop.c", "export.json"} <= names
+
+
 def test_fk_without_a_solution_says_so(tmp_path):
     from maryland import Params as RobotParams
 
