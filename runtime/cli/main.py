@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import shlex
 import signal
@@ -55,6 +56,17 @@ def _one_line_warning(message, category, filename, lineno, line=None) -> str:
     return f"warning: {message}\n"
 
 
+def _announce_to(stream) -> None:
+    """The package's progress notes (a first use's compiles: `logging` INFO of "maryland")
+    as ``note:`` lines on ``stream``, once per process."""
+    logger = logging.getLogger("maryland")
+    if not logger.handlers:
+        handler = logging.StreamHandler(stream)
+        handler.setFormatter(logging.Formatter("note: %(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``maryland`` command."""
     warnings.formatwarning = _one_line_warning
@@ -65,6 +77,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.subparser.error(f"unrecognized arguments: {' '.join(extra)}")
     args.command_line = shlex.join(["maryland", *argv])  # what reproduces the run
     signal.signal(signal.SIGTERM, _terminate)
+    if sys.stderr.isatty():  # someone waits at a terminal: say what a first use compiles
+        _announce_to(sys.stderr)
     try:
         status = int(args.func(args))
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit

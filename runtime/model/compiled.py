@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
@@ -38,6 +39,7 @@ from .manifest import C_SOURCE, SERIALISED, Manifest, load_manifest
 from .point_maps import batched
 
 CFLAGS = ("-O3", "-fPIC", "-shared")
+_log = logging.getLogger(__name__)
 LIBRARY_NAME = "libmaryland_model.so"
 
 #: What the fallback costs (scripts/benchmark.py, section 4, measures it: the VM's
@@ -166,6 +168,12 @@ def compile_source(
             return library  # another process built it while we waited
         fd, tmp_name = tempfile.mkstemp(prefix=".build-", suffix=".so", dir=library.parent)
         os.close(fd)
+        # said where someone listens (the command line at a terminal): a first use's compile
+        # takes seconds to a minute, and a silent wait looks like a hang
+        lanes = [flag.split("=")[1] for flag in flags if flag.startswith("-DMARYLAND_LANES=")]
+        build = f" ({lanes[0]} lanes)" if lanes else ""
+        _log.info("compiling %s%s into the build cache (once per machine and version)",
+                  source.name, build)  # fmt: skip
         try:
             result = subprocess.run(
                 [compiler, *flags, "-o", tmp_name, str(source), *libraries],

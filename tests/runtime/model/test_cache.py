@@ -101,3 +101,26 @@ def test_an_edited_generated_file_is_detected(tmp_path):
         ModelBuildError, match=r"does not match MANIFEST.json \(edited or corrupt\)"
     ):
         load_manifest(tmp_path / "generated").artefact(C_SOURCE)
+
+
+def test_a_first_use_compile_is_said_at_a_terminal(tmp_path):
+    """The command line at a terminal says what a first use compiles (a silent minute
+    looks like a hang: before, nothing); elsewhere nothing is printed (logging's INFO of
+    "maryland", which the command attaches to stderr only at a terminal)."""
+    script = (
+        "import io, sys\n"
+        "from maryland.runtime.cli.main import _announce_to\n"
+        "from maryland.runtime.model.compiled import load_model\n"
+        "said = io.StringIO()\n"
+        "if sys.argv[1] == 'terminal':\n"
+        "    _announce_to(said)\n"
+        "load_model('compiled')\n"
+        "print(repr(said.getvalue()))\n"
+    )
+    for where, expected in (("terminal", "note: compiling maryland_model.c into the build "
+                             "cache (once per machine and version)\n"), ("pipe", "")):  # fmt: skip
+        env = {"MARYLAND_CACHE_DIR": str(tmp_path / where), "PATH": os.environ["PATH"]}
+        done = subprocess.run([sys.executable, "-c", script, where], env=env, text=True,
+                              capture_output=True, timeout=300)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.strip() == repr(expected) and "note:" not in done.stderr
