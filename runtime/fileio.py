@@ -113,6 +113,14 @@ def _output_error(path: Path, exc: OSError) -> OutputError:
     return OutputError(f"cannot write {path}: {exc.strerror or exc}")
 
 
+def is_write_temporary(candidate: Path, name: str) -> bool:
+    """Whether ``candidate`` is a temporary `atomic_output` made for a file called ``name``
+    (an interrupted write's leftover), not a file of the user's such as an editor's
+    ``.name.swp``: ``.name.`` + mkstemp's 8 characters + ``name``'s suffix."""
+    suffix = re.escape(Path(name).suffix)
+    return re.fullmatch(rf"\.{re.escape(name)}\.[a-z0-9_]{{8}}{suffix}", candidate.name) is not None
+
+
 def atomic_write_bytes(path: Path, data: bytes, mode: int = 0o666) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder (`atomic_output`).
 

@@ -53,7 +53,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError
-from ..fileio import RUN_RECORD, SWEEP_RECORD, atomic_write_bytes, json_bytes, writable_folder
+from ..fileio import (
+    RUN_RECORD,
+    SWEEP_RECORD,
+    atomic_write_bytes,
+    is_write_temporary,
+    json_bytes,
+    writable_folder,
+)
 from ..sim.execution.result import SimulationResult
 from ..version import PACKAGE_VERSION
 
@@ -251,7 +258,7 @@ class RunFolder:
         list of Path
             The files written, in the order given (the manifest last).
         """
-        self.prepare(files, force)
+        self.prepare((), force)  # the refusal is checked under the lock, once
         self.path.mkdir(parents=True, exist_ok=True)
         with self._lock():
             return self._commit(files, settings, command, force)
@@ -264,7 +271,8 @@ class RunFolder:
             self._refuse_to_replace(previous, files)
         for name in {*previous, *files, self.manifest}:  # an interrupted write's temporaries
             for leftover in self.path.glob(f".{glob.escape(name)}.*"):
-                leftover.unlink(missing_ok=True)
+                if is_write_temporary(leftover, name):  # not an editor's .name.swp
+                    leftover.unlink(missing_ok=True)
         record = {
             "maryland_version": PACKAGE_VERSION,
             "settings_hash": settings,

@@ -649,7 +649,10 @@ class _Normal:
         """The parameters' normal matrix with the states eliminated, its right-hand side,
         and the damped states' inverse blocks."""
         A = self.A + damping * _diagonal(self.A) + 1e-30 * np.eye(6)
-        inverse = np.linalg.inv(A)
+        try:
+            inverse = np.linalg.inv(A)
+        except np.linalg.LinAlgError:  # a segment's state unseen undamped: its least squares
+            inverse = np.linalg.pinv(A)
         BtAinv = np.einsum("sij,sik->sjk", self.B, inverse)
         N = self.C + damping * np.diag(np.diag(self.C)) - np.einsum("sjk,skl->jl", BtAinv, self.B)
         rhs = self.g_theta - np.einsum("sjk,sk->j", BtAinv, self.g_state)
@@ -756,6 +759,8 @@ def _below_standard_errors(normal: _Normal, step: np.ndarray, rows: float) -> bo
     if not len(step):
         return False
     N, _, _ = normal.reduced()
+    if not np.isfinite(N).all():
+        return False
     with np.errstate(invalid="ignore", divide="ignore"):
         errors = np.sqrt(np.diag(np.linalg.pinv(N)) * normal.cost / rows)
     return bool(np.all(np.abs(step) < STEP_CONVERGENCE * errors))
@@ -855,27 +860,54 @@ def identify(
     eta = problem.start.copy()  # the fit's coordinates (`_Problem.to_names`)
     # a long log's fit starts from the fit of an evenly spread subset of its segments
     every = len(segments) // COARSE_SEGMENTS if len(segments) > 2 * COARSE_SEGMENTS else 1
-    first = problem if every == 1 else problem.subset(every)
-    states, _, normal, _, _ = _fit(
-        first,
-        _initial_states(robot, first.segments),
-        eta,
-        free=False,
-        convergence=STATES_CONVERGENCE,
-    )
-    _check_information(first, normal, eta)
-    if first is not problem:
-        part = f"the start: one segment in {every}, {len(first.segments)} of {len(segments)}"
-        _, eta, _, _, _ = _fit(first, states, eta, True, progress, part=part)
-        states = _initial_states(robot, segments)
+    coarse = None
+    if every > 1:  # what the subset cannot see or fit, every row may: then from the start
+        subset = problem.subset(every)
+        part = f"the start: one segment in {every}, {len(subset.segments)} of {len(segments)}"
+        try:
+            subset_states, _, subset_normal, _, _ = _fit(
+                subset, _initial_states(robot, subset.segments), eta, free=False,
+                convergence=STATES_CONVERGENCE,
+            )  # fmt: skip
+            _check_information(subset, subset_normal, eta)
+            coarse = _fit(subset, subset_states, eta, True, progress, part=part)[1]
+        except IdentificationError:
+            coarse = None
+    if coarse is None:
+        states, _, normal, _, _ = _fit(
+            problem,
+            _initial_states(robot, segments),
+            eta,
+            free=False,
+            convergence=STATES_CONVERGENCE,
+        )
+        _check_information(problem, normal, eta)
+    else:
+        eta, states = coarse, _initial_states(robot, segments)
     states, eta, normal, iterations, converged = _fit(problem, states, eta, True, progress)
     theta = problem.named(eta)
     N_eta, _, _ = normal.reduced()
     N = problem.information_in_names(N_eta)
     dof = rows - needed
     variance = normal.cost / dof
-    rank, condition = _rank_and_condition(N)
-    failure = _inseparable(names, N, theta, "at the fit's end, ") if rank < len(names) else ""
+    try:
+        with np.errstate(invalid="raise", over="raise", divide="raise"):
+            if not np.isfinite(N).all():
+                raise FloatingPointError("not finite")
+            rank, condition = _rank_and_condition(N)
+            failure = (
+                _inseparable(names, N, theta, "at the fit's end, ") if rank < len(names) else ""
+            )
+    except (np.linalg.LinAlgError, FloatingPointError):  # a state or a name so far out
+        # that its sensitivities overflow (a negative diagonal, eigenvalues that do not
+        # converge)
+        rank, condition = 0, math.inf
+        failure = (
+            "the fit ended where the plant's sensitivities are not finite (a segment's state "
+            "or a name far out): its estimates are no fit; start nearer (--params of closer "
+            "values), or estimate fewer names"
+        )
+        N_eta = np.full(N_eta.shape, np.nan)
     if not (failure or converged):
         failure = (
             f"the fit did not converge in {iterations} iterations (RMS residual "
@@ -914,8 +946,8 @@ def identify(
     whiteness = residual_whiteness(logs_out)
     if whiteness.p_value < WHITENESS_ALPHA and whiteness.largest > WHITENESS_RHO:
         warnings.warn(
-            "the residuals are not white (autocorrelation up to "
-            f"{whiteness.largest:.3f} over {WHITENESS_LAGS} rows, lag 1 "
+            "the residuals are not white (a joint's autocorrelation up to "
+            f"{whiteness.largest:.3f} over {WHITENESS_LAGS} rows, the joints' mean at lag 1 "
             f"{whiteness.autocorrelation[0]:+.3f}; Ljung-Box Q = {whiteness.q:.4g} over "
             f"{WHITENESS_LAGS} lags of each joint, p = "
             f"{whiteness.p_value:.2g}): the model misses something the logs hold (a wrong held "
@@ -1125,8 +1157,9 @@ WHITENESS_LAGS, WHITENESS_ALPHA, WHITENESS_RHO = 10, 1e-3, 0.1
 @dataclass(frozen=True)
 class Whiteness:
     """The fitted residuals' whiteness: their autocorrelation at lags 1 .. `WHITENESS_LAGS`
-    rows (the three joints' mean), the Ljung-Box statistic summed over the joints and its
-    p-value (chi-squared with 3 `WHITENESS_LAGS` degrees of freedom). A right model leaves
+    rows (the three joints' mean; `largest` any joint's), the Ljung-Box statistic summed
+    over the joints and its p-value (chi-squared with 3 `WHITENESS_LAGS` degrees of
+    freedom). A right model leaves
     the encoders' and the noise's errors, white (|autocorrelation| about 0.01 on the paper
     run's log, 0.02 with encoders and no noise); a wrong one a slowly varying error, 0.2 to
     0.99 at lag 1."""
@@ -1134,15 +1167,13 @@ class Whiteness:
     autocorrelation: tuple[float, ...]
     q: float
     p_value: float
-
-    @property
-    def largest(self) -> float:
-        """The largest |autocorrelation| over the lags."""
-        return max(abs(r) for r in self.autocorrelation)
+    #: The largest |autocorrelation| of any joint at any lag (one joint's error is not
+    #: diluted by the others' white ones).
+    largest: float
 
     def record(self) -> dict[str, object]:
-        return {"autocorrelation": list(self.autocorrelation), "ljung_box_q": self.q,
-                "p_value": self.p_value, "lags": WHITENESS_LAGS}  # fmt: skip
+        return {"autocorrelation": list(self.autocorrelation), "largest": self.largest,
+                "ljung_box_q": self.q, "p_value": self.p_value, "lags": WHITENESS_LAGS}  # fmt: skip
 
 
 def residual_whiteness(logs: Sequence[FittedLog]) -> Whiteness:
@@ -1158,7 +1189,8 @@ def residual_whiteness(logs: Sequence[FittedLog]) -> Whiteness:
     rho = np.array([np.sum(residual[k:] * residual[:-k], axis=0) / power for k in lags])
     q = float(n * (n + 2) * np.sum(rho**2 / (n - lags)[:, None]))
     p_value = float(chi2.sf(q, 3 * WHITENESS_LAGS))
-    return Whiteness(tuple(float(r) for r in rho.mean(axis=1)), q, p_value)
+    return Whiteness(tuple(float(r) for r in rho.mean(axis=1)), q, p_value,
+                     float(np.abs(rho).max()))  # fmt: skip
 
 
 def _warn_if_uneven(logs: Sequence[RunLog]) -> None:

@@ -77,12 +77,16 @@ def test_an_interrupted_run_says_so_and_the_next_run_cleans_up(tmp_path, result,
     assert interrupted["files"]["results.csv"] is None  # being written by the dead run
     assert set(old_pictures) <= set(interrupted["files"])  # the old run's, still listed
 
-    (tmp_path / ".results.csv.k3j2x1.csv").write_bytes(b"0" * 1000)  # a kill mid-write's
+    (tmp_path / ".results.csv.k3j2x1ab.csv").write_bytes(b"0" * 1000)  # a kill mid-write's
     (tmp_path / ".my-notes.txt").write_text("mine")  # not a temporary of the run's
+    # an editor's swap and undo files of a run's file: the user's (before: removed too)
+    (tmp_path / ".params.toml.swp").write_text("vim")
+    (tmp_path / ".results.csv.un~").write_text("vim")
     write_results(result, tmp_path, plots=False)
     assert _manifest(tmp_path)["status"] == "complete"
     assert not list(tmp_path.glob("*.png"))
-    assert [p.name for p in tmp_path.glob(".*")] == [".my-notes.txt"]
+    left = sorted(p.name for p in tmp_path.glob(".*"))
+    assert left == [".my-notes.txt", ".params.toml.swp", ".results.csv.un~"]
 
 
 def test_two_runs_into_one_folder_at_once_leave_the_last_whole(tmp_path, result, monkeypatch):

@@ -523,3 +523,18 @@ def test_a_wrong_geometry_under_the_floors_warning_is_caught_by_the_residuals_wh
         wrong = identify([log], start.replace(b=start.b * 1.01), ["m_p", "I_m"], K_m=0.99)
     assert wrong.rms_fit_rad < 2.0 * wrong.measurement_floor_rad  # the floor alone is silent
     assert wrong.record()["residual_whiteness"]["p_value"] < 1e-3
+
+
+def test_a_fit_that_runs_far_out_fails_with_its_reason_not_a_linear_algebra_error(files):
+    """From a start 2x to 25x off (found by review), the fit runs to states and names whose
+    sensitivities overflow: before, numpy's LinAlgError (an internal error on the command
+    line); now a failed fit saying so."""
+    from maryland import FitFailedError
+
+    log = _log(files / "truth.toml", 3, 4.0)
+    base = Params.preset("maryland")
+    far = Friction(viscous=0.001, coulomb=0.001, static=0.1, stribeck_velocity=0.05)
+    start = base.replace(name="far", m_p=0.9, I_m=0.01, friction=far)
+    with pytest.raises(FitFailedError, match=r"sensitivities are not finite|did not converge|"
+                       r"cannot separate"):  # fmt: skip
+        identify([log], start, ["m_p", "I_m", "viscous", "coulomb", "static"], K_m=0.99)
