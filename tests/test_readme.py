@@ -65,11 +65,19 @@ def test_the_licence_file_is_the_one_pyproject_declares():
     assert (README.parent / "LICENSE").read_text().startswith("MIT License\n")
 
 
-def test_readme_sweep_file_is_a_valid_sweep(tmp_path):
+def test_readme_sweep_file_is_a_valid_sweep_and_the_tours_file(tmp_path):
+    """The "Sweep files" block loads as a sweep, and the tour's scripts/monte-carlo.toml is
+    it (before: the tour named a file a newcomer did not have)."""
     from maryland.runtime.studies.sweep import SweepSpec
 
+    block = _toml_block_after("Sweep files")
+    shipped = (README.parent / "scripts" / "monte-carlo.toml").read_text()
+    assert "maryland sweep scripts/monte-carlo.toml" in README.read_text()
+    header, _, body = shipped.partition("[base]")
+    assert "[base]" + body == block
+    assert all(line.startswith("# ") for line in header.splitlines())
     path = tmp_path / "monte-carlo.toml"
-    path.write_text(_toml_block_after("Sweep files"))
+    path.write_text(block)
     spec = SweepSpec.from_toml(path)
     assert spec.design.size == 1000 and spec.design.names == ["m_p", "K_m"]
     assert spec.settings.controller.voltage_limit == 24.0
