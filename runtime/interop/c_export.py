@@ -474,12 +474,11 @@ and, where the export wrote `example_loop.c` (the closed loop of `maryland simul
     cc -std=c99 -O2 -Wall -Wextra -Werror example_loop.c maryland_export.c -lm -o example_loop
     ./example_loop reference.csv > run.csv
 
-Its run is `maryland simulate`'s to rounding, and to the bit (measured on x86-64 with
-glibc) for a robot without friction, encoders included. The friction's exp is this C
-library's here and glibc's 4-lane vector routine in the simulator's step (what keeps its
-builds in step); the two differ in the last bit now and then, and with encoders a count
-that rounds the other way can take the runs apart from there (then compare with the
-encoders off).
+Its run is `maryland simulate`'s to rounding (measured on x86-64 with glibc: to the bit
+for a robot without friction, encoders included; with friction, to 1e-14 rad without
+encoders). With friction and encoders the two can part where an angle's count rounds the
+other way, after which they differ by a count's worth of voltage: compare such a run
+with the encoders off.
 
 `MARYLAND_WITH_<NAME>` in the header says which functions are compiled in.
 
