@@ -8,16 +8,16 @@ the settings' hash, the package version and the command line.
 So that a folder never mixes two runs unnoticed, a run is committed in order:
 
 1. the previous manifest is read (a file it does not list, the user's, is
-   never touched); a file it lists that was changed since (its digest
-   differs: edited by hand), or one this run writes that it does not list, is
-   not replaced: the run is refused before any work, unless ``force``;
+   never touched); if this run would write a file that was changed since the
+   manifest listed it (its digest differs: edited by hand), or one the
+   manifest does not list, the run is refused before any work, unless ``force``;
 2. the manifest is rewritten with status ``writing``, listing the previous
    run's files (with their digests) and this run's (digest null: being
    written);
 3. every file is written to a temporary name and renamed into place;
 4. the previous run's files that this run did not write are removed, unless
-   one was changed since that run wrote it (with ``force``): then it is the
-   user's now, kept, and a warning says so;
+   one was changed since that run wrote it: then it is the user's now, kept,
+   and a warning says so;
 5. the manifest is rewritten with status ``complete`` and this run's files.
 
 An interrupted run leaves status ``writing`` behind (a reader can tell) and
