@@ -78,15 +78,14 @@ def joint_friction() -> sp.Matrix:
 
 #: The bound of the friction's exp arguments, both laws' (+-40): beyond it tanh is +-1 to
 #: double precision (1 - tanh(20) = 8.5e-18) and the hump exp(-40) = 4.2e-18 of its height,
-#: below half an ulp of the static friction. The whole-run C reads exp(+-40) from a table
-#: and skips a call whose arguments all sit there (`derive.run_c`).
+#: below half an ulp of the static friction.
 EXP_ARGUMENT_LIMIT = 40
 
 
 def smooth_sign(x: sp.Expr) -> sp.Expr:
     """tanh(x), as 1 - 2 / (exp(2 x) + 1) with 2 x clamped to +-`EXP_ARGUMENT_LIMIT`: one
-    exp (libmvec's costs half its tanh, and the scalar build packs the joints' exps into one
-    call), no overflow, and a derivative that stays finite (zero beyond the clamp, where
+    exp (the project's own in the generated C: `..runtime.model.c_printer.OWN_MATHS`), no
+    overflow, and a derivative that stays finite (zero beyond the clamp, where
     tanh's is below 1e-16). Equal to tanh within an absolute 2e-16."""
     half = sp.Rational(EXP_ARGUMENT_LIMIT, 2)
     clamped = sp.Min(sp.Max(x, -half), half)
@@ -96,7 +95,7 @@ def smooth_sign(x: sp.Expr) -> sp.Expr:
 def stribeck_hump(x: sp.Expr) -> sp.Expr:
     """exp(-x^2) with x^2 clamped to `EXP_ARGUMENT_LIMIT`: held at exp(-40) = 4.2e-18
     beyond |x| = 6.3 (so the friction law is exact to below half an ulp of the static
-    friction) and never in libmvec's slow path for underflowing arguments."""
+    friction) and never near exp's underflow."""
     return sp.exp(-sp.Min(x**2, EXP_ARGUMENT_LIMIT))
 
 

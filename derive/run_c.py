@@ -9,14 +9,18 @@ each loop structure, a C function that runs a whole run:
   written once in macros (``T``, ``LOAD``, ``LT``, ``ATAN2``...) that the
   preamble defines for ``MARYLAND_LANES`` = W: W = 1 is plain ``double``
   code, W > 1 uses GCC vector types (W runs in lockstep, one per vector lane)
-  and glibc's vector maths library (libmvec) for sin, cos, atan2 and exp, or
-  scalar libm per lane where it is missing (``MARYLAND_LIBMVEC`` = 0);
+  and glibc's vector maths library (libmvec) for sin, cos and atan2, or
+  scalar libm per lane where it is missing (``MARYLAND_LIBMVEC`` = 0); exp is
+  the project's own (`OWN_MATHS`) everywhere;
 - one reciprocal per denominator that is used more than once, and
   multiplication by the reciprocal of constant denominators (division
   throughput dominates the step);
 - in the scalar build, independent calls of one function (the three limbs'
-  atan2 of an RK4 stage, their sin and cos, the joints' friction exps) packed
-  into one 4-lane libmvec call where AVX2 and libmvec are there;
+  atan2 of an RK4 stage, their sin and cos) packed into one 4-lane libmvec
+  call where AVX2 and libmvec are there;
+- an exact step (`RunFunction.exact`): no contraction, every variable
+  denominator through its reciprocal, and the project's own sin, cos and
+  atan2, so that every build and the C export compute its numbers to the bit;
 - the measurement noise's draws made in the loop, each lane from its seed
   (`NOISE_DRAWS`);
 - the RK4 loop over the steps, the run's metrics (RMS and max joint errors,
@@ -42,17 +46,21 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
-import sympy as sp
 
 from ..runtime.fileio import filled, template
 from ..runtime.loop.layout import Layout
 from ..runtime.loop.metrics import DIVERGED_STEP, RUN_COLUMNS, MetricSpec, Reduction
-from ..runtime.model.c_printer import SCALAR_MACROS, Instruction, read_graph, step_body
-from .dynamics import EXP_ARGUMENT_LIMIT
+from ..runtime.model.c_printer import (
+    OWN_MATHS,
+    SCALAR_MACROS,
+    Instruction,
+    read_graph,
+    step_body,
+)
 
 __all__ = [
-    "Instruction", "RunFunction", "environment_function", "points_function", "read_graph",
-    "render", "step_body",
+    "Instruction", "RunFunction", "environment_function", "macros", "points_function",
+    "read_graph", "render", "step_body",
 ]  # fmt: skip
 
 #: The preamble: the macros of the step bodies for W = MARYLAND_LANES lanes.
@@ -86,13 +94,14 @@ class RunFunction:
         controller's sample flag (``tick``): the run draws each lane's noise from its seed
         at the rows whose tick is not 0 (`NOISE_DRAWS`); None: the step reads no noise.
     exact : bool
-        The same numbers in every build (W = 1, 2, 4, 8): no FMA contraction, and every
-        sin, cos, atan2 and exp through libmvec's 4-lane (AVX2) routines, which the
-        scalar build packs its calls into and the 2- and 8-lane builds call four lanes
-        at a time (their own routines round differently); libm in every build where
-        libmvec is missing. An encoder's rounding makes a run's course depend on the
-        last bit of its angles, so the general step is exact: a sweep's row (the lanes)
-        and ``simulate`` of it (W = 1) agree bit for bit.
+        The same numbers in every build (W = 1, 2, 4, 8, with libmvec or without) and in
+        the C export's functions: no FMA contraction, every division by a variable
+        through its reciprocal (`..runtime.model.c_printer.step_body`), and the
+        project's own exp, sin, cos and atan2 (`OWN_MATHS`; libm's and libmvec's
+        differ in the last bit). An encoder's rounding makes a run's course depend on
+        the last bit of its angles, so the general step is exact: a sweep's row (the
+        lanes), ``simulate`` of it (W = 1) and the export's example loop agree bit for
+        bit.
     """
 
     symbol: str
@@ -220,18 +229,14 @@ def run_function(spec: RunFunction) -> str:
     )  # fmt: skip
     body = step_body(read_graph(step), ("x", "u", "p", "c"), ("x_next", "y"), exact=spec.exact)
     exact = "EXACT_ " if spec.exact else ""
-    # an exact step calls the routines every build shares (EXACT_SIN ...), restored after
-    calls = ("SIN", "COS", "ATAN2", "EXP")
+    # an exact step calls the project's own maths (`OWN_MATHS`), the same in every build
+    calls = ("SIN", "COS", "ATAN2")
     before = after = ""
     if spec.exact:
-        before = (
-            "#if EXACT_CALLS_\n"
-            + "".join(f'#pragma push_macro("{f}")\n#undef {f}\n' for f in calls)
-            + "#define SIN(a) EXACT_SIN(a)\n#define COS(a) EXACT_COS(a)\n"
-            "#define ATAN2(a, b) EXACT_ATAN2(a, b)\n#define EXP(a) EXACT_EXP(a)\n#endif\n"
-        )
-        after = "#if EXACT_CALLS_\n" + "".join(f'#pragma pop_macro("{f}")\n' for f in calls)
-        after += "#endif\n"
+        before = "".join(f'#pragma push_macro("{f}")\n#undef {f}\n' for f in calls)
+        before += "#define SIN(a) sin_own_(a)\n#define COS(a) cos_own_(a)\n"
+        before += "#define ATAN2(a, b) atan2_own_(a, b)\n"
+        after = "".join(f'#pragma pop_macro("{f}")\n' for f in calls)
     noise, draws = "    (void)seeds; /* (this step reads none) */\n", ""
     if spec.noise is not None:
         draws = """  double drawn[W * 3 * NOISE_CHUNK_]; /* each lane's chunk of noise draws */
@@ -315,11 +320,6 @@ def points_function(function: ca.Function, bounded: slice | None = None) -> str:
 NOISE_DRAWS = template(__file__, "noise_draws.c.in")
 
 
-#: exp at the clamps of the friction's exponents (`..dynamics.EXP_ARGUMENT_LIMIT`): the
-#: table's value in every build, and no call where every argument sits at a clamp.
-_LIMITED_EXP = template(__file__, "limited_exp.c.in")
-
-
 def environment_function(symbol: str, step: ca.Function, observation: ca.Function) -> str:
     """C of the Gymnasium environments' step, ``symbol``: n environments
     W at a time, each a lane (`..runtime.loop.graph.build_environment_step` and
@@ -344,15 +344,11 @@ def environment_function(symbol: str, step: ca.Function, observation: ca.Functio
     )
 
 
-def _limited_exp() -> str:
-    """`_LIMITED_EXP` for `..dynamics.EXP_ARGUMENT_LIMIT`, exp of it correctly rounded."""
-    # to 60 digits, far past double's: float() then rounds once, correctly
-    high, low = (float(sp.exp(sign * EXP_ARGUMENT_LIMIT).evalf(60)) for sign in (1, -1))
-    return (
-        _LIMITED_EXP.replace("@LIMIT@", f"{float(EXP_ARGUMENT_LIMIT)!r}")
-        .replace("@HIGH@", high.hex())
-        .replace("@LOW@", low.hex())
-    )
+def macros() -> str:
+    """The preamble's text as every generated file holds it: the macros of the step
+    bodies for ``MARYLAND_LANES`` lanes, the project's maths and the noise's draws."""
+    text = PREAMBLE.replace("@SCALAR_MACROS@", SCALAR_MACROS)
+    return text.replace("@OWN_MATHS@", OWN_MATHS).replace("@NOISE_DRAWS@", NOISE_DRAWS)
 
 
 def render(
@@ -364,9 +360,7 @@ def render(
     """The whole C file: ``preamble`` (the generator's comment), the macros, every run,
     every point map (each with its bounded entries, `points_function`) and, given, the
     environments' step (its C name, the step and the observation: `environment_function`)."""
-    macros = PREAMBLE.replace("@SCALAR_MACROS@", SCALAR_MACROS)
-    macros = macros.replace("@LIMITED_EXP@", _limited_exp()).replace("@NOISE_DRAWS@", NOISE_DRAWS)
     functions = "".join(run_function(spec) for spec in runs)
     maps = "".join(points_function(function, bounded) for function, bounded in point_maps)
     step = environment_function(*environment) if environment is not None else ""
-    return preamble + macros + functions + maps + step
+    return preamble + macros() + functions + maps + step

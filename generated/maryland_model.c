@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:c32e0e30d78656f04ffd9f02a1cebc98affc0f3a0fbb1c7514577134a0b3c354
+ * Input hash: sha256:10fa6f77bd78d6cee8ef48c405f9fc41b40b7d9304f1d8214acf5928c6e1d77a
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    172 instructions

@@ -213,7 +213,7 @@ def _raw_function(
 ) -> str:
     """The SX function as a static C function of plain arrays (column-major, as CasADi's),
     compiled in under ``MARYLAND_WITH_<switch>`` (default its own name; the IK always)."""
-    body = step_body(read_graph(function), inputs, outputs, pack=False)
+    body = step_body(read_graph(function), inputs, outputs, pack=False, exact=True)
     arguments = [f"const double *{name}" for name in inputs] + [
         f"double *{name}" for name in outputs
     ]
@@ -474,11 +474,13 @@ and, where the export wrote `example_loop.c` (the closed loop of `maryland simul
     cc -std=c99 -O2 -Wall -Wextra -Werror example_loop.c maryland_export.c -lm -o example_loop
     ./example_loop reference.csv > run.csv
 
-Its run is `maryland simulate`'s to rounding (measured on x86-64 with glibc: to the bit
-for a robot without friction, encoders included; with friction, to 1e-14 rad without
-encoders). With friction and encoders the two can part where an angle's count rounds the
-other way, after which they differ by a count's worth of voltage: compare such a run
-with the encoders off.
+Its run is `maryland simulate`'s: to the bit where simulate takes its general step
+(measured on x86-64 with 14-bit encoders and delay, with setpoint weights, and with
+friction, encoders and delay), to rounding (1e-9) for the ideal robot and sensors, whose
+step contracts a * b + c. The export computes exp, sin, cos and atan2 with the simulator's
+own routines and divides as it does; both are plain IEEE double operations, so keep the
+compiler from fusing a * b + c into an FMA (`-std=c99` does; GCC's default GNU mode on a
+CPU with FMA does not).
 
 `MARYLAND_WITH_<NAME>` in the header says which functions are compiled in.
 

@@ -6,7 +6,14 @@ is the compiler's; `step_body` prints them as C statements in macros (``T``,
 ``LOAD``, ``STORE``, ``LT``, ``ATAN2``, ...) that the including file defines:
 one reciprocal per denominator used more than once, multiplication by the
 reciprocal of a constant denominator, and optionally independent calls of
-atan2, sin, cos and exp packed into one 4-lane call (``ATAN2_X3(...)``).
+atan2, sin and cos packed into one 4-lane call (``ATAN2_X3(...)``); in an exact
+step, every variable denominator through its reciprocal and no packing.
+
+`OWN_MATHS` is the project's exp, sin, cos and atan2, the same operations in every
+build and in the export: an exact step (a run whose encoders make its course hang on
+the last bit) and the export call them, so both give the same bits on any machine
+whose compiler does not contract a * b + c (libm's and libmvec's routines differ in
+the last bit, and a count can flip on it).
 
 `SCALAR_MACROS` defines them for plain C99 doubles: the standalone C export
 (`..interop.c_export`) includes them as they are, and the whole-run generator
@@ -21,6 +28,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
+
+from ..fileio import template
 
 #: Elementwise operations the printer knows, as the preamble's macro names.
 _MACROS = {
@@ -46,8 +55,16 @@ _MACROS = {
 }
 _ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 
-#: The printed statements' macros for plain C99 doubles (one value per ``T``).
-SCALAR_MACROS = r"""typedef double T;
+#: The project's exp, sin, cos and atan2 on ``T`` (``exp_own_`` ...), given ``SPLAT``,
+#: ``U_``, ``own_bits_``, ``own_double_`` and ``OWN_CHOOSE_``: one text for every build's
+#: exact step and for the C export, so that they agree to the bit where libm's and
+#: libmvec's routines differ in the last (an encoder's count can hang on it).
+OWN_MATHS = template(__file__, "own_maths.c.in")
+
+#: The printed statements' macros for plain C99 doubles (one value per ``T``), and the
+#: project's exp on them.
+SCALAR_MACROS = (
+    r"""typedef double T;
 #define LOAD(a, j) ((a)[j])
 #define STORE(a, j, v) ((a)[j] = (v))
 #define SPLAT(c) (c)
@@ -64,15 +81,32 @@ SCALAR_MACROS = r"""typedef double T;
 #define SQRT(a) sqrt(a)
 #define FABS(a) fabs(a)
 #define SIGN(a) ((a) < 0.0 ? -1.0 : (a) > 0.0 ? 1.0 : (a))
-#define SIN(a) sin(a)
-#define COS(a) cos(a)
-#define ATAN2(a, b) atan2(a, b)
+#define SIN(a) sin_own_(a)
+#define COS(a) cos_own_(a)
+#define ATAN2(a, b) atan2_own_(a, b)
 #define ACOS(a) acos(a)
-#define EXP(a) exp(a)
+#define EXP(a) exp_own_(a)
 #define FLOOR(a) floor(a)
+#include <stdint.h>
+#include <string.h>
+typedef uint64_t U_;
+static inline U_ own_bits_(T d) {
+  U_ u;
+  memcpy(&u, &d, sizeof u);
+  return u;
+}
+static inline T own_double_(U_ u) {
+  T d;
+  memcpy(&d, &u, sizeof d);
+  return d;
+}
+#define OWN_CHOOSE_(m, a, b) ((m) ? (a) : (b))
 """
-#: Calls worth packing into one vector call in the scalar build.
-_PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS, ca.OP_EXP)
+    + OWN_MATHS
+)
+#: Calls worth packing into one vector call in the scalar build (exp is always the
+#: project's own, inline: nothing to pack).
+_PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS)
 _PACK_WIDTH = 4
 _OP_NAMES = {getattr(ca, name): name for name in dir(ca) if name.startswith("OP_")}
 
@@ -128,18 +162,13 @@ def read_graph(function: ca.Function) -> list[Instruction]:
     return program
 
 
-def _packed_groups(
-    program: list[Instruction], singles: bool = False
-) -> tuple[dict[int, list[list[int]]], set[int]]:
+def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]]], set[int]]:
     """Independent calls of one function, packed in groups of up to four.
 
     A call can run anywhere after its arguments are computed and before its
     result is first used; calls whose windows overlap can share one vector
     call. Intervals stabbed greedily at their earliest end (optimal for
     interval stabbing), four at a time.
-
-    ``singles`` packs a call that has no partner too, as a group of one: every call then
-    goes through the vector call (the lanes' maths library), none through libm's.
 
     Returns
     -------
@@ -169,85 +198,12 @@ def _packed_groups(
         while windows:
             end = windows[0][1]
             members = [w for w in windows if w[0] < end][:_PACK_WIDTH]
-            if len(members) > 1 or singles:
+            if len(members) > 1:
                 groups[end].append(sorted(w[2] for w in members))
                 replaced.update(w[2] for w in members)
             for w in members:
                 windows.remove(w)
     return groups, replaced
-
-
-def _gathered(program: list[Instruction]) -> list[Instruction]:
-    """``program`` reordered so that independent calls of one function sit side by side,
-    up to four, and the window packing (`_packed_groups`) packs them: each group is
-    emitted once all its members' arguments are, and the instructions that read a member
-    wait for it; everything else keeps its order. CasADi's order puts each call's first
-    user right after it (a joint's friction exps), so that calls whose arguments are
-    ready together rarely overlap in their windows. The values are the same (SSA); only
-    where the C compiler contracts a * b + c could the order matter, so the printer
-    gathers only exact steps. ``program`` itself where no order packs them."""
-    calls = [n for n, i in enumerate(program) if i.op in _PACKED]
-    if not calls:
-        return program
-    defined = {i.out: n for n, i in enumerate(program) if isinstance(i.out, str)}
-    users: dict[str, list[int]] = collections.defaultdict(list)
-    for n, instruction in enumerate(program):
-        if instruction.op not in (ca.OP_INPUT, ca.OP_CONST):
-            for arg in instruction.args:
-                users[arg].append(n)
-
-    def downstream(n: int) -> set[int]:
-        seen, stack = set(), [n]
-        while stack:
-            for user in users.get(str(program[stack.pop()].out), ()):
-                if user not in seen:
-                    seen.add(user)
-                    stack.append(user)
-        return seen
-
-    group_of: dict[int, tuple[int, ...]] = {}
-    for op in _PACKED:
-        ready = sorted(
-            (max(defined[a] for a in program[n].args), n) for n in calls if program[n].op == op
-        )
-        group: list[int] = []
-        reach: set[int] = set()
-        for _, n in [*ready, (0, -1)]:  # (-1: the end, closing the last group)
-            if n < 0 or len(group) == _PACK_WIDTH or n in reach:
-                group_of.update({member: tuple(group) for member in group})
-                group, reach = [], set()
-            if n >= 0:
-                group.append(n)
-                reach |= downstream(n)
-    emitted: set[str] = set()
-    order: list[Instruction] = []
-
-    def is_ready(n: int) -> bool:
-        instruction = program[n]
-        return instruction.op in (ca.OP_INPUT, ca.OP_CONST) or all(
-            a in emitted for a in instruction.args
-        )
-
-    waiting, done = list(range(len(program))), set()
-    while waiting:
-        rest = []
-        for n in waiting:
-            if n in done:
-                continue
-            members = group_of.get(n, (n,))
-            if all(is_ready(m) for m in members):
-                for m in members:
-                    order.append(program[m])
-                    done.add(m)
-                    out = program[m].out
-                    if isinstance(out, str):
-                        emitted.add(out)
-            else:
-                rest.append(n)
-        if len(rest) == len(waiting):  # two groups wait for each other: no such order
-            return program
-        waiting = rest
-    return order
 
 
 def step_body(
@@ -258,11 +214,11 @@ def step_body(
     exact: bool = False,
 ) -> str:
     """C statements of the step: ``inputs``/``outputs`` name its argument arrays in order;
-    ``pack`` packs independent atan2, sin, cos and exp calls (`_packed_groups`); ``exact``
-    packs the single calls too (``*_X1``), so that the scalar build calls the maths
-    functions the lanes call, after gathering the calls into groups (`_gathered`)."""
-    if pack and exact:
-        program = _gathered(program)
+    ``pack`` packs independent atan2, sin and cos calls (`_packed_groups`); ``exact``
+    divides by every variable through its reciprocal, used once or more: each statement's
+    rounding then depends on the statement alone, so two graphs holding one expression (a
+    run's step and the export's functions) compute it to the same bits (an exact step
+    packs nothing: its maths are the project's own, `OWN_MATHS`)."""
     denominators = collections.Counter(i.args[1] for i in program if i.op == ca.OP_DIV)
     constants = {i.out: i.value for i in program if i.op == ca.OP_CONST}
     # A constant that only ever divides becomes a factor (its reciprocal): not a variable.
@@ -273,7 +229,7 @@ def step_body(
         for k, arg in enumerate(i.args)
         if not (i.op == ca.OP_DIV and k == 1 and arg in constants)
     }
-    groups, replaced = _packed_groups(program, singles=exact) if pack else ({}, set())
+    groups, replaced = _packed_groups(program) if pack and not exact else ({}, set())
     lines: list[str] = []
     reciprocals: set[str] = set()
     for n, instruction in enumerate(program):
@@ -286,7 +242,9 @@ def step_body(
             lines.append(f"{_MACROS[calls[0].op]}_X{len(calls)}({pointers}, {arguments});")
         if n in replaced or (instruction.op == ca.OP_CONST and instruction.out not in read):
             continue
-        lines.append(_statement(instruction, inputs, outputs, denominators, constants, reciprocals))
+        lines.append(
+            _statement(instruction, inputs, outputs, denominators, constants, reciprocals, exact)
+        )
     return "\n".join(f"  {line}" for line in lines)
 
 
@@ -297,6 +255,7 @@ def _statement(
     denominators: collections.Counter,
     constants: dict,
     reciprocals: set[str],
+    exact: bool,
 ) -> str:
     a, out = i.args, i.out
     if i.op == ca.OP_INPUT:
@@ -307,7 +266,7 @@ def _statement(
         return f"const T {out} = SPLAT({i.value!r});"
     if i.op == ca.OP_DIV and a[1] in constants:
         return f"const T {out} = {a[0]} * {1.0 / constants[a[1]]!r};"
-    if i.op == ca.OP_DIV and denominators[a[1]] > 1:
+    if i.op == ca.OP_DIV and (exact or denominators[a[1]] > 1):
         first = a[1] not in reciprocals
         reciprocals.add(a[1])
         share = f"const T r_{a[1]} = 1.0 / {a[1]}; " if first else ""

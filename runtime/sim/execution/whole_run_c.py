@@ -160,7 +160,7 @@ def build_flags(
 
 def shared_libmvec(portable: bool = False) -> bool:
     """Whether a build calls libmvec's AVX2 routines where every build must compute the
-    same bits (an exact step's calls, 4 lanes at a time; the noise's draws: `.noise`):
+    same bits (the noise's draws: `.noise`; an exact step's maths are the project's own):
     wherever the CPU runs them (and libmvec links: `load_run_library`), whatever the
     build's lanes or its own maths."""
     return not portable and libmvec_usable(1)
@@ -613,7 +613,7 @@ def load_run_library(lanes: int) -> RunLibrary | None:
         (w, mvec, portable) for w, mvec, portable in attempts if libmvec_usable(w) or not mvec
     ]
     failures = []
-    unlinked = False  # libmvec would not link: the shared calls go through libm too
+    unlinked = False  # libmvec would not link: the noise's draws go through libm too
     for width, libmvec, portable in attempts:
         try:
             library = _compile(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -242,18 +243,29 @@ def test_fk_without_a_solution_says_so(tmp_path):
     assert status == STATUS_CODES["MARYLAND_FK_NO_SOLUTION"]
 
 
+_FRICTION = str(Path(__file__).resolve().parents[3] / "scripts" / "maryland-friction.toml")
+_SENSED = ["--gains", "10", "16.78", "3", "--derivative-filter", "0.002",
+           "--encoder-counts", "16384"]  # fmt: skip
+
+
 @pytest.mark.parametrize(
-    "words, sensing, weights",
-    [([], {}, (1.0, 1.0)),
-     (["--gains", "10", "16.78", "3", "--encoder-counts", "16384", "--delay-samples", "2",
-       "--derivative-filter", "0.002"],
-      {"encoder_counts": 16384, "delay_samples": 2, "derivative_filter": 0.002}, (1.0, 1.0)),
-     (["--gains", "10", "16.78", "3", "--setpoint-weights", "0.6", "0"], {}, (0.6, 0.0))],
-    ids=["paper", "encoder-and-delay", "setpoint-weights"],
+    "words, sensing, weights, tolerance",
+    [([], {}, (1.0, 1.0), 1e-9),
+     ([*_SENSED, "--delay-samples", "2"],
+      {"encoder_counts": 16384, "delay_samples": 2, "derivative_filter": 0.002}, (1.0, 1.0), 0),
+     (["--gains", "10", "16.78", "3", "--setpoint-weights", "0.6", "0"], {}, (0.6, 0.0), 0),
+     (["--params", _FRICTION, *_SENSED, "--delay-samples", "1"],
+      {"encoder_counts": 16384, "delay_samples": 1, "derivative_filter": 0.002}, (1.0, 1.0), 0)],
+    ids=["paper", "encoder-and-delay", "setpoint-weights", "friction-encoder-and-delay"],
 )  # fmt: skip
-def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing, weights):
-    """The paper run, discrete PID at 1 kHz (and with 14-bit encoders, two samples of
-    delay; with setpoint weights b = 0.6, c = 0): every shared column to 1e-9."""
+def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing, weights, tolerance):
+    """The paper run, discrete PID at 1 kHz, every shared column to 1e-9 (the ideal
+    robot's step contracts a * b + c: to rounding); with 14-bit encoders and two samples
+    of delay, with setpoint weights b = 0.6, c = 0, and on the robot with friction with the
+    encoders and a sample of delay (the general step, exact): to the bit. With friction and
+    encoders the run is open-loop unstable under quantised feedback: before the export
+    and the runs called the same exp, sin, cos and atan2 (`OWN_MATHS`), one ulp at 4 ms
+    grew into a flipped count at 5.4 s and 0.7 V."""
     from maryland import Robot, RunSettings, paper_gains, paper_trajectory, simulate
 
     result = run_cli("export-c", *words, "--out", str(tmp_path))
@@ -268,7 +280,7 @@ def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing, we
     )  # fmt: skip
     (tmp_path / "run.csv").write_text(run.stdout)
     c = np.genfromtxt(tmp_path / "run.csv", delimiter=",", names=True)
-    robot = Robot.preset("maryland")
+    robot = Robot.from_toml(_FRICTION) if _FRICTION in words else Robot.preset("maryland")
     gains = PIDGains(10.0, 16.78, 3.0) if words else paper_gains(robot.params)
     controller = Controller(gains, Sampling(1000.0, **sensing), setpoint_weights=weights)
     expected = simulate(robot, RunSettings(paper_trajectory(), controller))
@@ -280,7 +292,7 @@ def test_the_example_loop_is_maryland_simulate_in_c(tmp_path, words, sensing, we
             [f"{name}_{a}" for a in "xyz"] if name == "p" else [f"{name}_{i}" for i in (1, 2, 3)]
         )
         got = np.column_stack([c[column] for column in columns])
-        assert np.abs(got - values).max() <= 1e-9, name
+        assert np.abs(got - values).max() <= tolerance, name
 
 
 def test_the_pid_refuses_a_bad_config(library):
