@@ -2,9 +2,10 @@
 
 Sketch (CONVENTIONS.md section 4). Each limb has two parallelogram rods of mass m_b,
 each split half at B_i and half at C_i; the input link is a uniform rod m_a
-with rotor inertia I_m. With m_P = m_p + 3 m_b and I_eq = I_m + m_a a^2/3 + m_b a^2:
+with rotor inertia I_m. With m_P = m_p + 3 m_b and I_eq_i = I_m + m_a a_i^2/3 + m_b a_i^2
+(limb i's input link a_i):
 
-    T = 1/2 m_P |p_dot|^2 + 1/2 I_eq sum_i theta1_i_dot^2
+    T = 1/2 m_P |p_dot|^2 + 1/2 sum_i I_eq_i theta1_i_dot^2
     V = -m_P g_vec . p - sum_i (m_a/2 + m_b) g_vec . (A_iB_i in the base frame)
 
 which for g_vec = (0, 0, -g) is the paper's V = m_P g p_z + sum (m_a/2 + m_b) g a
@@ -37,16 +38,17 @@ def platform_mass() -> sp.Expr:
     return P.m_p + 3 * P.m_b
 
 
-def equivalent_inertia() -> sp.Expr:
-    """I_eq = I_m + m_a a^2/3 + m_b a^2, kg m^2, about each actuator axis."""
-    return P.I_m + P.m_a * P.a**2 / 3 + P.m_b * P.a**2
+def equivalent_inertia(limb: int) -> sp.Expr:
+    """I_eq_i = I_m + m_a a_i^2/3 + m_b a_i^2, kg m^2, about limb ``limb``'s (0, 1 or 2)
+    actuator axis."""
+    a = getattr(P, f"a_{limb + 1}")
+    return P.I_m + P.m_a * a**2 / 3 + P.m_b * a**2
 
 
 def kinetic_energy() -> sp.Expr:
     """T(q_dot), J."""
-    return (
-        platform_mass() * (p_dot.T * p_dot)[0] / 2
-        + equivalent_inertia() * (theta1_dot.T * theta1_dot)[0] / 2
+    return platform_mass() * (p_dot.T * p_dot)[0] / 2 + sum(
+        equivalent_inertia(i) * rate**2 / 2 for i, rate in enumerate(theta1_dot)
     )
 
 
@@ -56,7 +58,7 @@ def potential_energy() -> sp.Expr:
     V = -platform_mass() * (gravity.T * p)[0]
     for i in range(3):
         base_link = kinematics.rotation_z(*limb_directions[i]) * kinematics.input_link_vector(
-            theta1[i]
+            theta1[i], i
         )
         V -= link_mass * (gravity.T * base_link)[0]
     return V

@@ -147,7 +147,8 @@ class _TaskSpace:
             known[sp.sin(angle)], known[sp.cos(angle)] = y / radius, x / radius
             angles.append(ca.atan2(y, x))
             # On the manifold |(w_x, w_z)| = L = d + e + b sin(theta3).
-            L = translate(symbols.P.d + symbols.P.e + symbols.P.b * sp.sin(ik.theta3))
+            b_i, d_i, e_i = (getattr(symbols.P, f"{key}_{limb + 1}") for key in "bde")
+            L = translate(d_i + e_i + b_i * sp.sin(ik.theta3))
             known[w[0] ** 2 + w[2] ** 2] = L**2
         self.theta1 = ca.vertcat(*angles)
         q = ca.vertcat(p, self.theta1)
@@ -247,22 +248,26 @@ def build_functions(d: Derivation | None = None) -> list[ca.Function]:
 def _forward_kinematics(d: Derivation, theta1: ca.SX, params: ca.SX) -> ca.Function:
     """Newton on Gamma(p, theta1) = 0 for p, seeded by the three-sphere closed form.
 
-    The seed intersects the spheres |p - Q_i| = b + d + e (exact for d = e = 0)
-    and takes the solution on the +z side of the centres' plane (where the
-    working mode puts the platform). Outputs p and max_i |Gamma_i| after the
+    The seed intersects the spheres |p - Q_i| = R_i = b_i + d_i + e_i (exact for d = e = 0):
+    the point of the centres' plane with the right powers (the circumcentre where the radii
+    are equal), lifted to sphere 1, on the +z side of the plane (where the working mode
+    puts the platform). Outputs p and max_i |Gamma_i| after the
     last step, so the caller can tell convergence from failure.
     """
     translate = SympyToCasadi({**_bind(symbols.theta1, theta1), **_bind(symbols.params, params)})
     Q1, Q2, Q3 = (translate(centre) for centre in d.sphere_centres)
     P = dict(zip(PARAM_NAMES, ca.vertsplit(params), strict=True))
-    radius = P["b"] + P["d"] + P["e"]
+    R1, R2, R3 = (P[f"b_{i}"] + P[f"d_{i}"] + P[f"e_{i}"] for i in (1, 2, 3))
     u, v = Q2 - Q1, Q3 - Q1
     n = ca.cross(u, v)
     n_sq = ca.sumsqr(n)
-    circumcentre = Q1 + (ca.sumsqr(u) * ca.cross(v, n) + ca.sumsqr(v) * ca.cross(n, u)) / (2 * n_sq)
-    height = ca.sqrt(ca.fmax(radius**2 - ca.sumsqr(circumcentre - Q1), 0) / n_sq)
+    # 2 u . (c - Q1) = |u|^2 + R1^2 - R2^2 and the same for v: R1^2 - R2^2 is 0 exactly
+    # where the radii agree, and c the circumcentre of the equal-radii formula to the bit
+    k_u, k_v = ca.sumsqr(u) + (R1**2 - R2**2), ca.sumsqr(v) + (R1**2 - R3**2)
+    centre = Q1 + (k_u * ca.cross(v, n) + k_v * ca.cross(n, u)) / (2 * n_sq)
+    height = ca.sqrt(ca.fmax(R1**2 - ca.sumsqr(centre - Q1), 0) / n_sq)
     side = ca.if_else(n[2] >= 0, 1, -1)
-    p = circumcentre + side * height * n
+    p = centre + side * height * n
 
     p_sym = ca.SX.sym("p", 3)
     at_p = _translator(

@@ -16,7 +16,7 @@ from types import SimpleNamespace
 
 import sympy as sp
 
-from ..runtime.model.params import PARAM_NAMES
+from ..runtime.model.params import LENGTH_KEYS, PARAM_NAMES
 
 
 def _vector(names: str) -> sp.Matrix:
@@ -38,8 +38,18 @@ w = [sp.Matrix(sp.symbols(f"w_x_{i} w_y_{i} w_z_{i}", real=True)) for i in (1, 2
 
 #: Parameter symbols in `PARAM_NAMES` order (the ``params`` input).
 params = sp.Matrix([sp.Symbol(name, real=True) for name in PARAM_NAMES])
-#: The same symbols by name: ``P.a``, ``P.cos_phi_1``, ``P.g_z``.
+#: The same symbols by name: ``P.a_1``, ``P.cos_phi_1``, ``P.g_z``.
 P = SimpleNamespace(**{name: params[i] for i, name in enumerate(PARAM_NAMES)})
+
+#: One limb's lengths, ``G.a`` ...: the single-limb derivation's symbols (not parameters),
+#: which `limb_geometry` turns into limb i's.
+G = SimpleNamespace(**{key: sp.Symbol(key, real=True) for key in LENGTH_KEYS})
+
+
+def limb_geometry(limb: int) -> dict[sp.Symbol, sp.Symbol]:
+    """The substitution of `G`'s symbols by limb ``limb``'s (0, 1 or 2) parameters."""
+    return {getattr(G, key): getattr(P, f"{key}_{limb + 1}") for key in LENGTH_KEYS}
+
 
 #: (cos phi_i, sin phi_i) of each limb.
 limb_directions = tuple((getattr(P, f"cos_phi_{i}"), getattr(P, f"sin_phi_{i}")) for i in (1, 2, 3))

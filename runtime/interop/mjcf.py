@@ -46,7 +46,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..fileio import atomic_write_bytes
-from ..model.params import CHECK_POSE, Params
+from ..model.params import CHECK_POSE, LENGTH_KEYS, Params
 
 #: Platform position of the ``home`` keyframe, m.
 HOME = CHECK_POSE
@@ -177,7 +177,7 @@ def mjcf(
     ET.SubElement(default, "geom", contype="0", conaffinity="0", mass="0")
     world = ET.SubElement(root, "worldbody")
     ET.SubElement(
-        world, "geom", type="cylinder", size=_fmt([params.r + 0.02, 0.003]),
+        world, "geom", type="cylinder", size=_fmt([max(params.r) + 0.02, 0.003]),
         pos=_fmt([0, 0, -0.003]), rgba="0.5 0.5 0.5 0.4",
     )  # fmt: skip
 
@@ -186,21 +186,21 @@ def mjcf(
         ET.SubElement(platform, "joint", name=f"platform_{name}", type="slide", axis=_fmt(axis))
     _inertial(platform, m_p + 3 * m_b, (0, 0, 0), [PASSIVE_INERTIA] * 3)
     ET.SubElement(
-        platform, "geom", type="cylinder", size=_fmt([params.h, 0.004]), rgba="0.2 0.4 0.8 0.8"
+        platform, "geom", type="cylinder", size=_fmt([max(params.h), 0.004]), rgba="0.2 0.4 0.8 0.8"
     )
 
     equality = ET.SubElement(root, "equality")
     actuator = ET.SubElement(root, "actuator")
-    a, b = params.a, params.b
     for i, phi in enumerate(params.phi, start=1):
+        a, b, d, e, r, h, s, f = (getattr(params, key)[i - 1] for key in LENGTH_KEYS)
         rotation = _rotation_z(phi)
         ET.SubElement(
-            platform, "site", name=f"C{i}_platform",
-            pos=_fmt(rotation @ [params.h, params.f, 0.0]), size="0.004",
+            platform, "site", name=f"C{i}_platform", pos=_fmt(rotation @ [h, f, 0.0]),
+            size="0.004",
         )  # fmt: skip
         link = ET.SubElement(
-            world, "body", name=f"input_link_{i}",
-            pos=_fmt(rotation @ [params.r, params.s, 0.0]), quat=_quat_z(phi),
+            world, "body", name=f"input_link_{i}", pos=_fmt(rotation @ [r, s, 0.0]),
+            quat=_quat_z(phi),
         )  # fmt: skip
         hinge = {"name": f"theta1_{i}", "type": "hinge", "axis": "0 -1 0", "armature": _fmt(I_m)}
         viscous = params.friction.viscous[i - 1]
@@ -215,16 +215,16 @@ def mjcf(
         knee = ET.SubElement(link, "body", name=f"knee_{i}", pos=_fmt([a, 0, 0]))
         ET.SubElement(knee, "joint", name=f"theta2_{i}", type="hinge", axis="0 -1 0")
         _passive(knee)
-        _capsule(knee, (params.d, 0, 0), "0.3 0.3 0.3 1")
-        rod = ET.SubElement(knee, "body", name=f"rod_{i}", pos=_fmt([params.d, 0, 0]))
+        _capsule(knee, (d, 0, 0), "0.3 0.3 0.3 1")
+        rod = ET.SubElement(knee, "body", name=f"rod_{i}", pos=_fmt([d, 0, 0]))
         ET.SubElement(rod, "joint", name=f"beta_{i}", type="hinge", axis="0 0 1")
         _passive(rod)
         _capsule(rod, (b, 0, 0), "0.9 0.7 0.1 1")
         ankle = ET.SubElement(rod, "body", name=f"ankle_{i}", pos=_fmt([b, 0, 0]))
         ET.SubElement(ankle, "joint", name=f"ankle_{i}", type="hinge", axis="0 0 1")
         _passive(ankle)
-        _capsule(ankle, (params.e, 0, 0), "0.3 0.3 0.3 1")
-        ET.SubElement(ankle, "site", name=f"C{i}_limb", pos=_fmt([params.e, 0, 0]), size="0.004")
+        _capsule(ankle, (e, 0, 0), "0.3 0.3 0.3 1")
+        ET.SubElement(ankle, "site", name=f"C{i}_limb", pos=_fmt([e, 0, 0]), size="0.004")
 
         softness = {
             "solref": _fmt([time_constant, 1.0]),

@@ -9,8 +9,9 @@ derivation builds its SymPy symbols from it and the manifest records it.
 TOML format (see README, "Parameter files")::
 
     name = "my-robot"            # optional label
-    [geometry]                   # lengths in m, angles in deg
-    a = 0.2032                   # input link A_iB_i
+    [geometry]                   # lengths in m, angles in deg; each length a number
+    a = 0.2032                   # (the three limbs) or a list of three (limb by limb)
+                                 # a: input link A_iB_i
     b = 0.2540                   # parallelogram long side B_iC_i
     d = 0.0159                   # parallelogram offset at B_i
     e = 0.0159                   # parallelogram offset at C_i
@@ -72,8 +73,10 @@ DRY_FRICTION_KEYS = ("coulomb", "static")
 #: The friction entries of the parameter vector, in order.
 FRICTION_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in FRICTION_KEYS for i in (1, 2, 3))
 
-_GEOMETRY_KEYS = {
-    # key: (unit, lower bound kind) ; "pos" > 0, "nonneg" >= 0, None any real
+#: The lengths of the architecture's drawing, each per limb, with their units and bounds
+#: ("pos" > 0, "nonneg" >= 0, None any real): in the parameter vector as <key>_1, <key>_2,
+#: <key>_3 (limb i's).
+LENGTH_KEYS: dict[str, tuple[str, str | None]] = {
     "a": ("m", "pos"),
     "b": ("m", "pos"),
     "d": ("m", "nonneg"),
@@ -83,8 +86,8 @@ _GEOMETRY_KEYS = {
     "s": ("m", None),
     "f": ("m", None),
 }
-#: The lengths of the parameter vector (m), in order: the architecture's drawing.
-LENGTH_NAMES: tuple[str, ...] = tuple(_GEOMETRY_KEYS)
+#: The lengths of the parameter vector (m), in order: limb by limb, key by key.
+LENGTH_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in LENGTH_KEYS for i in (1, 2, 3))
 
 _MASS_KEYS = {
     "m_a": ("kg", "pos"),
@@ -112,9 +115,10 @@ _GEOMETRY_OPTIONAL = {"s": 0.0, "f": 0.0}
 MAX_LENGTH = 5.0
 _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
-#: SI unit of every numeric `Params` field (phi is stored in rad).
+#: SI unit of every numeric `Params` field (phi is stored in rad); a parameter-vector
+#: entry's is its `field_key`'s.
 FIELD_UNITS: dict[str, str] = {
-    **{key: unit for key, (unit, _) in _GEOMETRY_KEYS.items()},
+    **{key: unit for key, (unit, _) in LENGTH_KEYS.items()},
     "phi": "rad",
     **{key: unit for key, (unit, _) in _MASS_KEYS.items()},
     "gravity": "m/s^2",
@@ -128,7 +132,7 @@ FRICTION_UNITS: dict[str, str] = {
 #: The lower bound of each length, mass and friction key: "pos" (> 0), "nonneg" (>= 0) or
 #: None (any real), as a parameter file is checked.
 FIELD_BOUNDS: dict[str, str | None] = {
-    key: bound for table in (_GEOMETRY_KEYS, _MASS_KEYS, FRICTION_KEYS)
+    key: bound for table in (LENGTH_KEYS, _MASS_KEYS, FRICTION_KEYS)
     for key, (_, bound) in table.items()
 }  # fmt: skip
 _TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment", "friction")
@@ -136,9 +140,10 @@ _TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment", "friction")
 
 def field_key(name: str) -> str:
     """The parameter file's key of a parameter-vector entry or friction name, as
-    `FIELD_UNITS` and `FIELD_BOUNDS` hold it: a joint's friction entry its key
-    (``viscous_2`` -> ``viscous``), a gravity component ``gravity``, else ``name``."""
-    if name in FRICTION_NAMES:
+    `FIELD_UNITS` and `FIELD_BOUNDS` hold it: a joint's friction entry or a limb's length its key
+    (``viscous_2`` -> ``viscous``, ``b_2`` -> ``b``), a gravity component ``gravity``, else
+    ``name``."""
+    if name in FRICTION_NAMES or name in LENGTH_NAMES:
         return name.rsplit("_", 1)[0]
     return "gravity" if name in ("g_x", "g_y", "g_z") else name
 
@@ -248,8 +253,7 @@ class Friction:
             value = getattr(self, key)
             if value is None:
                 continue
-            text = repr(value[0]) if len(set(value)) == 1 else f"[{', '.join(map(repr, value))}]"
-            lines.append(f"{key} = {text}")
+            lines.append(f"{key} = {_toml_value(value)}")
         return lines
 
 
@@ -273,15 +277,18 @@ def _angle_of(cos_phi: float, sin_phi: float) -> float:
 class Params:
     """Geometry, inertia and gravity of one robot, SI units.
 
+    Each length is one value per limb, a tuple of three (a number is taken for all three,
+    as a parameter file's is): a built robot's limbs differ.
+
     Parameters
     ----------
-    a, b : float, m
+    a, b : float or 3 floats, m
         Input link length |A_iB_i| and parallelogram long side |B_iC_i|.
-    d, e : float, m
+    d, e : float or 3 floats, m
         Parallelogram offsets at B_i and at C_i (0 for Tsai's geometry).
-    r, h : float, m
+    r, h : float or 3 floats, m
         Base radius (A_i at r along x_i) and platform radius (C_i at h).
-    s, f : float, m
+    s, f : float or 3 floats, m
         Offsets of A_i and of C_i along y_i (Stamper's parameterisation).
     phi : tuple of 3 float, rad
         Limb angles about the base z axis.
@@ -298,14 +305,14 @@ class Params:
         A label for messages and plots.
     """
 
-    a: float
-    b: float
-    d: float
-    e: float
-    r: float
-    h: float
-    s: float = 0.0
-    f: float = 0.0
+    a: Triple
+    b: Triple
+    d: Triple
+    e: Triple
+    r: Triple
+    h: Triple
+    s: Triple = (0.0, 0.0, 0.0)
+    f: Triple = (0.0, 0.0, 0.0)
     phi: tuple[float, float, float] = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
     m_a: float | None = None
     m_b: float | None = None
@@ -316,20 +323,15 @@ class Params:
     name: str = "custom"
 
     def __post_init__(self) -> None:
-        for key, (unit, bound) in _GEOMETRY_KEYS.items():
-            _check_number(f"geometry.{key}", getattr(self, key), unit, bound)
-            length = getattr(self, key)
-            if abs(length) > MAX_LENGTH:
+        for key, (unit, bound) in LENGTH_KEYS.items():
+            lengths = _per_limb(f"geometry.{key}", getattr(self, key), unit, bound)
+            object.__setattr__(self, key, lengths)
+        for i, (b, d, e) in enumerate(zip(self.b, self.d, self.e, strict=True)):
+            if b <= d + e:
                 raise ParameterError(
-                    f"geometry.{key} = {length!r} m is implausible for this architecture (over "
-                    f"{MAX_LENGTH:g} m): lengths are in metres ({length!r} mm would be "
-                    f"{length / 1000:g} m)"
+                    f"geometry.b = {b!r} m{_of_limb(self.b, i)} must exceed d + e = {d + e!r} m "
+                    "(the parallelogram side must be longer than its offsets)"
                 )
-        if self.b <= self.d + self.e:
-            raise ParameterError(
-                f"geometry.b = {self.b!r} m must exceed d + e = {self.d + self.e!r} m "
-                "(the parallelogram side must be longer than its offsets)"
-            )
         _check_vector("geometry.phi", self.phi, "rad")
         _check_vector("environment.gravity", self.gravity, "m/s^2")
         masses = [getattr(self, key) for key in _MASS_KEYS]
@@ -379,7 +381,9 @@ class Params:
         values.update(self.friction.entries())
         for i, angle in enumerate(self.phi, start=1):
             values[f"cos_phi_{i}"], values[f"sin_phi_{i}"] = math.cos(angle), math.sin(angle)
-        for key in (*LENGTH_NAMES, *_MASS_KEYS):
+        for key in LENGTH_KEYS:
+            values.update({f"{key}_{i}": v for i, v in enumerate(getattr(self, key), start=1)})
+        for key in _MASS_KEYS:
             value = getattr(self, key)
             values[key] = math.nan if value is None else value
         return np.array([values[name] for name in PARAM_NAMES], dtype=float)
@@ -392,11 +396,14 @@ class Params:
         """
         values = dict(zip(PARAM_NAMES, (float(v) for v in vector), strict=True))
         phi = tuple(_angle_of(values[f"cos_phi_{i}"], values[f"sin_phi_{i}"]) for i in (1, 2, 3))
+        lengths: dict[str, Any] = {
+            key: (values[f"{key}_1"], values[f"{key}_2"], values[f"{key}_3"]) for key in LENGTH_KEYS
+        }
         masses: dict[str, float | None] = {key: values[key] for key in _MASS_KEYS}
         if all(math.isnan(values[key]) for key in _MASS_KEYS):
             masses = dict.fromkeys(_MASS_KEYS)
         return cls(
-            **{key: values[key] for key in _GEOMETRY_KEYS},
+            **lengths,
             phi=(phi[0], phi[1], phi[2]),
             **masses,  # type: ignore[arg-type]
             gravity=(values["g_x"], values["g_y"], values["g_z"]),
@@ -411,8 +418,7 @@ class Params:
     def to_toml(self) -> str:
         """This parameter set in the documented TOML format."""
         lines = [f'name = "{self.name}"', "", "[geometry]  # m, deg"]
-        for key in _GEOMETRY_KEYS:
-            lines.append(f"{key} = {getattr(self, key)!r}")
+        lines += [f"{key} = {_toml_value(getattr(self, key))}" for key in LENGTH_KEYS]
         # 12 significant digits: degrees -> rad -> degrees is not exact in binary.
         phi_deg = ", ".join(f"{math.degrees(x):.12g}" for x in self.phi)
         lines.append(f"phi_deg = [{phi_deg}]")
@@ -455,11 +461,11 @@ class Params:
         """Build from the nested mapping a TOML file parses to."""
         _reject_unknown("", data, _TOP_LEVEL_KEYS)
         geometry = _table(data, "geometry", required=True) or {}
-        _reject_unknown("geometry.", geometry, (*_GEOMETRY_KEYS, "phi_deg"))
+        _reject_unknown("geometry.", geometry, (*LENGTH_KEYS, "phi_deg"))
         kwargs: dict[str, Any] = {}
-        for key, (unit, _) in _GEOMETRY_KEYS.items():
+        for key, (unit, _) in LENGTH_KEYS.items():
             if key in geometry:
-                kwargs[key] = _number(f"geometry.{key}", geometry[key], unit)
+                kwargs[key] = geometry[key]  # a number or three: `_per_limb` checks it
             elif key in _GEOMETRY_OPTIONAL:
                 kwargs[key] = _GEOMETRY_OPTIONAL[key]
             else:
@@ -533,6 +539,36 @@ def _triple(key: str, value: Any, unit: str) -> tuple[float, float, float]:
     return (x, y, z)
 
 
+def _per_limb(key: str, value: Any, unit: str, bound: str | None) -> Triple:
+    """A length per limb from a number (the three limbs) or a list of three, each checked
+    against ``bound`` and `MAX_LENGTH` (a length in mm is refused, saying so)."""
+    if isinstance(value, list | tuple):
+        triple = _triple(key, value, unit)
+    else:
+        triple = (_number(key, value, unit),) * 3
+    for i, length in enumerate(triple):
+        where = f"{key}{_of_limb(triple, i)}"
+        _check_number(where, length, unit, bound)
+        if abs(length) > MAX_LENGTH:
+            raise ParameterError(
+                f"{where} = {length!r} m is implausible for this architecture (over "
+                f"{MAX_LENGTH:g} m): lengths are in metres ({length!r} mm would be "
+                f"{length / 1000:g} m)"
+            )
+    return triple
+
+
+def _of_limb(triple: Triple, i: int) -> str:
+    """ " at limb i + 1" where the limbs differ, else nothing (one number was given)."""
+    return "" if len(set(triple)) == 1 else f" at limb {i + 1}"
+
+
+def _toml_value(triple: Triple) -> str:
+    """A per-limb or per-joint entry as a parameter file writes it: one number where the
+    three agree, else the list."""
+    return repr(triple[0]) if len(set(triple)) == 1 else f"[{', '.join(map(repr, triple))}]"
+
+
 def _within(values: Any, bound: str | None) -> np.ndarray:
     """Which of ``values`` (float or array) meet ``bound`` ("pos" > 0, "nonneg" >= 0,
     None any), finite: the rule of `_check_number`, for one value or a column."""
@@ -561,11 +597,14 @@ def invalid_rows(vectors: np.ndarray) -> np.ndarray:
     vectors = np.asarray(vectors, dtype=float)
     column = {name: vectors[:, k] for k, name in enumerate(PARAM_NAMES)}
     bad = np.zeros(vectors.shape[0], dtype=bool)
-    for key, (_, bound) in _GEOMETRY_KEYS.items():
+    for key, (_, bound) in LENGTH_KEYS.items():
+        for i in (1, 2, 3):
+            length = column[f"{key}_{i}"]
+            with np.errstate(invalid="ignore"):
+                bad |= ~_within(length, bound) | (np.abs(length) > MAX_LENGTH)
+    for i in (1, 2, 3):
         with np.errstate(invalid="ignore"):
-            bad |= ~_within(column[key], bound) | (np.abs(column[key]) > MAX_LENGTH)
-    with np.errstate(invalid="ignore"):
-        bad |= ~(column["b"] > column["d"] + column["e"])
+            bad |= ~(column[f"b_{i}"] > column[f"d_{i}"] + column[f"e_{i}"])
     vector_entries = [name for name in PARAM_NAMES if name.startswith(("cos_phi", "sin_phi", "g_"))]
     bad |= ~np.isfinite(vectors[:, [PARAM_NAMES.index(n) for n in vector_entries]]).all(axis=1)
     masses = np.column_stack([column[key] for key in _MASS_KEYS])

@@ -306,7 +306,7 @@ class Robot:
         reach = self._evaluate("ik", {"p": p}, batched=False)["reach"]
         where = "" if row is None else f" (row {row})"
         for limb, (cos_theta3, cos_theta2) in enumerate(reach, start=1):
-            reason = unreachable_reason(limb, cos_theta3, cos_theta2, self.params.b)
+            reason = unreachable_reason(limb, cos_theta3, cos_theta2, self.params.b[limb - 1])
             if reason is None:
                 continue
             raise UnreachableError(

@@ -77,12 +77,15 @@ def limb_points(params: Params, p: np.ndarray, theta: np.ndarray) -> LimbPoints:
     def base(local: np.ndarray) -> np.ndarray:  # limb frame vectors -> base frame
         return np.einsum("lij,...lj->...li", rotations, local)
 
-    A = base(np.broadcast_to(np.array([params.r, params.s, 0.0]), link.shape))
-    B = A + base(params.a * link)
-    near = B + base(params.d * u)
-    far = near + base(params.b * rod)
-    C = far + base(params.e * u)
-    half = base(SHORT_SIDE_FRACTION * params.b / 2 * y)
+    def per_limb(lengths: tuple[float, float, float]) -> np.ndarray:  # (3, 1): limb l's
+        return np.asarray(lengths)[:, None]
+
+    A = base(np.broadcast_to(np.column_stack([params.r, params.s, np.zeros(3)]), link.shape))
+    B = A + base(per_limb(params.a) * link)
+    near = B + base(per_limb(params.d) * u)
+    far = near + base(per_limb(params.b) * rod)
+    C = far + base(per_limb(params.e) * u)
+    half = base(SHORT_SIDE_FRACTION * per_limb(params.b) / 2 * y)
     corners = np.stack([near - half, near + half, far + half, far - half], axis=-2)
     return LimbPoints(A=A, B=B, near=near, far=far, C=C, corners=corners)
 

@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from ..loop.settings import GAIN_UNITS, CoupledGains, PIDGains, options
-from ..model.params import FIELD_UNITS, FRICTION_KEYS
+from ..model.params import FIELD_UNITS, FRICTION_KEYS, LENGTH_KEYS
 from ..sim.execution.result import SimulationResult
 from ..sim.setup.settings import held, holders
 from ..sim.setup.trajectory import trajectory_label
@@ -99,8 +99,9 @@ def parameter_rows(result: SimulationResult) -> list[tuple[str, str, str]]:
             continue
         if key == "phi":  # the file gives phi_deg
             rows.append(("phi_deg", ", ".join(f"{math.degrees(v):.6g}" for v in value), "deg"))
-        elif isinstance(value, tuple | list):
-            rows.append((key, ", ".join(f"{v:.6g}" for v in value), unit))
+        elif isinstance(value, tuple | list):  # a length per limb: one number if they agree
+            shown = value[:1] if key in LENGTH_KEYS and len(set(value)) == 1 else value
+            rows.append((key, ", ".join(f"{v:.6g}" for v in shown), unit))
         else:
             rows.append((key, f"{value:.6g}", unit))
     if not params.friction.is_zero:  # the [friction] table's entries, per joint

@@ -63,6 +63,7 @@ from ..model.params import (
     FRICTION_KEYS,
     FRICTION_NAMES,
     FRICTION_UNITS,
+    LENGTH_KEYS,
     LENGTH_NAMES,
     MASS_NAMES,
     PARAM_NAMES,
@@ -86,12 +87,16 @@ ROWS_PER_UNKNOWN = 10
 #: the segment function differentiates; then K_m.
 _ENTRIES = (*LENGTH_NAMES, *MASS_NAMES, *FRICTION_NAMES)
 _Z = (*_ENTRIES, "K_m")
-#: Every name ``--estimate`` takes: a parameter, a friction entry for the three joints
-#: (``viscous``) or one (``viscous_2``), the motor constant.
-ESTIMABLE = (*LENGTH_NAMES, *MASS_NAMES, *FRICTION_KEYS, *FRICTION_NAMES, "K_m")
+#: The names that stand for three entries, the limbs' or the joints': a length (``b``) or a
+#: friction entry (``viscous``), estimated as one value for the three.
+_TRIPLE_KEYS = (*LENGTH_KEYS, *FRICTION_KEYS)
+#: Every name ``--estimate`` takes: a length for the three limbs (``b``) or one (``b_2``),
+#: a mass, a friction entry for the three joints (``viscous``) or one (``viscous_2``), the
+#: motor constant.
+ESTIMABLE = (*LENGTH_KEYS, *LENGTH_NAMES, *MASS_NAMES, *FRICTION_KEYS, *FRICTION_NAMES, "K_m")
 #: The unit of each estimable name.
 UNITS = {
-    **{name: FIELD_UNITS[name] for name in (*LENGTH_NAMES, *MASS_NAMES)},
+    **{name: FIELD_UNITS[field_key(name)] for name in (*LENGTH_KEYS, *LENGTH_NAMES, *MASS_NAMES)},
     **FRICTION_UNITS,
     "K_m": SETTINGS["K_m"].unit,
 }
@@ -212,10 +217,11 @@ class Identification:
 
 
 def _entries_of(name: str, params: Params, names: Sequence[str]) -> list[str]:
-    """The `_Z` entries one name moves: a friction key its three joints', a Coulomb entry
-    its joint's static one too where the start's static follows it (no ``static`` in the
-    file) and neither ``static`` nor that joint's ``static_i`` is estimated."""
-    if name in FRICTION_KEYS:
+    """The `_Z` entries one name moves: a length key its three limbs', a friction key its
+    three joints', a Coulomb entry its joint's static one too where the start's static
+    follows it (no ``static`` in the file) and neither ``static`` nor that joint's
+    ``static_i`` is estimated."""
+    if name in _TRIPLE_KEYS:
         moved = [f"{name}_{i}" for i in (1, 2, 3)]
     else:
         moved = [name]
@@ -245,18 +251,22 @@ def check_names(
     if len(set(names)) < len(names):
         twice = next(n for n in names if names.count(n) > 1)
         raise ParameterError(f"{option} {twice} is given twice")
-    for key in FRICTION_KEYS:
-        joints = [n for n in names if n.startswith(f"{key}_")]
-        if key in names and joints:
+    for key in _TRIPLE_KEYS:
+        parts, whose = ("limbs", "limb") if key in LENGTH_KEYS else ("joints", "joint")
+        ones = [n for n in names if n in (f"{key}_1", f"{key}_2", f"{key}_3")]
+        if key in names and ones:
             raise ParameterError(
-                f"{option} {key} and {joints[0]} overlap: {key} is the three joints' "
+                f"{option} {key} and {ones[0]} overlap: {key} is the three {parts}' "
                 f"value; give {key}, or {key}_1 .. {key}_3"
             )
         if key in names:
-            values = getattr(params.friction, key if key != "static" else "breakaway")
+            values = (
+                getattr(params, key) if key in LENGTH_KEYS
+                else getattr(params.friction, key if key != "static" else "breakaway")
+            )  # fmt: skip
             if len(set(values)) > 1:
                 raise ParameterError(
-                    f"{option} {key}: the start's {key} differs by joint {values}; estimate "
+                    f"{option} {key}: the start's {key} differs by {whose} {values}; estimate "
                     f"{key}_1 .. {key}_3 instead"
                 )
     if input_kind == "tau" and "K_m" in names:
@@ -279,9 +289,10 @@ def _check_mass_structure(names: Sequence[str], params: Params, option: str) -> 
     asked = [name for name in MASS_NAMES if name in names]
     if len(asked) < 2:
         return
-    a, g = params.a, float(np.linalg.norm(params.gravity))
-    columns = {"m_a": (0.0, a * a / 3, g * a / 2), "m_b": (3.0, a * a, g * a),
-               "m_p": (1.0, 0.0, 0.0), "I_m": (0.0, 1.0, 0.0)}  # fmt: skip
+    a, g = np.array(params.a), float(np.linalg.norm(params.gravity))  # a per limb
+    zero, one = np.zeros(3), np.ones(3)
+    columns = {"m_a": (0.0, *(a * a / 3), *(g * a / 2)), "m_b": (3.0, *(a * a), *(g * a)),
+               "m_p": (1.0, *zero, *zero), "I_m": (0.0, *one, *zero)}  # fmt: skip
     matrix = np.array([columns[name] for name in asked]).T
     matrix = matrix / np.linalg.norm(matrix, axis=0)
     rank = int(np.linalg.matrix_rank(matrix, tol=1e-9))

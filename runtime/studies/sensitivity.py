@@ -19,12 +19,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..loop.settings import GAIN_UNITS
-from ..model.params import FIELD_UNITS, FRICTION_KEYS, LENGTH_NAMES, MASS_NAMES, PARAM_NAMES
+from ..model.params import (
+    FIELD_UNITS,
+    FRICTION_KEYS,
+    LENGTH_NAMES,
+    MASS_NAMES,
+    PARAM_NAMES,
+    field_key,
+)  # fmt: skip
 from ..model.robot import Robot
 from ..sim.analysis.gradients import run_cost
 from ..sim.setup.settings import RunSettings, require_pid
 
-#: The parameters reported: geometry and masses (phi and gravity are left out).
+#: The parameters reported: each limb's lengths and the masses (phi and gravity are left out).
 SENSITIVITY_PARAMETERS = (*LENGTH_NAMES, *MASS_NAMES)
 #: The relative change each effect is scaled to.
 RELATIVE_CHANGE = 0.01
@@ -58,12 +65,13 @@ def parameter_sensitivity(
     """The cost of the run and every parameter's and gain's sensitivity, largest effect first."""
     result = run_cost(robot, settings, cost)
     gains = require_pid(settings.controller.gains, "the sensitivity study")
+    vector = robot.params.vector()
     rows = [
-        _row(name, FIELD_UNITS[name], getattr(robot.params, name), result.d_params[name])
+        _row(name, FIELD_UNITS[field_key(name)], vector[PARAM_NAMES.index(name)],
+             result.d_params[name])
         for name in SENSITIVITY_PARAMETERS
-    ]
+    ]  # fmt: skip
     if not robot.params.friction.is_zero:
-        vector = robot.params.vector()
         rows += [
             _row(name, unit, vector[PARAM_NAMES.index(name)], result.d_params[name])
             for key, (unit, _) in FRICTION_KEYS.items()

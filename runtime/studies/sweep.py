@@ -76,15 +76,18 @@ from ..model.params import (
     FRICTION_KEYS,
     FRICTION_NAMES,
     FRICTION_UNITS,
+    LENGTH_KEYS,
     LENGTH_NAMES,
     MASS_NAMES,
     PARAM_NAMES,
     Params,
+    field_key,
     invalid_rows,
 )
 from ..model.robot import Robot
 from ..sim.analysis.step_choice import StepChoice, choose_step
 from ..sim.design.single_link import (
+    design_link,
     error_state_space_many,
     gravity_of,
     inertia_and_gravity,
@@ -116,8 +119,9 @@ from .variants import (
     simulate_batch,
 )
 
-#: The parameters a sweep varies (phi and gravity are vectors: not factors).
-PARAM_FACTORS = (*LENGTH_NAMES, *MASS_NAMES)
+#: The parameters a sweep varies (phi and gravity are vectors: not factors): a length for
+#: the three limbs (``b``) or one (``b_2``), a mass.
+PARAM_FACTORS = (*LENGTH_KEYS, *LENGTH_NAMES, *MASS_NAMES)
 #: The joints' friction a sweep varies: an entry of the law for the three joints
 #: (``viscous``) or for one (``viscous_2``).
 FRICTION_FACTORS = (*FRICTION_KEYS, *FRICTION_NAMES)
@@ -126,10 +130,10 @@ DESIGN_FACTORS = ("Q1", "Q2", "Q3", "R", "c_d")
 #: Every factor a sweep may vary: parameters, design inputs, and the run's numeric settings.
 FACTOR_NAMES = (*PARAM_FACTORS, *FRICTION_FACTORS, *DESIGN_FACTORS, *ROW_SETTINGS)
 #: What the single-link design reads: these varying make each variant design its own PID.
-_DESIGNED_FROM = ("a", *MASS_NAMES, *DESIGN_FACTORS, "K_m")
+_DESIGNED_FROM = ("a", "a_1", "a_2", "a_3", *MASS_NAMES, *DESIGN_FACTORS, "K_m")
 #: The unit of each factor, as axes label it ("-": a ratio or a weight).
 FACTOR_UNITS: dict[str, str] = {
-    **{name: FIELD_UNITS[name] for name in PARAM_FACTORS},
+    **{name: FIELD_UNITS[field_key(name)] for name in PARAM_FACTORS},
     **FRICTION_UNITS,
     **{name: SETTINGS[name].unit for name in (*DESIGN_FACTORS, *ROW_SETTINGS)},
 }
@@ -309,8 +313,9 @@ class SweepSpec:
         n = rows.shape[0]
         params = np.tile(self.params.vector(), (n, 1))
         for name in PARAM_FACTORS:
-            if name in columns:
-                params[:, PARAM_NAMES.index(name)] = columns[name]
+            if name in columns:  # a length key sets its three limbs'
+                entries = [f"{name}_{i}" for i in (1, 2, 3)] if name in LENGTH_KEYS else [name]
+                params[:, [PARAM_NAMES.index(entry) for entry in entries]] = columns[name][:, None]
         _set_friction(params, columns, self.params.friction.static is None)
         settings = {name: columns[name] for name in ROW_SETTINGS if name in columns}
         failures = None
@@ -346,9 +351,10 @@ class SweepSpec:
             usable &= ~refused
         gains = np.full((n, 3), np.nan)
         if usable.any():
-            entry = {name: params[usable, PARAM_NAMES.index(name)] for name in ("a", *MASS_NAMES)}
+            entry = {name: params[usable, PARAM_NAMES.index(name)] for name in MASS_NAMES}
+            links = params[usable][:, [PARAM_NAMES.index(f"a_{i}") for i in (1, 2, 3)]]
             alpha, beta = inertia_and_gravity(
-                entry["a"], entry["m_a"], entry["m_b"], entry["m_p"], entry["I_m"],
+                design_link(links), entry["m_a"], entry["m_b"], entry["m_p"], entry["I_m"],
                 gravity_of(self.params),
             )  # fmt: skip
             A, B = error_state_space_many(alpha, beta, inputs["c_d"][usable], inputs["K_m"][usable])

@@ -79,11 +79,15 @@ def grid_points(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 
 def enclosing_bounds(robot: Robot) -> tuple[tuple[float, float], ...]:
-    """A box (m) that holds every reachable point above the base plane (loose)."""
+    """A box (m) that holds every reachable point above the base plane (loose): the
+    farthest limb's."""
     g = robot.params
-    reach = g.a + g.b + g.d + g.e
-    radius = reach + abs(g.r - g.h) + abs(g.s) + abs(g.f)
-    return ((-radius, radius), (-radius, radius), (0.0, reach))
+    reaches = [a + b + d + e for a, b, d, e in zip(g.a, g.b, g.d, g.e, strict=True)]
+    radius = max(
+        reach + abs(r - h) + abs(s) + abs(f)
+        for reach, r, h, s, f in zip(reaches, g.r, g.h, g.s, g.f, strict=True)
+    )
+    return ((-radius, radius), (-radius, radius), (0.0, max(reaches)))
 
 
 def default_bounds(robot: Robot, probe: int = 25) -> tuple[tuple[float, float], ...]:

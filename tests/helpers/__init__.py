@@ -60,6 +60,28 @@ def compile_shared(source: str, folder, flags: list[str], name: str = "lib"):
     return ctypes.CDLL(str(library))
 
 
+def built_params():
+    """The maryland preset as one would be built: each limb's lengths 0.1 to 1 mm off the
+    drawing and its base angle 0.2 to 0.8 deg off (the calibration issue's sizes)."""
+    import math
+
+    from maryland import Params
+
+    nominal = Params.preset("maryland")
+    offsets = {  # m, limb by limb
+        "a": (0.0004, -0.0007, 0.0002), "b": (-0.0003, 0.0009, 0.0005),
+        "d": (0.0001, -0.0002, 0.0006), "e": (-0.0005, 0.0003, -0.0001),
+        "r": (0.0008, -0.0004, 0.0003), "h": (-0.0002, 0.0006, -0.0009),
+        "s": (0.0003, -0.0001, 0.0007), "f": (-0.0006, 0.0002, 0.0004),
+    }  # fmt: skip
+    lengths = {
+        key: tuple(x + dx for x, dx in zip(getattr(nominal, key), delta, strict=True))
+        for key, delta in offsets.items()
+    }
+    phi = tuple(x + math.radians(dx) for x, dx in zip(nominal.phi, (0.3, -0.6, 0.8), strict=True))
+    return nominal.replace(**lengths, phi=phi, name="maryland-built")
+
+
 def short_trajectory():
     """A 1 s case inside the workspace: hold at (0, 0, 0.3) m for 0.2 s, then a 0.8 s line."""
     from maryland.runtime.sim.setup.trajectory import Sequence, hold, line

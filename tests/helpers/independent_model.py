@@ -23,22 +23,25 @@ class IndependentModel:
         self.P = params
         m_a, m_b, m_p, I_m = params.masses()
         self.m_P = m_p + 3 * m_b
-        self.I_eq = I_m + m_a * params.a**2 / 3 + m_b * params.a**2
+        self.a, self.b, self.d, self.e, self.r, self.h, self.s, self.f = (
+            np.array(getattr(params, key)) for key in "abderhsf"
+        )  # each limb's, (3,)
+        self.I_eq = I_m + m_a * self.a**2 / 3 + m_b * self.a**2  # per limb
         self.link_mass = m_a / 2 + m_b
         self.gravity = np.array(params.gravity)
         self.cos_phi, self.sin_phi = np.cos(params.phi), np.sin(params.phi)
 
     def theta1(self, p: np.ndarray) -> np.ndarray:
         """IK theta1 for points p (..., 3) -> (..., 3), CONVENTIONS.md section 2."""
-        P = self.P
+        a, b, d, e = self.a, self.b, self.d, self.e
         x, y, z = p[..., 0:1], p[..., 1:2], p[..., 2:3]
-        c_x = self.cos_phi * x + self.sin_phi * y + (P.h - P.r)
-        c_y = -self.sin_phi * x + self.cos_phi * y + (P.f - P.s)
+        c_x = self.cos_phi * x + self.sin_phi * y + (self.h - self.r)
+        c_y = -self.sin_phi * x + self.cos_phi * y + (self.f - self.s)
         c_z = np.broadcast_to(z, c_x.shape)
-        theta3 = np.arccos(c_y / P.b)
-        L = P.d + P.e + P.b * np.sin(theta3)
-        theta2 = np.arccos((c_x**2 + c_z**2 - P.a**2 - L**2) / (2 * P.a * L))
-        return np.arctan2(c_z, c_x) - np.arctan2(L * np.sin(theta2), P.a + L * np.cos(theta2))
+        theta3 = np.arccos(c_y / b)
+        L = d + e + b * np.sin(theta3)
+        theta2 = np.arccos((c_x**2 + c_z**2 - a**2 - L**2) / (2 * a * L))
+        return np.arctan2(c_z, c_x) - np.arctan2(L * np.sin(theta2), a + L * np.cos(theta2))
 
     def jacobian_terms(self, p: np.ndarray, p_dot: np.ndarray, step: float = 1e-5):
         """theta1, J (3, 3) and Jdot p_dot (3,) from one batch of IK evaluations."""
@@ -57,7 +60,7 @@ class IndependentModel:
         link_direction = np.stack(
             [-np.sin(theta1) * self.cos_phi, -np.sin(theta1) * self.sin_phi, np.cos(theta1)], axis=1
         )
-        g_theta = -self.link_mass * self.P.a * (link_direction @ self.gravity)
-        mass = self.m_P * np.eye(3) + self.I_eq * J.T @ J
+        g_theta = -self.link_mass * self.a * (link_direction @ self.gravity)
+        mass = self.m_P * np.eye(3) + J.T @ (self.I_eq[:, None] * J)
         rhs = J.T @ (tau - g_theta - self.I_eq * jdot_p_dot) + self.m_P * self.gravity
         return np.linalg.solve(mass, rhs)

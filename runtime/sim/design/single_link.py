@@ -42,6 +42,15 @@ if TYPE_CHECKING:
 SIN_45 = math.sin(math.pi / 4)
 
 
+def design_link(a: Any) -> Any:
+    """The input link the single-link design models, m, of the limbs' ``a`` (3 floats, or
+    (n, 3) rows): the paper designs one link for three alike, so the limbs' mean (their
+    common length to the bit where they agree)."""
+    a = np.asarray(a, dtype=float)
+    same = (a == a[..., :1]).all(axis=-1)
+    return np.where(same, a[..., 0], a.mean(axis=-1))
+
+
 def inertia_and_gravity(a, m_a, m_b, m_p, I_m, g):
     """The single-link model's alpha (kg m^2) and beta (N m) of its parameters (floats or
     arrays alike): m_eq = 2 m_b + m_c/3 with m_c taken as m_p (erratum 5)."""
@@ -151,7 +160,8 @@ class SingleLinkModel:
         m_a, m_b, m_p, I_m = params.masses()
         c_d = SETTINGS["c_d"].check(c_d)
         motor_constant = SETTINGS["K_m"].check(motor_constant)
-        alpha, beta = inertia_and_gravity(params.a, m_a, m_b, m_p, I_m, gravity_of(params))
+        link = float(design_link(params.a))
+        alpha, beta = inertia_and_gravity(link, m_a, m_b, m_p, I_m, gravity_of(params))
         return cls(alpha, beta, c_d, motor_constant)
 
     @property

@@ -607,7 +607,7 @@ def _reference_failure(
     reach = parts["reach"][row]  # per limb (cos theta3, cos theta2)
     for limb in (1, 2, 3):
         cos_theta3, cos_theta2 = reach[2 * limb - 2 : 2 * limb]
-        reason = unreachable_reason(limb, cos_theta3, cos_theta2, params.b)
+        reason = unreachable_reason(limb, cos_theta3, cos_theta2, params.b[limb - 1])
         if reason is not None:
             return UnreachableError(
                 f"the trajectory leaves the workspace at t = {times[row]:.4f} s: "

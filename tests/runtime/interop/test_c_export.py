@@ -327,6 +327,24 @@ def test_a_baked_export_computes_the_same_with_fewer_operations(tmp_path, maryla
     assert operations[files[README].decode()] < operations[generic]
 
 
+def test_a_built_robots_export_is_its_ik_baked_or_not(tmp_path):
+    """A robot whose limbs differ (`helpers.built_params`): the exported IK, with the
+    robot's values in the struct and baked in, is the Python API's to 1e-12 rad."""
+    from helpers import built_params
+    from maryland import Robot
+
+    built = Robot(built_params())
+    (tmp_path / "generic").mkdir(), (tmp_path / "baked").mkdir()
+    generic = _load(export_c(built.params), tmp_path / "generic")
+    baked = _load(export_c(built.params, bake=True), tmp_path / "baked")
+    params = Params.in_dll(generic, "maryland_default_params")
+    for p in random_states(4, 10)["p"]:
+        for library, given in ((generic, ctypes.byref(params)), (baked, None)):
+            theta = _array(np.zeros(9), 9)
+            assert library.maryland_ik(given, _array(p, 3), theta) == 0
+            assert np.allclose(np.array(theta).reshape(3, 3), built.ik(p), rtol=0, atol=1e-12)
+
+
 def test_the_sampled_continuous_pid_is_the_simulators_law(library, maryland):
     """K_i = 0: the voltage of every row of a continuous run, from its theta1 and theta1_dot."""
     from maryland import RunSettings, simulate

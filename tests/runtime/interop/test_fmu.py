@@ -129,7 +129,7 @@ def test_the_fmi_order_of_calls_is_kept_and_reset_restores_the_defaults(fmus, tm
     slave.enterInitializationMode()
     slave.exitInitializationMode()
     with pytest.raises(FMICallException):  # the geometry is fixed now
-        slave.setReal([vr["a"]], [0.3])
+        slave.setReal([vr["a_1"]], [0.3])
     slave.setReal([vr["m_p"]], [0.5])  # a mass is tunable
     slave.doStep(0.0, 1e-3)
     slave.reset()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from helpers import run_cli
+from helpers import built_params, run_cli
 from maryland import Params, Robot
 from maryland.runtime.errors import MissingDynamicsError, ParameterError
 from maryland.runtime.interop import mjcf
@@ -30,9 +30,10 @@ DURATION = 0.5  # s
 PATH_BOUND = 3e-4  # m at MuJoCo's default step
 
 
-@pytest.mark.parametrize("preset", ["maryland", "maryland-zero-offset"])
+@pytest.mark.parametrize("preset", ["maryland", "maryland-zero-offset", "built"])
 def test_exported_model_loads_and_closes_the_loops_at_the_ik_pose(preset):
-    params = Params.preset(preset)
+    """(built: every limb's lengths and angle its own, `helpers.built_params`.)"""
+    params = built_params() if preset == "built" else Params.preset(preset)
     model = mujoco.MjModel.from_xml_string(mjcf.mjcf(params))
     assert (model.nq, model.nu, model.neq) == (15, 3, 6)
     robot = MujocoRobot(params, p0=(0.03, -0.02, 0.30))

@@ -19,17 +19,18 @@ def _virtual_work_torque(robot: Robot, p, p_dot, p_ddot, f_ext, step=1e-4):
     """
     P = robot.params
     m_P = P.m_p + 3 * P.m_b
-    I_eq = P.I_m + P.m_a * P.a**2 / 3 + P.m_b * P.a**2
+    a = np.array(P.a)  # per limb
+    I_eq = P.I_m + P.m_a * a**2 / 3 + P.m_b * a**2
     gravity = np.array(P.gravity)
     theta = [robot.ik(p + p_dot * t + p_ddot * t**2 / 2)[:, 0] for t in (-step, 0.0, step)]
     theta1_ddot = (theta[2] - 2 * theta[1] + theta[0]) / step**2
     g_theta = np.array(
         [
             -(P.m_a / 2 + P.m_b)
-            * P.a
+            * a_i
             * gravity
             @ np.array([-np.sin(t) * np.cos(f), -np.sin(t) * np.sin(f), np.cos(t)])
-            for t, f in zip(theta[1], P.phi, strict=True)
+            for t, f, a_i in zip(theta[1], P.phi, a, strict=True)
         ]
     )
     J = robot.jacobian(p)
@@ -44,6 +45,27 @@ def test_inverse_dynamics_equals_virtual_work(maryland):
         expected = _virtual_work_torque(maryland, s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
         # Central second differences with h = 1e-4 s: truncation ~1e-8 relative.
         assert tau == pytest.approx(expected, rel=1e-5, abs=1e-6)
+
+
+def test_a_built_robots_dynamics_is_virtual_work_and_the_independent_model():
+    """Each limb's lengths and angle its own (`helpers.built_params`): inverse dynamics
+    against virtual work with each limb's a_i (I_eq_i, its gravity torque), forward dynamics
+    against tests/helpers/independent_model.py's d'Alembert form; the differences' sizes as
+    in the symmetric tests (finite differences: 1e-5 relative)."""
+    from helpers import built_params
+    from helpers.independent_model import IndependentModel
+
+    built = Robot(built_params())
+    model = IndependentModel(built.params)
+    states = random_states(seed=21, count=20)
+    for i in range(20):
+        s = {k: v[i] for k, v in states.items()}
+        tau, _ = built.inverse_dynamics(s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
+        expected = _virtual_work_torque(built, s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
+        assert tau == pytest.approx(expected, rel=1e-5, abs=1e-6)
+        p_ddot = built.forward_dynamics(s["p"], s["p_dot"], s["tau"])
+        assert p_ddot == pytest.approx(model.acceleration(s["p"], s["p_dot"], s["tau"]),
+                                       rel=1e-5, abs=1e-5)  # fmt: skip
 
 
 def test_holding_torque_at_home_matches_statics(maryland):

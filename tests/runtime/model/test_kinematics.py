@@ -65,6 +65,27 @@ def test_ik_satisfies_the_torus_constraints(p):
     assert np.abs(robot.constraint(np.array(p), theta[:, 0])).max() < 1e-12
 
 
+def test_a_built_robots_ik_is_the_independent_closed_forms_limb_by_limb():
+    """Every limb with its own lengths and base angle (`helpers.built_params`): the IK equals
+    the NumPy closed forms of tests/helpers/independent_model.py (CONVENTIONS.md section 2,
+    written out with each limb's values) to 1e-12 rad, FK inverts it, the torus constraints
+    vanish, and the built robot's angles differ from the drawing's by millirad."""
+    from helpers import built_params
+    from helpers.independent_model import IndependentModel
+    from maryland import Robot
+
+    built = Robot(built_params())
+    rng = np.random.default_rng(5)
+    points = rng.uniform([-0.08, -0.08, 0.25], [0.08, 0.08, 0.38], size=(300, 3))
+    theta = built.ik(points)
+    independent = IndependentModel(built.params).theta1(points)
+    assert np.abs(theta[:, :, 0] - independent).max() < 1e-12
+    assert built.fk(theta[:, :, 0]) == pytest.approx(points, abs=1e-10)
+    assert np.abs(built.constraint(points, theta[:, :, 0])).max() < 1e-12
+    drawing = Robot.preset("maryland").ik(points)[:, :, 0]
+    assert 1e-3 < np.abs(theta[:, :, 0] - drawing).max() < 0.1
+
+
 def test_falcon_round_trip(falcon):
     rng = np.random.default_rng(3)
     points = rng.uniform([-0.03, -0.03, 0.09], [0.03, 0.03, 0.15], size=(200, 3))
@@ -90,15 +111,14 @@ def test_papers_constraint_is_violated_with_offsets(maryland, zero_offset):
         params = robot.params
         theta1 = robot.ik(p)[:, 0]
         values = []
-        for phi, t in zip(params.phi, theta1, strict=True):
+        for i, (phi, t) in enumerate(zip(params.phi, theta1, strict=True)):
+            a, b, r, h, s, f = (getattr(params, key)[i] for key in "abrhsf")
             turn = np.array(
                 [[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0], [0, 0, 1]]
             )
-            b_point = turn @ (
-                np.array([params.r, params.s, 0]) + params.a * np.array([np.cos(t), 0, np.sin(t)])
-            )
-            c_point = p + turn @ np.array([params.h, params.f, 0])
-            values.append(np.sum((c_point - b_point) ** 2) - params.b**2)
+            b_point = turn @ (np.array([r, s, 0]) + a * np.array([np.cos(t), 0, np.sin(t)]))
+            c_point = p + turn @ np.array([h, f, 0])
+            values.append(np.sum((c_point - b_point) ** 2) - b**2)
         return np.array(values)
 
     p = np.array([0.0, 0.0, 0.35])

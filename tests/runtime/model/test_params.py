@@ -29,9 +29,9 @@ I_m = 0.00434
 
 def test_maryland_preset_has_the_papers_values():
     params = Params.preset("maryland")
-    assert (params.a, params.b, params.d, params.e, params.r, params.h) == (
-        0.2032, 0.254, 0.0159, 0.0159, 0.127, 0.127,
-    )  # fmt: skip
+    assert (params.a, params.b, params.d, params.e, params.r, params.h) == tuple(
+        (value,) * 3 for value in (0.2032, 0.254, 0.0159, 0.0159, 0.127, 0.127)
+    )  # one number in the file: the three limbs
     assert (params.m_a, params.m_b, params.m_p, params.I_m) == (0.184, 0.085, 0.413, 0.00434)
     assert params.gravity == (0.0, 0.0, -9.81)
     assert np.degrees(params.phi) == pytest.approx([0.0, 120.0, 240.0], abs=1e-12)
@@ -39,10 +39,10 @@ def test_maryland_preset_has_the_papers_values():
 
 def test_zero_offset_and_falcon_presets():
     zero = Params.preset("maryland-zero-offset")
-    assert zero.d == zero.e == 0.0
+    assert zero.d == zero.e == (0.0, 0.0, 0.0)
     falcon = Params.preset("falcon")
     assert not falcon.has_dynamics
-    assert (falcon.s, falcon.f) == (-0.027330909, -0.025)
+    assert (falcon.s, falcon.f) == ((-0.027330909,) * 3, (-0.025,) * 3)
     expected = [
         math.pi / 2 + math.pi / 12,
         -math.pi / 6 + math.pi / 12,
@@ -55,9 +55,30 @@ def test_zero_offset_and_falcon_presets():
 def test_vector_order_follows_param_names(maryland_params):
     vector = maryland_params.vector()
     assert vector.shape == (len(PARAM_NAMES),)
-    assert vector[PARAM_NAMES.index("b")] == 0.254
+    assert [vector[PARAM_NAMES.index(f"b_{i}")] for i in (1, 2, 3)] == [0.254] * 3
     assert vector[PARAM_NAMES.index("g_z")] == -9.81
     assert vector[PARAM_NAMES.index("cos_phi_2")] == pytest.approx(-0.5, abs=1e-15)
+
+
+def test_a_length_per_limb_reads_writes_and_checks_limb_by_limb(tmp_path, maryland_params):
+    """A list of three gives each limb its own; the file written back keeps the list (and one
+    number where the limbs agree), the vector holds b_1 .. b_3, and a bad limb is named."""
+    built = maryland_params.replace(b=(0.254, 0.2545, 0.2538))
+    assert built.b == (0.254, 0.2545, 0.2538) and built.a == (0.2032,) * 3
+    vector = built.vector()
+    assert [vector[PARAM_NAMES.index(f"b_{i}")] for i in (1, 2, 3)] == [0.254, 0.2545, 0.2538]
+    text = built.to_toml()
+    assert "b = [0.254, 0.2545, 0.2538]" in text and "a = 0.2032" in text
+    path = tmp_path / "built.toml"
+    path.write_text(text)
+    assert Params.from_toml(path) == built
+    assert Params.from_vector(vector, name=built.name) == built
+    with pytest.raises(ParameterError, match=r"geometry.b = 0.03 m at limb 2 must exceed d \+ e"):
+        maryland_params.replace(b=(0.254, 0.03, 0.254))
+    with pytest.raises(ParameterError, match=r"geometry.a at limb 3 = 203.2 m is implausible"):
+        maryland_params.replace(a=(0.2032, 0.2032, 203.2))
+    with pytest.raises(ParameterError, match=r"geometry.a = \[0.2, 0.2\] must be a list of three"):
+        maryland_params.replace(a=[0.2, 0.2])
 
 
 def test_toml_round_trip(tmp_path, maryland_params):

@@ -39,12 +39,14 @@ def test_drawn_limbs_end_on_the_platform_joints(robot_name, request):
     g = robot.params
     for limb, phi in enumerate(g.phi):
         c, s = math.cos(phi), math.sin(phi)
-        expected = p + np.array([c * g.h - s * g.f, s * g.h + c * g.f, 0.0])
+        h, f = g.h[limb], g.f[limb]
+        expected = p + np.array([c * h - s * f, s * h + c * f, 0.0])
         assert np.allclose(points.C[:, limb], expected, atol=1e-12)
-    assert np.allclose(np.linalg.norm(points.B - points.A, axis=-1), g.a, atol=1e-12)
-    assert np.allclose(np.linalg.norm(points.far - points.near, axis=-1), g.b, atol=1e-12)
+    a, b = np.array(g.a), np.array(g.b)  # per limb
+    assert np.allclose(np.linalg.norm(points.B - points.A, axis=-1), a, atol=1e-12)
+    assert np.allclose(np.linalg.norm(points.far - points.near, axis=-1), b, atol=1e-12)
     sides = points.corners[:, :, 2] - points.corners[:, :, 1]
-    assert np.allclose(np.linalg.norm(sides, axis=-1), g.b, atol=1e-12)  # a parallelogram
+    assert np.allclose(np.linalg.norm(sides, axis=-1), b, atol=1e-12)  # a parallelogram
 
 
 @pytest.mark.parametrize(

@@ -19,6 +19,7 @@ from helpers import cost_from_metrics, short_trajectory
 from maryland import (
     Controller,
     ParameterError,
+    Params,
     PIDGains,
     RunSettings,
     Sampling,
@@ -26,6 +27,7 @@ from maryland import (
     lqr_pid,
     paper_gains,
 )
+from maryland.runtime.model.params import PARAM_NAMES
 from maryland.runtime.sim.analysis.gradients import run_cost, run_cost_over_weights
 from maryland.runtime.sim.design.single_link import lqr_pid_jacobian
 
@@ -68,12 +70,14 @@ def test_gain_derivatives_match_central_differences(maryland, settings, mode, we
         assert exact[name] == pytest.approx(numeric, rel=1e-5), name
 
 
-@pytest.mark.parametrize("name", ["m_p", "I_m", "a", "d"])
+@pytest.mark.parametrize("name", ["m_p", "I_m", "a_1", "d_2"])
 def test_parameter_derivatives_match_central_differences(maryland, settings, name):
+    """(a_1, d_2: one limb's length, the others held.)"""
     exact = run_cost(maryland, settings).d_params[name]
-    value = getattr(maryland.params, name)
-    h = 1e-5 * value
-    plus, minus = (maryland.params.replace(**{name: value + s * h}) for s in (1, -1))
+    vector = maryland.params.vector()
+    k = PARAM_NAMES.index(name)
+    h = 1e-5 * vector[k]
+    plus, minus = (Params.from_vector(vector + s * h * np.eye(len(vector))[k]) for s in (1, -1))
     numeric = (
         cost_from_metrics(maryland, settings, plus) - cost_from_metrics(maryland, settings, minus)
     ) / (2 * h)

@@ -135,7 +135,7 @@ def test_the_uncoupled_limit_is_the_single_link_loop(maryland_params):
     robot = Robot(params)
     found = margins(robot, _held(Controller(PAPER)), POSE).poses[0].loops
     theta1 = robot.ik(POSE)[:, 0]
-    a, m_a, g = params.a, params.m_a, 9.81
+    a, m_a, g = params.a[0], params.m_a, 9.81  # the limbs alike
     alpha, beta = params.I_m + m_a * a**2 / 3, a * g * m_a / 2
     s = control.tf("s")
     for k in range(3):

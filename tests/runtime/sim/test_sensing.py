@@ -335,7 +335,7 @@ def test_the_gradient_holds_the_draws_and_passes_through_the_counts(maryland):
     free = run_cost(maryland, _settings())
     for name in ("K_i", "K_p", "K_d"):
         assert through.d_gains[name] == pytest.approx(free.d_gains[name], rel=1e-3)
-    assert through.d_params["e"] == pytest.approx(free.d_params["e"], rel=1e-3)
+    assert through.d_params["e_1"] == pytest.approx(free.d_params["e_1"], rel=1e-3)
     coarse = _settings(encoder_counts=4096)
     assert run_cost(maryland, coarse).value == pytest.approx(
         cost_from_metrics(maryland, coarse), rel=1e-9

@@ -212,11 +212,12 @@ def test_a_bad_log_names_its_row(tmp_path, rows, message):
     [
         (["--estimate", "mass"], "--estimate mass: not a parameter a fit can estimate; valid:"),
         (["--estimate", "viscous", "viscous_2"], "viscous and viscous_2 overlap"),
+        (["--estimate", "b", "b_2"], "b and b_2 overlap: b is the three limbs' value"),
         (["--estimate", "m_p", "--holdout", "1.5"], "--holdout 1.5: a fraction of the rows"),
         (["--estimate", "m_p", "--columns", "speed=s1"], "'speed' is not a log column"),
         (["--estimate", "m_p", "--K-m", "0"], "--K-m 0.0: the motor constant must be > 0"),
     ],
-    ids=["unknown", "overlap", "holdout", "columns", "K_m"],
+    ids=["unknown", "overlap", "limbs-overlap", "holdout", "columns", "K_m"],
 )  # fmt: skip
 def test_cli_bad_requests_are_one_line_and_write_nothing(tmp_path, short_log, words, message):
     rows = np.column_stack([short_log.t, short_log.inputs, short_log.theta])
@@ -520,7 +521,9 @@ def test_a_wrong_geometry_under_the_floors_warning_is_caught_by_the_residuals_wh
     assert abs(right.whiteness.autocorrelation[0]) < 0.05 and right.whiteness.p_value > 1e-3
     with pytest.warns(IdentificationWarning, match=r"the residuals are not white .* lag 1 "
                       r"\+0\.[5-9].*Ljung-Box"):  # fmt: skip
-        wrong = identify([log], start.replace(b=start.b * 1.01), ["m_p", "I_m"], K_m=0.99)
+        wrong = identify(
+            [log], start.replace(b=tuple(1.01 * b for b in start.b)), ["m_p", "I_m"], K_m=0.99
+        )
     assert wrong.rms_fit_rad < 2.0 * wrong.measurement_floor_rad  # the floor alone is silent
     assert wrong.record()["residual_whiteness"]["p_value"] < 1e-3
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from helpers import cost_from_metrics, run_cli, short_trajectory
-from maryland import Controller, RunSettings, paper_gains
+from maryland import Controller, Params, RunSettings, paper_gains
+from maryland.runtime.model.params import PARAM_NAMES
 from maryland.runtime.studies.sensitivity import SENSITIVITY_PARAMETERS, parameter_sensitivity
 
 
@@ -28,12 +29,15 @@ def test_the_effects_are_scaled_derivatives_largest_first(maryland, settings):
     assert value == pytest.approx(cost_from_metrics(maryland, settings, maryland.params), rel=1e-12)
 
 
-@pytest.mark.parametrize(("name", "tolerance"), [("m_p", 0.05), ("a", 0.1)])
+@pytest.mark.parametrize(("name", "tolerance"), [("m_p", 0.05), ("a_2", 0.1)])
 def test_a_one_percent_change_moves_the_cost_as_predicted(maryland, settings, name, tolerance):
-    """To first order: the second-order term is 6 % of the effect for a here, 0.003 % for m_p."""
+    """To first order: the second-order term is 0.003 % of the effect for m_p (a_2: limb 2's
+    input link alone)."""
     value, rows = parameter_sensitivity(maryland, settings)
     (row,) = [r for r in rows if r.name == name]
-    changed = maryland.params.replace(**{name: 1.01 * getattr(maryland.params, name)})
+    vector = maryland.params.vector()
+    vector[PARAM_NAMES.index(name)] *= 1.01
+    changed = Params.from_vector(vector)
     actual = cost_from_metrics(maryland, settings, changed) - value
     assert actual == pytest.approx(row.effect, rel=tolerance)
 

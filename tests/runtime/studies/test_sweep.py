@@ -396,3 +396,30 @@ def test_the_streamed_groups_are_the_groups_of_the_whole_list(monkeypatch, group
     expected = [todo[k : k + group_size] for k in range(0, todo.size, group_size)]
     got = list(sweep_module._groups(packed, size, group_size))
     assert len(got) == len(expected) and all(map(np.array_equal, got, expected))
+
+
+def test_a_length_factor_moves_its_limbs_and_a_limbs_factor_one(tmp_path):
+    """``b`` sets the three limbs' b, ``a_2`` limb 2's a alone; both reach the variants'
+    parameter vectors (and a_2 the PID's design: the single-link model of the limbs' mean a)."""
+    from maryland import Params
+    from maryland.runtime.model.params import PARAM_NAMES
+
+    text = (
+        '[base]\npreset = "maryland"\nduration = 0.2\n[design]\nkind = "grid"\n'
+        '[[factor]]\nname = "b"\nvalues = [0.25, 0.26]\n'
+        '[[factor]]\nname = "a_2"\nvalues = [0.2032, 0.21]\n'
+    )
+    path = tmp_path / "sweep.toml"
+    path.write_text(text)
+    spec = SweepSpec.from_toml(path)
+    rows = np.array([[0.25, 0.2032], [0.26, 0.21]])
+    table = spec.variant_table(rows)
+    columns = {name: table.params[:, PARAM_NAMES.index(name)] for name in PARAM_NAMES}
+    for i in (1, 2, 3):
+        assert columns[f"b_{i}"].tolist() == [0.25, 0.26]
+    assert columns["a_2"].tolist() == [0.2032, 0.21]
+    assert columns["a_1"].tolist() == columns["a_3"].tolist() == [0.2032, 0.2032]
+    built = Params.from_vector(table.params[1])
+    assert built.a == (0.2032, 0.21, 0.2032) and built.b == (0.26,) * 3
+    designed = table.settings["K_p"]
+    assert designed[0] != designed[1]  # each variant designed its own PID
