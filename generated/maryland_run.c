@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:9c81cf661d8360809daef8ad93f503fd0fff427262878f96a449aee710867812
+ * Input hash: sha256:1ac1002984dd404b5127a5df8ae868c9d4ffa77b6165b883434e52c83ed0f813
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3371 instructions

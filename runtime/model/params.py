@@ -200,7 +200,7 @@ class Friction:
                 continue
             name = f"friction.{key}"
             if isinstance(value, list | tuple):
-                triple = _triple(name, value, unit)
+                triple = _triple(name, value, unit, "joint")
                 for i, component in enumerate(triple):
                     _check_number(f"{name} at joint {i + 1}", component, unit, bound)
             else:  # one number for the three joints
@@ -332,8 +332,8 @@ class Params:
                     f"geometry.b = {b!r} m{_of_limb(self.b, i)} must exceed d + e = {d + e!r} m "
                     "(the parallelogram side must be longer than its offsets)"
                 )
-        _check_vector("geometry.phi", self.phi, "rad")
-        _check_vector("environment.gravity", self.gravity, "m/s^2")
+        _check_vector("geometry.phi", self.phi, "rad", "limb")
+        _check_vector("environment.gravity", self.gravity, "m/s^2", "component")
         masses = [getattr(self, key) for key in _MASS_KEYS]
         if any(m is not None for m in masses):
             for key, (unit, bound) in _MASS_KEYS.items():
@@ -473,7 +473,7 @@ class Params:
         if "phi_deg" not in geometry:
             raise ParameterError("geometry.phi_deg is missing (three limb angles in deg)")
         kwargs["phi"] = tuple(
-            math.radians(x) for x in _triple("geometry.phi_deg", geometry["phi_deg"], "deg")
+            math.radians(x) for x in _triple("geometry.phi_deg", geometry["phi_deg"], "deg", "limb")
         )
         mass = _table(data, "mass", required=False)
         if mass is not None:
@@ -532,10 +532,12 @@ def _number(key: str, value: Any, unit: str) -> float:
     return float(value)
 
 
-def _triple(key: str, value: Any, unit: str) -> tuple[float, float, float]:
+def _triple(key: str, value: Any, unit: str, part: str = "component") -> Triple:
+    """Three numbers, each named by ``part`` and its number from 1 in a message (``limb``,
+    ``joint``, ``component``)."""
     if not isinstance(value, list | tuple) or len(value) != 3:
         raise ParameterError(f"{key} = {value!r} must be a list of three numbers in {unit}")
-    x, y, z = (_number(f"{key}[{i}]", v, unit) for i, v in enumerate(value))
+    x, y, z = (_number(f"{key} at {part} {i + 1}", v, unit) for i, v in enumerate(value))
     return (x, y, z)
 
 
@@ -543,7 +545,7 @@ def _per_limb(key: str, value: Any, unit: str, bound: str | None) -> Triple:
     """A length per limb from a number (the three limbs) or a list of three, each checked
     against ``bound`` and `MAX_LENGTH` (a length in mm is refused, saying so)."""
     if isinstance(value, list | tuple):
-        triple = _triple(key, value, unit)
+        triple = _triple(key, value, unit, "limb")
     else:
         triple = (_number(key, value, unit),) * 3
     for i, length in enumerate(triple):
@@ -638,7 +640,9 @@ def with_friction(vectors: np.ndarray) -> np.ndarray:
     return (vectors[..., torques] != 0.0).any(axis=-1)
 
 
-def _check_vector(key: str, value: Any, unit: str) -> None:
-    for i, component in enumerate(_triple(key, value, unit)):
+def _check_vector(key: str, value: Any, unit: str, part: str) -> None:
+    for i, component in enumerate(_triple(key, value, unit, part)):
         if not math.isfinite(component):
-            raise ParameterError(f"{key}[{i}] = {component!r} must be finite (in {unit})")
+            raise ParameterError(
+                f"{key} at {part} {i + 1} = {component!r} must be finite (in {unit})"
+            )

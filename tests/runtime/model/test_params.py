@@ -112,6 +112,12 @@ def test_unknown_preset_lists_the_valid_ones():
             r"unknown key geometry\.length; valid keys here: a, b",
         ),
         ("a = 0.2032", 'a = "long"', r"geometry\.a = 'long' must be a number in m"),
+        ("b = 0.254", 'b = [0.254, "x", 0.254]', r"geometry\.b at limb 2 = 'x' must be a number"),
+        (
+            "phi_deg = [0, 120, 240]",
+            'phi_deg = [0, 120, "x"]',
+            r"geometry\.phi_deg at limb 3 = 'x' must be a number in deg",
+        ),
         (
             "phi_deg = [0, 120, 240]",
             "phi_deg = [0, 120]",
