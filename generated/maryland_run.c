@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:1ac1002984dd404b5127a5df8ae868c9d4ffa77b6165b883434e52c83ed0f813
+ * Input hash: sha256:6bd430bd08c2f7e71c11bb94dd81015271b30de59dc716352222ec4a8ddd12f7
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3371 instructions

@@ -86,6 +86,12 @@ LENGTH_KEYS: dict[str, tuple[str, str | None]] = {
     "s": ("m", None),
     "f": ("m", None),
 }
+#: Pairs of lengths the model sees only together, with the combination it sees: a limb's
+#: offsets through their sum (L = d + e + b sin theta3, the torus), its radii and its
+#: y offsets through their differences (c_i = Rz(phi_i)^T p + (h - r, f - s, 0)).
+LENGTH_COMBINATIONS: dict[tuple[str, str], str] = {
+    ("d", "e"): "d + e", ("r", "h"): "h - r", ("s", "f"): "f - s",
+}  # fmt: skip
 #: The lengths of the parameter vector (m), in order: limb by limb, key by key.
 LENGTH_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in LENGTH_KEYS for i in (1, 2, 3))
 

@@ -162,3 +162,34 @@ def test_falcon_dynamics_needs_masses(falcon):
     with_masses = Params.preset("falcon").replace(m_a=0.02, m_b=0.01, m_p=0.05, I_m=1e-5)
     tau, _ = Robot(with_masses).inverse_dynamics(np.array([0, 0, 0.12]), np.zeros(3), np.zeros(3))
     assert np.isfinite(tau).all()
+
+
+def test_the_length_pairs_the_model_sees_only_together(maryland_params):
+    """`LENGTH_COMBINATIONS`, as identification refuses them: moving a limb's pair along
+    its combination's level set (d_2 + 3 mm, e_2 - 3 mm; r_1 and h_1 both + 3 mm; s_3 and
+    f_3 both + 3 mm) leaves the joint angles and the dynamics as they were (to 1e-12),
+    while moving one of them alone does not."""
+    from maryland.runtime.model.params import LENGTH_COMBINATIONS, PARAM_NAMES
+
+    def moved(changes):
+        vector = maryland_params.vector()
+        for name, delta in changes.items():
+            vector[PARAM_NAMES.index(name)] += delta
+        return Robot(Params.from_vector(vector))
+
+    p, p_dot, tau = (
+        np.array([0.02, -0.01, 0.3]),
+        np.array([0.1, 0.2, -0.1]),
+        np.array([0.3, -0.2, 0.5]),
+    )
+    nominal = Robot(maryland_params)
+    signs = {"d + e": -1.0, "h - r": 1.0, "f - s": 1.0}
+    pairs = zip((2, 1, 3), LENGTH_COMBINATIONS.items(), strict=True)
+    for limb, ((first, second), combination) in pairs:
+        same = moved({f"{first}_{limb}": 3e-3, f"{second}_{limb}": signs[combination] * 3e-3})
+        alone = moved({f"{first}_{limb}": 3e-3})
+        for robot, unchanged in ((same, True), (alone, False)):
+            theta = np.abs(robot.ik(p)[:, 0] - nominal.ik(p)[:, 0]).max()
+            p_ddot = np.abs(robot.forward_dynamics(p, p_dot, tau)
+                            - nominal.forward_dynamics(p, p_dot, tau)).max()  # fmt: skip
+            assert (max(theta, p_ddot) < 1e-12) == unchanged, combination

@@ -213,11 +213,12 @@ def test_a_bad_log_names_its_row(tmp_path, rows, message):
         (["--estimate", "mass"], "--estimate mass: not a parameter a fit can estimate; valid:"),
         (["--estimate", "viscous", "viscous_2"], "viscous and viscous_2 overlap"),
         (["--estimate", "b", "b_2"], "b and b_2 overlap: b is the three limbs' value"),
+        (["--estimate", "d", "e_2"], "d e_2: the model sees limb 2's d and e only through d + e"),
         (["--estimate", "m_p", "--holdout", "1.5"], "--holdout 1.5: a fraction of the rows"),
         (["--estimate", "m_p", "--columns", "speed=s1"], "'speed' is not a log column"),
         (["--estimate", "m_p", "--K-m", "0"], "--K-m 0.0: the motor constant must be > 0"),
     ],
-    ids=["unknown", "overlap", "limbs-overlap", "holdout", "columns", "K_m"],
+    ids=["unknown", "overlap", "limbs-overlap", "offsets-sum", "holdout", "columns", "K_m"],
 )  # fmt: skip
 def test_cli_bad_requests_are_one_line_and_write_nothing(tmp_path, short_log, words, message):
     rows = np.column_stack([short_log.t, short_log.inputs, short_log.theta])
