@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:6bd430bd08c2f7e71c11bb94dd81015271b30de59dc716352222ec4a8ddd12f7
+ * Input hash: sha256:737ed0bd5e4d4cb5e7f53f677d3bafca2d54c0f752fd7c72793f2e32a347572f
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    206 instructions

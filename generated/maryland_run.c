@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:6bd430bd08c2f7e71c11bb94dd81015271b30de59dc716352222ec4a8ddd12f7
+ * Input hash: sha256:737ed0bd5e4d4cb5e7f53f677d3bafca2d54c0f752fd7c72793f2e32a347572f
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3371 instructions
@@ -71,9 +71,11 @@ static inline T own_double_(U_ u) {
   return d;
 }
 #define OWN_CHOOSE_(m, a, b) ((m) ? (a) : (b))
+typedef char own_double_is_64_bits_[sizeof(T) == 8 ? 1 : -1]; /* the bit tricks need it */
 /* The project's own exp, sin, cos and atan2 on T: the same operations on every machine,
  * so every lane width, with libmvec or without, and a firmware's compiler give the same
- * bits wherever nothing contracts a * b + c into an FMA (C99's -std modes do not). The
+ * bits wherever nothing contracts a * b + c into an FMA (GCC's -std=c99 does not; clang
+ * needs -ffp-contract=off) or keeps x87 excess precision. The
  * polynomials' coefficients are fdlibm's (sin, cos, atan) and Taylor's (exp); the
  * reductions are the classic ones. The includer defines T, SPLAT, U_ (64-bit unsigned,
  * as T's lanes), own_bits_ and own_double_ (T's bits as U_ and back) and
@@ -82,7 +84,8 @@ static inline T own_double_(U_ u) {
 
 /* exp(a) = 2^k exp(r), k the integer nearest a / ln 2 (the 1.5 * 2^52 shift rounds it),
  * r = a - k ln 2 with ln 2 in two parts (k ln2_hi exact): |r| <= 0.35, exp(r) to r^13.
- * 0 below exp(-708) (no subnormals), +inf above 709.78, NaN for NaN. */
+ * 0 for every a < -708 (results below 3.3e-308, the smallest normal ones included), +inf
+ * above 709.78, NaN for NaN. The friction's arguments are within +-40. */
 static inline T exp_own_(T a) {
   const T shifted = a * SPLAT(0x1.71547652b82fep+0) + SPLAT(0x1.8p52);
   const T k = shifted - SPLAT(0x1.8p52);
@@ -141,8 +144,9 @@ static inline T cos_kernel_(T x, T y) {
   const T hz = SPLAT(0.5) * z, one_minus = SPLAT(1.0) - hz;
   return one_minus + (((SPLAT(1.0) - one_minus) - hz) + (z * r - x * y));
 }
-/* The quadrant n mod 4 picks +-sin or +-cos of the remainder. Arguments past 2^20 lose
- * accuracy (the reduction's parts); the robot's angles are a few radians. */
+/* The quadrant n mod 4 picks +-sin or +-cos of the remainder. Arguments past 2^20 are
+ * wrong (the reduction's parts run out; NaN past 1e300); the robot's angles are a few
+ * radians. */
 static inline T sin_own_(T a) {
   OWN_REDUCE_(a, shifted, y0, y1)
   const U_ quadrant = own_bits_(shifted) & 3u;
@@ -161,8 +165,8 @@ static inline T cos_own_(T a) {
 /* atan2(y, x): t = |y| / |x| in five intervals (fdlibm's), atan(t) = atan(c) + atan(u) with
  * u = (t - c) / (1 + c t) computed as (alpha |y| - beta |x|) / (alpha |x| + beta |y|), one
  * division, (alpha, beta) = (1, 0), (2, 1), (1, 1), (2, 3), (0, 1) for c = 0, 1/2, 1, 3/2,
- * infinity; then pi minus it for x < 0 and y's sign. atan2(+-0, +-0) as C's; an infinite
- * argument gives NaN (a run has diverged by then). */
+ * infinity; then pi minus it for x < 0 and y's sign. atan2(+-0, +-0) as C's; an argument
+ * past 5e307 (3 |x| overflows) or infinite gives NaN (a run has diverged by then). */
 static inline T atan2_own_(T y, T x) {
   const U_ sign = own_bits_(-SPLAT(0.0)); /* (not SPLAT(-0.0): a vector's is 0 + -0 = +0) */
   const T a = own_double_(own_bits_(y) & ~sign), b = own_double_(own_bits_(x) & ~sign);
@@ -310,7 +314,8 @@ typedef unsigned long long U_ __attribute__((vector_size(8 * W)));
 #define OWN_CHOOSE_(m, a, b) select_(m, a, b)
 /* The project's own exp, sin, cos and atan2 on T: the same operations on every machine,
  * so every lane width, with libmvec or without, and a firmware's compiler give the same
- * bits wherever nothing contracts a * b + c into an FMA (C99's -std modes do not). The
+ * bits wherever nothing contracts a * b + c into an FMA (GCC's -std=c99 does not; clang
+ * needs -ffp-contract=off) or keeps x87 excess precision. The
  * polynomials' coefficients are fdlibm's (sin, cos, atan) and Taylor's (exp); the
  * reductions are the classic ones. The includer defines T, SPLAT, U_ (64-bit unsigned,
  * as T's lanes), own_bits_ and own_double_ (T's bits as U_ and back) and
@@ -319,7 +324,8 @@ typedef unsigned long long U_ __attribute__((vector_size(8 * W)));
 
 /* exp(a) = 2^k exp(r), k the integer nearest a / ln 2 (the 1.5 * 2^52 shift rounds it),
  * r = a - k ln 2 with ln 2 in two parts (k ln2_hi exact): |r| <= 0.35, exp(r) to r^13.
- * 0 below exp(-708) (no subnormals), +inf above 709.78, NaN for NaN. */
+ * 0 for every a < -708 (results below 3.3e-308, the smallest normal ones included), +inf
+ * above 709.78, NaN for NaN. The friction's arguments are within +-40. */
 static inline T exp_own_(T a) {
   const T shifted = a * SPLAT(0x1.71547652b82fep+0) + SPLAT(0x1.8p52);
   const T k = shifted - SPLAT(0x1.8p52);
@@ -378,8 +384,9 @@ static inline T cos_kernel_(T x, T y) {
   const T hz = SPLAT(0.5) * z, one_minus = SPLAT(1.0) - hz;
   return one_minus + (((SPLAT(1.0) - one_minus) - hz) + (z * r - x * y));
 }
-/* The quadrant n mod 4 picks +-sin or +-cos of the remainder. Arguments past 2^20 lose
- * accuracy (the reduction's parts); the robot's angles are a few radians. */
+/* The quadrant n mod 4 picks +-sin or +-cos of the remainder. Arguments past 2^20 are
+ * wrong (the reduction's parts run out; NaN past 1e300); the robot's angles are a few
+ * radians. */
 static inline T sin_own_(T a) {
   OWN_REDUCE_(a, shifted, y0, y1)
   const U_ quadrant = own_bits_(shifted) & 3u;
@@ -398,8 +405,8 @@ static inline T cos_own_(T a) {
 /* atan2(y, x): t = |y| / |x| in five intervals (fdlibm's), atan(t) = atan(c) + atan(u) with
  * u = (t - c) / (1 + c t) computed as (alpha |y| - beta |x|) / (alpha |x| + beta |y|), one
  * division, (alpha, beta) = (1, 0), (2, 1), (1, 1), (2, 3), (0, 1) for c = 0, 1/2, 1, 3/2,
- * infinity; then pi minus it for x < 0 and y's sign. atan2(+-0, +-0) as C's; an infinite
- * argument gives NaN (a run has diverged by then). */
+ * infinity; then pi minus it for x < 0 and y's sign. atan2(+-0, +-0) as C's; an argument
+ * past 5e307 (3 |x| overflows) or infinite gives NaN (a run has diverged by then). */
 static inline T atan2_own_(T y, T x) {
   const U_ sign = own_bits_(-SPLAT(0.0)); /* (not SPLAT(-0.0): a vector's is 0 + -0 = +0) */
   const T a = own_double_(own_bits_(y) & ~sign), b = own_double_(own_bits_(x) & ~sign);

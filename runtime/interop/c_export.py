@@ -446,7 +446,7 @@ def example_files(
 _EXAMPLE = template(__file__, "example_loop.c.in")
 
 
-_STRUCT_NOTE = """Parameters come as a `maryland_params` struct (`v[MARYLAND_P_A]` ...);
+_STRUCT_NOTE = """Parameters come as a `maryland_params` struct (`v[MARYLAND_P_A_1]` ...);
 `maryland_default_params` holds this robot's values."""
 _BAKED_NOTE = """The parameters are baked in (`MARYLAND_BAKED` is 1): the code computes with
 this robot's values as constants, and every `params` argument is ignored (pass
@@ -479,8 +479,9 @@ Its run is `maryland simulate`'s: to the bit where simulate takes its general st
 friction, encoders and delay), to rounding (1e-9) for the ideal robot and sensors, whose
 step contracts a * b + c. The export computes exp, sin, cos and atan2 with the simulator's
 own routines and divides as it does; both are plain IEEE double operations, so keep the
-compiler from fusing a * b + c into an FMA (`-std=c99` does; GCC's default GNU mode on a
-CPU with FMA does not).
+compiler from fusing a * b + c into an FMA (GCC's `-std=c99` does, its default GNU mode
+on a CPU with FMA does not; clang fuses in every mode unless given `-ffp-contract=off`)
+and from keeping x87 excess precision (a 32-bit x86 build needs `-msse2 -mfpmath=sse`).
 
 `MARYLAND_WITH_<NAME>` in the header says which functions are compiled in.
 

@@ -101,6 +101,7 @@ static inline T own_double_(U_ u) {
   return d;
 }
 #define OWN_CHOOSE_(m, a, b) ((m) ? (a) : (b))
+typedef char own_double_is_64_bits_[sizeof(T) == 8 ? 1 : -1]; /* the bit tricks need it */
 """
     + OWN_MATHS
 )

@@ -88,7 +88,10 @@ LENGTH_KEYS: dict[str, tuple[str, str | None]] = {
 }
 #: Pairs of lengths the model sees only together, with the combination it sees: a limb's
 #: offsets through their sum (L = d + e + b sin theta3, the torus), its radii and its
-#: y offsets through their differences (c_i = Rz(phi_i)^T p + (h - r, f - s, 0)).
+#: y offsets through their differences (c_i = Rz(phi_i)^T p + (h - r, f - s, 0)). Across
+#: the limbs one more: moving every limb's (h_i - r_i, f_i - s_i) by -Rz(phi_i)^T delta is
+#: moving p by delta (in the base plane), unseen wherever p itself is fitted (identify's
+#: segment states; a calibration that fits the tracker's frame).
 LENGTH_COMBINATIONS: dict[tuple[str, str], str] = {
     ("d", "e"): "d + e", ("r", "h"): "h - r", ("s", "f"): "f - s",
 }  # fmt: skip
@@ -334,8 +337,9 @@ class Params:
             object.__setattr__(self, key, lengths)
         for i, (b, d, e) in enumerate(zip(self.b, self.d, self.e, strict=True)):
             if b <= d + e:
+                where = _of_limb((*self.b, *self.d, *self.e), i)  # any of them per limb
                 raise ParameterError(
-                    f"geometry.b = {b!r} m{_of_limb(self.b, i)} must exceed d + e = {d + e!r} m "
+                    f"geometry.b = {b!r} m must exceed d + e = {d + e!r} m{where} "
                     "(the parallelogram side must be longer than its offsets)"
                 )
         _check_vector("geometry.phi", self.phi, "rad", "limb")
@@ -550,8 +554,13 @@ def _triple(key: str, value: Any, unit: str, part: str = "component") -> Triple:
 def _per_limb(key: str, value: Any, unit: str, bound: str | None) -> Triple:
     """A length per limb from a number (the three limbs) or a list of three, each checked
     against ``bound`` and `MAX_LENGTH` (a length in mm is refused, saying so)."""
-    if isinstance(value, list | tuple):
-        triple = _triple(key, value, unit, "limb")
+    if isinstance(value, list | tuple | np.ndarray):
+        if len(value) != 3:
+            raise ParameterError(
+                f"{key} = {list(value)!r} must be a number (the three limbs) or a list of "
+                f"three, limb by limb, in {unit}"
+            )
+        triple = _triple(key, list(value), unit, "limb")
     else:
         triple = (_number(key, value, unit),) * 3
     for i, length in enumerate(triple):
@@ -566,9 +575,10 @@ def _per_limb(key: str, value: Any, unit: str, bound: str | None) -> Triple:
     return triple
 
 
-def _of_limb(triple: Triple, i: int) -> str:
-    """ " at limb i + 1" where the limbs differ, else nothing (one number was given)."""
-    return "" if len(set(triple)) == 1 else f" at limb {i + 1}"
+def _of_limb(values: tuple[float, ...], i: int) -> str:
+    """ " at limb i + 1" where the limbs' ``values`` differ, else nothing (one number each
+    was given)."""
+    return "" if len(set(values)) == 1 else f" at limb {i + 1}"
 
 
 def _toml_value(triple: Triple) -> str:

@@ -304,14 +304,15 @@ def _check_length_structure(names: Sequence[str], option: str) -> None:
 def _check_mass_structure(names: Sequence[str], params: Params, option: str) -> None:
     """m_a, m_b, m_p and I_m enter the dynamics only through m_P = m_p + 3 m_b, I_eq =
     I_m + m_a a^2/3 + m_b a^2 and the gravity coefficient (m_a/2 + m_b) g a: a set of
-    them whose columns in those three are dependent cannot be estimated."""
+    them whose columns in those three are dependent cannot be estimated. Checked at the
+    limbs' mean a: a built robot's limbs differ by tenths of a millimetre, which makes the
+    columns independent on paper and leaves them as inseparable in any data."""
     asked = [name for name in MASS_NAMES if name in names]
     if len(asked) < 2:
         return
-    a, g = np.array(params.a), float(np.linalg.norm(params.gravity))  # a per limb
-    zero, one = np.zeros(3), np.ones(3)
-    columns = {"m_a": (0.0, *(a * a / 3), *(g * a / 2)), "m_b": (3.0, *(a * a), *(g * a)),
-               "m_p": (1.0, *zero, *zero), "I_m": (0.0, *one, *zero)}  # fmt: skip
+    a, g = float(np.mean(params.a)), float(np.linalg.norm(params.gravity))
+    columns = {"m_a": (0.0, a * a / 3, g * a / 2), "m_b": (3.0, a * a, g * a),
+               "m_p": (1.0, 0.0, 0.0), "I_m": (0.0, 1.0, 0.0)}  # fmt: skip
     matrix = np.array([columns[name] for name in asked]).T
     matrix = matrix / np.linalg.norm(matrix, axis=0)
     rank = int(np.linalg.matrix_rank(matrix, tol=1e-9))

@@ -73,12 +73,22 @@ def test_a_length_per_limb_reads_writes_and_checks_limb_by_limb(tmp_path, maryla
     path.write_text(text)
     assert Params.from_toml(path) == built
     assert Params.from_vector(vector, name=built.name) == built
-    with pytest.raises(ParameterError, match=r"geometry.b = 0.03 m at limb 2 must exceed d \+ e"):
+    with pytest.raises(
+        ParameterError, match=r"geometry.b = 0.03 m must exceed d \+ e = 0.0318 m at limb 2"
+    ):
         maryland_params.replace(b=(0.254, 0.03, 0.254))
     with pytest.raises(ParameterError, match=r"geometry.a at limb 3 = 203.2 m is implausible"):
         maryland_params.replace(a=(0.2032, 0.2032, 203.2))
-    with pytest.raises(ParameterError, match=r"geometry.a = \[0.2, 0.2\] must be a list of three"):
+    with pytest.raises(
+        ParameterError,
+        match=r"geometry.a = \[0.2, 0.2\] must be a number \(the three limbs\) or a list of three",
+    ):
         maryland_params.replace(a=[0.2, 0.2])
+    with pytest.raises(
+        ParameterError, match=r"geometry.b = 0.254 m must exceed d \+ e = 0.3159 m at limb 2"
+    ):
+        maryland_params.replace(d=(0.0159, 0.3, 0.0159))
+    assert maryland_params.replace(a=np.array([0.2, 0.21, 0.2])).a == (0.2, 0.21, 0.2)
 
 
 def test_toml_round_trip(tmp_path, maryland_params):

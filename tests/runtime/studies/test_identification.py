@@ -542,3 +542,18 @@ def test_a_fit_that_runs_far_out_fails_with_its_reason_not_a_linear_algebra_erro
     with pytest.raises(FitFailedError, match=r"sensitivities are not finite|did not converge|"
                        r"cannot separate"):  # fmt: skip
         identify([log], start, ["m_p", "I_m", "viscous", "coulomb", "static"], K_m=0.99)
+
+
+@pytest.mark.parametrize("built", [False, True], ids=["drawing", "built"])
+def test_the_four_masses_together_are_refused_even_on_a_built_robot(built):
+    """m_a, m_b, m_p and I_m reach the dynamics through three combinations; a built robot's
+    limbs (a_i tenths of a millimetre apart) separate them on paper only, so the check reads
+    the limbs' mean a and refuses the four on either; three of them pass."""
+    from helpers import built_params
+    from maryland import Params
+    from maryland.runtime.studies.identification import check_names
+
+    params = built_params() if built else Params.preset("maryland")
+    with pytest.raises(ParameterError, match="any data sees 3 combinations of these 4"):
+        check_names(["m_a", "m_b", "m_p", "I_m"], params, "voltage")
+    check_names(["m_a", "m_p", "I_m"], params, "voltage")
