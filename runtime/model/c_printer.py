@@ -62,7 +62,7 @@ _ARITHMETIC = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 OWN_MATHS = template(__file__, "own_maths.c.in")
 
 #: The printed statements' macros for plain C99 doubles (one value per ``T``), and the
-#: project's exp on them.
+#: project's exp, sin, cos and atan2 on them (`OWN_MATHS`).
 SCALAR_MACROS = (
     r"""typedef double T;
 #define LOAD(a, j) ((a)[j])

@@ -72,6 +72,7 @@ from ..model.params import (
     field_key,
 )
 from ..model.robot import Robot
+from ..sim.design.single_link import design_link
 from ..sim.setup.settings import SETTINGS
 from .run_log import RunLog
 
@@ -310,7 +311,7 @@ def _check_mass_structure(names: Sequence[str], params: Params, option: str) -> 
     asked = [name for name in MASS_NAMES if name in names]
     if len(asked) < 2:
         return
-    a, g = float(np.mean(params.a)), float(np.linalg.norm(params.gravity))
+    a, g = float(design_link(params.a)), float(np.linalg.norm(params.gravity))
     columns = {"m_a": (0.0, a * a / 3, g * a / 2), "m_b": (3.0, a * a, g * a),
                "m_p": (1.0, 0.0, 0.0), "I_m": (0.0, 1.0, 0.0)}  # fmt: skip
     matrix = np.array([columns[name] for name in asked]).T

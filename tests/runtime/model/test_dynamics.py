@@ -37,21 +37,25 @@ def _virtual_work_torque(robot: Robot, p, p_dot, p_ddot, f_ext, step=1e-4):
     return I_eq * theta1_ddot + g_theta + np.linalg.solve(J.T, m_P * (p_ddot - gravity) - f_ext)
 
 
-def test_inverse_dynamics_equals_virtual_work(maryland):
+@pytest.mark.parametrize("name", ["maryland", "built"])
+def test_inverse_dynamics_equals_virtual_work(maryland, name):
+    """The drawing's robot, and a built one (`helpers.built_params`: each limb's lengths
+    and angle its own, so virtual work reads each limb's a_i: I_eq_i, its gravity torque)."""
+    from helpers import built_params
+
+    robot = maryland if name == "maryland" else Robot(built_params())
     states = random_states(seed=11, count=40)
     for i in range(40):
         s = {k: v[i] for k, v in states.items()}
-        tau, _ = maryland.inverse_dynamics(s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
-        expected = _virtual_work_torque(maryland, s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
+        tau, _ = robot.inverse_dynamics(s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
+        expected = _virtual_work_torque(robot, s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
         # Central second differences with h = 1e-4 s: truncation ~1e-8 relative.
         assert tau == pytest.approx(expected, rel=1e-5, abs=1e-6)
 
 
-def test_a_built_robots_dynamics_is_virtual_work_and_the_independent_model():
-    """Each limb's lengths and angle its own (`helpers.built_params`): inverse dynamics
-    against virtual work with each limb's a_i (I_eq_i, its gravity torque), forward dynamics
-    against tests/helpers/independent_model.py's d'Alembert form; the differences' sizes as
-    in the symmetric tests (finite differences: 1e-5 relative)."""
+def test_a_built_robots_forward_dynamics_is_the_independent_model():
+    """A built robot (`helpers.built_params`) against tests/helpers/independent_model.py's
+    d'Alembert form with each limb's lengths (its J by finite differences: 1e-5 relative)."""
     from helpers import built_params
     from helpers.independent_model import IndependentModel
 
@@ -60,9 +64,6 @@ def test_a_built_robots_dynamics_is_virtual_work_and_the_independent_model():
     states = random_states(seed=21, count=20)
     for i in range(20):
         s = {k: v[i] for k, v in states.items()}
-        tau, _ = built.inverse_dynamics(s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
-        expected = _virtual_work_torque(built, s["p"], s["p_dot"], s["p_ddot"], s["f_ext"])
-        assert tau == pytest.approx(expected, rel=1e-5, abs=1e-6)
         p_ddot = built.forward_dynamics(s["p"], s["p_dot"], s["tau"])
         assert p_ddot == pytest.approx(model.acceleration(s["p"], s["p_dot"], s["tau"]),
                                        rel=1e-5, abs=1e-5)  # fmt: skip
