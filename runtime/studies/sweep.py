@@ -109,6 +109,7 @@ from ..sim.setup.settings import (
 )
 from ..sim.setup.trajectory import value_key
 from .designs import MAX_VARIANTS, Design
+from .interrupts import DeferredSignals
 from .sweep_store import CSV_ROWS, SEED_COLUMN, SweepStore, schema
 from .variants import (
     DEFAULT_GROUP_SIZE,
@@ -473,14 +474,16 @@ def run_sweep(
             if scheduler is None
             else _distributed_results(scheduler, spec, groups)
         )
-        for group, rows in results:
-            store.append(rows)
-            finished += len(group)
-            failed += rows.num_rows - pc.sum(pc.equal(rows["status"], "ok")).as_py()
-            if bar is not None:
-                bar.update(len(group), failed)
-            elif callable(progress):
-                progress(finished, failed)
+        with DeferredSignals() as signals:  # an interrupt stops between groups
+            for group, rows in results:
+                store.append(rows)
+                finished += len(group)
+                failed += rows.num_rows - pc.sum(pc.equal(rows["status"], "ok")).as_py()
+                if bar is not None:
+                    bar.update(len(group), failed)
+                elif callable(progress):
+                    progress(finished, failed)
+                signals.checkpoint()
     finally:
         store.flush()  # what finished is kept, even when interrupted
         if bar is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
@@ -112,26 +113,43 @@ def test_a_sweep_stopped_by_a_signal_keeps_its_rows_and_resumes(tmp_path, stop, 
     seen = bytearray()  # the progress line in a log: "N of 3,000 variants" once a group is in
     # A shell's background job inherits SIGINT ignored, and so would the sweep: restore
     # the default, so that the interpreter installs its Ctrl-C handler as in a terminal.
-    with subprocess.Popen(
+    # Every wait is bounded: a sweep that does not stop fails here with the stacks of its
+    # threads (the interpreter's fault handler, on SIGABRT), never hangs the suite.
+    child = subprocess.Popen(
         command,
-        stdout=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    ) as child:
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},
+    )
 
-        def read_stderr() -> None:
-            while chunk := child.stderr.read1(256):
-                seen.extend(chunk)
+    def read_stderr() -> None:
+        while chunk := child.stderr.read1(256):
+            seen.extend(chunk)
 
-        reader = threading.Thread(target=read_stderr)
-        reader.start()
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
+    try:
         end = time.monotonic() + 120
-        while not re.search(rb"[1-9][\d,]* of 3,000 variants", seen) and time.monotonic() < end:
+        while not re.search(rb"[1-9][\d,]* of 3,000 variants", bytes(seen)):
             assert child.poll() is None, seen.decode()
+            assert time.monotonic() < end, f"no group finished in 120 s: {seen.decode()}"
             time.sleep(0.02)
         child.send_signal(stop)
-        assert child.wait(timeout=60) == status
-        reader.join()
+        try:
+            returned = child.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            child.send_signal(signal.SIGABRT)  # the fault handler prints every thread's stack
+            child.wait(timeout=30)
+            reader.join(timeout=10)
+            pytest.fail(f"the sweep did not stop within 60 s of signal {stop}:\n{seen.decode()}")
+        reader.join(timeout=30)
+        assert returned == status, seen.decode()
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+        child.stderr.close()
     assert b"the same command resumes" in seen, seen.decode()
     kept = load_sweep(out).num_rows
     assert 0 < kept < total  # stopped part way, what finished was written
