@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:737ed0bd5e4d4cb5e7f53f677d3bafca2d54c0f752fd7c72793f2e32a347572f
+ * Input hash: sha256:19f5168db32589d202ad819965335fd719b95a4952ad1819dcf11c7cb589c778
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    206 instructions

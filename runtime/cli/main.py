@@ -13,7 +13,14 @@ from collections.abc import Sequence
 
 from ..errors import DivergenceError, IdentificationError, InfeasibleError, MarylandError
 from ..version import PACKAGE_VERSION
-from . import export_commands, identify_commands, model_commands, run_commands, study_commands
+from . import (
+    calibrate_commands,
+    export_commands,
+    identify_commands,
+    model_commands,
+    run_commands,
+    study_commands,
+)
 from .options import OneLineParser
 from .status import (
     BROKEN_PIPE,
@@ -44,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"maryland {PACKAGE_VERSION}")
     commands = parser.add_subparsers(dest="command", required=True)
     for group in (model_commands, run_commands, study_commands, identify_commands,
-                  export_commands):  # fmt: skip
+                  calibrate_commands, export_commands):  # fmt: skip
         group.register(commands)
     for subparser in commands.choices.values():
         subparser.set_defaults(subparser=subparser)

@@ -20,6 +20,7 @@ TOML format (see README, "Parameter files")::
     s = 0.0                      # A_i offset along y_i (optional, default 0)
     f = 0.0                      # C_i offset along y_i (optional, default 0)
     phi_deg = [0.0, 120.0, 240.0]
+    zero_offset_deg = 0.0        # optional: limb i's encoder reads theta1_i - zero_offset_i
     [mass]                       # optional as a whole: kinematics only without it
     m_a = 0.184                  # kg, input link (uniform rod)
     m_b = 0.085                  # kg, one parallelogram rod
@@ -97,6 +98,11 @@ LENGTH_COMBINATIONS: dict[tuple[str, str], str] = {
 }  # fmt: skip
 #: The lengths of the parameter vector (m), in order: limb by limb, key by key.
 LENGTH_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in LENGTH_KEYS for i in (1, 2, 3))
+#: Each limb's encoder zero, rad (`Params.zero_offset`), by limb.
+ZERO_OFFSET_NAMES = ("zero_offset_1", "zero_offset_2", "zero_offset_3")
+#: The largest encoder zero a parameter file may give, rad: one further than half a turn
+#: from the joint's zero is the same mark as one within it.
+MAX_ZERO_OFFSET = math.pi
 
 _MASS_KEYS = {
     "m_a": ("kg", "pos"),
@@ -129,6 +135,7 @@ _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 FIELD_UNITS: dict[str, str] = {
     **{key: unit for key, (unit, _) in LENGTH_KEYS.items()},
     "phi": "rad",
+    "zero_offset": "rad",
     **{key: unit for key, (unit, _) in _MASS_KEYS.items()},
     "gravity": "m/s^2",
 }
@@ -301,6 +308,11 @@ class Params:
         Offsets of A_i and of C_i along y_i (Stamper's parameterisation).
     phi : tuple of 3 float, rad
         Limb angles about the base z axis.
+    zero_offset : float or 3 floats, rad
+        Each limb's encoder zero: the encoder of limb i reads theta1_i - zero_offset_i
+        (`readings`), theta1_i the model's angle (`true_angles` inverts it). Default 0.
+        Not in the parameter vector: every generated function takes the model's angles,
+        and a controller that knows the zeros (this robot's) closes its loop on them.
     m_a, m_b, m_p : float or None, kg
         Input link, one parallelogram rod, platform. ``None`` means unknown:
         the robot is then usable for kinematics only.
@@ -323,6 +335,7 @@ class Params:
     s: Triple = (0.0, 0.0, 0.0)
     f: Triple = (0.0, 0.0, 0.0)
     phi: tuple[float, float, float] = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
+    zero_offset: Triple = (0.0, 0.0, 0.0)
     m_a: float | None = None
     m_b: float | None = None
     m_p: float | None = None
@@ -343,6 +356,17 @@ class Params:
                     "(the parallelogram side must be longer than its offsets)"
                 )
         _check_vector("geometry.phi", self.phi, "rad", "limb")
+        zero = self.zero_offset
+        if not isinstance(zero, list | tuple | np.ndarray):
+            zero = (_number("geometry.zero_offset", zero, "rad"),) * 3
+        _check_vector("geometry.zero_offset", zero, "rad", "limb")
+        for i, angle in enumerate(zero):
+            if abs(angle) > MAX_ZERO_OFFSET:
+                raise ParameterError(
+                    f"geometry.zero_offset at limb {i + 1} = {angle!r} rad is more than half "
+                    "a turn: give the same mark within +-180 deg"
+                )
+        object.__setattr__(self, "zero_offset", tuple(float(x) for x in zero))
         _check_vector("environment.gravity", self.gravity, "m/s^2", "component")
         masses = [getattr(self, key) for key in _MASS_KEYS]
         if any(m is not None for m in masses):
@@ -361,6 +385,16 @@ class Params:
     def has_dynamics(self) -> bool:
         """True when the masses and the rotor inertia are known."""
         return self.m_a is not None
+
+    def readings(self, theta1: Any) -> np.ndarray:
+        """What the encoders read at the model's angles ``theta1`` ((..., 3), rad):
+        theta1 - `zero_offset`, rad."""
+        return np.asarray(theta1, dtype=float) - np.array(self.zero_offset)
+
+    def true_angles(self, readings: Any) -> np.ndarray:
+        """The model's angles at the encoders' ``readings`` ((..., 3), rad): readings +
+        `zero_offset`, rad (the inverse of `readings`)."""
+        return np.asarray(readings, dtype=float) + np.array(self.zero_offset)
 
     def masses(self) -> tuple[float, float, float, float]:
         """(m_a, m_b, m_p, I_m) in kg, kg, kg, kg m^2.
@@ -432,6 +466,9 @@ class Params:
         # 12 significant digits: degrees -> rad -> degrees is not exact in binary.
         phi_deg = ", ".join(f"{math.degrees(x):.12g}" for x in self.phi)
         lines.append(f"phi_deg = [{phi_deg}]")
+        if any(self.zero_offset):
+            zero_deg = tuple(float(f"{math.degrees(x):.15g}") for x in self.zero_offset)
+            lines.append(f"zero_offset_deg = {_toml_value(zero_deg)}")  # type: ignore[arg-type]
         if self.has_dynamics:
             lines += ["", "[mass]  # kg, kg m^2"]
             lines += [f"{key} = {getattr(self, key)!r}" for key in _MASS_KEYS]
@@ -471,7 +508,7 @@ class Params:
         """Build from the nested mapping a TOML file parses to."""
         _reject_unknown("", data, _TOP_LEVEL_KEYS)
         geometry = _table(data, "geometry", required=True) or {}
-        _reject_unknown("geometry.", geometry, (*LENGTH_KEYS, "phi_deg"))
+        _reject_unknown("geometry.", geometry, (*LENGTH_KEYS, "phi_deg", "zero_offset_deg"))
         kwargs: dict[str, Any] = {}
         for key, (unit, _) in LENGTH_KEYS.items():
             if key in geometry:
@@ -485,6 +522,15 @@ class Params:
         kwargs["phi"] = tuple(
             math.radians(x) for x in _triple("geometry.phi_deg", geometry["phi_deg"], "deg", "limb")
         )
+        if "zero_offset_deg" in geometry:
+            zero = geometry["zero_offset_deg"]
+            key = "geometry.zero_offset_deg"
+            degrees = (
+                _triple(key, zero, "deg", "limb")
+                if isinstance(zero, list)
+                else (_number(key, zero, "deg"),) * 3
+            )
+            kwargs["zero_offset"] = tuple(math.radians(x) for x in degrees)
         mass = _table(data, "mass", required=False)
         if mass is not None:
             _reject_unknown("mass.", mass, tuple(_MASS_KEYS))
