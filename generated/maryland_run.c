@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:19f5168db32589d202ad819965335fd719b95a4952ad1819dcf11c7cb589c778
+ * Input hash: sha256:ca77d5dd16e234f5ceef497a57c943094532c70764b7d8df4edac49087c2b8c9
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3371 instructions

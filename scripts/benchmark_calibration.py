@@ -42,13 +42,19 @@ def built_robot() -> Params:
     return drawing.replace(**lengths, phi=phi, zero_offset=zero)
 
 
-def measurements(truth: Params) -> Measurements:
-    rng, drawing, points = np.random.default_rng(1), Robot.preset("maryland"), []
-    while len(points) < POSES:
+def random_poses(count: int, seed: int) -> np.ndarray:
+    """``count`` random platform positions the drawing's robot reaches, m."""
+    rng, drawing, points = np.random.default_rng(seed), Robot.preset("maryland"), []
+    while len(points) < count:
         p = rng.uniform([-0.12, -0.12, 0.22], [0.12, 0.12, 0.40])
         if drawing.reachable(p):
             points.append(p)
-    poses = np.array(points)
+    return np.array(points)
+
+
+def measurements(truth: Params) -> Measurements:
+    rng = np.random.default_rng(1)
+    poses = random_poses(POSES, seed=3)
     readings = truth.readings(Robot(truth).ik(poses)[..., 0])
     return Measurements(readings + rng.normal(0, 2e-5, readings.shape),
                         poses + rng.normal(0, 20e-6, poses.shape))  # fmt: skip
@@ -57,12 +63,7 @@ def measurements(truth: Params) -> Measurements:
 def positioning_rms(model: Params, truth: Params, count: int = 200) -> float:
     """Positions sent through ``model``'s IK (each encoder servoed to the reading it
     gives) against where ``truth`` goes (its FK of the true angles), RMS m (3-D)."""
-    rng, drawing, points = np.random.default_rng(2), Robot.preset("maryland"), []
-    while len(points) < count:
-        p = rng.uniform([-0.12, -0.12, 0.22], [0.12, 0.12, 0.40])
-        if drawing.reachable(p):
-            points.append(p)
-    asked = np.array(points)
+    asked = random_poses(count, seed=2)
     readings = model.readings(Robot(model).ik(asked)[..., 0])
     reached = Robot(truth).fk(truth.true_angles(readings))
     return float(np.sqrt(np.mean(np.sum((reached - asked) ** 2, axis=1))))

@@ -96,6 +96,26 @@ LENGTH_KEYS: dict[str, tuple[str, str | None]] = {
 LENGTH_COMBINATIONS: dict[tuple[str, str], str] = {
     ("d", "e"): "d + e", ("r", "h"): "h - r", ("s", "f"): "f - s",
 }  # fmt: skip
+
+
+def check_length_pairs(names: Any, option: str) -> None:
+    """Refuse both lengths of a pair the model sees only together (`LENGTH_COMBINATIONS`)
+    for one limb, each given as its key (the three limbs) or per limb: no data can
+    separate them. ``option`` names where the names came from (``--estimate``)."""
+    for (first, second), combination in LENGTH_COMBINATIONS.items():
+        for i in (1, 2, 3):
+            given = [
+                next((n for n in (key, f"{key}_{i}") if n in names), None)
+                for key in (first, second)
+            ]
+            if None not in given:
+                raise ParameterError(
+                    f"{option} {given[0]} {given[1]}: the model sees limb {i}'s {first} and "
+                    f"{second} only through {combination} (derive/CONVENTIONS.md sections 2 "
+                    f"and 3), so no data separates them: estimate one and hold the other"
+                )
+
+
 #: The lengths of the parameter vector (m), in order: limb by limb, key by key.
 LENGTH_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in LENGTH_KEYS for i in (1, 2, 3))
 #: Each limb's encoder zero, rad (`Params.zero_offset`), by limb.
@@ -356,9 +376,7 @@ class Params:
                     "(the parallelogram side must be longer than its offsets)"
                 )
         _check_vector("geometry.phi", self.phi, "rad", "limb")
-        zero = self.zero_offset
-        if not isinstance(zero, list | tuple | np.ndarray):
-            zero = (_number("geometry.zero_offset", zero, "rad"),) * 3
+        zero = _limbs("geometry.zero_offset", self.zero_offset, "rad")
         _check_vector("geometry.zero_offset", zero, "rad", "limb")
         for i, angle in enumerate(zero):
             if abs(angle) > MAX_ZERO_OFFSET:
@@ -366,7 +384,7 @@ class Params:
                     f"geometry.zero_offset at limb {i + 1} = {angle!r} rad is more than half "
                     "a turn: give the same mark within +-180 deg"
                 )
-        object.__setattr__(self, "zero_offset", tuple(float(x) for x in zero))
+        object.__setattr__(self, "zero_offset", zero)
         _check_vector("environment.gravity", self.gravity, "m/s^2", "component")
         masses = [getattr(self, key) for key in _MASS_KEYS]
         if any(m is not None for m in masses):
@@ -523,13 +541,7 @@ class Params:
             math.radians(x) for x in _triple("geometry.phi_deg", geometry["phi_deg"], "deg", "limb")
         )
         if "zero_offset_deg" in geometry:
-            zero = geometry["zero_offset_deg"]
-            key = "geometry.zero_offset_deg"
-            degrees = (
-                _triple(key, zero, "deg", "limb")
-                if isinstance(zero, list)
-                else (_number(key, zero, "deg"),) * 3
-            )
+            degrees = _limbs("geometry.zero_offset_deg", geometry["zero_offset_deg"], "deg")
             kwargs["zero_offset"] = tuple(math.radians(x) for x in degrees)
         mass = _table(data, "mass", required=False)
         if mass is not None:
@@ -597,18 +609,22 @@ def _triple(key: str, value: Any, unit: str, part: str = "component") -> Triple:
     return (x, y, z)
 
 
-def _per_limb(key: str, value: Any, unit: str, bound: str | None) -> Triple:
-    """A length per limb from a number (the three limbs) or a list of three, each checked
-    against ``bound`` and `MAX_LENGTH` (a length in mm is refused, saying so)."""
+def _limbs(key: str, value: Any, unit: str) -> Triple:
+    """One value per limb from a number (the three limbs) or a list of three."""
     if isinstance(value, list | tuple | np.ndarray):
         if len(value) != 3:
             raise ParameterError(
                 f"{key} = {list(value)!r} must be a number (the three limbs) or a list of "
                 f"three, limb by limb, in {unit}"
             )
-        triple = _triple(key, list(value), unit, "limb")
-    else:
-        triple = (_number(key, value, unit),) * 3
+        return _triple(key, list(value), unit, "limb")
+    return (_number(key, value, unit),) * 3
+
+
+def _per_limb(key: str, value: Any, unit: str, bound: str | None) -> Triple:
+    """A length per limb (`_limbs`), each checked against ``bound`` and `MAX_LENGTH` (a
+    length in mm is refused, saying so)."""
+    triple = _limbs(key, value, unit)
     for i, length in enumerate(triple):
         where = f"{key}{_of_limb(triple, i)}"
         _check_number(where, length, unit, bound)

@@ -33,7 +33,9 @@ pairs correlated beyond `CORRELATION_WARNING` are warned.
 
 from __future__ import annotations
 
+import copy
 import csv
+import functools
 import math
 import warnings
 from collections.abc import Sequence
@@ -59,6 +61,7 @@ from ..model.params import (
     PARAM_NAMES,
     ZERO_OFFSET_NAMES,
     Params,
+    check_length_pairs,
 )
 from ..model.robot import Robot
 
@@ -142,7 +145,7 @@ class Measurements:
 
     def _check(self) -> None:
         if len(self.readings) == 0:
-            raise ParameterError("no measurements: the file has a header and no rows")
+            raise ParameterError("no measurements: no rows")
         for name, values in (("readings", self.readings), ("positions", self.positions),
                              ("sd", self.sd)):  # fmt: skip
             if values is not None and not np.isfinite(values).all():
@@ -179,12 +182,14 @@ class Measurements:
             )
 
     def subset(self, keep: np.ndarray) -> Measurements:
-        """The rows where ``keep`` (bool, (n,)) is true."""
-        return Measurements(
-            self.readings[keep], self.positions[keep],
-            None if self.sd is None else self.sd[keep],
-            tuple(r for r, k in zip(self.rows, keep, strict=True) if k),
-        )  # fmt: skip
+        """The rows where ``keep`` (bool, (n,)) is true (checked rows: not checked again,
+        nor warned about twice)."""
+        part = copy.copy(self)
+        object.__setattr__(part, "readings", self.readings[keep])
+        object.__setattr__(part, "positions", self.positions[keep])
+        object.__setattr__(part, "sd", None if self.sd is None else self.sd[keep])
+        object.__setattr__(part, "rows", tuple(np.array(self.rows, dtype=object)[keep]))
+        return part
 
 
 def read_measurements(paths: Sequence[str | Path]) -> Measurements:
@@ -280,11 +285,17 @@ class Calibration:
         start's with its best frame where the frame is fitted).
     holdout_rms_before, holdout_rms_after : float or None, m
         The same over the held-out rows.
+    frame_mode : str
+        `FRAMES`' choice.
     rank, condition : int, float
         Of the column-scaled Jacobian at the estimates.
+    iterations : int
+        The fit's Jacobian evaluations (its accepted steps and the start).
     positions : ndarray, shape (n, 3), m
         Every row's measured position; ``residuals_before`` and ``residuals_after`` the
         same shape, measured minus modelled; ``held_out`` (bool, (n,)) the holdout's rows.
+    warnings : list of str
+        What was warned: estimates at a bound, nearly confounded pairs.
     """
 
     params: Params
@@ -360,8 +371,10 @@ def geometry_names(frame: str) -> tuple[tuple[str, ...], dict[str, str]]:
     held: dict[str, str] = {}
     for (first, second), combination in LENGTH_COMBINATIONS.items():
         for i in (1, 2, 3):
-            seen = combination.replace(first, f"{first}_{i}").replace(second, f"{second}_{i}")
-            held[f"{first}_{i}"] = f"seen only through {seen}: {second}_{i} is estimated"
+            held[f"{first}_{i}"] = (
+                f"limb {i}'s {first} and {second} are seen only through {combination}: "
+                f"{second}_{i} is estimated"
+            )
     if frame == "fit":
         held["phi_1"] = "a common turn of phi_1..3 is the instrument frame's turn about z"
         for name in ("h_1", "f_1"):
@@ -393,14 +406,7 @@ def resolve_names(estimate: str | Sequence[str], frame: str) -> tuple[tuple[str,
                 names.append(entry)
     if not names:
         raise ParameterError("--estimate names nothing; e.g. geometry, or b,zero_offset")
-    for (first, second), combination in LENGTH_COMBINATIONS.items():
-        for i in (1, 2, 3):
-            if f"{first}_{i}" in names and f"{second}_{i}" in names:
-                seen = combination.replace(first, f"{first}_{i}").replace(second, f"{second}_{i}")
-                raise ParameterError(
-                    f"{first}_{i} and {second}_{i} enter the positions only as {seen}: "
-                    "estimate one of them, the other held at its drawing value"
-                )
+    check_length_pairs(names, "--estimate")
     if frame == "fit":
         if all(n in names for n in PHI_NAMES):
             raise ParameterError(
@@ -467,23 +473,20 @@ class _Kinematics:
         return -inverse @ gamma_params, -inverse @ gamma_theta
 
 
-_KINEMATICS: _Kinematics | None = None
-
-
+@functools.cache
 def _kinematics() -> _Kinematics:
-    global _KINEMATICS
-    if _KINEMATICS is None:
-        _KINEMATICS = _Kinematics()
-    return _KINEMATICS
+    """The one `_Kinematics` of the process (its derivatives built on first use)."""
+    return _Kinematics()
 
 
-def _entries(params: Params) -> np.ndarray:
+def entries_of(params: Params) -> np.ndarray:
     """`CALIBRATION_NAMES`' values of ``params`` (SI)."""
     lengths = [v for key in LENGTH_KEYS for v in getattr(params, key)]
     return np.array([*lengths, *params.phi, *params.zero_offset])
 
 
-def _with_entries(params: Params, values: np.ndarray) -> Params:
+def with_entries(params: Params, values: np.ndarray) -> Params:
+    """``params`` with `CALIBRATION_NAMES`' ``values`` (SI) in (validated again)."""
     lengths = {key: tuple(values[3 * k : 3 * k + 3]) for k, key in enumerate(LENGTH_KEYS)}
     n = len(LENGTH_NAMES)
     return params.replace(
@@ -517,6 +520,12 @@ def _rotation(rotvec: np.ndarray) -> np.ndarray:
     return Rotation.from_rotvec(rotvec).as_matrix()
 
 
+def _rotation_vector(matrix: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(matrix).as_rotvec()
+
+
 def _skew(v: np.ndarray) -> np.ndarray:
     """[v]x for rows v (n, 3): (n, 3, 3)."""
     out = np.zeros((*v.shape, 3))
@@ -536,7 +545,7 @@ class _Problem:
         self.rotation0, self.origin0 = frame
         self.p = p_start.copy()
         self.weights = 1.0 / data.sd if data.sd is not None else np.ones_like(data.positions)
-        self.values0 = _entries(start)
+        self.values0 = entries_of(start)
         self._memo: tuple[bytes, np.ndarray, np.ndarray] | None = None
 
     def values(self, x: np.ndarray) -> np.ndarray:
@@ -751,7 +760,8 @@ def calibrate(
     singular, vt, scale = _scaled_svd(jacobian)
     covariance = (vt.T / singular**2) @ vt / np.outer(scale, scale) * variance
     errors = np.sqrt(np.diag(covariance))
-    t = float(stats.t.ppf(0.975, dof))
+    # Known standard deviations: the normal quantile; estimated from the residual: Student's.
+    t = float(stats.norm.ppf(0.975) if data.sd is not None else stats.t.ppf(0.975, dof))
     notes: list[str] = []
     correlation = covariance / np.outer(errors, errors)
     for i, j in zip(*np.triu_indices(len(unknowns), 1), strict=True):
@@ -760,15 +770,13 @@ def calibrate(
                 f"{unknowns[i]} and {unknowns[j]} are nearly confounded on these poses "
                 f"(correlation {correlation[i, j]:+.3f}): their intervals are wide"
             )
-    frame_values = np.zeros(6)
-    if fit_frame:
-        from scipy.spatial.transform import Rotation
-
-        frame_values = np.concatenate([origin_hat, Rotation.from_matrix(rotation_hat).as_rotvec()])
+    frame_values = np.concatenate([origin_hat, _rotation_vector(rotation_hat)])
+    frame_start = np.concatenate([origin, _rotation_vector(rotation)])
     estimates: dict[str, CalibrationEstimate] = {}
     for k, name in enumerate(unknowns):
-        if name in FRAME_NAMES:
-            value, first = float(frame_values[FRAME_NAMES.index(name)]), 0.0
+        if name in FRAME_NAMES:  # started from the frame that best fits the start robot
+            k_frame = FRAME_NAMES.index(name)
+            value, first = float(frame_values[k_frame]), float(frame_start[k_frame])
         else:
             value, first = float(values[CALIBRATION_NAMES.index(name)]), float(x0[k])
         if solution.active_mask[k] != 0:
@@ -785,7 +793,7 @@ def calibrate(
         )
     for note in notes:
         warnings.warn(note, IdentificationWarning, stacklevel=2)
-    calibrated = _with_entries(start, values).replace(name=f"{start.name}-calibrated")
+    calibrated = with_entries(start, values).replace(name=f"{start.name}-calibrated")
     p_after, converged = _kinematics().positions(
         calibrated.true_angles(measurements.readings), calibrated.vector(), p_all
     )
@@ -802,7 +810,7 @@ def calibrate(
         rms_after=_rms(after_all[~held_out]),
         holdout_rms_before=_rms(before_all[held_out]) if held_out.any() else None,
         holdout_rms_after=_rms(after_all[held_out]) if held_out.any() else None,
-        rank=rank, condition=condition, iterations=int(solution.nfev),
+        rank=rank, condition=condition, iterations=int(solution.njev),
         positions=measurements.positions, residuals_before=before_all,
         residuals_after=after_all, held_out=held_out, warnings=notes,
     )  # fmt: skip

@@ -63,12 +63,12 @@ from ..model.params import (
     FRICTION_KEYS,
     FRICTION_NAMES,
     FRICTION_UNITS,
-    LENGTH_COMBINATIONS,
     LENGTH_KEYS,
     LENGTH_NAMES,
     MASS_NAMES,
     PARAM_NAMES,
     Params,
+    check_length_pairs,
     field_key,
 )
 from ..model.robot import Robot
@@ -282,24 +282,7 @@ def check_names(
             "value of every mass (a guess will do)"
         )
     _check_mass_structure(names, params, option)
-    _check_length_structure(names, option)
-
-
-def _check_length_structure(names: Sequence[str], option: str) -> None:
-    """Refuse both lengths of a pair the model sees only together (`LENGTH_COMBINATIONS`)
-    for one limb: no data can separate them."""
-    for (first, second), combination in LENGTH_COMBINATIONS.items():
-        for i in (1, 2, 3):
-            given = [
-                next((n for n in (key, f"{key}_{i}") if n in names), None)
-                for key in (first, second)
-            ]
-            if None not in given:
-                raise ParameterError(
-                    f"{option} {given[0]} {given[1]}: the model sees limb {i}'s {first} and "
-                    f"{second} only through {combination} (derive/CONVENTIONS.md sections 2 "
-                    f"and 3), so no data separates them: estimate one and hold the other"
-                )
+    check_length_pairs(names, option)
 
 
 def _check_mass_structure(names: Sequence[str], params: Params, option: str) -> None:

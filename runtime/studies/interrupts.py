@@ -44,17 +44,19 @@ class DeferredSignals:
 
     def _hold(self, signum: int, frame: FrameType | None) -> None:
         if self._pending is not None:  # asked twice: stop now
-            self._deliver()
-        self._pending = (signum, frame)
+            self._pending = None
+            self._deliver(signum, frame)
+        else:
+            self._pending = (signum, frame)
 
     def checkpoint(self) -> None:
         """Act on a held signal here (the previous handler's exception raised from this call)."""
         if self._pending is not None:
-            self._deliver()
+            signum, frame = self._pending
+            self._pending = None
+            self._deliver(signum, frame)
 
-    def _deliver(self) -> None:
-        signum, frame = self._pending or (0, None)
-        self._pending = None
+    def _deliver(self, signum: int, frame: FrameType | None) -> None:
         previous = self._previous.get(signum)
         self._restore()
         if callable(previous):

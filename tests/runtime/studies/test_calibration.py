@@ -19,6 +19,7 @@ from maryland.runtime.studies.calibration import (
     CALIBRATION_NAMES,
     Measurements,
     calibrate,
+    entries_of,
 )
 
 #: The issue's measurement: 2e-5 rad on each reading, 20 um on each position coordinate.
@@ -81,18 +82,12 @@ def positioning_rms(model: Params, frame, truth: Params, true_frame, rng) -> flo
     return float(np.sqrt(np.mean(np.sum((reached @ rotation.T + origin - asked) ** 2, axis=1))))
 
 
-def _entries(params: Params) -> np.ndarray:
-    from maryland.runtime.studies.calibration import _entries as entries
-
-    return entries(params)
-
-
 def combination_errors(result, truth: Params, drawing: Params) -> dict[str, float]:
     """(estimate - truth) / standard error of each estimated entry, compared as the model
     sees it: e_i with d_i held at the drawing through d_i + e_i, h_i with r_i through
     h_i - r_i, f_i with s_i through f_i - s_i."""
-    true = dict(zip(CALIBRATION_NAMES, _entries(truth), strict=True))
-    held = dict(zip(CALIBRATION_NAMES, _entries(drawing), strict=True))
+    true = dict(zip(CALIBRATION_NAMES, entries_of(truth), strict=True))
+    held = dict(zip(CALIBRATION_NAMES, entries_of(drawing), strict=True))
     errors = {}
     for name, estimate in result.estimates.items():
         if name.startswith("frame_"):
@@ -160,8 +155,12 @@ def test_the_intervals_cover_the_truth_as_often_as_they_say():
 @pytest.mark.parametrize(
     ("estimate", "frame", "message"),
     [
-        ("d_2,e_2", "base", "d_2 and e_2 enter the positions only as d_2 + e_2"),
-        ("r,h", "base", "r_1 and h_1 enter the positions only as h_1 - r_1"),
+        (
+            "d_2,e_2",
+            "base",
+            "--estimate d_2 e_2: the model sees limb 2's d and e only through d + e",
+        ),
+        ("r,h", "base", "--estimate r_1 h_1: the model sees limb 1's r and h only through h - r"),
         ("phi", "fit", "a common turn of the three is the frame's turn about z"),
         ("h,f", "fit", "shifting them together is shifting the frame"),
         ("k_1", "base", "cannot estimate 'k_1'"),

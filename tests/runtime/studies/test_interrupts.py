@@ -38,6 +38,24 @@ def test_a_second_signal_is_acted_on_at_once():
     assert reached == ["held"]
 
 
+def test_a_second_signal_of_another_kind_is_acted_on_as_itself():
+    """Ctrl-C held, then SIGTERM: the SIGTERM's handler runs, at once."""
+
+    class TerminatedError(Exception):
+        pass
+
+    def terminate(signum, frame):
+        raise TerminatedError
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        with pytest.raises(TerminatedError), DeferredSignals():
+            _send(signal.SIGINT)
+            _send(signal.SIGTERM)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def test_sigterm_reaches_the_handler_installed_before():
     class StopError(Exception):
         pass
