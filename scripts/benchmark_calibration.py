@@ -8,7 +8,11 @@ drawing, 60 random reachable poses, 2e-5 rad on the readings and 20 um on the po
 constraint's derivatives) and the median of the repeats after it; then ``maryland
 calibrate`` in fresh processes (start-up, file and outputs included), median. With the
 base frame, also the positions sent through the drawing's and the calibrated IK against
-where the built robot goes (its FK).
+where the built robot goes (its FK). Then the poses: 60 chosen by `choose_poses` from its
+3000 random candidates over the workspace, against 60 random ones of the same
+candidates: the time, the predicted positioning error and standard errors, and the
+positioning error (over the candidates) after calibrations on each, the mean of
+`SEEDS` seeded measurements.
 """
 
 from __future__ import annotations
@@ -28,8 +32,14 @@ from benchmark import machine
 
 from maryland import Params, Robot
 from maryland.runtime.studies.calibration import Measurements, calibrate
+from maryland.runtime.studies.calibration_poses import (
+    DEFAULT_CANDIDATES,
+    DEFAULT_EDGE_MARGIN,
+    choose_poses,
+    random_candidates,
+)
 
-POSES, REPEATS, COMMAND_REPEATS = 60, 9, 3
+POSES, REPEATS, COMMAND_REPEATS, SEEDS = 60, 9, 3, 5
 
 
 def built_robot() -> Params:
@@ -52,18 +62,19 @@ def random_poses(count: int, seed: int) -> np.ndarray:
     return np.array(points)
 
 
-def measurements(truth: Params) -> Measurements:
-    rng = np.random.default_rng(1)
-    poses = random_poses(POSES, seed=3)
+def measurements(truth: Params, poses: np.ndarray | None = None, seed: int = 1) -> Measurements:
+    rng = np.random.default_rng(seed)
+    poses = random_poses(POSES, seed=3) if poses is None else poses
     readings = truth.readings(Robot(truth).ik(poses)[..., 0])
     return Measurements(readings + rng.normal(0, 2e-5, readings.shape),
                         poses + rng.normal(0, 20e-6, poses.shape))  # fmt: skip
 
 
-def positioning_rms(model: Params, truth: Params, count: int = 200) -> float:
+def positioning_rms(model: Params, truth: Params, asked: np.ndarray | None = None) -> float:
     """Positions sent through ``model``'s IK (each encoder servoed to the reading it
-    gives) against where ``truth`` goes (its FK of the true angles), RMS m (3-D)."""
-    asked = random_poses(count, seed=2)
+    gives) against where ``truth`` goes (its FK of the true angles), RMS m (3-D); default
+    200 random positions."""
+    asked = random_poses(200, seed=2) if asked is None else asked
     readings = model.readings(Robot(model).ik(asked)[..., 0])
     reached = Robot(truth).fk(truth.true_angles(readings))
     return float(np.sqrt(np.mean(np.sum((reached - asked) ** 2, axis=1))))
@@ -107,6 +118,33 @@ def main() -> None:
             f"maryland calibrate (fresh process, outputs written): median "
             f"{statistics.median(walls):.2f} s of {COMMAND_REPEATS}"
         )
+    poses_against_random(truth)
+
+
+def poses_against_random(truth: Params) -> None:
+    drawing = Params.preset("maryland")
+    start = time.perf_counter()
+    choice = choose_poses(drawing, POSES)
+    elapsed = time.perf_counter() - start
+    pool = random_candidates(Robot(drawing), DEFAULT_CANDIDATES, DEFAULT_EDGE_MARGIN, 0)
+    random = pool[np.random.default_rng(1).choice(len(pool), POSES, replace=False)]
+    ratio = statistics.median(
+        choice.standard_errors[n] / choice.random_standard_errors[n] for n in choice.unknowns
+    )
+    print(f"calibration-poses: {POSES} of {choice.candidates} candidates in {elapsed:.1f} s; "
+          f"predicted positioning {choice.positioning * 1e6:.1f} um against "
+          f"{choice.random_positioning * 1e6:.1f} um for {POSES} random candidates; standard "
+          f"errors {ratio:.2f} of random's (median)")  # fmt: skip
+    region = pool[:200]
+    after: dict[str, list[float]] = {"chosen": [], "random": []}
+    for seed in range(SEEDS):
+        for label, poses in (("chosen", choice.positions), ("random", random)):
+            result = calibrate(measurements(truth, poses, seed), drawing)
+            after[label].append(positioning_rms(result.params, truth, region))
+    chosen, rand = (statistics.mean(after[k]) * 1e6 for k in ("chosen", "random"))
+    print(f"  calibrated on each, positions sent through the IK over the candidates, mean of "
+          f"{SEEDS}: chosen {chosen:.1f} um, random {rand:.1f} um "
+          f"({rand / chosen:.2f}x)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -63,7 +63,7 @@ from ..model.params import (
     Params,
     check_length_pairs,
 )
-from ..model.robot import Robot
+from ..model.robot import FK_MODE_TOL, Robot
 
 #: The columns a measurement file must have: the readings (rad), then the position (m).
 READING_COLUMNS = ("theta1_1", "theta1_2", "theta1_3")
@@ -192,6 +192,68 @@ class Measurements:
         return part
 
 
+def _csv_lines(path: Path) -> list[list[str]]:
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"cannot read {path}: {exc}") from exc
+    return list(csv.reader(text.splitlines()))
+
+
+def csv_header(path: str | Path) -> list[str]:
+    """The column names of a CSV file's first line."""
+    lines = _csv_lines(Path(path))
+    return [name.strip() for name in lines[0]] if lines else []
+
+
+def read_columns(path: str | Path, columns: Sequence[str], what: str):
+    """The named ``columns`` of every non-blank row of a CSV file with a header, as
+    floats, and each row's place ("poses.csv line 7").
+
+    Returns
+    -------
+    values : ndarray, shape (n, len(columns))
+    rows : tuple of str
+
+    Raises
+    ------
+    ParameterError
+        An unreadable file, a missing column, a cell that is not a finite number (file,
+        line and column named), no rows; ``what`` names the file's kind.
+    """
+    path = Path(path)
+    lines = _csv_lines(path)
+    header = [name.strip() for name in lines[0]] if lines else []
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise ParameterError(
+            f"{path}: no column {', '.join(missing)}; a {what} file's header names "
+            f"{', '.join(columns)}"
+        )
+    where = [header.index(c) for c in columns]
+    values, rows = [], []
+    for line, cells in enumerate(lines[1:], start=2):
+        if not any(cell.strip() for cell in cells):
+            continue
+        row = []
+        for name, column in zip(columns, where, strict=True):
+            cell = cells[column].strip() if column < len(cells) else ""
+            try:
+                number = float(cell)
+            except ValueError:
+                raise ParameterError(
+                    f"{path} line {line}: column {name} is {cell!r}, not a number"
+                ) from None
+            if not math.isfinite(number):
+                raise ParameterError(f"{path} line {line}: column {name} is {cell!r}")
+            row.append(number)
+        values.append(row)
+        rows.append(f"{path} line {line}")
+    if not rows:
+        raise ParameterError(f"{path}: no {what}s (a header and no rows)")
+    return np.array(values), tuple(rows)
+
+
 def read_measurements(paths: Sequence[str | Path]) -> Measurements:
     """The rows of one or more CSV files of measured poses.
 
@@ -204,21 +266,10 @@ def read_measurements(paths: Sequence[str | Path]) -> Measurements:
         A file that cannot be read, a missing column, a cell that is not a number
         (file, line and column named), an empty file, repeated rows, positions in mm.
     """
-    readings, positions, sds, rows = [], [], [], []
+    tables, rows = [], []
     with_sd: bool | None = None
-    for path in map(Path, paths):
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ParameterError(f"cannot read measurement file {path}: {exc}") from exc
-        table = csv.reader(text.splitlines())
-        header = [name.strip() for name in next(table, [])]
-        missing = [c for c in (*READING_COLUMNS, *POSITION_COLUMNS) if c not in header]
-        if missing:
-            raise ParameterError(
-                f"{path}: no column {', '.join(missing)}; a measurement file's header names "
-                f"{', '.join(READING_COLUMNS + POSITION_COLUMNS)} (rad, m)"
-            )
+    for path in paths:
+        header = csv_header(path)
         sd_names = (
             SD_AXIS_COLUMNS
             if all(c in header for c in SD_AXIS_COLUMNS)
@@ -227,31 +278,14 @@ def read_measurements(paths: Sequence[str | Path]) -> Measurements:
         if with_sd is not None and with_sd != bool(sd_names):
             raise ParameterError(f"{path}: standard deviations in some files and not others")
         with_sd = bool(sd_names)
-        wanted = (*READING_COLUMNS, *POSITION_COLUMNS, *sd_names)
-        where = [header.index(c) for c in wanted]
-        for line, cells in enumerate(table, start=2):
-            if not any(cell.strip() for cell in cells):
-                continue
-            values = []
-            for name, column in zip(wanted, where, strict=True):
-                cell = cells[column].strip() if column < len(cells) else ""
-                try:
-                    values.append(float(cell))
-                except ValueError:
-                    raise ParameterError(
-                        f"{path} line {line}: column {name} is {cell!r}, not a number"
-                    ) from None
-                if not math.isfinite(values[-1]):
-                    raise ParameterError(f"{path} line {line}: column {name} is {cell!r}")
-            readings.append(values[:3])
-            positions.append(values[3:6])
-            sds.append(values[6:9])
-            rows.append(f"{path} line {line}")
-        if not rows or not rows[-1].startswith(f"{path} "):
-            raise ParameterError(f"{path}: no measurements (a header and no rows)")
-    return Measurements(
-        np.array(readings), np.array(positions), np.array(sds) if with_sd else None, tuple(rows)
-    )
+        values, where = read_columns(
+            path, (*READING_COLUMNS, *POSITION_COLUMNS, *sd_names), "measurement"
+        )
+        tables.append(values)
+        rows += where
+    table = np.concatenate(tables)
+    return Measurements(table[:, :3], table[:, 3:6], table[:, 6:9] if with_sd else None,
+                        tuple(rows))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -590,6 +624,23 @@ class _Problem:
         return self._memo[1], self._memo[2]
 
 
+def position_jacobian(
+    params: Params, names: Sequence[str], frame: str, points: np.ndarray
+) -> np.ndarray:
+    """The platform positions' derivatives in the entries ``names`` (and with ``frame`` =
+    "fit" the frame's) at ``params``, each of ``points`` ((n, 3), m, reachable) as the
+    encoders read it there: shape (n, 3, unknowns), SI (what a pose tells a fit)."""
+    readings = params.readings(Robot(params).ik(points)[..., 0])
+    fit_frame = frame == "fit"
+    problem = _Problem(
+        Measurements(readings, points), params, names, fit_frame, (np.eye(3), np.zeros(3)),
+        points,
+    )  # fmt: skip
+    x0 = np.concatenate([problem.values0[problem.columns], np.zeros(6 if fit_frame else 0)])
+    _, jacobian = problem.evaluate(x0)
+    return -jacobian.reshape(len(points), 3, -1)
+
+
 def _bounds(names: Sequence[str], start: np.ndarray, fit_frame: bool):
     lower, upper = [], []
     for name, value in zip(names, start, strict=True):
@@ -658,15 +709,37 @@ def holdout_rows(count: int, holdout: int) -> np.ndarray:
     return held
 
 
-def _start_positions(robot: Robot, theta: np.ndarray, rows: Sequence[str]) -> np.ndarray:
-    """FK of every row at the start, the first row no robot near it closes named."""
+def _start_positions(
+    start: Params, theta: np.ndarray, data: Measurements, fit_frame: bool
+) -> np.ndarray:
+    """Every row's FK at the start robot, the first row no robot near it closes named.
+
+    In the base frame, Newton from the measured position itself (the start robot is
+    millimetres from the built one), the working mode checked by the IK; with the frame
+    fitted, where the position says nothing yet, the model's own FK (`Robot.fk`).
+    """
+    robot = Robot(start)
+    if not fit_frame:
+        points, closes = _kinematics().positions(theta, start.vector(), data.positions)
+        closes[closes] = robot.reachable(points[closes])
+        if closes.any():
+            back = robot.ik(points[closes])[..., 0]
+            closes[closes] = np.abs(back - theta[closes]).max(axis=1) <= FK_MODE_TOL
+        if closes.all():
+            return points
+        k = int(np.argmin(closes))
+        raise ParameterError(
+            f"{data.rows[k]}: the start robot cannot close its loops at these readings near "
+            f"the measured position {data.positions[k].round(6).tolist()} m: a reading of "
+            "another robot, or a far start"
+        )
     points = np.empty_like(theta)
     for k, angles in enumerate(theta):
         try:
             points[k] = robot.fk(angles)
         except ForwardKinematicsError as exc:
             raise ParameterError(
-                f"{rows[k]}: the start robot cannot close its loops at these readings "
+                f"{data.rows[k]}: the start robot cannot close its loops at these readings "
                 f"({exc.detail}): a reading of another robot, or a far start"
             ) from None
     return points
@@ -724,8 +797,9 @@ def calibrate(
             f"{len(unknowns)} unknowns need at least {needed} rows (3 equations each, one "
             "more equation than unknowns)"
         )
-    robot = Robot(start)
-    p_all = _start_positions(robot, start.true_angles(measurements.readings), measurements.rows)
+    p_all = _start_positions(
+        start, start.true_angles(measurements.readings), measurements, fit_frame
+    )
     if fit_frame:
         rotation, origin = _best_frame(p_all[~held_out], data.positions)
     else:
