@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:ca77d5dd16e234f5ceef497a57c943094532c70764b7d8df4edac49087c2b8c9
+ * Input hash: sha256:3ae2033ab1255c08adb4a416ba38c92500fdf90918d7023109ad96c5cdd07489
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    206 instructions
@@ -152,7 +152,7 @@ CASADI_SYMBOL_EXPORT int maryland_model_casadi_int_size(void) { return (int) siz
 CASADI_SYMBOL_EXPORT int maryland_model_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {3, 1, 1};
-static const casadi_int casadi_s1[3] = {52, 1, 1};
+static const casadi_int casadi_s1[3] = {55, 1, 1};
 static const casadi_int casadi_s2[3] = {3, 3, 1};
 static const casadi_int casadi_s3[3] = {2, 3, 1};
 static const casadi_int casadi_s4[3] = {1, 1, 1};
@@ -166,7 +166,7 @@ static const casadi_int casadi_s10[3] = {6, 256, 1};
 static const casadi_real casadi_zeros[1536] = 
   {0.};
 
-/* ik:(p[3],params[52])->(theta[3x3],reach[2x3]) */
+/* ik:(p[3],params[55])->(theta[3x3],reach[2x3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
@@ -454,7 +454,7 @@ CASADI_SYMBOL_EXPORT int ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* fk:(theta1[3],params[52])->(p[3],residual) */
+/* fk:(theta1[3],params[55])->(p[3],residual) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2729,7 +2729,7 @@ CASADI_SYMBOL_EXPORT int fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-/* jacobian:(p[3],params[52])->(J[3x3]) */
+/* jacobian:(p[3],params[55])->(J[3x3]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3132,7 +3132,7 @@ CASADI_SYMBOL_EXPORT int jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* constraint:(p[3],theta1[3],params[52])->(Gamma[3]) */
+/* constraint:(p[3],theta1[3],params[55])->(Gamma[3]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[2]? arg[2][21] : 0;
@@ -3333,7 +3333,7 @@ CASADI_SYMBOL_EXPORT int constraint_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* inverse_dynamics:(p[3],p_dot[3],p_ddot[3],f_ext[3],params[52])->(tau[3],lam[3]) */
+/* inverse_dynamics:(p[3],p_dot[3],p_ddot[3],f_ext[3],params[55])->(tau[3],lam[3]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3459,7 +3459,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a35=arg[1]? arg[1][2] : 0;
   a36=(a34*a35);
   a30=(a30+a36);
-  a36=arg[4]? arg[4][49] : 0;
+  a36=arg[4]? arg[4][52] : 0;
   a36=(a30/a36);
   a36=(-a36);
   a36=casadi_fmax(a03,a36);
@@ -3469,12 +3469,12 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a36=(a00+a36);
   a36=(a01/a36);
   a36=(a00+a36);
-  a37=arg[4]? arg[4][40] : 0;
-  a38=arg[4]? arg[4][43] : 0;
+  a37=arg[4]? arg[4][43] : 0;
+  a38=arg[4]? arg[4][46] : 0;
   a38=(a38-a37);
   a39=40.;
   a40=casadi_sq(a30);
-  a41=arg[4]? arg[4][46] : 0;
+  a41=arg[4]? arg[4][49] : 0;
   a41=casadi_sq(a41);
   a41=(a40/a41);
   a41=casadi_fmin(a39,a41);
@@ -3483,29 +3483,29 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a38*a41);
   a37=(a37+a38);
   a36=(a36*a37);
-  a37=arg[4]? arg[4][37] : 0;
+  a37=arg[4]? arg[4][40] : 0;
   a37=(a30*a37);
   a36=(a36-a37);
-  a37=arg[4]? arg[4][31] : 0;
-  a38=arg[4]? arg[4][30] : 0;
+  a37=arg[4]? arg[4][34] : 0;
+  a38=arg[4]? arg[4][33] : 0;
   a41=(a24*a38);
   a41=(a37+a41);
-  a42=arg[4]? arg[4][36] : 0;
+  a42=arg[4]? arg[4][39] : 0;
   a43=(a12*a42);
   a43=(a43*a13);
   a44=(a12*a07);
-  a45=arg[4]? arg[4][34] : 0;
+  a45=arg[4]? arg[4][37] : 0;
   a44=(a44*a45);
   a44=(a44*a26);
   a43=(a43-a44);
-  a44=arg[4]? arg[4][35] : 0;
+  a44=arg[4]? arg[4][38] : 0;
   a46=(a12*a44);
   a46=(a46*a04);
   a46=(a46*a26);
   a43=(a43-a46);
   a43=(a41*a43);
   a36=(a36-a43);
-  a43=arg[4]? arg[4][33] : 0;
+  a43=arg[4]? arg[4][36] : 0;
   a46=(a37*a16);
   a46=(a43+a46);
   a47=3.3333333333333331e-01;
@@ -3773,7 +3773,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a57=(a57+a59);
   a53=(a53/a57);
   a59=arg[3]? arg[3][0] : 0;
-  a60=arg[4]? arg[4][32] : 0;
+  a60=arg[4]? arg[4][35] : 0;
   a61=3.;
   a61=(a61*a37);
   a61=(a60+a61);
@@ -3829,7 +3829,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a66=(a50/a36);
   a67=(a66*a35);
   a63=(a63+a67);
-  a67=arg[4]? arg[4][50] : 0;
+  a67=arg[4]? arg[4][53] : 0;
   a67=(a63/a67);
   a67=(-a67);
   a67=casadi_fmax(a03,a67);
@@ -3839,11 +3839,11 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a67=(a00+a67);
   a67=(a01/a67);
   a67=(a00+a67);
-  a68=arg[4]? arg[4][41] : 0;
-  a69=arg[4]? arg[4][44] : 0;
+  a68=arg[4]? arg[4][44] : 0;
+  a69=arg[4]? arg[4][47] : 0;
   a69=(a69-a68);
   a70=casadi_sq(a63);
-  a71=arg[4]? arg[4][47] : 0;
+  a71=arg[4]? arg[4][50] : 0;
   a71=casadi_sq(a71);
   a71=(a70/a71);
   a71=casadi_fmin(a39,a71);
@@ -3852,7 +3852,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a69=(a69*a71);
   a68=(a68+a69);
   a67=(a67*a68);
-  a68=arg[4]? arg[4][38] : 0;
+  a68=arg[4]? arg[4][41] : 0;
   a68=(a63*a68);
   a67=(a67-a68);
   a68=(a40*a42);
@@ -3979,7 +3979,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a15=(a15/a67);
   a65=(a15*a35);
   a61=(a61+a65);
-  a65=arg[4]? arg[4][51] : 0;
+  a65=arg[4]? arg[4][54] : 0;
   a65=(a61/a65);
   a65=(-a65);
   a03=casadi_fmax(a03,a65);
@@ -3989,11 +3989,11 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a00+a02);
   a02=(a01/a02);
   a00=(a00+a02);
-  a02=arg[4]? arg[4][42] : 0;
-  a03=arg[4]? arg[4][45] : 0;
+  a02=arg[4]? arg[4][45] : 0;
+  a03=arg[4]? arg[4][48] : 0;
   a03=(a03-a02);
   a65=casadi_sq(a61);
-  a17=arg[4]? arg[4][48] : 0;
+  a17=arg[4]? arg[4][51] : 0;
   a17=casadi_sq(a17);
   a17=(a65/a17);
   a39=casadi_fmin(a39,a17);
@@ -4002,7 +4002,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a03*a39);
   a02=(a02+a03);
   a00=(a00*a02);
-  a02=arg[4]? arg[4][39] : 0;
+  a02=arg[4]? arg[4][42] : 0;
   a02=(a61*a02);
   a00=(a00-a02);
   a42=(a18*a42);
@@ -4197,7 +4197,7 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-/* forward_dynamics:(p[3],p_dot[3],tau[3],f_ext[3],params[52])->(p_ddot[3],lam[3]) */
+/* forward_dynamics:(p[3],p_dot[3],tau[3],f_ext[3],params[55])->(p_ddot[3],lam[3]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -4208,9 +4208,9 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
   casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
   casadi_real a096, a097, a098, a099, a100, a101, a102;
-  a000=arg[4]? arg[4][32] : 0;
+  a000=arg[4]? arg[4][35] : 0;
   a001=3.;
-  a002=arg[4]? arg[4][31] : 0;
+  a002=arg[4]? arg[4][34] : 0;
   a001=(a001*a002);
   a001=(a000+a001);
   a003=arg[4]? arg[4][24] : 0;
@@ -4309,11 +4309,11 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a024=(a024*a027);
   a020=(a020+a024);
   a024=(a009/a020);
-  a030=arg[4]? arg[4][33] : 0;
+  a030=arg[4]? arg[4][36] : 0;
   a031=(a002*a017);
   a031=(a030+a031);
   a032=3.3333333333333331e-01;
-  a033=arg[4]? arg[4][30] : 0;
+  a033=arg[4]? arg[4][33] : 0;
   a032=(a032*a033);
   a017=(a032*a017);
   a031=(a031+a017);
@@ -4605,7 +4605,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a085=(a085+a082);
   a075=(a075/a085);
   a082=arg[3]? arg[3][0] : 0;
-  a074=arg[4]? arg[4][34] : 0;
+  a074=arg[4]? arg[4][37] : 0;
   a071=-3.;
   a071=(a071*a002);
   a071=(a071-a000);
@@ -4622,7 +4622,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a093=arg[1]? arg[1][2] : 0;
   a094=(a028*a093);
   a091=(a091+a094);
-  a094=arg[4]? arg[4][49] : 0;
+  a094=arg[4]? arg[4][52] : 0;
   a094=(a091/a094);
   a094=(-a094);
   a094=casadi_fmax(a089,a094);
@@ -4632,12 +4632,12 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a094=(a015+a094);
   a094=(a010/a094);
   a094=(a015+a094);
-  a095=arg[4]? arg[4][40] : 0;
-  a096=arg[4]? arg[4][43] : 0;
+  a095=arg[4]? arg[4][43] : 0;
+  a096=arg[4]? arg[4][46] : 0;
   a096=(a096-a095);
   a097=40.;
   a098=casadi_sq(a091);
-  a099=arg[4]? arg[4][46] : 0;
+  a099=arg[4]? arg[4][49] : 0;
   a099=casadi_sq(a099);
   a099=(a098/a099);
   a099=casadi_fmin(a097,a099);
@@ -4646,19 +4646,19 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a096=(a096*a099);
   a095=(a095+a096);
   a094=(a094*a095);
-  a095=arg[4]? arg[4][37] : 0;
+  a095=arg[4]? arg[4][40] : 0;
   a095=(a091*a095);
   a094=(a094-a095);
   a025=(a025*a033);
   a002=(a002+a025);
-  a025=arg[4]? arg[4][36] : 0;
+  a025=arg[4]? arg[4][39] : 0;
   a033=(a012*a025);
   a033=(a033*a013);
   a095=(a012*a003);
   a095=(a095*a074);
   a095=(a095*a027);
   a033=(a033-a095);
-  a095=arg[4]? arg[4][35] : 0;
+  a095=arg[4]? arg[4][38] : 0;
   a096=(a012*a095);
   a096=(a096*a008);
   a096=(a096*a027);
@@ -4742,7 +4742,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a031=(a031+a033);
   a033=(a070*a093);
   a031=(a031+a033);
-  a033=arg[4]? arg[4][50] : 0;
+  a033=arg[4]? arg[4][53] : 0;
   a033=(a031/a033);
   a033=(-a033);
   a033=casadi_fmax(a089,a033);
@@ -4752,11 +4752,11 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a033=(a015+a033);
   a033=(a010/a033);
   a033=(a015+a033);
-  a020=arg[4]? arg[4][41] : 0;
-  a018=arg[4]? arg[4][44] : 0;
+  a020=arg[4]? arg[4][44] : 0;
+  a018=arg[4]? arg[4][47] : 0;
   a018=(a018-a020);
   a027=casadi_sq(a031);
-  a019=arg[4]? arg[4][47] : 0;
+  a019=arg[4]? arg[4][50] : 0;
   a019=casadi_sq(a019);
   a019=(a027/a019);
   a019=casadi_fmin(a097,a019);
@@ -4765,7 +4765,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a018=(a018*a019);
   a020=(a020+a018);
   a033=(a033*a020);
-  a020=arg[4]? arg[4][38] : 0;
+  a020=arg[4]? arg[4][41] : 0;
   a020=(a031*a020);
   a033=(a033-a020);
   a020=(a042*a025);
@@ -4855,7 +4855,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a050=(a050+a020);
   a020=(a073*a093);
   a050=(a050+a020);
-  a020=arg[4]? arg[4][51] : 0;
+  a020=arg[4]? arg[4][54] : 0;
   a020=(a050/a020);
   a020=(-a020);
   a089=casadi_fmax(a089,a020);
@@ -4865,11 +4865,11 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a088=(a015+a088);
   a088=(a010/a088);
   a015=(a015+a088);
-  a088=arg[4]? arg[4][42] : 0;
-  a089=arg[4]? arg[4][45] : 0;
+  a088=arg[4]? arg[4][45] : 0;
+  a089=arg[4]? arg[4][48] : 0;
   a089=(a089-a088);
   a020=casadi_sq(a050);
-  a040=arg[4]? arg[4][48] : 0;
+  a040=arg[4]? arg[4][51] : 0;
   a040=casadi_sq(a040);
   a040=(a020/a040);
   a097=casadi_fmin(a097,a040);
@@ -4878,7 +4878,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a089=(a089*a097);
   a088=(a088+a089);
   a015=(a015*a088);
-  a088=arg[4]? arg[4][39] : 0;
+  a088=arg[4]? arg[4][42] : 0;
   a088=(a050*a088);
   a015=(a015-a088);
   a088=(a006*a025);
@@ -5176,7 +5176,7 @@ CASADI_SYMBOL_EXPORT int forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-/* forward_dynamics_constrained:(q[6],q_dot[6],tau[3],f_ext[3],params[52])->(q_ddot[6],lam[3]) */
+/* forward_dynamics_constrained:(q[6],q_dot[6],tau[3],f_ext[3],params[55])->(q_ddot[6],lam[3]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -5193,9 +5193,9 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
   casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
   casadi_real a168, a169, a170, a171, a172;
-  a000=arg[4]? arg[4][32] : 0;
+  a000=arg[4]? arg[4][35] : 0;
   a001=3.;
-  a002=arg[4]? arg[4][31] : 0;
+  a002=arg[4]? arg[4][34] : 0;
   a001=(a001*a002);
   a001=(a000+a001);
   a003=-2.;
@@ -5496,12 +5496,12 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a090=(a090+a092);
   a092=(a090*a078);
   a030=(a030-a092);
-  a092=arg[4]? arg[4][33] : 0;
+  a092=arg[4]? arg[4][36] : 0;
   a093=casadi_sq(a012);
   a094=(a002*a093);
   a094=(a092+a094);
   a095=3.3333333333333331e-01;
-  a096=arg[4]? arg[4][30] : 0;
+  a096=arg[4]? arg[4][33] : 0;
   a095=(a095*a096);
   a093=(a095*a093);
   a094=(a094+a093);
@@ -6289,7 +6289,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a156=sqrt(a156);
   a030=(a030/a156);
   a157=arg[3]? arg[3][0] : 0;
-  a158=arg[4]? arg[4][34] : 0;
+  a158=arg[4]? arg[4][37] : 0;
   a159=-3.;
   a159=(a159*a002);
   a159=(a159-a000);
@@ -6298,14 +6298,14 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a030=(a030*a157);
   a128=(a128/a156);
   a000=arg[3]? arg[3][1] : 0;
-  a160=arg[4]? arg[4][35] : 0;
+  a160=arg[4]? arg[4][38] : 0;
   a161=(a160*a159);
   a000=(a000-a161);
   a128=(a128*a000);
   a030=(a030+a128);
   a061=(a061/a156);
   a128=arg[3]? arg[3][2] : 0;
-  a161=arg[4]? arg[4][36] : 0;
+  a161=arg[4]? arg[4][39] : 0;
   a159=(a161*a159);
   a128=(a128-a159);
   a061=(a061*a128);
@@ -6313,12 +6313,12 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a091=(a091/a156);
   a061=arg[2]? arg[2][0] : 0;
   a159=arg[1]? arg[1][3] : 0;
-  a162=arg[4]? arg[4][37] : 0;
+  a162=arg[4]? arg[4][40] : 0;
   a162=(a159*a162);
   a163=1.;
   a164=20.;
   a165=-20.;
-  a166=arg[4]? arg[4][49] : 0;
+  a166=arg[4]? arg[4][52] : 0;
   a166=(a159/a166);
   a166=casadi_fmax(a165,a166);
   a166=casadi_fmin(a164,a166);
@@ -6327,12 +6327,12 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a166=(a163+a166);
   a166=(a003/a166);
   a166=(a163+a166);
-  a167=arg[4]? arg[4][40] : 0;
-  a168=arg[4]? arg[4][43] : 0;
+  a167=arg[4]? arg[4][43] : 0;
+  a168=arg[4]? arg[4][46] : 0;
   a168=(a168-a167);
   a169=40.;
   a170=casadi_sq(a159);
-  a171=arg[4]? arg[4][46] : 0;
+  a171=arg[4]? arg[4][49] : 0;
   a171=casadi_sq(a171);
   a171=(a170/a171);
   a171=casadi_fmin(a169,a171);
@@ -6363,9 +6363,9 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a106=(a106/a156);
   a091=arg[2]? arg[2][1] : 0;
   a162=arg[1]? arg[1][4] : 0;
-  a166=arg[4]? arg[4][38] : 0;
+  a166=arg[4]? arg[4][41] : 0;
   a166=(a162*a166);
-  a096=arg[4]? arg[4][50] : 0;
+  a096=arg[4]? arg[4][53] : 0;
   a096=(a162/a096);
   a096=casadi_fmax(a165,a096);
   a096=casadi_fmin(a164,a096);
@@ -6374,11 +6374,11 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a096=(a163+a096);
   a096=(a003/a096);
   a096=(a163+a096);
-  a167=arg[4]? arg[4][41] : 0;
-  a168=arg[4]? arg[4][44] : 0;
+  a167=arg[4]? arg[4][44] : 0;
+  a168=arg[4]? arg[4][47] : 0;
   a168=(a168-a167);
   a171=casadi_sq(a162);
-  a172=arg[4]? arg[4][47] : 0;
+  a172=arg[4]? arg[4][50] : 0;
   a172=casadi_sq(a172);
   a172=(a171/a172);
   a172=casadi_fmin(a169,a172);
@@ -6406,9 +6406,9 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a118=(a118/a156);
   a106=arg[2]? arg[2][2] : 0;
   a166=arg[1]? arg[1][5] : 0;
-  a096=arg[4]? arg[4][39] : 0;
+  a096=arg[4]? arg[4][42] : 0;
   a096=(a166*a096);
-  a167=arg[4]? arg[4][51] : 0;
+  a167=arg[4]? arg[4][54] : 0;
   a167=(a166/a167);
   a165=casadi_fmax(a165,a167);
   a164=casadi_fmin(a164,a165);
@@ -6417,11 +6417,11 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a164=(a163+a164);
   a164=(a003/a164);
   a163=(a163+a164);
-  a164=arg[4]? arg[4][42] : 0;
-  a165=arg[4]? arg[4][45] : 0;
+  a164=arg[4]? arg[4][45] : 0;
+  a165=arg[4]? arg[4][48] : 0;
   a165=(a165-a164);
   a167=casadi_sq(a166);
-  a168=arg[4]? arg[4][48] : 0;
+  a168=arg[4]? arg[4][51] : 0;
   a168=casadi_sq(a168);
   a168=(a167/a168);
   a169=casadi_fmin(a169,a168);
@@ -6917,25 +6917,25 @@ CASADI_SYMBOL_EXPORT int forward_dynamics_constrained_work_bytes(casadi_int *sz_
   return 0;
 }
 
-/* energy:(p[3],p_dot[3],params[52])->(E) */
+/* energy:(p[3],p_dot[3],params[55])->(E) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43;
   a00=-3.;
-  a01=arg[2]? arg[2][31] : 0;
+  a01=arg[2]? arg[2][34] : 0;
   a00=(a00*a01);
-  a02=arg[2]? arg[2][32] : 0;
+  a02=arg[2]? arg[2][35] : 0;
   a00=(a00-a02);
-  a03=arg[2]? arg[2][34] : 0;
+  a03=arg[2]? arg[2][37] : 0;
   a04=arg[0]? arg[0][0] : 0;
   a05=(a03*a04);
-  a06=arg[2]? arg[2][35] : 0;
+  a06=arg[2]? arg[2][38] : 0;
   a07=arg[0]? arg[0][1] : 0;
   a08=(a06*a07);
   a05=(a05+a08);
-  a08=arg[2]? arg[2][36] : 0;
+  a08=arg[2]? arg[2][39] : 0;
   a09=arg[0]? arg[0][2] : 0;
   a10=(a08*a09);
   a05=(a05+a10);
@@ -7054,11 +7054,11 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a12+a26);
   a12=casadi_sq(a12);
   a12=(a05*a12);
-  a26=arg[2]? arg[2][33] : 0;
+  a26=arg[2]? arg[2][36] : 0;
   a23=(a01*a21);
   a23=(a26+a23);
   a25=3.3333333333333331e-01;
-  a15=arg[2]? arg[2][30] : 0;
+  a15=arg[2]? arg[2][33] : 0;
   a25=(a25*a15);
   a21=(a25*a21);
   a23=(a23+a21);
@@ -7414,7 +7414,7 @@ CASADI_SYMBOL_EXPORT int energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
   return 0;
 }
 
-/* map256_ik:(p[3x256],params[52x256])->(theta[3x768],reach[2x768]) */
+/* map256_ik:(p[3x256],params[55x256])->(theta[3x768],reach[2x768]) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -7426,17 +7426,17 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   for (i=0; i<256; ++i) {
     if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
-    if (arg1[1]) arg1[1]+=52;
+    if (arg1[1]) arg1[1]+=55;
     if (res1[0]) res1[0]+=9;
     if (res1[1]) res1[1]+=6;
   }
   return 0;
 }
 
-/* ik_map:(p[3x256],params[52])->(theta[3x768],reach[2x768]) */
+/* ik_map:(p[3x256],params[55])->(theta[3x768],reach[2x768]) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+2, *w2=w+22, *w3=w+13334, *w4=w+15638;
+  casadi_real **res1=res+2, *w2=w+22, *w3=w+14102, *w4=w+16406;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -7444,7 +7444,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr1 = arg[1] ? arg[1] : casadi_zeros;
   /* #2: @2 = repmat(@1, 256) */
   for (i=0;i<256;++i) {
-    casadi_copy(wr1, 52, w2+ i*52);
+    casadi_copy(wr1, 55, w2+ i*55);
   }
   /* #3: {@3, @4} = map256_ik(@0, @2) */
   arg1[0]=wr0;
@@ -7522,7 +7522,7 @@ CASADI_SYMBOL_EXPORT int ik_map_work(casadi_int *sz_arg, casadi_int* sz_res, cas
   if (sz_arg) *sz_arg = 6;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 17174;
+  if (sz_w) *sz_w = 17942;
   return 0;
 }
 
@@ -7530,11 +7530,11 @@ CASADI_SYMBOL_EXPORT int ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
   if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 17174*sizeof(casadi_real);
+  if (sz_w) *sz_w = 17942*sizeof(casadi_real);
   return 0;
 }
 
-/* map256_fk:(theta1[3x256],params[52x256])->(p[3x256],residual[1x256]) */
+/* map256_fk:(theta1[3x256],params[55x256])->(p[3x256],residual[1x256]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -7546,17 +7546,17 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (i=0; i<256; ++i) {
     if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
-    if (arg1[1]) arg1[1]+=52;
+    if (arg1[1]) arg1[1]+=55;
     if (res1[0]) res1[0]+=3;
     if (res1[1]) res1[1]+=1;
   }
   return 0;
 }
 
-/* fk_map:(theta1[3x256],params[52])->(p[3x256],residual[1x256]) */
+/* fk_map:(theta1[3x256],params[55])->(p[3x256],residual[1x256]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+2, *w2=w+60, *w3=w+13372, *w4=w+14140;
+  casadi_real **res1=res+2, *w2=w+60, *w3=w+14140, *w4=w+14908;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -7564,7 +7564,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr1 = arg[1] ? arg[1] : casadi_zeros;
   /* #2: @2 = repmat(@1, 256) */
   for (i=0;i<256;++i) {
-    casadi_copy(wr1, 52, w2+ i*52);
+    casadi_copy(wr1, 55, w2+ i*55);
   }
   /* #3: {@3, @4} = map256_fk(@0, @2) */
   arg1[0]=wr0;
@@ -7642,7 +7642,7 @@ CASADI_SYMBOL_EXPORT int fk_map_work(casadi_int *sz_arg, casadi_int* sz_res, cas
   if (sz_arg) *sz_arg = 6;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 14396;
+  if (sz_w) *sz_w = 15164;
   return 0;
 }
 
@@ -7650,11 +7650,11 @@ CASADI_SYMBOL_EXPORT int fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
   if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 14396*sizeof(casadi_real);
+  if (sz_w) *sz_w = 15164*sizeof(casadi_real);
   return 0;
 }
 
-/* map256_jacobian:(p[3x256],params[52x256])->(J[3x768]) */
+/* map256_jacobian:(p[3x256],params[55x256])->(J[3x768]) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -7666,16 +7666,16 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (i=0; i<256; ++i) {
     if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
-    if (arg1[1]) arg1[1]+=52;
+    if (arg1[1]) arg1[1]+=55;
     if (res1[0]) res1[0]+=9;
   }
   return 0;
 }
 
-/* jacobian_map:(p[3x256],params[52])->(J[3x768]) */
+/* jacobian_map:(p[3x256],params[55])->(J[3x768]) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w2=w+37, *w3=w+13349;
+  casadi_real **res1=res+1, *w2=w+37, *w3=w+14117;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -7683,7 +7683,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr1 = arg[1] ? arg[1] : casadi_zeros;
   /* #2: @2 = repmat(@1, 256) */
   for (i=0;i<256;++i) {
-    casadi_copy(wr1, 52, w2+ i*52);
+    casadi_copy(wr1, 55, w2+ i*55);
   }
   /* #3: @3 = map256_jacobian(@0, @2) */
   arg1[0]=wr0;
@@ -7756,7 +7756,7 @@ CASADI_SYMBOL_EXPORT int jacobian_map_work(casadi_int *sz_arg, casadi_int* sz_re
   if (sz_arg) *sz_arg = 6;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 15653;
+  if (sz_w) *sz_w = 16421;
   return 0;
 }
 
@@ -7764,11 +7764,11 @@ CASADI_SYMBOL_EXPORT int jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int*
   if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 15653*sizeof(casadi_real);
+  if (sz_w) *sz_w = 16421*sizeof(casadi_real);
   return 0;
 }
 
-/* map256_constraint:(p[3x256],theta1[3x256],params[52x256])->(Gamma[3x256]) */
+/* map256_constraint:(p[3x256],theta1[3x256],params[55x256])->(Gamma[3x256]) */
 static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -7781,16 +7781,16 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
     if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
-    if (arg1[2]) arg1[2]+=52;
+    if (arg1[2]) arg1[2]+=55;
     if (res1[0]) res1[0]+=3;
   }
   return 0;
 }
 
-/* constraint_map:(p[3x256],theta1[3x256],params[52])->(Gamma[3x256]) */
+/* constraint_map:(p[3x256],theta1[3x256],params[55])->(Gamma[3x256]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w3=w+8, *w4=w+13320;
+  casadi_real **res1=res+1, *w3=w+8, *w4=w+14088;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -7800,7 +7800,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2] : casadi_zeros;
   /* #3: @3 = repmat(@2, 256) */
   for (i=0;i<256;++i) {
-    casadi_copy(wr2, 52, w3+ i*52);
+    casadi_copy(wr2, 55, w3+ i*55);
   }
   /* #4: @4 = map256_constraint(@0, @1, @3) */
   arg1[0]=wr0;
@@ -7876,7 +7876,7 @@ CASADI_SYMBOL_EXPORT int constraint_map_work(casadi_int *sz_arg, casadi_int* sz_
   if (sz_arg) *sz_arg = 9;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 14088;
+  if (sz_w) *sz_w = 14856;
   return 0;
 }
 
@@ -7884,11 +7884,11 @@ CASADI_SYMBOL_EXPORT int constraint_map_work_bytes(casadi_int *sz_arg, casadi_in
   if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 14088*sizeof(casadi_real);
+  if (sz_w) *sz_w = 14856*sizeof(casadi_real);
   return 0;
 }
 
-/* map256_inverse_dynamics:(p[3x256],p_dot[3x256],p_ddot[3x256],f_ext[3x256],params[52x256])->(tau[3x256],lam[3x256]) */
+/* map256_inverse_dynamics:(p[3x256],p_dot[3x256],p_ddot[3x256],f_ext[3x256],params[55x256])->(tau[3x256],lam[3x256]) */
 static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -7903,17 +7903,17 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
     if (arg1[3]) arg1[3]+=3;
-    if (arg1[4]) arg1[4]+=52;
+    if (arg1[4]) arg1[4]+=55;
     if (res1[0]) res1[0]+=3;
     if (res1[1]) res1[1]+=3;
   }
   return 0;
 }
 
-/* inverse_dynamics_map:(p[3x256],p_dot[3x256],p_ddot[3x256],f_ext[3x256],params[52])->(tau[3x256],lam[3x256]) */
+/* inverse_dynamics_map:(p[3x256],p_dot[3x256],p_ddot[3x256],f_ext[3x256],params[55])->(tau[3x256],lam[3x256]) */
 static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+2, *w5=w+73, *w6=w+13385, *w7=w+14153;
+  casadi_real **res1=res+2, *w5=w+73, *w6=w+14153, *w7=w+14921;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -7927,7 +7927,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr4 = arg[4] ? arg[4] : casadi_zeros;
   /* #5: @5 = repmat(@4, 256) */
   for (i=0;i<256;++i) {
-    casadi_copy(wr4, 52, w5+ i*52);
+    casadi_copy(wr4, 55, w5+ i*55);
   }
   /* #6: {@6, @7} = map256_inverse_dynamics(@0, @1, @2, @3, @5) */
   arg1[0]=wr0;
@@ -8014,7 +8014,7 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_map_work(casadi_int *sz_arg, casadi_in
   if (sz_arg) *sz_arg = 15;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 14921;
+  if (sz_w) *sz_w = 15689;
   return 0;
 }
 
@@ -8022,11 +8022,11 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_map_work_bytes(casadi_int *sz_arg, cas
   if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 14921*sizeof(casadi_real);
+  if (sz_w) *sz_w = 15689*sizeof(casadi_real);
   return 0;
 }
 
-/* map256_forward_dynamics:(p[3x256],p_dot[3x256],tau[3x256],f_ext[3x256],params[52x256])->(p_ddot[3x256],lam[3x256]) */
+/* map256_forward_dynamics:(p[3x256],p_dot[3x256],tau[3x256],f_ext[3x256],params[55x256])->(p_ddot[3x256],lam[3x256]) */
 static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -8041,17 +8041,17 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
     if (arg1[3]) arg1[3]+=3;
-    if (arg1[4]) arg1[4]+=52;
+    if (arg1[4]) arg1[4]+=55;
     if (res1[0]) res1[0]+=3;
     if (res1[1]) res1[1]+=3;
   }
   return 0;
 }
 
-/* forward_dynamics_map:(p[3x256],p_dot[3x256],tau[3x256],f_ext[3x256],params[52])->(p_ddot[3x256],lam[3x256]) */
+/* forward_dynamics_map:(p[3x256],p_dot[3x256],tau[3x256],f_ext[3x256],params[55])->(p_ddot[3x256],lam[3x256]) */
 static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+2, *w5=w+103, *w6=w+13415, *w7=w+14183;
+  casadi_real **res1=res+2, *w5=w+103, *w6=w+14183, *w7=w+14951;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -8065,7 +8065,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr4 = arg[4] ? arg[4] : casadi_zeros;
   /* #5: @5 = repmat(@4, 256) */
   for (i=0;i<256;++i) {
-    casadi_copy(wr4, 52, w5+ i*52);
+    casadi_copy(wr4, 55, w5+ i*55);
   }
   /* #6: {@6, @7} = map256_forward_dynamics(@0, @1, @2, @3, @5) */
   arg1[0]=wr0;
@@ -8152,7 +8152,7 @@ CASADI_SYMBOL_EXPORT int forward_dynamics_map_work(casadi_int *sz_arg, casadi_in
   if (sz_arg) *sz_arg = 15;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 14951;
+  if (sz_w) *sz_w = 15719;
   return 0;
 }
 
@@ -8160,11 +8160,11 @@ CASADI_SYMBOL_EXPORT int forward_dynamics_map_work_bytes(casadi_int *sz_arg, cas
   if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 14951*sizeof(casadi_real);
+  if (sz_w) *sz_w = 15719*sizeof(casadi_real);
   return 0;
 }
 
-/* map256_forward_dynamics_constrained:(q[6x256],q_dot[6x256],tau[3x256],f_ext[3x256],params[52x256])->(q_ddot[6x256],lam[3x256]) */
+/* map256_forward_dynamics_constrained:(q[6x256],q_dot[6x256],tau[3x256],f_ext[3x256],params[55x256])->(q_ddot[6x256],lam[3x256]) */
 static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -8179,17 +8179,17 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
     if (arg1[1]) arg1[1]+=6;
     if (arg1[2]) arg1[2]+=3;
     if (arg1[3]) arg1[3]+=3;
-    if (arg1[4]) arg1[4]+=52;
+    if (arg1[4]) arg1[4]+=55;
     if (res1[0]) res1[0]+=6;
     if (res1[1]) res1[1]+=3;
   }
   return 0;
 }
 
-/* forward_dynamics_constrained_map:(q[6x256],q_dot[6x256],tau[3x256],f_ext[3x256],params[52])->(q_ddot[6x256],lam[3x256]) */
+/* forward_dynamics_constrained_map:(q[6x256],q_dot[6x256],tau[3x256],f_ext[3x256],params[55])->(q_ddot[6x256],lam[3x256]) */
 static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+2, *w5=w+173, *w6=w+13485, *w7=w+15021;
+  casadi_real **res1=res+2, *w5=w+173, *w6=w+14253, *w7=w+15789;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -8203,7 +8203,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr4 = arg[4] ? arg[4] : casadi_zeros;
   /* #5: @5 = repmat(@4, 256) */
   for (i=0;i<256;++i) {
-    casadi_copy(wr4, 52, w5+ i*52);
+    casadi_copy(wr4, 55, w5+ i*55);
   }
   /* #6: {@6, @7} = map256_forward_dynamics_constrained(@0, @1, @2, @3, @5) */
   arg1[0]=wr0;
@@ -8290,7 +8290,7 @@ CASADI_SYMBOL_EXPORT int forward_dynamics_constrained_map_work(casadi_int *sz_ar
   if (sz_arg) *sz_arg = 15;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 15789;
+  if (sz_w) *sz_w = 16557;
   return 0;
 }
 
@@ -8298,11 +8298,11 @@ CASADI_SYMBOL_EXPORT int forward_dynamics_constrained_map_work_bytes(casadi_int 
   if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 15789*sizeof(casadi_real);
+  if (sz_w) *sz_w = 16557*sizeof(casadi_real);
   return 0;
 }
 
-/* map256_energy:(p[3x256],p_dot[3x256],params[52x256])->(E[1x256]) */
+/* map256_energy:(p[3x256],p_dot[3x256],params[55x256])->(E[1x256]) */
 static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -8315,16 +8315,16 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
     if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
-    if (arg1[2]) arg1[2]+=52;
+    if (arg1[2]) arg1[2]+=55;
     if (res1[0]) res1[0]+=1;
   }
   return 0;
 }
 
-/* energy_map:(p[3x256],p_dot[3x256],params[52])->(E[1x256]) */
+/* energy_map:(p[3x256],p_dot[3x256],params[55])->(E[1x256]) */
 static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w3=w+44, *w4=w+13356;
+  casadi_real **res1=res+1, *w3=w+44, *w4=w+14124;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -8334,7 +8334,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2] : casadi_zeros;
   /* #3: @3 = repmat(@2, 256) */
   for (i=0;i<256;++i) {
-    casadi_copy(wr2, 52, w3+ i*52);
+    casadi_copy(wr2, 55, w3+ i*55);
   }
   /* #4: @4 = map256_energy(@0, @1, @3) */
   arg1[0]=wr0;
@@ -8410,7 +8410,7 @@ CASADI_SYMBOL_EXPORT int energy_map_work(casadi_int *sz_arg, casadi_int* sz_res,
   if (sz_arg) *sz_arg = 9;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 13612;
+  if (sz_w) *sz_w = 14380;
   return 0;
 }
 
@@ -8418,7 +8418,7 @@ CASADI_SYMBOL_EXPORT int energy_map_work_bytes(casadi_int *sz_arg, casadi_int* s
   if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 13612*sizeof(casadi_real);
+  if (sz_w) *sz_w = 14380*sizeof(casadi_real);
   return 0;
 }
 

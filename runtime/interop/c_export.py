@@ -256,10 +256,6 @@ def _header(params: Params, counts: dict[str, int], bake: bool, switches: str) -
             "BAKED": int(bake),
             "SWITCHES": switches,
             "PARAM_INDICES": indices,
-            "ZERO_OFFSETS": "\n".join(
-                f"#define MARYLAND_ZERO_OFFSET_{i} {_c_number(value)}"
-                for i, value in enumerate(params.zero_offset, start=1)
-            ),
             "STATUS_CODES": codes,
             "COUNT_IK": counts["ik"],
             "COUNT_FK": counts["fk"],

@@ -49,7 +49,7 @@ import numpy as np
 from ..choices import ControllerMode
 from ..model.compiled import load_vm_functions
 from ..model.manifest import load_manifest
-from ..model.params import PARAM_NAMES, Friction
+from ..model.params import PARAM_NAMES, ZERO_OFFSET_NAMES, Friction
 from .layout import Layout
 from .settings import MAX_DELAY_SAMPLES, SENSING_NAMES, Controller, Sampling
 from .structure import (
@@ -274,15 +274,18 @@ class _Loop:
     def measured(self, theta1: ca.SX, noise: ca.SX, rounding: ca.SX | None = None) -> ca.SX:
         """The angle the discrete controller reads: theta1 plus ``noise_std`` times the
         sample's standard normal draw ``noise``, then an encoder of N = ``encoder_counts``
-        counts per revolution rounds it to its count, round(theta N / (2 pi)) 2 pi / N with
-        halves rounded up (N = 0: no encoder). Given ``rounding``, the encoder's offset
-        from the angle at this sample instead (the straight-through step)."""
+        counts per revolution, whose zero sits at the limb's ``zero_offset``, rounds the
+        angle less the zero to its count, round(m N / (2 pi)) 2 pi / N with halves rounded
+        up, and the controller adds its robot's zero back (N = 0: no encoder, the angle
+        itself). Given ``rounding``, the reading's offset from the angle at this sample
+        instead (the straight-through step; `encoder_rounding`)."""
         k = self.k
         counts = k["encoder_counts"]
         angle = theta1 + k["noise_std"] * noise
         if rounding is not None:
             return angle + rounding
-        return ca.if_else(counts > 0, encoder_reading(angle, counts), angle)
+        zero = ca.vertcat(*(self.params[PARAM_NAMES.index(name)] for name in ZERO_OFFSET_NAMES))
+        return ca.if_else(counts > 0, controller_reading(angle, counts, zero), angle)
 
     def delayed(self, voltage: ca.SX, pending: ca.SX) -> tuple[ca.SX, ca.SX]:
         """The voltage a sample applies with a delay of K = ``delay_samples`` controller
@@ -311,6 +314,13 @@ def encoder_reading(angle, counts):
     division by a constant, then 2 pi / N)."""
     floor = ca.floor if isinstance(angle, ca.SX) else np.floor
     return floor(angle * (counts * (1 / (2 * math.pi))) + 0.5) * (2 * math.pi / counts)
+
+
+def controller_reading(angle, counts, zero):
+    """The angle the controller reads through an encoder of ``counts`` (> 0) whose zero sits
+    at ``zero``: the encoder's reading of angle - zero, plus the zero (NumPy or SX, (..., 3),
+    rad; `_Loop.measured`'s)."""
+    return encoder_reading(angle - zero, counts) + zero
 
 
 def frictionless(params: ca.SX) -> ca.SX:

@@ -118,7 +118,8 @@ def check_length_pairs(names: Any, option: str) -> None:
 
 #: The lengths of the parameter vector (m), in order: limb by limb, key by key.
 LENGTH_NAMES: tuple[str, ...] = tuple(f"{key}_{i}" for key in LENGTH_KEYS for i in (1, 2, 3))
-#: Each limb's encoder zero, rad (`Params.zero_offset`), by limb.
+#: Each limb's encoder zero, rad (`Params.zero_offset`), by limb: in the parameter vector,
+#: read by the loop's encoders (derive/CONVENTIONS.md section 5), no model function.
 ZERO_OFFSET_NAMES = ("zero_offset_1", "zero_offset_2", "zero_offset_3")
 #: The largest encoder zero a parameter file may give, rad: one further than half a turn
 #: from the joint's zero is the same mark as one within it.
@@ -139,6 +140,7 @@ MASS_NAMES: tuple[str, ...] = tuple(_MASS_KEYS)
 PARAM_NAMES: tuple[str, ...] = (
     *LENGTH_NAMES,
     "cos_phi_1", "sin_phi_1", "cos_phi_2", "sin_phi_2", "cos_phi_3", "sin_phi_3",
+    *ZERO_OFFSET_NAMES,
     *MASS_NAMES,
     "g_x", "g_y", "g_z",
     *FRICTION_NAMES,
@@ -170,26 +172,26 @@ FRICTION_UNITS: dict[str, str] = {
 FIELD_BOUNDS: dict[str, str | None] = {
     key: bound for table in (LENGTH_KEYS, _MASS_KEYS, FRICTION_KEYS)
     for key, (_, bound) in table.items()
-}  # fmt: skip
+} | {"zero_offset": None}  # fmt: skip
 _TOP_LEVEL_KEYS = ("name", "geometry", "mass", "environment", "friction")
 
 
 def field_key(name: str) -> str:
     """The parameter file's key of a parameter-vector entry or friction name, as
-    `FIELD_UNITS` and `FIELD_BOUNDS` hold it: a joint's friction entry or a limb's length its key
-    (``viscous_2`` -> ``viscous``, ``b_2`` -> ``b``), a gravity component ``gravity``, else
-    ``name``."""
-    if name in FRICTION_NAMES or name in LENGTH_NAMES:
+    `FIELD_UNITS` and `FIELD_BOUNDS` hold it: a joint's friction entry, a limb's length or
+    encoder zero its key (``viscous_2`` -> ``viscous``, ``b_2`` -> ``b``, ``zero_offset_2``
+    -> ``zero_offset``), a gravity component ``gravity``, else ``name``."""
+    if name in FRICTION_NAMES or name in LENGTH_NAMES or name in ZERO_OFFSET_NAMES:
         return name.rsplit("_", 1)[0]
     return "gravity" if name in ("g_x", "g_y", "g_z") else name
 
 
 #: The entries of the parameter vector the kinematics reads (lengths and limb angles): what
-#: a reference without feedforward depends on.
+#: a reference without feedforward depends on (the model's angles: not the encoders' zeros).
 KINEMATIC_ENTRIES: tuple[int, ...] = tuple(
     k
     for k, name in enumerate(PARAM_NAMES)
-    if name not in MASS_NAMES and name not in FRICTION_NAMES and not name.startswith("g_")
+    if name not in (*MASS_NAMES, *FRICTION_NAMES, *ZERO_OFFSET_NAMES) and not name.startswith("g_")
 )
 
 PRESET_NAMES: tuple[str, ...] = ("maryland", "maryland-zero-offset", "falcon")
@@ -331,8 +333,8 @@ class Params:
     zero_offset : float or 3 floats, rad
         Each limb's encoder zero: the encoder of limb i reads theta1_i - zero_offset_i
         (`readings`), theta1_i the model's angle (`true_angles` inverts it). Default 0.
-        Not in the parameter vector: every generated function takes the model's angles,
-        and a controller that knows the zeros (this robot's) closes its loop on them.
+        The model's functions take the model's angles; the loop's encoders read the
+        angle less the zero, and the controller, knowing its robot's zeros, adds them back.
     m_a, m_b, m_p : float or None, kg
         Input link, one parallelogram rod, platform. ``None`` means unknown:
         the robot is then usable for kinematics only.
@@ -443,6 +445,7 @@ class Params:
         values.update(self.friction.entries())
         for i, angle in enumerate(self.phi, start=1):
             values[f"cos_phi_{i}"], values[f"sin_phi_{i}"] = math.cos(angle), math.sin(angle)
+        values.update(zip(ZERO_OFFSET_NAMES, self.zero_offset, strict=True))
         for key in LENGTH_KEYS:
             values.update({f"{key}_{i}": v for i, v in enumerate(getattr(self, key), start=1)})
         for key in _MASS_KEYS:
@@ -467,6 +470,7 @@ class Params:
         return cls(
             **lengths,
             phi=(phi[0], phi[1], phi[2]),
+            zero_offset=(values["zero_offset_1"], values["zero_offset_2"], values["zero_offset_3"]),
             **masses,  # type: ignore[arg-type]
             gravity=(values["g_x"], values["g_y"], values["g_z"]),
             friction=Friction.from_entries(values),
@@ -687,6 +691,9 @@ def invalid_rows(vectors: np.ndarray) -> np.ndarray:
             bad |= ~(column[f"b_{i}"] > column[f"d_{i}"] + column[f"e_{i}"])
     vector_entries = [name for name in PARAM_NAMES if name.startswith(("cos_phi", "sin_phi", "g_"))]
     bad |= ~np.isfinite(vectors[:, [PARAM_NAMES.index(n) for n in vector_entries]]).all(axis=1)
+    zeros = vectors[:, [PARAM_NAMES.index(n) for n in ZERO_OFFSET_NAMES]]
+    with np.errstate(invalid="ignore"):
+        bad |= ~(np.abs(zeros) <= MAX_ZERO_OFFSET).all(axis=1)
     masses = np.column_stack([column[key] for key in _MASS_KEYS])
     unknown = np.isnan(masses).all(axis=1)
     for k, (_, bound) in enumerate(_MASS_KEYS.values()):

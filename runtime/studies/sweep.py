@@ -80,6 +80,7 @@ from ..model.params import (
     LENGTH_NAMES,
     MASS_NAMES,
     PARAM_NAMES,
+    ZERO_OFFSET_NAMES,
     Params,
     field_key,
     invalid_rows,
@@ -122,7 +123,9 @@ from .variants import (
 
 #: The parameters a sweep varies (phi and gravity are vectors: not factors): a length for
 #: the three limbs (``b``) or one (``b_2``), a mass.
-PARAM_FACTORS = (*LENGTH_KEYS, *LENGTH_NAMES, *MASS_NAMES)
+PARAM_FACTORS = (*LENGTH_KEYS, *LENGTH_NAMES, "zero_offset", *ZERO_OFFSET_NAMES, *MASS_NAMES)
+#: The per-limb factors a key of which sets the three limbs' entries (``b``: b_1..b_3).
+_LIMB_KEYS = (*LENGTH_KEYS, "zero_offset")
 #: The joints' friction a sweep varies: an entry of the law for the three joints
 #: (``viscous``) or for one (``viscous_2``).
 FRICTION_FACTORS = (*FRICTION_KEYS, *FRICTION_NAMES)
@@ -314,8 +317,8 @@ class SweepSpec:
         n = rows.shape[0]
         params = np.tile(self.params.vector(), (n, 1))
         for name in PARAM_FACTORS:
-            if name in columns:  # a length key sets its three limbs'
-                entries = [f"{name}_{i}" for i in (1, 2, 3)] if name in LENGTH_KEYS else [name]
+            if name in columns:  # a length's or zero's key sets its three limbs'
+                entries = [f"{name}_{i}" for i in (1, 2, 3)] if name in _LIMB_KEYS else [name]
                 params[:, [PARAM_NAMES.index(entry) for entry in entries]] = columns[name][:, None]
         _set_friction(params, columns, self.params.friction.static is None)
         settings = {name: columns[name] for name in ROW_SETTINGS if name in columns}

@@ -47,11 +47,11 @@ import numpy as np
 
 from ...choices import ControllerMode
 from ...errors import DivergenceError, ParameterError
-from ...loop.graph import build_step, encoder_reading
+from ...loop.graph import build_step, controller_reading
 from ...loop.settings import GAIN_UNITS, PIDGains
 from ...loop.structure import OUTPUTS, LoopStructure
 from ...model.compiled import compile_cached
-from ...model.params import PARAM_NAMES
+from ...model.params import PARAM_NAMES, ZERO_OFFSET_NAMES
 from ...model.robot import Robot
 from ..design.single_link import SingleLinkModel, lqr_pid, lqr_pid_jacobian
 from ..execution.executor import execute
@@ -145,8 +145,9 @@ def cost_inputs(
 
 def encoder_rounding(batch: RunBatch) -> np.ndarray:
     """The encoder's offset from the measured angle at each of the run's rows, (N + 1, 3),
-    rad: Q(m) - m with m = theta1 + noise_std n, from the run itself (the whole-run C, one
-    lane), zero without an encoder and between samples. What the straight-through step
+    rad: Q(m - z) + z - m with m = theta1 + noise_std n and z the encoders' zeros
+    (`...loop.graph.controller_reading`), from the run itself (the whole-run C, one lane),
+    zero without an encoder and between samples. What the straight-through step
     (`...loop.graph.build_step`) adds to the angle: the run's value, derivative 1."""
     structure, constants = batch.structure, batch.constants[0]
     counts = float(constants[structure.constants["encoder_counts"]][0])
@@ -162,7 +163,8 @@ def encoder_rounding(batch: RunBatch) -> np.ndarray:
     noise = float(constants[structure.constants["noise_std"]][0])
     angle = output.traces[0].outputs["theta1"] + noise * u[:, structure.inputs["noise"]]
     ticks = u[:, structure.inputs["tick"]][:, 0] != 0
-    rounding[ticks] = encoder_reading(angle[ticks], counts) - angle[ticks]
+    zero = batch.params[0][[PARAM_NAMES.index(name) for name in ZERO_OFFSET_NAMES]]
+    rounding[ticks] = controller_reading(angle[ticks], counts, zero) - angle[ticks]
     return rounding
 
 

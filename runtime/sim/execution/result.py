@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...choices import Engine
-from ...loop.graph import encoder_reading
+from ...loop.graph import controller_reading
 from ...loop.metrics import Metrics
 from ...model.params import Params
 from ..setup.settings import RunSettings
@@ -85,8 +85,9 @@ class SimulationResult:
 
     def measured_theta1(self) -> np.ndarray:
         """The angles the controller read, rad, (N + 1, 3): the discrete controller's
-        reading at each sample (theta1 plus its noise draw, then the encoder's count;
-        derive/CONVENTIONS.md section 5), held to the next sample; the continuous PID
+        reading at each sample (theta1 plus its noise draw, then the encoder's count of it
+        less the robot's zero, plus the zero; derive/CONVENTIONS.md section 5), held to the
+        next sample; the continuous PID
         reads theta1 itself."""
         sampling = self.settings.controller.sampling
         if sampling is None:
@@ -96,7 +97,8 @@ class SimulationResult:
         if sampling.noise_std:
             angle = angle + sampling.noise_std * loop_draws(self.settings.seed, len(samples))
         if sampling.encoder_counts:
-            angle = encoder_reading(angle, sampling.encoder_counts)
+            zero = np.array(self.params.zero_offset)
+            angle = controller_reading(angle, sampling.encoder_counts, zero)
         return np.repeat(angle, self.settings.period_steps, axis=0)[: len(self.t)]
 
     def settings_record(self) -> dict[str, object]:

@@ -60,6 +60,35 @@ def test_vector_order_follows_param_names(maryland_params):
     assert vector[PARAM_NAMES.index("cos_phi_2")] == pytest.approx(-0.5, abs=1e-15)
 
 
+def test_encoder_zeros_read_write_and_check_by_limb(maryland_params):
+    """geometry.zero_offset_deg: a number or three (deg); the vector holds zero_offset_1..3
+    (rad) and reads them back; readings are theta1 less them; beyond +-180 deg refused."""
+    import math
+
+    from maryland.runtime.model.params import invalid_rows
+
+    text = maryland_params.to_toml().replace(
+        "phi_deg", "zero_offset_deg = [0.5, -0.25, 0]\nphi_deg"
+    )
+    zeroed = Params.from_toml_string(text)
+    assert zeroed.zero_offset == tuple(math.radians(x) for x in (0.5, -0.25, 0.0))
+    assert "zero_offset_deg = [0.5, -0.25, 0.0]" in zeroed.to_toml()
+    assert "zero_offset_deg" not in maryland_params.to_toml()
+    vector = zeroed.vector()
+    assert [vector[PARAM_NAMES.index(f"zero_offset_{i}")] for i in (1, 2, 3)] == list(
+        zeroed.zero_offset
+    )
+    assert Params.from_vector(vector, name=zeroed.name) == zeroed
+    theta1 = np.array([[0.6, 0.7, 0.8]])
+    assert np.array_equal(zeroed.true_angles(zeroed.readings(theta1)), theta1)
+    assert maryland_params.replace(zero_offset=0.01).zero_offset == (0.01,) * 3
+    with pytest.raises(ParameterError, match=r"zero_offset at limb 2 = 4\.0 rad is more than half"):
+        maryland_params.replace(zero_offset=(0.0, 4.0, 0.0))
+    far = vector.copy()
+    far[PARAM_NAMES.index("zero_offset_3")] = 4.0
+    assert invalid_rows(np.array([vector, far])).tolist() == [False, True]
+
+
 def test_a_length_per_limb_reads_writes_and_checks_limb_by_limb(tmp_path, maryland_params):
     """A list of three gives each limb its own; the file written back keeps the list (and one
     number where the limbs agree), the vector holds b_1 .. b_3, and a bad limb is named."""

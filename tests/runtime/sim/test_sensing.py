@@ -45,10 +45,14 @@ def _replayed_voltage(result, settings: RunSettings) -> np.ndarray:
     integral, derivative, previous = np.zeros(3), np.zeros(3), np.zeros(3)
     pending = [np.zeros(3)] * sampling.delay_samples
     applied = []
+    zero = np.array(result.params.zero_offset)
     for k in range(len(result.t)):
         angle = result.theta1[k] + sigma * draws[k]
-        if counts:
-            angle = np.floor(angle * (counts / (2 * math.pi)) + 0.5) * (2 * math.pi / counts)
+        if counts:  # the encoder counts the angle less its zero; the controller adds it
+            angle = (
+                np.floor((angle - zero) * (counts / (2 * math.pi)) + 0.5) * (2 * math.pi / counts)
+                + zero
+            )
         error = result.theta_ref[k] - angle
         derivative = (filter_time * derivative + gains.K_d * (error - previous)) / (
             filter_time + period
@@ -77,6 +81,24 @@ def test_the_voltage_is_the_pid_of_the_measured_angles(maryland, sensing):
     assert np.abs(result.voltage - _replayed_voltage(result, settings)).max() < 1e-9
     ideal = simulate(maryland, _settings())
     assert np.abs(result.voltage - ideal.voltage).max() > 1e-3  # the effect is there
+
+
+def test_an_encoders_zero_shifts_its_counts_and_nothing_else(maryland):
+    """Zeros of a third and two thirds of a count: the voltage is the replayed PID's of
+    counts taken from the zeros (1e-9 V), the run not the zero robot's; without an
+    encoder the zeros change nothing, to the bit (the controller knows them)."""
+    from maryland import Robot
+
+    count = 2 * math.pi / 4096
+    shifted = Robot(maryland.params.replace(zero_offset=(count / 3, -2 * count / 3, 0.0)))
+    settings = _settings(seed=5, encoder_counts=4096)
+    result = simulate(shifted, settings)
+    assert np.abs(result.voltage - _replayed_voltage(result, settings)).max() < 1e-9
+    assert np.abs(result.voltage - simulate(maryland, settings).voltage).max() > 1e-3
+    in_counts = (result.measured_theta1() - np.array(shifted.params.zero_offset)) / count
+    assert np.abs(in_counts - np.round(in_counts)).max() < 1e-6
+    without = _settings(seed=5, noise_std=1e-4, delay_samples=1)
+    assert np.array_equal(simulate(shifted, without).voltage, simulate(maryland, without).voltage)
 
 
 def test_the_controller_reads_whole_counts_of_the_encoder(maryland):

@@ -21,7 +21,7 @@ from helpers.calibration_truth import (
     random_poses,
     true_robot,
 )
-from maryland import ParameterError, Params, Robot
+from maryland import PARAM_NAMES, ParameterError, Params, Robot
 from maryland.runtime.studies.calibration import (
     CALIBRATION_NAMES,
     Measurements,
@@ -168,7 +168,7 @@ def test_the_command_writes_a_robot_every_command_takes(tmp_path, poses_file):
 
 def test_the_calibrated_robots_firmware_is_its_ik(tmp_path, poses_file):
     """``export-c --bake calibrated.toml``: the firmware's IK is the calibrated robot's,
-    and its encoder zeros the calibration's."""
+    and the encoder zeros it is given the calibration's."""
     out = tmp_path / "out"
     assert run_cli("calibrate", str(poses_file), "--estimate", "geometry", "--out",
                    str(out)).returncode == 0  # fmt: skip
@@ -178,11 +178,12 @@ def test_the_calibrated_robots_firmware_is_its_ik(tmp_path, poses_file):
     assert done.returncode == 0, done.stderr
     calibrated = Params.from_toml(out / "calibrated.toml")
     header = (firmware / "maryland_export.h").read_text()
-    for i, zero in enumerate(calibrated.zero_offset, start=1):
-        written = re.search(rf"#define MARYLAND_ZERO_OFFSET_{i} (\S+)", header).group(1)
-        assert float(written) == zero
     library = compile_shared((firmware / "maryland_export.c").read_text(), firmware,
                              ["-std=c99", f"-I{firmware}"], "firmware")  # fmt: skip
+    exported = (ctypes.c_double * len(PARAM_NAMES)).in_dll(library, "maryland_default_params")
+    for i, zero in enumerate(calibrated.zero_offset, start=1):
+        at = int(re.search(rf"#define MARYLAND_P_ZERO_OFFSET_{i} (\d+)", header).group(1))
+        assert exported[at] == zero != 0.0
     robot = Robot(calibrated)
     for p in random_poses(10, np.random.default_rng(7)):
         theta = (ctypes.c_double * 9)()

@@ -423,3 +423,22 @@ def test_a_length_factor_moves_its_limbs_and_a_limbs_factor_one(tmp_path):
     assert built.a == (0.2032, 0.21, 0.2032) and built.b == (0.26,) * 3
     designed = table.settings["K_p"]
     assert designed[0] != designed[1]  # each variant designed its own PID
+
+
+def test_an_encoder_zero_factor_reaches_its_limbs_and_the_variants_robot(tmp_path):
+    """``zero_offset`` sets the three limbs' encoder zeros, ``zero_offset_2`` limb 2's; the
+    variant's robot reads them back (rad, as the vector holds them)."""
+    from maryland import Params
+    from maryland.runtime.model.params import PARAM_NAMES
+
+    text = (
+        '[base]\npreset = "maryland"\nduration = 0.2\n[design]\nkind = "grid"\n'
+        '[[factor]]\nname = "zero_offset"\nvalues = [0.0, 0.001]\n'
+        '[[factor]]\nname = "zero_offset_2"\nvalues = [-0.002]\n'
+    )
+    path = tmp_path / "sweep.toml"
+    path.write_text(text)
+    table = SweepSpec.from_toml(path).variant_table(np.array([[0.0, -0.002], [0.001, -0.002]]))
+    zeros = table.params[:, [PARAM_NAMES.index(f"zero_offset_{i}") for i in (1, 2, 3)]]
+    assert zeros.tolist() == [[0.0, -0.002, 0.0], [0.001, -0.002, 0.001]]
+    assert Params.from_vector(table.params[1]).zero_offset == (0.001, -0.002, 0.001)
