@@ -6,6 +6,7 @@ user's TOML file (`read_toml`)."""
 from __future__ import annotations
 
 import contextlib
+import csv
 import json
 import math
 import os
@@ -15,6 +16,8 @@ import tomllib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .errors import OutputError, ParameterError
 
@@ -51,6 +54,60 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         ) from exc
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def read_csv(path: Path, what: str) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header (names stripped) and the data rows, each with its line number, of the
+    CSV file ``path``, a ``what`` file (e.g. "log"); blank rows are skipped.
+
+    Raises
+    ------
+    ParameterError
+        One line naming the file: it cannot be read (the OS's reason), is not UTF-8, or is
+        empty.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ParameterError(f"cannot read {what} file {path}: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{what} file {path} is not UTF-8 text; save it as UTF-8") from exc
+    lines = list(csv.reader(text.splitlines()))
+    if not lines:
+        raise ParameterError(f"{path}: the {what} file is empty; it needs a header and rows")
+    rows = [
+        (k, cells) for k, cells in enumerate(lines[1:], start=2) if any(c.strip() for c in cells)
+    ]
+    return [name.strip() for name in lines[0]], rows
+
+
+def csv_numbers(
+    path: Path, header: list[str], rows: list[tuple[int, list[str]]], columns: tuple[str, ...]
+) -> np.ndarray:
+    """The ``columns`` (each in ``header``) of ``rows`` (`read_csv`'s) as finite floats,
+    shape (len(rows), len(columns)).
+
+    Raises
+    ------
+    ParameterError
+        A cell that is not a finite number, named by its row, line and column.
+    """
+    where = [header.index(name) for name in columns]
+    data = np.empty((len(rows), len(columns)))
+    for row, (line, cells) in enumerate(rows):
+        for j, (name, column) in enumerate(zip(columns, where, strict=True)):
+            text = cells[column] if column < len(cells) else ""
+            try:
+                value = float(text)
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                raise ParameterError(
+                    f"{path}: row {row + 1} (line {line}), column {name}: {text.strip()!r} "
+                    "is not a finite number"
+                )
+            data[row, j] = value
+    return data
 
 
 def json_bytes(value: Any) -> bytes:

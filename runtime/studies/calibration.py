@@ -34,7 +34,6 @@ pairs correlated beyond `CORRELATION_WARNING` are warned.
 from __future__ import annotations
 
 import copy
-import csv
 import functools
 import math
 import warnings
@@ -52,6 +51,7 @@ from ..errors import (
     IdentificationWarning,
     ParameterError,
 )
+from ..fileio import csv_numbers, read_csv
 from ..model.compiled import load_vm_functions
 from ..model.manifest import load_manifest
 from ..model.params import (
@@ -192,23 +192,9 @@ class Measurements:
         return part
 
 
-def _csv_lines(path: Path) -> list[list[str]]:
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"cannot read {path}: {exc}") from exc
-    return list(csv.reader(text.splitlines()))
-
-
-def csv_header(path: str | Path) -> list[str]:
-    """The column names of a CSV file's first line."""
-    lines = _csv_lines(Path(path))
-    return [name.strip() for name in lines[0]] if lines else []
-
-
 def read_columns(path: str | Path, columns: Sequence[str], what: str):
-    """The named ``columns`` of every non-blank row of a CSV file with a header, as
-    floats, and each row's place ("poses.csv line 7").
+    """The named ``columns`` of every row of a CSV file with a header, as floats, and each
+    row's place ("poses.csv line 7"), a ``what`` file (e.g. "measurement").
 
     Returns
     -------
@@ -219,39 +205,20 @@ def read_columns(path: str | Path, columns: Sequence[str], what: str):
     ------
     ParameterError
         An unreadable file, a missing column, a cell that is not a finite number (file,
-        line and column named), no rows; ``what`` names the file's kind.
+        row, line and column named), no rows.
     """
     path = Path(path)
-    lines = _csv_lines(path)
-    header = [name.strip() for name in lines[0]] if lines else []
-    missing = [c for c in columns if c not in header]
+    header, lines = read_csv(path, what)
+    missing = [c for c in dict.fromkeys(columns) if c not in header]
     if missing:
         raise ParameterError(
             f"{path}: no column {', '.join(missing)}; a {what} file's header names "
-            f"{', '.join(columns)}"
+            f"{', '.join(dict.fromkeys(columns))}"
         )
-    where = [header.index(c) for c in columns]
-    values, rows = [], []
-    for line, cells in enumerate(lines[1:], start=2):
-        if not any(cell.strip() for cell in cells):
-            continue
-        row = []
-        for name, column in zip(columns, where, strict=True):
-            cell = cells[column].strip() if column < len(cells) else ""
-            try:
-                number = float(cell)
-            except ValueError:
-                raise ParameterError(
-                    f"{path} line {line}: column {name} is {cell!r}, not a number"
-                ) from None
-            if not math.isfinite(number):
-                raise ParameterError(f"{path} line {line}: column {name} is {cell!r}")
-            row.append(number)
-        values.append(row)
-        rows.append(f"{path} line {line}")
-    if not rows:
+    if not lines:
         raise ParameterError(f"{path}: no {what}s (a header and no rows)")
-    return np.array(values), tuple(rows)
+    values = csv_numbers(path, header, lines, tuple(columns))
+    return values, tuple(f"{path} line {line}" for line, _ in lines)
 
 
 def read_measurements(paths: Sequence[str | Path]) -> Measurements:
@@ -268,8 +235,8 @@ def read_measurements(paths: Sequence[str | Path]) -> Measurements:
     """
     tables, rows = [], []
     with_sd: bool | None = None
-    for path in paths:
-        header = csv_header(path)
+    for path in map(Path, paths):
+        header, _ = read_csv(path, "measurement")
         sd_names = (
             SD_AXIS_COLUMNS
             if all(c in header for c in SD_AXIS_COLUMNS)

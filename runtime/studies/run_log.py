@@ -17,7 +17,6 @@ column is ignored (`RunLog.ignored` lists them).
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -26,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError
+from ..fileio import csv_numbers, read_csv
 
 JOINTS = ("1", "2", "3")
 #: The input columns, by kind: the voltage (V) or the torque (N m) of each motor.
@@ -105,16 +105,7 @@ def read_log(
     """
     path = Path(path)
     rename = dict(columns or {})
-    try:
-        with path.open(newline="", encoding="utf-8") as handle:
-            lines = list(csv.reader(handle))
-    except FileNotFoundError:
-        raise ParameterError(f"{path}: no such log file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"{path}: cannot read the log: {exc}") from None
-    if not lines:
-        raise ParameterError(f"{path}: the log is empty; it needs a header row and data rows")
-    header = [name.strip() for name in lines[0]]
+    header, lines = read_csv(path, "log")
     where = {name: k for k, name in enumerate(header)}
 
     def column_of(name: str) -> str:
@@ -143,26 +134,13 @@ def read_log(
         )
     kind = kinds[0]
     read = (column_of("t"), *(column_of(n) for n in INPUTS[kind]), *(column_of(n) for n in angles))
-    data = np.empty((len(lines) - 1, len(read)))
-    for row, line in enumerate(lines[1:]):
-        for j, column in enumerate(read):
-            text = line[where[column]] if where[column] < len(line) else ""
-            try:
-                value = float(text)
-            except ValueError:
-                value = math.nan
-            if not math.isfinite(value):
-                raise ParameterError(
-                    f"{path}: row {row + 1} (line {row + 2}), column {column}: {text.strip()!r} "
-                    "is not a finite number"
-                )
-            data[row, j] = value
+    data = csv_numbers(path, header, lines, read)
     t = data[:, 0]
     steps = np.diff(t)
     if (steps <= 0).any():
         bad = int(np.argmax(steps <= 0)) + 1
         raise ParameterError(
-            f"{path}: row {bad + 1} (line {bad + 2}): t = {t[bad]:.10g} s does not increase "
+            f"{path}: row {bad + 1} (line {lines[bad][0]}): t = {t[bad]:.10g} s does not increase "
             f"from the row before's {t[bad - 1]:.10g} s; the times must increase"
         )
     theta = data[:, 4:7]
@@ -170,7 +148,7 @@ def read_log(
     if beyond.any():  # a joint angle is never a turn or more: degrees, most likely
         row, joint = (int(k) for k in np.argwhere(beyond)[0])
         raise ParameterError(
-            f"{path}: row {row + 1} (line {row + 2}), column {read[4 + joint]}: "
+            f"{path}: row {row + 1} (line {lines[row][0]}), column {read[4 + joint]}: "
             f"{theta[row, joint]:.6g} is more than a turn in rad: the angles must be in rad "
             "(degrees? multiply by pi/180)"
         )

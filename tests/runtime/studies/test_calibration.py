@@ -196,8 +196,10 @@ def test_the_calibrated_robots_firmware_is_its_ik(tmp_path, poses_file):
     [
         ("theta1_1,theta1_2,x,y,z\n0,0,0,0,0.3\n", "no column theta1_3"),
         ("theta1_1,theta1_2,theta1_3,x,y,z\n", "no measurements"),
-        ("theta1_1,theta1_2,theta1_3,x,y,z\n0.1,0.2,0.3,0,0,nan\n", "line 2: column z"),
-        ("theta1_1,theta1_2,theta1_3,x,y,z\n0.1,0.2,x,0,0,0.3\n", "line 2: column theta1_3"),
+        ("theta1_1,theta1_2,theta1_3,x,y,z\n0.1,0.2,0.3,0,0,nan\n",
+         "row 1 (line 2), column z: 'nan' is not a finite number"),
+        ("theta1_1,theta1_2,theta1_3,x,y,z\n0.1,0.2,x,0,0,0.3\n",
+         "row 1 (line 2), column theta1_3: 'x' is not a finite number"),
         ("theta1_1,theta1_2,theta1_3,x,y,z\n0.6,0.6,0.6,0,0,300\n",
          "over 10 m from the base: positions are in metres"),
         ("theta1_1,theta1_2,theta1_3,x,y,z\n0.6,0.6,0.6,0,0,0.3\n0.6,0.6,0.6,0,0,0.3\n",
