@@ -38,7 +38,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     identify.add_argument(
         "logs", nargs="+", type=Path, metavar="LOG",
         help="CSV with a header: t, voltage_1..3 (or tau_1..3), theta1_1..3 (or "
-        "theta1_measured_1..3, preferred); the names of simulate's results.csv",
+        "theta1_measured_1..3, preferred; or the encoders' reading_1..3, theta1 less the "
+        "start robot's zeros); the names of simulate's results.csv",
     )  # fmt: skip
     add_robot_options(identify)
     identify.add_argument(
@@ -130,7 +131,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     check_names(args.estimate, params, args.input)  # before the logs are read
     check_holdout(args.holdout)
     writable_folder(args.out)
-    logs = [read_log(path, columns, args.input) for path in args.logs]
+    logs = [read_log(path, columns, args.input, params.zero_offset) for path in args.logs]
     rows = sum(len(log) for log in logs)
     kind = logs[0].input_kind
     if kind == "tau" and args.K_m is not None:
@@ -139,8 +140,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
             "motor constant; leave --K-m out"
         )
     K_m = PAPER_MOTOR_CONSTANT if args.K_m is None else args.K_m
+    zeros = " plus the start's encoder zeros" if logs[0].angle_columns[0] == "reading_1" else ""
     print(f"maryland identify: {len(logs)} log(s), {rows} rows, inputs {kind}_1..3, angles from "
-          f"{', '.join(logs[0].angle_columns)}; start {params.name}; estimating "
+          f"{', '.join(logs[0].angle_columns)}{zeros}; start {params.name}; estimating "
           f"{', '.join(args.estimate)}")  # fmt: skip
     for log in logs:
         if log.ignored:

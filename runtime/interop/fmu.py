@@ -20,7 +20,10 @@ The model, with value references in `variables` order:
   communication step (the zero-order hold of a sampled controller; the importer's step:
   FMPy's ``output_interval``); their start values hold the platform at rest at the
   start (the gravity torques there), so the default experiment stays put;
-- outputs: ``theta1_1..3`` (rad), ``p_x..z`` (m), ``p_dot_x..z`` (m/s) at the step's end.
+- outputs: ``theta1_1..3`` (rad), ``p_x..z`` (m), ``p_dot_x..z`` (m/s) at the step's end,
+  and ``reading_1..3`` (rad): what limb i's encoder reads, ``theta1_i - zero_offset_i``
+  (the robot's encoder zeros, fixed geometry), the angle a controller of the real robot
+  sees before it adds its zeros back.
 
 ``fmi2DoStep`` from t over H takes ceil(H / step) RK4 steps of H / that count (one of
 ``step`` when H is ``step``): the export's ``maryland_plant_step``, the simulator's step
@@ -142,6 +145,11 @@ def variables(params: Params, inputs: str, K_m: float | None, start: np.ndarray)
         Variable(f"p_dot_{a}", "output", "continuous", None, "m/s", "platform velocity")
         for a in "xyz"
     ]
+    listed += [
+        Variable(f"reading_{i}", "output", "continuous", None, "rad",
+                 f"encoder reading: theta1_{i} - zero_offset_{i}")
+        for i in (1, 2, 3)
+    ]  # fmt: skip
     return listed
 
 
@@ -295,7 +303,7 @@ def _wrapper(listed: list[Variable], inputs: str, start: np.ndarray) -> str:
         "@VR_STEP@": str(first("step")),
         "@VR_START@": str(first("p0_x")), "@VR_INPUTS@": str(first(f"{inputs}_1")),
         "@VR_THETA1@": str(first("theta1_1")), "@VR_P@": str(first("p_x")),
-        "@VR_P_DOT@": str(first("p_dot_x")),
+        "@VR_P_DOT@": str(first("p_dot_x")), "@VR_READING@": str(first("reading_1")),
         "@VOLTAGE_INPUTS@": str(int(inputs == "voltage")),
         "@K_M@": repr(next((v.start for v in listed if v.name == "K_m"), 0.0)),
         "@U@": ", ".join(repr(v.start) for v in listed if v.causality == "input"),

@@ -9,7 +9,10 @@ The columns, by the names of ``maryland simulate``'s results.csv:
 - the measured input-joint angles: ``theta1_1..3`` (rad), or ``theta1_measured_1..3``
   where the file has them (what a discrete controller read: a simulated run's
   results.csv has both, the true and the measured angles; the measured ones are what a
-  real robot logs, so they are preferred).
+  real robot logs, so they are preferred); or ``reading_1..3`` (rad), what each
+  encoder reads, ``theta1_i - zero_offset_i`` (a real robot's raw counts times the
+  count's angle, the FMU's outputs of that name): the robot's zeros are added back, so
+  that `RunLog.theta` is always the model's angles.
 
 ``columns`` maps these names to a file's own (``{"voltage_1": "u1", ...}``). Any other
 column is ignored (`RunLog.ignored` lists them).
@@ -31,10 +34,14 @@ JOINTS = ("1", "2", "3")
 #: The input columns, by kind: the voltage (V) or the torque (N m) of each motor.
 INPUTS = {"voltage": tuple(f"voltage_{j}" for j in JOINTS),
           "tau": tuple(f"tau_{j}" for j in JOINTS)}  # fmt: skip
-#: The angle columns, in order of preference: the measured, then the plain ones.
-ANGLES = (tuple(f"theta1_measured_{j}" for j in JOINTS), tuple(f"theta1_{j}" for j in JOINTS))
+#: The encoders' readings of the angles, rad: theta1_i less limb i's zero.
+READINGS = tuple(f"reading_{j}" for j in JOINTS)
+#: The angle columns, in order of preference: the measured, the plain ones, the readings.
+ANGLES = (
+    tuple(f"theta1_measured_{j}" for j in JOINTS), tuple(f"theta1_{j}" for j in JOINTS), READINGS
+)  # fmt: skip
 #: Every name a log's columns can be mapped to.
-LOG_NAMES = ("t", *INPUTS["voltage"], *INPUTS["tau"], *ANGLES[0], *ANGLES[1])
+LOG_NAMES = ("t", *INPUTS["voltage"], *INPUTS["tau"], *(name for names in ANGLES for name in names))
 
 
 @dataclass(frozen=True)
@@ -50,7 +57,7 @@ class RunLog:
         V or N m (``input_kind``), held from each row to the next.
     input_kind : {"voltage", "tau"}
     theta : ndarray, shape (N, 3), rad
-        The measured angles.
+        The measured angles, the model's (readings with their robot's zeros added).
     angle_columns : tuple of str
         The file's columns they came from.
     ignored : tuple of str
@@ -92,10 +99,15 @@ def parse_columns(text: str) -> dict[str, str]:
 
 
 def read_log(
-    path: str | Path, columns: Mapping[str, str] | None = None, input_kind: str | None = None
+    path: str | Path,
+    columns: Mapping[str, str] | None = None,
+    input_kind: str | None = None,
+    zero_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> RunLog:
     """Read a logged run from CSV (see the module's docstring); ``input_kind`` "voltage"
-    or "tau" picks the input columns (None: the voltages where the file has them).
+    or "tau" picks the input columns (None: the voltages where the file has them);
+    ``zero_offset`` (rad, by limb: the robot's `..model.params.Params.zero_offset`) is
+    added to ``reading_1..3`` columns.
 
     Raises
     ------
@@ -129,7 +141,8 @@ def read_log(
         inputs = f"{input_kind}_1..3" if input_kind else "voltage_1..3 (or tau_1..3)"
         raise ParameterError(
             f"{path}: a log needs the columns t, {inputs} and theta1_1..3 (or "
-            f"theta1_measured_1..3; or give --columns name=column,...); it has "
+            f"theta1_measured_1..3, or the encoders' reading_1..3; or give --columns "
+            f"name=column,...); it has "
             f"{', '.join(header) or 'none'}"
         )
     kind = kinds[0]
@@ -152,5 +165,7 @@ def read_log(
             f"{theta[row, joint]:.6g} is more than a turn in rad: the angles must be in rad "
             "(degrees? multiply by pi/180)"
         )
+    if angles == READINGS:
+        theta = theta + np.asarray(zero_offset, dtype=float)
     ignored = tuple(name for name in header if name not in read)
     return RunLog(str(path), t, data[:, 1:4], kind, theta, tuple(read[4:7]), ignored)

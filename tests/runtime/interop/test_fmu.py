@@ -21,6 +21,8 @@ from maryland.runtime.model.params import PARAM_NAMES, Friction, Params
 #: The robot the replays run: the preset with friction and another payload (the FMU is
 #: exported for the preset, so its parameters are set through the FMU).
 FRICTION = Friction(viscous=(0.004, 0.004, 0.004), coulomb=(0.025, 0.025, 0.025))
+#: The replayed robot's encoder zeros, rad (set through the FMU as its geometry).
+ZEROS = (0.0, 0.004, -0.003)
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fsyntax-only"]
 
 
@@ -54,8 +56,9 @@ def test_a_replay_of_a_runs_inputs_reproduces_the_run(fmus, tmp_path, inputs):
     """A discrete-PID run at 1 kHz on the 1 ms step (its voltage held over each step) of a
     robot with friction and a heavier payload, 1 s; its torques (or voltages) replayed
     through FMPy's simulate_fmu, the robot's parameters set through the FMU: the platform
-    and the angles within 1e-9 (measured 6e-16: the same RK4 of the same model)."""
-    robot = Params.preset("maryland").replace(friction=FRICTION, m_p=0.45)
+    and the angles within 1e-9 (measured 6e-16: the same RK4 of the same model), and the
+    encoders' readings the angles less the robot's zeros."""
+    robot = Params.preset("maryland").replace(friction=FRICTION, m_p=0.45, zero_offset=ZEROS)
     (tmp_path / "robot.toml").write_text(robot.to_toml())
     run = RunSpec(params=tmp_path / "robot.toml", mode="discrete", rate=1000.0, duration=1.0)
     resolved = run.resolve()
@@ -71,7 +74,8 @@ def test_a_replay_of_a_runs_inputs_reproduces_the_run(fmus, tmp_path, inputs):
     start |= dict(zip(PARAM_NAMES, robot.vector(), strict=True))
     if inputs == "voltage":
         start["K_m"] = resolved.settings.motor.K_m
-    outputs = [f"p_{a}" for a in "xyz"] + [f"theta1_{i}" for i in (1, 2, 3)]
+    outputs = [f"{name}_{i}" for name in ("theta1", "reading") for i in (1, 2, 3)]
+    outputs += [f"p_{a}" for a in "xyz"]
     replay = fmpy.simulate_fmu(
         str(fmus[inputs]), start_time=0.0, stop_time=result.t[-1], step_size=1e-3,
         output_interval=1e-3, input=table, start_values=start, output=outputs,
@@ -82,6 +86,8 @@ def test_a_replay_of_a_runs_inputs_reproduces_the_run(fmus, tmp_path, inputs):
     theta1 = np.stack([replay[f"theta1_{i}"] for i in (1, 2, 3)], axis=1)
     np.testing.assert_allclose(p, result.p, rtol=0, atol=1e-9)
     np.testing.assert_allclose(theta1, result.theta1, rtol=0, atol=1e-9)
+    reading = np.stack([replay[f"reading_{i}"] for i in (1, 2, 3)], axis=1)
+    np.testing.assert_allclose(reading, result.theta1 - ZEROS, rtol=0, atol=1e-9)
     moved = np.abs(result.p - result.p[0]).max()
     assert moved > 0.01  # the run goes somewhere: the agreement is not of a robot at rest
 

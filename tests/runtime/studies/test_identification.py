@@ -189,6 +189,22 @@ def test_a_log_with_its_own_column_names_reads_through_columns(tmp_path, short_l
     assert np.array_equal(log.theta, short_log.theta) and log.ignored == ("extra",)
 
 
+def test_a_log_of_the_encoders_readings_gets_the_robots_zeros_back(tmp_path, short_log):
+    """reading_i = theta1_i - zero_offset_i (a real robot's raw encoders): read with the
+    robot's zeros, the log's angles are the model's (a log of theta1 columns is left as
+    it is, whatever the zeros)."""
+    zeros = (0.002, -0.004, 0.0)
+    readings = short_log.theta - zeros
+    rows = np.column_stack([short_log.t, short_log.inputs, readings])
+    header = ["t", "voltage_1", "voltage_2", "voltage_3", "reading_1", "reading_2", "reading_3"]
+    log = read_log(_write(tmp_path / "raw.csv", header, rows.tolist()), zero_offset=zeros)
+    assert log.angle_columns == ("reading_1", "reading_2", "reading_3")
+    np.testing.assert_allclose(log.theta, short_log.theta, rtol=0, atol=1e-15)
+    rows = np.column_stack([short_log.t, short_log.inputs, short_log.theta])
+    plain = read_log(_write(tmp_path / "plain.csv", COLUMNS, rows.tolist()), zero_offset=zeros)
+    np.testing.assert_allclose(plain.theta, short_log.theta, rtol=0, atol=1e-15)
+
+
 @pytest.mark.parametrize(
     ("rows", "message"),
     [
