@@ -42,6 +42,8 @@ from .runtime.sim.run_spec import RunSpec
 from .runtime.sim.setup.settings import RunSettings
 from .runtime.sim.setup.trajectory import load_trajectory, paper_trajectory
 from .runtime.sim.simulate import simulate
+from .runtime.studies.calibration import Calibration, calibrate
+from .runtime.studies.calibration_poses import PoseChoice, choose_poses
 from .runtime.studies.identification import Identification, identify
 from .runtime.studies.run_log import RunLog, read_log
 from .runtime.studies.sweep_store import load_sweep
@@ -52,6 +54,7 @@ __all__ = [
     "PARAM_NAMES",
     "PRESET_NAMES",
     "Armature",
+    "Calibration",
     "Controller",
     "CoupledGains",
     "DivergenceError",
@@ -72,6 +75,7 @@ __all__ = [
     "PIDGains",
     "ParameterError",
     "Params",
+    "PoseChoice",
     "Robot",
     "RunLog",
     "RunSettings",
@@ -83,6 +87,8 @@ __all__ = [
     "TuningConstraints",
     "UnreachableError",
     "Variant",
+    "calibrate",
+    "choose_poses",
     "closed_loop_nlsys",
     "coupled_lqr",
     "identify",
