@@ -36,6 +36,12 @@ TOML format (README, "Trajectory files")::
     type = "hold"
     point = [0.05, 0, 0.30]
     duration = 1.0
+    [[segment]]
+    type = "path"                    # a path and its timing (maryland plan writes them)
+    waypoints = [[0.05, 0, 0.30], [0.05, 0.05, 0.30]]
+    blend_radius = 0.0               # m, the corners' arcs (0: a stop at each)
+    s = [0.0, 0.025, 0.05]           # m, arc length: a grid from 0 to the path's length
+    s_dot = [0.0, 0.1, 0.0]          # m/s at each; s_ddot constant between them
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ from numpy.polynomial import polynomial
 
 from ...errors import InputError, ParameterError
 from ...fileio import read_toml
+from .paths import BlendedPath, TimedPath
 
 Motion = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, p_dot, p_ddot, each (N, 3)
 
@@ -483,12 +490,18 @@ def _hold(t: dict[str, Any]) -> Segment:
     return hold(t["point"], t["duration"])
 
 
+def _path(t: dict[str, Any]) -> Segment:
+    path = BlendedPath(np.asarray(t["waypoints"], dtype=float), t.get("blend_radius", 0.0))
+    return TimedPath(path, np.asarray(t["s"], dtype=float), np.asarray(t["s_dot"], dtype=float))
+
+
 # type: (required keys, optional keys, builder)
 _SEGMENT_TYPES = {
     "polynomial": (("coefficients", "duration"), (), _polynomial),
     "circle": (("center", "radius", "u", "v", "angular_velocity", "duration"), ("phase",), _circle),
     "line": (("start", "end", "duration"), (), _line),
     "hold": (("point", "duration"), (), _hold),
+    "path": (("waypoints", "s", "s_dot"), ("blend_radius",), _path),
 }
 
 
