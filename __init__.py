@@ -39,12 +39,14 @@ from .runtime.sim.design.single_link import SingleLinkModel, lqr_pid, paper_gain
 from .runtime.sim.execution.result import SimulationResult
 from .runtime.sim.python_control import closed_loop_nlsys
 from .runtime.sim.run_spec import RunSpec
+from .runtime.sim.setup.paths import BlendedPath, line_path
 from .runtime.sim.setup.settings import RunSettings
 from .runtime.sim.setup.trajectory import load_trajectory, paper_trajectory
 from .runtime.sim.simulate import simulate
 from .runtime.studies.calibration import Calibration, calibrate
 from .runtime.studies.calibration_poses import PoseChoice, choose_poses
 from .runtime.studies.identification import Identification, identify
+from .runtime.studies.planning import Plan, PlanLimits, plan
 from .runtime.studies.run_log import RunLog, read_log
 from .runtime.studies.sweep_store import load_sweep
 from .runtime.studies.tuning_constraints import TuningConstraints
@@ -54,6 +56,7 @@ __all__ = [
     "PARAM_NAMES",
     "PRESET_NAMES",
     "Armature",
+    "BlendedPath",
     "Calibration",
     "Controller",
     "CoupledGains",
@@ -75,6 +78,8 @@ __all__ = [
     "PIDGains",
     "ParameterError",
     "Params",
+    "Plan",
+    "PlanLimits",
     "PoseChoice",
     "Robot",
     "RunLog",
@@ -92,12 +97,14 @@ __all__ = [
     "closed_loop_nlsys",
     "coupled_lqr",
     "identify",
+    "line_path",
     "load_sweep",
     "load_trajectory",
     "lqr_pid",
     "margins",
     "paper_gains",
     "paper_trajectory",
+    "plan",
     "read_log",
     "simulate",
     "simulate_batch",

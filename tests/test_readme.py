@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+FILES = README.with_name("FILES.md")
 
 
 def test_readme_python_example_runs():
@@ -40,7 +41,8 @@ def test_ci_runs_the_readme_test_command():
 
 
 def _toml_block_after(heading: str) -> str:
-    section = README.read_text().split(f"## {heading}\n", 1)[1]
+    """The first TOML block under ``heading`` in FILES.md (the file formats)."""
+    section = FILES.read_text().split(f"## {heading}\n", 1)[1]
     return re.search(r"```toml\n(.*?)```", section, flags=re.S).group(1)
 
 
@@ -54,7 +56,7 @@ def test_readme_file_formats_load_as_written(tmp_path):
     path = tmp_path / "example.toml"
     path.write_text(_toml_block_after("Trajectory files"))
     trajectory = load_trajectory(str(path))
-    assert trajectory.name == "square-ish" and len(trajectory.pieces) == 4
+    assert trajectory.name == "square-ish" and len(trajectory.pieces) == 5
 
 
 def test_the_licence_file_is_the_one_pyproject_declares():
@@ -66,8 +68,8 @@ def test_the_licence_file_is_the_one_pyproject_declares():
 
 
 def test_readme_sweep_file_is_a_valid_sweep_and_the_tours_file(tmp_path):
-    """The "Sweep files" block loads as a sweep, and the tour's scripts/monte-carlo.toml is
-    it (before: the tour named a file a newcomer did not have)."""
+    """FILES.md's "Sweep files" block loads as a sweep, and the tour's
+    scripts/monte-carlo.toml is it (before: the tour named a file a newcomer did not have)."""
     from maryland.runtime.studies.sweep import SweepSpec
 
     block = _toml_block_after("Sweep files")

@@ -59,8 +59,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         DEFAULT_EDGE_MARGIN,
         DEFAULT_POSITION_SD,
         DEFAULT_READING_SD,
-        MIN_CONDITIONING,
     )
+    from ..studies.workspace import MIN_CONDITIONING
 
     poses = commands.add_parser(
         "calibration-poses", help="the poses to measure for a calibration (most informative)"

@@ -18,6 +18,7 @@ from . import (
     export_commands,
     identify_commands,
     model_commands,
+    plan_commands,
     run_commands,
     study_commands,
 )
@@ -50,8 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"maryland {PACKAGE_VERSION}")
     commands = parser.add_subparsers(dest="command", required=True)
-    for group in (model_commands, run_commands, study_commands, identify_commands,
-                  calibrate_commands, export_commands):  # fmt: skip
+    for group in (model_commands, run_commands, plan_commands, study_commands,
+                  identify_commands, calibrate_commands, export_commands):  # fmt: skip
         group.register(commands)
     for subparser in commands.choices.values():
         subparser.set_defaults(subparser=subparser)

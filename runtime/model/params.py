@@ -6,7 +6,7 @@ Every quantity is SI (m, kg, kg m^2, rad, m/s^2); names follow derive/CONVENTION
 function takes as its ``params`` input. It is declared here, once; the
 derivation builds its SymPy symbols from it and the manifest records it.
 
-TOML format (see README, "Parameter files")::
+TOML format (see FILES.md, "Parameter files")::
 
     name = "my-robot"            # optional label
     [geometry]                   # lengths in m, angles in deg; each length a number

@@ -5,8 +5,8 @@ The candidates. Random platform positions in the workspace's bounding box
 knows no collisions), kept where the robot works well: reachable `margin` away along
 each axis and `margin` above the base plane (off the workspace's edge, where a limb is
 stretched or folded flat, and off the plane where the FK's mirror image is near), and
-with J's inverse condition number at least `MIN_CONDITIONING` (`.workspace`'s
-conditioning; away from singularities).
+with J's inverse condition number at least `.workspace.MIN_CONDITIONING` (away from
+singularities): `.workspace.usable`.
 
 The index. The predicted positioning error after the fit, averaged over the
 candidates (which stand for the region the robot will work in): with M = sum_k B_k^T
@@ -36,14 +36,12 @@ from ..errors import ParameterError
 from ..model.params import Params
 from ..model.robot import Robot
 from .calibration import FRAME_NAMES, position_jacobian, resolve_names
-from .workspace import default_bounds
+from .workspace import default_bounds, usable
 
 #: Random candidates the poses are chosen from unless the user gives them.
 DEFAULT_CANDIDATES = 3000
 #: How far every axis-aligned step from a pose must stay reachable, m.
 DEFAULT_EDGE_MARGIN = 0.01
-#: The least inverse condition number of J at a pose (1 isotropic, 0 singular).
-MIN_CONDITIONING = 0.1
 #: The position error the prediction is for, m per coordinate, and the readings', rad.
 DEFAULT_POSITION_SD = 20e-6
 DEFAULT_READING_SD = 2e-5
@@ -85,22 +83,6 @@ class PoseChoice:
     standard_errors: dict[str, float]
     random_standard_errors: dict[str, float]
     candidates: int
-
-
-def usable(robot: Robot, points: np.ndarray, margin: float) -> np.ndarray:
-    """Which ``points`` ((n, 3), m) are reachable ``margin`` away along each axis and
-    ``margin`` above the base plane, with J's inverse condition number at least
-    `MIN_CONDITIONING` (bool, (n,))."""
-    keep = robot.reachable(points) & (points[:, 2] >= margin)
-    for axis in range(3):
-        for sign in (-1.0, 1.0):
-            step = np.zeros(3)
-            step[axis] = sign * margin
-            keep &= robot.reachable(points + step)
-    if keep.any():
-        conditioning = 1.0 / np.linalg.cond(robot.jacobian(points[keep]))
-        keep[np.flatnonzero(keep)[conditioning < MIN_CONDITIONING]] = False
-    return keep
 
 
 def random_candidates(robot: Robot, count: int, margin: float, seed: int) -> np.ndarray:

@@ -34,7 +34,7 @@ from ..model.robot import Robot
 from ..sim.execution.result import SimulationResult
 from ..sim.setup.settings import RunSettings
 from ..sim.setup.trajectory import Sequence as Segments
-from ..sim.setup.trajectory import trajectory_from_tables
+from ..sim.setup.trajectory import trajectory_from_tables, trajectory_toml
 from ..sim.simulate import simulate
 from .identification import Information, run_information
 from .run_log import RunLog
@@ -86,20 +86,8 @@ class Excitation:
 
     def toml(self) -> str:
         """The trajectory as a trajectory file (``simulate --trajectory FILE``)."""
-        lines = [f'name = "{self.trajectory.name}"',
-                 f"transfer_duration = {self.trajectory.transfer_duration!r}"]  # fmt: skip
-        for table in self.tables:
-            lines += ["", "[[segment]]"]
-            lines += [f"{key} = {_toml_value(value)}" for key, value in table.items()]
-        return "\n".join(lines) + "\n"
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, list | tuple | np.ndarray):
-        return "[" + ", ".join(repr(float(v)) for v in value) + "]"
-    return repr(float(value))
+        return trajectory_toml(self.tables, self.trajectory.name,
+                               self.trajectory.transfer_duration)  # fmt: skip
 
 
 def sigma_of(settings: RunSettings) -> float:

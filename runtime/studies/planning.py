@@ -63,8 +63,8 @@ from ..sim.setup.trajectory import Sequence as TrajectorySequence
 
 #: What the planner's model may leave out (its samples' voltages keep everything).
 IGNORABLE = ("back-emf", "friction")
-#: Grid points of a plan unless told otherwise.
-DEFAULT_POINTS = 1000
+#: Grid points of a plan unless told otherwise, and the fewest it takes.
+DEFAULT_POINTS, MIN_POINTS = 1000, 10
 #: The samples' rate unless told otherwise, Hz.
 DEFAULT_SAMPLE_RATE = 1000.0
 #: The speed no plan reaches, m/s: nothing limited a profile that gets there.
@@ -72,18 +72,33 @@ SPEED_CAP = 20.0
 #: Bisection halvings (of [0, SPEED_CAP^2]: 400 / 2^26 = 6e-6 m^2/s^2), then one secant
 #: step where the bound is the braking one (smooth in x).
 HALVINGS = 26
+#: The grid's step on an arc at most, rad of its turn; the halvings of the step towards
+#: each rest.
+ARC_STEP, REST_HALVINGS = 0.02, 14
+#: The fraction of the voltage, driver and acceleration limits the grid leaves unused, so
+#: that the full model's rounding-level excess between grid points (1e-7) costs no
+#: tightening pass.
+GRID_SLACK = 1e-6
 #: Grid intervals per compiled call (the passes' chunks).
 CHUNK = 128
 #: How close to its bound a constraint counts as active (fraction of the bound).
-ACTIVE_TOLERANCE = 1e-4
+ACTIVE_TOLERANCE = 1e-3
+#: Fixed-point iterations of the backward step's braking boundary before a bisection.
+BRAKING_ITERATIONS = 4
+#: The backward step's narrow bisection: within this fraction of K_{i+1}'s edge, halved
+#: this often (a relative 2e-2 / 2^18 = 8e-8).
+NARROW, NARROW_HALVINGS = 1e-2, 18
+#: Fixed-point iterations of the forward step's u on the interval's end bounds.
+END_ITERATIONS = 1
 #: Tightenings of the grid's bounds allowed before a plan is given up.
 MAX_REFINEMENTS = 8
 
 #: Per grid point: k, c, g, w (3 each, by motor), |p''| (1/m), and the fraction of the
 #: voltage, driver and acceleration bounds its interval may use (1 unless tightened).
 _COEFFICIENTS = 14
-#: The drive's constants: friction (viscous, coulomb, breakaway, stribeck, smoothing: 3
-#: each), V per N m, K_b (V s/rad), the voltage's and the torque's bounds, a_max, x_max.
+#: The drive's constants: friction (viscous, coulomb, breakaway, and the reciprocals of
+#: the Stribeck and the smoothing velocities: 3 each), V per N m, K_b (V s/rad), the
+#: voltage's and the torque's bounds, a_max, x_max.
 _DRIVE = 21
 
 
@@ -128,11 +143,25 @@ class PlanLimits:
 # -- the constraints, once, in SX -------------------------------------------------
 
 
+def _min(a: ca.SX, b: ca.SX | float) -> ca.SX:
+    """min(a, b) as a selection: CasADi prints fmin as C99's fmin, a library call (its NaN
+    rule keeps the compiler from an instruction), and the bisection takes dozens a step."""
+    return ca.if_else(a <= b, a, b)
+
+
+def _max(a: ca.SX, b: ca.SX | float) -> ca.SX:
+    """max(a, b) as a selection (`_min`)."""
+    return ca.if_else(a >= b, a, b)
+
+
 def _friction(drive: ca.SX, j: int, w: ca.SX) -> ca.SX:
     """Joint j's friction torque at rate w (rad/s), N m: CONVENTIONS.md section 4."""
-    viscous, coulomb, breakaway, stribeck, smoothing = (drive[3 * m + j] for m in range(5))
-    hump = (breakaway - coulomb) * ca.exp(-((w / stribeck) ** 2))
-    return viscous * w + ca.tanh(w / smoothing) * (coulomb + hump)
+    viscous, coulomb, breakaway, per_stribeck, per_smoothing = (drive[3 * m + j]
+                                                                for m in range(5))  # fmt: skip
+    hump = (breakaway - coulomb) * ca.exp(-((w * per_stribeck) ** 2))
+    decay = ca.exp(-2 * ca.fabs(w * per_smoothing))  # tanh through exp: a third of its cost
+    sign = ca.sign(w) * (1 - decay) / (1 + decay)
+    return viscous * w + sign * (coulomb + hump)
 
 
 def _rows(coefficients: ca.SX, drive: ca.SX, x: ca.SX) -> list[tuple[ca.SX, ca.SX, ca.SX]]:
@@ -157,25 +186,38 @@ def _bounds(coefficients: ca.SX, drive: ca.SX, x: ca.SX) -> tuple[ca.SX, ca.SX, 
     acceleration, x_max = drive[19] * coefficients[13], drive[20]
     curvature = coefficients[12]
     tangential = acceleration**2 - (curvature * x) ** 2
-    reach = ca.sqrt(ca.fmax(tangential, 0))
+    reach = ca.sqrt(_max(tangential, 0))
     lower, upper, ok = -reach, reach, ca.logic_and(tangential >= 0, x <= x_max)
     for alpha, beta, bound in _rows(coefficients, drive, x):
         moving = alpha != 0
-        safe = ca.if_else(moving, alpha, 1)
-        one, other = (-bound - beta) / safe, (bound - beta) / safe
-        lower = ca.if_else(moving, ca.fmax(lower, ca.fmin(one, other)), lower)
-        upper = ca.if_else(moving, ca.fmin(upper, ca.fmax(one, other)), upper)
+        per = 1 / ca.if_else(moving, alpha, 1)  # one division for the row's two bounds
+        one, other = (-bound - beta) * per, (bound - beta) * per
+        lower = ca.if_else(moving, _max(lower, _min(one, other)), lower)
+        upper = ca.if_else(moving, _min(upper, _max(one, other)), upper)
         ok = ca.logic_and(ok, ca.logic_or(moving, ca.fabs(beta) <= bound))
     return lower, upper, ca.logic_and(ok, lower <= upper)
 
 
-def _bisect(feasible: Any, top: ca.SX, boundary: Any = None) -> ca.SX:
+def _uses(coefficients: ca.SX, drive: ca.SX, x: ca.SX, u: ca.SX) -> list[ca.SX]:
+    """Each constraint's use of its bound at (s, x, u) (1: at it): the voltage and driver
+    rows by motor, the acceleration, the speed."""
+    uses = [
+        ca.fabs(alpha * u + beta) / bound for alpha, beta, bound in _rows(coefficients, drive, x)
+    ]
+    uses.append(ca.sqrt(u**2 + (coefficients[12] * x) ** 2) / (drive[19] * coefficients[13]))
+    uses.append(x / drive[20])
+    return uses
+
+
+def _bisect(feasible: Any, top: ca.SX, boundary: Any = None, low: Any = 0,
+            halvings: int = HALVINGS) -> ca.SX:  # fmt: skip
     """The largest x in [0, top] with feasible(x), assuming the feasible x an interval
-    from 0 (top itself when feasible; -1 when 0 is not). ``boundary(x)``, where given, is
-    a smooth function whose zero bounds the interval where it does (<= 0 inside): a
-    secant step between the last bracket's ends lands on it."""
-    low, high = ca.SX(0), top
-    for _ in range(HALVINGS):
+    from 0 (top itself when feasible; -1 when 0 is not), by ``halvings`` of [low, top]
+    (``low`` feasible). ``boundary(x)``, where given, is a smooth function whose zero
+    bounds the interval where it does (<= 0 inside): a secant step between the last
+    bracket's ends lands on it."""
+    low, high = ca.SX(low), top
+    for _ in range(halvings):
         middle = 0.5 * (low + high)
         good = feasible(middle)
         low, high = ca.if_else(good, middle, low), ca.if_else(good, high, middle)
@@ -194,16 +236,24 @@ def _passes() -> dict[str, ca.Function]:
     constraint's use of its bound at (s_i, x_i, u_i): voltage and driver rows by motor,
     the acceleration, the speed)."""
     coefficients, drive = ca.SX.sym("coefficients", _COEFFICIENTS), ca.SX.sym("drive", _DRIVE)
-    x, ds, cap, reach = (ca.SX.sym(name) for name in ("x", "ds", "cap", "reach"))
+    ends = ca.SX.sym("ends", _COEFFICIENTS)
+    x, ds, cap, onward, end_cap = (ca.SX.sym(name)
+                                   for name in ("x", "ds", "cap", "onward", "end_cap"))  # fmt: skip
+    # K_{i+1}'s edge, within the interval's own end's velocity limit (where two pieces meet
+    # or the interval is tightened, the next point's is not its end's)
+    reach = _min(onward, end_cap)
+    # braking onto that edge lands at reach: the end's bound there holds as well
+    end_lower = _bounds(ends, drive, reach)[0]
 
     def ok(at: ca.SX) -> ca.SX:
         return _bounds(coefficients, drive, at)[2]
 
-    limit_curve = ca.Function("maryland_plan_mvc", [coefficients, drive, cap],
+    limit_curve = _function("maryland_plan_mvc", [coefficients, drive, cap],
                               [_bisect(ok, cap)])  # fmt: skip
 
     def controllable(at: ca.SX) -> ca.SX:
         lower, upper, good = _bounds(coefficients, drive, at)
+        lower = _max(lower, end_lower)
         # a landing on K_{i+1}'s edge to the secant's accuracy counts (the forward pass
         # then brakes at the bound, landing past the edge by as little)
         edge = reach + 1e-9 * (1 + reach)
@@ -211,25 +261,67 @@ def _passes() -> dict[str, ca.Function]:
         return ca.logic_and(good, lands)
 
     def braking(at: ca.SX) -> ca.SX:
-        return at + 2 * ds * _bounds(coefficients, drive, at)[0] - reach
+        return at + 2 * ds * _max(_bounds(coefficients, drive, at)[0], end_lower) - reach
 
-    backward = ca.Function("maryland_plan_backward", [reach, coefficients, ds, cap, drive],
-                           [_bisect(controllable, cap, braking)])  # fmt: skip
+    # The backward step, cheapest first (a Switch evaluates only the case taken):
+    # 2, the braking boundary by fixed-point iteration from K_{i+1}'s edge (x + 2 ds A(x)
+    # = reach: a contraction by 2 ds |A'|), where it lands on a feasible root; 1, where
+    # the velocity limit curve binds near K_{i+1}'s edge (its neighbour's), a bisection of
+    # [K_{i+1}, cap] within NARROW of it; 0, a bisection of [0, cap].
+    step_inputs = [onward, coefficients, ends, ds, cap, end_cap, drive]
+    guess = reach
+    for _ in range(BRAKING_ITERATIONS):
+        braked = _max(_bounds(coefficients, drive, guess)[0], end_lower)
+        guess = _max(reach - 2 * ds * braked, 0)
+    root = ca.fabs(braking(guess)) <= 1e-12 * (1 + reach)
+    found = ca.logic_and(ca.logic_and(root, guess <= cap), controllable(guess))
+    near_low, near_high = reach * (1 - NARROW), _min(reach * (1 + NARROW), cap)
+    near = ca.logic_and(controllable(near_low), ca.logic_not(controllable(near_high)))
+    case = ca.if_else(found, 2, ca.if_else(near, 1, 0))
+    screen = _function("maryland_plan_screen", step_inputs, [guess, case])
+    symbols = [ca.MX.sym(str(v), v.sparsity()) for v in step_inputs]
+    wide = _function("maryland_plan_wide", [ca.SX.sym("x"), *step_inputs],
+                     [_bisect(controllable, cap, braking)])  # fmt: skip
+    narrow = _function("maryland_plan_narrow", [ca.SX.sym("x"), *step_inputs],
+                       [_bisect(controllable, _min(reach * (1 + NARROW), cap), braking,
+                                reach * (1 - NARROW), NARROW_HALVINGS)])  # fmt: skip
+    taken = ca.MX.sym("x")
+    take = ca.Function("maryland_plan_take", [taken, *symbols], [taken])
+    point, chosen = screen(*symbols)
+    choose = ca.Function.conditional("maryland_plan_choose", [wide, narrow], take)
+    backward = ca.Function("maryland_plan_backward", symbols,
+                           [choose(chosen, point, *symbols)])  # fmt: skip
+    # the largest u within the start's bounds that lands in K_{i+1} and, speeding up, keeps
+    # the end's bounds at the landing too (a fixed point: the landing moves with u by
+    # 2 ds u only), so that the interval's end does not overshoot what its start keeps
     lower, upper, _ = _bounds(coefficients, drive, x)
-    u = ca.fmax(lower, ca.fmin(upper, (reach - x) / (2 * ds)))
-    uses = [
-        ca.fabs(alpha * u + beta) / bound for alpha, beta, bound in _rows(coefficients, drive, x)
-    ]
-    uses.append(ca.sqrt(u**2 + (coefficients[12] * x) ** 2) / (drive[19] * coefficients[13]))
-    uses.append(x / drive[20])
-    forward = ca.Function("maryland_plan_forward", [x, coefficients, ds, reach, drive],
-                          [ca.fmax(x + 2 * ds * u, 0), u, ca.vertcat(*uses)])  # fmt: skip
+    most = _min(upper, (reach - x) / (2 * ds))
+    u = most
+    for _ in range(END_ITERATIONS):
+        u = _min(most, _bounds(ends, drive, x + 2 * ds * u)[1])
+    u = _max(lower, _min(u, _bounds(ends, drive, x + 2 * ds * u)[1]))
+    landed = _max(x + 2 * ds * u, 0)
+    uses = ca.vertcat(*(_max(start, end) for start, end in zip(
+        _uses(coefficients, drive, x, u), _uses(ends, drive, landed, u), strict=True
+    )))  # fmt: skip
+    forward = _function("maryland_plan_forward", [x, coefficients, ends, ds, onward, end_cap,
+                                                  drive],
+                        [landed, u, uses])  # fmt: skip
     built = {
         "mvc": limit_curve.map(CHUNK),
         "backward": backward.mapaccum("maryland_plan_backward_chunk", CHUNK),
         "forward": forward.mapaccum("maryland_plan_forward_chunk", CHUNK),
     }
     return {name: compile_cached(function) for name, function in built.items()}
+
+
+def _function(name: str, inputs: list[ca.SX], outputs: list[ca.SX]) -> ca.Function:
+    """An SX function with its outputs' common subexpressions shared (``ca.cse``): the
+    bisection's candidates repeat each row's point-only terms (1 / alpha, ...)."""
+    merged = ca.cse(ca.vertcat(*outputs))  # all together: the outputs share terms too
+    return ca.Function(
+        name, inputs, ca.vertsplit(merged, np.cumsum([0] + [o.numel() for o in outputs]).tolist())
+    )
 
 
 def _chunks(total: int) -> range:
@@ -263,13 +355,15 @@ class Plan:
     s_ddot : ndarray, shape (N - 1,), m/s^2
         On each interval.
     active : tuple of str, length N - 1
-        The constraint that binds on each interval, at its first point (``voltage_2``,
+        The constraint that binds on each interval, at its start or its end (``voltage_2``,
         ``torque_1`` or ``current_1``, ``acceleration``, ``speed``; ``none`` where none is
         within `ACTIVE_TOLERANCE` of its bound: the interval where the profile switches
         from speeding up to braking between two grid points).
     guard : float
         The most any interval's voltage and driver bounds were tightened (a fraction) so
         that the full model keeps the limits between grid points (0: none had to be).
+    passes : int
+        The backward and forward passes run: one, and one more for each tightening.
     samples : dict of str to ndarray
         At ``sample_rate``: ``t`` (s, (M,)), ``p``, ``p_dot``, ``p_ddot`` (m, m/s, m/s^2,
         (M, 3)), ``theta1_dot`` (rad/s), ``tau`` (N m), ``voltage`` (V; each motor's
@@ -287,6 +381,7 @@ class Plan:
     s_ddot: np.ndarray
     active: tuple[str, ...]
     guard: float
+    passes: int
     samples: dict[str, np.ndarray] = field(repr=False)
     sample_rate: float
     coefficients: np.ndarray = field(repr=False)  # (N, 14): `_COEFFICIENTS` at the grid
@@ -296,15 +391,7 @@ class Plan:
     def s_dot_limit(self) -> np.ndarray:
         """The maximum velocity curve, (N,) m/s: the fastest the constraints allow at each
         grid point (computed when first asked: the plan needs only the controllable sets)."""
-        passes, n = _passes(), len(self.s)
-        columns = self.coefficients.T
-        drive_columns = np.repeat(self.drive[:, None], CHUNK, axis=1)
-        cap = np.full((1, n), self.drive[20])
-        x = np.empty(n)
-        for start in _chunks(n):
-            out = passes["mvc"](_padded(columns, start), drive_columns, _padded(cap, start))
-            x[start : start + CHUNK] = np.asarray(out).ravel()[: min(CHUNK, n - start)]
-        return np.sqrt(np.maximum(x, 0.0))
+        return np.sqrt(_limit_curve(self.coefficients, self.drive))
 
     @property
     def timed_path(self) -> TimedPath:
@@ -342,6 +429,7 @@ class Plan:
             "drive": drive,
             "ignored": list(self.ignored),
             "guard": self.guard,
+            "passes": self.passes,
             "peak_voltage_V": self.peak("voltage"),
             "grid": {"s": self.s.tolist(), "s_dot": self.s_dot.tolist(),
                      "s_dot_limit": self.s_dot_limit.tolist(),
@@ -352,17 +440,37 @@ class Plan:
         }  # fmt: skip
 
 
+def check_points(points: int) -> None:
+    """Refuse a grid of fewer than `MIN_POINTS` points."""
+    if not (isinstance(points, int) and points >= MIN_POINTS):
+        raise ParameterError(
+            f"points = {points!r}: a plan's grid needs a whole number >= {MIN_POINTS}"
+        )
+
+
 def _grid(path: BlendedPath, points: int) -> np.ndarray:
     """``points`` even points over the path, with its pieces' joins and its stops as grid
-    points of their own (an even point within a quarter step of one gives way to it)."""
-    if not (isinstance(points, int) and points >= 10):
-        raise ParameterError(f"points = {points!r}: a plan's grid needs a whole number >= 10")
+    points of their own (an even point within a quarter step of one gives way to it); on
+    an arc at most `ARC_STEP` of its turn apart (the torque's curvature between grid
+    points); towards each rest (the ends, the stops) halving steps `REST_HALVINGS` times
+    (friction's smooth sign and Stribeck hump change within the slowest millimetre)."""
+    check_points(points)
     even = np.linspace(0.0, path.length, points)
+    step = even[1] - even[0]
     fixed = np.r_[path.breaks, path.stops]
     if fixed.size:
-        near = np.abs(even[:, None] - fixed[None, :]).min(axis=1) < 0.25 * (even[1] - even[0])
+        near = np.abs(even[:, None] - fixed[None, :]).min(axis=1) < 0.25 * step
         even = even[~near | (even == 0) | (even == path.length)]
-    return np.unique(np.r_[even, fixed])
+    extra = [fixed]
+    for piece in path.pieces:
+        if piece.radius > 0 and piece.radius * ARC_STEP < step:
+            count = math.ceil(piece.length / (piece.radius * ARC_STEP))
+            extra.append(piece.start + np.linspace(0.0, piece.length, count + 1)[1:-1])
+    offsets = step * 0.5 ** np.arange(1, REST_HALVINGS + 1)
+    for rest in np.r_[0.0, path.stops, path.length]:
+        extra.append(np.r_[rest - offsets, rest + offsets])
+    grid = np.unique(np.concatenate([even, *extra]))
+    return grid[(grid >= 0.0) & (grid <= path.length)]
 
 
 def _coefficients(robot: Robot, path: BlendedPath, s: np.ndarray) -> np.ndarray:
@@ -387,6 +495,19 @@ def _coefficients(robot: Robot, path: BlendedPath, s: np.ndarray) -> np.ndarray:
     return np.column_stack([k, c, g, w, np.linalg.norm(d2, axis=1)])
 
 
+def _grid_coefficients(robot: Robot, path: BlendedPath, s: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The grid's coefficients (N, 14: `_COEFFICIENTS`, none tightened) and its intervals'
+    at their ends (N - 1, 14: the next point's, but a hair inside where two pieces meet)."""
+    coefficients = np.column_stack([_coefficients(robot, path, s), np.ones(len(s))])
+    ends = coefficients[1:].copy()
+    joins = np.flatnonzero(np.isin(s[1:], np.r_[path.breaks, path.stops]))
+    if joins.size:
+        inside = s[1:][joins] - 1e-9 * np.diff(s)[joins]
+        ends[joins, :13] = _coefficients(robot, path, inside)
+    return coefficients, ends
+
+
 def _drive(params: Params, motor: Motor, limits: PlanLimits, ignored: Sequence[str]) -> np.ndarray:
     """The drive's constants (`_DRIVE`), leaving out what is ``ignored``."""
     f = Friction() if "friction" in ignored else params.friction
@@ -399,8 +520,11 @@ def _drive(params: Params, motor: Motor, limits: PlanLimits, ignored: Sequence[s
     )  # fmt: skip
     x_max = min(limits.speed, SPEED_CAP) ** 2
     return np.array([
-        *f.viscous, *f.coulomb, *f.breakaway, *f.stribeck_velocity, *f.smoothing_velocity,
-        volt_per_torque, back_emf, limits.usable_voltage, torque, limits.acceleration, x_max,
+        *f.viscous, *f.coulomb, *f.breakaway,
+        *(1 / np.array(f.stribeck_velocity)), *(1 / np.array(f.smoothing_velocity)),
+        volt_per_torque, back_emf, *(np.array([limits.usable_voltage, torque,
+                                               limits.acceleration]) * (1 - GRID_SLACK)),
+        x_max,
     ])  # fmt: skip
 
 
@@ -425,10 +549,12 @@ def _check_holding(motor: Motor, limits: PlanLimits, path: BlendedPath, s: np.nd
             )
 
 
-def _profile(coefficients: np.ndarray, drive: np.ndarray, s: np.ndarray,
+def _profile(coefficients: np.ndarray, ends: np.ndarray, drive: np.ndarray, s: np.ndarray,
              stops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """(x (N,), u (N - 1,), uses (N - 1, 8)): the reachability passes over the grid (the
-    module's docstring), and each constraint's use of its bound on each interval."""
+    module's docstring), and each constraint's use of its bound on each interval;
+    ``ends`` (N - 1, 14) are the intervals' coefficients at their ends (their own
+    piece's where two meet)."""
     passes = _passes()
     n = len(s)
     ds = np.diff(s)
@@ -440,13 +566,19 @@ def _profile(coefficients: np.ndarray, drive: np.ndarray, s: np.ndarray,
     # backward: K_i = [0, reach_i] from K_{i+1}, over the intervals N-2 .. 0 in chunks
     reach = np.empty(n)
     reach[n - 1] = 0.0
+    closing = ends.copy()
+    closing[:, 13] = coefficients[:-1, 13]  # an interval's tightening, at both its ends
+    end_cap = _end_caps(coefficients, closing, drive)
     order = np.arange(n - 2, -1, -1)
-    rows = np.vstack([columns[:, order], ds[order][None, :], top[order][None, :]])
+    rows = np.vstack([columns[:, order], closing.T[:, order], ds[order][None, :],
+                      top[order][None, :], end_cap[order][None, :]])  # fmt: skip
     last = 0.0
+    k = _COEFFICIENTS
     for start in _chunks(n - 1):
         part = _padded(rows, start)
-        out = np.asarray(passes["backward"](last, part[:-2], part[-2:-1], part[-1:],
-                                            drive_columns)).ravel()  # fmt: skip
+        out = np.asarray(passes["backward"](
+            last, part[:k], part[k : 2 * k], part[-3:-2], part[-2:-1], part[-1:], drive_columns
+        )).ravel()  # fmt: skip
         count = min(CHUNK, n - 1 - start)
         reach[order[start : start + count]] = out[:count]
         last = float(out[count - 1])
@@ -461,17 +593,44 @@ def _profile(coefficients: np.ndarray, drive: np.ndarray, s: np.ndarray,
     u = np.empty(n - 1)
     uses = np.empty((n - 1, 8))
     x[0] = 0.0
-    rows = np.vstack([columns[:, :-1], ds[None, :], reach[1:][None, :]])
+    rows = np.vstack([columns[:, :-1], closing.T, ds[None, :], reach[1:][None, :],
+                      end_cap[None, :]])  # fmt: skip
     for start in _chunks(n - 1):
         part = _padded(rows, start)
-        landed, steps, used = passes["forward"](x[start], part[:-2], part[-2:-1], part[-1:],
-                                                drive_columns)  # fmt: skip
+        landed, steps, used = passes["forward"](
+            x[start], part[:k], part[k : 2 * k], part[-3:-2], part[-2:-1], part[-1:],
+            drive_columns,
+        )  # fmt: skip
         count = min(CHUNK, n - 1 - start)
         x[start + 1 : start + 1 + count] = np.asarray(landed).ravel()[:count]
         u[start : start + count] = np.asarray(steps).ravel()[:count]
         uses[start : start + count] = np.asarray(used).T[:count]
     x[rests] = 0.0  # where the braking landed past its edge by the secant's accuracy
     return x, u, uses
+
+
+def _end_caps(coefficients: np.ndarray, closing: np.ndarray, drive: np.ndarray) -> np.ndarray:
+    """Each interval's velocity limit at its end, x (N - 1,): the maximum velocity curve of
+    ``closing`` where it is not the next point's (where two pieces meet, or the interval
+    is tightened); elsewhere no cap (the next point's K keeps its own)."""
+    caps = np.full(len(closing), np.inf)
+    own = np.flatnonzero((closing != coefficients[1:]).any(axis=1))
+    if own.size:
+        caps[own] = _limit_curve(closing[own], drive)
+    return caps
+
+
+def _limit_curve(coefficients: np.ndarray, drive: np.ndarray) -> np.ndarray:
+    """The maximum velocity curve, x = s_dot^2, at points of ``coefficients`` (n, 14)."""
+    passes, n = _passes(), len(coefficients)
+    columns = coefficients.T
+    drive_columns = np.repeat(drive[:, None], CHUNK, axis=1)
+    cap = np.full((1, n), drive[20])
+    x = np.empty(n)
+    for start in _chunks(n):
+        out = passes["mvc"](_padded(columns, start), drive_columns, _padded(cap, start))
+        x[start : start + CHUNK] = np.asarray(out).ravel()[: min(CHUNK, n - start)]
+    return np.maximum(x, 0.0)
 
 
 def _active(uses: np.ndarray, armature: bool) -> tuple[str, ...]:
@@ -584,12 +743,12 @@ def plan(
             "(torque or current) or the platform's speed limit"
         )
     s = _grid(path, points)
-    coefficients = np.column_stack([_coefficients(robot, path, s), np.ones(len(s))])
+    coefficients, ends = _grid_coefficients(robot, path, s)
     _check_holding(motor, limits, path, s, coefficients[:, 6:9])
     ignored = tuple(name for name in IGNORABLE if name in ignore)
     drive = _drive(robot.params, motor, limits, ignored)
     for refinement in range(MAX_REFINEMENTS):
-        x, u, uses = _profile(coefficients, drive, s, path.stops)
+        x, u, uses = _profile(coefficients, ends, drive, s, path.stops)
         if (x >= drive[20] * (1 - 1e-9)).any() and math.isinf(limits.speed):
             raise ParameterError(
                 f"nothing limits the motion's speed below {SPEED_CAP:g} m/s: give a voltage, "
@@ -611,6 +770,133 @@ def plan(
             f"the plan exceeds a limit by {use.max() - 1:.2%} between its grid points after "
             f"{MAX_REFINEMENTS} tightenings: give more points"
         )
-    return Plan(path, limits, motor, ignored, s, np.sqrt(x), u, _active(uses, motor.armature
-                is not None), float(1 - coefficients[:, 13].min()), samples, sample_rate,
-                coefficients, drive)  # fmt: skip
+    active = _active(uses, motor.armature is not None)
+    guard = float(1 - coefficients[:, 13].min())
+    return Plan(path, limits, motor, ignored, s, np.sqrt(x), u, active, guard, refinement + 1,
+                samples, sample_rate, coefficients, drive)  # fmt: skip
+
+
+# -- the Adept cycle --------------------------------------------------------------
+
+#: The Adept cycle, m: up, across, down and back (the industry's pick-and-place figure).
+ADEPT_UP, ADEPT_ACROSS = 0.025, 0.305
+#: Its corners' blend radius as a fraction of the (scaled) rise.
+ADEPT_BLEND = 0.5
+#: How far every point of the scaled cycle stays inside the workspace, m
+#: (`.workspace.usable`).
+ADEPT_MARGIN = 0.01
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """The Adept cycle scaled into a robot's workspace.
+
+    Attributes
+    ----------
+    path : BlendedPath
+        Up ``ADEPT_UP`` against gravity, ``ADEPT_ACROSS`` along x, down, and back the
+        same way (a stop at the far end), each scaled by ``scale``; corners rounded.
+    scale : float
+        Of the cycle's lengths (1: the standard's 25 mm and 305 mm).
+    """
+
+    path: BlendedPath
+    scale: float
+
+
+def _cycle_path(centre: np.ndarray, up: np.ndarray, scale: float) -> BlendedPath:
+    half = 0.5 * ADEPT_ACROSS * scale * np.array([1.0, 0.0, 0.0])
+    rise = ADEPT_UP * scale * up
+    pick, place = centre - half, centre + half
+    points = [pick, pick + rise, place + rise, place, place + rise, pick + rise, pick]
+    return BlendedPath(np.array(points), ADEPT_BLEND * ADEPT_UP * scale)
+
+
+def adept_cycle(robot: Robot, heights: int = 21, halvings: int = 16) -> Cycle:
+    """The largest Adept cycle (scale at most 1) whose every point is usable (reachable
+    `ADEPT_MARGIN` away, J well conditioned: `.workspace.usable`), centred on the z axis
+    at the best of ``heights`` heights over the workspace's box.
+
+    Raises
+    ------
+    ParameterError
+        No scaled cycle fits (the robot's workspace is too small or thin).
+    """
+    from .workspace import default_bounds, usable
+
+    gravity = np.asarray(robot.params.gravity, dtype=float)
+    up = (
+        -gravity / np.linalg.norm(gravity) if np.linalg.norm(gravity) > 0 else np.array([0, 0, 1.0])
+    )
+    low, high = default_bounds(robot)[2]
+
+    def fits(centre: np.ndarray, scale: float) -> bool:
+        path = _cycle_path(centre, up, scale)
+        points = path.evaluate(np.linspace(0.0, path.length, 200))[0]
+        return bool(usable(robot, points, ADEPT_MARGIN).all())
+
+    best: Cycle | None = None
+    for z in np.linspace(low, high, heights):
+        centre = np.array([0.0, 0.0, z])
+        if not fits(centre, 1e-3):
+            continue
+        if fits(centre, 1.0):
+            return Cycle(_cycle_path(centre, up, 1.0), 1.0)
+        small, large = 1e-3, 1.0
+        for _ in range(halvings):
+            middle = 0.5 * (small + large)
+            small, large = (middle, large) if fits(centre, middle) else (small, middle)
+        if best is None or small > best.scale:
+            best = Cycle(_cycle_path(centre, up, small), small)
+    if best is None:
+        raise ParameterError(
+            f"no Adept cycle fits {robot.params.name}'s workspace {ADEPT_MARGIN:g} m from its "
+            "edge, however small"
+        )
+    return best
+
+
+# -- the closed-loop check --------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PlanCheck:
+    """The planned motion run in the closed loop (``maryland plan --check``).
+
+    Attributes
+    ----------
+    max_position_error_m, rms_position_error_m : float
+        |p_ref - p| over the run, its largest and its RMS.
+    peak_voltage_V : float
+        The largest |voltage| the controller applied (feedforward and feedback).
+    saturated_fraction : float
+        Of the run's steps with a motor at the supply's limit.
+    """
+
+    max_position_error_m: float
+    rms_position_error_m: float
+    peak_voltage_V: float
+    saturated_fraction: float
+
+    def record(self) -> dict[str, float]:
+        """plan.json's ``check``."""
+        return dict(vars(self))
+
+
+def check_plan(plan: Plan, spec: Any) -> PlanCheck:
+    """Run ``plan``'s motion with the run ``spec`` (a `..sim.run_spec.RunSpec`: its robot,
+    controller and motor; its trajectory replaced by the plan's) and measure how it
+    tracks."""
+    import dataclasses
+
+    from ..sim.simulate import simulate
+
+    run = dataclasses.replace(spec, trajectory=plan.trajectory).resolve()
+    result = simulate(run.robot, run.settings)
+    error = np.linalg.norm(result.position_error, axis=1)
+    voltage = np.abs(result.voltage)
+    limit = run.settings.controller.voltage_limit
+    return PlanCheck(
+        float(error.max()), float(np.sqrt(np.mean(error**2))), float(voltage.max()),
+        float(np.mean((voltage >= limit * (1 - 1e-9)).any(axis=1))),
+    )  # fmt: skip

@@ -25,6 +25,9 @@ from ..model.robot import Robot
 from ..sim.setup.settings import DEFAULT_DT
 from ..sim.setup.trajectory import Trajectory
 
+#: The least inverse condition number of J at a pose (1 isotropic, 0 singular).
+MIN_CONDITIONING = 0.1
+
 #: Grid lines per axis unless told otherwise.
 DEFAULT_RESOLUTION = 41
 
@@ -88,6 +91,22 @@ def enclosing_bounds(robot: Robot) -> tuple[tuple[float, float], ...]:
         for reach, r, h, s, f in zip(reaches, g.r, g.h, g.s, g.f, strict=True)
     )
     return ((-radius, radius), (-radius, radius), (0.0, max(reaches)))
+
+
+def usable(robot: Robot, points: np.ndarray, margin: float) -> np.ndarray:
+    """Which ``points`` ((n, 3), m) are reachable ``margin`` away along each axis and
+    ``margin`` above the base plane, with J's inverse condition number at least
+    `MIN_CONDITIONING` (bool, (n,))."""
+    keep = robot.reachable(points) & (points[:, 2] >= margin)
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            step = np.zeros(3)
+            step[axis] = sign * margin
+            keep &= robot.reachable(points + step)
+    if keep.any():
+        conditioning = 1.0 / np.linalg.cond(robot.jacobian(points[keep]))
+        keep[np.flatnonzero(keep)[conditioning < MIN_CONDITIONING]] = False
+    return keep
 
 
 def default_bounds(robot: Robot, probe: int = 25) -> tuple[tuple[float, float], ...]:

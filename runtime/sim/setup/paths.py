@@ -3,7 +3,8 @@
 A `BlendedPath` runs through waypoints on straight lines; at each corner a circular
 arc of ``blend_radius`` tangent to both lines rounds it (the lines shortened by
 r tan(turn / 2) each side), or, with a radius of 0, the platform stops there (a
-corner it cannot take at speed). It is parametrised by its arc length s (m), so that
+corner it cannot take at speed); where the path turns back on itself (a pick and its
+place), it stops whatever the radius. It is parametrised by its arc length s (m), so that
 |p'(s)| = 1 and p''(s) is the curvature vector: the velocity is p' s_dot and the
 acceleration p' s_ddot + p'' s_dot^2.
 
@@ -28,7 +29,7 @@ from ...fileio import read_toml
 
 #: Turns below this (rad) are straight on: no blend and no stop.
 STRAIGHT_TURN = 1e-9
-#: A corner's turn above this (rad) reverses the path: only a stop (radius 0) takes it.
+#: A corner's turn above this (rad) reverses the path: a stop whatever the blend radius.
 REVERSAL_TURN = math.pi - 1e-6
 #: Keys of a path file: its waypoints (m) and the corners' blend radius (m).
 PATH_KEYS = ("waypoints", "blend_radius")
@@ -98,14 +99,8 @@ class BlendedPath:
         object.__setattr__(self, "waypoints", points)
         directions = legs / lengths[:, None]
         turns = np.arccos(np.clip(np.sum(directions[:-1] * directions[1:], axis=1), -1, 1))
-        rounded = (turns > STRAIGHT_TURN) & (r > 0)
-        reversals = np.flatnonzero(rounded & (turns > REVERSAL_TURN))
-        if reversals.size:
-            raise ParameterError(
-                f"waypoint {reversals[0] + 2} turns the path back on itself: a blend cannot "
-                "round it; "
-                "give blend_radius = 0 (a stop) or a waypoint beside it"
-            )
+        # a corner that turns the path back on itself is a stop, rounded or not
+        rounded = (turns > STRAIGHT_TURN) & (turns <= REVERSAL_TURN) & (r > 0)
         cut = np.where(rounded, r * np.tan(turns / 2), 0.0)  # each line shortened by it
         cut = np.r_[0.0, cut, 0.0]
         for k, length in enumerate(lengths):

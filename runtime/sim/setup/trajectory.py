@@ -11,7 +11,7 @@ The ``paper`` preset is derive/CONVENTIONS.md section 6's reconstruction of the 
 0.06 m in the y-z plane for 2 pi s, and the return 0.10 -> 0.35 m ending at
 rest, with 1 s transfers between them.
 
-TOML format (README, "Trajectory files")::
+TOML format (FILES.md, "Trajectory files")::
 
     transfer_duration = 1.0          # s, optional
     [[segment]]
@@ -522,6 +522,26 @@ def _segment_from_table(index: int, table: dict[str, Any]) -> Segment:
         return build(table)
     except (ParameterError, TypeError, ValueError) as exc:
         raise ParameterError(f"{where}: {exc}") from exc
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, list | tuple | np.ndarray):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(float(value))
+
+
+def trajectory_toml(
+    tables: list[dict[str, Any]], name: str, transfer_duration: float = DEFAULT_TRANSFER_DURATION
+) -> str:
+    """A trajectory file of ``[[segment]]`` tables (by the file's keys: strings, numbers
+    and lists of them, nested), as `trajectory_from_toml` reads it."""
+    lines = [f"name = {_toml_value(name)}", f"transfer_duration = {transfer_duration!r}"]
+    for table in tables:
+        lines += ["", "[[segment]]"]
+        lines += [f"{key} = {_toml_value(value)}" for key, value in table.items()]
+    return "\n".join(lines) + "\n"
 
 
 def trajectory_from_toml(path: str | Path) -> Sequence:

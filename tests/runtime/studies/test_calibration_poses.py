@@ -10,7 +10,8 @@ from helpers import run_cli
 from helpers.calibration_truth import measured, positioning_rms, random_poses, true_robot
 from maryland import Params, Robot
 from maryland.runtime.studies.calibration import calibrate
-from maryland.runtime.studies.calibration_poses import MIN_CONDITIONING, choose_poses
+from maryland.runtime.studies.calibration_poses import choose_poses
+from maryland.runtime.studies.workspace import MIN_CONDITIONING
 
 #: Poses per calibration here: enough for the 21 unknowns, few enough to show the choice.
 COUNT = 30
