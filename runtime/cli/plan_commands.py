@@ -6,6 +6,7 @@ import argparse
 import collections
 import math
 import shlex
+import sys
 import time
 from pathlib import Path
 
@@ -165,7 +166,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if planned.ignored and planned.peak("voltage") > limits.usable_voltage:
         needed = planned.peak("voltage")
         print(f"warning: planned without {' and '.join(planned.ignored)}, the motion needs "
-              f"{needed:.4g} V of the {limits.usable_voltage:.4g} V it may use")  # fmt: skip
+              f"{needed:.4g} V of the {limits.usable_voltage:.4g} V it may use",
+              file=sys.stderr)  # fmt: skip
     record = planned.record()
     if cycle is not None:
         record["cycle"] = _cycle_report(robot, planned, cycle.scale, limits, motor, args.points,
@@ -173,7 +175,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.check:
         if settings.controller.feedforward is Feedforward.NONE:
             print("note: the check runs without feedforward: --feedforward computed-torque "
-                  "lets the loop follow a fast plan")  # fmt: skip
+                  "lets the loop follow a fast plan", file=sys.stderr)  # fmt: skip
         checked = check_plan(planned, spec)
         record["check"] = checked.record()
         print(f"  check ({settings.controller.feedforward.value} feedforward): position error "
@@ -190,10 +192,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
     for name, content in written.items():
         atomic_write_bytes(args.out / name, content)
     print(f"  wrote {', '.join(str(args.out / name) for name in written)}")
-    given = {n: getattr(run.spec, n) for n in PLANNED_FROM if getattr(args, n) is not None}
+    given = {n: getattr(run.spec, n) for n in PLAN_OPTIONS if getattr(args, n) is not None}
     rerun = ["maryland", "simulate", "--trajectory", str(args.out / TRAJECTORY),
              *option_words(given)]  # fmt: skip
-    print(f"  run it: {shlex.join(rerun)} (and a controller's options)")
+    print(f"  run it: {shlex.join(rerun)}")
     return 0
 
 

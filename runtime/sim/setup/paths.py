@@ -191,12 +191,13 @@ def path_from_toml(path: str | Path) -> BlendedPath:
     if "waypoints" not in data:
         raise ParameterError(f"{path}: waypoints is missing (waypoints = [[x, y, z], ...], m)")
     try:
-        return BlendedPath(np.asarray(data["waypoints"], dtype=float),
-                           data.get("blend_radius", 0.0))  # fmt: skip
+        waypoints = np.asarray(data["waypoints"], dtype=float)
     except (ValueError, TypeError):
         raise ParameterError(
             f"{path}: waypoints = {data['waypoints']!r} must be [x, y, z] rows of numbers (m)"
         ) from None
+    try:
+        return BlendedPath(waypoints, data.get("blend_radius", 0.0))
     except ParameterError as exc:
         raise ParameterError(f"{path}: {exc}") from exc
 

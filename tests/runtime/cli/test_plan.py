@@ -115,3 +115,26 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, arguments, message):
     assert message in result.stderr and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("waypoints = [[-0.05, 0, 0.3], [0.05, 0, 0.3], [0.05, 0.05, 0.3]]\nblend_radius = 0.2",
+         "blend_radius = 0.2 m does not fit the leg from waypoint 1 to 2"),
+        ("waypoints = [[0, 0, 0.3]]", "a path needs at least two [x, y, z] points"),
+        ("waypoints = [[0, 0, 0.3], [0.05, 0, 0.3]]\nblend_radius = -0.01",
+         "blend_radius = -0.01 m must be finite and >= 0"),
+        ("waypoints = [[0, 0, 0.3], [0.05, 0, 0.3]]\nblend = 0.01", "unknown key blend"),
+        ('waypoints = [[0, 0, "a"], [0.05, 0, 0.3]]', "must be [x, y, z] rows of numbers"),
+    ],
+    ids=["blend", "one-point", "negative", "typo", "text"],
+)  # fmt: skip
+def test_a_bad_path_file_is_named_with_its_own_fault(tmp_path, text, message):
+    """Each mistake in a path file names itself (a blend radius that does not fit once read
+    as 'must be rows of numbers')."""
+    (tmp_path / "path.toml").write_text(text + "\n")
+    result = run_cli("plan", "--path", "path.toml", cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert "path.toml: " in result.stderr and message in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["path.toml"]
