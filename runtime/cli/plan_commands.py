@@ -95,7 +95,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 def _path(args: argparse.Namespace, robot):
     """The path the options give, and how to name it (and the cycle, if one)."""
     from ..sim.setup.paths import line_path, path_from_toml
-    from ..studies.planning import adept_cycle
+    from ..studies.planning import ADEPT_ACROSS, ADEPT_UP, adept_cycle
 
     if args.line is not None:
         start, end = np.array(args.line[:3]), np.array(args.line[3:])
@@ -105,13 +105,14 @@ def _path(args: argparse.Namespace, robot):
         path = path_from_toml(args.path)
         return path, f"{args.path} ({len(path.waypoints)} waypoints)", None
     cycle = adept_cycle(robot)
-    text = (f"Adept cycle x{cycle.scale:.3g} ({1e3 * 0.025 * cycle.scale:.3g} mm up, "
-            f"{1e3 * 0.305 * cycle.scale:.3g} mm across, down and back)")  # fmt: skip
+    text = (f"Adept cycle x{cycle.scale:.3g} ({1e3 * ADEPT_UP * cycle.scale:.3g} mm up, "
+            f"{1e3 * ADEPT_ACROSS * cycle.scale:.3g} mm across, down and back)")  # fmt: skip
     return cycle.path, text, cycle
 
 
-def _refuse_unused(args: argparse.Namespace, armature: bool, friction: bool) -> None:
-    """Options that would do nothing are refused, naming why."""
+def _refuse_unused(args: argparse.Namespace) -> None:
+    """The closed loop's options without --check would do nothing: refused, naming why (the
+    planner refuses what it cannot ignore)."""
     if not args.check:
         given = [n for n in PLAN_OPTIONS if n not in PLANNED_FROM and getattr(args, n) is not None]
         if given:
@@ -119,20 +120,13 @@ def _refuse_unused(args: argparse.Namespace, armature: bool, friction: bool) -> 
                 f"{option_flag(given[0])} is a setting of the closed loop, which only --check "
                 "runs: give --check, or leave it out"
             )
-    if "back-emf" in args.ignore and not armature:
-        raise ParameterError(
-            "--ignore back-emf: the ideal motor tau = K_m V has no back-EMF; give it an "
-            "armature (--armature R L KT KB)"
-        )
-    if "friction" in args.ignore and not friction:
-        raise ParameterError("--ignore friction: the robot has no joint friction to leave out")
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """Plan, print the timing and write plan.json, the trajectory file and the picture."""
     from ..outputs.plan_plots import plan_chart
     from ..sim.setup.trajectory import paper_trajectory, trajectory_toml
-    from ..studies.planning import PlanLimits, check_plan, check_points, plan
+    from ..studies.planning import PlanLimits, check_plan, check_points, load_passes, plan
 
     check_points(args.points)
     limits = PlanLimits(  # the numbers' own checks first, then the folder, then the work
@@ -144,7 +138,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     run = spec.resolve()
     robot, settings = run.robot, run.settings
     motor = settings.motor
-    _refuse_unused(args, motor.armature is not None, not robot.params.friction.is_zero)
+    _refuse_unused(args)
     sampling = settings.controller.sampling
     rate = sampling.rate if sampling is not None else 1.0 / settings.dt
     path, text, cycle = _path(args, robot)
@@ -153,10 +147,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
              f"{motor.armature.K_b:g} V s/rad")  # fmt: skip
     print(f"maryland plan: {text}, {path.length:.4g} m; {robot.params.name}, {drive}, supply "
           f"{limits.voltage:g} V, margin {limits.margin:g}")  # fmt: skip
+    load_passes()  # apart from the planning's own time: a first use compiles them
     start = time.perf_counter()
     planned = plan(robot, path, limits, motor, args.points, rate, args.ignore)
     elapsed = time.perf_counter() - start
-    speed = np.linalg.norm(planned.samples["p_dot"], axis=1).max()
+    speed = float(planned.s_dot.max())  # |p'| = 1: the path's speed is s_dot
     binding = collections.Counter(planned.active).most_common(3)
     print(f"  duration {planned.duration * 1e3:.2f} ms (planned in {elapsed * 1e3:.0f} ms on "
           f"{len(planned.s)} grid points); peak speed {speed:.3g} m/s, peak voltage "
@@ -193,6 +188,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         atomic_write_bytes(args.out / name, content)
     print(f"  wrote {', '.join(str(args.out / name) for name in written)}")
     given = {n: getattr(run.spec, n) for n in PLAN_OPTIONS if getattr(args, n) is not None}
+    given["voltage_limit"] = limits.voltage  # the plan's supply (simulate's default is none)
+    given.setdefault("feedforward", Feedforward.COMPUTED_TORQUE)
     rerun = ["maryland", "simulate", "--trajectory", str(args.out / TRAJECTORY),
              *option_words(given)]  # fmt: skip
     print(f"  run it: {shlex.join(rerun)}")
@@ -202,12 +199,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def _cycle_report(robot, planned, scale, limits, motor, points, rate, paper) -> dict:
     """Cycles per minute, against a plan without back-EMF and friction and the paper
     trajectory's speeds; printed and for plan.json."""
-    from ..studies.planning import IGNORABLE, plan
+    from ..studies.planning import applicable_ignores, plan
 
     per_minute = 60.0 / planned.duration
-    leave_out = [name for name in IGNORABLE
-                 if (name == "back-emf" and motor.armature is not None)
-                 or (name == "friction" and not robot.params.friction.is_zero)]  # fmt: skip
+    leave_out = list(applicable_ignores(robot.params, motor))
     print(f"  Adept cycle: {per_minute:.1f} cycles per minute")
     report: dict = {"scale": scale, "cycles_per_minute": per_minute}
     if leave_out:
@@ -220,7 +215,7 @@ def _cycle_report(robot, planned, scale, limits, motor, points, rate, paper) -> 
                              "peak_voltage_V": naive.peak("voltage")}  # fmt: skip
     t = np.linspace(0.0, paper.duration, 20001)
     paper_speed = float(np.linalg.norm(paper.evaluate(t)[1], axis=1).max())
-    speed = float(np.linalg.norm(planned.samples["p_dot"], axis=1).max())
+    speed = float(planned.s_dot.max())
     print(f"  peak platform speed {speed:.3g} m/s; the paper trajectory's {paper_speed:.3g} m/s")
     report |= {"peak_speed_m_s": speed, "paper_peak_speed_m_s": paper_speed}
     return report

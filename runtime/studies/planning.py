@@ -229,6 +229,12 @@ def _bisect(feasible: Any, top: ca.SX, boundary: Any = None, low: Any = 0,
     return ca.if_else(feasible(top), top, ca.if_else(feasible(ca.SX(0)), low, -1))
 
 
+def load_passes() -> None:
+    """Build the passes' graphs and compile them (a machine's first use) or load them from
+    the build cache: what a process's first plan spends before planning."""
+    _passes()
+
+
 @functools.cache
 def _passes() -> dict[str, ca.Function]:
     """The compiled chunked passes (`CHUNK` grid points a call): the velocity limit
@@ -360,8 +366,9 @@ class Plan:
         within `ACTIVE_TOLERANCE` of its bound: the interval where the profile switches
         from speeding up to braking between two grid points).
     guard : float
-        The most any interval's voltage and driver bounds were tightened (a fraction) so
-        that the full model keeps the limits between grid points (0: none had to be).
+        The most any interval's voltage, driver and acceleration bounds were tightened (a
+        fraction) so that the full model keeps the limits between grid points (0: none had
+        to be).
     passes : int
         The backward and forward passes run: one, and one more for each tightening.
     samples : dict of str to ndarray
@@ -389,8 +396,10 @@ class Plan:
 
     @functools.cached_property
     def s_dot_limit(self) -> np.ndarray:
-        """The maximum velocity curve, (N,) m/s: the fastest the constraints allow at each
-        grid point (computed when first asked: the plan needs only the controllable sets)."""
+        """The maximum velocity curve, (N,) m/s: the fastest the constraints (as the grid
+        keeps them, tightenings included) allow at each grid point, to a bisection's
+        6e-6 m^2/s^2 in s_dot^2 (computed when first asked: the plan needs only the
+        controllable sets)."""
         return np.sqrt(_limit_curve(self.coefficients, self.drive))
 
     @property
@@ -508,6 +517,20 @@ def _grid_coefficients(robot: Robot, path: BlendedPath, s: np.ndarray
     return coefficients, ends
 
 
+def driver_torque(motor: Motor) -> float:
+    """The torque the motor's driver allows, N m: the ideal motor's torque limit, or the
+    armature's current limit times K_t (inf: none)."""
+    if motor.armature is None:
+        return motor.torque_limit
+    return motor.armature.K_t * motor.current_limit
+
+
+def applicable_ignores(params: Params, motor: Motor) -> tuple[str, ...]:
+    """What of `IGNORABLE` this robot and drive have to leave out."""
+    have = {"back-emf": motor.armature is not None, "friction": not params.friction.is_zero}
+    return tuple(name for name in IGNORABLE if have[name])
+
+
 def _drive(params: Params, motor: Motor, limits: PlanLimits, ignored: Sequence[str]) -> np.ndarray:
     """The drive's constants (`_DRIVE`), leaving out what is ``ignored``."""
     f = Friction() if "friction" in ignored else params.friction
@@ -515,9 +538,7 @@ def _drive(params: Params, motor: Motor, limits: PlanLimits, ignored: Sequence[s
     back_emf = float(motor.static_voltage(np.zeros(1), np.ones(1))[0])
     if "back-emf" in ignored:
         back_emf = 0.0
-    torque = motor.torque_limit if motor.armature is None else (
-        motor.armature.K_t * motor.current_limit
-    )  # fmt: skip
+    torque = driver_torque(motor)
     x_max = min(limits.speed, SPEED_CAP) ** 2
     return np.array([
         *f.viscous, *f.coulomb, *f.breakaway,
@@ -530,22 +551,21 @@ def _drive(params: Params, motor: Motor, limits: PlanLimits, ignored: Sequence[s
 
 def _check_holding(motor: Motor, limits: PlanLimits, path: BlendedPath, s: np.ndarray,
                    gravity: np.ndarray) -> None:  # fmt: skip
-    """Refuse a path where the motors cannot hold the platform still."""
+    """Refuse a path where the motors cannot hold the platform still (against the bounds
+    the grid keeps, `GRID_SLACK` in), naming the most any point of it needs."""
     needed = np.abs(motor.static_voltage(gravity, np.zeros_like(gravity)))
-    torque = motor.torque_limit if motor.armature is None else (
-        motor.armature.K_t * motor.current_limit
-    )  # fmt: skip
-    for values, bound, what, unit in ((needed, limits.usable_voltage, "V", "V"),
-                                      (np.abs(gravity), torque, "tau", "N m")):  # fmt: skip
-        over = values > bound
-        if over.any():
-            k, j = (int(v) for v in np.argwhere(over)[0])
+    checks = ((needed, limits.usable_voltage, "V", "V"),
+              (np.abs(gravity), driver_torque(motor), "tau", "N m"))  # fmt: skip
+    for values, bound, what, unit in checks:
+        kept = bound * (1 - GRID_SLACK)
+        if (values > kept).any():
+            k, j = np.unravel_index(int(np.argmax(values)), values.shape)
             p = path.evaluate(s[k : k + 1])[0][0]
             held = " (the voltage limit less the margin)" if what == "V" else ""
             raise ParameterError(
-                f"the motors cannot hold the platform at s = {s[k]:.6g} m, p = "
-                f"({', '.join(f'{v:.4g}' for v in p)}) m: motor {j + 1} needs {what} = "
-                f"{values[k, j]:.4g} {unit} > {bound:.4g} {unit}{held}"
+                f"the motors cannot hold the platform on the path: at s = {s[k]:.6g} m, p = "
+                f"({', '.join(f'{v:.4g}' for v in p)}) m, motor {j + 1} needs {what} = "
+                f"{values[k, j]:.5g} {unit} > {kept:.5g} {unit}{held}"
             )
 
 
@@ -644,6 +664,15 @@ def _active(uses: np.ndarray, armature: bool) -> tuple[str, ...]:
                  for k, b in enumerate(best))  # fmt: skip
 
 
+def _full_model(robot: Robot, motor: Motor, p: np.ndarray, p_dot: np.ndarray,
+                p_ddot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """tau (N m), theta1_dot (rad/s) and the static voltage (V) of a motion, each (n, 3):
+    the generated inverse dynamics with friction, J p_dot, `Motor.static_voltage`."""
+    tau = robot.inverse_dynamics(p, p_dot, p_ddot)[0]
+    theta1_dot = np.einsum("nij,nj->ni", robot.jacobian(p), p_dot)
+    return tau, theta1_dot, motor.static_voltage(tau, theta1_dot)
+
+
 def _samples(robot: Robot, motor: Motor, timed: TimedPath, rate: float) -> dict[str, np.ndarray]:
     """The motion at ``rate`` and each motor's feedforward by the full model."""
     count = math.floor(timed.duration * rate + 1e-9) + 1
@@ -651,10 +680,9 @@ def _samples(robot: Robot, motor: Motor, timed: TimedPath, rate: float) -> dict[
     if t[-1] < timed.duration:
         t = np.r_[t, timed.duration]
     p, p_dot, p_ddot = timed.evaluate(t)
-    tau = robot.inverse_dynamics(p, p_dot, p_ddot)[0]
-    theta1_dot = np.einsum("nij,nj->ni", robot.jacobian(p), p_dot)
+    tau, theta1_dot, voltage = _full_model(robot, motor, p, p_dot, p_ddot)
     samples = {"t": t, "p": p, "p_dot": p_dot, "p_ddot": p_ddot, "theta1_dot": theta1_dot,
-               "tau": tau, "voltage": motor.static_voltage(tau, theta1_dot)}  # fmt: skip
+               "tau": tau, "voltage": voltage}  # fmt: skip
     if motor.armature is not None:
         samples["current"] = tau / motor.armature.K_t
     return samples
@@ -664,9 +692,7 @@ def _use(tau: np.ndarray, voltage: np.ndarray, p_ddot: np.ndarray, motor: Motor,
          limits: PlanLimits) -> np.ndarray:  # fmt: skip
     """Each row's largest use of the voltage (less the margin), the driver's limit and the
     platform's acceleration limit: 1 at a limit. ``tau``, ``voltage``, ``p_ddot`` (n, 3)."""
-    driver = motor.torque_limit if motor.armature is None else (
-        motor.armature.K_t * motor.current_limit
-    )  # fmt: skip
+    driver = driver_torque(motor)
     use = np.maximum(np.abs(voltage) / limits.usable_voltage, np.abs(tau) / driver).max(axis=1)
     return np.maximum(use, np.linalg.norm(p_ddot, axis=1) / limits.acceleration)
 
@@ -682,9 +708,7 @@ def _interval_use(robot: Robot, motor: Motor, limits: PlanLimits, timed: TimedPa
     for at, speed in ((s[:-1], v[:-1]), (s[1:] - 1e-9 * np.diff(s), v[1:])):
         p, d1, d2 = timed.path.evaluate(at)
         p_dot, p_ddot = d1 * speed[:, None], d1 * a[:, None] + d2 * (speed**2)[:, None]
-        tau = robot.inverse_dynamics(p, p_dot, p_ddot)[0]
-        theta1_dot = np.einsum("nij,nj->ni", robot.jacobian(p), p_dot)
-        voltage = motor.static_voltage(tau, theta1_dot)
+        tau, _, voltage = _full_model(robot, motor, p, p_dot, p_ddot)
         use = np.maximum(use, _use(tau, voltage, p_ddot, motor, limits))
     at = np.clip(np.searchsorted(timed.times, samples["t"], side="right") - 1, 0, len(use) - 1)
     sampled = _use(samples["tau"], samples["voltage"], samples["p_ddot"], motor, limits)
@@ -733,14 +757,26 @@ def plan(
     bad = [name for name in ignore if name not in IGNORABLE]
     if bad:
         raise ParameterError(f"ignore {bad[0]!r}: valid: {', '.join(IGNORABLE)}")
+    for name in ignore:
+        if name not in applicable_ignores(robot.params, motor):
+            raise ParameterError(
+                "ignore back-emf: the ideal motor tau = K_m V has no back-EMF; give it an "
+                "armature (R L KT KB)" if name == "back-emf" else
+                "ignore friction: the robot has no joint friction to leave out"
+            )  # fmt: skip
     if not (math.isfinite(sample_rate) and sample_rate > 0):
         raise ParameterError(f"sample_rate = {sample_rate!r} Hz must be > 0 and finite")
     robot._require_dynamics()
-    torque = motor.torque_limit if motor.armature is None else motor.current_limit
-    if math.isinf(limits.voltage) and math.isinf(torque) and math.isinf(limits.speed):
+    if SPEED_CAP < limits.speed < math.inf:
+        raise ParameterError(
+            f"speed limit = {limits.speed!r} m/s: the planner's speeds stop at {SPEED_CAP:g} "
+            "m/s (give at most that, or leave it out)"
+        )
+    bounds = (limits.voltage, driver_torque(motor), limits.speed, limits.acceleration)
+    if all(math.isinf(bound) for bound in bounds):
         raise ParameterError(
             "nothing limits the motion's speed: give a voltage limit, a driver limit "
-            "(torque or current) or the platform's speed limit"
+            "(torque or current), or the platform's speed or acceleration limit"
         )
     s = _grid(path, points)
     coefficients, ends = _grid_coefficients(robot, path, s)
@@ -749,10 +785,16 @@ def plan(
     drive = _drive(robot.params, motor, limits, ignored)
     for refinement in range(MAX_REFINEMENTS):
         x, u, uses = _profile(coefficients, ends, drive, s, path.stops)
-        if (x >= drive[20] * (1 - 1e-9)).any() and math.isinf(limits.speed):
+        if (x >= SPEED_CAP**2 * (1 - 1e-9)).any():
             raise ParameterError(
                 f"nothing limits the motion's speed below {SPEED_CAP:g} m/s: give a voltage, "
                 "driver or speed limit"
+            )
+        if ((x[1:] == 0) & (x[:-1] == 0)).any():
+            k = int(np.argmax((x[1:] == 0) & (x[:-1] == 0)))
+            raise ParameterError(
+                f"the limits hold the platform at rest from s = {s[k]:.6g} m of the path: it "
+                "cannot move on (at a limit there: raise it, or lower the margin)"
             )
         timed = TimedPath(path, s, np.sqrt(x))
         samples = _samples(robot, motor, timed, sample_rate)
@@ -870,7 +912,7 @@ class PlanCheck:
     peak_voltage_V : float
         The largest |voltage| the controller applied (feedforward and feedback).
     saturated_fraction : float
-        Of the run's steps with a motor at the supply's limit.
+        Of the run's steps with a motor at the supply's or the driver's limit.
     """
 
     max_position_error_m: float
@@ -896,7 +938,10 @@ def check_plan(plan: Plan, spec: Any) -> PlanCheck:
     error = np.linalg.norm(result.position_error, axis=1)
     voltage = np.abs(result.voltage)
     limit = run.settings.controller.voltage_limit
+    at_limit = (voltage >= limit * (1 - 1e-9)) | (
+        np.abs(result.tau) >= driver_torque(run.settings.motor) * (1 - 1e-9)
+    )
     return PlanCheck(
         float(error.max()), float(np.sqrt(np.mean(error**2))), float(voltage.max()),
-        float(np.mean((voltage >= limit * (1 - 1e-9)).any(axis=1))),
+        float(np.mean(at_limit.any(axis=1))),
     )  # fmt: skip

@@ -30,7 +30,7 @@ from ...fileio import read_toml
 #: Turns below this (rad) are straight on: no blend and no stop.
 STRAIGHT_TURN = 1e-9
 #: A corner's turn above this (rad) reverses the path: a stop whatever the blend radius.
-REVERSAL_TURN = math.pi - 1e-6
+REVERSAL_TURN = math.pi - 1e-3
 #: Keys of a path file: its waypoints (m) and the corners' blend radius (m).
 PATH_KEYS = ("waypoints", "blend_radius")
 
@@ -81,7 +81,7 @@ class BlendedPath:
         points = np.asarray(self.waypoints, dtype=float)
         if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2:
             raise ParameterError(
-                f"waypoints = {self.waypoints!r}: a path needs at least two [x, y, z] points (m)"
+                f"waypoints = {points.tolist()}: a path needs at least two [x, y, z] points (m)"
             )
         if not np.isfinite(points).all():
             raise ParameterError(f"waypoints = {points.tolist()}: each must be finite (m)")
@@ -241,6 +241,14 @@ class TimedPath:
             raise ParameterError(
                 "a timed path's s_dot must be >= 0, 0 at both ends (rest to rest), and never 0 "
                 "at two neighbours"
+            )
+        at = np.clip(np.searchsorted(s, self.path.stops), 0, len(s) - 1)
+        held = (np.abs(s[at] - self.path.stops) <= 1e-12) & (v[at] == 0)
+        if not held.all():
+            stop = float(self.path.stops[np.argmin(held)])
+            raise ParameterError(
+                f"a timed path stops at its path's corner s = {stop:.9g} m: s must hold that "
+                "point, with s_dot 0 there"
             )
         ds = np.diff(s)
         object.__setattr__(self, "s", s)

@@ -87,7 +87,7 @@ def test_the_check_at_the_readmes_margin_keeps_the_supply(tmp_path):
         (["--line", "0", "0", "0.3", "0.6", "0", "0.3"], "the path leaves the workspace at s ="),
         (["--line", "0", "0", "0.3", "0", "0", "0.3"], "are the same point"),
         (["--line", "-0.1", "0", "0.3", "0.1", "0", "0.3", "--voltage-limit", "0.5"],
-         "the motors cannot hold the platform at s = 0 m"),
+         "the motors cannot hold the platform on the path: at s = 0.2 m"),
         (["--line", "-0.1", "0", "0.3", "0.1", "0", "0.3", "--margin", "1"],
          "margin = 1.0: the fraction of the voltage held back is in [0, 1)"),
         (["--line", "-0.1", "0", "0.3", "0.1", "0", "0.3", "--speed-limit", "-1e-3"],

@@ -187,7 +187,7 @@ def test_a_timed_path_integrates_its_own_velocity():
         (lambda r: plan(r, line_path([0, 0, 0.3], [0.6, 0, 0.3]), PlanLimits(voltage=24.0)),
          "the path leaves the workspace at s = "),
         (lambda r: plan(r, line_path(START, END), PlanLimits(voltage=0.5)),
-         "the motors cannot hold the platform at s = 0 m"),
+         "the motors cannot hold the platform on the path: at s = 0.204939 m"),
         (lambda r: plan(r, line_path(START, END), PlanLimits()),
          "nothing limits the motion's speed"),
         (lambda r: PlanLimits(voltage=-1.0), "voltage limit = -1.0 V must be > 0"),
@@ -209,3 +209,19 @@ def test_the_margin_keeps_voltage_back(robot):
     held = plan(robot, line_path(START, END), PlanLimits(voltage=VOLTAGE, margin=0.25))
     assert held.peak("voltage") == pytest.approx(18.0, rel=1e-3)
     assert held.duration > full.duration * math.sqrt(24 / 18) * 0.95
+
+
+def test_a_speed_limit_above_the_planners_cap_is_refused(robot):
+    """The planner's bisections stop at 20 m/s: a limit above would bind there silently."""
+    with pytest.raises(ParameterError, match="the planner's speeds stop at 20 m/s"):
+        plan(robot, line_path(START, END), PlanLimits(voltage=VOLTAGE, speed=50.0))
+
+
+def test_a_timed_path_must_stop_at_its_paths_corners():
+    """A ``path`` segment whose timing runs through an unrounded corner at speed is
+    refused (it would turn the platform's velocity at once)."""
+    path = BlendedPath(np.array([[0, 0, 0.3], [0.05, 0, 0.3], [0.05, 0.05, 0.3]]), 0.0)
+    s = np.linspace(0.0, path.length, 5)  # the corner at 0.05 is s[2]
+    with pytest.raises(ParameterError, match=r"stops at its path's corner s = 0\.05 m"):
+        TimedPath(path, s, np.array([0.0, 0.1, 0.2, 0.1, 0.0]))
+    TimedPath(path, s, np.array([0.0, 0.1, 0.0, 0.1, 0.0]))  # at rest there: taken
