@@ -29,17 +29,26 @@ def test_the_effects_are_scaled_derivatives_largest_first(maryland, settings):
     assert value == pytest.approx(cost_from_metrics(maryland, settings, maryland.params), rel=1e-12)
 
 
-@pytest.mark.parametrize(("name", "tolerance"), [("m_p", 0.05), ("a_2", 0.1)])
+@pytest.mark.parametrize(
+    ("name", "tolerance"), [("m_p", 1e-6), ("I_m", 1e-6), ("a_2", 5e-3)]
+)  # fmt: skip
 def test_a_one_percent_change_moves_the_cost_as_predicted(maryland, settings, name, tolerance):
-    """To first order: the second-order term is 0.003 % of the effect for m_p (a_2: limb 2's
-    input link alone)."""
+    """The central difference of +-1 % changes, whose error is third order, against the
+    effect: measured 1.6e-8 (m_p), 7e-10 (I_m) and 9.5e-4 relative (a_2, limb 2's input link
+    alone, whose cost is curved: its one-sided difference is 7 % off). The +1 % change alone
+    for m_p within 1e-4 (its second-order term, measured 2.5e-5)."""
     value, rows = parameter_sensitivity(maryland, settings)
     (row,) = [r for r in rows if r.name == name]
-    vector = maryland.params.vector()
-    vector[PARAM_NAMES.index(name)] *= 1.01
-    changed = Params.from_vector(vector)
-    actual = cost_from_metrics(maryland, settings, changed) - value
-    assert actual == pytest.approx(row.effect, rel=tolerance)
+
+    def moved(factor: float) -> float:
+        vector = maryland.params.vector()
+        vector[PARAM_NAMES.index(name)] *= factor
+        return cost_from_metrics(maryland, settings, Params.from_vector(vector)) - value
+
+    up, down = moved(1.01), moved(0.99)
+    assert (up - down) / 2 == pytest.approx(row.effect, rel=tolerance)
+    if name == "m_p":
+        assert up == pytest.approx(row.effect, rel=1e-4)
 
 
 def test_a_robot_with_friction_gets_a_row_per_entry_and_joint(maryland, settings):
