@@ -50,6 +50,21 @@ def test_volume_converges_with_the_grid(maryland):
     assert abs(coarse - fine) / fine < 0.05
 
 
+def test_volume_is_the_monte_carlo_estimate(maryland):
+    """The cell count's volume against the fraction of 200,000 uniform random points of the
+    same box that the robot reaches (standard error 0.25 %): within 2 % at 41 points an axis
+    (measured 0.6 % above: the cells on the edge count whole), where volumes compared only
+    across grids would let a wrong cell volume through."""
+    from maryland.runtime.studies.workspace import default_bounds
+
+    bounds = default_bounds(maryland)
+    low, high = (np.array(side) for side in zip(*bounds, strict=True))
+    points = np.random.default_rng(0).uniform(low, high, (200_000, 3))
+    estimate = maryland.reachable(points).mean() * np.prod(high - low)
+    volume = compute_workspace(maryland, resolution=41, bounds=bounds).volume
+    assert volume == pytest.approx(estimate, rel=0.02)
+
+
 def test_trajectory_outside_is_marked(maryland):
     inside = check_trajectory(maryland, paper_trajectory())
     assert inside.inside.all() and inside.first_outside is None
