@@ -301,3 +301,36 @@ def test_generated_environment_step_matches_casadis_graph():
         expected = np.array(observe(x, noise, params, constants)).ravel()
         np.testing.assert_allclose(stepped[e], x, rtol=0, atol=1e-14)
         np.testing.assert_allclose(observed[e], expected, rtol=0, atol=1e-12)
+
+
+def test_track_observes_the_trajectorys_reference_now_and_pays_its_reward():
+    """Track, ideal sensing: after step k the observation's theta_ref is the independent
+    NumPy IK of the paper trajectory at t = k T (to 1e-12 rad: one step late would be 1e-4
+    off), its theta_dot_ref that IK's finite-difference J times p_dot (1e-6 rad/s), and
+    each reward exp(-|theta_ref - theta1| / ERROR_SCALE) - effort_weight |a|^2 on the
+    true angles the step reports (1e-12), for random actions clipped to [-1, 1]."""
+    from helpers.independent_model import IndependentModel
+    from maryland.runtime.envs.environment_batch import DEFAULT_EFFORT_WEIGHT, ERROR_SCALE
+    from maryland.runtime.sim.setup.trajectory import paper_trajectory
+
+    env = envs.MarylandEnv(task="track")
+    observation, info = env.reset(seed=3)
+    model = IndependentModel(Params.preset("maryland"))
+    trajectory = paper_trajectory()
+    period = env.unwrapped._batch.options.period
+    actions = np.random.default_rng(1).uniform(-1.5, 1.5, (40, 3)) * 0.05
+    actions[5] = (1.7, -2.0, 0.3)  # clipped to (1, -1, 0.3) for one period
+    for k, action in enumerate(actions, start=1):
+        observation, reward, terminated, _, info = env.step(action)
+        assert not terminated
+        p, p_dot, _ = trajectory.evaluate(np.array([k * period]))
+        theta_ref = model.theta1(p[0])
+        _, J, _ = model.jacobian_terms(p[0], p_dot[0])
+        np.testing.assert_allclose(observation[OBSERVATION["theta_ref"]], theta_ref, atol=1e-12)
+        np.testing.assert_allclose(observation[OBSERVATION["theta_dot_ref"]], J @ p_dot[0],
+                                   atol=1e-6)  # fmt: skip
+        clipped = np.clip(action, -1.0, 1.0)
+        error = np.linalg.norm(theta_ref - info["theta1"])
+        expected = np.exp(-error / ERROR_SCALE) - DEFAULT_EFFORT_WEIGHT * clipped @ clipped
+        assert reward == pytest.approx(expected, abs=1e-12)
+    env.close()
