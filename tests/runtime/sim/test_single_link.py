@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-import control
 import numpy as np
 import pytest
 
@@ -35,12 +34,32 @@ def test_model_md_check_values(maryland_params):
     assert all(p.real < 0 for p in tuning.poles)
 
 
-def test_scalar_lqr_known_answer():
-    """x_dot = u, cost q x^2 + r u^2: K = sqrt(q / r) (python-control's check_LQR)."""
-    for q, r in ((1.0, 1.0), (4.0, 0.01), (0.3, 7.0)):
-        K, _, poles = control.lqr(np.array([[0.0]]), np.array([[1.0]]), q, r, method="scipy")
-        assert K[0, 0] == pytest.approx(math.sqrt(q / r), rel=1e-12)
-        assert poles[0].real == pytest.approx(-math.sqrt(q / r), rel=1e-12)
+@pytest.mark.parametrize(
+    ("Q", "R", "c_d"),
+    [((1, 1, 1), 0.01, 0.0), ((4, 2, 0.5), 0.1, 0.0), ((100, 1, 1), 1.0, 0.02)],
+)  # fmt: skip
+def test_the_closed_loop_poles_satisfy_chang_letovs_identity(maryland_params, Q, R, c_d):
+    """The project's LQR-PID against a known answer that needs no Riccati solver: for the
+    error model x' = A x + B u with open-loop polynomial D_o(s) = s (s^2 + 2 zeta w s + w^2)
+    and x = (int e, e, e_dot) reached from u by -g (1, s, s^2) / D_o(s), g = K_m / alpha,
+    the optimal closed loop's polynomial D_c satisfies (Chang-Letov's root locus)
+    D_c(s) D_c(-s) = D_o(s) D_o(-s) + g^2 (Q1 - Q2 s^2 + Q3 s^4) / R,
+    and its roots are the stable half of that polynomial's."""
+    model = SingleLinkModel.from_params(maryland_params, c_d=c_d)
+    gains = lqr_pid(model, Q=Q, R=R).gains
+    w, zeta, g = model.omega_n, model.zeta, model.motor_constant / model.alpha
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -(w**2), -2 * zeta * w]])
+    B = np.array([[0.0], [0.0], [-g]])
+    poles = np.linalg.eigvals(A + B @ np.array([[gains.K_i, gains.K_p, gains.K_d]]))  # u = -K x
+    closed = np.real(np.poly(poles))  # s^3 + ..., highest power first
+    mirrored = closed * np.array([-1.0, 1.0, -1.0, 1.0])  # D_c(-s)
+    open_loop = np.array([1.0, 2 * zeta * w, w**2, 0.0])
+    weights = g**2 / R * np.array([Q[2], 0.0, -Q[1], 0.0, Q[0]])
+    right = np.polymul(open_loop, open_loop * np.array([-1.0, 1.0, -1.0, 1.0]))
+    right = np.polyadd(right, weights)
+    left = np.polymul(closed, mirrored)
+    np.testing.assert_allclose(left, right, rtol=1e-9, atol=1e-9 * np.abs(right).max())
+    assert all(p.real < 0 for p in poles)
 
 
 @pytest.mark.parametrize(("Q", "R"), [((1, 1, 1), 0.01), ((4, 2, 0.5), 0.1), ((100, 1, 1), 1.0)])
