@@ -211,3 +211,26 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, arguments, message):
     assert message in result.stderr and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) <= 3  # argparse adds its usage lines
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def test_a_mass_set_while_stepping_changes_the_motion(fmus, tmp_path):
+    """m_p is tunable: set to 0.6 kg after 0.1 s of the default experiment (the inputs hold
+    the preset's 0.413 kg at rest), the platform sinks under the heavier load within the
+    next 0.2 s, where the unchanged FMU stays put (to 1e-9 m)."""
+    positions = {}
+    for changed in (False, True):
+        slave, vr, variables = _slave(fmus["tau"], tmp_path / f"unzipped-{changed}")
+        start = np.array([float(variables[f"p0_{a}"].start) for a in "xyz"])
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        t = 0.0
+        for k in range(300):
+            if changed and k == 100:
+                slave.setReal([vr["m_p"]], [0.6])
+            slave.doStep(t, 1e-3)
+            t += 1e-3
+        positions[changed] = np.array(slave.getReal([vr["p_x"], vr["p_y"], vr["p_z"]]))
+        slave.terminate()
+        slave.freeInstance()
+    np.testing.assert_allclose(positions[False], start, atol=1e-9)
+    assert positions[True][2] < start[2] - 1e-3  # sinks: gravity's extra 1.8 N unopposed
