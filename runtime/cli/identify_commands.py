@@ -148,7 +148,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         if log.ignored:
             print(f"  {log.source}: ignored columns {', '.join(log.ignored)}")
     print("  the fit's compiled model: loading (its first use on a machine compiles it, "
-          "about a minute)", end="", flush=True)  # fmt: skip
+          "some seconds)", end="", flush=True)  # fmt: skip
     loading = time.perf_counter()
     load_fit_functions()
     print(f": {time.perf_counter() - loading:.1f} s")

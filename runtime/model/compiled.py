@@ -289,19 +289,21 @@ def _c_source(function: ca.Function) -> bytes:
         return (Path(scratch) / file_name).read_bytes()
 
 
-def compile_cached(function: ca.Function) -> ca.Function:
-    """``function`` compiled into the cache (content-addressed by its C), or itself.
+def compile_cached(function: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Function:
+    """``function`` compiled with ``flags`` into the cache (content-addressed by its C and
+    the flags), or itself.
 
     Without a working compiler the SX function is returned and evaluated by
     CasADi's VM (`load_model` has warned once).
     """
     source = _c_source(function)
-    folder = cache_root() / "functions" / hashlib.sha256(source).hexdigest()[:20]
+    key = hashlib.sha256(source + "\0".join(flags).encode()).hexdigest()[:20]
+    folder = cache_root() / "functions" / key
     source_path = folder / f"{function.name()}.c"
     if not source_path.exists():
         write_cache_file(source_path, source)
     try:
-        library = compile_source(source_path, folder / LIBRARY_NAME)
+        library = compile_source(source_path, folder / LIBRARY_NAME, flags=flags)
     except CompilerUnavailableError:
         return function
     return ca.external(function.name(), str(library))

@@ -81,6 +81,11 @@ from .run_log import RunLog
 COARSE_SEGMENTS = 96
 #: Rows of a segment: each starts from a state of its own (0.25 s of a 1 kHz log).
 SEGMENT_ROWS = 250
+#: The compiler's flags for the fit's derivative function (1.4 MB of C, one row's exact
+#: sensitivities): -Og builds it in a sixth of -O3's time and it runs as fast (measured on
+#: the 2-core VM: the fit's first use 5.7 s against 33.9 s, a segment's call 3.76 ms
+#: against 3.73; the fits' times in scripts/README.md, "Identification").
+FIT_FLAGS = ("-Og", "-fPIC", "-shared")
 #: A log's last rows fewer than this make no segment of their own (too few to fit its state).
 MIN_SEGMENT_ROWS = 20
 #: A fit needs this many angles (3 a row) per unknown (the states and the names) at least.
@@ -415,7 +420,7 @@ def segment_function() -> ca.Function:
         [*_SEGMENT_INPUTS, "D"],
         ["angles", "derivatives"],
     )
-    return compile_cached(segment)
+    return compile_cached(segment, FIT_FLAGS)
 
 
 def load_fit_functions() -> None:
