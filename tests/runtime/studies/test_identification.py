@@ -113,6 +113,25 @@ def test_the_paper_run_gives_back_its_robot_from_simulates_results(tmp_path, fil
     assert rerun.returncode == 0, rerun.stderr
 
 
+def test_a_log_from_a_ten_times_finer_integration_gives_the_robot_within_the_bounds(truth, start):
+    """The fit's model is RK4 at the log's 1 ms; a log of the plant integrated at 0.1 ms
+    (the discrete controller at 1 kHz, its held voltage and its readings every tenth
+    step), 6 s of the paper run: every estimate within the bounds (2 %, 10 %) and its 95 %
+    interval (measured: within 0.12 % and 0.61 standard errors), so the model mismatch of
+    the integrator is below what the data resolve."""
+    run = RunSpec(params=truth, seed=0, duration=6.0, dt=1e-4, **REAL).resolve()
+    result = simulate(run.robot, run.settings)
+    rows = slice(0, None, 10)  # the controller's instants
+    log = RunLog("0.1 ms plant", result.t[rows], result.voltage[rows], "voltage",
+                 result.measured_theta1()[rows], (), ())  # fmt: skip
+    assert np.allclose(np.diff(log.t), 1e-3)
+    fit = identify([log], start, NAMES, K_m=0.99)
+    for name in NAMES:
+        estimate = fit.estimates[name]
+        assert abs(estimate.value / TRUE[name] - 1) < BOUNDS[name], name
+        assert estimate.ci95[0] <= TRUE[name] <= estimate.ci95[1], name
+
+
 def test_the_intervals_cover_the_truth_about_95_percent_of_40_repeats(files, start):
     """40 logs of 2 s, each with its own noise seed: the 160 intervals (4 names) hold the
     truth at least 144 times (a Binomial(160, 0.95) falls below that with probability
