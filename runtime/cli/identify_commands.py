@@ -238,7 +238,8 @@ def cmd_excite(args: argparse.Namespace) -> int:
     reference = f"{run.settings.trajectory.name} trajectory"
     print(
         f"maryland excite: {result.candidates} candidates of {args.duration:g} s "
-        f"({result.dropped} dropped: unreachable, saturating or diverging), speed limit "
+        f"({result.dropped} dropped: off the box or over the speed, unreachable, saturating "
+        "or diverging), speed limit "
         f"{args.speed_limit:g} m/s, voltage limit {run.settings.controller.voltage_limit:g} V; "
         f"{time.perf_counter() - start:.1f} s"
     )

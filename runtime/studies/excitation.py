@@ -10,8 +10,9 @@ circle in a random one of the three coordinate planes, inside the box, at a rand
 speed up to the limit. Lines reverse and change speed, circles hold one: together they
 separate inertia from gravity and the viscous torque from the Coulomb one. Where a piece
 does not start where the last ended, the trajectory's quintic transfer joins them.
-Every candidate runs the closed loop with the robot and the controller given; one the
-robot cannot reach, whose voltage saturates, or that diverges is dropped. The winner
+A candidate whose transfers leave the box or pass the speed limit is dropped (checked every
+`CHECK_STEP`); every other runs the closed loop with the robot and the controller given,
+and one the robot cannot reach, whose voltage saturates, or that diverges is dropped. The winner
 (`better`) has the lowest condition number of the Fisher information of the names (its
 correlation form, `.identification.run_information`) on the run's noise-free angles and
 states: what ``identify`` reports, and what makes the names separable. One name has a
@@ -42,6 +43,8 @@ from .run_log import RunLog
 #: Where the pieces are drawn, m (x, y, z): the paper trajectory's extent (its y and z;
 #: x as its y), inside the paper robot's workspace.
 WAYPOINT_BOX = ((-0.06, 0.06), (-0.06, 0.06), (0.10, 0.36))
+#: The time step at which a candidate is checked against the box and the speed limit, s.
+CHECK_STEP = 1e-3
 #: The hold at the box's centre that starts a candidate, s.
 START_HOLD = 0.5
 #: A line takes up to this factor of its fastest time (a random factor from 1).
@@ -133,6 +136,17 @@ def candidate_tables(rng: np.random.Generator, duration: float,
     return tables
 
 
+def keeps_its_limits(trajectory: Segments, speed_limit: float) -> bool:
+    """Whether ``trajectory``, transfers included, stays within `WAYPOINT_BOX` and under
+    ``speed_limit`` (m/s) at every `CHECK_STEP` (the pieces keep both by construction; the
+    quintic transfers that join them need not)."""
+    t = np.arange(0.0, trajectory.duration + CHECK_STEP, CHECK_STEP)
+    p, p_dot, _ = trajectory.evaluate(t)
+    low, high = np.array(WAYPOINT_BOX).T
+    inside = bool(((p >= low - 1e-12) & (p <= high + 1e-12)).all())
+    return inside and float(np.linalg.norm(p_dot, axis=1).max()) <= speed_limit * (1 + 1e-9)
+
+
 def _information(robot: Robot, result: SimulationResult, names: Sequence[str],
                  settings: RunSettings) -> Information:  # fmt: skip
     log = RunLog("run", result.t, result.voltage, "voltage", result.theta1, (), ())
@@ -188,6 +202,9 @@ def excite(
     for _ in range(candidates):
         tables = candidate_tables(rng, duration, speed_limit)
         trajectory = trajectory_from_tables(tables, "excitation")
+        if not keeps_its_limits(trajectory, speed_limit):
+            dropped += 1
+            continue
         run = dataclasses.replace(settings, trajectory=trajectory, duration=None)
         try:
             result = simulate(robot, run)

@@ -27,7 +27,9 @@ from maryland import (
     simulate,
 )
 from maryland.runtime.model.params import Friction
+from maryland.runtime.sim.setup.trajectory import load_trajectory
 from maryland.runtime.studies import identification
+from maryland.runtime.studies.excitation import DEFAULT_SPEED_LIMIT, WAYPOINT_BOX
 from maryland.runtime.studies.identification import _entries_of, run_information
 from maryland.runtime.studies.run_log import RunLog, read_log
 
@@ -281,10 +283,13 @@ def test_identified_toml_is_a_parameter_file(tmp_path, short_log, start):
     assert tomllib.loads(text)["mass"]["m_p"] == pytest.approx(result.estimates["m_p"].value)
 
 
-def test_the_excitation_lowers_the_condition_number_against_the_paper_trajectory(tmp_path):
-    """``maryland excite`` on the real robot for the four names: its trajectory file runs,
-    and the Fisher information on it is better conditioned than on the paper trajectory
-    (measured here on the file as written, simulated again)."""
+def test_the_excitation_keeps_its_limits_and_is_scored_as_it_prints(tmp_path):
+    """``maryland excite`` on the real robot for the four names: the trajectory it writes
+    keeps the speed limit and the waypoint box at every millisecond, transfers included
+    (before: 0.66 m/s against 0.5 and 90 mm out of the box on an 18 s design, whose win
+    over the paper trajectory came from there), runs without saturating, and its Fisher
+    information's condition is what it printed (measured on the file as written, simulated
+    again) and is compared with the paper trajectory's as printed."""
     real = ["--params", str(ROBOT_FILE), "--mode", "discrete", "--rate", "1000",
             "--encoder-counts", "16384", "--noise-std", "1e-4", "--delay-samples", "1",
             "--gains", "10", "16.78", "3", "--derivative-filter", "0.002"]  # fmt: skip
@@ -301,8 +306,14 @@ def test_the_excitation_lowers_the_condition_number_against_the_paper_trajectory
         states = np.hstack([simulated.p, simulated.p_dot])
         info = run_information(log, states, run.robot.params, NAMES, 0.99, 1.5e-4)
         conditions[name] = info.condition
-    assert conditions["excitation"] < conditions["paper"]
     assert f"condition {conditions['excitation']:.4g}" in result.stdout
+    assert f"condition {conditions['paper']:.4g}" in result.stdout
+    trajectory = load_trajectory(str(out))
+    t = np.arange(0.0, trajectory.duration, 1e-4)
+    p, p_dot, _ = trajectory.evaluate(t)
+    low, high = np.array(WAYPOINT_BOX).T
+    assert ((p >= low - 1e-12) & (p <= high + 1e-12)).all()
+    assert np.linalg.norm(p_dot, axis=1).max() <= DEFAULT_SPEED_LIMIT * (1 + 1e-6)
 
 
 def test_cli_excite_refuses_a_bad_speed_and_an_unknown_name(tmp_path):
@@ -420,15 +431,16 @@ def test_cli_a_motor_constant_with_a_torque_log_is_refused(tmp_path, short_log):
 
 def test_one_names_excitation_is_chosen_by_its_information(files):
     """One name's condition number is 1 on every run, so choosing by it kept the first
-    candidate whatever came after; by log det the search of four finds a run that tells
-    more about m_p than the first candidate alone."""
+    candidate whatever came after; by log det the search of eight finds a run that tells
+    more about m_p than the first candidate alone (of eight: some leave the box or the
+    speed limit and are dropped)."""
     from maryland.runtime.studies.excitation import excite
 
     run = RunSpec(params=ROBOT_FILE, voltage_limit=24.0, **REAL).resolve()
     first = excite(run.robot, run.settings, ["m_p"], duration=4.0, candidates=1, seed=2)
-    four = excite(run.robot, run.settings, ["m_p"], duration=4.0, candidates=4, seed=2)
-    assert first.information.condition == four.information.condition == 1.0
-    assert four.information.log_det > first.information.log_det
+    eight = excite(run.robot, run.settings, ["m_p"], duration=4.0, candidates=8, seed=2)
+    assert first.information.condition == eight.information.condition == 1.0
+    assert eight.information.log_det > first.information.log_det
 
 
 def test_the_same_log_given_twice_warns_that_its_errors_shrink_for_nothing(short_log, start):
