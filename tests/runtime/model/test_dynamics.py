@@ -160,9 +160,28 @@ def test_falcon_dynamics_needs_masses(falcon):
         falcon.forward_dynamics(np.array([0, 0, 0.12]), np.zeros(3), np.zeros(3))
     with pytest.raises(MissingDynamicsError):
         falcon.inverse_dynamics(np.array([0, 0, 0.12]), np.zeros(3), np.zeros(3))
+
+
+def test_the_falcon_with_masses_is_virtual_work_and_the_independent_model():
+    """The Falcon's geometry (its own offsets) given masses: the inverse dynamics is virtual
+    work's at 20 random states near its home (1e-5 relative), and the forward dynamics the
+    independent d'Alembert model's (tests/helpers/independent_model.py; 1e-5), where the
+    test checked only that the torques were finite."""
+    from helpers.independent_model import IndependentModel
+
     with_masses = Params.preset("falcon").replace(m_a=0.02, m_b=0.01, m_p=0.05, I_m=1e-5)
-    tau, _ = Robot(with_masses).inverse_dynamics(np.array([0, 0, 0.12]), np.zeros(3), np.zeros(3))
-    assert np.isfinite(tau).all()
+    robot, model = Robot(with_masses), IndependentModel(with_masses)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        p = np.array([0.0, 0.0, 0.12]) + rng.uniform(-0.01, 0.01, 3)
+        p_dot, p_ddot = rng.uniform(-0.1, 0.1, 3), rng.uniform(-1.0, 1.0, 3)
+        tau, _ = robot.inverse_dynamics(p, p_dot, p_ddot)
+        expected = _virtual_work_torque(robot, p, p_dot, p_ddot, np.zeros(3))
+        assert tau == pytest.approx(expected, rel=1e-5, abs=1e-8)
+        applied = rng.uniform(-0.05, 0.05, 3)
+        assert robot.forward_dynamics(p, p_dot, applied) == pytest.approx(
+            model.acceleration(p, p_dot, applied), rel=1e-5, abs=1e-5
+        )
 
 
 def test_the_length_pairs_the_model_sees_only_together(maryland_params):
