@@ -44,6 +44,7 @@ mapped over chunks of the grid with ``mapaccum`` and compiled into the build cac
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Sequence
@@ -238,7 +239,7 @@ def load_passes() -> None:
 @functools.cache
 def _passes() -> dict[str, ca.Function]:
     """The compiled chunked passes (`CHUNK` grid points a call): the velocity limit
-    curve; the backward step (K_i from K_{i+1}); the forward step (x_{i+1}, u_i and each
+    curve; the backward step (K_i from K_{i+1}); the forward step (x_{i+1} and each
     constraint's use of its bound at (s_i, x_i, u_i): voltage and driver rows by motor,
     the acceleration, the speed)."""
     coefficients, drive = ca.SX.sym("coefficients", _COEFFICIENTS), ca.SX.sym("drive", _DRIVE)
@@ -312,7 +313,7 @@ def _passes() -> dict[str, ca.Function]:
     )))  # fmt: skip
     forward = _function("maryland_plan_forward", [x, coefficients, ends, ds, onward, end_cap,
                                                   drive],
-                        [landed, u, uses])  # fmt: skip
+                        [landed, uses])  # fmt: skip
     built = {
         "mvc": limit_curve.map(CHUNK),
         "backward": backward.mapaccum("maryland_plan_backward_chunk", CHUNK),
@@ -351,15 +352,14 @@ class Plan:
 
     Attributes
     ----------
-    path : BlendedPath
+    timed_path : TimedPath
+        The path with its timing (a trajectory segment): its ``path``, grid ``s`` (N,) m,
+        profile ``s_dot`` (N,) m/s and ``s_ddot`` (N - 1,) m/s^2 on each interval, which
+        the plan's properties of those names give.
     limits : PlanLimits
     motor : Motor
     ignored : tuple of str
         What the planner's model left out (`IGNORABLE`).
-    s, s_dot : ndarray, shape (N,), m, m/s
-        The grid and the profile.
-    s_ddot : ndarray, shape (N - 1,), m/s^2
-        On each interval.
     active : tuple of str, length N - 1
         The constraint that binds on each interval, at its start or its end (``voltage_2``,
         ``torque_1`` or ``current_1``, ``acceleration``, ``speed``; ``none`` where none is
@@ -379,13 +379,10 @@ class Plan:
     sample_rate : float, Hz
     """
 
-    path: BlendedPath
+    timed_path: TimedPath
     limits: PlanLimits
     motor: Motor
     ignored: tuple[str, ...]
-    s: np.ndarray
-    s_dot: np.ndarray
-    s_ddot: np.ndarray
     active: tuple[str, ...]
     guard: float
     passes: int
@@ -403,9 +400,20 @@ class Plan:
         return np.sqrt(_limit_curve(self.coefficients, self.drive))
 
     @property
-    def timed_path(self) -> TimedPath:
-        """The path with its timing (a trajectory segment)."""
-        return TimedPath(self.path, self.s, self.s_dot)
+    def path(self) -> BlendedPath:
+        return self.timed_path.path
+
+    @property
+    def s(self) -> np.ndarray:
+        return self.timed_path.s
+
+    @property
+    def s_dot(self) -> np.ndarray:
+        return self.timed_path.s_dot
+
+    @property
+    def s_ddot(self) -> np.ndarray:
+        return self.timed_path.s_ddot
 
     @property
     def duration(self) -> float:
@@ -570,8 +578,8 @@ def _check_holding(motor: Motor, limits: PlanLimits, path: BlendedPath, s: np.nd
 
 
 def _profile(coefficients: np.ndarray, ends: np.ndarray, drive: np.ndarray, s: np.ndarray,
-             stops: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """(x (N,), u (N - 1,), uses (N - 1, 8)): the reachability passes over the grid (the
+             stops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(x (N,), uses (N - 1, 8)): the reachability passes over the grid (the
     module's docstring), and each constraint's use of its bound on each interval;
     ``ends`` (N - 1, 14) are the intervals' coefficients at their ends (their own
     piece's where two meet)."""
@@ -610,23 +618,21 @@ def _profile(coefficients: np.ndarray, ends: np.ndarray, drive: np.ndarray, s: n
         )
     # forward: the largest u landing in K_{i+1}
     x = np.empty(n)
-    u = np.empty(n - 1)
     uses = np.empty((n - 1, 8))
     x[0] = 0.0
     rows = np.vstack([columns[:, :-1], closing.T, ds[None, :], reach[1:][None, :],
                       end_cap[None, :]])  # fmt: skip
     for start in _chunks(n - 1):
         part = _padded(rows, start)
-        landed, steps, used = passes["forward"](
+        landed, used = passes["forward"](
             x[start], part[:k], part[k : 2 * k], part[-3:-2], part[-2:-1], part[-1:],
             drive_columns,
         )  # fmt: skip
         count = min(CHUNK, n - 1 - start)
         x[start + 1 : start + 1 + count] = np.asarray(landed).ravel()[:count]
-        u[start : start + count] = np.asarray(steps).ravel()[:count]
         uses[start : start + count] = np.asarray(used).T[:count]
     x[rests] = 0.0  # where the braking landed past its edge by the secant's accuracy
-    return x, u, uses
+    return x, uses
 
 
 def _end_caps(coefficients: np.ndarray, closing: np.ndarray, drive: np.ndarray) -> np.ndarray:
@@ -784,7 +790,7 @@ def plan(
     ignored = tuple(name for name in IGNORABLE if name in ignore)
     drive = _drive(robot.params, motor, limits, ignored)
     for refinement in range(MAX_REFINEMENTS):
-        x, u, uses = _profile(coefficients, ends, drive, s, path.stops)
+        x, uses = _profile(coefficients, ends, drive, s, path.stops)
         if (x >= SPEED_CAP**2 * (1 - 1e-9)).any():
             raise ParameterError(
                 f"nothing limits the motion's speed below {SPEED_CAP:g} m/s: give a voltage, "
@@ -814,8 +820,8 @@ def plan(
         )
     active = _active(uses, motor.armature is not None)
     guard = float(1 - coefficients[:, 13].min())
-    return Plan(path, limits, motor, ignored, s, np.sqrt(x), u, active, guard, refinement + 1,
-                samples, sample_rate, coefficients, drive)  # fmt: skip
+    return Plan(timed, limits, motor, ignored, active, guard, refinement + 1, samples,
+                sample_rate, coefficients, drive)  # fmt: skip
 
 
 # -- the Adept cycle --------------------------------------------------------------
@@ -929,8 +935,6 @@ def check_plan(plan: Plan, spec: Any) -> PlanCheck:
     """Run ``plan``'s motion with the run ``spec`` (a `..sim.run_spec.RunSpec`: its robot,
     controller and motor; its trajectory replaced by the plan's) and measure how it
     tracks."""
-    import dataclasses
-
     from ..sim.simulate import simulate
 
     run = dataclasses.replace(spec, trajectory=plan.trajectory).resolve()
