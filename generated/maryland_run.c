@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:3ae2033ab1255c08adb4a416ba38c92500fdf90918d7023109ad96c5cdd07489
+ * Input hash: sha256:1e245aa11ab307428940e4b9e4d9fa56d5de98c95d9bb358555ce7babb9af4ac
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3371 instructions
@@ -57,6 +57,7 @@ typedef double T;
 #define ACOS(a) acos(a)
 #define EXP(a) exp_own_(a)
 #define FLOOR(a) floor(a)
+#define FMA(a, b, c) fma(a, b, c)
 #include <stdint.h>
 #include <string.h>
 typedef uint64_t U_;
@@ -76,8 +77,10 @@ typedef char own_double_is_64_bits_[sizeof(T) == 8 ? 1 : -1]; /* the bit tricks 
  * so every lane width, with libmvec or without, and a firmware's compiler give the same
  * bits wherever nothing contracts a * b + c into an FMA (GCC's -std=c99 does not; clang
  * needs -ffp-contract=off) or keeps x87 excess precision. The
- * polynomials' coefficients are fdlibm's (sin, cos, atan) and Taylor's (exp); the
- * reductions are the classic ones. The includer defines T, SPLAT, U_ (64-bit unsigned,
+ * polynomials' coefficients are fdlibm's (sin, cos, atan) and Taylor's (exp), evaluated
+ * by Horner's rule in fused multiply-adds (FMA: C99's fma, one rounding, the same in
+ * every build, one instruction where the CPU has it); the reductions are the classic
+ * ones. The includer defines T, SPLAT, FMA(a, b, c) = a * b + c rounded once, U_ (64-bit unsigned,
  * as T's lanes), own_bits_ and own_double_ (T's bits as U_ and back) and
  * OWN_CHOOSE_(m, a, b). tests/derive/test_own_maths.py measures their error against
  * long double over the ranges it samples: exp, sin and cos within 1 ulp, atan2 1.5. */
@@ -92,17 +95,17 @@ static inline T exp_own_(T a) {
   const T high = a - k * SPLAT(0x1.62e42feep-1), low = k * SPLAT(0x1.a39ef35793c76p-33);
   const T r = high - low;
   T q = SPLAT(0x1.6124613a86d09p-33);
-  q = q * r + SPLAT(0x1.1eed8eff8d898p-29);
-  q = q * r + SPLAT(0x1.ae64567f544e4p-26);
-  q = q * r + SPLAT(0x1.27e4fb7789f5cp-22);
-  q = q * r + SPLAT(0x1.71de3a556c734p-19);
-  q = q * r + SPLAT(0x1.a01a01a01a01ap-16);
-  q = q * r + SPLAT(0x1.a01a01a01a01ap-13);
-  q = q * r + SPLAT(0x1.6c16c16c16c17p-10);
-  q = q * r + SPLAT(0x1.1111111111111p-7);
-  q = q * r + SPLAT(0x1.5555555555555p-5);
-  q = q * r + SPLAT(0x1.5555555555555p-3);
-  q = q * r + SPLAT(0x1.0p-1);
+  q = FMA(q, r, SPLAT(0x1.1eed8eff8d898p-29));
+  q = FMA(q, r, SPLAT(0x1.ae64567f544e4p-26));
+  q = FMA(q, r, SPLAT(0x1.27e4fb7789f5cp-22));
+  q = FMA(q, r, SPLAT(0x1.71de3a556c734p-19));
+  q = FMA(q, r, SPLAT(0x1.a01a01a01a01ap-16));
+  q = FMA(q, r, SPLAT(0x1.a01a01a01a01ap-13));
+  q = FMA(q, r, SPLAT(0x1.6c16c16c16c17p-10));
+  q = FMA(q, r, SPLAT(0x1.1111111111111p-7));
+  q = FMA(q, r, SPLAT(0x1.5555555555555p-5));
+  q = FMA(q, r, SPLAT(0x1.5555555555555p-3));
+  q = FMA(q, r, SPLAT(0x1.0p-1));
   const T half_scale = own_double_((own_bits_(shifted) + 1022u) << 52); /* 2^(k - 1) */
   const T e = (SPLAT(2.0) * (SPLAT(1.0) + (high + ((r * r) * q - low)))) * half_scale;
   return OWN_CHOOSE_(a > SPLAT(709.782712893384), SPLAT(HUGE_VAL),
@@ -127,20 +130,21 @@ static inline T exp_own_(T a) {
 /* sin and cos of y0 + y1, |y0| <= pi/4 (fdlibm's kernels). */
 static inline T sin_kernel_(T x, T y) {
   const T z = x * x, v = z * x;
-  const T r = SPLAT(8.33333333332248946124e-03) +
-              z * (SPLAT(-1.98412698298579493134e-04) +
-                   z * (SPLAT(2.75573137070700676789e-06) +
-                        z * (SPLAT(-2.50507602534068634195e-08) +
-                             z * SPLAT(1.58969099521155010221e-10))));
+  const T r = FMA(z, FMA(z, FMA(z, FMA(z, SPLAT(1.58969099521155010221e-10),
+                                         SPLAT(-2.50507602534068634195e-08)),
+                                 SPLAT(2.75573137070700676789e-06)),
+                         SPLAT(-1.98412698298579493134e-04)),
+                 SPLAT(8.33333333332248946124e-03));
   return x - ((z * (SPLAT(0.5) * y - v * r) - y) - v * SPLAT(-1.66666666666666324348e-01));
 }
 static inline T cos_kernel_(T x, T y) {
   const T z = x * x, w = z * z;
-  const T r = z * (SPLAT(4.16666666666666019037e-02) +
-                   z * (SPLAT(-1.38888888888741095749e-03) + z * SPLAT(2.48015872894767294178e-05))) +
-              w * w * (SPLAT(-2.75573143513906633035e-07) +
-                       z * (SPLAT(2.08757232129817482790e-09) +
-                            z * SPLAT(-1.13596475577881948265e-11)));
+  const T r = z * FMA(z, FMA(z, SPLAT(2.48015872894767294178e-05),
+                              SPLAT(-1.38888888888741095749e-03)),
+                      SPLAT(4.16666666666666019037e-02)) +
+              w * w * FMA(z, FMA(z, SPLAT(-1.13596475577881948265e-11),
+                                 SPLAT(2.08757232129817482790e-09)),
+                          SPLAT(-2.75573143513906633035e-07));
   const T hz = SPLAT(0.5) * z, one_minus = SPLAT(1.0) - hz;
   return one_minus + (((SPLAT(1.0) - one_minus) - hz) + (z * r - x * y));
 }
@@ -191,17 +195,18 @@ static inline T atan2_own_(T y, T x) {
                             SPLAT(6.12323399573676603587e-17)))));
   const T u = (alpha * a - beta * b) / (alpha * b + beta * a);
   const T z = u * u, w = z * z;
-  const T s1 = z * (SPLAT(3.33333333333329318027e-01) +
-                    w * (SPLAT(1.42857142725034663711e-01) +
-                         w * (SPLAT(9.09088713343650656196e-02) +
-                              w * (SPLAT(6.66107313738753120669e-02) +
-                                   w * (SPLAT(4.97687799461593236017e-02) +
-                                        w * SPLAT(1.62858201153657823623e-02))))));
-  const T s2 = w * (SPLAT(-1.99999999998764832476e-01) +
-                    w * (SPLAT(-1.11111104054623557880e-01) +
-                         w * (SPLAT(-7.69187620504482999495e-02) +
-                              w * (SPLAT(-5.83357013379057348645e-02) +
-                                   w * SPLAT(-3.65315727442169155270e-02)))));
+  T odd = SPLAT(1.62858201153657823623e-02);
+  odd = FMA(odd, w, SPLAT(4.97687799461593236017e-02));
+  odd = FMA(odd, w, SPLAT(6.66107313738753120669e-02));
+  odd = FMA(odd, w, SPLAT(9.09088713343650656196e-02));
+  odd = FMA(odd, w, SPLAT(1.42857142725034663711e-01));
+  odd = FMA(odd, w, SPLAT(3.33333333333329318027e-01));
+  T even = SPLAT(-3.65315727442169155270e-02);
+  even = FMA(even, w, SPLAT(-5.83357013379057348645e-02));
+  even = FMA(even, w, SPLAT(-7.69187620504482999495e-02));
+  even = FMA(even, w, SPLAT(-1.11111104054623557880e-01));
+  even = FMA(even, w, SPLAT(-1.99999999998764832476e-01));
+  const T s1 = z * odd, s2 = w * even;
   const T tail = u - (u * (s1 + s2) - low); /* atan(t) = high + tail */
   /* atan2(+-0, x) for x not NaN: 0 or pi; pi - atan(t) with the pair's parts apart */
   const T angle = OWN_CHOOSE_((a == zero) & (b == b), zero, high + tail);
@@ -312,12 +317,30 @@ typedef unsigned long long U_ __attribute__((vector_size(8 * W)));
 #define own_bits_(d) ((U_)(d))
 #define own_double_(u) ((T)(u))
 #define OWN_CHOOSE_(m, a, b) select_(m, a, b)
+/* a * b + c rounded once, as C99's fma in the scalar build: an exact step's products and
+ * sums fused where the printer says so, the same bits in every build. */
+#if W == 8 && defined(__AVX512F__)
+#define FMA(a, b, c) ((T)_mm512_fmadd_pd((__m512d)(a), (__m512d)(b), (__m512d)(c)))
+#elif W == 4 && defined(__FMA__)
+#define FMA(a, b, c) ((T)_mm256_fmadd_pd((__m256d)(a), (__m256d)(b), (__m256d)(c)))
+#elif W == 2 && defined(__FMA__)
+#define FMA(a, b, c) ((T)_mm_fmadd_pd((__m128d)(a), (__m128d)(b), (__m128d)(c)))
+#else
+static inline T fma_(T a, T b, T c) {
+  T r;
+  for (int i = 0; i < W; ++i) r[i] = fma(a[i], b[i], c[i]);
+  return r;
+}
+#define FMA(a, b, c) fma_(a, b, c)
+#endif
 /* The project's own exp, sin, cos and atan2 on T: the same operations on every machine,
  * so every lane width, with libmvec or without, and a firmware's compiler give the same
  * bits wherever nothing contracts a * b + c into an FMA (GCC's -std=c99 does not; clang
  * needs -ffp-contract=off) or keeps x87 excess precision. The
- * polynomials' coefficients are fdlibm's (sin, cos, atan) and Taylor's (exp); the
- * reductions are the classic ones. The includer defines T, SPLAT, U_ (64-bit unsigned,
+ * polynomials' coefficients are fdlibm's (sin, cos, atan) and Taylor's (exp), evaluated
+ * by Horner's rule in fused multiply-adds (FMA: C99's fma, one rounding, the same in
+ * every build, one instruction where the CPU has it); the reductions are the classic
+ * ones. The includer defines T, SPLAT, FMA(a, b, c) = a * b + c rounded once, U_ (64-bit unsigned,
  * as T's lanes), own_bits_ and own_double_ (T's bits as U_ and back) and
  * OWN_CHOOSE_(m, a, b). tests/derive/test_own_maths.py measures their error against
  * long double over the ranges it samples: exp, sin and cos within 1 ulp, atan2 1.5. */
@@ -332,17 +355,17 @@ static inline T exp_own_(T a) {
   const T high = a - k * SPLAT(0x1.62e42feep-1), low = k * SPLAT(0x1.a39ef35793c76p-33);
   const T r = high - low;
   T q = SPLAT(0x1.6124613a86d09p-33);
-  q = q * r + SPLAT(0x1.1eed8eff8d898p-29);
-  q = q * r + SPLAT(0x1.ae64567f544e4p-26);
-  q = q * r + SPLAT(0x1.27e4fb7789f5cp-22);
-  q = q * r + SPLAT(0x1.71de3a556c734p-19);
-  q = q * r + SPLAT(0x1.a01a01a01a01ap-16);
-  q = q * r + SPLAT(0x1.a01a01a01a01ap-13);
-  q = q * r + SPLAT(0x1.6c16c16c16c17p-10);
-  q = q * r + SPLAT(0x1.1111111111111p-7);
-  q = q * r + SPLAT(0x1.5555555555555p-5);
-  q = q * r + SPLAT(0x1.5555555555555p-3);
-  q = q * r + SPLAT(0x1.0p-1);
+  q = FMA(q, r, SPLAT(0x1.1eed8eff8d898p-29));
+  q = FMA(q, r, SPLAT(0x1.ae64567f544e4p-26));
+  q = FMA(q, r, SPLAT(0x1.27e4fb7789f5cp-22));
+  q = FMA(q, r, SPLAT(0x1.71de3a556c734p-19));
+  q = FMA(q, r, SPLAT(0x1.a01a01a01a01ap-16));
+  q = FMA(q, r, SPLAT(0x1.a01a01a01a01ap-13));
+  q = FMA(q, r, SPLAT(0x1.6c16c16c16c17p-10));
+  q = FMA(q, r, SPLAT(0x1.1111111111111p-7));
+  q = FMA(q, r, SPLAT(0x1.5555555555555p-5));
+  q = FMA(q, r, SPLAT(0x1.5555555555555p-3));
+  q = FMA(q, r, SPLAT(0x1.0p-1));
   const T half_scale = own_double_((own_bits_(shifted) + 1022u) << 52); /* 2^(k - 1) */
   const T e = (SPLAT(2.0) * (SPLAT(1.0) + (high + ((r * r) * q - low)))) * half_scale;
   return OWN_CHOOSE_(a > SPLAT(709.782712893384), SPLAT(HUGE_VAL),
@@ -367,20 +390,21 @@ static inline T exp_own_(T a) {
 /* sin and cos of y0 + y1, |y0| <= pi/4 (fdlibm's kernels). */
 static inline T sin_kernel_(T x, T y) {
   const T z = x * x, v = z * x;
-  const T r = SPLAT(8.33333333332248946124e-03) +
-              z * (SPLAT(-1.98412698298579493134e-04) +
-                   z * (SPLAT(2.75573137070700676789e-06) +
-                        z * (SPLAT(-2.50507602534068634195e-08) +
-                             z * SPLAT(1.58969099521155010221e-10))));
+  const T r = FMA(z, FMA(z, FMA(z, FMA(z, SPLAT(1.58969099521155010221e-10),
+                                         SPLAT(-2.50507602534068634195e-08)),
+                                 SPLAT(2.75573137070700676789e-06)),
+                         SPLAT(-1.98412698298579493134e-04)),
+                 SPLAT(8.33333333332248946124e-03));
   return x - ((z * (SPLAT(0.5) * y - v * r) - y) - v * SPLAT(-1.66666666666666324348e-01));
 }
 static inline T cos_kernel_(T x, T y) {
   const T z = x * x, w = z * z;
-  const T r = z * (SPLAT(4.16666666666666019037e-02) +
-                   z * (SPLAT(-1.38888888888741095749e-03) + z * SPLAT(2.48015872894767294178e-05))) +
-              w * w * (SPLAT(-2.75573143513906633035e-07) +
-                       z * (SPLAT(2.08757232129817482790e-09) +
-                            z * SPLAT(-1.13596475577881948265e-11)));
+  const T r = z * FMA(z, FMA(z, SPLAT(2.48015872894767294178e-05),
+                              SPLAT(-1.38888888888741095749e-03)),
+                      SPLAT(4.16666666666666019037e-02)) +
+              w * w * FMA(z, FMA(z, SPLAT(-1.13596475577881948265e-11),
+                                 SPLAT(2.08757232129817482790e-09)),
+                          SPLAT(-2.75573143513906633035e-07));
   const T hz = SPLAT(0.5) * z, one_minus = SPLAT(1.0) - hz;
   return one_minus + (((SPLAT(1.0) - one_minus) - hz) + (z * r - x * y));
 }
@@ -431,17 +455,18 @@ static inline T atan2_own_(T y, T x) {
                             SPLAT(6.12323399573676603587e-17)))));
   const T u = (alpha * a - beta * b) / (alpha * b + beta * a);
   const T z = u * u, w = z * z;
-  const T s1 = z * (SPLAT(3.33333333333329318027e-01) +
-                    w * (SPLAT(1.42857142725034663711e-01) +
-                         w * (SPLAT(9.09088713343650656196e-02) +
-                              w * (SPLAT(6.66107313738753120669e-02) +
-                                   w * (SPLAT(4.97687799461593236017e-02) +
-                                        w * SPLAT(1.62858201153657823623e-02))))));
-  const T s2 = w * (SPLAT(-1.99999999998764832476e-01) +
-                    w * (SPLAT(-1.11111104054623557880e-01) +
-                         w * (SPLAT(-7.69187620504482999495e-02) +
-                              w * (SPLAT(-5.83357013379057348645e-02) +
-                                   w * SPLAT(-3.65315727442169155270e-02)))));
+  T odd = SPLAT(1.62858201153657823623e-02);
+  odd = FMA(odd, w, SPLAT(4.97687799461593236017e-02));
+  odd = FMA(odd, w, SPLAT(6.66107313738753120669e-02));
+  odd = FMA(odd, w, SPLAT(9.09088713343650656196e-02));
+  odd = FMA(odd, w, SPLAT(1.42857142725034663711e-01));
+  odd = FMA(odd, w, SPLAT(3.33333333333329318027e-01));
+  T even = SPLAT(-3.65315727442169155270e-02);
+  even = FMA(even, w, SPLAT(-5.83357013379057348645e-02));
+  even = FMA(even, w, SPLAT(-7.69187620504482999495e-02));
+  even = FMA(even, w, SPLAT(-1.11111104054623557880e-01));
+  even = FMA(even, w, SPLAT(-1.99999999998764832476e-01));
+  const T s1 = z * odd, s2 = w * even;
   const T tail = u - (u * (s1 + s2) - low); /* atan(t) = high + tail */
   /* atan2(+-0, x) for x not NaN: 0 or pi; pi - atan(t) with the pair's parts apart */
   const T angle = OWN_CHOOSE_((a == zero) & (b == b), zero, high + tail);

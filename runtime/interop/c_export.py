@@ -478,7 +478,9 @@ Its run is `maryland simulate`'s: to the bit where simulate takes its general st
 (measured on x86-64 with 14-bit encoders and delay, with setpoint weights, and with
 friction, encoders and delay), to rounding (1e-9) for the ideal robot and sensors, whose
 step contracts a * b + c. The export computes exp, sin, cos and atan2 with the simulator's
-own routines and divides as it does; both are plain IEEE double operations, so keep the
+own routines (their polynomials in C99's `fma`, one rounding in every libm: one instruction
+where the CPU has FMA and the compiler knows it, e.g. `-march=native`, a slower library call
+otherwise) and divides as it does; both are plain IEEE double operations, so keep the
 compiler from fusing a * b + c into an FMA (GCC's `-std=c99` does, its default GNU mode
 on a CPU with FMA does not; clang fuses in every mode unless given `-ffp-contract=off`)
 and from keeping x87 excess precision (a 32-bit x86 build needs `-msse2 -mfpmath=sse`).

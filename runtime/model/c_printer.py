@@ -87,6 +87,7 @@ SCALAR_MACROS = (
 #define ACOS(a) acos(a)
 #define EXP(a) exp_own_(a)
 #define FLOOR(a) floor(a)
+#define FMA(a, b, c) fma(a, b, c)
 #include <stdint.h>
 #include <string.h>
 typedef uint64_t U_;
