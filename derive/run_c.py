@@ -42,6 +42,7 @@ same in both, bit for bit: each lane runs the same instructions.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -65,6 +66,13 @@ __all__ = [
 
 #: The preamble: the macros of the step bodies for W = MARYLAND_LANES lanes.
 PREAMBLE = template(__file__, "preamble.c.in")
+#: `OWN_MATHS` again for the scalar build's packed calls, its names ending in ``4_`` (the
+#: preamble defines its type as four doubles around it).
+OWN_MATHS_4 = re.sub(
+    r"\b(exp_own|sin_own|cos_own|atan2_own|sin_kernel|cos_kernel|OWN_REDUCE)_\b",
+    r"\g<1>4_",
+    OWN_MATHS,
+)
 
 
 @dataclass(frozen=True)
@@ -348,6 +356,7 @@ def macros() -> str:
     """The preamble's text as every generated file holds it: the macros of the step
     bodies for ``MARYLAND_LANES`` lanes, the project's maths and the noise's draws."""
     text = PREAMBLE.replace("@SCALAR_MACROS@", SCALAR_MACROS)
+    text = text.replace("@OWN_MATHS_4@", OWN_MATHS_4)
     return text.replace("@OWN_MATHS@", OWN_MATHS).replace("@NOISE_DRAWS@", NOISE_DRAWS)
 
 

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:1e245aa11ab307428940e4b9e4d9fa56d5de98c95d9bb358555ce7babb9af4ac
+ * Input hash: sha256:64d0bc28aef7c022add134f18571a78403c91d2847abc83927267d49dd5ff865
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    206 instructions

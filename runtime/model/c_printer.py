@@ -7,7 +7,8 @@ is the compiler's; `step_body` prints them as C statements in macros (``T``,
 one reciprocal per denominator used more than once, multiplication by the
 reciprocal of a constant denominator, and optionally independent calls of
 atan2, sin and cos packed into one 4-lane call (``ATAN2_X3(...)``); in an exact
-step, every variable denominator through its reciprocal and no packing.
+step, every variable denominator through its reciprocal, and the packed calls those of
+the project's own maths, exp among them (``OWN_EXP_X3(...)``).
 
 `OWN_MATHS` is the project's exp, sin, cos and atan2, the same operations in every
 build and in the export: an exact step (a run whose encoders make its course hang on
@@ -106,8 +107,8 @@ typedef char own_double_is_64_bits_[sizeof(T) == 8 ? 1 : -1]; /* the bit tricks 
 """
     + OWN_MATHS
 )
-#: Calls worth packing into one vector call in the scalar build (exp is always the
-#: project's own, inline: nothing to pack).
+#: Calls worth packing into one vector call in the scalar build: libmvec's (exp is always
+#: the project's own); an exact step packs its own exp too (`OWN_MATHS` on four doubles).
 _PACKED = (ca.OP_ATAN2, ca.OP_SIN, ca.OP_COS)
 _PACK_WIDTH = 4
 _OP_NAMES = {getattr(ca, name): name for name in dir(ca) if name.startswith("OP_")}
@@ -164,8 +165,11 @@ def read_graph(function: ca.Function) -> list[Instruction]:
     return program
 
 
-def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]]], set[int]]:
-    """Independent calls of one function, packed in groups of up to four.
+def _packed_groups(
+    program: list[Instruction], calls: Sequence[int]
+) -> tuple[dict[int, list[list[int]]], set[int]]:
+    """Independent calls of one function (each of ``calls``' operations), packed in groups
+    of up to four.
 
     A call can run anywhere after its arguments are computed and before its
     result is first used; calls whose windows overlap can share one vector
@@ -188,7 +192,7 @@ def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]
                 first_use.setdefault(arg, n)
     groups: dict[int, list[list[int]]] = collections.defaultdict(list)
     replaced: set[int] = set()
-    for op in _PACKED:
+    for op in calls:
         windows = sorted(
             (
                 (max(defined[a] for a in program[n].args), first_use[str(program[n].out)], n)
@@ -208,6 +212,80 @@ def _packed_groups(program: list[Instruction]) -> tuple[dict[int, list[list[int]
     return groups, replaced
 
 
+def _gathered(program: list[Instruction], calls: Sequence[int]) -> list[Instruction]:
+    """``program`` reordered so that independent calls of one function (each of ``calls``'
+    operations) sit side by side,
+    up to four, and the window packing (`_packed_groups`) packs them: each group is
+    emitted once all its members' arguments are, and the instructions that read a member
+    wait for it; everything else keeps its order. CasADi's order puts each call's first
+    user right after it (a joint's friction exps), so that calls whose arguments are
+    ready together rarely overlap in their windows. The values are the same (SSA); only
+    where the C compiler contracts a * b + c could the order matter, so the printer
+    gathers only exact steps. ``program`` itself where no order packs them."""
+    positions = [n for n, i in enumerate(program) if i.op in calls]
+    if not positions:
+        return program
+    defined = {i.out: n for n, i in enumerate(program) if isinstance(i.out, str)}
+    users: dict[str, list[int]] = collections.defaultdict(list)
+    for n, instruction in enumerate(program):
+        if instruction.op not in (ca.OP_INPUT, ca.OP_CONST):
+            for arg in instruction.args:
+                users[arg].append(n)
+
+    def downstream(n: int) -> set[int]:
+        seen, stack = set(), [n]
+        while stack:
+            for user in users.get(str(program[stack.pop()].out), ()):
+                if user not in seen:
+                    seen.add(user)
+                    stack.append(user)
+        return seen
+
+    group_of: dict[int, tuple[int, ...]] = {}
+    for op in calls:
+        ready = sorted(
+            (max(defined[a] for a in program[n].args), n) for n in positions if program[n].op == op
+        )
+        group: list[int] = []
+        reach: set[int] = set()
+        for _, n in [*ready, (0, -1)]:  # (-1: the end, closing the last group)
+            if n < 0 or len(group) == _PACK_WIDTH or n in reach:
+                group_of.update({member: tuple(group) for member in group})
+                group, reach = [], set()
+            if n >= 0:
+                group.append(n)
+                reach |= downstream(n)
+    emitted: set[str] = set()
+    order: list[Instruction] = []
+
+    def is_ready(n: int) -> bool:
+        instruction = program[n]
+        return instruction.op in (ca.OP_INPUT, ca.OP_CONST) or all(
+            a in emitted for a in instruction.args
+        )
+
+    waiting, done = list(range(len(program))), set()
+    while waiting:
+        rest = []
+        for n in waiting:
+            if n in done:
+                continue
+            members = group_of.get(n, (n,))
+            if all(is_ready(m) for m in members):
+                for m in members:
+                    order.append(program[m])
+                    done.add(m)
+                    out = program[m].out
+                    if isinstance(out, str):
+                        emitted.add(out)
+            else:
+                rest.append(n)
+        if len(rest) == len(waiting):  # two groups wait for each other: no such order
+            return program
+        waiting = rest
+    return order
+
+
 def step_body(
     program: list[Instruction],
     inputs: Sequence[str],
@@ -219,8 +297,9 @@ def step_body(
     ``pack`` packs independent atan2, sin and cos calls (`_packed_groups`); ``exact``
     divides by every variable through its reciprocal, used once or more: each statement's
     rounding then depends on the statement alone, so two graphs holding one expression (a
-    run's step and the export's functions) compute it to the same bits (an exact step
-    packs nothing: its maths are the project's own, `OWN_MATHS`)."""
+    run's step and the export's functions) compute it to the same bits; its packed calls
+    are the project's own maths (``OWN_SIN_X3`` ..., exp's too: `OWN_MATHS` lane by lane,
+    the same bits as a call each)."""
     denominators = collections.Counter(i.args[1] for i in program if i.op == ca.OP_DIV)
     constants = {i.out: i.value for i in program if i.op == ca.OP_CONST}
     # A constant that only ever divides becomes a factor (its reciprocal): not a variable.
@@ -231,17 +310,22 @@ def step_body(
         for k, arg in enumerate(i.args)
         if not (i.op == ca.OP_DIV and k == 1 and arg in constants)
     }
-    groups, replaced = _packed_groups(program) if pack and not exact else ({}, set())
+    # an exact step packs its own maths (`OWN_MATHS`, exp among them): ``OWN_SIN_X3`` ...
+    calls, prefix = ((*_PACKED, ca.OP_EXP), "OWN_") if exact else (_PACKED, "")
+    if exact and pack:
+        program = _gathered(program, calls)
+    groups, replaced = _packed_groups(program, calls) if pack else ({}, set())
     lines: list[str] = []
     reciprocals: set[str] = set()
     for n, instruction in enumerate(program):
         for group in groups.get(n, []):
-            calls = [program[k] for k in group]
-            results = [str(c.out) for c in calls]
+            group_calls = [program[k] for k in group]
+            results = [str(c.out) for c in group_calls]
             lines.append(f"T {', '.join(results)};")
-            arguments = ", ".join(a for c in calls for a in c.args)
+            arguments = ", ".join(a for c in group_calls for a in c.args)
             pointers = ", ".join(f"&{r}" for r in results)
-            lines.append(f"{_MACROS[calls[0].op]}_X{len(calls)}({pointers}, {arguments});")
+            macro = f"{prefix}{_MACROS[group_calls[0].op]}_X{len(group_calls)}"
+            lines.append(f"{macro}({pointers}, {arguments});")
         if n in replaced or (instruction.op == ca.OP_CONST and instruction.out not in read):
             continue
         lines.append(

@@ -138,24 +138,35 @@ def libmvec_usable(lanes: int) -> bool:
 
 
 def build_flags(
-    lanes: int, libmvec: bool, portable: bool = False, shared_mvec: bool | None = None
+    lanes: int,
+    libmvec: bool,
+    portable: bool = False,
+    shared_mvec: bool | None = None,
+    level: str | None = None,
 ) -> tuple[str, ...]:
     """Compiler flags of the build with ``lanes`` lanes for this CPU (no instruction-set
     flags at all when ``portable``: the last resort, for compilers that lack them), its
-    shared calls through libmvec where ``shared_mvec`` (default `shared_libmvec`)."""
-    levels = set() if portable else cpu_levels()
-    if lanes == 8 and "x86-64-v4" in levels:
-        level: tuple[str, ...] = LEVEL_FLAGS["x86-64-v4"]
-    elif "x86-64-v3" in levels:
-        level = LEVEL_FLAGS["x86-64-v3"]
-    else:
-        level = ()
+    shared calls through libmvec where ``shared_mvec`` (default `shared_libmvec`).
+
+    ``level`` (a key of `LEVEL_FLAGS`) builds for that x86-64 level in place of the one
+    this CPU and ``lanes`` choose: ``"x86-64-v3"`` with 8 lanes is the build an AVX2 CPU
+    runs (GCC splits the 8-lane vectors into 256-bit halves), which the tests build on
+    an AVX-512 CPU too. Not with ``portable``."""
+    if portable and level is not None:
+        raise ValueError(f"a portable build has no x86-64 level (asked for {level})")
+    if level is None and not portable:
+        levels = cpu_levels()
+        if lanes == 8 and "x86-64-v4" in levels:
+            level = "x86-64-v4"
+        elif "x86-64-v3" in levels:
+            level = "x86-64-v3"
+    isa = () if level is None else LEVEL_FLAGS[level]
     shared_mvec = shared_libmvec(portable) if shared_mvec is None else shared_mvec
     defines = (
         f"-DMARYLAND_LANES={lanes}", f"-DMARYLAND_LIBMVEC={int(libmvec)}",
         f"-DMARYLAND_SHARED_MVEC={int(shared_mvec)}",
     )  # fmt: skip
-    return (*BASE_FLAGS, *level, *defines)
+    return (*BASE_FLAGS, *isa, *defines)
 
 
 def shared_libmvec(portable: bool = False) -> bool:
@@ -573,13 +584,15 @@ def _along(name: str) -> str:
 
 def _compile(
     manifest: Manifest, lanes: int, libmvec: bool, portable: bool = False,
-    shared_mvec: bool | None = None,
+    shared_mvec: bool | None = None, level: str | None = None,
 ) -> RunLibrary:  # fmt: skip
+    """The build of `build_flags` (``level``: that x86-64 level's, not this CPU's), compiled
+    into the cache unless there already, and loaded."""
     compiler = compiled.find_compiler()
     if compiler is None:
         raise compiled.CompilerUnavailableError("no C compiler found ($CC, cc, gcc)")
     shared_mvec = shared_libmvec(portable) if shared_mvec is None else shared_mvec
-    flags = build_flags(lanes, libmvec, portable, shared_mvec)
+    flags = build_flags(lanes, libmvec, portable, shared_mvec, level)
     path = compiled.library_path(manifest, compiler, flags, LIBRARY_NAME)
     libraries = ("-lmvec", "-lm") if libmvec or shared_mvec else ("-lm",)
     compiled.compile_source(manifest.artefact(RUN_SOURCE), path, flags=flags, libraries=libraries)
