@@ -248,8 +248,7 @@ def sampled_loop(
     from scipy.linalg import expm  # on use: SciPy's linalg is half a second of every import
 
     exponential = expm(augmented)
-    half = np.linalg.inv(np.eye(m) - A * period / 2)
-    Ad, Bd = half @ (np.eye(m) + A * period / 2), half @ B * period
+    Ad, Bd = exponential[:, :m, :m], exponential[:, :m, m:]
     G_i, G_p, G_d = CoupledGains.of(controller.gains).matrices()
     T_f = sampling.derivative_filter
     # (x_k, z_{k-1}, e_{k-1}, D_{k-1}, P_1 .. P_K) -> (x_{k+1}, z_k, e_k, D_k, P'),

@@ -1,5 +1,6 @@
 """The stability margins (runtime/sim/analysis/margins.py) against independent computations: a
-brute-force frequency sweep of the loop built again from `Robot.linearize`, python-control's
+brute-force frequency sweep of the loop built again from `Robot.linearize`, the sampled loop
+built again from its zero-order-hold plant and the PID's difference equations, python-control's
 margins, the single-link loop in the uncoupled limit, the sampled loop's eigenvalues, and
 the nonlinear run with a delay on either side of the common delay margin."""
 
@@ -26,6 +27,7 @@ from maryland import (
     simulate,
 )
 from maryland.runtime.sim.analysis.margins import (
+    LARGEST_GAIN_MARGIN,
     common_delay_margin,
     linear_loops,
     loop_margins,
@@ -43,19 +45,26 @@ def _held(controller: Controller, pose=POSE, duration: float = 1.0) -> RunSettin
     return RunSettings(Sequence([hold(pose, duration)]), controller)
 
 
+def _joint_space_plant(robot: Robot, pose: np.ndarray, motor) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the joint-space plant of `Robot.linearize` from the motor voltages: X =
+    (theta, theta_dot) with V = tau / K_m, or (theta, theta_dot, i) with the armature's L i' =
+    V - R i - K_b theta_dot, tau = K_t i; theta the first three states."""
+    plant = robot.linearize(pose, coordinates="joint")
+    eye, none = np.eye(3), np.zeros((3, 3))
+    if motor.armature is None:
+        return plant.A, plant.B * motor.K_m
+    arm = motor.armature
+    A = np.block([[plant.A, plant.B * arm.K_t],
+                  [none, -arm.K_b / arm.L * eye, -arm.R / arm.L * eye]])  # fmt: skip
+    return A, np.vstack([np.zeros((6, 3)), eye / arm.L])
+
+
 def _brute_force(robot: Robot, gains: PIDGains, pose: np.ndarray, loop: int, motor) -> dict:
     """Loop ``loop``'s margins from the joint-space plant of `Robot.linearize` with the
     motor (V = tau / K_m, or the armature's L i' = V - R i - K_b theta_dot, tau = K_t i)
     and the PID written out here, on a grid of 400,000 frequencies, no refinement."""
-    plant = robot.linearize(pose, coordinates="joint")
+    A_p, B_p = _joint_space_plant(robot, pose, motor)  # X = (theta, theta_dot[, i], z)
     eye, none = np.eye(3), np.zeros((3, 3))
-    if motor.armature is None:  # X = (theta, theta_dot, z)
-        A_p, B_p = plant.A, plant.B * motor.K_m
-    else:  # X = (theta, theta_dot, i, z)
-        arm = motor.armature
-        A_p = np.block([[plant.A, plant.B * arm.K_t],
-                        [none, -arm.K_b / arm.L * eye, -arm.R / arm.L * eye]])  # fmt: skip
-        B_p = np.vstack([np.zeros((6, 3)), eye / arm.L])
     n = A_p.shape[0]
     # z_dot = -theta, V = K_i z - K_p theta - K_d theta_dot
     A = np.zeros((n + 3, n + 3))
@@ -125,6 +134,122 @@ def test_margins_agree_with_python_control(maryland, controller):
         assert found.disk_margin == pytest.approx(disk, rel=1e-4)  # theirs: on the grid alone
         assert 20 * math.log10(found.disk_gain_range[1]) == pytest.approx(gain_db, rel=1e-4)
         assert found.disk_phase_margin_deg == pytest.approx(phase, rel=1e-4)
+
+
+def _sampled_by_hand(robot: Robot, controller: Controller, pose: np.ndarray, motor):
+    """The sampled loop from its definition (derive/CONVENTIONS.md section 5, `Sampling`):
+    the joint-space plant (`_joint_space_plant`) under python-control's zero-order hold at
+    T = 1 / rate, theta out; and the discrete PID on e = -theta (the reference held) as a
+    transfer function from its difference equations, z_k = z_(k-1) + T e_k, D_k = (T_f
+    D_(k-1) + K_d (e_k - e_(k-1))) / (T_f + T), V_k = K_i z_k + K_p e_k + D_k, reaching the
+    motor ``delay_samples`` periods later: V = -C(z) theta with
+
+        C(z) = z^-d (K_i T z / (z - 1) + K_p + K_d (z - 1) / ((T_f + T) z - T_f)).
+    """
+    gains, sampling = controller.gains, controller.sampling
+    T, T_f = 1.0 / sampling.rate, sampling.derivative_filter
+    A, B = _joint_space_plant(robot, pose, motor)
+    C = np.hstack([np.eye(3), np.zeros((3, A.shape[0] - 3))])
+    plant = control.c2d(control.ss(A, B, C, 0.0), T, method="zoh")
+    z = control.tf([1.0, 0.0], [1.0], T)
+    pid = gains.K_i * T * z / (z - 1) + gains.K_p + gains.K_d * (z - 1) / ((T_f + T) * z - T_f)
+    return plant, pid / z**sampling.delay_samples
+
+
+def _broken_by_hand(plant, pid, loop: int):
+    """w (rad/s, 1-D) -> L_loop(exp(j w T)): G = C(z) P(z) the loop broken at every voltage
+    input (V = -G u), the other two closed, L = G_ii - G_io (I + G_oo)^-1 G_oi."""
+    T, n = plant.dt, plant.A.shape[0]
+    others = [j for j in range(3) if j != loop]
+
+    def L(w: np.ndarray) -> np.ndarray:
+        z = np.exp(1j * np.atleast_1d(w) * T)
+        P = plant.C @ np.linalg.solve(z[:, None, None] * np.eye(n) - plant.A, plant.B)
+        G = np.asarray(pid(z)).reshape(-1, 1, 1) * P
+        closed = np.linalg.solve(np.eye(2) + G[:, others][:, :, others], G[:, others, loop, None])
+        return G[:, loop, loop] - (G[:, [loop]][:, :, others] @ closed)[:, 0, 0]
+
+    return L
+
+
+def _margins_by_hand(L, period: float) -> tuple[list[float], float, float, float]:
+    """Gain margins, phase margin (deg), its crossover (rad/s) and delay margin (s) of L on
+    the unit circle: every crossing on a grid of 5,000 frequencies from 1e-4 rad/s (below
+    the code's grid) to just short of Nyquist, refined by Brent's method; z = -1 itself
+    (where L is real) taken on its own, so that it is counted once."""
+    from scipy.optimize import brentq
+
+    nyquist = math.pi / period
+    w = np.geomspace(1e-4, nyquist * (1.0 - 1e-9), 5000)
+    values = L(w)
+
+    def at(f: float) -> complex:
+        return complex(L(f)[0])
+
+    gains = []
+    for k in np.flatnonzero(np.diff(np.sign(values.imag))):
+        f = brentq(lambda f: at(f).imag, w[k], w[k + 1], xtol=1e-14 * w[k])
+        gains.append(-1.0 / at(f).real if at(f).real < 0.0 else math.inf)
+    gains.append(-1.0 / at(nyquist).real if at(nyquist).real < 0.0 else math.inf)
+    crossings = []
+    for k in np.flatnonzero(np.diff(np.sign(np.abs(values) - 1.0))):
+        f = brentq(lambda f: abs(at(f)) - 1.0, w[k], w[k + 1], xtol=1e-14 * w[k])
+        phase = float(np.angle(-at(f)))
+        crossings.append((math.degrees(phase), f, phase % (2 * math.pi) / f))
+    phase, crossover, _ = min(crossings)
+    # above LARGEST_GAIN_MARGIN: L = 0 but for round-off (the ZOH plant's zero near z = -1)
+    gains = sorted(g for g in gains if g < LARGEST_GAIN_MARGIN)
+    return gains, phase, crossover, min(c[2] for c in crossings)
+
+
+#: Sampled loops whose margins are far from their continuous PID's: 1 kHz, the paper's
+#: gains, a filtered derivative and a delay of one or two periods.
+SAMPLED = {
+    "K_m": (Controller(PAPER, Sampling(1000.0, 0.002, delay_samples=1)), MOTORS["K_m"]),
+    "armature": (Controller(PAPER, Sampling(1000.0, 0.001, delay_samples=2)), MOTORS["armature"]),
+}
+
+
+@pytest.mark.parametrize(("controller", "motor"), SAMPLED.values(), ids=SAMPLED.keys())
+def test_sampled_margins_are_those_of_the_loop_built_again_from_its_definition(
+    maryland, controller, motor
+):
+    """Each loop's gain, phase and delay margins and crossover from `margins` against the
+    sampled loop built here without the code's `linear_loops`: `Robot.linearize`'s
+    joint-space plant under python-control's zero-order hold, the PID's difference
+    equations as a transfer function, the delay as z^-d (`_sampled_by_hand`), the loop
+    broken at one joint, swept and refined on a grid of its own (`_margins_by_hand`).
+
+    Both sides refine their crossings to ~1e-12 of the frequency and differ only by
+    round-off (task against joint coordinates, the code's exponential of the augmented
+    matrix against python-control's c2d, a modal resolvent against a solve per point):
+    they agree to ~1e-11, so rel 1e-8 leaves room and still catches a slip in the loop:
+    Tustin for the hold moves the K_m loop's margins by only 3e-6 (its poles are slow
+    against 1 kHz), a filter off by 2x or a period of delay by per cents. The delay margin is
+    also what it says at whole periods: that many periods more in this loop alone leave
+    the loop stable, one more destabilises it. And the continuous PID's margins are far
+    from these (a test on the continuous loop would not pass)."""
+    settings = RunSettings(Sequence([hold(POSE, 1.0)]), controller, motor)
+    found = margins(maryland, settings, POSE).poses[0]
+    plain = RunSettings(settings.trajectory, Controller(PAPER), motor)  # the continuous PID
+    continuous = margins(maryland, plain, POSE).poses[0]
+    plant, pid = _sampled_by_hand(maryland, controller, POSE, motor)
+    period = plant.dt
+    z = control.tf([1.0, 0.0], [1.0], period)
+    for loop in range(3):
+        gains, phase, crossover, delay = _margins_by_hand(_broken_by_hand(plant, pid, loop), period)
+        ours = found.loops[loop]
+        assert ours.gain_margins == pytest.approx(gains, rel=1e-8)
+        assert ours.phase_margin_deg == pytest.approx(phase, rel=1e-8)
+        assert ours.crossover_rad_s == pytest.approx(crossover, rel=1e-8)
+        assert ours.delay_margin_s == pytest.approx(delay, rel=1e-8)
+        late = int(delay / period)  # whole periods of delay this loop alone takes
+        for extra, stable in ((late, True), (late + 1, False)):
+            loops = [control.ss(pid / z ** (extra if j == loop else 0)) for j in range(3)]
+            radius = np.abs(control.feedback(plant, control.append(*loops)).poles()).max()
+            assert (radius < 1.0) == stable, (loop, extra, radius)
+        assert abs(continuous.loops[loop].phase_margin_deg - phase) > 10.0
+        assert len(continuous.loops[loop].gain_margins) < len(gains)
 
 
 def test_the_uncoupled_limit_is_the_single_link_loop(maryland_params):
