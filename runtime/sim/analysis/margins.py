@@ -67,6 +67,9 @@ GRID_POINTS = 4000
 DISCRETE_LOWEST = 1e-6
 #: A gain margin above this is none to speak of (L = 0 but for round-off).
 LARGEST_GAIN_MARGIN = 1e9
+#: The sampled loop's phase crossings are searched up to this short of Nyquist, as a
+#: fraction of it (`loop_margins`): Im L at z = -1 is 0 but for round-off, of either sign.
+NYQUIST_GAP = 1e-6
 #: Points of the finer grid around the simultaneous margin's peak, and how many of the mu
 #: bound's largest values on a grid are minimised over D.
 MU_FINE, MU_REFINED = 41, 8
@@ -271,11 +274,22 @@ def loop_margins(loop: _Loop, index: int) -> LoopMargins:
     def at(w: float) -> complex:
         return complex(loop.response(index, np.array([w]))[0])
 
+    # The phase crossovers (Im L = 0, Re L < 0). The sampled loop's L is real at z = -1
+    # (Nyquist, the grid's last point), so Im L there is round-off of either sign: searched
+    # up to that point, a crossover at Nyquist would be found or not as the round-off fell,
+    # and then counted again by the z = -1 rule below. The search ends `NYQUIST_GAP` short
+    # of Nyquist instead, where Im L (~1e-5 of |L| in these loops, round-off ~1e-14 of it) has
+    # its true sign, so that a crossing inside the last interval is still found; z = -1
+    # itself is the rule's alone. (The continuous loop's grid has no such end.)
+    search, values = grid, L
+    if loop.period is not None:
+        search = np.append(grid[:-1], grid[-1] * (1.0 - NYQUIST_GAP))
+        values = np.append(L[:-1], at(search[-1]))
     gain_margins = []
-    for k in np.flatnonzero(np.sign(L.imag[:-1]) != np.sign(L.imag[1:])):
-        if L.real[k] >= 0.0 and L.real[k + 1] >= 0.0:
+    for k in np.flatnonzero(np.sign(values.imag[:-1]) != np.sign(values.imag[1:])):
+        if values.real[k] >= 0.0 and values.real[k + 1] >= 0.0:
             continue
-        w = brentq(lambda f: at(f).imag, grid[k], grid[k + 1], xtol=1e-12 * grid[k])
+        w = brentq(lambda f: at(f).imag, search[k], search[k + 1], xtol=1e-12 * search[k])
         if -at(w).real * LARGEST_GAIN_MARGIN > 1.0:  # not round-off about L = 0
             gain_margins.append(-1.0 / at(w).real)
     # Nyquist: z = -1, where L is real; unless it is round-off about a zero there

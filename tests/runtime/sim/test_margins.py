@@ -202,17 +202,32 @@ def _margins_by_hand(L, period: float) -> tuple[list[float], float, float, float
     return gains, phase, crossover, min(c[2] for c in crossings)
 
 
-#: Sampled loops whose margins are far from their continuous PID's: 1 kHz, the paper's
-#: gains, a filtered derivative and a delay of one or two periods.
+#: Sampled loops whose margins are far from their continuous PID's: the paper's gains, a
+#: filtered derivative and a delay of one or two periods; and whether L(-1) < 0 in every loop
+#: (a phase crossover at Nyquist, z = -1 itself). At 1 kHz it is not (the K_m loop's L(-1) is
+#: round-off about the hold's zero near z = -1, the armature's is positive); at 500 Hz with
+#: the armature it is, Im L there round-off about 0 (of either sign, loop by loop) at the
+#: end of the code's grid: its gain margin counted once, and by the z = -1 rule alone.
 SAMPLED = {
-    "K_m": (Controller(PAPER, Sampling(1000.0, 0.002, delay_samples=1)), MOTORS["K_m"]),
-    "armature": (Controller(PAPER, Sampling(1000.0, 0.001, delay_samples=2)), MOTORS["armature"]),
+    "K_m": (Controller(PAPER, Sampling(1000.0, 0.002, delay_samples=1)), MOTORS["K_m"], False),
+    "armature": (
+        Controller(PAPER, Sampling(1000.0, 0.001, delay_samples=2)),
+        MOTORS["armature"],
+        False,
+    ),
+    "nyquist": (
+        Controller(PAPER, Sampling(500.0, 0.002, delay_samples=1)),
+        MOTORS["armature"],
+        True,
+    ),
 }
 
 
-@pytest.mark.parametrize(("controller", "motor"), SAMPLED.values(), ids=SAMPLED.keys())
+@pytest.mark.parametrize(
+    ("controller", "motor", "at_nyquist"), SAMPLED.values(), ids=SAMPLED.keys()
+)
 def test_sampled_margins_are_those_of_the_loop_built_again_from_its_definition(
-    maryland, controller, motor
+    maryland, controller, motor, at_nyquist
 ):
     """Each loop's gain, phase and delay margins and crossover from `margins` against the
     sampled loop built here without the code's `linear_loops`: `Robot.linearize`'s
@@ -228,7 +243,9 @@ def test_sampled_margins_are_those_of_the_loop_built_again_from_its_definition(
     against 1 kHz), a filter off by 2x or a period of delay by per cents. The delay margin is
     also what it says at whole periods: that many periods more in this loop alone leave
     the loop stable, one more destabilises it. And the continuous PID's margins are far
-    from these (a test on the continuous loop would not pass)."""
+    from these (a test on the continuous loop would not pass). Where L(-1) < 0 (``at_nyquist``)
+    the gain margin at Nyquist, -1 / L(-1), is among them once: a sweep that left out z = -1
+    would miss it, one that took it both as a crossing and as z = -1 would count it twice."""
     settings = RunSettings(Sequence([hold(POSE, 1.0)]), controller, motor)
     found = margins(maryland, settings, POSE).poses[0]
     plain = RunSettings(settings.trajectory, Controller(PAPER), motor)  # the continuous PID
@@ -237,9 +254,14 @@ def test_sampled_margins_are_those_of_the_loop_built_again_from_its_definition(
     period = plant.dt
     z = control.tf([1.0, 0.0], [1.0], period)
     for loop in range(3):
-        gains, phase, crossover, delay = _margins_by_hand(_broken_by_hand(plant, pid, loop), period)
+        L = _broken_by_hand(plant, pid, loop)
+        gains, phase, crossover, delay = _margins_by_hand(L, period)
         ours = found.loops[loop]
         assert ours.gain_margins == pytest.approx(gains, rel=1e-8)
+        nyquist = -1.0 / complex(L(math.pi / period)[0]).real  # the margin at z = -1 if > 0
+        assert (0.0 < nyquist < LARGEST_GAIN_MARGIN) == at_nyquist
+        if at_nyquist:  # once, not twice
+            assert sum(g == pytest.approx(nyquist, rel=1e-8) for g in ours.gain_margins) == 1
         assert ours.phase_margin_deg == pytest.approx(phase, rel=1e-8)
         assert ours.crossover_rad_s == pytest.approx(crossover, rel=1e-8)
         assert ours.delay_margin_s == pytest.approx(delay, rel=1e-8)
