@@ -9,10 +9,11 @@ under the speed limit, slowed by a random factor up to `SLOWEST_FACTOR`; and a f
 circle in a random one of the three coordinate planes, inside the box, at a random steady
 speed up to the limit. Lines reverse and change speed, circles hold one: together they
 separate inertia from gravity and the viscous torque from the Coulomb one. Where a piece
-does not start where the last ended, the trajectory's quintic transfer joins them.
-A candidate whose transfers leave the box or pass the speed limit is dropped (checked every
-`CHECK_STEP`); every other runs the closed loop with the robot and the controller given,
-and one the robot cannot reach, whose voltage saturates, or that diverges is dropped. The winner
+does not start where the last ended, the trajectory's quintic transfer joins them; a piece
+whose transfer would leave the box or pass the speed limit (checked every `CHECK_STEP`) is
+drawn again, so that every candidate keeps both. Each runs the closed loop with the robot
+and the controller given, and one the robot cannot reach, whose voltage saturates, or that
+diverges is dropped. The winner
 (`better`) has the lowest condition number of the Fisher information of the names (its
 correlation form, `.identification.run_information`) on the run's noise-free angles and
 states: what ``identify`` reports, and what makes the names separable. One name has a
@@ -49,6 +50,9 @@ CHECK_STEP = 1e-3
 START_HOLD = 0.5
 #: A line takes up to this factor of its fastest time (a random factor from 1).
 SLOWEST_FACTOR = 2.0
+#: Draws of a piece whose transfer breaks the box or the speed limit, before its candidate
+#: is given up.
+PIECE_TRIES = 20
 #: A line's shortest duration, s.
 SHORTEST_LINE = 0.2
 #: A circle's radius, m, and its speed as a fraction of the limit: drawn between these.
@@ -106,41 +110,56 @@ def sigma_of(settings: RunSettings) -> float:
 
 
 def candidate_tables(rng: np.random.Generator, duration: float,
-                     speed_limit: float) -> list[dict[str, Any]]:  # fmt: skip
+                     speed_limit: float) -> list[dict[str, Any]] | None:  # fmt: skip
     """One random candidate's ``[[segment]]`` tables: pieces are added until the
-    trajectory, the transfers between them counted, lasts ``duration`` seconds or more."""
+    trajectory, the transfers between them counted, lasts ``duration`` seconds or more; a
+    piece whose transfer would leave the box or pass ``speed_limit`` is drawn again, up to
+    `PIECE_TRIES` times (None: a candidate that found none)."""
     low, high = np.array(WAYPOINT_BOX).T
     here = (low + high) / 2
     tables: list[dict[str, Any]] = [
         {"type": "hold", "point": here.tolist(), "duration": START_HOLD}
     ]
-    while trajectory_from_tables(tables, "candidate").duration < duration:
-        if rng.random() < 0.5:
-            point = np.asarray(rng.uniform(low, high))
-            fastest = QUINTIC_PEAK * float(np.linalg.norm(point - here)) / speed_limit
-            time = max(fastest, SHORTEST_LINE) * float(rng.uniform(1.0, SLOWEST_FACTOR))
-            tables.append({"type": "line", "start": here.tolist(), "end": point.tolist(),
-                           "duration": time})  # fmt: skip
-            here = point
+    length = START_HOLD
+    while length < duration:
+        for _ in range(PIECE_TRIES):  # a piece whose transfer breaks a limit is drawn again
+            piece, end = _piece(rng, here, low, high, speed_limit)
+            trajectory = trajectory_from_tables([*tables, piece], "candidate")
+            if keeps_its_limits(trajectory, speed_limit, since=length):
+                break
         else:
-            u, v = (np.array(axis) for axis in _PLANES[rng.integers(len(_PLANES))])
-            radius = float(rng.uniform(*CIRCLE_RADII))
-            inner = np.abs(u) * radius + np.abs(v) * radius
-            center = np.asarray(rng.uniform(low + inner, high - inner))
-            speed = float(rng.uniform(*CIRCLE_SPEEDS)) * speed_limit
-            time = 2 * math.pi * radius / speed
-            tables.append({"type": "circle", "center": center.tolist(), "radius": radius,
-                           "u": u.tolist(), "v": v.tolist(), "angular_velocity": speed / radius,
-                           "duration": time})  # fmt: skip
-            here = center + radius * u  # where it starts and ends (phase 0)
+            return None
+        tables.append(piece)
+        here, length = end, trajectory.duration
     return tables
 
 
-def keeps_its_limits(trajectory: Segments, speed_limit: float) -> bool:
+def _piece(rng: np.random.Generator, here: np.ndarray, low: np.ndarray, high: np.ndarray,
+           speed_limit: float) -> tuple[dict[str, Any], np.ndarray]:  # fmt: skip
+    """A random piece's ``[[segment]]`` table from ``here``, and where the piece ends: a
+    line to a waypoint in the box (``low``, ``high``), or a circle."""
+    if rng.random() < 0.5:
+        point = np.asarray(rng.uniform(low, high))
+        fastest = QUINTIC_PEAK * float(np.linalg.norm(point - here)) / speed_limit
+        time = max(fastest, SHORTEST_LINE) * float(rng.uniform(1.0, SLOWEST_FACTOR))
+        line = {"type": "line", "start": here.tolist(), "end": point.tolist(), "duration": time}
+        return line, point
+    u, v = (np.array(axis) for axis in _PLANES[rng.integers(len(_PLANES))])
+    radius = float(rng.uniform(*CIRCLE_RADII))
+    inner = np.abs(u) * radius + np.abs(v) * radius
+    center = np.asarray(rng.uniform(low + inner, high - inner))
+    speed = float(rng.uniform(*CIRCLE_SPEEDS)) * speed_limit
+    circle = {"type": "circle", "center": center.tolist(), "radius": radius, "u": u.tolist(),
+              "v": v.tolist(), "angular_velocity": speed / radius,
+              "duration": 2 * math.pi * radius / speed}  # fmt: skip
+    return circle, center + radius * u  # where it starts and ends (phase 0)
+
+
+def keeps_its_limits(trajectory: Segments, speed_limit: float, since: float = 0.0) -> bool:
     """Whether ``trajectory``, transfers included, stays within `WAYPOINT_BOX` and under
-    ``speed_limit`` (m/s) at every `CHECK_STEP` (the pieces keep both by construction; the
-    quintic transfers that join them need not)."""
-    t = np.arange(0.0, trajectory.duration + CHECK_STEP, CHECK_STEP)
+    ``speed_limit`` (m/s) at every `CHECK_STEP` from ``since`` (s) on (the pieces keep both
+    by construction; the quintic transfers that join them need not)."""
+    t = np.arange(since, trajectory.duration + CHECK_STEP, CHECK_STEP)
     p, p_dot, _ = trajectory.evaluate(t)
     low, high = np.array(WAYPOINT_BOX).T
     inside = bool(((p >= low - 1e-12) & (p <= high + 1e-12)).all())
@@ -201,10 +220,10 @@ def excite(
     dropped = 0
     for _ in range(candidates):
         tables = candidate_tables(rng, duration, speed_limit)
-        trajectory = trajectory_from_tables(tables, "excitation")
-        if not keeps_its_limits(trajectory, speed_limit):
+        if tables is None:
             dropped += 1
             continue
+        trajectory = trajectory_from_tables(tables, "excitation")
         run = dataclasses.replace(settings, trajectory=trajectory, duration=None)
         try:
             result = simulate(robot, run)

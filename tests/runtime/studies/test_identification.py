@@ -27,9 +27,13 @@ from maryland import (
     simulate,
 )
 from maryland.runtime.model.params import Friction
-from maryland.runtime.sim.setup.trajectory import load_trajectory
+from maryland.runtime.sim.setup.trajectory import load_trajectory, trajectory_from_tables
 from maryland.runtime.studies import identification
-from maryland.runtime.studies.excitation import DEFAULT_SPEED_LIMIT, WAYPOINT_BOX
+from maryland.runtime.studies.excitation import (
+    DEFAULT_SPEED_LIMIT,
+    WAYPOINT_BOX,
+    candidate_tables,
+)
 from maryland.runtime.studies.identification import _entries_of, run_information
 from maryland.runtime.studies.run_log import RunLog, read_log
 
@@ -314,6 +318,24 @@ def test_the_excitation_keeps_its_limits_and_is_scored_as_it_prints(tmp_path):
     low, high = np.array(WAYPOINT_BOX).T
     assert ((p >= low - 1e-12) & (p <= high + 1e-12)).all()
     assert np.linalg.norm(p_dot, axis=1).max() <= DEFAULT_SPEED_LIMIT * (1 + 1e-6)
+
+
+def test_excitation_candidates_keep_the_box_and_the_speed_limit_as_drawn():
+    """The candidates come out within `WAYPOINT_BOX` and the speed limit at every 0.1 ms,
+    their transfers included (each piece whose transfer breaks one is drawn again): before,
+    the search drew pieces blind and dropped the candidates that broke them afterwards, 35 of
+    48 at 10 s. At most one of 12 gives up (no piece found)."""
+    rng = np.random.default_rng(5)
+    low, high = np.array(WAYPOINT_BOX).T
+    drawn = [candidate_tables(rng, 10.0, DEFAULT_SPEED_LIMIT) for _ in range(12)]
+    kept = [tables for tables in drawn if tables is not None]
+    assert len(kept) >= 11
+    for tables in kept:
+        trajectory = trajectory_from_tables(tables, "candidate")
+        assert trajectory.duration >= 10.0
+        p, p_dot, _ = trajectory.evaluate(np.arange(0.0, trajectory.duration, 1e-4))
+        assert ((p >= low - 1e-12) & (p <= high + 1e-12)).all()
+        assert np.linalg.norm(p_dot, axis=1).max() <= DEFAULT_SPEED_LIMIT * (1 + 1e-6)
 
 
 def test_cli_excite_refuses_a_bad_speed_and_an_unknown_name(tmp_path):
