@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:64d0bc28aef7c022add134f18571a78403c91d2847abc83927267d49dd5ff865
+ * Input hash: sha256:762c4da86a5538f80e5e008d21aa5d790f40f0dd4a6c8b0c5cbda01f3a949422
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3371 instructions

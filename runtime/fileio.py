@@ -1,7 +1,7 @@
 """Atomic file writes (a reader sees the old file or the new one, never half of one), the
 check that an output folder can be written before any work is done, the records that mark
-a folder as one run's or one sweep's, strict JSON (`json_bytes`) and the reading of a
-user's TOML file (`read_toml`)."""
+a folder as one run's or one sweep's, strict JSON (`json_bytes`), a TOML string
+(`toml_string`) and the reading of a user's TOML file (`read_toml`)."""
 
 from __future__ import annotations
 
@@ -30,6 +30,12 @@ SWEEP_RECORD = "sweep.json"
 EXPORT_RECORD = "export.json"
 #: How the JSON files write a float that JSON has no number for.
 JSON_NON_FINITE = {"inf": "inf", "-inf": "-inf", "nan": None}
+
+
+def toml_string(text: str) -> str:
+    """``text`` as a TOML basic string, quotes, backslashes and control characters escaped
+    (JSON's escapes are TOML's)."""
+    return json.dumps(text)
 
 
 def read_toml(path: Path, what: str) -> dict[str, Any]:

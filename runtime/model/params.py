@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import MissingDynamicsError, ParameterError
-from ..fileio import read_toml
+from ..fileio import read_toml, toml_string
 from . import presets
 
 #: The entries of the joint friction law, each per joint, with their units and bounds
@@ -483,7 +483,7 @@ class Params:
 
     def to_toml(self) -> str:
         """This parameter set in the documented TOML format."""
-        lines = [f'name = "{self.name}"', "", "[geometry]  # m, deg"]
+        lines = [f"name = {toml_string(self.name)}", "", "[geometry]  # m, deg"]
         lines += [f"{key} = {_toml_value(getattr(self, key))}" for key in LENGTH_KEYS]
         # 12 significant digits: degrees -> rad -> degrees is not exact in binary.
         phi_deg = ", ".join(f"{math.degrees(x):.12g}" for x in self.phi)

@@ -57,7 +57,7 @@ import numpy as np
 from numpy.polynomial import polynomial
 
 from ...errors import InputError, ParameterError
-from ...fileio import read_toml
+from ...fileio import read_toml, toml_string
 from .paths import BlendedPath, TimedPath
 
 Motion = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, p_dot, p_ddot, each (N, 3)
@@ -526,7 +526,7 @@ def _segment_from_table(index: int, table: dict[str, Any]) -> Segment:
 
 def _toml_value(value: Any) -> str:
     if isinstance(value, str):
-        return f'"{value}"'
+        return toml_string(value)
     if isinstance(value, list | tuple | np.ndarray):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     return repr(float(value))

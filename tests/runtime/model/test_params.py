@@ -126,6 +126,9 @@ def test_toml_round_trip(tmp_path, maryland_params):
     loaded = Params.from_toml(path)
     assert loaded.vector() == pytest.approx(maryland_params.vector(), abs=1e-14)
     assert loaded.name == "maryland"
+    quoted = maryland_params.replace(name='rig "B", C:\\cal\tv2')  # quotes, backslash, tab
+    path.write_text(quoted.to_toml())
+    assert Params.from_toml(path).name == quoted.name
 
 
 def test_unknown_preset_lists_the_valid_ones():

@@ -17,6 +17,7 @@ from maryland.runtime.sim.setup.trajectory import (
     paper_trajectory,
     quintic_transfer,
     trajectory_from_toml,
+    trajectory_toml,
 )
 
 
@@ -125,6 +126,17 @@ def test_sequence_inserts_transfers_only_where_needed():
     c = hold([0.02, 0, 0.3], 1.0)
     sequence = Sequence([a, b, c], transfer_duration=0.5)
     assert [s.duration for s in sequence.segments] == [1.0, 2.0, 0.5, 1.0]
+
+
+def test_a_written_trajectory_file_reads_back_whatever_its_name(tmp_path):
+    """`trajectory_toml` escapes its strings: a name with quotes, a backslash and a tab
+    reads back as it was (before, the file was not TOML)."""
+    name = 'run "B", C:\\logs\t2'
+    tables = [{"type": "line", "start": [0.0, 0.0, 0.3], "end": [0.04, 0.0, 0.3], "duration": 1.0}]
+    path = tmp_path / "written.toml"
+    path.write_text(trajectory_toml(tables, name, 0.5))
+    loaded = trajectory_from_toml(path)
+    assert loaded.name == name and loaded.transfer_duration == 0.5
 
 
 def test_toml_round_trip(tmp_path):
