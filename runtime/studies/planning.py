@@ -128,9 +128,11 @@ class PlanLimits:
         units = {"voltage": "V", "speed": "m/s", "acceleration": "m/s^2"}
         for name, unit in units.items():
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and value > 0 and not math.isnan(value)):
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (number and value > 0 and not math.isnan(value)):
                 raise ParameterError(f"{name} limit = {value!r} {unit} must be > 0 (inf: none)")
-        if not (isinstance(self.margin, int | float) and 0 <= self.margin < 1):
+        margin = self.margin
+        if isinstance(margin, bool) or not (isinstance(margin, int | float) and 0 <= margin < 1):
             raise ParameterError(
                 f"margin = {self.margin!r}: the fraction of the voltage held back is in [0, 1)"
             )
@@ -459,7 +461,7 @@ class Plan:
 
 def check_points(points: int) -> None:
     """Refuse a grid of fewer than `MIN_POINTS` points."""
-    if not (isinstance(points, int) and points >= MIN_POINTS):
+    if isinstance(points, bool) or not (isinstance(points, int) and points >= MIN_POINTS):
         raise ParameterError(
             f"points = {points!r}: a plan's grid needs a whole number >= {MIN_POINTS}"
         )

@@ -94,7 +94,7 @@ class BlendedPath:
                 "path's legs need a length"
             )
         r = self.blend_radius
-        if not (isinstance(r, int | float) and math.isfinite(r) and r >= 0):
+        if isinstance(r, bool) or not (isinstance(r, int | float) and math.isfinite(r) and r >= 0):
             raise ParameterError(f"blend_radius = {r!r} m must be finite and >= 0 (0: stop)")
         object.__setattr__(self, "waypoints", points)
         directions = legs / lengths[:, None]

@@ -217,6 +217,20 @@ def test_a_speed_limit_above_the_planners_cap_is_refused(robot):
         plan(robot, line_path(START, END), PlanLimits(voltage=VOLTAGE, speed=50.0))
 
 
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [(lambda: PlanLimits(voltage=True), r"voltage limit = True V must be > 0"),
+     (lambda: PlanLimits(voltage=24.0, margin=True), r"margin = True: the fraction"),
+     (lambda: BlendedPath(np.array([START, END, [0.0, 0.05, 0.3]]), True),
+      r"blend_radius = True m must be finite")],
+    ids=["voltage", "margin", "blend-radius"],
+)  # fmt: skip
+def test_a_truth_value_is_no_limit_or_radius(make, message):
+    """True is an int to Python, so it passed for 1 V, a margin of 1 or a 1 m radius."""
+    with pytest.raises(ParameterError, match=message):
+        make()
+
+
 def test_a_timed_path_must_stop_at_its_paths_corners():
     """A ``path`` segment whose timing runs through an unrounded corner at speed is
     refused (it would turn the platform's velocity at once)."""
