@@ -1,17 +1,19 @@
 """Tuning for the worst case of an uncertainty design (runtime/studies/uncertainty.py,
 ``tune --uncertainty FILE``): a candidate's score is its worst variant's, as each variant
-run alone gives it; its limits hold on every variant; a file that varies what the tuner
-chooses, or that is not an uncertainty, is refused in one line."""
+run alone gives it; its limits hold on every variant; its winner beats the nominal search's
+on the worst variant, each run alone; a file that varies what the tuner chooses, or that is
+not an uncertainty, is refused in one line."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
 
 from helpers import run_cli
-from maryland import ParameterError, RunSpec, simulate
+from maryland import DivergenceError, ParameterError, RunSpec, simulate
 from maryland.runtime.sim.execution.noise import variant_seeds
 from maryland.runtime.studies.gain_descent import descend_gains
 from maryland.runtime.studies.tuning_constraints import TuningConstraints, least_margins
@@ -129,3 +131,61 @@ def test_cli_a_bad_uncertainty_file_is_one_line_naming_it(tmp_path):
         "varies the robot and the run (masses, friction, K_m, delay_samples, ...)"
     )
     assert not (tmp_path / "out").exists()
+
+
+#: Where the worst case changes the winner: the real run over 1 s, and variants a stiff design
+#: loses on, the loop's delay (the real controller's one sample, or three) with the payload
+#: at either end of its tolerance. Without the delay (payload and K_m alone) the stiffest
+#: gains track best on every variant and both searches pick them; a disk-margin limit on
+#: every variant only makes the worst-case winner track worse.
+DELAYS, PAYLOADS = (1, 3), (0.35, 0.55)
+DELAYED = {
+    "design": {"kind": "grid"},
+    "factor": [
+        {"name": "delay_samples", "values": list(DELAYS)},
+        {"name": "m_p", "values": list(PAYLOADS)},
+    ],
+}
+#: The worst-case winner's worst variant is at most this fraction of the nominal winner's
+#: (3.3e-3 and 2.4e-2 rad: a seventh); the nominal winner's error on the nominal robot at
+#: most this fraction of the worst-case winner's there (9.4e-4 and 2.9e-3 rad: a third).
+WORST_CASE_MARGIN, NOMINAL_MARGIN = 1 / 3, 1 / 2
+
+
+def _score_alone(params, gains, delay_samples=1, m_p=None):
+    """The worst limb's RMS joint error, rad, of one run alone (inf if it diverges): the
+    variant made here from the run's options and the parameters, scored from its own
+    metrics (not the tuner's variants or its score)."""
+    options = {**REAL, "duration": 1.0, "delay_samples": delay_samples,
+               "gains": tuple(gains.as_array().tolist())}  # fmt: skip
+    if m_p is not None:
+        params = dataclasses.replace(params, m_p=m_p)
+    run = RunSpec(**options).resolve(params)
+    try:
+        return max(simulate(run.robot, run.settings).metrics.rms_error_rad)
+    except DivergenceError:
+        return math.inf
+
+
+def test_the_worst_case_winner_beats_the_nominal_one_on_its_worst_variant():
+    """The nominal search picks the stiffest tracking on the nominal robot, which rings with
+    three samples of delay; the worst-case search gives up nominal tracking for a design
+    that holds on every variant. Each winner is then run on every variant alone."""
+    short = RunSpec(**{**REAL, "duration": 1.0}).resolve()
+    params = short.robot.params
+    uncertainty = Uncertainty.from_mapping(DELAYED, short.robot, short.settings)
+    assert len(uncertainty) == len(DELAYS) * len(PAYLOADS)
+    search = {"candidates": 24, "rounds": 2}
+    winners = {
+        "nominal": search_weights(params, short.settings, **search).best.gains,
+        "worst case": search_weights(
+            params, short.settings, uncertainty=uncertainty, **search
+        ).best.gains,
+    }
+    worst = {
+        name: max(_score_alone(params, gains, d, m) for d in DELAYS for m in PAYLOADS)
+        for name, gains in winners.items()
+    }
+    nominal = {name: _score_alone(params, gains) for name, gains in winners.items()}
+    assert worst["worst case"] <= WORST_CASE_MARGIN * worst["nominal"], (winners, worst)
+    assert nominal["nominal"] <= NOMINAL_MARGIN * nominal["worst case"], (winners, nominal)
