@@ -85,11 +85,22 @@ typedef char own_double_is_64_bits_[sizeof(T) == 8 ? 1 : -1]; /* the bit tricks 
  * OWN_CHOOSE_(m, a, b). tests/derive/test_own_maths.py measures their error against
  * long double over the ranges it samples: exp, sin and cos within 1 ulp, atan2 1.5. */
 
+#ifndef OWN_INLINE_ /* inlined wherever they are called, so that they take their caller's
+ * contraction (none in an exact step): GCC calls rather than inlines them where a step
+ * grows past its limits (8 lanes split on AVX2, the scalar build without libmvec), and a
+ * called copy takes the file's -ffp-contract=fast */
+#if defined(__GNUC__)
+#define OWN_INLINE_ __attribute__((always_inline))
+#else
+#define OWN_INLINE_
+#endif
+#endif
+
 /* exp(a) = 2^k exp(r), k the integer nearest a / ln 2 (the 1.5 * 2^52 shift rounds it),
  * r = a - k ln 2 with ln 2 in two parts (k ln2_hi exact): |r| <= 0.35, exp(r) to r^13.
  * 0 for every a < -708 (results below 3.3e-308, the smallest normal ones included), +inf
  * above 709.78, NaN for NaN. The friction's arguments are within +-40. */
-static inline T exp_own_(T a) {
+OWN_INLINE_ static inline T exp_own_(T a) {
   const T shifted = a * SPLAT(0x1.71547652b82fep+0) + SPLAT(0x1.8p52);
   const T k = shifted - SPLAT(0x1.8p52);
   const T high = a - k * SPLAT(0x1.62e42feep-1), low = k * SPLAT(0x1.a39ef35793c76p-33);
@@ -128,7 +139,7 @@ static inline T exp_own_(T a) {
   }
 
 /* sin and cos of y0 + y1, |y0| <= pi/4 (fdlibm's kernels). */
-static inline T sin_kernel_(T x, T y) {
+OWN_INLINE_ static inline T sin_kernel_(T x, T y) {
   const T z = x * x, v = z * x;
   const T r = FMA(z, FMA(z, FMA(z, FMA(z, SPLAT(1.58969099521155010221e-10),
                                          SPLAT(-2.50507602534068634195e-08)),
@@ -137,7 +148,7 @@ static inline T sin_kernel_(T x, T y) {
                  SPLAT(8.33333333332248946124e-03));
   return x - ((z * (SPLAT(0.5) * y - v * r) - y) - v * SPLAT(-1.66666666666666324348e-01));
 }
-static inline T cos_kernel_(T x, T y) {
+OWN_INLINE_ static inline T cos_kernel_(T x, T y) {
   const T z = x * x, w = z * z;
   const T r = z * FMA(z, FMA(z, SPLAT(2.48015872894767294178e-05),
                               SPLAT(-1.38888888888741095749e-03)),
@@ -151,14 +162,14 @@ static inline T cos_kernel_(T x, T y) {
 /* The quadrant n mod 4 picks +-sin or +-cos of the remainder. Arguments past 2^20 are
  * wrong (the reduction's parts run out; NaN past 1e300); the robot's angles are a few
  * radians. */
-static inline T sin_own_(T a) {
+OWN_INLINE_ static inline T sin_own_(T a) {
   OWN_REDUCE_(a, shifted, y0, y1)
   const U_ quadrant = own_bits_(shifted) & 3u;
   const T s = sin_kernel_(y0, y1), c = cos_kernel_(y0, y1);
   const T value = OWN_CHOOSE_((quadrant & 1u) != 0u, c, s);
   return OWN_CHOOSE_((quadrant & 2u) != 0u, -value, value);
 }
-static inline T cos_own_(T a) {
+OWN_INLINE_ static inline T cos_own_(T a) {
   OWN_REDUCE_(a, shifted, y0, y1)
   const U_ quadrant = own_bits_(shifted) & 3u;
   const T s = sin_kernel_(y0, y1), c = cos_kernel_(y0, y1);
@@ -171,7 +182,7 @@ static inline T cos_own_(T a) {
  * division, (alpha, beta) = (1, 0), (2, 1), (1, 1), (2, 3), (0, 1) for c = 0, 1/2, 1, 3/2,
  * infinity; then pi minus it for x < 0 and y's sign. atan2(+-0, +-0) as C's; an argument
  * past 5e307 (3 |x| overflows) or infinite gives NaN (a run has diverged by then). */
-static inline T atan2_own_(T y, T x) {
+OWN_INLINE_ static inline T atan2_own_(T y, T x) {
   const U_ sign = own_bits_(-SPLAT(0.0)); /* (not SPLAT(-0.0): a vector's is 0 + -0 = +0) */
   const T a = own_double_(own_bits_(y) & ~sign), b = own_double_(own_bits_(x) & ~sign);
   const T zero = SPLAT(0.0), one = SPLAT(1.0), two = SPLAT(2.0);
@@ -291,11 +302,22 @@ static inline T4_ select4_(U4_ m, T4_ a, T4_ b) { return (T4_)((m & (U4_)a) | (~
  * OWN_CHOOSE_(m, a, b). tests/derive/test_own_maths.py measures their error against
  * long double over the ranges it samples: exp, sin and cos within 1 ulp, atan2 1.5. */
 
+#ifndef OWN_INLINE_ /* inlined wherever they are called, so that they take their caller's
+ * contraction (none in an exact step): GCC calls rather than inlines them where a step
+ * grows past its limits (8 lanes split on AVX2, the scalar build without libmvec), and a
+ * called copy takes the file's -ffp-contract=fast */
+#if defined(__GNUC__)
+#define OWN_INLINE_ __attribute__((always_inline))
+#else
+#define OWN_INLINE_
+#endif
+#endif
+
 /* exp(a) = 2^k exp(r), k the integer nearest a / ln 2 (the 1.5 * 2^52 shift rounds it),
  * r = a - k ln 2 with ln 2 in two parts (k ln2_hi exact): |r| <= 0.35, exp(r) to r^13.
  * 0 for every a < -708 (results below 3.3e-308, the smallest normal ones included), +inf
  * above 709.78, NaN for NaN. The friction's arguments are within +-40. */
-static inline T exp_own4_(T a) {
+OWN_INLINE_ static inline T exp_own4_(T a) {
   const T shifted = a * SPLAT(0x1.71547652b82fep+0) + SPLAT(0x1.8p52);
   const T k = shifted - SPLAT(0x1.8p52);
   const T high = a - k * SPLAT(0x1.62e42feep-1), low = k * SPLAT(0x1.a39ef35793c76p-33);
@@ -334,7 +356,7 @@ static inline T exp_own4_(T a) {
   }
 
 /* sin and cos of y0 + y1, |y0| <= pi/4 (fdlibm's kernels). */
-static inline T sin_kernel4_(T x, T y) {
+OWN_INLINE_ static inline T sin_kernel4_(T x, T y) {
   const T z = x * x, v = z * x;
   const T r = FMA(z, FMA(z, FMA(z, FMA(z, SPLAT(1.58969099521155010221e-10),
                                          SPLAT(-2.50507602534068634195e-08)),
@@ -343,7 +365,7 @@ static inline T sin_kernel4_(T x, T y) {
                  SPLAT(8.33333333332248946124e-03));
   return x - ((z * (SPLAT(0.5) * y - v * r) - y) - v * SPLAT(-1.66666666666666324348e-01));
 }
-static inline T cos_kernel4_(T x, T y) {
+OWN_INLINE_ static inline T cos_kernel4_(T x, T y) {
   const T z = x * x, w = z * z;
   const T r = z * FMA(z, FMA(z, SPLAT(2.48015872894767294178e-05),
                               SPLAT(-1.38888888888741095749e-03)),
@@ -357,14 +379,14 @@ static inline T cos_kernel4_(T x, T y) {
 /* The quadrant n mod 4 picks +-sin or +-cos of the remainder. Arguments past 2^20 are
  * wrong (the reduction's parts run out; NaN past 1e300); the robot's angles are a few
  * radians. */
-static inline T sin_own4_(T a) {
+OWN_INLINE_ static inline T sin_own4_(T a) {
   OWN_REDUCE4_(a, shifted, y0, y1)
   const U_ quadrant = own_bits_(shifted) & 3u;
   const T s = sin_kernel4_(y0, y1), c = cos_kernel4_(y0, y1);
   const T value = OWN_CHOOSE_((quadrant & 1u) != 0u, c, s);
   return OWN_CHOOSE_((quadrant & 2u) != 0u, -value, value);
 }
-static inline T cos_own4_(T a) {
+OWN_INLINE_ static inline T cos_own4_(T a) {
   OWN_REDUCE4_(a, shifted, y0, y1)
   const U_ quadrant = own_bits_(shifted) & 3u;
   const T s = sin_kernel4_(y0, y1), c = cos_kernel4_(y0, y1);
@@ -377,7 +399,7 @@ static inline T cos_own4_(T a) {
  * division, (alpha, beta) = (1, 0), (2, 1), (1, 1), (2, 3), (0, 1) for c = 0, 1/2, 1, 3/2,
  * infinity; then pi minus it for x < 0 and y's sign. atan2(+-0, +-0) as C's; an argument
  * past 5e307 (3 |x| overflows) or infinite gives NaN (a run has diverged by then). */
-static inline T atan2_own4_(T y, T x) {
+OWN_INLINE_ static inline T atan2_own4_(T y, T x) {
   const U_ sign = own_bits_(-SPLAT(0.0)); /* (not SPLAT(-0.0): a vector's is 0 + -0 = +0) */
   const T a = own_double_(own_bits_(y) & ~sign), b = own_double_(own_bits_(x) & ~sign);
   const T zero = SPLAT(0.0), one = SPLAT(1.0), two = SPLAT(2.0);
@@ -559,11 +581,22 @@ static inline T fma_(T a, T b, T c) {
  * OWN_CHOOSE_(m, a, b). tests/derive/test_own_maths.py measures their error against
  * long double over the ranges it samples: exp, sin and cos within 1 ulp, atan2 1.5. */
 
+#ifndef OWN_INLINE_ /* inlined wherever they are called, so that they take their caller's
+ * contraction (none in an exact step): GCC calls rather than inlines them where a step
+ * grows past its limits (8 lanes split on AVX2, the scalar build without libmvec), and a
+ * called copy takes the file's -ffp-contract=fast */
+#if defined(__GNUC__)
+#define OWN_INLINE_ __attribute__((always_inline))
+#else
+#define OWN_INLINE_
+#endif
+#endif
+
 /* exp(a) = 2^k exp(r), k the integer nearest a / ln 2 (the 1.5 * 2^52 shift rounds it),
  * r = a - k ln 2 with ln 2 in two parts (k ln2_hi exact): |r| <= 0.35, exp(r) to r^13.
  * 0 for every a < -708 (results below 3.3e-308, the smallest normal ones included), +inf
  * above 709.78, NaN for NaN. The friction's arguments are within +-40. */
-static inline T exp_own_(T a) {
+OWN_INLINE_ static inline T exp_own_(T a) {
   const T shifted = a * SPLAT(0x1.71547652b82fep+0) + SPLAT(0x1.8p52);
   const T k = shifted - SPLAT(0x1.8p52);
   const T high = a - k * SPLAT(0x1.62e42feep-1), low = k * SPLAT(0x1.a39ef35793c76p-33);
@@ -602,7 +635,7 @@ static inline T exp_own_(T a) {
   }
 
 /* sin and cos of y0 + y1, |y0| <= pi/4 (fdlibm's kernels). */
-static inline T sin_kernel_(T x, T y) {
+OWN_INLINE_ static inline T sin_kernel_(T x, T y) {
   const T z = x * x, v = z * x;
   const T r = FMA(z, FMA(z, FMA(z, FMA(z, SPLAT(1.58969099521155010221e-10),
                                          SPLAT(-2.50507602534068634195e-08)),
@@ -611,7 +644,7 @@ static inline T sin_kernel_(T x, T y) {
                  SPLAT(8.33333333332248946124e-03));
   return x - ((z * (SPLAT(0.5) * y - v * r) - y) - v * SPLAT(-1.66666666666666324348e-01));
 }
-static inline T cos_kernel_(T x, T y) {
+OWN_INLINE_ static inline T cos_kernel_(T x, T y) {
   const T z = x * x, w = z * z;
   const T r = z * FMA(z, FMA(z, SPLAT(2.48015872894767294178e-05),
                               SPLAT(-1.38888888888741095749e-03)),
@@ -625,14 +658,14 @@ static inline T cos_kernel_(T x, T y) {
 /* The quadrant n mod 4 picks +-sin or +-cos of the remainder. Arguments past 2^20 are
  * wrong (the reduction's parts run out; NaN past 1e300); the robot's angles are a few
  * radians. */
-static inline T sin_own_(T a) {
+OWN_INLINE_ static inline T sin_own_(T a) {
   OWN_REDUCE_(a, shifted, y0, y1)
   const U_ quadrant = own_bits_(shifted) & 3u;
   const T s = sin_kernel_(y0, y1), c = cos_kernel_(y0, y1);
   const T value = OWN_CHOOSE_((quadrant & 1u) != 0u, c, s);
   return OWN_CHOOSE_((quadrant & 2u) != 0u, -value, value);
 }
-static inline T cos_own_(T a) {
+OWN_INLINE_ static inline T cos_own_(T a) {
   OWN_REDUCE_(a, shifted, y0, y1)
   const U_ quadrant = own_bits_(shifted) & 3u;
   const T s = sin_kernel_(y0, y1), c = cos_kernel_(y0, y1);
@@ -645,7 +678,7 @@ static inline T cos_own_(T a) {
  * division, (alpha, beta) = (1, 0), (2, 1), (1, 1), (2, 3), (0, 1) for c = 0, 1/2, 1, 3/2,
  * infinity; then pi minus it for x < 0 and y's sign. atan2(+-0, +-0) as C's; an argument
  * past 5e307 (3 |x| overflows) or infinite gives NaN (a run has diverged by then). */
-static inline T atan2_own_(T y, T x) {
+OWN_INLINE_ static inline T atan2_own_(T y, T x) {
   const U_ sign = own_bits_(-SPLAT(0.0)); /* (not SPLAT(-0.0): a vector's is 0 + -0 = +0) */
   const T a = own_double_(own_bits_(y) & ~sign), b = own_double_(own_bits_(x) & ~sign);
   const T zero = SPLAT(0.0), one = SPLAT(1.0), two = SPLAT(2.0);

@@ -6,7 +6,9 @@ them (friction's exponents within +-40, angles within a few radians) and far pas
 exp within 1 ulp, sin and cos within 1 ulp, atan2 within 1.5 ulp. The special values
 as C's (signed zeros, NaN, overflow). And the reason they exist: the scalar text (the
 C export's and the one-lane build's) and the 2-, 4- and 8-lane builds (GCC vectors,
-without instruction-set flags and with this CPU's) compute the same bits.
+without instruction-set flags; 4 and 8 lanes for x86-64-v3, the 8 split into 256-bit
+halves as an AVX2 CPU runs them, on any CPU that has it; 8 for x86-64-v4 where the CPU
+has AVX-512) compute the same bits.
 """
 
 from __future__ import annotations
@@ -103,8 +105,8 @@ def test_special_values_as_c_gives_them(scalar):
 def _lane_builds():
     levels = cpu_levels()
     builds = [(lanes, ()) for lanes in (2, 4, 8)]
-    if "x86-64-v3" in levels:
-        builds += [(4, ("-march=x86-64-v3", "-ffp-contract=off"))]
+    if "x86-64-v3" in levels:  # (8 lanes: GCC splits them into 256-bit halves, AVX-512 or not)
+        builds += [(lanes, ("-march=x86-64-v3", "-ffp-contract=off")) for lanes in (4, 8)]
     if "x86-64-v4" in levels:
         builds += [(8, ("-march=x86-64-v4", "-mprefer-vector-width=512", "-ffp-contract=off"))]
     return builds

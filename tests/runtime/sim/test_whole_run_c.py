@@ -29,7 +29,17 @@ import textwrap
 import numpy as np
 import pytest
 
-from maryland import Controller, Robot, RunSettings, Sampling, paper_gains, paper_trajectory
+from helpers import short_trajectory
+from maryland import (
+    Controller,
+    PIDGains,
+    Robot,
+    RunSettings,
+    Sampling,
+    paper_gains,
+    paper_trajectory,
+)
+from maryland.runtime.loop.structure import needs_general
 from maryland.runtime.model.manifest import load_manifest
 from maryland.runtime.model.params import MASS_NAMES, PARAM_NAMES, Friction
 from maryland.runtime.sim.execution import executor, whole_run_c
@@ -164,6 +174,83 @@ def test_lanes_do_not_disturb_each_other(case):
         single = execute(alone, traces=False)
         assert np.array_equal(single.metrics[0], together.metrics[run], equal_nan=True)
         assert single.failures[0] == together.failures[run]
+
+
+@pytest.fixture(scope="module")
+def split_and_scalar():
+    """The 8-lane build for x86-64-v3 (an AVX2 CPU's W = 8: GCC splits the vectors into
+    256-bit halves, libm lane by lane), built on every CPU with AVX2, AVX-512 ones too,
+    and the scalar build (libmvec's packed calls). On an AVX2 CPU the first is BUILDS'
+    W8-libm, from the cache."""
+    if "x86-64-v3" not in LEVELS:
+        pytest.skip("this CPU has no AVX2: no x86-64-v3 build")
+    manifest = load_manifest()
+    split = whole_run_c._compile(manifest, 8, False, level="x86-64-v3")
+    return split, whole_run_c._compile(manifest, 1, True)
+
+
+def _eleven(robot, controller, seeds=None, **overrides):
+    """Eleven runs of the short trajectory (a group of 8 lanes, then one of 3 and 5 spare),
+    the masses varied; the sixth, too stiff, diverges at once amid its group."""
+    settings = RunSettings(short_trajectory(), controller, seed=5)
+    count = 11
+    params = np.tile(robot.params.vector(), (count, 1))
+    masses = [PARAM_NAMES.index(name) for name in MASS_NAMES]
+    params[:, masses] *= np.random.default_rng(5).uniform(0.8, 1.2, size=(count, 4))
+    gains = np.tile(controller.gains.as_array(), (count, 1))
+    gains[5] = (1e4, 1e5, 1e4)
+    overrides |= dict(zip(("K_i", "K_p", "K_d"), gains.T, strict=True))
+    reference = reference_inputs(robot, settings)
+    return prepare_batch(
+        [reference], np.zeros(count, dtype=int), params, settings, overrides, seeds=seeds
+    )
+
+
+@pytest.mark.parametrize("step", ["exact", "ideal"])
+def test_the_split_8_lane_build_gives_the_scalar_builds_numbers(split_and_scalar, maryland, step):
+    """The 8 lanes as an AVX2 CPU runs them (lane arrays, masks, each lane's noise drawn 16
+    samples at a time, two groups of lanes on two threads) against the scalar build, each
+    run alone. The exact step (friction, an encoder, noise of four seeds and one quiet
+    run, a delay): every trace and metric bit for bit. The ideal one (libm's sin, cos and
+    atan2 against libmvec's): test_every_build_matches_casadi's smooth case, 1e-12."""
+    split, scalar = split_and_scalar
+    gains = PIDGains(10.0, 16.78, 3.0)
+    if step == "exact":
+        friction = Friction(viscous=0.003, coulomb=0.02, static=0.03, stribeck_velocity=0.05)
+        robot = Robot(maryland.params.replace(friction=friction))
+        sampling = Sampling(1000.0, 0.002, encoder_counts=16384, noise_std=2e-4, delay_samples=1)
+        noise = np.full(11, 2e-4)
+        noise[8] = 0.0
+        seeds = np.array([3, 4, 3, 9, 4, 3, 7, 8, 3, 5, 6])
+        batch = _eleven(robot, Controller(gains, sampling), seeds, noise_std=noise)
+    else:
+        batch = _eleven(maryland, Controller(gains))
+    general = needs_general(batch.structure, batch.params, batch.constants)
+    assert general.all() if step == "exact" else not general.any()
+    everything = set(range(len(batch)))
+    got = executor._execute_generated(split, batch, 2, everything)
+    expected = executor._execute_generated(scalar, batch, 1, everything)
+    assert got.failures == expected.failures
+    assert [k for k, failure in enumerate(got.failures) if failure is not None] == [5]
+    if step == "exact":
+        for run in range(len(batch)):
+            for part in ("states", "outputs"):
+                mine, theirs = getattr(got.traces[run], part), getattr(expected.traces[run], part)
+                for name in theirs:
+                    np.testing.assert_array_equal(mine[name], theirs[name], f"run {run}: {name}")
+        np.testing.assert_array_equal(got.metrics, expected.metrics, "the metrics")
+        return
+    for run in (k for k in everything if got.failures[k] is None):
+        mine, theirs = got.traces[run], expected.traces[run]
+        angle = np.abs(theirs.outputs["theta1"]).max()  # joint errors: relative to the angles
+        for name in batch.structure.state.names:
+            scale = angle if name == "error_previous" else None
+            assert _relative(mine.states[name], theirs.states[name], scale) < 1e-12, (run, name)
+        for name in ("theta1", "error", "voltage", "tau", "lam"):
+            scale = angle if name == "error" else None
+            assert _relative(mine.outputs[name], theirs.outputs[name], scale) < 1e-12, (run, name)
+        assert _relative(got.metrics[run, :-1], expected.metrics[run, :-1]) < 1e-12
+        assert got.metrics[run, -1] == expected.metrics[run, -1] == -1
 
 
 FALLBACK = textwrap.dedent(
