@@ -17,9 +17,10 @@ the same discrete controller on the ideal robot and sensors). Interleaved, media
    hypercube, the gains held; the real robot's noise seeded per variant) on the
    CPU's vector build over both cores, in runs per second.
 
-It prints each figure, the ratios (targets: one run with the effects within
-1.3x of the ideal one, the Monte Carlo at >= 0.8x the ideal rate; over ``none``,
-what the effects alone cost) and what the effects do to the tracking.
+It prints each figure, the ratios (targets: the effects cost at most 1.25x, over the
+ideal run and over ``none`` alike: one run within 1.25x of each, the Monte Carlo at
+>= 0.8x their rates; over ``none`` the ratio is what the effects alone cost) and what the
+effects do to the tracking.
 """
 
 from __future__ import annotations
@@ -65,9 +66,10 @@ REAL = {
     "encoder_counts": 2**14, "noise_std": 5e-5, "delay_samples": 1, "torque_limit": 5.0,
 }  # fmt: skip
 MASSES = (("m_a", 0.184), ("m_b", 0.085), ("m_p", 0.413), ("I_m", 0.00434))
-#: The targets of the real-robot issue: the paper run with every effect on over the paper
-#: run as it is (``ideal``).
-ONE_RUN_TARGET, MONTE_CARLO_TARGET = 1.3, 0.8
+#: The targets: the effects cost at most 1.25x, over the paper run as it is (``ideal``)
+#: and over the same controller without them (``none``); a rate at least 1 / 1.25.
+ONE_RUN_TARGET = 1.25
+MONTE_CARLO_TARGET = 1.0 / ONE_RUN_TARGET
 #: What the ``none`` ratio is: the effects' own cost, the controller held.
 _NONE = "the effects alone, the discrete controller held"
 
@@ -135,7 +137,10 @@ def main() -> None:
     for name in cases:
         print(f"   {name:9s} {call[name] * 1e3:8.2f} ms")
     # the ratio of each interleaved pair, then their median: the machine's phases cancel
-    for base, target in (("ideal", f"target <= {ONE_RUN_TARGET}x"), ("none", _NONE)):
+    for base, target in (
+        ("ideal", f"target <= {ONE_RUN_TARGET}x"),
+        ("none", f"{_NONE}; target <= {ONE_RUN_TARGET}x"),
+    ):
         one_run = statistics.median(r / b for r, b in zip(calls["real"], calls[base], strict=True))
         print(f"   real over {base}, median of the pairs' ratios: {one_run:.2f}x ({target})")
     print(
@@ -144,7 +149,10 @@ def main() -> None:
     )
     for name in cases:
         print(f"   {name:9s} {rate[name]:8.1f} runs/s")
-    for base, target in (("ideal", f"target >= {MONTE_CARLO_TARGET}x"), ("none", _NONE)):
+    for base, target in (
+        ("ideal", f"target >= {MONTE_CARLO_TARGET}x"),
+        ("none", f"{_NONE}; target >= {MONTE_CARLO_TARGET}x"),
+    ):
         mc = statistics.median(r / b for r, b in zip(rates["real"], rates[base], strict=True))
         print(f"   real over {base}, median of the pairs' ratios: {mc:.2f}x the rate ({target})")
     print("what the real robot does to the paper run:")
