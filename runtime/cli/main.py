@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import logging
 import os
 import shlex
@@ -59,6 +60,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _refuse_unknown_options(parser: argparse.ArgumentParser, argv: Sequence[str]) -> None:
+    """A misspelt option of the subcommand ``argv`` names, named before argparse's own checks
+    (which would report a required option missing first: ``plan --cylce adept`` said one of
+    --line, --path, --cycle is required), with the nearest options it takes. A word that
+    starts an option's name is that option (argparse takes unique prefixes)."""
+    commands = next(
+        action for action in parser._actions if isinstance(action, argparse._SubParsersAction)
+    )
+    if not argv or argv[0] not in commands.choices:
+        return
+    subparser = commands.choices[argv[0]]
+    known = [name for name in subparser._option_string_actions if name.startswith("--")]
+    for word in argv[1:]:
+        if word == "--":
+            return
+        name = word.split("=", 1)[0]
+        if not name.startswith("--") or any(option.startswith(name) for option in known):
+            continue
+        near = difflib.get_close_matches(name, known, n=3, cutoff=0.75)
+        hint = f"; did you mean {' or '.join(near)}?" if near else ""
+        subparser.error(f"unrecognized option {name}{hint}")
+
+
 def _one_line_warning(message, category, filename, lineno, line=None) -> str:
     """A library warning as the command's other warnings read: no file, line or class."""
     return f"warning: {message}\n"
@@ -80,6 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.formatwarning = _one_line_warning
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
+    _refuse_unknown_options(parser, argv)
     args, extra = parser.parse_known_args(argv)
     if extra:  # named by the subcommand's parser, whose help lists what it takes
         args.subparser.error(f"unrecognized arguments: {' '.join(extra)}")

@@ -272,8 +272,21 @@ def test_a_miscounted_vector_option_says_how_many_it_takes(tmp_path):
     _one_line_error(result, "argument --Q: takes 3 numbers (Q1 Q2 Q3), got 4: 1 1 1 1")
     assert "(see maryland simulate --help)" in result.stderr
     unknown = run("simulate", "--bogus", "--out", str(tmp_path / "out"))
-    _one_line_error(unknown, "maryland simulate: error: unrecognized arguments: --bogus")
+    _one_line_error(unknown, "maryland simulate: error: unrecognized option --bogus (see")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_misspelt_option_is_named_with_the_nearest_before_a_missing_one():
+    """``plan --cylce adept`` said one of --line, --path, --cycle was required: argparse's
+    check of the required group came before the unknown option; now the option is named."""
+    _one_line_error(
+        run("plan", "--cylce", "adept"),
+        "maryland plan: error: unrecognized option --cylce; did you mean --cycle?",
+    )
+    _one_line_error(
+        run("simulate", "--voltage-limt=3"),
+        "unrecognized option --voltage-limt; did you mean --voltage-limit?",
+    )
 
 
 def test_a_line_segments_own_duration_is_named(tmp_path):
