@@ -964,7 +964,8 @@ def identify(
     floor, rms_fit = measurement_floor(fitted_logs), math.sqrt(normal.cost / rows)
     logs_out = _fitted_logs(problem, states, eta, fitted_logs, held=False)
     whiteness = residual_whiteness(logs_out)
-    if whiteness.p_value < WHITENESS_ALPHA and whiteness.largest > WHITENESS_RHO:
+    correlated = whiteness.p_value < WHITENESS_ALPHA and whiteness.largest > WHITENESS_RHO
+    if correlated and rms_fit > WHITENESS_FLOOR * floor:
         warnings.warn(
             "the residuals are not white (a joint's autocorrelation up to "
             f"{whiteness.largest:.3f} over {WHITENESS_LAGS} rows, the joints' mean at lag 1 "
@@ -1172,6 +1173,11 @@ def measurement_floor(logs: Sequence[RunLog]) -> float:
 #: encoders' own rounding correlated (0.02 at some lags: a deterministic function of the
 #: motion without noise to dither it), where a model error leaves 0.2 and more.
 WHITENESS_LAGS, WHITENESS_ALPHA, WHITENESS_RHO = 10, 1e-3, 0.1
+#: Below this fraction of the logs' measurement floor the residual is rounding, not a
+#: model's miss, and its correlation says nothing: a noise-free log fitted by its own model
+#: leaves 1e-15 rad, correlated 0.88 at lag 1 (a right model on a measured log leaves about
+#: the floor; a wrong one more).
+WHITENESS_FLOOR = 0.01
 
 
 @dataclass(frozen=True)

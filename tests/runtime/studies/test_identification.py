@@ -320,6 +320,23 @@ def test_the_excitation_keeps_its_limits_and_is_scored_as_it_prints(tmp_path):
     assert np.linalg.norm(p_dot, axis=1).max() <= DEFAULT_SPEED_LIMIT * (1 + 1e-6)
 
 
+def test_a_noise_free_log_fitted_by_its_own_model_raises_no_whiteness_alarm():
+    """The residual of a log without encoders or noise, fitted from its own robot, is
+    rounding (1e-15 rad) and correlated (0.88 at lag 1): it warned that the model misses
+    something. Below 1 % of the measurement floor the test is not run."""
+    clean = {name: value for name, value in REAL.items()
+             if name not in ("encoder_counts", "noise_std")}  # fmt: skip
+    run = RunSpec(params=ROBOT_FILE, duration=3.0, **clean).resolve()
+    result = simulate(run.robot, run.settings)
+    log = RunLog("clean", result.t, result.voltage, "voltage", result.measured_theta1(),
+                 ("theta1_1", "theta1_2", "theta1_3"), ())  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentificationWarning)
+        fit = identify([log], run.robot.params, ["m_p", "viscous"], K_m=run.settings.motor.K_m)
+    assert fit.estimates["m_p"].value == pytest.approx(run.robot.params.m_p, rel=1e-9)
+    assert fit.whiteness is not None and fit.whiteness.largest > 0.5  # correlated rounding
+
+
 def test_excitation_candidates_keep_the_box_and_the_speed_limit_as_drawn():
     """The candidates come out within `WAYPOINT_BOX` and the speed limit at every 0.1 ms,
     their transfers included (each piece whose transfer breaks one is drawn again): before,
