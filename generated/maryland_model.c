@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:762c4da86a5538f80e5e008d21aa5d790f40f0dd4a6c8b0c5cbda01f3a949422
+ * Input hash: sha256:21769316fe732dc84112c8e529deb93eb51a608409112855bfb17c15fa259ae9
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   ik                                    206 instructions

@@ -2,7 +2,7 @@
  * Regenerate with: maryland generate
  * Check with:      maryland generate --check
  * DO NOT EDIT: changes are overwritten and fail the check.
- * Input hash: sha256:762c4da86a5538f80e5e008d21aa5d790f40f0dd4a6c8b0c5cbda01f3a949422
+ * Input hash: sha256:21769316fe732dc84112c8e529deb93eb51a608409112855bfb17c15fa259ae9
  * SymPy 1.14.0, CasADi 3.8.2
  * Total ops:
  *   closed_loop_continuous               3371 instructions
@@ -239,12 +239,9 @@ static inline double fmax_(double a, double b) { return a > b ? a : b; }
 #undef FMAX
 #define FMIN(a, b) fmin_(a, b)
 #define FMAX(a, b) fmax_(a, b)
-#if MARYLAND_LIBMVEC && defined(__AVX2__)
-/* Independent scalar calls packed into one 4-lane call of glibc's libmvec. */
+#if defined(__AVX2__)
 #include <immintrin.h>
-__m256d _ZGVdN4v_sin(__m256d);
-__m256d _ZGVdN4v_cos(__m256d);
-__m256d _ZGVdN4vv_atan2(__m256d, __m256d);
+/* The first n of a packed call's four results, into o0 .. o3. */
 static inline void unpack_(__m256d v, int n, T *o0, T *o1, T *o2, T *o3) {
   double t[4];
   _mm256_storeu_pd(t, v);
@@ -254,6 +251,12 @@ static inline void unpack_(__m256d v, int n, T *o0, T *o1, T *o2, T *o3) {
   if (n > 3) *o3 = t[3];
 }
 #define P4_(a, b, c, d) _mm256_set_pd(d, c, b, a)
+#endif
+#if MARYLAND_LIBMVEC && defined(__AVX2__)
+/* Independent scalar calls packed into one 4-lane call of glibc's libmvec. */
+__m256d _ZGVdN4v_sin(__m256d);
+__m256d _ZGVdN4v_cos(__m256d);
+__m256d _ZGVdN4vv_atan2(__m256d, __m256d);
 #define SIN_X2(o0, o1, a0, a1) unpack_(_ZGVdN4v_sin(P4_(a0, a1, a1, a1)), 2, o0, o1, 0, 0)
 #define SIN_X3(o0, o1, o2, a0, a1, a2) unpack_(_ZGVdN4v_sin(P4_(a0, a1, a2, a2)), 3, o0, o1, o2, 0)
 #define SIN_X4(o0, o1, o2, o3, a0, a1, a2, a3) \
@@ -273,7 +276,6 @@ static inline void unpack_(__m256d v, int n, T *o0, T *o1, T *o2, T *o3) {
 /* The project's own maths on 4 doubles at once (`OWN_MATHS` again, its names ending in 4_):
  * an exact step's independent calls packed into one (the same operations lane by lane, so
  * the same bits as a call each). */
-#include <immintrin.h>
 typedef double T4_ __attribute__((vector_size(32)));
 typedef unsigned long long U4_ __attribute__((vector_size(32)));
 static inline T4_ select4_(U4_ m, T4_ a, T4_ b) { return (T4_)((m & (U4_)a) | (~m & (U4_)b)); }
@@ -453,46 +455,20 @@ OWN_INLINE_ static inline T atan2_own4_(T y, T x) {
 #pragma pop_macro("SPLAT")
 #pragma pop_macro("FMA")
 #pragma pop_macro("OWN_CHOOSE_")
-#define OWN_OUT_(o, v, k) (*(o) = (v)[k])
-#define OWN_X2_(f, o0, o1, a0, a1) \
-  do { const T4_ v_ = f((T4_){a0, a1, a1, a1}); OWN_OUT_(o0, v_, 0), OWN_OUT_(o1, v_, 1); } while (0)
-#define OWN_X3_(f, o0, o1, o2, a0, a1, a2)                                                   \
-  do {                                                                                         \
-    const T4_ v_ = f((T4_){a0, a1, a2, a2});                                                   \
-    OWN_OUT_(o0, v_, 0), OWN_OUT_(o1, v_, 1), OWN_OUT_(o2, v_, 2);                             \
-  } while (0)
-#define OWN_X4_(f, o0, o1, o2, o3, a0, a1, a2, a3)                                           \
-  do {                                                                                         \
-    const T4_ v_ = f((T4_){a0, a1, a2, a3});                                                   \
-    OWN_OUT_(o0, v_, 0), OWN_OUT_(o1, v_, 1), OWN_OUT_(o2, v_, 2), OWN_OUT_(o3, v_, 3);        \
-  } while (0)
-#define OWN_ATAN2_X2_(o0, o1, y0, x0, y1, x1)                                                \
-  do {                                                                                         \
-    const T4_ v_ = atan2_own4_((T4_){y0, y1, y1, y1}, (T4_){x0, x1, x1, x1});                  \
-    OWN_OUT_(o0, v_, 0), OWN_OUT_(o1, v_, 1);                                                  \
-  } while (0)
-#define OWN_ATAN2_X3_(o0, o1, o2, y0, x0, y1, x1, y2, x2)                                    \
-  do {                                                                                         \
-    const T4_ v_ = atan2_own4_((T4_){y0, y1, y2, y2}, (T4_){x0, x1, x2, x2});                  \
-    OWN_OUT_(o0, v_, 0), OWN_OUT_(o1, v_, 1), OWN_OUT_(o2, v_, 2);                             \
-  } while (0)
-#define OWN_ATAN2_X4_(o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3)                        \
-  do {                                                                                         \
-    const T4_ v_ = atan2_own4_((T4_){y0, y1, y2, y3}, (T4_){x0, x1, x2, x3});                  \
-    OWN_OUT_(o0, v_, 0), OWN_OUT_(o1, v_, 1), OWN_OUT_(o2, v_, 2), OWN_OUT_(o3, v_, 3);        \
-  } while (0)
-#define OWN_EXP_X2(o0, o1, a0, a1) OWN_X2_(exp_own4_, o0, o1, a0, a1)
-#define OWN_EXP_X3(o0, o1, o2, a0, a1, a2) OWN_X3_(exp_own4_, o0, o1, o2, a0, a1, a2)
-#define OWN_EXP_X4(o0, o1, o2, o3, a0, a1, a2, a3) OWN_X4_(exp_own4_, o0, o1, o2, o3, a0, a1, a2, a3)
-#define OWN_SIN_X2(o0, o1, a0, a1) OWN_X2_(sin_own4_, o0, o1, a0, a1)
-#define OWN_SIN_X3(o0, o1, o2, a0, a1, a2) OWN_X3_(sin_own4_, o0, o1, o2, a0, a1, a2)
-#define OWN_SIN_X4(o0, o1, o2, o3, a0, a1, a2, a3) OWN_X4_(sin_own4_, o0, o1, o2, o3, a0, a1, a2, a3)
-#define OWN_COS_X2(o0, o1, a0, a1) OWN_X2_(cos_own4_, o0, o1, a0, a1)
-#define OWN_COS_X3(o0, o1, o2, a0, a1, a2) OWN_X3_(cos_own4_, o0, o1, o2, a0, a1, a2)
-#define OWN_COS_X4(o0, o1, o2, o3, a0, a1, a2, a3) OWN_X4_(cos_own4_, o0, o1, o2, o3, a0, a1, a2, a3)
-#define OWN_ATAN2_X2 OWN_ATAN2_X2_
-#define OWN_ATAN2_X3 OWN_ATAN2_X3_
-#define OWN_ATAN2_X4 OWN_ATAN2_X4_
+/* Up to four calls of f as one on T4_ (P4_'s order), the spare lanes repeating the last
+ * argument. */
+#define OWN_PACKED_(f) f##4_
+#define OWN_X2_(f, o0, o1, a0, a1) unpack_((__m256d)f((T4_)P4_(a0, a1, a1, a1)), 2, o0, o1, 0, 0)
+#define OWN_X3_(f, o0, o1, o2, a0, a1, a2) \
+  unpack_((__m256d)f((T4_)P4_(a0, a1, a2, a2)), 3, o0, o1, o2, 0)
+#define OWN_X4_(f, o0, o1, o2, o3, a0, a1, a2, a3) \
+  unpack_((__m256d)f((T4_)P4_(a0, a1, a2, a3)), 4, o0, o1, o2, o3)
+#define OWN_XX2_(f, o0, o1, y0, x0, y1, x1) \
+  unpack_((__m256d)f((T4_)P4_(y0, y1, y1, y1), (T4_)P4_(x0, x1, x1, x1)), 2, o0, o1, 0, 0)
+#define OWN_XX3_(f, o0, o1, o2, y0, x0, y1, x1, y2, x2) \
+  unpack_((__m256d)f((T4_)P4_(y0, y1, y2, y2), (T4_)P4_(x0, x1, x2, x2)), 3, o0, o1, o2, 0)
+#define OWN_XX4_(f, o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3) \
+  unpack_((__m256d)f((T4_)P4_(y0, y1, y2, y3), (T4_)P4_(x0, x1, x2, x3)), 4, o0, o1, o2, o3)
 #endif
 
 #else /* W lanes in GCC vector types */
@@ -758,26 +734,31 @@ static inline T atan2_(T a, T b) {
 #endif
 #endif
 
-#ifndef OWN_SIN_X2 /* an exact step's packed calls, one own call each */
+#ifndef OWN_X2_ /* an exact step's packed calls, one own call each */
+#define OWN_PACKED_(f) f##_
 #define OWN_X2_(f, o0, o1, a0, a1) (*(o0) = f(a0), *(o1) = f(a1))
 #define OWN_X3_(f, o0, o1, o2, a0, a1, a2) (OWN_X2_(f, o0, o1, a0, a1), *(o2) = f(a2))
 #define OWN_X4_(f, o0, o1, o2, o3, a0, a1, a2, a3) \
   (OWN_X3_(f, o0, o1, o2, a0, a1, a2), *(o3) = f(a3))
-#define OWN_EXP_X2(o0, o1, a0, a1) OWN_X2_(exp_own_, o0, o1, a0, a1)
-#define OWN_EXP_X3(o0, o1, o2, a0, a1, a2) OWN_X3_(exp_own_, o0, o1, o2, a0, a1, a2)
-#define OWN_EXP_X4(o0, o1, o2, o3, a0, a1, a2, a3) OWN_X4_(exp_own_, o0, o1, o2, o3, a0, a1, a2, a3)
-#define OWN_SIN_X2(o0, o1, a0, a1) OWN_X2_(sin_own_, o0, o1, a0, a1)
-#define OWN_SIN_X3(o0, o1, o2, a0, a1, a2) OWN_X3_(sin_own_, o0, o1, o2, a0, a1, a2)
-#define OWN_SIN_X4(o0, o1, o2, o3, a0, a1, a2, a3) OWN_X4_(sin_own_, o0, o1, o2, o3, a0, a1, a2, a3)
-#define OWN_COS_X2(o0, o1, a0, a1) OWN_X2_(cos_own_, o0, o1, a0, a1)
-#define OWN_COS_X3(o0, o1, o2, a0, a1, a2) OWN_X3_(cos_own_, o0, o1, o2, a0, a1, a2)
-#define OWN_COS_X4(o0, o1, o2, o3, a0, a1, a2, a3) OWN_X4_(cos_own_, o0, o1, o2, o3, a0, a1, a2, a3)
-#define OWN_ATAN2_X2(o0, o1, y0, x0, y1, x1) (*(o0) = atan2_own_(y0, x0), *(o1) = atan2_own_(y1, x1))
-#define OWN_ATAN2_X3(o0, o1, o2, y0, x0, y1, x1, y2, x2) \
-  (OWN_ATAN2_X2(o0, o1, y0, x0, y1, x1), *(o2) = atan2_own_(y2, x2))
-#define OWN_ATAN2_X4(o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3) \
-  (OWN_ATAN2_X3(o0, o1, o2, y0, x0, y1, x1, y2, x2), *(o3) = atan2_own_(y3, x3))
+#define OWN_XX2_(f, o0, o1, y0, x0, y1, x1) (*(o0) = f(y0, x0), *(o1) = f(y1, x1))
+#define OWN_XX3_(f, o0, o1, o2, y0, x0, y1, x1, y2, x2) \
+  (OWN_XX2_(f, o0, o1, y0, x0, y1, x1), *(o2) = f(y2, x2))
+#define OWN_XX4_(f, o0, o1, o2, o3, y0, x0, y1, x1, y2, x2, y3, x3) \
+  (OWN_XX3_(f, o0, o1, o2, y0, x0, y1, x1, y2, x2), *(o3) = f(y3, x3))
 #endif
+/* The printer's packed own-maths calls (``OWN_EXP_X3(&v1, &v2, &v3, a1, a2, a3)``). */
+#define OWN_EXP_X2(...) OWN_X2_(OWN_PACKED_(exp_own), __VA_ARGS__)
+#define OWN_EXP_X3(...) OWN_X3_(OWN_PACKED_(exp_own), __VA_ARGS__)
+#define OWN_EXP_X4(...) OWN_X4_(OWN_PACKED_(exp_own), __VA_ARGS__)
+#define OWN_SIN_X2(...) OWN_X2_(OWN_PACKED_(sin_own), __VA_ARGS__)
+#define OWN_SIN_X3(...) OWN_X3_(OWN_PACKED_(sin_own), __VA_ARGS__)
+#define OWN_SIN_X4(...) OWN_X4_(OWN_PACKED_(sin_own), __VA_ARGS__)
+#define OWN_COS_X2(...) OWN_X2_(OWN_PACKED_(cos_own), __VA_ARGS__)
+#define OWN_COS_X3(...) OWN_X3_(OWN_PACKED_(cos_own), __VA_ARGS__)
+#define OWN_COS_X4(...) OWN_X4_(OWN_PACKED_(cos_own), __VA_ARGS__)
+#define OWN_ATAN2_X2(...) OWN_XX2_(OWN_PACKED_(atan2_own), __VA_ARGS__)
+#define OWN_ATAN2_X3(...) OWN_XX3_(OWN_PACKED_(atan2_own), __VA_ARGS__)
+#define OWN_ATAN2_X4(...) OWN_XX4_(OWN_PACKED_(atan2_own), __VA_ARGS__)
 #ifndef SIN_X2 /* no packed calls: one call each */
 #define SIN_X2(o0, o1, a0, a1) (*(o0) = SIN(a0), *(o1) = SIN(a1))
 #define SIN_X3(o0, o1, o2, a0, a1, a2) (SIN_X2(o0, o1, a0, a1), *(o2) = SIN(a2))

@@ -214,8 +214,8 @@ def _packed_groups(
 
 def _gathered(program: list[Instruction], calls: Sequence[int]) -> list[Instruction]:
     """``program`` reordered so that independent calls of one function (each of ``calls``'
-    operations) sit side by side,
-    up to four, and the window packing (`_packed_groups`) packs them: each group is
+    operations) sit side by side, up to four, and the window packing (`_packed_groups`)
+    packs them: each group is
     emitted once all its members' arguments are, and the instructions that read a member
     wait for it; everything else keeps its order. CasADi's order puts each call's first
     user right after it (a joint's friction exps), so that calls whose arguments are
